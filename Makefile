@@ -1,0 +1,36 @@
+# The whole set-up is `make demo` and `make test`; both create ./.venv when missing.
+SHELL := /bin/bash
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export PYTHONDONTWRITEBYTECODE = 1
+
+.PHONY: venv demo test lint bench clean
+
+venv: $(STAMP)
+
+$(STAMP): requirements.txt smc_msgs_py/setup.py smc_plant_sim/setup.py smc_control/setup.py
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation \
+		-e ./smc_msgs_py -e ./smc_plant_sim -e ./smc_control
+	@# setup.cfg puts executables where `ros2 run` looks ($$prefix/lib/<pkg>); expose `smc` on PATH too
+	ln -sf ../lib/smc_control/smc $(VENV)/bin/smc
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/smc demo
+
+test: $(STAMP)
+	$(PY) -m pytest -q tests
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
+
+bench: $(STAMP)
+	$(PY) bench/run_all.py
+
+clean:
+	rm -rf $(VENV) ros2_ws/build ros2_ws/install ros2_ws/log

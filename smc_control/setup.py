@@ -1,0 +1,21 @@
+"""ament_python packaging of smc_control (colcon and pip both build it)."""
+
+from setuptools import find_packages, setup
+
+PACKAGE = "smc_control"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "tests"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+        ("share/" + PACKAGE + "/launch", ["launch/egr_benchmark.launch.py"]),
+    ],
+    install_requires=["numpy", "scipy", "rosbags", "smc_msgs_py", "smc_plant_sim"],
+    zip_safe=True,
+    description="Sliding-mode control laws, Levant differentiator, offline simulator, controller and recorder nodes, and the smc command.",
+    license="Apache-2.0",
+    entry_points={"console_scripts": ["controller = smc_control.nodes.controller_node:main", "recorder = smc_control.nodes.recorder_node:main", "smc = smc_control.cli:main"]},
+)

@@ -1,0 +1,107 @@
+"""Levant's robust exact differentiator of arbitrary order (non-recursive form).
+
+For a signal f with |f^(n+1)| <= L, the order-n differentiator
+
+    z_i' = -lambda_(n-i) L^((i+1)/(n+1)) |z_0 - f|^((n-i)/(n+1)) sign(z_0 - f) + z_(i+1)
+    z_n' = -lambda_0 L sign(z_0 - f)
+
+converges in finite time to z_i = f^(i). ``LAMBDAS[n]`` lists (lambda_0, ..., lambda_n),
+from the sign term up (Levant 2003; the values of ``shared/notes/models.md`` section 4).
+
+Discretization (a modelling choice, documented here): the homogeneous discrete form of
+Livne and Levant with Taylor terms, z_i(k+1) = z_i(k) + dt * (correction_i + z_(i+1)(k))
++ sum_(j>=2) dt^j / j! z_(i+j)(k). It keeps the differentiator's accuracy order
+(|z_i - f^(i)| of order L dt^(n+1-i) without noise, L^(i/(n+1)) eps^((n+1-i)/(n+1))
+with noise of amplitude eps) and removes the lag a plain Euler step adds.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from smc_plant_sim.backend import SCALAR, Ops
+
+__all__ = ["LAMBDAS", "LevantDifferentiator"]
+
+LAMBDAS: dict[int, tuple[float, ...]] = {
+    1: (1.1, 1.5),
+    2: (1.1, 2.12, 2.0),
+    3: (1.1, 3.06, 4.16, 3.0),
+    4: (1.1, 4.57, 9.30, 10.03, 5.0),
+    5: (1.1, 6.75, 20.26, 32.24, 23.72, 7.0),
+}
+
+
+class LevantDifferentiator:
+    """Order-``order`` differentiator of one signal (a float or a (B,) array).
+
+    lipschitz: L, the bound of |f^(order+1)| (unit of f per s^(order+1)).
+    """
+
+    def __init__(self, order: int = 2, lipschitz: Any = 1.0, ops: Ops = SCALAR,
+                 lambdas: tuple[float, ...] | None = None) -> None:
+        if order not in LAMBDAS and lambdas is None:
+            raise ValueError(f"differentiator order = {order}: accepted 1 to 5 (or give lambdas)")
+        lam = lambdas if lambdas is not None else LAMBDAS[order]
+        if len(lam) != order + 1:
+            raise ValueError(f"differentiator order {order} needs {order + 1} lambdas, got {len(lam)}")
+        self.order = order
+        self.ops = ops
+        self.lambdas = tuple(lam)
+        self.lipschitz = lipschitz
+        self.z: list[Any] = [0.0] * (order + 1)
+        self.initialized = False
+        self._factorials = [1.0 / math.factorial(j) for j in range(order + 2)]
+
+    @property
+    def lipschitz(self) -> Any:
+        return self._lipschitz
+
+    @lipschitz.setter
+    def lipschitz(self, value: Any) -> None:
+        n = self.order
+        self._lipschitz = value
+        # gain of each correction term: lambda_(n-i) L^((i+1)/(n+1)), and its exponent
+        self._gains = [self.lambdas[n - i] * value ** ((i + 1) / (n + 1)) for i in range(n + 1)]
+        self._powers = [(n - i) / (n + 1) for i in range(n + 1)]
+
+    def reset(self, value: Any, derivatives: tuple[Any, ...] = ()) -> None:
+        """Start at ``value`` with the given derivatives (zero where not given)."""
+        z = [value] + list(derivatives)[: self.order]
+        z += [0.0 * value] * (self.order + 1 - len(z))
+        self.z = z
+        self.initialized = True
+
+    def state(self) -> tuple[Any, ...]:
+        return tuple(self.z)
+
+    def load_state(self, z: tuple[Any, ...]) -> None:
+        if len(z) < 1:
+            return
+        self.reset(z[0], tuple(z[1:]))
+
+    def update(self, f: Any, dt_s: float) -> tuple[Any, ...]:
+        """Feed one sample of f taken ``dt_s`` after the previous one; return (z_0..z_n)."""
+        if not self.initialized:
+            self.reset(f)
+            return tuple(self.z)
+        ops = self.ops
+        z = self.z
+        n = self.order
+        err = z[0] - f
+        mag = abs(err)
+        sgn = ops.sign(err)
+        fact = self._factorials
+        new = []
+        for i in range(n + 1):
+            p = self._powers[i]
+            corr = -self._gains[i] * (mag**p if p > 0.0 else 1.0) * sgn
+            acc = z[i] + dt_s * corr
+            h = dt_s
+            for j in range(1, n + 1 - i):
+                acc = acc + h * fact[j] * z[i + j]
+                h = h * dt_s
+            new.append(acc)
+        self.z = new
+        return tuple(new)

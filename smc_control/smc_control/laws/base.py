@@ -1,0 +1,208 @@
+"""The control-law interface: ``reset()`` and ``step()`` from measured position to command.
+
+Every law sees the same pipeline, run once per control period:
+
+1. Levant's differentiator on each controlled joint's measured position gives
+   q, dq, ddq estimates (:mod:`smc_control.differentiator`).
+2. Tracking errors e^(i) = q^(i) estimate - reference^(i).
+3. The sliding variable of the chosen surface (:mod:`smc_control.surfaces`):
+   ``s1``: s = e, s' = de;  ``s2``: s = de + lambda e, s' = dde + lambda de.
+4. The law's own :meth:`Law._control` turns that into a command (volts or N m,
+   ``LawContext.output_mode``), then the base saturates it to the output limits.
+5. Bumpless transfer: after :meth:`Law.warm_start` the first command equals the
+   command in force, and the difference decays with ``LawContext.transfer_tau_s``.
+
+No clock is read here: time comes in as ``t_s``; the same object runs offline and in
+the controller node. Components are floats or (B,) arrays (see ``smc_plant_sim.backend``).
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+from smc_msgs_py.schema import ParameterError, ParamSet, param
+from smc_plant_sim.backend import Ops, ops_for
+from smc_plant_sim.plants.base import InputMode, NominalModel, Vector
+
+from smc_control.differentiator import LevantDifferentiator
+from smc_control.surfaces import SURFACES, sliding_variable
+
+__all__ = ["ControllerConfig", "Law", "LawContext", "LawOutput", "StepData"]
+
+
+@dataclass(frozen=True)
+class ControllerConfig(ParamSet):
+    """Settings shared by every law: surface, differentiator, output."""
+
+    surface: str = param("s2", choices=SURFACES, doc="sliding variable: s1 = e, s2 = de/dt + lambda e")
+    lambda_per_s: float = param(100.0, lo=0.0, hi=1.0e4, unit="1/s", doc="S2 slope lambda")
+    diff_order: int = param(2, lo=1, hi=5, doc="order of Levant's differentiator on measured position")
+    diff_lipschitz: float = param(
+        2.0e4, lo=1.0e-6, hi=1.0e9, unit="rad/s^(order+1)", doc="differentiator constant L: bound of |q^(order+1)|"
+    )
+    output_mode: str = param("voltage", choices=("voltage", "torque"), doc="unit of the law's command")
+    transfer_tau_s: float = param(0.05, lo=1.0e-4, hi=10.0, unit="s", doc="bumpless-transfer decay time")
+
+
+@dataclass
+class LawContext:
+    """What a law is told about the loop it runs in."""
+
+    n_joints: int
+    dt_s: float
+    model: NominalModel | None
+    u_min: float
+    u_max: float
+    config: ControllerConfig = field(default_factory=ControllerConfig)
+
+    @property
+    def output_mode(self) -> InputMode:
+        return self.config.output_mode  # type: ignore[return-value]
+
+
+@dataclass
+class StepData:
+    """Per-joint signals of one step (tuples, one component per controlled joint)."""
+
+    t_s: float
+    dt_s: float
+    q: Vector
+    dq: Vector
+    ddq: Vector
+    ref: tuple[tuple[Any, ...], ...]
+    e: Vector
+    de: Vector
+    dde: Vector
+    s: Vector
+    ds: Vector
+    u_prev: Vector
+
+
+@dataclass
+class LawOutput:
+    """A command and its diagnostics."""
+
+    command: Vector
+    sliding: Vector
+    sliding_rate: Vector
+    saturated: Vector
+    gains: dict[str, Vector] = field(default_factory=dict)
+
+
+class Law(abc.ABC):
+    """Base of every law. Subclasses set ``name``/``params_type`` and implement ``_control``."""
+
+    name: ClassVar[str]
+    params_type: ClassVar[type[ParamSet]]
+    needs_model: ClassVar[bool] = False
+    surfaces: ClassVar[tuple[str, ...]] = SURFACES
+    """The surfaces the law can run on (relative degree permitting)."""
+
+    def __init__(self, params: ParamSet | None = None, *, context: LawContext, batch: int | None = None) -> None:
+        self.params = params if params is not None else self.params_type()
+        self.context = context
+        self.batch = batch
+        self.ops: Ops = ops_for(batch)
+        cfg = context.config
+        if cfg.surface not in self.surfaces:
+            raise ParameterError(
+                f"law {self.name} cannot run on surface {cfg.surface!r}; accepted: {', '.join(self.surfaces)}"
+            )
+        if self.needs_model and context.model is None:
+            raise ParameterError(f"law {self.name} needs a nominal model of the plant")
+        if context.model is not None and context.model.input_mode != cfg.output_mode:
+            raise ParameterError(
+                f"law {self.name}: model input mode {context.model.input_mode!r} differs from output_mode {cfg.output_mode!r}"
+            )
+        self.diffs = [
+            LevantDifferentiator(order=max(cfg.diff_order, 2), lipschitz=cfg.diff_lipschitz, ops=self.ops)
+            for _ in range(context.n_joints)
+        ]
+        self._offset: list[Any] = [0.0] * context.n_joints
+        self._u_prev: Vector = tuple(self.ops.full(0.0) for _ in range(context.n_joints))
+        self._started = False
+        self.reset()
+
+    # -- life cycle -------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget every state: differentiators re-initialize on the next measurement."""
+        for d in self.diffs:
+            d.initialized = False
+        self._offset = [0.0] * self.context.n_joints
+        self._u_prev = tuple(self.ops.full(0.0) for _ in range(self.context.n_joints))
+        self._reset_law()
+
+    def _reset_law(self) -> None:
+        """Reset the law's own states (integrators, adaptive gains)."""
+
+    def set_params(self, params: ParamSet) -> None:
+        """New gains, keeping every state (a gain change while running is bumpless)."""
+        if not isinstance(params, self.params_type):
+            raise ParameterError(f"law {self.name} takes {self.params_type.__name__}, not {type(params).__name__}")
+        self.params = params
+
+    def export_estimates(self) -> list[tuple[Any, ...]]:
+        """Differentiator states, for handing over to another law."""
+        return [d.state() for d in self.diffs]
+
+    def warm_start(self, command: Vector, estimates: list[tuple[Any, ...]] | None = None) -> None:
+        """Start from the loop's current command and estimator states (bumpless switch)."""
+        if estimates is not None:
+            for d, z in zip(self.diffs, estimates, strict=True):
+                d.load_state(z)
+        self._u_prev = tuple(command)
+        self._pending_transfer = True
+
+    # -- one period -------------------------------------------------------------
+    def step(self, t_s: float, position: Vector, reference: tuple[tuple[Any, ...], ...], dt_s: float) -> LawOutput:
+        """One control period: measured positions of the controlled joints, reference
+        derivatives per joint (``reference[j][i]`` is the i-th derivative), period (s)."""
+        if not dt_s > 0.0 or not math.isfinite(dt_s):
+            raise ValueError(f"dt_s = {dt_s!r}: the control period must be positive and finite")
+        cfg = self.context.config
+        ops = self.ops
+        q, dq, ddq, e, de, dde, s, ds = [], [], [], [], [], [], [], []
+        for j, diff in enumerate(self.diffs):
+            z = diff.update(position[j], dt_s)
+            r = reference[j]
+            r1 = r[1] if len(r) > 1 else 0.0
+            r2 = r[2] if len(r) > 2 else 0.0
+            ej, dej, ddej = z[0] - r[0], z[1] - r1, z[2] - r2
+            sj, dsj = sliding_variable(cfg.surface, cfg.lambda_per_s, ej, dej, ddej)
+            q.append(z[0])
+            dq.append(z[1])
+            ddq.append(z[2])
+            e.append(ej)
+            de.append(dej)
+            dde.append(ddej)
+            s.append(sj)
+            ds.append(dsj)
+        data = StepData(t_s, dt_s, tuple(q), tuple(dq), tuple(ddq), reference, tuple(e), tuple(de), tuple(dde),
+                        tuple(s), tuple(ds), self._u_prev)
+        raw, gains = self._control(data)
+        if getattr(self, "_pending_transfer", False):
+            self._offset = [up - u for up, u in zip(self._u_prev, raw, strict=True)]
+            self._pending_transfer = False
+        decay = math.exp(-dt_s / cfg.transfer_tau_s)
+        lo, hi = self.context.u_min, self.context.u_max
+        cmd, sat = [], []
+        for j, u in enumerate(raw):
+            total = u + self._offset[j]
+            self._offset[j] = self._offset[j] * decay
+            c = ops.clip(total, lo, hi)
+            cmd.append(c)
+            sat.append(abs(total) > max(abs(lo), abs(hi)) if not ops.is_batch else (total < lo) | (total > hi))
+        command = tuple(cmd)
+        self._after_saturation(data, raw, command)
+        self._u_prev = command
+        return LawOutput(command=command, sliding=tuple(s), sliding_rate=tuple(ds), saturated=tuple(sat), gains=gains)
+
+    @abc.abstractmethod
+    def _control(self, data: StepData) -> tuple[Vector, dict[str, Vector]]:
+        """The law proper: the unsaturated command per joint, and named gains to report."""
+
+    def _after_saturation(self, data: StepData, raw: Vector, command: Vector) -> None:
+        """Hook for anti-windup (the applied command is known now)."""

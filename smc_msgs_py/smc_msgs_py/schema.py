@@ -1,0 +1,228 @@
+"""Typed, validated parameter sets: one schema for the core, the CLI and ROS.
+
+A parameter set is a frozen dataclass whose fields are declared with :func:`param`.
+Each field carries its unit, documentation and valid range; construction validates
+every field and then the cross-field rules of ``check()``. The same metadata later
+generates ROS parameter descriptors, so there is one schema, not two.
+
+Float fields accept ``numpy`` arrays too: a batch of scenarios is a parameter set
+whose fields are arrays of shape ``(B,)`` (every element is range-checked).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable, Mapping
+from typing import Any, TypeVar
+
+import numpy as np
+
+__all__ = [
+    "FieldSpec",
+    "ParameterError",
+    "ParamSet",
+    "fields_of",
+    "from_mapping",
+    "param",
+    "parse_value",
+    "replace",
+]
+
+
+class ParameterError(ValueError):
+    """A parameter value is of the wrong type, outside its range or inconsistent."""
+
+
+@dataclasses.dataclass(frozen=True)
+class FieldSpec:
+    """What the schema knows of one parameter."""
+
+    name: str
+    kind: type
+    default: Any
+    lo: float | None
+    hi: float | None
+    unit: str
+    doc: str
+    choices: tuple[str, ...] | None
+    read_only: bool
+
+    def range_text(self) -> str:
+        if self.choices is not None:
+            return "one of " + ", ".join(self.choices)
+        lo = "-inf" if self.lo is None else f"{self.lo:g}"
+        hi = "inf" if self.hi is None else f"{self.hi:g}"
+        return f"[{lo}, {hi}]" + (f" {self.unit}" if self.unit else "")
+
+    def description(self) -> str:
+        unit = f" ({self.unit})" if self.unit else ""
+        return f"{self.doc}{unit}; range {self.range_text()}"
+
+
+def param(
+    default: Any,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    unit: str = "",
+    doc: str = "",
+    choices: Iterable[str] | None = None,
+    read_only: bool = False,
+) -> Any:
+    """Declare a parameter field with its unit, documentation and closed range."""
+    meta = {
+        "lo": lo,
+        "hi": hi,
+        "unit": unit,
+        "doc": doc,
+        "choices": tuple(choices) if choices is not None else None,
+        "read_only": read_only,
+    }
+    return dataclasses.field(default=default, metadata=meta)
+
+
+T = TypeVar("T", bound="ParamSet")
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamSet:
+    """Base of every parameter set. Subclasses are frozen dataclasses."""
+
+    def __post_init__(self) -> None:
+        for spec in fields_of(type(self)):
+            value = getattr(self, spec.name)
+            checked = _check_field(type(self).__name__, spec, value)
+            if checked is not value:
+                object.__setattr__(self, spec.name, checked)
+        self.check()
+
+    def check(self) -> None:
+        """Cross-field rules; raise :class:`ParameterError` naming the fields."""
+
+    def as_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+
+def fields_of(cls: type[ParamSet]) -> list[FieldSpec]:
+    """The schema of a parameter-set class, in declaration order."""
+    hints = _type_hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        meta = f.metadata
+        kind = hints.get(f.name, type(f.default))
+        out.append(
+            FieldSpec(
+                name=f.name,
+                kind=kind,
+                default=f.default,
+                lo=meta.get("lo"),
+                hi=meta.get("hi"),
+                unit=meta.get("unit", ""),
+                doc=meta.get("doc", ""),
+                choices=meta.get("choices"),
+                read_only=meta.get("read_only", False),
+            )
+        )
+    return out
+
+
+def _type_hints(cls: type) -> dict[str, type]:
+    names = {"float": float, "int": int, "bool": bool, "str": str}
+    out: dict[str, type] = {}
+    for klass in reversed(cls.__mro__):
+        for name, ann in getattr(klass, "__annotations__", {}).items():
+            text = ann if isinstance(ann, str) else getattr(ann, "__name__", str(ann))
+            out[name] = names.get(text.split("|")[0].strip(), float)
+    return out
+
+
+def _check_field(owner: str, spec: FieldSpec, value: Any) -> Any:
+    where = f"{owner}.{spec.name}"
+    if spec.kind is bool:
+        if not isinstance(value, (bool, np.bool_)):
+            raise ParameterError(f"{where} = {value!r}: expected a boolean (true/false)")
+        return bool(value)
+    if spec.kind is str:
+        if not isinstance(value, str):
+            raise ParameterError(f"{where} = {value!r}: expected a string")
+        if spec.choices is not None and value not in spec.choices:
+            raise ParameterError(f"{where} = {value!r}: accepted values are {', '.join(spec.choices)}")
+        return value
+    if spec.kind is int:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            raise ParameterError(f"{where} = {value!r}: expected an integer in {spec.range_text()}")
+        value = int(value)
+        _check_range(where, spec, np.asarray(float(value)), value)
+        return value
+    # float: scalar number or an array of them (batch)
+    if isinstance(value, np.ndarray):
+        arr = value.astype(float, copy=False)
+        if not np.all(np.isfinite(arr)):
+            raise ParameterError(f"{where}: non-finite value in batch array; range {spec.range_text()}")
+        _check_range(where, spec, arr, value)
+        return arr
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ParameterError(f"{where} = {value!r}: expected a number in {spec.range_text()}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ParameterError(f"{where} = {value!r}: not finite; range {spec.range_text()}")
+    _check_range(where, spec, np.asarray(value), value)
+    return value
+
+
+def _check_range(where: str, spec: FieldSpec, arr: np.ndarray, shown: Any) -> None:
+    bad = np.zeros(arr.shape, dtype=bool)
+    if spec.lo is not None:
+        bad |= arr < spec.lo
+    if spec.hi is not None:
+        bad |= arr > spec.hi
+    if np.any(bad):
+        first = arr[bad].flat[0] if arr.ndim else shown
+        raise ParameterError(f"{where} = {first!r} is outside its range {spec.range_text()}")
+
+
+def replace(obj: T, **changes: Any) -> T:
+    """A validated copy with some fields changed; unknown names are refused."""
+    known = {f.name for f in dataclasses.fields(obj)}
+    unknown = sorted(set(changes) - known)
+    if unknown:
+        raise ParameterError(
+            f"{type(obj).__name__}: unknown parameter(s) {', '.join(unknown)}; accepted: {', '.join(sorted(known))}"
+        )
+    return dataclasses.replace(obj, **changes)
+
+
+def from_mapping(cls: type[T], values: Mapping[str, Any], base: T | None = None) -> T:
+    """Build a parameter set from name/value pairs (strings are parsed by type)."""
+    start = base if base is not None else cls()
+    specs = {s.name: s for s in fields_of(cls)}
+    parsed: dict[str, Any] = {}
+    for name, raw in values.items():
+        if name not in specs:
+            raise ParameterError(
+                f"{cls.__name__}: unknown parameter {name!r}; accepted: {', '.join(sorted(specs))}"
+            )
+        parsed[name] = parse_value(specs[name], raw) if isinstance(raw, str) else raw
+    return replace(start, **parsed)
+
+
+def parse_value(spec: FieldSpec, text: str) -> Any:
+    """Parse a command-line string into the field's type."""
+    try:
+        if spec.kind is bool:
+            low = text.strip().lower()
+            if low in ("1", "true", "yes", "on"):
+                return True
+            if low in ("0", "false", "no", "off"):
+                return False
+            raise ValueError(text)
+        if spec.kind is int:
+            return int(text)
+        if spec.kind is str:
+            return text
+        return float(text)
+    except ValueError:
+        raise ParameterError(
+            f"{spec.name} = {text!r}: cannot be read as {spec.kind.__name__}; range {spec.range_text()}"
+        ) from None

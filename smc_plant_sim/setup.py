@@ -1,0 +1,20 @@
+"""ament_python packaging of smc_plant_sim (colcon and pip both build it)."""
+
+from setuptools import find_packages, setup
+
+PACKAGE = "smc_plant_sim"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "tests"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+    ],
+    install_requires=["numpy", "scipy", "smc_msgs_py"],
+    zip_safe=True,
+    description="Simulated mechatronic actuators (EGR valve, series elastic actuator, spherical motor), reference trajectories, and their ROS 2 nodes.",
+    license="Apache-2.0",
+    entry_points={"console_scripts": ["plant = smc_plant_sim.nodes.plant_node:main", "reference = smc_plant_sim.nodes.reference_node:main"]},
+)

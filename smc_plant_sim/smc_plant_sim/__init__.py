@@ -1,0 +1,1 @@
+"""smc_plant_sim."""

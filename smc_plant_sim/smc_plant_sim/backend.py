@@ -1,0 +1,110 @@
+"""Two array backends for one numerical implementation.
+
+Every kernel of the core (plant right-hand sides, laws, differentiators) is written
+once against an ``ops`` namespace. ``SCALAR`` works on Python floats through
+:mod:`math` (fast for one scenario: tens of nanoseconds an operation, what the 1 kHz
+nodes and a single offline run use); ``ARRAY`` works on ``numpy`` arrays of shape
+``(B,)`` (a batch of scenarios, one operation for all of them). Arithmetic operators
+and the builtin ``abs`` work on both; anything else goes through ``ops``.
+
+Kernels must not branch in Python on values (``if x > 0``): use ``ops.where``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+__all__ = ["ARRAY", "SCALAR", "ArrayOps", "Ops", "ScalarOps", "ops_for"]
+
+
+class ScalarOps:
+    """Operations on Python floats."""
+
+    is_batch = False
+    exp = staticmethod(math.exp)
+    sqrt = staticmethod(math.sqrt)
+    tanh = staticmethod(math.tanh)
+    sin = staticmethod(math.sin)
+    cos = staticmethod(math.cos)
+    atan = staticmethod(math.atan)
+    isfinite = staticmethod(math.isfinite)
+
+    @staticmethod
+    def sign(x: float) -> float:
+        return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
+
+    @staticmethod
+    def clip(x: float, lo: float, hi: float) -> float:
+        return lo if x < lo else (hi if x > hi else x)
+
+    @staticmethod
+    def where(cond: Any, a: Any, b: Any) -> Any:
+        return a if cond else b
+
+    @staticmethod
+    def maximum(a: float, b: float) -> float:
+        return a if a > b else b
+
+    @staticmethod
+    def minimum(a: float, b: float) -> float:
+        return a if a < b else b
+
+    @staticmethod
+    def full(value: float, like: Any = None) -> float:
+        return float(value)
+
+    @staticmethod
+    def any(x: Any) -> bool:
+        return bool(x)
+
+    @staticmethod
+    def asvalue(x: Any) -> float:
+        return float(x)
+
+
+class ArrayOps:
+    """Operations on numpy arrays of shape (B,)."""
+
+    is_batch = True
+    exp = staticmethod(np.exp)
+    sqrt = staticmethod(np.sqrt)
+    tanh = staticmethod(np.tanh)
+    sin = staticmethod(np.sin)
+    cos = staticmethod(np.cos)
+    atan = staticmethod(np.arctan)
+    isfinite = staticmethod(np.isfinite)
+    sign = staticmethod(np.sign)
+    clip = staticmethod(np.clip)
+    where = staticmethod(np.where)
+    maximum = staticmethod(np.maximum)
+    minimum = staticmethod(np.minimum)
+
+    def __init__(self, batch: int) -> None:
+        self.batch = batch
+
+    def full(self, value: Any, like: Any = None) -> np.ndarray:
+        return np.broadcast_to(np.asarray(value, dtype=float), (self.batch,)).copy()
+
+    @staticmethod
+    def any(x: Any) -> bool:
+        return bool(np.any(x))
+
+    def asvalue(self, x: Any) -> np.ndarray:
+        return self.full(x)
+
+
+Ops = ScalarOps | ArrayOps
+SCALAR = ScalarOps()
+ARRAY = ArrayOps
+
+
+def ops_for(batch: int | None) -> Ops:
+    """The backend for one scenario (``None``) or a batch of ``batch`` scenarios."""
+    if batch is None:
+        return SCALAR
+    if batch < 1:
+        raise ValueError(f"batch = {batch}: must be at least 1")
+    return ArrayOps(batch)

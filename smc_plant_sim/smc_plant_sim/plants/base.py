@@ -1,0 +1,137 @@
+"""What every plant offers: the interface the simulator, the laws and the nodes use.
+
+Conventions (SI units throughout):
+
+* A *vector* is a tuple with one component per joint or per input. A component is a
+  Python ``float`` for one scenario, or a ``numpy`` array of shape ``(B,)`` for a batch
+  (see :mod:`smc_plant_sim.backend`).
+* ``step(u, dt_s)`` holds the input ``u`` constant over ``dt_s`` (zero-order hold)
+  and integrates with the plant's own substeps.
+* ``measure()`` returns what a sensor sees (encoder quantization and noise applied
+  where the parameter set asks for them); ``state`` is the true state.
+* ``nominal_model(input_mode)`` returns the model a model-based law may use. It is
+  built from a parameter set, so a law can be given parameters that differ from the
+  simulated plant (``plant.nominal_model(params=other)``).
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal
+
+from smc_msgs_py.schema import ParamSet
+
+from smc_plant_sim.backend import Ops, ops_for
+
+__all__ = ["InputMode", "Measurement", "NominalModel", "Plant", "Vector"]
+
+InputMode = Literal["voltage", "torque"]
+Vector = tuple[Any, ...]
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One sample of the joints: what ``/joint_states`` carries.
+
+    position (rad), velocity (rad/s), effort (N m, the applied motor torque at the
+    joint), one component per joint.
+    """
+
+    t_s: float
+    position: Vector
+    velocity: Vector
+    effort: Vector
+
+
+class NominalModel(abc.ABC):
+    """The model a law uses: per controlled joint j, q_j'' = f_j(q, dq) + (G(q) u)_j.
+
+    ``q``/``dq`` are the controlled joints' positions and velocities. For plants whose
+    controlled output has relative degree 2 (EGR, spherical motor) this is exact up
+    to the disturbance; plants with higher relative degree (SEA) expose their own
+    coefficients on top and raise :class:`NotImplementedError` here.
+    """
+
+    input_mode: InputMode
+    n_joints: int
+
+    @abc.abstractmethod
+    def drift(self, q: Vector, dq: Vector, ops: Ops) -> Vector:
+        """f(q, dq): the joints' acceleration with zero input (rad/s^2)."""
+
+    @abc.abstractmethod
+    def input_for_accel(self, q: Vector, dq: Vector, accel: Vector, ops: Ops) -> Vector:
+        """u such that G(q) u = accel (the inverse of the input gain)."""
+
+    def gain_bounds(self) -> tuple[float, float]:
+        """(Km, KM): bounds of the scalar input gain g over the parameter ranges."""
+        raise NotImplementedError
+
+    def torque_to_input(self, torque: Vector, dq: Vector, ops: Ops) -> Vector:
+        """Convert a joint torque (N m) into this model's input (identity for torque)."""
+        return torque
+
+
+class Plant(abc.ABC):
+    """A simulated plant. Subclasses set the class attributes and implement the rest."""
+
+    name: ClassVar[str]
+    params_type: ClassVar[type[ParamSet]]
+    joint_names: ClassVar[tuple[str, ...]]
+    controlled_joints: ClassVar[tuple[int, ...]]
+    """Indices (into ``joint_names``) of the joints that follow a reference."""
+
+    def __init__(self, params: ParamSet | None = None, *, batch: int | None = None, seed: int = 0) -> None:
+        self.params = params if params is not None else self.params_type()
+        self.batch = batch
+        self.ops: Ops = ops_for(batch)
+        self.seed = seed
+        self.t_s = 0.0
+        self.reset()
+
+    # -- what the plant expects -------------------------------------------------
+    @property
+    @abc.abstractmethod
+    def input_mode(self) -> InputMode:
+        """'voltage' or 'torque': the unit of ``u``."""
+
+    @property
+    @abc.abstractmethod
+    def input_names(self) -> tuple[str, ...]:
+        """One name per input component."""
+
+    @property
+    @abc.abstractmethod
+    def input_limits(self) -> tuple[float, float]:
+        """(lo, hi) of every input component, in the input's unit (supply, torque limit)."""
+
+    def safe_input(self) -> Vector:
+        """The fail-safe input, applied by the watchdog (zero by default)."""
+        return tuple(self.ops.full(0.0) for _ in self.input_names)
+
+    # -- state ----------------------------------------------------------------
+    @abc.abstractmethod
+    def reset(self, state: Vector | None = None, t_s: float = 0.0) -> None:
+        """Back to the initial (or a given) state at time ``t_s``."""
+
+    @property
+    @abc.abstractmethod
+    def state(self) -> Vector:
+        """The true state (components documented by the subclass)."""
+
+    @abc.abstractmethod
+    def step(self, u: Vector, dt_s: float) -> None:
+        """Advance ``dt_s`` with ``u`` held (clamped to ``input_limits``)."""
+
+    @abc.abstractmethod
+    def measure(self) -> Measurement:
+        """The sensor view of the current state."""
+
+    @abc.abstractmethod
+    def nominal_model(self, input_mode: InputMode | None = None, params: ParamSet | None = None) -> NominalModel:
+        """The model a law may use (by default from this plant's own parameters)."""
+
+    def set_condition(self, name: str, value: float) -> None:
+        """Change an operating condition at run time (temperature_c, load_torque_nm, ...)."""
+        raise KeyError(f"{self.name}: no run-time condition {name!r}")

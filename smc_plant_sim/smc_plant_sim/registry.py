@@ -1,0 +1,45 @@
+"""Names of plants and trajectories: the same on the command line and in ROS parameters.
+
+Entries are loaded lazily (``module:Class``) so that importing the registry is cheap.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from smc_msgs_py.schema import ParameterError
+
+__all__ = ["PLANTS", "TRAJECTORIES", "load", "plant_class", "trajectory_class"]
+
+PLANTS: dict[str, str] = {
+    "egr": "smc_plant_sim.plants.egr:EgrPlant",
+    "sea": "smc_plant_sim.plants.sea:SeaPlant",
+    "spherical": "smc_plant_sim.plants.spherical:SphericalPlant",
+}
+
+TRAJECTORIES: dict[str, str] = {
+    "egr_benchmark": "smc_plant_sim.trajectories:EgrBenchmark",
+    "sea_case1": "smc_plant_sim.trajectories:SeaCase1",
+    "sea_case2": "smc_plant_sim.trajectories:SeaCase2",
+    "step": "smc_plant_sim.trajectories:StepTrajectory",
+    "staircase": "smc_plant_sim.trajectories:Staircase",
+    "ramp": "smc_plant_sim.trajectories:RampTrajectory",
+    "sine": "smc_plant_sim.trajectories:SineTrajectory",
+}
+
+
+def load(table: dict[str, str], kind: str, name: str) -> Any:
+    """The class registered as ``name``; a clear error listing what is accepted."""
+    if name not in table:
+        raise ParameterError(f"unknown {kind} {name!r}; accepted: {', '.join(table)}")
+    module, _, attr = table[name].partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def plant_class(name: str) -> Any:
+    return load(PLANTS, "plant", name)
+
+
+def trajectory_class(name: str) -> Any:
+    return load(TRAJECTORIES, "trajectory", name)
