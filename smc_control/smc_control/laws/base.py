@@ -57,6 +57,15 @@ class LawContext:
     u_min: float
     u_max: float
     config: ControllerConfig = field(default_factory=ControllerConfig)
+    joints: tuple[int, ...] | None = None
+    """Indices into the measured position vector of the controlled joints (default 0..n_joints-1).
+    Laws receive every measured joint position (a law like PBSMC also uses non-controlled joints)."""
+
+    def __post_init__(self) -> None:
+        if self.joints is None:
+            self.joints = tuple(range(self.n_joints))
+        if len(self.joints) != self.n_joints:
+            raise ValueError(f"LawContext.joints = {self.joints}: needs {self.n_joints} indices")
 
     @property
     def output_mode(self) -> InputMode:
@@ -158,15 +167,17 @@ class Law(abc.ABC):
 
     # -- one period -------------------------------------------------------------
     def step(self, t_s: float, position: Vector, reference: tuple[tuple[Any, ...], ...], dt_s: float) -> LawOutput:
-        """One control period: measured positions of the controlled joints, reference
-        derivatives per joint (``reference[j][i]`` is the i-th derivative), period (s)."""
+        """One control period: measured positions of every plant joint (the controlled ones are
+        picked by ``context.joints``), reference derivatives per controlled joint
+        (``reference[j][i]`` is the i-th derivative), period (s)."""
         if not dt_s > 0.0 or not math.isfinite(dt_s):
             raise ValueError(f"dt_s = {dt_s!r}: the control period must be positive and finite")
         cfg = self.context.config
         ops = self.ops
         q, dq, ddq, e, de, dde, s, ds = [], [], [], [], [], [], [], []
+        joints = self.context.joints or ()
         for j, diff in enumerate(self.diffs):
-            z = diff.update(position[j], dt_s)
+            z = diff.update(position[joints[j]], dt_s)
             r = reference[j]
             r1 = r[1] if len(r) > 1 else 0.0
             r2 = r[2] if len(r) > 2 else 0.0

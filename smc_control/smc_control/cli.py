@@ -1,0 +1,60 @@
+"""The ``smc`` command: one entry point, one module per subcommand.
+
+    smc sim      offline closed-loop simulation (smc_control.sim_cmd)
+    smc run      the same scenario as ROS 2 processes, recorded to a bag (smc_control.runtime.run_cmd)
+    smc demo     the EGR benchmark with super-twisting on S2 through the nodes (smc_control.runtime.run_cmd)
+    smc param    list/get/set parameters of a running node (smc_control.runtime.param_cmd)
+    smc analyze  metrics and timing from bags (smc_control.analysis.analyze_cmd)
+    smc report   reproduction report of the seed papers (smc_control.analysis.report_cmd)
+
+Exit codes: 0 success, 1 a run failed, 2 the command line or a parameter was refused.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from collections.abc import Sequence
+
+from smc_msgs_py.environment import apply_defaults
+
+__all__ = ["COMMANDS", "main"]
+
+COMMANDS: dict[str, tuple[str, str]] = {
+    "sim": ("smc_control.sim_cmd:main", "offline closed-loop simulation of one scenario"),
+    "run": ("smc_control.runtime.run_cmd:main", "run a scenario as ROS 2 processes and record a bag"),
+    "demo": ("smc_control.runtime.run_cmd:demo_main", "EGR benchmark, super-twisting on S2, through the nodes"),
+    "param": ("smc_control.runtime.param_cmd:main", "list/get/set parameters of a running node"),
+    "analyze": ("smc_control.analysis.analyze_cmd:main", "metrics and loop timing from rosbag2 bags"),
+    "report": ("smc_control.analysis.report_cmd:main", "reproduction report of the seed papers"),
+}
+
+
+def _usage() -> str:
+    lines = ["usage: smc COMMAND [ARGS...]", "", "commands:"]
+    lines += [f"  {name:<8} {text}" for name, (_, text) in COMMANDS.items()]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    apply_defaults()
+    if not args or args[0] in ("-h", "--help", "help"):
+        print(_usage())
+        return 0 if args else 2
+    name, rest = args[0], args[1:]
+    if name not in COMMANDS:
+        print(f"smc: unknown command {name!r}; accepted: {', '.join(COMMANDS)}", file=sys.stderr)
+        return 2
+    module, _, func = COMMANDS[name][0].partition(":")
+    try:
+        handler = getattr(importlib.import_module(module), func)
+    except ModuleNotFoundError as err:
+        print(f"smc {name}: not available in this build ({err})", file=sys.stderr)
+        return 2
+    result = handler(rest)
+    return int(result or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
