@@ -1,0 +1,117 @@
+"""Build plants, trajectories and laws by name: the one factory the simulator, the CLI
+and the ROS nodes share, so an offline run and a run through the nodes use the very
+same core objects configured the same way.
+
+Overrides are ``{name: value}`` mappings; values may be strings (command line, parsed by
+the field's type) or typed values (ROS parameters). Unknown names and values out of
+range raise :class:`~smc_msgs_py.schema.ParameterError` naming them.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Mapping
+from typing import Any
+
+from smc_msgs_py.schema import ParameterError, ParamSet, from_mapping
+from smc_plant_sim.plants.base import Plant
+from smc_plant_sim.registry import PLANTS, plant_class, trajectory_class
+from smc_plant_sim.trajectory_base import Trajectory
+
+from smc_control.laws import law_class
+from smc_control.laws.base import ControllerConfig, Law, LawContext
+
+__all__ = [
+    "DEFAULT_DT_S",
+    "make_config",
+    "make_law",
+    "make_plant",
+    "make_plant_params",
+    "make_trajectory",
+    "param_sets",
+]
+
+DEFAULT_DT_S = 1.0e-3
+PARAM_SET_KEY = "param_set"
+
+
+def param_sets(plant_name: str) -> dict[str, ParamSet]:
+    """The named parameter sets a plant ships (``<NAME>_PARAM_SETS`` of its module)."""
+    module = importlib.import_module(PLANTS[plant_name].partition(":")[0])
+    return dict(getattr(module, f"{plant_name.upper()}_PARAM_SETS", {}))
+
+
+def make_plant_params(plant_name: str, overrides: Mapping[str, Any] | None = None) -> ParamSet:
+    """A plant's parameter set: ``param_set=<name>`` picks a shipped set, the rest override it."""
+    cls = plant_class(plant_name)
+    values = dict(overrides or {})
+    base = None
+    if PARAM_SET_KEY in values:
+        name = str(values.pop(PARAM_SET_KEY))
+        sets = param_sets(plant_name)
+        if name not in sets:
+            raise ParameterError(f"plant {plant_name}: unknown param_set {name!r}; accepted: {', '.join(sets)}")
+        base = sets[name]
+    return from_mapping(cls.params_type, values, base=base)
+
+
+def make_plant(name: str, overrides: Mapping[str, Any] | None = None, *, batch: int | None = None,
+               seed: int = 0) -> Plant:
+    """A plant by registry name with parameter overrides."""
+    cls = plant_class(name)
+    plant: Plant = cls(make_plant_params(name, overrides), batch=batch, seed=seed)
+    return plant
+
+
+def make_trajectory(name: str, overrides: Mapping[str, Any] | None = None, *, n_joints: int = 1) -> Trajectory:
+    """A reference trajectory by registry name."""
+    cls = trajectory_class(name)
+    traj: Trajectory = cls(from_mapping(cls.params_type, dict(overrides or {})), n_joints=n_joints)
+    return traj
+
+
+def make_config(plant: Plant, overrides: Mapping[str, Any] | None = None) -> ControllerConfig:
+    """Shared controller settings; ``output_mode`` defaults to what the plant takes."""
+    values = dict(overrides or {})
+    values.setdefault("output_mode", plant.input_mode)
+    return from_mapping(ControllerConfig, values)
+
+
+def make_law(name: str, *, plant: Plant, config: ControllerConfig | Mapping[str, Any] | None = None,
+             overrides: Mapping[str, Any] | None = None, dt_s: float = DEFAULT_DT_S,
+             model_overrides: Mapping[str, Any] | None = None, batch: int | None = None) -> Law:
+    """A law for ``plant``.
+
+    The law's nominal model is the plant's own model by default; ``model_overrides``
+    build it from a parameter set that differs from the simulated plant (mismatch).
+    Output limits are the plant's input limits (converted when the law computes torque
+    for a voltage plant: the controller converts through the motor model).
+    """
+    cls = law_class(name)
+    cfg = config if isinstance(config, ControllerConfig) else make_config(plant, config)
+    model_params = None
+    if model_overrides:
+        model_params = make_plant_params(plant.name, model_overrides)
+    try:
+        model = plant.nominal_model(input_mode=cfg.output_mode, params=model_params)  # type: ignore[arg-type]
+    except NotImplementedError:
+        model = None
+    lo, hi = law_output_limits(plant, cfg.output_mode)
+    context = LawContext(n_joints=len(plant.controlled_joints), dt_s=dt_s, model=model, u_min=lo, u_max=hi,
+                         config=cfg, joints=tuple(plant.controlled_joints))
+    params = from_mapping(cls.params_type, dict(overrides or {}))
+    law: Law = cls(params, context=context, batch=batch)
+    return law
+
+
+def law_output_limits(plant: Plant, output_mode: str) -> tuple[float, float]:
+    """Limits of the law's command: the plant's input limits, or its torque capability."""
+    if output_mode == plant.input_mode:
+        return plant.input_limits
+    torque_limits = getattr(plant, "torque_limits", None)
+    if torque_limits is None:
+        raise ParameterError(
+            f"plant {plant.name} takes {plant.input_mode}; output_mode {output_mode!r} is not convertible"
+        )
+    lo, hi = torque_limits
+    return float(lo), float(hi)

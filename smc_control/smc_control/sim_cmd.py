@@ -1,0 +1,161 @@
+"""``smc sim``: one offline closed-loop run, printed as a table or JSON.
+
+Parameters go through ``--param NAME=VALUE``. An unqualified NAME is looked up in the
+law's gains, then the shared controller settings (surface, lambda_per_s, diff_order,
+...), then the plant's parameters, then the trajectory's; ``law.NAME``, ``config.NAME``,
+``plant.NAME``, ``trajectory.NAME`` and ``model.NAME`` (the law's nominal model, for
+parameter mismatch) say it explicitly. Exit code 2 on anything refused.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from smc_msgs_py.schema import ParameterError, fields_of
+from smc_plant_sim.registry import PLANTS, TRAJECTORIES, plant_class, trajectory_class
+
+from smc_control.laws import LAWS, law_class
+from smc_control.laws.base import ControllerConfig
+from smc_control.simulator import Scenario, run
+from smc_control.surfaces import SURFACES
+
+__all__ = ["build_parser", "main", "scenario_from_args"]
+
+SCOPES = ("law", "config", "plant", "trajectory", "model")
+TABLE_KEYS = ("time_response_s", "rise_time_s", "overshoot_pct", "chattering_rad", "rms_error_rad",
+              "max_abs_error_rad", "max_abs_error_after_1s_rad", "control_energy", "control_tv_per_s",
+              "sim_s", "wall_s")
+
+
+class UsageError(Exception):
+    """A command-line value was refused (exit code 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def build_parser(prog: str = "smc sim") -> argparse.ArgumentParser:
+    p = _Parser(prog=prog, description="Offline closed-loop simulation of one scenario.")
+    p.add_argument("--plant", default="egr", help=f"one of {', '.join(PLANTS)}")
+    p.add_argument("--law", default="super_twisting", help=f"one of {', '.join(LAWS)}")
+    p.add_argument("--surface", default=None, help=f"one of {', '.join(SURFACES)} (default s2)")
+    p.add_argument("--trajectory", default=None, help=f"one of {', '.join(TRAJECTORIES)}")
+    p.add_argument("--temperature", type=float, default=None, help="winding temperature (degC)")
+    p.add_argument("--load", type=float, default=None, help="external load torque (N m)")
+    p.add_argument("--duration", type=float, default=None, help="simulated time (s); default the trajectory's")
+    p.add_argument("--dt", type=float, default=1e-3, help="control period (s)")
+    p.add_argument("--delay", type=int, default=0, help="periods of command delay (0 or 1)")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a parameter (repeatable)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--csv", metavar="FILE", help="write the time series as CSV")
+    p.add_argument("--segments", action="store_true", help="include per-segment metrics in the JSON")
+    return p
+
+
+def _default_trajectory(plant: str) -> str:
+    return {"egr": "egr_benchmark", "sea": "sea_case1", "spherical": "step"}.get(plant, "step")
+
+
+def _names(cls: Any) -> set[str]:
+    return {f.name for f in fields_of(cls)}
+
+
+def scenario_from_args(ns: argparse.Namespace) -> Scenario:
+    if ns.plant not in PLANTS:
+        raise ParameterError(f"unknown plant {ns.plant!r}; accepted: {', '.join(PLANTS)}")
+    if ns.law not in LAWS:
+        raise ParameterError(f"unknown law {ns.law!r}; accepted: {', '.join(LAWS)}")
+    traj = ns.trajectory or _default_trajectory(ns.plant)
+    if traj not in TRAJECTORIES:
+        raise ParameterError(f"unknown trajectory {traj!r}; accepted: {', '.join(TRAJECTORIES)}")
+    if ns.surface is not None and ns.surface not in SURFACES:
+        raise ParameterError(f"unknown surface {ns.surface!r}; accepted: {', '.join(SURFACES)}")
+    scopes: dict[str, dict[str, Any]] = {s: {} for s in SCOPES}
+    known = {
+        "law": _names(law_class(ns.law).params_type),
+        "config": _names(ControllerConfig),
+        "plant": _names(plant_class(ns.plant).params_type) | {"param_set"},
+        "trajectory": _names(trajectory_class(traj).params_type),
+    }
+    known["model"] = known["plant"]
+    for item in ns.param:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise ParameterError(f"--param {item!r}: expected NAME=VALUE")
+        scope, dot, bare = name.partition(".")
+        if dot:
+            if scope not in SCOPES:
+                raise ParameterError(f"--param {name}: unknown scope {scope!r}; accepted: {', '.join(SCOPES)}")
+            if bare not in known[scope]:
+                raise ParameterError(f"--param {name}: unknown {scope} parameter; accepted: "
+                                     f"{', '.join(sorted(known[scope]))}")
+            scopes[scope][bare] = value
+            continue
+        for scope in ("law", "config", "plant", "trajectory"):
+            if name in known[scope]:
+                scopes[scope][name] = value
+                break
+        else:
+            accepted = sorted(known["law"] | known["config"] | known["plant"] | known["trajectory"])
+            raise ParameterError(f"--param {name}: unknown parameter; accepted: {', '.join(accepted)}")
+    if ns.surface is not None:
+        scopes["config"]["surface"] = ns.surface
+    if ns.temperature is not None:
+        scopes["plant"]["temperature_c"] = ns.temperature
+    if ns.load is not None:
+        scopes["plant"]["load_torque_nm"] = ns.load
+    return Scenario(plant=ns.plant, law=ns.law, trajectory=traj, duration_s=ns.duration, dt_s=ns.dt,
+                    plant_params=scopes["plant"], law_params=scopes["law"], config=scopes["config"],
+                    trajectory_params=scopes["trajectory"], model_params=scopes["model"], delay_periods=ns.delay)
+
+
+def _fmt(value: Any) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def write_csv(path: str, columns: dict[str, Any]) -> None:
+    names = list(columns)
+    rows = zip(*(columns[n] for n in names), strict=True)
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(names)
+        for row in rows:
+            w.writerow([f"{v:.9g}" for v in row])
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        ns = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+        sc = scenario_from_args(ns)
+        result = run(sc)
+    except (ParameterError, UsageError) as err:
+        print(f"smc sim: {err}", file=sys.stderr)
+        return 2
+    metrics = result.metrics()
+    if not ns.segments:
+        metrics.pop("segments", None)
+    metrics.update({"plant": sc.plant, "law": sc.law, "trajectory": sc.trajectory,
+                    "surface": sc.config.get("surface", "s2"), "command_unit": result.command_unit})
+    if ns.csv:
+        write_csv(ns.csv, result.columns())
+    if ns.json:
+        print(json.dumps(metrics, indent=2, sort_keys=True))
+    else:
+        print(f"plant {sc.plant}  law {sc.law}  trajectory {sc.trajectory}  surface {metrics['surface']}")
+        for key in TABLE_KEYS:
+            print(f"  {key:<28} {_fmt(metrics.get(key))}")
+        for name, pj in metrics.get("joints", {}).items():
+            print(f"  joint {name}: " + ", ".join(f"{k}={_fmt(v)}" for k, v in pj.items()))
+    return 0

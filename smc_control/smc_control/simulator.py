@@ -1,0 +1,175 @@
+"""The offline simulator: a fixed-period closed loop, like the nodes run it.
+
+Each period k (t_k = k dt): the plant is measured (what ``/joint_states`` would carry),
+the reference is sampled at t_k (the nodes evaluate it at the sample's stamp too), the
+law steps, and the command is held over [t_k, t_k+1) (zero-order hold) while the plant
+integrates with its own substeps. With ``delay_periods=1`` the command computed from
+sample k is applied one period later, which is what the nodes do when a reply misses
+its period.
+
+A batch is the same loop with every signal a (B,) array: plant parameters, conditions,
+law gains or model parameters vary across scenarios, and no Python loop runs over them.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from smc_plant_sim.plants.base import Plant
+from smc_plant_sim.trajectory_base import Segment, Trajectory
+
+from smc_control.laws.base import Law
+from smc_control.metrics import compute_metrics
+from smc_control.scenario import DEFAULT_DT_S, make_law, make_plant, make_trajectory
+
+__all__ = ["Scenario", "SimResult", "build", "run", "simulate"]
+
+
+@dataclass
+class SimResult:
+    """Named time series of one run (or a batch: a trailing batch axis on every array).
+
+    t_s (N,); reference, position, velocity, sliding (N, J[, B]) per controlled joint;
+    command (N, M[, B]) per plant input, in the plant's input unit.
+    """
+
+    t_s: np.ndarray
+    reference: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    command: np.ndarray
+    sliding: np.ndarray
+    joint_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    command_unit: str
+    segments: list[Segment]
+    wall_s: float
+    sim_s: float
+    batch: int | None = None
+
+    def metrics(self, index: int | None = None) -> dict[str, Any]:
+        """Metrics of the run (or of scenario ``index`` of a batch)."""
+        if self.batch is None:
+            ref, pos, cmd = self.reference, self.position, self.command
+        else:
+            b = 0 if index is None else index
+            ref = self.reference if self.reference.ndim == 2 else self.reference[..., b]
+            pos, cmd = self.position[..., b], self.command[..., b]
+        m = compute_metrics(self.t_s, ref, pos, cmd, self.segments, self.joint_names)
+        m["sim_s"] = self.sim_s
+        m["wall_s"] = self.wall_s
+        return m
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The CSV columns: t_s, reference_rad, position_rad, velocity_rad_s, command, sliding_variable
+        (suffixed _<joint> on multi-joint plants, _<input> for several inputs)."""
+        cols: dict[str, np.ndarray] = {"t_s": self.t_s}
+        multi = len(self.joint_names) > 1
+        for j, name in enumerate(self.joint_names):
+            sfx = f"_{name}" if multi else ""
+            cols[f"reference_rad{sfx}"] = self.reference[:, j]
+            cols[f"position_rad{sfx}"] = self.position[:, j]
+            cols[f"velocity_rad_s{sfx}"] = self.velocity[:, j]
+            cols[f"sliding_variable{sfx}"] = self.sliding[:, j]
+        for m, name in enumerate(self.input_names):
+            sfx = f"_{name}" if len(self.input_names) > 1 else ""
+            cols[f"command{sfx}"] = self.command[:, m]
+        return cols
+
+
+@dataclass
+class Scenario:
+    """Everything one run needs, by name (the same names as the CLI and the ROS parameters)."""
+
+    plant: str = "egr"
+    law: str = "super_twisting"
+    trajectory: str = "egr_benchmark"
+    duration_s: float | None = None
+    dt_s: float = DEFAULT_DT_S
+    plant_params: Mapping[str, Any] = field(default_factory=dict)
+    law_params: Mapping[str, Any] = field(default_factory=dict)
+    config: Mapping[str, Any] = field(default_factory=dict)
+    trajectory_params: Mapping[str, Any] = field(default_factory=dict)
+    model_params: Mapping[str, Any] = field(default_factory=dict)
+    delay_periods: int = 0
+    seed: int = 0
+
+
+def build(sc: Scenario, batch: int | None = None) -> tuple[Plant, Law, Trajectory]:
+    """The core objects of a scenario (what the nodes build too)."""
+    plant = make_plant(sc.plant, sc.plant_params, batch=batch, seed=sc.seed)
+    traj = make_trajectory(sc.trajectory, sc.trajectory_params, n_joints=len(plant.controlled_joints))
+    law = make_law(sc.law, plant=plant, config=sc.config, overrides=sc.law_params, dt_s=sc.dt_s,
+                   model_overrides=sc.model_params or None, batch=batch)
+    return plant, law, traj
+
+
+def command_converter(plant: Plant, law: Law) -> Any:
+    """Map the law's command to the plant's input unit (torque -> volts through the motor model)."""
+    if law.context.output_mode == plant.input_mode:
+        return None
+    model = plant.nominal_model(input_mode=plant.input_mode)
+
+    def convert(command: tuple[Any, ...], law: Law = law) -> tuple[Any, ...]:
+        dq = tuple(d.z[1] for d in law.diffs)
+        return tuple(model.torque_to_input(command, dq, law.ops))
+
+    return convert
+
+
+def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, dt_s: float = DEFAULT_DT_S,
+             delay_periods: int = 0) -> SimResult:
+    """Run the closed loop for ``duration_s`` and return the time series."""
+    if not dt_s > 0.0:
+        raise ValueError(f"dt_s = {dt_s!r}: must be positive")
+    if delay_periods not in (0, 1):
+        raise ValueError(f"delay_periods = {delay_periods}: accepted 0 or 1")
+    n = int(round(duration_s / dt_s)) + 1
+    ctrl = plant.controlled_joints
+    convert = command_converter(plant, law)
+    t_rec, r_rec, p_rec, v_rec, u_rec, s_rec = [], [], [], [], [], []
+    held = plant.safe_input()
+    wall0 = time.perf_counter()
+    for k in range(n):
+        t = k * dt_s
+        m = plant.measure()
+        ref = trajectory.sample(t)
+        out = law.step(t, m.position, ref, dt_s)
+        cmd = out.command if convert is None else convert(out.command)
+        applied = held if delay_periods else cmd
+        t_rec.append(t)
+        r_rec.append([r[0] for r in ref])
+        p_rec.append([m.position[j] for j in ctrl])
+        v_rec.append([m.velocity[j] for j in ctrl])
+        s_rec.append(list(out.sliding))
+        u_rec.append(list(applied))
+        if k < n - 1:
+            plant.step(applied, dt_s)
+        held = cmd
+    wall = time.perf_counter() - wall0
+    names = tuple(plant.joint_names[j] for j in ctrl)
+
+    batch = plant.batch
+
+    def arr(rows: list[Any]) -> np.ndarray:
+        if batch is None:
+            return np.asarray(rows, dtype=float)
+        return np.stack([np.stack([np.broadcast_to(np.asarray(x, dtype=float), (batch,)) for x in row])
+                         for row in rows])
+
+    return SimResult(
+        t_s=np.asarray(t_rec), reference=np.asarray(r_rec, dtype=float), position=arr(p_rec), velocity=arr(v_rec), command=arr(u_rec),
+        sliding=arr(s_rec), joint_names=names, input_names=tuple(plant.input_names), command_unit=plant.input_mode,
+        segments=trajectory.segments(), wall_s=wall, sim_s=(n - 1) * dt_s, batch=plant.batch,
+    )
+
+
+def run(sc: Scenario, batch: int | None = None) -> SimResult:
+    """Build and simulate a scenario (``duration_s`` defaults to the trajectory's own)."""
+    plant, law, traj = build(sc, batch=batch)
+    duration = sc.duration_s if sc.duration_s is not None else traj.duration_s
+    return simulate(plant, law, traj, duration, sc.dt_s, sc.delay_periods)

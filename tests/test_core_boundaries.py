@@ -1,0 +1,72 @@
+"""The numerical core never imports rclpy or message packages; dependencies point one way."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+CORE_DIRS = [
+    ROOT / "smc_msgs_py" / "smc_msgs_py",
+    ROOT / "smc_plant_sim" / "smc_plant_sim",
+    ROOT / "smc_control" / "smc_control",
+]
+# Modules allowed to talk to ROS: the node adapters, the runtime tools, the ROS-facing vocabulary.
+ADAPTER_PARTS = {"nodes", "runtime"}
+ADAPTER_FILES = {"conversions.py", "ros_params.py", "node_util.py", "qos.py", "launch"}
+ROS_MODULES = ("rclpy", "sensor_msgs", "std_msgs", "rcl_interfaces", "rosgraph_msgs", "builtin_interfaces")
+# Package layering: smc_msgs_py <- smc_plant_sim <- smc_control.
+LAYER = {"smc_msgs_py": 0, "smc_plant_sim": 1, "smc_control": 2}
+
+
+def _core_files() -> list[Path]:
+    out = []
+    for d in CORE_DIRS:
+        for f in d.rglob("*.py"):
+            rel = f.relative_to(d)
+            if ADAPTER_PARTS & set(rel.parts[:-1]) or f.name in ADAPTER_FILES:
+                continue
+            out.append(f)
+    return out
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(a.name.split(".")[0] for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module.split(".")[0])
+    return names
+
+
+@pytest.mark.parametrize("path", _core_files(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_core_module_imports_no_ros(path: Path) -> None:
+    bad = _imports(path) & set(ROS_MODULES)
+    assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
+
+
+def test_dependencies_point_one_way() -> None:
+    for d in CORE_DIRS:
+        own = d.name
+        for f in d.rglob("*.py"):
+            for name in _imports(f) & set(LAYER):
+                assert LAYER[name] <= LAYER[own], f"{f.relative_to(ROOT)} ({own}) imports {name}"
+
+
+def test_simulator_runs_without_loading_rclpy() -> None:
+    code = (
+        "import sys\n"
+        "from smc_control.simulator import Scenario, run\n"
+        "r = run(Scenario(duration_s=0.05))\n"
+        "assert 'rclpy' not in sys.modules, 'rclpy was imported'\n"
+        "print(r.t_s.size)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "51"
