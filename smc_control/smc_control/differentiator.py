@@ -9,10 +9,18 @@ converges in finite time to z_i = f^(i). ``LAMBDAS[n]`` lists (lambda_0, ..., la
 from the sign term up (Levant 2003; the values of ``shared/notes/models.md`` section 4).
 
 Discretization (a modelling choice, documented here): the homogeneous discrete form of
-Livne and Levant with Taylor terms, z_i(k+1) = z_i(k) + dt * (correction_i + z_(i+1)(k))
-+ sum_(j>=2) dt^j / j! z_(i+j)(k). It keeps the differentiator's accuracy order
-(|z_i - f^(i)| of order L dt^(n+1-i) without noise, L^(i/(n+1)) eps^((n+1-i)/(n+1))
-with noise of amplitude eps) and removes the lag a plain Euler step adds.
+Livne and Levant with Taylor terms, written as predict-then-correct so that the estimate
+returned for a sample refers to that sample's time t_k and already uses it:
+
+    predict  z^-_i(k) = sum_(j=0..n-i) dt^j / j! z_(i+j)(k-1)          (Taylor, dt = t_k - t_(k-1))
+    correct  z_i(k)   = z^-_i(k) - dt lambda_(n-i) L^((i+1)/(n+1)) |z^-_0(k) - f_k|^((n-i)/(n+1)) sign(z^-_0(k) - f_k)
+
+It keeps the differentiator's accuracy order (|z_i(k) - f^(i)(t_k)| of order
+L dt^(n+1-i) without noise, L^(i/(n+1)) eps^((n+1-i)/(n+1)) with noise of amplitude eps)
+and removes the lag a plain Euler step adds. (The first version stepped
+z(k+1) = z(k) + dt (correction(z_0(k) - f_k) + ...) and returned z(k+1): an estimate of
+t_(k+1) handed out as one of t_k, i.e. a one-period error dt |f^(i+1)| on every z_i, and
+a next interval assumed equal to the current one.)
 """
 
 from __future__ import annotations
@@ -68,7 +76,7 @@ class LevantDifferentiator:
 
     def reset(self, value: Any, derivatives: tuple[Any, ...] = ()) -> None:
         """Start at ``value`` with the given derivatives (zero where not given)."""
-        z = [value] + list(derivatives)[: self.order]
+        z = [value, *list(derivatives)[: self.order]]
         z += [0.0 * value] * (self.order + 1 - len(z))
         self.z = z
         self.initialized = True
@@ -82,26 +90,32 @@ class LevantDifferentiator:
         self.reset(z[0], tuple(z[1:]))
 
     def update(self, f: Any, dt_s: float) -> tuple[Any, ...]:
-        """Feed one sample of f taken ``dt_s`` after the previous one; return (z_0..z_n)."""
+        """Feed one sample of f taken ``dt_s`` after the previous one; return (z_0..z_n),
+        the estimates of f and its derivatives at this sample's time."""
         if not self.initialized:
             self.reset(f)
             return tuple(self.z)
         ops = self.ops
         z = self.z
         n = self.order
-        err = z[0] - f
-        mag = abs(err)
-        sgn = ops.sign(err)
         fact = self._factorials
-        new = []
+        # predict: Taylor step of the chain of integrators over dt_s
+        pred = []
         for i in range(n + 1):
-            p = self._powers[i]
-            corr = -self._gains[i] * (mag**p if p > 0.0 else 1.0) * sgn
-            acc = z[i] + dt_s * corr
+            acc = z[i]
             h = dt_s
             for j in range(1, n + 1 - i):
                 acc = acc + h * fact[j] * z[i + j]
                 h = h * dt_s
-            new.append(acc)
+            pred.append(acc)
+        # correct with the new sample
+        err = pred[0] - f
+        mag = abs(err)
+        sgn = ops.sign(err)
+        new = []
+        for i in range(n + 1):
+            p = self._powers[i]
+            corr = -self._gains[i] * (mag**p if p > 0.0 else 1.0) * sgn
+            new.append(pred[i] + dt_s * corr)
         self.z = new
         return tuple(new)

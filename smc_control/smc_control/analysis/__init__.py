@@ -1,0 +1,16 @@
+"""Bag analysis, figures and the reproduction report (``smc analyze``, ``smc report``).
+
+- :mod:`~smc_control.analysis.align`: a recorded run read back and aligned on the plant's samples, as the
+  offline simulator's ``SimResult`` (so metrics and CSV columns are the simulator's own code).
+- :mod:`~smc_control.analysis.timing`: plant rate and period, command latency, stale commands.
+- :mod:`~smc_control.analysis.plots`: figures like the papers' (PNG, Agg backend).
+- :mod:`~smc_control.analysis.experiments`: the seed experiments and the papers' claims about them.
+- :mod:`~smc_control.analysis.analyze_cmd`, :mod:`~smc_control.analysis.report_cmd`: the two commands.
+
+Nothing here imports rclpy: ``smc report --ros`` starts ``smc run`` as a separate process.
+Submodules are imported on use (``import smc_control.analysis`` stays cheap).
+"""
+
+from __future__ import annotations
+
+__all__: list[str] = []

@@ -1,0 +1,606 @@
+"""Read a recorded run back: align reference, state and command on the plant's sample times.
+
+A bag written by the recorder (or by ``ros2 bag record``) holds the loop's topics
+(:mod:`smc_msgs_py.topics`, layouts in :mod:`smc_msgs_py.layouts`). :func:`load_run`
+turns it into the offline simulator's :class:`~smc_control.simulator.SimResult`, so the
+metrics (``SimResult.metrics`` -> :func:`smc_control.metrics.compute_metrics`) and the
+CSV columns (``SimResult.columns``) are the very same code as ``smc sim``'s, plus the
+loop's timing (:mod:`smc_control.analysis.timing`).
+
+Choices made here (also in ``docs/analysis.md``):
+
+- **Sample times** are the ``/joint_states`` header stamps (the plant's sample times),
+  sorted, a repeated stamp kept once. A ``/controller/state`` record belongs to the
+  sample whose stamp is nearest its ``stamp_s`` within :data:`STAMP_MATCH_NS` (a float
+  second at 1.8e9 s resolves 0.24 us).
+- **Experiment time** ``t_s`` (the time the trajectory and its segments are written in)
+  is the controller's own ``t_s`` for samples it stepped on; for other samples,
+  (stamp - origin), the origin taken from the ``/reference`` preview header (exact), else
+  estimated from the controller records (stamp_s - t_s, median), else the first stamp.
+- **Reference**: the controller's recorded ``reference_rad`` (what the loop was told);
+  samples without a record take the value of the ``/reference`` preview at their time
+  (:meth:`smc_msgs_py.conversions.Preview.at`), else linear interpolation between the
+  neighbouring records.
+- **Position, velocity**: ``/joint_states`` of the controlled joints. They are the
+  columns equal to the controller's ``position_rad``; without controller records, the
+  plant class's ``controlled_joints`` when the plant is known, else every joint.
+- **Command**: the command the plant held over the step from sample k to k+1, rebuilt on
+  the recorder's clock: the last ``/controller/commands`` message received before sample
+  k+1 was (for the last sample: the last one received before it, or the one answering
+  it). Before the first command, the plant's safe input, 0. On a loop that keeps up
+  this is the command computed from sample k, as offline with ``delay_periods=0``; a late
+  command shows as the previous one held, as the plant held it.
+- **Sliding variable**: the controller's ``sliding``; NaN where it did not step.
+- **Segments** come from the run's trajectory: its name and parameters from the bag's
+  ``/parameter_events`` (or a ``scenario.json`` beside the bag), else ``--trajectory``;
+  without either, one 'smooth' segment per joint (no step metrics).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from smc_control.analysis.timing import NS_PER_MS, command_latency_ns, loop_timing, stale_steps
+from smc_control.bags import (
+    BagError,
+    FloatArraySeries,
+    JointStateSeries,
+    list_topics,
+    read_messages,
+    read_topics,
+)
+from smc_control.simulator import SimResult
+from smc_msgs_py import topics as tp
+from smc_msgs_py.conversions import Preview, PreviewError, read_preview
+from smc_msgs_py.layouts import UNIT_LABEL_MODES
+from smc_plant_sim.trajectory_base import Segment, Trajectory
+
+__all__ = [
+    "STAMP_MATCH_NS",
+    "BagRun",
+    "load_run",
+    "match_stamps",
+    "pair_commands",
+    "preview_reference",
+    "read_parameters",
+    "scenario_from_parameters",
+]
+
+STAMP_MATCH_NS = 2_000
+"""Largest difference (ns) between a record's float ``stamp_s`` and a sample stamp that still matches."""
+NS_PER_S = 1_000_000_000
+PARAMETER_EVENTS = "/parameter_events"
+SCENARIO_FILE = "scenario.json"
+_PARAM_HOLDERS = {"plant": "plant", "law": "controller", "surface": "controller", "trajectory": "reference"}
+"""Scenario key -> the node whose parameter of that name is read first."""
+
+
+@dataclass
+class BagRun:
+    """One recorded run, aligned.
+
+    ``result`` is a SimResult on the plant's sample times (experiment time ``t_s``);
+    ``stamp_ns`` the samples' header stamps; ``extra`` per-sample columns for the CSV
+    (``latency_ms``: of the command that answered the sample, NaN if none;
+    ``fresh_command``: 1 when a fresh command came in for the step that follows it);
+    ``timing`` the loop's timing; ``scenario`` what the bag says about the run.
+    """
+
+    path: Path
+    result: SimResult
+    stamp_ns: NDArray[np.int64]
+    timing: dict[str, Any]
+    scenario: dict[str, Any]
+    extra: dict[str, NDArray[np.float64]] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def label(self) -> str:
+        law = self.scenario.get("law")
+        surface = self.scenario.get("surface")
+        name = self.path.name
+        if law:
+            return f"{law}/{surface} ({name})" if surface else f"{law} ({name})"
+        return name
+
+    def metrics(self) -> dict[str, Any]:
+        """The offline simulator's metrics of the aligned data, plus the loop's timing."""
+        m = self.result.metrics()
+        m.update(self.timing)
+        return m
+
+    def columns(self) -> dict[str, NDArray[np.float64]]:
+        """Time-aligned CSV columns: the simulator's (``t_s`` first), then ``stamp_s`` and :attr:`extra`."""
+        cols = dict(self.result.columns())
+        cols["stamp_s"] = self.stamp_ns / NS_PER_S
+        cols.update(self.extra)
+        return cols
+
+
+# -- scenario ------------------------------------------------------------------------------------------------
+
+
+def _param_value(value: Any) -> Any:
+    """A ``rcl_interfaces/ParameterValue`` as a Python value (type codes of ParameterType)."""
+    kind = int(value.type)
+    plain = {1: value.bool_value, 2: value.integer_value, 3: value.double_value, 4: value.string_value}
+    if kind in plain:
+        v = plain[kind]
+        return bool(v) if kind == 1 else int(v) if kind == 2 else float(v) if kind == 3 else str(v)
+    arrays = {5: "byte_array_value", 6: "bool_array_value", 7: "integer_array_value",
+              8: "double_array_value", 9: "string_array_value"}
+    if kind in arrays:
+        return [x.item() if hasattr(x, "item") else x for x in getattr(value, arrays[kind])]
+    return None
+
+
+def read_parameters(path: str | Path, until_ns: int | None = None) -> tuple[dict[str, dict[str, Any]], list[str]]:
+    """Parameters per node from ``/parameter_events`` (events up to ``until_ns``), and the later changes.
+
+    Returns ({node: {name: value}}, ["node.name = value at t ns", ...]). A bag without the
+    topic gives ({}, []).
+    """
+    path = Path(path)
+    if PARAMETER_EVENTS not in list_topics(path):
+        return {}, []
+    nodes: dict[str, dict[str, Any]] = {}
+    later: list[str] = []
+    for t_ns, msg in read_messages(path, PARAMETER_EVENTS):
+        node = str(msg.node).lstrip("/")
+        for p in [*msg.new_parameters, *msg.changed_parameters]:
+            value = _param_value(p.value)
+            if until_ns is None or t_ns <= until_ns:
+                nodes.setdefault(node, {})[str(p.name)] = value
+            else:
+                later.append(f"{node}.{p.name} = {value!r} at log time {t_ns} ns")
+    return nodes, later
+
+
+def _from_file(path: Path) -> dict[str, Any]:
+    for candidate in (path / SCENARIO_FILE, path.with_name(path.name + "." + SCENARIO_FILE)):
+        if candidate.is_file():
+            try:
+                data = json.loads(candidate.read_text())
+            except (OSError, ValueError):
+                continue
+            if isinstance(data, dict):
+                return data
+    return {}
+
+
+def scenario_from_parameters(nodes: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """The run's scenario from node parameters.
+
+    ``plant`` is read from the plant node first, ``law`` and ``surface`` from the controller,
+    ``trajectory`` from the reference node (then from any node that has the name). The
+    trajectory's parameters are the reference node's parameters that are fields of the
+    trajectory's parameter set; the plant's, the plant node's; the law's, the controller's
+    ``<law>.<gain>`` parameters.
+    """
+    out: dict[str, Any] = {}
+    holder: dict[str, str] = {}
+    for key, preferred in _PARAM_HOLDERS.items():
+        order = [preferred] + [n for n in nodes if n != preferred]
+        for node in order:
+            value = nodes.get(node, {}).get(key)
+            if isinstance(value, str) and value:
+                out[key] = value
+                holder[key] = node
+                break
+    if "trajectory" in out:
+        try:
+            from smc_msgs_py.schema import fields_of
+            from smc_plant_sim.registry import trajectory_class
+
+            names = {f.name for f in fields_of(trajectory_class(out["trajectory"]).params_type)}
+        except Exception:  # a name the registry does not know: no parameters then
+            names = set()
+        params = nodes.get(holder["trajectory"], {})
+        out["trajectory_params"] = {k: v for k, v in params.items() if k in names}
+    if "plant" in out:
+        out["plant_params"] = {k: v for k, v in nodes.get(holder["plant"], {}).items() if k != "plant"}
+    if "law" in out:
+        prefix = out["law"] + "."
+        law_node = nodes.get(holder["law"], {})
+        out["law_params"] = {k.removeprefix(prefix): v for k, v in law_node.items() if k.startswith(prefix)}
+    return out
+
+
+def _trajectory(scenario: Mapping[str, Any], n_joints: int) -> Trajectory | None:
+    name = scenario.get("trajectory")
+    if not name:
+        return None
+    from smc_control.scenario import make_trajectory
+
+    return make_trajectory(str(name), dict(scenario.get("trajectory_params") or {}), n_joints=n_joints)
+
+
+# -- alignment (pure functions on arrays) ------------------------------------------------------------------
+
+
+def match_stamps(sample_ns: NDArray[np.int64], record_stamp_s: NDArray[np.float64],
+                 tol_ns: int = STAMP_MATCH_NS) -> NDArray[np.int64]:
+    """Index of the sample each record belongs to (-1: none within ``tol_ns``); ``sample_ns`` sorted.
+
+    The float stamps are compared as offsets from the first sample, so no precision is lost
+    to the epoch's size beyond that of ``stamp_s`` itself.
+    """
+    if sample_ns.size == 0:
+        return np.full(record_stamp_s.size, -1, np.int64)
+    base = int(sample_ns[0])
+    rel = np.rint((record_stamp_s - base / NS_PER_S) * NS_PER_S)
+    rel = np.where(np.isfinite(rel), rel, -1e30)
+    s_rel = (sample_ns - base).astype(float)
+    pos = np.clip(np.searchsorted(s_rel, rel), 1, max(s_rel.size - 1, 1))
+    left = np.clip(pos - 1, 0, s_rel.size - 1)
+    right = np.clip(pos, 0, s_rel.size - 1)
+    pick = np.where(np.abs(s_rel[left] - rel) <= np.abs(s_rel[right] - rel), left, right)
+    ok = np.abs(s_rel[pick] - rel) <= tol_ns
+    return np.where(ok, pick, -1).astype(np.int64)
+
+
+def pair_commands(cmd_recv_ns: NDArray[np.int64], cmd_values: NDArray[np.float64], rec_recv_ns: NDArray[np.int64],
+                  rec_command: NDArray[np.float64]) -> NDArray[np.int64]:
+    """The controller record each command message belongs to (-1: none).
+
+    The controller publishes a command and its record together; a command pairs with the
+    record nearest it on the recorder's clock whose ``command`` field holds the same values
+    (so a lost message on either topic does not shift the pairing).
+    """
+    out = np.full(cmd_recv_ns.size, -1, np.int64)
+    if rec_recv_ns.size == 0 or cmd_recv_ns.size == 0:
+        return out
+    pos = np.searchsorted(rec_recv_ns, cmd_recv_ns)
+    taken = np.zeros(rec_recv_ns.size, bool)
+    for i, p in enumerate(pos):
+        cands = [c for c in (p - 1, p, p - 2, p + 1) if 0 <= c < rec_recv_ns.size and not taken[c]]
+        cands.sort(key=lambda c: abs(int(rec_recv_ns[c]) - int(cmd_recv_ns[i])))
+        for c in cands:
+            if np.allclose(rec_command[c], cmd_values[i], rtol=0.0, atol=1e-12, equal_nan=True):
+                out[i] = c
+                taken[c] = True
+                break
+    return out
+
+
+def _applied_commands(sample_recv_ns: NDArray[np.int64], cmd_recv_ns: NDArray[np.int64],
+                      cmd_values: NDArray[np.float64], n_inputs: int) -> NDArray[np.float64]:
+    """Per sample k: the last command received before sample k+1 (see the module docstring)."""
+    n = sample_recv_ns.size
+    out = np.zeros((n, n_inputs))
+    if cmd_recv_ns.size == 0 or n == 0:
+        return out
+    limit = np.empty(n, np.int64)
+    limit[:-1] = sample_recv_ns[1:]
+    limit[-1] = max(int(sample_recv_ns[-1]), int(cmd_recv_ns[-1])) + 1
+    last = np.searchsorted(cmd_recv_ns, limit, side="left") - 1
+    ok = last >= 0
+    out[ok] = cmd_values[last[ok], :n_inputs]
+    return out
+
+
+def _fill_gaps(t: NDArray[np.float64], values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Linear interpolation over NaN rows, column by column (held at the ends)."""
+    out = values.copy()
+    for j in range(out.shape[1]):
+        col = out[:, j]
+        good = np.isfinite(col)
+        if good.any() and not good.all():
+            col[~good] = np.interp(t[~good], t[good], col[good])
+    return out
+
+
+# -- reading a bag -------------------------------------------------------------------------------------------
+
+
+def _fields(series: FloatArraySeries) -> dict[str, slice]:
+    offsets: dict[str, slice] = {}
+    start = 0
+    for label, size in zip(series.labels, series.sizes, strict=True):
+        offsets[label] = slice(start, start + size)
+        start += size
+    return offsets
+
+
+def _controlled_columns(js: JointStateSeries, rec_pos: NDArray[np.float64] | None, rec_index: NDArray[np.int64],
+                        scenario: Mapping[str, Any]) -> list[int]:
+    n_all = js.position.shape[1]
+    if rec_pos is not None and rec_pos.shape[1] and np.any(rec_index >= 0):
+        ok = rec_index >= 0
+        cols = []
+        for j in range(rec_pos.shape[1]):
+            diff = np.nanmax(np.abs(js.position[rec_index[ok]] - rec_pos[ok, j : j + 1]), axis=0)
+            best = int(np.argmin(diff))
+            cols.append(best)
+        return cols
+    plant = scenario.get("plant")
+    if plant:
+        try:
+            from smc_plant_sim.registry import plant_class
+
+            cls = plant_class(str(plant))
+            if tuple(cls.joint_names) == js.names:
+                return list(cls.controlled_joints)
+        except Exception:  # unknown plant name: fall through
+            pass
+    return list(range(n_all))
+
+
+def _read_previews(path: Path) -> list[Preview]:
+    """Every decodable ``/reference`` preview, by increasing ``t_first_s``."""
+    previews = []
+    for _, msg in read_messages(path, tp.REFERENCE):
+        try:
+            previews.append(read_preview(msg))
+        except PreviewError:
+            continue
+    previews.sort(key=lambda p: p.t_first_s)
+    return previews
+
+
+def preview_reference(previews: Sequence[Preview], t_s: NDArray[np.float64], n_joints: int) -> NDArray[np.float64]:
+    """Reference (rad) of ``n_joints`` joints at experiment times ``t_s`` from the latest preview that
+    starts at or before each time and covers it; NaN where none does."""
+    out = np.full((t_s.size, n_joints), np.nan)
+    if not previews:
+        return out
+    firsts = np.array([p.t_first_s for p in previews])
+    for k, tk in enumerate(t_s):
+        i = int(np.searchsorted(firsts, tk + 1e-9, side="right")) - 1
+        if i < 0:
+            continue
+        p = previews[i]
+        if p.covers(float(tk)) and p.n_joints >= n_joints:
+            ref, _ = p.at(float(tk))
+            out[k] = [r[0] for r in ref[:n_joints]]
+    return out
+
+
+class _Records:
+    """``/controller/state`` records attached to the samples they were computed from."""
+
+    def __init__(self, series: FloatArraySeries | None, stamps: NDArray[np.int64], notes: list[str]) -> None:
+        self.series = series
+        self.fields: dict[str, slice] = {}
+        self.index = np.full(0, -1, np.int64)
+        self.n = stamps.size
+        self.first = np.full(self.n, -1, np.int64)
+        if series is None or not len(series):
+            self.series = None
+            return
+        self.fields = _fields(series)
+        if "stamp_s" not in self.fields:
+            notes.append(f"{tp.CONTROLLER_STATE} has no stamp_s field; its records are not used")
+            self.series = None
+            return
+        self.index = match_stamps(stamps, series.data[:, self.fields["stamp_s"]][:, 0])
+        if np.any(self.index < 0):
+            notes.append(f"{int(np.count_nonzero(self.index < 0))} controller records match no plant sample")
+        for i in np.nonzero(self.index >= 0)[0][::-1]:  # the first record of a sample wins
+            self.first[self.index[i]] = i
+
+    def has(self, name: str) -> bool:
+        return self.series is not None and name in self.fields
+
+    def width(self, name: str) -> int:
+        sl = self.fields[name]
+        return int(sl.stop - sl.start)
+
+    def raw(self, name: str) -> NDArray[np.float64]:
+        assert self.series is not None
+        return self.series.data[:, self.fields[name]]
+
+    def per_sample(self, name: str, width: int) -> NDArray[np.float64]:
+        """The field on the samples' grid; NaN for samples without a record."""
+        out = np.full((self.n, width), np.nan)
+        if self.has(name):
+            have = self.first >= 0
+            out[have] = self.raw(name)[self.first[have], :width]
+        return out
+
+
+def _experiment_time(stamps: NDArray[np.int64], t_ctrl: NDArray[np.float64], origin: int | None,
+                     notes: list[str]) -> tuple[NDArray[np.float64], bool]:
+    """(experiment time per sample, whether the bag gave an origin)."""
+    good = np.isfinite(t_ctrl)
+    if origin is None and good.any():
+        origin = int(np.median(stamps[good] - np.rint(t_ctrl[good] * NS_PER_S)))
+    known = origin is not None
+    if origin is None:
+        origin = int(stamps[0])
+        notes.append("no experiment time origin in the bag: time counted from the first sample")
+    from_stamps = (stamps - origin) / NS_PER_S
+    t = from_stamps.copy()
+    t[good] = t_ctrl[good]
+    if np.any(np.diff(t) <= 0.0):
+        notes.append("controller t_s not monotonic with the stamps: experiment time from the stamps")
+        return from_stamps, known
+    return t, known
+
+
+def _segments(scenario: Mapping[str, Any], t: NDArray[np.float64], n_joints: int,
+              notes: list[str]) -> list[Segment]:
+    traj = None
+    try:
+        traj = _trajectory(scenario, n_joints)
+    except Exception as err:  # a name or value the registry refuses
+        notes.append(f"trajectory {scenario.get('trajectory')!r} not usable ({err}): no per-step metrics")
+    if traj is not None:
+        return traj.segments()
+    if scenario.get("trajectory") is None:
+        notes.append("trajectory unknown (not in the bag; give --trajectory): no per-step metrics")
+    return [Segment(float(t[0]), float(t[-1]) + 1e-9, "smooth", joint=j) for j in range(n_joints)]
+
+
+def _command_unit(labels: Sequence[str], scenario: Mapping[str, Any]) -> str:
+    if labels and labels[0] in UNIT_LABEL_MODES:
+        return UNIT_LABEL_MODES[labels[0]]
+    if scenario.get("plant"):
+        try:
+            from smc_control.scenario import make_plant
+
+            return str(make_plant(str(scenario["plant"])).input_mode)
+        except Exception:  # unknown plant
+            pass
+    return "unknown"
+
+
+def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_params: Mapping[str, Any] | None = None,
+             segments: Sequence[Segment] | None = None, keep_preroll: bool = False) -> BagRun:
+    """Read and align one bag (see the module docstring).
+
+    ``trajectory``/``trajectory_params`` are the fallback when the bag does not say which
+    trajectory ran; ``segments`` overrides both. The samples before the experiment's origin
+    (the reference node's pre-roll, t_s < 0) are left out unless ``keep_preroll``; metrics
+    and timing then cover t_s >= 0, as an offline run does.
+
+    Raises :class:`~smc_control.bags.BagError` naming what is missing (no ``/joint_states``,
+    fewer than two samples, no reference at all).
+    """
+    path = Path(path)
+    present = list_topics(path)
+    if tp.JOINT_STATES not in present:
+        have = ", ".join(sorted(present)) or "none"
+        raise BagError(f"bag {path}: no {tp.JOINT_STATES} (the plant's samples); topics present: {have}")
+    wanted = [t for t in (tp.JOINT_STATES, tp.CONTROLLER_STATE, tp.CONTROLLER_COMMANDS, tp.PLANT_DIAGNOSTICS)
+              if t in present and present[t].msgtype == tp.TOPIC_TYPES[t]]
+    series = read_topics(path, wanted)
+    js = series[tp.JOINT_STATES]
+    if not isinstance(js, JointStateSeries) or len(js) < 2:
+        raise BagError(f"bag {path}: {tp.JOINT_STATES} holds {len(js)} message(s); at least two are needed")
+    notes: list[str] = []
+
+    # samples: sorted by stamp, each stamp once
+    order = np.argsort(js.t_stamp_ns, kind="stable")
+    keep = np.concatenate([[True], np.diff(js.t_stamp_ns[order]) > 0])
+    if not keep.all():
+        notes.append(f"{int(np.count_nonzero(~keep))} repeated {tp.JOINT_STATES} stamps dropped")
+    sel = order[keep]
+    all_stamps, all_recv = js.t_stamp_ns[sel], js.t_recv_ns[sel]
+
+    # scenario: the parameters in force when the first sample was received, then a scenario file, then the fallback
+    nodes, later = read_parameters(path, until_ns=int(js.t_recv_ns.min()))
+    scenario = scenario_from_parameters(nodes)
+    for key, value in _from_file(path).items():
+        scenario.setdefault(key, value)
+    if later:
+        notes.append(f"{len(later)} parameter change(s) during the run, first: {later[0]}")
+    if trajectory and not scenario.get("trajectory"):
+        scenario["trajectory"] = trajectory
+        scenario["trajectory_params"] = dict(trajectory_params or {})
+    scenario["parameters"] = nodes
+
+    rec_series = series.get(tp.CONTROLLER_STATE)
+    recs = _Records(rec_series if isinstance(rec_series, FloatArraySeries) else None, all_stamps, notes)
+    rec_pos = recs.raw("position_rad") if recs.has("position_rad") else None
+    cols = _controlled_columns(js, rec_pos, recs.index, scenario)
+    n_j = len(cols)
+
+    has_preview = tp.REFERENCE in present and present[tp.REFERENCE].msgtype == tp.TOPIC_TYPES[tp.REFERENCE]
+    previews = _read_previews(path) if has_preview else []
+    origin = previews[-1].origin_ns if previews else None
+    all_t, origin_known = _experiment_time(all_stamps, recs.per_sample("t_s", 1)[:, 0], origin, notes)
+
+    # the experiment window: t_s >= 0 when the bag says where t_s = 0 is
+    window = np.ones(all_t.size, bool)
+    if origin_known and not keep_preroll:
+        window = all_t >= 0.0
+        if np.count_nonzero(~window):
+            notes.append(f"{int(np.count_nonzero(~window))} pre-roll samples (t_s < 0) left out")
+    if np.count_nonzero(window) < 2:
+        raise BagError(f"bag {path}: {int(np.count_nonzero(window))} sample(s) at t_s >= 0; the run never started "
+                       "(no reference origin reached); --keep-preroll analyses what is there")
+    t, stamps, recv = all_t[window], all_stamps[window], all_recv[window]
+    position, velocity = js.position[sel][window][:, cols], js.velocity[sel][window][:, cols]
+    n = stamps.size
+
+    # reference: records, then the preview, then interpolation
+    reference = recs.per_sample("reference_rad", n_j)[window]
+    missing = ~np.isfinite(reference).all(axis=1)
+    if missing.any() and previews:
+        reference[missing] = preview_reference(previews, t[missing], n_j)
+    if not np.isfinite(reference).any():
+        raise BagError(f"bag {path}: no reference recorded ({tp.CONTROLLER_STATE} records or {tp.REFERENCE} previews)")
+    if not np.isfinite(reference).all():
+        notes.append(f"{int(np.count_nonzero(~np.isfinite(reference).all(axis=1)))} samples: reference interpolated")
+        reference = _fill_gaps(t, reference)
+    ref_ok = recs.per_sample("reference_ok", 1)[window, 0]
+    if np.any(ref_ok == 0.0):
+        notes.append(f"{int(np.count_nonzero(ref_ok == 0.0))} samples stepped on a held (stale) reference")
+
+    # commands, as the plant held them
+    cmd = series.get(tp.CONTROLLER_COMMANDS)
+    labels: tuple[str, ...] = ()
+    if isinstance(cmd, FloatArraySeries) and len(cmd):
+        c_order = np.argsort(cmd.t_recv_ns, kind="stable")
+        cmd_recv, cmd_vals = cmd.t_recv_ns[c_order], cmd.data[c_order]
+        n_in, labels = cmd_vals.shape[1], cmd.labels
+    else:
+        cmd_recv, cmd_vals = np.zeros(0, np.int64), np.zeros((0, 0))
+        n_in = recs.width("command") if recs.has("command") else 1
+        notes.append(f"no {tp.CONTROLLER_COMMANDS} recorded: command taken as the safe input 0")
+    command = _applied_commands(recv, cmd_recv, cmd_vals, n_in)
+    if not cmd_recv.size or cmd_recv[0] > recv[0]:
+        notes.append("samples before the first command: the plant's safe input (0) is taken as applied")
+
+    # which sample each command answers: through its controller record
+    answered: NDArray[np.int64] | None = None
+    if recs.series is not None and cmd_recv.size and recs.has("command"):
+        r_order = np.argsort(recs.series.t_recv_ns, kind="stable")
+        pairs = pair_commands(cmd_recv, cmd_vals, recs.series.t_recv_ns[r_order], recs.raw("command")[r_order])
+        answered = np.full(cmd_recv.size, -1, np.int64)
+        ok = pairs >= 0
+        sample = recs.index[r_order[pairs[ok]]]
+        answered[ok] = np.where(sample >= 0, all_stamps[np.maximum(sample, 0)], -1)
+        if np.any(~ok):
+            notes.append(f"{int(np.count_nonzero(~ok))} commands without a controller record")
+
+    timing = loop_timing(stamps, recv, cmd_recv if cmd_recv.size else None, answered_stamp_ns=answered,
+                         messages={k: v.count for k, v in present.items()})
+    timing["stale_source"] = "bag receive times"
+    plant_share = _plant_stale_share(series.get(tp.PLANT_DIAGNOSTICS))
+    if plant_share is not None:
+        timing["stale_command_fraction_bag"] = timing["stale_command_fraction"]
+        timing["stale_command_fraction"] = plant_share
+        timing["stale_source"] = "plant diagnostics"
+
+    latency_col = np.full(n, np.nan)
+    if cmd_recv.size:
+        lat, idx = command_latency_ns(stamps, recv, cmd_recv, answered)
+        for i in np.nonzero(idx >= 0)[0][::-1]:  # the first answer of a sample
+            latency_col[idx[i]] = lat[i] / NS_PER_MS
+        fresh = ~stale_steps(recv, cmd_recv, idx if answered is not None else None)
+    else:
+        fresh = np.zeros(n - 1, bool)
+    fresh_col = np.concatenate([fresh.astype(float), [np.nan]])
+
+    segs = list(segments) if segments is not None else _segments(scenario, t, n_j, notes)
+    joint_names = tuple(js.names[c] for c in cols) if js.names else tuple(f"joint{j}" for j in range(n_j))
+    input_names = tuple(f"u{m}" for m in range(n_in)) if n_in > 1 else ("u",)
+    result = SimResult(
+        t_s=t, reference=reference, position=position, velocity=velocity, command=command,
+        sliding=recs.per_sample("sliding", n_j)[window], joint_names=joint_names, input_names=input_names,
+        command_unit=_command_unit(labels, scenario), segments=segs,
+        wall_s=float(recv[-1] - recv[0]) / NS_PER_S, sim_s=float(t[-1] - t[0]),
+    )
+    return BagRun(path=path, result=result, stamp_ns=stamps, timing=timing, scenario=scenario,
+                  extra={"latency_ms": latency_col, "fresh_command": fresh_col}, notes=notes)
+
+
+def _plant_stale_share(diag: Any) -> float | None:
+    """The plant's own count of steps without a fresh command (last finite share), if recorded."""
+    if not isinstance(diag, FloatArraySeries) or not len(diag):
+        return None
+    fields = _fields(diag)
+    if "share_without_fresh_command" not in fields:
+        return None
+    share = diag.data[:, fields["share_without_fresh_command"]][:, 0]
+    finite = share[np.isfinite(share)]
+    return float(finite[-1]) if finite.size else None

@@ -1,0 +1,387 @@
+"""The seed papers' experiments, as scenarios, with what each paper reports about them.
+
+Each :class:`Experiment` is a set of runs (by legend label), the figures to draw (the
+paper's figure they correspond to), the metrics to tabulate, and :class:`Claim` s: a
+number or a relation the paper states, checked against this project's result. Runs that
+differ only in values (a load torque, a temperature, a disturbance amplitude) form one
+:class:`Group` and run as one batch (:func:`smc_control.batch.run_batch`).
+
+The laws run with their default gains (the readings of the papers' tables made in
+``smc_control.laws``, see ``docs/laws.md``); the trajectories are the project's
+(the EGR benchmark is a documented reconstruction of the paper's Figure 4).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import sys
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal, TextIO
+
+from smc_control.simulator import Scenario
+
+__all__ = ["EXPERIMENTS", "Claim", "Experiment", "FigureSpec", "Group", "Progress", "evaluate_claim"]
+
+
+@dataclass(frozen=True)
+class Group:
+    """Runs sharing one scenario; ``values`` (scoped names like ``plant.load_torque_nm``) give one
+    value per label and make the group a batch. Without values, the group is one run."""
+
+    base: Scenario
+    labels: tuple[str, ...]
+    values: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
+    surface: str | None = None
+
+    def __post_init__(self) -> None:
+        for name, vals in self.values.items():
+            if len(vals) != len(self.labels):
+                raise ValueError(f"group {self.labels}: {name} has {len(vals)} values for {len(self.labels)} runs")
+        if not self.values and len(self.labels) != 1:
+            raise ValueError(f"group {self.labels}: several labels need batch values")
+
+
+@dataclass(frozen=True)
+class FigureSpec:
+    """One figure: file name (in the report folder), the runs overlaid, and the paper's figure it mirrors."""
+
+    file: str
+    runs: tuple[str, ...]
+    title: str
+    paper_figure: str
+
+
+ClaimKind = Literal["value", "below", "above", "order", "ratio_below"]
+
+
+@dataclass(frozen=True)
+class Claim:
+    """A statement of the paper, checked on this project's metrics.
+
+    kinds: ``value`` ours within ``rel_tol`` of ``value``; ``below``/``above`` ours <= / >= ``value``
+    (the paper's bound); ``order`` the metric strictly increases along ``runs``; ``ratio_below``
+    metric(runs[0]) / metric(runs[1]) <= ``value``. ``why`` says what may explain a difference.
+    """
+
+    text: str
+    paper: str
+    kind: ClaimKind
+    metric: str
+    runs: tuple[str, ...]
+    value: float | None = None
+    rel_tol: float = 0.5
+    why: str = ""
+
+
+@dataclass(frozen=True)
+class Experiment:
+    key: str
+    seed: str
+    title: str
+    description: str
+    groups: tuple[Group, ...]
+    metrics: tuple[str, ...]
+    figures: tuple[FigureSpec, ...]
+    claims: tuple[Claim, ...]
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        return tuple(lab for g in self.groups for lab in g.labels)
+
+
+# -- checking claims ----------------------------------------------------------------------------------------
+
+UNITS = {"_s": ("ms", 1e3), "_rad": ("mrad", 1e3), "_pct": ("%", 1.0)}
+
+
+def format_metric(metric: str, value: float | None) -> str:
+    """A metric for a table: times in ms, angles in mrad, the rest as is."""
+    if value is None or not math.isfinite(value):
+        return "-"
+    for suffix, (unit, scale) in UNITS.items():
+        if metric.endswith(suffix):
+            return f"{value * scale:.3g} {unit}"
+    return f"{value:.4g}"
+
+
+def evaluate_claim(claim: Claim, metrics: Mapping[str, Mapping[str, Any]]) -> tuple[str, bool | None, str]:
+    """(our figure as text, agrees? (None: not computable), a one-line verdict)."""
+    vals = [metrics.get(r, {}).get(claim.metric) for r in claim.runs]
+    if any(v is None or not math.isfinite(float(v)) for v in vals):
+        return "-", None, f"not computed ({claim.metric} missing for {', '.join(claim.runs)})"
+    v = [float(x) for x in vals]
+    if claim.kind == "order":
+        ours = " < ".join(f"{format_metric(claim.metric, x)}" for x in v)
+        ok = all(a < b for a, b in itertools.pairwise(v))
+        line = "same ordering" if ok else f"ordering differs: {', '.join(claim.runs)} give {ours.replace('<', ',')}"
+        return ours, ok, line
+    ours = format_metric(claim.metric, v[0])
+    assert claim.value is not None
+    if claim.kind == "value":
+        ok = abs(v[0] - claim.value) <= claim.rel_tol * abs(claim.value)
+        ratio = v[0] / claim.value if claim.value else math.inf
+        line = "agrees" if ok else f"differs: {ratio:.2g} x the paper's {claim.paper}"
+    elif claim.kind == "below":
+        ok = v[0] <= claim.value
+        line = "within the paper's bound" if ok else f"above the paper's bound {claim.paper}"
+    elif claim.kind == "above":
+        ok = v[0] >= claim.value
+        line = "beyond the paper's figure, as reported" if ok else f"below the paper's {claim.paper}"
+    else:  # ratio_below
+        ratio = v[0] / v[1] if v[1] else math.inf
+        ours = f"{ratio:.3g} x"
+        ok = ratio <= claim.value
+        line = "agrees" if ok else f"differs: {ratio:.3g} x the reference run (paper: about 1 x)"
+    if not ok and claim.why:
+        line += f"; {claim.why}"
+    return ours, ok, line
+
+
+# -- the experiments ----------------------------------------------------------------------------------------
+
+_TR = "time response here is a 5 % settling time on the reconstructed benchmark (docs/metrics.md)"
+_BENCH = "the benchmark trajectory is reconstructed (the paper's Figure 4 is not in the text)"
+
+
+def _egr(law: str, surface: str, **plant: float) -> Scenario:
+    return Scenario(plant="egr", law=law, trajectory="egr_benchmark", config={"surface": surface},
+                    plant_params=dict(plant))
+
+
+EGR_BENCHMARK = Experiment(
+    key="egr_benchmark",
+    seed="001",
+    title="EGR actuator: the three 2-SMC algorithms on S1 and S2 (seed 001, Figures 5-7)",
+    description="Twisting and quasi-continuous on S1 = e and S2 = de/dt + 100 e, super-twisting on S2 "
+                "(relative degree 1 only), on the EGR benchmark trajectory, nominal plant (20 degC, no load).",
+    groups=(
+        Group(_egr("twisting", "s1"), ("twisting S1",), surface="s1"),
+        Group(_egr("twisting", "s2"), ("twisting S2",), surface="s2"),
+        Group(_egr("quasi_continuous", "s1"), ("quasi-continuous S1",), surface="s1"),
+        Group(_egr("quasi_continuous", "s2"), ("quasi-continuous S2",), surface="s2"),
+        Group(_egr("super_twisting", "s2"), ("super-twisting S2",), surface="s2"),
+    ),
+    metrics=("time_response_s", "chattering_rad", "rms_error_rad", "overshoot_pct", "control_tv_per_s",
+             "control_energy"),
+    figures=(
+        FigureSpec("fig5_twisting.png", ("twisting S1", "twisting S2"), "Twisting on S1 and S2", "Figure 5"),
+        FigureSpec("fig6_quasi_continuous.png", ("quasi-continuous S1", "quasi-continuous S2"),
+                   "Quasi-continuous on S1 and S2", "Figure 6"),
+        FigureSpec("fig7_super_twisting.png", ("super-twisting S2",), "Super-twisting on S2", "Figure 7"),
+    ),
+    claims=(
+        Claim("twisting on S1: time response", "300 ms", "value", "time_response_s", ("twisting S1",), 0.300,
+              why=_TR),
+        Claim("twisting on S2: time response", "600 ms", "value", "time_response_s", ("twisting S2",), 0.600,
+              why=_TR),
+        Claim("quasi-continuous on S2: time response", "120 ms", "value", "time_response_s",
+              ("quasi-continuous S2",), 0.120, why=_TR),
+        Claim("super-twisting on S2: time response", "100 ms", "value", "time_response_s", ("super-twisting S2",),
+              0.100, why=_TR),
+        Claim("super-twisting on S2: chattering", "about 5 mrad", "value", "chattering_rad", ("super-twisting S2",),
+              0.005, rel_tol=1.0, why="chattering depends on the differentiator and the sample rate; " + _BENCH),
+        Claim("twisting on S1: chattering", "as high as 0.1 rad", "below", "chattering_rad", ("twisting S1",), 0.1,
+              why="S1 needs dS1/dt from the differentiator; the paper's level is the hardware's"),
+        Claim("quasi-continuous on S1: chattering", "as high as 0.1 rad", "below", "chattering_rad",
+              ("quasi-continuous S1",), 0.1, why="as for twisting on S1"),
+        Claim("S2 reduces the twisting's chattering", "drastically", "order", "chattering_rad",
+              ("twisting S2", "twisting S1"), why="the surfaces' relative merit depends on the gains' reading"),
+        Claim("S2 slows the twisting down", "300 -> 600 ms", "order", "time_response_s",
+              ("twisting S1", "twisting S2"), why=_TR),
+        Claim("S2 improves quasi-continuous chattering", "improved", "order", "chattering_rad",
+              ("quasi-continuous S2", "quasi-continuous S1")),
+        Claim("best on S2: super-twisting, then quasi-continuous, then twisting", "100 < 120 < 600 ms", "order",
+              "time_response_s", ("super-twisting S2", "quasi-continuous S2", "twisting S2"), why=_TR),
+    ),
+)
+
+_ROB_VALUES = {"plant.load_torque_nm": (0.0, 0.025, 0.0), "plant.temperature_c": (20.0, 20.0, 100.0)}
+
+
+def _rob_labels(name: str) -> tuple[str, str, str]:
+    return (f"{name} nominal", f"{name} 25 mN m load", f"{name} 100 degC")
+
+
+EGR_ROBUSTNESS = Experiment(
+    key="egr_robustness",
+    seed="001",
+    title="EGR actuator: quasi-continuous and super-twisting under load and heat (seed 001, Figures 8-9)",
+    description="Both laws on S2: nominal, with a 25 mN m external load (the paper's hysteresis brake) and "
+                "at 100 degC (winding resistance +31 %, magnet flux weaker). Each law's three runs are one batch.",
+    groups=(
+        Group(_egr("quasi_continuous", "s2"), _rob_labels("quasi-continuous"), _ROB_VALUES, surface="s2"),
+        Group(_egr("super_twisting", "s2"), _rob_labels("super-twisting"), _ROB_VALUES, surface="s2"),
+    ),
+    metrics=("time_response_s", "chattering_rad", "rms_error_rad", "max_abs_error_after_1s_rad", "control_energy"),
+    figures=(
+        FigureSpec("fig8_quasi_continuous_robustness.png", _rob_labels("quasi-continuous"),
+                   "Quasi-continuous on S2: nominal, load, 100 degC", "Figure 8"),
+        FigureSpec("fig9_super_twisting_robustness.png", _rob_labels("super-twisting"),
+                   "Super-twisting on S2: nominal, load, 100 degC", "Figure 9"),
+    ),
+    claims=tuple(
+        Claim(f"{name}: {cond} leaves the tracking as it was", "no noticeable deflection", "ratio_below",
+              "rms_error_rad", (f"{name} {cond}", f"{name} nominal"), 1.25,
+              why="a law whose gain does not cover the extra torque or the weaker motor loses accuracy")
+        for name in ("quasi-continuous", "super-twisting") for cond in ("25 mN m load", "100 degC")
+    ),
+)
+
+
+def _sea(law: str, case: str, trajectory: str) -> Scenario:
+    return Scenario(plant="sea", law=law, trajectory=trajectory, plant_params={"param_set": case, "enable_de": True})
+
+
+_DE = {"plant.de_amplitude_rad_s2": (0.0, 10.0)}
+
+
+def _sea_labels(name: str) -> tuple[str, str]:
+    return (f"{name}", f"{name} with dE")
+
+
+_SEA_LAWS = (("pbsmc", "PBSMC"), ("pid", "PID"), ("backstepping", "backstepping"))
+_AFTER = "max |e| is taken from t = 1 s on (the paper's plots start from x_r(0) = 0.2 rad away from rest)"
+
+SEA_CASE1 = Experiment(
+    key="sea_case1",
+    seed="002",
+    title="SEA Case 1: passivity-based twisting against PID and backstepping, with and without dE (seed 002, "
+          "Figures 2-3)",
+    description="Table 1 parameters, reference x_r'' = 10 sin(pi t) - 5 x_r - 2 x_r', torque limit 50 N m; "
+                "each law without and with the external disturbance dE = 10 sin(2 pi t) on the load "
+                "acceleration (one batch per law: dE amplitude 0 and 10 rad/s^2).",
+    groups=tuple(Group(_sea(law, "case1", "sea_case1"), _sea_labels(name), _DE) for law, name in _SEA_LAWS),
+    metrics=("max_abs_error_after_1s_rad", "rms_error_rad", "max_abs_error_rad", "control_tv_per_s",
+             "control_energy"),
+    figures=(
+        FigureSpec("fig2_sea_case1.png", tuple(name for _, name in _SEA_LAWS),
+                   "SEA Case 1 without external disturbance", "Figure 2"),
+        FigureSpec("fig3_sea_case1_de.png", tuple(f"{name} with dE" for _, name in _SEA_LAWS),
+                   "SEA Case 1 with dE = 10 sin(2 pi t)", "Figure 3"),
+    ),
+    claims=(
+        Claim("PBSMC error within +-0.05 rad", "0.05 rad", "below", "max_abs_error_after_1s_rad", ("PBSMC",), 0.05,
+              why=_AFTER),
+        Claim("PBSMC error with dE within +-0.07 rad", "0.07 rad", "below", "max_abs_error_after_1s_rad",
+              ("PBSMC with dE",), 0.07, why=_AFTER),
+        Claim("PID error exceeds 0.2 rad", "> 0.2 rad", "above", "max_abs_error_after_1s_rad", ("PID",), 0.2,
+              why="the PID gains are not in the paper; ours are a reading (docs/laws.md)"),
+        Claim("PID error with dE exceeds 0.2 rad", "> 0.2 rad", "above", "max_abs_error_after_1s_rad",
+              ("PID with dE",), 0.2, why="the PID gains are not in the paper; ours are a reading (docs/laws.md)"),
+        Claim("backstepping with dE: error above 0.08 rad", "> 0.08 rad", "above", "max_abs_error_after_1s_rad",
+              ("backstepping with dE",), 0.08, why="the backstepping gains are not in the paper"),
+        Claim("PBSMC < backstepping < PID (without dE)", "ordering of Figure 2b", "order",
+              "max_abs_error_after_1s_rad", ("PBSMC", "backstepping", "PID")),
+        Claim("PBSMC < backstepping < PID (with dE)", "ordering of Figure 3b", "order", "max_abs_error_after_1s_rad",
+              ("PBSMC with dE", "backstepping with dE", "PID with dE")),
+        Claim("PBSMC's command varies most", "fluctuates significantly", "order", "control_tv_per_s",
+              ("PID", "PBSMC")),
+    ),
+)
+
+SEA_CASE2 = Experiment(
+    key="sea_case2",
+    seed="002",
+    title="SEA Case 2: the same laws on the second parameter set (seed 002, Figure 4)",
+    description="Table 2 parameters (damped), reference x_r'' = 8 sin(2 pi t) - 5 x_r - 2 x_r', no dE.",
+    groups=tuple(Group(Scenario(plant="sea", law=law, trajectory="sea_case2", plant_params={"param_set": "case2"}),
+                       (name,)) for law, name in _SEA_LAWS),
+    metrics=("max_abs_error_after_1s_rad", "rms_error_rad", "control_tv_per_s", "control_energy"),
+    figures=(FigureSpec("fig4_sea_case2.png", tuple(name for _, name in _SEA_LAWS), "SEA Case 2", "Figure 4"),),
+    claims=(
+        Claim("PBSMC tracks best on Case 2", "smallest error", "order", "max_abs_error_after_1s_rad",
+              ("PBSMC", "backstepping")),
+        Claim("PBSMC better than PID on Case 2", "smallest error", "order", "max_abs_error_after_1s_rad",
+              ("PBSMC", "PID")),
+    ),
+)
+
+_NO_NUMBERS = "the paper gives no inertias, gains or reference: ours are documented choices (docs/sea_and_spherical.md)"
+
+SPHERICAL = Experiment(
+    key="spherical",
+    seed="000",
+    title="Spherical motor: adaptive (gain-scheduled) SMC against classical SMC (seed 000, Figures 3-5)",
+    description="3-DOF spherical motor, step references on the three angles; the classical law with equivalent "
+                "control and the adaptive law of eqs. 31-48.",
+    groups=(
+        Group(Scenario(plant="spherical", law="adaptive_smc", trajectory="step"), ("adaptive SMC",)),
+        Group(Scenario(plant="spherical", law="smc", trajectory="step"), ("SMC",)),
+    ),
+    metrics=("rise_time_s", "overshoot_pct", "rms_error_rad", "control_tv_per_s", "control_energy"),
+    figures=(FigureSpec("fig3_spherical.png", ("adaptive SMC", "SMC"), "Adaptive SMC and SMC", "Figures 3-5"),),
+    claims=(
+        Claim("adaptive SMC rise time", "0.4 s", "value", "rise_time_s", ("adaptive SMC",), 0.4, why=_NO_NUMBERS),
+        Claim("SMC rise time", "0.6 s", "value", "rise_time_s", ("SMC",), 0.6, why=_NO_NUMBERS),
+        Claim("adaptive SMC overshoot", "1.3 %", "value", "overshoot_pct", ("adaptive SMC",), 1.3, rel_tol=1.0,
+              why=_NO_NUMBERS),
+        Claim("SMC overshoot", "4.9 %", "value", "overshoot_pct", ("SMC",), 4.9, rel_tol=1.0, why=_NO_NUMBERS),
+        Claim("adaptive rises faster", "0.4 < 0.6 s", "order", "rise_time_s", ("adaptive SMC", "SMC"),
+              why=_NO_NUMBERS),
+        Claim("adaptive overshoots less", "1.3 < 4.9 %", "order", "overshoot_pct", ("adaptive SMC", "SMC"),
+              why=_NO_NUMBERS),
+        Claim("adaptive chatters less (total variation of the torque)", "less chattering", "order",
+              "control_tv_per_s", ("adaptive SMC", "SMC"), why=_NO_NUMBERS),
+        Claim("adaptive uses less energy", "less energy", "order", "control_energy", ("adaptive SMC", "SMC"),
+              why=_NO_NUMBERS),
+    ),
+)
+
+EXPERIMENTS: tuple[Experiment, ...] = (EGR_BENCHMARK, EGR_ROBUSTNESS, SEA_CASE1, SEA_CASE2, SPHERICAL)
+"""Every seed experiment, in the report's order (seed 001, 002, 000)."""
+
+
+# -- progress -----------------------------------------------------------------------------------------------
+
+
+class Progress:
+    """A plain-text progress bar on stderr: redrawn in place on a terminal, one line per step otherwise."""
+
+    WIDTH = 24
+
+    def __init__(self, what: str, total: int, stream: TextIO | None = None) -> None:
+        self.what = what
+        self.total = max(int(total), 1)
+        self.count = 0
+        self.stream = stream if stream is not None else sys.stderr
+        self.t0 = time.perf_counter()
+        self._tty = bool(getattr(self.stream, "isatty", lambda: False)())
+
+    def advance(self, label: str = "", steps: int = 1) -> None:
+        self.count = min(self.count + steps, self.total)
+        filled = round(self.WIDTH * self.count / self.total)
+        bar = "#" * filled + "." * (self.WIDTH - filled)
+        text = f"{self.what} [{bar}] {self.count}/{self.total} {time.perf_counter() - self.t0:6.1f} s  {label}"
+        if self._tty:
+            self.stream.write("\r" + text[:120].ljust(120))
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def done(self, summary: str = "") -> None:
+        if self._tty:
+            self.stream.write("\n")
+        if summary:
+            self.stream.write(f"{self.what}: {summary}\n")
+        self.stream.flush()
+
+    @property
+    def elapsed_s(self) -> float:
+        return time.perf_counter() - self.t0
+
+
+def scenario_command(sc: Scenario, duration_s: float | None = None) -> str:
+    """The ``smc sim`` command line of a scenario (for the report's "how to reproduce")."""
+    parts = ["smc sim", f"--plant {sc.plant}", f"--law {sc.law}", f"--trajectory {sc.trajectory}"]
+    surface = sc.config.get("surface")
+    if surface:
+        parts.append(f"--surface {surface}")
+    if duration_s is not None:
+        parts.append(f"--duration {duration_s:g}")
+    for scope, values in (("plant", sc.plant_params), ("law", sc.law_params), ("trajectory", sc.trajectory_params)):
+        for name, value in values.items():
+            parts.append(f"--param {scope}.{name}={value}")
+    return " ".join(parts)

@@ -1,0 +1,398 @@
+"""``smc report --out DIR [--quick | --duration-scale X] [--ros] [--only KEY...]``.
+
+Runs the seed experiments (:data:`smc_control.analysis.experiments.EXPERIMENTS`) and writes
+``DIR/report.md`` (tables, the paper's figure beside this project's, one line on every
+difference), the figures (PNG) and ``DIR/report.json`` (every run's metrics and every
+claim's verdict).
+
+Offline by default: the simulator, and the batch simulator for runs that differ only in
+values. ``--ros`` runs every scenario through the nodes with ``smc run`` (one bag per run,
+under ``DIR/bags``) and analyses the bags (:func:`smc_control.analysis.align.load_run`), so
+the same tables come from the recorded loop. ``--quick`` shortens every run to a quarter of
+its trajectory (the test suite's set-up); ``--duration-scale`` sets that fraction.
+
+A progress bar goes to stderr, a summary line to stdout at the end. Exit codes: 0 every run
+done, 1 some run failed (the report says which, the rest is written), 2 command line refused.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from smc_control.analysis.experiments import (
+    EXPERIMENTS,
+    Experiment,
+    Group,
+    Progress,
+    evaluate_claim,
+    format_metric,
+    scenario_command,
+)
+from smc_control.analysis.plots import Trace, batch_member, plot_runs
+from smc_control.simulator import Scenario, SimResult, run
+
+__all__ = ["QUICK_SCALE", "ExperimentOutcome", "build_parser", "main", "run_experiment", "write_report"]
+
+QUICK_SCALE = 0.25
+SEED_TITLES = {
+    "001": "Seed 001: second-order sliding modes on an EGR / swirl actuator",
+    "002": "Seed 002: passivity-based twisting for series elastic actuators",
+    "000": "Seed 000: adaptive sliding mode for a 3-DOF spherical motor",
+}
+ROS_TIMEOUT_PAD_S = 60.0
+
+
+class UsageError(Exception):
+    """The command line was refused (exit code 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def build_parser(prog: str = "smc report") -> argparse.ArgumentParser:
+    p = _Parser(prog=prog, description="Run the seed papers' experiments and write a reproduction report.")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder for report.md, report.json and figures")
+    p.add_argument("--quick", action="store_true", help=f"shortened runs ({QUICK_SCALE:g} of each trajectory)")
+    p.add_argument("--duration-scale", type=float, default=None, metavar="X",
+                   help="run X times each trajectory's length (0 < X <= 1)")
+    p.add_argument("--ros", action="store_true", help="run through the ROS 2 nodes (smc run) and analyse the bags")
+    p.add_argument("--only", nargs="+", metavar="KEY", default=None,
+                   help=f"experiments to run: {', '.join(e.key for e in EXPERIMENTS)}")
+    return p
+
+
+@dataclass
+class RunOutcome:
+    label: str
+    result: SimResult | None
+    metrics: dict[str, Any]
+    surface: str | None
+    scenario: Scenario
+    duration_s: float
+    error: str | None = None
+
+
+@dataclass
+class ExperimentOutcome:
+    experiment: Experiment
+    runs: dict[str, RunOutcome] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    figures: list[tuple[str, str, str]] = field(default_factory=list)
+    """(file, title, paper figure) of every figure written."""
+    claims: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def failed(self) -> list[str]:
+        return [lab for lab, r in self.runs.items() if r.error]
+
+
+# -- running -----------------------------------------------------------------------------------------------
+
+
+def _duration(sc: Scenario, scale: float) -> float:
+    from smc_control.scenario import make_trajectory
+    from smc_plant_sim.registry import plant_class
+
+    n_joints = len(plant_class(sc.plant).controlled_joints)
+    traj = make_trajectory(sc.trajectory, sc.trajectory_params, n_joints=n_joints)
+    return float(traj.duration_s) * scale
+
+
+def _member(base: Scenario, values: Mapping[str, tuple[float, ...]], b: int) -> Scenario:
+    """Scenario ``b`` of a group as a scenario of its own (scoped names set one by one)."""
+    from smc_control.batch import SCOPED
+
+    scoped: dict[str, dict[str, Any]] = {k: dict(getattr(base, a)) for k, a in SCOPED.items()}
+    for name, vals in values.items():
+        scope, _, bare = name.partition(".")
+        scoped[scope][bare] = vals[b]
+    return replace(base, **{SCOPED[k]: v for k, v in scoped.items()})
+
+
+def _metrics(result: SimResult) -> dict[str, Any]:
+    m = result.metrics()
+    m.pop("segments", None)
+    return m
+
+
+def _run_offline(group: Group, duration_s: float, notes: list[str]) -> list[tuple[SimResult | None, str | None]]:
+    base = replace(group.base, duration_s=duration_s)
+    if not group.values:
+        return [(run(base), None)]
+    from smc_control.batch import run_batch
+
+    try:
+        result, _ = run_batch(base, {k: np.asarray(v, dtype=float) for k, v in group.values.items()})
+        return [(batch_member(result, b), None) for b in range(len(group.labels))]
+    except Exception as err:  # a law or plant that does not take arrays: one by one, and say so
+        notes.append(f"{', '.join(group.labels)}: the batch was refused ({err}); run one by one")
+    out: list[tuple[SimResult | None, str | None]] = []
+    for b in range(len(group.labels)):
+        try:
+            out.append((run(_member(base, group.values, b)), None))
+        except Exception as err:
+            out.append((None, f"{type(err).__name__}: {err}"))
+    return out
+
+
+ROS_NODE_OF_SCOPE = {"plant_params": "plant", "law_params": "controller", "config": "controller",
+                     "trajectory_params": "reference"}
+
+
+def ros_command(sc: Scenario, bag: Path) -> list[str]:
+    """The ``smc run`` command line of a scenario, recording to ``bag``."""
+    cmd = [sys.executable, "-m", "smc_control.cli", "run", "--plant", sc.plant, "--law", sc.law,
+           "--trajectory", sc.trajectory, "--bag", str(bag)]
+    if sc.duration_s is not None:
+        cmd += ["--duration", f"{sc.duration_s:g}"]
+    surface = sc.config.get("surface")
+    if surface:
+        cmd += ["--surface", str(surface)]
+    for attr, node in ROS_NODE_OF_SCOPE.items():
+        for name, value in getattr(sc, attr).items():
+            if attr == "config" and name == "surface":
+                continue
+            key = f"{sc.law}.{name}" if attr == "law_params" else name
+            cmd += ["--param", f"{node}.{key}={value}"]
+    return cmd
+
+
+def _run_ros(group: Group, duration_s: float, bag_dir: Path, notes: list[str]) -> list[tuple[SimResult | None,
+                                                                                               str | None]]:
+    from smc_control.analysis.align import load_run
+
+    out: list[tuple[SimResult | None, str | None]] = []
+    base = replace(group.base, duration_s=duration_s)
+    for b, label in enumerate(group.labels):
+        sc = _member(base, group.values, b) if group.values else base
+        bag = bag_dir / "".join(c if c.isalnum() else "_" for c in label)
+        k = 1
+        while bag.exists():
+            k += 1
+            bag = bag.with_name(f"{bag.name}_{k}")
+        try:
+            proc = subprocess.run(ros_command(sc, bag), capture_output=True, text=True,
+                                  timeout=duration_s + ROS_TIMEOUT_PAD_S, check=False)
+            if proc.returncode != 0:
+                tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
+                out.append((None, f"smc run exited with {proc.returncode}: {tail[0]}"))
+                continue
+            loaded = load_run(bag)
+            out.extend([(loaded.result, None)])
+            notes.extend(f"{label}: {n}" for n in loaded.notes)
+        except Exception as err:
+            out.append((None, f"{type(err).__name__}: {err}"))
+    return out
+
+
+def run_experiment(exp: Experiment, *, scale: float = 1.0, ros: bool = False, out_dir: Path | None = None,
+                   progress: Progress | None = None) -> ExperimentOutcome:
+    """Run every group of ``exp``, draw its figures into ``out_dir`` and check its claims."""
+    outcome = ExperimentOutcome(exp)
+    for group in exp.groups:
+        try:
+            duration = _duration(group.base, scale)
+            if ros:
+                bag_dir = (out_dir or Path(".")) / "bags" / exp.key
+                bag_dir.mkdir(parents=True, exist_ok=True)
+                results = _run_ros(group, duration, bag_dir, outcome.notes)
+            else:
+                results = _run_offline(group, duration, outcome.notes)
+        except Exception as err:  # a name the registry refuses, a law not built yet, ...
+            duration = float("nan")
+            results = [(None, f"{type(err).__name__}: {err}")] * len(group.labels)
+        for b, (label, (res, error)) in enumerate(zip(group.labels, results, strict=True)):
+            sc = _member(group.base, group.values, b) if group.values else group.base
+            metrics = _metrics(res) if res is not None else {}
+            outcome.runs[label] = RunOutcome(label, res, metrics, group.surface or sc.config.get("surface"), sc,
+                                             duration, error)
+        if progress is not None:
+            progress.advance(f"{exp.key}: {', '.join(group.labels)}", steps=len(group.labels))
+    if out_dir is not None:
+        for fig in exp.figures:
+            traces = [Trace(lab, r.result, r.surface) for lab in fig.runs
+                      if (r := outcome.runs.get(lab)) is not None and r.result is not None]
+            if not traces:
+                outcome.notes.append(f"{fig.file}: no run to draw")
+                continue
+            plot_runs(traces, out_dir / fig.file, title=f"{fig.title} (this project; paper: {fig.paper_figure})")
+            outcome.figures.append((fig.file, fig.title, fig.paper_figure))
+    metrics = {lab: r.metrics for lab, r in outcome.runs.items()}
+    for claim in exp.claims:
+        ours, ok, line = evaluate_claim(claim, metrics)
+        outcome.claims.append({"text": claim.text, "paper": claim.paper, "ours": ours, "agrees": ok,
+                               "verdict": line, "metric": claim.metric, "runs": list(claim.runs)})
+    return outcome
+
+
+# -- writing -----------------------------------------------------------------------------------------------
+
+
+def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    def cell(text: str) -> str:
+        return text.replace("|", "\\|")
+
+    lines = ["| " + " | ".join(cell(h) for h in header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(cell(c) for c in row) + " |" for row in rows]
+    return lines
+
+
+_MARK = {True: "agrees", False: "**differs**", None: "not computed"}
+
+
+def _experiment_md(o: ExperimentOutcome) -> list[str]:
+    exp = o.experiment
+    lines = [f"### {exp.title}", "", exp.description, ""]
+    rows = []
+    for label in exp.labels:
+        r = o.runs[label]
+        if r.error:
+            rows.append([label, *(["-"] * len(exp.metrics)), f"failed: {r.error}"])
+        else:
+            rows.append([label, *(format_metric(m, r.metrics.get(m)) for m in exp.metrics), ""])
+    lines += [f"Metrics of this project's runs (definitions: docs/metrics.md; run length "
+              f"{_durations(o)}):", ""]
+    lines += _md_table(["run", *exp.metrics, "note"], rows)
+    lines += ["", "The paper's figures beside this project's:", ""]
+    lines += _md_table(["the paper says", "paper", "this project", "verdict"],
+                       [[c["text"], c["paper"], c["ours"], _MARK[c["agrees"]] + ": " + c["verdict"]]
+                        for c in o.claims])
+    differs = [c for c in o.claims if c["agrees"] is False]
+    if differs:
+        lines += ["", "Differences:", ""]
+        lines += [f"- {c['text']}: paper {c['paper']}, here {c['ours']} ({c['verdict']})." for c in differs]
+    if o.figures:
+        lines.append("")
+        for file, title, paper_fig in o.figures:
+            lines += [f"![{title}]({file})", "", f"*{title}: this project's counterpart of the paper's {paper_fig}.*",
+                      ""]
+    lines += ["", "To reproduce one run offline:", "", "```"]
+    seen = set()
+    for label in exp.labels:
+        r = o.runs[label]
+        cmd = scenario_command(r.scenario, r.duration_s if np.isfinite(r.duration_s) else None)
+        if cmd not in seen:
+            seen.add(cmd)
+            lines.append(cmd)
+    lines += ["```", ""]
+    if o.notes:
+        lines += ["Notes:", ""] + [f"- {n}" for n in o.notes] + [""]
+    return lines
+
+
+def _durations(o: ExperimentOutcome) -> str:
+    ds = sorted({f"{r.duration_s:g} s" for r in o.runs.values() if np.isfinite(r.duration_s)})
+    return ", ".join(ds) or "-"
+
+
+def claim_counts(outcomes: Sequence[ExperimentOutcome]) -> dict[str, int]:
+    counts = {"agree": 0, "differ": 0, "not_computed": 0}
+    for o in outcomes:
+        for c in o.claims:
+            key = "agree" if c["agrees"] is True else "differ" if c["agrees"] is False else "not_computed"
+            counts[key] += 1
+    return counts
+
+
+def write_report(outcomes: Sequence[ExperimentOutcome], out_dir: Path, *, scale: float, ros: bool,
+                 wall_s: float) -> Path:
+    """Write ``report.md`` and ``report.json`` into ``out_dir``; returns the report's path."""
+    counts = claim_counts(outcomes)
+    mode = "through the ROS 2 nodes (smc run, bags analysed with smc analyze)" if ros else "offline (smc sim)"
+    lines = [
+        "# Reproduction report: the seed papers",
+        "",
+        f"Generated by `smc report` on {time.strftime('%Y-%m-%d %H:%M')}, {mode}; runs {scale:g} x their "
+        f"trajectory's length; {wall_s:.1f} s of wall time.",
+        "",
+        f"Claims checked: {counts['agree']} agree, {counts['differ']} differ, {counts['not_computed']} could not "
+        "be computed. Every difference has a line under its table. The papers' numbers come from their text "
+        "(see /work/shared/notes/models.md for the checked reading); where a paper gives no number the "
+        "project's choices are documented in docs/.",
+        "",
+    ]
+    if scale < 1.0:
+        lines += [f"**Shortened set-up** (x{scale:g}): step metrics only cover the steps inside the run; "
+                  "the numbers are not the full benchmark's.", ""]
+    for seed in ("001", "002", "000"):
+        group = [o for o in outcomes if o.experiment.seed == seed]
+        if not group:
+            continue
+        lines += [f"## {SEED_TITLES[seed]}", ""]
+        for o in group:
+            lines += _experiment_md(o)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    report = out_dir / "report.md"
+    report.write_text("\n".join(lines))
+    data = {
+        "scale": scale, "ros": ros, "wall_s": wall_s, "claims": counts,
+        "experiments": {o.experiment.key: {
+            "seed": o.experiment.seed, "title": o.experiment.title,
+            "runs": {lab: {"metrics": _json_safe(r.metrics), "error": r.error, "duration_s": r.duration_s}
+                     for lab, r in o.runs.items()},
+            "claims": o.claims, "figures": [f[0] for f in o.figures], "notes": o.notes,
+        } for o in outcomes},
+    }
+    (out_dir / "report.json").write_text(json.dumps(_json_safe(data), indent=2, sort_keys=True))
+    return report
+
+
+def _json_safe(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        f = float(value)
+        return f if np.isfinite(f) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        ns = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+        scale = ns.duration_scale if ns.duration_scale is not None else (QUICK_SCALE if ns.quick else 1.0)
+        if not 0.0 < scale <= 1.0:
+            raise UsageError(f"--duration-scale {scale:g}: accepted 0 < X <= 1")
+        if ns.quick and ns.duration_scale is not None:
+            raise UsageError("--quick and --duration-scale: give one of them")
+        known = {e.key: e for e in EXPERIMENTS}
+        if ns.only:
+            unknown = [k for k in ns.only if k not in known]
+            if unknown:
+                raise UsageError(f"--only {', '.join(unknown)}: accepted {', '.join(known)}")
+        chosen = [e for e in EXPERIMENTS if not ns.only or e.key in ns.only]
+    except UsageError as err:
+        print(f"smc report: {err}", file=sys.stderr)
+        return 2
+    out_dir = Path(ns.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    progress = Progress("report", sum(len(e.labels) for e in chosen))
+    outcomes = [run_experiment(e, scale=scale, ros=ns.ros, out_dir=out_dir, progress=progress) for e in chosen]
+    wall = progress.elapsed_s
+    report = write_report(outcomes, out_dir, scale=scale, ros=ns.ros, wall_s=wall)
+    counts = claim_counts(outcomes)
+    failed = [f"{o.experiment.key}/{lab}" for o in outcomes for lab in o.failed]
+    summary = (f"{len(outcomes)} experiments, {sum(len(o.runs) for o in outcomes)} runs "
+               f"({len(failed)} failed), claims: {counts['agree']} agree, {counts['differ']} differ, "
+               f"{counts['not_computed']} not computed; {wall:.1f} s")
+    progress.done(summary)
+    for name in failed:
+        print(f"smc report: run {name} failed", file=sys.stderr)
+    print(f"wrote {report}: {summary}")
+    return 1 if failed else 0

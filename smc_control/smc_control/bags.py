@@ -1,0 +1,542 @@
+"""rosbag2 bags without ROS: write raw CDR messages, list topics, read topics into arrays, check a bag is whole.
+
+Everything here runs on plain Python with ``rosbags`` (no rclpy): the recorder node hands it the bytes a
+``raw=True`` subscription delivered, and ``smc run`` / ``smc analyze`` read the result back.
+
+Choices made here:
+
+- Bags are written as rosbag2 version 9 with the MCAP storage plugin (what Jazzy's ``ros2 bag record`` writes);
+  message definitions and RIHS01 type hashes come from the Jazzy typestore of ``rosbags``. Reading accepts MCAP and
+  sqlite3 rosbag2 folders (and ROS 1 bag files) through ``rosbags.highlevel.AnyReader``.
+- Times are kept in integer nanoseconds (``*_ns``, exact) and also given as float seconds (``*_s``) on the same
+  absolute (Unix epoch) scale. A float64 at about 1.8e9 s resolves about 0.24 us, far below the 1 ms period of the
+  loops recorded here; subtract an origin in ``*_ns`` first where sub-microsecond work matters.
+- ``t_recv`` is the bag's log time: when the recorder received the message. ``t_stamp`` is the message's own
+  ``header.stamp`` (JointState only).
+- A float array field a message leaves empty (a JointState without effort, say) becomes a row of NaN, and a
+  Float64MultiArray shorter than the longest one on its topic is padded with NaN, so every series is a
+  rectangular float64 matrix of shape (messages, columns).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Collection, Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from rosbags.highlevel import AnyReader
+from rosbags.interfaces import (
+    Connection,
+    ConnectionExtRosbag2,
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys.store import Typestore
+
+__all__ = [
+    "FLOAT64_MULTI_ARRAY",
+    "JOINT_STATE",
+    "BagError",
+    "BagReport",
+    "FloatArraySeries",
+    "JointStateSeries",
+    "RawBagWriter",
+    "TopicSummary",
+    "check_bag",
+    "jazzy_typestore",
+    "list_topics",
+    "make_qos",
+    "offered_qos",
+    "open_bag",
+    "read_float_arrays",
+    "read_joint_states",
+    "read_messages",
+    "read_topic",
+    "read_topics",
+]
+
+JOINT_STATE = "sensor_msgs/msg/JointState"
+FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
+NS_PER_S = 1_000_000_000
+
+_STORAGE = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+_TYPESTORE: Typestore | None = None
+
+
+class BagError(ValueError):
+    """A bag cannot be written or read, or does not hold what was asked for."""
+
+
+def jazzy_typestore() -> Typestore:
+    """The ROS 2 Jazzy message definitions of ``rosbags`` (built once, then shared)."""
+    global _TYPESTORE
+    if _TYPESTORE is None:
+        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+    return _TYPESTORE
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Writing
+
+
+def _qos_time(duration_ns: int) -> QosTime:
+    duration_ns = max(int(duration_ns), 0)
+    return QosTime(duration_ns // NS_PER_S, duration_ns % NS_PER_S)
+
+
+def make_qos(
+    *,
+    reliability: int,
+    durability: int,
+    history: int = QosHistory.UNKNOWN.value,
+    depth: int = 0,
+    deadline_ns: int = 0,
+    lifespan_ns: int = 0,
+    liveliness: int = QosLiveliness.AUTOMATIC.value,
+    liveliness_lease_duration_ns: int = 0,
+    avoid_ros_namespace_conventions: bool = False,
+) -> Qos:
+    """A QoS profile as rosbag2 stores it in ``offered_qos_profiles``.
+
+    The integer codes are the rmw enum values (the same numbers rclpy's ``QoSProfile`` policies carry):
+    reliability 1 reliable / 2 best effort, durability 1 transient local / 2 volatile, history 1 keep last /
+    2 keep all / 3 unknown (what discovery reports for a remote publisher). Durations are in nanoseconds; rmw's
+    "infinite" (INT64_MAX ns) is stored as sec 9223372036, nsec 854775807, as rosbag2 does.
+    """
+    return Qos(
+        QosHistory(history),
+        int(depth),
+        QosReliability(reliability),
+        QosDurability(durability),
+        _qos_time(deadline_ns),
+        _qos_time(lifespan_ns),
+        QosLiveliness(liveliness),
+        _qos_time(liveliness_lease_duration_ns),
+        bool(avoid_ros_namespace_conventions),
+    )
+
+
+class RawBagWriter:
+    """Write already-serialized (CDR) messages into a new rosbag2 bag.
+
+    ``path`` is the bag folder; it must not exist yet (rosbag2 never overwrites). Usage::
+
+        with RawBagWriter(path) as bag:
+            conn = bag.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+            bag.write(conn, t_recv_ns, cdr_bytes)
+
+    ``close()`` writes ``metadata.yaml`` with the message counts; a bag whose writer never closed (a recorder
+    killed with SIGKILL) has none and :func:`check_bag` says so.
+    """
+
+    def __init__(self, path: str | Path, *, storage: str = "mcap", typestore: Typestore | None = None) -> None:
+        if storage not in _STORAGE:
+            raise BagError(f"storage {storage!r} unknown; accepted: {', '.join(_STORAGE)}")
+        self.path = Path(path)
+        self.typestore = typestore if typestore is not None else jazzy_typestore()
+        if self.path.exists():
+            raise BagError(f"bag folder {self.path} exists already; rosbag2 bags are never overwritten")
+        self._writer = Writer(self.path, version=9, storage_plugin=_STORAGE[storage])
+        self._topics: dict[str, Connection] = {}
+        self._open = False
+        self._closed = False
+        self.n_written = 0
+        """Messages written so far, all topics (cheap progress counter)."""
+
+    def open(self) -> RawBagWriter:
+        """Create the bag folder and its storage file."""
+        try:
+            self._writer.open()
+        except Exception as err:  # rosbags raises WriterError, the OS raises OSError
+            raise BagError(f"cannot create bag {self.path}: {err}") from err
+        self._open = True
+        return self
+
+    def knows(self, msgtype: str) -> bool:
+        """Whether the typestore has a definition for ``msgtype`` (``pkg/msg/Name``)."""
+        return msgtype in self.typestore.fielddefs
+
+    def add_topic(self, topic: str, msgtype: str, offered_qos: Sequence[Qos] = ()) -> Connection:
+        """Register a topic; returns the connection to pass to :meth:`write`."""
+        if not self._open:
+            raise BagError(f"bag {self.path} is not open")
+        if topic in self._topics:
+            raise BagError(f"topic {topic} is already in bag {self.path}")
+        if not self.knows(msgtype):
+            raise BagError(f"topic {topic}: message type {msgtype!r} has no definition in the Jazzy typestore")
+        conn = self._writer.add_connection(
+            topic, msgtype, typestore=self.typestore, offered_qos_profiles=list(offered_qos)
+        )
+        self._topics[topic] = conn
+        return conn
+
+    def write(self, connection: Connection, timestamp_ns: int, data: bytes | memoryview) -> None:
+        """Append one serialized message; ``timestamp_ns`` is its log (receive) time, Unix epoch (ns)."""
+        self._writer.write(connection, timestamp_ns, data)
+        self.n_written += 1
+
+    @property
+    def topics(self) -> dict[str, str]:
+        """Registered topics and their message types."""
+        return {name: conn.msgtype for name, conn in self._topics.items()}
+
+    def counts(self) -> dict[str, int]:
+        """Messages written per topic."""
+        by_id = self._writer.counts
+        return {name: by_id[conn.id] for name, conn in self._topics.items()}
+
+    def close(self) -> dict[str, int]:
+        """Finish the storage file and write ``metadata.yaml``; returns the counts per topic. Idempotent."""
+        counts = self.counts()
+        if self._open and not self._closed:
+            self._writer.close()
+            self._closed = True
+        return counts
+
+    def __enter__(self) -> RawBagWriter:
+        return self.open()
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Reading
+
+
+@dataclasses.dataclass(frozen=True)
+class TopicSummary:
+    """One topic of a bag: its message type and message count (from the bag's index)."""
+
+    topic: str
+    msgtype: str
+    count: int
+
+
+@dataclasses.dataclass(frozen=True)
+class JointStateSeries:
+    """A ``sensor_msgs/msg/JointState`` topic as arrays; N messages, J joints.
+
+    ``t_stamp_*``: header stamps; ``t_recv_*``: receive (log) times; both Unix epoch. ``position``, ``velocity``,
+    ``effort``: (N, J) float64 in the joints' SI units (rad or m; rad/s or m/s; N m or N), NaN where a message left
+    the field empty.
+    """
+
+    topic: str
+    names: tuple[str, ...]
+    t_stamp_ns: NDArray[np.int64]
+    t_recv_ns: NDArray[np.int64]
+    position: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    effort: NDArray[np.float64]
+
+    @property
+    def t_stamp_s(self) -> NDArray[np.float64]:
+        """Header stamps (s, Unix epoch)."""
+        return self.t_stamp_ns / NS_PER_S
+
+    @property
+    def t_recv_s(self) -> NDArray[np.float64]:
+        """Receive (log) times (s, Unix epoch)."""
+        return self.t_recv_ns / NS_PER_S
+
+    def __len__(self) -> int:
+        return int(self.t_recv_ns.shape[0])
+
+
+@dataclasses.dataclass(frozen=True)
+class FloatArraySeries:
+    """A ``std_msgs/msg/Float64MultiArray`` topic as arrays; N messages of up to K values.
+
+    ``data`` is (N, K) float64, rows shorter than K padded with NaN; ``labels`` and ``sizes`` are the layout's
+    dimension labels and sizes as the first message gives them (the project's layouts name the unit or the
+    columns there).
+    """
+
+    topic: str
+    t_recv_ns: NDArray[np.int64]
+    data: NDArray[np.float64]
+    labels: tuple[str, ...]
+    sizes: tuple[int, ...]
+
+    @property
+    def t_recv_s(self) -> NDArray[np.float64]:
+        """Receive (log) times (s, Unix epoch)."""
+        return self.t_recv_ns / NS_PER_S
+
+    def __len__(self) -> int:
+        return int(self.t_recv_ns.shape[0])
+
+
+def _reader_error(path: Path, err: BaseException) -> BagError:
+    text = str(err) or type(err).__name__
+    if path.is_dir() and not (path / "metadata.yaml").exists():
+        text = f"no metadata.yaml (was the recorder stopped before it closed the bag?): {text}"
+    return BagError(f"cannot open bag {path}: {text}")
+
+
+@contextmanager
+def open_bag(path: str | Path) -> Iterator[AnyReader]:
+    """An open ``rosbags`` AnyReader on a rosbag2 folder (MCAP or sqlite3) or a ROS 1 bag file.
+
+    Errors (no such path, no metadata, unreadable storage) become :class:`BagError` with the path in the message.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f"bag {path} does not exist")
+    try:
+        reader = AnyReader([path], default_typestore=jazzy_typestore())
+        reader.open()
+    except Exception as err:  # AnyReaderError, OSError, YAML and storage errors
+        raise _reader_error(path, err) from None
+    try:
+        yield reader
+    finally:
+        reader.close()
+
+
+def _summaries(reader: AnyReader) -> dict[str, TopicSummary]:
+    return {
+        name: TopicSummary(name, info.msgtype or "", int(info.msgcount)) for name, info in reader.topics.items()
+    }
+
+
+def list_topics(path: str | Path) -> dict[str, TopicSummary]:
+    """Topics of a bag with their types and message counts, by topic name."""
+    with open_bag(path) as reader:
+        return _summaries(reader)
+
+
+def offered_qos(path: str | Path) -> dict[str, list[Qos]]:
+    """The QoS profiles the publishers of each topic offered, as the recorder stored them (rosbag2 bags)."""
+    with open_bag(path) as reader:
+        out: dict[str, list[Qos]] = {}
+        for conn in reader.connections:
+            if isinstance(conn.ext, ConnectionExtRosbag2):
+                out.setdefault(conn.topic, []).extend(conn.ext.offered_qos_profiles)
+        return out
+
+
+def _connections(reader: AnyReader, path: Path, topics: Collection[str]) -> list[Connection]:
+    present = {c.topic for c in reader.connections}
+    missing = [t for t in topics if t not in present]
+    if missing:
+        have = ", ".join(sorted(present)) or "none"
+        raise BagError(f"bag {path}: topic(s) {', '.join(missing)} not recorded; topics present: {have}")
+    return [c for c in reader.connections if c.topic in topics]
+
+
+def read_messages(path: str | Path, topic: str) -> Iterator[tuple[int, Any]]:
+    """Deserialized messages of one topic, in log-time order, as ``(t_recv_ns, message)`` pairs."""
+    path = Path(path)
+    with open_bag(path) as reader:
+        conns = _connections(reader, path, [topic])
+        for conn, t_ns, raw in reader.messages(connections=conns):
+            yield t_ns, reader.deserialize(raw, conn.msgtype)
+
+
+class _JointStateAcc:
+    def __init__(self, topic: str) -> None:
+        self.topic = topic
+        self.names: tuple[str, ...] | None = None
+        self.t_stamp: list[int] = []
+        self.t_recv: list[int] = []
+        self.rows: tuple[list[Any], list[Any], list[Any]] = ([], [], [])
+
+    def add(self, t_ns: int, msg: Any) -> None:
+        names = tuple(msg.name)
+        if self.names is None:
+            self.names = names
+        elif names != self.names:
+            raise BagError(
+                f"{self.topic}: message {len(self.t_recv)} names joints {list(names)}, "
+                f"the first named {list(self.names)}"
+            )
+        n = len(names)
+        for rows, field in zip(self.rows, ("position", "velocity", "effort"), strict=True):
+            values = getattr(msg, field)
+            if len(values) == 0:
+                rows.append(None)
+            elif len(values) == n:
+                rows.append(values)
+            else:
+                raise BagError(
+                    f"{self.topic}: message {len(self.t_recv)} has {len(values)} {field} values for {n} joints"
+                )
+        self.t_stamp.append(msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec)
+        self.t_recv.append(t_ns)
+
+    def result(self) -> JointStateSeries:
+        names = self.names or ()
+        mats = []
+        for rows in self.rows:
+            mat = np.full((len(rows), len(names)), np.nan)
+            for i, row in enumerate(rows):
+                if row is not None:
+                    mat[i] = row
+            mats.append(mat)
+        return JointStateSeries(
+            self.topic, names, np.asarray(self.t_stamp, np.int64), np.asarray(self.t_recv, np.int64), *mats
+        )
+
+
+class _FloatArrayAcc:
+    def __init__(self, topic: str) -> None:
+        self.topic = topic
+        self.labels: tuple[str, ...] | None = None
+        self.sizes: tuple[int, ...] = ()
+        self.t_recv: list[int] = []
+        self.rows: list[Any] = []
+
+    def add(self, t_ns: int, msg: Any) -> None:
+        if self.labels is None:
+            self.labels = tuple(d.label for d in msg.layout.dim)
+            self.sizes = tuple(int(d.size) for d in msg.layout.dim)
+        self.t_recv.append(t_ns)
+        self.rows.append(msg.data)
+
+    def result(self) -> FloatArraySeries:
+        width = max((len(r) for r in self.rows), default=0)
+        data = np.full((len(self.rows), width), np.nan)
+        for i, row in enumerate(self.rows):
+            data[i, : len(row)] = row
+        return FloatArraySeries(self.topic, np.asarray(self.t_recv, np.int64), data, self.labels or (), self.sizes)
+
+
+_ACCUMULATORS: Mapping[str, type[_JointStateAcc] | type[_FloatArrayAcc]] = {
+    JOINT_STATE: _JointStateAcc,
+    FLOAT64_MULTI_ARRAY: _FloatArrayAcc,
+}
+
+
+def read_topics(path: str | Path, topics: Iterable[str]) -> dict[str, JointStateSeries | FloatArraySeries]:
+    """Several topics in one pass over the bag, each as a series by its type.
+
+    Supported types: ``sensor_msgs/msg/JointState`` (-> :class:`JointStateSeries`) and
+    ``std_msgs/msg/Float64MultiArray`` (-> :class:`FloatArraySeries`); use :func:`read_messages` for others.
+    A topic not in the bag, or of another type, raises :class:`BagError` naming it.
+    """
+    path = Path(path)
+    wanted = list(dict.fromkeys(topics))
+    with open_bag(path) as reader:
+        conns = _connections(reader, path, wanted)
+        accs: dict[str, _JointStateAcc | _FloatArrayAcc] = {}
+        for conn in conns:
+            kind = _ACCUMULATORS.get(conn.msgtype)
+            if kind is None:
+                raise BagError(
+                    f"bag {path}: topic {conn.topic} is {conn.msgtype}; arrays are read from "
+                    f"{', '.join(_ACCUMULATORS)} (use read_messages for other types)"
+                )
+            if conn.topic in accs and not isinstance(accs[conn.topic], kind):
+                raise BagError(f"bag {path}: topic {conn.topic} carries more than one message type")
+            accs.setdefault(conn.topic, kind(conn.topic))
+        for conn, t_ns, raw in reader.messages(connections=conns):
+            accs[conn.topic].add(t_ns, reader.deserialize(raw, conn.msgtype))
+    return {name: accs[name].result() for name in wanted}
+
+
+def read_topic(path: str | Path, topic: str) -> JointStateSeries | FloatArraySeries:
+    """One topic as a series by its type (see :func:`read_topics`)."""
+    return read_topics(path, [topic])[topic]
+
+
+def read_joint_states(path: str | Path, topic: str = "/joint_states") -> JointStateSeries:
+    """A JointState topic as arrays."""
+    series = read_topic(path, topic)
+    if not isinstance(series, JointStateSeries):
+        raise BagError(f"bag {path}: topic {topic} is not {JOINT_STATE}")
+    return series
+
+
+def read_float_arrays(path: str | Path, topic: str) -> FloatArraySeries:
+    """A Float64MultiArray topic as arrays."""
+    series = read_topic(path, topic)
+    if not isinstance(series, FloatArraySeries):
+        raise BagError(f"bag {path}: topic {topic} is not {FLOAT64_MULTI_ARRAY}")
+    return series
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Checking
+
+
+@dataclasses.dataclass(frozen=True)
+class BagReport:
+    """What :func:`check_bag` found. ``ok`` is true when ``problems`` is empty."""
+
+    path: Path
+    topics: dict[str, TopicSummary]
+    problems: tuple[str, ...]
+    duration_s: float
+    message_count: int
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+    def summary(self) -> str:
+        """A few human-readable lines: verdict, duration, topics with counts and rates, problems."""
+        head = f"bag {self.path}: " + ("whole" if self.ok else "NOT whole")
+        lines = [f"{head}, {self.message_count} messages over {self.duration_s:.3f} s"]
+        for t in self.topics.values():
+            rate = t.count / self.duration_s if self.duration_s > 0 else math.nan
+            lines.append(f"  {t.topic:<32} {t.msgtype:<36} {t.count:>8} msgs  {rate:9.1f} /s")
+        lines += [f"  problem: {p}" for p in self.problems]
+        return "\n".join(lines)
+
+
+def check_bag(
+    path: str | Path, required_topics: Iterable[str] = (), *, min_messages: int = 1, scan: bool = True
+) -> BagReport:
+    """Decide whether a bag is whole; never raises for a broken bag, it reports.
+
+    Whole means: the folder opens (``metadata.yaml`` present, i.e. the writer closed it), every required topic is
+    there with at least ``min_messages`` messages, and, with ``scan``, every message of the storage can be read and
+    the counts read agree with the counts in the metadata (a truncated storage file fails this).
+    """
+    path = Path(path)
+    problems: list[str] = []
+    try:
+        with open_bag(path) as reader:
+            topics = _summaries(reader)
+            total = int(reader.message_count)
+            duration_s = reader.duration / NS_PER_S if total else 0.0
+            for name in dict.fromkeys(required_topics):
+                if name not in topics:
+                    problems.append(f"required topic {name} missing (recorded: {', '.join(topics) or 'none'})")
+                elif topics[name].count < min_messages:
+                    problems.append(f"required topic {name} has {topics[name].count} messages, < {min_messages}")
+            if scan:
+                problems += _scan(reader, topics)
+    except BagError as err:
+        return BagReport(path, {}, (str(err),), 0.0, 0)
+    return BagReport(path, topics, tuple(problems), duration_s, total)
+
+
+def _scan(reader: AnyReader, topics: Mapping[str, TopicSummary]) -> list[str]:
+    seen = dict.fromkeys(topics, 0)
+    try:
+        for conn, _, _ in reader.messages():
+            seen[conn.topic] = seen.get(conn.topic, 0) + 1
+    except Exception as err:  # storage-level corruption surfaces as assorted exception types
+        return [f"storage unreadable after {sum(seen.values())} messages: {err or type(err).__name__}"]
+    return [
+        f"topic {name}: metadata says {topics[name].count} messages, storage holds {seen[name]}"
+        for name in topics
+        if seen.get(name, 0) != topics[name].count
+    ]

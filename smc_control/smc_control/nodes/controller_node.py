@@ -1,0 +1,289 @@
+"""The controller node (executable ``controller``): one law step per ``/joint_states`` sample.
+
+On each sample: the reference is the latest preview of ``/reference`` evaluated at the sample's stamp
+(:meth:`smc_msgs_py.conversions.Preview.at`; experiment time t_s = stamp - origin), the period is the difference
+of consecutive stamps (bounded by ``MAX_DT_FACTOR`` nominal periods; a repeated or older stamp is skipped), the
+law steps (:meth:`smc_control.laws.base.Law.step`), its command is converted to the plant's input unit where the
+law computes torque for a voltage plant (:func:`smc_control.simulator.command_converter`, the offline
+simulator's own conversion), clipped to the plant's input limits, and published on ``~/commands``
+(``/controller/commands``) with the unit label of the plant's input. ``~/state`` (``/controller/state``) gets
+the step's record (:data:`smc_msgs_py.layouts.CONTROLLER_STATE_FIELDS`: sliding variable, its derivative
+estimate, velocity estimate, reference, commands, saturation flags, then the law's gains).
+
+No preview yet means no command: the plant's watchdog holds its safe input until the reference is there.
+
+Parameters: ``plant``/``param_set`` (read-only: the nominal model and limits come from this plant's parameter
+set), ``law`` (every registered law that imports), the shared settings of
+:class:`~smc_control.laws.base.ControllerConfig` (``surface``, ``lambda_per_s``, ``output_mode``,
+``diff_order``, ``diff_lipschitz``, ``transfer_tau_s``), ``output_limit`` (symmetric bound of the law's command in
+its unit; 0 = the plant's own limits, never wider than them), and the gains of EVERY law under its name
+(``super_twisting.k1``, ``twisting.r1``, ...), so a law can be prepared before switching to it.
+
+Changes while running: the on-set callback checks the new values together with all the others (types, ranges,
+choices, and a trial construction of the resulting law: a surface the law cannot run on, a missing model, an
+output mode the plant cannot take are refused with the reason); nothing changes if refused. The post-set
+callback applies them bumplessly: a new law object is built (make_law) and warm-started from the last command
+and the old law's differentiator states (``warm_start(last_command, old.export_estimates())``), so the first
+command after the switch equals the last one before it and the difference decays with ``transfer_tau_s``.
+When ``output_mode`` changes the command changes unit and only the differentiator states are handed over.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from smc_control.laws import LAWS, law_class
+from smc_control.laws.base import ControllerConfig, Law
+from smc_control.scenario import DEFAULT_DT_S, make_law, make_plant
+from smc_control.simulator import command_converter
+from smc_msgs_py import qos, topics
+from smc_msgs_py.conversions import (
+    Preview,
+    PreviewError,
+    make_command_msg,
+    make_record_msg,
+    pack_record,
+    read_preview,
+    set_float_data,
+    stamp_ns,
+)
+from smc_msgs_py.layouts import RecordLayout, controller_state_layout
+from smc_msgs_py.node_util import run_node
+from smc_msgs_py.ros_params import check_value, declare_specs, node_spec, schema_specs
+from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, from_mapping
+from smc_plant_sim.plants.base import Plant
+from smc_plant_sim.registry import PLANTS
+
+__all__ = ["MAX_DT_FACTOR", "ControllerNode", "available_laws", "build_law", "controller_parameter_specs", "main"]
+
+MAX_DT_FACTOR = 20.0
+"""The law's period is bounded to this many nominal periods (a long gap is not integrated as one step)."""
+
+CONFIG_FIELDS = tuple(f.name for f in fields_of(ControllerConfig))
+
+
+def available_laws() -> dict[str, Any]:
+    """Law classes of the registry that import (a law whose module is missing is left out)."""
+    out: dict[str, Any] = {}
+    for name in LAWS:
+        try:
+            out[name] = law_class(name)
+        except (ImportError, AttributeError):
+            continue
+    return out
+
+
+def node_specs(laws: Sequence[str]) -> dict[str, FieldSpec]:
+    return {
+        "plant": node_spec("plant", "egr", choices=tuple(PLANTS), read_only=True, doc="plant the law is for"),
+        "param_set": node_spec("param_set", "", read_only=True,
+                               doc="named parameter set of the plant's nominal model ('' = its defaults)"),
+        "law": node_spec("law", "super_twisting" if "super_twisting" in laws else laws[0], choices=tuple(laws),
+                         doc="control law"),
+        "output_limit": node_spec("output_limit", 0.0, lo=0.0, hi=1.0e6, unit="V or N m",
+                                  doc="bound of |command| in the law's unit (0 = the plant's own limits)"),
+        "period_s": node_spec("period_s", DEFAULT_DT_S, lo=1.0e-5, hi=1.0, unit="s", read_only=True,
+                              doc="nominal control period given to the law (the plant's 1/rate_hz)"),
+    }
+
+
+def controller_parameter_specs() -> tuple[dict[str, FieldSpec], dict[str, Any]]:
+    """(every parameter of the controller node by ROS name, the law classes offered).
+
+    Also what ``smc run`` checks ``--param controller.NAME=VALUE`` against.
+    """
+    laws = available_laws()
+    specs = node_specs(tuple(laws))
+    specs.update(schema_specs(ControllerConfig))
+    for name, cls in laws.items():
+        specs.update(schema_specs(cls.params_type, prefix=name))
+    return specs, laws
+
+
+def build_law(values: dict[str, Any], plant: Plant, laws: dict[str, Any], period_s: float) -> Law:
+    """The law the values describe (ParameterError naming what is wrong)."""
+    name = str(values["law"])
+    if name not in laws:
+        raise ParameterError(f"unknown law {name!r}; accepted: {', '.join(laws)}")
+    cfg = from_mapping(ControllerConfig, {k: values[k] for k in CONFIG_FIELDS})
+    gains = {f.name: values[f"{name}.{f.name}"] for f in fields_of(laws[name].params_type)}
+    law = make_law(name, plant=plant, config=cfg, overrides=gains, dt_s=period_s)
+    limit = float(values["output_limit"])
+    if limit > 0.0:
+        ctx = law.context
+        ctx.u_min = max(ctx.u_min, -limit)
+        ctx.u_max = min(ctx.u_max, limit)
+    return law
+
+
+class ControllerNode(Node):
+    """``controller``: see the module docstring."""
+
+    def __init__(self) -> None:
+        super().__init__(topics.CONTROLLER_NODE)
+        specs, self.laws = controller_parameter_specs()
+        if not self.laws:
+            raise ParameterError("no control law could be imported")
+        self._specs = specs
+        self._values: dict[str, Any] = declare_specs(self, specs)
+        overrides = {"param_set": self._values["param_set"]} if self._values["param_set"] else {}
+        self.plant = make_plant(str(self._values["plant"]), overrides)
+        self.period_s = float(self._values["period_s"])
+        self.max_dt_s = MAX_DT_FACTOR * self.period_s
+        self.law_names = tuple(LAWS)
+        self.n_inputs = len(self.plant.input_names)
+        self.u_lo, self.u_hi = (float(x) for x in self.plant.input_limits)
+        self._install(build_law(self._values, self.plant, self.laws, self.period_s), first=True)
+        self.switches = 0
+
+        self.preview: Preview | None = None
+        self.previews_rejected = 0
+        self._last_ns: int | None = None
+        self._last_law_cmd: tuple[float, ...] | None = None
+        self._gain_names: tuple[str, ...] = ()
+        self._state_layout: RecordLayout = controller_state_layout(self.n_joints, self.n_inputs)
+        self._state_msg = make_record_msg(self._state_layout)
+        self._cmd_msg = make_command_msg(self.plant.input_mode, self.n_inputs)
+        self._cmd_pub = self.create_publisher(Float64MultiArray, "~/commands", qos.PUBLISH)
+        self._state_pub = self.create_publisher(Float64MultiArray, "~/state", qos.PUBLISH)
+        self.create_subscription(Float64MultiArray, topics.REFERENCE, self._on_reference, qos.REFERENCE_READ)
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_state, qos.LOOP_READ)
+        self.add_on_set_parameters_callback(self._validate)
+        self.add_post_set_parameters_callback(self._apply)
+        self.get_logger().info(
+            f"law {self.law.name} on {self.law.context.config.surface} for plant {self.plant.name} "
+            f"({self.plant.input_mode}); laws offered: {', '.join(self.laws)}"
+        )
+
+    def _install(self, law: Law, first: bool = False) -> None:
+        self.law = law
+        self.law_index = float(self.law_names.index(law.name))
+        self.n_joints = law.context.n_joints
+        self.joints = tuple(law.context.joints or ())
+        self._convert = command_converter(self.plant, law)
+
+    # -- callbacks ----------------------------------------------------------------------------------------
+    def _on_reference(self, msg: Float64MultiArray) -> None:
+        try:
+            preview = read_preview(msg)
+        except PreviewError as err:
+            self.previews_rejected += 1
+            self.get_logger().warning(f"reference preview refused: {err}", throttle_duration_sec=5.0)
+            return
+        if preview.n_joints != self.n_joints:
+            self.previews_rejected += 1
+            self.get_logger().warning(
+                f"reference preview for {preview.n_joints} joint(s) refused: the law controls {self.n_joints}",
+                throttle_duration_sec=5.0)
+            return
+        if self.preview is None:
+            self.get_logger().info(f"reference received (origin {preview.origin_ns} ns): control starts")
+        self.preview = preview
+
+    def _on_state(self, msg: JointState) -> None:
+        preview = self.preview
+        if preview is None:
+            return
+        t_ns = stamp_ns(msg.header.stamp)
+        last = self._last_ns
+        if last is None:
+            dt = self.period_s
+        else:
+            if t_ns <= last:
+                return
+            dt = min((t_ns - last) * 1.0e-9, self.max_dt_s)
+        self._last_ns = t_ns
+        t_s = (t_ns - preview.origin_ns) * 1.0e-9
+        ref, ok = preview.at(t_s)
+        position = tuple(msg.position)
+        law = self.law
+        try:
+            out = law.step(t_s, position, ref, dt)
+            law_cmd = tuple(float(c) for c in out.command)
+            cmd = law_cmd if self._convert is None else tuple(float(c) for c in self._convert(out.command))
+        except (ValueError, ArithmeticError) as err:
+            self.get_logger().error(f"law step failed at t = {t_s:.4f} s: {err}", throttle_duration_sec=5.0)
+            return
+        lo, hi = self.u_lo, self.u_hi
+        cmd = tuple(lo if c < lo else (hi if c > hi else c) for c in cmd)
+        set_float_data(self._cmd_msg, cmd)
+        self._cmd_pub.publish(self._cmd_msg)
+        self._last_law_cmd = law_cmd
+
+        gains = out.gains
+        if tuple(gains) != self._gain_names:
+            self._gain_names = tuple(gains)
+            self._state_layout = controller_state_layout(self.n_joints, self.n_inputs, self._gain_names)
+            self._state_msg = make_record_msg(self._state_layout)
+        joints = self.joints
+        values: dict[str, Any] = {
+            "stamp_s": t_ns * 1.0e-9,
+            "t_s": t_s,
+            "dt_s": dt,
+            "law_index": self.law_index,
+            "law_switches": self.switches,
+            "reference_ok": 1.0 if ok else 0.0,
+            "position_rad": [position[j] for j in joints],
+            "reference_rad": [r[0] for r in ref],
+            "reference_rate_rad_s": [r[1] if len(r) > 1 else 0.0 for r in ref],
+            "velocity_estimate_rad_s": [d.z[1] for d in law.diffs],
+            "sliding": out.sliding,
+            "sliding_rate": out.sliding_rate,
+            "law_command": law_cmd,
+            "saturated": [1.0 if s else 0.0 for s in out.saturated],
+            "command": cmd,
+        }
+        for g, v in gains.items():
+            values["gain:" + g] = v
+        set_float_data(self._state_msg, pack_record(self._state_layout, values))
+        self._state_pub.publish(self._state_msg)
+
+    # -- parameters -----------------------------------------------------------------------------------------
+    def _candidate(self, params: Sequence[Parameter]) -> tuple[dict[str, Any], Law]:
+        values = dict(self._values)
+        for p in params:
+            spec = self._specs.get(p.name)
+            if spec is None:
+                raise ParameterError(f"{self.get_name()}: unknown parameter {p.name!r}")
+            values[p.name] = check_value(spec, p.value, f"{self.get_name()}.{p.name}")
+        return values, build_law(values, self.plant, self.laws, self.period_s)
+
+    def _validate(self, params: list[Parameter]) -> SetParametersResult:
+        try:
+            self._candidate(params)
+        except ParameterError as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=True)
+
+    def _apply(self, params: list[Parameter]) -> None:
+        values, new = self._candidate(params)
+        old = self.law
+        estimates = old.export_estimates()
+        if self._last_law_cmd is not None and new.context.output_mode == old.context.output_mode:
+            new.warm_start(self._last_law_cmd, estimates)
+        elif self._last_law_cmd is not None:
+            for diff, z in zip(new.diffs, estimates, strict=True):
+                diff.load_state(z)
+        self._values = values
+        self._install(new)
+        self.switches += 1
+        t_s = (self._last_ns - self.preview.origin_ns) * 1.0e-9 if self._last_ns and self.preview else float("nan")
+        changed = ", ".join(f"{p.name}={p.value!r}" for p in params)
+        self.get_logger().info(f"switch {self.switches} at t = {t_s:.4f} s: {changed}; law {new.name} "
+                               f"on {new.context.config.surface} (bumpless)")
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    return run_node(ControllerNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,293 @@
+"""The ``recorder`` node: every message of the chosen topics, byte for byte, into a rosbag2 MCAP bag.
+
+Parameters (all read-only once the node runs):
+
+- ``bag_path`` (str): the bag folder to create; it must not exist yet. Empty: ``rosbag2_<date>-<time>`` in the
+  working directory, as ``ros2 bag record`` names it.
+- ``topics`` (string array): topics to record; empty or unset records every topic discovered (hidden topics
+  excepted). ``/parameter_events`` is always recorded, so parameter changes are in the bag with their times.
+- ``discovery_period_s`` (double, s): how often the graph is re-scanned, so publishers that start late are caught.
+- ``queue_depth`` (int): history depth of each subscription (KEEP_LAST); 1000 is one second of a 1 kHz topic.
+- ``storage`` (str): ``mcap`` (default, what Jazzy's rosbag2 writes) or ``sqlite3``.
+
+Choices made here:
+
+- Subscriptions are ``raw=True`` and the delivered CDR bytes are written as they are: rclpy's
+  ``serialize_message`` is never used (it returns buffers with a garbage tail for empty float64 arrays).
+- A topic is subscribed once it has a publisher (its type is known only then). QoS follows rosbag2's adaptive
+  rule: reliable if every publisher offers reliable, else best effort; transient local if every publisher offers
+  it, else volatile; KEEP_LAST ``queue_depth``. If a later publisher offers less (best effort, volatile), the
+  subscription is re-created with the weaker policy so that it still matches. The publishers' offered profiles
+  are stored in the bag's ``offered_qos_profiles``.
+- The log time of a message is the wall clock (``time.time_ns()``, Unix epoch, ns) when its callback runs: the
+  events executor dispatches right away. rclpy's message-info callback would give the middleware's reception
+  stamp, but the events executor of this rclpy fails on it ("SystemError: null argument").
+- Executor: ``rclpy.experimental.EventsExecutor`` driven by ``spin_once(timeout_sec=...)`` (its ``spin()``
+  hangs); measured to keep every message at 4 k msgs/s (docs/recording.md).
+- SIGINT and SIGTERM only raise a flag (rclpy's own signal handlers are off, so the context stays usable); the
+  loop then drains what is still arriving (until 50 ms pass without a message, at most 0.5 s), closes the bag
+  (``metadata.yaml`` with the counts) and logs a per-topic summary. A second signal cuts the drain short.
+"""
+
+from __future__ import annotations
+
+import importlib
+import signal
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
+from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
+from rosbags.interfaces import Connection, Qos
+
+from smc_control.bags import BagError, RawBagWriter, make_qos
+from smc_msgs_py.environment import apply_defaults
+from smc_msgs_py.topics import RECORDER_NODE
+
+__all__ = ["ALWAYS_RECORDED", "Recorder", "StopFlag", "main", "offered_qos", "subscription_qos"]
+
+ALWAYS_RECORDED = ("/parameter_events",)
+SPIN_TIMEOUT_S = 0.1
+DRAIN_QUIET_S = 0.05
+DRAIN_MAX_S = 0.5
+
+
+def subscription_qos(offered: Sequence[QoSProfile], depth: int) -> QoSProfile:
+    """The subscription profile that matches every offered publisher profile and loses the least.
+
+    Reliable only if all publishers are reliable; transient local only if all are; KEEP_LAST ``depth``.
+    With no publisher known, reliable/volatile (matches any reliable publisher).
+    """
+    reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in offered)
+    latched = bool(offered) and all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+def _weaker(want: QoSProfile, have: QoSProfile) -> bool:
+    """Whether ``want`` drops a guarantee ``have`` asks for (then ``have`` may not match a publisher)."""
+    return (want.reliability != have.reliability and want.reliability == ReliabilityPolicy.BEST_EFFORT) or (
+        want.durability != have.durability and want.durability == DurabilityPolicy.VOLATILE
+    )
+
+
+def offered_qos(profile: QoSProfile) -> Qos:
+    """A discovered publisher profile in rosbag2's ``offered_qos_profiles`` form (rmw enum codes, ns durations)."""
+    return make_qos(
+        reliability=int(profile.reliability),
+        durability=int(profile.durability),
+        history=int(profile.history),
+        depth=int(profile.depth),
+        deadline_ns=profile.deadline.nanoseconds,
+        lifespan_ns=profile.lifespan.nanoseconds,
+        liveliness=int(profile.liveliness),
+        liveliness_lease_duration_ns=profile.liveliness_lease_duration.nanoseconds,
+        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions),
+    )
+
+
+def _message_class(msgtype: str) -> Any:
+    """``pkg/msg/Name`` -> the generated Python class (needed by rclpy even for raw subscriptions)."""
+    package, kind, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{package}.{kind}"), name)
+
+
+@dataclass
+class _Topic:
+    msgtype: str
+    connection: Connection
+    subscription: Subscription
+    qos: QoSProfile
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM; ``count`` is how many stop signals arrived."""
+
+    def __init__(self) -> None:
+        self.count = 0
+
+    def __call__(self, signum: int, frame: FrameType | None) -> None:
+        self.count += 1
+
+    def install(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self)
+
+
+class Recorder(Node):
+    """Subscribes raw to the wanted topics as they appear and writes every message to the bag."""
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(RECORDER_NODE, **node_kwargs)
+        ro = {"read_only": True}
+        bag_path = self.declare_parameter(
+            "bag_path", "", ParameterDescriptor(description="bag folder to create (must not exist)", **ro)
+        ).value
+        topics = self.declare_parameter(
+            "topics",
+            Parameter.Type.STRING_ARRAY,
+            ParameterDescriptor(description="topics to record; empty = every topic discovered", **ro),
+        ).value
+        period_s = self.declare_parameter(
+            "discovery_period_s",
+            0.25,
+            ParameterDescriptor(
+                description="graph re-scan period (s)",
+                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)],
+                **ro,
+            ),
+        ).value
+        self._depth = self.declare_parameter(
+            "queue_depth",
+            1000,
+            ParameterDescriptor(
+                description="KEEP_LAST depth of each subscription (messages)",
+                integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)],
+                **ro,
+            ),
+        ).value
+        storage = self.declare_parameter(
+            "storage", "mcap", ParameterDescriptor(description="bag storage plugin: mcap or sqlite3", **ro)
+        ).value
+        if not bag_path:
+            bag_path = time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
+        self._wanted: set[str] | None = None
+        if topics:
+            self._wanted = {self.resolve_topic_name(t) for t in topics} | set(ALWAYS_RECORDED)
+        self.bag = RawBagWriter(Path(bag_path), storage=str(storage)).open()
+        self._topics: dict[str, _Topic] = {}
+        self._skipped: set[str] = set()
+        self._t_open_ns = time.time_ns()
+        self._timer = self.create_timer(float(period_s), self.discover)
+        self.discover()
+        what = "every topic" if self._wanted is None else ", ".join(sorted(self._wanted))
+        self.get_logger().info(f"recording {what} to {self.bag.path}")
+
+    def _wants(self, topic: str) -> bool:
+        if self._wanted is None:
+            return not topic_or_service_is_hidden(topic)
+        return topic in self._wanted
+
+    def discover(self) -> None:
+        """Subscribe to wanted topics that gained publishers; weaken QoS where a new publisher needs it."""
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._skipped or not self._wants(topic):
+                continue
+            infos = [i for i in self.get_publishers_info_by_topic(topic) if i.topic_type == types[0]]
+            if not infos:
+                continue
+            want = subscription_qos([i.qos_profile for i in infos], self._depth)
+            known = self._topics.get(topic)
+            if known is None:
+                self._add(topic, types, want, [offered_qos(i.qos_profile) for i in infos])
+            elif _weaker(want, known.qos):
+                self.get_logger().warning(f"{topic}: a publisher offers less than subscribed for; re-subscribing")
+                self.destroy_subscription(known.subscription)
+                known.subscription = self._subscribe(topic, known.msgtype, known.connection, want)
+                known.qos = want
+
+    def _add(self, topic: str, types: list[str], qos: QoSProfile, offered: list[Qos]) -> None:
+        msgtype = types[0]
+        if len(types) > 1:
+            self.get_logger().warning(f"{topic} carries several types {types}; recording {msgtype} only")
+        if not self.bag.knows(msgtype):
+            self._skip(topic, f"type {msgtype} has no definition in the Jazzy typestore")
+            return
+        try:
+            _message_class(msgtype)
+        except (ImportError, AttributeError, ValueError) as err:
+            self._skip(topic, f"type {msgtype} is not importable here ({err})")
+            return
+        conn = self.bag.add_topic(topic, msgtype, offered)
+        self._topics[topic] = _Topic(msgtype, conn, self._subscribe(topic, msgtype, conn, qos), qos)
+
+    def _skip(self, topic: str, why: str) -> None:
+        self._skipped.add(topic)
+        self.get_logger().warning(f"not recording {topic}: {why}")
+
+    def _subscribe(self, topic: str, msgtype: str, conn: Connection, qos: QoSProfile) -> Subscription:
+        write = self.bag.write
+        now = time.time_ns
+
+        def on_message(data: bytes) -> None:
+            write(conn, now(), data)
+
+        return self.create_subscription(_message_class(msgtype), topic, on_message, qos, raw=True)
+
+    def drain(self, executor: Any, stop: StopFlag) -> None:
+        """After a stop request: keep taking what still arrives, until quiet or ``DRAIN_MAX_S``."""
+        t_end = time.monotonic() + DRAIN_MAX_S
+        last_n, t_last = self.bag.n_written, time.monotonic()
+        first = stop.count
+        while stop.count == first and time.monotonic() < t_end and time.monotonic() - t_last < DRAIN_QUIET_S:
+            executor.spin_once(timeout_sec=DRAIN_QUIET_S / 2)
+            if self.bag.n_written != last_n:
+                last_n, t_last = self.bag.n_written, time.monotonic()
+
+    def close(self) -> dict[str, int]:
+        """Stop subscribing, close the bag, log the summary; returns the counts per topic."""
+        for entry in self._topics.values():
+            self.destroy_subscription(entry.subscription)
+        counts = self.bag.close()
+        span_s = max((time.time_ns() - self._t_open_ns) / 1e9, 1e-9)
+        total = sum(counts.values())
+        lines = [f"bag {self.bag.path} closed: {total} messages on {len(counts)} topics in {span_s:.1f} s"]
+        lines += [f"  {t}: {n}" for t, n in sorted(counts.items())]
+        if self._wanted is not None:
+            lines += [f"  {t}: never published" for t in sorted(self._wanted - set(counts) - self._skipped)]
+        self.get_logger().info("\n".join(lines))
+        return counts
+
+
+def spin_until_stopped(node: Recorder, executor: Any, stop: StopFlag, should_stop: Callable[[], bool]) -> None:
+    """The recording loop: events executor with a bounded ``spin_once`` until a stop signal."""
+    while stop.count == 0 and not should_stop():
+        executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+    node.drain(executor, stop)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of the ``recorder`` executable; exit code 0 on a clean close, 2 if the bag cannot be made."""
+    apply_defaults()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopFlag()
+    stop.install()
+    node: Recorder | None = None
+    code = 0
+    try:
+        node = Recorder()
+        executor = EventsExecutor()
+        executor.add_node(node)
+        spin_until_stopped(node, executor, stop, lambda: not rclpy.ok())
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except BagError as err:
+        print(f"recorder: {err}", file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,415 @@
+"""One experiment through the nodes: plant, reference, controller and recorder as processes, and a monitor.
+
+:class:`Experiment` is what ``smc run`` and the integration tests drive::
+
+    spec = ExperimentSpec(plant="egr", law="super_twisting", surface="s2", trajectory="egr_benchmark",
+                          duration_s=12.0, bag=Path("runs/x/bag"))
+    with Experiment(spec) as exp:      # validates, writes params.yaml, starts the processes
+        exp.wait_for_origin()          # the reference node fixed the experiment time origin
+        exp.wait_until(spec.duration_s + 0.1)
+        exp.set_parameters("controller", {"law": "quasi_continuous"})   # at any time
+    # leaving the block stops the nodes (recorder last, so it closes the bag with everything in it)
+
+Parameters: each node gets a parameters file (``<run>/params.yaml``) with the experiment's choices and the
+user's ``NODE.NAME=VALUE`` overrides, every one checked beforehand against the node's own schema
+(:func:`validate_overrides`: an unknown node, name or a bad value raises ParameterError listing what is
+accepted, before any process starts).
+
+Origin: the reference node waits for ``wait_subscribers`` = 2 subscribers of ``/reference`` (controller and
+recorder) and the first state, then puts the origin ``start_delay_s`` later; the monitor learns it from the first
+preview. The bag therefore starts with a pre-roll at t_s < 0, the reference held at r(0).
+
+The monitor is a small rclpy node in its own context (no global ``rclpy.init``), spun by an EventsExecutor with
+``spin_once`` timeouts; it also carries the parameter-service clients.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from smc_control.laws import LAWS
+from smc_control.runtime.processes import NodeProcess, start_node, stop_processes, write_params_file
+from smc_msgs_py import topics
+from smc_msgs_py.schema import FieldSpec, ParameterError
+from smc_plant_sim.registry import PLANTS, TRAJECTORIES
+
+__all__ = [
+    "NODE_MODULES",
+    "Experiment",
+    "ExperimentError",
+    "ExperimentSpec",
+    "node_parameter_specs",
+    "parse_overrides",
+    "validate_overrides",
+]
+
+NODE_MODULES: dict[str, str] = {
+    topics.RECORDER_NODE: "smc_control.nodes.recorder_node",
+    topics.PLANT_NODE: "smc_plant_sim.nodes.plant_node",
+    topics.CONTROLLER_NODE: "smc_control.nodes.controller_node",
+    topics.REFERENCE_NODE: "smc_plant_sim.nodes.reference_node",
+}
+"""Start order: the recorder first (it must be subscribed before the origin), the reference last."""
+
+STOP_ORDER: tuple[tuple[str, ...], ...] = (
+    (topics.REFERENCE_NODE, topics.CONTROLLER_NODE, topics.PLANT_NODE),
+    (topics.RECORDER_NODE,),
+)
+
+
+class ExperimentError(RuntimeError):
+    """The experiment could not run (a node died, the origin never came, ...)."""
+
+
+@dataclass
+class ExperimentSpec:
+    """What to run. ``params`` holds user overrides ``{node: {name: text or value}}``."""
+
+    plant: str = "egr"
+    law: str = "super_twisting"
+    surface: str = "s2"
+    trajectory: str = "egr_benchmark"
+    duration_s: float | None = None
+    bag: Path = Path("bag")
+    run_dir: Path | None = None
+    params: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    domain_id: int | None = None
+    start_delay_s: float = 1.0
+    origin_timeout_s: float = 30.0
+    record: bool = True
+
+    def resolved_run_dir(self) -> Path:
+        """Where logs and params.yaml go: ``run_dir``, or ``<bag>_run`` next to the bag."""
+        return self.run_dir if self.run_dir is not None else self.bag.with_name(self.bag.name + "_run")
+
+
+def node_parameter_specs(spec: ExperimentSpec) -> dict[str, dict[str, FieldSpec]]:
+    """Every parameter each node of the experiment declares, by node and name."""
+    from smc_control.nodes.controller_node import controller_parameter_specs
+    from smc_plant_sim.nodes.plant_node import plant_parameter_specs
+    from smc_plant_sim.nodes.reference_node import reference_parameter_specs
+
+    plant_overrides = spec.params.get(topics.PLANT_NODE, {})
+    param_set = str(plant_overrides.get("param_set", ""))
+    return {
+        topics.PLANT_NODE: plant_parameter_specs(spec.plant, param_set)[0],
+        topics.CONTROLLER_NODE: controller_parameter_specs()[0],
+        topics.REFERENCE_NODE: reference_parameter_specs(spec.trajectory)[0],
+    }
+
+
+def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, str]]:
+    """``["controller.super_twisting.k1=150", ...]`` -> ``{"controller": {"super_twisting.k1": "150"}}``."""
+    out: dict[str, dict[str, str]] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        node, dot, name = key.strip().partition(".")
+        if not sep or not dot or not node or not name:
+            raise ParameterError(f"--param {item!r}: expected NODE.NAME=VALUE (e.g. controller.lambda_per_s=50)")
+        out.setdefault(node, {})[name] = value.strip()
+    return out
+
+
+def _check_choice(kind: str, name: str, table: Mapping[str, str]) -> None:
+    """The name is registered and its class imports (ParameterError listing the accepted names otherwise)."""
+    from smc_plant_sim.registry import load
+
+    if name not in table:
+        raise ParameterError(f"unknown {kind} {name!r}; accepted: {', '.join(table)}")
+    try:
+        load(dict(table), kind, name)
+    except (ImportError, AttributeError) as err:
+        raise ParameterError(f"{kind} {name!r} is not available in this build ({err})") from None
+
+
+def validate_overrides(spec: ExperimentSpec) -> dict[str, dict[str, Any]]:
+    """The typed parameters of every node, the experiment's choices and the user's overrides together.
+
+    Raises :class:`ParameterError` for an unknown plant, law, trajectory, node or parameter name, a value of the
+    wrong type or out of range, and for combinations the nodes would refuse (a law that cannot run on the
+    surface, say): the core objects are built once here, as the nodes will build them. Start-up values may set
+    read-only parameters (that is what read-only after start means). The controller's nominal model follows the
+    plant's ``param_set`` unless ``controller.param_set`` is given.
+    """
+    from smc_control.nodes.controller_node import available_laws, build_law
+    from smc_control.scenario import make_plant, make_trajectory
+    from smc_msgs_py.ros_params import check_value, parse_text
+
+    _check_choice("plant", spec.plant, PLANTS)
+    _check_choice("law", spec.law, LAWS)
+    _check_choice("trajectory", spec.trajectory, TRAJECTORIES)
+    specs = node_parameter_specs(spec)
+    law_choices = specs[topics.CONTROLLER_NODE]["law"].choices or ()
+    if spec.law not in law_choices:
+        raise ParameterError(f"law {spec.law!r} is not available in this build; accepted: {', '.join(law_choices)}")
+    typed: dict[str, dict[str, Any]] = {
+        topics.PLANT_NODE: {"plant": spec.plant},
+        topics.CONTROLLER_NODE: {"plant": spec.plant, "law": spec.law, "surface": spec.surface},
+        topics.REFERENCE_NODE: {"plant": spec.plant, "trajectory": spec.trajectory, "wait_subscribers": 2,
+                                "start_delay_s": float(spec.start_delay_s)},
+    }
+    for node, values in spec.params.items():
+        if node not in specs:
+            raise ParameterError(f"--param: unknown node {node!r}; accepted: {', '.join(specs)}")
+        for name, value in values.items():
+            fs = specs[node].get(name)
+            if fs is None:
+                raise ParameterError(
+                    f"--param {node}.{name}: {node} has no parameter {name!r}; "
+                    f"accepted: {', '.join(sorted(specs[node]))}"
+                )
+            where = f"{node}.{name}"
+            typed[node][name] = (parse_text(fs, value, where) if isinstance(value, str)
+                                 else check_value(fs, value, where))
+    plant_set = typed[topics.PLANT_NODE].get("param_set", "")
+    if plant_set:
+        typed[topics.CONTROLLER_NODE].setdefault("param_set", plant_set)
+    for node, values in typed.items():
+        for name, value in values.items():
+            check_value(specs[node][name], value, f"{node}.{name}")
+    # combinations: build the core objects the nodes will build
+    plant_vals = typed[topics.PLANT_NODE]
+    plant_fields = {k: v for k, v in plant_vals.items() if k in _plant_fields(spec.plant)}
+    if plant_vals.get("param_set"):
+        plant_fields["param_set"] = plant_vals["param_set"]
+    plant = make_plant(spec.plant, plant_fields)
+    ctrl = {name: s.default for name, s in specs[topics.CONTROLLER_NODE].items()}
+    ctrl.update(typed[topics.CONTROLLER_NODE])
+    model_set = str(ctrl.get("param_set", ""))
+    model_plant = make_plant(spec.plant, {"param_set": model_set} if model_set else {})
+    build_law(ctrl, model_plant, available_laws(), float(ctrl["period_s"]))
+    ref = typed[topics.REFERENCE_NODE]
+    traj_fields = {k: v for k, v in ref.items() if k in _trajectory_fields(spec.trajectory)}
+    make_trajectory(spec.trajectory, traj_fields, n_joints=len(plant.controlled_joints))
+    return typed
+
+
+def _plant_fields(plant: str) -> set[str]:
+    from smc_msgs_py.schema import fields_of
+    from smc_plant_sim.registry import plant_class
+
+    return {f.name for f in fields_of(plant_class(plant).params_type)}
+
+
+def _trajectory_fields(trajectory: str) -> set[str]:
+    from smc_msgs_py.schema import fields_of
+    from smc_plant_sim.registry import trajectory_class
+
+    return {f.name for f in fields_of(trajectory_class(trajectory).params_type)}
+
+
+class _Monitor:
+    """The experiment's own rclpy node: learns the origin, watches diagnostics, sets parameters."""
+
+    def __init__(self, domain_id: int | None) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.experimental import EventsExecutor
+        from rclpy.node import Node
+        from rclpy.signals import SignalHandlerOptions
+        from std_msgs.msg import Float64MultiArray
+
+        from smc_msgs_py import qos
+
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = Node(f"smc_run_monitor_{int(time.time() * 1e3) % 100000}", context=self.context,
+                         start_parameter_services=False, enable_rosout=False)
+        self.executor = EventsExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.origin_ns: int | None = None
+        self.last_diag: dict[str, Any] | None = None
+        self.diag_events: list[dict[str, Any]] = []
+        self._clients: dict[str, Any] = {}
+        self.node.create_subscription(Float64MultiArray, topics.REFERENCE, self._on_reference, qos.REFERENCE_READ)
+        self.node.create_subscription(Float64MultiArray, topics.PLANT_DIAGNOSTICS, self._on_diag, qos.RECORD)
+
+    def _on_reference(self, msg: Any) -> None:
+        from smc_msgs_py.conversions import PreviewError, read_preview
+
+        with contextlib.suppress(PreviewError):
+            self.origin_ns = read_preview(msg).origin_ns
+
+    def _on_diag(self, msg: Any) -> None:
+        from smc_msgs_py.conversions import read_record
+
+        rec = {k: (v.tolist() if v.size != 1 else float(v[0])) for k, v in read_record(msg).items()}
+        self.last_diag = rec
+        if rec.get("event", 0.0) != 0.0:
+            self.diag_events.append(rec)
+
+    def spin(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0.0:
+                break
+            self.executor.spin_once(timeout_sec=min(left, 0.02))
+
+    def now_ns(self) -> int:
+        return int(self.node.get_clock().now().nanoseconds)
+
+    def set_parameters(self, node: str, values: Mapping[str, Any], timeout_s: float = 5.0) -> list[tuple[bool, str]]:
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        client = self._clients.get(node)
+        if client is None:
+            client = self._clients[node] = self.node.create_client(SetParameters, f"/{node}/set_parameters")
+        deadline = time.monotonic() + timeout_s
+        while not client.service_is_ready():
+            if time.monotonic() > deadline:
+                raise ExperimentError(f"/{node}/set_parameters did not appear within {timeout_s:g} s")
+            self.executor.spin_once(timeout_sec=0.02)
+        msgs = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        request = SetParameters.Request(parameters=msgs)
+        future = client.call_async(request)
+        while not future.done():
+            if time.monotonic() > deadline:
+                raise ExperimentError(f"/{node}/set_parameters did not answer within {timeout_s:g} s")
+            self.executor.spin_once(timeout_sec=0.02)
+        return [(bool(r.successful), str(r.reason)) for r in future.result().results]
+
+    def get_parameters(self, node: str, names: Sequence[str], timeout_s: float = 5.0) -> dict[str, Any]:
+        from rcl_interfaces.srv import GetParameters
+        from rclpy.parameter import parameter_value_to_python
+
+        key = node + "/get"
+        client = self._clients.get(key)
+        if client is None:
+            client = self._clients[key] = self.node.create_client(GetParameters, f"/{node}/get_parameters")
+        deadline = time.monotonic() + timeout_s
+        while not client.service_is_ready():
+            if time.monotonic() > deadline:
+                raise ExperimentError(f"/{node}/get_parameters did not appear within {timeout_s:g} s")
+            self.executor.spin_once(timeout_sec=0.02)
+        future = client.call_async(GetParameters.Request(names=list(names)))
+        while not future.done():
+            if time.monotonic() > deadline:
+                raise ExperimentError(f"/{node}/get_parameters did not answer within {timeout_s:g} s")
+            self.executor.spin_once(timeout_sec=0.02)
+        return {n: parameter_value_to_python(v) for n, v in zip(names, future.result().values, strict=True)}
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+class Experiment:
+    """Run one experiment (see the module docstring). A context manager; :meth:`stop` is idempotent."""
+
+    def __init__(self, spec: ExperimentSpec) -> None:
+        self.spec = spec
+        self.run_dir = spec.resolved_run_dir()
+        self.bag = spec.bag
+        self.params = validate_overrides(spec)
+        self.procs: dict[str, NodeProcess] = {}
+        self.exit_codes: dict[str, int] = {}
+        self.monitor: _Monitor | None = None
+
+    # -- life cycle -----------------------------------------------------------------------------------------
+    def __enter__(self) -> Experiment:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def start(self) -> None:
+        spec = self.spec
+        if spec.record and self.bag.exists():
+            raise ExperimentError(f"bag folder {self.bag} exists already; rosbag2 bags are never overwritten")
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.bag.parent.mkdir(parents=True, exist_ok=True)
+        params: dict[str, dict[str, Any]] = {k: dict(v) for k, v in self.params.items()}
+        if spec.record:
+            params[topics.RECORDER_NODE] = {"bag_path": str(self.bag.resolve()),
+                                           "topics": list(topics.EXPERIMENT_TOPICS)}
+        else:
+            params[topics.REFERENCE_NODE]["wait_subscribers"] = 1
+        params_file = write_params_file(self.run_dir / "params.yaml", params)
+        self.monitor = _Monitor(spec.domain_id)
+        for name, module in NODE_MODULES.items():
+            if name == topics.RECORDER_NODE and not spec.record:
+                continue
+            self.procs[name] = start_node(name, module, run_dir=self.run_dir, params_file=params_file,
+                                          domain_id=spec.domain_id)
+
+    def check_alive(self) -> None:
+        dead = [p for p in self.procs.values() if not p.alive()]
+        if dead:
+            lines = [f"node {p.name} exited with code {p.returncode}; last log lines ({p.log_path}):\n"
+                     f"{p.log_tail(12)}" for p in dead]
+            raise ExperimentError("\n".join(lines))
+
+    def wait_for_origin(self, timeout_s: float | None = None) -> int:
+        """Spin until the first preview gives the origin (ns, ROS time); ExperimentError on timeout or a death."""
+        mon = self._mon()
+        deadline = time.monotonic() + (self.spec.origin_timeout_s if timeout_s is None else timeout_s)
+        while mon.origin_ns is None:
+            self.check_alive()
+            if time.monotonic() > deadline:
+                raise ExperimentError(f"no reference preview within {timeout_s or self.spec.origin_timeout_s:g} s "
+                                      f"(logs in {self.run_dir / 'logs'})")
+            mon.spin(0.05)
+        return mon.origin_ns
+
+    @property
+    def origin_ns(self) -> int | None:
+        return self.monitor.origin_ns if self.monitor else None
+
+    def experiment_time(self) -> float:
+        """Now, in experiment time (s); NaN before the origin is known."""
+        mon = self._mon()
+        if mon.origin_ns is None:
+            return math.nan
+        return (mon.now_ns() - mon.origin_ns) * 1.0e-9
+
+    def wait_until(self, t_s: float) -> None:
+        """Spin until experiment time ``t_s`` (the origin must be known)."""
+        mon = self._mon()
+        if mon.origin_ns is None:
+            self.wait_for_origin()
+        while True:
+            left = t_s - self.experiment_time()
+            if left <= 0.0:
+                return
+            self.check_alive()
+            mon.spin(min(left, 0.1))
+
+    def set_parameters(self, node: str, values: Mapping[str, Any]) -> list[tuple[bool, str]]:
+        """Set parameters of a running node in one call; (successful, reason) per parameter."""
+        return self._mon().set_parameters(node, values)
+
+    def get_parameters(self, node: str, names: Sequence[str]) -> dict[str, Any]:
+        return self._mon().get_parameters(node, names)
+
+    def stop_node(self, name: str) -> int:
+        """Stop one node now (SIGINT first); its exit code."""
+        code = stop_processes([self.procs[name]])[name]
+        self.exit_codes[name] = code
+        return code
+
+    def stop(self) -> dict[str, int]:
+        """Stop every node: the loop's nodes first, the recorder last (it closes the bag); exit codes."""
+        for group in STOP_ORDER:
+            running = [self.procs[n] for n in group if n in self.procs and n not in self.exit_codes]
+            if running:
+                self.exit_codes.update(stop_processes(running, sigint_wait_s=8.0 if group[0] == topics.RECORDER_NODE
+                                                      else 5.0))
+        if self.monitor is not None:
+            self.monitor.close()
+            self.monitor = None
+        return dict(self.exit_codes)
+
+    def _mon(self) -> _Monitor:
+        if self.monitor is None:
+            raise ExperimentError("the experiment is not running")
+        return self.monitor

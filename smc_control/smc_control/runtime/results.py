@@ -1,0 +1,125 @@
+"""What a run's bag says: the loop's signals, the plant's timing and watchdog, and the run's metrics.
+
+Read through :mod:`smc_control.bags` (no rclpy). The controller's ``/controller/state`` records carry, for
+every sample it stepped on, the sample's stamp, the experiment time, the measured position, the reference at that
+time and the published command, so the metrics are computed on exactly the signals the loop used
+(:func:`smc_control.metrics.compute_metrics`). Plant timing comes from the ``/joint_states`` header stamps (the
+plant's tick times); the share of plant steps without a fresh command from the last ``/plant/diagnostics``
+record.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from smc_control import bags
+from smc_msgs_py import topics
+from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS
+from smc_plant_sim.trajectory_base import Segment
+
+__all__ = ["PlantTiming", "StateSeries", "diagnostics", "plant_timing", "read_state", "run_metrics", "summary"]
+
+
+@dataclass(frozen=True)
+class StateSeries:
+    """``/controller/state`` as arrays: ``fields[name]`` is (N, size); ``t_recv_ns`` the bag's log times."""
+
+    fields: dict[str, np.ndarray]
+    t_recv_ns: np.ndarray
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.fields[name]
+
+    def __len__(self) -> int:
+        return int(self.t_recv_ns.shape[0])
+
+
+def _columns(series: bags.FloatArraySeries) -> dict[str, np.ndarray]:
+    out: dict[str, np.ndarray] = {}
+    offset = 0
+    for label, size in zip(series.labels, series.sizes, strict=True):
+        out[label] = series.data[:, offset : offset + size]
+        offset += size
+    return out
+
+
+def read_state(bag: str | Path) -> StateSeries:
+    """The controller's records. Fields are those of the first record; gains after a law switch may differ
+    (decode single messages with :func:`smc_msgs_py.conversions.read_record` for those)."""
+    series = bags.read_float_arrays(bag, topics.CONTROLLER_STATE)
+    return StateSeries(_columns(series), series.t_recv_ns)
+
+
+def diagnostics(bag: str | Path) -> dict[str, np.ndarray]:
+    """``/plant/diagnostics`` as columns (N, size) by field name."""
+    return _columns(bags.read_float_arrays(bag, topics.PLANT_DIAGNOSTICS))
+
+
+@dataclass(frozen=True)
+class PlantTiming:
+    """Plant step timing from ``/joint_states`` stamps (s, Hz)."""
+
+    samples: int
+    mean_rate_hz: float
+    median_period_s: float
+    p99_period_s: float
+    max_period_s: float
+    share_without_fresh_command: float
+    watchdog_trips: int
+
+    def text(self) -> str:
+        return (f"plant: {self.samples} samples, mean rate {self.mean_rate_hz:.1f} Hz, period median "
+                f"{self.median_period_s * 1e3:.3f} ms, p99 {self.p99_period_s * 1e3:.3f} ms, max "
+                f"{self.max_period_s * 1e3:.3f} ms; steps without a fresh command "
+                f"{100.0 * self.share_without_fresh_command:.2f} %; watchdog trips {self.watchdog_trips}")
+
+
+def plant_timing(bag: str | Path, t_range_s: tuple[float, float] | None = None,
+                 origin_ns: int | None = None) -> PlantTiming:
+    """Timing of the plant; ``t_range_s`` (experiment time, needs ``origin_ns``) restricts the window."""
+    js = bags.read_joint_states(bag, topics.JOINT_STATES)
+    stamps = js.t_stamp_ns
+    if t_range_s is not None and origin_ns is not None:
+        t = (stamps - origin_ns) * 1.0e-9
+        stamps = stamps[(t >= t_range_s[0]) & (t <= t_range_s[1])]
+    periods = np.diff(stamps) * 1.0e-9
+    span = (stamps[-1] - stamps[0]) * 1.0e-9 if stamps.size > 1 else 0.0
+    diag = diagnostics(bag)
+    share = float(diag["share_without_fresh_command"][-1, 0]) if len(diag["stamp_s"]) else float("nan")
+    trips = int(np.sum(diag["event"][:, 0] == DIAGNOSTIC_EVENTS["watchdog_tripped"]))
+    return PlantTiming(
+        samples=int(stamps.size),
+        mean_rate_hz=(stamps.size - 1) / span if span > 0 else float("nan"),
+        median_period_s=float(np.median(periods)) if periods.size else float("nan"),
+        p99_period_s=float(np.percentile(periods, 99)) if periods.size else float("nan"),
+        max_period_s=float(np.max(periods)) if periods.size else float("nan"),
+        share_without_fresh_command=share,
+        watchdog_trips=trips,
+    )
+
+
+def run_metrics(state: StateSeries, segments: Sequence[Segment], duration_s: float,
+                joint_names: Sequence[str] | None = None) -> dict[str, Any]:
+    """Metrics of the samples with 0 <= t_s <= duration_s (the pre-roll is left out)."""
+    from smc_control.metrics import compute_metrics
+
+    t = state["t_s"][:, 0]
+    keep = (t >= 0.0) & (t <= duration_s + 1.0e-9)
+    return compute_metrics(t[keep], state["reference_rad"][keep], state["position_rad"][keep],
+                           state["command"][keep], segments, joint_names)
+
+
+def summary(metrics: dict[str, Any]) -> str:
+    """The scalar metrics, one per line."""
+    lines = []
+    for key, value in metrics.items():
+        if isinstance(value, (dict, list)):
+            continue
+        text = f"{value:.6g}" if isinstance(value, float) else str(value)
+        lines.append(f"  {key:<28} {text}")
+    return "\n".join(lines)

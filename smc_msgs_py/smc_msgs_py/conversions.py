@@ -1,0 +1,344 @@
+"""Messages <-> plain values: the only place that knows how the project's messages are filled.
+
+Pure functions (no node, no clock). Readers are duck-typed: they take any object with the message's attributes,
+so the same code decodes rclpy messages in a node and ``rosbags`` messages read from a bag (there ``data`` is a
+numpy array). Writers build rclpy messages and import the message classes lazily.
+
+Times: ROS stamps are handled as integer nanoseconds (``*_ns``, exact); experiment times as float seconds.
+Layouts are those of :mod:`smc_msgs_py.layouts`.
+
+Modelling choice for the reference between preview samples: the value at time t is the Taylor expansion from the
+last sample at or before t, using the derivatives the sample carries (exact for trajectories that are cubic
+between samples; a step of the reference is seen at the first sample at or after it, i.e. quantized to the
+preview's sample period). Outside the preview the first or last sample is held with zero derivatives and the
+result is flagged stale.
+"""
+
+from __future__ import annotations
+
+import array
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from smc_msgs_py.layouts import (
+    COMMAND_UNIT_LABELS,
+    PREVIEW_DIM_LABELS,
+    PREVIEW_HEADER_SIZE,
+    UNIT_LABEL_MODES,
+    Field,
+    RecordLayout,
+)
+
+__all__ = [
+    "NS_PER_S",
+    "CommandError",
+    "Preview",
+    "PreviewError",
+    "command_dims",
+    "join_ns",
+    "make_command_msg",
+    "make_joint_state_msg",
+    "make_preview_msg",
+    "make_record_msg",
+    "pack_record",
+    "parse_command",
+    "preview_data",
+    "read_joint_state",
+    "read_preview",
+    "read_record",
+    "record_layout_of",
+    "set_float_data",
+    "set_joint_state",
+    "split_ns",
+    "stamp_ns",
+]
+
+NS_PER_S = 1_000_000_000
+_EPS = 1.0e-9
+
+
+class CommandError(ValueError):
+    """A command message that the plant refuses; the text says why."""
+
+
+class PreviewError(ValueError):
+    """A reference preview message whose layout does not match :mod:`smc_msgs_py.layouts`."""
+
+
+# -- time -------------------------------------------------------------------------------------------------
+
+
+def split_ns(t_ns: int) -> tuple[int, int]:
+    """ROS time in ns -> (sec, nanosec) with 0 <= nanosec < 1e9."""
+    sec, nanosec = divmod(int(t_ns), NS_PER_S)
+    return sec, nanosec
+
+
+def join_ns(sec: int | float, nanosec: int | float) -> int:
+    """(sec, nanosec) -> ns (accepts floats holding integers, as a preview header does)."""
+    return int(sec) * NS_PER_S + int(nanosec)
+
+
+def stamp_ns(stamp: Any) -> int:
+    """A ``builtin_interfaces/Time`` (``sec``, ``nanosec``) in ns."""
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def set_float_data(msg: Any, values: Sequence[float]) -> None:
+    """``msg.data = values`` as float64, the cheap way (an ``array('d')`` skips per-element checks)."""
+    msg.data = array.array("d", values)
+
+
+# -- commands ---------------------------------------------------------------------------------------------
+
+
+def command_dims(input_mode: str, n_inputs: int) -> list[tuple[str, int, int]]:
+    """The single (label, size, stride) dimension of a command for a plant taking ``input_mode``."""
+    if input_mode not in COMMAND_UNIT_LABELS:
+        raise ValueError(f"input mode {input_mode!r}: accepted {', '.join(COMMAND_UNIT_LABELS)}")
+    return [(COMMAND_UNIT_LABELS[input_mode], int(n_inputs), int(n_inputs))]
+
+
+def make_command_msg(input_mode: str, n_inputs: int) -> Any:
+    """An empty command message with its layout filled (fill ``data`` with :func:`set_float_data`)."""
+    from std_msgs.msg import Float64MultiArray
+
+    msg = Float64MultiArray()
+    _set_dims(msg, command_dims(input_mode, n_inputs), 0)
+    set_float_data(msg, [0.0] * n_inputs)
+    return msg
+
+
+def parse_command(msg: Any, input_mode: str, n_inputs: int) -> tuple[float, ...]:
+    """The command values if the message is a well-formed command in ``input_mode``'s unit.
+
+    Raises :class:`CommandError` naming what is wrong: no or several dimensions, a unit label that is not the
+    plant's, a size that is not the number of inputs, non-finite values.
+    """
+    expected = COMMAND_UNIT_LABELS.get(input_mode)
+    dims = msg.layout.dim
+    if len(dims) != 1:
+        raise CommandError(f"command has {len(dims)} layout dimensions; expected 1 labelled {expected!r}")
+    label = dims[0].label
+    if label != expected:
+        known = UNIT_LABEL_MODES.get(label)
+        what = f"a {known} command" if known else f"unit label {label!r}"
+        raise CommandError(f"{what} refused: this plant takes {input_mode} ({expected!r})")
+    values = msg.data
+    if len(values) != n_inputs or int(dims[0].size) != n_inputs:
+        raise CommandError(
+            f"command has {len(values)} values (layout size {dims[0].size}); this plant has {n_inputs} input(s)"
+        )
+    out = tuple(float(v) for v in values)
+    for v in out:
+        if not math.isfinite(v):
+            raise CommandError(f"command value {v!r} is not finite")
+    return out
+
+
+# -- joint states -----------------------------------------------------------------------------------------
+
+
+def make_joint_state_msg(names: Sequence[str]) -> Any:
+    from sensor_msgs.msg import JointState
+
+    msg = JointState()
+    msg.name = list(names)
+    return msg
+
+
+def set_joint_state(msg: Any, t_ns: int, position: Sequence[float], velocity: Sequence[float],
+                    effort: Sequence[float]) -> None:
+    """Fill stamp (ns, ROS time) and the three per-joint arrays (rad, rad/s, N m)."""
+    msg.header.stamp.sec, msg.header.stamp.nanosec = split_ns(t_ns)
+    msg.position = array.array("d", position)
+    msg.velocity = array.array("d", velocity)
+    msg.effort = array.array("d", effort)
+
+
+def read_joint_state(msg: Any) -> tuple[int, tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+    """(stamp_ns, position, velocity, effort) of a JointState; empty fields give empty tuples."""
+    return (stamp_ns(msg.header.stamp), tuple(msg.position), tuple(msg.velocity), tuple(msg.effort))
+
+
+# -- records ----------------------------------------------------------------------------------------------
+
+
+def _set_dims(msg: Any, dims: Sequence[tuple[str, int, int]], data_offset: int) -> None:
+    from std_msgs.msg import MultiArrayDimension
+
+    msg.layout.dim = [MultiArrayDimension(label=label, size=size, stride=stride) for label, size, stride in dims]
+    msg.layout.data_offset = data_offset
+
+
+def make_record_msg(layout: RecordLayout) -> Any:
+    """A Float64MultiArray whose layout names the record's fields (reuse it; refill ``data`` each time)."""
+    from std_msgs.msg import Float64MultiArray
+
+    msg = Float64MultiArray()
+    _set_dims(msg, layout.dims(), 0)
+    set_float_data(msg, [math.nan] * layout.size)
+    return msg
+
+
+def pack_record(layout: RecordLayout, values: Mapping[str, Any]) -> list[float]:
+    """The flat data of a record; a field not given is NaN, a scalar fills a field of size 1."""
+    data = [math.nan] * layout.size
+    offsets, sizes = layout.offsets, layout.sizes
+    for name, value in values.items():
+        start = offsets.get(name)
+        if start is None:
+            raise KeyError(f"record has no field {name!r}; fields: {', '.join(layout.names())}")
+        size = sizes[name]
+        if isinstance(value, (int, float, np.floating, np.integer)):
+            if size != 1:
+                raise ValueError(f"record field {name} takes {size} values, got one")
+            data[start] = float(value)
+            continue
+        comps = tuple(value)
+        if len(comps) != size:
+            raise ValueError(f"record field {name} takes {size} value(s), got {len(comps)}")
+        data[start : start + size] = [float(c) for c in comps]
+    return data
+
+
+def record_layout_of(msg: Any) -> RecordLayout:
+    """The record layout a message carries (checks that offsets are the running sum of sizes)."""
+    fields = []
+    offset = 0
+    for d in msg.layout.dim:
+        if int(d.stride) != offset:
+            raise ValueError(f"record field {d.label!r}: stride {d.stride} is not its offset {offset}")
+        fields.append(Field(str(d.label), int(d.size)))
+        offset += int(d.size)
+    if offset != len(msg.data):
+        raise ValueError(f"record layout covers {offset} values, message has {len(msg.data)}")
+    return RecordLayout(fields)
+
+
+def read_record(msg: Any) -> dict[str, np.ndarray]:
+    """Every field of a record message as a float64 array (shape (size,))."""
+    layout = record_layout_of(msg)
+    data = np.asarray(msg.data, dtype=float)
+    return {f.name: data[layout.slice(f.name)] for f in layout.fields}
+
+
+# -- reference preview ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Preview:
+    """Reference samples ahead of time, decoded from a ``/reference`` message.
+
+    Sample i holds, per controlled joint, the reference and its derivatives (rad, rad/s, ...) at experiment time
+    ``t_first_s + i * dt_s``; ``values`` is flat, row-major (samples, joints, derivatives).
+    """
+
+    origin_ns: int
+    t_first_s: float
+    dt_s: float
+    n_samples: int
+    n_joints: int
+    n_derivatives: int
+    values: Sequence[float]
+
+    @property
+    def t_last_s(self) -> float:
+        return self.t_first_s + (self.n_samples - 1) * self.dt_s
+
+    def covers(self, t_s: float) -> bool:
+        return self.t_first_s - _EPS <= t_s <= self.t_last_s + self.dt_s + _EPS
+
+    def sample(self, i: int) -> tuple[tuple[float, ...], ...]:
+        """Sample ``i`` as a tuple per joint of (r, r', ...)."""
+        d = self.n_derivatives
+        base = i * self.n_joints * d
+        v = self.values
+        return tuple(tuple(v[base + j * d + k] for k in range(d)) for j in range(self.n_joints))
+
+    def at(self, t_s: float) -> tuple[tuple[tuple[float, ...], ...], bool]:
+        """(reference per joint at experiment time ``t_s``, whether the preview covered ``t_s``)."""
+        d = self.n_derivatives
+        v = self.values
+        pos = (t_s - self.t_first_s) / self.dt_s
+        if not (-_EPS <= pos <= self.n_samples + _EPS):
+            i = 0 if pos < 0.0 else self.n_samples - 1
+            base = i * self.n_joints * d
+            held = tuple((v[base + j * d],) + (0.0,) * (d - 1) for j in range(self.n_joints))
+            return held, False
+        i = min(max(math.floor(pos + _EPS), 0), self.n_samples - 1)
+        tau = t_s - (self.t_first_s + i * self.dt_s)
+        if abs(tau) < 1.0e-12:
+            return self.sample(i), True
+        base = i * self.n_joints * d
+        out = []
+        for j in range(self.n_joints):
+            c = v[base + j * d : base + (j + 1) * d]
+            derivs = []
+            for k in range(d):
+                acc = 0.0
+                term = 1.0
+                for m in range(d - k):
+                    acc += c[k + m] * term
+                    term *= tau / (m + 1)
+                derivs.append(acc)
+            out.append(tuple(derivs))
+        return tuple(out), True
+
+
+def preview_data(origin_ns: int, t_first_s: float, dt_s: float,
+                 samples: Sequence[Sequence[Sequence[float]]]) -> tuple[list[tuple[str, int, int]], list[float]]:
+    """(dims, data) of a preview message; ``samples[i][j][k]`` = k-th derivative of joint j at sample i."""
+    if not dt_s > 0.0:
+        raise PreviewError(f"preview sample period {dt_s!r} must be positive")
+    n = len(samples)
+    if n == 0:
+        raise PreviewError("a preview needs at least one sample")
+    n_joints = len(samples[0])
+    n_der = len(samples[0][0]) if n_joints else 0
+    sec, nanosec = split_ns(origin_ns)
+    data = [float(sec), float(nanosec), float(t_first_s), float(dt_s)]
+    for row in samples:
+        if len(row) != n_joints or any(len(r) != n_der for r in row):
+            raise PreviewError("every preview sample needs the same joints and derivatives")
+        for r in row:
+            data.extend(float(x) for x in r)
+    labels = PREVIEW_DIM_LABELS
+    dims = [(labels[0], n, n * n_joints * n_der), (labels[1], n_joints, n_joints * n_der), (labels[2], n_der, n_der)]
+    return dims, data
+
+
+def make_preview_msg(origin_ns: int, t_first_s: float, dt_s: float,
+                     samples: Sequence[Sequence[Sequence[float]]]) -> Any:
+    from std_msgs.msg import Float64MultiArray
+
+    dims, data = preview_data(origin_ns, t_first_s, dt_s, samples)
+    msg = Float64MultiArray()
+    _set_dims(msg, dims, PREVIEW_HEADER_SIZE)
+    set_float_data(msg, data)
+    return msg
+
+
+def read_preview(msg: Any) -> Preview:
+    """Decode a ``/reference`` message; :class:`PreviewError` if its layout is not a preview."""
+    dims = msg.layout.dim
+    labels = tuple(d.label for d in dims)
+    if labels != PREVIEW_DIM_LABELS:
+        raise PreviewError(f"preview dimensions are {labels}; expected {PREVIEW_DIM_LABELS}")
+    if int(msg.layout.data_offset) != PREVIEW_HEADER_SIZE:
+        raise PreviewError(f"preview data_offset {msg.layout.data_offset}; expected {PREVIEW_HEADER_SIZE}")
+    n, n_joints, n_der = (int(d.size) for d in dims)
+    data = msg.data
+    if len(data) != PREVIEW_HEADER_SIZE + n * n_joints * n_der or n < 1:
+        raise PreviewError(f"preview of {n}x{n_joints}x{n_der} samples carries {len(data)} values")
+    dt_s = float(data[3])
+    if not dt_s > 0.0:
+        raise PreviewError(f"preview sample period {dt_s!r} must be positive")
+    values = data[PREVIEW_HEADER_SIZE:]
+    if isinstance(values, np.ndarray):
+        values = values.tolist()
+    return Preview(join_ns(data[0], data[1]), float(data[2]), dt_s, n, n_joints, n_der, values)

@@ -1,0 +1,114 @@
+"""What every node's ``main()`` does the same way.
+
+:func:`run_node` is the Jazzy-style main: project environment defaults (DDS on localhost) before
+``rclpy.init()``, the node built, spun until Ctrl-C or SIGTERM (both set a flag the loop checks; see
+:func:`run_node`) or an external ``rclpy.shutdown()`` (``ExternalShutdownException``), then ``destroy_node()`` and
+``rclpy.try_shutdown()`` in ``finally``.
+
+Executor: ``rclpy.experimental.EventsExecutor`` driven by ``spin_once(timeout_sec=...)`` (environment.md: it held
+995 Hz with a p99 period of 1.7 ms where the SingleThreadedExecutor gave 970 to 980 Hz; its ``spin()`` without a
+timeout does not dispatch in this rclpy, so it is never called). ``executor="single"`` picks the
+SingleThreadedExecutor instead.
+
+A parameter refused at start-up (:class:`~smc_msgs_py.schema.ParameterError`) ends the process with exit code 2
+and one line on stderr, no traceback.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from smc_msgs_py.environment import apply_defaults
+from smc_msgs_py.schema import ParameterError
+
+__all__ = ["SPIN_TIMEOUT_S", "StopFlag", "make_executor", "run_node", "spin_until"]
+
+SPIN_TIMEOUT_S = 0.1
+
+
+def make_executor(kind: str = "events") -> Any:
+    """An executor by name: ``events`` (default) or ``single``."""
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    if kind == "single":
+        from rclpy.executors import SingleThreadedExecutor
+
+        return SingleThreadedExecutor()
+    raise ValueError(f"executor {kind!r}: accepted events, single")
+
+
+def spin_until(executor: Any, done: Callable[[], bool], timeout_s: float | None = None,
+               step_s: float = 0.01) -> bool:
+    """Spin ``executor`` until ``done()`` or ``timeout_s`` (monotonic); returns ``done()``."""
+    import time
+
+    import rclpy
+
+    deadline = None if timeout_s is None else time.monotonic() + timeout_s
+    while rclpy.ok() and not done():
+        if deadline is not None and time.monotonic() >= deadline:
+            break
+        executor.spin_once(timeout_sec=step_s)
+    return done()
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM; a second signal raises KeyboardInterrupt (a stuck loop can still be stopped)."""
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        if self.signal is not None:
+            raise KeyboardInterrupt
+        self.signal = signum
+
+    def install(self) -> None:
+        signal.signal(signal.SIGINT, self)
+        signal.signal(signal.SIGTERM, self)
+
+    def __bool__(self) -> bool:
+        return self.signal is not None
+
+
+def run_node(make_node: Callable[[], Any], args: Sequence[str] | None = None, *, executor: str = "events",
+             on_exit: Callable[[Any], None] | None = None) -> int:
+    """Build the node with ``make_node()`` and spin it until a signal; returns the process exit code.
+
+    rclpy's own signal handlers are not installed: they shut the context down at once, possibly while a timer
+    callback is publishing (which then fails). Here SIGINT and SIGTERM only set a flag; the loop sees it after
+    the callback in progress, and the node is destroyed before the context is shut down.
+    """
+    apply_defaults()
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = StopFlag()
+    stop.install()
+    rclpy.init(args=list(args) if args is not None else None, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    code = 0
+    try:
+        node = make_node()
+        ex = make_executor(executor)
+        ex.add_node(node)
+        while rclpy.ok() and not stop:
+            ex.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ParameterError as err:
+        print(f"parameter refused: {err}", file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            if on_exit is not None:
+                on_exit(node)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

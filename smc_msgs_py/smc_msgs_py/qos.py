@@ -1,0 +1,60 @@
+"""QoS profiles of the project's topics, and why.
+
+* Every publisher is **reliable, keep-last, volatile**. A reliable writer matches both reliable and best-effort
+  readers, so any subscriber (the recorder, ``ros2 topic echo``, a test) can connect whatever it asks for.
+* The loop's own readers (controller on ``/joint_states``, plant on ``/controller/commands``) are **best effort,
+  depth 1**: the newest sample is the only one worth acting on, an old one is never queued behind it, and no
+  acknowledgement traffic sits in the 1 kHz round trip (environment.md: p50 about 0.53 ms).
+* The reference preview is read **reliable** with a few samples of depth: a lost preview would shorten the
+  horizon the controller sees; a late one is still useful because every sample is stamped.
+* A recorder should subscribe with :data:`RECORD` (reliable, deep): it keeps every message the writers'
+  history still holds.
+"""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+__all__ = ["LOOP_READ", "PUBLISH", "PUBLISH_DEPTH", "RECORD", "REFERENCE_READ", "SLOW_PUBLISH"]
+
+PUBLISH_DEPTH = 10
+
+PUBLISH = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=PUBLISH_DEPTH,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+"""Writers of the 1 kHz topics (joint states, commands, controller state)."""
+
+SLOW_PUBLISH = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=PUBLISH_DEPTH,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+"""Writers of the slow topics (reference preview, diagnostics)."""
+
+LOOP_READ = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
+"""Readers inside the control loop: newest sample only."""
+
+REFERENCE_READ = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=4,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+"""The controller's reader of the reference preview."""
+
+RECORD = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+"""A recorder's readers: reliable and deep enough for a second of 1 kHz traffic."""

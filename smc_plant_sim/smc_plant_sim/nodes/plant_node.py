@@ -1,0 +1,370 @@
+"""The plant simulator node (executable ``plant``).
+
+Publishes ``/joint_states`` at ``rate_hz`` and applies the commands of ``/controller/commands``; a watchdog
+applies the plant's safe input when commands stop. The physics is the plant object of
+:mod:`smc_plant_sim.plants` (built by ``smc_control``-independent code: :func:`build_plant`); this module only
+wires it to topics, parameters and the clock.
+
+Time (a modelling choice): the plant runs in real time on the node's ROS clock. Each timer tick integrates the
+plant from the previous tick's time to now with the input in force, and publishes the state stamped with now.
+A command is applied from the moment it arrives: the plant is first integrated up to the arrival time with the
+input held so far (so a transport delay acts on the physics exactly as long as it lasts), then the new input is
+held. The offline simulator holds each command from its sample's time instead; the difference between the two
+is what the transport does to timing. A gap longer than ``MAX_CATCH_UP_S`` (the process was suspended) is not
+integrated beyond that.
+
+Watchdog: at each tick, if no command was accepted for more than ``command_timeout_s`` (or none yet), the
+plant's ``safe_input()`` is applied from that tick on (so the trip comes at most one period after the timeout),
+a log line says so, and ``/plant/diagnostics`` gets an ``event`` record at once; the first accepted command
+after that resumes control (another event). A step is "without a fresh command" when no command was accepted
+between the previous tick and this one; the share is counted from the first accepted command on.
+
+Commands are refused (counted, never fatal) when the layout's unit label is not the plant's input unit, the
+size is not the number of inputs, or a value is not finite (:func:`smc_msgs_py.conversions.parse_command`).
+
+Parameters: ``plant`` and ``param_set`` (read-only) choose the model; every field of the plant's parameter set
+is a parameter with its schema's description and range. Fields that are run-time conditions of the plant
+(``set_condition``: ``temperature_c``, ``load_torque_nm``, ...) can be changed while running; the others are
+read-only after start (the plant precomputes from them). A condition the plant accepts but its parameter set
+lacks (the SEA's ``load_torque_nm``) is declared as a node parameter of its own.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from smc_msgs_py import qos, topics
+from smc_msgs_py.conversions import (
+    CommandError,
+    make_command_msg,
+    make_joint_state_msg,
+    make_record_msg,
+    pack_record,
+    parse_command,
+    set_float_data,
+    set_joint_state,
+)
+from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS, plant_diagnostics_layout
+from smc_msgs_py.node_util import run_node
+from smc_msgs_py.ros_params import check_value, declare_specs, node_spec, schema_specs
+from smc_msgs_py.schema import FieldSpec, ParameterError, ParamSet, fields_of, from_mapping, replace
+from smc_plant_sim.plants.base import Plant
+from smc_plant_sim.registry import PLANTS, plant_class
+
+__all__ = ["CONDITION_CANDIDATES", "MAX_CATCH_UP_S", "PlantNode", "build_plant", "main", "plant_parameter_specs"]
+
+MAX_CATCH_UP_S = 1.0
+"""Longest stretch of time one tick integrates (s); longer gaps are dropped, not simulated."""
+
+CONDITION_CANDIDATES: dict[str, FieldSpec] = {
+    "temperature_c": node_spec("temperature_c", 20.0, lo=-40.0, hi=150.0, unit="degC",
+                               doc="winding temperature (run-time condition)"),
+    "load_torque_nm": node_spec("load_torque_nm", 0.0, lo=-1.0e3, hi=1.0e3, unit="N m",
+                                doc="external load torque (run-time condition)"),
+}
+"""Run-time conditions probed on every plant; the plant's own ``CONDITIONS`` are added to them."""
+
+NODE_SPECS: dict[str, FieldSpec] = {
+    "plant": node_spec("plant", "egr", choices=tuple(PLANTS), read_only=True, doc="plant model"),
+    "param_set": node_spec("param_set", "", read_only=True,
+                           doc="named parameter set of the plant to start from ('' = its defaults)"),
+    "rate_hz": node_spec("rate_hz", 1000.0, lo=1.0, hi=1.0e4, unit="Hz", read_only=True,
+                         doc="rate of plant steps and /joint_states"),
+    "command_timeout_s": node_spec("command_timeout_s", 0.05, lo=1.0e-3, hi=60.0, unit="s",
+                                   doc="watchdog: apply the safe input when no command came for this long"),
+    "diagnostics_rate_hz": node_spec("diagnostics_rate_hz", 10.0, lo=0.1, hi=1.0e3, unit="Hz",
+                                     doc="rate of periodic /plant/diagnostics records"),
+    "seed": node_spec("seed", 0, lo=0, hi=2**31 - 1, read_only=True, doc="seed of the sensor noise"),
+}
+
+
+def _base_params(plant_name: str, param_set: str) -> ParamSet:
+    """The plant's default parameter set, or the shipped set ``param_set`` (``<NAME>_PARAM_SETS``)."""
+    cls = plant_class(plant_name)
+    if not param_set:
+        return cls.params_type()  # type: ignore[no-any-return]
+    module = importlib.import_module(PLANTS[plant_name].partition(":")[0])
+    sets = dict(getattr(module, f"{plant_name.upper()}_PARAM_SETS", {}))
+    if param_set not in sets:
+        raise ParameterError(f"plant {plant_name}: unknown param_set {param_set!r}; accepted: {', '.join(sets)}")
+    return sets[param_set]  # type: ignore[no-any-return]
+
+
+def _conditions(cls: Any, base: ParamSet) -> tuple[set[str], dict[str, FieldSpec]]:
+    """(fields of the parameter set that are run-time conditions, conditions that are not fields)."""
+    field_names = {f.name for f in fields_of(cls.params_type)}
+    candidates = dict(CONDITION_CANDIDATES)
+    for name in getattr(cls, "CONDITIONS", ()):
+        candidates.setdefault(name, node_spec(name, 0.0, doc="run-time condition"))
+    scratch = cls(base)
+    in_fields: set[str] = set()
+    extra: dict[str, FieldSpec] = {}
+    for name, spec in candidates.items():
+        value = getattr(base, name) if name in field_names else spec.default
+        try:
+            scratch.set_condition(name, value)
+        except (KeyError, ParameterError, NotImplementedError, ValueError):
+            continue
+        if name in field_names:
+            in_fields.add(name)
+        else:
+            extra[name] = spec
+    return in_fields, extra
+
+
+def plant_parameter_specs(plant_name: str = "egr", param_set: str = "") -> tuple[dict[str, FieldSpec], set[str],
+                                                                                 set[str]]:
+    """Every parameter of a plant node: (specs by ROS name, names of schema fields, run-time condition names).
+
+    Also what ``smc run`` checks ``--param plant.NAME=VALUE`` against before starting anything.
+    """
+    cls = plant_class(plant_name)
+    base = _base_params(plant_name, param_set)
+    cond_fields, cond_extra = _conditions(cls, base)
+    specs = dict(NODE_SPECS)
+    field_specs = schema_specs(cls.params_type, base=base, read_only=[
+        f.name for f in fields_of(cls.params_type) if f.name not in cond_fields])
+    clash = set(field_specs) & set(specs)
+    if clash:
+        raise ParameterError(f"plant {plant_name}: parameter names {sorted(clash)} clash with the node's own")
+    specs.update(field_specs)
+    specs.update(cond_extra)
+    return specs, set(field_specs), cond_fields | set(cond_extra)
+
+
+def build_plant(plant_name: str, param_set: str, values: dict[str, Any], seed: int = 0) -> Plant:
+    """The plant with ``values`` (schema fields; validated as a whole, cross-field rules included)."""
+    cls = plant_class(plant_name)
+    params = from_mapping(cls.params_type, values, base=_base_params(plant_name, param_set))
+    plant: Plant = cls(params, seed=seed)
+    return plant
+
+
+class PlantNode(Node):
+    """``plant``: one plant object stepped in real time; see the module docstring."""
+
+    def __init__(self) -> None:
+        super().__init__(topics.PLANT_NODE)
+        head = declare_specs(self, {k: NODE_SPECS[k] for k in ("plant", "param_set")})
+        self.plant_name = str(head["plant"])
+        self.param_set = str(head["param_set"])
+        specs, self._field_names, self._condition_names = plant_parameter_specs(self.plant_name, self.param_set)
+        rest = {k: v for k, v in specs.items() if k not in head}
+        values = declare_specs(self, rest)
+        self._specs = specs
+        self._values: dict[str, Any] = {**head, **values}
+        fields = {k: values[k] for k in self._field_names}
+        self.plant = build_plant(self.plant_name, self.param_set, fields, seed=int(values["seed"]))
+        for name in self._condition_names - self._field_names:
+            self.plant.set_condition(name, float(values[name]))
+
+        self.rate_hz = float(values["rate_hz"])
+        self.period_s = 1.0 / self.rate_hz
+        self.command_timeout_s = float(values["command_timeout_s"])
+        self.input_mode = self.plant.input_mode
+        self.n_inputs = len(self.plant.input_names)
+        self._safe = tuple(float(x) for x in self.plant.safe_input())
+
+        # state of the loop (times in ns on the node's ROS clock)
+        self._clock = self.get_clock()
+        self._t_ns: int | None = None
+        self._t_first_ns: int | None = None
+        self._u: tuple[float, ...] = self._safe
+        self._u_cmd: tuple[float, ...] = self._safe
+        self._last_cmd_ns: int | None = None
+        self._fresh = False
+        self.watchdog_active = True
+        self.steps = 0
+        self.steps_commanded = 0
+        self.steps_stale = 0
+        self.commands_accepted = 0
+        self.commands_rejected = 0
+        self.last_rejection = ""
+        self._window_steps = 0
+        self._window_t0_ns: int | None = None
+        self._window_max_ns = 0
+
+        self._js_msg = make_joint_state_msg(self.plant.joint_names)
+        self._diag_layout = plant_diagnostics_layout(self.n_inputs)
+        self._diag_msg = make_record_msg(self._diag_layout)
+        self._js_pub = self.create_publisher(JointState, topics.JOINT_STATES, qos.PUBLISH)
+        self._diag_pub = self.create_publisher(Float64MultiArray, topics.PLANT_DIAGNOSTICS, qos.SLOW_PUBLISH)
+        self.create_subscription(Float64MultiArray, topics.CONTROLLER_COMMANDS, self._on_command, qos.LOOP_READ)
+        self._timer = self.create_timer(self.period_s, self._tick)
+        self._diag_timer = self.create_timer(1.0 / float(values["diagnostics_rate_hz"]), self._on_diag_timer)
+        self.add_on_set_parameters_callback(self._validate)
+        self.add_post_set_parameters_callback(self._apply)
+        unit = make_command_msg(self.input_mode, self.n_inputs).layout.dim[0].label
+        self.get_logger().info(
+            f"plant {self.plant_name} at {self.rate_hz:g} Hz; takes {self.input_mode} ({unit}) on "
+            f"{topics.CONTROLLER_COMMANDS}; watchdog {self.command_timeout_s:g} s; run-time conditions: "
+            f"{', '.join(sorted(self._condition_names)) or 'none'}"
+        )
+
+    # -- time ---------------------------------------------------------------------------------------------
+    def _now_ns(self) -> int:
+        return int(self._clock.now().nanoseconds)
+
+    def _advance_to(self, t_ns: int) -> None:
+        """Integrate the plant from its time to ``t_ns`` with the input in force."""
+        if self._t_ns is None:
+            self._t_ns = t_ns
+            return
+        dt_s = (t_ns - self._t_ns) * 1.0e-9
+        if dt_s <= 0.0:
+            return
+        dt_s = min(dt_s, MAX_CATCH_UP_S)
+        max_step = 10.0 * self.period_s
+        u = self._u
+        while dt_s > max_step:
+            self.plant.step(u, max_step)
+            dt_s -= max_step
+        self.plant.step(u, dt_s)
+        self._t_ns = t_ns
+
+    # -- callbacks ----------------------------------------------------------------------------------------
+    def _tick(self) -> None:
+        now = self._now_ns()
+        prev = self._t_ns
+        self._advance_to(now)
+        if self._t_first_ns is None:
+            self._t_first_ns = now
+            self._window_t0_ns = now
+        elif prev is not None:
+            self._window_max_ns = max(self._window_max_ns, now - prev)
+        self.steps += 1
+        self._window_steps += 1
+        if self._last_cmd_ns is not None:
+            self.steps_commanded += 1
+            if not self._fresh:
+                self.steps_stale += 1
+        self._fresh = False
+        m = self.plant.measure()
+        set_joint_state(self._js_msg, now, m.position, m.velocity, m.effort)
+        self._js_pub.publish(self._js_msg)
+        # watchdog, decided at this tick for the next interval
+        if not self.watchdog_active and self._last_cmd_ns is not None:
+            age = (now - self._last_cmd_ns) * 1.0e-9
+            if age > self.command_timeout_s:
+                self.watchdog_active = True
+                self._u = self._safe
+                self.get_logger().warning(
+                    f"watchdog: no command for {age * 1e3:.1f} ms (timeout {self.command_timeout_s * 1e3:g} ms); "
+                    f"applying the safe input {self._safe}"
+                )
+                self._publish_diag(now, "watchdog_tripped")
+
+    def _on_command(self, msg: Float64MultiArray) -> None:
+        try:
+            u = parse_command(msg, self.input_mode, self.n_inputs)
+        except CommandError as err:
+            self.commands_rejected += 1
+            self.last_rejection = str(err)
+            self.get_logger().warning(f"command refused ({self.commands_rejected} so far): {err}",
+                                      throttle_duration_sec=5.0)
+            return
+        now = self._now_ns()
+        self._advance_to(now)
+        self._u_cmd = u
+        self._last_cmd_ns = now
+        self._fresh = True
+        self.commands_accepted += 1
+        if self.watchdog_active:
+            self.watchdog_active = False
+            self._u = u
+            first = self.commands_accepted == 1
+            self.get_logger().info("commands received: control starts" if first else
+                                   "commands resumed: watchdog released")
+            self._publish_diag(now, "commands_resumed")
+        else:
+            self._u = u
+
+    def _on_diag_timer(self) -> None:
+        if self._t_ns is not None:
+            self._publish_diag(self._t_ns, "periodic")
+
+    def _publish_diag(self, t_ns: int, event: str) -> None:
+        nan = math.nan
+        age = (t_ns - self._last_cmd_ns) * 1.0e-9 if self._last_cmd_ns is not None else nan
+        elapsed = (t_ns - self._t_first_ns) * 1.0e-9 if self._t_first_ns is not None else 0.0
+        mean_rate = (self.steps - 1) / elapsed if elapsed > 0.0 else nan
+        values: dict[str, Any] = {
+            "stamp_s": t_ns * 1.0e-9,
+            "event": DIAGNOSTIC_EVENTS[event],
+            "watchdog_active": 1.0 if self.watchdog_active else 0.0,
+            "command_age_s": age,
+            "command_timeout_s": self.command_timeout_s,
+            "steps": self.steps,
+            "steps_commanded": self.steps_commanded,
+            "steps_without_fresh_command": self.steps_stale,
+            "share_without_fresh_command": (self.steps_stale / self.steps_commanded if self.steps_commanded
+                                            else nan),
+            "commands_accepted": self.commands_accepted,
+            "commands_rejected": self.commands_rejected,
+            "mean_rate_hz": mean_rate,
+            "applied_input": self._u,
+        }
+        if event == "periodic":
+            window = (t_ns - self._window_t0_ns) * 1.0e-9 if self._window_t0_ns is not None else 0.0
+            values["window_rate_hz"] = self._window_steps / window if window > 0.0 else nan
+            values["window_max_period_s"] = self._window_max_ns * 1.0e-9
+            self._window_steps = 0
+            self._window_t0_ns = t_ns
+            self._window_max_ns = 0
+        set_float_data(self._diag_msg, pack_record(self._diag_layout, values))
+        self._diag_pub.publish(self._diag_msg)
+
+    # -- parameters -----------------------------------------------------------------------------------------
+    def _candidate(self, params: Sequence[Parameter]) -> dict[str, Any]:
+        """The full set of values after ``params``, every one checked; ParameterError otherwise."""
+        values = dict(self._values)
+        for p in params:
+            spec = self._specs.get(p.name)
+            if spec is None:
+                raise ParameterError(f"{self.get_name()}: unknown parameter {p.name!r}")
+            values[p.name] = check_value(spec, p.value, f"{self.get_name()}.{p.name}")
+        changed_fields = {p.name: values[p.name] for p in params if p.name in self._field_names}
+        if changed_fields:
+            replace(self.plant.params, **changed_fields)  # cross-field rules of the parameter set
+        return values
+
+    def _validate(self, params: list[Parameter]) -> SetParametersResult:
+        try:
+            self._candidate(params)
+        except ParameterError as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=True)
+
+    def _apply(self, params: list[Parameter]) -> None:
+        values = self._candidate(params)
+        now = self._now_ns()
+        self._advance_to(now)  # a condition changes from now on, not from the previous tick
+        for p in params:
+            name = p.name
+            if name in self._condition_names:
+                self.plant.set_condition(name, float(values[name]))
+                self.get_logger().info(f"condition {name} = {values[name]!r}")
+            elif name == "command_timeout_s":
+                self.command_timeout_s = float(values[name])
+            elif name == "diagnostics_rate_hz":
+                self.destroy_timer(self._diag_timer)
+                self._diag_timer = self.create_timer(1.0 / float(values[name]), self._on_diag_timer)
+        self._values = values
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    return run_node(PlantNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

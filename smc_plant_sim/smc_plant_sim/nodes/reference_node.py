@@ -1,0 +1,216 @@
+"""The reference node (executable ``reference``): the trajectory as a stamped preview.
+
+Design (so that the controller uses the reference AT the time of the sample it steps on, whatever the message
+timing): every ``publish_period_s`` the node publishes on ``/reference`` the trajectory sampled on a fixed grid
+(``sample_period_s``) from ``history_s`` before now to ``horizon_s`` after now, each sample carrying the
+reference and its derivatives (r, r', r'', r''' per controlled joint). The controller evaluates that preview at
+the stamp of each ``/joint_states`` sample (:meth:`smc_msgs_py.conversions.Preview.at`): the reference it uses
+does not depend on when the preview arrived, only on the state's stamp. A late preview is harmless as long as
+the previous one still covers the present (``horizon_s`` is 10 publish periods by default).
+
+Experiment time origin: a ROS time, carried by every preview (``origin_sec``, ``origin_nanosec``), so that
+t_s = stamp - origin on every node and in the bag. With ``start_time_ns`` > 0 it is that time (shared by
+parameter, e.g. by ``smc run``). With 0 (default, automatic) the node waits until ``wait_subscribers``
+subscriptions to ``/reference`` exist (the controller; ``smc run`` also counts the recorder) and a
+``/joint_states`` sample has arrived, then sets the origin to that sample's stamp plus ``start_delay_s``.
+Before the origin (t_s < 0) the reference holds r(0) with zero derivatives, so the controller settles on the
+start position first and the bag holds that pre-roll.
+
+Parameters: ``trajectory`` (read-only) and every field of its parameter set (changeable while running: the
+trajectory is rebuilt and the next preview carries the new samples); ``plant`` (read-only) gives the number of
+controlled joints.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from smc_msgs_py import qos, topics
+from smc_msgs_py.conversions import NS_PER_S, make_preview_msg, stamp_ns
+from smc_msgs_py.node_util import run_node
+from smc_msgs_py.ros_params import check_value, declare_specs, node_spec, schema_specs
+from smc_msgs_py.schema import FieldSpec, ParameterError, from_mapping
+from smc_plant_sim.registry import PLANTS, TRAJECTORIES, plant_class, trajectory_class
+from smc_plant_sim.trajectory_base import Trajectory
+
+__all__ = ["NODE_SPECS", "PreviewCache", "ReferenceNode", "build_trajectory", "main", "reference_parameter_specs"]
+
+NODE_SPECS: dict[str, FieldSpec] = {
+    "trajectory": node_spec("trajectory", "egr_benchmark", choices=tuple(TRAJECTORIES), read_only=True,
+                            doc="reference trajectory"),
+    "plant": node_spec("plant", "egr", choices=tuple(PLANTS), read_only=True,
+                       doc="plant the reference is for (gives the number of controlled joints)"),
+    "sample_period_s": node_spec("sample_period_s", 1.0e-3, lo=1.0e-5, hi=0.1, unit="s", read_only=True,
+                                 doc="spacing of the preview samples"),
+    "horizon_s": node_spec("horizon_s", 0.2, lo=1.0e-3, hi=10.0, unit="s", doc="how far ahead a preview reaches"),
+    "history_s": node_spec("history_s", 0.05, lo=0.0, hi=10.0, unit="s", doc="how far back a preview starts"),
+    "publish_period_s": node_spec("publish_period_s", 0.02, lo=1.0e-3, hi=5.0, unit="s", read_only=True,
+                                  doc="period of preview messages"),
+    "start_time_ns": node_spec("start_time_ns", 0, lo=0, read_only=True, unit="ns",
+                               doc="experiment time origin as a ROS time (0 = automatic, see start_delay_s)"),
+    "start_delay_s": node_spec("start_delay_s", 1.0, lo=0.0, hi=60.0, unit="s", read_only=True,
+                               doc="automatic origin: this long after the first state once subscribers are there"),
+    "wait_subscribers": node_spec("wait_subscribers", 1, lo=0, hi=100, read_only=True,
+                                  doc="automatic origin: subscriptions to /reference to wait for"),
+}
+
+
+def reference_parameter_specs(trajectory: str = "egr_benchmark") -> tuple[dict[str, FieldSpec], set[str]]:
+    """(every parameter of the node by name, names of the trajectory's fields)."""
+    cls = trajectory_class(trajectory)
+    fields = schema_specs(cls.params_type)
+    clash = set(fields) & set(NODE_SPECS)
+    if clash:
+        raise ParameterError(f"trajectory {trajectory}: parameter names {sorted(clash)} clash with the node's own")
+    return {**NODE_SPECS, **fields}, set(fields)
+
+
+def build_trajectory(name: str, values: dict[str, Any], n_joints: int) -> Trajectory:
+    cls = trajectory_class(name)
+    traj: Trajectory = cls(from_mapping(cls.params_type, values), n_joints=n_joints)
+    return traj
+
+
+class PreviewCache:
+    """Trajectory samples on the grid t_k = k * dt_s (k may be negative: the pre-roll), computed once each.
+
+    ``window(k0, k1)`` returns samples k0..k1 (inclusive) per joint as (r, r', r'', r'''); for t_k < 0 the
+    sample at 0 is held with zero derivatives.
+    """
+
+    def __init__(self, trajectory: Trajectory, dt_s: float, n_derivatives: int = 4) -> None:
+        self.trajectory = trajectory
+        self.dt_s = dt_s
+        self.n_derivatives = n_derivatives
+        self._cache: dict[int, tuple[tuple[float, ...], ...]] = {}
+        first = self._eval(0.0)
+        self._hold = tuple((r[0],) + (0.0,) * (n_derivatives - 1) for r in first)
+
+    def _eval(self, t_s: float) -> tuple[tuple[float, ...], ...]:
+        d = self.n_derivatives
+        out = []
+        for r in self.trajectory.sample(t_s):
+            vals = tuple(float(x) for x in r[:d])
+            out.append(vals + (0.0,) * (d - len(vals)))
+        return tuple(out)
+
+    def at_index(self, k: int) -> tuple[tuple[float, ...], ...]:
+        if k < 0:
+            return self._hold
+        s = self._cache.get(k)
+        if s is None:
+            s = self._eval(k * self.dt_s)
+            self._cache[k] = s
+        return s
+
+    def window(self, k0: int, k1: int) -> list[tuple[tuple[float, ...], ...]]:
+        for k in [k for k in self._cache if k < k0]:
+            del self._cache[k]
+        return [self.at_index(k) for k in range(k0, k1 + 1)]
+
+
+class ReferenceNode(Node):
+    """``reference``: see the module docstring."""
+
+    def __init__(self) -> None:
+        super().__init__(topics.REFERENCE_NODE)
+        head = declare_specs(self, {"trajectory": NODE_SPECS["trajectory"]})
+        self.trajectory_name = str(head["trajectory"])
+        specs, self._field_names = reference_parameter_specs(self.trajectory_name)
+        values = {**head, **declare_specs(self, {k: v for k, v in specs.items() if k != "trajectory"})}
+        self._specs = specs
+        self._values = values
+        self.n_joints = len(plant_class(str(values["plant"])).controlled_joints)
+        self.dt_s = float(values["sample_period_s"])
+        self.trajectory = build_trajectory(self.trajectory_name, self._fields(values), self.n_joints)
+        self.cache = PreviewCache(self.trajectory, self.dt_s)
+        self.origin_ns: int | None = int(values["start_time_ns"]) or None
+        self._clock = self.get_clock()
+        self.previews = 0
+        self._pub = self.create_publisher(Float64MultiArray, topics.REFERENCE, qos.SLOW_PUBLISH)
+        self._state_sub = None
+        if self.origin_ns is None:
+            self._state_sub = self.create_subscription(JointState, topics.JOINT_STATES, self._on_state,
+                                                       qos.LOOP_READ)
+        self._timer = self.create_timer(float(values["publish_period_s"]), self._publish)
+        self.add_on_set_parameters_callback(self._validate)
+        self.add_post_set_parameters_callback(self._apply)
+        how = ("automatic: first state after " f"{values['wait_subscribers']} subscriber(s) + "
+               f"{values['start_delay_s']:g} s") if self.origin_ns is None else f"{self.origin_ns} ns"
+        self.get_logger().info(
+            f"trajectory {self.trajectory_name} ({self.trajectory.duration_s:g} s, {self.n_joints} joint(s)); "
+            f"origin {how}; preview -{values['history_s']:g}..+{values['horizon_s']:g} s every "
+            f"{values['publish_period_s']:g} s"
+        )
+
+    def _fields(self, values: dict[str, Any]) -> dict[str, Any]:
+        return {k: values[k] for k in self._field_names}
+
+    def _on_state(self, msg: JointState) -> None:
+        if self.origin_ns is not None:
+            return
+        if self.count_subscribers(topics.REFERENCE) < int(self._values["wait_subscribers"]):
+            return
+        self.origin_ns = stamp_ns(msg.header.stamp) + round(float(self._values["start_delay_s"]) * NS_PER_S)
+        self.get_logger().info(f"experiment time origin {self.origin_ns} ns (ROS time)")
+        if self._state_sub is not None:
+            self.destroy_subscription(self._state_sub)
+            self._state_sub = None
+        self._publish()
+
+    def _publish(self) -> None:
+        if self.origin_ns is None:
+            return
+        now_ns = int(self._clock.now().nanoseconds)
+        t_now = (now_ns - self.origin_ns) * 1.0e-9
+        dt = self.dt_s
+        k0 = math.floor((t_now - float(self._values["history_s"])) / dt)
+        k1 = math.ceil((t_now + float(self._values["horizon_s"])) / dt)
+        samples = self.cache.window(k0, k1)
+        self._pub.publish(make_preview_msg(self.origin_ns, k0 * dt, dt, samples))
+        self.previews += 1
+
+    # -- parameters ---------------------------------------------------------------------------------------
+    def _candidate(self, params: Sequence[Parameter]) -> dict[str, Any]:
+        values = dict(self._values)
+        for p in params:
+            spec = self._specs.get(p.name)
+            if spec is None:
+                raise ParameterError(f"{self.get_name()}: unknown parameter {p.name!r}")
+            values[p.name] = check_value(spec, p.value, f"{self.get_name()}.{p.name}")
+        if any(p.name in self._field_names for p in params):
+            build_trajectory(self.trajectory_name, self._fields(values), self.n_joints)
+        return values
+
+    def _validate(self, params: list[Parameter]) -> SetParametersResult:
+        try:
+            self._candidate(params)
+        except ParameterError as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=True)
+
+    def _apply(self, params: list[Parameter]) -> None:
+        values = self._candidate(params)
+        self._values = values
+        if any(p.name in self._field_names for p in params):
+            self.trajectory = build_trajectory(self.trajectory_name, self._fields(values), self.n_joints)
+            self.cache = PreviewCache(self.trajectory, self.dt_s)
+            self.get_logger().info("trajectory parameters changed: previews carry the new samples from now on")
+            self._publish()
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    return run_node(ReferenceNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,483 @@
+"""EGR / swirl valve actuator: DC motor, gear, return spring with pre-compression, LuGre friction.
+
+Seed 001 (Table 1), as read in ``/work/shared/notes/models.md`` section 1. State
+``(theta, omega, z)``: output-shaft angle (rad), its rate (rad/s) and the LuGre bristle
+deflection (rad). Everything is written at the output shaft::
+
+    J_tot * domega/dt = T_m - K_spr*theta - T_pc - T_f - T_load
+    T_m = K_a * (V - K_a*omega) / R(T)          voltage mode, inductance neglected
+    T_m = u                                     torque mode (ideal current-controlled drive)
+    T_f = sigma0*z + sigma1*dz/dt + sigma2*omega
+    dz/dt = omega - sigma0*|omega|*z / g(omega),  g(omega) = T_c + (T_s - T_c)*exp(-(omega/omega_s)^2)
+
+with ``K_a = K_em * r`` and ``R(T) = R20 * (1 + alpha_R*(T - 20))``.
+
+Modelling choices (all of them selectable through :class:`EgrParams`):
+
+* Inertia: ``J_tot = J * r^2 = 7.30e-4 kg m^2`` by default (the printed 9.65e-7 kg m^2 is a
+  motor-rotor inertia; at the output shaft it is reflected by r^2). The printed value is
+  the parameter set ``"table1_literal"``.
+* sigma1: ``53e-3 N m s/rad`` by default (the printed 53 is about 20 times the critical
+  bristle damping 2*sqrt(sigma0*J_tot)); the literal 53 is in ``"table1_literal"``.
+* Magnet flux: ``K_a(T) = K_a * (1 + beta*(T - 20))`` with ``beta = flux_tempco_per_k``,
+  0 by default (ferrite magnets lose about 0.2 %/K, NdFeB about 0.1 %/K).
+* Supply: the voltage command is clamped to +-``supply_v`` (12 V automotive). In torque mode
+  the torque command is clamped to the stall torque +-K_a*supply_v/R(T) (what the supply can
+  drive through the winding at standstill; back-EMF is the drive's problem).
+* Pre-compression ``T_pc`` is a constant torque towards closed (it does not change sign with
+  the angle: the spring is mounted pre-loaded and the valve never crosses its rest stop).
+* End stops at ``travel_min_rad``/``travel_max_rad`` (0 and pi/2 by default) are inelastic:
+  the angle is clamped and the velocity towards the stop is set to zero (no bounce, no
+  contact compliance). The bristle state is kept, so friction resumes from it.
+* Sensors: ``measure()`` adds seeded Gaussian noise (``noise_std_rad``) and then quantizes to
+  ``encoder_resolution_rad`` with a mid-tread quantizer (round to the nearest count: a real
+  incremental encoder truncates, which differs by a constant half count). Velocity is the
+  simulator's true velocity (laws use the differentiator on position, not this value);
+  effort is the applied motor torque at the output shaft (N m).
+
+Integration (one scheme for both parameter sets, stiff-safe at any step): the control
+period ``dt_s`` is split into ``n = ceil(substeps * dt_s / 1 ms)`` substeps of length h.
+Each substep
+
+1. freezes the bristle relaxation rate ``a = sigma0*|omega0|/g(omega0)`` at the substep's
+   starting velocity and takes the EXACT bristle update for a constant velocity,
+   ``z1 = E*z0 + P*omega1`` with ``E = exp(-a*h)``, ``P = (1 - E)/a`` (= h as a -> 0),
+   evaluated with the end-of-substep velocity omega1 (so it stays linear in omega1);
+2. treats the conservative part (inertia, spring, pre-compression, input, load) with the
+   implicit midpoint rule, ``theta1 = theta0 + h*(omega0 + omega1)/2`` and the spring at
+   ``(theta0 + theta1)/2``: the energy ``J w^2/2 + K theta^2/2 + T_pc theta`` of the unforced
+   undamped plant is conserved to rounding;
+3. treats every dissipative velocity term (back-EMF ``K_a^2/R``, sigma2, the bristle terms
+   ``sigma0*z1 + sigma1*(z1 - z0)/h``) implicitly at omega1 (backward Euler: L-stable, so the
+   literal set, whose fastest pole is about -5e7 1/s, is damped and not rung);
+4. solves the resulting scalar linear equation for omega1 (one division), then applies the
+   end stops.
+
+The default ``substeps = 4`` (h = 0.25 ms at 1 kHz) is the smallest count that keeps the
+angle within about 0.1 mrad of a tight-tolerance Radau solution on voltage step/chirp/PWM
+tests; the measured errors and costs are in ``docs/egr_plant.md``.
+
+Batch: with ``batch=B`` every float parameter may be a ``(B,)`` array and the state
+components are ``(B,)`` arrays; the same kernel serves both through ``self.ops``.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from smc_msgs_py.schema import ParameterError, ParamSet, fields_of, param, replace
+from smc_plant_sim.backend import Ops
+from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, Vector
+
+__all__ = [
+    "EGR_PARAM_SETS",
+    "EgrNominalModel",
+    "EgrParams",
+    "EgrPlant",
+    "egr_params",
+]
+
+_T_REF_C = 20.0
+"""Reference temperature of R20 and of the flux coefficient (degC)."""
+_PHI_SERIES_BELOW = 1.0e-2
+"""Below this a*h the bristle factor (1 - exp(-x))/x is taken from its Taylor series."""
+_G_FLOOR_NM = 1.0e-12
+"""Floor of g(omega) so that a friction-free set (T_s = T_c = 0) stays finite."""
+_CONTROL_PERIOD_S = 1.0e-3
+"""``substeps`` counts substeps per this much simulated time."""
+
+
+@dataclass(frozen=True)
+class EgrParams(ParamSet):
+    """EGR valve actuator parameters, SI units at the output shaft (seed 001, Table 1)."""
+
+    gear_ratio: float = param(27.5, lo=1.0, hi=1.0e3, doc="gear ratio r (motor turns per output turn)")
+    k_em_nm_per_a: float = param(13.82e-3, lo=1.0e-6, hi=1.0, unit="N m/A",
+                                 doc="motor electromagnetic constant K_em (motor side); K_a = K_em * r")
+    flux_tempco_per_k: float = param(0.0, lo=-0.01, hi=0.0, unit="1/K",
+                                     doc="magnet flux temperature coefficient beta: K_a(T) = K_a (1 + beta (T - 20))")
+    resistance_20c_ohm: float = param(3.35, lo=1.0e-3, hi=1.0e3, unit="ohm", doc="winding resistance R20 at 20 degC")
+    resistance_tempco_per_k: float = param(0.00393, lo=0.0, hi=0.01, unit="1/K",
+                                           doc="copper coefficient alpha: R(T) = R20 (1 + alpha (T - 20))")
+    temperature_c: float = param(20.0, lo=-40.0, hi=150.0, unit="degC", doc="winding and magnet temperature")
+    inertia_kg_m2: float = param(9.65e-7 * 27.5**2, lo=1.0e-9, hi=10.0, unit="kg m^2",
+                                 doc="J_tot at the output shaft (default J r^2; Table 1 prints J = 9.65e-7)")
+    spring_nm_per_rad: float = param(60.88e-3, lo=0.0, hi=100.0, unit="N m/rad", doc="return spring K_spr")
+    precompression_nm: float = param(119.4e-3, lo=0.0, hi=100.0, unit="N m",
+                                     doc="spring pre-compression T_pc (constant, towards closed)")
+    static_friction_nm: float = param(51.2e-3, lo=0.0, hi=100.0, unit="N m", doc="static (breakaway) friction T_s")
+    coulomb_friction_nm: float = param(47.13e-3, lo=0.0, hi=100.0, unit="N m", doc="Coulomb friction T_c")
+    stribeck_velocity_rad_s: float = param(0.002, lo=1.0e-6, hi=100.0, unit="rad/s", doc="Stribeck velocity w_s")
+    sigma0_nm_per_rad: float = param(2800.0, lo=0.0, hi=1.0e8, unit="N m/rad", doc="LuGre bristle stiffness sigma0")
+    sigma1_nm_s_per_rad: float = param(53.0e-3, lo=0.0, hi=1.0e4, unit="N m s/rad",
+                                       doc="LuGre bristle damping sigma1 (Table 1 prints 53)")
+    sigma2_nm_s_per_rad: float = param(0.012, lo=0.0, hi=100.0, unit="N m s/rad", doc="LuGre viscous sigma2")
+    load_torque_nm: float = param(0.0, lo=-10.0, hi=10.0, unit="N m",
+                                  doc="external load torque T_load (towards closed when positive)")
+    supply_v: float = param(12.0, lo=0.1, hi=1.0e3, unit="V", doc="supply voltage: the input clamp")
+    input_mode: str = param("voltage", choices=("voltage", "torque"),
+                            doc="u is the armature voltage (V) or the motor torque at the output (N m)")
+    travel_min_rad: float = param(0.0, lo=-2.0 * math.pi, hi=2.0 * math.pi, unit="rad",
+                                  doc="closed end stop (inelastic)")
+    travel_max_rad: float = param(math.pi / 2.0, lo=-2.0 * math.pi, hi=2.0 * math.pi, unit="rad",
+                                  doc="open end stop (inelastic)")
+    initial_position_rad: float = param(0.0, lo=-2.0 * math.pi, hi=2.0 * math.pi, unit="rad",
+                                        doc="angle at reset (at rest, bristles relaxed)")
+    encoder_resolution_rad: float = param(0.0, lo=0.0, hi=1.0, unit="rad", doc="encoder count size (0 = ideal)")
+    noise_std_rad: float = param(0.0, lo=0.0, hi=1.0, unit="rad", doc="Gaussian position noise (0 = off)")
+    substeps: int = param(4, lo=1, hi=1000, doc="integration substeps per millisecond of simulated time")
+
+    def check(self) -> None:
+        lo, hi = np.asarray(self.travel_min_rad), np.asarray(self.travel_max_rad)
+        if np.any(lo >= hi):
+            raise ParameterError(
+                f"EgrParams: travel_min_rad = {self.travel_min_rad!r} must be below travel_max_rad = "
+                f"{self.travel_max_rad!r}"
+            )
+        q0 = np.asarray(self.initial_position_rad)
+        if np.any((q0 < lo) | (q0 > hi)):
+            raise ParameterError(
+                f"EgrParams: initial_position_rad = {self.initial_position_rad!r} is outside the travel "
+                f"[travel_min_rad, travel_max_rad] = [{self.travel_min_rad!r}, {self.travel_max_rad!r}]"
+            )
+        if np.any(np.asarray(self.coulomb_friction_nm) > np.asarray(self.static_friction_nm)):
+            raise ParameterError(
+                f"EgrParams: coulomb_friction_nm = {self.coulomb_friction_nm!r} exceeds static_friction_nm = "
+                f"{self.static_friction_nm!r} (the Stribeck curve falls from T_s to T_c)"
+            )
+
+    # -- derived quantities (floats or (B,) arrays) ------------------------------
+    def motor_constant_nm_per_a(self, temperature_c: Any = None) -> Any:
+        """K_a(T) = K_em r (1 + beta (T - 20)) at the output shaft (N m/A)."""
+        t = self.temperature_c if temperature_c is None else temperature_c
+        return self.k_em_nm_per_a * self.gear_ratio * (1.0 + self.flux_tempco_per_k * (t - _T_REF_C))
+
+    def resistance_ohm(self, temperature_c: Any = None) -> Any:
+        """R(T) = R20 (1 + alpha (T - 20)) (ohm)."""
+        t = self.temperature_c if temperature_c is None else temperature_c
+        return self.resistance_20c_ohm * (1.0 + self.resistance_tempco_per_k * (t - _T_REF_C))
+
+
+EGR_PARAM_SETS: dict[str, EgrParams] = {
+    "recommended": EgrParams(),
+    "table1_literal": EgrParams(inertia_kg_m2=9.65e-7, sigma1_nm_s_per_rad=53.0),
+}
+"""Named parameter sets: ``recommended`` (J_tot = J r^2, sigma1 = 53e-3) and ``table1_literal``
+(the printed J_tot = 9.65e-7 kg m^2 and sigma1 = 53 N m s/rad; very stiff, same integrator)."""
+
+
+def egr_params(name: str = "recommended", **overrides: Any) -> EgrParams:
+    """A named parameter set (see :data:`EGR_PARAM_SETS`), optionally with fields changed."""
+    if name not in EGR_PARAM_SETS:
+        raise ParameterError(f"unknown EGR parameter set {name!r}; accepted: {', '.join(EGR_PARAM_SETS)}")
+    base = EGR_PARAM_SETS[name]
+    return replace(base, **overrides) if overrides else base
+
+
+def _reduce(x: Any, how: str) -> float:
+    """A float from a float or a batch array (min or max over the batch)."""
+    arr = np.asarray(x, dtype=float)
+    return float(arr.min() if how == "min" else arr.max())
+
+
+class EgrNominalModel(NominalModel):
+    """The EGR model a law may use: q'' = f(q, dq) + g u, friction and load left out.
+
+    voltage mode (seed 001 eq. 4/5): ``f = -w_n^2 q - 2 zeta w_n dq - T_pc/J``,
+    ``g = K w_n^2 = K_a/(R J)``, with ``2 zeta w_n = K_a^2/(R J)`` (back-EMF damping only).
+    torque mode: ``f = -(K_spr q + T_pc + sigma2 dq)/J``, ``g = 1/J``.
+    The pre-compression is a known constant and is included unless
+    ``include_precompression`` is false. LuGre friction (T_c to T_s plus the bristle terms)
+    and the external load are not in f: they are the disturbance the sliding-mode law must
+    dominate. R and K_a are taken at the parameter set's ``temperature_c``.
+    """
+
+    n_joints = 1
+
+    def __init__(self, params: EgrParams, input_mode: InputMode = "voltage", *,
+                 include_precompression: bool = True,
+                 temperature_range_c: tuple[float, float] = (20.0, 100.0)) -> None:
+        if input_mode not in ("voltage", "torque"):
+            raise ParameterError(f"EgrNominalModel: input_mode = {input_mode!r}; accepted: voltage, torque")
+        self.params = params
+        self.input_mode = input_mode
+        self.include_precompression = include_precompression
+        self.temperature_range_c = temperature_range_c
+        p = params
+        J = p.inertia_kg_m2
+        self.k_a = p.motor_constant_nm_per_a()
+        self.r_ohm = p.resistance_ohm()
+        self.w_n2 = p.spring_nm_per_rad / J
+        self.w_n_rad_s = self.w_n2**0.5
+        pc = p.precompression_nm if include_precompression else 0.0
+        if input_mode == "voltage":
+            self.damping_per_s = self.k_a * self.k_a / (self.r_ohm * J)  # 2 zeta w_n
+            self.gain = self.k_a / (self.r_ohm * J)  # K w_n^2
+        else:
+            self.damping_per_s = p.sigma2_nm_s_per_rad / J
+            self.gain = 1.0 / J
+        self.offset = pc / J
+
+    @property
+    def damping_ratio(self) -> Any:
+        """zeta of the linear part (voltage mode: back-EMF; torque mode: sigma2)."""
+        return self.damping_per_s / (2.0 * self.w_n_rad_s)
+
+    @property
+    def dc_gain_rad_per_unit(self) -> Any:
+        """Static gain g / w_n^2 (rad/V in voltage mode: K = K_a/(K_spr R); rad/(N m) in torque mode)."""
+        return self.gain / self.w_n2
+
+    def drift(self, q: Vector, dq: Vector, ops: Ops) -> Vector:
+        return (-self.w_n2 * q[0] - self.damping_per_s * dq[0] - self.offset,)
+
+    def input_for_accel(self, q: Vector, dq: Vector, accel: Vector, ops: Ops) -> Vector:
+        return (accel[0] / self.gain,)
+
+    def gain_bounds(self) -> tuple[float, float]:
+        """(Km, KM) of g over ``temperature_range_c`` (20 to 100 degC) and over a batch."""
+        if self.input_mode == "torque":
+            g = 1.0 / np.asarray(self.params.inertia_kg_m2, dtype=float)
+            return float(g.min()), float(g.max())
+        p = self.params
+        values = [
+            np.asarray(p.motor_constant_nm_per_a(t) / (p.resistance_ohm(t) * p.inertia_kg_m2), dtype=float)
+            for t in self.temperature_range_c
+        ]
+        # g(T) = K_a (1 + beta dT) / (R20 (1 + alpha dT) J) is monotonic in T: the ends bound it.
+        return float(min(v.min() for v in values)), float(max(v.max() for v in values))
+
+    def torque_to_input(self, torque: Vector, dq: Vector, ops: Ops) -> Vector:
+        """Voltage mode: V = R/K_a T + K_a w (the voltage that makes T at speed w); torque: identity."""
+        if self.input_mode == "torque":
+            return tuple(torque)
+        return (self.r_ohm / self.k_a * torque[0] + self.k_a * dq[0],)
+
+
+class EgrPlant(Plant):
+    """The EGR valve actuator (one joint, ``valve``). See the module docstring for the model."""
+
+    name = "egr"
+    params_type = EgrParams
+    joint_names = ("valve",)
+    controlled_joints = (0,)
+
+    CONDITIONS = ("temperature_c", "load_torque_nm")
+
+    def __init__(self, params: ParamSet | None = None, *, batch: int | None = None, seed: int = 0) -> None:
+        p = params if params is not None else EgrParams()
+        if not isinstance(p, EgrParams):
+            raise ParameterError(f"EgrPlant takes EgrParams, not {type(p).__name__}")
+        _check_batch_shapes(p, batch)
+        self._dt_cached = -1.0
+        self._u_applied: Any = 0.0
+        super().__init__(p, batch=batch, seed=seed)
+        self._derive()
+
+    # -- parameters ---------------------------------------------------------------
+    @property
+    def p(self) -> EgrParams:
+        return self.params  # type: ignore[return-value]
+
+    def _derive(self) -> None:
+        """Constants that do not depend on the step length (temperature, supply, stops)."""
+        p = self.p
+        self._k_a = p.motor_constant_nm_per_a()
+        self._r = p.resistance_ohm()
+        self._drive_gain = self._k_a / self._r  # N m per V at standstill
+        self._stall_nm = self._drive_gain * p.supply_v
+        self._emf_damping = self._k_a * self._k_a / self._r if p.input_mode == "voltage" else 0.0
+        self._offset_nm = p.precompression_nm + p.load_torque_nm
+        self._dt_cached = -1.0  # step constants depend on the damping: recompute
+
+    def _step_constants(self, dt_s: float) -> None:
+        p = self.p
+        n = max(1, math.ceil(p.substeps * dt_s / _CONTROL_PERIOD_S - 1.0e-9))
+        h = dt_s / n
+        J, K = p.inertia_kg_m2, p.spring_nm_per_rad
+        self._n = n
+        self._h = h
+        self._h_half = 0.5 * h
+        self._w_coef = J / h - 0.25 * K * h
+        self._lhs0 = J / h + 0.25 * K * h + self._emf_damping + p.sigma2_nm_s_per_rad
+        self._sig1_h = p.sigma1_nm_s_per_rad / h
+        self._sig0_h = p.sigma0_nm_per_rad * h
+        self._s01 = p.sigma0_nm_per_rad + self._sig1_h
+        self._dt_cached = dt_s
+
+    def set_condition(self, name: str, value: float) -> None:
+        """Change ``temperature_c`` (degC) or ``load_torque_nm`` (N m) at run time (validated)."""
+        if name not in self.CONDITIONS:
+            raise KeyError(f"{self.name}: no run-time condition {name!r}; accepted: {', '.join(self.CONDITIONS)}")
+        new = replace(self.p, **{name: value})
+        _check_batch_shapes(new, self.batch)
+        self.params = new
+        self._derive()
+
+    # -- what the plant expects ---------------------------------------------------
+    @property
+    def input_mode(self) -> InputMode:
+        return self.p.input_mode  # type: ignore[return-value]
+
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        return ("valve_voltage",) if self.input_mode == "voltage" else ("valve_torque",)
+
+    @property
+    def torque_limits(self) -> tuple[float, float]:
+        """(lo, hi) motor torque at the output shaft (N m): stall torque +-K_a supply/R at the current
+        temperature (the smallest over a batch)."""
+        t = _reduce(self._stall_nm, "min")
+        return -t, t
+
+    @property
+    def input_limits(self) -> tuple[float, float]:
+        """Voltage mode: +-supply_v (V); torque mode: :attr:`torque_limits` (N m). Smallest over a batch."""
+        if self.input_mode == "voltage":
+            v = _reduce(self.p.supply_v, "min")
+            return -v, v
+        return self.torque_limits
+
+    # -- state ----------------------------------------------------------------------
+    def reset(self, state: Vector | None = None, t_s: float = 0.0) -> None:
+        """Back to rest at ``initial_position_rad`` (or to ``state = (theta, omega, z)``) at ``t_s``."""
+        ops = self.ops
+        if state is None:
+            state = (self.p.initial_position_rad, 0.0, 0.0)
+        if len(state) != 3:
+            raise ValueError(f"EgrPlant.reset: state has {len(state)} components; expected (theta, omega, z)")
+        self._theta = ops.full(state[0]) if ops.is_batch else float(state[0])
+        self._w = ops.full(state[1]) if ops.is_batch else float(state[1])
+        self._z = ops.full(state[2]) if ops.is_batch else float(state[2])
+        self._u_applied = ops.full(0.0)
+        self.t_s = float(t_s)
+        if self.batch is None:
+            self._rng_scalar = random.Random(self.seed)
+        else:
+            self._rng_array = np.random.default_rng(self.seed)
+
+    @property
+    def state(self) -> Vector:
+        """(theta (rad), omega (rad/s), z (rad, LuGre bristle deflection))."""
+        return (self._theta, self._w, self._z)
+
+    def step(self, u: Vector, dt_s: float) -> None:
+        """Advance ``dt_s`` (s) holding ``u = (V,)`` or ``(T_m,)``, clamped to the supply."""
+        if not dt_s > 0.0 or not math.isfinite(dt_s):
+            raise ValueError(f"dt_s = {dt_s!r}: the step must be positive and finite")
+        ops = self.ops
+        if ops.is_batch:
+            raw = np.asarray(u[0], dtype=float)
+            if not np.all(np.isfinite(raw)):
+                raise ValueError(f"EgrPlant.step: non-finite input {raw!r}")
+        else:
+            raw = float(u[0])
+            if not math.isfinite(raw):
+                raise ValueError(f"EgrPlant.step: non-finite input {raw!r}")
+        if dt_s != self._dt_cached:
+            self._step_constants(dt_s)
+        p = self.p
+        if self.input_mode == "voltage":
+            applied = ops.clip(raw, -p.supply_v, p.supply_v)
+            drive = self._drive_gain * applied
+        else:
+            applied = ops.clip(raw, -self._stall_nm, self._stall_nm)
+            drive = applied
+        self._u_applied = applied
+        forcing = drive - self._offset_nm
+        self._theta, self._w, self._z = self._integrate(self._theta, self._w, self._z, forcing)
+        self.t_s += dt_s
+
+    def _integrate(self, theta: Any, w: Any, z: Any, forcing: Any) -> tuple[Any, Any, Any]:
+        """``self._n`` substeps of the scheme in the module docstring (one kernel, both backends)."""
+        ops = self.ops
+        p = self.p
+        exp, where, maximum, minimum, sign = ops.exp, ops.where, ops.maximum, ops.minimum, ops.sign
+        h, h_half, w_coef, lhs0 = self._h, self._h_half, self._w_coef, self._lhs0
+        sig0_h, sig1_h, s01 = self._sig0_h, self._sig1_h, self._s01
+        K = p.spring_nm_per_rad
+        t_c = p.coulomb_friction_nm
+        d_ts = p.static_friction_nm - p.coulomb_friction_nm
+        inv_ws = 1.0 / p.stribeck_velocity_rad_s
+        th_min, th_max = p.travel_min_rad, p.travel_max_rad
+        for _ in range(self._n):
+            r2 = (w * inv_ws) * (w * inv_ws)
+            stribeck = d_ts * exp(-r2)
+            g_inv = 1.0 / maximum(t_c + stribeck, _G_FLOOR_NM)
+            x = sig0_h * abs(w) * g_inv  # a*h, bristle relaxation over the substep
+            e = exp(-x)
+            small = x < _PHI_SERIES_BELOW
+            xs = where(small, 1.0, x)
+            phi = where(small, 1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0 - x / 120.0))), (1.0 - e) / xs)
+            dphi = where(small, -0.5 + x * (1.0 / 3.0 - x * (0.125 - x / 30.0)), (e * (1.0 + x) - 1.0) / (xs * xs))
+            pz = h * phi  # P = (1 - E)/a
+            # z1 = Z(w1) = E(w1) z0 + w1 P(w1), linearized about w0: Z(w0) + dZ/dw (w1 - w0)
+            dxdw = sig0_h * sign(w) * (1.0 + 2.0 * r2 * stribeck * g_inv) * g_inv
+            dz = maximum(pz + dxdw * (w * h * dphi - e * z), 0.0)
+            z_free = e * z + w * (pz - dz)  # z1 = z_free + dz * w1
+            w1 = (w_coef * w + forcing - K * theta - s01 * z_free + sig1_h * z) / (lhs0 + s01 * dz)
+            th1 = theta + h_half * (w + w1)
+            w1 = where(th1 <= th_min, maximum(w1, 0.0), w1)
+            w1 = where(th1 >= th_max, minimum(w1, 0.0), w1)
+            theta = minimum(maximum(th1, th_min), th_max)
+            z = z_free + dz * w1
+            w = w1
+        return theta, w, z
+
+    # -- sensors ----------------------------------------------------------------------
+    def motor_torque(self) -> Any:
+        """The applied motor torque at the output shaft (N m) at the current state."""
+        if self.input_mode == "voltage":
+            return self._k_a * (self._u_applied - self._k_a * self._w) / self._r
+        return self._u_applied
+
+    @property
+    def applied_input(self) -> Any:
+        """The last input after clamping (V or N m)."""
+        return self._u_applied
+
+    def measure(self) -> Measurement:
+        p = self.p
+        theta = self._theta
+        if self.batch is None:
+            if p.noise_std_rad > 0.0:
+                theta = theta + self._rng_scalar.gauss(0.0, p.noise_std_rad)
+            if p.encoder_resolution_rad > 0.0:
+                res = p.encoder_resolution_rad
+                theta = math.floor(theta / res + 0.5) * res
+        else:
+            if np.any(np.asarray(p.noise_std_rad) > 0.0):
+                theta = theta + p.noise_std_rad * self._rng_array.standard_normal(self.batch)
+            res = np.asarray(p.encoder_resolution_rad, dtype=float)
+            if np.any(res > 0.0):
+                safe = np.where(res > 0.0, res, 1.0)
+                theta = np.where(res > 0.0, np.floor(theta / safe + 0.5) * safe, theta)
+        return Measurement(self.t_s, (theta,), (self._w,), (self.motor_torque(),))
+
+    def nominal_model(self, input_mode: InputMode | None = None, params: ParamSet | None = None,
+                      *, include_precompression: bool = True) -> EgrNominalModel:
+        """The model of :class:`EgrNominalModel` in ``input_mode`` (default: the plant's), built
+        from ``params`` (default: this plant's parameters, at its current temperature)."""
+        mode = input_mode if input_mode is not None else self.input_mode
+        model_params = params if params is not None else self.p
+        if not isinstance(model_params, EgrParams):
+            raise ParameterError(f"EgrPlant.nominal_model takes EgrParams, not {type(model_params).__name__}")
+        return EgrNominalModel(model_params, mode, include_precompression=include_precompression)
+
+
+def _check_batch_shapes(p: EgrParams, batch: int | None) -> None:
+    """Arrays only in batch mode, and then of shape (B,)."""
+    for spec in fields_of(EgrParams):
+        value = getattr(p, spec.name)
+        if isinstance(value, np.ndarray):
+            if batch is None:
+                raise ParameterError(f"EgrParams.{spec.name}: an array value needs a batch plant (batch=B)")
+            if value.shape not in ((batch,), ()):
+                raise ParameterError(
+                    f"EgrParams.{spec.name}: array of shape {value.shape}; the batch needs ({batch},)"
+                )

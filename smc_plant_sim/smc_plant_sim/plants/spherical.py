@@ -1,0 +1,323 @@
+"""3-DOF spherical motor of seed 000, written for an axisymmetric rotor.
+
+q = (alpha, beta, gamma), XYZ Cardan angles (rad); input tau = (tau_alpha, tau_beta, tau_gamma),
+generalized torques (N m) clamped to +-``torque_limit_nm``:
+
+    H(q) q'' + B(q) [a'b', a'g', b'g'] + C(q) [a'^2, b'^2, g'^2] = tau - c_v q' + tau_d(t)
+
+The seed gives the structure but no numbers. For a rotor with I_xx = I_yy = I_a, I_zz = I_z the
+kinetic energy T = 1/2 I_a (a'^2 cos^2 b + b'^2) + 1/2 I_z (a' sin b + g')^2 gives
+(``shared/notes/models.md`` section 3; the tests check these against T by finite differences):
+
+    H = [[I_a c^2 + I_z s^2, 0, I_z s], [0, I_a, 0], [I_z s, 0, I_z]]           (s = sin b, c = cos b)
+    B = [[2 (I_z - I_a) s c, 0, I_z c], [0, -I_z c, 0], [I_z c, 0, 0]]
+    C = [[0, 0, 0], [(I_a - I_z) s c, 0, 0], [0, 0, 0]]
+
+Modelling choices (documented here and in ``docs/sea_and_spherical.md``):
+
+* Inertias I_a = 5e-3, I_z = 2e-3 kg m^2 by default (a choice: the seed gives no numbers;
+  1e-3 to 1e-2 kg m^2 is plausible for a small spherical motor). I_z <= 2 I_a (a rigid body's
+  triangle inequality) is checked.
+* Torque limit 1 N m per axis by default (a choice: it allows about 200 rad/s^2 on each axis).
+* Optional viscous damping c_v (default 0) on every coordinate, an optional smooth
+  disturbance torque tau_d,j = A sin(2 pi f t + 2 pi j / 3) (default off), and constant load
+  torques set at run time (``set_condition("load_torque_beta_nm", 0.05)``).
+* Singularity: det H = I_a I_z cos^2 b vanishes at b = +-pi/2. The workspace is limited to
+  |beta| <= pi/2 - ``beta_margin_rad`` (0.1 rad by default) by an inelastic end stop: after
+  every substep beta is clamped and an outward beta' is set to zero. Solving H also floors
+  cos^2 b at half its value at the stop, so it never divides by ~0.
+* H is solved in closed form (block structure: beta decouples, the (alpha, gamma) block is 2x2):
+  alpha'' = (r_a - s r_g) / (I_a c^2), beta'' = r_b / I_a, gamma'' = r_g / I_z - s alpha''.
+* Integration: RK4 with ``substeps`` per control period, tau held (zero-order hold).
+* Measurement: positions with optional Gaussian noise, true velocities, applied torques as effort.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from smc_msgs_py.schema import ParameterError, ParamSet, param
+from smc_plant_sim.backend import Ops
+from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, Vector
+
+__all__ = [
+    "SPHERICAL_PARAM_SETS",
+    "SphericalNominalModel",
+    "SphericalParams",
+    "SphericalPlant",
+    "bias_torque",
+    "inertia_matrix",
+    "solve_inertia",
+]
+
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class SphericalParams(ParamSet):
+    """Rotor inertias, limits and options of the spherical motor."""
+
+    i_a_kgm2: float = param(5.0e-3, lo=1.0e-6, hi=10.0, unit="kg m^2", doc="transverse inertia I_xx = I_yy = I_a")
+    i_z_kgm2: float = param(2.0e-3, lo=1.0e-6, hi=10.0, unit="kg m^2", doc="axial inertia I_zz = I_z")
+    damping_nms: float = param(0.0, lo=0.0, hi=100.0, unit="N m s/rad", doc="viscous damping on every coordinate")
+    torque_limit_nm: float = param(1.0, lo=1.0e-6, hi=1.0e4, unit="N m", doc="torque limit per axis (symmetric)")
+    beta_margin_rad: float = param(0.1, lo=0.01, hi=1.5, unit="rad", doc="end stop at |beta| = pi/2 - margin")
+    enable_disturbance: bool = param(False, doc="apply tau_d,j = A sin(2 pi f t + 2 pi j/3)")
+    dist_amplitude_nm: float = param(0.01, lo=0.0, hi=100.0, unit="N m", doc="disturbance torque amplitude A")
+    dist_hz: float = param(1.0, lo=0.0, hi=1.0e3, unit="Hz", doc="disturbance frequency f")
+    alpha0_rad: float = param(0.0, lo=-10.0, hi=10.0, unit="rad", doc="initial alpha (at rest)")
+    beta0_rad: float = param(0.0, lo=-1.5, hi=1.5, unit="rad", doc="initial beta (at rest, inside the stops)")
+    gamma0_rad: float = param(0.0, lo=-10.0, hi=10.0, unit="rad", doc="initial gamma (at rest)")
+    substeps: int = param(2, lo=1, hi=1000, doc="RK4 substeps per control period")
+    noise_std_rad: float = param(0.0, lo=0.0, hi=1.0, unit="rad", doc="std of Gaussian position measurement noise")
+
+    def check(self) -> None:
+        if np.any(np.asarray(self.i_z_kgm2) > 2.0 * np.asarray(self.i_a_kgm2)):
+            raise ParameterError(
+                f"SphericalParams: i_z_kgm2 = {self.i_z_kgm2!r} exceeds 2 * i_a_kgm2 = 2 * {self.i_a_kgm2!r} "
+                "(no rigid body has I_zz > I_xx + I_yy)"
+            )
+        if np.any(np.abs(np.asarray(self.beta0_rad)) > 0.5 * math.pi - np.asarray(self.beta_margin_rad)):
+            raise ParameterError(
+                f"SphericalParams: |beta0_rad| = {self.beta0_rad!r} is beyond the end stop "
+                f"pi/2 - beta_margin_rad = pi/2 - {self.beta_margin_rad!r}"
+            )
+        if isinstance(self.noise_std_rad, np.ndarray):
+            raise ParameterError("SphericalParams.noise_std_rad: must be one value for the whole batch")
+
+
+SPHERICAL_PARAM_SETS: dict[str, SphericalParams] = {"default": SphericalParams()}
+
+
+def inertia_matrix(beta: Any, i_a: Any, i_z: Any, ops: Ops) -> tuple[Any, Any, Any, Any, Any]:
+    """The distinct entries (H11, H13, H22, H33, and H13 again as H31) of H(beta) (kg m^2).
+
+    The other entries are zero; H is symmetric. Returned as (h11, h13, h22, h33, h13)."""
+    s = ops.sin(beta)
+    c = ops.cos(beta)
+    h13 = i_z * s
+    return (i_a * c * c + i_z * s * s, h13, i_a + 0.0 * s, i_z + 0.0 * s, h13)
+
+
+def bias_torque(beta: Any, dq: Vector, i_a: Any, i_z: Any, ops: Ops) -> Vector:
+    """B(q) [a'b', a'g', b'g'] + C(q) [a'^2, b'^2, g'^2]: Coriolis and centrifugal torques (N m)."""
+    da, db, dg = dq
+    s = ops.sin(beta)
+    c = ops.cos(beta)
+    sc = s * c
+    izc = i_z * c
+    return (
+        2.0 * (i_z - i_a) * sc * da * db + izc * db * dg,
+        -izc * da * dg + (i_a - i_z) * sc * da * da,
+        izc * da * db,
+    )
+
+
+def solve_inertia(beta: Any, rhs: Vector, i_a: Any, i_z: Any, *, cos2_floor: Any, ops: Ops) -> Vector:
+    """H(beta)^-1 rhs in closed form; cos^2 beta is floored at ``cos2_floor`` (> 0)."""
+    ra, rb, rg = rhs
+    s = ops.sin(beta)
+    c = ops.cos(beta)
+    c2 = ops.maximum(c * c, cos2_floor)
+    acc_a = (ra - s * rg) / (i_a * c2)
+    return (acc_a, rb / i_a, rg / i_z - s * acc_a)
+
+
+def _cos2_floor(margin: Any) -> Any:
+    """Half of cos^2 at the end stop pi/2 - margin, i.e. 0.5 sin^2(margin)."""
+    sm = np.sin(margin)
+    return 0.5 * sm * sm if isinstance(margin, np.ndarray) else 0.5 * math.sin(margin) ** 2
+
+
+class SphericalNominalModel(NominalModel):
+    """q'' = f(q, dq) + H(q)^-1 tau with f = -H^-1 (B.. + C.. + c_v dq), from a parameter set.
+
+    ``input_for_accel(q, dq, a)`` = H(q) a, so a law computes tau = H (v - f) = H v + B.. + C.. + c_v dq.
+    """
+
+    input_mode: InputMode = "torque"
+    n_joints = 3
+
+    def __init__(self, params: SphericalParams) -> None:
+        self.params = params
+        self.i_a = params.i_a_kgm2
+        self.i_z = params.i_z_kgm2
+        self.damping = params.damping_nms
+        self.cos2_floor = _cos2_floor(params.beta_margin_rad)
+
+    def drift(self, q: Vector, dq: Vector, ops: Ops) -> Vector:
+        beta = q[1]
+        bias = bias_torque(beta, dq, self.i_a, self.i_z, ops)
+        rhs = tuple(-b - self.damping * v for b, v in zip(bias, dq, strict=True))
+        return solve_inertia(beta, rhs, self.i_a, self.i_z, cos2_floor=self.cos2_floor, ops=ops)
+
+    def input_for_accel(self, q: Vector, dq: Vector, accel: Vector, ops: Ops) -> Vector:
+        h11, h13, h22, h33, _ = inertia_matrix(q[1], self.i_a, self.i_z, ops)
+        aa, ab, ag = accel
+        return (h11 * aa + h13 * ag, h22 * ab, h13 * aa + h33 * ag)
+
+    def gain_bounds(self) -> tuple[float, float]:
+        """(Km, KM): extreme eigenvalues of H^-1 over the workspace |beta| <= pi/2 - margin (1/(kg m^2))."""
+        bmax = 0.5 * math.pi - float(np.max(self.params.beta_margin_rad))
+        lo, hi = math.inf, 0.0
+        for beta in np.linspace(-bmax, bmax, 201):
+            s, c = math.sin(beta), math.cos(beta)
+            i_a, i_z = float(np.min(self.i_a)), float(np.min(self.i_z))
+            h = np.array([[i_a * c * c + i_z * s * s, 0.0, i_z * s], [0.0, i_a, 0.0], [i_z * s, 0.0, i_z]])
+            ev = 1.0 / np.linalg.eigvalsh(h)
+            lo, hi = min(lo, float(ev.min())), max(hi, float(ev.max()))
+        return lo, hi
+
+
+class SphericalPlant(Plant):
+    """Axisymmetric 3-DOF spherical motor, torque input; state (alpha, beta, gamma, alpha', beta', gamma')."""
+
+    name = "spherical"
+    params_type = SphericalParams
+    joint_names: ClassVar[tuple[str, ...]] = ("alpha", "beta", "gamma")
+    controlled_joints: ClassVar[tuple[int, ...]] = (0, 1, 2)
+    params: SphericalParams
+
+    def __init__(self, params: ParamSet | None = None, *, batch: int | None = None, seed: int = 0) -> None:
+        p = params if params is not None else SphericalParams()
+        if not isinstance(p, SphericalParams):
+            raise ParameterError(f"spherical: takes SphericalParams, not {type(p).__name__}")
+        self._i_a = p.i_a_kgm2
+        self._i_z = p.i_z_kgm2
+        self._c_v = p.damping_nms
+        self._umax = p.torque_limit_nm
+        self._beta_max = 0.5 * math.pi - p.beta_margin_rad
+        self._cos2_floor = _cos2_floor(p.beta_margin_rad)
+        self._dist_on = p.enable_disturbance
+        self._dist_a = p.dist_amplitude_nm
+        self._dist_w = TWO_PI * p.dist_hz
+        self._rng = np.random.default_rng(seed)
+        self._tau: Vector = (0.0, 0.0, 0.0)
+        self._load: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        super().__init__(p, batch=batch, seed=seed)
+
+    @property
+    def input_mode(self) -> InputMode:
+        return "torque"
+
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        return ("tau_alpha", "tau_beta", "tau_gamma")
+
+    @property
+    def input_limits(self) -> tuple[float, float]:
+        umax = float(np.min(self._umax))
+        return (-umax, umax)
+
+    @property
+    def beta_limit_rad(self) -> Any:
+        """|beta| is kept at or below this (rad): pi/2 - beta_margin_rad."""
+        return self._beta_max
+
+    def reset(self, state: Vector | None = None, t_s: float = 0.0) -> None:
+        ops = self.ops
+        if state is None:
+            p = self.params
+            state = (p.alpha0_rad, p.beta0_rad, p.gamma0_rad, 0.0, 0.0, 0.0)
+        if len(state) != 6:
+            raise ValueError(f"spherical: state needs 6 components (q, dq), got {len(state)}")
+        x: Vector = tuple(ops.full(0.0) + v for v in state) if ops.is_batch else tuple(float(v) for v in state)
+        beta = ops.clip(x[1], -self._beta_max, self._beta_max)
+        self._x = (x[0], beta, *x[2:])
+        self.t_s = float(t_s)
+        self._tau = tuple(ops.full(0.0) for _ in range(3))
+
+    @property
+    def state(self) -> Vector:
+        return self._x
+
+    def set_condition(self, name: str, value: float) -> None:
+        """``load_torque_<joint>_nm`` (joint alpha, beta or gamma): a constant external torque (N m)."""
+        for j, joint in enumerate(self.joint_names):
+            if name == f"load_torque_{joint}_nm":
+                loads = list(self._load)
+                loads[j] = float(value)
+                self._load = (loads[0], loads[1], loads[2])
+                return
+        super().set_condition(name, value)
+
+    def disturbance(self, t_s: float) -> Vector:
+        """tau_d(t) plus the constant load torques (N m)."""
+        if not self._dist_on:
+            return self._load
+        ops, a, w = self.ops, self._dist_a, self._dist_w
+        return tuple(a * ops.sin(w * t_s + TWO_PI * j / 3.0) + c for j, c in enumerate(self._load))
+
+    def derivatives(self, t_s: float, x: Vector, tau: Vector) -> Vector:
+        """dx/dt at (t, x) with torques tau (N m, not clamped here)."""
+        ops = self.ops
+        beta = x[1]
+        dq = x[3:]
+        bias = bias_torque(beta, dq, self._i_a, self._i_z, ops)
+        dist = self.disturbance(t_s)
+        rhs = tuple(u - b - self._c_v * v + d for u, b, v, d in zip(tau, bias, dq, dist, strict=True))
+        acc = solve_inertia(beta, rhs, self._i_a, self._i_z, cos2_floor=self._cos2_floor, ops=ops)
+        return (*dq, *acc)
+
+    def _stop(self, x: Vector) -> Vector:
+        """The inelastic end stop on beta."""
+        ops = self.ops
+        bmax = self._beta_max
+        beta = ops.clip(x[1], -bmax, bmax)
+        db = x[4]
+        outward = ((beta >= bmax) & (db > 0.0)) | ((beta <= -bmax) & (db < 0.0))
+        return (x[0], beta, x[2], x[3], ops.where(outward, 0.0 * db, db), x[5])
+
+    def step(self, u: Vector, dt_s: float) -> None:
+        if not dt_s > 0.0:
+            raise ValueError(f"dt_s = {dt_s!r}: must be positive")
+        ops = self.ops
+        umax = self._umax
+        tau = tuple(ops.clip(ui, -umax, umax) for ui in u)
+        self._tau = tau
+        n = self.params.substeps
+        h = dt_s / n
+        t = self.t_s
+        x = self._x
+        f = self.derivatives
+        for _ in range(n):
+            k1 = f(t, x, tau)
+            k2 = f(t + 0.5 * h, tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k1, strict=True)), tau)
+            k3 = f(t + 0.5 * h, tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k2, strict=True)), tau)
+            k4 = f(t + h, tuple(xi + h * ki for xi, ki in zip(x, k3, strict=True)), tau)
+            x = self._stop(tuple(xi + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
+                                 for xi, a, b, c, d in zip(x, k1, k2, k3, k4, strict=True)))
+            t += h
+        self._x = x
+        self.t_s = self.t_s + dt_s
+
+    def measure(self) -> Measurement:
+        q = self._x[:3]
+        sd = self.params.noise_std_rad
+        if sd > 0.0:
+            if self.batch is None:
+                q = tuple(qi + float(self._rng.normal(0.0, sd)) for qi in q)
+            else:
+                q = tuple(qi + self._rng.normal(0.0, sd, size=self.batch) for qi in q)
+        return Measurement(self.t_s, q, self._x[3:], self._tau)
+
+    def nominal_model(self, input_mode: InputMode | None = None,
+                      params: ParamSet | None = None) -> SphericalNominalModel:
+        if input_mode is not None and input_mode != "torque":
+            raise ParameterError(f"spherical: the inputs are torques; input_mode {input_mode!r} is not available")
+        p = params if params is not None else self.params
+        if not isinstance(p, SphericalParams):
+            raise ParameterError(f"spherical: nominal model takes SphericalParams, not {type(p).__name__}")
+        return SphericalNominalModel(p)
+
+    def energy(self) -> Any:
+        """Kinetic energy T = 1/2 I_a (a'^2 cos^2 b + b'^2) + 1/2 I_z (a' sin b + g')^2 (J)."""
+        _, beta, _, da, db, dg = self._x
+        ops = self.ops
+        c = ops.cos(beta)
+        w3 = da * ops.sin(beta) + dg
+        return 0.5 * self._i_a * (da * da * c * c + db * db) + 0.5 * self._i_z * w3 * w3

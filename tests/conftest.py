@@ -1,0 +1,104 @@
+"""Shared fixtures: keep every ROS process of the test run on this machine, in its own domain, logging to tmp.
+
+* At session start this process's environment gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (unless set),
+  ``ROS_LOG_DIR`` in the session's tmp folder, and a ``ROS_DOMAIN_ID`` in 1..100 derived from the pid and the
+  pytest-xdist worker (so parallel sessions and workers do not share a domain). Child processes inherit them.
+* :func:`fresh_domain_id` gives a test a domain of its own (the next one after the session's, wrapping in
+  1..100), and points this process's environment at it for the test's duration; :func:`module_domain_id` does
+  the same for a module.
+* Fast DDS shared-memory files left in ``/dev/shm`` by processes that were killed are removed after every test
+  that used a fresh domain, and at the end of the session (only files whose owner is dead).
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import re
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+DOMAIN_LO, DOMAIN_HI = 1, 100
+
+
+def _worker_index() -> int:
+    match = re.search(r"(\d+)$", os.environ.get("PYTEST_XDIST_WORKER", ""))
+    return int(match.group(1)) if match else 0
+
+
+def session_domain_id(pid: int | None = None, worker: int | None = None) -> int:
+    """A domain in 1..100 (never 0) from the process id and the xdist worker index."""
+    pid = os.getpid() if pid is None else pid
+    worker = _worker_index() if worker is None else worker
+    span = DOMAIN_HI - DOMAIN_LO + 1
+    return DOMAIN_LO + (pid * 7 + worker * 31) % span
+
+
+_next_domain = itertools.count(1)
+
+
+def _clean_shm() -> None:
+    try:
+        from smc_control.runtime.processes import clean_dead_dds_segments
+    except ImportError:
+        return
+    clean_dead_dds_segments()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def ros_session_env(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, str]]:
+    """The session's ROS environment (set in ``os.environ``; children inherit it)."""
+    keys = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_LOG_DIR")
+    saved = {k: os.environ.get(k) for k in keys}
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if not os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]:
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ["ROS_DOMAIN_ID"] = str(session_domain_id())
+    os.environ["ROS_LOG_DIR"] = str(tmp_path_factory.mktemp("ros_log"))
+    yield {k: os.environ[k] for k in keys}
+    _clean_shm()
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+
+
+def _allocate(session_env: dict[str, str]) -> int:
+    base = int(session_env["ROS_DOMAIN_ID"])
+    span = DOMAIN_HI - DOMAIN_LO + 1
+    return DOMAIN_LO + (base - DOMAIN_LO + next(_next_domain)) % span
+
+
+@pytest.fixture
+def fresh_domain_id(ros_session_env: dict[str, str]) -> Iterator[int]:
+    """A domain of the test's own (set in ``os.environ`` while the test runs)."""
+    domain = _allocate(ros_session_env)
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    try:
+        yield domain
+    finally:
+        os.environ["ROS_DOMAIN_ID"] = ros_session_env["ROS_DOMAIN_ID"]
+        _clean_shm()
+
+
+@pytest.fixture(scope="module")
+def module_domain_id(ros_session_env: dict[str, str]) -> Iterator[int]:
+    """A domain shared by the tests of one module (for a module-scoped experiment)."""
+    domain = _allocate(ros_session_env)
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    try:
+        yield domain
+    finally:
+        os.environ["ROS_DOMAIN_ID"] = ros_session_env["ROS_DOMAIN_ID"]
+        _clean_shm()
+
+
+@pytest.fixture
+def ros_log_dir(tmp_path: Path) -> Path:
+    """A ROS_LOG_DIR for the processes of one test."""
+    path = tmp_path / "ros_log"
+    path.mkdir()
+    return path

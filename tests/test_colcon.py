@@ -1,0 +1,167 @@
+"""The colcon workspace builds the installed layout ``ros2 run`` / ``ros2 launch`` expect; the launch file is sound.
+
+There is no ``launch`` / ``launch_ros`` on PyPI, so the launch file runs here against stand-ins that record what
+it asks for; the names it uses are checked against the packages' real entry points and registries.
+"""
+
+from __future__ import annotations
+
+import filecmp
+import importlib
+import importlib.metadata
+import os
+import py_compile
+import runpy
+import shutil
+import subprocess
+import sys
+import types
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from smc_control.laws import LAWS
+from smc_control.surfaces import SURFACES
+from smc_plant_sim.registry import PLANTS, TRAJECTORIES
+
+REPO = Path(__file__).resolve().parents[1]
+VENV = Path(sys.executable).parent.parent
+LAUNCH_FILE = REPO / "smc_control" / "launch" / "egr_benchmark.launch.py"
+EXECUTABLES = {
+    "smc_plant_sim": ("plant", "reference"),
+    "smc_control": ("controller", "recorder", "smc"),
+}
+PACKAGES = ("smc_msgs_py", "smc_plant_sim", "smc_control")
+
+
+# ---- launch file -----------------------------------------------------------------------------------------------
+
+
+class Recorded:
+    """Stand-in for a launch action or substitution: keeps its arguments."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        self.args = args
+        self.kwargs = kwargs
+
+
+def _stand_ins() -> dict[str, types.ModuleType]:
+    mods = {name: types.ModuleType(name) for name in
+            ("launch", "launch.actions", "launch.substitutions", "launch_ros", "launch_ros.actions")}
+    kinds = {
+        "launch": ["LaunchDescription"],
+        "launch.actions": ["DeclareLaunchArgument", "SetEnvironmentVariable"],
+        "launch.substitutions": ["EnvironmentVariable", "LaunchConfiguration"],
+        "launch_ros.actions": ["Node"],
+    }
+    for module, names in kinds.items():
+        for name in names:
+            setattr(mods[module], name, type(name, (Recorded,), {}))
+    return mods
+
+
+@pytest.fixture
+def launch_actions(monkeypatch: pytest.MonkeyPatch) -> Iterator[list[Recorded]]:
+    for name, module in _stand_ins().items():
+        monkeypatch.setitem(sys.modules, name, module)
+    description = runpy.run_path(str(LAUNCH_FILE))["generate_launch_description"]()
+    (actions,) = description.args
+    yield actions
+
+
+def _named(actions: list[Recorded], kind: str) -> list[Recorded]:
+    return [a for a in actions if type(a).__name__ == kind]
+
+
+def test_launch_file_compiles(tmp_path: Path) -> None:
+    py_compile.compile(str(LAUNCH_FILE), cfile=str(tmp_path / "launch.pyc"), doraise=True)
+
+
+def test_launch_file_names_existing_executables(launch_actions: list[Recorded]) -> None:
+    nodes = _named(launch_actions, "Node")
+    started = {(n.kwargs["package"], n.kwargs["executable"]) for n in nodes}
+    assert started == {("smc_plant_sim", "plant"), ("smc_plant_sim", "reference"),
+                       ("smc_control", "controller"), ("smc_control", "recorder")}
+    for package, executable in started:
+        scripts = {ep.name: ep for ep in importlib.metadata.distribution(package).entry_points
+                   if ep.group == "console_scripts"}
+        assert executable in scripts, f"{package} has no executable {executable}"
+        module, _, func = scripts[executable].value.partition(":")
+        assert callable(getattr(importlib.import_module(module), func))
+
+
+def test_launch_file_configures_the_benchmark(launch_actions: list[Recorded]) -> None:
+    params = {n.kwargs["executable"]: n.kwargs["parameters"][0] for n in _named(launch_actions, "Node")}
+    defaults = {a.args[0]: a.kwargs["default_value"] for a in _named(launch_actions, "DeclareLaunchArgument")}
+
+    def value(v: Any) -> Any:  # a LaunchConfiguration stands for its argument's default
+        return defaults[v.args[0]] if type(v).__name__ == "LaunchConfiguration" else v
+
+    assert value(params["plant"]["plant"]) == "egr" and "egr" in PLANTS
+    assert value(params["reference"]["trajectory"]) == "egr_benchmark" and "egr_benchmark" in TRAJECTORIES
+    assert value(params["controller"]["law"]) == "super_twisting" and "super_twisting" in LAWS
+    assert value(params["controller"]["surface"]) == "s2" and "s2" in SURFACES
+    assert str(value(params["recorder"]["bag_path"])).startswith("runs/")
+    # discovery on localhost unless the variable is already set: set it to its own value, defaulting to LOCALHOST
+    (env,) = _named(launch_actions, "SetEnvironmentVariable")
+    name, sub = env.args
+    assert name == "ROS_AUTOMATIC_DISCOVERY_RANGE"
+    assert type(sub).__name__ == "EnvironmentVariable" and sub.args == (name,)
+    assert sub.kwargs == {"default_value": "LOCALHOST"}
+    # the environment is set before any node starts
+    kinds = [type(a).__name__ for a in launch_actions]
+    assert kinds.index("SetEnvironmentVariable") < kinds.index("Node")
+
+
+# ---- colcon build ----------------------------------------------------------------------------------------------
+
+
+def _build_artifacts() -> set[str]:
+    """Paths git reports (untracked or ignored) that a build could leave in the sources."""
+    out = subprocess.run(["git", "status", "--porcelain", "--ignored", "--untracked-files=all"], cwd=REPO,
+                         check=True, capture_output=True, text=True).stdout
+    names = ("build/", "install/", "log/", ".egg-info/", ".egg-link")
+    return {line[3:] for line in out.splitlines() if any(n in line[3:] for n in names)}
+
+
+def _stat_tree(root: Path) -> dict[str, float]:
+    return {str(p): p.stat().st_mtime for p in root.rglob("*")} if root.exists() else {}
+
+
+@pytest.mark.skipif(shutil.which("colcon", path=str(VENV / "bin")) is None, reason="colcon not in the venv")
+def test_colcon_build_installs_every_executable_and_the_launch_file(tmp_path: Path) -> None:
+    egg_infos = {pkg: REPO / pkg / f"{pkg}.egg-info" for pkg in PACKAGES}
+    before_eggs = {pkg: _stat_tree(p) for pkg, p in egg_infos.items()}
+    before = _build_artifacts()
+    env = dict(os.environ, AMENT_PREFIX_PATH=str(VENV), PATH=f"{VENV / 'bin'}:{os.environ.get('PATH', '')}")
+    install = tmp_path / "install"
+    done = subprocess.run(
+        [str(VENV / "bin" / "colcon"), "--log-base", str(tmp_path / "log"), "build",
+         "--base-paths", str(REPO / "ros2_ws" / "src"), "--build-base", str(tmp_path / "build"),
+         "--install-base", str(install)],
+        cwd=tmp_path, env=env, check=False, capture_output=True, text=True, timeout=300,
+    )
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    assert all(f"Finished <<< {pkg}" in done.stdout for pkg in PACKAGES), done.stdout[-3000:]
+    for pkg, exes in EXECUTABLES.items():
+        for exe in exes:
+            path = install / pkg / "lib" / pkg / exe
+            assert path.is_file() and os.access(path, os.X_OK), f"{path} missing"
+    for pkg in PACKAGES:
+        assert (install / pkg / "share" / "ament_index" / "resource_index" / "packages" / pkg).is_file()
+        assert (install / pkg / "share" / pkg / "package.xml").is_file()
+    installed_launch = install / "smc_control" / "share" / "smc_control" / "launch" / LAUNCH_FILE.name
+    assert filecmp.cmp(installed_launch, LAUNCH_FILE, shallow=False)
+    # an installed executable starts, importing the installed copy (setup.bash puts it first on PYTHONPATH)
+    smc = install / "smc_control" / "lib" / "smc_control" / "smc"
+    probe = "import smc_control, sys; print(smc_control.__file__)"
+    script = f'source "{install}/setup.bash" && "{smc}" --help && "{sys.executable}" -c "{probe}"'
+    run = subprocess.run(["bash", "-c", script], env=env, check=False, capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    assert "usage: smc COMMAND" in run.stdout
+    assert run.stdout.strip().splitlines()[-1].startswith(str(install / "smc_control"))
+    # the sources are as they were: nothing new next to them, the editable installs' egg-info untouched
+    assert _build_artifacts() == before
+    assert {pkg: _stat_tree(p) for pkg, p in egg_infos.items()} == before_eggs

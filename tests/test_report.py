@@ -1,0 +1,120 @@
+"""smc report: the claims' verdicts, and the whole report end to end on the shortened set-up."""
+
+from __future__ import annotations
+
+import io
+import json
+import re
+from pathlib import Path
+
+import matplotlib.image as mpimg
+import pytest
+
+from smc_control.analysis import report_cmd
+from smc_control.analysis.experiments import EXPERIMENTS, Claim, Progress, evaluate_claim, format_metric
+from smc_control.analysis.report_cmd import ros_command
+from smc_control.simulator import Scenario
+
+
+def test_value_claims_agree_within_tolerance_only() -> None:
+    claim = Claim("time response", "100 ms", "value", "time_response_s", ("st",), 0.100, rel_tol=0.5, why="reason")
+    assert evaluate_claim(claim, {"st": {"time_response_s": 0.140}})[1] is True
+    ours, ok, line = evaluate_claim(claim, {"st": {"time_response_s": 0.350}})
+    assert ok is False and ours == "350 ms"
+    assert "3.5 x" in line and "reason" in line
+    assert evaluate_claim(claim, {"st": {"time_response_s": None}})[1] is None
+    assert evaluate_claim(claim, {})[1] is None
+
+
+def test_bound_order_and_ratio_claims() -> None:
+    below = Claim("error", "0.05 rad", "below", "e", ("a",), 0.05)
+    assert evaluate_claim(below, {"a": {"e": 0.049}})[1] is True
+    assert evaluate_claim(below, {"a": {"e": 0.051}})[1] is False
+    above = Claim("error", "> 0.2 rad", "above", "e", ("a",), 0.2)
+    assert evaluate_claim(above, {"a": {"e": 0.3}})[1] is True
+    order = Claim("ranking", "a < b < c", "order", "e", ("a", "b", "c"))
+    assert evaluate_claim(order, {"a": {"e": 1.0}, "b": {"e": 2.0}, "c": {"e": 3.0}})[1] is True
+    assert evaluate_claim(order, {"a": {"e": 1.0}, "b": {"e": 3.0}, "c": {"e": 2.0}})[1] is False
+    ratio = Claim("load changes nothing", "about 1", "ratio_below", "e", ("load", "nominal"), 1.25)
+    assert evaluate_claim(ratio, {"load": {"e": 1.2}, "nominal": {"e": 1.0}})[1] is True
+    assert evaluate_claim(ratio, {"load": {"e": 1.3}, "nominal": {"e": 1.0}})[1] is False
+
+
+def test_metric_formatting_uses_the_papers_units() -> None:
+    assert format_metric("time_response_s", 0.12) == "120 ms"
+    assert format_metric("chattering_rad", 0.005) == "5 mrad"
+    assert format_metric("overshoot_pct", 1.3) == "1.3 %"
+    assert format_metric("control_energy", None) == "-"
+
+
+def test_every_claim_names_runs_of_its_experiment() -> None:
+    keys = [e.key for e in EXPERIMENTS]
+    assert len(set(keys)) == len(keys)
+    assert {e.seed for e in EXPERIMENTS} == {"000", "001", "002"}
+    for exp in EXPERIMENTS:
+        labels = set(exp.labels)
+        assert len(labels) == len(exp.labels), exp.key
+        for claim in exp.claims:
+            assert set(claim.runs) <= labels, (exp.key, claim.text)
+        for fig in exp.figures:
+            assert set(fig.runs) <= labels, (exp.key, fig.file)
+
+
+def test_progress_bar_is_plain_text() -> None:
+    out = io.StringIO()
+    p = Progress("report", 4, stream=out)
+    p.advance("a", steps=2)
+    p.advance("b", steps=2)
+    p.done("all done")
+    lines = out.getvalue().splitlines()
+    assert lines[0].startswith("report [############............] 2/4")
+    assert lines[1].startswith("report [########################] 4/4")
+    assert lines[-1] == "report: all done"
+
+
+def test_ros_command_maps_scopes_to_nodes(tmp_path: Path) -> None:
+    sc = Scenario(plant="egr", law="twisting", trajectory="staircase", duration_s=2.0, config={"surface": "s1"},
+                  plant_params={"temperature_c": 100.0}, law_params={"r1": 5.0}, trajectory_params={"hold_s": 1})
+    cmd = ros_command(sc, tmp_path / "bag")
+    assert cmd[cmd.index("--surface") + 1] == "s1"
+    params = [cmd[i + 1] for i, a in enumerate(cmd) if a == "--param"]
+    assert params == ["plant.temperature_c=100.0", "controller.twisting.r1=5.0", "reference.hold_s=1"]
+
+
+def test_report_refuses_bad_command_lines(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert report_cmd.main(["--out", str(tmp_path), "--duration-scale", "0"]) == 2
+    assert report_cmd.main(["--out", str(tmp_path), "--only", "nonsense"]) == 2
+    assert "accepted" in capsys.readouterr().err
+
+
+def test_report_end_to_end_on_the_shortened_setup(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rc = report_cmd.main(["--out", str(tmp_path), "--duration-scale", "0.2"])
+    out = capsys.readouterr()
+    data = json.loads((tmp_path / "report.json").read_text())
+    failed = {f"{k}/{lab}": r["error"] for k, e in data["experiments"].items() for lab, r in e["runs"].items()
+              if r["error"]}
+    assert rc == 0 and not failed, failed
+    assert "wrote" in out.out and "claims:" in out.out
+    assert "report [" in out.err  # the progress bar
+    md = (tmp_path / "report.md").read_text()
+    for title in report_cmd.SEED_TITLES.values():
+        assert f"## {title}" in md
+    for exp in EXPERIMENTS:
+        assert f"### {exp.title}" in md
+        runs = data["experiments"][exp.key]["runs"]
+        assert set(runs) == set(exp.labels)
+        for lab in exp.labels:
+            assert runs[lab]["metrics"]["rms_error_rad"] is not None, lab
+            assert runs[lab]["metrics"]["sim_s"] == pytest.approx(runs[lab]["duration_s"], abs=2e-3)
+        for claim in exp.claims:  # the paper's figure beside ours, with a verdict
+            assert re.search(re.escape(claim.text.replace("|", "\\|")) + r" \| " + re.escape(claim.paper), md)
+        for fig in exp.figures:
+            img = mpimg.imread(str(tmp_path / fig.file))
+            assert img.ndim == 3 and img.shape[0] > 100 and img.shape[1] > 100
+            assert f"]({fig.file})" in md
+    counts = data["claims"]
+    assert sum(counts.values()) == sum(len(e.claims) for e in EXPERIMENTS)
+    assert md.count("**differs**") == counts["differ"]
+    # every difference has its own line under the table
+    assert md.count("\n- ") >= counts["differ"]
+    assert "Shortened set-up" in md

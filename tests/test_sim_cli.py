@@ -1,0 +1,61 @@
+"""`smc sim` from the command line: JSON keys, CSV columns, refusals with exit code 2."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SMC = [sys.executable, "-m", "smc_control.cli"]
+REQUIRED = {"time_response_s", "chattering_rad", "rms_error_rad", "max_abs_error_rad", "overshoot_pct",
+            "control_energy", "control_tv_per_s", "sim_s", "wall_s"}
+
+
+def smc(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*SMC, *args], capture_output=True, text=True, timeout=300)
+
+
+def test_sim_json_has_every_metric(tmp_path: Path) -> None:
+    out_csv = tmp_path / "run.csv"
+    p = smc("sim", "--plant", "egr", "--law", "super_twisting", "--surface", "s2", "--trajectory", "egr_benchmark",
+            "--duration", "3", "--json", "--csv", str(out_csv))
+    assert p.returncode == 0, p.stderr
+    data = json.loads(p.stdout)
+    assert REQUIRED <= set(data)
+    assert data["sim_s"] == pytest.approx(3.0)
+    with out_csv.open() as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["t_s", "reference_rad", "position_rad", "velocity_rad_s", "sliding_variable", "command"]
+    t = np.array([float(r[0]) for r in rows[1:]])
+    assert t.size == 3001
+    assert np.all(np.diff(t) > 0)
+
+
+def test_sim_table_without_json() -> None:
+    p = smc("sim", "--duration", "0.5")
+    assert p.returncode == 0, p.stderr
+    assert "rms_error_rad" in p.stdout and "{" not in p.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "expect"),
+    [
+        (["--plant", "boiler"], "accepted: egr, sea, spherical"),
+        (["--law", "magic"], "accepted: smc, twisting"),
+        (["--surface", "s3"], "accepted: s1, s2"),
+        (["--trajectory", "zigzag"], "accepted: egr_benchmark"),
+        (["--temperature", "400"], "temperature_c"),
+        (["--param", "nonsense=1"], "unknown parameter"),
+        (["--law", "super_twisting", "--surface", "s1"], "s2"),
+    ],
+)
+def test_sim_refuses_with_exit_code_2(args: list[str], expect: str) -> None:
+    p = smc("sim", "--duration", "0.1", *args)
+    assert p.returncode == 2, (p.stdout, p.stderr)
+    assert expect in p.stderr
+    assert "Traceback" not in p.stderr
