@@ -13,10 +13,6 @@ from typing import Any
 import numpy as np
 import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
-from smc_msgs_py import topics
-from smc_msgs_py.conversions import pack_record, preview_data
-from smc_msgs_py.layouts import COMMAND_UNIT_LABELS, PREVIEW_HEADER_SIZE, controller_state_layout
-from smc_plant_sim.trajectory_base import Segment
 
 from smc_control.analysis import analyze_cmd
 from smc_control.analysis.align import load_run, match_stamps, pair_commands, scenario_from_parameters
@@ -24,6 +20,10 @@ from smc_control.analysis.timing import TimingError, command_latency_ns, loop_ti
 from smc_control.bags import BagError, jazzy_typestore
 from smc_control.metrics import compute_metrics
 from smc_control.simulator import SimResult
+from smc_msgs_py import topics
+from smc_msgs_py.conversions import pack_record, preview_data
+from smc_msgs_py.layouts import COMMAND_UNIT_LABELS, PREVIEW_HEADER_SIZE, controller_state_layout
+from smc_plant_sim.trajectory_base import Segment
 
 TS = jazzy_typestore()
 ORIGIN_NS = 1_765_432_100_123_456_789
@@ -77,9 +77,9 @@ def _float_array(dims: Sequence[tuple[str, int, int]], data: Sequence[float], of
 
 def _param_value(value: Any) -> Any:
     fields: dict[str, Any] = {"type": 0, "bool_value": False, "integer_value": 0, "double_value": 0.0,
-                              "string_value": "", "byte_array_value": np.zeros(0, np.uint8), "bool_array_value": np.zeros(0, bool),
-                              "integer_array_value": np.zeros(0, np.int64), "double_array_value": np.zeros(0),
-                              "string_array_value": []}
+                              "string_value": "", "byte_array_value": np.zeros(0, np.uint8),
+                              "bool_array_value": np.zeros(0, bool), "integer_array_value": np.zeros(0, np.int64),
+                              "double_array_value": np.zeros(0), "string_array_value": []}
     if isinstance(value, str):
         fields.update(type=4, string_value=value)
     elif isinstance(value, bool):
@@ -123,7 +123,8 @@ def write_run_bag(path: Path, result: SimResult, *, stamps_ns: np.ndarray | None
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     cmd_recv = []
     with Writer(path, version=9, storage_plugin=plugin) as w:
-        c_js = w.add_connection(topics.JOINT_STATES, "sensor_msgs/msg/JointState", typestore=TS) if joint_states else None
+        c_js = (w.add_connection(topics.JOINT_STATES, "sensor_msgs/msg/JointState", typestore=TS)
+                if joint_states else None)
         c_rec = w.add_connection(topics.CONTROLLER_STATE, "std_msgs/msg/Float64MultiArray", typestore=TS)
         c_cmd = w.add_connection(topics.CONTROLLER_COMMANDS, "std_msgs/msg/Float64MultiArray", typestore=TS)
         c_ref = w.add_connection(topics.REFERENCE, "std_msgs/msg/Float64MultiArray", typestore=TS)

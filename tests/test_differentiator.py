@@ -15,24 +15,24 @@ import math
 
 import numpy as np
 import pytest
-from smc_plant_sim.backend import ArrayOps
 
 from smc_control.differentiator import LAMBDAS, LevantDifferentiator
+from smc_plant_sim.backend import ArrayOps
 
 # measured max over i of mu_i (dt = 1 ms, f = sin) times about 3
 MU_BOUND = {1: 7.0, 2: 12.0, 3: 60.0, 4: 1200.0, 5: 4.0e4}
 
 
-def _worst_errors(order: int, dt: float, omega: float, t_end: float, t_from: float, eps: float = 0.0,
+def _worst_errors(order: int, dt: float, omega: float, *, t_end: float, t_from: float, eps: float = 0.0,
                   seed: int = 0) -> tuple[np.ndarray, float]:
     """Max |z_i - f^(i)| over [t_from, t_end] for f = sin(omega t) (+ uniform noise in [-eps, eps])."""
     lip = omega ** (order + 1)
     diff = LevantDifferentiator(order=order, lipschitz=lip)
     rng = np.random.default_rng(seed)
-    n_steps = int(round(t_end / dt))
+    n_steps = round(t_end / dt)
     noise = rng.uniform(-eps, eps, n_steps) if eps > 0.0 else np.zeros(n_steps)
     worst = np.zeros(order + 1)
-    k_from = int(round(t_from / dt))
+    k_from = round(t_from / dt)
     for k in range(n_steps):
         t = k * dt
         z = diff.update(math.sin(omega * t) + noise[k], dt)

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from smc_msgs_py.schema import ParameterError
 from smc_plant_sim.plants.sea import SEA_PARAM_SETS, SeaNominalModel, SeaParams, SeaPlant, sea_params
 from smc_plant_sim.registry import plant_class

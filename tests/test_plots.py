@@ -8,10 +8,10 @@ from pathlib import Path
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
-from smc_plant_sim.trajectory_base import Segment
 
 from smc_control.analysis.plots import DPI, ROWS, Trace, batch_member, plot_runs, sliding_unit
 from smc_control.simulator import SimResult
+from smc_plant_sim.trajectory_base import Segment
 
 
 def _result(n_joints: int = 1, duration_s: float = 1.0, lag_s: float = 0.05) -> SimResult:

@@ -16,12 +16,15 @@ from smc_control.analysis.report_cmd import ros_command
 from smc_control.simulator import Scenario
 
 
-def test_value_claims_agree_within_tolerance_only() -> None:
-    claim = Claim("time response", "100 ms", "value", "time_response_s", ("st",), 0.100, rel_tol=0.5, why="reason")
+def test_value_claims_agree_within_a_factor_either_way() -> None:
+    claim = Claim("time response", "100 ms", "value", "time_response_s", ("st",), 0.100, factor=1.5, why="reason")
     assert evaluate_claim(claim, {"st": {"time_response_s": 0.140}})[1] is True
+    assert evaluate_claim(claim, {"st": {"time_response_s": 0.070}})[1] is True
+    assert evaluate_claim(claim, {"st": {"time_response_s": 0.060}})[1] is False  # 1/0.6 = 1.67 > 1.5
+    assert evaluate_claim(claim, {"st": {"time_response_s": 0.0}})[1] is False
     ours, ok, line = evaluate_claim(claim, {"st": {"time_response_s": 0.350}})
     assert ok is False and ours == "350 ms"
-    assert "3.5 x" in line and "reason" in line
+    assert "3.5 x" in line and "reason" not in line  # the reason goes on the difference's own line
     assert evaluate_claim(claim, {"st": {"time_response_s": None}})[1] is None
     assert evaluate_claim(claim, {})[1] is None
 
@@ -45,6 +48,7 @@ def test_metric_formatting_uses_the_papers_units() -> None:
     assert format_metric("chattering_rad", 0.005) == "5 mrad"
     assert format_metric("overshoot_pct", 1.3) == "1.3 %"
     assert format_metric("control_energy", None) == "-"
+    assert format_metric("control_tv_per_s", 1234.5) == "1234"  # a rate, not a time
 
 
 def test_every_claim_names_runs_of_its_experiment() -> None:
@@ -116,5 +120,8 @@ def test_report_end_to_end_on_the_shortened_setup(tmp_path: Path, capsys: pytest
     assert sum(counts.values()) == sum(len(e.claims) for e in EXPERIMENTS)
     assert md.count("**differs**") == counts["differ"]
     # every difference has its own line under the table
-    assert md.count("\n- ") >= counts["differ"]
+    for exp in EXPERIMENTS:
+        for c in data["experiments"][exp.key]["claims"]:
+            if c["agrees"] is False:
+                assert f"- {c['text']}: the paper {c['paper']}, here {c['ours']}." in md
     assert "Shortened set-up" in md

@@ -61,7 +61,7 @@ ClaimKind = Literal["value", "below", "above", "order", "ratio_below"]
 class Claim:
     """A statement of the paper, checked on this project's metrics.
 
-    kinds: ``value`` ours within ``rel_tol`` of ``value``; ``below``/``above`` ours <= / >= ``value``
+    kinds: ``value`` ours within a ``factor`` of ``value`` (either way); ``below``/``above`` ours <= / >= ``value``
     (the paper's bound); ``order`` the metric strictly increases along ``runs``; ``ratio_below``
     metric(runs[0]) / metric(runs[1]) <= ``value``. ``why`` says what may explain a difference.
     """
@@ -72,7 +72,7 @@ class Claim:
     metric: str
     runs: tuple[str, ...]
     value: float | None = None
-    rel_tol: float = 0.5
+    factor: float = 1.5
     why: str = ""
 
 
@@ -94,50 +94,52 @@ class Experiment:
 
 # -- checking claims ----------------------------------------------------------------------------------------
 
-UNITS = {"_s": ("ms", 1e3), "_rad": ("mrad", 1e3), "_pct": ("%", 1.0)}
+MS_METRICS = ("time_response_s", "rise_time_s")
 
 
 def format_metric(metric: str, value: float | None) -> str:
-    """A metric for a table: times in ms, angles in mrad, the rest as is."""
+    """A metric for a table: times of the response in ms, angles in mrad, percentages with %, the rest as is."""
     if value is None or not math.isfinite(value):
         return "-"
-    for suffix, (unit, scale) in UNITS.items():
-        if metric.endswith(suffix):
-            return f"{value * scale:.3g} {unit}"
+    if metric in MS_METRICS:
+        return f"{value * 1e3:.4g} ms"
+    if metric.endswith("_rad"):
+        return f"{value * 1e3:.4g} mrad"
+    if metric.endswith("_pct"):
+        return f"{value:.3g} %"
     return f"{value:.4g}"
 
 
 def evaluate_claim(claim: Claim, metrics: Mapping[str, Mapping[str, Any]]) -> tuple[str, bool | None, str]:
-    """(our figure as text, agrees? (None: not computable), a one-line verdict)."""
-    vals = [metrics.get(r, {}).get(claim.metric) for r in claim.runs]
-    if any(v is None or not math.isfinite(float(v)) for v in vals):
-        return "-", None, f"not computed ({claim.metric} missing for {', '.join(claim.runs)})"
-    v = [float(x) for x in vals]
+    """(our figure as text, agrees? (None: not computable), what was found, in a few words).
+
+    The claim's ``why`` is not in the text: the report puts it on the difference's own line.
+    """
+    raw = [metrics.get(r, {}).get(claim.metric) for r in claim.runs]
+    v = [float(x) if x is not None else math.nan for x in raw]
+    if not all(math.isfinite(x) for x in v):
+        return "-", None, f"{claim.metric} not computed for {', '.join(claim.runs)}"
     if claim.kind == "order":
-        ours = " < ".join(f"{format_metric(claim.metric, x)}" for x in v)
         ok = all(a < b for a, b in itertools.pairwise(v))
-        line = "same ordering" if ok else f"ordering differs: {', '.join(claim.runs)} give {ours.replace('<', ',')}"
-        return ours, ok, line
+        if ok:
+            return " < ".join(format_metric(claim.metric, x) for x in v), True, "same ordering"
+        ours = ", ".join(format_metric(claim.metric, x) for x in v)
+        return ours, False, f"not in that order ({', '.join(claim.runs)})"
     ours = format_metric(claim.metric, v[0])
     assert claim.value is not None
     if claim.kind == "value":
-        ok = abs(v[0] - claim.value) <= claim.rel_tol * abs(claim.value)
         ratio = v[0] / claim.value if claim.value else math.inf
-        line = "agrees" if ok else f"differs: {ratio:.2g} x the paper's {claim.paper}"
-    elif claim.kind == "below":
+        ok = ratio > 0.0 and max(ratio, 1.0 / ratio) <= claim.factor
+        return ours, ok, f"{ratio:.2g} x the paper's (agreement: within a factor {claim.factor:g})"
+    if claim.kind == "below":
         ok = v[0] <= claim.value
-        line = "within the paper's bound" if ok else f"above the paper's bound {claim.paper}"
-    elif claim.kind == "above":
+        return ours, ok, "within the paper's bound" if ok else "above the paper's bound"
+    if claim.kind == "above":
         ok = v[0] >= claim.value
-        line = "beyond the paper's figure, as reported" if ok else f"below the paper's {claim.paper}"
-    else:  # ratio_below
-        ratio = v[0] / v[1] if v[1] else math.inf
-        ours = f"{ratio:.3g} x"
-        ok = ratio <= claim.value
-        line = "agrees" if ok else f"differs: {ratio:.3g} x the reference run (paper: about 1 x)"
-    if not ok and claim.why:
-        line += f"; {claim.why}"
-    return ours, ok, line
+        return ours, ok, "beyond it, as the paper reports" if ok else "not beyond it"
+    ratio = v[0] / v[1] if v[1] else math.inf
+    ok = ratio <= claim.value
+    return f"{ratio:.3g} x", ok, f"{claim.runs[0]} against {claim.runs[1]} (agreement: at most {claim.value:g} x)"
 
 
 # -- the experiments ----------------------------------------------------------------------------------------
@@ -182,7 +184,7 @@ EGR_BENCHMARK = Experiment(
         Claim("super-twisting on S2: time response", "100 ms", "value", "time_response_s", ("super-twisting S2",),
               0.100, why=_TR),
         Claim("super-twisting on S2: chattering", "about 5 mrad", "value", "chattering_rad", ("super-twisting S2",),
-              0.005, rel_tol=1.0, why="chattering depends on the differentiator and the sample rate; " + _BENCH),
+              0.005, factor=2.0, why="chattering depends on the differentiator and the sample rate; " + _BENCH),
         Claim("twisting on S1: chattering", "as high as 0.1 rad", "below", "chattering_rad", ("twisting S1",), 0.1,
               why="S1 needs dS1/dt from the differentiator; the paper's level is the hardware's"),
         Claim("quasi-continuous on S1: chattering", "as high as 0.1 rad", "below", "chattering_rad",
@@ -316,9 +318,9 @@ SPHERICAL = Experiment(
     claims=(
         Claim("adaptive SMC rise time", "0.4 s", "value", "rise_time_s", ("adaptive SMC",), 0.4, why=_NO_NUMBERS),
         Claim("SMC rise time", "0.6 s", "value", "rise_time_s", ("SMC",), 0.6, why=_NO_NUMBERS),
-        Claim("adaptive SMC overshoot", "1.3 %", "value", "overshoot_pct", ("adaptive SMC",), 1.3, rel_tol=1.0,
+        Claim("adaptive SMC overshoot", "1.3 %", "value", "overshoot_pct", ("adaptive SMC",), 1.3, factor=2.0,
               why=_NO_NUMBERS),
-        Claim("SMC overshoot", "4.9 %", "value", "overshoot_pct", ("SMC",), 4.9, rel_tol=1.0, why=_NO_NUMBERS),
+        Claim("SMC overshoot", "4.9 %", "value", "overshoot_pct", ("SMC",), 4.9, factor=2.0, why=_NO_NUMBERS),
         Claim("adaptive rises faster", "0.4 < 0.6 s", "order", "rise_time_s", ("adaptive SMC", "SMC"),
               why=_NO_NUMBERS),
         Claim("adaptive overshoots less", "1.3 < 4.9 %", "order", "overshoot_pct", ("adaptive SMC", "SMC"),

@@ -118,7 +118,8 @@ def _member(base: Scenario, values: Mapping[str, tuple[float, ...]], b: int) -> 
     for name, vals in values.items():
         scope, _, bare = name.partition(".")
         scoped[scope][bare] = vals[b]
-    return replace(base, **{SCOPED[k]: v for k, v in scoped.items()})
+    changes: dict[str, Any] = {SCOPED[k]: v for k, v in scoped.items()}
+    return replace(base, **changes)
 
 
 def _metrics(result: SimResult) -> dict[str, Any]:
@@ -233,7 +234,8 @@ def run_experiment(exp: Experiment, *, scale: float = 1.0, ros: bool = False, ou
     for claim in exp.claims:
         ours, ok, line = evaluate_claim(claim, metrics)
         outcome.claims.append({"text": claim.text, "paper": claim.paper, "ours": ours, "agrees": ok,
-                               "verdict": line, "metric": claim.metric, "runs": list(claim.runs)})
+                               "verdict": line, "why": claim.why, "metric": claim.metric,
+                               "runs": list(claim.runs)})
     return outcome
 
 
@@ -267,12 +269,14 @@ def _experiment_md(o: ExperimentOutcome) -> list[str]:
     lines += _md_table(["run", *exp.metrics, "note"], rows)
     lines += ["", "The paper's figures beside this project's:", ""]
     lines += _md_table(["the paper says", "paper", "this project", "verdict"],
-                       [[c["text"], c["paper"], c["ours"], _MARK[c["agrees"]] + ": " + c["verdict"]]
+                       [[c["text"], c["paper"], c["ours"], f"{_MARK[c['agrees']]}: {c['verdict']}"]
                         for c in o.claims])
     differs = [c for c in o.claims if c["agrees"] is False]
     if differs:
         lines += ["", "Differences:", ""]
-        lines += [f"- {c['text']}: paper {c['paper']}, here {c['ours']} ({c['verdict']})." for c in differs]
+        for c in differs:
+            why = f" {c['why'][0].upper()}{c['why'][1:]}." if c["why"] else ""
+            lines.append(f"- {c['text']}: the paper {c['paper']}, here {c['ours']}.{why}")
     if o.figures:
         lines.append("")
         for file, title, paper_fig in o.figures:

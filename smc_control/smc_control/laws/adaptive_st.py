@@ -89,6 +89,7 @@ class AdaptiveSuperTwisting(SuperTwisting):
     name = "adaptive_super_twisting"
     params_type = AdaptiveSuperTwistingParams  # type: ignore[assignment]
     params: AdaptiveSuperTwistingParams  # type: ignore[assignment]
+    _alpha: list[Any]
 
     def _configure(self) -> None:
         p = self.params
@@ -101,7 +102,7 @@ class AdaptiveSuperTwisting(SuperTwisting):
 
     def _reset_law(self) -> None:
         super()._reset_law()
-        self._alpha: list[Any] = [self.ops.full(self.params.alpha0) for _ in range(self.context.n_joints)]
+        self._alpha = [self.ops.full(self.params.alpha0) for _ in range(self.context.n_joints)]
 
     def reset(self) -> None:
         super().reset()
@@ -122,7 +123,7 @@ class AdaptiveSuperTwisting(SuperTwisting):
 
     def _after_saturation(self, data: StepData, raw: Vector, command: Vector) -> None:
         super()._after_saturation(data, raw, command)
-        ops = self.ops
+        ops: Any = self.ops  # floats or (B,) arrays: numpy's overloads do not type-check on the union
         p = self.params
         dt = data.dt_s
         lo, hi = self._lo, self._hi

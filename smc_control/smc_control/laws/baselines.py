@@ -14,8 +14,8 @@
   angle alone destabilizes the spring mode for every gain (a test checks the poles).
   Default gains, the SEA Case 1 baseline (``docs/sea_and_spherical.md``): the (kp, ki, kd, kv) that
   maximize the smallest decay rate of the five closed-loop poles of Case 1 linearized at theta = 0
-  (Nelder-Mead): kp = 212 N m/rad, ki = 629 N m/(rad s), kd = 30 N m s/rad, kv = 147 N m s/rad,
-  poles -10.6 +- 4.0j (twice) and -49.4 1/s. Give other gains for other plants.
+  (Nelder-Mead): kp = 211.8 N m/rad, ki = 629.1 N m/(rad s), kd = 29.96 N m s/rad, kv = 146.9 N m s/rad,
+  poles about -10.6 +- 4j (twice) and -49.3 1/s. Give other gains for other plants.
 * :class:`Backstepping` ("backstepping"): see its docstring; it follows the SEA-law contract of
   :mod:`smc_control.laws.pbsmc` (``position = (theta_l, theta_m)``, same velocity estimators).
 * :class:`Constant` ("constant"): u_j = ``u`` on every controlled joint (open loop; identification,
@@ -49,10 +49,10 @@ __all__ = [
 class PidParams(ParamSet):
     """PID gains (command units: N m or V per rad) and anti-windup settings."""
 
-    kp: float = param(212.0, lo=0.0, hi=1.0e9, unit="cmd/rad", doc="proportional gain")
-    ki: float = param(629.0, lo=0.0, hi=1.0e12, unit="cmd/(rad s)", doc="integral gain")
-    kd: float = param(30.0, lo=0.0, hi=1.0e7, unit="cmd s/rad", doc="derivative gain")
-    kv: float = param(147.0, lo=0.0, hi=1.0e7, unit="cmd s/rad",
+    kp: float = param(211.8, lo=0.0, hi=1.0e9, unit="cmd/rad", doc="proportional gain")
+    ki: float = param(629.1, lo=0.0, hi=1.0e12, unit="cmd/(rad s)", doc="integral gain")
+    kd: float = param(29.96, lo=0.0, hi=1.0e7, unit="cmd s/rad", doc="derivative gain")
+    kv: float = param(146.9, lo=0.0, hi=1.0e7, unit="cmd s/rad",
                       doc="damping of the relative velocity to the first non-controlled joint (SEA: deflection rate)")
     antiwindup: str = param("back_calculation", choices=("back_calculation", "conditional", "none"),
                             doc="integrator anti-windup scheme")
@@ -165,9 +165,9 @@ class Backstepping(SeaLaw):
 
     so V = 1/2 sum z_i^2 has V' = -sum c_i z_i^2. z = T xi is linear (T unit lower triangular),
     so the law is v = x1d'''' - k . xi with the coefficients k of det(sI - A)
-    (:func:`backstepping_gains`), and u = (v - Phi) / (a_l1 a_m3). Default c_i = 10 1/s: poles at
-    -10 +- 0.62j and -10 +- 1.62j, i.e. the load-loop bandwidth of the PBSMC's boundary layer
-    (25 rad/s) is not exceeded, with the same torque limit and the same estimators.
+    (:func:`backstepping_gains`), and u = (v - Phi) / (a_l1 a_m3). Default c_i = 25 1/s (an
+    equal-bandwidth rule): poles at -25 +- 0.62j and -25 +- 1.62j, |s| = 25 rad/s, the load-loop
+    frequency of the PBSMC's boundary layer, with the same torque limit and the same estimators.
     """
 
     name = "backstepping"

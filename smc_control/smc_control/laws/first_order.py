@@ -38,14 +38,14 @@ SWITCHING = ("sign", "sat", "tanh")
 class FirstOrderSmcParams(ParamSet):
     """Gains of the first-order SMC (defaults for the EGR valve with its nominal model on s2).
 
-    K/phi = 133 1/s is the linear gain inside the boundary layer: well below the 2/dt
+    K/phi = 80 1/s is the linear gain inside the boundary layer: well below the 2/dt
     stability limit of the sampled loop at 1 kHz.
     """
 
     gain: float = param(400.0, lo=0.0, hi=1.0e9, unit="rad/s^2 (model)",
                         doc="switching gain K: acceleration of s2 with a model, command units (V, N m) without")
     switching: str = param("sat", choices=SWITCHING, doc="switching function: sign, sat or tanh of s/phi")
-    boundary_layer: float = param(3.0, lo=1.0e-12, hi=1.0e6, unit="rad/s",
+    boundary_layer: float = param(5.0, lo=1.0e-12, hi=1.0e6, unit="rad/s",
                                   doc="boundary-layer width phi, in units of s (rad/s on s2); unused by sign")
 
 

@@ -190,7 +190,7 @@ class SeaLaw(Law):
         if len(position) <= mi:
             raise ValueError(f"law {self.name}: position needs (theta_l, theta_m), got {len(position)} component(s)")
         self._pos = position
-        if dt_s > 0.0 and not self._use_observer:
+        if dt_s > 0.0:  # always run: it seeds the observers (cold start, warm start) and is exported
             self._motor_est = self._motor_diff.update(position[mi], dt_s)
         out = super().step(t_s, position, reference, dt_s)
         return replace(out, sliding=(self._s1,), sliding_rate=(self._ds1,))
@@ -201,9 +201,9 @@ class SeaLaw(Law):
             return data.q[0], data.dq[0], self._motor_est[0], self._motor_est[1]
         joints = self.context.joints or (0,)
         y_l, y_m = self._pos[joints[0]], self._pos[self.params.motor_index]  # type: ignore[attr-defined]
-        if not self._obs_l.initialized:
-            self._obs_l.reset(y_l)
-            self._obs_m.reset(y_m)
+        if not self._obs_l.initialized:  # start from the differentiators (zero velocity on a cold start)
+            self._obs_l.reset(y_l, data.dq[0])
+            self._obs_m.reset(y_m, self._motor_est[1])
         return y_l, self._obs_l.v, y_m, self._obs_m.v
 
     def _signals(self, data: StepData) -> SeaSignals:

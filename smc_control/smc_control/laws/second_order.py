@@ -120,16 +120,19 @@ class SuperTwistingParams(ParamSet):
 
     With a model the law's output is an acceleration of s2 (k1 in (rad/s^2)/(rad/s)^(1/2),
     k2 in rad/s^3) mapped by G^-1; without a model k1 is in V/(rad/s)^(1/2), k2 in V/s.
-    The defaults are the standard choice k1 = 1.5 C^(1/2), k2 = 1.1 C for C = 1e4 rad/s^3,
-    a bound of the rate of the EGR valve's residual disturbance on s2 with its nominal
-    model (load steps, friction reversals, gain error x lambda de; see
-    :func:`smc_control.gains.egr_disturbance_bounds`). Seed 001's Table 2 (alpha = 5,
-    phi = 15) is in unstated units, most likely volts without a model.
+    The defaults are the standard choice k1 = 1.5 C^(1/2), k2 = 1.1 C for C = 6400 rad/s^3,
+    tuned on the EGR valve on s2 with its nominal model (about 130 to 200 ms on large
+    steps, well under 1 mrad of chattering, robust to 25 mN m and 100 degC with
+    ``diff_lipschitz`` 2e4 or 1e5; k1 = 150 is already marginal at 100 degC with 2e4). The worst-case
+    bound of :func:`smc_control.gains.egr_disturbance_bounds` is about 1.4e5 rad/s^3; its
+    gains (k1 about 730) destabilize the sampled loop (1 ms plus the differentiator's
+    delay), so the defaults are a compromise, not a certificate. Seed 001's Table 2
+    (alpha = 5, phi = 15) is in unstated units, most likely volts without a model.
     """
 
-    k1: float = param(150.0, lo=0.0, hi=1.0e9, unit="(rad/s^2)/(rad/s)^0.5 (model)",
+    k1: float = param(120.0, lo=0.0, hi=1.0e9, unit="(rad/s^2)/(rad/s)^0.5 (model)",
                       doc="gain of |s|^(1/2) sign(s) (the seed's phi); command units without model")
-    k2: float = param(1.1e4, lo=0.0, hi=1.0e12, unit="rad/s^3 (model)",
+    k2: float = param(7040.0, lo=0.0, hi=1.0e12, unit="rad/s^3 (model)",
                       doc="integral gain of sign(s) (the seed's alpha); command units per s without model")
     antiwindup: str = param("clamp", choices=ANTIWINDUP_MODES, doc="anti-windup of the integrator w")
 
@@ -162,6 +165,7 @@ class SlidingModeLaw(Law):
     """
 
     uses_integrator: ClassVar[bool] = False
+    _gains: dict[str, Vector]
 
     def __init__(self, params: ParamSet | None = None, *, context: LawContext, batch: int | None = None) -> None:
         super().__init__(params, context=context, batch=batch)
@@ -245,7 +249,7 @@ class SlidingModeLaw(Law):
         mode = self._aw_mode
         if mode == "none":
             return
-        ops = self.ops
+        ops: Any = self.ops  # floats or (B,) arrays: numpy's overloads do not type-check on the union
         lo, hi = self._lo, self._hi
         for j in self._joint_range:
             u = raw[j]

@@ -17,8 +17,8 @@ Choices made here:
 - A topic is subscribed once it has a publisher (its type is known only then). QoS follows rosbag2's adaptive
   rule: reliable if every publisher offers reliable, else best effort; transient local if every publisher offers
   it, else volatile; KEEP_LAST ``queue_depth``. If a later publisher offers less (best effort, volatile), the
-  subscription is re-created with the weaker policy so that it still matches. The publishers' offered profiles
-  are stored in the bag's ``offered_qos_profiles``.
+  subscription is re-created with the weaker policy so that it still matches. The profiles offered by the
+  publishers known when the topic is first subscribed are stored in the bag's ``offered_qos_profiles``.
 - The log time of a message is the wall clock (``time.time_ns()``, Unix epoch, ns) when its callback runs: the
   events executor dispatches right away. rclpy's message-info callback would give the middleware's reception
   stamp, but the events executor of this rclpy fails on it ("SystemError: null argument").

@@ -343,7 +343,8 @@ class Experiment:
                                           domain_id=spec.domain_id)
 
     def check_alive(self) -> None:
-        dead = [p for p in self.procs.values() if not p.alive()]
+        """ExperimentError naming a node that died (one stopped with :meth:`stop_node` is not a death)."""
+        dead = [p for p in self.procs.values() if not p.alive() and p.name not in self.exit_codes]
         if dead:
             lines = [f"node {p.name} exited with code {p.returncode}; last log lines ({p.log_path}):\n"
                      f"{p.log_tail(12)}" for p in dead]

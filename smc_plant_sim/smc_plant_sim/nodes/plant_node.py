@@ -176,7 +176,7 @@ class PlantNode(Node):
         self._safe = tuple(float(x) for x in self.plant.safe_input())
 
         # state of the loop (times in ns on the node's ROS clock)
-        self._clock = self.get_clock()
+        self._now_clock = self.get_clock()
         self._t_ns: int | None = None
         self._t_first_ns: int | None = None
         self._u: tuple[float, ...] = self._safe
@@ -213,7 +213,7 @@ class PlantNode(Node):
 
     # -- time ---------------------------------------------------------------------------------------------
     def _now_ns(self) -> int:
-        return int(self._clock.now().nanoseconds)
+        return int(self._now_clock.now().nanoseconds)
 
     def _advance_to(self, t_ns: int) -> None:
         """Integrate the plant from its time to ``t_ns`` with the input in force."""

@@ -134,7 +134,7 @@ class ReferenceNode(Node):
         self.trajectory = build_trajectory(self.trajectory_name, self._fields(values), self.n_joints)
         self.cache = PreviewCache(self.trajectory, self.dt_s)
         self.origin_ns: int | None = int(values["start_time_ns"]) or None
-        self._clock = self.get_clock()
+        self._now_clock = self.get_clock()
         self.previews = 0
         self._pub = self.create_publisher(Float64MultiArray, topics.REFERENCE, qos.SLOW_PUBLISH)
         self._state_sub = None
@@ -170,7 +170,7 @@ class ReferenceNode(Node):
     def _publish(self) -> None:
         if self.origin_ns is None:
             return
-        now_ns = int(self._clock.now().nanoseconds)
+        now_ns = int(self._now_clock.now().nanoseconds)
         t_now = (now_ns - self.origin_ns) * 1.0e-9
         dt = self.dt_s
         k0 = math.floor((t_now - float(self._values["history_s"])) / dt)

@@ -1,0 +1,250 @@
+"""The nodes as real processes over real DDS (localhost, a domain of this module's own).
+
+One scripted experiment (EGR, super-twisting on S2, a few seconds) is shared by most tests:
+
+    t = 0.5 s  parameters that must be refused (unknown law, bad surface, out of range, wrong type, read-only)
+               and one plant condition that must be taken (temperature_c)
+    t = 1.5 s  the law is switched to quasi-continuous through the parameter service
+    t = 2.5 s  the controller is stopped (SIGINT): the plant's watchdog must trip
+    t = 3.0 s  everything stops
+
+and the tests read the bag the recorder wrote. A second test runs ``smc run`` itself.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from smc_control import bags
+from smc_control.runtime import results
+from smc_control.runtime.experiment import Experiment, ExperimentSpec
+from smc_msgs_py import topics
+from smc_msgs_py.conversions import read_preview, read_record
+from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS, PREVIEW_DIM_LABELS
+from smc_msgs_py.schema import ParameterError
+
+
+def _available() -> str:
+    """Why the EGR scenario cannot run here ('' if it can)."""
+    from smc_control.runtime.experiment import validate_overrides
+
+    try:
+        validate_overrides(ExperimentSpec())
+    except (ParameterError, ImportError) as err:
+        return str(err)
+    return ""
+
+
+pytestmark = pytest.mark.skipif(bool(_available()), reason=f"EGR scenario not available: {_available()}")
+
+SWITCH_TO = "quasi_continuous"
+TIMEOUT_S = 0.05
+BAD_PARAMS: list[tuple[str, dict[str, Any], str]] = [
+    ("controller", {"law": "nope"}, "nope"),
+    ("controller", {"surface": "s3"}, "surface"),
+    ("controller", {"super_twisting.k1": -1.0}, "super_twisting.k1"),
+    ("controller", {"lambda_per_s": "fast"}, "type"),
+    ("plant", {"inertia_kg_m2": 1.0}, "inertia_kg_m2"),
+]
+
+
+@dataclass
+class Run:
+    bag: Path
+    run_dir: Path
+    origin_ns: int
+    refused: list[tuple[str, dict[str, Any], list[tuple[bool, str]]]] = field(default_factory=list)
+    after_refusals: dict[str, Any] = field(default_factory=dict)
+    condition: list[tuple[bool, str]] = field(default_factory=list)
+    switch_window_ns: tuple[int, int] = (0, 0)
+    switch_result: list[tuple[bool, str]] = field(default_factory=list)
+    stop_ns: int = 0
+    exit_codes: dict[str, int] = field(default_factory=dict)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory, module_domain_id: int) -> Iterator[Run]:
+    tmp = tmp_path_factory.mktemp("runtime")
+    spec = ExperimentSpec(bag=tmp / "bag", run_dir=tmp / "run", duration_s=3.0, domain_id=module_domain_id,
+                          start_delay_s=0.5, params={"plant": {"command_timeout_s": str(TIMEOUT_S)}})
+    exp = Experiment(spec)
+    try:
+        exp.start()
+        out = Run(spec.bag, exp.run_dir, exp.wait_for_origin())
+        exp.wait_until(0.5)
+        for node, values, _ in BAD_PARAMS:
+            out.refused.append((node, values, exp.set_parameters(node, values)))
+        out.after_refusals = exp.get_parameters("controller", ["law", "surface", "super_twisting.k1",
+                                                               "lambda_per_s"])
+        out.condition = exp.set_parameters("plant", {"temperature_c": 100.0})
+        exp.wait_until(1.5)
+        t0 = time.time_ns()
+        out.switch_result = exp.set_parameters("controller", {"law": SWITCH_TO})
+        out.switch_window_ns = (t0, time.time_ns())
+        exp.wait_until(2.5)
+        out.stop_ns = time.time_ns()
+        exp.stop_node("controller")
+        exp.wait_until(3.0)
+    finally:
+        out_codes = exp.stop()
+    out.exit_codes = out_codes
+    yield out
+
+
+def _state(run: Run) -> results.StateSeries:
+    return results.read_state(run.bag)
+
+
+def test_bag_is_whole_with_every_topic_and_clean_exits(run: Run) -> None:
+    report = bags.check_bag(run.bag, topics.EXPERIMENT_TOPICS)
+    assert report.ok, report.summary()
+    assert run.exit_codes == {name: 0 for name in ("reference", "controller", "plant", "recorder")}, run.exit_codes
+    js = bags.read_joint_states(run.bag)
+    assert js.names == ("valve",)
+    period = np.diff(js.t_stamp_ns) * 1e-9
+    assert np.median(period) == pytest.approx(1.0e-3, rel=0.05)  # the plant's 1 kHz tick
+    assert np.all(period > 0.0)
+    # effort is the applied motor torque: a closed valve held by the controller needs some
+    assert np.nanmax(np.abs(js.effort)) > 0.0
+
+
+def test_messages_follow_their_layouts(run: Run) -> None:
+    cmds = bags.read_float_arrays(run.bag, topics.CONTROLLER_COMMANDS)
+    assert cmds.labels == ("volts",) and cmds.sizes == (1,)
+    (_, first_ref), *_ = bags.read_messages(run.bag, topics.REFERENCE)
+    preview = read_preview(first_ref)
+    assert tuple(d.label for d in first_ref.layout.dim) == PREVIEW_DIM_LABELS
+    assert preview.origin_ns == run.origin_ns
+    diag = results.diagnostics(run.bag)
+    assert set(diag) >= {"watchdog_active", "share_without_fresh_command", "commands_rejected"}
+    assert np.all(diag["commands_rejected"] == 0.0)
+
+
+def test_controller_uses_the_reference_at_the_sample_time(run: Run) -> None:
+    from smc_control.scenario import make_trajectory
+
+    state = _state(run)
+    t = state["t_s"][:, 0]
+    stamp = state["stamp_s"][:, 0]
+    # experiment time is the sample's stamp minus the origin, nothing else
+    np.testing.assert_allclose(t, stamp - run.origin_ns * 1e-9, atol=2e-6)
+    traj = make_trajectory("egr_benchmark", {})
+
+    def r(x: float) -> float:
+        return float(traj.sample(x)[0][0])
+
+    live = np.nonzero((t >= 0.0) & (state["reference_ok"][:, 0] == 1.0))[0]
+    assert live.size > 1000
+    checked = 0
+    h = 0.25e-3
+    for i in live:
+        x = float(t[i])
+        # where the trajectory is a cubic over the last preview period (1 ms), the reference must be r(t) itself;
+        # a 4th finite difference tells where it is not (a step or a kink: there the preview quantizes to 1 ms)
+        p = [r(x - j * h) for j in range(5)]
+        if abs(p[0] - 4 * p[1] + 6 * p[2] - 4 * p[3] + p[4]) > 1e-9:
+            continue
+        checked += 1
+        assert state["reference_rad"][i, 0] == pytest.approx(p[0], abs=1e-7), f"t = {x:.6f} s"
+    assert checked > 0.9 * live.size
+    assert np.all(state["reference_rad"][t < 0.0, 0] == r(0.0))  # the pre-roll holds r(0)
+
+
+def test_bad_parameters_are_refused_with_their_reason_and_change_nothing(run: Run) -> None:
+    for (node, values, _), (_, _, answer) in zip(BAD_PARAMS, run.refused, strict=True):
+        assert len(answer) == 1
+        ok, reason = answer[0]
+        expected = next(text for n, v, text in BAD_PARAMS if n == node and v == values)
+        assert not ok, f"{node} {values} was accepted"
+        assert expected in reason, f"{node} {values}: reason {reason!r} does not name {expected!r}"
+    assert "accepted" in run.refused[0][2][0][1] and "super_twisting" in run.refused[0][2][0][1]
+    assert run.after_refusals["law"] == "super_twisting"
+    assert run.after_refusals["surface"] == "s2"
+    assert run.after_refusals["lambda_per_s"] == 100.0
+    assert run.after_refusals["super_twisting.k1"] > 0.0
+    assert run.condition == [(True, "")]
+    state = _state(run)
+    before_switch = state["stamp_s"][:, 0] * 1e9 < run.switch_window_ns[0]
+    assert np.all(state["law_switches"][before_switch, 0] == 0.0)
+
+
+def test_law_switch_shows_when_it_was_made_without_a_command_jump(run: Run) -> None:
+    from smc_control.laws import LAWS
+
+    assert run.switch_result == [(True, "")]
+    state = _state(run)
+    idx = state["law_index"][:, 0]
+    changes = np.nonzero(np.diff(idx))[0]
+    assert len(changes) == 1
+    k = int(changes[0]) + 1
+    assert list(LAWS)[int(idx[0])] == "super_twisting" and list(LAWS)[int(idx[k])] == SWITCH_TO
+    # the first sample under the new law came while the service call was in progress (or the tick after it)
+    t_switch = state["stamp_s"][k, 0] * 1e9
+    lo, hi = run.switch_window_ns
+    assert lo <= t_switch <= hi + 25e6
+    # bumpless: the first command of the new law is the last one of the old law
+    u = state["law_command"][:, 0]
+    assert u[k] == pytest.approx(u[k - 1], abs=1e-9)
+    typical = np.median(np.abs(np.diff(u[max(0, k - 300) : k])))
+    assert abs(u[k] - u[k - 1]) <= typical + 1e-9
+    # the parameter change is in the bag too, with its time
+    events = [(t_ns, m) for t_ns, m in bags.read_messages(run.bag, "/parameter_events")
+              if m.node == "/controller" and any(p.name == "law" for p in m.changed_parameters)]
+    assert len(events) == 1 and lo - 5e6 <= events[0][0] <= hi + 50e6
+
+
+def test_stopping_the_controller_trips_the_watchdog_within_the_timeout(run: Run) -> None:
+    # (a loaded machine may starve the loop for longer than the timeout earlier on: only the trip that follows
+    # the stop is this test's)
+    records = [read_record(m) for _, m in bags.read_messages(run.bag, topics.PLANT_DIAGNOSTICS)]
+    trips = [r for r in records if r["event"][0] == DIAGNOSTIC_EVENTS["watchdog_tripped"]
+             and r["stamp_s"][0] * 1e9 > run.stop_ns]
+    assert len(trips) == 1
+    trip = trips[0]
+    stamp_ns = round(trip["stamp_s"][0] * 1e9)
+    age = float(trip["command_age_s"][0])
+    assert trip["watchdog_active"][0] == 1.0 and trip["applied_input"][0] == 0.0
+    # it tripped at the first plant tick after the timeout: the tick before was still within it
+    js = bags.read_joint_states(run.bag)
+    k = int(np.argmin(np.abs(js.t_stamp_ns - stamp_ns)))
+    assert abs(js.t_stamp_ns[k] - stamp_ns) < 1e4
+    previous_age = age - (js.t_stamp_ns[k] - js.t_stamp_ns[k - 1]) * 1e-9
+    assert age > TIMEOUT_S >= previous_age - 1e-6
+    # and no command reached the bag after the trip
+    cmds = bags.read_float_arrays(run.bag, topics.CONTROLLER_COMMANDS)
+    assert cmds.t_recv_ns[-1] < stamp_ns
+
+
+def test_smc_run_records_a_whole_bag_and_prints_metrics(tmp_path: Path, fresh_domain_id: int) -> None:
+    bag = tmp_path / "bag"
+    cmd = [sys.executable, "-m", "smc_control.cli", "run", "--plant", "egr", "--law", "super_twisting",
+           "--surface", "s2", "--trajectory", "egr_benchmark", "--duration", "2", "--bag", str(bag),
+           "--start-delay", "0.3", "--domain-id", str(fresh_domain_id),
+           "--param", "controller.super_twisting.k1=150"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "rms_error_rad" in done.stdout and "mean rate" in done.stdout
+    assert bags.check_bag(bag, [topics.JOINT_STATES]).ok
+    summary = json.loads((tmp_path / "bag_run" / "metrics.json").read_text())
+    assert summary["metrics"]["samples"] > 1500
+    assert summary["law"] == "super_twisting"
+
+
+def test_smc_run_refuses_unknown_names_without_starting_anything(tmp_path: Path) -> None:
+    for args, pattern in [(["--law", "nope"], "accepted: "), (["--param", "controller.nope=1"], "no parameter"),
+                          (["--param", "plant.temperature_c=900"], "outside its range")]:
+        done = subprocess.run([sys.executable, "-m", "smc_control.cli", "run", "--bag", str(tmp_path / "b"), *args],
+                              capture_output=True, text=True, timeout=60, check=False)
+        assert done.returncode == 2, done.stderr
+        assert pattern in done.stderr and "Traceback" not in done.stderr
+        assert not (tmp_path / "b").exists()
