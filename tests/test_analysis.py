@@ -243,6 +243,17 @@ def test_scenario_is_read_from_parameter_events(tmp_path: Path) -> None:
     assert run.label.startswith("twisting/s1")
 
 
+def test_scenario_from_the_params_file_of_smc_run(tmp_path: Path) -> None:
+    result = synthetic_result(0.3)
+    write_run_bag(tmp_path / "bag", result)
+    (tmp_path / "bag_run").mkdir()
+    (tmp_path / "bag_run" / "params.yaml").write_text(
+        "/plant:\n  ros__parameters:\n    plant: 'sea'\n/controller:\n  ros__parameters:\n    law: 'pid'\n"
+        "/reference:\n  ros__parameters:\n    trajectory: 'sea_case2'\n")
+    sc = load_run(tmp_path / "bag", segments=result.segments).scenario
+    assert (sc["plant"], sc["law"], sc["trajectory"]) == ("sea", "pid", "sea_case2")
+
+
 def test_scenario_prefers_the_owning_node() -> None:
     nodes = {"controller": {"plant": "sea", "law": "pbsmc"}, "plant": {"plant": "egr"}}
     assert scenario_from_parameters(nodes)["plant"] == "egr"
@@ -348,6 +359,15 @@ def test_match_and_pair_helpers() -> None:
     rec_cmd = np.array([[1.0], [2.0], [3.0]])
     pairs = pair_commands(np.array([21, 29], np.int64), np.array([[3.0], [2.0]]), rec_recv, rec_cmd)
     assert pairs.tolist() == [2, 1]
+    # a lost record: its command pairs with nothing, the others are not shifted
+    cmd_recv = np.array([11, 21, 31, 41], np.int64)
+    cmd_vals = np.array([[1.0], [2.0], [3.0], [4.0]])
+    lost = pair_commands(cmd_recv, cmd_vals, np.array([10, 30, 40], np.int64), np.array([[1.0], [3.0], [4.0]]))
+    assert lost.tolist() == [0, -1, 1, 2]
+    # two commands of equal value near one record: it pairs once
+    twice = pair_commands(np.array([10, 12], np.int64), np.array([[5.0], [5.0]]), np.array([11], np.int64),
+                          np.array([[5.0]]))
+    assert sorted(twice.tolist()) == [-1, 0]
 
 
 # -- the command line -------------------------------------------------------------------------------------------

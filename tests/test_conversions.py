@@ -330,7 +330,7 @@ def test_overrides_are_typed_and_checked_before_anything_starts() -> None:
     assert typed[topics.CONTROLLER_NODE]["super_twisting.k1"] == 200.0
     assert typed[topics.CONTROLLER_NODE]["lambda_per_s"] == 50.0
     assert typed[topics.PLANT_NODE]["temperature_c"] == 100.0
-    assert typed[topics.REFERENCE_NODE]["wait_subscribers"] == 2
+    assert typed[topics.REFERENCE_NODE]["auto_start"] is False
     cases = [
         (ExperimentSpec(law="nope"), "unknown law 'nope'; accepted: .*super_twisting"),
         (ExperimentSpec(plant="nope"), "unknown plant 'nope'; accepted: egr"),

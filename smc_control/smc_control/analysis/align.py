@@ -24,15 +24,17 @@ Choices made here (also in ``docs/analysis.md``):
 - **Position, velocity**: ``/joint_states`` of the controlled joints. They are the
   columns equal to the controller's ``position_rad``; without controller records, the
   plant class's ``controlled_joints`` when the plant is known, else every joint.
-- **Command**: the command the plant held over the step from sample k to k+1, rebuilt on
-  the recorder's clock: the last ``/controller/commands`` message received before sample
-  k+1 was (for the last sample: the last one received before it, or the one answering
-  it). Before the first command, the plant's safe input, 0. On a loop that keeps up
-  this is the command computed from sample k, as offline with ``delay_periods=0``; a late
-  command shows as the previous one held, as the plant held it.
+- **Command**: the plant node applies a command the moment it arrives, so the command of
+  sample k (held over the step to k+1) is rebuilt on the recorder's clock as the last
+  ``/controller/commands`` message received before sample k+1 was; for the last sample,
+  the last one received. Before the first command, the plant's safe input, 0. On a loop
+  that keeps up this is the command computed from sample k, as offline with
+  ``delay_periods=0``; a late command shows as the previous one held, and a command
+  overtaken by the next is applied last, as the plant applied it.
 - **Sliding variable**: the controller's ``sliding``; NaN where it did not step.
 - **Segments** come from the run's trajectory: its name and parameters from the bag's
-  ``/parameter_events`` (or a ``scenario.json`` beside the bag), else ``--trajectory``;
+  ``/parameter_events`` (or the ``<bag>_run/params.yaml`` that ``smc run`` writes, or a ``scenario.json``
+  in the bag folder), else ``--trajectory``;
   without either, one 'smooth' segment per joint (no step metrics).
 """
 
@@ -78,6 +80,7 @@ STAMP_MATCH_NS = 2_000
 NS_PER_S = 1_000_000_000
 PARAMETER_EVENTS = "/parameter_events"
 SCENARIO_FILE = "scenario.json"
+PARAMS_FILE = "params.yaml"
 _PARAM_HOLDERS = {"plant": "plant", "law": "controller", "surface": "controller", "trajectory": "reference"}
 """Scenario key -> the node whose parameter of that name is read first."""
 
@@ -164,6 +167,7 @@ def read_parameters(path: str | Path, until_ns: int | None = None) -> tuple[dict
 
 
 def _from_file(path: Path) -> dict[str, Any]:
+    """A ``scenario.json`` in or beside the bag folder ({"plant": ..., "law": ..., ...}), if any."""
     for candidate in (path / SCENARIO_FILE, path.with_name(path.name + "." + SCENARIO_FILE)):
         if candidate.is_file():
             try:
@@ -173,6 +177,26 @@ def _from_file(path: Path) -> dict[str, Any]:
             if isinstance(data, dict):
                 return data
     return {}
+
+
+def _from_params_file(path: Path) -> dict[str, dict[str, Any]]:
+    """Node parameters from the ROS 2 parameters file ``smc run`` writes (``<bag>_run/params.yaml``)."""
+    candidate = path.with_name(path.name + "_run") / PARAMS_FILE
+    if not candidate.is_file():
+        return {}
+    from ruamel.yaml import YAML
+
+    try:
+        data = YAML(typ="safe").load(candidate.read_text())
+    except Exception:  # a file that is not YAML: ignored
+        return {}
+    nodes: dict[str, dict[str, Any]] = {}
+    if isinstance(data, dict):
+        for node, body in data.items():
+            params = body.get("ros__parameters") if isinstance(body, dict) else None
+            if isinstance(params, dict):
+                nodes[str(node).lstrip("/")] = dict(params)
+    return nodes
 
 
 def scenario_from_parameters(nodes: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
@@ -246,24 +270,44 @@ def match_stamps(sample_ns: NDArray[np.int64], record_stamp_s: NDArray[np.float6
     return np.where(ok, pick, -1).astype(np.int64)
 
 
+def _same(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Row-wise equality within 1e-12, NaN equal to NaN."""
+    close = (np.abs(a - b) <= 1e-12) | (np.isnan(a) & np.isnan(b))
+    return np.asarray(np.all(close, axis=-1))
+
+
 def pair_commands(cmd_recv_ns: NDArray[np.int64], cmd_values: NDArray[np.float64], rec_recv_ns: NDArray[np.int64],
                   rec_command: NDArray[np.float64]) -> NDArray[np.int64]:
-    """The controller record each command message belongs to (-1: none).
+    """The controller record each command message belongs to (-1: none); both sorted by receive time.
 
     The controller publishes a command and its record together; a command pairs with the
     record nearest it on the recorder's clock whose ``command`` field holds the same values
-    (so a lost message on either topic does not shift the pairing).
+    (so a lost message on either topic does not shift the pairing). Each record pairs once.
     """
     out = np.full(cmd_recv_ns.size, -1, np.int64)
-    if rec_recv_ns.size == 0 or cmd_recv_ns.size == 0:
+    n_rec = rec_recv_ns.size
+    if n_rec == 0 or cmd_recv_ns.size == 0:
         return out
+    width = min(cmd_values.shape[1], rec_command.shape[1])
+    cmd_v, rec_v = cmd_values[:, :width], rec_command[:, :width]
     pos = np.searchsorted(rec_recv_ns, cmd_recv_ns)
-    taken = np.zeros(rec_recv_ns.size, bool)
-    for i, p in enumerate(pos):
-        cands = [c for c in (p - 1, p, p - 2, p + 1) if 0 <= c < rec_recv_ns.size and not taken[c]]
+    left, right = np.clip(pos - 1, 0, n_rec - 1), np.clip(pos, 0, n_rec - 1)
+    nearest = np.where(np.abs(rec_recv_ns[left] - cmd_recv_ns) <= np.abs(rec_recv_ns[right] - cmd_recv_ns),
+                       left, right)
+    ok = _same(rec_v[nearest], cmd_v)
+    taken = np.zeros(n_rec, bool)
+    first_use = np.zeros(cmd_recv_ns.size, bool)
+    idx = np.nonzero(ok)[0]
+    _, first = np.unique(nearest[idx], return_index=True)
+    first_use[idx[first]] = True
+    out[first_use] = nearest[first_use]
+    taken[nearest[first_use]] = True
+    for i in np.nonzero(~first_use)[0]:  # the few the fast path left: look at the neighbours
+        p = int(pos[i])
+        cands = [c for c in (p - 2, p - 1, p, p + 1) if 0 <= c < n_rec and not taken[c]]
         cands.sort(key=lambda c: abs(int(rec_recv_ns[c]) - int(cmd_recv_ns[i])))
         for c in cands:
-            if np.allclose(rec_command[c], cmd_values[i], rtol=0.0, atol=1e-12, equal_nan=True):
+            if _same(rec_v[c], cmd_v[i]):
                 out[i] = c
                 taken[c] = True
                 break
@@ -488,6 +532,9 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
     # scenario: the parameters in force when the first sample was received, then a scenario file, then the fallback
     nodes, later = read_parameters(path, until_ns=int(js.t_recv_ns.min()))
     scenario = scenario_from_parameters(nodes)
+    if not scenario.get("trajectory"):
+        for key, value in scenario_from_parameters(_from_params_file(path)).items():
+            scenario.setdefault(key, value)
     for key, value in _from_file(path).items():
         scenario.setdefault(key, value)
     if later:

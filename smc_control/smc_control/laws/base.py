@@ -72,7 +72,7 @@ class LawContext:
         return self.config.output_mode  # type: ignore[return-value]
 
 
-@dataclass
+@dataclass(slots=True)
 class StepData:
     """Per-joint signals of one step (tuples, one component per controlled joint)."""
 
@@ -90,7 +90,7 @@ class StepData:
     u_prev: Vector
 
 
-@dataclass
+@dataclass(slots=True)
 class LawOutput:
     """A command and its diagnostics."""
 
@@ -132,7 +132,9 @@ class Law(abc.ABC):
         ]
         self._offset: list[Any] = [0.0] * context.n_joints
         self._u_prev: Vector = tuple(self.ops.full(0.0) for _ in range(context.n_joints))
-        self._started = False
+        self._pending_transfer = False
+        self._decay_dt = -1.0
+        self._decay = 1.0
         self.reset()
 
     # -- life cycle -------------------------------------------------------------
@@ -170,46 +172,57 @@ class Law(abc.ABC):
         """One control period: measured positions of every plant joint (the controlled ones are
         picked by ``context.joints``), reference derivatives per controlled joint
         (``reference[j][i]`` is the i-th derivative), period (s)."""
-        if not dt_s > 0.0 or not math.isfinite(dt_s):
+        if not dt_s > 0.0 or dt_s == math.inf:
             raise ValueError(f"dt_s = {dt_s!r}: the control period must be positive and finite")
         cfg = self.context.config
-        ops = self.ops
-        q, dq, ddq, e, de, dde, s, ds = [], [], [], [], [], [], [], []
+        s2 = cfg.surface == "s2"
+        lam = cfg.lambda_per_s
         joints = self.context.joints or ()
-        for j, diff in enumerate(self.diffs):
-            z = diff.update(position[joints[j]], dt_s)
+        n = len(self.diffs)
+        q: list[Any] = [0.0] * n
+        dq: list[Any] = [0.0] * n
+        ddq: list[Any] = [0.0] * n
+        e: list[Any] = [0.0] * n
+        de: list[Any] = [0.0] * n
+        dde: list[Any] = [0.0] * n
+        s: list[Any] = [0.0] * n
+        ds: list[Any] = [0.0] * n
+        for j in range(n):
+            z = self.diffs[j].update(position[joints[j]], dt_s)
             r = reference[j]
-            r1 = r[1] if len(r) > 1 else 0.0
-            r2 = r[2] if len(r) > 2 else 0.0
-            ej, dej, ddej = z[0] - r[0], z[1] - r1, z[2] - r2
-            sj, dsj = sliding_variable(cfg.surface, cfg.lambda_per_s, ej, dej, ddej)
-            q.append(z[0])
-            dq.append(z[1])
-            ddq.append(z[2])
-            e.append(ej)
-            de.append(dej)
-            dde.append(ddej)
-            s.append(sj)
-            ds.append(dsj)
+            nr = len(r)
+            ej = z[0] - r[0]
+            dej = z[1] - (r[1] if nr > 1 else 0.0)
+            ddej = z[2] - (r[2] if nr > 2 else 0.0)
+            q[j], dq[j], ddq[j], e[j], de[j], dde[j] = z[0], z[1], z[2], ej, dej, ddej
+            if s2:
+                s[j], ds[j] = dej + lam * ej, ddej + lam * dej
+            else:
+                s[j], ds[j] = ej, dej
         data = StepData(t_s, dt_s, tuple(q), tuple(dq), tuple(ddq), reference, tuple(e), tuple(de), tuple(dde),
                         tuple(s), tuple(ds), self._u_prev)
         raw, gains = self._control(data)
-        if getattr(self, "_pending_transfer", False):
+        if self._pending_transfer:
             self._offset = [up - u for up, u in zip(self._u_prev, raw, strict=True)]
             self._pending_transfer = False
-        decay = math.exp(-dt_s / cfg.transfer_tau_s)
+        if dt_s != self._decay_dt:
+            self._decay_dt = dt_s
+            self._decay = math.exp(-dt_s / cfg.transfer_tau_s)
+        decay = self._decay
         lo, hi = self.context.u_min, self.context.u_max
-        cmd, sat = [], []
-        for j, u in enumerate(raw):
-            total = u + self._offset[j]
-            self._offset[j] = self._offset[j] * decay
-            c = ops.clip(total, lo, hi)
-            cmd.append(c)
-            sat.append(abs(total) > max(abs(lo), abs(hi)) if not ops.is_batch else (total < lo) | (total > hi))
+        clip = self.ops.clip
+        offset = self._offset
+        cmd: list[Any] = [0.0] * n
+        sat: list[Any] = [False] * n
+        for j in range(len(raw)):
+            total = raw[j] + offset[j]
+            offset[j] = offset[j] * decay
+            cmd[j] = clip(total, lo, hi)
+            sat[j] = (total < lo) | (total > hi)
         command = tuple(cmd)
         self._after_saturation(data, raw, command)
         self._u_prev = command
-        return LawOutput(command=command, sliding=tuple(s), sliding_rate=tuple(ds), saturated=tuple(sat), gains=gains)
+        return LawOutput(command, tuple(s), tuple(ds), tuple(sat), gains)
 
     @abc.abstractmethod
     def _control(self, data: StepData) -> tuple[Vector, dict[str, Vector]]:

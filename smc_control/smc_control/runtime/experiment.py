@@ -15,9 +15,11 @@ user's ``NODE.NAME=VALUE`` overrides, every one checked beforehand against the n
 (:func:`validate_overrides`: an unknown node, name or a bad value raises ParameterError listing what is
 accepted, before any process starts).
 
-Origin: the reference node waits for ``wait_subscribers`` = 2 subscribers of ``/reference`` (controller and
-recorder) and the first state, then puts the origin ``start_delay_s`` later; the monitor learns it from the first
-preview. The bag therefore starts with a pre-roll at t_s < 0, the reference held at r(0).
+Origin: the reference node is started with ``auto_start`` off. The monitor waits until the graph shows every
+node's publishers and subscriptions and the recorder subscribed to every experiment topic (so the bag misses
+nothing of the experiment), then sets the reference node's ``start_time_ns`` to now + ``start_delay_s`` (a start
+stamp shared by parameter) and learns the origin back from the first preview. The bag therefore starts with a
+pre-roll at t_s < 0, the reference held at r(0).
 
 The monitor is a small rclpy node in its own context (no global ``rclpy.init``), spun by an EventsExecutor with
 ``spin_once`` timeouts; it also carries the parameter-service clients.
@@ -151,7 +153,7 @@ def validate_overrides(spec: ExperimentSpec) -> dict[str, dict[str, Any]]:
     typed: dict[str, dict[str, Any]] = {
         topics.PLANT_NODE: {"plant": spec.plant},
         topics.CONTROLLER_NODE: {"plant": spec.plant, "law": spec.law, "surface": spec.surface},
-        topics.REFERENCE_NODE: {"plant": spec.plant, "trajectory": spec.trajectory, "wait_subscribers": 2,
+        topics.REFERENCE_NODE: {"plant": spec.plant, "trajectory": spec.trajectory, "auto_start": False,
                                 "start_delay_s": float(spec.start_delay_s)},
     }
     for node, values in spec.params.items():
@@ -244,6 +246,32 @@ class _Monitor:
         if rec.get("event", 0.0) != 0.0:
             self.diag_events.append(rec)
 
+    def missing(self, record: bool) -> list[str]:
+        """What the graph still lacks before the experiment can start (empty when every node is up)."""
+        publishers = {
+            topics.JOINT_STATES: topics.PLANT_NODE,
+            topics.PLANT_DIAGNOSTICS: topics.PLANT_NODE,
+            topics.CONTROLLER_COMMANDS: topics.CONTROLLER_NODE,
+            topics.CONTROLLER_STATE: topics.CONTROLLER_NODE,
+            topics.REFERENCE: topics.REFERENCE_NODE,
+        }
+        subscribers: dict[str, list[str]] = {
+            topics.JOINT_STATES: [topics.CONTROLLER_NODE],
+            topics.REFERENCE: [topics.CONTROLLER_NODE],
+            topics.CONTROLLER_COMMANDS: [topics.PLANT_NODE],
+        }
+        if record:
+            for topic in topics.EXPERIMENT_TOPICS:
+                subscribers.setdefault(topic, []).append(topics.RECORDER_NODE)
+        out = []
+        for topic, node in publishers.items():
+            if node not in {i.node_name for i in self.node.get_publishers_info_by_topic(topic)}:
+                out.append(f"{node} publishing {topic}")
+        for topic, nodes in subscribers.items():
+            have = {i.node_name for i in self.node.get_subscriptions_info_by_topic(topic)}
+            out += [f"{node} subscribed to {topic}" for node in nodes if node not in have]
+        return out
+
     def spin(self, seconds: float) -> None:
         deadline = time.monotonic() + seconds
         while True:
@@ -313,6 +341,7 @@ class Experiment:
         self.procs: dict[str, NodeProcess] = {}
         self.exit_codes: dict[str, int] = {}
         self.monitor: _Monitor | None = None
+        self._start_sent = False
 
     # -- life cycle -----------------------------------------------------------------------------------------
     def __enter__(self) -> Experiment:
@@ -332,8 +361,6 @@ class Experiment:
         if spec.record:
             params[topics.RECORDER_NODE] = {"bag_path": str(self.bag.resolve()),
                                            "topics": list(topics.EXPERIMENT_TOPICS)}
-        else:
-            params[topics.REFERENCE_NODE]["wait_subscribers"] = 1
         params_file = write_params_file(self.run_dir / "params.yaml", params)
         self.monitor = _Monitor(spec.domain_id)
         for name, module in NODE_MODULES.items():
@@ -351,14 +378,29 @@ class Experiment:
             raise ExperimentError("\n".join(lines))
 
     def wait_for_origin(self, timeout_s: float | None = None) -> int:
-        """Spin until the first preview gives the origin (ns, ROS time); ExperimentError on timeout or a death."""
+        """Wait until every node is up and the recorder is subscribed to every topic, then give the reference
+        node the origin (now + ``start_delay_s``, ROS time) and wait for its first preview; returns the origin
+        (ns). ExperimentError on a timeout (naming what is missing) or if a node dies."""
         mon = self._mon()
-        deadline = time.monotonic() + (self.spec.origin_timeout_s if timeout_s is None else timeout_s)
+        limit = self.spec.origin_timeout_s if timeout_s is None else timeout_s
+        deadline = time.monotonic() + limit
+        if mon.origin_ns is None and not self._start_sent:
+            while missing := mon.missing(self.spec.record):
+                self.check_alive()
+                if time.monotonic() > deadline:
+                    raise ExperimentError(f"the nodes were not ready within {limit:g} s: no {', '.join(missing)} "
+                                          f"(logs in {self.run_dir / 'logs'})")
+                mon.spin(0.05)
+            origin = mon.now_ns() + round(self.spec.start_delay_s * 1e9)
+            answer = mon.set_parameters(topics.REFERENCE_NODE, {"start_time_ns": origin},
+                                        timeout_s=max(1.0, deadline - time.monotonic()))
+            if not answer[0][0]:
+                raise ExperimentError(f"the reference node refused the origin: {answer[0][1]}")
+            self._start_sent = True
         while mon.origin_ns is None:
             self.check_alive()
             if time.monotonic() > deadline:
-                raise ExperimentError(f"no reference preview within {timeout_s or self.spec.origin_timeout_s:g} s "
-                                      f"(logs in {self.run_dir / 'logs'})")
+                raise ExperimentError(f"no reference preview within {limit:g} s (logs in {self.run_dir / 'logs'})")
             mon.spin(0.05)
         return mon.origin_ns
 

@@ -81,7 +81,8 @@ class PlantTiming:
 
 def plant_timing(bag: str | Path, t_range_s: tuple[float, float] | None = None,
                  origin_ns: int | None = None) -> PlantTiming:
-    """Timing of the plant; ``t_range_s`` (experiment time, needs ``origin_ns``) restricts the window."""
+    """Timing of the plant; ``t_range_s`` (experiment time, needs ``origin_ns``) restricts the window (the share
+    of steps without a fresh command is then the difference of the diagnostics' counters across it)."""
     js = bags.read_joint_states(bag, topics.JOINT_STATES)
     stamps = js.t_stamp_ns
     if t_range_s is not None and origin_ns is not None:
@@ -90,8 +91,21 @@ def plant_timing(bag: str | Path, t_range_s: tuple[float, float] | None = None,
     periods = np.diff(stamps) * 1.0e-9
     span = (stamps[-1] - stamps[0]) * 1.0e-9 if stamps.size > 1 else 0.0
     diag = diagnostics(bag)
-    share = float(diag["share_without_fresh_command"][-1, 0]) if len(diag["stamp_s"]) else float("nan")
-    trips = int(np.sum(diag["event"][:, 0] == DIAGNOSTIC_EVENTS["watchdog_tripped"]))
+    d_stamp = diag["stamp_s"][:, 0]
+    inside = np.ones(d_stamp.shape, dtype=bool)
+    if t_range_s is not None and origin_ns is not None:
+        d_t = d_stamp - origin_ns * 1.0e-9
+        inside = (d_t >= t_range_s[0]) & (d_t <= t_range_s[1])
+    rows = np.nonzero(inside)[0]
+    share = float("nan")
+    if rows.size:
+        stale, commanded = diag["steps_without_fresh_command"][:, 0], diag["steps_commanded"][:, 0]
+        first, last = rows[0], rows[-1]
+        if rows.size > 1 and commanded[last] > commanded[first]:
+            share = float((stale[last] - stale[first]) / (commanded[last] - commanded[first]))
+        elif commanded[last] > 0:
+            share = float(stale[last] / commanded[last])
+    trips = int(np.sum(diag["event"][rows, 0] == DIAGNOSTIC_EVENTS["watchdog_tripped"]))
     return PlantTiming(
         samples=int(stamps.size),
         mean_rate_hz=(stamps.size - 1) / span if span > 0 else float("nan"),

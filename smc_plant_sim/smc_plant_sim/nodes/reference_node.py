@@ -9,10 +9,12 @@ does not depend on when the preview arrived, only on the state's stamp. A late p
 the previous one still covers the present (``horizon_s`` is 10 publish periods by default).
 
 Experiment time origin: a ROS time, carried by every preview (``origin_sec``, ``origin_nanosec``), so that
-t_s = stamp - origin on every node and in the bag. With ``start_time_ns`` > 0 it is that time (shared by
-parameter, e.g. by ``smc run``). With 0 (default, automatic) the node waits until ``wait_subscribers``
-subscriptions to ``/reference`` exist (the controller; ``smc run`` also counts the recorder) and a
-``/joint_states`` sample has arrived, then sets the origin to that sample's stamp plus ``start_delay_s``.
+t_s = stamp - origin on every node and in the bag. With ``start_time_ns`` > 0 it is that time (a start stamp
+shared by parameter: given at start, or set once while the node runs and no origin is fixed yet; ``smc run``
+does that when its monitor has seen every node and the recorder subscribed to every topic). With 0 and
+``auto_start`` (default) the node waits until ``wait_subscribers`` subscriptions to ``/reference`` exist (the
+controller; a launch file with the recorder says 2) and a ``/joint_states`` sample has arrived, then sets the
+origin to that sample's stamp plus ``start_delay_s``. No preview is published before the origin is fixed.
 Before the origin (t_s < 0) the reference holds r(0) with zero derivatives, so the controller settles on the
 start position first and the bag holds that pre-roll.
 
@@ -55,8 +57,11 @@ NODE_SPECS: dict[str, FieldSpec] = {
     "history_s": node_spec("history_s", 0.05, lo=0.0, hi=10.0, unit="s", doc="how far back a preview starts"),
     "publish_period_s": node_spec("publish_period_s", 0.02, lo=1.0e-3, hi=5.0, unit="s", read_only=True,
                                   doc="period of preview messages"),
-    "start_time_ns": node_spec("start_time_ns", 0, lo=0, read_only=True, unit="ns",
-                               doc="experiment time origin as a ROS time (0 = automatic, see start_delay_s)"),
+    "start_time_ns": node_spec("start_time_ns", 0, lo=0, unit="ns",
+                               doc="experiment time origin as a ROS time (0 = not given: automatic, or set it once "
+                                   "while running)"),
+    "auto_start": node_spec("auto_start", True, read_only=True,
+                            doc="without start_time_ns, fix the origin automatically (see wait_subscribers)"),
     "start_delay_s": node_spec("start_delay_s", 1.0, lo=0.0, hi=60.0, unit="s", read_only=True,
                                doc="automatic origin: this long after the first state once subscribers are there"),
     "wait_subscribers": node_spec("wait_subscribers", 1, lo=0, hi=100, read_only=True,
@@ -138,14 +143,19 @@ class ReferenceNode(Node):
         self.previews = 0
         self._pub = self.create_publisher(Float64MultiArray, topics.REFERENCE, qos.SLOW_PUBLISH)
         self._state_sub = None
-        if self.origin_ns is None:
+        if self.origin_ns is None and bool(values["auto_start"]):
             self._state_sub = self.create_subscription(JointState, topics.JOINT_STATES, self._on_state,
                                                        qos.LOOP_READ)
         self._timer = self.create_timer(float(values["publish_period_s"]), self._publish)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
-        how = ("automatic: first state after " f"{values['wait_subscribers']} subscriber(s) + "
-               f"{values['start_delay_s']:g} s") if self.origin_ns is None else f"{self.origin_ns} ns"
+        if self.origin_ns is not None:
+            how = f"{self.origin_ns} ns"
+        elif self._state_sub is not None:
+            how = (f"automatic: first state after {values['wait_subscribers']} subscriber(s) + "
+                   f"{values['start_delay_s']:g} s")
+        else:
+            how = "waiting for start_time_ns to be set"
         self.get_logger().info(
             f"trajectory {self.trajectory_name} ({self.trajectory.duration_s:g} s, {self.n_joints} joint(s)); "
             f"origin {how}; preview -{values['history_s']:g}..+{values['horizon_s']:g} s every "
@@ -160,7 +170,10 @@ class ReferenceNode(Node):
             return
         if self.count_subscribers(topics.REFERENCE) < int(self._values["wait_subscribers"]):
             return
-        self.origin_ns = stamp_ns(msg.header.stamp) + round(float(self._values["start_delay_s"]) * NS_PER_S)
+        self._fix_origin(stamp_ns(msg.header.stamp) + round(float(self._values["start_delay_s"]) * NS_PER_S))
+
+    def _fix_origin(self, origin_ns: int) -> None:
+        self.origin_ns = origin_ns
         self.get_logger().info(f"experiment time origin {self.origin_ns} ns (ROS time)")
         if self._state_sub is not None:
             self.destroy_subscription(self._state_sub)
@@ -189,6 +202,9 @@ class ReferenceNode(Node):
             values[p.name] = check_value(spec, p.value, f"{self.get_name()}.{p.name}")
         if any(p.name in self._field_names for p in params):
             build_trajectory(self.trajectory_name, self._fields(values), self.n_joints)
+        start = values["start_time_ns"]
+        if any(p.name == "start_time_ns" for p in params) and self.origin_ns is not None and start != self.origin_ns:
+            raise ParameterError(f"{self.get_name()}.start_time_ns: the origin is fixed already ({self.origin_ns} ns)")
         return values
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
@@ -201,6 +217,9 @@ class ReferenceNode(Node):
     def _apply(self, params: list[Parameter]) -> None:
         values = self._candidate(params)
         self._values = values
+        start = int(values["start_time_ns"])
+        if self.origin_ns is None and start > 0:
+            self._fix_origin(start)
         if any(p.name in self._field_names for p in params):
             self.trajectory = build_trajectory(self.trajectory_name, self._fields(values), self.n_joints)
             self.cache = PreviewCache(self.trajectory, self.dt_s)
