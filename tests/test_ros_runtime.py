@@ -2,6 +2,7 @@
 
 One scripted experiment (EGR, super-twisting on S2, a few seconds) is shared by most tests:
 
+    t = 0.3 s  commands the plant must refuse (a torque command to the voltage plant, a malformed one)
     t = 0.5 s  parameters that must be refused (unknown law, bad surface, out of range, wrong type, read-only)
                and one plant condition that must be taken (temperature_c)
     t = 1.5 s  the law is switched to quasi-continuous through the parameter service
@@ -69,6 +70,7 @@ class Run:
     switch_window_ns: tuple[int, int] = (0, 0)
     switch_result: list[tuple[bool, str]] = field(default_factory=list)
     stop_ns: int = 0
+    bad_commands_ns: tuple[int, int] = (0, 0)
     exit_codes: dict[str, int] = field(default_factory=dict)
 
 
@@ -81,6 +83,8 @@ def run(tmp_path_factory: pytest.TempPathFactory, module_domain_id: int) -> Iter
     try:
         exp.start()
         out = Run(spec.bag, exp.run_dir, exp.wait_for_origin())
+        exp.wait_until(0.3)
+        out.bad_commands_ns = _send_bad_commands(exp)
         exp.wait_until(0.5)
         for node, values, _ in BAD_PARAMS:
             out.refused.append((node, values, exp.set_parameters(node, values)))
@@ -99,6 +103,35 @@ def run(tmp_path_factory: pytest.TempPathFactory, module_domain_id: int) -> Iter
         out_codes = exp.stop()
     out.exit_codes = out_codes
     yield out
+
+
+N_BAD_COMMANDS = 6
+
+
+def _send_bad_commands(exp: Experiment) -> tuple[int, int]:
+    """Publish commands the plant must refuse from the monitor's node; (first, last) send times (ns)."""
+    from std_msgs.msg import Float64MultiArray
+
+    from smc_msgs_py import qos
+    from smc_msgs_py.conversions import make_command_msg, set_float_data
+
+    assert exp.monitor is not None
+    node = exp.monitor.node
+    pub = node.create_publisher(Float64MultiArray, topics.CONTROLLER_COMMANDS, qos.PUBLISH)
+    deadline = time.monotonic() + 5.0
+    while pub.get_subscription_count() < 2 and time.monotonic() < deadline:  # the plant and the recorder
+        exp.monitor.spin(0.02)
+    exp.monitor.spin(0.3)  # matched on this side; give the readers' side time to match too (best effort)
+    torque = make_command_msg("torque", 1)
+    set_float_data(torque, [0.01])
+    two = make_command_msg("voltage", 2)
+    first = time.time_ns()
+    for k in range(N_BAD_COMMANDS):
+        pub.publish(torque if k % 2 else two)
+        exp.monitor.spin(0.01)
+    last = time.time_ns()
+    node.destroy_publisher(pub)
+    return first, last
 
 
 def _state(run: Run) -> results.StateSeries:
@@ -127,7 +160,18 @@ def test_messages_follow_their_layouts(run: Run) -> None:
     assert preview.origin_ns == run.origin_ns
     diag = results.diagnostics(run.bag)
     assert set(diag) >= {"watchdog_active", "share_without_fresh_command", "commands_rejected"}
-    assert np.all(diag["commands_rejected"] == 0.0)
+
+
+def test_commands_in_the_wrong_unit_or_shape_are_refused_and_counted(run: Run) -> None:
+    diag = results.diagnostics(run.bag)
+    stamp = diag["stamp_s"][:, 0] * 1e9
+    rejected = diag["commands_rejected"][:, 0]
+    assert np.all(rejected[stamp < run.bad_commands_ns[0]] == 0.0)
+    assert np.all(rejected[stamp > run.bad_commands_ns[1] + 0.2e9] == N_BAD_COMMANDS)
+    # the plant kept going: no gap in its samples around the refused commands
+    js = bags.read_joint_states(run.bag)
+    around = (js.t_stamp_ns > run.bad_commands_ns[0] - 0.1e9) & (js.t_stamp_ns < run.bad_commands_ns[1] + 0.1e9)
+    assert np.count_nonzero(around) > 100
 
 
 def test_controller_uses_the_reference_at_the_sample_time(run: Run) -> None:

@@ -28,6 +28,7 @@ __all__ = [
     "make_plant",
     "make_plant_params",
     "make_trajectory",
+    "law_defaults",
     "param_sets",
 ]
 
@@ -72,7 +73,8 @@ def make_trajectory(name: str, overrides: Mapping[str, Any] | None = None, *, n_
 
 def make_config(plant: Plant, overrides: Mapping[str, Any] | None = None) -> ControllerConfig:
     """Shared controller settings; ``output_mode`` defaults to what the plant takes."""
-    values = dict(overrides or {})
+    values = dict(getattr(plant, "controller_defaults", {}))
+    values.update(overrides or {})
     values.setdefault("output_mode", plant.input_mode)
     return from_mapping(ControllerConfig, values)
 
@@ -99,9 +101,16 @@ def make_law(name: str, *, plant: Plant, config: ControllerConfig | Mapping[str,
     lo, hi = law_output_limits(plant, cfg.output_mode)
     context = LawContext(n_joints=len(plant.controlled_joints), dt_s=dt_s, model=model, u_min=lo, u_max=hi,
                          config=cfg, joints=tuple(plant.controlled_joints))
-    params = from_mapping(cls.params_type, dict(overrides or {}))
+    values = law_defaults(cls, cfg.surface)
+    values.update(overrides or {})
+    params = from_mapping(cls.params_type, values)
     law: Law = cls(params, context=context, batch=batch)
     return law
+
+
+def law_defaults(cls: Any, surface: str) -> dict[str, Any]:
+    """The gains a law starts from on ``surface`` where they differ from its ParamSet defaults."""
+    return dict(getattr(cls, "surface_defaults", {}).get(surface, {}))
 
 
 def law_output_limits(plant: Plant, output_mode: str) -> tuple[float, float]:

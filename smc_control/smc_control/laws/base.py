@@ -41,7 +41,7 @@ class ControllerConfig(ParamSet):
     lambda_per_s: float = param(100.0, lo=0.0, hi=1.0e4, unit="1/s", doc="S2 slope lambda")
     diff_order: int = param(2, lo=1, hi=5, doc="order of Levant's differentiator on measured position")
     diff_lipschitz: float = param(
-        2.0e4, lo=1.0e-6, hi=1.0e9, unit="rad/s^(order+1)", doc="differentiator constant L: bound of |q^(order+1)|"
+        1.0e5, lo=1.0e-6, hi=1.0e9, unit="rad/s^(order+1)", doc="differentiator constant L: bound of |q^(order+1)|"
     )
     output_mode: str = param("voltage", choices=("voltage", "torque"), doc="unit of the law's command")
     transfer_tau_s: float = param(0.05, lo=1.0e-4, hi=10.0, unit="s", doc="bumpless-transfer decay time")
@@ -109,6 +109,10 @@ class Law(abc.ABC):
     needs_model: ClassVar[bool] = False
     surfaces: ClassVar[tuple[str, ...]] = SURFACES
     """The surfaces the law can run on (relative degree permitting)."""
+    surface_defaults: ClassVar[dict[str, dict[str, Any]]] = {}
+    """Gains that replace the ParamSet defaults on a given surface (where the law's gains
+    have other units there, e.g. twisting on s1 acts on u, on s2 on du/dt); applied by
+    :func:`smc_control.scenario.law_defaults` wherever a gain is not given explicitly."""
 
     def __init__(self, params: ParamSet | None = None, *, context: LawContext, batch: int | None = None) -> None:
         self.params = params if params is not None else self.params_type()

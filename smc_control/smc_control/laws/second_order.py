@@ -120,19 +120,21 @@ class SuperTwistingParams(ParamSet):
 
     With a model the law's output is an acceleration of s2 (k1 in (rad/s^2)/(rad/s)^(1/2),
     k2 in rad/s^3) mapped by G^-1; without a model k1 is in V/(rad/s)^(1/2), k2 in V/s.
-    The defaults are the standard choice k1 = 1.5 C^(1/2), k2 = 1.1 C for C = 6400 rad/s^3,
-    tuned on the EGR valve on s2 with its nominal model (about 130 to 200 ms on large
-    steps, well under 1 mrad of chattering, robust to 25 mN m and 100 degC with
-    ``diff_lipschitz`` 2e4 or 1e5; k1 = 150 is already marginal at 100 degC with 2e4). The worst-case
+    The defaults k1 = 300, k2 = 2e4 (k1 about 1.5 C^(1/2) and k2 about 1.1 C for C about
+    1.8e4 rad/s^3) were tuned by the lead on the EGR benchmark on s2 with the nominal model
+    and the EGR's differentiator constant ``diff_lipschitz`` = 1e5: about 60 ms on the large
+    steps, well under 1 mrad of chattering, the same at 25 mN m of load and at 100 degC
+    (docs/results.md). With ``diff_lipschitz`` = 2e4 they are too high (use k1 = 120,
+    k2 = 7040 there). The worst-case
     bound of :func:`smc_control.gains.egr_disturbance_bounds` is about 1.4e5 rad/s^3; its
     gains (k1 about 730) destabilize the sampled loop (1 ms plus the differentiator's
     delay), so the defaults are a compromise, not a certificate. Seed 001's Table 2
     (alpha = 5, phi = 15) is in unstated units, most likely volts without a model.
     """
 
-    k1: float = param(120.0, lo=0.0, hi=1.0e9, unit="(rad/s^2)/(rad/s)^0.5 (model)",
+    k1: float = param(300.0, lo=0.0, hi=1.0e9, unit="(rad/s^2)/(rad/s)^0.5 (model)",
                       doc="gain of |s|^(1/2) sign(s) (the seed's phi); command units without model")
-    k2: float = param(7040.0, lo=0.0, hi=1.0e12, unit="rad/s^3 (model)",
+    k2: float = param(2.0e4, lo=0.0, hi=1.0e12, unit="rad/s^3 (model)",
                       doc="integral gain of sign(s) (the seed's alpha); command units per s without model")
     antiwindup: str = param("clamp", choices=ANTIWINDUP_MODES, doc="anti-windup of the integrator w")
 
@@ -148,9 +150,9 @@ class QuasiContinuousParams(ParamSet):
     take seconds to settle, so the default here is faster. 0/0 gives v = 0.
     """
 
-    alpha: float = param(2.0e4, lo=0.0, hi=1.0e12, unit="rad/s^3 (s2, model)",
+    alpha: float = param(3.0e4, lo=0.0, hi=1.0e12, unit="rad/s^3 (s2, model)",
                          doc="gain; units of s'': rad/s^2 on s1, rad/s^3 on s2 (command units without model)")
-    beta: float = param(100.0, lo=1.0e-9, hi=1.0e9, unit="(units of s')/(units of s)^0.5",
+    beta: float = param(150.0, lo=1.0e-9, hi=1.0e9, unit="(units of s')/(units of s)^0.5",
                         doc="weight of |s|^(1/2) against s' (the seed: 1)")
     antiwindup: str = param("clamp", choices=ANTIWINDUP_MODES, doc="integrator anti-windup on s2 (du/dt control)")
 
@@ -308,6 +310,8 @@ class Twisting(_RelativeDegreeTwoLaw):
     """
 
     name = "twisting"
+    # on s1 the gains act on u (rad/s^2 through the model): tuned on the EGR benchmark (docs/results.md)
+    surface_defaults: ClassVar[dict[str, dict[str, Any]]] = {"s1": {"r1": 300.0, "r2": 150.0}}
     params_type = TwistingParams
     params: TwistingParams
 
@@ -332,6 +336,7 @@ class QuasiContinuous(_RelativeDegreeTwoLaw):
     """
 
     name = "quasi_continuous"
+    surface_defaults: ClassVar[dict[str, dict[str, Any]]] = {"s1": {"alpha": 400.0, "beta": 10.0}}
     params_type = QuasiContinuousParams
     params: QuasiContinuousParams
 
