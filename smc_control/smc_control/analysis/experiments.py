@@ -184,7 +184,8 @@ EGR_BENCHMARK = Experiment(
         Claim("super-twisting on S2: time response", "100 ms", "value", "time_response_s", ("super-twisting S2",),
               0.100, why=_TR),
         Claim("super-twisting on S2: chattering", "about 5 mrad", "value", "chattering_rad", ("super-twisting S2",),
-              0.005, factor=2.0, why="chattering depends on the differentiator and the sample rate; " + _BENCH),
+              0.005, factor=2.0, why="the simulated sensor is ideal by default (plant encoder_resolution_rad = 0, "
+              "no noise): the paper's 5 mrad includes its real encoder; " + _BENCH),
         Claim("twisting on S1: chattering", "as high as 0.1 rad", "below", "chattering_rad", ("twisting S1",), 0.1,
               why="S1 needs dS1/dt from the differentiator; the paper's level is the hardware's"),
         Claim("quasi-continuous on S1: chattering", "as high as 0.1 rad", "below", "chattering_rad",
@@ -217,7 +218,8 @@ EGR_ROBUSTNESS = Experiment(
         Group(_egr("quasi_continuous", "s2"), _rob_labels("quasi-continuous"), _ROB_VALUES, surface="s2"),
         Group(_egr("super_twisting", "s2"), _rob_labels("super-twisting"), _ROB_VALUES, surface="s2"),
     ),
-    metrics=("time_response_s", "chattering_rad", "rms_error_rad", "max_abs_error_after_1s_rad", "control_energy"),
+    metrics=("time_response_s", "chattering_rad", "rms_error_rad", "overshoot_pct", "control_tv_per_s",
+             "control_energy"),
     figures=(
         FigureSpec("fig8_quasi_continuous_robustness.png", _rob_labels("quasi-continuous"),
                    "Quasi-continuous on S2: nominal, load, 100 degC", "Figure 8"),

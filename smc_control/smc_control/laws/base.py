@@ -41,7 +41,7 @@ class ControllerConfig(ParamSet):
     lambda_per_s: float = param(100.0, lo=0.0, hi=1.0e4, unit="1/s", doc="S2 slope lambda")
     diff_order: int = param(2, lo=1, hi=5, doc="order of Levant's differentiator on measured position")
     diff_lipschitz: float = param(
-        1.0e5, lo=1.0e-6, hi=1.0e9, unit="rad/s^(order+1)", doc="differentiator constant L: bound of |q^(order+1)|"
+        2.0e4, lo=1.0e-6, hi=1.0e9, unit="rad/s^(order+1)", doc="differentiator constant L: bound of |q^(order+1)| (plants may set their own default)"
     )
     output_mode: str = param("voltage", choices=("voltage", "torque"), doc="unit of the law's command")
     transfer_tau_s: float = param(0.05, lo=1.0e-4, hi=10.0, unit="s", doc="bumpless-transfer decay time")

@@ -81,6 +81,11 @@ class Plant(abc.ABC):
     joint_names: ClassVar[tuple[str, ...]]
     controlled_joints: ClassVar[tuple[int, ...]]
     """Indices (into ``joint_names``) of the joints that follow a reference."""
+    controller_defaults: ClassVar[dict[str, Any]] = {}
+    """Controller settings that suit this plant better than the generic defaults (for
+    example the differentiator constant L, a bound of the third derivative of position,
+    which depends on how hard the plant can accelerate). Used by the controller node and
+    the offline simulator alike."""
 
     def __init__(self, params: ParamSet | None = None, *, batch: int | None = None, seed: int = 0) -> None:
         self.params = params if params is not None else self.params_type()

@@ -66,7 +66,7 @@ from __future__ import annotations
 import math
 import random
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -263,6 +263,9 @@ class EgrPlant(Plant):
     """The EGR valve actuator (one joint, ``valve``). See the module docstring for the model."""
 
     name = "egr"
+    # the third derivative of theta reaches about 1e5 rad/s^3 on the benchmark's large steps
+    # at 12 V: the differentiator constant the EGR laws were tuned with (docs/results.md)
+    controller_defaults: ClassVar[dict[str, Any]] = {"diff_lipschitz": 1.0e5}
     params_type = EgrParams
     joint_names = ("valve",)
     controlled_joints = (0,)
