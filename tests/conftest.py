@@ -16,7 +16,6 @@ import itertools
 import os
 import re
 from collections.abc import Iterator
-from pathlib import Path
 
 import pytest
 
@@ -94,11 +93,3 @@ def module_domain_id(ros_session_env: dict[str, str]) -> Iterator[int]:
     finally:
         os.environ["ROS_DOMAIN_ID"] = ros_session_env["ROS_DOMAIN_ID"]
         _clean_shm()
-
-
-@pytest.fixture
-def ros_log_dir(tmp_path: Path) -> Path:
-    """A ROS_LOG_DIR for the processes of one test."""
-    path = tmp_path / "ros_log"
-    path.mkdir()
-    return path

@@ -19,7 +19,7 @@ from smc_control.analysis.align import load_run, match_stamps, pair_commands, sc
 from smc_control.analysis.timing import TimingError, command_latency_ns, loop_timing, period_stats, stale_steps
 from smc_control.bags import BagError, jazzy_typestore
 from smc_control.metrics import compute_metrics
-from smc_control.simulator import SimResult
+from smc_control.simulator import Scenario, SimResult, run
 from smc_msgs_py import topics
 from smc_msgs_py.conversions import pack_record, preview_data
 from smc_msgs_py.layouts import COMMAND_UNIT_LABELS, PREVIEW_HEADER_SIZE, controller_state_layout
@@ -101,11 +101,12 @@ def write_run_bag(path: Path, result: SimResult, *, stamps_ns: np.ndarray | None
                   js_delay_ns: int = 100_000, cmd_latency_ns: np.ndarray | None = None,
                   records: np.ndarray | None = None, preview: bool = True, commands: bool = True,
                   joint_states: bool = True, params: dict[str, dict[str, Any]] | None = None,
-                  preroll: int = 0, storage: str = "mcap") -> dict[str, np.ndarray]:
+                  preroll: int = 0, storage: str = "mcap", extra_joint: bool = False) -> dict[str, np.ndarray]:
     """A bag of one run, as the nodes would record it (layouts of smc_msgs_py): sample k stamped
     ``stamps_ns[k]`` (default origin + t_k), received ``js_delay_ns`` later; its command received
     ``cmd_latency_ns[k]`` after the stamp (negative: never sent); ``records`` masks which samples
-    get a /controller/state record. ``preroll`` samples at t < 0 come first (reference held)."""
+    get a /controller/state record. ``preroll`` samples at t < 0 come first (reference held).
+    ``extra_joint`` adds an uncontrolled joint to /joint_states, ahead of the controlled ones."""
     n = result.t_s.size
     stamps = ORIGIN_NS + np.rint(result.t_s * 1e9).astype(np.int64) if stamps_ns is None else stamps_ns
     lat = np.full(n, 400_000, np.int64) if cmd_latency_ns is None else cmd_latency_ns
@@ -118,7 +119,9 @@ def write_run_bag(path: Path, result: SimResult, *, stamps_ns: np.ndarray | None
         lat = np.concatenate([np.full(preroll, 400_000, np.int64), lat])
         rec_mask = np.concatenate([np.ones(preroll, bool), rec_mask])
     rows = np.arange(t_s.size) - preroll
-    layout = controller_state_layout(1, 1)
+    n_j, n_in = result.reference.shape[1], result.command.shape[1]
+    layout = controller_state_layout(n_j, n_in)
+    names = (["motor"] if extra_joint else []) + list(result.joint_names)
     unit = COMMAND_UNIT_LABELS[result.command_unit]
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     cmd_recv = []
@@ -132,23 +135,24 @@ def write_run_bag(path: Path, result: SimResult, *, stamps_ns: np.ndarray | None
         for node, values in (params or {}).items():
             w.write(c_par, int(stamps[0]) - 5 * MS, _param_event(node, values, int(stamps[0]) - 5 * MS))
         if preview:
-            samples = [[[float(r), 0.0, 0.0, 0.0]] for r in result.reference[:, 0]]
+            samples = [[[float(r), 0.0, 0.0, 0.0] for r in row] for row in result.reference]
             dims, data = preview_data(ORIGIN_NS, 0.0, 1e-3, samples)
             w.write(c_ref, int(stamps[0]) - MS, _float_array(dims, data, PREVIEW_HEADER_SIZE))
         for i, k in enumerate(rows):
             kk = max(k, 0)
+            pos, vel = list(result.position[kk]), list(result.velocity[kk])
             if c_js is not None:
+                extra = [2.0 * pos[0] + 1.0] if extra_joint else []
                 w.write(c_js, int(stamps[i]) + js_delay_ns,
-                        _joint_state(int(stamps[i]), ["valve"], [result.position[kk, 0]], [result.velocity[kk, 0]]))
-            u = float(result.command[kk, 0])
+                        _joint_state(int(stamps[i]), names, extra + pos, extra + vel))
+            u = [float(x) for x in result.command[kk]]
             if lat[i] >= 0 and rec_mask[i]:
-                rec = pack_record(layout, {"stamp_s": stamps[i] / 1e9, "t_s": t_s[i],
-                                           "position_rad": [result.position[kk, 0]],
-                                           "reference_rad": [result.reference[kk, 0]],
-                                           "sliding": [result.sliding[kk, 0]], "command": [u]})
+                rec = pack_record(layout, {"stamp_s": stamps[i] / 1e9, "t_s": t_s[i], "position_rad": pos,
+                                           "reference_rad": list(result.reference[kk]),
+                                           "sliding": list(result.sliding[kk]), "command": u})
                 w.write(c_rec, int(stamps[i] + lat[i]) - 1000, _float_array(layout.dims(), rec))
             if lat[i] >= 0 and commands:
-                w.write(c_cmd, int(stamps[i] + lat[i]), _float_array([(unit, 1, 1)], [u]))
+                w.write(c_cmd, int(stamps[i] + lat[i]), _float_array([(unit, n_in, n_in)], u))
                 cmd_recv.append(int(stamps[i] + lat[i]))
     return {"stamps_ns": stamps, "cmd_recv_ns": np.asarray(cmd_recv, np.int64)}
 
@@ -174,6 +178,29 @@ def test_bag_metrics_equal_offline_metrics(tmp_path: Path, storage: str) -> None
     assert recorded == offline
     # the segments really are scored: two large steps and a hold
     assert offline["time_response_s"] is not None and offline["chattering_rad"] is not None
+
+
+@pytest.mark.parametrize(("plant", "law", "trajectory", "surface"),
+                         [("egr", "super_twisting", "egr_benchmark", "s2"), ("spherical", "smc", "step", "s2")])
+def test_simulated_run_through_a_bag_gives_the_simulators_metrics(tmp_path: Path, plant: str, law: str,
+                                                                  trajectory: str, surface: str) -> None:
+    """A SimResult of the offline simulator, written as the nodes would record it; the trajectory (hence
+    the segments) is found from the bag's /parameter_events, as for a real recording."""
+    result = run(Scenario(plant=plant, law=law, trajectory=trajectory, duration_s=1.2, config={"surface": surface}))
+    params = {"/plant": {"plant": plant}, "/controller": {"law": law, "surface": surface},
+              "/reference": {"trajectory": trajectory}}
+    write_run_bag(tmp_path / "bag", result, params=params, extra_joint=plant == "egr")
+    bag_run = load_run(tmp_path / "bag")
+    assert bag_run.result.segments == result.segments
+    assert bag_run.result.joint_names == result.joint_names
+    assert bag_run.result.command_unit == result.command_unit
+    offline = _comparable(result.metrics())
+    assert _comparable(bag_run.result.metrics()) == offline
+    assert offline["time_response_s"] is not None or offline["rise_time_s"] is not None
+    summary = analyze_cmd.run_summary(bag_run)
+    assert (summary["plant"], summary["law"], summary["trajectory"]) == (plant, law, trajectory)
+    if len(result.joint_names) > 1:
+        assert set(summary["joints"]) == set(result.joint_names)
 
 
 def test_metrics_are_compute_metrics_of_the_aligned_data(tmp_path: Path) -> None:
@@ -224,6 +251,8 @@ def test_preroll_samples_are_left_out(tmp_path: Path) -> None:
     assert run.result.t_s.size == result.t_s.size
     assert run.result.t_s[0] == 0.0
     assert any("pre-roll" in note for note in run.notes)
+    cut = load_run(tmp_path / "bag", segments=result.segments, t_max_s=0.5)
+    assert cut.result.t_s[-1] == 0.5 and cut.result.t_s.size == 501
     kept = load_run(tmp_path / "bag", segments=result.segments, keep_preroll=True)
     assert kept.result.t_s.size == result.t_s.size + 300
     assert kept.result.t_s[0] == pytest.approx(-0.3)
@@ -442,4 +471,5 @@ def test_analyze_refuses_bad_command_lines(capsys: pytest.CaptureFixture[str]) -
     assert analyze_cmd.main([]) == 2
     assert analyze_cmd.main(["x", "--plot", "figure.pdf"]) == 2
     assert analyze_cmd.main(["x", "--trajectory-param", "a=1"]) == 2
+    assert analyze_cmd.main(["x", "--duration", "-1"]) == 2
     capsys.readouterr()

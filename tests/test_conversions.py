@@ -366,3 +366,32 @@ def test_only_segments_of_dead_owners_are_removed(tmp_path: Path) -> None:
     assert removed == {dead, f"{dead}_el", "fastrtps_port7413", "fastrtps_port7413_el", "sem.fastrtps_port7413_mutex"}
     left = {p.name for p in tmp_path.iterdir()}
     assert {live, f"{live}_el", "fastrtps_port7411", "fastrtps_port7411_el", "unrelated_el"} <= left
+
+
+# -- the reference node's sample cache ----------------------------------------------------------------------------
+
+
+class _Counting:
+    """A trajectory r(t) = 1 + t (one joint) that counts its evaluations."""
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def sample(self, t_s: float) -> tuple[tuple[float, ...], ...]:
+        self.calls += 1
+        return ((1.0 + t_s, 1.0),)
+
+
+def test_preview_cache_holds_r0_before_the_origin_and_computes_each_sample_once() -> None:
+    from smc_plant_sim.nodes.reference_node import PreviewCache
+
+    traj = _Counting()
+    cache = PreviewCache(traj, 1.0e-3)  # type: ignore[arg-type]
+    window = cache.window(-3, 2)
+    assert window[:3] == [((1.0, 0.0, 0.0, 0.0),)] * 3  # pre-roll: r(0), zero derivatives
+    assert window[3:] == [((1.0, 1.0, 0.0, 0.0),), ((1.001, 1.0, 0.0, 0.0),), ((1.002, 1.0, 0.0, 0.0),)]
+    calls = traj.calls
+    assert cache.window(1, 2) == window[4:]  # already known: not evaluated again
+    assert traj.calls == calls
+    cache.window(5, 5)
+    assert traj.calls == calls + 1

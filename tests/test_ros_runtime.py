@@ -15,6 +15,7 @@ and the tests read the bag the recorder wrote. A second test runs ``smc run`` it
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -167,7 +168,10 @@ def test_commands_in_the_wrong_unit_or_shape_are_refused_and_counted(run: Run) -
     stamp = diag["stamp_s"][:, 0] * 1e9
     rejected = diag["commands_rejected"][:, 0]
     assert np.all(rejected[stamp < run.bad_commands_ns[0]] == 0.0)
-    assert np.all(rejected[stamp > run.bad_commands_ns[1] + 0.2e9] == N_BAD_COMMANDS)
+    # the plant reads commands newest-first (depth 1): a bad one may be overtaken by the controller's next one
+    # before it is taken, so not all of them need to reach the plant; those that do are refused, none accepted
+    after = rejected[stamp > run.bad_commands_ns[1] + 0.2e9]
+    assert after.size and np.all(after == after[0]) and 1 <= after[0] <= N_BAD_COMMANDS
     # the plant kept going: no gap in its samples around the refused commands
     js = bags.read_joint_states(run.bag)
     around = (js.t_stamp_ns > run.bad_commands_ns[0] - 0.1e9) & (js.t_stamp_ns < run.bad_commands_ns[1] + 0.1e9)
@@ -280,8 +284,11 @@ def test_smc_run_records_a_whole_bag_and_prints_metrics(tmp_path: Path, fresh_do
     assert "rms_error_rad" in done.stdout and "mean rate" in done.stdout
     assert bags.check_bag(bag, [topics.JOINT_STATES]).ok
     summary = json.loads((tmp_path / "bag_run" / "metrics.json").read_text())
-    assert summary["metrics"]["samples"] > 1500
-    assert summary["law"] == "super_twisting"
+    assert summary["law"] == "super_twisting" and summary["metrics"]["samples"] > 0
+    t = results.read_state(bag)["t_s"][:, 0]
+    assert t.min() < 0.0 and t.max() >= 2.0  # the pre-roll and the whole duration are in the bag
+    params = (tmp_path / "bag_run" / "params.yaml").read_text()
+    assert "super_twisting.k1: 150.0" in params
 
 
 def test_smc_run_refuses_unknown_names_without_starting_anything(tmp_path: Path) -> None:
@@ -292,3 +299,29 @@ def test_smc_run_refuses_unknown_names_without_starting_anything(tmp_path: Path)
         assert done.returncode == 2, done.stderr
         assert pattern in done.stderr and "Traceback" not in done.stderr
         assert not (tmp_path / "b").exists()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_node_stops_cleanly_on_sigterm_and_sigint(sig: int, fresh_domain_id: int) -> None:
+    proc = subprocess.Popen([sys.executable, "-m", "smc_plant_sim.nodes.plant_node"], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        assert proc.stdout is not None
+        line = proc.stdout.readline()  # the start-up log line: the node is spinning
+        assert "plant egr at 1000 Hz" in line, line
+        proc.send_signal(sig)
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, out
+    assert "Traceback" not in out and "Exception" not in out
+
+
+def test_a_node_refuses_a_bad_start_up_parameter_with_exit_code_2(fresh_domain_id: int) -> None:
+    done = subprocess.run([sys.executable, "-m", "smc_control.nodes.controller_node", "--ros-args",
+                           "-p", "surface:=s7"], capture_output=True, text=True, timeout=60, check=False)
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert "surface = 's7': accepted values are s1, s2" in done.stderr
+    assert "Traceback" not in done.stderr

@@ -81,6 +81,8 @@ NS_PER_S = 1_000_000_000
 PARAMETER_EVENTS = "/parameter_events"
 SCENARIO_FILE = "scenario.json"
 PARAMS_FILE = "params.yaml"
+START_PARAMETERS = frozenset({"start_time_ns"})
+"""Parameters a node sets once when the experiment starts (the reference node's origin): not run-time changes."""
 _PARAM_HOLDERS = {"plant": "plant", "law": "controller", "surface": "controller", "trajectory": "reference"}
 """Scenario key -> the node whose parameter of that name is read first."""
 
@@ -148,7 +150,7 @@ def read_parameters(path: str | Path, until_ns: int | None = None) -> tuple[dict
     """Parameters per node from ``/parameter_events`` (events up to ``until_ns``), and the later changes.
 
     Returns ({node: {name: value}}, ["node.name = value at t ns", ...]). A bag without the
-    topic gives ({}, []).
+    topic gives ({}, []). :data:`START_PARAMETERS` are start-up values whenever they come.
     """
     path = Path(path)
     if PARAMETER_EVENTS not in list_topics(path):
@@ -159,7 +161,7 @@ def read_parameters(path: str | Path, until_ns: int | None = None) -> tuple[dict
         node = str(msg.node).lstrip("/")
         for p in [*msg.new_parameters, *msg.changed_parameters]:
             value = _param_value(p.value)
-            if until_ns is None or t_ns <= until_ns:
+            if until_ns is None or t_ns <= until_ns or str(p.name) in START_PARAMETERS:
                 nodes.setdefault(node, {})[str(p.name)] = value
             else:
                 later.append(f"{node}.{p.name} = {value!r} at log time {t_ns} ns")
@@ -497,13 +499,15 @@ def _command_unit(labels: Sequence[str], scenario: Mapping[str, Any]) -> str:
 
 
 def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_params: Mapping[str, Any] | None = None,
-             segments: Sequence[Segment] | None = None, keep_preroll: bool = False) -> BagRun:
+             segments: Sequence[Segment] | None = None, keep_preroll: bool = False,
+             t_max_s: float | None = None) -> BagRun:
     """Read and align one bag (see the module docstring).
 
     ``trajectory``/``trajectory_params`` are the fallback when the bag does not say which
     trajectory ran; ``segments`` overrides both. The samples before the experiment's origin
     (the reference node's pre-roll, t_s < 0) are left out unless ``keep_preroll``; metrics
-    and timing then cover t_s >= 0, as an offline run does.
+    and timing then cover t_s >= 0, as an offline run does. ``t_max_s`` also leaves out the
+    samples after that experiment time (``smc sim --duration`` covers 0 <= t_s <= duration).
 
     Raises :class:`~smc_control.bags.BagError` naming what is missing (no ``/joint_states``,
     fewer than two samples, no reference at all).
@@ -561,6 +565,11 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
         window = all_t >= 0.0
         if np.count_nonzero(~window):
             notes.append(f"{int(np.count_nonzero(~window))} pre-roll samples (t_s < 0) left out")
+    if t_max_s is not None:
+        late = all_t > t_max_s + 1e-9
+        if np.count_nonzero(late & window):
+            notes.append(f"{int(np.count_nonzero(late & window))} samples after t_s = {t_max_s:g} s left out")
+        window &= ~late
     if np.count_nonzero(window) < 2:
         raise BagError(f"bag {path}: {int(np.count_nonzero(window))} sample(s) at t_s >= 0; the run never started "
                        "(no reference origin reached); --keep-preroll analyses what is there")

@@ -1,4 +1,4 @@
-"""``smc analyze BAG... [--json] [--csv DIR] [--plot FILE.png] [--trajectory NAME]``.
+"""``smc analyze BAG... [--json] [--csv DIR] [--plot FILE.png] [--trajectory NAME] [--duration S]``.
 
 Reads each bag (:func:`smc_control.analysis.align.load_run`), computes the metrics of
 ``smc sim`` (same names, same code) per joint and per trajectory segment, and the loop's
@@ -55,6 +55,9 @@ def build_parser(prog: str = "smc analyze") -> argparse.ArgumentParser:
     p.add_argument("--trajectory", metavar="NAME", help="the trajectory, when the bag does not say (segments)")
     p.add_argument("--trajectory-param", action="append", default=[], metavar="NAME=VALUE",
                    help="a parameter of --trajectory (repeatable)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="analyse 0 <= t_s <= S only (as smc sim --duration S)")
+    p.add_argument("--keep-preroll", action="store_true", help="keep the samples before the origin (t_s < 0)")
     p.add_argument("--no-segments", action="store_true", help="leave per-segment metrics out of the JSON")
     return p
 
@@ -149,6 +152,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             traj_params[name] = value
         if ns.trajectory_param and not ns.trajectory:
             raise UsageError("--trajectory-param needs --trajectory")
+        if ns.duration is not None and not ns.duration > 0.0:
+            raise UsageError(f"--duration {ns.duration:g}: must be positive")
         if ns.plot and not str(ns.plot).lower().endswith(".png"):
             raise UsageError(f"--plot {ns.plot}: the figure is written as PNG; give a .png file name")
     except UsageError as err:
@@ -158,7 +163,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     progress = Progress("analyze", len(ns.bags)) if len(ns.bags) > 1 else None
     for bag in ns.bags:
         try:
-            runs.append(load_run(bag, trajectory=ns.trajectory, trajectory_params=traj_params))
+            runs.append(load_run(bag, trajectory=ns.trajectory, trajectory_params=traj_params,
+                                 keep_preroll=ns.keep_preroll, t_max_s=ns.duration))
         except (BagError, TimingError, ParameterError) as err:
             print(f"smc analyze: {err}", file=sys.stderr)
             return 1

@@ -247,6 +247,8 @@ def _sea_labels(name: str) -> tuple[str, str]:
 
 
 _SEA_LAWS = (("pbsmc", "PBSMC"), ("pid", "PID"), ("backstepping", "backstepping"))
+_SEA_SURFACE = {"pbsmc": "s1", "pid": "s2", "backstepping": "s2"}
+"""The sliding variable each SEA law reports: PBSMC its own s1 = e1 (rad), the others the shared S2 (rad/s)."""
 _AFTER = "max |e| is taken from t = 1 s on (the paper's plots start from x_r(0) = 0.2 rad away from rest)"
 
 SEA_CASE1 = Experiment(
@@ -257,7 +259,8 @@ SEA_CASE1 = Experiment(
     description="Table 1 parameters, reference x_r'' = 10 sin(pi t) - 5 x_r - 2 x_r', torque limit 50 N m; "
                 "each law without and with the external disturbance dE = 10 sin(2 pi t) on the load "
                 "acceleration (one batch per law: dE amplitude 0 and 10 rad/s^2).",
-    groups=tuple(Group(_sea(law, "case1", "sea_case1"), _sea_labels(name), _DE) for law, name in _SEA_LAWS),
+    groups=tuple(Group(_sea(law, "case1", "sea_case1"), _sea_labels(name), _DE, surface=_SEA_SURFACE[law])
+                 for law, name in _SEA_LAWS),
     metrics=("max_abs_error_after_1s_rad", "rms_error_rad", "max_abs_error_rad", "control_tv_per_s",
              "control_energy"),
     figures=(
@@ -292,7 +295,7 @@ SEA_CASE2 = Experiment(
     title="SEA Case 2: the same laws on the second parameter set (seed 002, Figure 4)",
     description="Table 2 parameters (damped), reference x_r'' = 8 sin(2 pi t) - 5 x_r - 2 x_r', no dE.",
     groups=tuple(Group(Scenario(plant="sea", law=law, trajectory="sea_case2", plant_params={"param_set": "case2"}),
-                       (name,)) for law, name in _SEA_LAWS),
+                       (name,), surface=_SEA_SURFACE[law]) for law, name in _SEA_LAWS),
     metrics=("max_abs_error_after_1s_rad", "rms_error_rad", "control_tv_per_s", "control_energy"),
     figures=(FigureSpec("fig4_sea_case2.png", tuple(name for _, name in _SEA_LAWS), "SEA Case 2", "Figure 4"),),
     claims=(
@@ -312,8 +315,8 @@ SPHERICAL = Experiment(
     description="3-DOF spherical motor, step references on the three angles; the classical law with equivalent "
                 "control and the adaptive law of eqs. 31-48.",
     groups=(
-        Group(Scenario(plant="spherical", law="adaptive_smc", trajectory="step"), ("adaptive SMC",)),
-        Group(Scenario(plant="spherical", law="smc", trajectory="step"), ("SMC",)),
+        Group(Scenario(plant="spherical", law="adaptive_smc", trajectory="step"), ("adaptive SMC",), surface="s2"),
+        Group(Scenario(plant="spherical", law="smc", trajectory="step"), ("SMC",), surface="s2"),
     ),
     metrics=("rise_time_s", "overshoot_pct", "rms_error_rad", "control_tv_per_s", "control_energy"),
     figures=(FigureSpec("fig3_spherical.png", ("adaptive SMC", "SMC"), "Adaptive SMC and SMC", "Figures 3-5"),),

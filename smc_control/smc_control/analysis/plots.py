@@ -134,7 +134,8 @@ def plot_runs(traces: Sequence[Trace], path: str | Path, *, title: str | None = 
             ax.grid(True, lw=0.3, alpha=0.6)
             if t_range_s is not None:
                 ax.set_xlim(*t_range_s)
-        ax_pos.legend(loc="best", fontsize="small")
+        if j == 0:
+            ax_pos.legend(loc="best", fontsize="small")
     if title:
         fig.suptitle(title)
     fig.tight_layout()

@@ -190,7 +190,7 @@ def _run_ros(group: Group, duration_s: float, bag_dir: Path, notes: list[str]) -
                 tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
                 out.append((None, f"smc run exited with {proc.returncode}: {tail[0]}"))
                 continue
-            loaded = load_run(bag)
+            loaded = load_run(bag, t_max_s=duration_s)
             out.extend([(loaded.result, None)])
             notes.extend(f"{label}: {n}" for n in loaded.notes)
         except Exception as err:
