@@ -10,7 +10,9 @@ simulator's own conversion), clipped to the plant's input limits, and published 
 the step's record (:data:`smc_msgs_py.layouts.CONTROLLER_STATE_FIELDS`: sliding variable, its derivative
 estimate, velocity estimate, reference, commands, saturation flags, then the law's gains).
 
-No preview yet means no command: the plant's watchdog holds its safe input until the reference is there.
+No preview yet means no command: the plant's watchdog holds its safe input until the reference is there. A
+step that fails (a malformed sample, a non-finite result) sends nothing and is logged (throttled): the watchdog
+covers for it.
 
 Parameters: ``plant``/``param_set`` (read-only: the nominal model and limits come from this plant's parameter
 set), ``law`` (every registered law that imports), the shared settings of
@@ -30,6 +32,7 @@ When ``output_mode`` changes the command changes unit and only the differentiato
 
 from __future__ import annotations
 
+import math
 import sys
 from collections.abc import Sequence
 from typing import Any
@@ -209,8 +212,12 @@ class ControllerNode(Node):
             out = law.step(t_s, position, ref, dt)
             law_cmd = tuple(float(c) for c in out.command)
             cmd = law_cmd if self._convert is None else tuple(float(c) for c in self._convert(out.command))
-        except (ValueError, ArithmeticError) as err:
+        except (ValueError, ArithmeticError, IndexError) as err:
             self.get_logger().error(f"law step failed at t = {t_s:.4f} s: {err}", throttle_duration_sec=5.0)
+            return
+        if not all(math.isfinite(c) for c in cmd):
+            self.get_logger().error(f"non-finite command {cmd} at t = {t_s:.4f} s: not sent",
+                                    throttle_duration_sec=5.0)
             return
         lo, hi = self.u_lo, self.u_hi
         cmd = tuple(lo if c < lo else (hi if c > hi else c) for c in cmd)
