@@ -8,6 +8,7 @@ response, central differences, and the description of the benchmark in models.md
 from __future__ import annotations
 
 import cmath
+import itertools
 import math
 
 import numpy as np
@@ -19,11 +20,15 @@ from smc_plant_sim.registry import TRAJECTORIES, trajectory_class
 from smc_plant_sim.trajectories import (
     EgrBenchmark,
     EgrBenchmarkParams,
+    RampParams,
     RampTrajectory,
     SeaCase1,
     SeaCase2,
+    SineParams,
     SineTrajectory,
     Staircase,
+    StaircaseParams,
+    StepParams,
     StepTrajectory,
 )
 from smc_plant_sim.trajectory_base import Segment, Trajectory
@@ -37,8 +42,6 @@ def r_of(traj: Trajectory, t: float, joint: int = 0) -> tuple[float, ...]:
 
 def smoothed_trajectories() -> list[Trajectory]:
     """Every registered profile, the stepped ones with minimum-jerk transitions."""
-    from smc_plant_sim.trajectories import RampParams, SineParams, StaircaseParams, StepParams
-
     return [
         EgrBenchmark(EgrBenchmarkParams(smoothing_s=0.02)),
         SeaCase1(),
@@ -171,7 +174,7 @@ def test_segments_cover_the_duration_without_gaps(name: str, n_joints: int) -> N
         mine = sorted((s for s in segs if s.joint == j), key=lambda s: s.t_start_s)
         assert mine[0].t_start_s == 0.0
         assert mine[-1].t_end_s == pytest.approx(traj.duration_s, abs=1e-9)
-        for a, b in zip(mine, mine[1:], strict=False):
+        for a, b in itertools.pairwise(mine):
             assert a.t_end_s == pytest.approx(b.t_start_s, abs=1e-12)
             assert a.t_end_s > a.t_start_s
 
@@ -259,8 +262,6 @@ def test_egr_benchmark_scales_with_travel_and_time(travel: float, scale: float) 
 
 # -- generic profiles ---------------------------------------------------------------------------
 def test_step_staircase_ramp_levels() -> None:
-    from smc_plant_sim.trajectories import RampParams, StaircaseParams, StepParams
-
     step = StepTrajectory(StepParams(initial_rad=0.1, final_rad=0.7, t_step_s=0.5, duration_s=2.0))
     assert r_of(step, 0.49)[0] == 0.1 and r_of(step, 0.51)[0] == 0.7 and step.duration_s == 2.0
     stair = Staircase(StaircaseParams(start_rad=0.1, step_rad=0.2, n_steps=3, hold_s=1.0))
@@ -280,8 +281,6 @@ def test_step_staircase_ramp_levels() -> None:
 
 
 def test_smoothed_step_reaches_the_target_after_the_transition() -> None:
-    from smc_plant_sim.trajectories import StepParams
-
     T = 0.1
     traj = StepTrajectory(StepParams(initial_rad=0.0, final_rad=1.0, t_step_s=0.5, smoothing_s=T))
     assert r_of(traj, 0.5)[0] == 0.0

@@ -45,7 +45,7 @@ from std_msgs.msg import Float64MultiArray
 
 from smc_control.laws import LAWS, law_class
 from smc_control.laws.base import ControllerConfig, Law
-from smc_control.scenario import DEFAULT_DT_S, make_law, make_plant
+from smc_control.scenario import DEFAULT_DT_S, law_defaults, make_law, make_plant
 from smc_control.simulator import command_converter
 from smc_msgs_py import qos, topics
 from smc_msgs_py.conversions import (
@@ -63,7 +63,7 @@ from smc_msgs_py.node_util import run_node
 from smc_msgs_py.ros_params import check_value, declare_specs, node_spec, schema_specs
 from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, from_mapping
 from smc_plant_sim.plants.base import Plant
-from smc_plant_sim.registry import PLANTS
+from smc_plant_sim.registry import PLANTS, plant_class
 
 __all__ = ["MAX_DT_FACTOR", "ControllerNode", "available_laws", "build_law", "controller_parameter_specs", "main"]
 
@@ -98,16 +98,31 @@ def node_specs(laws: Sequence[str]) -> dict[str, FieldSpec]:
     }
 
 
-def controller_parameter_specs() -> tuple[dict[str, FieldSpec], dict[str, Any]]:
+def controller_parameter_specs(plant_name: str | None = None,
+                               surface: str | None = None) -> tuple[dict[str, FieldSpec], dict[str, Any]]:
     """(every parameter of the controller node by ROS name, the law classes offered).
 
-    Also what ``smc run`` checks ``--param controller.NAME=VALUE`` against.
+    Also what ``smc run`` checks ``--param controller.NAME=VALUE`` against. With a plant
+    (and a surface) the defaults are the ones the offline simulator uses for them: the
+    plant's ``controller_defaults`` and input unit for the shared settings, each law's
+    ``surface_defaults`` for its gains (one source of defaults for both paths).
     """
     laws = available_laws()
     specs = node_specs(tuple(laws))
-    specs.update(schema_specs(ControllerConfig))
-    for name, cls in laws.items():
-        specs.update(schema_specs(cls.params_type, prefix=name))
+    base_cfg = None
+    if plant_name is not None:
+        cls = plant_class(plant_name)
+        values = dict(getattr(cls, "controller_defaults", {}))
+        if surface is not None:
+            values["surface"] = surface
+        values["output_mode"] = make_plant(plant_name).input_mode
+        base_cfg = from_mapping(ControllerConfig, values)
+    specs.update(schema_specs(ControllerConfig, base=base_cfg))
+    surf = base_cfg.surface if base_cfg is not None else ControllerConfig().surface
+    for name, law_cls in laws.items():
+        preset = law_defaults(law_cls, surf)
+        base = from_mapping(law_cls.params_type, preset) if preset else None
+        specs.update(schema_specs(law_cls.params_type, prefix=name, base=base))
     return specs, laws
 
 
@@ -132,11 +147,15 @@ class ControllerNode(Node):
 
     def __init__(self) -> None:
         super().__init__(topics.CONTROLLER_NODE)
-        specs, self.laws = controller_parameter_specs()
+        first, _ = controller_parameter_specs()
+        # the plant and the surface fix the other parameters' defaults: declare them first
+        early = declare_specs(self, {k: first[k] for k in ("plant", "surface")})
+        specs, self.laws = controller_parameter_specs(str(early["plant"]), str(early["surface"]))
         if not self.laws:
             raise ParameterError("no control law could be imported")
         self._specs = specs
-        self._values: dict[str, Any] = declare_specs(self, specs)
+        self._values: dict[str, Any] = dict(early)
+        self._values.update(declare_specs(self, {k: v for k, v in specs.items() if k not in early}))
         overrides = {"param_set": self._values["param_set"]} if self._values["param_set"] else {}
         self.plant = make_plant(str(self._values["plant"]), overrides)
         self.period_s = float(self._values["period_s"])
