@@ -183,9 +183,11 @@ def _from_file(path: Path) -> dict[str, Any]:
 
 def _from_params_file(path: Path) -> dict[str, dict[str, Any]]:
     """Node parameters from the ROS 2 parameters file ``smc run`` writes (``<bag>_run/params.yaml``)."""
-    candidate = path.with_name(path.name + "_run") / PARAMS_FILE
-    if not candidate.is_file():
+    # `smc run --bag DIR` writes DIR_run/params.yaml; `smc demo` writes runs/<stamp>/{bag,params.yaml}
+    found = [c for c in (path.with_name(path.name + "_run") / PARAMS_FILE, path.parent / PARAMS_FILE) if c.is_file()]
+    if not found:
         return {}
+    candidate = found[0]
     from ruamel.yaml import YAML
 
     try:
