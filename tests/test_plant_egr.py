@@ -130,10 +130,10 @@ def test_breakaway_at_the_closed_stop(fraction: float) -> None:
     if fraction < 1.0:
         # Stuck. Under a voltage STEP the lightly damped bristle mode (zeta about 0.04) overshoots and
         # LuGre's plastic part lets the shaft creep a little: the exact ODE (Radau) ends at 9.5 x the
-        # elastic deflection, this plant at 5.6 x (its backward-Euler dissipative terms damp the
-        # transient). 10 x = 0.18 mrad is still 1000 times less than the motion at 5 % above.
+        # elastic deflection (0.17 mrad, see test_presliding_creep_matches_radau). 20 x = 0.37 mrad is
+        # still 500 times less than the motion at 5 % above.
         assert theta.min() >= 0.0
-        assert theta.max() < 10.0 * bristle_rad
+        assert theta.max() < 20.0 * bristle_rad
         assert abs(theta[-1] - theta[999]) < 1.0e-9  # held: no creep after the transient
         assert abs(states[-1][1]) < 1.0e-9
     else:
@@ -437,5 +437,20 @@ def test_accuracy_against_radau_on_a_sliding_voltage_ramp() -> None:
         return float(np.max(np.abs(np.array(got) - ref_arr[:, 0])))
 
     e4, e16 = error(4), error(16)
-    assert e4 < 1.5e-4  # measured 7.9e-5 rad (docs/egr_plant.md)
-    assert e16 < e4 / 3.0  # first-order convergence in the substep (measured ratio 4.0)
+    assert e4 < 1.0e-6  # measured 1.6e-8 rad (docs/egr_plant.md)
+    assert e16 < e4 / 3.0  # convergence in the substep (measured ratio 11; 4 would be first order)
+
+
+def test_presliding_creep_matches_radau() -> None:
+    """The breakaway transient of a 95 % voltage step from rest: the creep the exact ODE gives."""
+    p = EgrParams()
+    volts = 0.95 * volts_for(p, p.precompression_nm + p.static_friction_nm)
+    t_end = 0.1
+    sol = solve_ivp(lugre_rhs(p, volts), (0.0, t_end), [0.0, 0.0, 0.0], method="Radau", rtol=1e-9, atol=1e-12)
+    assert sol.success
+    assert sol.y[0].min() >= 0.0  # the shaft never pushes into the closed stop: the ODE needs none
+    plant = EgrPlant(p)
+    theta = run_const(plant, volts, round(t_end / DT))[-1][0]
+    creep = float(sol.y[0, -1])
+    assert creep > 5.0 * p.static_friction_nm / p.sigma0_nm_per_rad  # beyond the elastic bristle deflection
+    assert theta == pytest.approx(creep, rel=0.05)  # measured 0.9 % (1.717e-4 vs 1.733e-4 rad)

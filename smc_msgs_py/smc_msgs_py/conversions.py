@@ -34,10 +34,14 @@ from smc_msgs_py.layouts import (
 )
 
 __all__ = [
+    "COMMAND_FAULTS",
+    "JOINT_STATE_FAULTS",
     "NS_PER_S",
     "CommandError",
+    "JointStateError",
     "Preview",
     "PreviewError",
+    "clamp_command",
     "command_dims",
     "join_ns",
     "make_command_msg",
@@ -46,6 +50,7 @@ __all__ = [
     "make_record_msg",
     "pack_record",
     "parse_command",
+    "parse_joint_state",
     "preview_data",
     "read_joint_state",
     "read_preview",
@@ -61,8 +66,27 @@ NS_PER_S = 1_000_000_000
 _EPS = 1.0e-9
 
 
+COMMAND_FAULTS: tuple[str, ...] = ("layout", "wrong_unit", "wrong_length", "non_finite", "beyond_limit")
+"""Reasons a command is refused (``CommandError.reason``), and ``beyond_limit``: accepted but clamped."""
+
+JOINT_STATE_FAULTS: tuple[str, ...] = ("wrong_names", "wrong_length", "non_finite")
+"""Reasons :func:`parse_joint_state` refuses a ``/joint_states`` sample (``JointStateError.reason``)."""
+
+
 class CommandError(ValueError):
-    """A command message that the plant refuses; the text says why."""
+    """A command message that the plant refuses; the text says why, ``reason`` is one of :data:`COMMAND_FAULTS`."""
+
+    def __init__(self, text: str, reason: str = "layout") -> None:
+        super().__init__(text)
+        self.reason = reason
+
+
+class JointStateError(ValueError):
+    """A ``/joint_states`` sample a node refuses; ``reason`` is one of :data:`JOINT_STATE_FAULTS`."""
+
+    def __init__(self, text: str, reason: str) -> None:
+        super().__init__(text)
+        self.reason = reason
 
 
 class PreviewError(ValueError):
@@ -122,22 +146,40 @@ def parse_command(msg: Any, input_mode: str, n_inputs: int) -> tuple[float, ...]
     expected = COMMAND_UNIT_LABELS.get(input_mode)
     dims = msg.layout.dim
     if len(dims) != 1:
-        raise CommandError(f"command has {len(dims)} layout dimensions; expected 1 labelled {expected!r}")
+        raise CommandError(f"command has {len(dims)} layout dimensions; expected 1 labelled {expected!r}", "layout")
     label = dims[0].label
     if label != expected:
         known = UNIT_LABEL_MODES.get(label)
         what = f"a {known} command" if known else f"unit label {label!r}"
-        raise CommandError(f"{what} refused: this plant takes {input_mode} ({expected!r})")
+        raise CommandError(f"{what} refused: this plant takes {input_mode} ({expected!r})", "wrong_unit")
     values = msg.data
     if len(values) != n_inputs or int(dims[0].size) != n_inputs:
         raise CommandError(
-            f"command has {len(values)} values (layout size {dims[0].size}); this plant has {n_inputs} input(s)"
+            f"command has {len(values)} values (layout size {dims[0].size}); this plant has {n_inputs} input(s)",
+            "wrong_length",
         )
     out = tuple(float(v) for v in values)
     for v in out:
         if not math.isfinite(v):
-            raise CommandError(f"command value {v!r} is not finite")
+            raise CommandError(f"command value {v!r} is not finite", "non_finite")
     return out
+
+
+def clamp_command(values: Sequence[float], lo: float, hi: float) -> tuple[tuple[float, ...], bool]:
+    """(values clamped to [lo, hi], whether any was outside): a command beyond the supply limit is clamped, not
+    refused (the plant's own step clamps it the same way; the node counts it as ``beyond_limit``)."""
+    clamped = False
+    out = []
+    for v in values:
+        if v < lo:
+            out.append(lo)
+            clamped = True
+        elif v > hi:
+            out.append(hi)
+            clamped = True
+        else:
+            out.append(v)
+    return tuple(out), clamped
 
 
 # -- joint states -----------------------------------------------------------------------------------------
@@ -158,6 +200,31 @@ def set_joint_state(msg: Any, t_ns: int, position: Sequence[float], velocity: Se
     msg.position = array.array("d", position)
     msg.velocity = array.array("d", velocity)
     msg.effort = array.array("d", effort)
+
+
+def parse_joint_state(msg: Any, joint_names: Sequence[str]) -> tuple[int, tuple[float, ...]]:
+    """(stamp_ns, position) of a ``/joint_states`` sample if it is one of the plant with ``joint_names``.
+
+    Refused (:class:`JointStateError` with its reason): names that are not exactly ``joint_names`` in order
+    (``wrong_names``), a position array of another length or velocity/effort arrays that are neither empty nor
+    of that length (``wrong_length``), a non-finite position (``non_finite``; velocity and effort are not used
+    by the controller and not checked for finiteness). Stamps are checked by the caller, which knows its clock.
+    """
+    names = tuple(msg.name)
+    if names != tuple(joint_names):
+        raise JointStateError(f"joint names {list(names)!r}; expected {list(joint_names)!r}", "wrong_names")
+    n = len(joint_names)
+    position = tuple(float(v) for v in msg.position)
+    if len(position) != n:
+        raise JointStateError(f"{len(position)} positions for {n} joint(s)", "wrong_length")
+    for field_name in ("velocity", "effort"):
+        m = len(getattr(msg, field_name))
+        if m not in (0, n):
+            raise JointStateError(f"{m} {field_name} values for {n} joint(s)", "wrong_length")
+    for v in position:
+        if not math.isfinite(v):
+            raise JointStateError(f"position {v!r} is not finite", "non_finite")
+    return stamp_ns(msg.header.stamp), position
 
 
 def read_joint_state(msg: Any) -> tuple[int, tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
@@ -335,10 +402,21 @@ def read_preview(msg: Any) -> Preview:
     data = msg.data
     if len(data) != PREVIEW_HEADER_SIZE + n * n_joints * n_der or n < 1:
         raise PreviewError(f"preview of {n}x{n_joints}x{n_der} samples carries {len(data)} values")
+    if n_joints < 1 or n_der < 1:
+        raise PreviewError(f"preview of {n}x{n_joints}x{n_der} samples: needs at least one joint and one value")
     dt_s = float(data[3])
-    if not dt_s > 0.0:
-        raise PreviewError(f"preview sample period {dt_s!r} must be positive")
+    if not (dt_s > 0.0 and math.isfinite(dt_s)):
+        raise PreviewError(f"preview sample period {dt_s!r} must be positive and finite")
+    sec, nanosec, t_first_s = float(data[0]), float(data[1]), float(data[2])
+    if not (math.isfinite(sec) and sec == int(sec) and 0.0 <= sec < 2.0**62 / NS_PER_S):
+        raise PreviewError(f"preview origin_sec {sec!r} is not a whole number of seconds in range")
+    if not (math.isfinite(nanosec) and nanosec == int(nanosec) and 0.0 <= nanosec < NS_PER_S):
+        raise PreviewError(f"preview origin_nanosec {nanosec!r} is not a whole number in [0, 1e9)")
+    if not math.isfinite(t_first_s):
+        raise PreviewError(f"preview t_first_s {t_first_s!r} is not finite")
     values = data[PREVIEW_HEADER_SIZE:]
     if isinstance(values, np.ndarray):
         values = values.tolist()
-    return Preview(join_ns(data[0], data[1]), float(data[2]), dt_s, n, n_joints, n_der, values)
+    if not all(map(math.isfinite, values)):
+        raise PreviewError("preview samples hold non-finite values")
+    return Preview(join_ns(sec, nanosec), t_first_s, dt_s, n, n_joints, n_der, values)

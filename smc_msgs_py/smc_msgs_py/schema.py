@@ -178,7 +178,7 @@ def _check_range(where: str, spec: FieldSpec, arr: np.ndarray, shown: Any) -> No
     if spec.hi is not None:
         bad |= arr > spec.hi
     if np.any(bad):
-        first = arr[bad].flat[0] if arr.ndim else shown
+        first = float(arr[bad].flat[0]) if arr.ndim else shown
         raise ParameterError(f"{where} = {first!r} is outside its range {spec.range_text()}")
 
 

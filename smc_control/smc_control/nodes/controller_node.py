@@ -14,6 +14,16 @@ No preview yet means no command: the plant's watchdog holds its safe input until
 step that fails (a malformed sample, a non-finite result) sends nothing and is logged (throttled): the watchdog
 covers for it.
 
+Input checks and resets (docs/safety.md): a ``/joint_states`` sample with other joint names, arrays of the wrong
+length or a non-finite position is refused (:func:`smc_msgs_py.conversions.parse_joint_state`); one stamped
+more than ``stamp_tolerance_s`` away from the node's clock is refused (future/past); a stamp at or before the
+last one is skipped. A pause longer than ``gap_reset_s`` (a plant restarted, the loop broken), or
+``BACKWARD_RESET_SAMPLES`` stamps in a row going back (a new time base), resets the law (``law.reset()``: the
+differentiators re-initialize from the next measurement, integrators and adaptive gains restart), so no stale
+integrator survives the gap. A malformed reference preview is refused. Every refusal and reset is counted by
+reason on ``/controller/input_faults`` (:mod:`smc_msgs_py.faults`, 2 Hz) and logged at most once per reason
+every 5 s.
+
 Parameters: ``plant``/``param_set`` (read-only: the nominal model and limits come from this plant's parameter
 set), ``law`` (every registered law that imports), the shared settings of
 :class:`~smc_control.laws.base.ControllerConfig` (``surface``, ``lambda_per_s``, ``output_mode``,
@@ -49,28 +59,48 @@ from smc_control.scenario import DEFAULT_DT_S, law_defaults, make_law, make_plan
 from smc_control.simulator import command_converter
 from smc_msgs_py import qos, topics
 from smc_msgs_py.conversions import (
+    JOINT_STATE_FAULTS,
+    JointStateError,
     Preview,
     PreviewError,
     make_command_msg,
     make_record_msg,
     pack_record,
+    parse_joint_state,
     read_preview,
     set_float_data,
-    stamp_ns,
 )
+from smc_msgs_py.faults import INPUT_FAULT_TOPICS, InputFaults
 from smc_msgs_py.layouts import RecordLayout, controller_state_layout
 from smc_msgs_py.node_util import run_node
+from smc_msgs_py.param_check import refuse_unknown_overrides
 from smc_msgs_py.ros_params import check_value, declare_specs, node_spec, schema_specs
 from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, from_mapping
+from smc_plant_sim.nodes.plant_node import LOCKSTEP_READ
 from smc_plant_sim.plants.base import Plant
 from smc_plant_sim.registry import PLANTS, plant_class
 
-__all__ = ["MAX_DT_FACTOR", "ControllerNode", "available_laws", "build_law", "controller_parameter_specs", "main"]
+__all__ = ["BACKWARD_RESET_SAMPLES", "CONTROLLER_FAULTS", "MAX_DT_FACTOR", "STAMP_RULES", "ControllerNode",
+           "available_laws", "build_law", "controller_parameter_specs", "main"]
 
 MAX_DT_FACTOR = 20.0
 """The law's period is bounded to this many nominal periods (a long gap is not integrated as one step)."""
 
 CONFIG_FIELDS = tuple(f.name for f in fields_of(ControllerConfig))
+
+STAMP_RULES = ("gap_reset_s", "stamp_tolerance_s")
+
+BACKWARD_RESET_SAMPLES = 5
+"""This many consecutive /joint_states stamps at or before the last one mean a new time base (a plant restarted
+on a clock that went back): the law is reset and the new stamps are taken."""
+
+CONTROLLER_FAULTS: tuple[str, ...] = (
+    *(f"joint_states:{r}" for r in JOINT_STATE_FAULTS),
+    "joint_states:stamp_future", "joint_states:stamp_past", "joint_states:stamp_not_increasing",
+    "joint_states:gap_reset", "reference:malformed", "reference:wrong_joints",
+    "steps:failed", "steps:non_finite_command",
+)
+"""Keys of ``/controller/input_faults`` (:mod:`smc_msgs_py.faults`); ``gap_reset`` counts law resets."""
 
 
 def available_laws() -> dict[str, Any]:
@@ -95,6 +125,14 @@ def node_specs(laws: Sequence[str]) -> dict[str, FieldSpec]:
                                   doc="bound of |command| in the law's unit (0 = the plant's own limits)"),
         "period_s": node_spec("period_s", DEFAULT_DT_S, lo=1.0e-5, hi=1.0, unit="s", read_only=True,
                               doc="nominal control period given to the law (the plant's 1/rate_hz)"),
+        "gap_reset_s": node_spec("gap_reset_s", 0.5, lo=1.0e-3, hi=60.0, unit="s",
+                                 doc="a pause in /joint_states longer than this resets the law (plant restarted)"),
+        "stamp_tolerance_s": node_spec("stamp_tolerance_s", 1.0, lo=0.0, hi=1.0e6, unit="s",
+                                       doc="refuse /joint_states stamped further than this from the node's clock "
+                                           "(0 = no check)"),
+        "lockstep": node_spec("lockstep", False, read_only=True,
+                              doc="deterministic sim-time mode: sim time, reliable loop reader, every sample answered "
+                                  "once a preview covers it (docs/timing.md)"),
     }
 
 
@@ -160,6 +198,11 @@ class ControllerNode(Node):
         self.plant = make_plant(str(self._values["plant"]), overrides)
         self.period_s = float(self._values["period_s"])
         self.max_dt_s = MAX_DT_FACTOR * self.period_s
+        self.lockstep = bool(self._values["lockstep"])
+        self._pending: JointState | None = None
+        if self.lockstep:
+            self.set_parameters([Parameter("use_sim_time", value=True)])
+        self._set_stamp_rules(self._values)
         self.law_names = tuple(LAWS)
         self.n_inputs = len(self.plant.input_names)
         self.u_lo, self.u_hi = (float(x) for x in self.plant.input_limits)
@@ -177,7 +220,10 @@ class ControllerNode(Node):
         self._cmd_pub = self.create_publisher(Float64MultiArray, "~/commands", qos.PUBLISH)
         self._state_pub = self.create_publisher(Float64MultiArray, "~/state", qos.PUBLISH)
         self.create_subscription(Float64MultiArray, topics.REFERENCE, self._on_reference, qos.REFERENCE_READ)
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_state, qos.LOOP_READ)
+        self.create_subscription(JointState, topics.JOINT_STATES, self._on_state,
+                                 LOCKSTEP_READ if self.lockstep else qos.LOOP_READ)
+        self._setup_input_checks()
+        refuse_unknown_overrides(self)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
         self.get_logger().info(
@@ -192,51 +238,121 @@ class ControllerNode(Node):
         self.joints = tuple(law.context.joints or ())
         self._convert = command_converter(self.plant, law)
 
+    # -- input checks and resets ---------------------------------------------------------------------------
+    def _setup_input_checks(self) -> None:
+        """Fault counters (published on /controller/input_faults at 2 Hz) and the stamp rules of _step_period."""
+        self._clock = self.get_clock()
+        self.input_faults = InputFaults(CONTROLLER_FAULTS, self.get_logger().warning,
+                                        lambda: self._clock.now().nanoseconds * 1.0e-9)
+        self._faults_msg = make_record_msg(self.input_faults.layout)
+        self._faults_pub = self.create_publisher(Float64MultiArray, INPUT_FAULT_TOPICS["controller"],
+                                                 qos.SLOW_PUBLISH)
+        self._faults_timer = self.create_timer(0.5, self._publish_input_faults)
+        self._backward = 0
+        self.resets = 0
+
+    def _publish_input_faults(self) -> None:
+        set_float_data(self._faults_msg, self.input_faults.record())
+        self._faults_pub.publish(self._faults_msg)
+
+    def _reset_state(self, why: str) -> None:
+        """Forget the law's states (differentiators re-initialize from the next measurement, integrators at 0)."""
+        self.law.reset()
+        self._last_law_cmd = None
+        self.resets += 1
+        self.input_faults.count("joint_states:gap_reset", f"{why}: law reset ({self.resets} so far)")
+
+    def _step_period(self, t_ns: int) -> float | None:
+        """The law's period for a sample stamped ``t_ns``, or None to skip it (counted).
+
+        Stamps further than ``stamp_tolerance_s`` from the node's clock are refused (future, past); a stamp at
+        or before the last one is skipped, unless it is the BACKWARD_RESET_SAMPLES-th in a row (a new time
+        base: reset); a pause longer than ``gap_reset_s`` resets the law (the plant restarted or the loop was
+        broken: integrators and estimates of before the pause are stale); other periods are bounded by
+        MAX_DT_FACTOR nominal periods. After a reset the law steps with the nominal period.
+        """
+        tol_ns = self._stamp_tol_ns
+        if tol_ns > 0:
+            now = self._clock.now().nanoseconds
+            if t_ns - now > tol_ns:
+                self.input_faults.count("joint_states:stamp_future", f"stamp {(t_ns - now) * 1e-9:.3f} s ahead")
+                return None
+            if now - t_ns > tol_ns:
+                self.input_faults.count("joint_states:stamp_past", f"stamp {(now - t_ns) * 1e-9:.3f} s old")
+                return None
+        last = self._last_ns
+        if last is None:
+            self._last_ns = t_ns
+            return self.period_s
+        if t_ns <= last:
+            self._backward += 1
+            if self._backward < BACKWARD_RESET_SAMPLES:
+                self.input_faults.count("joint_states:stamp_not_increasing",
+                                        f"stamp {(last - t_ns) * 1e-9:.6f} s before the last one: skipped")
+                return None
+            self._backward = 0
+            self._last_ns = t_ns
+            self._reset_state(f"{BACKWARD_RESET_SAMPLES} stamps in a row at or before the last one")
+            return self.period_s
+        self._backward = 0
+        self._last_ns = t_ns
+        gap_s = (t_ns - last) * 1.0e-9
+        if gap_s > self._gap_reset_s:
+            self._reset_state(f"gap of {gap_s:.3f} s in /joint_states (gap_reset_s {self._gap_reset_s:g})")
+            return self.period_s
+        return min(gap_s, self.max_dt_s)
+
     # -- callbacks ----------------------------------------------------------------------------------------
     def _on_reference(self, msg: Float64MultiArray) -> None:
         try:
             preview = read_preview(msg)
-        except PreviewError as err:
+        except (PreviewError, TypeError, ValueError, OverflowError) as err:
             self.previews_rejected += 1
-            self.get_logger().warning(f"reference preview refused: {err}", throttle_duration_sec=5.0)
+            self.input_faults.count("reference:malformed", f"reference preview refused: {err}")
             return
         if preview.n_joints != self.n_joints:
             self.previews_rejected += 1
-            self.get_logger().warning(
-                f"reference preview for {preview.n_joints} joint(s) refused: the law controls {self.n_joints}",
-                throttle_duration_sec=5.0)
+            self.input_faults.count(
+                "reference:wrong_joints",
+                f"reference preview for {preview.n_joints} joint(s) refused: the law controls {self.n_joints}")
             return
         if self.preview is None:
             self.get_logger().info(f"reference received (origin {preview.origin_ns} ns): control starts")
         self.preview = preview
+        if self._pending is not None:  # lockstep: the sample waiting for a preview that covers it
+            pending, self._pending = self._pending, None
+            self._on_state(pending)
 
     def _on_state(self, msg: JointState) -> None:
         preview = self.preview
         if preview is None:
+            if self.lockstep:
+                self._pending = msg
             return
-        t_ns = stamp_ns(msg.header.stamp)
-        last = self._last_ns
-        if last is None:
-            dt = self.period_s
-        else:
-            if t_ns <= last:
-                return
-            dt = min((t_ns - last) * 1.0e-9, self.max_dt_s)
-        self._last_ns = t_ns
+        try:
+            t_ns, position = parse_joint_state(msg, self.plant.joint_names)
+        except JointStateError as err:
+            self.input_faults.count(f"joint_states:{err.reason}", f"joint state refused: {err}")
+            return
+        if self.lockstep and not preview.at((t_ns - preview.origin_ns) * 1.0e-9)[1]:
+            self._pending = msg  # lockstep: answer it with the reference at its stamp, never a held one
+            return
+        dt = self._step_period(t_ns)
+        if dt is None:
+            return
         t_s = (t_ns - preview.origin_ns) * 1.0e-9
         ref, ok = preview.at(t_s)
-        position = tuple(msg.position)
         law = self.law
         try:
             out = law.step(t_s, position, ref, dt)
             law_cmd = tuple(float(c) for c in out.command)
             cmd = law_cmd if self._convert is None else tuple(float(c) for c in self._convert(out.command))
         except (ValueError, ArithmeticError, IndexError) as err:
-            self.get_logger().error(f"law step failed at t = {t_s:.4f} s: {err}", throttle_duration_sec=5.0)
+            self.input_faults.count("steps:failed", f"law step failed at t = {t_s:.4f} s: {err}")
             return
         if not all(math.isfinite(c) for c in cmd):
-            self.get_logger().error(f"non-finite command {cmd} at t = {t_s:.4f} s: not sent",
-                                    throttle_duration_sec=5.0)
+            self.input_faults.count("steps:non_finite_command", f"non-finite command {cmd} at t = {t_s:.4f} s: "
+                                    "not sent")
             return
         lo, hi = self.u_lo, self.u_hi
         cmd = tuple(lo if c < lo else (hi if c > hi else c) for c in cmd)
@@ -280,6 +396,10 @@ class ControllerNode(Node):
             if spec is None:
                 raise ParameterError(f"{self.get_name()}: unknown parameter {p.name!r}")
             values[p.name] = check_value(spec, p.value, f"{self.get_name()}.{p.name}")
+        # the cross-field rules of every law whose gains change (twisting: r1 > r2 > 0), active or not
+        for name in {p.name.partition(".")[0] for p in params if "." in p.name} & set(self.laws):
+            gains = {f.name: values[f"{name}.{f.name}"] for f in fields_of(self.laws[name].params_type)}
+            from_mapping(self.laws[name].params_type, gains)
         return values, build_law(values, self.plant, self.laws, self.period_s)
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
@@ -289,8 +409,20 @@ class ControllerNode(Node):
             return SetParametersResult(successful=False, reason=str(err))
         return SetParametersResult(successful=True)
 
+    def _set_stamp_rules(self, values: dict[str, Any]) -> None:
+        self._gap_reset_s = float(values["gap_reset_s"])
+        # lockstep: the plant is the clock, and this node's view of /clock may lag its samples: no stamp check
+        self._stamp_tol_ns = 0 if self.lockstep else round(float(values["stamp_tolerance_s"]) * 1.0e9)
+
     def _apply(self, params: list[Parameter]) -> None:
+        if all(p.name in STAMP_RULES for p in params):  # no new law for these
+            values = dict(self._values)
+            values.update({p.name: check_value(self._specs[p.name], p.value, p.name) for p in params})
+            self._values = values
+            self._set_stamp_rules(values)
+            return
         values, new = self._candidate(params)
+        self._set_stamp_rules(values)
         old = self.law
         estimates = old.export_estimates()
         if self._last_law_cmd is not None and new.context.output_mode == old.context.output_mode:

@@ -21,6 +21,11 @@ nothing of the experiment), then sets the reference node's ``start_time_ns`` to 
 stamp shared by parameter) and learns the origin back from the first preview. The bag therefore starts with a
 pre-roll at t_s < 0, the reference held at r(0).
 
+Lockstep (``ExperimentSpec.lockstep``, ``smc run --lockstep``; docs/timing.md): every node gets ``lockstep``
+(the plant also ``lockstep_steps``: pre-roll + duration + ``LOCKSTEP_TAIL_S``), the monitor runs on sim time,
+the origin is ``LOCKSTEP_START_NS + start_delay_s`` (the same in every run), and :meth:`Experiment.finish` waits
+until the plant has made its steps and holds, so the bag does not depend on when the nodes are stopped.
+
 The monitor is a small rclpy node in its own context (no global ``rclpy.init``), spun by an EventsExecutor with
 ``spin_once`` timeouts; it also carries the parameter-service clients.
 """
@@ -42,10 +47,14 @@ from smc_msgs_py.schema import FieldSpec, ParameterError
 from smc_plant_sim.registry import PLANTS, TRAJECTORIES
 
 __all__ = [
+    "LOCKSTEP_START_NS",
+    "LOCKSTEP_TAIL_S",
     "NODE_MODULES",
     "Experiment",
     "ExperimentError",
     "ExperimentSpec",
+    "lockstep_period_ns",
+    "lockstep_steps",
     "node_parameter_specs",
     "parse_overrides",
     "validate_overrides",
@@ -63,6 +72,14 @@ STOP_ORDER: tuple[tuple[str, ...], ...] = (
     (topics.REFERENCE_NODE, topics.CONTROLLER_NODE, topics.PLANT_NODE),
     (topics.RECORDER_NODE,),
 )
+
+
+LOCKSTEP_START_NS = 1_000_000_000
+"""Sim time of the plant's first sample in lockstep (:data:`smc_plant_sim.nodes.plant_node.LOCKSTEP_START_NS`,
+repeated here so that this module does not import rclpy at import time)."""
+
+LOCKSTEP_TAIL_S = 0.1
+"""Lockstep: sim time the plant runs past the experiment's duration before it holds (s)."""
 
 
 class ExperimentError(RuntimeError):
@@ -85,6 +102,8 @@ class ExperimentSpec:
     start_delay_s: float = 1.0
     origin_timeout_s: float = 30.0
     record: bool = True
+    lockstep: bool = False
+    """Deterministic sim-time mode (docs/timing.md): the plant publishes /clock and waits for each answer."""
 
     def resolved_run_dir(self) -> Path:
         """Where logs and params.yaml go: ``run_dir``, or ``<bag>_run`` next to the bag."""
@@ -156,6 +175,9 @@ def validate_overrides(spec: ExperimentSpec) -> dict[str, dict[str, Any]]:
         topics.REFERENCE_NODE: {"plant": spec.plant, "trajectory": spec.trajectory, "auto_start": False,
                                 "start_delay_s": float(spec.start_delay_s)},
     }
+    if spec.lockstep:
+        for node_values in typed.values():
+            node_values["lockstep"] = True
     for node, values in spec.params.items():
         if node not in specs:
             raise ParameterError(f"--param: unknown node {node!r}; accepted: {', '.join(specs)}")
@@ -192,6 +214,27 @@ def validate_overrides(spec: ExperimentSpec) -> dict[str, dict[str, Any]]:
     return typed
 
 
+def lockstep_period_ns(params: Mapping[str, Mapping[str, Any]]) -> int:
+    """The plant's period (ns) from the typed node parameters (its ``rate_hz``, default 1 kHz)."""
+    return round(1.0e9 / float(params.get(topics.PLANT_NODE, {}).get("rate_hz", 1000.0)))
+
+
+def lockstep_steps(spec: ExperimentSpec, params: Mapping[str, Mapping[str, Any]]) -> int:
+    """Periods the plant makes in lockstep: the pre-roll (``start_delay_s``), the duration (default: the
+    trajectory's) and ``LOCKSTEP_TAIL_S``, so that ``smc run``'s last wait (duration + its tail) is inside."""
+    duration = spec.duration_s
+    if duration is None:
+        from smc_control.scenario import make_trajectory
+        from smc_plant_sim.registry import plant_class
+
+        ref = params.get(topics.REFERENCE_NODE, {})
+        fields = {k: v for k, v in ref.items() if k in _trajectory_fields(spec.trajectory)}
+        duration = make_trajectory(spec.trajectory, fields,
+                                   n_joints=len(plant_class(spec.plant).controlled_joints)).duration_s
+    total_s = float(spec.start_delay_s) + float(duration) + LOCKSTEP_TAIL_S
+    return math.ceil(total_s * 1.0e9 / lockstep_period_ns(params))
+
+
 def _plant_fields(plant: str) -> set[str]:
     from smc_msgs_py.schema import fields_of
     from smc_plant_sim.registry import plant_class
@@ -209,7 +252,7 @@ def _trajectory_fields(trajectory: str) -> set[str]:
 class _Monitor:
     """The experiment's own rclpy node: learns the origin, watches diagnostics, sets parameters."""
 
-    def __init__(self, domain_id: int | None) -> None:
+    def __init__(self, domain_id: int | None, sim_time: bool = False) -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.experimental import EventsExecutor
@@ -221,7 +264,11 @@ class _Monitor:
 
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+        from rclpy.parameter import Parameter
+
+        overrides = [Parameter("use_sim_time", value=True)] if sim_time else []
         self.node = Node(f"smc_run_monitor_{int(time.time() * 1e3) % 100000}", context=self.context,
+                         parameter_overrides=overrides,
                          start_parameter_services=False, enable_rosout=False)
         self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -342,6 +389,8 @@ class Experiment:
         self.exit_codes: dict[str, int] = {}
         self.monitor: _Monitor | None = None
         self._start_sent = False
+        self.finished_wall_s: float | None = None
+        self.lockstep_sim_s = 0.0
 
     # -- life cycle -----------------------------------------------------------------------------------------
     def __enter__(self) -> Experiment:
@@ -361,8 +410,10 @@ class Experiment:
         if spec.record:
             params[topics.RECORDER_NODE] = {"bag_path": str(self.bag.resolve()),
                                            "topics": list(topics.EXPERIMENT_TOPICS)}
+        if spec.lockstep:
+            params[topics.PLANT_NODE].setdefault("lockstep_steps", lockstep_steps(spec, self.params))
         params_file = write_params_file(self.run_dir / "params.yaml", params)
-        self.monitor = _Monitor(spec.domain_id)
+        self.monitor = _Monitor(spec.domain_id, sim_time=spec.lockstep)
         for name, module in NODE_MODULES.items():
             if name == topics.RECORDER_NODE and not spec.record:
                 continue
@@ -391,7 +442,8 @@ class Experiment:
                     raise ExperimentError(f"the nodes were not ready within {limit:g} s: no {', '.join(missing)} "
                                           f"(logs in {self.run_dir / 'logs'})")
                 mon.spin(0.05)
-            origin = mon.now_ns() + round(self.spec.start_delay_s * 1e9)
+            start_ns = LOCKSTEP_START_NS if self.spec.lockstep else mon.now_ns()
+            origin = start_ns + round(self.spec.start_delay_s * 1e9)
             answer = mon.set_parameters(topics.REFERENCE_NODE, {"start_time_ns": origin},
                                         timeout_s=max(1.0, deadline - time.monotonic()))
             if not answer[0][0]:
@@ -433,6 +485,29 @@ class Experiment:
 
     def get_parameters(self, node: str, names: Sequence[str]) -> dict[str, Any]:
         return self._mon().get_parameters(node, names)
+
+    def finish(self, timeout_s: float = 60.0) -> None:
+        """Lockstep: wait until the plant has made its ``lockstep_steps`` and holds (the monitor's sim clock at the
+        last sample), then 0.5 s of wall time for the last answer and the recorder; so the bag does not depend on
+        when the nodes are stopped. Real time: nothing to wait for."""
+        if not self.spec.lockstep:
+            return
+        mon = self._mon()
+        steps = int(self.params[topics.PLANT_NODE].get("lockstep_steps", 0)) or lockstep_steps(self.spec, self.params)
+        end_ns = LOCKSTEP_START_NS + steps * self._period_ns()
+        deadline = time.monotonic() + timeout_s
+        while mon.now_ns() < end_ns:
+            self.check_alive()
+            if time.monotonic() > deadline:
+                raise ExperimentError(f"lockstep: sim time {mon.now_ns()} ns did not reach {end_ns} ns within "
+                                      f"{timeout_s:g} s")
+            mon.spin(0.05)
+        self.finished_wall_s = time.monotonic()
+        self.lockstep_sim_s = (end_ns - LOCKSTEP_START_NS) * 1.0e-9
+        mon.spin(0.5)
+
+    def _period_ns(self) -> int:
+        return lockstep_period_ns(self.params)
 
     def stop_node(self, name: str) -> int:
         """Stop one node now (SIGINT first); its exit code."""

@@ -10,6 +10,10 @@ the experiment time origin, lets the experiment run ``--duration`` seconds of ex
 trajectory's own length), stops the nodes (SIGINT, then SIGTERM/SIGKILL as fallback; the recorder last), checks
 the bag and prints the plant's timing and the run's metrics (also written to ``<run>/metrics.json``).
 
+``--lockstep``: the deterministic sim-time mode (docs/timing.md): the plant publishes ``/clock`` and advances one
+period only when the answer to its current sample has arrived; two runs give the same bag; the speed against real
+time is printed.
+
 ``smc demo`` is ``smc run`` of the EGR benchmark with super-twisting on S2, in ``runs/<timestamp>/`` (the bag in
 ``runs/<timestamp>/bag``).
 
@@ -32,6 +36,7 @@ import json
 import math
 import os
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -69,6 +74,9 @@ def _parser(prog: str, demo: bool) -> argparse.ArgumentParser:
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID of the nodes (default: environment)")
     p.add_argument("--start-delay", type=float, default=1.0,
                    help="time between the first plant sample and the origin (s, default 1)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="deterministic sim-time mode: the plant advances one period per answered sample "
+                        "(docs/timing.md)")
     return p
 
 
@@ -119,7 +127,14 @@ def run_experiment(spec: Any, *, out: Any = sys.stdout) -> int:
         exp.start()
         origin_ns = exp.wait_for_origin()
         print(f"smc run: experiment running (origin {origin_ns} ns)", file=out, flush=True)
+        started = time.monotonic()
         exp.wait_until(duration + TAIL_S)
+        exp.finish()
+        if spec.lockstep and exp.finished_wall_s is not None:
+            wall = exp.finished_wall_s - started
+            sim = exp.lockstep_sim_s
+            print(f"smc run: lockstep: {sim:.3f} s of experiment time in {wall:.3f} s of wall time "
+                  f"({sim / wall:.2f} x real time)", file=out, flush=True)
     except ExperimentError as err:
         failure = str(err)
     except KeyboardInterrupt:
@@ -184,7 +199,8 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
         if demo:
             run_dir = Path("runs") / _timestamp()
             spec = ExperimentSpec(bag=run_dir / "bag", run_dir=run_dir, duration_s=args.duration,
-                                  params=overrides, domain_id=domain, start_delay_s=args.start_delay)
+                                  params=overrides, domain_id=domain, start_delay_s=args.start_delay,
+                                  lockstep=args.lockstep)
         else:
             bag = args.bag
             run_dir = args.run_dir
@@ -193,7 +209,7 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
                 bag = run_dir / "bag"
             spec = ExperimentSpec(plant=args.plant, law=args.law, surface=args.surface, trajectory=args.trajectory,
                                   duration_s=args.duration, bag=bag, run_dir=run_dir, params=overrides,
-                                  domain_id=domain, start_delay_s=args.start_delay)
+                                  domain_id=domain, start_delay_s=args.start_delay, lockstep=args.lockstep)
         code = run_experiment(spec)
     except ParameterError as err:
         print(f"{prog}: {err}", file=sys.stderr)

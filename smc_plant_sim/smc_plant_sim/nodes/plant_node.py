@@ -21,6 +21,9 @@ between the previous tick and this one; the share is counted from the first acce
 
 Commands are refused (counted, never fatal) when the layout's unit label is not the plant's input unit, the
 size is not the number of inputs, or a value is not finite (:func:`smc_msgs_py.conversions.parse_command`).
+A command beyond the input limits (the supply voltage, the torque limits) is clamped to them and applied. Both
+are counted by reason on ``/plant/input_faults`` (:mod:`smc_msgs_py.faults`, published with each periodic
+diagnostics record) and logged at most once per reason every 5 s (docs/safety.md).
 
 Parameters: ``plant`` and ``param_set`` (read-only) choose the model; every field of the plant's parameter set
 is a parameter with its schema's description and range. Fields that are run-time conditions of the plant
@@ -34,18 +37,24 @@ from __future__ import annotations
 import importlib
 import math
 import sys
+import time
 from collections.abc import Sequence
 from typing import Any
 
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from smc_msgs_py import qos, topics
 from smc_msgs_py.conversions import (
+    COMMAND_FAULTS,
     CommandError,
+    clamp_command,
     make_command_msg,
     make_joint_state_msg,
     make_record_msg,
@@ -54,14 +63,31 @@ from smc_msgs_py.conversions import (
     set_float_data,
     set_joint_state,
 )
+from smc_msgs_py.faults import INPUT_FAULT_TOPICS, InputFaults
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS, plant_diagnostics_layout
 from smc_msgs_py.node_util import run_node
+from smc_msgs_py.param_check import refuse_unknown_overrides
 from smc_msgs_py.ros_params import check_value, declare_specs, node_spec, schema_specs
 from smc_msgs_py.schema import FieldSpec, ParameterError, ParamSet, fields_of, from_mapping, replace
 from smc_plant_sim.plants.base import Plant
 from smc_plant_sim.registry import PLANTS, plant_class
 
 __all__ = ["CONDITION_CANDIDATES", "MAX_CATCH_UP_S", "PlantNode", "build_plant", "main", "plant_parameter_specs"]
+
+LOCKSTEP_START_NS = 1_000_000_000
+"""Lockstep mode: the sim time (ns) of the first sample. Fixed, so that two runs stamp alike; not 0, because under
+``use_sim_time`` a ROS time of 0 means "no /clock received yet"."""
+
+LOCKSTEP_TIMEOUT_S = 2.0
+"""Lockstep mode: wall time (s) the plant waits for the answer to a sample before it advances anyway with the
+input in force (a controller that skipped a sample must not stall the run; counted in ``lockstep_timeouts``)."""
+
+LOCKSTEP_READ = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE)
+"""Lockstep mode: the loop's readers are reliable (a lost sample or answer would stall the handshake; only one
+sample is ever in flight, so nothing queues)."""
+
+CLOCK_TOPIC = "/clock"
 
 MAX_CATCH_UP_S = 1.0
 """Longest stretch of time one tick integrates (s); longer gaps are dropped, not simulated."""
@@ -85,6 +111,11 @@ NODE_SPECS: dict[str, FieldSpec] = {
     "diagnostics_rate_hz": node_spec("diagnostics_rate_hz", 10.0, lo=0.1, hi=1.0e3, unit="Hz",
                                      doc="rate of periodic /plant/diagnostics records"),
     "seed": node_spec("seed", 0, lo=0, hi=2**31 - 1, read_only=True, doc="seed of the sensor noise"),
+    "lockstep": node_spec("lockstep", False, read_only=True,
+                          doc="deterministic sim-time mode: publish /clock and advance one period per answered "
+                              "sample (docs/timing.md)"),
+    "lockstep_steps": node_spec("lockstep_steps", 0, lo=0, hi=2**31 - 1, read_only=True,
+                                doc="lockstep: periods to advance after the first sample, then hold (0 = no limit)"),
 }
 
 
@@ -174,6 +205,8 @@ class PlantNode(Node):
         self.input_mode = self.plant.input_mode
         self.n_inputs = len(self.plant.input_names)
         self._safe = tuple(float(x) for x in self.plant.safe_input())
+        self.lockstep = bool(values["lockstep"])
+        self._ls_t_ns = LOCKSTEP_START_NS
 
         # state of the loop (times in ns on the node's ROS clock)
         self._now_clock = self.get_clock()
@@ -199,11 +232,17 @@ class PlantNode(Node):
         self._diag_msg = make_record_msg(self._diag_layout)
         self._js_pub = self.create_publisher(JointState, topics.JOINT_STATES, qos.PUBLISH)
         self._diag_pub = self.create_publisher(Float64MultiArray, topics.PLANT_DIAGNOSTICS, qos.SLOW_PUBLISH)
-        self.create_subscription(Float64MultiArray, topics.CONTROLLER_COMMANDS, self._on_command, qos.LOOP_READ)
+        self.create_subscription(Float64MultiArray, topics.CONTROLLER_COMMANDS,
+                                 self._ls_on_command if self.lockstep else self._on_command,
+                                 LOCKSTEP_READ if self.lockstep else qos.LOOP_READ)
+        self._setup_input_faults()
         self._timer = self.create_timer(self.period_s, self._tick)
         self._diag_timer = self.create_timer(1.0 / float(values["diagnostics_rate_hz"]), self._on_diag_timer)
+        if self.lockstep:
+            self._setup_lockstep(int(values["lockstep_steps"]), float(values["diagnostics_rate_hz"]))
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
+        refuse_unknown_overrides(self)
         unit = make_command_msg(self.input_mode, self.n_inputs).layout.dim[0].label
         self.get_logger().info(
             f"plant {self.plant_name} at {self.rate_hz:g} Hz; takes {self.input_mode} ({unit}) on "
@@ -213,6 +252,8 @@ class PlantNode(Node):
 
     # -- time ---------------------------------------------------------------------------------------------
     def _now_ns(self) -> int:
+        if self.lockstep:
+            return self._ls_t_ns
         return int(self._now_clock.now().nanoseconds)
 
     def _advance_to(self, t_ns: int) -> None:
@@ -264,15 +305,31 @@ class PlantNode(Node):
                 )
                 self._publish_diag(now, "watchdog_tripped")
 
+    def _setup_input_faults(self) -> None:
+        """Counters of refused/clamped commands (:mod:`smc_msgs_py.faults`), published on /plant/input_faults
+        with every periodic diagnostics record; log lines at most one per reason every 5 s."""
+        self._u_lo, self._u_hi = (float(x) for x in self.plant.input_limits)
+        self.input_faults = InputFaults([f"commands:{r}" for r in COMMAND_FAULTS], self.get_logger().warning,
+                                        lambda: self._now_ns() * 1.0e-9)
+        self._faults_msg = make_record_msg(self.input_faults.layout)
+        self._faults_pub = self.create_publisher(Float64MultiArray, INPUT_FAULT_TOPICS["plant"], qos.SLOW_PUBLISH)
+
+    def _publish_input_faults(self) -> None:
+        set_float_data(self._faults_msg, self.input_faults.record())
+        self._faults_pub.publish(self._faults_msg)
+
     def _on_command(self, msg: Float64MultiArray) -> None:
         try:
             u = parse_command(msg, self.input_mode, self.n_inputs)
-        except CommandError as err:
+        except (CommandError, TypeError, ValueError, OverflowError) as err:
             self.commands_rejected += 1
             self.last_rejection = str(err)
-            self.get_logger().warning(f"command refused ({self.commands_rejected} so far): {err}",
-                                      throttle_duration_sec=5.0)
+            self.input_faults.count(f"commands:{getattr(err, 'reason', 'layout')}", f"command refused: {err}")
             return
+        u, clamped = clamp_command(u, self._u_lo, self._u_hi)
+        if clamped:
+            self.input_faults.count("commands:beyond_limit",
+                                    f"command beyond the input limits [{self._u_lo:g}, {self._u_hi:g}]: clamped")
         now = self._now_ns()
         self._advance_to(now)
         self._u_cmd = u
@@ -292,6 +349,7 @@ class PlantNode(Node):
     def _on_diag_timer(self) -> None:
         if self._t_ns is not None:
             self._publish_diag(self._t_ns, "periodic")
+        self._publish_input_faults()
 
     def _publish_diag(self, t_ns: int, event: str) -> None:
         nan = math.nan
@@ -323,6 +381,105 @@ class PlantNode(Node):
             self._window_max_ns = 0
         set_float_data(self._diag_msg, pack_record(self._diag_layout, values))
         self._diag_pub.publish(self._diag_msg)
+
+    # -- lockstep --------------------------------------------------------------------------------------------
+    def _setup_lockstep(self, steps: int, diag_rate_hz: float) -> None:
+        """Lockstep mode: time is a step counter published on /clock; see docs/timing.md.
+
+        States: ``armed`` (/clock = LOCKSTEP_START_NS re-published every 0.1 s of wall time, no sample yet) until
+        the first reference preview arrives (the origin is fixed and the recorder subscribed: ``smc run`` gives the
+        origin only then); ``running``: the sample at t is published, and the plant advances to t + period only when
+        both the answer's command (accepted by :meth:`_on_command`) and the controller's record stamped t
+        (``/controller/state`` ``stamp_s``) have arrived; ``done`` after ``steps`` periods (0 = never): the plant
+        holds, so the bag's content does not depend on when the nodes are stopped. The 1 kHz timer is off; the
+        periodic diagnostics are published every ``1/diagnostics_rate_hz`` of sim time from the step counter (a
+        timer on the node's sim clock would fire when this node happens to see /clock).
+        """
+        self.set_parameters([Parameter("use_sim_time", value=True)])
+        self._timer.cancel()
+        self._diag_timer.cancel()
+        self._ls_period_ns = round(1.0e9 / self.rate_hz)
+        self._ls_diag_ns = max(self._ls_period_ns, round(1.0e9 / diag_rate_hz))
+        self._ls_steps_left = steps if steps > 0 else -1
+        self.lockstep_state = "armed"
+        self.lockstep_timeouts = 0
+        self._ls_accepted0 = 0
+        self._ls_answered = False
+        self._ls_stamp_offset: int | None = None
+        self._ls_wait_t0 = 0.0
+        self._clock_msg = ClockMsg()
+        self._clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, qos.PUBLISH)
+        self.create_subscription(Float64MultiArray, topics.REFERENCE, self._ls_on_reference, qos.REFERENCE_READ)
+        self.create_subscription(Float64MultiArray, topics.CONTROLLER_STATE, self._ls_on_record, LOCKSTEP_READ)
+        self._ls_timer = self.create_timer(0.1, self._ls_wall_tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._ls_publish_clock()
+
+    def _ls_publish_clock(self) -> None:
+        sec, nanosec = divmod(self._ls_t_ns, 1_000_000_000)
+        self._clock_msg.clock.sec = sec
+        self._clock_msg.clock.nanosec = nanosec
+        self._clock_pub.publish(self._clock_msg)
+
+    def _ls_sample(self) -> None:
+        """Publish the sample at the lockstep time and wait for its answer."""
+        self._ls_publish_clock()
+        self._tick()
+        if self._ls_t_ns > LOCKSTEP_START_NS and (self._ls_t_ns - LOCKSTEP_START_NS) % self._ls_diag_ns == 0:
+            self._on_diag_timer()
+        self._ls_accepted0 = self.commands_accepted
+        self._ls_answered = False
+        self._ls_wait_t0 = time.monotonic()
+
+    def _ls_advance(self) -> None:
+        if self._ls_steps_left == 0:
+            if self.lockstep_state != "done":
+                self.lockstep_state = "done"
+                self.get_logger().info(f"lockstep: {self.steps - 1} periods done at {self._ls_t_ns} ns; holding")
+            return
+        self._ls_steps_left -= 1
+        self._ls_t_ns += self._ls_period_ns
+        self._ls_sample()
+
+    def _ls_try_advance(self) -> None:
+        if self.lockstep_state == "running" and self._ls_answered and self.commands_accepted > self._ls_accepted0:
+            self._ls_advance()
+
+    def _ls_on_command(self, msg: Float64MultiArray) -> None:
+        self._on_command(msg)
+        self._ls_try_advance()
+
+    def _ls_on_record(self, msg: Float64MultiArray) -> None:
+        off = self._ls_stamp_offset
+        if off is None:
+            for dim in msg.layout.dim:
+                if dim.label == "stamp_s":
+                    off = self._ls_stamp_offset = int(dim.stride)  # a fixed field: same offset in every record
+                    break
+            else:
+                return
+        try:
+            stamp = round(float(msg.data[off]) * 1.0e9)
+        except (IndexError, ValueError, OverflowError):
+            return
+        if 2 * abs(stamp - self._ls_t_ns) < self._ls_period_ns:
+            self._ls_answered = True
+            self._ls_try_advance()
+
+    def _ls_on_reference(self, msg: Float64MultiArray) -> None:
+        if self.lockstep_state == "armed":
+            self.lockstep_state = "running"
+            self.get_logger().info(f"lockstep: reference seen, first sample at {self._ls_t_ns} ns (sim time)")
+            self._ls_sample()
+
+    def _ls_wall_tick(self) -> None:
+        if self.lockstep_state != "running":
+            self._ls_publish_clock()  # late joiners learn the time
+        elif time.monotonic() - self._ls_wait_t0 > LOCKSTEP_TIMEOUT_S:
+            self.lockstep_timeouts += 1
+            self.get_logger().warning(f"lockstep: no answer to the sample at {self._ls_t_ns} ns within "
+                                      f"{LOCKSTEP_TIMEOUT_S:g} s; advancing with the input in force "
+                                      f"({self.lockstep_timeouts} so far)")
+            self._ls_advance()
 
     # -- parameters -----------------------------------------------------------------------------------------
     def _candidate(self, params: Sequence[Parameter]) -> dict[str, Any]:

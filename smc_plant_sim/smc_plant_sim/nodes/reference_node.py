@@ -31,6 +31,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -66,6 +67,9 @@ NODE_SPECS: dict[str, FieldSpec] = {
                                doc="automatic origin: this long after the first state once subscribers are there"),
     "wait_subscribers": node_spec("wait_subscribers", 1, lo=0, hi=100, read_only=True,
                                   doc="automatic origin: subscriptions to /reference to wait for"),
+    "lockstep": node_spec("lockstep", False, read_only=True,
+                          doc="deterministic sim-time mode: sim time, previews on a fixed grid of sim time "
+                              "(docs/timing.md)"),
 }
 
 
@@ -143,7 +147,10 @@ class ReferenceNode(Node):
         self.previews = 0
         self._pub = self.create_publisher(Float64MultiArray, topics.REFERENCE, qos.SLOW_PUBLISH)
         self._state_sub = None
-        if self.origin_ns is None and bool(values["auto_start"]):
+        self.lockstep = bool(values["lockstep"])
+        if self.lockstep:
+            self._setup_lockstep(values)
+        elif self.origin_ns is None and bool(values["auto_start"]):
             self._state_sub = self.create_subscription(JointState, topics.JOINT_STATES, self._on_state,
                                                        qos.LOOP_READ)
         self._timer = self.create_timer(float(values["publish_period_s"]), self._publish)
@@ -180,7 +187,54 @@ class ReferenceNode(Node):
             self._state_sub = None
         self._publish()
 
+    # -- lockstep ------------------------------------------------------------------------------------------
+    def _setup_lockstep(self, values: dict[str, Any]) -> None:
+        """Lockstep mode: sim time; previews at the multiples of ``publish_period_s`` of sim time, each one
+        computed at its grid time (missed grid times are caught up), so the bag's previews do not depend on when
+        this node happens to see /clock. The plant waits for the first preview before its first sample, so the
+        automatic origin cannot wait for a state: with ``auto_start`` it is fixed, on a wall-clock check every
+        0.1 s, once the sim clock runs and ``wait_subscribers`` subscriptions exist (now + ``start_delay_s``)."""
+        self.set_parameters([Parameter("use_sim_time", value=True)])
+        self._ls_period_ns = max(1, round(float(values["publish_period_s"]) * NS_PER_S))
+        self._ls_last_ns: int | None = None
+        self._ls_auto = self.origin_ns is None and bool(values["auto_start"])
+        self._ls_timer = self.create_timer(0.1, self._ls_wall_tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _ls_wall_tick(self) -> None:
+        now_ns = int(self._now_clock.now().nanoseconds)
+        if now_ns <= 0:
+            return
+        if self.origin_ns is None:
+            if self._ls_auto and self.count_subscribers(topics.REFERENCE) >= int(self._values["wait_subscribers"]):
+                self._fix_origin(now_ns + round(float(self._values["start_delay_s"]) * NS_PER_S))
+        elif self._ls_last_ns is None:
+            self._publish()  # the sim-time timer may not have fired yet: the plant waits for this first preview
+
+    def _publish_lockstep(self) -> None:
+        now_ns = int(self._now_clock.now().nanoseconds)
+        if now_ns <= 0 or self.origin_ns is None:
+            return
+        p = self._ls_period_ns
+        grid = now_ns - now_ns % p
+        first = grid if self._ls_last_ns is None else self._ls_last_ns + p
+        for g in range(first, grid + 1, p):
+            self._pub.publish(self._preview_msg(g))
+            self.previews += 1
+            self._ls_last_ns = g
+
+    def _preview_msg(self, now_ns: int) -> Any:
+        """The preview message a publication at ROS time ``now_ns`` carries."""
+        assert self.origin_ns is not None
+        t_now = (now_ns - self.origin_ns) * 1.0e-9
+        dt = self.dt_s
+        k0 = math.floor((t_now - float(self._values["history_s"])) / dt)
+        k1 = math.ceil((t_now + float(self._values["horizon_s"])) / dt)
+        return make_preview_msg(self.origin_ns, k0 * dt, dt, self.cache.window(k0, k1))
+
     def _publish(self) -> None:
+        if self.lockstep:
+            self._publish_lockstep()
+            return
         if self.origin_ns is None:
             return
         now_ns = int(self._now_clock.now().nanoseconds)

@@ -36,26 +36,34 @@ Modelling choices (all of them selectable through :class:`EgrParams`):
   effort is the applied motor torque at the output shaft (N m).
 
 Integration (one scheme for both parameter sets, stiff-safe at any step): the control
-period ``dt_s`` is split into ``n = ceil(substeps * dt_s / 1 ms)`` substeps of length h.
-Each substep
+period ``dt_s`` is split into ``n = ceil(substeps * dt_s / 1 ms)`` substeps of length h, the
+input held (zero-order hold). Per substep, one scalar linear equation in the new velocity:
 
-1. freezes the bristle relaxation rate ``a = sigma0*|omega0|/g(omega0)`` at the substep's
-   starting velocity and takes the EXACT bristle update for a constant velocity,
-   ``z1 = E*z0 + P*omega1`` with ``E = exp(-a*h)``, ``P = (1 - E)/a`` (= h as a -> 0),
-   evaluated with the end-of-substep velocity omega1 (so it stays linear in omega1);
-2. treats the conservative part (inertia, spring, pre-compression, input, load) with the
-   implicit midpoint rule, ``theta1 = theta0 + h*(omega0 + omega1)/2`` and the spring at
-   ``(theta0 + theta1)/2``: the energy ``J w^2/2 + K theta^2/2 + T_pc theta`` of the unforced
-   undamped plant is conserved to rounding;
-3. treats every dissipative velocity term (back-EMF ``K_a^2/R``, sigma2, the bristle terms
-   ``sigma0*z1 + sigma1*(z1 - z0)/h``) implicitly at omega1 (backward Euler: L-stable, so the
-   literal set, whose fastest pole is about -5e7 1/s, is damped and not rung);
-4. solves the resulting scalar linear equation for omega1 (one division), then applies the
-   end stops.
+1. Bristles: ``Z(w) = E z0 + w P`` is the EXACT update of z over the substep for a constant
+   velocity w (``E = exp(-a h)``, ``P = (1 - E)/a``, ``a = sigma0 |w| / g(w)``; series below
+   a h = 0.01). It is linearized about the starting velocity w0 INCLUDING da/dw, so that in
+   steady sliding friction stays at g(w) instead of acting as a false damping g/|w| (the
+   frozen-rate update costs 15 x the error on chirp inputs). Negative sensitivities (the
+   Stribeck slope) are cut at zero so the equation stays well posed.
+2. Velocity weight: the velocity that drives z, the damping (back-EMF K_a^2/R and sigma2) and the
+   position is ``wb = w0 + tb (w1 - w0)`` with the exponentially fitted weight
+   ``tb = 1/(1 - exp(-q)) - 1/q``, q = (total velocity damping) h/J: tb = 1/2 (implicit
+   midpoint, second order) for light damping, tb -> 1 (backward Euler, L-stable) for stiff
+   damping such as the literal set's sigma1 = 53 (pole about -5e7 1/s). The spring and the
+   bristle stiffness act at the substep midpoints ``(theta0 + theta1)/2``, ``(z0 + z1)/2``;
+   ``theta1 = theta0 + h wb``.
+3. Reversals: when the solved w1 has the sign opposite to w0, the linearization about w0 is
+   invalid (the friction flips inside the substep); the substep is re-solved with the
+   relaxation rate frozen at w0 (``z1 = E z0 + P wb``), which is bounded and, at low speed,
+   the bristle spring of pre-sliding.
+4. End stops as above.
 
-The default ``substeps = 4`` (h = 0.25 ms at 1 kHz) is the smallest count that keeps the
-angle within about 0.1 mrad of a tight-tolerance Radau solution on voltage step/chirp/PWM
-tests; the measured errors and costs are in ``docs/egr_plant.md``.
+The unforced, frictionless, undamped plant is integrated by the implicit midpoint rule
+(tb = 1/2): ``J w^2/2 + K theta^2/2 + T_pc theta`` is conserved to rounding. The default
+``substeps = 4`` (h = 0.25 ms at 1 kHz, about 5 to 7 us a scalar step) keeps the angle within
+0.03 mrad of a tight-tolerance Radau solution over 2 s of voltage steps or a chirp; a random
+12 V bang-bang input (every period a reversal) drifts about 2 mrad rms over 2 s open loop.
+Measured figures: ``docs/egr_plant.md``.
 
 Batch: with ``batch=B`` every float parameter may be a ``(B,)`` array and the state
 components are ``(B,)`` arrays; the same kernel serves both through ``self.ops``.
@@ -84,8 +92,11 @@ __all__ = [
 
 _T_REF_C = 20.0
 """Reference temperature of R20 and of the flux coefficient (degC)."""
-_PHI_SERIES_BELOW = 1.0e-2
-"""Below this a*h the bristle factor (1 - exp(-x))/x is taken from its Taylor series."""
+_SERIES_BELOW = 1.0e-2
+"""Below this argument the factors (1 - exp(-x))/x, its derivative and the fitted weight are
+taken from their Taylor series (no cancellation, no 0/0)."""
+_BIG = 1.0e300
+"""An effectively infinite velocity bound (rad/s) for the branch-free end-stop clamp."""
 _G_FLOOR_NM = 1.0e-12
 """Floor of g(omega) so that a friction-free set (T_s = T_c = 0) stays finite."""
 _CONTROL_PERIOD_S = 1.0e-3
@@ -302,15 +313,17 @@ class EgrPlant(Plant):
         p = self.p
         n = max(1, math.ceil(p.substeps * dt_s / _CONTROL_PERIOD_S - 1.0e-9))
         h = dt_s / n
-        J, K = p.inertia_kg_m2, p.spring_nm_per_rad
+        J = p.inertia_kg_m2
         self._n = n
         self._h = h
-        self._h_half = 0.5 * h
-        self._w_coef = J / h - 0.25 * K * h
-        self._lhs0 = J / h + 0.25 * K * h + self._emf_damping + p.sigma2_nm_s_per_rad
+        self._j_h = J / h
+        self._h_j = h / J
+        self._k_h_half = 0.5 * p.spring_nm_per_rad * h
+        self._damp = self._emf_damping + p.sigma2_nm_s_per_rad
+        self._sig0_half = 0.5 * p.sigma0_nm_per_rad
         self._sig1_h = p.sigma1_nm_s_per_rad / h
         self._sig0_h = p.sigma0_nm_per_rad * h
-        self._s01 = p.sigma0_nm_per_rad + self._sig1_h
+        self._bristle = self._sig0_half + self._sig1_h
         self._dt_cached = dt_s
 
     def set_condition(self, name: str, value: float) -> None:
@@ -373,7 +386,8 @@ class EgrPlant(Plant):
         """Advance ``dt_s`` (s) holding ``u = (V,)`` or ``(T_m,)``, clamped to the supply."""
         if not dt_s > 0.0 or not math.isfinite(dt_s):
             raise ValueError(f"dt_s = {dt_s!r}: the step must be positive and finite")
-        ops = self.ops
+        ops: Any = self.ops  # ScalarOps or ArrayOps: the same calls on floats or (B,) arrays
+        raw: Any
         if ops.is_batch:
             raw = np.asarray(u[0], dtype=float)
             if not np.all(np.isfinite(raw)):
@@ -397,38 +411,58 @@ class EgrPlant(Plant):
         self.t_s += dt_s
 
     def _integrate(self, theta: Any, w: Any, z: Any, forcing: Any) -> tuple[Any, Any, Any]:
-        """``self._n`` substeps of the scheme in the module docstring (one kernel, both backends)."""
-        ops = self.ops
+        """``self._n`` substeps of the scheme in the module docstring (one kernel, both backends).
+
+        Per substep, with d = w1 - w0 and wb = w0 + tb d (the fitted velocity):
+        ``J d/h = forcing - K (theta0 + theta1)/2 - damp wb - sigma0 (z0 + z1)/2 - sigma1 (z1 - z0)/h``,
+        ``theta1 = theta0 + h wb``, ``z1 = Z0 + zd tb d``, where Z0 is the exact bristle update at
+        constant w0 and zd its sensitivity to the velocity (see the module docstring).
+        """
+        ops: Any = self.ops
         p = self.p
         exp, where, maximum, minimum, sign = ops.exp, ops.where, ops.maximum, ops.minimum, ops.sign
-        h, h_half, w_coef, lhs0 = self._h, self._h_half, self._w_coef, self._lhs0
-        sig0_h, sig1_h, s01 = self._sig0_h, self._sig1_h, self._s01
+        h, j_h, h_j, k_h_half, damp = self._h, self._j_h, self._h_j, self._k_h_half, self._damp
+        sig0_half, sig0_h, sig1_h, bristle = self._sig0_half, self._sig0_h, self._sig1_h, self._bristle
         K = p.spring_nm_per_rad
         t_c = p.coulomb_friction_nm
         d_ts = p.static_friction_nm - p.coulomb_friction_nm
         inv_ws = 1.0 / p.stribeck_velocity_rad_s
         th_min, th_max = p.travel_min_rad, p.travel_max_rad
         for _ in range(self._n):
+            # bristle relaxation over the substep at the starting velocity: x = a h, a = sigma0 |w| / g(w)
             r2 = (w * inv_ws) * (w * inv_ws)
             stribeck = d_ts * exp(-r2)
             g_inv = 1.0 / maximum(t_c + stribeck, _G_FLOOR_NM)
-            x = sig0_h * abs(w) * g_inv  # a*h, bristle relaxation over the substep
+            x = sig0_h * abs(w) * g_inv
             e = exp(-x)
-            small = x < _PHI_SERIES_BELOW
+            small = x < _SERIES_BELOW
             xs = where(small, 1.0, x)
             phi = where(small, 1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0 - x / 120.0))), (1.0 - e) / xs)
             dphi = where(small, -0.5 + x * (1.0 / 3.0 - x * (0.125 - x / 30.0)), (e * (1.0 + x) - 1.0) / (xs * xs))
             pz = h * phi  # P = (1 - E)/a
-            # z1 = Z(w1) = E(w1) z0 + w1 P(w1), linearized about w0: Z(w0) + dZ/dw (w1 - w0)
+            z_w0 = e * z + w * pz  # Z0 = Z(w0): exact update for a constant velocity w0
+            # dZ/dw at w0 (includes da/dw: in steady sliding it vanishes, friction does not act as damping)
             dxdw = sig0_h * sign(w) * (1.0 + 2.0 * r2 * stribeck * g_inv) * g_inv
             dz = maximum(pz + dxdw * (w * h * dphi - e * z), 0.0)
-            z_free = e * z + w * (pz - dz)  # z1 = z_free + dz * w1
-            w1 = (w_coef * w + forcing - K * theta - s01 * z_free + sig1_h * z) / (lhs0 + s01 * dz)
-            th1 = theta + h_half * (w + w1)
-            w1 = where(th1 <= th_min, maximum(w1, 0.0), w1)
-            w1 = where(th1 >= th_max, minimum(w1, 0.0), w1)
+            # exponentially fitted weight: 1/2 (midpoint) for light damping, -> 1 (backward Euler) when stiff
+            q = (damp + bristle * maximum(dz, pz)) * h_j
+            small_q = q < _SERIES_BELOW
+            qs = where(small_q, 1.0, q)
+            tb = where(small_q, 0.5 + q / 12.0, 1.0 / (1.0 - exp(-qs)) - 1.0 / qs)
+            rhs = forcing - K * theta - (k_h_half + damp) * w - sig0_half * (z + z_w0) - sig1_h * (z_w0 - z)
+            base = j_h + tb * (k_h_half + damp)
+            d_lin = rhs / (base + bristle * tb * dz)
+            # a reversal inside the substep invalidates the linearization: freeze the relaxation rate instead
+            rev = w * (w + d_lin) < 0.0
+            d = where(rev, rhs / (base + bristle * tb * pz), d_lin)
+            zd = where(rev, pz, dz)
+            th1 = theta + h * (w + tb * d)
+            w1 = w + d
+            # inelastic end stops: no velocity into a stop (branch-free: the bound is 0 or -1e300/+1e300)
+            w1 = maximum(w1, (th1 > th_min) * -_BIG)
+            w1 = minimum(w1, (th1 < th_max) * _BIG)
             theta = minimum(maximum(th1, th_min), th_max)
-            z = z_free + dz * w1
+            z = z_w0 + zd * tb * (w1 - w)
             w = w1
         return theta, w, z
 
@@ -446,13 +480,13 @@ class EgrPlant(Plant):
 
     def measure(self) -> Measurement:
         p = self.p
-        theta = self._theta
+        theta: Any = self._theta
         if self.batch is None:
             if p.noise_std_rad > 0.0:
                 theta = theta + self._rng_scalar.gauss(0.0, p.noise_std_rad)
             if p.encoder_resolution_rad > 0.0:
-                res = p.encoder_resolution_rad
-                theta = math.floor(theta / res + 0.5) * res
+                count = p.encoder_resolution_rad
+                theta = math.floor(theta / count + 0.5) * count
         else:
             if np.any(np.asarray(p.noise_std_rad) > 0.0):
                 theta = theta + p.noise_std_rad * self._rng_array.standard_normal(self.batch)
