@@ -17,6 +17,7 @@ in this process, reference from the same preview grid) must give exactly the com
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import time
 from collections.abc import Iterator
@@ -112,10 +113,8 @@ def fault_run(tmp_path_factory: pytest.TempPathFactory, module_domain_id: int) -
         run = out
 
         def on_preview(msg: Any) -> None:
-            try:
+            with contextlib.suppress(PreviewError):
                 run.previews.append(read_preview(msg))
-            except PreviewError:
-                pass
 
         def on_faults(msg: Any) -> None:
             run.controller_faults = {k: float(v[0]) for k, v in read_record(msg).items()}
@@ -239,7 +238,7 @@ def test_restarted_controller_starts_from_fresh_measurements(fault_run: FaultRun
     resumed = _events(diag, "commands_resumed")
     t_resumed = [t for t in diag["stamp_s"][resumed, 0] if fault_run.controller_restart_ns * 1e-9 < t < stamp[i] + 1]
     assert t_resumed, "the plant saw no command from the restarted controller"
-    print(f"restarted controller: its records of the first {(stamp[i] - t_resumed[0]) * 1e3:.1f} ms are not in "
+    print(f"restarted controller: its records of the first {max(0.0, stamp[i] - t_resumed[0]) * 1e3:.1f} ms are not in "
           "the bag (recorder discovery of the new publisher)")
     before = (stamp > fault_run.origin_ns * 1e-9) & (stamp < fault_run.controller_kill_ns * 1e-9)
     v_envelope = float(np.max(np.abs(state["velocity_estimate_rad_s"][before, 0])))

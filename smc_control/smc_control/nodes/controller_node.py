@@ -83,8 +83,11 @@ from smc_plant_sim.registry import PLANTS, plant_class
 __all__ = ["BACKWARD_RESET_SAMPLES", "CONTROLLER_FAULTS", "MAX_DT_FACTOR", "STAMP_RULES", "ControllerNode",
            "available_laws", "build_law", "controller_parameter_specs", "main"]
 
-MAX_DT_FACTOR = 20.0
-"""The law's period is bounded to this many nominal periods (a long gap is not integrated as one step)."""
+MAX_DT_FACTOR = 3.0
+"""The law's period is bounded to this many nominal periods: a pause of the loop (a stalled process) is not
+integrated as one long step. The differentiator's discrete update (gains lambda_i L^((i+1)/(n+1)) dt) and the
+integrators are tuned for the nominal period; one 20-37 ms step after a stall was seen to kick the EGR loop off
+its hold. Longer pauses than ``gap_reset_s`` reset the law."""
 
 CONFIG_FIELDS = tuple(f.name for f in fields_of(ControllerConfig))
 

@@ -1,0 +1,171 @@
+"""The closed loop over ROS 2 (plant, reference, controller, recorder as processes) for N s: its timing figures.
+
+    .venv/bin/python bench/loop_benchmark.py [--duration 60] [--load] [--lockstep] [--out DIR] [--domain-id N]
+
+A benchmark, not a test: it prints figures and the machine's load average; nothing is asserted. Figures, over
+0 <= t_s <= duration (experiment time) of the EGR benchmark with super-twisting on S2:
+
+* plant rate and period p50/p99/p99.9/max (ms) from the ``/joint_states`` header stamps;
+* command latency p50/p99 (recorder receive time of a command minus the stamp of the sample it answers,
+  :mod:`smc_control.analysis.timing`) and the stale-command fraction (the plant's own per-step count);
+* CPU per process: utime + stime of each node process and its children (``/proc/<pid>/stat``) between the
+  origin and the end, divided by the wall time between them (1.0 = one core);
+* messages: ``/joint_states`` published (the difference of the plant's ``steps`` counter between its first and
+  last periodic diagnostics records after the origin) against recorded between those two stamps; commands and
+  controller records recorded (one of each per answered sample);
+* ``os.getloadavg()`` before and after.
+
+``--load`` starts one busy process per core (``while True: pass``) for the run and stops them (by pid) after.
+``--lockstep`` runs the deterministic mode instead and reports its speed against real time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from smc_control import bags
+from smc_control.analysis.align import load_run
+from smc_control.analysis.analyze_cmd import run_summary
+from smc_control.runtime import results
+from smc_control.runtime.experiment import Experiment, ExperimentSpec
+from smc_msgs_py import topics
+
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def _descendants(pid: int) -> list[int]:
+    out = [pid]
+    try:
+        for task in os.listdir(f"/proc/{pid}/task"):
+            children = Path(f"/proc/{pid}/task/{task}/children").read_text().split()
+            for c in children:
+                out += _descendants(int(c))
+    except OSError:
+        pass
+    return out
+
+
+def cpu_seconds(pid: int) -> float:
+    """utime + stime (s) of a process and its descendants (``/proc/<pid>/stat`` fields 14 and 15)."""
+    total = 0
+    for p in _descendants(pid):
+        try:
+            fields = Path(f"/proc/{p}/stat").read_text().rpartition(")")[2].split()
+        except OSError:
+            continue
+        total += int(fields[11]) + int(fields[12])
+    return total / CLK_TCK
+
+
+def start_load() -> list[subprocess.Popen[bytes]]:
+    n = os.cpu_count() or 1
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+
+
+def stop_load(procs: list[subprocess.Popen[bytes]]) -> None:
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        p.wait(timeout=5)
+
+
+def run(duration_s: float, load: bool, lockstep: bool, out_dir: Path, domain_id: int | None) -> dict[str, Any]:
+    bag = out_dir / "bag"
+    spec = ExperimentSpec(duration_s=duration_s, bag=bag, lockstep=lockstep, domain_id=domain_id)
+    load_before = os.getloadavg()
+    loaders = start_load() if load else []
+    cpu: dict[str, float] = {}
+    try:
+        with Experiment(spec) as exp:
+            exp.wait_for_origin()
+            pids = {name: p.pid for name, p in exp.procs.items()}
+            cpu0 = {name: cpu_seconds(pid) for name, pid in pids.items()}
+            wall0 = time.monotonic()
+            exp.wait_until(duration_s)
+            wall = time.monotonic() - wall0
+            cpu = {name: (cpu_seconds(pid) - cpu0[name]) / wall for name, pid in pids.items()}
+            exp.wait_until(duration_s + 0.05)
+            exp.finish()
+            origin = exp.origin_ns
+            speed = exp.lockstep_sim_s / (exp.finished_wall_s - wall0) if lockstep and exp.finished_wall_s else None
+    finally:
+        if loaders:
+            stop_load(loaders)
+    load_after = os.getloadavg()
+    summary = run_summary(load_run(bag), segments=False)
+    js = bags.read_joint_states(bag, topics.JOINT_STATES)
+    t = (js.t_stamp_ns - (origin or 0)) * 1e-9
+    stamps = js.t_stamp_ns[(t >= 0.0) & (t <= duration_s)]
+    periods_ms = np.diff(stamps) * 1e-6
+    counts = {k: v.count for k, v in bags.list_topics(bag).items()}
+    # published vs recorded between the first and the last periodic diagnostics record after the origin
+    diag = results.diagnostics(bag)
+    d_ns = np.round(diag["stamp_s"][:, 0] * 1e9).astype(np.int64)
+    rows = np.nonzero((diag["event"][:, 0] == 0) & (d_ns >= (origin or 0)))[0]
+    published = recorded = 0
+    if rows.size > 1:
+        a, b = rows[0], rows[-1]
+        published = int(diag["steps"][b, 0] - diag["steps"][a, 0])
+        recorded = int(np.count_nonzero((js.t_stamp_ns > d_ns[a]) & (js.t_stamp_ns <= d_ns[b])))
+    return {
+        "mode": ("lockstep" if lockstep else "real time") + (", loaded" if load else ", idle"),
+        "duration_s": duration_s,
+        "plant_rate_hz": (stamps.size - 1) / ((stamps[-1] - stamps[0]) * 1e-9),
+        "period_p50_ms": float(np.percentile(periods_ms, 50)),
+        "period_p99_ms": float(np.percentile(periods_ms, 99)),
+        "period_p99_9_ms": float(np.percentile(periods_ms, 99.9)),
+        "period_max_ms": float(np.max(periods_ms)),
+        "latency_p50_ms": summary.get("latency_p50_ms"),
+        "latency_p99_ms": summary.get("latency_p99_ms"),
+        "stale_command_fraction": summary.get("stale_command_fraction"),
+        "cpu_cores": cpu,
+        "cpu_total_cores": sum(cpu.values()),
+        "joint_states_published": published,
+        "joint_states_recorded": recorded,
+        "messages_recorded": counts,
+        "lockstep_speed_x_real_time": speed,
+        "rms_error_rad": summary.get("rms_error_rad"),
+        "loadavg_before": load_before,
+        "loadavg_after": load_after,
+    }
+
+
+def _print(r: dict[str, Any]) -> None:
+    def f(v: Any) -> str:
+        return "n/a" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v))
+
+    print(f"loop benchmark: {r['mode']}, {r['duration_s']:g} s; load average before {r['loadavg_before']}, "
+          f"after {r['loadavg_after']}")
+    for k in ("plant_rate_hz", "period_p50_ms", "period_p99_ms", "period_p99_9_ms", "period_max_ms",
+              "latency_p50_ms", "latency_p99_ms", "stale_command_fraction", "cpu_total_cores",
+              "joint_states_published", "joint_states_recorded", "lockstep_speed_x_real_time", "rms_error_rad"):
+        print(f"  {k:28s} {f(r[k])}")
+    print("  cpu per process (cores):    " + ", ".join(f"{k} {v:.3f}" for k, v in r["cpu_cores"].items()))
+    print("  messages recorded:          " + ", ".join(f"{k} {v}" for k, v in r["messages_recorded"].items()))
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
+    p.add_argument("--duration", type=float, default=60.0, help="experiment time (s, default 60)")
+    p.add_argument("--load", action="store_true", help="one busy process per core during the run")
+    p.add_argument("--lockstep", action="store_true", help="the deterministic sim-time mode")
+    p.add_argument("--out", type=Path, default=None, help="folder for the bag (default: a temporary one)")
+    p.add_argument("--domain-id", type=int, default=None)
+    a = p.parse_args()
+    out = a.out or Path(tempfile.mkdtemp(prefix="loop_bench_"))
+    _print(run(a.duration, a.load, a.lockstep, out, a.domain_id))
+    print(f"  bag: {out / 'bag'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
