@@ -1,6 +1,6 @@
 """EGR / swirl valve actuator: DC motor, gear, return spring with pre-compression, LuGre friction.
 
-Seed 001 (Table 1), as read in ``/work/shared/notes/models.md`` section 1. State
+Seed 001 (Table 1), as read in the project's checked notes on the seeds (shared/notes/models.md, section 1). State
 ``(theta, omega, z)``: output-shaft angle (rad), its rate (rad/s) and the LuGre bristle
 deflection (rad). Everything is written at the output shaft::
 
