@@ -14,6 +14,7 @@ import os
 import time
 
 import numpy as np
+
 from smc_control.batch import grid, run_batch
 from smc_control.simulator import Scenario, run
 

@@ -112,7 +112,7 @@ names = st.lists(st.sampled_from(["valve", "joint1", "joint2", "", "x"]), max_si
 @given(names, st.lists(floats, max_size=3), st.lists(floats, max_size=3), st.lists(floats, max_size=3),
        st.integers(0, 2**31 - 1), st.integers(0, 999_999_999), st.sampled_from([("valve",), ("joint1", "joint2")]))
 @settings(max_examples=300, deadline=None)
-def test_parse_joint_state_accepts_only_the_plants_joints_with_finite_positions(  # noqa: PLR0917 (hypothesis)
+def test_parse_joint_state_accepts_only_the_plants_joints_with_finite_positions(
         name: list[str], pos: list[float], vel: list[float], eff: list[float], sec: int, nsec: int,
         joints: tuple[str, ...]) -> None:
     msg = JsMsg(Header(Stamp(sec, nsec)), name, pos, vel, eff)
@@ -148,7 +148,7 @@ def test_read_preview_raises_only_preview_error_and_returns_finite_previews(dim:
 @given(st.integers(1, 5), st.integers(1, 2), st.integers(1, 4), st.floats(1e-4, 1.0),
        st.floats(-10.0, 10.0), st.integers(0, 2**40))
 @settings(max_examples=100, deadline=None)
-def test_a_well_formed_preview_round_trips(  # noqa: PLR0917 (hypothesis)
+def test_a_well_formed_preview_round_trips(
         n: int, j: int, d: int, dt: float, t0: float, origin_ns: int) -> None:
     samples = [[[float(i + 10 * jj + 100 * k) for k in range(d)] for jj in range(j)] for i in range(n)]
     layout, data = preview_data(origin_ns, t0, dt, samples)

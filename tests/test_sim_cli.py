@@ -26,7 +26,7 @@ def test_sim_json_has_every_metric(tmp_path: Path) -> None:
             "--duration", "3", "--json", "--csv", str(out_csv))
     assert p.returncode == 0, p.stderr
     data = json.loads(p.stdout)
-    assert REQUIRED <= set(data)
+    assert set(data) >= REQUIRED
     assert data["sim_s"] == pytest.approx(3.0)
     with out_csv.open() as fh:
         rows = list(csv.reader(fh))

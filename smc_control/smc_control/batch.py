@@ -12,9 +12,9 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
-from smc_msgs_py.schema import ParameterError
 
 from smc_control.simulator import Scenario, SimResult, run
+from smc_msgs_py.schema import ParameterError
 
 __all__ = ["grid", "run_batch"]
 
@@ -41,7 +41,8 @@ def run_batch(base: Scenario, values: Mapping[str, np.ndarray]) -> tuple[SimResu
         if not dot or scope not in SCOPED:
             raise ParameterError(f"batch axis {name!r}: expected SCOPE.NAME with SCOPE in {', '.join(SCOPED)}")
         scoped[scope][bare] = np.asarray(arr, dtype=float)
-    sc = replace(base, **{SCOPED[k]: v for k, v in scoped.items()})
+    changes: dict[str, Any] = {SCOPED[k]: v for k, v in scoped.items()}
+    sc = replace(base, **changes)
     result = run(sc, batch=batch)
     metrics = []
     for b in range(batch):

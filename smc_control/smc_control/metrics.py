@@ -38,6 +38,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+
 from smc_plant_sim.trajectory_base import Segment
 
 __all__ = ["BAND_FRACTION", "LARGE_STEP_FRACTION", "compute_metrics", "segment_metrics"]
@@ -55,7 +56,8 @@ def _settle_index(err: np.ndarray, band: float) -> int | None:
     return last if last < err.size else None
 
 
-def segment_metrics(t_s: np.ndarray, ref: np.ndarray, pos: np.ndarray, seg: Segment, large_step: float) -> dict[str, Any]:
+def segment_metrics(t_s: np.ndarray, ref: np.ndarray, pos: np.ndarray, seg: Segment,
+                    large_step: float) -> dict[str, Any]:
     """Metrics of one segment of one joint (step, hold, ramp or smooth)."""
     mask = (t_s >= seg.t_start_s) & (t_s < seg.t_end_s)
     idx = np.nonzero(mask)[0]

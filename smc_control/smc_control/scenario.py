@@ -13,22 +13,21 @@ import importlib
 from collections.abc import Mapping
 from typing import Any
 
+from smc_control.laws import law_class
+from smc_control.laws.base import ControllerConfig, Law, LawContext
 from smc_msgs_py.schema import ParameterError, ParamSet, from_mapping
 from smc_plant_sim.plants.base import Plant
 from smc_plant_sim.registry import PLANTS, plant_class, trajectory_class
 from smc_plant_sim.trajectory_base import Trajectory
 
-from smc_control.laws import law_class
-from smc_control.laws.base import ControllerConfig, Law, LawContext
-
 __all__ = [
     "DEFAULT_DT_S",
+    "law_defaults",
     "make_config",
     "make_law",
     "make_plant",
     "make_plant_params",
     "make_trajectory",
-    "law_defaults",
     "param_sets",
 ]
 

@@ -16,13 +16,12 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from smc_msgs_py.schema import ParameterError, fields_of
-from smc_plant_sim.registry import PLANTS, TRAJECTORIES, plant_class, trajectory_class
-
 from smc_control.laws import LAWS, law_class
 from smc_control.laws.base import ControllerConfig
 from smc_control.simulator import Scenario, run
 from smc_control.surfaces import SURFACES
+from smc_msgs_py.schema import ParameterError, fields_of
+from smc_plant_sim.registry import PLANTS, TRAJECTORIES, plant_class, trajectory_class
 
 __all__ = ["build_parser", "main", "scenario_from_args"]
 

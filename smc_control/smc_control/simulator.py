@@ -19,12 +19,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from smc_plant_sim.plants.base import Plant
-from smc_plant_sim.trajectory_base import Segment, Trajectory
 
 from smc_control.laws.base import Law
 from smc_control.metrics import compute_metrics
 from smc_control.scenario import DEFAULT_DT_S, make_law, make_plant, make_trajectory
+from smc_plant_sim.plants.base import Plant
+from smc_plant_sim.trajectory_base import Segment, Trajectory
 
 __all__ = ["Scenario", "SimResult", "build", "run", "simulate"]
 
@@ -128,7 +128,7 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
         raise ValueError(f"dt_s = {dt_s!r}: must be positive")
     if delay_periods not in (0, 1):
         raise ValueError(f"delay_periods = {delay_periods}: accepted 0 or 1")
-    n = int(round(duration_s / dt_s)) + 1
+    n = round(duration_s / dt_s) + 1
     ctrl = plant.controlled_joints
     convert = command_converter(plant, law)
     t_rec, r_rec, p_rec, v_rec, u_rec, s_rec = [], [], [], [], [], []
@@ -162,7 +162,8 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
                          for row in rows])
 
     return SimResult(
-        t_s=np.asarray(t_rec), reference=np.asarray(r_rec, dtype=float), position=arr(p_rec), velocity=arr(v_rec), command=arr(u_rec),
+        t_s=np.asarray(t_rec), reference=np.asarray(r_rec, dtype=float), position=arr(p_rec),
+        velocity=arr(v_rec), command=arr(u_rec),
         sliding=arr(s_rec), joint_names=names, input_names=tuple(plant.input_names), command_unit=plant.input_mode,
         segments=trajectory.segments(), wall_s=wall, sim_s=(n - 1) * dt_s, batch=plant.batch,
     )

@@ -20,8 +20,8 @@ import numpy as np
 
 __all__ = [
     "FieldSpec",
-    "ParameterError",
     "ParamSet",
+    "ParameterError",
     "fields_of",
     "from_mapping",
     "param",

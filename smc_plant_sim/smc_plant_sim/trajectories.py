@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from typing import Literal
 
 from smc_msgs_py.schema import ParamSet, param
-
 from smc_plant_sim.trajectory_base import Segment, Trajectory
 
 __all__ = [

@@ -323,7 +323,8 @@ def write_report(outcomes: Sequence[ExperimentOutcome], out_dir: Path, *, scale:
         "",
         f"Claims checked: {counts['agree']} agree, {counts['differ']} differ, {counts['not_computed']} could not "
         "be computed. Every difference has a line under its table. The papers' numbers come from their text "
-        "(see the checked reading of the seeds, shared/notes/models.md, summarized in docs/); where a paper gives no number the "
+        "(see the checked reading of the seeds, shared/notes/models.md, summarized in docs/); "
+        "where a paper gives no number the "
         "project's choices are documented in docs/.",
         "",
     ]

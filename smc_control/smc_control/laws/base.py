@@ -23,12 +23,11 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
+from smc_control.differentiator import LevantDifferentiator
+from smc_control.surfaces import SURFACES
 from smc_msgs_py.schema import ParameterError, ParamSet, param
 from smc_plant_sim.backend import Ops, ops_for
 from smc_plant_sim.plants.base import InputMode, NominalModel, Vector
-
-from smc_control.differentiator import LevantDifferentiator
-from smc_control.surfaces import SURFACES, sliding_variable
 
 __all__ = ["ControllerConfig", "Law", "LawContext", "LawOutput", "StepData"]
 
@@ -41,7 +40,8 @@ class ControllerConfig(ParamSet):
     lambda_per_s: float = param(100.0, lo=0.0, hi=1.0e4, unit="1/s", doc="S2 slope lambda")
     diff_order: int = param(2, lo=1, hi=5, doc="order of Levant's differentiator on measured position")
     diff_lipschitz: float = param(
-        2.0e4, lo=1.0e-6, hi=1.0e9, unit="rad/s^(order+1)", doc="differentiator constant L: bound of |q^(order+1)| (plants may set their own default)"
+        2.0e4, lo=1.0e-6, hi=1.0e9, unit="rad/s^(order+1)",
+        doc="differentiator constant L: bound of |q^(order+1)| (plants may set their own default)"
     )
     output_mode: str = param("voltage", choices=("voltage", "torque"), doc="unit of the law's command")
     transfer_tau_s: float = param(0.05, lo=1.0e-4, hi=10.0, unit="s", doc="bumpless-transfer decay time")
@@ -128,7 +128,8 @@ class Law(abc.ABC):
             raise ParameterError(f"law {self.name} needs a nominal model of the plant")
         if context.model is not None and context.model.input_mode != cfg.output_mode:
             raise ParameterError(
-                f"law {self.name}: model input mode {context.model.input_mode!r} differs from output_mode {cfg.output_mode!r}"
+                f"law {self.name}: model input mode {context.model.input_mode!r} differs from "
+                f"output_mode {cfg.output_mode!r}"
             )
         self.diffs = [
             LevantDifferentiator(order=max(cfg.diff_order, 2), lipschitz=cfg.diff_lipschitz, ops=self.ops)

@@ -244,9 +244,9 @@ class ControllerNode(Node):
     # -- input checks and resets ---------------------------------------------------------------------------
     def _setup_input_checks(self) -> None:
         """Fault counters (published on /controller/input_faults at 2 Hz) and the stamp rules of _step_period."""
-        self._clock = self.get_clock()
+        self._node_clock = self.get_clock()
         self.input_faults = InputFaults(CONTROLLER_FAULTS, self.get_logger().warning,
-                                        lambda: self._clock.now().nanoseconds * 1.0e-9)
+                                        lambda: self._node_clock.now().nanoseconds * 1.0e-9)
         self._faults_msg = make_record_msg(self.input_faults.layout)
         self._faults_pub = self.create_publisher(Float64MultiArray, INPUT_FAULT_TOPICS["controller"],
                                                  qos.SLOW_PUBLISH)
@@ -276,7 +276,7 @@ class ControllerNode(Node):
         """
         tol_ns = self._stamp_tol_ns
         if tol_ns > 0:
-            now = self._clock.now().nanoseconds
+            now = self._node_clock.now().nanoseconds
             if t_ns - now > tol_ns:
                 self.input_faults.count("joint_states:stamp_future", f"stamp {(t_ns - now) * 1e-9:.3f} s ahead")
                 return None

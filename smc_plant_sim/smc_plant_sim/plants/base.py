@@ -21,7 +21,6 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
 from smc_msgs_py.schema import ParamSet
-
 from smc_plant_sim.backend import Ops, ops_for
 
 __all__ = ["InputMode", "Measurement", "NominalModel", "Plant", "Vector"]
