@@ -141,12 +141,13 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
         out = law.step(t, m.position, ref, dt_s)
         cmd = out.command if convert is None else convert(out.command)
         applied = held if delay_periods else cmd
+        # rows are kept as the tuples the objects return; columns are picked once at the end
         t_rec.append(t)
-        r_rec.append([r[0] for r in ref])
-        p_rec.append([m.position[j] for j in ctrl])
-        v_rec.append([m.velocity[j] for j in ctrl])
-        s_rec.append(list(out.sliding))
-        u_rec.append(list(applied))
+        r_rec.append(ref)
+        p_rec.append(m.position)
+        v_rec.append(m.velocity)
+        s_rec.append(out.sliding)
+        u_rec.append(applied)
         if k < n - 1:
             plant.step(applied, dt_s)
         held = cmd
@@ -162,8 +163,8 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
                          for row in rows])
 
     return SimResult(
-        t_s=np.asarray(t_rec), reference=np.asarray(r_rec, dtype=float), position=arr(p_rec),
-        velocity=arr(v_rec), command=arr(u_rec),
+        t_s=np.asarray(t_rec), reference=np.asarray([[r[0] for r in row] for row in r_rec], dtype=float),
+        position=arr(p_rec)[:, list(ctrl)], velocity=arr(v_rec)[:, list(ctrl)], command=arr(u_rec),
         sliding=arr(s_rec), joint_names=names, input_names=tuple(plant.input_names), command_unit=plant.input_mode,
         segments=trajectory.segments(), wall_s=wall, sim_s=(n - 1) * dt_s, batch=plant.batch,
     )
