@@ -211,6 +211,7 @@ class Capture:
         self.sock.settimeout(0.2)
         self.counts: Counter[tuple[str, int]] = Counter()
         self.frames = 0
+        self.ports: dict[tuple[str, int], set[tuple[int, int]]] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, daemon=True)
 
@@ -225,7 +226,9 @@ class Capture:
             self.frames += 1
             ports = rtps_udp_ports(frame)
             if ports is not None:
-                self.counts[(str(addr[0]), rtps_domain(ports[1]))] += 1
+                key = (str(addr[0]), rtps_domain(ports[1]))
+                self.counts[key] += 1
+                self.ports.setdefault(key, set()).add(ports)
 
     def __enter__(self) -> Capture:
         self._thread.start()
@@ -256,8 +259,8 @@ def test_no_dds_packet_leaves_loopback_by_default(tmp_path: Path, fresh_domain_i
         heard = _run_pairs(tmp_path, {"A": fresh_domain_id}, want=25, linger_s=1.5)
         time.sleep(0.3)
     ours = {iface: n for (iface, dom), n in capture.counts.items() if dom == fresh_domain_id}
-    foreign = {f"{iface}/domain {dom}": n for (iface, dom), n in capture.counts.items()
-               if dom != fresh_domain_id and iface != "lo"}
+    foreign = {f"{iface}/domain {dom} ports {sorted(capture.ports[(iface, dom)])[:4]}": n
+               for (iface, dom), n in capture.counts.items() if dom != fresh_domain_id and iface != "lo"}
     print(f"domain {fresh_domain_id}, interfaces {others}: {capture.frames} frames seen; RTPS datagrams of the "
           f"run per interface {ours}; other domains off loopback {foreign}; heard {heard}")
     assert heard["A"].get("A", 0) >= 25, heard

@@ -187,6 +187,31 @@ class RawBagWriter:
         self._writer.write(connection, timestamp_ns, data)
         self.n_written += 1
 
+    def flush(self) -> bool:
+        """Put what was written so far into the storage file, so that a killed writer loses nothing before it.
+
+        MCAP: the pending chunk is closed (if it holds a message) and the file buffer handed to the OS; each
+        closed chunk with its message index is then whole on disk and :mod:`smc_control.bag_repair` can recover
+        it. sqlite3: the open transaction is committed. Not an ``fsync``: this bounds the loss when the process
+        dies, not when the machine does. Returns whether anything was flushed. Reaches into the ``rosbags``
+        0.11 storage writers (``McapWriter.chunk``/``close_chunk``/``bio``, ``Sqlite3Writer.conn``).
+        """
+        storage = getattr(self._writer, "storage", None)
+        if not self._open or self._closed or storage is None:
+            return False
+        chunk = getattr(storage, "chunk", None)
+        if chunk is not None:  # MCAP
+            if not chunk.msgs:
+                return False
+            storage.close_chunk()
+            storage.bio.flush()
+            return True
+        conn = getattr(storage, "conn", None)
+        if conn is not None:  # sqlite3
+            conn.commit()
+            return True
+        return False
+
     @property
     def topics(self) -> dict[str, str]:
         """Registered topics and their message types."""

@@ -6,6 +6,7 @@
     smc param    list/get/set parameters of a running node (smc_control.runtime.param_cmd)
     smc analyze  metrics and timing from bags (smc_control.analysis.analyze_cmd)
     smc report   reproduction report of the seed papers (smc_control.analysis.report_cmd)
+    smc bag      bag repair: make the MCAP bag of a killed recorder readable (smc_control.bag_repair)
 
 Exit codes: 0 success, 1 a run failed, 2 the command line or a parameter was refused.
 """
@@ -27,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "param": ("smc_control.runtime.param_cmd:main", "list/get/set parameters of a running node"),
     "analyze": ("smc_control.analysis.analyze_cmd:main", "metrics and loop timing from rosbag2 bags"),
     "report": ("smc_control.analysis.report_cmd:main", "reproduction report of the seed papers"),
+    "bag": ("smc_control.bag_repair:main", "bag maintenance: repair the MCAP bag of a killed recorder"),
 }
 
 

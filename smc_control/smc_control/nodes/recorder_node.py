@@ -9,6 +9,9 @@ Parameters (all read-only once the node runs):
 - ``discovery_period_s`` (double, s): how often the graph is re-scanned, so publishers that start late are caught.
 - ``queue_depth`` (int): history depth of each subscription (KEEP_LAST); 1000 is one second of a 1 kHz topic.
 - ``storage`` (str): ``mcap`` (default, what Jazzy's rosbag2 writes) or ``sqlite3``.
+- ``flush_period_s`` (double, s): at least this often the open MCAP chunk is closed and handed to the OS
+  (sqlite3: the transaction committed), so a recorder killed with SIGKILL loses at most about this much of the
+  recording; ``smc bag repair BAG`` makes such a bag readable (docs/recording.md). Default 1 s.
 
 Choices made here:
 
@@ -166,6 +169,15 @@ class Recorder(Node):
         storage = self.declare_parameter(
             "storage", "mcap", ParameterDescriptor(description="bag storage plugin: mcap or sqlite3", **ro)
         ).value
+        flush_s = self.declare_parameter(
+            "flush_period_s",
+            1.0,
+            ParameterDescriptor(
+                description="close the open chunk at least this often (s): bounds the loss on SIGKILL",
+                floating_point_range=[FloatingPointRange(from_value=0.05, to_value=3600.0)],
+                **ro,
+            ),
+        ).value
         if not bag_path:
             bag_path = time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
         self._wanted: set[str] | None = None
@@ -176,6 +188,7 @@ class Recorder(Node):
         self._skipped: set[str] = set()
         self._t_open_ns = time.time_ns()
         self._timer = self.create_timer(float(period_s), self.discover)
+        self._flush_timer = self.create_timer(float(flush_s), self.bag.flush)
         self.discover()
         what = "every topic" if self._wanted is None else ", ".join(sorted(self._wanted))
         self.get_logger().info(f"recording {what} to {self.bag.path}")

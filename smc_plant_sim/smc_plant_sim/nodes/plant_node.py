@@ -13,6 +13,11 @@ held. The offline simulator holds each command from its sample's time instead; t
 is what the transport does to timing. A gap longer than ``MAX_CATCH_UP_S`` (the process was suspended) is not
 integrated beyond that.
 
+Lockstep (parameter ``lockstep``, read-only; docs/timing.md): the plant is the clock instead. It publishes
+``/clock`` and uses sim time; it publishes the sample at t and advances exactly one period (with the answer's
+command) only when the command and the controller's ``/controller/state`` record stamped t have both arrived;
+after ``lockstep_steps`` periods it holds. The 1 kHz timer is off (see :meth:`PlantNode._setup_lockstep`).
+
 Watchdog: at each tick, if no command was accepted for more than ``command_timeout_s`` (or none yet), the
 plant's ``safe_input()`` is applied from that tick on (so the trip comes at most one period after the timeout),
 a log line says so, and ``/plant/diagnostics`` gets an ``event`` record at once; the first accepted command
@@ -72,7 +77,8 @@ from smc_msgs_py.schema import FieldSpec, ParameterError, ParamSet, fields_of, f
 from smc_plant_sim.plants.base import Plant
 from smc_plant_sim.registry import PLANTS, plant_class
 
-__all__ = ["CONDITION_CANDIDATES", "MAX_CATCH_UP_S", "PlantNode", "build_plant", "main", "plant_parameter_specs"]
+__all__ = ["CLOCK_TOPIC", "CONDITION_CANDIDATES", "LOCKSTEP_READ", "LOCKSTEP_START_NS", "LOCKSTEP_TIMEOUT_S",
+           "MAX_CATCH_UP_S", "PlantNode", "build_plant", "main", "plant_parameter_specs"]
 
 LOCKSTEP_START_NS = 1_000_000_000
 """Lockstep mode: the sim time (ns) of the first sample. Fixed, so that two runs stamp alike; not 0, because under
