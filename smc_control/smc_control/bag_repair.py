@@ -83,6 +83,8 @@ class McapScan:
     start_ns: int | None = None
     end_ns: int | None = None
     stop_reason: str = ""
+    header_end: int = 0
+    """Offset just after the Header record (0: the file has no whole header; the repair writes one)."""
 
     @property
     def messages(self) -> int:
@@ -192,8 +194,11 @@ def scan_mcap(path: str | Path) -> McapScan:
     data = path.read_bytes()
     scan = McapScan(path, len(data))
     buf = memoryview(data)
-    if data[:8] != MAGIC:
+    if not (data[:8] == MAGIC or MAGIC.startswith(data)):
         raise RepairError(f"{path} is not an MCAP file (bad magic)")
+    if len(data) < 8:  # killed before the magic was written: nothing to recover
+        scan.stop_reason = f"file of {len(data)} bytes, no header"
+        return scan
     off = 8
     while True:
         if off + 9 > len(buf):
@@ -223,6 +228,7 @@ def scan_mcap(path: str | Path) -> McapScan:
                 scan.chunks += 1
             elif op == OP_HEADER:
                 _string(rec, 0)
+                scan.header_end = body + length
             else:
                 _record(scan, op, rec)
         except (_TruncatedError, UnicodeDecodeError, ValueError, RuntimeError) as err:
@@ -300,6 +306,10 @@ def _close_file(path: Path, good_end: int) -> None:
     with path.open("r+b") as f:
         f.truncate(good_end)
         f.seek(good_end)
+        if good_end == 0:  # no whole header: start the file again (profile ros2, as rosbags writes it)
+            profile, library = b"ros2", b"smc bag repair"
+            header = struct.pack("<I", len(profile)) + profile + struct.pack("<I", len(library)) + library
+            f.write(MAGIC + _RECORD_HEAD.pack(OP_HEADER, len(header)) + header)
         f.write(_RECORD_HEAD.pack(OP_DATA_END, 4) + struct.pack("<I", 0))
         f.write(_RECORD_HEAD.pack(OP_FOOTER, 20) + struct.pack("<QQI", 0, 0, 0))
         f.write(MAGIC)
@@ -327,7 +337,7 @@ def repair_bag(bag: str | Path, *, dry_run: bool = False) -> RepairReport:
     if dry_run:
         return RepairReport(bag, "would repair", scan, cut, counts)
     if not scan.has_footer:
-        _close_file(mcap, scan.good_end)
+        _close_file(mcap, scan.good_end if scan.header_end else 0)
     yaml = YAML(typ="safe")
     yaml.default_flow_style = False
     text = StringIO()

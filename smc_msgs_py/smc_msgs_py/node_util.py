@@ -16,15 +16,16 @@ and one line on stderr, no traceback.
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from smc_msgs_py.environment import apply_defaults
 from smc_msgs_py.schema import ParameterError
 
-__all__ = ["SPIN_TIMEOUT_S", "StopFlag", "make_executor", "run_node", "spin_until"]
+__all__ = ["RT_PRIORITY_ENV", "SPIN_TIMEOUT_S", "StopFlag", "apply_realtime_priority", "make_executor", "run_node", "spin_until"]
 
 SPIN_TIMEOUT_S = 0.1
 
@@ -76,6 +77,31 @@ class StopFlag:
         return self.signal is not None
 
 
+RT_PRIORITY_ENV = "SMC_RT_PRIORITY"
+"""Environment variable: a SCHED_FIFO priority (1-99) for the node's process, 0 or unset = the default policy."""
+
+
+def apply_realtime_priority(env: Mapping[str, str] | None = None) -> int:
+    """Put this process under SCHED_FIFO at ``$SMC_RT_PRIORITY`` (before rclpy starts, so the DDS threads
+    inherit it). What a control engineer does with ``chrt -f`` on a test bench: the 1 kHz loop's wake-ups no
+    longer queue behind other processes. Linux keeps 5 % of each second for other tasks (sched_rt_runtime_us),
+    so a runaway node cannot freeze the machine. Returns the priority in force (0 when unset or refused;
+    a refusal is printed, not fatal)."""
+    source = os.environ if env is None else env
+    text = source.get(RT_PRIORITY_ENV, "").strip()
+    if not text or text == "0":
+        return 0
+    try:
+        prio = int(text)
+        if not 1 <= prio <= 99:
+            raise ValueError(text)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+    except (ValueError, OSError, AttributeError) as err:
+        print(f"{RT_PRIORITY_ENV}={text!r}: real-time priority not applied ({err})", file=sys.stderr)
+        return 0
+    return prio
+
+
 def run_node(make_node: Callable[[], Any], args: Sequence[str] | None = None, *, executor: str = "events",
              on_exit: Callable[[Any], None] | None = None) -> int:
     """Build the node with ``make_node()`` and spin it until a signal; returns the process exit code.
@@ -85,6 +111,7 @@ def run_node(make_node: Callable[[], Any], args: Sequence[str] | None = None, *,
     the callback in progress, and the node is destroyed before the context is shut down.
     """
     apply_defaults()
+    apply_realtime_priority()
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
