@@ -1,6 +1,6 @@
 """Benchmark: the offline simulator against the same closed loop integrated with scipy's Radau.
 
-    .venv/bin/python bench/sim_vs_radau.py [--duration 3] [--rtols 1e-4,1e-6,1e-8] [--ref-rtol 1e-10]
+    .venv/bin/python bench/sim_vs_radau.py [--duration 2] [--rtols 1e-4,1e-6,1e-8] [--ref-rtol 1e-10]
 
 Both loops run the EGR benchmark (super-twisting on S2, default parameters, voltage mode) for
 ``--duration`` s at 1 kHz with the SAME kind of law object (built by ``smc_control.simulator.build``)
@@ -16,7 +16,8 @@ Right-hand side, state (theta, omega, z), voltage V clamped to +-supply_v::
     g(w)   = T_c + (T_s - T_c) exp(-(w/w_s)^2)
     dz/dt  = w - sigma0 |w| z / g(w)
     T_f    = sigma0 z + sigma1 dz/dt + sigma2 w
-    J dw/dt = K_a (V - K_a w)/R - K_spr theta - T_pc - T_load - T_f,   K_a = K_em r (1 + beta dT), R = R20 (1 + alpha dT)
+    J dw/dt = K_a (V - K_a w)/R - K_spr theta - T_pc - T_load - T_f
+    K_a = K_em r (1 + beta dT),  R = R20 (1 + alpha dT),  dT = T - 20 degC
 
 End stops (``travel_min_rad``/``travel_max_rad``): the plant's are inelastic (angle clamped, no velocity into the
 stop, bristles kept). The Radau loop reproduces that with a terminal event on the stop; at the stop with w = 0 the
@@ -72,7 +73,7 @@ class EgrRhs:
         return [w, (drive - self.k * theta - self.offset - friction) / self.j, dz]
 
     def jac(self, t: float, x: np.ndarray) -> np.ndarray:
-        theta, w, z = x
+        _theta, w, z = x
         e = math.exp(-((w / self.ws) ** 2))
         g = self.tc + self.dts * e
         dg_dw = self.dts * e * (-2.0 * w / (self.ws * self.ws))
@@ -153,7 +154,7 @@ def radau_loop(duration_s: float, rtol: float, sc: Scenario) -> tuple[np.ndarray
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--duration", type=float, default=3.0, help="simulated seconds of the EGR benchmark")
+    ap.add_argument("--duration", type=float, default=2.0, help="simulated seconds of the EGR benchmark")
     ap.add_argument("--rtols", default="1e-4,1e-6,1e-8", help="Radau tolerances to time (comma separated)")
     ap.add_argument("--ref-rtol", type=float, default=1.0e-10, help="the reference Radau tolerance")
     ap.add_argument("--repeat", type=int, default=3, help="simulator runs (best is reported)")

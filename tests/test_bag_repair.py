@@ -74,7 +74,7 @@ def _write_flushed_bag(path: Path, n: int = 2000, every: int = 500) -> Written:
 
 def _values(bag: Path) -> list[float]:
     with AnyReader([bag], default_typestore=jazzy_typestore()) as reader:
-        return [float(reader.deserialize(raw, c.msgtype).data[0]) for c, _, raw in reader.messages()]
+        return [float(getattr(reader.deserialize(raw, c.msgtype), "data")[0]) for c, _, raw in reader.messages()]
 
 
 def test_repair_recovers_every_flushed_message_wherever_the_file_is_cut(tmp_path: Path) -> None:
@@ -225,10 +225,13 @@ def signal_run(tmp_path_factory: pytest.TempPathFactory, module_domain_id: int) 
         stamps = np.array(json.loads(out.strip().splitlines()[-1]), dtype=np.int64)
         codes = {name: proc.wait(timeout=20) for name, proc in recorders.items()}
     finally:
-        for proc in [pub, *recorders.values()]:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+        for rec in recorders.values():
+            if rec.poll() is None:
+                rec.kill()
+                rec.wait()
+        if pub.poll() is None:
+            pub.kill()
+            pub.wait()
         clean_dead_dds_segments()
     yield SignalRun(bags, t_sig, codes, {n: p.read_text(errors="replace") for n, p in logs.items()}, stamps)
 

@@ -74,6 +74,9 @@ def _parser(prog: str, demo: bool) -> argparse.ArgumentParser:
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID of the nodes (default: environment)")
     p.add_argument("--start-delay", type=float, default=1.0,
                    help="time between the first plant sample and the origin (s, default 1)")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                   help="SCHED_FIFO priority of the node processes, 0 = none (default: $SMC_RT_PRIORITY, else "
+                        f"{DEFAULT_RT_PRIORITY} where the system permits it; docs/timing.md)")
     p.add_argument("--lockstep", action="store_true",
                    help="deterministic sim-time mode: the plant advances one period per answered sample "
                         "(docs/timing.md)")
@@ -183,6 +186,39 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
+DEFAULT_RT_PRIORITY = 20
+"""The nodes' default SCHED_FIFO priority under ``smc run``/``smc demo``. Measured on the 2-core machine with other
+work running: without it 987.6 Hz and 4.1 % of plant steps without a fresh command; with it 998.4 Hz and 0.21 %
+(10 s EGR benchmark runs, docs/timing.md). Applied only where the system permits (root or CAP_SYS_NICE)."""
+
+
+def _set_rt_priority(requested: int | None) -> None:
+    """Hand the priority to the node processes (they apply it before rclpy starts: node_util)."""
+    from smc_msgs_py.node_util import RT_PRIORITY_ENV
+
+    if requested is None:
+        if os.environ.get(RT_PRIORITY_ENV, "").strip():
+            return
+        requested = DEFAULT_RT_PRIORITY if _fifo_permitted() else 0
+    if not 0 <= requested <= 99:
+        raise ParameterError(f"--rt-priority {requested}: accepted 0 (none) to 99")
+    os.environ[RT_PRIORITY_ENV] = str(requested)
+
+
+def _fifo_permitted() -> bool:
+    try:
+        return os.sched_get_priority_max(os.SCHED_FIFO) > 0 and (os.geteuid() == 0 or _has_rt_limit())
+    except (AttributeError, OSError):
+        return False
+
+
+def _has_rt_limit() -> bool:
+    import resource
+
+    soft, _ = resource.getrlimit(resource.RLIMIT_RTPRIO)
+    return soft >= DEFAULT_RT_PRIORITY
+
+
 def _run(argv: Sequence[str] | None, demo: bool) -> int:
     from smc_control.runtime.experiment import ExperimentSpec, parse_overrides
 
@@ -196,6 +232,7 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
             raise ParameterError(f"--start-delay {args.start_delay}: must be >= 0 s")
         domain = _domain(args.domain_id)
         overrides = parse_overrides(args.param)
+        _set_rt_priority(args.rt_priority)
         if demo:
             run_dir = Path("runs") / _timestamp()
             spec = ExperimentSpec(bag=run_dir / "bag", run_dir=run_dir, duration_s=args.duration,
