@@ -160,7 +160,13 @@ def main() -> int:
     p.add_argument("--lockstep", action="store_true", help="the deterministic sim-time mode")
     p.add_argument("--out", type=Path, default=None, help="folder for the bag (default: a temporary one)")
     p.add_argument("--domain-id", type=int, default=None)
+    p.add_argument("--rt-priority", type=int, default=None,
+                   help="SCHED_FIFO priority of the nodes, 0 = none (default: as smc run)")
     a = p.parse_args()
+    from smc_control.runtime.run_cmd import set_rt_priority
+
+    set_rt_priority(a.rt_priority)
+    print(f"node priority: SCHED_FIFO {os.environ.get('SMC_RT_PRIORITY', '0')} (0 = default policy)")
     out = a.out or Path(tempfile.mkdtemp(prefix="loop_bench_"))
     _print(run(a.duration, a.load, a.lockstep, out, a.domain_id))
     print(f"  bag: {out / 'bag'}")

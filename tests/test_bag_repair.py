@@ -25,6 +25,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -74,7 +75,8 @@ def _write_flushed_bag(path: Path, n: int = 2000, every: int = 500) -> Written:
 
 def _values(bag: Path) -> list[float]:
     with AnyReader([bag], default_typestore=jazzy_typestore()) as reader:
-        return [float(getattr(reader.deserialize(raw, c.msgtype), "data")[0]) for c, _, raw in reader.messages()]
+        msgs: list[Any] = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()]
+    return [float(m.data[0]) for m in msgs]
 
 
 def test_repair_recovers_every_flushed_message_wherever_the_file_is_cut(tmp_path: Path) -> None:

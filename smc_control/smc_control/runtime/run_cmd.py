@@ -192,7 +192,7 @@ work running: without it 987.6 Hz and 4.1 % of plant steps without a fresh comma
 (10 s EGR benchmark runs, docs/timing.md). Applied only where the system permits (root or CAP_SYS_NICE)."""
 
 
-def _set_rt_priority(requested: int | None) -> None:
+def set_rt_priority(requested: int | None) -> None:
     """Hand the priority to the node processes (they apply it before rclpy starts: node_util)."""
     from smc_msgs_py.node_util import RT_PRIORITY_ENV
 
@@ -232,7 +232,7 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
             raise ParameterError(f"--start-delay {args.start_delay}: must be >= 0 s")
         domain = _domain(args.domain_id)
         overrides = parse_overrides(args.param)
-        _set_rt_priority(args.rt_priority)
+        set_rt_priority(args.rt_priority)
         if demo:
             run_dir = Path("runs") / _timestamp()
             spec = ExperimentSpec(bag=run_dir / "bag", run_dir=run_dir, duration_s=args.duration,
