@@ -25,7 +25,15 @@ from typing import Any
 from smc_msgs_py.environment import apply_defaults
 from smc_msgs_py.schema import ParameterError
 
-__all__ = ["RT_PRIORITY_ENV", "SPIN_TIMEOUT_S", "StopFlag", "apply_realtime_priority", "make_executor", "run_node", "spin_until"]
+__all__ = [
+    "RT_PRIORITY_ENV",
+    "SPIN_TIMEOUT_S",
+    "StopFlag",
+    "apply_realtime_priority",
+    "make_executor",
+    "run_node",
+    "spin_until",
+]
 
 SPIN_TIMEOUT_S = 0.1
 

@@ -184,6 +184,8 @@ class Law(abc.ABC):
         lam = cfg.lambda_per_s
         joints = self.context.joints or ()
         n = len(self.diffs)
+        if n == 1:
+            return self._step_one(t_s, position[joints[0]], reference, dt_s, s2, lam)
         q: list[Any] = [0.0] * n
         dq: list[Any] = [0.0] * n
         ddq: list[Any] = [0.0] * n
@@ -228,6 +230,38 @@ class Law(abc.ABC):
         self._after_saturation(data, raw, command)
         self._u_prev = command
         return LawOutput(command, tuple(s), tuple(ds), tuple(sat), gains)
+
+    def _step_one(self, t_s: float, position: Any, reference: tuple[tuple[Any, ...], ...], dt_s: float,
+                  s2: bool, lam: float) -> LawOutput:
+        """``step`` for one controlled joint: the same computation without the per-joint lists
+        (the 1 kHz path of the single-joint plants)."""
+        z0, z1, z2 = self.diffs[0].update(position, dt_s)[:3]
+        r = reference[0]
+        nr = len(r)
+        e = z0 - r[0]
+        de = z1 - (r[1] if nr > 1 else 0.0)
+        dde = z2 - (r[2] if nr > 2 else 0.0)
+        if s2:
+            s, ds = de + lam * e, dde + lam * de
+        else:
+            s, ds = e, de
+        data = StepData(t_s, dt_s, (z0,), (z1,), (z2,), reference, (e,), (de,), (dde,), (s,), (ds,), self._u_prev)
+        raw, gains = self._control(data)
+        if self._pending_transfer:
+            self._offset = [self._u_prev[0] - raw[0]]
+            self._pending_transfer = False
+        if dt_s != self._decay_dt:
+            self._decay_dt = dt_s
+            self._decay = math.exp(-dt_s / self.context.config.transfer_tau_s)
+        ctx = self.context
+        lo, hi = ctx.u_min, ctx.u_max
+        offset = self._offset
+        total = raw[0] + offset[0]
+        offset[0] = offset[0] * self._decay
+        command = (self.ops.clip(total, lo, hi),)
+        self._after_saturation(data, raw, command)
+        self._u_prev = command
+        return LawOutput(command, (s,), (ds,), ((total < lo) | (total > hi),), gains)
 
     @abc.abstractmethod
     def _control(self, data: StepData) -> tuple[Vector, dict[str, Vector]]:
