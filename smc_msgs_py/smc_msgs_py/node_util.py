@@ -89,11 +89,13 @@ RT_PRIORITY_ENV = "SMC_RT_PRIORITY"
 """Environment variable: a SCHED_FIFO priority (1-99) for the node's process, 0 or unset = the default policy."""
 
 
-def apply_realtime_priority(env: Mapping[str, str] | None = None) -> int:
+def apply_realtime_priority(env: Mapping[str, str] | None = None, boost: int = 0) -> int:
     """Put this process under SCHED_FIFO at ``$SMC_RT_PRIORITY`` (before rclpy starts, so the DDS threads
     inherit it). What a control engineer does with ``chrt -f`` on a test bench: the 1 kHz loop's wake-ups no
     longer queue behind other processes. Linux keeps 5 % of each second for other tasks (sched_rt_runtime_us),
-    so a runaway node cannot freeze the machine. Returns the priority in force (0 when unset or refused;
+    so a runaway node cannot freeze the machine. ``boost`` raises it for a process that must not wait behind
+    the loop (the recorder: its receive times are the bag's log times). Returns the priority in force
+    (0 when unset or refused;
     a refusal is printed, not fatal)."""
     source = os.environ if env is None else env
     text = source.get(RT_PRIORITY_ENV, "").strip()
@@ -103,6 +105,7 @@ def apply_realtime_priority(env: Mapping[str, str] | None = None) -> int:
         prio = int(text)
         if not 1 <= prio <= 99:
             raise ValueError(text)
+        prio = min(prio + boost, 99)
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
     except (ValueError, OSError, AttributeError) as err:
         print(f"{RT_PRIORITY_ENV}={text!r}: real-time priority not applied ({err})", file=sys.stderr)

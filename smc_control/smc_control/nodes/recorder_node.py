@@ -58,6 +58,7 @@ from rosbags.interfaces import Connection, Qos
 
 from smc_control.bags import BagError, RawBagWriter, make_qos
 from smc_msgs_py.environment import apply_defaults
+from smc_msgs_py.node_util import apply_realtime_priority
 from smc_msgs_py.topics import RECORDER_NODE
 
 __all__ = ["ALWAYS_RECORDED", "Recorder", "StopFlag", "main", "offered_qos", "subscription_qos"]
@@ -279,6 +280,8 @@ def spin_until_stopped(node: Recorder, executor: Any, stop: StopFlag, should_sto
 def main(args: list[str] | None = None) -> int:
     """Entry point of the ``recorder`` executable; exit code 0 on a clean close, 2 if the bag cannot be made."""
     apply_defaults()
+    # above the loop's nodes: log times are receive times, and latency is measured from them
+    apply_realtime_priority(boost=1)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopFlag()
     stop.install()

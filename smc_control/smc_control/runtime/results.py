@@ -10,7 +10,6 @@ record.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,9 +19,8 @@ import numpy as np
 from smc_control import bags
 from smc_msgs_py import topics
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS
-from smc_plant_sim.trajectory_base import Segment
 
-__all__ = ["PlantTiming", "StateSeries", "diagnostics", "plant_timing", "read_state", "run_metrics", "summary"]
+__all__ = ["PlantTiming", "StateSeries", "diagnostics", "plant_timing", "read_state", "summary"]
 
 
 @dataclass(frozen=True)
@@ -115,17 +113,6 @@ def plant_timing(bag: str | Path, t_range_s: tuple[float, float] | None = None,
         share_without_fresh_command=share,
         watchdog_trips=trips,
     )
-
-
-def run_metrics(state: StateSeries, segments: Sequence[Segment], duration_s: float,
-                joint_names: Sequence[str] | None = None) -> dict[str, Any]:
-    """Metrics of the samples with 0 <= t_s <= duration_s (the pre-roll is left out)."""
-    from smc_control.metrics import compute_metrics
-
-    t = state["t_s"][:, 0]
-    keep = (t >= 0.0) & (t <= duration_s + 1.0e-9)
-    return compute_metrics(t[keep], state["reference_rad"][keep], state["position_rad"][keep],
-                           state["command"][keep], segments, joint_names)
 
 
 def summary(metrics: dict[str, Any]) -> str:

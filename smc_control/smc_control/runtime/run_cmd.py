@@ -162,8 +162,11 @@ def run_experiment(spec: Any, *, out: Any = sys.stdout) -> int:
         timing = results.plant_timing(spec.bag, (0.0, duration), origin_ns)
         print(timing.text(), file=out)
         summary["plant_timing"] = timing.__dict__
-        state = results.read_state(spec.bag)
-        metrics = results.run_metrics(state, trajectory.segments(), duration)
+        # the same alignment and metrics as `smc analyze` (one implementation for a bag's numbers)
+        from smc_control.analysis.align import load_run
+
+        metrics = load_run(spec.bag, segments=trajectory.segments(), t_max_s=duration).metrics()
+        metrics.pop("segments", None)
     except (bags.BagError, ValueError, KeyError) as err:
         print(f"smc run: metrics unavailable: {err}", file=out)
         return 1
