@@ -9,7 +9,9 @@ call, beside the machine's load average:
 * law: ``law.step(t, position, reference, 1 ms)`` on each plant it can run on (EGR benchmark or step reference);
 * conversions: what the nodes do per sample around the core: fill a JointState (``set_joint_state``), parse it
   (``parse_joint_state``), fill and parse a command, pack a controller-state record, evaluate a preview at a
-  stamp (``Preview.at``), and serialize a JointState and a controller record (rclpy's CDR, what DDS sends).
+  stamp (``Preview.at``), and serialize a JointState and a controller record (rclpy's CDR, what DDS sends);
+  and the nodes' fast path: the record and the command built as wire bytes (``FixedArrayWire.payload``: the
+  same CDR bytes as serializing the message, which ``publish`` sends as they are).
 """
 
 from __future__ import annotations
@@ -76,6 +78,8 @@ def conversion_costs(n: int) -> dict[str, float]:
     from rclpy.serialization import serialize_message
 
     from smc_msgs_py.conversions import (
+        FixedArrayWire,
+        JointStateWire,
         make_command_msg,
         make_joint_state_msg,
         make_preview_msg,
@@ -100,6 +104,10 @@ def conversion_costs(n: int) -> dict[str, float]:
               "velocity_estimate_rad_s": [0.0], "sliding": [0.0], "sliding_rate": [0.0], "law_command": [1.0],
               "saturated": [0.0], "command": [1.0], "gain:k1": [1.0], "gain:k2": [2.0]}
     set_float_data(rec, pack_record(layout, values))
+    flat = list(rec.data)  # the same record as one flat list in layout order (what the controller node builds)
+    rec_wire = FixedArrayWire(make_record_msg(layout), layout.size)
+    cmd_wire = FixedArrayWire(make_command_msg("voltage", 1), 1)
+    js_wire = JointStateWire(names)
     samples = [((0.1 * i, 0.0, 0.0, 0.0),) for i in range(251)]
     preview = read_preview(make_preview_msg(0, -0.05, 1e-3, samples))
     js_names = tuple(js.name)
@@ -112,6 +120,10 @@ def conversion_costs(n: int) -> dict[str, float]:
         "Preview.at (between samples)": best_us(lambda: preview.at(0.1234567), n),
         "serialize JointState (CDR)": best_us(lambda: serialize_message(js), n),
         "serialize controller record (CDR)": best_us(lambda: serialize_message(rec), n),
+        "controller record as wire bytes (FixedArrayWire)": best_us(lambda: rec_wire.payload(flat), n),
+        "command as wire bytes (FixedArrayWire)": best_us(lambda: cmd_wire.payload((1.0,)), n),
+        "JointState as wire bytes (JointStateWire)": best_us(
+            lambda: js_wire.payload(1_000_000_000, (0.1,), (0.2,), (0.3,)), n),
     }
 
 
@@ -128,7 +140,7 @@ def main() -> None:
         print(f"  {plant:10s} {law:26s} {us:8.2f} us")
     print("message conversion:")
     for name, us in conversion_costs(a.steps).items():
-        print(f"  {name:38s} {us:8.2f} us")
+        print(f"  {name:50s} {us:8.2f} us")
     print(f"load average after: {os.getloadavg()}")
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import array
 import math
+import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -38,7 +39,9 @@ __all__ = [
     "JOINT_STATE_FAULTS",
     "NS_PER_S",
     "CommandError",
+    "FixedArrayWire",
     "JointStateError",
+    "JointStateWire",
     "Preview",
     "PreviewError",
     "clamp_command",
@@ -115,6 +118,49 @@ def stamp_ns(stamp: Any) -> int:
 def set_float_data(msg: Any, values: Sequence[float]) -> None:
     """``msg.data = values`` as float64, the cheap way (an ``array('d')`` skips per-element checks)."""
     msg.data = array.array("d", values)
+
+
+class FixedArrayWire:
+    """The CDR bytes of a ``Float64MultiArray`` whose layout and length do not change, built without rclpy.
+
+    At 1 kHz converting a message object to its wire form costs more than the work it carries (measured 21 us for
+    the 17-dimension controller record: rclpy walks every ``MultiArrayDimension`` of the layout each time,
+    docs/timing.md). The layout's bytes are the same in every message, and ``data`` (a ``sequence<float64>``, the
+    message's last member) is its last ``8 n`` bytes: so the message is serialized ONCE here, and
+    :meth:`payload` appends the packed values to that constant prefix. ``Publisher.publish`` sends ``bytes`` as
+    the serialized message unchanged (``publish_raw``): subscribers, bags and readers see exactly what
+    publishing the message would give (same layout, same values, same bytes).
+
+    The construction checks that claim on this machine (the bytes of a probe message must equal prefix + packed
+    probe: CDR little-endian on a little-endian host); if it does not hold, :meth:`payload` fills and returns the
+    message itself instead (``raw`` is False), which publishes the same thing the slow way. ``msg`` is used as
+    the template (its ``data`` is overwritten) and must keep its layout while this object is in use.
+    """
+
+    def __init__(self, msg: Any, n_values: int) -> None:
+        from rclpy.serialization import serialize_message
+
+        self.msg = msg
+        self.n_values = int(n_values)
+        probe = array.array("d", [0.5 + i for i in range(self.n_values)])
+        msg.data = probe
+        wire = serialize_message(msg)
+        cut = len(wire) - 8 * self.n_values
+        self._prefix = wire[:cut]
+        self.raw = cut > 0 and wire[cut:] == probe.tobytes()
+        set_float_data(msg, [math.nan] * self.n_values)
+
+    def payload(self, values: Sequence[float]) -> Any:
+        """What to publish for ``values`` (exactly ``n_values`` floats): the wire bytes, or the filled message.
+
+        ValueError if the number of values is not ``n_values`` (a wrong count would change the layout)."""
+        data = array.array("d", values)
+        if len(data) != self.n_values:
+            raise ValueError(f"{len(data)} values for a message of {self.n_values}")
+        if self.raw:
+            return self._prefix + data.tobytes()
+        self.msg.data = data
+        return self.msg
 
 
 # -- commands ---------------------------------------------------------------------------------------------
@@ -200,6 +246,50 @@ def set_joint_state(msg: Any, t_ns: int, position: Sequence[float], velocity: Se
     msg.position = array.array("d", position)
     msg.velocity = array.array("d", velocity)
     msg.effort = array.array("d", effort)
+
+
+class JointStateWire:
+    """The CDR bytes of a ``JointState`` with fixed joint names, an empty ``frame_id`` and n values in each of
+    position, velocity and effort, built without rclpy's per-message conversion (see :class:`FixedArrayWire`).
+
+    The wire form is: encapsulation, stamp (int32 sec, uint32 nanosec), then constant bytes (frame_id, names,
+    the first count), the positions, constant bytes (padding, count), the velocities, likewise the efforts. The
+    constant pieces are cut from one serialized probe whose values are located in it, and the construction checks
+    the result against ``serialize_message`` on a second probe; if that fails (``raw`` False), or if a call has
+    other lengths, :meth:`payload` fills and returns the message (:func:`set_joint_state`) instead.
+    """
+
+    _STAMP = struct.Struct("<iI")
+
+    def __init__(self, names: Sequence[str]) -> None:
+        from rclpy.serialization import serialize_message
+
+        self.msg = make_joint_state_msg(names)
+        n = self.n = len(names)
+        probes = [array.array("d", [(k + 1) * 1.0e-300 * (1.0 + i / 7.0) for i in range(n)]) for k in range(3)]
+        set_joint_state(self.msg, 1_234_567_890_123_456_789, *probes)
+        wire = serialize_message(self.msg)
+        self.raw = False
+        cuts = [wire.find(p.tobytes()) for p in probes] if n else [-1]
+        if n and all(c > 12 for c in cuts) and cuts == sorted(cuts):
+            self._head = wire[:4]
+            self._mids = (wire[12:cuts[0]], wire[cuts[0] + 8 * n:cuts[1]], wire[cuts[1] + 8 * n:cuts[2]])
+            self.raw = True
+            check = [array.array("d", [0.25 + i + 10 * k for i in range(n)]) for k in range(3)]
+            set_joint_state(self.msg, 987_654_321_000_000_001, *check)
+            self.raw = self.payload(987_654_321_000_000_001, *check) == serialize_message(self.msg)
+
+    def payload(self, t_ns: int, position: Sequence[float], velocity: Sequence[float],
+                effort: Sequence[float]) -> Any:
+        """What to publish for a sample at ``t_ns`` (ROS time, ns): the wire bytes, or the filled message."""
+        n = self.n
+        if not self.raw or len(position) != n or len(velocity) != n or len(effort) != n:
+            set_joint_state(self.msg, t_ns, position, velocity, effort)
+            return self.msg
+        m0, m1, m2 = self._mids
+        return b"".join((self._head, self._STAMP.pack(*divmod(int(t_ns), NS_PER_S)), m0,
+                         array.array("d", position).tobytes(), m1, array.array("d", velocity).tobytes(), m2,
+                         array.array("d", effort).tobytes()))
 
 
 def parse_joint_state(msg: Any, joint_names: Sequence[str]) -> tuple[int, tuple[float, ...]]:

@@ -47,6 +47,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -60,12 +61,12 @@ from smc_control.simulator import command_converter
 from smc_msgs_py import qos, topics
 from smc_msgs_py.conversions import (
     JOINT_STATE_FAULTS,
+    FixedArrayWire,
     JointStateError,
     Preview,
     PreviewError,
     make_command_msg,
     make_record_msg,
-    pack_record,
     parse_joint_state,
     read_preview,
     set_float_data,
@@ -219,7 +220,10 @@ class ControllerNode(Node):
         self._gain_names: tuple[str, ...] = ()
         self._state_layout: RecordLayout = controller_state_layout(self.n_joints, self.n_inputs)
         self._state_msg = make_record_msg(self._state_layout)
+        # the 1 kHz messages go out as CDR bytes built on a constant prefix (FixedArrayWire: same bytes, ~10x cheaper)
+        self._state_wire = FixedArrayWire(self._state_msg, self._state_layout.size)
         self._cmd_msg = make_command_msg(self.plant.input_mode, self.n_inputs)
+        self._cmd_wire = FixedArrayWire(self._cmd_msg, self.n_inputs)
         self._cmd_pub = self.create_publisher(Float64MultiArray, "~/commands", qos.PUBLISH)
         self._state_pub = self.create_publisher(Float64MultiArray, "~/state", qos.PUBLISH)
         self.create_subscription(Float64MultiArray, topics.REFERENCE, self._on_reference, qos.REFERENCE_READ)
@@ -359,8 +363,7 @@ class ControllerNode(Node):
             return
         lo, hi = self.u_lo, self.u_hi
         cmd = tuple(lo if c < lo else (hi if c > hi else c) for c in cmd)
-        set_float_data(self._cmd_msg, cmd)
-        self._cmd_pub.publish(self._cmd_msg)
+        self._cmd_pub.publish(self._cmd_wire.payload(cmd))
         self._last_law_cmd = law_cmd
 
         gains = out.gains
@@ -368,28 +371,25 @@ class ControllerNode(Node):
             self._gain_names = tuple(gains)
             self._state_layout = controller_state_layout(self.n_joints, self.n_inputs, self._gain_names)
             self._state_msg = make_record_msg(self._state_layout)
-        joints = self.joints
-        values: dict[str, Any] = {
-            "stamp_s": t_ns * 1.0e-9,
-            "t_s": t_s,
-            "dt_s": dt,
-            "law_index": self.law_index,
-            "law_switches": self.switches,
-            "reference_ok": 1.0 if ok else 0.0,
-            "position_rad": [position[j] for j in joints],
-            "reference_rad": [r[0] for r in ref],
-            "reference_rate_rad_s": [r[1] if len(r) > 1 else 0.0 for r in ref],
-            "velocity_estimate_rad_s": [d.z[1] for d in law.diffs],
-            "sliding": out.sliding,
-            "sliding_rate": out.sliding_rate,
-            "law_command": law_cmd,
-            "saturated": [1.0 if s else 0.0 for s in out.saturated],
-            "command": cmd,
-        }
-        for g, v in gains.items():
-            values["gain:" + g] = v
-        set_float_data(self._state_msg, pack_record(self._state_layout, values))
-        self._state_pub.publish(self._state_msg)
+            self._state_wire = FixedArrayWire(self._state_msg, self._state_layout.size)
+        # the record's data in the order of its layout (CONTROLLER_STATE_FIELDS, then the gains): one flat list,
+        # no per-step dict (the wire checks the total count; each field has its J or M values by construction)
+        vals = [t_ns * 1.0e-9, t_s, dt, self.law_index, self.switches, 1.0 if ok else 0.0]
+        vals += [position[j] for j in self.joints]
+        vals += [r[0] for r in ref]
+        vals += [r[1] if len(r) > 1 else 0.0 for r in ref]
+        vals += [d.z[1] for d in law.diffs]
+        vals += out.sliding
+        vals += out.sliding_rate
+        vals += law_cmd
+        vals += [1.0 if s else 0.0 for s in out.saturated]
+        vals += cmd
+        for v in gains.values():
+            if isinstance(v, (int, float, np.floating, np.integer)):
+                vals.append(v)
+            else:
+                vals += v
+        self._state_pub.publish(self._state_wire.payload(vals))
 
     # -- parameters -----------------------------------------------------------------------------------------
     def _candidate(self, params: Sequence[Parameter]) -> tuple[dict[str, Any], Law]:

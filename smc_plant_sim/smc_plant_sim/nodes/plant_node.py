@@ -59,14 +59,13 @@ from smc_msgs_py import qos, topics
 from smc_msgs_py.conversions import (
     COMMAND_FAULTS,
     CommandError,
+    JointStateWire,
     clamp_command,
     make_command_msg,
-    make_joint_state_msg,
     make_record_msg,
     pack_record,
     parse_command,
     set_float_data,
-    set_joint_state,
 )
 from smc_msgs_py.faults import INPUT_FAULT_TOPICS, InputFaults
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS, plant_diagnostics_layout
@@ -233,7 +232,8 @@ class PlantNode(Node):
         self._window_t0_ns: int | None = None
         self._window_max_ns = 0
 
-        self._js_msg = make_joint_state_msg(self.plant.joint_names)
+        # /joint_states goes out as CDR bytes built on constant pieces (JointStateWire: same bytes, ~5x cheaper)
+        self._js_wire = JointStateWire(self.plant.joint_names)
         self._diag_layout = plant_diagnostics_layout(self.n_inputs)
         self._diag_msg = make_record_msg(self._diag_layout)
         self._js_pub = self.create_publisher(JointState, topics.JOINT_STATES, qos.PUBLISH)
@@ -297,8 +297,7 @@ class PlantNode(Node):
                 self.steps_stale += 1
         self._fresh = False
         m = self.plant.measure()
-        set_joint_state(self._js_msg, now, m.position, m.velocity, m.effort)
-        self._js_pub.publish(self._js_msg)
+        self._js_pub.publish(self._js_wire.payload(now, m.position, m.velocity, m.effort))
         # watchdog, decided at this tick for the next interval
         if not self.watchdog_active and self._last_cmd_ns is not None:
             age = (now - self._last_cmd_ns) * 1.0e-9
