@@ -133,6 +133,9 @@ def fault_run(tmp_path_factory: pytest.TempPathFactory, module_domain_id: int) -
         exp.wait_until(max(3.2, exp.experiment_time() + 1.0))
         out.plant_kill_ns = time.time_ns()
         out.killed_codes["plant"] = _kill(exp, "plant")
+        # a restart always leaves a pause longer than the controller's gap_reset_s (0.5 s): a fast machine can
+        # restart the plant process in less, and the test is about the reset, not the start-up time
+        time.sleep(0.8)
         out.plant_restart_ns = time.time_ns()
         _restart(exp, "plant")
         n_events = len(mon.diag_events)
