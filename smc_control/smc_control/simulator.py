@@ -133,23 +133,28 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
     convert = command_converter(plant, law)
     t_rec, r_rec, p_rec, v_rec, u_rec, s_rec = [], [], [], [], [], []
     held = plant.safe_input()
+    # bound methods: this loop is the offline hot path (tens of microseconds a period)
+    measure, sample, law_step, plant_step = plant.measure, trajectory.sample, law.step, plant.step
+    t_add, r_add, p_add, v_add, s_add, u_add = (t_rec.append, r_rec.append, p_rec.append, v_rec.append,
+                                                s_rec.append, u_rec.append)
+    last = n - 1
     wall0 = time.perf_counter()
     for k in range(n):
         t = k * dt_s
-        m = plant.measure()
-        ref = trajectory.sample(t)
-        out = law.step(t, m.position, ref, dt_s)
+        m = measure()
+        ref = sample(t)
+        out = law_step(t, m.position, ref, dt_s)
         cmd = out.command if convert is None else convert(out.command)
         applied = held if delay_periods else cmd
         # rows are kept as the tuples the objects return; columns are picked once at the end
-        t_rec.append(t)
-        r_rec.append(ref)
-        p_rec.append(m.position)
-        v_rec.append(m.velocity)
-        s_rec.append(out.sliding)
-        u_rec.append(applied)
-        if k < n - 1:
-            plant.step(applied, dt_s)
+        t_add(t)
+        r_add(ref)
+        p_add(m.position)
+        v_add(m.velocity)
+        s_add(out.sliding)
+        u_add(applied)
+        if k < last:
+            plant_step(applied, dt_s)
         held = cmd
     wall = time.perf_counter() - wall0
     names = tuple(plant.joint_names[j] for j in ctrl)
