@@ -59,3 +59,15 @@ def test_sim_refuses_with_exit_code_2(args: list[str], expect: str) -> None:
     assert p.returncode == 2, (p.stdout, p.stderr)
     assert expect in p.stderr
     assert "Traceback" not in p.stderr
+
+
+def test_sim_latency_models_the_nodes_transport() -> None:
+    """A command held back 0.4 ms within each period changes the run, but only a little (a sampled loop)."""
+    base = json.loads(smc("sim", "--duration", "2", "--json").stdout)
+    late = smc("sim", "--duration", "2", "--latency", "0.0004", "--json")
+    assert late.returncode == 0, late.stderr
+    data = json.loads(late.stdout)
+    assert data["rms_error_rad"] != base["rms_error_rad"]
+    assert data["rms_error_rad"] == pytest.approx(base["rms_error_rad"], rel=0.1)
+    refused = smc("sim", "--duration", "0.1", "--latency", "0.002")
+    assert refused.returncode == 2 and "latency_s" in refused.stderr

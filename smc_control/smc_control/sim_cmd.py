@@ -51,6 +51,9 @@ def build_parser(prog: str = "smc sim") -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, help="simulated time (s); default the trajectory's")
     p.add_argument("--dt", type=float, default=1e-3, help="control period (s)")
     p.add_argument("--delay", type=int, default=0, help="periods of command delay (0 or 1)")
+    p.add_argument("--latency", type=float, default=0.0,
+                   help="command latency within the period (s): the previous command is held that long, as "
+                        "through the nodes (their latency_p50_ms in smc analyze)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a parameter (repeatable)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--csv", metavar="FILE", help="write the time series as CSV")
@@ -112,7 +115,8 @@ def scenario_from_args(ns: argparse.Namespace) -> Scenario:
         scopes["plant"]["load_torque_nm"] = ns.load
     return Scenario(plant=ns.plant, law=ns.law, trajectory=traj, duration_s=ns.duration, dt_s=ns.dt,
                     plant_params=scopes["plant"], law_params=scopes["law"], config=scopes["config"],
-                    trajectory_params=scopes["trajectory"], model_params=scopes["model"], delay_periods=ns.delay)
+                    trajectory_params=scopes["trajectory"], model_params=scopes["model"], delay_periods=ns.delay,
+                    latency_s=ns.latency)
 
 
 def _fmt(value: Any) -> str:
@@ -139,7 +143,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         ns = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
         sc = scenario_from_args(ns)
         result = run(sc)
-    except (ParameterError, UsageError) as err:
+    except (ParameterError, UsageError, ValueError) as err:
         print(f"smc sim: {err}", file=sys.stderr)
         return 2
     metrics = result.metrics()

@@ -96,6 +96,7 @@ class Scenario:
     trajectory_params: Mapping[str, Any] = field(default_factory=dict)
     model_params: Mapping[str, Any] = field(default_factory=dict)
     delay_periods: int = 0
+    latency_s: float = 0.0
     seed: int = 0
 
 
@@ -122,12 +123,21 @@ def command_converter(plant: Plant, law: Law) -> Any:
 
 
 def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, dt_s: float = DEFAULT_DT_S,
-             delay_periods: int = 0) -> SimResult:
-    """Run the closed loop for ``duration_s`` and return the time series."""
+             delay_periods: int = 0, latency_s: float = 0.0) -> SimResult:
+    """Run the closed loop for ``duration_s`` and return the time series.
+
+    ``latency_s`` (0 <= latency < dt) models the transport of the nodes: the command
+    computed from sample k takes effect ``latency_s`` after it, the previous command
+    being held until then (what the plant node does when a command arrives mid-period).
+    """
     if not dt_s > 0.0:
         raise ValueError(f"dt_s = {dt_s!r}: must be positive")
     if delay_periods not in (0, 1):
         raise ValueError(f"delay_periods = {delay_periods}: accepted 0 or 1")
+    if not 0.0 <= latency_s < dt_s:
+        raise ValueError(f"latency_s = {latency_s!r}: accepted 0 <= latency_s < dt_s ({dt_s})")
+    if latency_s > 0.0 and delay_periods:
+        raise ValueError("latency_s and delay_periods are alternatives: give one")
     n = round(duration_s / dt_s) + 1
     ctrl = plant.controlled_joints
     convert = command_converter(plant, law)
@@ -154,7 +164,11 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
         s_add(out.sliding)
         u_add(applied)
         if k < last:
-            plant_step(applied, dt_s)
+            if latency_s > 0.0:
+                plant_step(held, latency_s)
+                plant_step(applied, dt_s - latency_s)
+            else:
+                plant_step(applied, dt_s)
         held = cmd
     wall = time.perf_counter() - wall0
     names = tuple(plant.joint_names[j] for j in ctrl)
@@ -179,4 +193,4 @@ def run(sc: Scenario, batch: int | None = None) -> SimResult:
     """Build and simulate a scenario (``duration_s`` defaults to the trajectory's own)."""
     plant, law, traj = build(sc, batch=batch)
     duration = sc.duration_s if sc.duration_s is not None else traj.duration_s
-    return simulate(plant, law, traj, duration, sc.dt_s, sc.delay_periods)
+    return simulate(plant, law, traj, duration, sc.dt_s, sc.delay_periods, sc.latency_s)
