@@ -141,7 +141,12 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
     n = round(duration_s / dt_s) + 1
     ctrl = plant.controlled_joints
     convert = command_converter(plant, law)
-    t_rec, r_rec, p_rec, v_rec, u_rec, s_rec = [], [], [], [], [], []
+    t_rec: list[float] = []
+    r_rec: list[Any] = []
+    p_rec: list[Any] = []
+    v_rec: list[Any] = []
+    u_rec: list[Any] = []
+    s_rec: list[Any] = []
     held = plant.safe_input()
     # bound methods: this loop is the offline hot path (tens of microseconds a period)
     measure, sample, law_step, plant_step = plant.measure, trajectory.sample, law.step, plant.step
