@@ -120,7 +120,7 @@ def node_parameter_specs(spec: ExperimentSpec) -> dict[str, dict[str, FieldSpec]
     param_set = str(plant_overrides.get("param_set", ""))
     return {
         topics.PLANT_NODE: plant_parameter_specs(spec.plant, param_set)[0],
-        topics.CONTROLLER_NODE: controller_parameter_specs()[0],
+        topics.CONTROLLER_NODE: controller_parameter_specs(spec.plant, spec.surface)[0],
         topics.REFERENCE_NODE: reference_parameter_specs(spec.trajectory)[0],
     }
 
