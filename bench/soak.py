@@ -154,7 +154,13 @@ def main() -> int:
     p.add_argument("--trajectory", default="sine", help="reference trajectory (default sine: never at rest)")
     p.add_argument("--out", type=Path, default=None, help="folder for the bag (default: a temporary one)")
     p.add_argument("--domain-id", type=int, default=None)
+    p.add_argument("--rt-priority", type=int, default=None,
+                    help="SCHED_FIFO priority of the nodes, 0 = none (default: as smc run)")
     a = p.parse_args()
+    from smc_control.runtime.run_cmd import set_rt_priority
+
+    set_rt_priority(a.rt_priority)
+    print(f"node priority: SCHED_FIFO {os.environ.get('SMC_RT_PRIORITY', '0')} (0 = default policy)", flush=True)
     if a.minutes <= 0:
         p.error("--minutes must be > 0")
     out = a.out or Path(tempfile.mkdtemp(prefix="soak_"))
