@@ -31,7 +31,7 @@ import numpy as np
 
 from smc_control.differentiator import LevantDifferentiator
 from smc_control.laws.base import Law, LawContext, LawOutput, StepData
-from smc_control.laws.pbsmc import SeaLaw
+from smc_control.laws.pbsmc import SeaEstimatorParams, SeaLaw
 from smc_msgs_py.schema import ParameterError, ParamSet, param
 from smc_plant_sim.plants.base import Vector
 
@@ -133,21 +133,13 @@ def backstepping_gains(c: tuple[float, float, float, float]) -> tuple[float, flo
 
 
 @dataclass(frozen=True)
-class BacksteppingParams(ParamSet):
+class BacksteppingParams(SeaEstimatorParams):
     """Backstepping gains c1..c4 (1/s) and the SEA-law estimator settings (as PBSMC's)."""
 
     c1: float = param(25.0, lo=1.0e-3, hi=1.0e4, unit="1/s", doc="step-1 gain (load angle error)")
     c2: float = param(25.0, lo=1.0e-3, hi=1.0e4, unit="1/s", doc="step-2 gain (load velocity)")
     c3: float = param(25.0, lo=1.0e-3, hi=1.0e4, unit="1/s", doc="step-3 gain (load acceleration)")
     c4: float = param(25.0, lo=1.0e-3, hi=1.0e4, unit="1/s", doc="step-4 gain (load jerk)")
-    motor_index: int = param(1, lo=0, hi=16, doc="index of theta_m in the measured position vector")
-    velocity_source: str = param("observer", choices=("observer", "differentiator"),
-                                 doc="velocity estimates: model-aided extended-state observers or differentiators")
-    observer_bandwidth_rad_s: float = param(250.0, lo=1.0, hi=1.0e5, unit="rad/s",
-                                            doc="extended-state observers' bandwidth w_o (w_o dt < 1)")
-    motor_diff_order: int = param(2, lo=1, hi=5, doc="order of the motor-angle differentiator (differentiator mode)")
-    motor_diff_lipschitz: float = param(2.0e4, lo=1.0e-6, hi=1.0e9, unit="rad/s^(order+1)",
-                                        doc="motor-angle differentiator constant L (differentiator mode)")
 
 
 class Backstepping(SeaLaw):

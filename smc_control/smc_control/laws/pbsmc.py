@@ -235,7 +235,21 @@ class SeaLaw(Law):
 
 
 @dataclass(frozen=True)
-class PbsmcParams(ParamSet):
+class SeaEstimatorParams(ParamSet):
+    """How the SEA laws (PBSMC, backstepping) get the velocities they need from measured positions."""
+
+    motor_index: int = param(1, lo=0, hi=16, doc="index of theta_m in the measured position vector")
+    velocity_source: str = param("observer", choices=("observer", "differentiator"),
+                                 doc="velocity estimates: model-aided extended-state observers or differentiators")
+    observer_bandwidth_rad_s: float = param(250.0, lo=1.0, hi=1.0e5, unit="rad/s",
+                                            doc="extended-state observers' bandwidth w_o (w_o dt < 1)")
+    motor_diff_order: int = param(2, lo=1, hi=5, doc="order of the motor-angle differentiator (differentiator mode)")
+    motor_diff_lipschitz: float = param(2.0e4, lo=1.0e-6, hi=1.0e9, unit="rad/s^(order+1)",
+                                        doc="motor-angle differentiator constant L (differentiator mode)")
+
+
+@dataclass(frozen=True)
+class PbsmcParams(SeaEstimatorParams):
     """Gains of the dual-loop passivity-based twisting law (seed 002, Table 1) and its estimators."""
 
     alpha_l: float = param(3000.0, lo=0.0, hi=1.0e7, unit="rad/s^2", doc="inner (load) twisting gain alpha_l")
@@ -246,14 +260,6 @@ class PbsmcParams(ParamSet):
     outer_switch: str = param("tanh", choices=("tanh", "sign"), doc="switching function of the outer law (8)")
     phi_m_rad: float = param(0.2, lo=1.0e-6, hi=1.0e3, unit="rad", doc="tanh width on s3 in u")
     phi_m_dot_rad_s: float = param(5.56, lo=1.0e-6, hi=1.0e4, unit="rad/s", doc="tanh width on s3' in u")
-    motor_index: int = param(1, lo=0, hi=16, doc="index of theta_m in the measured position vector")
-    velocity_source: str = param("observer", choices=("observer", "differentiator"),
-                                 doc="velocity estimates: model-aided extended-state observers or differentiators")
-    observer_bandwidth_rad_s: float = param(250.0, lo=1.0, hi=1.0e5, unit="rad/s",
-                                            doc="extended-state observers' bandwidth w_o (w_o dt < 1)")
-    motor_diff_order: int = param(2, lo=1, hi=5, doc="order of the motor-angle differentiator (differentiator mode)")
-    motor_diff_lipschitz: float = param(2.0e4, lo=1.0e-6, hi=1.0e9, unit="rad/s^(order+1)",
-                                        doc="motor-angle differentiator constant L (differentiator mode)")
 
 
 class PassivityBasedTwisting(SeaLaw):
