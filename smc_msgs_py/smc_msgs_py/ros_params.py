@@ -16,10 +16,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 
 from smc_msgs_py.schema import FieldSpec, ParameterError, ParamSet, _check_field, fields_of, parse_value
 
@@ -33,6 +33,7 @@ __all__ = [
     "ros_type",
     "ros_value",
     "schema_specs",
+    "validation_result",
 ]
 
 _INT64 = (-(2**63), 2**63 - 1)
@@ -125,6 +126,16 @@ def check_value(spec: FieldSpec, value: Any, where: str | None = None) -> Any:
     owner, _, name = (where or spec.name).rpartition(".")
     named = dataclasses.replace(spec, name=name) if name != spec.name else spec
     return _check_field(owner or "parameter", named, value)
+
+
+def validation_result(check: Callable[[Any], Any], params: Any) -> SetParametersResult:
+    """The on-set callback's answer: ``check(params)`` raising :class:`ParameterError` refuses the whole
+    change with its message as the reason (the node keeps every old value); anything else accepts it."""
+    try:
+        check(params)
+    except ParameterError as err:
+        return SetParametersResult(successful=False, reason=str(err))
+    return SetParametersResult(successful=True)
 
 
 def declare_specs(node: Any, specs: Mapping[str, FieldSpec]) -> dict[str, Any]:

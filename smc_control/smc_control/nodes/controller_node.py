@@ -75,7 +75,7 @@ from smc_msgs_py.faults import INPUT_FAULT_TOPICS, InputFaults
 from smc_msgs_py.layouts import RecordLayout, controller_state_layout
 from smc_msgs_py.node_util import run_node
 from smc_msgs_py.param_check import refuse_unknown_overrides
-from smc_msgs_py.ros_params import check_value, declare_specs, node_spec, schema_specs
+from smc_msgs_py.ros_params import check_value, declare_specs, node_spec, schema_specs, validation_result
 from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, from_mapping
 from smc_plant_sim.nodes.plant_node import LOCKSTEP_READ
 from smc_plant_sim.plants.base import Plant
@@ -406,11 +406,7 @@ class ControllerNode(Node):
         return values, build_law(values, self.plant, self.laws, self.period_s)
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
-        try:
-            self._candidate(params)
-        except ParameterError as err:
-            return SetParametersResult(successful=False, reason=str(err))
-        return SetParametersResult(successful=True)
+        return validation_result(self._candidate, params)
 
     def _set_stamp_rules(self, values: dict[str, Any]) -> None:
         self._gap_reset_s = float(values["gap_reset_s"])

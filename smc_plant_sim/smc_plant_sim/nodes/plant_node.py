@@ -71,7 +71,7 @@ from smc_msgs_py.faults import INPUT_FAULT_TOPICS, InputFaults
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS, plant_diagnostics_layout
 from smc_msgs_py.node_util import run_node
 from smc_msgs_py.param_check import refuse_unknown_overrides
-from smc_msgs_py.ros_params import check_value, declare_specs, node_spec, schema_specs
+from smc_msgs_py.ros_params import check_value, declare_specs, node_spec, schema_specs, validation_result
 from smc_msgs_py.schema import FieldSpec, ParameterError, ParamSet, fields_of, from_mapping, replace
 from smc_plant_sim.plants.base import Plant
 from smc_plant_sim.registry import PLANTS, plant_class
@@ -501,11 +501,7 @@ class PlantNode(Node):
         return values
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
-        try:
-            self._candidate(params)
-        except ParameterError as err:
-            return SetParametersResult(successful=False, reason=str(err))
-        return SetParametersResult(successful=True)
+        return validation_result(self._candidate, params)
 
     def _apply(self, params: list[Parameter]) -> None:
         values = self._candidate(params)

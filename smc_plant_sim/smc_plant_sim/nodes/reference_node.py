@@ -40,7 +40,7 @@ from std_msgs.msg import Float64MultiArray
 from smc_msgs_py import qos, topics
 from smc_msgs_py.conversions import NS_PER_S, make_preview_msg, stamp_ns
 from smc_msgs_py.node_util import run_node
-from smc_msgs_py.ros_params import check_value, declare_specs, node_spec, schema_specs
+from smc_msgs_py.ros_params import check_value, declare_specs, node_spec, schema_specs, validation_result
 from smc_msgs_py.schema import FieldSpec, ParameterError, from_mapping
 from smc_plant_sim.registry import PLANTS, TRAJECTORIES, plant_class, trajectory_class
 from smc_plant_sim.trajectory_base import Trajectory
@@ -262,11 +262,7 @@ class ReferenceNode(Node):
         return values
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
-        try:
-            self._candidate(params)
-        except ParameterError as err:
-            return SetParametersResult(successful=False, reason=str(err))
-        return SetParametersResult(successful=True)
+        return validation_result(self._candidate, params)
 
     def _apply(self, params: list[Parameter]) -> None:
         values = self._candidate(params)
