@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from proc_stats import cpu_seconds
 
 from smc_control import bags
 from smc_control.analysis.align import load_run
@@ -38,32 +39,6 @@ from smc_control.analysis.analyze_cmd import run_summary
 from smc_control.runtime import results
 from smc_control.runtime.experiment import Experiment, ExperimentSpec
 from smc_msgs_py import topics
-
-CLK_TCK = os.sysconf("SC_CLK_TCK")
-
-
-def _descendants(pid: int) -> list[int]:
-    out = [pid]
-    try:
-        for task in os.listdir(f"/proc/{pid}/task"):
-            children = Path(f"/proc/{pid}/task/{task}/children").read_text().split()
-            for c in children:
-                out += _descendants(int(c))
-    except OSError:
-        pass
-    return out
-
-
-def cpu_seconds(pid: int) -> float:
-    """utime + stime (s) of a process and its descendants (``/proc/<pid>/stat`` fields 14 and 15)."""
-    total = 0
-    for p in _descendants(pid):
-        try:
-            fields = Path(f"/proc/{p}/stat").read_text().rpartition(")")[2].split()
-        except OSError:
-            continue
-        total += int(fields[11]) + int(fields[12])
-    return total / CLK_TCK
 
 
 def start_load() -> list[subprocess.Popen[bytes]]:

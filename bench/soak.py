@@ -29,36 +29,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from proc_stats import rss_kb
 
 from smc_control import bags
 from smc_control.analysis.timing import loop_timing
 from smc_control.runtime import results
 from smc_control.runtime.experiment import Experiment, ExperimentSpec
 from smc_msgs_py import topics
-
-
-def _descendants(pid: int) -> list[int]:
-    out = [pid]
-    try:
-        for task in os.listdir(f"/proc/{pid}/task"):
-            for child in Path(f"/proc/{pid}/task/{task}/children").read_text().split():
-                out += _descendants(int(child))
-    except OSError:
-        pass
-    return out
-
-
-def rss_kb(pid: int) -> int:
-    """VmRSS (kB) of ``pid`` and its descendants; 0 for a process that is gone."""
-    total = 0
-    for p in _descendants(pid):
-        try:
-            for line in Path(f"/proc/{p}/status").read_text().splitlines():
-                if line.startswith("VmRSS:"):
-                    total += int(line.split()[1])
-        except OSError:
-            continue
-    return total
 
 
 def _minute_figures(js: bags.JointStateSeries, cmd_recv: np.ndarray, diag: dict[str, np.ndarray],
