@@ -1,5 +1,8 @@
 # The whole set-up is `make demo` and `make test`; both create ./.venv when missing.
 SHELL := /bin/bash
+.SHELLFLAGS := -o pipefail -c
+# the machine's pip configuration names local indexes that may be missing: drop those warnings, keep the rest
+PIPQUIET := 2>&1 | { grep -v '^WARNING: Location .* is ignored' || true; }
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
@@ -12,9 +15,9 @@ venv: $(STAMP)
 
 $(STAMP): requirements.txt smc_msgs_py/setup.py smc_plant_sim/setup.py smc_control/setup.py
 	test -x $(PY) || python3 -m venv $(VENV)
-	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt $(PIPQUIET)
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation \
-		-e ./smc_msgs_py -e ./smc_plant_sim -e ./smc_control
+		-e ./smc_msgs_py -e ./smc_plant_sim -e ./smc_control $(PIPQUIET)
 	@# setup.cfg puts executables where `ros2 run` looks ($$prefix/lib/<pkg>); expose `smc` on PATH too
 	ln -sf ../lib/smc_control/smc $(VENV)/bin/smc
 	touch $(STAMP)
