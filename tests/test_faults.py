@@ -131,6 +131,7 @@ def fault_run(tmp_path_factory: pytest.TempPathFactory, module_domain_id: int) -
         _wait_for(exp, lambda: any(e["event"] == DIAGNOSTIC_EVENTS["commands_resumed"]
                                    for e in mon.diag_events[n_events:]), 30.0, "commands from the new controller")
         exp.wait_until(max(3.2, exp.experiment_time() + 1.0))
+        old_steps = float(mon.last_diag["steps"])
         out.plant_kill_ns = time.time_ns()
         out.killed_codes["plant"] = _kill(exp, "plant")
         # a restart always leaves a pause longer than the controller's gap_reset_s (0.5 s): a fast machine can
@@ -138,9 +139,15 @@ def fault_run(tmp_path_factory: pytest.TempPathFactory, module_domain_id: int) -
         time.sleep(0.8)
         out.plant_restart_ns = time.time_ns()
         _restart(exp, "plant")
-        n_events = len(mon.diag_events)
-        _wait_for(exp, lambda: any(e["event"] == DIAGNOSTIC_EVENTS["commands_resumed"]
-                                   for e in mon.diag_events[n_events:]), 30.0, "commands to the new plant")
+
+        def new_plant_commanded() -> bool:
+            # the new plant's one-shot "commands resumed" event can be published before the monitor has
+            # discovered the new publisher (volatile QoS), so wait on its periodic record instead: a step
+            # counter that started again from zero, with commands accepted
+            rec = mon.last_diag
+            return bool(rec) and rec["steps"] < old_steps and rec["commands_accepted"] > 0
+
+        _wait_for(exp, new_plant_commanded, 30.0, "commands to the new plant")
         exp.wait_until(exp.experiment_time() + 1.5)
     finally:
         codes = exp.stop()
