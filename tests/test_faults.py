@@ -131,7 +131,7 @@ def fault_run(tmp_path_factory: pytest.TempPathFactory, module_domain_id: int) -
         _wait_for(exp, lambda: any(e["event"] == DIAGNOSTIC_EVENTS["commands_resumed"]
                                    for e in mon.diag_events[n_events:]), 30.0, "commands from the new controller")
         exp.wait_until(max(3.2, exp.experiment_time() + 1.0))
-        old_steps = float(mon.last_diag["steps"])
+        old_steps = float((mon.last_diag or {}).get("steps", float("inf")))
         out.plant_kill_ns = time.time_ns()
         out.killed_codes["plant"] = _kill(exp, "plant")
         # a restart always leaves a pause longer than the controller's gap_reset_s (0.5 s): a fast machine can
