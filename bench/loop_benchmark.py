@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from proc_stats import cpu_seconds
+from proc_stats import cpu_seconds, node_priority
 
 from smc_control import bags
 from smc_control.analysis.align import load_run
@@ -138,10 +138,7 @@ def main() -> int:
     p.add_argument("--rt-priority", type=int, default=None,
                    help="SCHED_FIFO priority of the nodes, 0 = none (default: as smc run)")
     a = p.parse_args()
-    from smc_control.runtime.run_cmd import set_rt_priority
-
-    set_rt_priority(a.rt_priority)
-    print(f"node priority: SCHED_FIFO {os.environ.get('SMC_RT_PRIORITY', '0')} (0 = default policy)")
+    node_priority(a.rt_priority)
     out = a.out or Path(tempfile.mkdtemp(prefix="loop_bench_"))
     _print(run(a.duration, a.load, a.lockstep, out, a.domain_id))
     print(f"  bag: {out / 'bag'}")

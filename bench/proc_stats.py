@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["CLK_TCK", "cpu_seconds", "descendants", "rss_kb"]
+__all__ = ["CLK_TCK", "cpu_seconds", "descendants", "node_priority", "rss_kb"]
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
@@ -45,3 +45,11 @@ def rss_kb(pid: int) -> int:
         except OSError:
             continue
     return total
+
+
+def node_priority(requested: int | None) -> None:
+    """Give the benchmark's nodes the real-time priority `smc run` gives them, and say which."""
+    from smc_control.runtime.run_cmd import set_rt_priority
+
+    set_rt_priority(requested)
+    print(f"node priority: SCHED_FIFO {os.environ.get('SMC_RT_PRIORITY', '0')} (0 = default policy)", flush=True)

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from proc_stats import rss_kb
+from proc_stats import node_priority, rss_kb
 
 from smc_control import bags
 from smc_control.analysis.timing import loop_timing
@@ -134,10 +134,7 @@ def main() -> int:
     p.add_argument("--rt-priority", type=int, default=None,
                     help="SCHED_FIFO priority of the nodes, 0 = none (default: as smc run)")
     a = p.parse_args()
-    from smc_control.runtime.run_cmd import set_rt_priority
-
-    set_rt_priority(a.rt_priority)
-    print(f"node priority: SCHED_FIFO {os.environ.get('SMC_RT_PRIORITY', '0')} (0 = default policy)", flush=True)
+    node_priority(a.rt_priority)
     if a.minutes <= 0:
         p.error("--minutes must be > 0")
     out = a.out or Path(tempfile.mkdtemp(prefix="soak_"))
