@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from smc_plant_sim.backend import SCALAR, Ops
+from smc_plant_sim.backend import SCALAR, Ops, bind_kernels, kernel
 
 __all__ = ["LAMBDAS", "LevantDifferentiator"]
 
@@ -61,6 +61,7 @@ class LevantDifferentiator:
         self.z: list[Any] = [0.0] * (order + 1)
         self.initialized = False
         self._factorials = [1.0 / math.factorial(j) for j in range(order + 2)]
+        bind_kernels(self)
 
     @property
     def lipschitz(self) -> Any:
@@ -95,6 +96,12 @@ class LevantDifferentiator:
         if not self.initialized:
             self.reset(f)
             return tuple(self.z)
+        if self.order == 2:
+            return self._update2(f, dt_s)
+        return self._update_any(f, dt_s)
+
+    def _update_any(self, f: Any, dt_s: float) -> tuple[Any, ...]:
+        """The predict-correct step of the module docstring, for any order."""
         ops = self.ops
         z = self.z
         n = self.order
@@ -117,5 +124,22 @@ class LevantDifferentiator:
             p = self._powers[i]
             corr = -self._gains[i] * (mag**p if p > 0.0 else 1.0) * sgn
             new.append(pred[i] + dt_s * corr)
+        self.z = new
+        return tuple(new)
+
+    @kernel
+    def _update2(self, f: Any, dt_s: float) -> tuple[Any, ...]:
+        """:meth:`_update_any` written out for order 2 (what every law runs; tests/test_differentiator.py
+        checks that both give the same numbers): powers 2/3 and 1/3, the same operations in the same order."""
+        ops = self.ops
+        z0, z1, z2 = self.z
+        g0, g1, g2 = self._gains
+        p0 = z0 + dt_s * 1.0 * z1 + dt_s * dt_s * 0.5 * z2
+        p1 = z1 + dt_s * 1.0 * z2
+        err = p0 - f
+        mag = abs(err)
+        sgn = ops.sign(err)
+        new = [p0 + dt_s * (-g0 * mag ** self._powers[0] * sgn), p1 + dt_s * (-g1 * mag ** self._powers[1] * sgn),
+               z2 + dt_s * (-g2 * 1.0 * sgn)]
         self.z = new
         return tuple(new)

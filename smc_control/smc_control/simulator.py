@@ -13,6 +13,8 @@ law gains or model parameters vary across scenarios, and no Python loop runs ove
 
 from __future__ import annotations
 
+import gc
+import itertools
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -153,7 +155,39 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
     t_add, r_add, p_add, v_add, s_add, u_add = (t_rec.append, r_rec.append, p_rec.append, v_rec.append,
                                                 s_rec.append, u_rec.append)
     last = n - 1
-    wall0 = time.perf_counter()
+    # The loop makes no reference cycles, yet allocates enough tuples for the cyclic collector to
+    # rescan the growing records over and over (about 10 % of a single run): it is paused meanwhile.
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        wall0 = time.perf_counter()
+        _loop(n, last, dt_s, delay_periods, latency_s, held, convert, measure, sample, law_step, plant_step,
+              (t_add, r_add, p_add, v_add, s_add, u_add))
+        wall = time.perf_counter() - wall0
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+    names = tuple(plant.joint_names[j] for j in ctrl)
+    batch = plant.batch
+    n_ctrl = len(ctrl)
+    if n_ctrl and np.ndim(r_rec[0][0][0]) == 0:
+        reference = np.column_stack([np.fromiter((row[j][0] for row in r_rec), dtype=float, count=n)
+                                     for j in range(n_ctrl)])
+    else:  # a batch over trajectory parameters: (N, J, B)
+        reference = np.asarray([[r[0] for r in row] for row in r_rec], dtype=float)
+    return SimResult(
+        t_s=np.asarray(t_rec), reference=reference,
+        position=_columns(p_rec, batch)[:, list(ctrl)], velocity=_columns(v_rec, batch)[:, list(ctrl)],
+        command=_columns(u_rec, batch), sliding=_columns(s_rec, batch), joint_names=names,
+        input_names=tuple(plant.input_names), command_unit=plant.input_mode,
+        segments=trajectory.segments(), wall_s=wall, sim_s=(n - 1) * dt_s, batch=plant.batch,
+    )
+
+
+def _loop(n: int, last: int, dt_s: float, delay_periods: int, latency_s: float, held: Any, convert: Any,
+          measure: Any, sample: Any, law_step: Any, plant_step: Any, adders: tuple[Any, ...]) -> None:
+    """The periods of :func:`simulate` (its hot path: locals only)."""
+    t_add, r_add, p_add, v_add, s_add, u_add = adders
     for k in range(n):
         t = k * dt_s
         m = measure()
@@ -175,23 +209,22 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
             else:
                 plant_step(applied, dt_s)
         held = cmd
-    wall = time.perf_counter() - wall0
-    names = tuple(plant.joint_names[j] for j in ctrl)
 
-    batch = plant.batch
 
-    def arr(rows: list[Any]) -> np.ndarray:
-        if batch is None:
-            return np.asarray(rows, dtype=float)
-        return np.stack([np.stack([np.broadcast_to(np.asarray(x, dtype=float), (batch,)) for x in row])
-                         for row in rows])
-
-    return SimResult(
-        t_s=np.asarray(t_rec), reference=np.asarray([[r[0] for r in row] for row in r_rec], dtype=float),
-        position=arr(p_rec)[:, list(ctrl)], velocity=arr(v_rec)[:, list(ctrl)], command=arr(u_rec),
-        sliding=arr(s_rec), joint_names=names, input_names=tuple(plant.input_names), command_unit=plant.input_mode,
-        segments=trajectory.segments(), wall_s=wall, sim_s=(n - 1) * dt_s, batch=plant.batch,
-    )
+def _columns(rows: list[Any], batch: int | None) -> np.ndarray:
+    """Rows of per-component values (floats, or (B,) arrays and floats) as an (N, K[, B]) array."""
+    n = len(rows)
+    if batch is None:
+        return np.fromiter(itertools.chain.from_iterable(rows), dtype=float).reshape(n, -1)
+    k = len(rows[0]) if rows else 0
+    out = np.empty((n, k, batch))
+    for c in range(k):
+        column = [row[c] for row in rows]
+        if all(type(x) is np.ndarray and x.shape == (batch,) for x in column):
+            out[:, c, :] = np.stack(column)
+        else:
+            out[:, c, :] = np.stack([np.broadcast_to(np.asarray(x, dtype=float), (batch,)) for x in column])
+    return out
 
 
 def run(sc: Scenario, batch: int | None = None) -> SimResult:

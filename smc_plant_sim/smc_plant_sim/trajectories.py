@@ -69,32 +69,37 @@ class _Piecewise(Trajectory):
     def _smoothing_s(self) -> float:
         return float(getattr(self.params, "smoothing_s", 0.0))
 
-    def _ensure(self) -> None:
-        if not hasattr(self, "_cache"):
+    _cache: list[_Piece] | None = None
+
+    def _ensure(self) -> list[_Piece]:
+        if self._cache is None:
             pieces = self._pieces()
             self._cache = pieces
             self._starts = [p.t0 for p in pieces]
+            self._smooth = self._smoothing_s()
+            # a hold's sample is the same tuple every time (built once: sampling runs at 1 kHz)
+            self._rest = [(p.v1, 0.0, 0.0, 0.0) for p in pieces]
+        return self._cache
 
     @property
     def duration_s(self) -> float:
-        self._ensure()
-        return self._cache[-1].t1
+        return self._ensure()[-1].t1
 
     def _value(self, t_s: float) -> tuple[float, float, float, float]:
-        self._ensure()
+        cache = self._cache if self._cache is not None else self._ensure()
         i = max(bisect.bisect_right(self._starts, t_s) - 1, 0)
-        p = self._cache[i]
+        p = cache[i]
         if p.kind == "ramp":
             if t_s >= p.t1:
-                return (p.v1, 0.0, 0.0, 0.0)
+                return self._rest[i]
             rate = (p.v1 - p.v0) / (p.t1 - p.t0)
             return (p.v0 + rate * (max(t_s, p.t0) - p.t0), rate, 0.0, 0.0)
-        T = self._smoothing_s()
-        if p.kind == "step" and T > 0.0 and t_s < p.t0 + T:
+        T = self._smooth
+        if T > 0.0 and p.kind == "step" and t_s < p.t0 + T:
             b, db, ddb, dddb = _blend(t_s - p.t0, T)
             d = p.v1 - p.v0
             return (p.v0 + d * b, d * db, d * ddb, d * dddb)
-        return (p.v1, 0.0, 0.0, 0.0)
+        return self._rest[i]
 
     def sample(self, t_s: float) -> tuple[tuple[float, ...], ...]:
         r = self._value(t_s)
@@ -103,11 +108,11 @@ class _Piecewise(Trajectory):
         return tuple(tuple(joint_scale(j) * x for x in r) for j in range(self.n_joints))
 
     def segments(self) -> list[Segment]:
-        self._ensure()
+        cache = self._ensure()
         out = []
         for j in range(self.n_joints):
             k = joint_scale(j)
-            for p in self._cache:
+            for p in cache:
                 step = (p.v1 - p.v0) * k if p.kind == "step" else 0.0
                 out.append(Segment(p.t0, p.t1, p.kind, step_rad=step, target_rad=p.v1 * k, joint=j))
         return out

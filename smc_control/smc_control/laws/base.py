@@ -26,7 +26,7 @@ from typing import Any, ClassVar
 from smc_control.differentiator import LevantDifferentiator
 from smc_control.surfaces import SURFACES
 from smc_msgs_py.schema import ParameterError, ParamSet, param
-from smc_plant_sim.backend import Ops, ops_for
+from smc_plant_sim.backend import Ops, bind_kernels, kernel, ops_for
 from smc_plant_sim.plants.base import InputMode, NominalModel, Vector
 
 __all__ = ["ControllerConfig", "Law", "LawContext", "LawOutput", "StepData"]
@@ -119,6 +119,7 @@ class Law(abc.ABC):
         self.context = context
         self.batch = batch
         self.ops: Ops = ops_for(batch)
+        bind_kernels(self)
         cfg = context.config
         if cfg.surface not in self.surfaces:
             raise ParameterError(
@@ -140,6 +141,10 @@ class Law(abc.ABC):
         self._pending_transfer = False
         self._decay_dt = -1.0
         self._decay = 1.0
+        # the configuration is fixed for the law's life: the per-period path reads these
+        self._s2 = cfg.surface == "s2"
+        self._lam = cfg.lambda_per_s
+        self._joint0 = (context.joints or (0,))[0]
         self.reset()
 
     # -- life cycle -------------------------------------------------------------
@@ -179,13 +184,13 @@ class Law(abc.ABC):
         (``reference[j][i]`` is the i-th derivative), period (s)."""
         if not dt_s > 0.0 or dt_s == math.inf:
             raise ValueError(f"dt_s = {dt_s!r}: the control period must be positive and finite")
-        cfg = self.context.config
-        s2 = cfg.surface == "s2"
-        lam = cfg.lambda_per_s
-        joints = self.context.joints or ()
         n = len(self.diffs)
         if n == 1:
-            return self._step_one(t_s, position[joints[0]], reference, dt_s, s2, lam)
+            return self._step_one(t_s, position[self._joint0], reference, dt_s)
+        cfg = self.context.config
+        s2 = self._s2
+        lam = self._lam
+        joints = self.context.joints or ()
         q: list[Any] = [0.0] * n
         dq: list[Any] = [0.0] * n
         ddq: list[Any] = [0.0] * n
@@ -231,34 +236,39 @@ class Law(abc.ABC):
         self._u_prev = command
         return LawOutput(command, tuple(s), tuple(ds), tuple(sat), gains)
 
-    def _step_one(self, t_s: float, position: Any, reference: tuple[tuple[Any, ...], ...], dt_s: float,
-                  s2: bool, lam: float) -> LawOutput:
+    @kernel
+    def _step_one(self, t_s: float, position: Any, reference: tuple[tuple[Any, ...], ...], dt_s: float) -> LawOutput:
         """``step`` for one controlled joint: the same computation without the per-joint lists
         (the 1 kHz path of the single-joint plants)."""
-        z0, z1, z2 = self.diffs[0].update(position, dt_s)[:3]
+        ops = self.ops
+        z = self.diffs[0].update(position, dt_s)
+        z0, z1, z2 = z[0], z[1], z[2]
         r = reference[0]
         nr = len(r)
         e = z0 - r[0]
-        de = z1 - (r[1] if nr > 1 else 0.0)
-        dde = z2 - (r[2] if nr > 2 else 0.0)
-        if s2:
+        de = z1 - r[1] if nr > 1 else z1
+        dde = z2 - r[2] if nr > 2 else z2
+        if self._s2:
+            lam = self._lam
             s, ds = de + lam * e, dde + lam * de
         else:
             s, ds = e, de
-        data = StepData(t_s, dt_s, (z0,), (z1,), (z2,), reference, (e,), (de,), (dde,), (s,), (ds,), self._u_prev)
+        u_prev = self._u_prev
+        data = StepData(t_s, dt_s, (z0,), (z1,), (z2,), reference, (e,), (de,), (dde,), (s,), (ds,), u_prev)
         raw, gains = self._control(data)
+        offset = self._offset
         if self._pending_transfer:
-            self._offset = [self._u_prev[0] - raw[0]]
+            offset = self._offset = [u_prev[0] - raw[0]]
             self._pending_transfer = False
         if dt_s != self._decay_dt:
             self._decay_dt = dt_s
             self._decay = math.exp(-dt_s / self.context.config.transfer_tau_s)
         ctx = self.context
         lo, hi = ctx.u_min, ctx.u_max
-        offset = self._offset
-        total = raw[0] + offset[0]
-        offset[0] = offset[0] * self._decay
-        command = (self.ops.clip(total, lo, hi),)
+        off = offset[0]
+        total = raw[0] + off
+        offset[0] = off * self._decay
+        command = (ops.clip(total, lo, hi),)
         self._after_saturation(data, raw, command)
         self._u_prev = command
         return LawOutput(command, (s,), (ds,), ((total < lo) | (total > hi),), gains)

@@ -44,6 +44,7 @@ new law equals the command handed over (the base class's decaying offset is then
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -51,6 +52,7 @@ import numpy as np
 
 from smc_control.laws.base import Law, LawContext, StepData
 from smc_msgs_py.schema import ParameterError, ParamSet, param
+from smc_plant_sim.backend import kernel
 from smc_plant_sim.plants.base import Vector
 
 __all__ = [
@@ -228,8 +230,30 @@ class SlidingModeLaw(Law):
             return tuple(accel)
         return model.input_for_accel(data.q, data.dq, tuple(accel), self.ops)
 
+    def _compose(self, data: StepData, extra: list[Any], rate: list[Any]) -> tuple[Any, ...]:
+        """The command base + x per joint, in one pass (the per-period path of the laws):
+        ``base = G^-1 (a_eq + extra)`` and the integrator rate ``G^-1 rate`` with a model
+        (:meth:`_equivalent_accel`, :meth:`_to_input`), ``base = extra`` and ``rate`` as they
+        are without one; then :meth:`_integrate`."""
+        model = self.context.model
+        if model is None:
+            return tuple(self._integrate(data, extra, rate))
+        ops = self.ops
+        q, dq = data.q, data.dq
+        f = model.drift(q, dq, ops)
+        lam = self._lambda
+        acc = []
+        for j in self._joint_range:
+            r = data.ref[j]
+            a = -f[j] + (r[2] if len(r) > 2 else 0.0)
+            if self._s2:
+                a = a - lam * data.de[j]
+            acc.append(a + extra[j])
+        base = model.input_for_accel(q, dq, tuple(acc), ops)
+        return tuple(self._integrate(data, base, model.input_for_accel(q, dq, tuple(rate), ops)))
+
     # -- integrators ----------------------------------------------------------------------
-    def _integrate(self, data: StepData, base: Vector, rate: Vector) -> list[Any]:
+    def _integrate(self, data: StepData, base: Sequence[Any], rate: Sequence[Any]) -> list[Any]:
         """x += dt * rate (or load x so that base + x equals the handed-over command); return base + x."""
         dt = data.dt_s
         out = []
@@ -247,6 +271,7 @@ class SlidingModeLaw(Law):
         self._load_pending = False
         return out
 
+    @kernel
     def _antiwindup(self, data: StepData, raw: Vector) -> None:
         mode = self._aw_mode
         if mode == "none":
@@ -322,9 +347,10 @@ class Twisting(_RelativeDegreeTwoLaw):
         n = self.context.n_joints
         self._gains = {"r1": _repeat(p.r1, n), "r2": _repeat(p.r2, n)}
 
+    @kernel
     def _virtual(self, s: Any, ds: Any) -> Any:
-        sign = self.ops.sign
-        return -self._r1 * sign(s) - self._r2 * sign(ds)
+        ops = self.ops
+        return -self._r1 * ops.sign(s) - self._r2 * ops.sign(ds)
 
 
 class QuasiContinuous(_RelativeDegreeTwoLaw):
@@ -347,6 +373,7 @@ class QuasiContinuous(_RelativeDegreeTwoLaw):
         n = self.context.n_joints
         self._gains = {"alpha": _repeat(p.alpha, n), "beta": _repeat(p.beta, n)}
 
+    @kernel
     def _virtual(self, s: Any, ds: Any) -> Any:
         ops = self.ops
         root = self._beta * ops.sqrt(abs(s))
@@ -381,18 +408,14 @@ class SuperTwisting(SlidingModeLaw):
     def _report(self) -> dict[str, Vector]:
         return self._gains
 
+    @kernel
     def _control(self, data: StepData) -> tuple[Vector, dict[str, Vector]]:
         ops = self.ops
         prop, step = [], []
+        k1, k2 = self._k1, self._k2
         for j in self._joint_range:
             s = data.s[j]
             sgn = ops.sign(s)
-            prop.append(-self._k1[j] * ops.sqrt(abs(s)) * sgn)
-            step.append(-self._k2[j] * sgn)
-        if self.context.model is not None:
-            a_eq = self._equivalent_accel(data)
-            base = self._to_input(data, [a_eq[j] + prop[j] for j in self._joint_range])
-            rate = self._to_input(data, step)
-        else:
-            base, rate = tuple(prop), tuple(step)
-        return tuple(self._integrate(data, base, rate)), self._report()
+            prop.append(-k1[j] * ops.sqrt(abs(s)) * sgn)
+            step.append(-k2[j] * sgn)
+        return self._compose(data, prop, step), self._report()

@@ -79,7 +79,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from smc_msgs_py.schema import ParameterError, ParamSet, fields_of, param, replace
-from smc_plant_sim.backend import Ops
+from smc_plant_sim.backend import Ops, bind_kernels, kernel
 from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, Vector
 
 __all__ = [
@@ -93,8 +93,9 @@ __all__ = [
 _T_REF_C = 20.0
 """Reference temperature of R20 and of the flux coefficient (degC)."""
 _SERIES_BELOW = 1.0e-2
-"""Below this argument the factors (1 - exp(-x))/x, its derivative and the fitted weight are
-taken from their Taylor series (no cancellation, no 0/0)."""
+"""Below this argument the fitted weight is taken from its Taylor series (no cancellation)."""
+_X_FLOOR = 1.0e-300
+"""Floor of the relaxation argument x = a h (x = 0 at rest): (1 - exp(-x))/x is then exactly 1."""
 _BIG = 1.0e300
 """An effectively infinite velocity bound (rad/s) for the branch-free end-stop clamp."""
 _G_FLOOR_NM = 1.0e-12
@@ -141,7 +142,7 @@ class EgrParams(ParamSet):
                                         doc="angle at reset (at rest, bristles relaxed)")
     encoder_resolution_rad: float = param(0.0, lo=0.0, hi=1.0, unit="rad", doc="encoder count size (0 = ideal)")
     noise_std_rad: float = param(0.0, lo=0.0, hi=1.0, unit="rad", doc="Gaussian position noise (0 = off)")
-    substeps: int = param(4, lo=1, hi=1000, doc="integration substeps per millisecond of simulated time")
+    substeps: int = param(2, lo=1, hi=1000, doc="integration substeps per millisecond of simulated time")
 
     def check(self) -> None:
         lo, hi = np.asarray(self.travel_min_rad), np.asarray(self.travel_max_rad)
@@ -291,6 +292,7 @@ class EgrPlant(Plant):
         self._dt_cached = -1.0
         self._u_applied: Any = 0.0
         super().__init__(p, batch=batch, seed=seed)
+        bind_kernels(self)
         self._derive()
 
     # -- parameters ---------------------------------------------------------------
@@ -301,6 +303,8 @@ class EgrPlant(Plant):
     def _derive(self) -> None:
         """Constants that do not depend on the step length (temperature, supply, stops)."""
         p = self.p
+        self._voltage = p.input_mode == "voltage"
+        self._supply_v = p.supply_v
         self._k_a = p.motor_constant_nm_per_a()
         self._r = p.resistance_ohm()
         self._drive_gain = self._k_a / self._r  # N m per V at standstill
@@ -320,10 +324,12 @@ class EgrPlant(Plant):
         self._h_j = h / J
         self._k_h_half = 0.5 * p.spring_nm_per_rad * h
         self._damp = self._emf_damping + p.sigma2_nm_s_per_rad
-        self._sig0_half = 0.5 * p.sigma0_nm_per_rad
-        self._sig1_h = p.sigma1_nm_s_per_rad / h
+        sig0_half = 0.5 * p.sigma0_nm_per_rad
+        sig1_h = p.sigma1_nm_s_per_rad / h
         self._sig0_h = p.sigma0_nm_per_rad * h
-        self._bristle = self._sig0_half + self._sig1_h
+        self._bristle = sig0_half + sig1_h
+        self._c2 = sig0_half - sig1_h
+        self._kd = self._k_h_half + self._damp
         self._dt_cached = dt_s
 
     def set_condition(self, name: str, value: float) -> None:
@@ -382,6 +388,7 @@ class EgrPlant(Plant):
         """(theta (rad), omega (rad/s), z (rad, LuGre bristle deflection))."""
         return (self._theta, self._w, self._z)
 
+    @kernel
     def step(self, u: Vector, dt_s: float) -> None:
         """Advance ``dt_s`` (s) holding ``u = (V,)`` or ``(T_m,)``, clamped to the supply."""
         if not dt_s > 0.0 or not math.isfinite(dt_s):
@@ -398,9 +405,9 @@ class EgrPlant(Plant):
                 raise ValueError(f"EgrPlant.step: non-finite input {raw!r}")
         if dt_s != self._dt_cached:
             self._step_constants(dt_s)
-        p = self.p
-        if self.input_mode == "voltage":
-            applied = ops.clip(raw, -p.supply_v, p.supply_v)
+        if self._voltage:
+            supply = self._supply_v
+            applied = ops.clip(raw, -supply, supply)
             drive = self._drive_gain * applied
         else:
             applied = ops.clip(raw, -self._stall_nm, self._stall_nm)
@@ -410,8 +417,10 @@ class EgrPlant(Plant):
         self._theta, self._w, self._z = self._integrate(self._theta, self._w, self._z, forcing)
         self.t_s += dt_s
 
+    @kernel
     def _integrate(self, theta: Any, w: Any, z: Any, forcing: Any) -> tuple[Any, Any, Any]:
-        """``self._n`` substeps of the scheme in the module docstring (one kernel, both backends).
+        """``self._n`` substeps of the scheme in the module docstring (one kernel, both backends:
+        :func:`smc_plant_sim.backend.kernel` compiles its float variant).
 
         Per substep, with d = w1 - w0 and wb = w0 + tb d (the fitted velocity):
         ``J d/h = forcing - K (theta0 + theta1)/2 - damp wb - sigma0 (z0 + z1)/2 - sigma1 (z1 - z0)/h``,
@@ -419,10 +428,9 @@ class EgrPlant(Plant):
         constant w0 and zd its sensitivity to the velocity (see the module docstring).
         """
         ops: Any = self.ops
-        p = self.p
-        exp, where, maximum, minimum, sign = ops.exp, ops.where, ops.maximum, ops.minimum, ops.sign
-        h, j_h, h_j, k_h_half, damp = self._h, self._j_h, self._h_j, self._k_h_half, self._damp
-        sig0_half, sig0_h, sig1_h, bristle = self._sig0_half, self._sig0_h, self._sig1_h, self._bristle
+        p: EgrParams = self.params  # type: ignore[assignment]
+        h, j_h, h_j, kd, damp = self._h, self._j_h, self._h_j, self._kd, self._damp
+        sig0_h, bristle, c2 = self._sig0_h, self._bristle, self._c2
         K = p.spring_nm_per_rad
         t_c = p.coulomb_friction_nm
         d_ts = p.static_friction_nm - p.coulomb_friction_nm
@@ -430,38 +438,42 @@ class EgrPlant(Plant):
         th_min, th_max = p.travel_min_rad, p.travel_max_rad
         for _ in range(self._n):
             # bristle relaxation over the substep at the starting velocity: x = a h, a = sigma0 |w| / g(w)
-            r2 = (w * inv_ws) * (w * inv_ws)
-            stribeck = d_ts * exp(-r2)
-            g_inv = 1.0 / maximum(t_c + stribeck, _G_FLOOR_NM)
-            x = sig0_h * abs(w) * g_inv
-            e = exp(-x)
-            small = x < _SERIES_BELOW
-            xs = where(small, 1.0, x)
-            phi = where(small, 1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0 - x / 120.0))), (1.0 - e) / xs)
-            dphi = where(small, -0.5 + x * (1.0 / 3.0 - x * (0.125 - x / 30.0)), (e * (1.0 + x) - 1.0) / (xs * xs))
+            wr = w * inv_ws
+            r2 = wr * wr
+            stribeck = d_ts * ops.exp(-r2)
+            g_inv = 1.0 / ops.maximum(t_c + stribeck, _G_FLOOR_NM)
+            x = ops.maximum(sig0_h * abs(w) * g_inv, _X_FLOOR)
+            em1 = ops.expm1(-x)  # E - 1, accurate down to x = 1e-300 (no series, no 0/0)
+            e = 1.0 + em1
+            phi = -em1 / x  # (1 - E)/x
+            # d phi/dx = (E - phi)/x: its rounding error (about eps/x) enters below only times
+            # dx/dw w, which is of order x, so the product stays at rounding level as x -> 0
+            dphi = (e - phi) / x
             pz = h * phi  # P = (1 - E)/a
             z_w0 = e * z + w * pz  # Z0 = Z(w0): exact update for a constant velocity w0
             # dZ/dw at w0 (includes da/dw: in steady sliding it vanishes, friction does not act as damping)
-            dxdw = sig0_h * sign(w) * (1.0 + 2.0 * r2 * stribeck * g_inv) * g_inv
-            dz = maximum(pz + dxdw * (w * h * dphi - e * z), 0.0)
+            dxdw = sig0_h * ops.sign(w) * (1.0 + 2.0 * r2 * stribeck * g_inv) * g_inv
+            dz = ops.maximum(pz + dxdw * (w * h * dphi - e * z), 0.0)
             # exponentially fitted weight: 1/2 (midpoint) for light damping, -> 1 (backward Euler) when stiff
-            q = (damp + bristle * maximum(dz, pz)) * h_j
+            q = (damp + bristle * ops.maximum(dz, pz)) * h_j
             small_q = q < _SERIES_BELOW
-            qs = where(small_q, 1.0, q)
-            tb = where(small_q, 0.5 + q / 12.0, 1.0 / (1.0 - exp(-qs)) - 1.0 / qs)
-            rhs = forcing - K * theta - (k_h_half + damp) * w - sig0_half * (z + z_w0) - sig1_h * (z_w0 - z)
-            base = j_h + tb * (k_h_half + damp)
-            d_lin = rhs / (base + bristle * tb * dz)
+            qs = ops.where(small_q, 1.0, q)
+            tb = ops.where(small_q, 0.5 + q / 12.0, -1.0 / ops.expm1(-qs) - 1.0 / qs)
+            # sigma0 (z + Z0)/2 + sigma1 (Z0 - z)/h = bristle Z0 + c2 z
+            rhs = forcing - K * theta - kd * w - bristle * z_w0 - c2 * z
+            base = j_h + tb * kd
+            bt = bristle * tb
+            d_lin = rhs / (base + bt * dz)
             # a reversal inside the substep invalidates the linearization: freeze the relaxation rate instead
             rev = w * (w + d_lin) < 0.0
-            d = where(rev, rhs / (base + bristle * tb * pz), d_lin)
-            zd = where(rev, pz, dz)
+            d = ops.where(rev, rhs / (base + bt * pz), d_lin)
+            zd = ops.where(rev, pz, dz)
             th1 = theta + h * (w + tb * d)
             w1 = w + d
             # inelastic end stops: no velocity into a stop (branch-free: the bound is 0 or -1e300/+1e300)
-            w1 = maximum(w1, (th1 > th_min) * -_BIG)
-            w1 = minimum(w1, (th1 < th_max) * _BIG)
-            theta = minimum(maximum(th1, th_min), th_max)
+            w1 = ops.maximum(w1, (th1 > th_min) * -_BIG)
+            w1 = ops.minimum(w1, (th1 < th_max) * _BIG)
+            theta = ops.minimum(ops.maximum(th1, th_min), th_max)
             z = z_w0 + zd * tb * (w1 - w)
             w = w1
         return theta, w, z
@@ -469,7 +481,7 @@ class EgrPlant(Plant):
     # -- sensors ----------------------------------------------------------------------
     def motor_torque(self) -> Any:
         """The applied motor torque at the output shaft (N m) at the current state."""
-        if self.input_mode == "voltage":
+        if self._voltage:
             return self._k_a * (self._u_applied - self._k_a * self._w) / self._r
         return self._u_applied
 
@@ -479,7 +491,7 @@ class EgrPlant(Plant):
         return self._u_applied
 
     def measure(self) -> Measurement:
-        p = self.p
+        p: EgrParams = self.params  # type: ignore[assignment]
         theta: Any = self._theta
         if self.batch is None:
             if p.noise_std_rad > 0.0:
