@@ -115,6 +115,29 @@ def test_batch_equals_scalar() -> None:
                 assert zb[i][b] == pytest.approx(zs[i], rel=1e-9, abs=1e-9)
 
 
+@pytest.mark.parametrize("batch", [None, 4])
+def test_order_two_fast_path_equals_the_general_form(batch: int | None) -> None:
+    """The written-out order-2 step (one cube root) against the loop over any order (two powers),
+    on a signal with noise and jumps (every branch of sign and magnitude), scalar and batch."""
+    ops = ArrayOps(batch) if batch else None
+    fast = LevantDifferentiator(order=2, lipschitz=2.0e4, **({"ops": ops} if ops else {}))
+    slow = LevantDifferentiator(order=2, lipschitz=2.0e4, **({"ops": ops} if ops else {}))
+    rng = np.random.default_rng(3)
+    dt = 1.0e-3
+    for k in range(3000):
+        t = k * dt
+        f = math.sin(7.0 * t) + (0.3 if (k // 500) % 2 else 0.0) + 1e-4 * rng.standard_normal()
+        x = np.full(batch, f) + np.arange(batch) * 0.01 if batch else f
+        zf = fast.update(x, dt)
+        if k == 0:
+            slow.update(x, dt)
+            continue
+        zs = slow._update_any(x, dt)
+        for i in range(3):
+            assert np.allclose(zf[i], zs[i], rtol=1e-12, atol=1e-9 * 10.0**i), (k, i)
+        slow.z = list(zf)  # compare one step at a time: the error loop must not amplify rounding
+
+
 def test_state_round_trip_and_reset() -> None:
     a = LevantDifferentiator(order=2, lipschitz=10.0)
     for k in range(100):

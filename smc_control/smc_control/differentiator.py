@@ -129,17 +129,17 @@ class LevantDifferentiator:
 
     @kernel
     def _update2(self, f: Any, dt_s: float) -> tuple[Any, ...]:
-        """:meth:`_update_any` written out for order 2 (what every law runs; tests/test_differentiator.py
-        checks that both give the same numbers): powers 2/3 and 1/3, the same operations in the same order."""
+        """:meth:`_update_any` written out for order 2 (what every law runs): with c = cbrt(err),
+        |err|^(2/3) sign(err) = c |c| and |err|^(1/3) sign(err) = c, one cube root instead of two
+        powers. Equal to the general form to rounding (tests/test_differentiator.py)."""
         ops = self.ops
         z0, z1, z2 = self.z
         g0, g1, g2 = self._gains
-        p0 = z0 + dt_s * 1.0 * z1 + dt_s * dt_s * 0.5 * z2
-        p1 = z1 + dt_s * 1.0 * z2
+        dt_half = 0.5 * dt_s * dt_s
+        p0 = z0 + dt_s * z1 + dt_half * z2
+        p1 = z1 + dt_s * z2
         err = p0 - f
-        mag = abs(err)
-        sgn = ops.sign(err)
-        new = [p0 + dt_s * (-g0 * mag ** self._powers[0] * sgn), p1 + dt_s * (-g1 * mag ** self._powers[1] * sgn),
-               z2 + dt_s * (-g2 * 1.0 * sgn)]
+        c = ops.cbrt(err)
+        new = [p0 - (dt_s * g0) * (c * abs(c)), p1 - (dt_s * g1) * c, z2 - (dt_s * g2) * ops.sign(err)]
         self.z = new
         return tuple(new)

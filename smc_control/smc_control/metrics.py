@@ -30,18 +30,23 @@ The error is e = position - reference (rad). Definitions (documented in docs/met
     (V/s or N m/s).
 Multi-joint plants: every error metric is the worst over joints, and ``joints`` holds
 the per-joint values.
+
+:func:`compute_metrics_batch` gives the same metrics for a batch (a trailing batch axis),
+without a Python loop over the scenarios.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
 from smc_plant_sim.trajectory_base import Segment
 
-__all__ = ["BAND_FRACTION", "LARGE_STEP_FRACTION", "compute_metrics", "segment_metrics"]
+__all__ = ["BAND_FRACTION", "LARGE_STEP_FRACTION", "compute_metrics", "compute_metrics_batch", "segment_metrics"]
 
 BAND_FRACTION = 0.05
 LARGE_STEP_FRACTION = 0.10
@@ -139,4 +144,308 @@ def compute_metrics(t_s: np.ndarray, reference: np.ndarray, position: np.ndarray
     if n_joints > 1:
         out["joints"] = per_joint
     out["segments"] = seg_out
+    return out
+
+
+# --- Batch: the same metrics for B scenarios at once -------------------------------------------------------------
+
+_BATCH_CHUNK = 64  # scenarios processed together: a few (N, 64) float64 buffers stay in the cache
+_PW_BLOCK = 128  # numpy's PW_BLOCKSIZE: pairwise summation adds blocks of up to 128 items with 8 accumulators
+_JOINT_KEYS = ("time_response_s", "rise_time_s", "overshoot_pct", "chattering_rad", "rms_error_rad",
+               "max_abs_error_rad", "max_abs_error_after_1s_rad")
+_WORST_KEYS = _JOINT_KEYS[:4]
+
+
+@lru_cache(maxsize=32)
+def _pairwise_plan(n: int) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Leaves (starts, lengths) of numpy's pairwise summation of n >= 8 items, in order, and whether they all
+    sit at the same depth of the split tree (then adjacent pairs combine level by level)."""
+    starts: list[int] = []
+    lengths: list[int] = []
+    depths: set[int] = set()
+    stack = [(0, n, 0)]
+    while stack:
+        s, m, d = stack.pop()
+        if m <= _PW_BLOCK:
+            starts.append(s)
+            lengths.append(m)
+            depths.add(d)
+        else:
+            half = m // 2
+            half -= half % 8
+            stack.append((s + half, m - half, d + 1))
+            stack.append((s, half, d + 1))
+    return np.array(starts), np.array(lengths), len(depths) == 1
+
+
+def _pairwise_combine(leaves: np.ndarray, n: int) -> np.ndarray:
+    """Add the leaf sums of a split tree that is not perfect, in the tree's order."""
+    order = iter(range(leaves.shape[0]))
+
+    def node(m: int) -> np.ndarray:
+        if m <= _PW_BLOCK:
+            return leaves[next(order)]
+        half = m // 2
+        half -= half % 8
+        left = node(half)
+        return left + node(m - half)
+
+    return node(n)
+
+
+def _pairwise_sum0(a: np.ndarray) -> np.ndarray:
+    """Sum over axis 0 in the order numpy's pairwise summation adds a contiguous 1-D array.
+
+    Column c of the result is bit-identical to ``np.sum(a[:, c].copy())`` (for terms that are not -0.0),
+    where ``a.sum(axis=0)`` adds the rows one after the other and rounds differently.
+    """
+    n = a.shape[0]
+    if n < 8:
+        res = a[0].copy()
+        for i in range(1, n):
+            res += a[i]
+        return res
+    starts, lengths, perfect = _pairwise_plan(n)
+    groups = a[: n - n % 8].reshape(n // 8, 8, *a.shape[1:])
+    first = starts // 8
+    count = lengths // 8
+    acc = groups[first]  # the 8 accumulators of every leaf: a copy, (leaves, 8, ...)
+    for q in range(1, int(count.max())):
+        sel = np.nonzero(count > q)[0]
+        if sel.size == count.size:
+            acc += groups[first + q]
+        else:
+            acc[sel] += groups[first[sel] + q]
+    leaves = ((acc[:, 0] + acc[:, 1]) + (acc[:, 2] + acc[:, 3])) + ((acc[:, 4] + acc[:, 5]) + (acc[:, 6] + acc[:, 7]))
+    for leaf in np.nonzero(lengths % 8)[0].tolist():
+        end = int(starts[leaf] + lengths[leaf])
+        for row in range(end - int(lengths[leaf]) % 8, end):
+            leaves[leaf] += a[row]
+    if not perfect:
+        return _pairwise_combine(leaves, n)
+    while leaves.shape[0] > 1:
+        leaves = leaves[0::2] + leaves[1::2]
+    return leaves[0]
+
+
+def _worst_update(best: np.ndarray, has: np.ndarray, value: np.ndarray, ok: np.ndarray | bool) -> None:
+    """In place, per scenario: best = max(best, value) where ok and value is finite (``_worst``'s rule)."""
+    ok = np.logical_and(ok, np.isfinite(value))
+    np.copyto(best, value, where=ok & (~has | (value > best)))
+    np.logical_or(has, ok, out=has)
+
+
+def _joint_segments(t_s: np.ndarray, segments: Sequence[Segment], joint: int) -> list[tuple[Segment, int, int]]:
+    """The step and hold segments of a joint with at least two samples, with their sample slice [lo, hi)."""
+    out: list[tuple[Segment, int, int]] = []
+    for seg in segments:
+        if seg.joint != joint or seg.kind not in ("step", "hold"):
+            continue
+        if math.isnan(seg.t_start_s) or math.isnan(seg.t_end_s):
+            continue
+        lo, hi = (int(i) for i in np.searchsorted(t_s, [seg.t_start_s, seg.t_end_s], side="left"))
+        if hi - lo >= 2:
+            out.append((seg, lo, hi))
+    return out
+
+
+def compute_metrics_batch(t_s: np.ndarray, reference: np.ndarray, position: np.ndarray, command: np.ndarray,
+                          segments: Sequence[Segment], joint_names: Sequence[str] | None = None,
+                          ) -> list[dict[str, Any]]:
+    """The metrics of every scenario of a batch, without a Python loop over the scenarios.
+
+    ``t_s`` (N,) sorted, shared by all scenarios; ``reference`` (N, J) shared or (N, J, B);
+    ``position`` (N, J, B); ``command`` (N, M, B). Returns B dicts: dict b equals
+    ``compute_metrics(t_s, reference[..., b], position[..., b], command[..., b], segments, joint_names)``
+    (values bit-identical, Python floats, ``None`` where it gives ``None``) without the per-segment
+    ``"segments"`` list. The batch is processed ``_BATCH_CHUNK`` scenarios at a time, so the working memory is
+    a few (N, chunk) buffers whatever B is. Raises ValueError on shapes that do not fit or an unsorted ``t_s``.
+    """
+    t_s = np.asarray(t_s, dtype=float)
+    if t_s.ndim != 1:
+        raise ValueError(f"t_s must be 1-D, got shape {t_s.shape}")
+    n = t_s.size
+    if n < 2:
+        raise ValueError("metrics need at least two samples")
+    if not np.all(t_s[1:] >= t_s[:-1]):
+        raise ValueError("t_s must be sorted (segments are cut as slices of it)")
+    position = np.asarray(position, dtype=float)
+    if position.ndim != 3 or position.shape[0] != n:
+        raise ValueError(f"position must be (N, J, B) with N = {n}, got shape {position.shape}")
+    n_joints, n_batch = position.shape[1], position.shape[2]
+    reference = np.asarray(reference, dtype=float)
+    if reference.ndim == 1:
+        reference = reference.reshape(n, 1)
+    shared_ref = reference.ndim == 2
+    if reference.shape != ((n, n_joints) if shared_ref else (n, n_joints, n_batch)):
+        raise ValueError(f"reference must be (N, J) or (N, J, B) = {(n, n_joints, n_batch)}, "
+                         f"got shape {reference.shape}")
+    command = np.asarray(command, dtype=float)
+    if command.ndim != 3 or command.shape[0] != n or command.shape[2] != n_batch or command.shape[1] == 0:
+        raise ValueError(f"command must be (N, M, B) with N = {n}, B = {n_batch}, got shape {command.shape}")
+    if n_joints == 0:
+        raise ValueError("metrics need at least one joint")
+    n_inputs = command.shape[1]
+    names = list(joint_names) if joint_names is not None else [f"joint{j}" for j in range(n_joints)]
+    # As compute_metrics's per-joint dict: a repeated name keeps its first place and its last joint.
+    joint_of: dict[str, int] = {}
+    for j in range(n_joints):
+        joint_of[names[j]] = j
+    if n_batch == 0:
+        return []
+
+    duration = float(t_s[-1] - t_s[0])
+    dt = np.diff(t_s, append=t_s[-1] + (t_s[-1] - t_s[-2]))[:, None]
+    k_late = int(np.searchsorted(t_s, t_s[0] + 1.0, side="left"))
+    plans = [_joint_segments(t_s, segments, j) for j in range(n_joints)]
+    large_shared = [LARGE_STEP_FRACTION * (float(np.ptp(reference[:, j])) or 1.0) for j in range(n_joints)]
+
+    best = {k: np.full((n_joints, n_batch), np.nan) for k in _JOINT_KEYS}
+    has = {k: np.zeros((n_joints, n_batch), dtype=bool) for k in _WORST_KEYS}
+    energy = np.empty(n_batch)
+    tv = np.zeros(n_batch)
+
+    width = min(_BATCH_CHUNK, n_batch)
+    seg_len = max((hi - lo for plan in plans for _, lo, hi in plan), default=0)
+    p_buf = np.empty(n * width)
+    e_buf = np.empty(n * width)
+    a_buf = np.empty(n * width)
+    x_buf = np.empty(seg_len * width)
+    m_buf = np.empty(2 * seg_len * width, dtype=bool)
+    c_buf = np.empty(n * n_inputs * width)
+    q_buf = np.empty(n * n_inputs * width)
+    d_buf = np.empty((n - 1) * n_inputs * width)
+
+    for c0 in range(0, n_batch, width):
+        c1 = min(c0 + width, n_batch)
+        bc = c1 - c0
+        cols = np.arange(bc)
+        for j in range(n_joints):
+            pos = p_buf[: n * bc].reshape(n, bc)
+            np.copyto(pos, position[:, j, c0:c1])  # one read of the big array; the rest works in the cache
+            if shared_ref:
+                ref = reference[:, j, None]
+                large: float | np.ndarray = large_shared[j]
+            else:
+                ref = reference[:, j, c0:c1]
+                span = ref.max(axis=0) - ref.min(axis=0)
+                large = LARGE_STEP_FRACTION * np.where(span == 0.0, 1.0, span)
+            e = np.subtract(pos, ref, out=e_buf[: n * bc].reshape(n, bc))
+            a = np.abs(e, out=a_buf[: n * bc].reshape(n, bc))
+            if k_late < n:
+                late = a[k_late:].max(axis=0)
+                best["max_abs_error_after_1s_rad"][j, c0:c1] = late
+                best["max_abs_error_rad"][j, c0:c1] = np.maximum(a[:k_late].max(axis=0), late) if k_late else late
+            else:
+                best["max_abs_error_rad"][j, c0:c1] = a.max(axis=0)
+            worst = {k: (best[k][j, c0:c1], has[k][j, c0:c1]) for k in _WORST_KEYS}
+
+            for seg, lo, hi in plans[j]:
+                m = hi - lo
+                t = t_s[lo:hi]
+                es = e[lo:hi]
+                size = abs(seg.step_rad)
+                middle = seg.t_start_s + 0.5 * (seg.t_end_s - seg.t_start_s)
+                if size > 0.0:
+                    mask_a = m_buf[: m * bc].reshape(m, bc)
+                    mask_b = m_buf[m * bc: 2 * m * bc].reshape(m, bc)
+                    # Settling index: last sample outside the band, plus one (0 if none, "never" if it is m).
+                    rev = np.greater(a[lo:hi], BAND_FRACTION * size, out=mask_a)[::-1]
+                    last = rev.argmax(axis=0)
+                    k = np.where(rev[last, cols], m - last, 0)
+                    settled = k < m
+                    settle_t = t[np.minimum(k, m - 1)] - seg.t_start_s
+                    is_large = size >= large
+                    if np.any(is_large):
+                        _worst_update(*worst["time_response_s"],
+                                      np.where(settled, settle_t, float(seg.t_end_s - seg.t_start_s)), is_large)
+                        # progress = (pos - pos[lo]) * sign / size. Negation is exact, so a down-step compares
+                        # (pos - pos[lo]) / size with -0.1 and -0.9 instead (same booleans, one pass fewer).
+                        x = np.subtract(pos[lo:hi], pos[lo], out=x_buf[: m * bc].reshape(m, bc))
+                        np.divide(x, size, out=x)
+                        if seg.step_rad > 0:
+                            r10, r90 = np.greater_equal(x, 0.1, out=mask_a), np.greater_equal(x, 0.9, out=mask_b)
+                            peak = es.max(axis=0)
+                        else:
+                            r10, r90 = np.less_equal(x, -0.1, out=mask_a), np.less_equal(x, -0.9, out=mask_b)
+                            peak = -es.min(axis=0)
+                        i10, i90 = r10.argmax(axis=0), r90.argmax(axis=0)
+                        crossed = r10[i10, cols] & r90[i90, cols]
+                        _worst_update(*worst["rise_time_s"], t[i90] - t[i10], is_large & crossed)
+                        _worst_update(*worst["overshoot_pct"], np.where(peak > 0.0, peak, 0.0) / size * 100.0, is_large)
+                    start = np.maximum(middle, seg.t_start_s + np.where(settled, settle_t, 0.0))
+                    first = np.searchsorted(t, start, side="left")
+                else:
+                    first = np.full(bc, np.searchsorted(t, max(middle, seg.t_start_s + 0.0), side="left"))
+                # Chattering: peak-to-peak of e over t >= start, i.e. rows first.. of the segment.
+                enough = m - first >= 2
+                if not enough.any():
+                    continue
+                f0 = int(first[enough].min())
+                tail = es[f0:]
+                if np.all(first[enough] == f0):
+                    p2p = tail.max(axis=0) - tail.min(axis=0)
+                else:
+                    keep = np.greater_equal.outer(np.arange(f0, m), first)
+                    p2p = (np.maximum.reduce(tail, axis=0, where=keep, initial=-np.inf)
+                           - np.minimum.reduce(tail, axis=0, where=keep, initial=np.inf))
+                _worst_update(*worst["chattering_rad"], p2p, enough)
+
+            np.multiply(a, a, out=a)  # e**2 (|e|*|e| rounds as e*e)
+            best["rms_error_rad"][j, c0:c1] = np.sqrt(_pairwise_sum0(a) / n)
+
+        cmd = c_buf[: n * n_inputs * bc].reshape(n, n_inputs, bc)
+        np.copyto(cmd, command[:, :, c0:c1])
+        q = np.multiply(cmd, cmd, out=q_buf[: n * n_inputs * bc].reshape(n, n_inputs, bc))
+        if n_inputs == 1:
+            power = q[:, 0]
+        elif n_inputs < 8:  # numpy adds fewer than 8 items one after the other
+            power = np.add(q[:, 0], q[:, 1], out=e_buf[: n * bc].reshape(n, bc))
+            for i in range(2, n_inputs):
+                power += q[:, i]
+        else:
+            power = _pairwise_sum0(q.transpose(1, 0, 2))
+        energy[c0:c1] = _pairwise_sum0(np.multiply(power, dt, out=a_buf[: n * bc].reshape(n, bc)))
+        if duration > 0:
+            d = np.subtract(cmd[1:], cmd[:-1], out=d_buf[: (n - 1) * n_inputs * bc].reshape(n - 1, n_inputs, bc))
+            np.abs(d, out=d)
+            tv[c0:c1] = _pairwise_sum0(d.reshape((n - 1) * n_inputs, bc)) / duration
+
+    return _pack_batch(best, has, energy, tv, joint_of, n, late_defined=k_late < n, multi=n_joints > 1)
+
+
+def _pack_batch(best: dict[str, np.ndarray], has: dict[str, np.ndarray], energy: np.ndarray, tv: np.ndarray,
+                joint_of: dict[str, int], samples: int, *, late_defined: bool, multi: bool) -> list[dict[str, Any]]:
+    """The B result dicts of :func:`compute_metrics_batch` (Python floats, None where compute_metrics has None)."""
+    n_batch = energy.size
+    per_joint: dict[str, dict[str, list[float | None]]] = {}
+    top: dict[str, list[float | None]] = {}
+    for key in _JOINT_KEYS:
+        if key in has:
+            present = has[key]
+        elif key == "max_abs_error_after_1s_rad" and not late_defined:
+            present = np.zeros_like(best[key], dtype=bool)
+        else:
+            present = np.ones_like(best[key], dtype=bool)
+        joints = list(joint_of.values())
+        for name, j in joint_of.items():
+            vals = best[key][j].tolist()
+            per_joint.setdefault(name, {})[key] = [v if p else None for v, p in zip(vals, present[j].tolist(),
+                                                                                      strict=True)]
+        # _worst over the joints: finite values only.
+        acc = np.full(n_batch, np.nan)
+        found = np.zeros(n_batch, dtype=bool)
+        for j in joints:
+            _worst_update(acc, found, best[key][j], present[j])
+        top[key] = [v if f else None for v, f in zip(acc.tolist(), found.tolist(), strict=True)]
+    energy_l, tv_l = energy.tolist(), tv.tolist()
+    out: list[dict[str, Any]] = []
+    for b in range(n_batch):
+        m: dict[str, Any] = {key: top[key][b] for key in _JOINT_KEYS}
+        m["control_energy"] = energy_l[b]
+        m["control_tv_per_s"] = tv_l[b]
+        m["samples"] = samples
+        if multi:
+            m["joints"] = {name: {key: vals[b] for key, vals in pj.items()} for name, pj in per_joint.items()}
+        out.append(m)
     return out

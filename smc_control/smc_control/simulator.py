@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import gc
 import itertools
+import mmap
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -28,7 +29,7 @@ from smc_control.scenario import DEFAULT_DT_S, make_law, make_plant, make_trajec
 from smc_plant_sim.plants.base import Plant
 from smc_plant_sim.trajectory_base import Segment, Trajectory
 
-__all__ = ["Scenario", "SimResult", "build", "run", "simulate"]
+__all__ = ["Scenario", "SimResult", "anonymous_array", "build", "run", "simulate"]
 
 
 @dataclass
@@ -124,13 +125,60 @@ def command_converter(plant: Plant, law: Law) -> Any:
     return convert
 
 
+TRACES = ("position", "velocity", "sliding", "command")
+"""The per-scenario traces of a batch, in :class:`SimResult`'s layout (N, K, B)."""
+
+Allocator = Callable[[str, tuple[int, ...]], np.ndarray]
+"""``alloc(name, shape)``: the array a batch's trace ``name`` (position, velocity, command,
+sliding) is written into, of shape (N, K, B)."""
+
+
+def anonymous_array(shape: tuple[int, ...]) -> np.ndarray:
+    """An uninitialised float array in anonymous shared memory (``mmap``), which forked
+    processes share. It is also the batch traces' default: numpy asks the kernel for huge
+    pages on large arrays, and where the kernel then compacts memory at the first touch of a
+    page, filling 400 MB took 1.2 s against 0.16 s for this mapping (measured here)."""
+    count = int(np.prod(shape))
+    buf = mmap.mmap(-1, max(1, count * 8))
+    return np.frombuffer(buf, dtype=float, count=count).reshape(shape)
+
+
+def _empty(name: str, shape: tuple[int, ...]) -> np.ndarray:
+    return anonymous_array(shape)
+
+
+class _ArrayRows:
+    """A batch trace written row by row straight into an (N, K, B) array (allocated at the
+    first row, when K is known): no list of N row tuples, no copy at the end."""
+
+    def __init__(self, name: str, n: int, batch: int, alloc: Allocator) -> None:
+        self.name, self.n, self.batch, self.alloc = name, n, batch, alloc
+        self.data: np.ndarray | None = None
+        self.k = 0
+
+    def append(self, row: tuple[Any, ...]) -> None:
+        data = self.data
+        if data is None:
+            data = self.data = self.alloc(self.name, (self.n, len(row), self.batch))
+        i = self.k
+        for c, x in enumerate(row):
+            data[i, c] = x
+        self.k = i + 1
+
+    def array(self) -> np.ndarray:
+        assert self.data is not None and self.k == self.n
+        return self.data
+
+
 def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, dt_s: float = DEFAULT_DT_S,
-             delay_periods: int = 0, latency_s: float = 0.0) -> SimResult:
+             delay_periods: int = 0, latency_s: float = 0.0, alloc: Allocator | None = None) -> SimResult:
     """Run the closed loop for ``duration_s`` and return the time series.
 
     ``latency_s`` (0 <= latency < dt) models the transport of the nodes: the command
     computed from sample k takes effect ``latency_s`` after it, the previous command
     being held until then (what the plant node does when a command arrives mid-period).
+    ``alloc`` (batch only) says where the traces go (default: new arrays); the sharded
+    batch runner passes views of memory shared between processes.
     """
     if not dt_s > 0.0:
         raise ValueError(f"dt_s = {dt_s!r}: must be positive")
@@ -143,12 +191,13 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
     n = round(duration_s / dt_s) + 1
     ctrl = plant.controlled_joints
     convert = command_converter(plant, law)
+    batch = plant.batch
     t_rec: list[float] = []
     r_rec: list[Any] = []
-    p_rec: list[Any] = []
-    v_rec: list[Any] = []
-    u_rec: list[Any] = []
-    s_rec: list[Any] = []
+    # one run: lists of the rows the objects return (columns picked at the end); a batch: arrays
+    traces: list[Any] = [[] for _ in TRACES] if batch is None else [_ArrayRows(name, n, batch, alloc or _empty)
+                                                                   for name in TRACES]
+    p_rec, v_rec, s_rec, u_rec = traces
     held = plant.safe_input()
     # bound methods: this loop is the offline hot path (tens of microseconds a period)
     measure, sample, law_step, plant_step = plant.measure, trajectory.sample, law.step, plant.step
@@ -168,7 +217,6 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
         if gc_was_enabled:
             gc.enable()
     names = tuple(plant.joint_names[j] for j in ctrl)
-    batch = plant.batch
     n_ctrl = len(ctrl)
     if n_ctrl and np.ndim(r_rec[0][0][0]) == 0:
         reference = np.column_stack([np.fromiter((row[j][0] for row in r_rec), dtype=float, count=n)
@@ -177,11 +225,18 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
         reference = np.asarray([[r[0] for r in row] for row in r_rec], dtype=float)
     return SimResult(
         t_s=np.asarray(t_rec), reference=reference,
-        position=_columns(p_rec, batch)[:, list(ctrl)], velocity=_columns(v_rec, batch)[:, list(ctrl)],
+        position=_pick(_columns(p_rec, batch), ctrl), velocity=_pick(_columns(v_rec, batch), ctrl),
         command=_columns(u_rec, batch), sliding=_columns(s_rec, batch), joint_names=names,
         input_names=tuple(plant.input_names), command_unit=plant.input_mode,
         segments=trajectory.segments(), wall_s=wall, sim_s=(n - 1) * dt_s, batch=plant.batch,
     )
+
+
+def _pick(trace: np.ndarray, joints: tuple[int, ...]) -> np.ndarray:
+    """The controlled joints' columns (the array itself, not a copy, when that is all of them)."""
+    if tuple(joints) == tuple(range(trace.shape[1])):
+        return trace
+    return trace[:, list(joints)]
 
 
 def _loop(n: int, last: int, dt_s: float, delay_periods: int, latency_s: float, held: Any, convert: Any,
@@ -211,20 +266,11 @@ def _loop(n: int, last: int, dt_s: float, delay_periods: int, latency_s: float, 
         held = cmd
 
 
-def _columns(rows: list[Any], batch: int | None) -> np.ndarray:
-    """Rows of per-component values (floats, or (B,) arrays and floats) as an (N, K[, B]) array."""
-    n = len(rows)
+def _columns(rows: Any, batch: int | None) -> np.ndarray:
+    """A trace as an (N, K[, B]) array: rows of floats (one run), or :class:`_ArrayRows`."""
     if batch is None:
-        return np.fromiter(itertools.chain.from_iterable(rows), dtype=float).reshape(n, -1)
-    k = len(rows[0]) if rows else 0
-    out = np.empty((n, k, batch))
-    for c in range(k):
-        column = [row[c] for row in rows]
-        if all(type(x) is np.ndarray and x.shape == (batch,) for x in column):
-            out[:, c, :] = np.stack(column)
-        else:
-            out[:, c, :] = np.stack([np.broadcast_to(np.asarray(x, dtype=float), (batch,)) for x in column])
-    return out
+        return np.fromiter(itertools.chain.from_iterable(rows), dtype=float).reshape(len(rows), -1)
+    return rows.array()
 
 
 def run(sc: Scenario, batch: int | None = None) -> SimResult:

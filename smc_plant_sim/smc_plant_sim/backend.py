@@ -38,6 +38,7 @@ class ScalarOps:
     is_batch = False
     exp = staticmethod(math.exp)
     expm1 = staticmethod(math.expm1)
+    cbrt = staticmethod(math.cbrt)
     sqrt = staticmethod(math.sqrt)
     tanh = staticmethod(math.tanh)
     sin = staticmethod(math.sin)
@@ -84,6 +85,7 @@ class ArrayOps:
     is_batch = True
     exp = staticmethod(np.exp)
     expm1 = staticmethod(np.expm1)
+    cbrt = staticmethod(np.cbrt)
     sqrt = staticmethod(np.sqrt)
     tanh = staticmethod(np.tanh)
     sin = staticmethod(np.sin)
@@ -129,7 +131,7 @@ def ops_for(batch: int | None) -> Ops:
 
 
 # -- one source, a float variant: the scalar kernel compiler ------------------------------
-_INLINE_MATH = ("exp", "expm1", "sqrt", "tanh", "sin", "cos", "atan", "isfinite")
+_INLINE_MATH = ("exp", "expm1", "cbrt", "sqrt", "tanh", "sin", "cos", "atan", "isfinite")
 
 
 class _ScalarInliner(ast.NodeTransformer):

@@ -59,11 +59,18 @@ input held (zero-order hold). Per substep, one scalar linear equation in the new
 4. End stops as above.
 
 The unforced, frictionless, undamped plant is integrated by the implicit midpoint rule
-(tb = 1/2): ``J w^2/2 + K theta^2/2 + T_pc theta`` is conserved to rounding. The default
-``substeps = 4`` (h = 0.25 ms at 1 kHz, about 5 to 7 us a scalar step) keeps the angle within
-0.03 mrad of a tight-tolerance Radau solution over 2 s of voltage steps or a chirp; a random
-12 V bang-bang input (every period a reversal) drifts about 2 mrad rms over 2 s open loop.
-Measured figures: ``docs/egr_plant.md``.
+(tb = 1/2): ``J w^2/2 + K theta^2/2 + T_pc theta`` is conserved to rounding.
+
+Substeps (a modelling choice, for speed): the default ``substeps = 2`` (h = 0.5 ms at
+1 kHz, about 2.5 us a scalar step) is the smallest count that keeps the pre-sliding creep
+within 5 % of the exact ODE (3.7 % low; 1 substep is 62 % low). Open loop, against a
+tight-tolerance Radau solution over 2 s (``bench/egr_accuracy.py``), 2 substeps drift
+0.6 mrad on voltage steps, 1.3 mrad on a chirp and 14 mrad on a 1 kHz +-8 V bang-bang
+input; 4 substeps 0.09, 0.25 and 1.3 mrad; each doubling cuts the error about 4 to 7 x.
+Closed loop the count hardly matters: the EGR benchmark metrics of super-twisting,
+quasi-continuous and twisting move by under 1 % from 2 to 16 substeps (chattering, a
+sub-mrad figure, excepted). Identification work that needs open-loop fidelity should
+set ``substeps`` to 8 or more. Measured figures: ``docs/egr_plant.md``.
 
 Batch: with ``batch=B`` every float parameter may be a ``(B,)`` array and the state
 components are ``(B,)`` arrays; the same kernel serves both through ``self.ops``.
@@ -96,8 +103,6 @@ _SERIES_BELOW = 1.0e-2
 """Below this argument the fitted weight is taken from its Taylor series (no cancellation)."""
 _X_FLOOR = 1.0e-300
 """Floor of the relaxation argument x = a h (x = 0 at rest): (1 - exp(-x))/x is then exactly 1."""
-_BIG = 1.0e300
-"""An effectively infinite velocity bound (rad/s) for the branch-free end-stop clamp."""
 _G_FLOOR_NM = 1.0e-12
 """Floor of g(omega) so that a friction-free set (T_s = T_c = 0) stays finite."""
 _CONTROL_PERIOD_S = 1.0e-3
@@ -442,23 +447,24 @@ class EgrPlant(Plant):
             r2 = wr * wr
             stribeck = d_ts * ops.exp(-r2)
             g_inv = 1.0 / ops.maximum(t_c + stribeck, _G_FLOOR_NM)
-            x = ops.maximum(sig0_h * abs(w) * g_inv, _X_FLOOR)
-            em1 = ops.expm1(-x)  # E - 1, accurate down to x = 1e-300 (no series, no 0/0)
+            sg = sig0_h * g_inv
+            neg_x = -ops.maximum(sg * abs(w), _X_FLOOR)
+            em1 = ops.expm1(neg_x)  # E - 1, accurate down to x = 1e-300 (no series, no 0/0)
             e = 1.0 + em1
-            phi = -em1 / x  # (1 - E)/x
+            phi = em1 / neg_x  # (1 - E)/x
             # d phi/dx = (E - phi)/x: its rounding error (about eps/x) enters below only times
             # dx/dw w, which is of order x, so the product stays at rounding level as x -> 0
-            dphi = (e - phi) / x
+            dphi = (phi - e) / neg_x
             pz = h * phi  # P = (1 - E)/a
-            z_w0 = e * z + w * pz  # Z0 = Z(w0): exact update for a constant velocity w0
+            ez = e * z
+            z_w0 = ez + w * pz  # Z0 = Z(w0): exact update for a constant velocity w0
             # dZ/dw at w0 (includes da/dw: in steady sliding it vanishes, friction does not act as damping)
-            dxdw = sig0_h * ops.sign(w) * (1.0 + 2.0 * r2 * stribeck * g_inv) * g_inv
-            dz = ops.maximum(pz + dxdw * (w * h * dphi - e * z), 0.0)
+            dxdw = sg * ops.sign(w) * (1.0 + 2.0 * r2 * stribeck * g_inv)
+            dz = ops.maximum(pz + dxdw * (w * h * dphi - ez), 0.0)
             # exponentially fitted weight: 1/2 (midpoint) for light damping, -> 1 (backward Euler) when stiff
             q = (damp + bristle * ops.maximum(dz, pz)) * h_j
-            small_q = q < _SERIES_BELOW
-            qs = ops.where(small_q, 1.0, q)
-            tb = ops.where(small_q, 0.5 + q / 12.0, -1.0 / ops.expm1(-qs) - 1.0 / qs)
+            qs = ops.maximum(q, _SERIES_BELOW)
+            tb = ops.where(q < _SERIES_BELOW, 0.5 + q / 12.0, -1.0 / ops.expm1(-qs) - 1.0 / qs)
             # sigma0 (z + Z0)/2 + sigma1 (Z0 - z)/h = bristle Z0 + c2 z
             rhs = forcing - K * theta - kd * w - bristle * z_w0 - c2 * z
             base = j_h + tb * kd
@@ -470,10 +476,10 @@ class EgrPlant(Plant):
             zd = ops.where(rev, pz, dz)
             th1 = theta + h * (w + tb * d)
             w1 = w + d
-            # inelastic end stops: no velocity into a stop (branch-free: the bound is 0 or -1e300/+1e300)
-            w1 = ops.maximum(w1, (th1 > th_min) * -_BIG)
-            w1 = ops.minimum(w1, (th1 < th_max) * _BIG)
+            # inelastic end stops: the angle is clamped, and a velocity that pushes further into the
+            # stop (the same sign as the overshoot th1 - theta) is set to zero
             theta = ops.minimum(ops.maximum(th1, th_min), th_max)
+            w1 = ops.where(w1 * (th1 - theta) > 0.0, 0.0, w1)
             z = z_w0 + zd * tb * (w1 - w)
             w = w1
         return theta, w, z

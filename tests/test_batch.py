@@ -1,0 +1,58 @@
+"""The batch runner: one array loop over a grid, cut into process shards without changing a number."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from smc_control.batch import default_workers, grid, run_batch
+from smc_control.simulator import Scenario, run
+from smc_msgs_py.schema import ParameterError
+
+GRID = grid({"plant.temperature_c": [20.0, 60.0, 100.0], "plant.load_torque_nm": [0.0, 0.025]})
+BASE = Scenario(duration_s=1.5)
+
+
+def _same_metrics(a: dict, b: dict) -> bool:
+    drop = ("wall_s",)
+    return {k: v for k, v in a.items() if k not in drop} == {k: v for k, v in b.items() if k not in drop}
+
+
+def test_shards_give_the_single_process_result_number_for_number() -> None:
+    one, m_one = run_batch(BASE, GRID, workers=1)
+    two, m_two = run_batch(BASE, GRID, workers=2)
+    assert two.position.shape == one.position.shape == (1501, 1, 6)
+    for name in ("position", "velocity", "command", "sliding"):
+        assert np.array_equal(getattr(one, name), getattr(two, name)), name
+    assert np.array_equal(one.reference, two.reference)
+    assert all(_same_metrics(a, b) for a, b in zip(m_one, m_two, strict=True))
+    # the grid reached the plants: hotter and loaded scenarios differ from the nominal one
+    assert len({round(m["rms_error_rad"], 12) for m in m_one}) == 6
+    assert m_two[3]["scenario"] == {"plant.temperature_c": 60.0, "plant.load_torque_nm": 0.025}
+
+
+def test_each_scenario_of_the_batch_is_its_scalar_run() -> None:
+    _, metrics = run_batch(BASE, GRID, workers=2)
+    for b in (0, 5):
+        point = {k.split(".", 1)[1]: float(v[b]) for k, v in GRID.items()}
+        single = run(Scenario(duration_s=1.5, plant_params=point)).metrics()
+        for key in ("rms_error_rad", "max_abs_error_rad", "control_energy", "time_response_s"):
+            assert metrics[b][key] == pytest.approx(single[key], rel=1e-6, abs=1e-9), key
+
+
+def test_a_noisy_batch_stays_in_one_process_and_is_reproducible() -> None:
+    base = Scenario(duration_s=0.5, plant_params={"noise_std_rad": 1e-4})
+    a, _ = run_batch(base, GRID, workers=2)
+    b, _ = run_batch(base, GRID, workers=1)
+    assert np.array_equal(a.position, b.position)
+    quiet, _ = run_batch(Scenario(duration_s=0.5), GRID, workers=1)
+    step = np.diff(a.position - quiet.position, axis=0)
+    assert 0.5e-4 < float(np.std(step)) < 5e-4  # the measurements carry the noise
+
+
+def test_worker_count_is_checked_and_defaults_to_cores_with_full_shards() -> None:
+    with pytest.raises(ParameterError, match="workers = 0"):
+        run_batch(BASE, GRID, workers=0)
+    assert default_workers(1) == 1
+    assert default_workers(100) == 1
+    assert 1 <= default_workers(4096) <= 4096 // 128
