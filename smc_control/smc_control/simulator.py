@@ -189,6 +189,21 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
     if latency_s > 0.0 and delay_periods:
         raise ValueError("latency_s and delay_periods are alternatives: give one")
     n = round(duration_s / dt_s) + 1
+    # The loop makes no reference cycles, yet allocates enough tuples for the cyclic collector to
+    # rescan the growing records over and over (about 10 % of a single run): it is paused until
+    # the records are converted and gone (they die with _simulate's frame, before it resumes).
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return _simulate(plant, law, trajectory, n, dt_s, delay_periods, latency_s, alloc)
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+
+
+def _simulate(plant: Plant, law: Law, trajectory: Trajectory, n: int, dt_s: float, delay_periods: int,
+              latency_s: float, alloc: Allocator | None) -> SimResult:
+    """The body of :func:`simulate` (arguments checked, ``n`` samples)."""
     ctrl = plant.controlled_joints
     convert = command_converter(plant, law)
     batch = plant.batch
@@ -204,18 +219,10 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
     t_add, r_add, p_add, v_add, s_add, u_add = (t_rec.append, r_rec.append, p_rec.append, v_rec.append,
                                                 s_rec.append, u_rec.append)
     last = n - 1
-    # The loop makes no reference cycles, yet allocates enough tuples for the cyclic collector to
-    # rescan the growing records over and over (about 10 % of a single run): it is paused meanwhile.
-    gc_was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        wall0 = time.perf_counter()
-        _loop(n, last, dt_s, delay_periods, latency_s, held, convert, measure, sample, law_step, plant_step,
-              (t_add, r_add, p_add, v_add, s_add, u_add))
-        wall = time.perf_counter() - wall0
-    finally:
-        if gc_was_enabled:
-            gc.enable()
+    wall0 = time.perf_counter()
+    _loop(n, last, dt_s, delay_periods, latency_s, held, convert, measure, sample, law_step, plant_step,
+          (t_add, r_add, p_add, v_add, s_add, u_add))
+    wall = time.perf_counter() - wall0
     names = tuple(plant.joint_names[j] for j in ctrl)
     n_ctrl = len(ctrl)
     if n_ctrl and np.ndim(r_rec[0][0][0]) == 0:

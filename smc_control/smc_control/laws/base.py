@@ -145,6 +145,8 @@ class Law(abc.ABC):
         self._s2 = cfg.surface == "s2"
         self._lam = cfg.lambda_per_s
         self._joint0 = (context.joints or (0,))[0]
+        if type(self).step is Law.step and context.n_joints == 1:
+            self.step = self._step_one  # type: ignore[method-assign]  # the same step, one call less
         self.reset()
 
     # -- life cycle -------------------------------------------------------------
@@ -186,7 +188,7 @@ class Law(abc.ABC):
             raise ValueError(f"dt_s = {dt_s!r}: the control period must be positive and finite")
         n = len(self.diffs)
         if n == 1:
-            return self._step_one(t_s, position[self._joint0], reference, dt_s)
+            return self._step_one(t_s, position, reference, dt_s)
         cfg = self.context.config
         s2 = self._s2
         lam = self._lam
@@ -239,9 +241,11 @@ class Law(abc.ABC):
     @kernel
     def _step_one(self, t_s: float, position: Any, reference: tuple[tuple[Any, ...], ...], dt_s: float) -> LawOutput:
         """``step`` for one controlled joint: the same computation without the per-joint lists
-        (the 1 kHz path of the single-joint plants)."""
+        (the 1 kHz path of the single-joint plants; ``position`` is every measured joint)."""
+        if not dt_s > 0.0 or dt_s == math.inf:
+            raise ValueError(f"dt_s = {dt_s!r}: the control period must be positive and finite")
         ops = self.ops
-        z = self.diffs[0].update(position, dt_s)
+        z = self.diffs[0].update(position[self._joint0], dt_s)
         z0, z1, z2 = z[0], z[1], z[2]
         r = reference[0]
         nr = len(r)

@@ -512,7 +512,9 @@ class EgrPlant(Plant):
             if np.any(res > 0.0):
                 safe = np.where(res > 0.0, res, 1.0)
                 theta = np.where(res > 0.0, np.floor(theta / safe + 0.5) * safe, theta)
-        return Measurement(self.t_s, (theta,), (self._w,), (self.motor_torque(),))
+        u, w = self._u_applied, self._w
+        effort = self._k_a * (u - self._k_a * w) / self._r if self._voltage else u  # motor_torque(), inline
+        return Measurement(self.t_s, (theta,), (w,), (effort,))
 
     def nominal_model(self, input_mode: InputMode | None = None, params: ParamSet | None = None,
                       *, include_precompression: bool = True) -> EgrNominalModel:
