@@ -52,7 +52,8 @@ class ScalarOps:
 
     @staticmethod
     def clip(x: float, lo: float, hi: float) -> float:
-        return lo if x < lo else (hi if x > hi else x)
+        m = lo if x < lo else x
+        return hi if m > hi else m
 
     @staticmethod
     def where(cond: Any, a: Any, b: Any) -> Any:
@@ -139,7 +140,8 @@ class _ScalarInliner(ast.NodeTransformer):
 
     ``ops.where(c, a, b)`` -> ``a if c else b`` (only the taken branch is evaluated);
     ``ops.maximum``/``ops.minimum``/``ops.sign``/``ops.clip`` -> conditional expressions over
-    walrus-bound temporaries (each argument evaluated once, left to right);
+    walrus-bound temporaries (each argument evaluated once, left to right; ``clip`` is
+    ``min(max(x, lo), hi)`` like the array backend's);
     ``ops.exp`` etc. -> the :mod:`math` function bound as a local default;
     ``ops.is_batch`` -> ``False``. Any other ``ops`` use is left as it is.
     """
@@ -189,11 +191,12 @@ class _ScalarInliner(ast.NodeTransformer):
             x_set, x = bind(args[0])
             new = ast.IfExp(cmp(x_set, ast.Gt(), ast.Constant(0.0)), ast.Constant(1.0),
                             ast.IfExp(cmp(x, ast.Lt(), ast.Constant(0.0)), ast.Constant(-1.0), ast.Constant(0.0)))
-        elif name == "clip" and len(args) == 3:
+        elif name == "clip" and len(args) == 3:  # min(max(x, lo), hi), as ArrayOps.clip (also when lo > hi)
             x_set, x = bind(args[0])
             lo_set, lo = bind(args[1])
             hi_set, hi = bind(args[2])
-            new = ast.IfExp(cmp(x_set, ast.Lt(), lo_set), lo, ast.IfExp(cmp(x, ast.Gt(), hi_set), hi, x))
+            m_set, m = bind(ast.IfExp(cmp(x_set, ast.Lt(), lo_set), lo, x))
+            new = ast.IfExp(cmp(m_set, ast.Gt(), hi_set), hi, m)
         elif name in _INLINE_MATH:
             self.math_used.add(name)
             new = ast.Call(ast.Name(f"_math_{name}", ast.Load()), args, [])
