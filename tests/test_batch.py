@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import threading
+from typing import Any
+
 import numpy as np
 import pytest
 
+import smc_control.batch as batch_module
 from smc_control.batch import default_workers, grid, run_batch
 from smc_control.simulator import Scenario, run
 from smc_msgs_py.schema import ParameterError
@@ -29,6 +33,29 @@ def test_shards_give_the_single_process_result_number_for_number() -> None:
     # the grid reached the plants: hotter and loaded scenarios differ from the nominal one
     assert len({round(m["rms_error_rad"], 12) for m in m_one}) == 6
     assert m_two[3]["scenario"] == {"plant.temperature_c": 60.0, "plant.load_torque_nm": 0.025}
+
+
+def test_shards_run_in_forked_processes_unless_other_threads_run(monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[int] = []
+    real = batch_module._run_sharded
+
+    def spy(*args: Any) -> Any:
+        calls.append(1)
+        return real(*args)
+
+    monkeypatch.setattr(batch_module, "_run_sharded", spy)
+    run_batch(Scenario(duration_s=0.2), GRID, workers=2)
+    assert calls == [1]
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    try:
+        result, _ = run_batch(Scenario(duration_s=0.2), GRID, workers=2)
+    finally:
+        stop.set()
+        other.join()
+    assert calls == [1]  # fell back to one process
+    assert result.position.shape == (201, 1, 6)
 
 
 def test_each_scenario_of_the_batch_is_its_scalar_run() -> None:

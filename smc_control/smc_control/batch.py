@@ -7,8 +7,10 @@ A large batch is cut into contiguous shards, one process per core (``workers``):
 shard is the same array loop on its slice of the grid, writing its traces into memory
 shared with the caller, so the result is the one of a single process, number for number
 (every scenario of a batch is independent of the others). A batch that draws measurement
-noise stays in one process: the draws of one random stream over the whole batch would
-differ from per-shard streams.
+noise stays in one process (the draws of one random stream over the whole batch would
+differ from per-shard streams), as does a batch over trajectory parameters, and one started
+from a process that runs other Python threads (shards are forked) or on a system without
+``fork``.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from __future__ import annotations
 import itertools
 import multiprocessing
 import os
+import threading
 import time
 import traceback
 from collections.abc import Mapping, Sequence
@@ -84,7 +87,8 @@ def run_batch(base: Scenario, values: Mapping[str, np.ndarray], *,
     duration = sc.duration_s if sc.duration_s is not None else traj.duration_s
     noisy = bool(np.any(np.asarray(getattr(plant.params, "noise_std_rad", 0.0)) > 0.0))
     per_scenario_reference = any(k.startswith("trajectory.") for k in values)
-    fork = "fork" in multiprocessing.get_all_start_methods()
+    # forking a process that runs other Python threads (an executor, a GUI) can deadlock the child
+    fork = "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
     if n_workers > 1 and fork and not noisy and not per_scenario_reference:
         result, metrics = _run_sharded(sc, values, batch, n_workers, duration)
     else:
