@@ -6,7 +6,8 @@ Both loops run the EGR benchmark (super-twisting on S2, default parameters, volt
 ``--duration`` s at 1 kHz with the SAME kind of law object (built by ``smc_control.simulator.build``)
 stepping once per period on the measured angle, its command held over the period (zero-order hold):
 
-* the offline simulator: ``smc_control.simulator.run`` (the plant's own substep scheme, 4 substeps/ms);
+* the offline simulator: ``smc_control.simulator.run`` (the plant's own substep scheme at its default
+  ``EgrParams.substeps``: 2 per ms since December 2026, 4 before);
 * the Radau loop: per period, ``scipy.integrate.solve_ivp(method="Radau")`` over [t_k, t_k + 1 ms] of the
   right-hand side below, written from shared/notes/models.md section 1 with the fields of ``EgrParams``
   (not with the plant's code), with an analytic Jacobian (what a fair user of Radau would give it).

@@ -62,6 +62,8 @@ class LevantDifferentiator:
         self.initialized = False
         self._factorials = [1.0 / math.factorial(j) for j in range(order + 2)]
         bind_kernels(self)
+        if order == 2:
+            self.update = self._update2  # type: ignore[method-assign]  # the same step, one call less
 
     @property
     def lipschitz(self) -> Any:
@@ -132,6 +134,9 @@ class LevantDifferentiator:
         """:meth:`_update_any` written out for order 2 (what every law runs): with c = cbrt(err),
         |err|^(2/3) sign(err) = c |c| and |err|^(1/3) sign(err) = c, one cube root instead of two
         powers. Equal to the general form to rounding (tests/test_differentiator.py)."""
+        if not self.initialized:
+            self.reset(f)
+            return tuple(self.z)
         ops = self.ops
         z0, z1, z2 = self.z
         g0, g1, g2 = self._gains
