@@ -52,6 +52,12 @@ def test_sim_table_without_json() -> None:
         (["--temperature", "400"], "temperature_c"),
         (["--param", "nonsense=1"], "unknown parameter"),
         (["--law", "super_twisting", "--surface", "s1"], "s2"),
+        (["--grid", "nonsense=1,2"], "--grid nonsense: unknown parameter"),
+        (["--grid", "temperature_c=hot,cold"], "values must be numbers"),
+        (["--grid", "temperature_c=20,400"], "temperature_c"),
+        (["--temperature", "50", "--grid", "temperature_c=20,30"], "given twice"),
+        (["--grid", "time_scale=1,2"], "not batch axes"),
+        (["--grid", "k1=200,300", "--segments"], "--segments is per run"),
     ],
 )
 def test_sim_refuses_with_exit_code_2(args: list[str], expect: str) -> None:
@@ -71,3 +77,25 @@ def test_sim_latency_models_the_nodes_transport() -> None:
     assert data["rms_error_rad"] == pytest.approx(base["rms_error_rad"], rel=0.1)
     refused = smc("sim", "--duration", "0.1", "--latency", "0.002")
     assert refused.returncode == 2 and "latency_s" in refused.stderr
+
+
+def test_sim_grid_runs_every_combination_as_one_batch(tmp_path: Path) -> None:
+    """--grid: one JSON object per scenario, in grid order, each equal to its own single run."""
+    p = smc("sim", "--duration", "1.5", "--grid", "temperature_c=20,100", "--grid", "model.resistance_20c_ohm=3.35,4",
+            "--json", "--csv", str(tmp_path / "grid.csv"))
+    assert p.returncode == 0, p.stderr
+    data = json.loads(p.stdout)
+    assert [d["scenario"] for d in data] == [
+        {"plant.temperature_c": t, "model.resistance_20c_ohm": r} for t in (20.0, 100.0) for r in (3.35, 4.0)]
+    assert all(set(d) >= REQUIRED for d in data)
+    assert len({d["rms_error_rad"] for d in data}) == 4  # both axes reached the runs
+    single = json.loads(smc("sim", "--duration", "1.5", "--temperature", "100", "--param",
+                            "model.resistance_20c_ohm=4", "--json").stdout)
+    assert data[3]["rms_error_rad"] == pytest.approx(single["rms_error_rad"], rel=1e-9)
+    with (tmp_path / "grid.csv").open() as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0][:3] == ["plant.temperature_c", "model.resistance_20c_ohm", "time_response_s"]
+    assert len(rows) == 5 and float(rows[4][0]) == 100.0
+    table = smc("sim", "--duration", "0.5", "--grid", "k1=200,300,400")
+    assert table.returncode == 0, table.stderr
+    assert "3 scenarios" in table.stdout and "law.k1" in table.stdout

@@ -1,10 +1,15 @@
-"""``smc sim``: one offline closed-loop run, printed as a table or JSON.
+"""``smc sim``: one offline closed-loop run, printed as a table or JSON; or a grid of runs.
 
 Parameters go through ``--param NAME=VALUE``. An unqualified NAME is looked up in the
 law's gains, then the shared controller settings (surface, lambda_per_s, diff_order,
 ...), then the plant's parameters, then the trajectory's; ``law.NAME``, ``config.NAME``,
 ``plant.NAME``, ``trajectory.NAME`` and ``model.NAME`` (the law's nominal model, for
 parameter mismatch) say it explicitly. Exit code 2 on anything refused.
+
+``--grid NAME=V1,V2,...`` (repeatable, the same names) runs the cartesian product of the
+values as one batch (:func:`smc_control.batch.run_batch`): ``--json`` prints a list of one
+object per scenario (its metrics and its ``scenario`` values), the table one row per
+scenario, and ``--csv FILE`` writes those rows.
 """
 
 from __future__ import annotations
@@ -58,6 +63,9 @@ def build_parser(prog: str = "smc sim") -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--csv", metavar="FILE", help="write the time series as CSV")
     p.add_argument("--segments", action="store_true", help="include per-segment metrics in the JSON")
+    p.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
+                   help="a batch axis (repeatable): every combination of the values is one scenario")
+    p.add_argument("--workers", type=int, default=None, help="processes for a --grid batch (default: one per core)")
     return p
 
 
@@ -67,6 +75,59 @@ def _default_trajectory(plant: str) -> str:
 
 def _names(cls: Any) -> set[str]:
     return {f.name for f in fields_of(cls)}
+
+
+def _resolve(option: str, name: str, known: dict[str, set[str]]) -> tuple[str, str]:
+    """(scope, bare name) of a ``--param``/``--grid`` NAME, scoped or looked up in order."""
+    scope, dot, bare = name.partition(".")
+    if dot:
+        if scope not in SCOPES:
+            raise ParameterError(f"{option} {name}: unknown scope {scope!r}; accepted: {', '.join(SCOPES)}")
+        if bare not in known[scope]:
+            raise ParameterError(f"{option} {name}: unknown {scope} parameter; accepted: "
+                                 f"{', '.join(sorted(known[scope]))}")
+        return scope, bare
+    for scope in ("law", "config", "plant", "trajectory"):
+        if name in known[scope]:
+            return scope, name
+    accepted = sorted(known["law"] | known["config"] | known["plant"] | known["trajectory"])
+    raise ParameterError(f"{option} {name}: unknown parameter; accepted: {', '.join(accepted)}")
+
+
+def _known(ns: argparse.Namespace, traj: str) -> dict[str, set[str]]:
+    known = {
+        "law": _names(law_class(ns.law).params_type),
+        "config": _names(ControllerConfig),
+        "plant": _names(plant_class(ns.plant).params_type) | {"param_set"},
+        "trajectory": _names(trajectory_class(traj).params_type),
+    }
+    known["model"] = known["plant"]
+    return known
+
+
+def grid_from_args(ns: argparse.Namespace, sc: Scenario) -> dict[str, Any]:
+    """The ``--grid`` axes as scoped names -> value lists (empty without ``--grid``)."""
+    known = _known(ns, sc.trajectory)
+    axes: dict[str, list[float]] = {}
+    given = {f"{scope}.{bare}" for scope, attr in (("plant", sc.plant_params), ("law", sc.law_params),
+                                                  ("config", sc.config), ("model", sc.model_params),
+                                                  ("trajectory", sc.trajectory_params)) for bare in attr}
+    for item in ns.grid:
+        name, sep, text = item.partition("=")
+        if not sep or not name or not text:
+            raise ParameterError(f"--grid {item!r}: expected NAME=V1,V2,...")
+        scope, bare = _resolve("--grid", name, known)
+        if scope in ("config", "trajectory"):
+            raise ParameterError(f"--grid {name}: {scope} settings are not batch axes (one surface, differentiator "
+                                 "and reference for the whole batch); accepted scopes: law, plant, model")
+        key = f"{scope}.{bare}"
+        if key in axes or key in given:
+            raise ParameterError(f"--grid {name}: {key} is given twice")
+        try:
+            axes[key] = [float(v) for v in text.split(",")]
+        except ValueError:
+            raise ParameterError(f"--grid {name}: values must be numbers separated by commas, got {text!r}") from None
+    return axes
 
 
 def scenario_from_args(ns: argparse.Namespace) -> Scenario:
@@ -80,33 +141,13 @@ def scenario_from_args(ns: argparse.Namespace) -> Scenario:
     if ns.surface is not None and ns.surface not in SURFACES:
         raise ParameterError(f"unknown surface {ns.surface!r}; accepted: {', '.join(SURFACES)}")
     scopes: dict[str, dict[str, Any]] = {s: {} for s in SCOPES}
-    known = {
-        "law": _names(law_class(ns.law).params_type),
-        "config": _names(ControllerConfig),
-        "plant": _names(plant_class(ns.plant).params_type) | {"param_set"},
-        "trajectory": _names(trajectory_class(traj).params_type),
-    }
-    known["model"] = known["plant"]
+    known = _known(ns, traj)
     for item in ns.param:
         name, sep, value = item.partition("=")
         if not sep or not name:
             raise ParameterError(f"--param {item!r}: expected NAME=VALUE")
-        scope, dot, bare = name.partition(".")
-        if dot:
-            if scope not in SCOPES:
-                raise ParameterError(f"--param {name}: unknown scope {scope!r}; accepted: {', '.join(SCOPES)}")
-            if bare not in known[scope]:
-                raise ParameterError(f"--param {name}: unknown {scope} parameter; accepted: "
-                                     f"{', '.join(sorted(known[scope]))}")
-            scopes[scope][bare] = value
-            continue
-        for scope in ("law", "config", "plant", "trajectory"):
-            if name in known[scope]:
-                scopes[scope][name] = value
-                break
-        else:
-            accepted = sorted(known["law"] | known["config"] | known["plant"] | known["trajectory"])
-            raise ParameterError(f"--param {name}: unknown parameter; accepted: {', '.join(accepted)}")
+        scope, bare = _resolve("--param", name, known)
+        scopes[scope][bare] = value
     if ns.surface is not None:
         scopes["config"]["surface"] = ns.surface
     if ns.temperature is not None:
@@ -137,20 +178,30 @@ def write_csv(path: str, columns: dict[str, Any]) -> None:
             w.writerow([f"{v:.9g}" for v in row])
 
 
+GRID_KEYS = ("time_response_s", "chattering_rad", "rms_error_rad", "max_abs_error_rad", "overshoot_pct",
+             "control_energy", "control_tv_per_s")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     try:
         ns = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
         sc = scenario_from_args(ns)
+        axes = grid_from_args(ns, sc)
+        if axes:
+            if ns.segments:
+                raise UsageError("smc sim: --segments is per run; a --grid batch keeps no segments")
+            if ns.workers is not None and ns.workers < 1:
+                raise UsageError(f"smc sim: --workers {ns.workers}: must be at least 1")
+            return _main_grid(ns, sc, axes)
         result = run(sc)
     except (ParameterError, UsageError, ValueError) as err:
-        print(f"smc sim: {err}", file=sys.stderr)
+        print(f"smc sim: {err}" if not str(err).startswith("smc sim") else str(err), file=sys.stderr)
         return 2
     metrics = result.metrics()
     if not ns.segments:
         metrics.pop("segments", None)
-    metrics.update({"plant": sc.plant, "law": sc.law, "trajectory": sc.trajectory,
-                    "surface": sc.config.get("surface", "s2"), "command_unit": result.command_unit})
+    metrics.update(_labels(sc, result.command_unit))
     if ns.csv:
         write_csv(ns.csv, result.columns())
     if ns.json:
@@ -161,4 +212,46 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"  {key:<28} {_fmt(metrics.get(key))}")
         for name, pj in metrics.get("joints", {}).items():
             print(f"  joint {name}: " + ", ".join(f"{k}={_fmt(v)}" for k, v in pj.items()))
+    return 0
+
+
+def _labels(sc: Scenario, command_unit: str) -> dict[str, Any]:
+    return {"plant": sc.plant, "law": sc.law, "trajectory": sc.trajectory,
+            "surface": sc.config.get("surface", "s2"), "command_unit": command_unit}
+
+
+def _main_grid(ns: argparse.Namespace, sc: Scenario, axes: dict[str, list[float]]) -> int:
+    """``smc sim --grid ...``: the batch, one row or JSON object per scenario."""
+    import time
+
+    import numpy as np
+
+    from smc_control.batch import grid, run_batch
+
+    values = grid(axes)
+    t0 = time.perf_counter()
+    result, metrics = run_batch(sc, values, workers=ns.workers)
+    wall = time.perf_counter() - t0
+    labels = _labels(sc, result.command_unit)
+    for m in metrics:
+        m.update(labels)
+    names = list(axes)
+    if ns.csv:
+        with open(ns.csv, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow([*names, *GRID_KEYS])
+            for m in metrics:
+                w.writerow([f"{m['scenario'][n]:.9g}" for n in names]
+                           + ["" if m.get(k) is None else f"{m[k]:.9g}" for k in GRID_KEYS])
+    b = len(metrics)
+    if ns.json:
+        print(json.dumps(metrics, indent=2, sort_keys=True))
+        return 0
+    print(f"plant {sc.plant}  law {sc.law}  trajectory {sc.trajectory}  surface {labels['surface']}  "
+          f"{b} scenarios")
+    print("  ".join(f"{k:>16}" for k in [*names, *GRID_KEYS]))
+    for m in metrics:
+        print("  ".join(f"{_fmt(v):>16}" for v in [*(m["scenario"][n] for n in names), *(m.get(k) for k in GRID_KEYS)]))
+    sim_total = float(np.sum([m["sim_s"] for m in metrics]))
+    print(f"{b} scenarios, {sim_total:.0f} s simulated in {wall:.2f} s wall ({sim_total / wall:.0f} sim-s per wall-s)")
     return 0
