@@ -310,6 +310,8 @@ class EgrPlant(Plant):
         p = self.p
         self._voltage = p.input_mode == "voltage"
         self._supply_v = p.supply_v
+        self._noisy = bool(np.any(np.asarray(p.noise_std_rad) > 0.0))
+        self._quantized = bool(np.any(np.asarray(p.encoder_resolution_rad) > 0.0))
         self._k_a = p.motor_constant_nm_per_a()
         self._r = p.resistance_ohm()
         self._drive_gain = self._k_a / self._r  # N m per V at standstill
@@ -402,7 +404,7 @@ class EgrPlant(Plant):
         raw: Any
         if ops.is_batch:
             raw = np.asarray(u[0], dtype=float)
-            if not np.all(np.isfinite(raw)):
+            if not np.isfinite(raw).all():
                 raise ValueError(f"EgrPlant.step: non-finite input {raw!r}")
         else:
             raw = float(u[0])
@@ -506,10 +508,10 @@ class EgrPlant(Plant):
                 count = p.encoder_resolution_rad
                 theta = math.floor(theta / count + 0.5) * count
         else:
-            if np.any(np.asarray(p.noise_std_rad) > 0.0):
+            if self._noisy:
                 theta = theta + p.noise_std_rad * self._rng_array.standard_normal(self.batch)
-            res = np.asarray(p.encoder_resolution_rad, dtype=float)
-            if np.any(res > 0.0):
+            if self._quantized:
+                res = np.asarray(p.encoder_resolution_rad, dtype=float)
                 safe = np.where(res > 0.0, res, 1.0)
                 theta = np.where(res > 0.0, np.floor(theta / safe + 0.5) * safe, theta)
         u, w = self._u_applied, self._w
