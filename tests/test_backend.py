@@ -60,6 +60,17 @@ def test_a_kernel_without_readable_source_falls_back_to_the_scalar_ops_path() ->
     assert k.for_ops(SCALAR)(SCALAR, -2.0) == -1.0
 
 
+def test_a_closure_keeps_its_own_code() -> None:
+    offset = 2.0
+
+    @kernel
+    def shifted(ops: Any, x: Any) -> Any:
+        return ops.maximum(x, 0.0) + offset
+
+    assert shifted.for_ops(SCALAR) is shifted.array
+    assert shifted.for_ops(SCALAR)(SCALAR, -1.0) == 2.0
+
+
 def test_kernel_methods_bind_to_their_objects_ops_and_overrides_win() -> None:
     class Base:
         def __init__(self, ops: Any) -> None:

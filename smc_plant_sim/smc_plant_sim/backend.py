@@ -207,7 +207,10 @@ class _ScalarInliner(ast.NodeTransformer):
 
 def _compile_scalar(fn: Callable[..., Any]) -> Callable[..., Any]:
     """The float variant of ``fn`` (see :class:`_ScalarInliner`), or ``fn`` itself when its
-    source cannot be read (it is then correct through :class:`ScalarOps`, only slower)."""
+    source cannot be read or it is a closure (it is then correct through :class:`ScalarOps`,
+    only slower)."""
+    if fn.__code__.co_freevars:  # a closure (or zero-argument super()): recompiled it would lose its cells
+        return fn
     try:
         lines, first = inspect.getsourcelines(fn)
     except (OSError, TypeError):
@@ -243,8 +246,7 @@ class Kernel:
     function call costs about as much as ten float operations). As a method it binds to the
     variant of its object's ``ops``; :func:`bind_kernels` caches those bindings on the object.
     The variants are checked against each other by the tests (batch runs equal scalar runs).
-    A kernel method must not use zero-argument ``super()`` (the recompiled function has no
-    ``__class__`` cell)."""
+    A closure, or a method using zero-argument ``super()``, keeps its source as it is."""
 
     def __init__(self, fn: Callable[..., Any]) -> None:
         self.array = fn
