@@ -101,3 +101,17 @@ def test_the_egr_plant_runs_the_compiled_substeps() -> None:
     assert step.__code__.co_filename.endswith("egr.py")
     plant.step((2.0,), 1e-3)
     assert math.isfinite(plant.state[0])
+
+
+def test_warm_kernels_compiles_every_law_once_so_a_law_switch_compiles_nothing() -> None:
+    from smc_control.differentiator import LevantDifferentiator
+    from smc_control.laws import LAWS, law_class
+    from smc_plant_sim.backend import warm_kernels
+
+    classes = [law_class(name) for name in LAWS] + [LevantDifferentiator, EgrPlant]
+    warm_kernels(*classes)
+    kernels = [attr for cls in classes for klass in cls.__mro__ for attr in vars(klass).values()
+               if isinstance(attr, Kernel)]
+    assert len(kernels) >= 6
+    assert all(k._scalar is not None for k in kernels)
+    assert warm_kernels(*classes) == 0

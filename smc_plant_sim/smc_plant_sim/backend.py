@@ -17,6 +17,7 @@ single definition; only the float variant skips the function calls (and, for
 """
 
 from __future__ import annotations
+import __future__
 
 import ast
 import functools
@@ -29,7 +30,8 @@ from typing import Any, cast
 
 import numpy as np
 
-__all__ = ["ARRAY", "SCALAR", "ArrayOps", "Kernel", "Ops", "ScalarOps", "bind_kernels", "kernel", "ops_for"]
+__all__ = ["ARRAY", "SCALAR", "ArrayOps", "Kernel", "Ops", "ScalarOps", "bind_kernels", "kernel", "ops_for",
+           "warm_kernels"]
 
 
 class ScalarOps:
@@ -228,7 +230,9 @@ def _compile_scalar(fn: Callable[..., Any]) -> Callable[..., Any]:
         fdef.args.kw_defaults.append(ast.Name(f"_math_{name}", ast.Load()))
     ast.fix_missing_locations(tree)
     ast.increment_lineno(tree, first - 1)
-    code = compile(tree, inspect.getsourcefile(fn) or "<kernel>", "exec")
+    # annotations stay unevaluated, as in the project's modules (from __future__ import annotations)
+    code = compile(tree, inspect.getsourcefile(fn) or "<kernel>", "exec",
+                   flags=__future__.annotations.compiler_flag, dont_inherit=True)
     namespace: dict[str, Any] = {f"_math_{n}": getattr(math, n) for n in _INLINE_MATH}
     exec(code, fn.__globals__, namespace)  # the project's own kernel source, rewritten above
     compiled = namespace[fdef.name]
@@ -274,6 +278,21 @@ class Kernel:
 def kernel(fn: Callable[..., Any]) -> Kernel:
     """Decorator: see :class:`Kernel`."""
     return Kernel(fn)
+
+
+def warm_kernels(*classes: type) -> int:
+    """Compile now the float variants of every kernel of ``classes`` (and their bases), so that
+    building an object later costs no compilation (about 15 ms for a law's kernels). The nodes
+    call it at start-up for every class they may build while running (a law switch); returns
+    how many kernels were compiled."""
+    done = 0
+    for cls in classes:
+        for klass in cls.__mro__:
+            for attr in vars(klass).values():
+                if isinstance(attr, Kernel) and attr._scalar is None:
+                    _ = attr.scalar
+                    done += 1
+    return done
 
 
 def bind_kernels(obj: Any) -> None:
