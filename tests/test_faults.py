@@ -160,6 +160,15 @@ def _events(diag: dict[str, np.ndarray], name: str) -> np.ndarray:
     return np.nonzero(diag["event"][:, 0] == DIAGNOSTIC_EVENTS[name])[0]
 
 
+def _event_timeline(diag: dict[str, np.ndarray], stamp_ns: np.ndarray, fault_run: FaultRun) -> str:
+    """The plant's events relative to the controller's restart (for a failure message)."""
+    names = {v: k for k, v in DIAGNOSTIC_EVENTS.items()}
+    rows = [f"{(stamp_ns[i] - fault_run.controller_restart_ns) * 1e-6:+.1f} ms {names.get(int(e), e)}"
+            for i, e in enumerate(diag["event"][:, 0]) if int(e) != DIAGNOSTIC_EVENTS["periodic"]]
+    kill = (fault_run.plant_kill_ns - fault_run.controller_restart_ns) * 1e-6
+    return f"events after the controller restart (plant killed at +{kill:.1f} ms): " + "; ".join(rows)
+
+
 def test_killed_processes_died_and_the_others_stopped_cleanly(fault_run: FaultRun) -> None:
     assert fault_run.killed_codes == {"controller": -signal.SIGKILL, "plant": -signal.SIGKILL}
     assert fault_run.exit_codes == dict.fromkeys(("reference", "controller", "plant", "recorder"), 0)
@@ -207,7 +216,7 @@ def test_control_resumes_when_a_controller_comes_back(fault_run: FaultRun) -> No
     resumed = _events(diag, "commands_resumed")
     after = resumed[(stamp_ns[resumed] > fault_run.controller_restart_ns)
                     & (stamp_ns[resumed] < fault_run.plant_kill_ns)]
-    assert after.size == 1
+    assert after.size == 1, _event_timeline(diag, stamp_ns, fault_run)
     later = (stamp_ns > stamp_ns[after[0]]) & (stamp_ns < fault_run.plant_kill_ns)
     assert np.count_nonzero(later) >= 2
     assert np.all(diag["watchdog_active"][later, 0] == 0.0)
