@@ -40,8 +40,8 @@ period ``dt_s`` is split into ``n = ceil(substeps * dt_s / 1 ms)`` substeps of l
 input held (zero-order hold). Per substep, one scalar linear equation in the new velocity:
 
 1. Bristles: ``Z(w) = E z0 + w P`` is the EXACT update of z over the substep for a constant
-   velocity w (``E = exp(-a h)``, ``P = (1 - E)/a``, ``a = sigma0 |w| / g(w)``; series below
-   a h = 0.01). It is linearized about the starting velocity w0 INCLUDING da/dw, so that in
+   velocity w (``E = exp(-a h)``, ``P = (1 - E)/a``, ``a = sigma0 |w| / g(w)``; 1 - E through
+   ``expm1``, exact to rounding down to a h = 1e-300, where P = h). It is linearized about the starting velocity w0 INCLUDING da/dw, so that in
    steady sliding friction stays at g(w) instead of acting as a false damping g/|w| (the
    frozen-rate update costs 15 x the error on chirp inputs). Negative sensitivities (the
    Stribeck slope) are cut at zero so the equation stays well posed.
