@@ -41,10 +41,11 @@ input held (zero-order hold). Per substep, one scalar linear equation in the new
 
 1. Bristles: ``Z(w) = E z0 + w P`` is the EXACT update of z over the substep for a constant
    velocity w (``E = exp(-a h)``, ``P = (1 - E)/a``, ``a = sigma0 |w| / g(w)``; 1 - E through
-   ``expm1``, exact to rounding down to a h = 1e-300, where P = h). It is linearized about the starting velocity w0 INCLUDING da/dw, so that in
-   steady sliding friction stays at g(w) instead of acting as a false damping g/|w| (the
-   frozen-rate update costs 15 x the error on chirp inputs). Negative sensitivities (the
-   Stribeck slope) are cut at zero so the equation stays well posed.
+   ``expm1``, exact to rounding down to a h = 1e-300, where P = h). It is linearized about the
+   starting velocity w0 INCLUDING da/dw, so that in steady sliding friction stays at g(w)
+   instead of acting as a false damping g/|w| (the frozen-rate update costs 15 x the error on
+   chirp inputs). Negative sensitivities (the Stribeck slope) are cut at zero so the equation
+   stays well posed.
 2. Velocity weight: the velocity that drives z, the damping (back-EMF K_a^2/R and sigma2) and the
    position is ``wb = w0 + tb (w1 - w0)`` with the exponentially fitted weight
    ``tb = 1/(1 - exp(-q)) - 1/q``, q = (total velocity damping) h/J: tb = 1/2 (implicit
