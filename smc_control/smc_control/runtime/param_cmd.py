@@ -60,8 +60,6 @@ __all__ = [
 ]
 
 DEFAULT_TIMEOUT_S = 5.0
-RESEND_AFTER_S = 0.25
-"""A request with no answer after this long is sent again (then after twice as long, ...)."""
 
 TYPE_NAMES: dict[int, str] = {
     ParameterType.PARAMETER_NOT_SET: "not set",
@@ -288,22 +286,11 @@ class ParamClient:
                 f"nodes seen: {', '.join(nodes) or 'none'}",
                 2,
             )
-        # A service is "ready" once this client's request writer has matched the server, but the
-        # server's reply writer may not have matched this client's reply reader yet: a request sent
-        # then gets a reply that is lost. Every request here is idempotent (list, get, describe, set
-        # to a value), so one that has no answer is sent again, after 0.25 s, 0.5 s, 1 s ...
-        deadline = time.monotonic() + self.timeout_s
-        wait = RESEND_AFTER_S
-        while True:
-            future = client.call_async(request)
-            left = deadline - time.monotonic()
-            self.executor.spin_until_future_complete(future, timeout_sec=max(0.0, min(wait, left)))
-            if future.done() and future.result() is not None:
-                return future.result()
-            client.remove_pending_request(future)
-            if time.monotonic() >= deadline:
-                raise CommandError(f"{self.target}/{service} did not answer within {self.timeout_s:g} s", 1)
-            wait *= 2.0
+        future = client.call_async(request)
+        self.executor.spin_until_future_complete(future, timeout_sec=self.timeout_s)
+        if not future.done() or future.result() is None:
+            raise CommandError(f"{self.target}/{service} did not answer within {self.timeout_s:g} s", 1)
+        return future.result()
 
     def list_names(self) -> list[str]:
         return sorted(self._call(ListParameters, "list_parameters", ListParameters.Request()).result.names)
