@@ -50,6 +50,9 @@ def _available() -> str:
 pytestmark = pytest.mark.skipif(bool(_available()), reason=f"EGR scenario not available: {_available()}")
 
 SWITCH_TO = "quasi_continuous"
+SAMPLE_IN_FLIGHT_NS = 2_000_000
+"""A sample stamped by the plant up to this long (two periods: its transport and queueing) before the switch
+call started may still reach the controller after the switch, and show the new law."""
 TIMEOUT_S = 0.05
 BAD_PARAMS: list[tuple[str, dict[str, Any], str]] = [
     ("controller", {"law": "nope"}, "nope"),
@@ -222,7 +225,7 @@ def test_bad_parameters_are_refused_with_their_reason_and_change_nothing(run: Ru
     assert run.after_refusals["super_twisting.k1"] > 0.0
     assert run.condition == [(True, "")]
     state = _state(run)
-    before_switch = state["stamp_s"][:, 0] * 1e9 < run.switch_window_ns[0]
+    before_switch = state["stamp_s"][:, 0] * 1e9 < run.switch_window_ns[0] - SAMPLE_IN_FLIGHT_NS
     assert np.all(state["law_switches"][before_switch, 0] == 0.0)
 
 
@@ -236,10 +239,11 @@ def test_law_switch_shows_when_it_was_made_without_a_command_jump(run: Run) -> N
     assert len(changes) == 1
     k = int(changes[0]) + 1
     assert list(LAWS)[int(idx[0])] == "super_twisting" and list(LAWS)[int(idx[k])] == SWITCH_TO
-    # the first sample under the new law came while the service call was in progress (or the tick after it)
+    # the first sample under the new law came while the service call was in progress (or the tick after it;
+    # or it was stamped by the plant just before the call and reached the controller after the switch)
     t_switch = state["stamp_s"][k, 0] * 1e9
     lo, hi = run.switch_window_ns
-    assert lo <= t_switch <= hi + 25e6
+    assert lo - SAMPLE_IN_FLIGHT_NS <= t_switch <= hi + 25e6
     # bumpless: the first command of the new law is the last one of the old law
     u = state["law_command"][:, 0]
     assert u[k] == pytest.approx(u[k - 1], abs=1e-9)
