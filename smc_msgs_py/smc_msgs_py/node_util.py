@@ -16,6 +16,7 @@ and one line on stderr, no traceback.
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -136,6 +137,11 @@ def run_node(make_node: Callable[[], Any], args: Sequence[str] | None = None, *,
         node = make_node()
         ex = make_executor(executor)
         ex.add_node(node)
+        # Everything built so far lives as long as the node: collect once, then move it out of the
+        # cyclic collector's sight, so that a full collection during the 1 kHz loop scans only what
+        # the loop made (a full collection of a node here: 5 to 8 ms idle, more under load).
+        gc.collect()
+        gc.freeze()
         while rclpy.ok() and not stop:
             ex.spin_once(timeout_sec=SPIN_TIMEOUT_S)
     except (KeyboardInterrupt, ExternalShutdownException):
