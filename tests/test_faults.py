@@ -259,20 +259,28 @@ def test_restarted_controller_starts_from_fresh_measurements(fault_run: FaultRun
     assert t_resumed, "the plant saw no command from the restarted controller"
     print(f"restarted controller: its records of the first {max(0.0, stamp[i] - t_resumed[0]) * 1e3:.1f} ms are not in "
           "the bag (recorder discovery of the new publisher)")
-    before = (stamp > fault_run.origin_ns * 1e-9) & (stamp < fault_run.controller_kill_ns * 1e-9)
-    v_envelope = float(np.max(np.abs(state["velocity_estimate_rad_s"][before, 0])))
     from smc_control.scenario import make_plant
 
-    u_lo, u_hi = make_plant("egr").input_limits
+    plant = make_plant("egr")
+    u_lo, u_hi = plant.input_limits
+    # The valve cannot turn faster than the motor's no-load speed at full supply, V / K_a (about 32 rad/s): while
+    # the controller was dead the spring closed the valve, so the new controller's first move is a large one at
+    # up to full voltage (the envelope of the run before the kill is no bound for it). 1.5 x leaves room for the
+    # differentiator's transient; a differentiator started away from the measurement shows hundreds of rad/s.
+    p = plant.params
+    w_limit = 1.5 * p.supply_v / p.motor_constant_nm_per_a()  # type: ignore[attr-defined]
     early = (stamp >= stamp[i]) & (stamp < stamp[i] + 0.1) & (stamp < fault_run.plant_kill_ns * 1e-9)
     assert np.count_nonzero(early) > 10
     v_early = np.abs(state["velocity_estimate_rad_s"][early, 0])
-    assert float(np.max(v_early)) <= max(2.0 * v_envelope, 1.0), (np.max(v_early), v_envelope)
+    assert float(np.max(v_early)) <= w_limit, (np.max(v_early), w_limit)
     assert np.all((state["command"][early, 0] >= u_lo) & (state["command"][early, 0] <= u_hi))
     # and the estimate agrees with the measured motion: the valve's own velocity from the plant's samples
     js = bags.read_joint_states(fault_run.bag)
     near = (js.t_stamp_s >= stamp[i]) & (js.t_stamp_s < stamp[i] + 0.1)
-    assert float(np.max(np.abs(js.velocity[near, 0]))) <= max(2.0 * v_envelope, 1.0)
+    w_true = float(np.max(np.abs(js.velocity[near, 0])))
+    assert w_true <= p.supply_v / p.motor_constant_nm_per_a()  # type: ignore[attr-defined]
+    print(f"after the controller restart: estimate up to {np.max(v_early):.2f} rad/s, valve up to {w_true:.2f} rad/s")
+    assert float(np.max(v_early)) <= 1.5 * w_true + 1.0  # no spike beyond the motion the plant made
 
 
 def test_plant_restart_resets_the_law_and_leaves_no_stale_integrator(fault_run: FaultRun) -> None:
