@@ -60,6 +60,8 @@ __all__ = [
 ]
 
 DEFAULT_TIMEOUT_S = 5.0
+RESEND_AFTER_S = 0.25
+"""A request that changes nothing and has no answer after this long is sent again (then after twice as long)."""
 
 TYPE_NAMES: dict[int, str] = {
     ParameterType.PARAMETER_NOT_SET: "not set",
@@ -286,6 +288,26 @@ class ParamClient:
                 f"nodes seen: {', '.join(nodes) or 'none'}",
                 2,
             )
+        # "Ready" means this client's request writer matched the server; the server's reply writer may
+        # not have matched this client's reply reader yet, and a reply sent then is lost. So the reply
+        # path is proven first with a request that changes nothing, sent again until one is answered:
+        # the request itself for the read-only services, an empty SetParameters (rclpy sets nothing
+        # and publishes no event for it) before a set, which is then sent exactly once.
+        deadline = time.monotonic() + self.timeout_s
+        probe = srv_type.Request() if srv_type is SetParameters else request
+        wait = RESEND_AFTER_S
+        while True:
+            future = client.call_async(probe)
+            left = deadline - time.monotonic()
+            self.executor.spin_until_future_complete(future, timeout_sec=max(0.0, min(wait, left)))
+            if future.done() and future.result() is not None:
+                break
+            client.remove_pending_request(future)
+            if time.monotonic() >= deadline:
+                raise CommandError(f"{self.target}/{service} did not answer within {self.timeout_s:g} s", 1)
+            wait *= 2.0
+        if probe is request:
+            return future.result()
         future = client.call_async(request)
         self.executor.spin_until_future_complete(future, timeout_sec=self.timeout_s)
         if not future.done() or future.result() is None:
