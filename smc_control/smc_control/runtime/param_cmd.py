@@ -19,7 +19,10 @@ Choices made here:
 - ``get`` prints the bare value (``true``, ``3``, ``0.25``, ``[1.0, 2.0]``, a string as is), so scripts can use it.
 - Finding the node is DDS discovery: a newcomer is usually found when one of the running participants next
   announces itself, which Fast DDS does every 3 s by default, so a call may take up to about 3 s to start
-  (docs/recording.md). The service is polled every 20 ms up to ``--timeout``.
+  (docs/recording.md). The service is polled every 20 ms up to ``--timeout``. A reply can still be lost
+  while the server's side of the discovery catches up, so a request that changes nothing is sent again
+  until it is answered (every 0.25 s, 0.5 s, ...); a ``set`` goes out once, after an empty set (a no-op)
+  has had its answer.
 - Exit codes (those of ``smc``): 0 done; 1 the node refused the new value (its reason is printed) or did not
   answer; 2 the command line was wrong, the node was not found within ``--timeout``, the parameter is not
   declared, or VALUE does not parse as the parameter's type.
