@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import re
@@ -71,9 +72,9 @@ def _allocate(session_env: dict[str, str]) -> int:
     return DOMAIN_LO + (base - DOMAIN_LO + next(_next_domain)) % span
 
 
-@pytest.fixture
-def fresh_domain_id(ros_session_env: dict[str, str]) -> Iterator[int]:
-    """A domain of the test's own (set in ``os.environ`` while the test runs)."""
+@contextlib.contextmanager
+def _own_domain(ros_session_env: dict[str, str]) -> Iterator[int]:
+    """A newly allocated domain in ``os.environ`` meanwhile; afterwards the session's, and dead shm cleaned."""
     domain = _allocate(ros_session_env)
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     try:
@@ -81,15 +82,17 @@ def fresh_domain_id(ros_session_env: dict[str, str]) -> Iterator[int]:
     finally:
         os.environ["ROS_DOMAIN_ID"] = ros_session_env["ROS_DOMAIN_ID"]
         _clean_shm()
+
+
+@pytest.fixture
+def fresh_domain_id(ros_session_env: dict[str, str]) -> Iterator[int]:
+    """A domain of the test's own (set in ``os.environ`` while the test runs)."""
+    with _own_domain(ros_session_env) as domain:
+        yield domain
 
 
 @pytest.fixture(scope="module")
 def module_domain_id(ros_session_env: dict[str, str]) -> Iterator[int]:
     """A domain shared by the tests of one module (for a module-scoped experiment)."""
-    domain = _allocate(ros_session_env)
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
-    try:
+    with _own_domain(ros_session_env) as domain:
         yield domain
-    finally:
-        os.environ["ROS_DOMAIN_ID"] = ros_session_env["ROS_DOMAIN_ID"]
-        _clean_shm()

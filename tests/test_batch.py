@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import threading
 from typing import Any
 
@@ -80,6 +81,8 @@ def test_a_noisy_batch_stays_in_one_process_and_is_reproducible() -> None:
 def test_worker_count_is_checked_and_defaults_to_cores_with_full_shards() -> None:
     with pytest.raises(ParameterError, match="workers = 0"):
         run_batch(BASE, GRID, workers=0)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     assert default_workers(1) == 1
-    assert default_workers(100) == 1
-    assert 1 <= default_workers(4096) <= 4096 // 128
+    assert default_workers(100) == 1  # under one full shard: one process
+    assert default_workers(256) == min(cores, 2)
+    assert default_workers(4096) == min(cores, 32)  # one per core, each shard at least 128 scenarios

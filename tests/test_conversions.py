@@ -19,7 +19,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from smc_control.runtime.experiment import ExperimentSpec, parse_overrides, validate_overrides
+from smc_control.runtime.experiment import ExperimentSpec, parse_overrides, unavailable_reason, validate_overrides
 from smc_control.runtime.processes import clean_dead_dds_segments, write_params_file
 from smc_msgs_py import topics
 from smc_msgs_py.conversions import (
@@ -314,15 +314,7 @@ def test_param_overrides_are_split_by_node() -> None:
             parse_overrides([bad])
 
 
-def _scenario_available() -> bool:
-    try:
-        validate_overrides(ExperimentSpec())
-    except (ParameterError, ImportError):
-        return False
-    return True
-
-
-@pytest.mark.skipif(not _scenario_available(), reason="the EGR benchmark scenario is not importable in this build")
+@pytest.mark.skipif(bool(unavailable_reason()), reason="the EGR benchmark scenario is not importable in this build")
 def test_overrides_are_typed_and_checked_before_anything_starts() -> None:
     typed = validate_overrides(ExperimentSpec(params={"controller": {"super_twisting.k1": "200",
                                                                       "lambda_per_s": "50"},

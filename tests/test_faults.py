@@ -30,26 +30,15 @@ import pytest
 
 from smc_control import bags
 from smc_control.runtime import results
-from smc_control.runtime.experiment import NODE_MODULES, Experiment, ExperimentSpec
+from smc_control.runtime.experiment import NODE_MODULES, Experiment, ExperimentSpec, unavailable_reason
 from smc_control.runtime.processes import NodeProcess, clean_dead_dds_segments, start_node
 from smc_msgs_py import topics
 from smc_msgs_py.conversions import Preview, PreviewError, read_preview, read_record
 from smc_msgs_py.faults import INPUT_FAULT_TOPICS
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS
-from smc_msgs_py.schema import ParameterError
 
-
-def _available() -> str:
-    from smc_control.runtime.experiment import validate_overrides
-
-    try:
-        validate_overrides(ExperimentSpec())
-    except (ParameterError, ImportError) as err:
-        return str(err)
-    return ""
-
-
-pytestmark = pytest.mark.skipif(bool(_available()), reason=f"EGR scenario not available: {_available()}")
+_UNAVAILABLE = unavailable_reason()
+pytestmark = pytest.mark.skipif(bool(_UNAVAILABLE), reason=f"EGR scenario not available: {_UNAVAILABLE}")
 
 TIMEOUT_S = 0.05
 PERIOD_S = 1.0e-3

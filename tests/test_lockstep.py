@@ -16,9 +16,8 @@ import pytest
 
 from smc_control import bags, simulator
 from smc_control.runtime import results
-from smc_control.runtime.experiment import LOCKSTEP_START_NS, Experiment, ExperimentSpec
+from smc_control.runtime.experiment import LOCKSTEP_START_NS, Experiment, ExperimentSpec, unavailable_reason
 from smc_msgs_py import topics
-from smc_msgs_py.schema import ParameterError
 
 DURATION_S = 1.2
 LOCKSTEP_TOPICS = (topics.JOINT_STATES, topics.CONTROLLER_COMMANDS, topics.CONTROLLER_STATE, topics.REFERENCE,
@@ -29,17 +28,8 @@ step of the EGR benchmark; docs/timing.md)."""
 RMS_ABS_TOL_RAD = 2.0e-3
 
 
-def _available() -> str:
-    from smc_control.runtime.experiment import validate_overrides
-
-    try:
-        validate_overrides(ExperimentSpec(lockstep=True))
-    except (ParameterError, ImportError) as err:
-        return str(err)
-    return ""
-
-
-pytestmark = pytest.mark.skipif(bool(_available()), reason=f"EGR scenario not available: {_available()}")
+_UNAVAILABLE = unavailable_reason(ExperimentSpec(lockstep=True))
+pytestmark = pytest.mark.skipif(bool(_UNAVAILABLE), reason=f"EGR scenario not available: {_UNAVAILABLE}")
 
 
 @dataclass

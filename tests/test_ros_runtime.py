@@ -29,25 +29,13 @@ import pytest
 
 from smc_control import bags
 from smc_control.runtime import results
-from smc_control.runtime.experiment import Experiment, ExperimentSpec
+from smc_control.runtime.experiment import Experiment, ExperimentSpec, unavailable_reason
 from smc_msgs_py import topics
 from smc_msgs_py.conversions import read_preview, read_record
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS, PREVIEW_DIM_LABELS
-from smc_msgs_py.schema import ParameterError
 
-
-def _available() -> str:
-    """Why the EGR scenario cannot run here ('' if it can)."""
-    from smc_control.runtime.experiment import validate_overrides
-
-    try:
-        validate_overrides(ExperimentSpec())
-    except (ParameterError, ImportError) as err:
-        return str(err)
-    return ""
-
-
-pytestmark = pytest.mark.skipif(bool(_available()), reason=f"EGR scenario not available: {_available()}")
+_UNAVAILABLE = unavailable_reason()
+pytestmark = pytest.mark.skipif(bool(_UNAVAILABLE), reason=f"EGR scenario not available: {_UNAVAILABLE}")
 
 SWITCH_TO = "quasi_continuous"
 SAMPLE_IN_FLIGHT_NS = 2_000_000

@@ -27,9 +27,11 @@ from typing import Any
 
 import numpy as np
 
+from smc_control.laws.base import Law
 from smc_control.metrics import compute_metrics_batch
 from smc_control.simulator import Scenario, SimResult, anonymous_array, build, simulate
 from smc_msgs_py.schema import ParameterError
+from smc_plant_sim.plants.base import Plant
 
 __all__ = ["MIN_SHARD", "default_workers", "grid", "run_batch"]
 
@@ -90,7 +92,7 @@ def run_batch(base: Scenario, values: Mapping[str, np.ndarray], *,
     # forking a process that runs other Python threads (an executor, a GUI) can deadlock the child
     fork = "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
     if n_workers > 1 and fork and not noisy and not per_scenario_reference:
-        result, metrics = _run_sharded(sc, values, batch, n_workers, duration)
+        result, metrics = _run_sharded(sc, values, plant, law, n_workers, duration)
     else:
         result = simulate(plant, law, traj, duration, sc.dt_s, sc.delay_periods, sc.latency_s)
         metrics = _metrics(result)
@@ -106,30 +108,26 @@ def _metrics(result: SimResult) -> list[dict[str, Any]]:
                                  result.joint_names)
 
 
-class _SharedTraces:
-    """(N, K, B) trace arrays in anonymous shared memory, allocated by the parent before the
-    shards fork; each shard writes its own columns through :meth:`alloc`."""
-
-    def __init__(self, n: int, dims: Mapping[str, int], batch: int) -> None:
-        self.arrays = {name: anonymous_array((n, k, batch)) for name, k in dims.items()}
-
-    def allocator(self, lo: int, hi: int) -> Any:
-        def alloc(name: str, shape: tuple[int, ...]) -> np.ndarray:
-            view = self.arrays[name][:, :, lo:hi]
-            if view.shape != shape:
-                raise RuntimeError(f"shard trace {name}: shape {shape}, shared memory has {view.shape}")
-            return view
-        return alloc
+def _shard_allocator(arrays: Mapping[str, np.ndarray], lo: int, hi: int) -> Any:
+    """The allocator of the shard of columns [lo, hi): views of the parent's shared (N, K, B) traces."""
+    def alloc(name: str, shape: tuple[int, ...]) -> np.ndarray:
+        view = arrays[name][:, :, lo:hi]
+        if view.shape != shape:
+            raise RuntimeError(f"shard trace {name}: shape {shape}, shared memory has {view.shape}")
+        return view
+    return alloc
 
 
-def _run_sharded(sc: Scenario, values: Mapping[str, np.ndarray], batch: int, n_workers: int,
+def _run_sharded(sc: Scenario, values: Mapping[str, np.ndarray], plant: Plant, law: Law, n_workers: int,
                  duration: float) -> tuple[SimResult, list[dict[str, Any]]]:
-    """The batch as ``n_workers`` forked processes on contiguous slices of the grid."""
-    probe_plant, probe_law, _ = build(sc, batch=batch)
+    """The batch as ``n_workers`` forked processes on contiguous slices of the grid. ``plant`` and ``law``
+    (the whole batch's, built by the caller) give the traces' sizes: the parent allocates them in
+    anonymous shared memory before forking, and each shard writes its own columns."""
+    batch = int(plant.batch or 1)
     n = round(duration / sc.dt_s) + 1
-    dims = {"position": len(probe_plant.joint_names), "velocity": len(probe_plant.joint_names),
-            "sliding": len(probe_law.diffs), "command": len(probe_plant.input_names)}
-    shared = _SharedTraces(n, dims, batch)
+    dims = {"position": len(plant.joint_names), "velocity": len(plant.joint_names),
+            "sliding": len(law.diffs), "command": len(plant.input_names)}
+    arrays = {name: anonymous_array((n, k, batch)) for name, k in dims.items()}
     bounds = np.linspace(0, batch, n_workers + 1).round().astype(int)
     ctx = multiprocessing.get_context("fork")
     jobs = []
@@ -137,8 +135,8 @@ def _run_sharded(sc: Scenario, values: Mapping[str, np.ndarray], batch: int, n_w
     for lo, hi in itertools.pairwise(bounds.tolist()):
         recv, send = ctx.Pipe(duplex=False)
         shard = {k: np.asarray(v)[lo:hi] for k, v in values.items()}
-        proc = ctx.Process(target=_shard_main, args=(sc, shard, hi - lo, duration, shared.allocator(lo, hi), send),
-                           daemon=True)
+        alloc = _shard_allocator(arrays, lo, hi)
+        proc = ctx.Process(target=_shard_main, args=(sc, shard, hi - lo, duration, alloc, send), daemon=True)
         proc.start()
         send.close()
         jobs.append((proc, recv))
@@ -161,8 +159,7 @@ def _run_sharded(sc: Scenario, values: Mapping[str, np.ndarray], batch: int, n_w
         raise RuntimeError("batch shard failed:\n" + "\n".join(errors))
     assert first is not None
     wall = time.perf_counter() - wall0
-    ctrl = list(probe_plant.controlled_joints)
-    arrays = shared.arrays
+    ctrl = list(plant.controlled_joints)
     position, velocity = arrays["position"], arrays["velocity"]
     if ctrl != list(range(position.shape[1])):
         position, velocity = position[:, ctrl], velocity[:, ctrl]

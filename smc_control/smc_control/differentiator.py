@@ -98,9 +98,7 @@ class LevantDifferentiator:
         if not self.initialized:
             self.reset(f)
             return tuple(self.z)
-        if self.order == 2:
-            return self._update2(f, dt_s)
-        return self._update_any(f, dt_s)
+        return self._update_any(f, dt_s)  # order 2 objects step through _update2 instead (bound at init)
 
     def _update_any(self, f: Any, dt_s: float) -> tuple[Any, ...]:
         """The predict-correct step of the module docstring, for any order."""

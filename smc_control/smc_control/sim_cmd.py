@@ -18,9 +18,11 @@ import argparse
 import csv
 import json
 import sys
+import time
 from collections.abc import Sequence
 from typing import Any
 
+from smc_control.cli_util import ArgumentParser, UsageError
 from smc_control.laws import LAWS, law_class
 from smc_control.laws.base import ControllerConfig
 from smc_control.simulator import Scenario, run
@@ -36,17 +38,8 @@ TABLE_KEYS = ("time_response_s", "rise_time_s", "overshoot_pct", "chattering_rad
               "sim_s", "wall_s")
 
 
-class UsageError(Exception):
-    """A command-line value was refused (exit code 2)."""
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise UsageError(f"{self.prog}: {message}")
-
-
 def build_parser(prog: str = "smc sim") -> argparse.ArgumentParser:
-    p = _Parser(prog=prog, description="Offline closed-loop simulation of one scenario.")
+    p = ArgumentParser(prog=prog, description="Offline closed-loop simulation of one scenario.")
     p.add_argument("--plant", default="egr", help=f"one of {', '.join(PLANTS)}")
     p.add_argument("--law", default="super_twisting", help=f"one of {', '.join(LAWS)}")
     p.add_argument("--surface", default=None, help=f"one of {', '.join(SURFACES)} (default s2)")
@@ -190,13 +183,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         axes = grid_from_args(ns, sc)
         if axes:
             if ns.segments:
-                raise UsageError("smc sim: --segments is per run; a --grid batch keeps no segments")
+                raise UsageError("--segments is per run; a --grid batch keeps no segments")
             if ns.workers is not None and ns.workers < 1:
-                raise UsageError(f"smc sim: --workers {ns.workers}: must be at least 1")
+                raise UsageError(f"--workers {ns.workers}: must be at least 1")
             return _main_grid(ns, sc, axes)
         result = run(sc)
     except (ParameterError, UsageError, ValueError) as err:
-        print(f"smc sim: {err}" if not str(err).startswith("smc sim") else str(err), file=sys.stderr)
+        print(f"smc sim: {err}", file=sys.stderr)
         return 2
     metrics = result.metrics()
     if not ns.segments:
@@ -222,10 +215,6 @@ def _labels(sc: Scenario, command_unit: str) -> dict[str, Any]:
 
 def _main_grid(ns: argparse.Namespace, sc: Scenario, axes: dict[str, list[float]]) -> int:
     """``smc sim --grid ...``: the batch, one row or JSON object per scenario."""
-    import time
-
-    import numpy as np
-
     from smc_control.batch import grid, run_batch
 
     values = grid(axes)
@@ -252,6 +241,6 @@ def _main_grid(ns: argparse.Namespace, sc: Scenario, axes: dict[str, list[float]
     print("  ".join(f"{k:>16}" for k in [*names, *GRID_KEYS]))
     for m in metrics:
         print("  ".join(f"{_fmt(v):>16}" for v in [*(m["scenario"][n] for n in names), *(m.get(k) for k in GRID_KEYS)]))
-    sim_total = float(np.sum([m["sim_s"] for m in metrics]))
+    sim_total = sum(m["sim_s"] for m in metrics)
     print(f"{b} scenarios, {sim_total:.0f} s simulated in {wall:.2f} s wall ({sim_total / wall:.0f} sim-s per wall-s)")
     return 0

@@ -34,6 +34,7 @@ __all__ = [
     "ros_value",
     "schema_specs",
     "validation_result",
+    "with_changes",
 ]
 
 _INT64 = (-(2**63), 2**63 - 1)
@@ -126,6 +127,19 @@ def check_value(spec: FieldSpec, value: Any, where: str | None = None) -> Any:
     owner, _, name = (where or spec.name).rpartition(".")
     named = dataclasses.replace(spec, name=name) if name != spec.name else spec
     return _check_field(owner or "parameter", named, value)
+
+
+def with_changes(node_name: str, specs: Mapping[str, FieldSpec], values: Mapping[str, Any],
+                 params: Any) -> dict[str, Any]:
+    """A copy of ``values`` with each of ``params`` (rclpy Parameters) applied, every one checked with
+    :func:`check_value` as ``<node_name>.<name>``; :class:`ParameterError` for an undeclared name."""
+    out = dict(values)
+    for p in params:
+        spec = specs.get(p.name)
+        if spec is None:
+            raise ParameterError(f"{node_name}: unknown parameter {p.name!r}")
+        out[p.name] = check_value(spec, p.value, f"{node_name}.{p.name}")
+    return out
 
 
 def validation_result(check: Callable[[Any], Any], params: Any) -> SetParametersResult:

@@ -27,6 +27,7 @@ from smc_control.analysis.experiments import Progress
 from smc_control.analysis.plots import Trace, plot_runs
 from smc_control.analysis.timing import TimingError
 from smc_control.bags import BagError
+from smc_control.cli_util import ArgumentParser, UsageError
 from smc_msgs_py.schema import ParameterError
 
 __all__ = ["TABLE_KEYS", "TIMING_KEYS", "build_parser", "comparison_table", "main", "run_summary", "write_columns"]
@@ -37,17 +38,8 @@ TIMING_KEYS = ("plant_rate_hz", "period_p50_ms", "period_p99_ms", "period_max_ms
                "latency_p99_ms", "stale_command_fraction")
 
 
-class UsageError(Exception):
-    """The command line was refused (exit code 2)."""
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise UsageError(f"{self.prog}: {message}")
-
-
 def build_parser(prog: str = "smc analyze") -> argparse.ArgumentParser:
-    p = _Parser(prog=prog, description="Metrics and loop timing of recorded runs (rosbag2, MCAP or sqlite3).")
+    p = ArgumentParser(prog=prog, description="Metrics and loop timing of recorded runs (rosbag2, MCAP or sqlite3).")
     p.add_argument("bags", nargs="+", metavar="BAG", help="bag folder(s)")
     p.add_argument("--json", action="store_true", help="print JSON (one object per bag)")
     p.add_argument("--csv", metavar="DIR", help="write DIR/<bag>.csv per run: time-aligned columns, time first")

@@ -39,6 +39,7 @@ from smc_control.analysis.experiments import (
     scenario_command,
 )
 from smc_control.analysis.plots import Trace, batch_member, plot_runs
+from smc_control.cli_util import ArgumentParser, UsageError
 from smc_control.simulator import Scenario, SimResult, run
 
 __all__ = ["QUICK_SCALE", "ExperimentOutcome", "build_parser", "main", "run_experiment", "write_report"]
@@ -52,17 +53,8 @@ SEED_TITLES = {
 ROS_TIMEOUT_PAD_S = 60.0
 
 
-class UsageError(Exception):
-    """The command line was refused (exit code 2)."""
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise UsageError(f"{self.prog}: {message}")
-
-
 def build_parser(prog: str = "smc report") -> argparse.ArgumentParser:
-    p = _Parser(prog=prog, description="Run the seed papers' experiments and write a reproduction report.")
+    p = ArgumentParser(prog=prog, description="Run the seed papers' experiments and write a reproduction report.")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for report.md, report.json and figures")
     p.add_argument("--quick", action="store_true", help=f"shortened runs ({QUICK_SCALE:g} of each trajectory)")
     p.add_argument("--duration-scale", type=float, default=None, metavar="X",

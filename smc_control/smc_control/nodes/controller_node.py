@@ -76,7 +76,7 @@ from smc_msgs_py.faults import INPUT_FAULT_TOPICS, InputFaults
 from smc_msgs_py.layouts import RecordLayout, controller_state_layout
 from smc_msgs_py.node_util import run_node
 from smc_msgs_py.param_check import refuse_unknown_overrides
-from smc_msgs_py.ros_params import check_value, declare_specs, node_spec, schema_specs, validation_result
+from smc_msgs_py.ros_params import check_value, declare_specs, node_spec, schema_specs, validation_result, with_changes
 from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, from_mapping
 from smc_plant_sim.backend import warm_kernels
 from smc_plant_sim.nodes.plant_node import LOCKSTEP_READ
@@ -397,12 +397,7 @@ class ControllerNode(Node):
 
     # -- parameters -----------------------------------------------------------------------------------------
     def _candidate(self, params: Sequence[Parameter]) -> tuple[dict[str, Any], Law]:
-        values = dict(self._values)
-        for p in params:
-            spec = self._specs.get(p.name)
-            if spec is None:
-                raise ParameterError(f"{self.get_name()}: unknown parameter {p.name!r}")
-            values[p.name] = check_value(spec, p.value, f"{self.get_name()}.{p.name}")
+        values = with_changes(self.get_name(), self._specs, self._values, params)
         # the cross-field rules of every law whose gains change (twisting: r1 > r2 > 0), active or not
         for name in {p.name.partition(".")[0] for p in params if "." in p.name} & set(self.laws):
             gains = {f.name: values[f"{name}.{f.name}"] for f in fields_of(self.laws[name].params_type)}

@@ -214,6 +214,16 @@ def validate_overrides(spec: ExperimentSpec) -> dict[str, dict[str, Any]]:
     return typed
 
 
+def unavailable_reason(spec: ExperimentSpec | None = None) -> str:
+    """Why the experiment ``spec`` (default: the EGR benchmark) cannot run here, '' if it can: what
+    :func:`validate_overrides` refuses, or an import that fails (a build without a node's package)."""
+    try:
+        validate_overrides(spec if spec is not None else ExperimentSpec())
+    except (ParameterError, ImportError) as err:
+        return str(err)
+    return ""
+
+
 def lockstep_period_ns(params: Mapping[str, Mapping[str, Any]]) -> int:
     """The plant's period (ns) from the typed node parameters (its ``rate_hz``, default 1 kHz)."""
     return round(1.0e9 / float(params.get(topics.PLANT_NODE, {}).get("rate_hz", 1000.0)))

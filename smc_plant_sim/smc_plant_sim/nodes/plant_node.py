@@ -71,7 +71,7 @@ from smc_msgs_py.faults import INPUT_FAULT_TOPICS, InputFaults
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS, plant_diagnostics_layout
 from smc_msgs_py.node_util import run_node
 from smc_msgs_py.param_check import refuse_unknown_overrides
-from smc_msgs_py.ros_params import check_value, declare_specs, node_spec, schema_specs, validation_result
+from smc_msgs_py.ros_params import declare_specs, node_spec, schema_specs, validation_result, with_changes
 from smc_msgs_py.schema import FieldSpec, ParameterError, ParamSet, fields_of, from_mapping, replace
 from smc_plant_sim.plants.base import Plant
 from smc_plant_sim.registry import PLANTS, plant_class
@@ -489,12 +489,7 @@ class PlantNode(Node):
     # -- parameters -----------------------------------------------------------------------------------------
     def _candidate(self, params: Sequence[Parameter]) -> dict[str, Any]:
         """The full set of values after ``params``, every one checked; ParameterError otherwise."""
-        values = dict(self._values)
-        for p in params:
-            spec = self._specs.get(p.name)
-            if spec is None:
-                raise ParameterError(f"{self.get_name()}: unknown parameter {p.name!r}")
-            values[p.name] = check_value(spec, p.value, f"{self.get_name()}.{p.name}")
+        values = with_changes(self.get_name(), self._specs, self._values, params)
         changed_fields = {p.name: values[p.name] for p in params if p.name in self._field_names}
         if changed_fields:
             replace(self.plant.params, **changed_fields)  # cross-field rules of the parameter set

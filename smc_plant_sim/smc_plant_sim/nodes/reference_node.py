@@ -40,7 +40,7 @@ from std_msgs.msg import Float64MultiArray
 from smc_msgs_py import qos, topics
 from smc_msgs_py.conversions import NS_PER_S, make_preview_msg, stamp_ns
 from smc_msgs_py.node_util import run_node
-from smc_msgs_py.ros_params import check_value, declare_specs, node_spec, schema_specs, validation_result
+from smc_msgs_py.ros_params import declare_specs, node_spec, schema_specs, validation_result, with_changes
 from smc_msgs_py.schema import FieldSpec, ParameterError, from_mapping
 from smc_plant_sim.registry import PLANTS, TRAJECTORIES, plant_class, trajectory_class
 from smc_plant_sim.trajectory_base import Trajectory
@@ -248,12 +248,7 @@ class ReferenceNode(Node):
 
     # -- parameters ---------------------------------------------------------------------------------------
     def _candidate(self, params: Sequence[Parameter]) -> dict[str, Any]:
-        values = dict(self._values)
-        for p in params:
-            spec = self._specs.get(p.name)
-            if spec is None:
-                raise ParameterError(f"{self.get_name()}: unknown parameter {p.name!r}")
-            values[p.name] = check_value(spec, p.value, f"{self.get_name()}.{p.name}")
+        values = with_changes(self.get_name(), self._specs, self._values, params)
         if any(p.name in self._field_names for p in params):
             build_trajectory(self.trajectory_name, self._fields(values), self.n_joints)
         start = values["start_time_ns"]

@@ -515,9 +515,7 @@ class EgrPlant(Plant):
                 res = np.asarray(p.encoder_resolution_rad, dtype=float)
                 safe = np.where(res > 0.0, res, 1.0)
                 theta = np.where(res > 0.0, np.floor(theta / safe + 0.5) * safe, theta)
-        u, w = self._u_applied, self._w
-        effort = self._k_a * (u - self._k_a * w) / self._r if self._voltage else u  # motor_torque(), inline
-        return Measurement(self.t_s, (theta,), (w,), (effort,))
+        return Measurement(self.t_s, (theta,), (self._w,), (self.motor_torque(),))
 
     def nominal_model(self, input_mode: InputMode | None = None, params: ParamSet | None = None,
                       *, include_precompression: bool = True) -> EgrNominalModel:

@@ -1,0 +1,19 @@
+"""What the ``smc`` subcommands share on their command line: a refusal is a :class:`UsageError`
+(exit code 2), printed once as ``smc <command>: <message>`` by the command's ``main``."""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["ArgumentParser", "UsageError"]
+
+
+class UsageError(Exception):
+    """A command-line value was refused (exit code 2)."""
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse, raising :class:`UsageError` with argparse's message instead of printing and exiting."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UsageError(message)
