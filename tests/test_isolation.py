@@ -29,6 +29,7 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
+from conftest import DOMAIN_HI, DOMAIN_LO
 
 from smc_msgs_py.environment import apply_defaults
 
@@ -136,7 +137,9 @@ def _run_pairs(tmp_path: Path, domains: dict[str, int], want: int = 25, linger_s
 
 
 def _other_domain(domain: int) -> int:
-    return 1 + (domain - 1 + 50) % 100
+    """A domain of the test run's own range, half the range away from ``domain``."""
+    span = DOMAIN_HI - DOMAIN_LO + 1
+    return DOMAIN_LO + (domain - DOMAIN_LO + span // 2) % span
 
 
 def test_two_domains_in_parallel_do_not_hear_each_other(tmp_path: Path, fresh_domain_id: int) -> None:
