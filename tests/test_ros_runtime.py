@@ -293,8 +293,8 @@ def test_smc_run_refuses_unknown_names_without_starting_anything(tmp_path: Path)
         assert not (tmp_path / "b").exists()
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_a_node_stops_cleanly_on_sigterm_and_sigint(sig: int, fresh_domain_id: int) -> None:
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP])
+def test_a_node_stops_cleanly_on_sigterm_sigint_and_sighup(sig: int, fresh_domain_id: int) -> None:
     proc = subprocess.Popen([sys.executable, "-m", "smc_plant_sim.nodes.plant_node"], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     try:

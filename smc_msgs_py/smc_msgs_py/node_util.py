@@ -1,7 +1,7 @@
 """What every node's ``main()`` does the same way.
 
 :func:`run_node` is the Jazzy-style main: project environment defaults (DDS on localhost) before
-``rclpy.init()``, the node built, spun until Ctrl-C or SIGTERM (both set a flag the loop checks; see
+``rclpy.init()``, the node built, spun until Ctrl-C, SIGTERM or SIGHUP (each sets a flag the loop checks; see
 :func:`run_node`) or an external ``rclpy.shutdown()`` (``ExternalShutdownException``), then ``destroy_node()`` and
 ``rclpy.try_shutdown()`` in ``finally``.
 
@@ -9,6 +9,9 @@ Executor: ``rclpy.experimental.EventsExecutor`` driven by ``spin_once(timeout_se
 995 Hz with a p99 period of 1.7 ms where the SingleThreadedExecutor gave 970 to 980 Hz; its ``spin()`` without a
 timeout does not dispatch in this rclpy, so it is never called). ``executor="single"`` picks the
 SingleThreadedExecutor instead.
+
+Supervision: a node started by ``smc run`` dies with its supervisor (:func:`die_with_supervisor`, Linux
+``PR_SET_PDEATHSIG``), even when the supervisor is killed with SIGKILL: no orphan loop survives it.
 
 A parameter refused at start-up (:class:`~smc_msgs_py.schema.ParameterError`) ends the process with exit code 2
 and one line on stderr, no traceback.
@@ -29,8 +32,11 @@ from smc_msgs_py.schema import ParameterError
 __all__ = [
     "RT_PRIORITY_ENV",
     "SPIN_TIMEOUT_S",
+    "STOP_SIGNALS",
+    "SUPERVISOR_ENV",
     "StopFlag",
     "apply_realtime_priority",
+    "die_with_supervisor",
     "make_executor",
     "run_node",
     "spin_until",
@@ -67,8 +73,12 @@ def spin_until(executor: Any, done: Callable[[], bool], timeout_s: float | None 
     return done()
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+"""What stops a node cleanly: Ctrl-C, a kill or a supervisor's stop, a closed terminal."""
+
+
 class StopFlag:
-    """Set by SIGINT/SIGTERM; a second signal raises KeyboardInterrupt (a stuck loop can still be stopped)."""
+    """Set by SIGINT/SIGTERM/SIGHUP; a second signal raises KeyboardInterrupt (a stuck loop can still be stopped)."""
 
     def __init__(self) -> None:
         self.signal: int | None = None
@@ -79,8 +89,8 @@ class StopFlag:
         self.signal = signum
 
     def install(self) -> None:
-        signal.signal(signal.SIGINT, self)
-        signal.signal(signal.SIGTERM, self)
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, self)
 
     def __bool__(self) -> bool:
         return self.signal is not None
@@ -114,15 +124,50 @@ def apply_realtime_priority(env: Mapping[str, str] | None = None, boost: int = 0
     return prio
 
 
+SUPERVISOR_ENV = "SMC_SUPERVISOR"
+"""Environment variable ``<pid>:<signal name>`` a supervisor (``smc run``) gives its node processes."""
+
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_supervisor(env: Mapping[str, str] | None = None) -> int:
+    """Ask Linux to send this process a signal when its supervisor dies (``$SMC_SUPERVISOR`` = ``pid:SIGNAME``).
+
+    ``prctl(PR_SET_PDEATHSIG)`` through ctypes; if the supervisor is already gone (it died between the fork and
+    here), the signal is sent at once. Returns the signal number set (0: no supervisor named, or not Linux).
+    The setting survives the wheels' re-exec of Python (execve keeps it) and is dropped by a fork.
+    """
+    text = (os.environ if env is None else env).get(SUPERVISOR_ENV, "").strip()
+    pid_text, _, sig_name = text.partition(":")
+    if not pid_text.isdigit() or not sys.platform.startswith("linux"):
+        return 0
+    try:
+        sig = signal.Signals[sig_name or "SIGTERM"]
+    except KeyError:
+        print(f"{SUPERVISOR_ENV}={text!r}: unknown signal; SIGTERM used", file=sys.stderr)
+        sig = signal.SIGTERM
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0) != 0:
+        print(f"prctl(PR_SET_PDEATHSIG) failed (errno {ctypes.get_errno()}): this node may outlive its supervisor",
+              file=sys.stderr)
+        return 0
+    if os.getppid() != int(pid_text):  # the supervisor died before the prctl: do now what it would have done
+        os.kill(os.getpid(), sig)
+    return int(sig)
+
+
 def run_node(make_node: Callable[[], Any], args: Sequence[str] | None = None, *, executor: str = "events",
              on_exit: Callable[[Any], None] | None = None) -> int:
     """Build the node with ``make_node()`` and spin it until a signal; returns the process exit code.
 
     rclpy's own signal handlers are not installed: they shut the context down at once, possibly while a timer
-    callback is publishing (which then fails). Here SIGINT and SIGTERM only set a flag; the loop sees it after
+    callback is publishing (which then fails). Here SIGINT, SIGTERM and SIGHUP only set a flag; the loop sees it after
     the callback in progress, and the node is destroyed before the context is shut down.
     """
     apply_defaults()
+    die_with_supervisor()
     apply_realtime_priority()
     import rclpy
     from rclpy.executors import ExternalShutdownException

@@ -27,7 +27,7 @@ Choices made here:
   stamp, but the events executor of this rclpy fails on it ("SystemError: null argument").
 - Executor: ``rclpy.experimental.EventsExecutor`` driven by ``spin_once(timeout_sec=...)`` (its ``spin()``
   hangs); measured to keep every message at 4 k msgs/s (docs/recording.md).
-- SIGINT and SIGTERM only raise a flag (rclpy's own signal handlers are off, so the context stays usable); the
+- SIGINT, SIGTERM and SIGHUP only raise a flag (rclpy's own signal handlers are off, so the context stays usable); the
   loop then drains what is still arriving (until 50 ms pass without a message, at most 0.5 s), closes the bag
   (``metadata.yaml`` with the counts) and logs a per-topic summary. A second signal cuts the drain short.
 """
@@ -58,7 +58,7 @@ from rosbags.interfaces import Connection, Qos
 
 from smc_control.bags import BagError, RawBagWriter, make_qos
 from smc_msgs_py.environment import apply_defaults
-from smc_msgs_py.node_util import apply_realtime_priority
+from smc_msgs_py.node_util import STOP_SIGNALS, apply_realtime_priority, die_with_supervisor
 from smc_msgs_py.topics import RECORDER_NODE
 
 __all__ = ["ALWAYS_RECORDED", "Recorder", "StopFlag", "main", "offered_qos", "subscription_qos"]
@@ -122,7 +122,7 @@ class _Topic:
 
 
 class StopFlag:
-    """Set by SIGINT/SIGTERM; ``count`` is how many stop signals arrived."""
+    """Set by SIGINT/SIGTERM/SIGHUP; ``count`` is how many stop signals arrived."""
 
     def __init__(self) -> None:
         self.count = 0
@@ -131,7 +131,7 @@ class StopFlag:
         self.count += 1
 
     def install(self) -> None:
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in STOP_SIGNALS:
             signal.signal(sig, self)
 
 
@@ -280,6 +280,7 @@ def spin_until_stopped(node: Recorder, executor: Any, stop: StopFlag, should_sto
 def main(args: list[str] | None = None) -> int:
     """Entry point of the ``recorder`` executable; exit code 0 on a clean close, 2 if the bag cannot be made."""
     apply_defaults()
+    die_with_supervisor()
     # above the loop's nodes: log times are receive times, and latency is measured from them
     apply_realtime_priority(boost=1)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)

@@ -26,6 +26,16 @@ Lockstep (``ExperimentSpec.lockstep``, ``smc run --lockstep``; docs/timing.md): 
 the origin is ``LOCKSTEP_START_NS + start_delay_s`` (the same in every run), and :meth:`Experiment.finish` waits
 until the plant has made its steps and holds, so the bag does not depend on when the nodes are stopped.
 
+Faults (``ExperimentSpec.faults``, ``smc run --fault``; :mod:`smc_control.runtime.faults`): :meth:`wait_until`
+injects each planned fault at its experiment time (kill, stop for D s, restart), and the monitor publishes what
+it did on ``/smc_run/faults``; a node exit a fault caused is not a failure of the run. The monitor also publishes
+the experiment's description (scenario, typed parameters, planned faults) on ``/smc_run/experiment``; the recorder
+records both.
+
+Supervision: every node dies with the process that runs this class (``PR_SET_PDEATHSIG``,
+:func:`~smc_control.runtime.processes.start_node`): the loop's nodes get SIGKILL (that also ends a node stopped by
+a fault), the recorder SIGTERM (it closes the bag).
+
 The monitor is a small rclpy node in its own context (no global ``rclpy.init``), spun by an EventsExecutor with
 ``spin_once`` timeouts; it also carries the parameter-service clients.
 """
@@ -34,6 +44,8 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
+import signal
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -41,7 +53,15 @@ from pathlib import Path
 from typing import Any
 
 from smc_control.laws import LAWS
-from smc_control.runtime.processes import NodeProcess, start_node, stop_processes, write_params_file
+from smc_control.runtime import faults as fault_mod
+from smc_control.runtime.faults import FaultSpec
+from smc_control.runtime.processes import (
+    NodeProcess,
+    clean_dead_dds_segments,
+    start_node,
+    stop_processes,
+    write_params_file,
+)
 from smc_msgs_py import topics
 from smc_msgs_py.schema import FieldSpec, ParameterError
 from smc_plant_sim.registry import PLANTS, TRAJECTORIES
@@ -53,6 +73,7 @@ __all__ = [
     "Experiment",
     "ExperimentError",
     "ExperimentSpec",
+    "check_output_paths",
     "lockstep_period_ns",
     "lockstep_steps",
     "node_parameter_specs",
@@ -104,6 +125,8 @@ class ExperimentSpec:
     record: bool = True
     lockstep: bool = False
     """Deterministic sim-time mode (docs/timing.md): the plant publishes /clock and waits for each answer."""
+    faults: tuple[FaultSpec, ...] = ()
+    """Faults to inject (:mod:`smc_control.runtime.faults`), at experiment times."""
 
     def resolved_run_dir(self) -> Path:
         """Where logs and params.yaml go: ``run_dir``, or ``<bag>_run`` next to the bag."""
@@ -176,6 +199,9 @@ def validate_overrides(spec: ExperimentSpec) -> dict[str, dict[str, Any]]:
                                 "start_delay_s": float(spec.start_delay_s)},
     }
     if spec.lockstep:
+        if spec.faults:
+            raise ParameterError("--fault needs a real-time run (not --lockstep): a lockstep plant waits for every "
+                                 "answer, so a dead controller stops time instead of tripping the watchdog")
         for node_values in typed.values():
             node_values["lockstep"] = True
     for node, values in spec.params.items():
@@ -212,6 +238,32 @@ def validate_overrides(spec: ExperimentSpec) -> dict[str, dict[str, Any]]:
     traj_fields = {k: v for k, v in ref.items() if k in _trajectory_fields(spec.trajectory)}
     make_trajectory(spec.trajectory, traj_fields, n_joints=len(plant.controlled_joints))
     return typed
+
+
+def check_output_paths(spec: ExperimentSpec) -> None:
+    """ParameterError (one line) unless the bag folder is new and its parent and the run folder are writable.
+
+    Checked by writing and removing a probe file (as root, permission bits say little; a read-only or full file
+    system only shows on a write). Creates the parent and run folders.
+    """
+    import tempfile
+
+    folders = [spec.resolved_run_dir()]
+    if spec.record:
+        if spec.bag.exists() or spec.bag.is_symlink():
+            raise ParameterError(f"--bag {spec.bag}: exists already; rosbag2 bags are never overwritten")
+        folders.insert(0, spec.bag.parent)
+    for folder in folders:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            fd, probe = tempfile.mkstemp(dir=folder, prefix=".smc_probe_")
+            try:
+                os.write(fd, b"probe")
+            finally:
+                os.close(fd)
+                os.unlink(probe)
+        except OSError as err:
+            raise ParameterError(f"cannot write in {folder}: {err.strerror or err}") from None
 
 
 def unavailable_reason(spec: ExperimentSpec | None = None) -> str:
@@ -262,13 +314,14 @@ def _trajectory_fields(trajectory: str) -> set[str]:
 class _Monitor:
     """The experiment's own rclpy node: learns the origin, watches diagnostics, sets parameters."""
 
-    def __init__(self, domain_id: int | None, sim_time: bool = False) -> None:
+    def __init__(self, domain_id: int | None, sim_time: bool = False, description: str = "") -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.experimental import EventsExecutor
         from rclpy.node import Node
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
         from rclpy.signals import SignalHandlerOptions
-        from std_msgs.msg import Float64MultiArray
+        from std_msgs.msg import Float64MultiArray, String
 
         from smc_msgs_py import qos
 
@@ -288,6 +341,17 @@ class _Monitor:
         self._clients: dict[str, Any] = {}
         self.node.create_subscription(Float64MultiArray, topics.REFERENCE, self._on_reference, qos.REFERENCE_READ)
         self.node.create_subscription(Float64MultiArray, topics.PLANT_DIAGNOSTICS, self._on_diag, qos.RECORD)
+        # what the run did, kept for late subscribers (the recorder subscribes once it sees the publisher)
+        latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self._string = String
+        self._experiment_pub = self.node.create_publisher(String, fault_mod.EXPERIMENT_TOPIC, latched)
+        self._fault_pub = self.node.create_publisher(String, fault_mod.FAULTS_TOPIC, latched)
+        if description:
+            self._experiment_pub.publish(String(data=description))
+
+    def publish_fault(self, record: Mapping[str, Any]) -> None:
+        self._fault_pub.publish(self._string(data=fault_mod.encode(dict(record))))
 
     def _on_reference(self, msg: Any) -> None:
         from smc_msgs_py.conversions import PreviewError, read_preview
@@ -318,7 +382,7 @@ class _Monitor:
             topics.CONTROLLER_COMMANDS: [topics.PLANT_NODE],
         }
         if record:
-            for topic in topics.EXPERIMENT_TOPICS:
+            for topic in (*topics.EXPERIMENT_TOPICS, *fault_mod.RUN_TOPICS):
                 subscribers.setdefault(topic, []).append(topics.RECORDER_NODE)
         out = []
         for topic, node in publishers.items():
@@ -401,6 +465,22 @@ class Experiment:
         self._start_sent = False
         self.finished_wall_s: float | None = None
         self.lockstep_sim_s = 0.0
+        self.down: set[str] = set()
+        """Nodes a fault killed (not yet restarted): their exit is no failure."""
+        self.stopped: set[str] = set()
+        """Nodes a fault holds stopped (SIGSTOP) until their SIGCONT."""
+        self.fault_log: list[dict[str, Any]] = []
+        """Every fault step done, as published on ``/smc_run/faults``."""
+        self._due: list[tuple[float, str, FaultSpec]] = sorted(
+            ((f.t_s, "inject", f) for f in spec.faults), key=lambda e: e[0])
+        self._restarts = 0
+
+    def description(self) -> dict[str, Any]:
+        """What ``/smc_run/experiment`` says about this run."""
+        s = self.spec
+        return {"plant": s.plant, "law": s.law, "surface": s.surface, "trajectory": s.trajectory,
+                "duration_s": s.duration_s, "start_delay_s": s.start_delay_s, "lockstep": s.lockstep,
+                "parameters": self.params, "faults": [f.text for f in s.faults]}
 
     # -- life cycle -----------------------------------------------------------------------------------------
     def __enter__(self) -> Experiment:
@@ -412,27 +492,34 @@ class Experiment:
 
     def start(self) -> None:
         spec = self.spec
-        if spec.record and self.bag.exists():
-            raise ExperimentError(f"bag folder {self.bag} exists already; rosbag2 bags are never overwritten")
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.bag.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            check_output_paths(spec)
+        except ParameterError as err:
+            raise ExperimentError(str(err)) from None
         params: dict[str, dict[str, Any]] = {k: dict(v) for k, v in self.params.items()}
         if spec.record:
             params[topics.RECORDER_NODE] = {"bag_path": str(self.bag.resolve()),
-                                           "topics": list(topics.EXPERIMENT_TOPICS)}
+                                           "topics": [*topics.EXPERIMENT_TOPICS, *fault_mod.RUN_TOPICS]}
         if spec.lockstep:
             params[topics.PLANT_NODE].setdefault("lockstep_steps", lockstep_steps(spec, self.params))
-        params_file = write_params_file(self.run_dir / "params.yaml", params)
-        self.monitor = _Monitor(spec.domain_id, sim_time=spec.lockstep)
-        for name, module in NODE_MODULES.items():
+        write_params_file(self.run_dir / "params.yaml", params)
+        clean_dead_dds_segments()  # what an earlier run killed left behind
+        self.monitor = _Monitor(spec.domain_id, sim_time=spec.lockstep,
+                                description=fault_mod.encode(self.description()))
+        for name in NODE_MODULES:
             if name == topics.RECORDER_NODE and not spec.record:
                 continue
-            self.procs[name] = start_node(name, module, run_dir=self.run_dir, params_file=params_file,
-                                          domain_id=spec.domain_id)
+            self.procs[name] = self._start_node(name, self.run_dir)
+
+    def _start_node(self, name: str, run_dir: Path) -> NodeProcess:
+        death = signal.SIGTERM if name == topics.RECORDER_NODE else signal.SIGKILL
+        return start_node(name, NODE_MODULES[name], run_dir=run_dir, params_file=self.run_dir / "params.yaml",
+                          domain_id=self.spec.domain_id, death_signal=death)
 
     def check_alive(self) -> None:
         """ExperimentError naming a node that died (one stopped with :meth:`stop_node` is not a death)."""
-        dead = [p for p in self.procs.values() if not p.alive() and p.name not in self.exit_codes]
+        dead = [p for p in self.procs.values()
+                if not p.alive() and p.name not in self.exit_codes and p.name not in self.down]
         if dead:
             lines = [f"node {p.name} exited with code {p.returncode}; last log lines ({p.log_path}):\n"
                      f"{p.log_tail(12)}" for p in dead]
@@ -483,11 +570,48 @@ class Experiment:
         if mon.origin_ns is None:
             self.wait_for_origin()
         while True:
-            left = t_s - self.experiment_time()
+            now = self.experiment_time()
+            while self._due and self._due[0][0] <= now:
+                self._fault_step(*self._due.pop(0))
+                now = self.experiment_time()
+            left = t_s - now
             if left <= 0.0:
                 return
             self.check_alive()
-            mon.spin(min(left, 0.1))
+            next_fault = self._due[0][0] - now if self._due else math.inf
+            mon.spin(max(0.0, min(left, 0.1, next_fault)))
+
+    def _fault_step(self, t_s: float, phase: str, fault: FaultSpec) -> None:
+        """Do one step of a fault (inject it, continue a stopped node, start a killed one again); publish it."""
+        proc = self.procs[fault.node]
+        if phase == "inject" and fault.action == "stop":
+            proc.send(signal.SIGSTOP)
+            self.stopped.add(fault.node)
+            self._plan(t_s + fault.duration_s, "continue", fault)
+        elif phase == "inject":  # kill, restart
+            self.down.add(fault.node)
+            proc.send(signal.SIGKILL)
+            if fault.action == "restart":
+                self._plan(t_s + fault.duration_s, "restart", fault)
+        elif phase == "continue":
+            proc.send(signal.SIGCONT)
+            self.stopped.discard(fault.node)
+        else:  # restart: the old process is reaped first (it was SIGKILLed), then the node starts anew
+            proc.wait(5.0)
+            proc.close_log()
+            self.exit_codes[f"{fault.node}#{self._restarts}"] = int(proc.returncode or 0)
+            self._restarts += 1
+            clean_dead_dds_segments()
+            proc = self.procs[fault.node] = self._start_node(fault.node, self.run_dir / f"restart_{self._restarts}")
+            self.down.discard(fault.node)
+        record = {"node": fault.node, "action": fault.action, "phase": phase, "fault": fault.text, "t_s": t_s,
+                  "t_exp_s": self.experiment_time(), "wall_ns": self._mon().now_ns(), "pid": proc.pid}
+        self.fault_log.append(record)
+        self._mon().publish_fault(record)
+
+    def _plan(self, t_s: float, phase: str, fault: FaultSpec) -> None:
+        self._due.append((t_s, phase, fault))
+        self._due.sort(key=lambda e: e[0])
 
     def set_parameters(self, node: str, values: Mapping[str, Any]) -> list[tuple[bool, str]]:
         """Set parameters of a running node in one call; (successful, reason) per parameter."""
@@ -527,6 +651,9 @@ class Experiment:
 
     def stop(self) -> dict[str, int]:
         """Stop every node: the loop's nodes first, the recorder last (it closes the bag); exit codes."""
+        for name in list(self.stopped):  # a stopped process cannot act on SIGINT
+            self.procs[name].send(signal.SIGCONT)
+        self.stopped.clear()
         for group in STOP_ORDER:
             running = [self.procs[n] for n in group if n in self.procs and n not in self.exit_codes]
             if running:

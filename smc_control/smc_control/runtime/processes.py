@@ -7,6 +7,9 @@
   (:func:`smc_msgs_py.environment.apply_defaults`: DDS discovery on localhost unless set otherwise),
   ``ROS_LOG_DIR`` = ``<run>/logs/<node>`` and, when given, ``ROS_DOMAIN_ID``. stdout and stderr go to
   ``<run>/logs/<node>.log``.
+* Supervision: the child's environment names this process as its supervisor (``SMC_SUPERVISOR=<pid>:<signal>``);
+  the node asks Linux for that signal when this process dies (:func:`smc_msgs_py.node_util.die_with_supervisor`,
+  ``PR_SET_PDEATHSIG``), so a node never outlives its supervisor, even one killed with SIGKILL.
 * Stopping: SIGINT (what Ctrl-C sends; rclpy turns it into a clean shutdown), wait; then SIGTERM, wait; then
   SIGKILL. After a SIGKILL the Fast DDS shared-memory files of the dead process stay in ``/dev/shm``:
   :func:`clean_dead_dds_segments` removes the files whose owner is gone (a live owner holds a lock on the
@@ -129,8 +132,12 @@ def write_params_file(path: Path, params: Mapping[str, Mapping[str, Any]]) -> Pa
 
 
 def start_node(name: str, module: str, *, run_dir: Path, params_file: Path | None = None,
-               domain_id: int | None = None, extra_args: Sequence[str] = ()) -> NodeProcess:
-    """Start ``python -m module`` as node ``name``; logs under ``run_dir/logs``."""
+               domain_id: int | None = None, extra_args: Sequence[str] = (),
+               death_signal: signal.Signals = signal.SIGTERM) -> NodeProcess:
+    """Start ``python -m module`` as node ``name``; logs under ``run_dir/logs``. ``death_signal``: what the node
+    gets if this process dies (SIGTERM: a clean stop; SIGKILL: also ends a node that is stopped by SIGSTOP)."""
+    from smc_msgs_py.node_util import SUPERVISOR_ENV
+
     run_dir = run_dir.resolve()
     logs = run_dir / "logs"
     (logs / name).mkdir(parents=True, exist_ok=True)
@@ -140,8 +147,10 @@ def start_node(name: str, module: str, *, run_dir: Path, params_file: Path | Non
     argv += list(extra_args)
     log_path = logs / f"{name}.log"
     log = log_path.open("w")
+    env = node_env(logs / name, domain_id)
+    env[SUPERVISOR_ENV] = f"{os.getpid()}:{death_signal.name}"
     popen = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                             env=node_env(logs / name, domain_id), cwd=str(run_dir))
+                             env=env, cwd=str(run_dir))
     return NodeProcess(name, popen, log_path, log)
 
 

@@ -2,6 +2,7 @@
 
     smc run [--plant egr] [--law super_twisting] [--surface s2] [--trajectory egr_benchmark] [--duration S]
             [--bag DIR] [--run-dir DIR] [--param NODE.NAME=VALUE ...] [--domain-id N] [--start-delay S]
+            [--fault NODE:ACTION@T ...]
     smc demo [--duration S] [--domain-id N] [--param NODE.NAME=VALUE ...]
 
 ``smc run`` starts the recorder, plant, controller and reference nodes as separate processes (same interpreter,
@@ -17,6 +18,17 @@ time is printed.
 ``smc demo`` is ``smc run`` of the EGR benchmark with super-twisting on S2, in ``runs/<timestamp>/`` (the bag in
 ``runs/<timestamp>/bag``).
 
+``--fault NODE:ACTION@T`` (repeatable; :mod:`smc_control.runtime.faults`): at experiment time T, ``kill`` the
+node (SIGKILL), ``stop:D`` it (SIGSTOP, SIGCONT D s later) or ``restart[:D]`` it (SIGKILL, started again D s
+later); NODE is plant, controller or reference. The run records on through the fault (an exit the user asked for
+is no failure), the bag records each fault on ``/smc_run/faults``, and ``smc analyze`` reports the watchdog's
+trip latency, the time until the plant is safe and the recovery time of each.
+
+Supervision: SIGINT (Ctrl-C), SIGTERM (a kill, a CI timeout) and SIGHUP (a closed terminal) stop the run the same
+way: the loop's nodes first, the recorder last (it closes the bag), the bag checked; further signals during the
+stop are ignored (the stop escalates on its own). The nodes die with ``smc run`` even when it is killed with
+SIGKILL (Linux ``PR_SET_PDEATHSIG``: the loop's nodes get SIGKILL, the recorder SIGTERM and closes the bag).
+
 ``NODE`` in ``--param`` is ``plant``, ``controller`` or ``reference``; names and values are checked against the
 node's schema before anything starts (``smc param list NODE`` on a running node shows them all).
 
@@ -24,20 +36,23 @@ Domain: ``--domain-id``, else ``ROS_DOMAIN_ID`` from the environment, else ROS's
 stays on localhost unless ``ROS_AUTOMATIC_DISCOVERY_RANGE`` says otherwise.
 
 Exit codes: 0 the run completed and the bag is whole (it opens, and ``/joint_states`` and ``/controller/state``
-are in it); 1 the run failed (a node died, no origin, a broken bag); 2 a name or parameter was refused (the
-message lists what is accepted).
+are in it); 1 the run failed (a node died unasked, no origin, a broken bag); 2 a name, parameter, fault or output
+path was refused, before any node started (the message lists what is accepted); 128 + N the run was stopped by
+signal N (130 SIGINT, 129 SIGHUP, 143 SIGTERM) after the nodes were stopped and the bag closed and checked.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as _dt
 import json
 import math
 import os
+import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -45,11 +60,46 @@ from smc_msgs_py import topics
 from smc_msgs_py.environment import apply_defaults
 from smc_msgs_py.schema import ParameterError
 
-__all__ = ["REQUIRED_TOPICS", "demo_main", "main", "run_experiment"]
+__all__ = ["REQUIRED_TOPICS", "STOP_SIGNALS", "StopSignalError", "demo_main", "main", "run_experiment"]
 
 REQUIRED_TOPICS = (topics.JOINT_STATES, topics.CONTROLLER_STATE)
 TAIL_S = 0.05
 """Experiment time run past ``duration`` so that the last sample is in the bag before the nodes stop."""
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+class StopSignalError(Exception):
+    """A stop signal arrived while the run was going (raised from the signal handler)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class _Supervisor:
+    """The run's handler of :data:`STOP_SIGNALS`: the first raises :class:`StopSignalError` while the run goes;
+    any signal after that, or once the nodes are being stopped, is only remembered (a stop must not be cut short)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.stopping = False
+
+    def __call__(self, signum: int, frame: object) -> None:
+        first = self.signum is None
+        if first:
+            self.signum = signum
+        if first and not self.stopping:
+            self.stopping = True
+            raise StopSignalError(signum)
+
+    @contextlib.contextmanager
+    def installed(self) -> Iterator[_Supervisor]:
+        old = {sig: signal.signal(sig, self) for sig in STOP_SIGNALS}
+        try:
+            yield self
+        finally:
+            for sig, handler in old.items():
+                signal.signal(sig, handler)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -77,6 +127,9 @@ def _parser(prog: str, demo: bool) -> argparse.ArgumentParser:
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
                    help="SCHED_FIFO priority of the node processes, 0 = none (default: $SMC_RT_PRIORITY, else "
                         f"{DEFAULT_RT_PRIORITY} where the system permits it; docs/timing.md)")
+    p.add_argument("--fault", action="append", default=[], metavar="NODE:ACTION@T",
+                   help="inject a fault at experiment time T (s): NODE:kill@T, NODE:stop:D@T, NODE:restart[:D]@T; "
+                        "NODE plant, controller or reference (repeatable)")
     p.add_argument("--lockstep", action="store_true",
                    help="deterministic sim-time mode: the plant advances one period per answered sample "
                         "(docs/timing.md)")
@@ -104,32 +157,48 @@ def _domain(arg: int | None) -> int | None:
 def run_experiment(spec: Any, *, out: Any = sys.stdout) -> int:
     """Run ``spec`` (an :class:`~smc_control.runtime.experiment.ExperimentSpec`); prints progress and results.
 
-    Returns the exit code (0 whole bag, 1 failure). ParameterError propagates (the caller turns it into 2).
+    Returns the exit code (0 whole bag, 1 failure, 128 + N stopped by signal N). ParameterError propagates (the
+    caller turns it into 2); it is raised before any node starts.
     """
-    from smc_control import bags
-    from smc_control.runtime import results
-    from smc_control.runtime.experiment import Experiment, ExperimentError
+    with _Supervisor().installed() as supervisor:
+        try:
+            return _run_supervised(spec, out, supervisor)
+        except StopSignalError as stop:  # before any node started
+            _say(out, f"smc run: stopped by {stop} before the nodes started")
+            return 128 + stop.signum
+
+
+def _say(out: Any, text: str) -> None:
+    """Print, never failing: after SIGHUP the terminal may be gone (EIO), and the bag still has to be closed."""
+    with contextlib.suppress(OSError, ValueError):
+        print(text, file=out, flush=True)
+
+
+def _run_supervised(spec: Any, out: Any, supervisor: _Supervisor) -> int:
+    from smc_control.runtime.experiment import Experiment, ExperimentError, check_output_paths
     from smc_control.scenario import make_trajectory
     from smc_msgs_py.schema import fields_of
     from smc_plant_sim.registry import plant_class, trajectory_class
 
-    if spec.record and Path(spec.bag).exists():
-        raise ParameterError(f"bag folder {spec.bag} exists already; rosbag2 bags are never overwritten")
     exp = Experiment(spec)
+    check_output_paths(spec)
     ref_params = exp.params[topics.REFERENCE_NODE]
     traj_fields = {f.name for f in fields_of(trajectory_class(spec.trajectory).params_type)}
     n_joints = len(plant_class(spec.plant).controlled_joints)
     trajectory = make_trajectory(spec.trajectory, {k: v for k, v in ref_params.items() if k in traj_fields},
                                  n_joints=n_joints)
     duration = float(spec.duration_s) if spec.duration_s is not None else float(trajectory.duration_s)
-    print(f"smc run: {spec.plant} / {spec.law} on {spec.surface} / {spec.trajectory}, {duration:g} s; "
-          f"bag {spec.bag}; logs {exp.run_dir / 'logs'}", file=out, flush=True)
+    late = [f.text for f in spec.faults if f.t_s >= duration]
+    if late:
+        raise ParameterError(f"--fault {late[0]}: after the end of the run ({duration:g} s)")
+    _say(out, f"smc run: {spec.plant} / {spec.law} on {spec.surface} / {spec.trajectory}, {duration:g} s; "
+              f"bag {spec.bag}; logs {exp.run_dir / 'logs'}")
     failure = ""
     origin_ns = None
     try:
         exp.start()
         origin_ns = exp.wait_for_origin()
-        print(f"smc run: experiment running (origin {origin_ns} ns)", file=out, flush=True)
+        _say(out, f"smc run: experiment running (origin {origin_ns} ns)")
         started = time.monotonic()
         exp.wait_until(duration + TAIL_S)
         exp.finish()
@@ -140,27 +209,46 @@ def run_experiment(spec: Any, *, out: Any = sys.stdout) -> int:
                   f"({sim / wall:.2f} x real time)", file=out, flush=True)
     except ExperimentError as err:
         failure = str(err)
-    except KeyboardInterrupt:
-        failure = "interrupted"
+    except (StopSignalError, KeyboardInterrupt):
+        pass  # the supervisor knows the signal
     finally:
+        supervisor.stopping = True
         codes = exp.stop()
-    bad = {n: c for n, c in codes.items() if c != 0}
+    for record in exp.fault_log:
+        _say(out, f"smc run: fault {record['fault']} {record['phase']} at t = {record['t_exp_s']:.3f} s")
+    faulted = {f.node for f in spec.faults}
+    bad = {n: c for n, c in codes.items() if c != 0 and n.partition("#")[0] not in faulted}
     if bad:
-        print(f"smc run: node exit codes {bad} (logs in {exp.run_dir / 'logs'})", file=out)
+        _say(out, f"smc run: node exit codes {bad} (logs in {exp.run_dir / 'logs'})")
     if failure:
-        print(f"smc run: run failed: {failure}", file=out)
+        _say(out, f"smc run: run failed: {failure}")
+    stopped_by = supervisor.signum
+    if stopped_by is not None:
+        _say(out, f"smc run: stopped by {signal.Signals(stopped_by).name}; nodes stopped "
+                  f"({', '.join(f'{n} {c}' for n, c in codes.items())})")
+    code = _finish(spec, exp, out, duration, origin_ns, codes, trajectory, bool(failure))
+    return 128 + stopped_by if stopped_by is not None else code
+
+
+def _finish(spec: Any, exp: Any, out: Any, duration: float, origin_ns: int | None, codes: dict[str, int],
+            trajectory: Any, failed: bool) -> int:
+    """The bag checked, timing and metrics printed and written; the exit code (0 or 1)."""
+    from smc_control import bags
+    from smc_control.runtime import results
+
     if not spec.record:
-        return 1 if failure else 0
+        return 1 if failed else 0
     report = bags.check_bag(spec.bag, REQUIRED_TOPICS)
-    print(report.summary(), file=out)
+    _say(out, report.summary())
     if not report.ok:
         return 1
     summary: dict[str, Any] = {"bag": str(spec.bag), "duration_s": duration, "origin_ns": origin_ns,
                                "plant": spec.plant, "law": spec.law, "surface": spec.surface,
-                               "trajectory": spec.trajectory, "node_exit_codes": codes}
+                               "trajectory": spec.trajectory, "node_exit_codes": codes,
+                               "faults": exp.fault_log}
     try:
         timing = results.plant_timing(spec.bag, (0.0, duration), origin_ns)
-        print(timing.text(), file=out)
+        _say(out, timing.text())
         summary["plant_timing"] = timing.__dict__
         # the same alignment and metrics as `smc analyze` (one implementation for a bag's numbers)
         from smc_control.analysis.align import load_run
@@ -168,13 +256,13 @@ def run_experiment(spec: Any, *, out: Any = sys.stdout) -> int:
         metrics = load_run(spec.bag, segments=trajectory.segments(), t_max_s=duration).metrics()
         metrics.pop("segments", None)
     except (bags.BagError, ValueError, KeyError) as err:
-        print(f"smc run: metrics unavailable: {err}", file=out)
+        _say(out, f"smc run: metrics unavailable: {err}")
         return 1
     summary["metrics"] = metrics
-    print(f"metrics (0 <= t <= {duration:g} s):", file=out)
-    print(results.summary(metrics), file=out)
+    _say(out, f"metrics (0 <= t <= {duration:g} s):")
+    _say(out, results.summary(metrics))
     (exp.run_dir / "metrics.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
-    return 1 if failure else 0
+    return 1 if failed else 0
 
 
 def _jsonable(value: Any) -> Any:
@@ -224,6 +312,7 @@ def _has_rt_limit() -> bool:
 
 def _run(argv: Sequence[str] | None, demo: bool) -> int:
     from smc_control.runtime.experiment import ExperimentSpec, parse_overrides
+    from smc_control.runtime.faults import parse_faults
 
     apply_defaults()
     prog = "smc demo" if demo else "smc run"
@@ -235,12 +324,13 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
             raise ParameterError(f"--start-delay {args.start_delay}: must be >= 0 s")
         domain = _domain(args.domain_id)
         overrides = parse_overrides(args.param)
+        faults = parse_faults(args.fault)
         set_rt_priority(args.rt_priority)
         if demo:
             run_dir = Path("runs") / _timestamp()
             spec = ExperimentSpec(bag=run_dir / "bag", run_dir=run_dir, duration_s=args.duration,
                                   params=overrides, domain_id=domain, start_delay_s=args.start_delay,
-                                  lockstep=args.lockstep)
+                                  lockstep=args.lockstep, faults=faults)
         else:
             bag = args.bag
             run_dir = args.run_dir
@@ -249,7 +339,8 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
                 bag = run_dir / "bag"
             spec = ExperimentSpec(plant=args.plant, law=args.law, surface=args.surface, trajectory=args.trajectory,
                                   duration_s=args.duration, bag=bag, run_dir=run_dir, params=overrides,
-                                  domain_id=domain, start_delay_s=args.start_delay, lockstep=args.lockstep)
+                                  domain_id=domain, start_delay_s=args.start_delay, lockstep=args.lockstep,
+                                  faults=faults)
         code = run_experiment(spec)
     except ParameterError as err:
         print(f"{prog}: {err}", file=sys.stderr)

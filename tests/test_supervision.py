@@ -1,0 +1,161 @@
+"""``smc run`` as a supervisor, with real processes: stop signals, its own death, and output paths.
+
+* SIGTERM or SIGHUP to ``smc run`` (a CI timeout, a closed terminal): the nodes are stopped in order, the bag is
+  closed (metadata written, it reads back), and ``smc run`` exits 128 + N; no node is left.
+* SIGKILL of ``smc run``: the nodes die with it (PR_SET_PDEATHSIG) within :data:`ORPHAN_BOUND_S`, and the
+  recorder (sent SIGTERM) still closes the bag.
+* An existing or unwritable ``--bag`` exits 2, one line, before any node starts.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+
+from smc_control import bags
+from smc_control.runtime.experiment import unavailable_reason
+from smc_control.runtime.processes import clean_dead_dds_segments
+from smc_msgs_py import topics
+
+_UNAVAILABLE = unavailable_reason()
+pytestmark = pytest.mark.skipif(bool(_UNAVAILABLE), reason=f"EGR scenario not available: {_UNAVAILABLE}")
+
+ORPHAN_BOUND_S = 5.0
+"""The nodes of a SIGKILLed ``smc run`` must be gone within this (the kernel signals them at once; 5 s leaves room
+for a loaded machine)."""
+
+
+def smc_run_cmd(bag: Path, domain: int, *extra: str, duration: float = 30.0) -> list[str]:
+    return [sys.executable, "-m", "smc_control.cli", "run", "--duration", f"{duration:g}", "--bag", str(bag),
+            "--start-delay", "0.3", "--domain-id", str(domain), *extra]
+
+
+def _children(pid: int) -> list[int]:
+    """Processes whose parent is ``pid`` (from /proc)."""
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rpartition(")")[2].split()[1]) == pid:
+                out.append(int(entry))
+    return out
+
+
+def _running(pid: int) -> bool:
+    """Alive and not a zombie (a zombie runs nothing; this machine's init may not reap orphans)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rpartition(")")[2].split()[0] != "Z"
+
+
+@contextmanager
+def started_run(cmd: list[str], log: Path, wait_for: str = "experiment running",
+                timeout_s: float = 90.0) -> Iterator[subprocess.Popen[bytes]]:
+    """``smc run`` started with its output in ``log``; yields once ``wait_for`` is printed. Kills what is left."""
+    with log.open("wb") as out:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
+    nodes: list[int] = []
+    try:
+        deadline = time.monotonic() + timeout_s
+        while wait_for not in log.read_text(errors="replace"):
+            assert proc.poll() is None, log.read_text()
+            assert time.monotonic() < deadline, f"no {wait_for!r} within {timeout_s:g} s: {log.read_text()}"
+            time.sleep(0.05)
+        nodes = _children(proc.pid)
+        yield proc
+    finally:
+        for pid in [proc.pid, *nodes]:
+            if _running(pid):
+                os.kill(pid, signal.SIGKILL)
+        proc.wait(10)
+        clean_dead_dds_segments()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
+def test_a_stop_signal_to_smc_run_stops_the_nodes_and_closes_the_bag(sig: signal.Signals, tmp_path: Path,
+                                                                     fresh_domain_id: int) -> None:
+    bag = tmp_path / "bag"
+    with started_run(smc_run_cmd(bag, fresh_domain_id), tmp_path / "out.txt") as proc:
+        nodes = _children(proc.pid)
+        assert len(nodes) == 4, nodes
+        time.sleep(0.5)
+        proc.send_signal(sig)
+        code = proc.wait(60)
+        out = (tmp_path / "out.txt").read_text()
+        assert code == 128 + sig, out
+        assert f"stopped by {sig.name}" in out and "Traceback" not in out
+        assert [p for p in nodes if _running(p)] == []
+    assert (bag / "metadata.yaml").is_file()
+    report = bags.check_bag(bag, [topics.JOINT_STATES, topics.CONTROLLER_STATE])
+    assert report.ok, report.summary()
+    assert report.topics[topics.JOINT_STATES].count > 300  # about 0.3 s of pre-roll + 0.5 s at 1 kHz
+
+
+def test_the_nodes_die_with_a_killed_smc_run(tmp_path: Path, fresh_domain_id: int) -> None:
+    bag = tmp_path / "bag"
+    with started_run(smc_run_cmd(bag, fresh_domain_id), tmp_path / "out.txt") as proc:
+        nodes = _children(proc.pid)
+        assert len(nodes) == 4, nodes
+        proc.send_signal(signal.SIGKILL)
+        t0 = time.monotonic()
+        while any(_running(p) for p in nodes) and time.monotonic() - t0 < ORPHAN_BOUND_S:
+            time.sleep(0.02)
+        gone_s = time.monotonic() - t0
+        left = [p for p in nodes if _running(p)]
+        assert left == [], f"nodes {left} survived smc run by {gone_s:.2f} s"
+        print(f"the nodes of a SIGKILLed smc run were gone {gone_s * 1e3:.0f} ms after the kill")
+    # the recorder got SIGTERM from the kernel and closed its bag
+    deadline = time.monotonic() + 10.0
+    while not (bag / "metadata.yaml").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert bags.check_bag(bag, [topics.JOINT_STATES]).ok
+
+
+@contextmanager
+def mounted_tmpfs(where: Path, options: str) -> Iterator[Path]:
+    """A small tmpfs at ``where`` (root only; the test is skipped where mounting is not permitted)."""
+    where.mkdir(parents=True, exist_ok=True)
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(where)], capture_output=True,
+                          text=True, check=False)
+    if done.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
+    try:
+        yield where
+    finally:
+        subprocess.run(["umount", "-l", str(where)], check=False)
+
+
+def test_a_bag_path_that_exists_or_cannot_be_written_exits_2_before_any_node_starts(tmp_path: Path) -> None:
+    existing = tmp_path / "old"
+    existing.mkdir()
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    cases = [(existing, "exists already"), (blocker / "bag", "cannot write in")]
+    with mounted_tmpfs(tmp_path / "ro", "ro,size=1m") as read_only:
+        cases.append((read_only / "bag", "Read-only file system"))
+        _refused_before_start(cases)
+    assert list(existing.iterdir()) == []  # nothing written into the old folder
+    assert not (tmp_path / "old_run").exists()
+
+
+def _refused_before_start(cases: list[tuple[Path, str]]) -> None:
+    for bag, pattern in cases:
+        done = subprocess.run(smc_run_cmd(bag, 131, duration=1.0), capture_output=True, text=True, timeout=60,
+                              check=False)
+        assert done.returncode == 2, done.stdout + done.stderr
+        assert pattern in done.stderr and "Traceback" not in done.stderr, done.stderr
+        assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+        assert "experiment running" not in done.stdout
