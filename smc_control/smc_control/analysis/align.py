@@ -33,9 +33,11 @@ Choices made here (also in ``docs/analysis.md``):
   overtaken by the next is applied last, as the plant applied it.
 - **Sliding variable**: the controller's ``sliding``; NaN where it did not step.
 - **Segments** come from the run's trajectory: its name and parameters from the bag's
+  ``/smc_run/experiment`` record (what ``smc run`` ran, :mod:`smc_control.runtime.faults`), else its
   ``/parameter_events`` (or the ``<bag>_run/params.yaml`` that ``smc run`` writes, or a ``scenario.json``
   in the bag folder), else ``--trajectory``;
-  without either, one 'smooth' segment per joint (no step metrics).
+  without either, one 'smooth' segment per joint (no step metrics). A ``--trajectory`` naming another
+  trajectory than the bag's is refused (:class:`ScenarioMismatchError`).
 """
 
 from __future__ import annotations
@@ -62,15 +64,18 @@ from smc_control.simulator import SimResult
 from smc_msgs_py import topics as tp
 from smc_msgs_py.conversions import Preview, PreviewError, read_preview
 from smc_msgs_py.layouts import UNIT_LABEL_MODES
+from smc_msgs_py.schema import ParameterError
 from smc_plant_sim.trajectory_base import Segment, Trajectory
 
 __all__ = [
     "STAMP_MATCH_NS",
     "BagRun",
+    "ScenarioMismatchError",
     "load_run",
     "match_stamps",
     "pair_commands",
     "preview_reference",
+    "read_experiment",
     "read_parameters",
     "scenario_from_parameters",
 ]
@@ -85,6 +90,10 @@ START_PARAMETERS = frozenset({"start_time_ns"})
 """Parameters a node sets once when the experiment starts (the reference node's origin): not run-time changes."""
 _PARAM_HOLDERS = {"plant": "plant", "law": "controller", "surface": "controller", "trajectory": "reference"}
 """Scenario key -> the node whose parameter of that name is read first."""
+
+
+class ScenarioMismatchError(ParameterError):
+    """What the user said about a run (``--trajectory``) contradicts what its bag records."""
 
 
 @dataclass
@@ -166,6 +175,31 @@ def read_parameters(path: str | Path, until_ns: int | None = None) -> tuple[dict
             else:
                 later.append(f"{node}.{p.name} = {value!r} at log time {t_ns} ns")
     return nodes, later
+
+
+def read_experiment(path: str | Path) -> dict[str, Any]:
+    """The run's ``/smc_run/experiment`` record (plant, law, surface, trajectory, ``parameters`` by node, faults),
+    ``{}`` when the bag has none or it is not readable."""
+    from smc_control.runtime.faults import EXPERIMENT_TOPIC, decode
+
+    if EXPERIMENT_TOPIC not in list_topics(path):
+        return {}
+    for _, msg in read_messages(path, EXPERIMENT_TOPIC):
+        try:
+            return decode(str(msg.data))
+        except ValueError:
+            continue
+    return {}
+
+
+def _from_experiment(record: Mapping[str, Any]) -> dict[str, Any]:
+    """The scenario (as :func:`scenario_from_parameters` gives it) of an ``/smc_run/experiment`` record."""
+    nodes = record.get("parameters")
+    out = scenario_from_parameters(nodes) if isinstance(nodes, Mapping) else {}
+    for key in ("plant", "law", "surface", "trajectory"):
+        if isinstance(record.get(key), str) and record[key]:
+            out[key] = record[key]
+    return out
 
 
 def _from_file(path: Path) -> dict[str, Any]:
@@ -537,7 +571,12 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
 
     # scenario: the parameters in force when the first sample was received, then a scenario file, then the fallback
     nodes, later = read_parameters(path, until_ns=int(js.t_recv_ns.min()))
-    scenario = scenario_from_parameters(nodes)
+    experiment = read_experiment(path)
+    if isinstance(experiment.get("parameters"), Mapping):
+        nodes = {**{str(k): dict(v) for k, v in experiment["parameters"].items()}, **nodes}
+    scenario = _from_experiment(experiment)
+    for key, value in scenario_from_parameters(nodes).items():
+        scenario.setdefault(key, value)
     if not scenario.get("trajectory"):
         for key, value in scenario_from_parameters(_from_params_file(path)).items():
             scenario.setdefault(key, value)
@@ -545,6 +584,9 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
         scenario.setdefault(key, value)
     if later:
         notes.append(f"{len(later)} parameter change(s) during the run, first: {later[0]}")
+    if trajectory and scenario.get("trajectory") and trajectory != scenario["trajectory"]:
+        raise ScenarioMismatchError(f"--trajectory {trajectory}: bag {path} records trajectory "
+                                    f"{scenario['trajectory']!r}")
     if trajectory and not scenario.get("trajectory"):
         scenario["trajectory"] = trajectory
         scenario["trajectory_params"] = dict(trajectory_params or {})

@@ -6,8 +6,13 @@ timing; prints a table with one column per bag (a comparison when several are gi
 JSON: one object for one bag, a list for several. ``--csv DIR`` writes ``DIR/<bag>.csv``
 per run (time first, strictly increasing); ``--plot`` overlays the runs in one figure.
 
+A run of ``smc run --fault`` also gets one line per fault (``faults`` in the JSON;
+:mod:`smc_control.analysis.fault_report`): its time, the watchdog's trip latency, the time
+until the plant was safe, and until the loop closed again.
+
 Exit codes: 0 done, 1 a bag could not be read or lacks what the analysis needs (the
-message names the bag and what is missing), 2 the command line was refused.
+message names the bag and what is missing), 2 the command line was refused, or
+contradicts a bag (``--trajectory`` other than the one it records).
 """
 
 from __future__ import annotations
@@ -22,8 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from smc_control.analysis.align import BagRun, load_run
+from smc_control.analysis.align import BagRun, ScenarioMismatchError, load_run
 from smc_control.analysis.experiments import Progress
+from smc_control.analysis.fault_report import fault_lines, fault_report
 from smc_control.analysis.plots import Trace, plot_runs
 from smc_control.analysis.timing import TimingError
 from smc_control.bags import BagError
@@ -78,7 +84,8 @@ def run_summary(run: BagRun, *, segments: bool = True) -> dict[str, Any]:
     sc = run.scenario
     m.update({"bag": str(run.path), "plant": sc.get("plant"), "law": sc.get("law"),
               "trajectory": sc.get("trajectory"), "surface": sc.get("surface"),
-              "command_unit": run.result.command_unit, "notes": list(run.notes)})
+              "command_unit": run.result.command_unit, "notes": list(run.notes),
+              "faults": fault_report(run.path, sc)})
     return _clean(m)  # type: ignore[no-any-return]
 
 
@@ -157,6 +164,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             runs.append(load_run(bag, trajectory=ns.trajectory, trajectory_params=traj_params,
                                  keep_preroll=ns.keep_preroll, t_max_s=ns.duration))
+        except ScenarioMismatchError as err:
+            print(f"smc analyze: {err}", file=sys.stderr)
+            return 2
         except (BagError, TimingError, ParameterError) as err:
             print(f"smc analyze: {err}", file=sys.stderr)
             return 1
@@ -181,4 +191,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(json.dumps(summaries[0] if len(summaries) == 1 else summaries, indent=2, sort_keys=True))
     else:
         print(comparison_table(summaries, [r.label for r in runs]))
+        for run, summary in zip(runs, summaries, strict=True):
+            for line in fault_lines(summary["faults"]):
+                print(f"{run.label}: {line}" if len(runs) > 1 else line)
     return 0

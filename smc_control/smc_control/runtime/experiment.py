@@ -582,17 +582,21 @@ class Experiment:
             mon.spin(max(0.0, min(left, 0.1, next_fault)))
 
     def _fault_step(self, t_s: float, phase: str, fault: FaultSpec) -> None:
-        """Do one step of a fault (inject it, continue a stopped node, start a killed one again); publish it."""
+        """Do one step of a fault (inject it, continue a stopped node, start a killed one again); publish it.
+
+        The step's time is taken just before its signal is sent, and a stop or restart lasts its duration from
+        there (a late step, on a loaded machine, is not shortened)."""
         proc = self.procs[fault.node]
+        t_exp_s, wall_ns = self.experiment_time(), self._mon().now_ns()
         if phase == "inject" and fault.action == "stop":
             proc.send(signal.SIGSTOP)
             self.stopped.add(fault.node)
-            self._plan(t_s + fault.duration_s, "continue", fault)
+            self._plan(t_exp_s + fault.duration_s, "continue", fault)
         elif phase == "inject":  # kill, restart
             self.down.add(fault.node)
             proc.send(signal.SIGKILL)
             if fault.action == "restart":
-                self._plan(t_s + fault.duration_s, "restart", fault)
+                self._plan(t_exp_s + fault.duration_s, "restart", fault)
         elif phase == "continue":
             proc.send(signal.SIGCONT)
             self.stopped.discard(fault.node)
@@ -605,7 +609,7 @@ class Experiment:
             proc = self.procs[fault.node] = self._start_node(fault.node, self.run_dir / f"restart_{self._restarts}")
             self.down.discard(fault.node)
         record = {"node": fault.node, "action": fault.action, "phase": phase, "fault": fault.text, "t_s": t_s,
-                  "t_exp_s": self.experiment_time(), "wall_ns": self._mon().now_ns(), "pid": proc.pid}
+                  "t_exp_s": t_exp_s, "wall_ns": wall_ns, "pid": proc.pid}
         self.fault_log.append(record)
         self._mon().publish_fault(record)
 
