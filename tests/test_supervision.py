@@ -5,6 +5,8 @@
 * SIGKILL of ``smc run``: the nodes die with it (PR_SET_PDEATHSIG) within :data:`ORPHAN_BOUND_S`, and the
   recorder (sent SIGTERM) still closes the bag.
 * An existing or unwritable ``--bag`` exits 2, one line, before any node starts.
+* A full disk (a 2 MB tmpfs: this machine lets root mount one) stops the recording with one line that names
+  ``smc bag repair``, and the repair gives back a bag that reads.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from pathlib import Path
 import pytest
 
 from smc_control import bags
+from smc_control.bag_repair import repair_bag
 from smc_control.runtime.experiment import unavailable_reason
 from smc_control.runtime.processes import clean_dead_dds_segments
 from smc_msgs_py import topics
@@ -159,3 +162,24 @@ def _refused_before_start(cases: list[tuple[Path, str]]) -> None:
         assert pattern in done.stderr and "Traceback" not in done.stderr, done.stderr
         assert len(done.stderr.strip().splitlines()) == 1, done.stderr
         assert "experiment running" not in done.stdout
+
+
+def test_a_full_disk_stops_recording_with_one_line_and_a_bag_repair_restores(tmp_path: Path,
+                                                                              fresh_domain_id: int) -> None:
+    with mounted_tmpfs(tmp_path / "small", "size=2m") as small:
+        bag = small / "bag"
+        cmd = smc_run_cmd(bag, fresh_domain_id, "--run-dir", str(tmp_path / "run"), duration=20.0)
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+        out = done.stdout + done.stderr
+        assert done.returncode == 1, out
+        assert "Traceback" not in out, out
+        lines = [line for line in out.splitlines() if "No space left on device" in line]
+        assert len(lines) == 1, out
+        assert f"smc bag repair {bag}" in lines[0] and "recording stopped" in lines[0], lines
+        assert "experiment running" in out and "metrics" not in out
+        report = repair_bag(bag)
+        print(report.summary().splitlines()[0])
+        assert report.status == "repaired"
+        check = bags.check_bag(bag, [topics.JOINT_STATES, topics.CONTROLLER_STATE])
+        assert check.ok, check.summary()
+        assert check.topics[topics.JOINT_STATES].count > 500

@@ -20,6 +20,7 @@ Choices made here:
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 from collections.abc import Collection, Iterable, Iterator, Mapping, Sequence
@@ -48,8 +49,10 @@ from rosbags.typesys.store import Typestore
 __all__ = [
     "FLOAT64_MULTI_ARRAY",
     "JOINT_STATE",
+    "STORAGE_FAILED_EXIT",
     "BagError",
     "BagReport",
+    "BagStorageError",
     "FloatArraySeries",
     "JointStateSeries",
     "RawBagWriter",
@@ -77,6 +80,17 @@ _TYPESTORE: Typestore | None = None
 
 class BagError(ValueError):
     """A bag cannot be written or read, or does not hold what was asked for."""
+
+
+STORAGE_FAILED_EXIT = 3
+"""Exit code of a recorder whose storage failed (:class:`BagStorageError`)."""
+
+
+class BagStorageError(BagError):
+    """Writing the bag's storage failed (a full disk, an I/O error): recording cannot go on.
+
+    The writer is then *abandoned*: :meth:`RawBagWriter.close` writes neither summary nor ``metadata.yaml`` (that
+    would fail the same way); what is on disk is what ``smc bag repair`` restores."""
 
 
 def jazzy_typestore() -> Typestore:
@@ -152,6 +166,8 @@ class RawBagWriter:
         self._topics: dict[str, Connection] = {}
         self._open = False
         self._closed = False
+        self.failure: BagStorageError | None = None
+        """Set once a write to the storage failed (see :class:`BagStorageError`)."""
         self.n_written = 0
         """Messages written so far, all topics (cheap progress counter)."""
 
@@ -183,9 +199,22 @@ class RawBagWriter:
         return conn
 
     def write(self, connection: Connection, timestamp_ns: int, data: bytes | memoryview) -> None:
-        """Append one serialized message; ``timestamp_ns`` is its log (receive) time, Unix epoch (ns)."""
-        self._writer.write(connection, timestamp_ns, data)
+        """Append one serialized message; ``timestamp_ns`` is its log (receive) time, Unix epoch (ns).
+
+        :class:`BagStorageError` when the storage cannot take it (then and for every later call)."""
+        if self.failure is not None:
+            raise self.failure
+        try:
+            self._writer.write(connection, timestamp_ns, data)
+        except OSError as err:
+            raise self._fail(err) from err
         self.n_written += 1
+
+    def _fail(self, err: OSError) -> BagStorageError:
+        self.failure = BagStorageError(
+            f"writing bag {self.path} failed ({err.strerror or err}) after {self.n_written} messages: recording "
+            f"stopped; the bag has no metadata.yaml, `smc bag repair {self.path}` restores what was written")
+        return self.failure
 
     def flush(self) -> bool:
         """Put what was written so far into the storage file, so that a killed writer loses nothing before it.
@@ -197,14 +226,17 @@ class RawBagWriter:
         0.11 storage writers (``McapWriter.chunk``/``close_chunk``/``bio``, ``Sqlite3Writer.conn``).
         """
         storage = getattr(self._writer, "storage", None)
-        if not self._open or self._closed or storage is None:
+        if not self._open or self._closed or storage is None or self.failure is not None:
             return False
         chunk = getattr(storage, "chunk", None)
         if chunk is not None:  # MCAP
             if not chunk.msgs:
                 return False
-            storage.close_chunk()
-            storage.bio.flush()
+            try:
+                storage.close_chunk()
+                storage.bio.flush()
+            except OSError as err:
+                raise self._fail(err) from err
             return True
         conn = getattr(storage, "conn", None)
         if conn is not None:  # sqlite3
@@ -225,10 +257,27 @@ class RawBagWriter:
     def close(self) -> dict[str, int]:
         """Finish the storage file and write ``metadata.yaml``; returns the counts per topic. Idempotent."""
         counts = self.counts()
-        if self._open and not self._closed:
-            self._writer.close()
+        if self._open and not self._closed and self.failure is not None:
+            self._abandon()
+        elif self._open and not self._closed:
+            try:
+                self._writer.close()
+            except OSError as err:
+                self._fail(err)
+                self._abandon()
+                raise self.failure from err  # type: ignore[misc]
             self._closed = True
         return counts
+
+    def _abandon(self) -> None:
+        """Close the storage file as it is, writing nothing more (a full disk would refuse it)."""
+        self._closed = True
+        storage = getattr(self._writer, "storage", None)
+        for name in ("bio", "conn"):
+            handle = getattr(storage, name, None)
+            if handle is not None:
+                with contextlib.suppress(Exception):  # the pending buffer cannot be written either
+                    handle.close()
 
     def __enter__(self) -> RawBagWriter:
         return self.open()

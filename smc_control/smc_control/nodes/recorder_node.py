@@ -30,10 +30,15 @@ Choices made here:
 - SIGINT, SIGTERM and SIGHUP only raise a flag (rclpy's own signal handlers are off, so the context stays usable); the
   loop then drains what is still arriving (until 50 ms pass without a message, at most 0.5 s), closes the bag
   (``metadata.yaml`` with the counts) and logs a per-topic summary. A second signal cuts the drain short.
+- A write to the storage that fails (a full disk, an I/O error) stops the recording: one line on stderr says so
+  and names ``smc bag repair BAG``, which restores what reached the disk; the bag is left as it is (no summary,
+  no ``metadata.yaml``: writing them would fail the same way) and the recorder exits with
+  :data:`EXIT_STORAGE_FAILED`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import signal
 import sys
@@ -56,12 +61,14 @@ from rclpy.subscription import Subscription
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from rosbags.interfaces import Connection, Qos
 
-from smc_control.bags import BagError, RawBagWriter, make_qos
+from smc_control.bags import STORAGE_FAILED_EXIT as EXIT_STORAGE_FAILED
+from smc_control.bags import BagError, BagStorageError, RawBagWriter, make_qos
 from smc_msgs_py.environment import apply_defaults
 from smc_msgs_py.node_util import STOP_SIGNALS, apply_realtime_priority, die_with_supervisor
 from smc_msgs_py.topics import RECORDER_NODE
 
-__all__ = ["ALWAYS_RECORDED", "Recorder", "StopFlag", "main", "offered_qos", "subscription_qos"]
+__all__ = ["ALWAYS_RECORDED", "EXIT_STORAGE_FAILED", "Recorder", "StopFlag", "main", "offered_qos",
+           "subscription_qos"]
 
 ALWAYS_RECORDED = ("/parameter_events",)
 SPIN_TIMEOUT_S = 0.1
@@ -189,10 +196,14 @@ class Recorder(Node):
         self._skipped: set[str] = set()
         self._t_open_ns = time.time_ns()
         self._timer = self.create_timer(float(period_s), self.discover)
-        self._flush_timer = self.create_timer(float(flush_s), self.bag.flush)
+        self._flush_timer = self.create_timer(float(flush_s), self._flush)
         self.discover()
         what = "every topic" if self._wanted is None else ", ".join(sorted(self._wanted))
         self.get_logger().info(f"recording {what} to {self.bag.path}")
+
+    def _flush(self) -> None:
+        with contextlib.suppress(BagStorageError):  # kept in self.bag.failure; the loop stops on it
+            self.bag.flush()
 
     def _wants(self, topic: str) -> bool:
         if self._wanted is None:
@@ -241,7 +252,10 @@ class Recorder(Node):
         now = time.time_ns
 
         def on_message(data: bytes) -> None:
-            write(conn, now(), data)
+            try:  # noqa: SIM105 (per message: a try costs nothing, a suppress() context an object)
+                write(conn, now(), data)
+            except BagStorageError:
+                pass  # kept in self.bag.failure; the loop stops on it
 
         return self.create_subscription(_message_class(msgtype), topic, on_message, qos, raw=True)
 
@@ -259,7 +273,13 @@ class Recorder(Node):
         """Stop subscribing, close the bag, log the summary; returns the counts per topic."""
         for entry in self._topics.values():
             self.destroy_subscription(entry.subscription)
-        counts = self.bag.close()
+        failed = self.bag.failure is not None
+        try:
+            counts = self.bag.close()
+        except BagStorageError:
+            failed, counts = True, self.bag.counts()
+        if failed:
+            return counts
         span_s = max((time.time_ns() - self._t_open_ns) / 1e9, 1e-9)
         total = sum(counts.values())
         lines = [f"bag {self.bag.path} closed: {total} messages on {len(counts)} topics in {span_s:.1f} s"]
@@ -272,9 +292,10 @@ class Recorder(Node):
 
 def spin_until_stopped(node: Recorder, executor: Any, stop: StopFlag, should_stop: Callable[[], bool]) -> None:
     """The recording loop: events executor with a bounded ``spin_once`` until a stop signal."""
-    while stop.count == 0 and not should_stop():
+    while stop.count == 0 and not should_stop() and node.bag.failure is None:
         executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
-    node.drain(executor, stop)
+    if node.bag.failure is None:
+        node.drain(executor, stop)
 
 
 def main(args: list[str] | None = None) -> int:
@@ -301,6 +322,9 @@ def main(args: list[str] | None = None) -> int:
     finally:
         if node is not None:
             node.close()
+            if node.bag.failure is not None:
+                print(f"recorder: {node.bag.failure}", file=sys.stderr, flush=True)
+                code = EXIT_STORAGE_FAILED
             node.destroy_node()
         rclpy.try_shutdown()
     return code

@@ -474,6 +474,8 @@ class Experiment:
         self._due: list[tuple[float, str, FaultSpec]] = sorted(
             ((f.t_s, "inject", f) for f in spec.faults), key=lambda e: e[0])
         self._restarts = 0
+        self.storage_failure = ""
+        """The recorder's one line when writing the bag failed (a full disk); the bag then needs a repair."""
 
     def description(self) -> dict[str, Any]:
         """What ``/smc_run/experiment`` says about this run."""
@@ -520,6 +522,13 @@ class Experiment:
         """ExperimentError naming a node that died (one stopped with :meth:`stop_node` is not a death)."""
         dead = [p for p in self.procs.values()
                 if not p.alive() and p.name not in self.exit_codes and p.name not in self.down]
+        from smc_control.bags import STORAGE_FAILED_EXIT
+
+        for p in dead:
+            if p.name == topics.RECORDER_NODE and p.returncode == STORAGE_FAILED_EXIT:
+                lines = [line for line in p.log_tail(40).splitlines() if line.startswith("recorder: ")]
+                self.storage_failure = lines[-1] if lines else f"the recorder could not write {self.bag}"
+                raise ExperimentError(self.storage_failure)
         if dead:
             lines = [f"node {p.name} exited with code {p.returncode}; last log lines ({p.log_path}):\n"
                      f"{p.log_tail(12)}" for p in dead]

@@ -218,6 +218,9 @@ def _run_supervised(spec: Any, out: Any, supervisor: _Supervisor) -> int:
         _say(out, f"smc run: fault {record['fault']} {record['phase']} at t = {record['t_exp_s']:.3f} s")
     faulted = {f.node for f in spec.faults}
     bad = {n: c for n, c in codes.items() if c != 0 and n.partition("#")[0] not in faulted}
+    if exp.storage_failure:  # one line says it all, and how to get the bag back
+        _say(out, f"smc run: run failed: {exp.storage_failure}")
+        return 128 + supervisor.signum if supervisor.signum is not None else 1
     if bad:
         _say(out, f"smc run: node exit codes {bad} (logs in {exp.run_dir / 'logs'})")
     if failure:
