@@ -104,6 +104,74 @@ def test_repair_recovers_every_flushed_message_wherever_the_file_is_cut(tmp_path
         assert repair_bag(bag).status == "whole"
 
 
+def _whole_bag(path: Path, n: int = 1500) -> Path:
+    """A closed bag (metadata.yaml written) of ``n`` messages in several chunks."""
+    with RawBagWriter(path) as bag:
+        conn = bag.add_topic("/controller/diagnostics", "std_msgs/msg/Float64MultiArray")
+        for i in range(n):
+            bag.write(conn, 1_700_000_000_000_000_000 + i * 1_000_000, _float_array_cdr([float(i)]))
+            if (i + 1) % 500 == 0:
+                bag.flush()
+    return path
+
+
+def test_a_truncated_bag_with_its_metadata_is_not_whole_and_is_repaired(tmp_path: Path) -> None:
+    bag = _whole_bag(tmp_path / "cut")
+    mcap = bag / "cut.mcap"
+    with mcap.open("r+b") as f:
+        f.truncate(mcap.stat().st_size * 2 // 3)
+    assert not check_bag(bag, []).ok
+    report = repair_bag(bag)
+    print(report.summary())
+    assert report.status == "repaired", report.summary()
+    assert any("not whole" in p for p in report.problems)
+    assert report.rewritten.startswith("rewritten whole")
+    values = _values(bag)
+    assert 500 <= len(values) < 1500 and values == [float(i) for i in range(len(values))]
+    assert check_bag(bag, []).ok
+    assert repair_bag(bag).status == "whole"
+
+
+@pytest.mark.parametrize("garbage", ["{{{ not: yaml", "just a string\n", "rosbag2_bagfile_information: 3\n", ""])
+def test_a_garbage_metadata_yaml_is_not_whole_and_is_rebuilt_from_the_storage(tmp_path: Path, garbage: str) -> None:
+    bag = _whole_bag(tmp_path / "garbage")
+    storage = (bag / "garbage.mcap").read_bytes()
+    (bag / "metadata.yaml").write_text(garbage)
+    report = repair_bag(bag)
+    assert report.status == "repaired" and report.counts == {"/controller/diagnostics": 1500}, report.summary()
+    assert (bag / "garbage.mcap").read_bytes() == storage  # a whole storage is not rewritten
+    assert check_bag(bag, []).ok and len(_values(bag)) == 1500
+
+
+def test_metadata_counts_that_disagree_with_the_storage_are_rebuilt(tmp_path: Path) -> None:
+    bag = _whole_bag(tmp_path / "counts")
+    meta = bag / "metadata.yaml"
+    meta.write_text(meta.read_text().replace("message_count: 1500", "message_count: 1600"))
+    assert not check_bag(bag, []).ok
+    report = repair_bag(bag, dry_run=True)
+    assert report.status == "would repair"
+    assert any("metadata.yaml says 1600, storage holds 1500" in p for p in report.problems), report.problems
+    assert repair_bag(bag).status == "repaired"
+    assert check_bag(bag, []).ok
+
+
+def test_repair_cuts_in_place_when_there_is_no_room_for_a_copy(tmp_path: Path,
+                                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    import errno
+
+    from smc_control import bag_repair
+
+    src = _write_flushed_bag(tmp_path / "nospace")
+
+    def no_room(mcap: Path) -> Any:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(bag_repair, "_rewrite", no_room)
+    report = repair_bag(src.bag)
+    assert "in place" in report.rewritten, report.summary()
+    assert len(_values(src.bag)) == src.total and check_bag(src.bag, []).ok
+
+
 def test_repair_whole_dry_run_and_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     whole = tmp_path / "whole"
     with RawBagWriter(whole) as bag:

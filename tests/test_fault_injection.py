@@ -123,3 +123,23 @@ def test_a_bad_fault_exits_2_before_any_node_starts(tmp_path: Path) -> None:
                           timeout=60, check=False)
     assert done.returncode == 2 and "after the end of the run" in done.stderr, done.stderr
     assert not (tmp_path / "b").exists()
+
+
+def test_analyze_warns_when_metadata_and_storage_disagree(fault_run: dict[str, Any], tmp_path: Path) -> None:
+    import shutil
+
+    bag = tmp_path / "bag"
+    shutil.copytree(fault_run["bag"], bag)
+    meta = bag / "metadata.yaml"
+    text = meta.read_text()
+    n = bags.list_topics(bag)[topics.JOINT_STATES].count
+    meta.write_text(text.replace(f"message_count: {n}\n", f"message_count: {n + 7}\n", 1))
+    assert bags.list_topics(bag)[topics.JOINT_STATES].count == n + 7
+    done = subprocess.run([sys.executable, "-m", "smc_control.cli", "analyze", str(bag)], capture_output=True,
+                          text=True, timeout=120, check=False)
+    assert done.returncode == 0, done.stderr
+    warnings = [line for line in done.stderr.splitlines() if "warning" in line]
+    assert any(f"metadata says {n + 7} messages, storage holds {n}" in w for w in warnings), done.stderr
+    clean = subprocess.run([sys.executable, "-m", "smc_control.cli", "analyze", str(fault_run["bag"])],
+                           capture_output=True, text=True, timeout=120, check=False)
+    assert "warning" not in clean.stderr, clean.stderr

@@ -177,6 +177,9 @@ def test_a_full_disk_stops_recording_with_one_line_and_a_bag_repair_restores(tmp
         assert len(lines) == 1, out
         assert f"smc bag repair {bag}" in lines[0] and "recording stopped" in lines[0], lines
         assert "experiment running" in out and "metrics" not in out
+        # the user frees some room (the repair needs a few kB for metadata.yaml, and the size of the bag for a
+        # rewritten copy; with less it cuts the file in place)
+        subprocess.run(["mount", "-o", "remount,size=3m", str(small)], check=True)
         report = repair_bag(bag)
         print(report.summary().splitlines()[0])
         assert report.status == "repaired"

@@ -1,59 +1,62 @@
-"""``smc bag repair BAG``: make the MCAP bag of a killed recorder readable again (no rclpy).
+"""``smc bag repair BAG``: check an MCAP bag's storage against its ``metadata.yaml``, and repair or refuse.
 
-A recorder stopped by SIGKILL leaves a bag folder with an ``.mcap`` file that has no summary, no footer and no
-``metadata.yaml``: ``rosbags`` (and ``ros2 bag``) refuse to open it. What is on disk is still good up to the last
-whole record: the MCAP data section is a sequence of ``opcode (u8) | length (u64) | content`` records, and the
-recorder closes a chunk (a record holding messages, and the schema and channel records of topics added while it
-was open) at least every ``flush_period_s`` (1 s by default), so at most about that much is lost.
+Reading and writing go through the ``mcap`` package (its ``StreamReader``, ``breakup_chunk`` and ``Writer``); no
+MCAP bytes are parsed or built here.
 
-The repair, in place:
+*Whole* means: ``metadata.yaml`` parses as rosbag2 metadata naming the one ``.mcap`` file of the folder, that file
+reads record by record up to its footer and closing magic (every chunk decompresses, has its declared size and,
+where given, its CRC), and the message counts per topic in the metadata are the counts in the storage. A whole bag
+is left alone.
 
-1. Scan the records after the header. A record is *whole* if its length fits in the file and, for a chunk, its
-   content decompresses (none, zstd or lz4), has the declared size (and CRC when one is given) and its inner
-   records parse. The scan stops at the first record that is not whole; everything from there on is cut off.
-   Message index records (0x07) that follow a chunk are kept when whole.
-2. Append a Data End record and a Footer with summary offset 0 (MCAP allows a file without a summary section;
-   readers then scan the data section, which ``rosbags`` does), then the closing magic.
-3. Write ``metadata.yaml`` (rosbag2 version 9) from the scan: per topic the type, serialization format, the
-   offered QoS profiles the channel record carries, the message count, and the RIHS01 type hash from the Jazzy
-   typestore (empty for a type it does not know); ``custom_data`` says the bag was repaired and how many bytes
-   were cut. Start time and duration follow the log times of the recovered messages.
+Otherwise the bag is repaired, in place:
 
-A bag that has its ``metadata.yaml`` is left alone ("whole"). A file that ends in a valid footer but has no
-``metadata.yaml`` gets only the ``metadata.yaml``. ``--dry-run`` scans and reports without writing.
-Only MCAP storage is handled; a sqlite3 bag of a killed recorder keeps its committed transactions (the recorder
-commits every ``flush_period_s``) and needs only a ``metadata.yaml`` (not done here).
+1. The storage is read with ``mcap``'s stream reader (chunks kept whole, CRCs checked) up to the first record
+   that is not whole. A recorder stopped by SIGKILL or a full disk leaves such a file: no summary, no footer, a
+   cut chunk at the end; the recorder closes a chunk at least every ``flush_period_s`` (1 s by default), so at
+   most about that much is lost.
+2. If the storage is not whole, every schema, channel and message read before that point is written to a new
+   MCAP file with ``mcap``'s writer (profile ``ros2``, uncompressed chunks, summary and indexes), which then
+   replaces the old one. Where there is no room for the copy (the disk that filled up), the file is instead cut
+   after its last whole record and closed with a Data End record, a footer without summary and the magic (MCAP
+   allows that; readers then scan the data section).
+3. ``metadata.yaml`` (rosbag2 version 9) is written from what was read: per topic the type, serialization
+   format, the offered QoS profiles the channel carries, the message count and the RIHS01 type hash from the Jazzy
+   typestore; ``custom_data`` keeps the old metadata's entries (when it parsed) and says the bag was repaired and
+   what was wrong.
+
+Refused (exit 1, one line): a folder without exactly one ``.mcap`` file (sqlite3 bags keep their committed
+transactions; their metadata is not rebuilt here), a file that is not MCAP. ``--dry-run`` reports without writing.
 """
 
 from __future__ import annotations
 
 import argparse
-import binascii
+import contextlib
+import errno
 import os
 import struct
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from io import StringIO
 from pathlib import Path
+from typing import Any
 
+from mcap.data_stream import RecordBuilder
+from mcap.exceptions import InvalidMagic, McapError
+from mcap.records import Channel, Chunk, DataEnd, Footer, Header, McapRecord, Message, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
 from ruamel.yaml import YAML
 
 __all__ = ["McapScan", "RepairError", "RepairReport", "main", "repair_bag", "scan_mcap"]
 
-MAGIC = b"\x89MCAP0\r\n"
-OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_MESSAGE_INDEX, OP_DATA_END = (
-    0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x07, 0x0F,
-)
-_RECORD_HEAD = struct.Struct("<BQ")
+_UNREADABLE = (McapError, struct.error, ValueError, UnicodeDecodeError, MemoryError, EOFError)
+"""What a cut or garbled record raises in the mcap reader."""
 
 
 class RepairError(ValueError):
     """The bag cannot be repaired (no MCAP file, not an MCAP file, several storage files)."""
-
-
-class _TruncatedError(Exception):
-    """A record's content ends before its declared length (internal)."""
 
 
 @dataclass
@@ -68,8 +71,8 @@ class _Channel:
 class McapScan:
     """What the whole records of an MCAP file hold.
 
-    ``good_end`` is the byte offset just after the last whole record of the data section (the file is cut
-    there); ``has_footer`` whether the file already ends in a valid footer. Times are log times (ns, epoch).
+    ``good_end`` is the byte offset just after the last whole record of the data section; ``has_footer`` whether
+    the file reads to its footer and closing magic. Times are log times (ns, epoch).
     """
 
     path: Path
@@ -84,184 +87,185 @@ class McapScan:
     end_ns: int | None = None
     stop_reason: str = ""
     header_end: int = 0
-    """Offset just after the Header record (0: the file has no whole header; the repair writes one)."""
+    """Offset just after the Header record (0: the file has no whole header)."""
+    orphans: int = 0
+    """Messages on a channel no record defined (not recoverable)."""
 
     @property
     def messages(self) -> int:
         return sum(self.counts.values())
 
+    def topic_counts(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for cid, ch in self.channels.items():
+            out[ch.topic] = out.get(ch.topic, 0) + self.counts.get(cid, 0)
+        return out
 
-def _string(buf: memoryview, off: int) -> tuple[str, int]:
-    if off + 4 > len(buf):
-        raise _TruncatedError
-    (n,) = struct.unpack_from("<I", buf, off)
-    off += 4
-    if off + n > len(buf):
-        raise _TruncatedError
-    return bytes(buf[off : off + n]).decode("utf-8"), off + n
-
-
-def _string_map(buf: memoryview, off: int) -> tuple[dict[str, str], int]:
-    if off + 4 > len(buf):
-        raise _TruncatedError
-    (n,) = struct.unpack_from("<I", buf, off)
-    off += 4
-    end = off + n
-    if end > len(buf):
-        raise _TruncatedError
-    out: dict[str, str] = {}
-    while off < end:
-        key, off = _string(buf, off)
-        out[key], off = _string(buf, off)
-    return out, end
-
-
-def _decompress(data: bytes, compression: str) -> bytes:
-    if compression == "":
-        return data
-    if compression == "zstd":
-        if sys.version_info >= (3, 14):
-            from compression import zstd
+    def _take(self, record: McapRecord, sink: Callable[[McapRecord], None] | None) -> None:
+        if isinstance(record, Schema):
+            self.schemas[record.id] = record.name
+        elif isinstance(record, Channel):
+            self.channels[record.id] = _Channel(record.topic, record.schema_id, record.message_encoding,
+                                                dict(record.metadata))
+            self.counts.setdefault(record.id, 0)
+        elif isinstance(record, Message):
+            if record.channel_id not in self.channels:
+                self.orphans += 1
+                return
+            self.counts[record.channel_id] += 1
+            t = record.log_time
+            self.start_ns = t if self.start_ns is None else min(self.start_ns, t)
+            self.end_ns = t if self.end_ns is None else max(self.end_ns, t)
         else:
-            from backports import zstd
-        return bytes(zstd.decompress(data))
-    if compression == "lz4":
-        from lz4.frame import decompress as lz4_decompress  # type: ignore[import-untyped]
-
-        return bytes(lz4_decompress(data))
-    raise _TruncatedError  # an unknown compression: the chunk cannot be used
+            return
+        if sink is not None:
+            sink(record)
 
 
-def _inner_records(scan: McapScan, buf: memoryview) -> None:
-    """Schemas, channels and messages of a data section or a chunk's content (all of ``buf``)."""
-    off = 0
-    while off < len(buf):
-        if off + 9 > len(buf):
-            raise _TruncatedError
-        op, length = _RECORD_HEAD.unpack_from(buf, off)
-        off += 9
-        if off + length > len(buf):
-            raise _TruncatedError
-        _record(scan, op, buf[off : off + length])
-        off += length
+def _chunk_records(chunk: Chunk) -> list[McapRecord]:
+    """The records of a chunk, checked: it decompresses, has its declared size and CRC (``mcap`` checks both)."""
+    if chunk.compression == "" and len(chunk.data) != chunk.uncompressed_size:
+        raise ValueError(f"chunk holds {len(chunk.data)} of {chunk.uncompressed_size} bytes")
+    return breakup_chunk(chunk, validate_crc=True)
 
 
-def _record(scan: McapScan, op: int, rec: memoryview) -> None:
-    if op == OP_SCHEMA:
-        if len(rec) < 2:
-            raise _TruncatedError
-        (sid,) = struct.unpack_from("<H", rec, 0)
-        scan.schemas[sid], _ = _string(rec, 2)
-    elif op == OP_CHANNEL:
-        if len(rec) < 4:
-            raise _TruncatedError
-        cid, sid = struct.unpack_from("<HH", rec, 0)
-        topic, off = _string(rec, 4)
-        encoding, off = _string(rec, off)
-        metadata, _ = _string_map(rec, off)
-        scan.channels[cid] = _Channel(topic, sid, encoding, metadata)
-        scan.counts.setdefault(cid, 0)
-    elif op == OP_MESSAGE:
-        if len(rec) < 22:
-            raise _TruncatedError
-        cid, _seq, log_time = struct.unpack_from("<HIQ", rec, 0)
-        scan.counts[cid] = scan.counts.get(cid, 0) + 1
-        scan.start_ns = log_time if scan.start_ns is None else min(scan.start_ns, log_time)
-        scan.end_ns = log_time if scan.end_ns is None else max(scan.end_ns, log_time)
+def scan_mcap(path: str | Path, sink: Callable[[McapRecord], None] | None = None) -> McapScan:
+    """Read ``path`` with ``mcap``'s stream reader up to the first record that is not whole.
 
-
-def _chunk(rec: memoryview) -> bytes:
-    """The uncompressed records of a chunk record, checked against its declared size and CRC."""
-    if len(rec) < 28:
-        raise _TruncatedError
-    _t0, _t1, size, crc = struct.unpack_from("<QQQI", rec, 0)
-    compression, off = _string(rec, 28)
-    if off + 8 > len(rec):
-        raise _TruncatedError
-    (n,) = struct.unpack_from("<Q", rec, off)
-    off += 8
-    if off + n > len(rec):
-        raise _TruncatedError
-    data = _decompress(bytes(rec[off : off + n]), compression)
-    if len(data) != size or (crc and binascii.crc32(data) != crc):
-        raise _TruncatedError
-    return data
-
-
-def scan_mcap(path: str | Path) -> McapScan:
-    """Scan ``path`` record by record up to the first record that is not whole (see the module docstring)."""
+    ``sink`` gets every whole schema, channel and message record in file order (chunks opened). RepairError when
+    the file is not MCAP at all.
+    """
     path = Path(path)
-    data = path.read_bytes()
-    scan = McapScan(path, len(data))
-    buf = memoryview(data)
-    if not (data[:8] == MAGIC or MAGIC.startswith(data)):
-        raise RepairError(f"{path} is not an MCAP file (bad magic)")
-    if len(data) < 8:  # killed before the magic was written: nothing to recover
-        scan.stop_reason = f"file of {len(data)} bytes, no header"
-        return scan
-    off = 8
-    while True:
-        if off + 9 > len(buf):
-            scan.stop_reason = "end of file" if off == len(buf) else f"record head cut at byte {off}"
-            break
-        op, length = _RECORD_HEAD.unpack_from(buf, off)
-        body = off + 9
-        if body + length > len(buf):
-            scan.stop_reason = f"record 0x{op:02x} at byte {off} cut ({len(buf) - body} of {length} bytes)"
-            break
-        rec = buf[body : body + length]
-        if op == OP_FOOTER:
-            scan.has_footer = body + length + 8 == len(buf) and data[-8:] == MAGIC
-            scan.stop_reason = "footer" if scan.has_footer else f"footer at byte {off} not at the end"
-            break
-        if op == OP_DATA_END:
-            scan.good_end = body + length
-            off = body + length
-            continue
-        try:
-            if op == OP_CHUNK:
-                probe = McapScan(path, 0, schemas=dict(scan.schemas), channels=dict(scan.channels),
-                                 counts=dict(scan.counts), start_ns=scan.start_ns, end_ns=scan.end_ns)
-                _inner_records(probe, memoryview(_chunk(rec)))
-                scan.schemas, scan.channels, scan.counts = probe.schemas, probe.channels, probe.counts
-                scan.start_ns, scan.end_ns = probe.start_ns, probe.end_ns
+    with path.open("rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        scan = McapScan(path, size)
+        if size < len(MCAP0_MAGIC):
+            if not MCAP0_MAGIC.startswith(f.read()):
+                raise RepairError(f"{path} is not an MCAP file (bad magic)")
+            scan.stop_reason = f"file of {size} bytes, no header"
+            return scan
+        reader = StreamReader(f, emit_chunks=True, validate_crcs=True, record_size_limit=max(size, 1))
+        records = iter(reader.records)
+        footer = False
+        data_end = False
+        while True:
+            try:
+                record = next(records)
+                if isinstance(record, Chunk):
+                    inner = _chunk_records(record)
+            except StopIteration:
+                scan.has_footer = footer
+                scan.stop_reason = "footer" if footer else "end of file"
+                break
+            except InvalidMagic as err:
+                if scan.header_end == 0 and not footer:
+                    raise RepairError(f"{path} is not an MCAP file (bad magic)") from None
+                scan.stop_reason = f"no closing magic after the footer ({err})"
+                break
+            except _UNREADABLE as err:
+                what = f"{type(err).__name__}: {err}" if str(err) else type(err).__name__
+                scan.stop_reason = f"record after byte {scan.good_end} not whole ({what})"
+                break
+            if isinstance(record, Header):
+                scan.header_end = f.tell()
+            elif isinstance(record, Chunk):
+                for r in inner:
+                    scan._take(r, sink)
                 scan.chunks += 1
-            elif op == OP_HEADER:
-                _string(rec, 0)
-                scan.header_end = body + length
+            elif isinstance(record, DataEnd):
+                data_end = True
+            elif isinstance(record, Footer):
+                footer = True
             else:
-                _record(scan, op, rec)
-        except (_TruncatedError, UnicodeDecodeError, ValueError, RuntimeError) as err:
-            scan.stop_reason = f"record 0x{op:02x} at byte {off} unreadable ({type(err).__name__})"
-            break
-        off = body + length
-        scan.good_end = off
+                scan._take(record, sink)
+            if not (data_end or footer) and scan.header_end:
+                scan.good_end = f.tell()
     return scan
 
 
 @dataclass(frozen=True)
 class RepairReport:
-    """Outcome of :func:`repair_bag`: ``status`` is ``whole``, ``repaired`` or ``would repair`` (dry run)."""
+    """Outcome of :func:`repair_bag`: ``status`` is ``whole``, ``repaired`` or ``would repair`` (dry run);
+    ``problems`` what made the bag not whole; ``rewritten`` how the storage was made whole (empty: untouched)."""
 
     bag: Path
     status: str
     scan: McapScan | None
     cut_bytes: int = 0
     counts: dict[str, int] = field(default_factory=dict)
+    problems: tuple[str, ...] = ()
+    rewritten: str = ""
 
     def summary(self) -> str:
-        if self.scan is None:
-            return f"{self.bag}: whole (metadata.yaml present), nothing to do"
+        if self.status == "whole" or self.scan is None:
+            n = sum(self.counts.values())
+            return f"{self.bag}: whole ({n} messages, storage and metadata.yaml agree), nothing to do"
         scan = self.scan
         span_s = 0.0 if scan.start_ns is None or scan.end_ns is None else (scan.end_ns - scan.start_ns) / 1e9
         lines = [f"{self.bag}: {self.status}: {scan.messages} messages on {len(self.counts)} topics in "
                  f"{scan.chunks} chunks, {span_s:.3f} s of log time; cut {self.cut_bytes} bytes "
-                 f"({scan.stop_reason})"]
+                 f"({scan.stop_reason})" + (f"; storage {self.rewritten}" if self.rewritten else "")]
+        lines += [f"  problem: {p}" for p in self.problems]
         lines += [f"  {t}: {n}" for t, n in sorted(self.counts.items())]
         return "\n".join(lines)
 
 
-def _metadata(scan: McapScan, mcap: Path, cut_bytes: int) -> dict[str, object]:
+def _yaml() -> YAML:
+    yaml = YAML(typ="safe")
+    yaml.default_flow_style = False
+    return yaml
+
+
+def _read_metadata(bag: Path) -> tuple[dict[str, Any] | None, str]:
+    """(the ``rosbag2_bagfile_information`` mapping, '') or (None, why it is not usable)."""
+    path = bag / "metadata.yaml"
+    if not path.exists():
+        return None, "no metadata.yaml"
+    try:
+        data = _yaml().load(path.read_text("utf8"))
+    except Exception as err:  # ruamel raises assorted scanner/parser/constructor errors
+        return None, f"metadata.yaml does not parse ({type(err).__name__})"
+    info = data.get("rosbag2_bagfile_information") if isinstance(data, dict) else None
+    if not isinstance(info, dict) or not isinstance(info.get("topics_with_message_count"), list):
+        return None, "metadata.yaml is not rosbag2 metadata (no rosbag2_bagfile_information with topics)"
+    return info, ""
+
+
+def _metadata_counts(info: dict[str, Any]) -> dict[str, int] | None:
+    out: dict[str, int] = {}
+    try:
+        for entry in info["topics_with_message_count"]:
+            out[str(entry["topic_metadata"]["name"])] = int(entry["message_count"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return out
+
+
+def _problems(info: dict[str, Any] | None, why: str, scan: McapScan, mcap: Path) -> list[str]:
+    problems = [] if info is not None else [why]
+    if not scan.has_footer:
+        problems.append(f"storage {mcap.name} not whole: {scan.stop_reason} "
+                        f"({scan.size - scan.good_end} bytes after the last whole record)")
+    if info is None:
+        return problems
+    files = info.get("relative_file_paths")
+    if files != [mcap.name]:
+        problems.append(f"metadata.yaml names storage {files!r}, the folder holds {mcap.name}")
+    meta = _metadata_counts(info)
+    have = scan.topic_counts()
+    if meta is None:
+        problems.append("metadata.yaml topic entries are malformed")
+    else:
+        for topic in sorted(set(meta) | set(have)):
+            if meta.get(topic) != have.get(topic):
+                problems.append(f"topic {topic}: metadata.yaml says {meta.get(topic, 'nothing')}, storage holds "
+                                f"{have.get(topic, 'nothing')} messages")
+    if isinstance(info.get("message_count"), int) and info["message_count"] != scan.messages:
+        problems.append(f"metadata.yaml says {info['message_count']} messages in all, storage holds {scan.messages}")
+    return problems
+
+
+def _metadata(scan: McapScan, mcap: Path, cut_bytes: int, custom: dict[str, str]) -> dict[str, object]:
     from smc_control.bags import jazzy_typestore
 
     store = jazzy_typestore()
@@ -295,66 +299,127 @@ def _metadata(scan: McapScan, mcap: Path, cut_bytes: int) -> dict[str, object]:
         "compression_mode": "",
         "files": [{"path": mcap.name, "starting_time": {"nanoseconds_since_epoch": start},
                    "duration": {"nanoseconds": duration}, "message_count": scan.messages}],
-        "custom_data": {"repaired_by": "smc bag repair", "repair_cut_bytes": str(cut_bytes)},
+        "custom_data": {**custom, "repaired_by": "smc bag repair", "repair_cut_bytes": str(cut_bytes)},
         "ros_distro": "rosbags",
     }
     return {"rosbag2_bagfile_information": info}
 
 
-def _close_file(path: Path, good_end: int) -> None:
-    """Cut ``path`` at ``good_end`` and append Data End, a Footer without summary, and the magic."""
-    with path.open("r+b") as f:
-        f.truncate(good_end)
-        f.seek(good_end)
-        if good_end == 0:  # no whole header: start the file again (profile ros2, as rosbags writes it)
-            profile, library = b"ros2", b"smc bag repair"
-            header = struct.pack("<I", len(profile)) + profile + struct.pack("<I", len(library)) + library
-            f.write(MAGIC + _RECORD_HEAD.pack(OP_HEADER, len(header)) + header)
-        f.write(_RECORD_HEAD.pack(OP_DATA_END, 4) + struct.pack("<I", 0))
-        f.write(_RECORD_HEAD.pack(OP_FOOTER, 20) + struct.pack("<QQI", 0, 0, 0))
-        f.write(MAGIC)
+class _Copy:
+    """Hands the records of a scan to an ``mcap`` writer (ids renumbered by the writer)."""
+
+    def __init__(self, writer: Writer) -> None:
+        self.writer = writer
+        self.schemas: dict[int, int] = {}
+        self.channels: dict[int, int] = {}
+
+    def __call__(self, record: McapRecord) -> None:
+        if isinstance(record, Schema):
+            self.schemas[record.id] = self.writer.register_schema(record.name, record.encoding, record.data)
+        elif isinstance(record, Channel):
+            self.channels[record.id] = self.writer.register_channel(
+                record.topic, record.message_encoding, self.schemas.get(record.schema_id, 0), dict(record.metadata))
+        elif isinstance(record, Message):
+            self.writer.add_message(self.channels[record.channel_id], record.log_time, record.data,
+                                    record.publish_time, record.sequence)
+
+
+def _rewrite(mcap: Path) -> McapScan:
+    """A new file with every whole record, written beside ``mcap`` and then replacing it; OSError if it fails
+    (the partial copy is removed)."""
+    tmp = mcap.with_name(mcap.name + ".repair")
+    try:
+        with tmp.open("wb") as out:
+            writer = Writer(out, compression=CompressionType.NONE)
+            writer.start(profile="ros2", library="smc bag repair")
+            scan = scan_mcap(mcap, _Copy(writer))
+            writer.finish()
+            out.flush()
+            os.fsync(out.fileno())
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+    tmp.replace(mcap)
+    return scan
+
+
+def _record_bytes(record: McapRecord) -> bytes:
+    builder = RecordBuilder()
+    record.write(builder)
+    return bytes(builder.end())
+
+
+def _close_in_place(mcap: Path, scan: McapScan) -> None:
+    """Cut ``mcap`` after its last whole record and close it: Data End, a footer without summary, the magic."""
+    with mcap.open("r+b") as f:
+        if scan.header_end == 0:  # no whole header: the file starts again
+            f.truncate(0)
+            f.write(MCAP0_MAGIC + _record_bytes(Header(profile="ros2", library="smc bag repair")))
+        else:
+            f.truncate(scan.good_end)
+            f.seek(scan.good_end)
+        f.write(_record_bytes(DataEnd(data_section_crc=0)))
+        f.write(_record_bytes(Footer(summary_start=0, summary_offset_start=0, summary_crc=0)))
+        f.write(MCAP0_MAGIC)
         f.flush()
         os.fsync(f.fileno())
 
 
 def repair_bag(bag: str | Path, *, dry_run: bool = False) -> RepairReport:
-    """Make ``bag`` (a rosbag2 MCAP folder left by a killed writer) readable; see the module docstring."""
+    """Check ``bag`` (a rosbag2 MCAP folder) and repair it when it is not whole; see the module docstring."""
     bag = Path(bag)
     if not bag.is_dir():
         raise RepairError(f"{bag} is not a bag folder")
-    if (bag / "metadata.yaml").exists():
-        return RepairReport(bag, "whole", None)
     files = sorted(bag.glob("*.mcap"))
     if len(files) != 1:
         others = ", ".join(p.name for p in bag.iterdir()) or "nothing"
         raise RepairError(f"{bag}: expected one .mcap file, found {len(files)} (folder holds {others})")
     mcap = files[0]
     scan = scan_mcap(mcap)
+    info, why = _read_metadata(bag)
+    problems = _problems(info, why, scan, mcap)
+    counts = scan.topic_counts()
+    if not problems:
+        return RepairReport(bag, "whole", scan, 0, counts)
     cut = 0 if scan.has_footer else scan.size - scan.good_end
-    counts: dict[str, int] = {}
-    for cid, ch in scan.channels.items():
-        counts[ch.topic] = counts.get(ch.topic, 0) + scan.counts.get(cid, 0)
     if dry_run:
-        return RepairReport(bag, "would repair", scan, cut, counts)
+        return RepairReport(bag, "would repair", scan, cut, counts, tuple(problems))
+    rewritten = ""
     if not scan.has_footer:
-        _close_file(mcap, scan.good_end if scan.header_end else 0)
-    yaml = YAML(typ="safe")
-    yaml.default_flow_style = False
+        try:
+            scan = _rewrite(mcap)
+            rewritten = "rewritten whole (summary and index)"
+        except OSError as err:
+            if err.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+                raise
+            _close_in_place(mcap, scan)
+            rewritten = f"cut and closed in place (no room for a copy: {err.strerror})"
+        counts = scan.topic_counts()
+    custom = {str(k): str(v) for k, v in ((info or {}).get("custom_data") or {}).items()}
+    custom["repair_problems"] = "; ".join(problems)[:2000]
     text = StringIO()
-    yaml.dump(_metadata(scan, mcap, cut), text)
+    _yaml().dump(_metadata(scan, mcap, cut, custom), text)
     tmp = bag / "metadata.yaml.tmp"
-    tmp.write_text(text.getvalue(), "utf8")
+    try:
+        tmp.write_text(text.getvalue(), "utf8")
+    except OSError as err:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        done = f"the storage is {rewritten}, but " if rewritten else ""
+        raise RepairError(f"{bag}: {done}metadata.yaml ({len(text.getvalue())} bytes) cannot be written "
+                          f"({err.strerror}): free some space and run smc bag repair again") from None
     tmp.replace(bag / "metadata.yaml")
-    return RepairReport(bag, "repaired", scan, cut, counts)
+    return RepairReport(bag, "repaired", scan, cut, counts, tuple(problems), rewritten)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``smc bag repair BAG [--dry-run]``; exit code 0 repaired or whole, 1 not repairable, 2 bad command line."""
+    """``smc bag repair BAG [--dry-run]``; exit code 0 repaired or whole, 1 refused, 2 bad command line."""
     parser = argparse.ArgumentParser(prog="smc bag", description="bag maintenance")
     sub = parser.add_subparsers(dest="action", required=True)
-    rep = sub.add_parser("repair", help="make the MCAP bag of a killed recorder readable (in place)")
+    rep = sub.add_parser("repair", help="check an MCAP bag against its metadata.yaml; repair it in place if not whole")
     rep.add_argument("bag", type=Path, help="bag folder")
-    rep.add_argument("--dry-run", action="store_true", help="scan and report, write nothing")
+    rep.add_argument("--dry-run", action="store_true", help="check and report, write nothing")
     try:
         args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
     except SystemExit as err:

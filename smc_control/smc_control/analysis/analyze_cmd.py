@@ -6,6 +6,9 @@ timing; prints a table with one column per bag (a comparison when several are gi
 JSON: one object for one bag, a list for several. ``--csv DIR`` writes ``DIR/<bag>.csv``
 per run (time first, strictly increasing); ``--plot`` overlays the runs in one figure.
 
+A bag whose ``metadata.yaml`` disagrees with its storage (message counts, storage that does not
+read to its end) is analysed from what its storage holds, with a warning per disagreement.
+
 A run of ``smc run --fault`` also gets one line per fault (``faults`` in the JSON;
 :mod:`smc_control.analysis.fault_report`): its time, the watchdog's trip latency, the time
 until the plant was safe, and until the loop closed again.
@@ -32,7 +35,7 @@ from smc_control.analysis.experiments import Progress
 from smc_control.analysis.fault_report import fault_lines, fault_report
 from smc_control.analysis.plots import Trace, plot_runs
 from smc_control.analysis.timing import TimingError
-from smc_control.bags import BagError
+from smc_control.bags import BagError, check_bag
 from smc_control.cli_util import ArgumentParser, UsageError
 from smc_msgs_py.schema import ParameterError
 
@@ -139,6 +142,13 @@ def _csv_name(path: Path, used: set[str]) -> str:
     return name + ".csv"
 
 
+def _storage_problems(bag: str) -> list[str]:
+    """Where the bag's metadata and its storage disagree (counts, unreadable storage); nothing for a bag that does
+    not open at all (loading it then says why)."""
+    report = check_bag(bag)
+    return list(report.problems) if report.topics else []
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     try:
@@ -161,6 +171,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     runs: list[BagRun] = []
     progress = Progress("analyze", len(ns.bags)) if len(ns.bags) > 1 else None
     for bag in ns.bags:
+        for problem in _storage_problems(bag):
+            print(f"smc analyze: warning: {problem} (`smc bag repair {bag}` rebuilds the metadata from the storage)",
+                  file=sys.stderr)
         try:
             runs.append(load_run(bag, trajectory=ns.trajectory, trajectory_params=traj_params,
                                  keep_preroll=ns.keep_preroll, t_max_s=ns.duration))
