@@ -21,13 +21,14 @@ from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 
-from smc_msgs_py.schema import FieldSpec, ParameterError, ParamSet, _check_field, fields_of, parse_value
+from smc_msgs_py.schema import FieldSpec, ParameterError, ParamSet, _check_field, fields_of, parse_value, shown
 
 __all__ = [
     "check_value",
     "declare_specs",
     "descriptor",
     "format_value",
+    "locked",
     "node_spec",
     "parse_text",
     "ros_type",
@@ -137,7 +138,7 @@ def with_changes(node_name: str, specs: Mapping[str, FieldSpec], values: Mapping
     for p in params:
         spec = specs.get(p.name)
         if spec is None:
-            raise ParameterError(f"{node_name}: unknown parameter {p.name!r}")
+            raise ParameterError(f"{node_name}: unknown parameter {shown(p.name)}")
         out[p.name] = check_value(spec, p.value, f"{node_name}.{p.name}")
     return out
 
@@ -148,8 +149,23 @@ def validation_result(check: Callable[[Any], Any], params: Any) -> SetParameters
     try:
         check(params)
     except ParameterError as err:
-        return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=False, reason=str(err)[:MAX_REASON_CHARS])
     return SetParametersResult(successful=True)
+
+
+MAX_REASON_CHARS = 400
+"""Longest refusal reason sent back (the messages are short already; this bounds any that is not)."""
+
+LOCK_SAFETY = node_spec("lock_safety", False, read_only=True,
+                        doc="make the node's safety parameters read-only for this experiment (set at start-up)")
+"""The start-up switch that locks a node's safety parameters (:func:`locked`)."""
+
+
+def locked(specs: Mapping[str, FieldSpec], names: Iterable[str]) -> dict[str, FieldSpec]:
+    """``specs`` with ``names`` made read-only: ROS then refuses every run-time change of them (``ros2 param
+    describe`` shows it), while start-up values still set them."""
+    lock = set(names)
+    return {k: dataclasses.replace(v, read_only=True) if k in lock else v for k, v in specs.items()}
 
 
 def declare_specs(node: Any, specs: Mapping[str, FieldSpec]) -> dict[str, Any]:

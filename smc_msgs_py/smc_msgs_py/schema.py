@@ -5,6 +5,9 @@ Each field carries its unit, documentation and valid range; construction validat
 every field and then the cross-field rules of ``check()``. The same metadata later
 generates ROS parameter descriptors, so there is one schema, not two.
 
+Bounded input: a string value is at most :data:`MAX_STRING_CHARS` characters, and an error message shows at most
+:data:`SHOWN_CHARS` of a value (:func:`shown`), so a 10 MB value gets a short refusal, quickly.
+
 Float fields accept ``numpy`` arrays too: a batch of scenarios is a parameter set
 whose fields are arrays of shape ``(B,)`` (every element is range-checked).
 """
@@ -19,6 +22,8 @@ from typing import Any, TypeVar
 import numpy as np
 
 __all__ = [
+    "MAX_STRING_CHARS",
+    "SHOWN_CHARS",
     "FieldSpec",
     "ParamSet",
     "ParameterError",
@@ -27,7 +32,23 @@ __all__ = [
     "param",
     "parse_value",
     "replace",
+    "shown",
 ]
+
+MAX_STRING_CHARS = 4096
+"""Longest string parameter value accepted (a Linux path is at most 4096 bytes; names and choices are short)."""
+SHOWN_CHARS = 60
+"""Most characters of a value an error message repeats."""
+
+
+def shown(value: Any) -> str:
+    """``repr(value)``, cut to :data:`SHOWN_CHARS` characters with its full length said (cheap for huge values)."""
+    if isinstance(value, str) and len(value) > SHOWN_CHARS:
+        return f"{value[:SHOWN_CHARS]!r}... ({len(value)} characters)"
+    if isinstance(value, (bytes, list, tuple)) and len(value) > SHOWN_CHARS:
+        return f"{repr(value[:SHOWN_CHARS])[:SHOWN_CHARS]}... ({len(value)} items)"
+    text = repr(value)
+    return text if len(text) <= SHOWN_CHARS else f"{text[:SHOWN_CHARS]}... ({len(text)} characters)"
 
 
 class ParameterError(ValueError):
@@ -141,17 +162,19 @@ def _check_field(owner: str, spec: FieldSpec, value: Any) -> Any:
     where = f"{owner}.{spec.name}"
     if spec.kind is bool:
         if not isinstance(value, (bool, np.bool_)):
-            raise ParameterError(f"{where} = {value!r}: expected a boolean (true/false)")
+            raise ParameterError(f"{where} = {shown(value)}: expected a boolean (true/false)")
         return bool(value)
     if spec.kind is str:
         if not isinstance(value, str):
-            raise ParameterError(f"{where} = {value!r}: expected a string")
+            raise ParameterError(f"{where} = {shown(value)}: expected a string")
+        if len(value) > MAX_STRING_CHARS:
+            raise ParameterError(f"{where} = {shown(value)}: longer than {MAX_STRING_CHARS} characters")
         if spec.choices is not None and value not in spec.choices:
-            raise ParameterError(f"{where} = {value!r}: accepted values are {', '.join(spec.choices)}")
+            raise ParameterError(f"{where} = {shown(value)}: accepted values are {', '.join(spec.choices)}")
         return value
     if spec.kind is int:
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-            raise ParameterError(f"{where} = {value!r}: expected an integer in {spec.range_text()}")
+            raise ParameterError(f"{where} = {shown(value)}: expected an integer in {spec.range_text()}")
         value = int(value)
         _check_range(where, spec, np.asarray(float(value)), value)
         return value
@@ -163,7 +186,7 @@ def _check_field(owner: str, spec: FieldSpec, value: Any) -> Any:
         _check_range(where, spec, arr, value)
         return arr
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ParameterError(f"{where} = {value!r}: expected a number in {spec.range_text()}")
+        raise ParameterError(f"{where} = {shown(value)}: expected a number in {spec.range_text()}")
     value = float(value)
     if not math.isfinite(value):
         raise ParameterError(f"{where} = {value!r}: not finite; range {spec.range_text()}")
@@ -224,5 +247,5 @@ def parse_value(spec: FieldSpec, text: str) -> Any:
         return float(text)
     except ValueError:
         raise ParameterError(
-            f"{spec.name} = {text!r}: cannot be read as {spec.kind.__name__}; range {spec.range_text()}"
+            f"{spec.name} = {shown(text)}: cannot be read as {spec.kind.__name__}; range {spec.range_text()}"
         ) from None

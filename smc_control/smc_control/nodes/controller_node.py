@@ -28,8 +28,9 @@ Parameters: ``plant``/``param_set`` (read-only: the nominal model and limits com
 set), ``law`` (every registered law that imports), the shared settings of
 :class:`~smc_control.laws.base.ControllerConfig` (``surface``, ``lambda_per_s``, ``output_mode``,
 ``diff_order``, ``diff_lipschitz``, ``transfer_tau_s``), ``output_limit`` (symmetric bound of the law's command in
-its unit; 0 = the plant's own limits, never wider than them), and the gains of EVERY law under its name
-(``super_twisting.k1``, ``twisting.r1``, ...), so a law can be prepared before switching to it.
+its unit; 0 = the plant's own limits; a bound above them, i.e. beyond the supply, is refused), ``lock_safety``
+(start-up only: :data:`SAFETY_PARAMETERS`, the law and its output bound, become read-only), and the gains of
+EVERY law under its name (``super_twisting.k1``, ``twisting.r1``, ...), so a law can be prepared before switching to it.
 
 Changes while running: the on-set callback checks the new values together with all the others (types, ranges,
 choices, and a trial construction of the resulting law: a surface the law cannot run on, a missing model, an
@@ -76,7 +77,16 @@ from smc_msgs_py.faults import INPUT_FAULT_TOPICS, InputFaults
 from smc_msgs_py.layouts import RecordLayout, controller_state_layout
 from smc_msgs_py.node_util import run_node
 from smc_msgs_py.param_check import refuse_unknown_overrides
-from smc_msgs_py.ros_params import check_value, declare_specs, node_spec, schema_specs, validation_result, with_changes
+from smc_msgs_py.ros_params import (
+    LOCK_SAFETY,
+    check_value,
+    declare_specs,
+    locked,
+    node_spec,
+    schema_specs,
+    validation_result,
+    with_changes,
+)
 from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, from_mapping
 from smc_plant_sim.backend import warm_kernels
 from smc_plant_sim.nodes.plant_node import LOCKSTEP_READ
@@ -120,6 +130,10 @@ def available_laws() -> dict[str, Any]:
     return out
 
 
+SAFETY_PARAMETERS = ("law", "output_limit")
+"""What ``lock_safety`` (start-up only) makes read-only: which law drives the plant, and its output bound."""
+
+
 def node_specs(laws: Sequence[str]) -> dict[str, FieldSpec]:
     return {
         "plant": node_spec("plant", "egr", choices=tuple(PLANTS), read_only=True, doc="plant the law is for"),
@@ -128,7 +142,9 @@ def node_specs(laws: Sequence[str]) -> dict[str, FieldSpec]:
         "law": node_spec("law", "super_twisting" if "super_twisting" in laws else laws[0], choices=tuple(laws),
                          doc="control law"),
         "output_limit": node_spec("output_limit", 0.0, lo=0.0, hi=1.0e6, unit="V or N m",
-                                  doc="bound of |command| in the law's unit (0 = the plant's own limits)"),
+                                  doc="bound of |command| in the law's unit (0 = the plant's own limits; never "
+                                      "above them)"),
+        "lock_safety": LOCK_SAFETY,
         "period_s": node_spec("period_s", DEFAULT_DT_S, lo=1.0e-5, hi=1.0, unit="s", read_only=True,
                               doc="nominal control period given to the law (the plant's 1/rate_hz)"),
         "gap_reset_s": node_spec("gap_reset_s", 0.5, lo=1.0e-3, hi=60.0, unit="s",
@@ -179,8 +195,12 @@ def build_law(values: dict[str, Any], plant: Plant, laws: dict[str, Any], period
     gains = {f.name: values[f"{name}.{f.name}"] for f in fields_of(laws[name].params_type)}
     law = make_law(name, plant=plant, config=cfg, overrides=gains, dt_s=period_s)
     limit = float(values["output_limit"])
+    ctx = law.context
+    supply = max(abs(float(ctx.u_min)), abs(float(ctx.u_max)))
+    if limit > supply:
+        raise ParameterError(f"controller.output_limit = {limit:g}: above the plant's own limit {supply:g} "
+                             f"({ctx.output_mode}: the supply); accepted 0 to {supply:g}")
     if limit > 0.0:
-        ctx = law.context
         ctx.u_min = max(ctx.u_min, -limit)
         ctx.u_max = min(ctx.u_max, limit)
     return law
@@ -193,8 +213,10 @@ class ControllerNode(Node):
         super().__init__(topics.CONTROLLER_NODE)
         first, _ = controller_parameter_specs()
         # the plant and the surface fix the other parameters' defaults: declare them first
-        early = declare_specs(self, {k: first[k] for k in ("plant", "surface")})
+        early = declare_specs(self, {k: first[k] for k in ("plant", "surface", "lock_safety")})
         specs, self.laws = controller_parameter_specs(str(early["plant"]), str(early["surface"]))
+        if early["lock_safety"]:
+            specs = locked(specs, SAFETY_PARAMETERS)
         if not self.laws:
             raise ParameterError("no control law could be imported")
         # every law the node may switch to, compiled now rather than inside a control period

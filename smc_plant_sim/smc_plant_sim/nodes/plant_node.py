@@ -21,8 +21,12 @@ after ``lockstep_steps`` periods it holds. The 1 kHz timer is off (see :meth:`Pl
 Watchdog: at each tick, if no command was accepted for more than ``command_timeout_s`` (or none yet), the
 plant's ``safe_input()`` is applied from that tick on (so the trip comes at most one period after the timeout),
 a log line says so, and ``/plant/diagnostics`` gets an ``event`` record at once; the first accepted command
-after that resumes control (another event). A step is "without a fresh command" when no command was accepted
-between the previous tick and this one; the share is counted from the first accepted command on.
+after that resumes control (another event). ``command_timeout_s`` is at most 1 s (a bench engineer's bound: the
+EGR valve's spring needs about 0.5 s to close it). ``lock_safety`` (start-up only) makes the safety parameters
+(:data:`SAFETY_PARAMETERS`) read-only for the experiment.
+
+A step is "without a fresh command" when no command was accepted between the previous tick and this one; the
+share is counted from the first accepted command on.
 
 Commands are refused (counted, never fatal) when the layout's unit label is not the plant's input unit, the
 size is not the number of inputs, or a value is not finite (:func:`smc_msgs_py.conversions.parse_command`).
@@ -71,7 +75,15 @@ from smc_msgs_py.faults import INPUT_FAULT_TOPICS, InputFaults
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS, plant_diagnostics_layout
 from smc_msgs_py.node_util import run_node
 from smc_msgs_py.param_check import refuse_unknown_overrides
-from smc_msgs_py.ros_params import declare_specs, node_spec, schema_specs, validation_result, with_changes
+from smc_msgs_py.ros_params import (
+    LOCK_SAFETY,
+    declare_specs,
+    locked,
+    node_spec,
+    schema_specs,
+    validation_result,
+    with_changes,
+)
 from smc_msgs_py.schema import FieldSpec, ParameterError, ParamSet, fields_of, from_mapping, replace
 from smc_plant_sim.plants.base import Plant
 from smc_plant_sim.registry import PLANTS, plant_class
@@ -105,14 +117,18 @@ CONDITION_CANDIDATES: dict[str, FieldSpec] = {
 }
 """Run-time conditions probed on every plant; the plant's own ``CONDITIONS`` are added to them."""
 
+SAFETY_PARAMETERS = ("command_timeout_s",)
+"""What ``lock_safety`` makes read-only (the safe input itself is the plant's ``safe_input()``, not a parameter)."""
+
 NODE_SPECS: dict[str, FieldSpec] = {
     "plant": node_spec("plant", "egr", choices=tuple(PLANTS), read_only=True, doc="plant model"),
     "param_set": node_spec("param_set", "", read_only=True,
                            doc="named parameter set of the plant to start from ('' = its defaults)"),
     "rate_hz": node_spec("rate_hz", 1000.0, lo=1.0, hi=1.0e4, unit="Hz", read_only=True,
                          doc="rate of plant steps and /joint_states"),
-    "command_timeout_s": node_spec("command_timeout_s", 0.05, lo=1.0e-3, hi=60.0, unit="s",
+    "command_timeout_s": node_spec("command_timeout_s", 0.05, lo=1.0e-3, hi=1.0, unit="s",
                                    doc="watchdog: apply the safe input when no command came for this long"),
+    "lock_safety": LOCK_SAFETY,
     "diagnostics_rate_hz": node_spec("diagnostics_rate_hz", 10.0, lo=0.1, hi=1.0e3, unit="Hz",
                                      doc="rate of periodic /plant/diagnostics records"),
     "seed": node_spec("seed", 0, lo=0, hi=2**31 - 1, read_only=True, doc="seed of the sensor noise"),
@@ -191,10 +207,12 @@ class PlantNode(Node):
 
     def __init__(self) -> None:
         super().__init__(topics.PLANT_NODE)
-        head = declare_specs(self, {k: NODE_SPECS[k] for k in ("plant", "param_set")})
+        head = declare_specs(self, {k: NODE_SPECS[k] for k in ("plant", "param_set", "lock_safety")})
         self.plant_name = str(head["plant"])
         self.param_set = str(head["param_set"])
         specs, self._field_names, self._condition_names = plant_parameter_specs(self.plant_name, self.param_set)
+        if head["lock_safety"]:
+            specs = locked(specs, SAFETY_PARAMETERS)
         rest = {k: v for k, v in specs.items() if k not in head}
         values = declare_specs(self, rest)
         self._specs = specs
