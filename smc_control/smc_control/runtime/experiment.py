@@ -505,7 +505,6 @@ class Experiment:
         if spec.lockstep:
             params[topics.PLANT_NODE].setdefault("lockstep_steps", lockstep_steps(spec, self.params))
         write_params_file(self.run_dir / "params.yaml", params)
-        clean_dead_dds_segments()  # what an earlier run killed left behind
         self.monitor = _Monitor(spec.domain_id, sim_time=spec.lockstep,
                                 description=fault_mod.encode(self.description()))
         for name in NODE_MODULES:
