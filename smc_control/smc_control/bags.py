@@ -360,6 +360,8 @@ def _reader_error(path: Path, err: BaseException) -> BagError:
     text = str(err) or type(err).__name__
     if path.is_dir() and not (path / "metadata.yaml").exists():
         text = f"no metadata.yaml (was the recorder stopped before it closed the bag?): {text}"
+    if path.is_dir():
+        text += f" (`smc bag repair {path}` checks the bag and repairs it)"
     return BagError(f"cannot open bag {path}: {text}")
 
 
