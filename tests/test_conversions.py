@@ -7,6 +7,7 @@ back what we write, and file locks held by this process.
 
 from __future__ import annotations
 
+import array
 import fcntl
 import math
 import os
@@ -136,6 +137,21 @@ def test_command_accepted_in_the_plants_unit(values: list[float]) -> None:
     assert parse_command(msg, "voltage", len(values)) == tuple(values)
 
 
+def test_a_plain_array_without_layout_is_a_command_in_the_plants_unit() -> None:
+    """What ``ros2 topic pub /controller/commands std_msgs/msg/Float64MultiArray '{data: [6.0]}'`` and a
+    ros2_control forward command controller send: no layout, one value per input."""
+    plain = Float64MultiArray()
+    plain.data = [6.0]
+    assert parse_command(plain, "voltage", 1) == (6.0,)
+    assert parse_command(plain, "torque", 1) == (6.0,)
+    three = Float64MultiArray()
+    three.data = [0.1, -0.2, 0.3]
+    assert parse_command(three, "torque", 3) == (0.1, -0.2, 0.3)
+    plain.data = [math.inf]
+    with pytest.raises(CommandError, match="not finite"):
+        parse_command(plain, "voltage", 1)
+
+
 def test_commands_refused_with_the_reason() -> None:
     torque = make_command_msg("torque", 1)
     assert torque.layout.dim[0].label == "newton_metres"
@@ -149,9 +165,24 @@ def test_commands_refused_with_the_reason() -> None:
     with pytest.raises(CommandError, match="not finite"):
         parse_command(bad, "voltage", 1)
     bare = Float64MultiArray()
-    bare.data = [1.0]
-    with pytest.raises(CommandError, match="0 layout dimensions"):
+    bare.data = [1.0, 2.0]
+    with pytest.raises(CommandError, match=r"2 values \(more than inputs\); this plant has 1 input") as err:
         parse_command(bare, "voltage", 1)
+    assert err.value.reason == "wrong_length"
+    huge = Float64MultiArray()
+    huge.data = array.array("d", bytes(8 * 10**6))
+    with pytest.raises(CommandError, match=r"1000000 values \(more"):
+        parse_command(huge, "voltage", 1)
+    shifted = make_command_msg("voltage", 1)
+    shifted.layout.data_offset = 7
+    with pytest.raises(CommandError, match="data_offset 7") as err:
+        parse_command(shifted, "voltage", 1)
+    assert err.value.reason == "layout"
+    strided = make_command_msg("voltage", 1)
+    strided.layout.dim[0].stride = 999
+    with pytest.raises(CommandError, match="stride 999") as err:
+        parse_command(strided, "voltage", 1)
+    assert err.value.reason == "layout"
     odd = make_command_msg("voltage", 1)
     odd.layout.dim[0].label = "amperes"
     with pytest.raises(CommandError, match="'amperes'"):

@@ -186,24 +186,37 @@ def make_command_msg(input_mode: str, n_inputs: int) -> Any:
 def parse_command(msg: Any, input_mode: str, n_inputs: int) -> tuple[float, ...]:
     """The command values if the message is a well-formed command in ``input_mode``'s unit.
 
-    Raises :class:`CommandError` naming what is wrong: no or several dimensions, a unit label that is not the
-    plant's, a size that is not the number of inputs, non-finite values.
+    Two forms are accepted: the project's (one layout dimension labelled with the unit, size = stride = the
+    number of inputs, ``data_offset`` 0), and a plain array without a layout, as ``ros2 topic pub``, rqt or a
+    ros2_control forward command controller sends it: then the values are one per input, in the plant's
+    ``input_mode`` unit. Raises :class:`CommandError` naming what is wrong: several dimensions, a unit label that
+    is not the plant's, a size, stride or offset that does not describe exactly the inputs, more or fewer values
+    than inputs (checked before any value is read: a huge array costs nothing more), non-finite values.
     """
     expected = COMMAND_UNIT_LABELS.get(input_mode)
-    dims = msg.layout.dim
-    if len(dims) != 1:
-        raise CommandError(f"command has {len(dims)} layout dimensions; expected 1 labelled {expected!r}", "layout")
-    label = dims[0].label
-    if label != expected:
-        known = UNIT_LABEL_MODES.get(label)
-        what = f"a {known} command" if known else f"unit label {label!r}"
-        raise CommandError(f"{what} refused: this plant takes {input_mode} ({expected!r})", "wrong_unit")
+    layout = msg.layout
+    dims = layout.dim
     values = msg.data
-    if len(values) != n_inputs or int(dims[0].size) != n_inputs:
-        raise CommandError(
-            f"command has {len(values)} values (layout size {dims[0].size}); this plant has {n_inputs} input(s)",
-            "wrong_length",
-        )
+    n = len(values)
+    if n != n_inputs:
+        what = "more" if n > n_inputs else "fewer"
+        raise CommandError(f"command has {n} values ({what} than inputs); this plant has {n_inputs} input(s)",
+                           "wrong_length")
+    if int(layout.data_offset) != 0:
+        raise CommandError(f"command data_offset {int(layout.data_offset)} refused: the values start at 0", "layout")
+    if len(dims) > 1:
+        raise CommandError(f"command has {len(dims)} layout dimensions; expected none or 1 labelled {expected!r}",
+                           "layout")
+    if dims:
+        label = dims[0].label
+        if label != expected:
+            known = UNIT_LABEL_MODES.get(label)
+            what = f"a {known} command" if known else f"unit label {label!r}"
+            raise CommandError(f"{what} refused: this plant takes {input_mode} ({expected!r})", "wrong_unit")
+        size, stride = int(dims[0].size), int(dims[0].stride)
+        if size != n_inputs or stride != n_inputs:
+            raise CommandError(f"command layout size {size}, stride {stride}; this plant has {n_inputs} input(s) "
+                               "(size = stride = inputs)", "wrong_length" if size != n_inputs else "layout")
     out = tuple(float(v) for v in values)
     for v in out:
         if not math.isfinite(v):

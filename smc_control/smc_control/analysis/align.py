@@ -40,6 +40,7 @@ Choices made here (also in ``docs/analysis.md``):
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -381,10 +382,10 @@ def _controlled_columns(js: JointStateSeries, rec_pos: NDArray[np.float64] | Non
     return list(range(n_all))
 
 
-def _read_previews(path: Path) -> list[Preview]:
+def _read_previews(path: Path, topic: str = tp.REFERENCE) -> list[Preview]:
     """Every decodable ``/reference`` preview, by increasing ``t_first_s``."""
     previews = []
-    for _, msg in read_messages(path, tp.REFERENCE):
+    for _, msg in read_messages(path, topic):
         try:
             previews.append(read_preview(msg))
         except PreviewError:
@@ -500,9 +501,44 @@ def _command_unit(labels: Sequence[str], scenario: Mapping[str, Any]) -> str:
     return "unknown"
 
 
+class MixedBagError(BagError):
+    """A bag that holds more than one experiment (``smc analyze`` exit 2)."""
+
+
+def _records_of_law(series: FloatArraySeries, law: str) -> FloatArraySeries:
+    """The records of the controller that ran ``law`` (their ``law_index`` field)."""
+    from smc_control.laws import LAWS
+
+    names = tuple(LAWS)
+    if law not in names:
+        raise BagError(f"--law {law!r}: accepted {', '.join(names)}")
+    fields = _fields(series)
+    if "law_index" not in fields:
+        raise BagError(f"{series.topic} has no law_index field: the records cannot be told apart by law")
+    keep = series.data[:, fields["law_index"]][:, 0] == float(names.index(law))
+    return dataclasses.replace(series, t_recv_ns=series.t_recv_ns[keep], data=series.data[keep])
+
+
+def _bench_namespace(path: Path, present: Mapping[str, Any], namespace: str | None) -> str:
+    """The namespace of the bench to read: ``namespace`` if given (checked), else the only one in the bag."""
+    found = tp.bench_namespaces(present)
+    if namespace is not None:
+        try:
+            ns = tp.check_namespace(namespace)
+        except ValueError as err:
+            raise BagError(str(err)) from None
+        if found and ns not in found:
+            raise BagError(f"bag {path}: no bench in namespace {ns}; the bag holds {', '.join(found)}")
+        return ns
+    if len(found) > 1:
+        raise MixedBagError(f"bag {path}: holds the topics of {len(found)} benches (namespaces {', '.join(found)}); "
+                            "choose one with --namespace")
+    return found[0] if found else "/"
+
+
 def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_params: Mapping[str, Any] | None = None,
              segments: Sequence[Segment] | None = None, keep_preroll: bool = False,
-             t_max_s: float | None = None) -> BagRun:
+             t_max_s: float | None = None, namespace: str | None = None, law: str | None = None) -> BagRun:
     """Read and align one bag (see the module docstring).
 
     ``trajectory``/``trajectory_params`` are the fallback when the bag does not say which
@@ -512,26 +548,33 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
     samples after that experiment time (``smc sim --duration`` covers 0 <= t_s <= duration).
 
     Raises :class:`~smc_control.bags.BagError` naming what is missing (no ``/joint_states``,
-    fewer than two samples, no reference at all).
+    fewer than two samples, no reference at all), and :class:`MixedBagError` for a bag that holds more than one
+    experiment: the topics of several benches (``namespace`` chooses one: ``/a`` reads ``/a/joint_states`` ...),
+    or, within one bench, previews of several experiment origins, or records of several controllers answering the
+    same samples (``law`` takes the records of the controller running that law).
     """
     path = Path(path)
     present = list_topics(path)
-    if tp.JOINT_STATES not in present:
+    ns = _bench_namespace(path, present, namespace)
+    js_t, state_t, cmd_t, diag_t, ref_t = (tp.in_namespace(t, ns) for t in (
+        tp.JOINT_STATES, tp.CONTROLLER_STATE, tp.CONTROLLER_COMMANDS, tp.PLANT_DIAGNOSTICS, tp.REFERENCE))
+    if js_t not in present:
         have = ", ".join(sorted(present)) or "none"
-        raise BagError(f"bag {path}: no {tp.JOINT_STATES} (the plant's samples); topics present: {have}")
-    wanted = [t for t in (tp.JOINT_STATES, tp.CONTROLLER_STATE, tp.CONTROLLER_COMMANDS, tp.PLANT_DIAGNOSTICS)
-              if t in present and present[t].msgtype == tp.TOPIC_TYPES[t]]
+        raise BagError(f"bag {path}: no {js_t} (the plant's samples); topics present: {have}")
+    wanted = [t for t, root in ((js_t, tp.JOINT_STATES), (state_t, tp.CONTROLLER_STATE),
+                                (cmd_t, tp.CONTROLLER_COMMANDS), (diag_t, tp.PLANT_DIAGNOSTICS))
+              if t in present and present[t].msgtype == tp.TOPIC_TYPES[root]]
     series = read_topics(path, wanted)
-    js = series[tp.JOINT_STATES]
+    js = series[js_t]
     if not isinstance(js, JointStateSeries) or len(js) < 2:
-        raise BagError(f"bag {path}: {tp.JOINT_STATES} holds {len(js)} message(s); at least two are needed")
+        raise BagError(f"bag {path}: {js_t} holds {len(js)} message(s); at least two are needed")
     notes: list[str] = []
 
     # samples: sorted by stamp, each stamp once
     order = np.argsort(js.t_stamp_ns, kind="stable")
     keep = np.concatenate([[True], np.diff(js.t_stamp_ns[order]) > 0])
     if not keep.all():
-        notes.append(f"{int(np.count_nonzero(~keep))} repeated {tp.JOINT_STATES} stamps dropped")
+        notes.append(f"{int(np.count_nonzero(~keep))} repeated {js_t} stamps dropped")
     sel = order[keep]
     all_stamps, all_recv = js.t_stamp_ns[sel], js.t_recv_ns[sel]
 
@@ -550,14 +593,27 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
         scenario["trajectory_params"] = dict(trajectory_params or {})
     scenario["parameters"] = nodes
 
-    rec_series = series.get(tp.CONTROLLER_STATE)
+    rec_series = series.get(state_t)
+    if isinstance(rec_series, FloatArraySeries) and law is not None:
+        rec_series = _records_of_law(rec_series, law)
     recs = _Records(rec_series if isinstance(rec_series, FloatArraySeries) else None, all_stamps, notes)
+    if recs.series is not None and law is None:
+        per_sample = np.bincount(recs.index[recs.index >= 0], minlength=1)
+        doubled = int(np.count_nonzero(per_sample > 1))
+        if doubled > max(10, 0.05 * np.count_nonzero(per_sample)):
+            raise MixedBagError(f"bag {path}: {doubled} samples were answered by {int(per_sample.max())} controllers "
+                                f"({state_t}): two controllers drove one plant; choose one with --law")
     rec_pos = recs.raw("position_rad") if recs.has("position_rad") else None
     cols = _controlled_columns(js, rec_pos, recs.index, scenario)
     n_j = len(cols)
 
-    has_preview = tp.REFERENCE in present and present[tp.REFERENCE].msgtype == tp.TOPIC_TYPES[tp.REFERENCE]
-    previews = _read_previews(path) if has_preview else []
+    has_preview = ref_t in present and present[ref_t].msgtype == tp.TOPIC_TYPES[tp.REFERENCE]
+    previews = _read_previews(path, ref_t) if has_preview else []
+    origins = sorted({p.origin_ns for p in previews})
+    if len(origins) > 1:
+        raise MixedBagError(f"bag {path}: {ref_t} holds {len(origins)} experiment origins "
+                            f"({', '.join(str(o) for o in origins[:4])} ns): two experiments were recorded together "
+                            "and cannot be told apart; record each bench in its own namespace or domain")
     origin = previews[-1].origin_ns if previews else None
     all_t, origin_known = _experiment_time(all_stamps, recs.per_sample("t_s", 1)[:, 0], origin, notes)
 
@@ -585,7 +641,7 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
     if missing.any() and previews:
         reference[missing] = preview_reference(previews, t[missing], n_j)
     if not np.isfinite(reference).any():
-        raise BagError(f"bag {path}: no reference recorded ({tp.CONTROLLER_STATE} records or {tp.REFERENCE} previews)")
+        raise BagError(f"bag {path}: no reference recorded ({state_t} records or {ref_t} previews)")
     if not np.isfinite(reference).all():
         notes.append(f"{int(np.count_nonzero(~np.isfinite(reference).all(axis=1)))} samples: reference interpolated")
         reference = _fill_gaps(t, reference)
@@ -594,7 +650,7 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
         notes.append(f"{int(np.count_nonzero(ref_ok == 0.0))} samples stepped on a held (stale) reference")
 
     # commands, as the plant held them
-    cmd = series.get(tp.CONTROLLER_COMMANDS)
+    cmd = series.get(cmd_t)
     labels: tuple[str, ...] = ()
     if isinstance(cmd, FloatArraySeries) and len(cmd):
         c_order = np.argsort(cmd.t_recv_ns, kind="stable")
@@ -603,7 +659,7 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
     else:
         cmd_recv, cmd_vals = np.zeros(0, np.int64), np.zeros((0, 0))
         n_in = recs.width("command") if recs.has("command") else 1
-        notes.append(f"no {tp.CONTROLLER_COMMANDS} recorded: command taken as the safe input 0")
+        notes.append(f"no {cmd_t} recorded: command taken as the safe input 0")
     command = _applied_commands(recv, cmd_recv, cmd_vals, n_in)
     if not cmd_recv.size or cmd_recv[0] > recv[0]:
         notes.append("samples before the first command: the plant's safe input (0) is taken as applied")
@@ -623,7 +679,7 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
     timing = loop_timing(stamps, recv, cmd_recv if cmd_recv.size else None, answered_stamp_ns=answered,
                          messages={k: v.count for k, v in present.items()})
     timing["stale_source"] = "bag receive times"
-    plant_share = _plant_stale_share(series.get(tp.PLANT_DIAGNOSTICS))
+    plant_share = _plant_stale_share(series.get(diag_t))
     if plant_share is not None:
         timing["stale_command_fraction_bag"] = timing["stale_command_fraction"]
         timing["stale_command_fraction"] = plant_share

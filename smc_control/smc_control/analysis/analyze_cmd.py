@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from smc_control.analysis.align import BagRun, load_run
+from smc_control.analysis.align import BagRun, MixedBagError, load_run
 from smc_control.analysis.experiments import Progress
 from smc_control.analysis.plots import Trace, plot_runs
 from smc_control.analysis.timing import TimingError
@@ -49,6 +49,10 @@ def build_parser(prog: str = "smc analyze") -> argparse.ArgumentParser:
                    help="a parameter of --trajectory (repeatable)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="analyse 0 <= t_s <= S only (as smc sim --duration S)")
+    p.add_argument("--namespace", default=None, metavar="NS",
+                   help="the bench to read when the bag holds several (topics /NS/joint_states, ...)")
+    p.add_argument("--law", default=None, metavar="LAW",
+                   help="when two controllers drove one plant: take the records of the one running LAW")
     p.add_argument("--keep-preroll", action="store_true", help="keep the samples before the origin (t_s < 0)")
     p.add_argument("--no-segments", action="store_true", help="leave per-segment metrics out of the JSON")
     return p
@@ -156,7 +160,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     for bag in ns.bags:
         try:
             runs.append(load_run(bag, trajectory=ns.trajectory, trajectory_params=traj_params,
-                                 keep_preroll=ns.keep_preroll, t_max_s=ns.duration))
+                                 keep_preroll=ns.keep_preroll, t_max_s=ns.duration, namespace=ns.namespace,
+                                 law=ns.law))
+        except MixedBagError as err:
+            print(f"smc analyze: {err}", file=sys.stderr)
+            return 2
         except (BagError, TimingError, ParameterError) as err:
             print(f"smc analyze: {err}", file=sys.stderr)
             return 1

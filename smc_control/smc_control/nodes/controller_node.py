@@ -72,7 +72,7 @@ from smc_msgs_py.conversions import (
     read_preview,
     set_float_data,
 )
-from smc_msgs_py.faults import INPUT_FAULT_TOPICS, InputFaults
+from smc_msgs_py.faults import InputFaults
 from smc_msgs_py.layouts import RecordLayout, controller_state_layout
 from smc_msgs_py.node_util import run_node
 from smc_msgs_py.param_check import refuse_unknown_overrides
@@ -230,8 +230,9 @@ class ControllerNode(Node):
         self._cmd_wire = FixedArrayWire(self._cmd_msg, self.n_inputs)
         self._cmd_pub = self.create_publisher(Float64MultiArray, "~/commands", qos.PUBLISH)
         self._state_pub = self.create_publisher(Float64MultiArray, "~/state", qos.PUBLISH)
-        self.create_subscription(Float64MultiArray, topics.REFERENCE, self._on_reference, qos.REFERENCE_READ)
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_state,
+        self.create_subscription(Float64MultiArray, topics.relative(topics.REFERENCE), self._on_reference,
+                                 qos.REFERENCE_READ)
+        self.create_subscription(JointState, topics.relative(topics.JOINT_STATES), self._on_state,
                                  LOCKSTEP_READ if self.lockstep else qos.LOOP_READ)
         self._setup_input_checks()
         refuse_unknown_overrides(self)
@@ -256,8 +257,7 @@ class ControllerNode(Node):
         self.input_faults = InputFaults(CONTROLLER_FAULTS, self.get_logger().warning,
                                         lambda: self._node_clock.now().nanoseconds * 1.0e-9)
         self._faults_msg = make_record_msg(self.input_faults.layout)
-        self._faults_pub = self.create_publisher(Float64MultiArray, INPUT_FAULT_TOPICS["controller"],
-                                                 qos.SLOW_PUBLISH)
+        self._faults_pub = self.create_publisher(Float64MultiArray, "~/input_faults", qos.SLOW_PUBLISH)
         self._faults_timer = self.create_timer(0.5, self._publish_input_faults)
         self._backward = 0
         self.resets = 0

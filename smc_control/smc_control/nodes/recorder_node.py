@@ -5,7 +5,9 @@ Parameters (all read-only once the node runs):
 - ``bag_path`` (str): the bag folder to create; it must not exist yet. Empty: ``rosbag2_<date>-<time>`` in the
   working directory, as ``ros2 bag record`` names it.
 - ``topics`` (string array): topics to record; empty or unset records every topic discovered (hidden topics
-  excepted). ``/parameter_events`` is always recorded, so parameter changes are in the bag with their times.
+  excepted). Relative names resolve in the node's namespace. ``/parameter_events`` is always recorded, so
+  parameter changes are in the bag with their times; in a namespace, only the events of that namespace's nodes
+  (a bench beside it on the domain does not leak into this bag).
 - ``discovery_period_s`` (double, s): how often the graph is re-scanned, so publishers that start late are caught.
 - ``queue_depth`` (int): history depth of each subscription (KEEP_LAST); 1000 is one second of a 1 kHz topic.
 - ``storage`` (str): ``mcap`` (default, what Jazzy's rosbag2 writes) or ``sqlite3``.
@@ -63,7 +65,8 @@ from smc_msgs_py.topics import RECORDER_NODE
 
 __all__ = ["ALWAYS_RECORDED", "Recorder", "StopFlag", "main", "offered_qos", "subscription_qos"]
 
-ALWAYS_RECORDED = ("/parameter_events",)
+PARAMETER_EVENTS = "/parameter_events"
+ALWAYS_RECORDED = (PARAMETER_EVENTS,)
 SPIN_TIMEOUT_S = 0.1
 DRAIN_QUIET_S = 0.05
 DRAIN_MAX_S = 0.5
@@ -239,6 +242,20 @@ class Recorder(Node):
     def _subscribe(self, topic: str, msgtype: str, conn: Connection, qos: QoSProfile) -> Subscription:
         write = self.bag.write
         now = time.time_ns
+        ns = self.get_namespace()
+        if topic == PARAMETER_EVENTS and ns != "/":
+            # /parameter_events is shared by every node of the domain: keep only this bench's nodes' events
+            from rcl_interfaces.msg import ParameterEvent
+            from rclpy.serialization import deserialize_message
+
+            prefix = ns + "/"
+
+            def on_event(data: bytes) -> None:
+                t = now()
+                if str(deserialize_message(data, ParameterEvent).node).startswith(prefix):
+                    write(conn, t, data)
+
+            return self.create_subscription(_message_class(msgtype), topic, on_event, qos, raw=True)
 
         def on_message(data: bytes) -> None:
             write(conn, now(), data)

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -53,6 +54,7 @@ __all__ = [
     "Experiment",
     "ExperimentError",
     "ExperimentSpec",
+    "OccupiedError",
     "lockstep_period_ns",
     "lockstep_steps",
     "node_parameter_specs",
@@ -82,8 +84,15 @@ LOCKSTEP_TAIL_S = 0.1
 """Lockstep: sim time the plant runs past the experiment's duration before it holds (s)."""
 
 
+MONITOR_PREFIX = "smc_run_monitor_"
+
+
 class ExperimentError(RuntimeError):
     """The experiment could not run (a node died, the origin never came, ...)."""
+
+
+class OccupiedError(ParameterError):
+    """Another experiment's nodes are in the namespace on the domain: nothing was started (``smc run`` exit 2)."""
 
 
 @dataclass
@@ -104,6 +113,11 @@ class ExperimentSpec:
     record: bool = True
     lockstep: bool = False
     """Deterministic sim-time mode (docs/timing.md): the plant publishes /clock and waits for each answer."""
+    namespace: str = "/"
+    """ROS namespace of every node of the bench (``-r __ns:=NS``); benches in other namespaces of the same domain
+    do not mix with this one (docs/runtime.md)."""
+    discovery_wait_s: float = 1.5
+    """How long the monitor watches the graph for another experiment's nodes in ``namespace`` before starting."""
 
     def resolved_run_dir(self) -> Path:
         """Where logs and params.yaml go: ``run_dir``, or ``<bag>_run`` next to the bag."""
@@ -259,10 +273,16 @@ def _trajectory_fields(trajectory: str) -> set[str]:
     return {f.name for f in fields_of(trajectory_class(trajectory).params_type)}
 
 
+def clock_topic(namespace: str) -> str:
+    """The lockstep clock of a bench: ``/clock`` in the root namespace, ``/NS/clock`` in a namespace (every node of
+    the bench gets ``-r /clock:=/NS/clock``, so lockstep benches side by side on one domain keep their own time)."""
+    return topics.in_namespace("/clock", namespace)
+
+
 class _Monitor:
     """The experiment's own rclpy node: learns the origin, watches diagnostics, sets parameters."""
 
-    def __init__(self, domain_id: int | None, sim_time: bool = False) -> None:
+    def __init__(self, domain_id: int | None, sim_time: bool = False, namespace: str = "/") -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.experimental import EventsExecutor
@@ -272,12 +292,16 @@ class _Monitor:
 
         from smc_msgs_py import qos
 
+        self.namespace = topics.check_namespace(namespace)
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
         from rclpy.parameter import Parameter
 
         overrides = [Parameter("use_sim_time", value=True)] if sim_time else []
-        self.node = Node(f"smc_run_monitor_{int(time.time() * 1e3) % 100000}", context=self.context,
+        # in the bench's namespace, named by its start time: two `smc run` started at once see each other
+        self.node = Node(f"{MONITOR_PREFIX}{int(time.time() * 1e3) % 10**10:010d}_{os.getpid()}", context=self.context,
+                         namespace=self.namespace,
+                         cli_args=["--ros-args", "-r", f"/clock:={clock_topic(self.namespace)}"],
                          parameter_overrides=overrides,
                          start_parameter_services=False, enable_rosout=False)
         self.executor = EventsExecutor(context=self.context)
@@ -286,8 +310,38 @@ class _Monitor:
         self.last_diag: dict[str, Any] | None = None
         self.diag_events: list[dict[str, Any]] = []
         self._clients: dict[str, Any] = {}
-        self.node.create_subscription(Float64MultiArray, topics.REFERENCE, self._on_reference, qos.REFERENCE_READ)
-        self.node.create_subscription(Float64MultiArray, topics.PLANT_DIAGNOSTICS, self._on_diag, qos.RECORD)
+        self.node.create_subscription(Float64MultiArray, self.topic(topics.REFERENCE), self._on_reference,
+                                      qos.REFERENCE_READ)
+        self.node.create_subscription(Float64MultiArray, self.topic(topics.PLANT_DIAGNOSTICS), self._on_diag,
+                                      qos.RECORD)
+
+    def topic(self, name: str) -> str:
+        """A root-namespace topic name as it resolves in the bench's namespace."""
+        return topics.in_namespace(name, self.namespace)
+
+    def fqn(self, node: str) -> str:
+        return topics.node_fqn(node, self.namespace)
+
+    def nodes_in_namespace(self) -> list[str]:
+        """Fully qualified names of the nodes the graph shows in the bench's namespace (this monitor excepted)."""
+        own = self.node.get_name()
+        ns = self.namespace
+        return sorted(topics.node_fqn(name, node_ns) for name, node_ns in self.node.get_node_names_and_namespaces()
+                      if node_ns == ns and name != own)
+
+    def occupant(self, wait_s: float) -> list[str]:
+        """The experiment nodes (plant, controller, reference, recorder) already in the bench's namespace, after
+        watching the graph for ``wait_s`` (DDS discovery of the nodes already running)."""
+        names = {self.fqn(n) for n in NODE_MODULES}
+        own = self.fqn(self.node.get_name())
+        deadline = time.monotonic() + wait_s
+        while True:
+            # another experiment's nodes, or the monitor of an `smc run` that started earlier than this one
+            found = [n for n in self.nodes_in_namespace()
+                     if n in names or (n.rpartition("/")[2].startswith(MONITOR_PREFIX) and n < own)]
+            if found or time.monotonic() >= deadline:
+                return found
+            self.spin(0.05)
 
     def _on_reference(self, msg: Any) -> None:
         from smc_msgs_py.conversions import PreviewError, read_preview
@@ -321,12 +375,16 @@ class _Monitor:
             for topic in topics.EXPERIMENT_TOPICS:
                 subscribers.setdefault(topic, []).append(topics.RECORDER_NODE)
         out = []
+        ns = self.namespace
         for topic, node in publishers.items():
-            if node not in {i.node_name for i in self.node.get_publishers_info_by_topic(topic)}:
-                out.append(f"{node} publishing {topic}")
+            name = self.topic(topic)
+            have = {i.node_name for i in self.node.get_publishers_info_by_topic(name) if i.node_namespace == ns}
+            if node not in have:
+                out.append(f"{node} publishing {name}")
         for topic, nodes in subscribers.items():
-            have = {i.node_name for i in self.node.get_subscriptions_info_by_topic(topic)}
-            out += [f"{node} subscribed to {topic}" for node in nodes if node not in have]
+            name = self.topic(topic)
+            have = {i.node_name for i in self.node.get_subscriptions_info_by_topic(name) if i.node_namespace == ns}
+            out += [f"{node} subscribed to {name}" for node in nodes if node not in have]
         return out
 
     def spin(self, seconds: float) -> None:
@@ -346,7 +404,7 @@ class _Monitor:
 
         client = self._clients.get(node)
         if client is None:
-            client = self._clients[node] = self.node.create_client(SetParameters, f"/{node}/set_parameters")
+            client = self._clients[node] = self.node.create_client(SetParameters, f"{self.fqn(node)}/set_parameters")
         deadline = time.monotonic() + timeout_s
         while not client.service_is_ready():
             if time.monotonic() > deadline:
@@ -368,7 +426,7 @@ class _Monitor:
         key = node + "/get"
         client = self._clients.get(key)
         if client is None:
-            client = self._clients[key] = self.node.create_client(GetParameters, f"/{node}/get_parameters")
+            client = self._clients[key] = self.node.create_client(GetParameters, f"{self.fqn(node)}/get_parameters")
         deadline = time.monotonic() + timeout_s
         while not client.service_is_ready():
             if time.monotonic() > deadline:
@@ -418,17 +476,30 @@ class Experiment:
         self.bag.parent.mkdir(parents=True, exist_ok=True)
         params: dict[str, dict[str, Any]] = {k: dict(v) for k, v in self.params.items()}
         if spec.record:
+            # relative names: the recorder resolves them in its namespace, so the bag holds this bench's topics
             params[topics.RECORDER_NODE] = {"bag_path": str(self.bag.resolve()),
-                                           "topics": list(topics.EXPERIMENT_TOPICS)}
+                                           "topics": [topics.relative(t) for t in topics.EXPERIMENT_TOPICS]}
         if spec.lockstep:
             params[topics.PLANT_NODE].setdefault("lockstep_steps", lockstep_steps(spec, self.params))
-        params_file = write_params_file(self.run_dir / "params.yaml", params)
-        self.monitor = _Monitor(spec.domain_id, sim_time=spec.lockstep)
+        ns = topics.check_namespace(spec.namespace)
+        # sections by fully qualified node name (the file applies to this bench's nodes only)
+        params_file = write_params_file(self.run_dir / "params.yaml",
+                                        {topics.node_fqn(k, ns).lstrip("/"): v for k, v in params.items()})
+        self.monitor = _Monitor(spec.domain_id, sim_time=spec.lockstep, namespace=ns)
+        occupied = self.monitor.occupant(spec.discovery_wait_s)
+        if occupied:
+            self.monitor.close()
+            self.monitor = None
+            where = "the root namespace" if ns == "/" else f"namespace {ns}"
+            domain = spec.domain_id if spec.domain_id is not None else os.environ.get("ROS_DOMAIN_ID", "0")
+            raise OccupiedError(f"another experiment is running in {where} on domain {domain}: "
+                                f"{', '.join(occupied)}; choose another --namespace or --domain-id")
+        extra = ["-r", f"__ns:={ns}", "-r", f"/clock:={clock_topic(ns)}"] if ns != "/" else []
         for name, module in NODE_MODULES.items():
             if name == topics.RECORDER_NODE and not spec.record:
                 continue
             self.procs[name] = start_node(name, module, run_dir=self.run_dir, params_file=params_file,
-                                          domain_id=spec.domain_id)
+                                          domain_id=spec.domain_id, extra_args=extra)
 
     def check_alive(self) -> None:
         """ExperimentError naming a node that died (one stopped with :meth:`stop_node` is not a death)."""

@@ -53,9 +53,9 @@ def read_state(bag: str | Path) -> StateSeries:
     return StateSeries(_columns(series), series.t_recv_ns)
 
 
-def diagnostics(bag: str | Path) -> dict[str, np.ndarray]:
-    """``/plant/diagnostics`` as columns (N, size) by field name."""
-    return _columns(bags.read_float_arrays(bag, topics.PLANT_DIAGNOSTICS))
+def diagnostics(bag: str | Path, namespace: str = "/") -> dict[str, np.ndarray]:
+    """``/plant/diagnostics`` (of the bench in ``namespace``) as columns (N, size) by field name."""
+    return _columns(bags.read_float_arrays(bag, topics.in_namespace(topics.PLANT_DIAGNOSTICS, namespace)))
 
 
 @dataclass(frozen=True)
@@ -78,17 +78,17 @@ class PlantTiming:
 
 
 def plant_timing(bag: str | Path, t_range_s: tuple[float, float] | None = None,
-                 origin_ns: int | None = None) -> PlantTiming:
+                 origin_ns: int | None = None, namespace: str = "/") -> PlantTiming:
     """Timing of the plant; ``t_range_s`` (experiment time, needs ``origin_ns``) restricts the window (the share
     of steps without a fresh command is then the difference of the diagnostics' counters across it)."""
-    js = bags.read_joint_states(bag, topics.JOINT_STATES)
+    js = bags.read_joint_states(bag, topics.in_namespace(topics.JOINT_STATES, namespace))
     stamps = js.t_stamp_ns
     if t_range_s is not None and origin_ns is not None:
         t = (stamps - origin_ns) * 1.0e-9
         stamps = stamps[(t >= t_range_s[0]) & (t <= t_range_s[1])]
     periods = np.diff(stamps) * 1.0e-9
     span = (stamps[-1] - stamps[0]) * 1.0e-9 if stamps.size > 1 else 0.0
-    diag = diagnostics(bag)
+    diag = diagnostics(bag, namespace)
     d_stamp = diag["stamp_s"][:, 0]
     inside = np.ones(d_stamp.shape, dtype=bool)
     if t_range_s is not None and origin_ns is not None:

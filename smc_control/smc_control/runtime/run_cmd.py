@@ -1,7 +1,8 @@
 """``smc run`` and ``smc demo``: a scenario through the ROS 2 nodes, recorded to a bag, with its metrics.
 
     smc run [--plant egr] [--law super_twisting] [--surface s2] [--trajectory egr_benchmark] [--duration S]
-            [--bag DIR] [--run-dir DIR] [--param NODE.NAME=VALUE ...] [--domain-id N] [--start-delay S]
+            [--bag DIR] [--run-dir DIR] [--param NODE.NAME=VALUE ...] [--domain-id N] [--namespace NS]
+            [--start-delay S]
     smc demo [--duration S] [--domain-id N] [--param NODE.NAME=VALUE ...]
 
 ``smc run`` starts the recorder, plant, controller and reference nodes as separate processes (same interpreter,
@@ -19,6 +20,10 @@ time is printed.
 
 ``NODE`` in ``--param`` is ``plant``, ``controller`` or ``reference``; names and values are checked against the
 node's schema before anything starts (``smc param list NODE`` on a running node shows them all).
+
+Namespace: ``--namespace NS`` runs every node as ``/NS/<node>`` (``-r __ns:=/NS``): the topics are ``/NS/...``
+and the bag holds this bench's topics only; a bench already running in that namespace on the domain is refused
+(exit 2, naming its nodes). Benches in different namespaces (or domains) run side by side.
 
 Domain: ``--domain-id``, else ``ROS_DOMAIN_ID`` from the environment, else ROS's default (0). DDS discovery
 stays on localhost unless ``ROS_AUTOMATIC_DISCOVERY_RANGE`` says otherwise.
@@ -72,6 +77,9 @@ def _parser(prog: str, demo: bool) -> argparse.ArgumentParser:
     p.add_argument("--param", action="append", default=[], metavar="NODE.NAME=VALUE",
                    help="a node parameter, e.g. controller.lambda_per_s=50 (repeatable)")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID of the nodes (default: environment)")
+    p.add_argument("--namespace", default="/", metavar="NS",
+                   help="ROS namespace of every node of the bench (default: the root); benches in different "
+                        "namespaces run side by side on one domain (docs/runtime.md)")
     p.add_argument("--start-delay", type=float, default=1.0,
                    help="time between the first plant sample and the origin (s, default 1)")
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
@@ -151,7 +159,7 @@ def run_experiment(spec: Any, *, out: Any = sys.stdout) -> int:
         print(f"smc run: run failed: {failure}", file=out)
     if not spec.record:
         return 1 if failure else 0
-    report = bags.check_bag(spec.bag, REQUIRED_TOPICS)
+    report = bags.check_bag(spec.bag, [topics.in_namespace(t, spec.namespace) for t in REQUIRED_TOPICS])
     print(report.summary(), file=out)
     if not report.ok:
         return 1
@@ -159,13 +167,14 @@ def run_experiment(spec: Any, *, out: Any = sys.stdout) -> int:
                                "plant": spec.plant, "law": spec.law, "surface": spec.surface,
                                "trajectory": spec.trajectory, "node_exit_codes": codes}
     try:
-        timing = results.plant_timing(spec.bag, (0.0, duration), origin_ns)
+        timing = results.plant_timing(spec.bag, (0.0, duration), origin_ns, namespace=spec.namespace)
         print(timing.text(), file=out)
         summary["plant_timing"] = timing.__dict__
         # the same alignment and metrics as `smc analyze` (one implementation for a bag's numbers)
         from smc_control.analysis.align import load_run
 
-        metrics = load_run(spec.bag, segments=trajectory.segments(), t_max_s=duration).metrics()
+        metrics = load_run(spec.bag, segments=trajectory.segments(), t_max_s=duration,
+                           namespace=spec.namespace).metrics()
         metrics.pop("segments", None)
     except (bags.BagError, ValueError, KeyError) as err:
         print(f"smc run: metrics unavailable: {err}", file=out)
@@ -234,13 +243,17 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
         if not (args.start_delay >= 0.0 and math.isfinite(args.start_delay)):
             raise ParameterError(f"--start-delay {args.start_delay}: must be >= 0 s")
         domain = _domain(args.domain_id)
+        try:
+            namespace = topics.check_namespace(args.namespace)
+        except ValueError as err:
+            raise ParameterError(f"--namespace: {err}") from None
         overrides = parse_overrides(args.param)
         set_rt_priority(args.rt_priority)
         if demo:
             run_dir = Path("runs") / _timestamp()
             spec = ExperimentSpec(bag=run_dir / "bag", run_dir=run_dir, duration_s=args.duration,
                                   params=overrides, domain_id=domain, start_delay_s=args.start_delay,
-                                  lockstep=args.lockstep)
+                                  lockstep=args.lockstep, namespace=namespace)
         else:
             bag = args.bag
             run_dir = args.run_dir
@@ -249,7 +262,8 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
                 bag = run_dir / "bag"
             spec = ExperimentSpec(plant=args.plant, law=args.law, surface=args.surface, trajectory=args.trajectory,
                                   duration_s=args.duration, bag=bag, run_dir=run_dir, params=overrides,
-                                  domain_id=domain, start_delay_s=args.start_delay, lockstep=args.lockstep)
+                                  domain_id=domain, start_delay_s=args.start_delay, lockstep=args.lockstep,
+                                  namespace=namespace)
         code = run_experiment(spec)
     except ParameterError as err:
         print(f"{prog}: {err}", file=sys.stderr)

@@ -67,7 +67,7 @@ from smc_msgs_py.conversions import (
     parse_command,
     set_float_data,
 )
-from smc_msgs_py.faults import INPUT_FAULT_TOPICS, InputFaults
+from smc_msgs_py.faults import InputFaults
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS, plant_diagnostics_layout
 from smc_msgs_py.node_util import run_node
 from smc_msgs_py.param_check import refuse_unknown_overrides
@@ -115,6 +115,9 @@ NODE_SPECS: dict[str, FieldSpec] = {
                                    doc="watchdog: apply the safe input when no command came for this long"),
     "diagnostics_rate_hz": node_spec("diagnostics_rate_hz", 10.0, lo=0.1, hi=1.0e3, unit="Hz",
                                      doc="rate of periodic /plant/diagnostics records"),
+    "command_topic": node_spec("command_topic", topics.COMMAND_INPUT, read_only=True,
+                               doc="the command input: a topic name resolved in the node's namespace (relative: "
+                                   "controller/commands is the ~/commands of the controller beside it)"),
     "seed": node_spec("seed", 0, lo=0, hi=2**31 - 1, read_only=True, doc="seed of the sensor noise"),
     "lockstep": node_spec("lockstep", False, read_only=True,
                           doc="deterministic sim-time mode: publish /clock and advance one period per answered "
@@ -236,11 +239,12 @@ class PlantNode(Node):
         self._js_wire = JointStateWire(self.plant.joint_names)
         self._diag_layout = plant_diagnostics_layout(self.n_inputs)
         self._diag_msg = make_record_msg(self._diag_layout)
-        self._js_pub = self.create_publisher(JointState, topics.JOINT_STATES, qos.PUBLISH)
-        self._diag_pub = self.create_publisher(Float64MultiArray, topics.PLANT_DIAGNOSTICS, qos.SLOW_PUBLISH)
-        self.create_subscription(Float64MultiArray, topics.CONTROLLER_COMMANDS,
+        self._js_pub = self.create_publisher(JointState, topics.relative(topics.JOINT_STATES), qos.PUBLISH)
+        self._diag_pub = self.create_publisher(Float64MultiArray, "~/diagnostics", qos.SLOW_PUBLISH)
+        self._cmd_sub = self.create_subscription(Float64MultiArray, str(values["command_topic"]),
                                  self._ls_on_command if self.lockstep else self._on_command,
                                  LOCKSTEP_READ if self.lockstep else qos.LOOP_READ)
+        self.command_topic = self._cmd_sub.topic_name
         self._setup_input_faults()
         self._timer = self.create_timer(self.period_s, self._tick)
         self._diag_timer = self.create_timer(1.0 / float(values["diagnostics_rate_hz"]), self._on_diag_timer)
@@ -252,7 +256,7 @@ class PlantNode(Node):
         unit = make_command_msg(self.input_mode, self.n_inputs).layout.dim[0].label
         self.get_logger().info(
             f"plant {self.plant_name} at {self.rate_hz:g} Hz; takes {self.input_mode} ({unit}) on "
-            f"{topics.CONTROLLER_COMMANDS}; watchdog {self.command_timeout_s:g} s; run-time conditions: "
+            f"{self.command_topic}; watchdog {self.command_timeout_s:g} s; run-time conditions: "
             f"{', '.join(sorted(self._condition_names)) or 'none'}"
         )
 
@@ -317,7 +321,7 @@ class PlantNode(Node):
         self.input_faults = InputFaults([f"commands:{r}" for r in COMMAND_FAULTS], self.get_logger().warning,
                                         lambda: self._now_ns() * 1.0e-9)
         self._faults_msg = make_record_msg(self.input_faults.layout)
-        self._faults_pub = self.create_publisher(Float64MultiArray, INPUT_FAULT_TOPICS["plant"], qos.SLOW_PUBLISH)
+        self._faults_pub = self.create_publisher(Float64MultiArray, "~/input_faults", qos.SLOW_PUBLISH)
 
     def _publish_input_faults(self) -> None:
         set_float_data(self._faults_msg, self.input_faults.record())
@@ -414,8 +418,11 @@ class PlantNode(Node):
         self._ls_wait_t0 = 0.0
         self._clock_msg = ClockMsg()
         self._clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, qos.PUBLISH)
-        self.create_subscription(Float64MultiArray, topics.REFERENCE, self._ls_on_reference, qos.REFERENCE_READ)
-        self.create_subscription(Float64MultiArray, topics.CONTROLLER_STATE, self._ls_on_record, LOCKSTEP_READ)
+        # the controller's ~/state beside its ~/commands (the command input's sibling)
+        state_topic = self.command_topic.rpartition("/")[0] + "/state"
+        self.create_subscription(Float64MultiArray, topics.relative(topics.REFERENCE), self._ls_on_reference,
+                                 qos.REFERENCE_READ)
+        self.create_subscription(Float64MultiArray, state_topic, self._ls_on_record, LOCKSTEP_READ)
         self._ls_timer = self.create_timer(0.1, self._ls_wall_tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._ls_publish_clock()
 

@@ -47,6 +47,9 @@ from smc_plant_sim.trajectory_base import Trajectory
 
 __all__ = ["NODE_SPECS", "PreviewCache", "ReferenceNode", "build_trajectory", "main", "reference_parameter_specs"]
 
+_REFERENCE = topics.relative(topics.REFERENCE)
+_JOINT_STATES = topics.relative(topics.JOINT_STATES)
+
 NODE_SPECS: dict[str, FieldSpec] = {
     "trajectory": node_spec("trajectory", "egr_benchmark", choices=tuple(TRAJECTORIES), read_only=True,
                             doc="reference trajectory"),
@@ -145,13 +148,13 @@ class ReferenceNode(Node):
         self.origin_ns: int | None = int(values["start_time_ns"]) or None
         self._now_clock = self.get_clock()
         self.previews = 0
-        self._pub = self.create_publisher(Float64MultiArray, topics.REFERENCE, qos.SLOW_PUBLISH)
+        self._pub = self.create_publisher(Float64MultiArray, _REFERENCE, qos.SLOW_PUBLISH)
         self._state_sub = None
         self.lockstep = bool(values["lockstep"])
         if self.lockstep:
             self._setup_lockstep(values)
         elif self.origin_ns is None and bool(values["auto_start"]):
-            self._state_sub = self.create_subscription(JointState, topics.JOINT_STATES, self._on_state,
+            self._state_sub = self.create_subscription(JointState, _JOINT_STATES, self._on_state,
                                                        qos.LOOP_READ)
         self._timer = self.create_timer(float(values["publish_period_s"]), self._publish)
         self.add_on_set_parameters_callback(self._validate)
@@ -175,7 +178,7 @@ class ReferenceNode(Node):
     def _on_state(self, msg: JointState) -> None:
         if self.origin_ns is not None:
             return
-        if self.count_subscribers(topics.REFERENCE) < int(self._values["wait_subscribers"]):
+        if self.count_subscribers(_REFERENCE) < int(self._values["wait_subscribers"]):
             return
         self._fix_origin(stamp_ns(msg.header.stamp) + round(float(self._values["start_delay_s"]) * NS_PER_S))
 
@@ -205,7 +208,7 @@ class ReferenceNode(Node):
         if now_ns <= 0:
             return
         if self.origin_ns is None:
-            if self._ls_auto and self.count_subscribers(topics.REFERENCE) >= int(self._values["wait_subscribers"]):
+            if self._ls_auto and self.count_subscribers(_REFERENCE) >= int(self._values["wait_subscribers"]):
                 self._fix_origin(now_ns + round(float(self._values["start_delay_s"]) * NS_PER_S))
         elif self._ls_last_ns is None:
             self._publish()  # the sim-time timer may not have fired yet: the plant waits for this first preview
