@@ -93,7 +93,9 @@ def test_parse_command_accepts_only_well_formed_finite_commands(dim: list[Dim], 
         assert err.reason in COMMAND_FAULTS
         return
     assert len(out) == n and all(math.isfinite(v) for v in out)
-    assert len(dim) == 1 and dim[0].label == COMMAND_UNIT_LABELS[mode] and dim[0].size == n
+    # the project's form, or a plain array without layout (one value per input in the plant's unit)
+    assert not dim or (len(dim) == 1 and dim[0].label == COMMAND_UNIT_LABELS[mode] and dim[0].size == n
+                       and dim[0].stride == n)
 
 
 @given(st.lists(st.floats(allow_nan=False, width=64), min_size=1, max_size=4), st.floats(-100, 0), st.floats(0, 100))

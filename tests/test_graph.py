@@ -177,3 +177,151 @@ def test_a_plain_array_at_1_8_v_moves_the_egr_plant_to_its_constant_voltage_bala
     finally:
         mon.close()
         stop_processes([plant])
+
+
+def test_a_second_controller_on_one_plant_is_detected_and_made_safe(tmp_path: Path, fresh_domain_id: int) -> None:
+    """Stands for ``ros2 topic pub -r 1000 /controller/commands std_msgs/msg/Float64MultiArray '{data: [-3.0]}'``
+    beside a plant driven at +3 V (issue 11's case: both were applied), then ``ros2 topic echo
+    /plant/diagnostics`` and ``/plant/input_faults``: the plant applies its safe input while two publishers
+    exist, counts the refused commands, and takes commands again once one is left."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from smc_control.runtime.experiment import _Monitor
+    from smc_msgs_py import qos
+    from smc_msgs_py.conversions import read_record
+
+    plant = start_node("plant", "smc_plant_sim.nodes.plant_node", run_dir=tmp_path, domain_id=fresh_domain_id)
+    mon = _Monitor(fresh_domain_id)
+    try:
+        states = _collect(mon, JointState, topics.JOINT_STATES, qos.LOOP_READ)
+        diags = _collect(mon, Float64MultiArray, topics.PLANT_DIAGNOSTICS, qos.RECORD)
+        faults = _collect(mon, Float64MultiArray, "/plant/input_faults", qos.RECORD)
+        first = mon.node.create_publisher(Float64MultiArray, topics.CONTROLLER_COMMANDS, qos.PUBLISH)
+        plus, minus = Float64MultiArray(), Float64MultiArray()
+        plus.data, minus.data = [3.0], [-3.0]
+        deadline = time.monotonic() + 60.0
+        while first.get_subscription_count() == 0 or not states:
+            assert time.monotonic() < deadline, "the plant never came up"
+            mon.spin(0.05)
+        mon.node.create_timer(0.001, lambda: first.publish(plus))
+        mon.spin(1.0)
+        rec = read_record(diags[-1])
+        assert rec["applied_input"][0] == 3.0 and rec["command_sources"][0] == 1.0
+        # a second node publishes on the same input
+        other = _Monitor(fresh_domain_id)
+        second = other.node.create_publisher(Float64MultiArray, topics.CONTROLLER_COMMANDS, qos.PUBLISH)
+        other.node.create_timer(0.001, lambda: second.publish(minus))
+        t_end = time.monotonic() + 1.5
+        while time.monotonic() < t_end:
+            mon.spin(0.01)
+            other.spin(0.01)
+        safe = [read_record(m) for m in diags[-5:]]
+        assert all(r["command_sources"][0] == 2.0 and r["applied_input"][0] == 0.0 for r in safe[-3:]), safe
+        assert any(read_record(m)["event"][0] == 3.0 for m in diags)  # the foreign_source event
+        # the motor torque is the one of 0 V, K_a (0 - K_a w)/R (back-EMF only): neither +3 V nor -3 V is applied
+        from smc_plant_sim.plants.egr import EgrParams
+
+        p = EgrParams()
+        k_a = p.k_em_nm_per_a * p.gear_ratio
+        for s in states[-200:]:
+            assert abs(s.effort[0] + k_a * k_a * s.velocity[0] / p.resistance_20c_ohm) < 1e-6, (s.effort, s.velocity)
+        counts = read_record(faults[-1])
+        assert counts["commands:foreign_source"][0] > 100
+        log = (tmp_path / "logs" / "plant.log").read_text()
+        assert "2 publishers on /controller/commands" in log
+        # the second source leaves: control resumes with the one left
+        other.close()
+        mon.spin(1.5)
+        rec = read_record(diags[-1])
+        assert rec["command_sources"][0] == 1.0 and rec["applied_input"][0] == 3.0 and rec["watchdog_active"][0] == 0
+    finally:
+        mon.close()
+        stop_processes([plant])
+
+
+def _merge(out: Path, parts: list[tuple[Path, str, int]]) -> Path:
+    """One bag from several: each part's topics moved into a namespace ('/' keeps them) and its log times
+    shifted by the given ns (what a recorder hearing two experiments on the same names would write)."""
+    from rosbags.rosbag2 import Reader, Writer
+
+    from smc_control.bags import jazzy_typestore
+
+    ts = jazzy_typestore()
+    with Writer(out, version=9) as w:
+        conns: dict[tuple[str, str], Any] = {}
+        for path, ns, shift in parts:
+            with Reader(path) as r:
+                for conn, t, data in r.messages():
+                    topic = conn.topic if conn.topic == "/parameter_events" else topics.in_namespace(conn.topic, ns)
+                    key = (topic, conn.msgtype)
+                    if key not in conns:
+                        conns[key] = w.add_connection(topic, conn.msgtype, typestore=ts)
+                    w.write(conns[key], t + shift, data)
+    return out
+
+
+def test_smc_analyze_refuses_a_bag_of_two_experiments_unless_told_which(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    """Stands for ``ros2 bag info`` showing two benches' topics in one bag, and for ``smc analyze`` of the bag
+    issue 10 found (two origins, two controllers on one plant): exit 2 with the reason; ``--namespace`` or
+    ``--law`` say which to take."""
+    import test_analysis  # the analysis tests' bag builder
+
+    from smc_control.analysis import analyze_cmd
+
+    res = test_analysis.synthetic_result(duration_s=1.0)
+    test_analysis.write_run_bag(tmp_path / "one", res)
+    # a second experiment 2.0005 s later: its own origin, its samples between the first one's
+    monkeypatch.setattr(test_analysis, "ORIGIN_NS", test_analysis.ORIGIN_NS + 2_000_500_000)
+    test_analysis.write_run_bag(tmp_path / "two", res)
+    cases = {
+        "benches": (_merge(tmp_path / "benches", [(tmp_path / "one", "a", 0), (tmp_path / "two", "b", 0)]),
+                    "benches (namespaces /a, /b); choose one with --namespace", ["--namespace", "a"]),
+        "origins": (_merge(tmp_path / "origins", [(tmp_path / "one", "/", 0), (tmp_path / "two", "/", 0)]),
+                    "2 experiment origins", None),
+        "controllers": (_merge(tmp_path / "controllers", [(tmp_path / "one", "/", 0), (tmp_path / "one", "/", 7)]),
+                        "answered by 2 controllers", None),
+    }
+    for name, (bag, text, choose) in cases.items():
+        assert analyze_cmd.main([str(bag)]) == 2, name
+        err = capsys.readouterr().err
+        assert text in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, (name, err)
+        if choose:
+            assert analyze_cmd.main([str(bag), *choose, "--json"]) == 0, capsys.readouterr().err
+            capsys.readouterr()
+    alone = load_run(tmp_path / "one")
+    chosen = load_run(cases["benches"][0], namespace="/a")
+    assert chosen.metrics()["rms_error_rad"] == pytest.approx(alone.metrics()["rms_error_rad"])
+
+
+def test_smc_run_refuses_a_namespace_where_an_experiment_runs(tmp_path: Path, fresh_domain_id: int) -> None:
+    """Stands for ``ros2 node list`` before starting: a second ``smc run`` into the namespace of a running one
+    exits 2, naming the running nodes and suggesting --namespace or --domain-id, and starts nothing."""
+    first = subprocess.Popen([*SMC, "run", "--duration", "30", "--bag", str(tmp_path / "first"), "--domain-id",
+                              str(fresh_domain_id), "--namespace", "lab"], stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, text=True)
+    try:
+        assert first.stdout is not None
+        for line in first.stdout:
+            if "experiment running" in line:
+                break
+        else:
+            pytest.fail("the first run never started")
+        done = subprocess.run([*SMC, "run", "--duration", "2", "--bag", str(tmp_path / "second"), "--domain-id",
+                               str(fresh_domain_id), "--namespace", "lab"], capture_output=True, text=True,
+                              timeout=120, check=False)
+        assert done.returncode == 2, done.stdout + done.stderr
+        err = done.stderr.strip()
+        assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+        assert "another experiment is running in namespace /lab" in err
+        assert all(n in err for n in ("/lab/plant", "/lab/controller", "/lab/reference", "/lab/recorder")), err
+        assert "--namespace" in err and "--domain-id" in err
+        assert not (tmp_path / "second").exists()
+        assert first.poll() is None  # the running experiment was left alone
+    finally:
+        first.send_signal(2)
+        try:
+            first.wait(60)
+        except subprocess.TimeoutExpired:
+            first.kill()

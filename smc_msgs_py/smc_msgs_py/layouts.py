@@ -57,7 +57,8 @@ PREVIEW_DIM_LABELS: tuple[str, str, str] = ("samples", "joints", "derivatives")
 GAIN_PREFIX = "gain:"
 """Record fields named ``gain:<name>`` carry a law's reported gains, one component per controlled joint."""
 
-DIAGNOSTIC_EVENTS: dict[str, int] = {"periodic": 0, "watchdog_tripped": 1, "commands_resumed": 2}
+DIAGNOSTIC_EVENTS: dict[str, int] = {"periodic": 0, "watchdog_tripped": 1, "commands_resumed": 2,
+                                     "foreign_source": 3}
 """Values of the ``event`` field of ``/plant/diagnostics``."""
 
 
@@ -148,7 +149,8 @@ def controller_state_layout(n_joints: int, n_inputs: int, gain_names: Sequence[s
 
 PLANT_DIAGNOSTICS_FIELDS: tuple[tuple[str, str, str, str], ...] = (
     ("stamp_s", "1", "s", "the plant sample time the record describes (ROS time, Unix epoch)"),
-    ("event", "1", "", "0 periodic, 1 watchdog tripped at this sample, 2 commands resumed (DIAGNOSTIC_EVENTS)"),
+    ("event", "1", "", "0 periodic, 1 watchdog tripped at this sample, 2 commands resumed, 3 a second command "
+                       "source appeared (DIAGNOSTIC_EVENTS)"),
     ("watchdog_active", "1", "", "1 while the safe input is applied for lack of commands"),
     ("command_age_s", "1", "s", "time since the last accepted command (NaN before the first)"),
     ("command_timeout_s", "1", "s", "the watchdog's timeout"),
@@ -162,6 +164,7 @@ PLANT_DIAGNOSTICS_FIELDS: tuple[tuple[str, str, str, str], ...] = (
     ("window_rate_hz", "1", "Hz", "step rate since the previous periodic record"),
     ("window_max_period_s", "1", "s", "longest step period since the previous periodic record"),
     ("applied_input", "M", "V or N m", "the input applied over the last step (the safe input when tripped)"),
+    ("command_sources", "1", "", "publishers on the command input (more than 1: a fault, the safe input is applied)"),
 )
 """The fields of ``/plant/diagnostics``; M = number of plant inputs."""
 

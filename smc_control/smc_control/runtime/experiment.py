@@ -116,8 +116,9 @@ class ExperimentSpec:
     namespace: str = "/"
     """ROS namespace of every node of the bench (``-r __ns:=NS``); benches in other namespaces of the same domain
     do not mix with this one (docs/runtime.md)."""
-    discovery_wait_s: float = 1.5
-    """How long the monitor watches the graph for another experiment's nodes in ``namespace`` before starting."""
+    discovery_wait_s: float = 3.0
+    """How long the monitor watches the graph for another experiment's nodes in ``namespace`` before starting
+    (one period of Fast DDS's participant announcements)."""
 
     def resolved_run_dir(self) -> Path:
         """Where logs and params.yaml go: ``run_dir``, or ``<bag>_run`` next to the bag."""
@@ -335,13 +336,18 @@ class _Monitor:
         names = {self.fqn(n) for n in NODE_MODULES}
         own = self.fqn(self.node.get_name())
         deadline = time.monotonic() + wait_s
-        while True:
+        def found() -> list[str]:
             # another experiment's nodes, or the monitor of an `smc run` that started earlier than this one
-            found = [n for n in self.nodes_in_namespace()
-                     if n in names or (n.rpartition("/")[2].startswith(MONITOR_PREFIX) and n < own)]
-            if found or time.monotonic() >= deadline:
-                return found
+            return [n for n in self.nodes_in_namespace()
+                    if n in names or (n.rpartition("/")[2].startswith(MONITOR_PREFIX) and n < own)]
+
+        while not found() and time.monotonic() < deadline:
             self.spin(0.05)
+        if found():  # the rest of that experiment's nodes, to name them all (discovery shows them one by one)
+            settle = time.monotonic() + 3.0
+            while not names <= set(found()) and time.monotonic() < settle:
+                self.spin(0.05)
+        return found()
 
     def _on_reference(self, msg: Any) -> None:
         from smc_msgs_py.conversions import PreviewError, read_preview
@@ -519,10 +525,12 @@ class Experiment:
         if mon.origin_ns is None and not self._start_sent:
             while missing := mon.missing(self.spec.record):
                 self.check_alive()
+                self._check_not_doubled(mon)
                 if time.monotonic() > deadline:
                     raise ExperimentError(f"the nodes were not ready within {limit:g} s: no {', '.join(missing)} "
                                           f"(logs in {self.run_dir / 'logs'})")
                 mon.spin(0.05)
+            self._check_not_doubled(mon)
             start_ns = LOCKSTEP_START_NS if self.spec.lockstep else mon.now_ns()
             origin = start_ns + round(self.spec.start_delay_s * 1e9)
             answer = mon.set_parameters(topics.REFERENCE_NODE, {"start_time_ns": origin},
@@ -536,6 +544,17 @@ class Experiment:
                 raise ExperimentError(f"no reference preview within {limit:g} s (logs in {self.run_dir / 'logs'})")
             mon.spin(0.05)
         return mon.origin_ns
+
+    def _check_not_doubled(self, mon: _Monitor) -> None:
+        """OccupiedError if an experiment node's name appears twice in the namespace: another experiment that
+        discovery had not shown before the start (the origin is never given to a graph of two experiments)."""
+        names = {mon.fqn(n) for n in NODE_MODULES}
+        seen = mon.nodes_in_namespace()
+        doubled = sorted({n for n in seen if n in names and seen.count(n) > 1})
+        if doubled:
+            raise OccupiedError(f"another experiment is running in namespace {mon.namespace}: {', '.join(doubled)} "
+                                "twice on the graph; stopped before the origin (choose another --namespace or "
+                                "--domain-id)")
 
     @property
     def origin_ns(self) -> int | None:

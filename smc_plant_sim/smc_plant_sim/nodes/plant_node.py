@@ -24,6 +24,12 @@ a log line says so, and ``/plant/diagnostics`` gets an ``event`` record at once;
 after that resumes control (another event). A step is "without a fresh command" when no command was accepted
 between the previous tick and this one; the share is counted from the first accepted command on.
 
+One experiment per plant: the plant counts the publishers on its command input every ``SOURCE_CHECK_PERIOD_S``
+(graph API). With more than one (a second controller, a ``ros2 topic pub`` beside the controller, another bench
+on the same names) it logs an error naming them, publishes a ``foreign_source`` diagnostics event, applies its
+safe input and refuses every command (counted as ``commands:foreign_source``) until one publisher is left; the
+next command then resumes control (the ``commands_resumed`` event), as after a watchdog trip.
+
 Commands are refused (counted, never fatal) when the layout's unit label is not the plant's input unit, the
 size is not the number of inputs, or a value is not finite (:func:`smc_msgs_py.conversions.parse_command`).
 A command beyond the input limits (the supply voltage, the torque limits) is clamped to them and applied. Both
@@ -93,6 +99,12 @@ LOCKSTEP_READ = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliabilit
 sample is ever in flight, so nothing queues)."""
 
 CLOCK_TOPIC = "/clock"
+
+FOREIGN_SOURCE = "foreign_source"
+"""Input fault key (``commands:foreign_source``): a command refused because the input has several publishers."""
+
+SOURCE_CHECK_PERIOD_S = 0.05
+"""How often the plant counts the publishers on its command input (s, steady clock)."""
 
 MAX_CATCH_UP_S = 1.0
 """Longest stretch of time one tick integrates (s); longer gaps are dropped, not simulated."""
@@ -246,6 +258,11 @@ class PlantNode(Node):
                                  LOCKSTEP_READ if self.lockstep else qos.LOOP_READ)
         self.command_topic = self._cmd_sub.topic_name
         self._setup_input_faults()
+        self.command_sources = 0
+        self._foreign = False
+        # the graph is watched on the steady clock (also in lockstep, where the node's clock is the step counter)
+        self._sources_timer = self.create_timer(SOURCE_CHECK_PERIOD_S, self._check_sources,
+                                                clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._timer = self.create_timer(self.period_s, self._tick)
         self._diag_timer = self.create_timer(1.0 / float(values["diagnostics_rate_hz"]), self._on_diag_timer)
         if self.lockstep:
@@ -318,14 +335,38 @@ class PlantNode(Node):
         """Counters of refused/clamped commands (:mod:`smc_msgs_py.faults`), published on /plant/input_faults
         with every periodic diagnostics record; log lines at most one per reason every 5 s."""
         self._u_lo, self._u_hi = (float(x) for x in self.plant.input_limits)
-        self.input_faults = InputFaults([f"commands:{r}" for r in COMMAND_FAULTS], self.get_logger().warning,
-                                        lambda: self._now_ns() * 1.0e-9)
+        self.input_faults = InputFaults([f"commands:{r}" for r in (*COMMAND_FAULTS, FOREIGN_SOURCE)],
+                                        self.get_logger().warning, lambda: self._now_ns() * 1.0e-9)
         self._faults_msg = make_record_msg(self.input_faults.layout)
         self._faults_pub = self.create_publisher(Float64MultiArray, "~/input_faults", qos.SLOW_PUBLISH)
 
     def _publish_input_faults(self) -> None:
         set_float_data(self._faults_msg, self.input_faults.record())
         self._faults_pub.publish(self._faults_msg)
+
+    def _check_sources(self) -> None:
+        """One experiment per plant: more than one publisher on the command input is a fault. From the moment it
+        is seen the safe input is applied and every command is refused (counted as ``foreign_source``) until
+        one publisher is left; then the next accepted command resumes control, as after a watchdog trip."""
+        n = self.count_publishers(self.command_topic)
+        if n == self.command_sources:
+            return
+        self.command_sources = n
+        if n > 1 and not self._foreign:
+            self._foreign = True
+            now = self._now_ns()
+            self._advance_to(now)
+            self._u = self._safe
+            self.watchdog_active = True
+            who = sorted(topics.node_fqn(i.node_name, i.node_namespace)
+                         for i in self.get_publishers_info_by_topic(self.command_topic))
+            self.get_logger().error(
+                f"{n} publishers on {self.command_topic} ({', '.join(who)}): a second command source is a fault; "
+                f"applying the safe input {self._safe} until one is left")
+            self._publish_diag(now, "foreign_source")
+        elif n <= 1 and self._foreign:
+            self._foreign = False
+            self.get_logger().warning(f"{n} publisher(s) on {self.command_topic}: the next command resumes control")
 
     def _on_command(self, msg: Float64MultiArray) -> None:
         try:
@@ -339,6 +380,10 @@ class PlantNode(Node):
         if clamped:
             self.input_faults.count("commands:beyond_limit",
                                     f"command beyond the input limits [{self._u_lo:g}, {self._u_hi:g}]: clamped")
+        if self._foreign:  # counted by reason (input faults), not with the malformed ones
+            self.input_faults.count(f"commands:{FOREIGN_SOURCE}",
+                                    f"command refused: {self.command_sources} publishers on {self.command_topic}")
+            return
         now = self._now_ns()
         self._advance_to(now)
         self._u_cmd = u
@@ -380,6 +425,7 @@ class PlantNode(Node):
             "commands_rejected": self.commands_rejected,
             "mean_rate_hz": mean_rate,
             "applied_input": self._u,
+            "command_sources": float(self.command_sources),
         }
         if event == "periodic":
             window = (t_ns - self._window_t0_ns) * 1.0e-9 if self._window_t0_ns is not None else 0.0
