@@ -1,19 +1,18 @@
-"""Start-up check of a node's parameter overrides: an entry that names no parameter of the node is refused.
+"""Start-up check of a node's parameter overrides: an entry that names no parameter of the node is warned about.
 
-ROS 2 ignores an override (``--ros-args -p`` or a ``--params-file`` entry for the node) that the node never
-declares, so a misspelt gain would run silently with its default. The project's nodes call
-:func:`refuse_unknown_overrides` after declaring everything: the process then ends with exit code 2 and one line
-naming the entries (:func:`smc_msgs_py.node_util.run_node` turns the ParameterError into that). Invalid values of
-declared parameters are refused by :func:`smc_msgs_py.ros_params.declare_specs` already.
+ROS 2 ignores an override (``--ros-args -p`` or a ``--params-file`` entry for the node, a ``/**`` section
+included) that the node never declares; a node of this project does the same, as every ROS node does, but says
+so: :func:`warn_unknown_overrides`, called after declaring everything, logs ONE warning naming every such entry,
+so a misspelt gain does not run silently with its default. Invalid values of declared parameters still refuse
+start-up (:func:`smc_msgs_py.ros_params.declare_specs`: exit code 2, one line). ``smc run --params-file`` checks a
+file against the experiment's nodes before starting any (``smc_control.runtime.experiment``).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from smc_msgs_py.schema import ParameterError
-
-__all__ = ["refuse_unknown_overrides", "unknown_overrides"]
+__all__ = ["unknown_overrides", "warn_unknown_overrides"]
 
 
 def unknown_overrides(node: Any) -> list[str]:
@@ -22,9 +21,10 @@ def unknown_overrides(node: Any) -> list[str]:
     return sorted(name for name in overrides if not node.has_parameter(name))
 
 
-def refuse_unknown_overrides(node: Any) -> None:
-    """ParameterError naming every override the node does not declare."""
+def warn_unknown_overrides(node: Any) -> list[str]:
+    """Log one warning naming every override the node does not declare (ignored, as ROS ignores them)."""
     unknown = unknown_overrides(node)
     if unknown:
-        raise ParameterError(f"{node.get_name()}: unknown parameter(s) {', '.join(unknown)} given at start-up "
-                             "(parameters file or -p); not a parameter of this node")
+        node.get_logger().warning(f"ignoring parameter(s) {', '.join(unknown)} given at start-up (parameters file "
+                                  "or -p): not parameters of this node")
+    return unknown

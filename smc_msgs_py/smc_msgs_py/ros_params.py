@@ -29,6 +29,7 @@ __all__ = [
     "descriptor",
     "format_value",
     "node_spec",
+    "own_changes",
     "parse_text",
     "ros_type",
     "ros_value",
@@ -139,6 +140,20 @@ def with_changes(node_name: str, specs: Mapping[str, FieldSpec], values: Mapping
         if spec is None:
             raise ParameterError(f"{node_name}: unknown parameter {p.name!r}")
         out[p.name] = check_value(spec, p.value, f"{node_name}.{p.name}")
+    return out
+
+
+def own_changes(specs: Mapping[str, FieldSpec], values: Mapping[str, Any], params: Any) -> list[Any]:
+    """The parameters of ``params`` that are the node's own (in ``specs``) and change a value.
+
+    What the nodes' callbacks act on. The others pass untouched: rclpy's own parameters (``use_sim_time``,
+    ``start_type_description_service``; rclpy applies them itself) and values equal to the ones in force, so that
+    ``ros2 param load`` of a node's own ``ros2 param dump`` changes nothing and is refused nothing."""
+    out = []
+    for p in params:
+        if p.name in specs and (p.name not in values or values[p.name] != p.value
+                                or type(values[p.name]) is not type(p.value)):
+            out.append(p)
     return out
 
 

@@ -75,8 +75,16 @@ from smc_msgs_py.conversions import (
 from smc_msgs_py.faults import InputFaults
 from smc_msgs_py.layouts import RecordLayout, controller_state_layout
 from smc_msgs_py.node_util import run_node
-from smc_msgs_py.param_check import refuse_unknown_overrides
-from smc_msgs_py.ros_params import check_value, declare_specs, node_spec, schema_specs, validation_result, with_changes
+from smc_msgs_py.param_check import warn_unknown_overrides
+from smc_msgs_py.ros_params import (
+    check_value,
+    declare_specs,
+    node_spec,
+    own_changes,
+    schema_specs,
+    validation_result,
+    with_changes,
+)
 from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, from_mapping
 from smc_plant_sim.backend import warm_kernels
 from smc_plant_sim.nodes.plant_node import LOCKSTEP_READ
@@ -235,7 +243,7 @@ class ControllerNode(Node):
         self.create_subscription(JointState, topics.relative(topics.JOINT_STATES), self._on_state,
                                  LOCKSTEP_READ if self.lockstep else qos.LOOP_READ)
         self._setup_input_checks()
-        refuse_unknown_overrides(self)
+        warn_unknown_overrides(self)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
         self.get_logger().info(
@@ -405,7 +413,7 @@ class ControllerNode(Node):
         return values, build_law(values, self.plant, self.laws, self.period_s)
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
-        return validation_result(self._candidate, params)
+        return validation_result(self._candidate, own_changes(self._specs, self._values, params))
 
     def _set_stamp_rules(self, values: dict[str, Any]) -> None:
         self._gap_reset_s = float(values["gap_reset_s"])
@@ -413,6 +421,9 @@ class ControllerNode(Node):
         self._stamp_tol_ns = 0 if self.lockstep else round(float(values["stamp_tolerance_s"]) * 1.0e9)
 
     def _apply(self, params: list[Parameter]) -> None:
+        params = own_changes(self._specs, self._values, params)
+        if not params:
+            return
         if all(p.name in STAMP_RULES for p in params):  # no new law for these
             values = dict(self._values)
             values.update({p.name: check_value(self._specs[p.name], p.value, p.name) for p in params})

@@ -4,8 +4,8 @@ Parameters (all read-only once the node runs):
 
 - ``bag_path`` (str): the bag folder to create; it must not exist yet. Empty: ``rosbag2_<date>-<time>`` in the
   working directory, as ``ros2 bag record`` names it.
-- ``topics`` (string array): topics to record; empty or unset records every topic discovered (hidden topics
-  excepted). Relative names resolve in the node's namespace. ``/parameter_events`` is always recorded, so
+- ``topics`` (string array): topics to record; ``['*']`` (the default) or empty records every topic discovered
+  (hidden topics excepted). Relative names resolve in the node's namespace. ``/parameter_events`` is always recorded, so
   parameter changes are in the bag with their times; in a namespace, only the events of that namespace's nodes
   (a bench beside it on the domain does not leak into this bag).
 - ``discovery_period_s`` (double, s): how often the graph is re-scanned, so publishers that start late are caught.
@@ -14,6 +14,9 @@ Parameters (all read-only once the node runs):
 - ``flush_period_s`` (double, s): at least this often the open MCAP chunk is closed and handed to the OS
   (sqlite3: the transaction committed), so a recorder killed with SIGKILL loses at most about this much of the
   recording; ``smc bag repair BAG`` makes such a bag readable (docs/recording.md). Default 1 s.
+
+A start-up override the node does not declare (``-p bag_pth:=...``, a params-file key) is ignored with one
+warning naming it, as on every node of the project.
 
 Choices made here:
 
@@ -51,7 +54,6 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
@@ -61,11 +63,14 @@ from rosbags.interfaces import Connection, Qos
 from smc_control.bags import BagError, RawBagWriter, make_qos
 from smc_msgs_py.environment import apply_defaults
 from smc_msgs_py.node_util import apply_realtime_priority
+from smc_msgs_py.param_check import warn_unknown_overrides
 from smc_msgs_py.topics import RECORDER_NODE
 
 __all__ = ["ALWAYS_RECORDED", "Recorder", "StopFlag", "main", "offered_qos", "subscription_qos"]
 
 PARAMETER_EVENTS = "/parameter_events"
+ALL_TOPICS = "*"
+"""The ``topics`` default: every topic discovered."""
 ALWAYS_RECORDED = (PARAMETER_EVENTS,)
 SPIN_TIMEOUT_S = 0.1
 DRAIN_QUIET_S = 0.05
@@ -147,10 +152,12 @@ class Recorder(Node):
         bag_path = self.declare_parameter(
             "bag_path", "", ParameterDescriptor(description="bag folder to create (must not exist)", **ro)
         ).value
+        # a typed default: rclpy cannot declare an empty string array (it infers the type from the value)
         topics = self.declare_parameter(
             "topics",
-            Parameter.Type.STRING_ARRAY,
-            ParameterDescriptor(description="topics to record; empty = every topic discovered", **ro),
+            [ALL_TOPICS],
+            ParameterDescriptor(description=f"topics to record (relative names resolve in the node's namespace); "
+                                            f"[{ALL_TOPICS!r}] or empty = every topic discovered", **ro),
         ).value
         period_s = self.declare_parameter(
             "discovery_period_s",
@@ -185,6 +192,7 @@ class Recorder(Node):
         if not bag_path:
             bag_path = time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
         self._wanted: set[str] | None = None
+        topics = [t for t in (topics or []) if t != ALL_TOPICS]
         if topics:
             self._wanted = {self.resolve_topic_name(t) for t in topics} | set(ALWAYS_RECORDED)
         self.bag = RawBagWriter(Path(bag_path), storage=str(storage)).open()
@@ -193,6 +201,7 @@ class Recorder(Node):
         self._t_open_ns = time.time_ns()
         self._timer = self.create_timer(float(period_s), self.discover)
         self._flush_timer = self.create_timer(float(flush_s), self.bag.flush)
+        warn_unknown_overrides(self)
         self.discover()
         what = "every topic" if self._wanted is None else ", ".join(sorted(self._wanted))
         self.get_logger().info(f"recording {what} to {self.bag.path}")

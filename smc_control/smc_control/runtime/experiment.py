@@ -116,6 +116,9 @@ class ExperimentSpec:
     namespace: str = "/"
     """ROS namespace of every node of the bench (``-r __ns:=NS``); benches in other namespaces of the same domain
     do not mix with this one (docs/runtime.md)."""
+    params_file: Path | None = None
+    """A user's ROS parameters file (``smc run --params-file``): checked by :func:`read_user_params_file` (its
+    values are in ``params``) and passed to every node after the experiment's own file."""
     discovery_wait_s: float = 3.0
     """How long the monitor watches the graph for another experiment's nodes in ``namespace`` before starting
     (one period of Fast DDS's participant announcements)."""
@@ -150,6 +153,47 @@ def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, str]]:
             raise ParameterError(f"--param {item!r}: expected NODE.NAME=VALUE (e.g. controller.lambda_per_s=50)")
         out.setdefault(node, {})[name] = value.strip()
     return out
+
+
+RCLPY_PARAMETERS = ("use_sim_time", "start_type_description_service")
+"""Parameters rclpy declares on every node itself."""
+
+RECORDER_PARAMETERS = ("bag_path", "topics", "discovery_period_s", "queue_depth", "storage", "flush_period_s")
+
+
+def read_user_params_file(spec: ExperimentSpec, path: Path) -> tuple[dict[str, dict[str, Any]], list[str]]:
+    """A user's parameters file checked against the experiment's nodes, as the nodes will read it.
+
+    Returns (the values for the plant, controller and reference, to be checked with the experiment's other
+    choices by :func:`validate_overrides`; warnings naming the keys a node does not declare, which the nodes
+    ignore, as ROS does). ParameterError (one line) for a missing or unreadable file, broken YAML, a file that is
+    no parameters file, and a node section that names no node of the experiment (a misspelt ``/plnt:``)."""
+    from smc_msgs_py.params_file import read_params_file
+
+    pf = read_params_file(path)
+    ns = topics.check_namespace(spec.namespace)
+    fqns = {name: topics.node_fqn(name, ns) for name in NODE_MODULES}
+    unmatched = pf.unmatched_sections(fqns.values())
+    if unmatched:
+        raise ParameterError(f"parameters file {path}: section(s) {', '.join(unmatched)} name no node of the "
+                             f"experiment ({', '.join(sorted(fqns.values()))})")
+    specs = node_parameter_specs(spec)
+    values: dict[str, dict[str, Any]] = {}
+    warnings = []
+    for name, fqn in fqns.items():
+        given = pf.for_node(fqn)
+        known = set(specs.get(name, RECORDER_PARAMETERS)) | set(RCLPY_PARAMETERS)
+        unknown = sorted(k for k in given if k not in known and not k.startswith("qos_overrides."))
+        if unknown:
+            warnings.append(f"parameters file {path}: {fqn} ignores {', '.join(unknown)} (not parameters of "
+                            "this node)")
+        if name in specs:
+            values[name] = {k: v for k, v in given.items() if k in specs[name]}
+            for k, v in values[name].items():  # ROS does not convert: an integer for a double refuses start-up
+                if specs[name][k].kind is float and isinstance(v, int) and not isinstance(v, bool):
+                    raise ParameterError(f"parameters file {path}: {fqn}.{k} = {v} is an integer; the node declares "
+                                         f"a double (write {v}.0)")
+    return values, warnings
 
 
 def _check_choice(kind: str, name: str, table: Mapping[str, str]) -> None:
@@ -501,6 +545,8 @@ class Experiment:
             raise OccupiedError(f"another experiment is running in {where} on domain {domain}: "
                                 f"{', '.join(occupied)}; choose another --namespace or --domain-id")
         extra = ["-r", f"__ns:={ns}", "-r", f"/clock:={clock_topic(ns)}"] if ns != "/" else []
+        if spec.params_file is not None:
+            extra += ["--params-file", str(Path(spec.params_file).resolve())]
         for name, module in NODE_MODULES.items():
             if name == topics.RECORDER_NODE and not spec.record:
                 continue

@@ -2,7 +2,7 @@
 
     smc run [--plant egr] [--law super_twisting] [--surface s2] [--trajectory egr_benchmark] [--duration S]
             [--bag DIR] [--run-dir DIR] [--param NODE.NAME=VALUE ...] [--domain-id N] [--namespace NS]
-            [--start-delay S]
+            [--params-file FILE] [--start-delay S]
     smc demo [--duration S] [--domain-id N] [--param NODE.NAME=VALUE ...]
 
 ``smc run`` starts the recorder, plant, controller and reference nodes as separate processes (same interpreter,
@@ -20,6 +20,12 @@ time is printed.
 
 ``NODE`` in ``--param`` is ``plant``, ``controller`` or ``reference``; names and values are checked against the
 node's schema before anything starts (``smc param list NODE`` on a running node shows them all).
+
+Parameters file: ``--params-file FILE`` (ROS 2 format: ``/**`` and node sections, as ``ros2 run ... --ros-args
+--params-file`` reads it) is read and checked before anything starts: a missing file, broken YAML or a section
+naming no node of the experiment exit 2 with one line; a value of the wrong type or out of range exits 2 naming
+it; a key a node does not declare is ignored with one warning naming it (as the node itself does). The file is
+passed to every node after the experiment's own, and ``--param`` entries win over it.
 
 Namespace: ``--namespace NS`` runs every node as ``/NS/<node>`` (``-r __ns:=/NS``): the topics are ``/NS/...``
 and the bag holds this bench's topics only; a bench already running in that namespace on the domain is refused
@@ -77,6 +83,9 @@ def _parser(prog: str, demo: bool) -> argparse.ArgumentParser:
     p.add_argument("--param", action="append", default=[], metavar="NODE.NAME=VALUE",
                    help="a node parameter, e.g. controller.lambda_per_s=50 (repeatable)")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID of the nodes (default: environment)")
+    p.add_argument("--params-file", type=Path, default=None, metavar="FILE",
+                   help="a ROS 2 parameters file for the nodes (sections by node name, /** for all); checked "
+                        "before anything starts, --param entries win over it")
     p.add_argument("--namespace", default="/", metavar="NS",
                    help="ROS namespace of every node of the bench (default: the root); benches in different "
                         "namespaces run side by side on one domain (docs/runtime.md)")
@@ -264,6 +273,18 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
                                   duration_s=args.duration, bag=bag, run_dir=run_dir, params=overrides,
                                   domain_id=domain, start_delay_s=args.start_delay, lockstep=args.lockstep,
                                   namespace=namespace)
+        if args.params_file is not None:
+            from dataclasses import replace
+
+            from smc_control.runtime.experiment import read_user_params_file
+
+            spec = replace(spec, params_file=args.params_file)
+            from_file, warnings = read_user_params_file(spec, args.params_file)
+            for line in warnings:
+                print(f"{prog}: warning: {line}", file=sys.stderr)
+            merged = {node: {**from_file.get(node, {}), **spec.params.get(node, {})}
+                      for node in {*from_file, *spec.params}}
+            spec = replace(spec, params={k: v for k, v in merged.items() if v})
         code = run_experiment(spec)
     except ParameterError as err:
         print(f"{prog}: {err}", file=sys.stderr)

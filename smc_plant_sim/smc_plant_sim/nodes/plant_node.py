@@ -76,8 +76,8 @@ from smc_msgs_py.conversions import (
 from smc_msgs_py.faults import InputFaults
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS, plant_diagnostics_layout
 from smc_msgs_py.node_util import run_node
-from smc_msgs_py.param_check import refuse_unknown_overrides
-from smc_msgs_py.ros_params import declare_specs, node_spec, schema_specs, validation_result, with_changes
+from smc_msgs_py.param_check import warn_unknown_overrides
+from smc_msgs_py.ros_params import declare_specs, node_spec, own_changes, schema_specs, validation_result, with_changes
 from smc_msgs_py.schema import FieldSpec, ParameterError, ParamSet, fields_of, from_mapping, replace
 from smc_plant_sim.plants.base import Plant
 from smc_plant_sim.registry import PLANTS, plant_class
@@ -269,7 +269,7 @@ class PlantNode(Node):
             self._setup_lockstep(int(values["lockstep_steps"]), float(values["diagnostics_rate_hz"]))
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
-        refuse_unknown_overrides(self)
+        warn_unknown_overrides(self)
         unit = make_command_msg(self.input_mode, self.n_inputs).layout.dim[0].label
         self.get_logger().info(
             f"plant {self.plant_name} at {self.rate_hz:g} Hz; takes {self.input_mode} ({unit}) on "
@@ -549,9 +549,12 @@ class PlantNode(Node):
         return values
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
-        return validation_result(self._candidate, params)
+        return validation_result(self._candidate, own_changes(self._specs, self._values, params))
 
     def _apply(self, params: list[Parameter]) -> None:
+        params = own_changes(self._specs, self._values, params)
+        if not params:
+            return
         values = self._candidate(params)
         now = self._now_ns()
         self._advance_to(now)  # a condition changes from now on, not from the previous tick

@@ -40,7 +40,8 @@ from std_msgs.msg import Float64MultiArray
 from smc_msgs_py import qos, topics
 from smc_msgs_py.conversions import NS_PER_S, make_preview_msg, stamp_ns
 from smc_msgs_py.node_util import run_node
-from smc_msgs_py.ros_params import declare_specs, node_spec, schema_specs, validation_result, with_changes
+from smc_msgs_py.param_check import warn_unknown_overrides
+from smc_msgs_py.ros_params import declare_specs, node_spec, own_changes, schema_specs, validation_result, with_changes
 from smc_msgs_py.schema import FieldSpec, ParameterError, from_mapping
 from smc_plant_sim.registry import PLANTS, TRAJECTORIES, plant_class, trajectory_class
 from smc_plant_sim.trajectory_base import Trajectory
@@ -159,6 +160,7 @@ class ReferenceNode(Node):
         self._timer = self.create_timer(float(values["publish_period_s"]), self._publish)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
+        warn_unknown_overrides(self)
         if self.origin_ns is not None:
             how = f"{self.origin_ns} ns"
         elif self._state_sub is not None:
@@ -260,9 +262,12 @@ class ReferenceNode(Node):
         return values
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
-        return validation_result(self._candidate, params)
+        return validation_result(self._candidate, own_changes(self._specs, self._values, params))
 
     def _apply(self, params: list[Parameter]) -> None:
+        params = own_changes(self._specs, self._values, params)
+        if not params:
+            return
         values = self._candidate(params)
         self._values = values
         start = int(values["start_time_ns"])
