@@ -1,32 +1,61 @@
-"""The EGR benchmark through the nodes: ``ros2 launch smc_control egr_benchmark.launch.py [bag_path:=DIR]``.
+"""The EGR benchmark through the nodes: ``ros2 launch smc_control egr_benchmark.launch.py [ARG:=VALUE ...]``.
 
-Starts the plant (``egr``), the reference (``egr_benchmark``), the controller (super-twisting on the surface S2,
-both changeable with ``law:=`` / ``surface:=``) and the recorder (every topic, into ``bag_path``; by default
-``runs/egr_benchmark_<date>-<time>`` under the working directory). Stop with Ctrl-C: the recorder closes the bag.
+Arguments: ``namespace`` (default: none; every node and topic of the bench moves under it, so benches in
+different namespaces share a domain without mixing), ``plant`` (``egr``), ``law`` (``super_twisting``),
+``surface`` (``s2``), ``trajectory`` (``egr_benchmark``), ``bag_path`` (default
+``runs/egr_benchmark_<date>-<time>`` under the working directory).
 
-The reference waits for two subscriptions to ``/reference`` (controller and recorder) before it fixes the
-experiment time origin, so the bag holds the whole run. DDS discovery stays on this machine
-(``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) unless the variable is already set.
+Starts the recorder (the bench's own topics, relative names resolved in its namespace, into ``bag_path``), the
+plant, the controller and the reference. The reference waits for two subscriptions to ``reference`` (controller
+and recorder) before it fixes the experiment time origin, so the bag holds the whole run.
 
-Needs a full ROS 2 Jazzy install (``launch``, ``launch_ros``). Without one, ``smc demo`` / ``smc run`` start the
-same four processes (docs/runtime.md).
+The experiment is one whole: when ANY node exits (a refused ``law:=nonsense`` makes the controller exit 2 at
+start-up, a crash, Ctrl-C), launch's on-exit handler shuts the whole launch down, so every other node gets
+SIGINT and the recorder closes the bag (``metadata.yaml`` with the counts). Nothing runs on with a loop that
+cannot close. DDS discovery stays on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) unless the
+variable is already set.
+
+Needs a full ROS 2 Jazzy install (``launch``, ``launch_ros``). Without one, ``smc run`` (``--namespace``,
+``--law``, ...) starts the same four processes with the same rules (docs/runtime.md).
 """
 
 import time
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable
+from launch.actions import DeclareLaunchArgument, RegisterEventHandler, SetEnvironmentVariable, Shutdown
+from launch.event_handlers import OnProcessExit
 from launch.substitutions import EnvironmentVariable, LaunchConfiguration
 from launch_ros.actions import Node
 
-PLANT = "egr"
-TRAJECTORY = "egr_benchmark"
+from smc_msgs_py import topics
+
+ARGUMENTS = {
+    "namespace": ("", "ROS namespace of the whole bench (empty: the root namespace)"),
+    "plant": ("egr", "plant model"),
+    "law": ("super_twisting", "control law"),
+    "surface": ("s2", "sliding surface"),
+    "trajectory": ("egr_benchmark", "reference trajectory"),
+    "bag_path": (time.strftime("runs/egr_benchmark_%Y%m%d-%H%M%S"), "bag folder the recorder creates (must not exist)"),
+}
 
 
 def generate_launch_description() -> LaunchDescription:
-    bag_path = LaunchConfiguration("bag_path")
-    law = LaunchConfiguration("law")
-    surface = LaunchConfiguration("surface")
+    arg = {name: LaunchConfiguration(name) for name in ARGUMENTS}
+    ns = arg["namespace"]
+    nodes = [
+        Node(package="smc_control", executable="recorder", name="recorder", namespace=ns, output="screen",
+             parameters=[{"bag_path": arg["bag_path"],
+                          "topics": [topics.relative(t) for t in topics.EXPERIMENT_TOPICS]}]),
+        Node(package="smc_plant_sim", executable="plant", name="plant", namespace=ns, output="screen",
+             parameters=[{"plant": arg["plant"]}]),
+        Node(package="smc_control", executable="controller", name="controller", namespace=ns, output="screen",
+             parameters=[{"plant": arg["plant"], "law": arg["law"], "surface": arg["surface"]}]),
+        Node(package="smc_plant_sim", executable="reference", name="reference", namespace=ns, output="screen",
+             parameters=[{"plant": arg["plant"], "trajectory": arg["trajectory"], "wait_subscribers": 2}]),
+    ]
+    # any node's exit ends the experiment: the others get SIGINT, the recorder closes the bag
+    on_exit = [RegisterEventHandler(OnProcessExit(target_action=node, on_exit=[
+        Shutdown(reason="a node of the experiment exited: the whole experiment stops")])) for node in nodes]
     return LaunchDescription(
         [
             # keep an explicit choice, else LOCALHOST
@@ -34,40 +63,9 @@ def generate_launch_description() -> LaunchDescription:
                 "ROS_AUTOMATIC_DISCOVERY_RANGE",
                 EnvironmentVariable("ROS_AUTOMATIC_DISCOVERY_RANGE", default_value="LOCALHOST"),
             ),
-            DeclareLaunchArgument(
-                "bag_path",
-                default_value=time.strftime("runs/egr_benchmark_%Y%m%d-%H%M%S"),
-                description="bag folder the recorder creates (must not exist)",
-            ),
-            DeclareLaunchArgument("law", default_value="super_twisting", description="control law"),
-            DeclareLaunchArgument("surface", default_value="s2", description="sliding surface"),
-            Node(
-                package="smc_control",
-                executable="recorder",
-                name="recorder",
-                output="screen",
-                parameters=[{"bag_path": bag_path}],
-            ),
-            Node(
-                package="smc_plant_sim",
-                executable="plant",
-                name="plant",
-                output="screen",
-                parameters=[{"plant": PLANT}],
-            ),
-            Node(
-                package="smc_control",
-                executable="controller",
-                name="controller",
-                output="screen",
-                parameters=[{"plant": PLANT, "law": law, "surface": surface}],
-            ),
-            Node(
-                package="smc_plant_sim",
-                executable="reference",
-                name="reference",
-                output="screen",
-                parameters=[{"plant": PLANT, "trajectory": TRAJECTORY, "wait_subscribers": 2}],
-            ),
+            *(DeclareLaunchArgument(name, default_value=default, description=text)
+              for name, (default, text) in ARGUMENTS.items()),
+            *nodes,
+            *on_exit,
         ]
     )
