@@ -6,6 +6,7 @@ PIPQUIET := 2>&1 | { grep -v '^WARNING: Location .* is ignored' || true; }
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+PACKAGES := smc_msgs_py smc_plant_sim smc_control
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export PYTHONDONTWRITEBYTECODE = 1
 
@@ -20,6 +21,14 @@ $(STAMP): requirements.txt smc_msgs_py/setup.py smc_plant_sim/setup.py smc_contr
 		-e ./smc_msgs_py -e ./smc_plant_sim -e ./smc_control $(PIPQUIET)
 	@# setup.cfg puts executables where `ros2 run` looks ($$prefix/lib/<pkg>); expose `smc` on PATH too
 	ln -sf ../lib/smc_control/smc $(VENV)/bin/smc
+	@# editable installs skip setup.py's data_files: link them (ament index marker, package.xml, launch files), so
+	@# that the venv is a ROS prefix (AMENT_PREFIX_PATH=$(VENV): ament_index_python, `ros2 run`, `ros2 launch`)
+	for pkg in $(PACKAGES); do \
+		mkdir -p $(VENV)/share/ament_index/resource_index/packages $(VENV)/share/$$pkg && \
+		ln -sf $(CURDIR)/$$pkg/resource/$$pkg $(VENV)/share/ament_index/resource_index/packages/$$pkg && \
+		ln -sf $(CURDIR)/$$pkg/package.xml $(VENV)/share/$$pkg/package.xml; \
+	done
+	ln -sfn $(CURDIR)/smc_control/launch $(VENV)/share/smc_control/launch
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -157,6 +157,67 @@ def test_launch_file_stops_the_whole_experiment_when_any_node_exits(launch_actio
     assert kinds.count("RegisterEventHandler") == len(nodes)
 
 
+# ---- the venv is a ROS prefix ------------------------------------------------------------------------------------
+
+
+def _data_files(pkg: str, monkeypatch: pytest.MonkeyPatch) -> list[tuple[str, list[str]]]:
+    """The ``data_files`` of a package's setup.py (read by running it with ``setup`` captured)."""
+    import setuptools
+
+    seen: dict[str, Any] = {}
+    monkeypatch.setattr(setuptools, "setup", lambda **kw: seen.update(kw))
+    monkeypatch.chdir(REPO / pkg)
+    runpy.run_path(str(REPO / pkg / "setup.py"))
+    return list(seen["data_files"])
+
+
+def test_the_venv_is_a_ros_prefix_for_ament_index_and_ros2_run(monkeypatch: pytest.MonkeyPatch,
+                                                               fresh_domain_id: int) -> None:
+    """Stands for ``AMENT_PREFIX_PATH=.venv ros2 pkg prefix <pkg>``, ``ros2 pkg executables`` and
+    ``ros2 run smc_plant_sim plant``: ament_index_python finds every package in the venv (its resource index
+    entry, ``share/<pkg>/package.xml``, every data file setup.py installs) and the executables in
+    ``lib/<pkg>``; the plant started from there runs and stops on SIGINT."""
+    import signal
+
+    for pkg in PACKAGES:
+        for folder, files in _data_files(pkg, monkeypatch):
+            for f in files:
+                assert (VENV / folder / Path(f).name).is_file(), (pkg, folder, f)
+    probe = ("import json, os\n"
+             "from ament_index_python.packages import get_package_prefix, get_package_share_directory\n"
+             f"pkgs = {list(PACKAGES)!r}\n"
+             "print(json.dumps({p: [get_package_prefix(p), get_package_share_directory(p),\n"
+             "    sorted(os.listdir(os.path.join(get_package_prefix(p), 'lib', p)))\n"
+             "    if os.path.isdir(os.path.join(get_package_prefix(p), 'lib', p)) else []] for p in pkgs}))\n")
+    env = dict(os.environ, AMENT_PREFIX_PATH=str(VENV))
+    done = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, timeout=60,
+                          check=True)
+    import json
+
+    found = json.loads(done.stdout)
+    for pkg in PACKAGES:
+        prefix, share, executables = found[pkg]
+        assert Path(prefix) == VENV and Path(share) == VENV / "share" / pkg
+        assert (Path(share) / "package.xml").is_file()
+        assert set(executables) >= set(EXECUTABLES.get(pkg, ())), (pkg, executables)
+    # `ros2 run smc_plant_sim plant` runs <prefix>/lib/smc_plant_sim/plant
+    plant = VENV / "lib" / "smc_plant_sim" / "plant"
+    assert os.access(plant, os.X_OK)
+    proc = subprocess.Popen([str(plant)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if "plant egr at" in line:
+                break
+        else:
+            pytest.fail("the plant never started")
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(30) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
 # ---- colcon build ----------------------------------------------------------------------------------------------
 
 
