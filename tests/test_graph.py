@@ -325,3 +325,57 @@ def test_smc_run_refuses_a_namespace_where_an_experiment_runs(tmp_path: Path, fr
             first.wait(60)
         except subprocess.TimeoutExpired:
             first.kill()
+
+
+def test_plant_and_controller_publish_standard_diagnostics(tmp_path: Path, fresh_domain_id: int) -> None:
+    """Stands for ``ros2 topic echo /diagnostics`` (what rqt_robot_monitor reads) on a bench in namespace
+    ``d``: a DiagnosticArray from ``/d/plant`` and ``/d/controller`` about once a second, with the rate, the
+    stale fraction, the watchdog state and the fault counts; the plant's turns to WARN, watchdog tripped, when
+    the controller is stopped."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    from smc_control.runtime.experiment import _Monitor
+    from smc_msgs_py import qos
+
+    ns_args = ["-r", "__ns:=/d"]
+    procs = {name: start_node(name, module, run_dir=tmp_path / name, domain_id=fresh_domain_id,
+                              extra_args=ns_args)
+             for name, module in (("plant", "smc_plant_sim.nodes.plant_node"),
+                                  ("controller", "smc_control.nodes.controller_node"),
+                                  ("reference", "smc_plant_sim.nodes.reference_node"))}
+    mon = _Monitor(fresh_domain_id, namespace="/d")
+    arrays: list[Any] = _collect(mon, DiagnosticArray, topics.DIAGNOSTICS, qos.RECORD)
+    try:
+        def statuses(name: str) -> list[tuple[int, Any]]:
+            return [(a.header.stamp.sec * 10**9 + a.header.stamp.nanosec, s) for a in arrays for s in a.status
+                    if s.name == name]
+
+        deadline = time.monotonic() + 90.0
+        while time.monotonic() < deadline and not (
+                len([s for _, s in statuses("/d/plant") if s.level == DiagnosticStatus.OK]) >= 2
+                and len([s for _, s in statuses("/d/controller") if s.level == DiagnosticStatus.OK]) >= 2):
+            mon.spin(0.2)
+        for name in ("/d/plant", "/d/controller"):
+            seen = statuses(name)
+            ok = [s for _, s in seen if s.level == DiagnosticStatus.OK]
+            assert len(ok) >= 2, (name, [(s.level, s.message) for _, s in seen])
+            values = {kv.key: kv.value for kv in ok[-1].values}
+            assert {"rate_hz", "stale_fraction", "faults_total"} <= set(values), values
+            assert 500.0 < float(values["rate_hz"]) < 1500.0, values  # the 1 kHz loop, on a loaded machine
+            assert 0.0 <= float(values["stale_fraction"]) <= 0.05
+            periods = np.diff([t for t, _ in seen]) * 1e-9
+            assert np.all((periods > 0.5) & (periods < 2.0)), periods  # about 1 Hz
+            assert ok[-1].hardware_id == "egr"
+        plant_values = {kv.key: kv.value for kv in [s for _, s in statuses("/d/plant")][-1].values}
+        assert plant_values["watchdog"] == "released" and plant_values["command_sources"] == "1"
+        stop_processes([procs["controller"]])
+        n_before = len(statuses("/d/plant"))
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and len(statuses("/d/plant")) < n_before + 2:
+            mon.spin(0.2)
+        last = statuses("/d/plant")[-1][1]
+        assert last.level == DiagnosticStatus.WARN and "watchdog tripped" in last.message, last
+        assert {kv.key: kv.value for kv in last.values}["watchdog"] == "tripped"
+    finally:
+        mon.close()
+        stop_processes(list(procs.values()))

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -72,6 +73,7 @@ from smc_msgs_py.conversions import (
     read_preview,
     set_float_data,
 )
+from smc_msgs_py.diagnostics import OK, WARN, DiagnosticsPublisher
 from smc_msgs_py.faults import InputFaults
 from smc_msgs_py.layouts import RecordLayout, controller_state_layout
 from smc_msgs_py.node_util import run_node
@@ -243,6 +245,10 @@ class ControllerNode(Node):
         self.create_subscription(JointState, topics.relative(topics.JOINT_STATES), self._on_state,
                                  LOCKSTEP_READ if self.lockstep else qos.LOOP_READ)
         self._setup_input_checks()
+        self.steps = 0
+        self.steps_stale_reference = 0
+        self._dg_prev = (time.monotonic(), 0, 0, 0)
+        self._diagnostics = DiagnosticsPublisher(self, self.plant.name, self._diagnostic_values)
         warn_unknown_overrides(self)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
@@ -377,6 +383,9 @@ class ControllerNode(Node):
         cmd = tuple(lo if c < lo else (hi if c > hi else c) for c in cmd)
         self._cmd_pub.publish(self._cmd_wire.payload(cmd))
         self._last_law_cmd = law_cmd
+        self.steps += 1
+        if not ok:
+            self.steps_stale_reference += 1
 
         gains = out.gains
         if tuple(gains) != self._gain_names:
@@ -402,6 +411,28 @@ class ControllerNode(Node):
             else:
                 vals += v
         self._state_pub.publish(self._state_wire.payload(vals))
+
+    def _diagnostic_values(self) -> tuple[int, str, dict[str, Any]]:
+        """``/diagnostics`` (1 Hz): level, message and the values of the last second (steady clock)."""
+        t, steps, stale, faults = time.monotonic(), self.steps, self.steps_stale_reference, self.input_faults.total
+        t0, steps0, stale0, faults0 = self._dg_prev
+        self._dg_prev = (t, steps, stale, faults)
+        rate = (steps - steps0) / (t - t0) if t > t0 else math.nan
+        share = (stale - stale0) / (steps - steps0) if steps > steps0 else math.nan
+        if self.preview is None:
+            level, text = WARN, "waiting for the reference: no commands sent"
+        elif steps == steps0:
+            level, text = WARN, "no joint states: no commands sent"
+        elif faults > faults0 or share > 0.0:
+            level, text = WARN, f"{faults - faults0} input faults, {100.0 * share:.1f} % of steps on a held reference"
+        else:
+            level, text = OK, f"law {self.law.name} on {self.law.context.config.surface}"
+        values: dict[str, Any] = {
+            "rate_hz": rate, "stale_fraction": share, "law": self.law.name, "switches": self.switches,
+            "resets": self.resets, "faults_total": faults, "previews_rejected": self.previews_rejected,
+        }
+        values.update({f"faults {k}": n for k, n in self.input_faults.counts.items() if n})
+        return level, text, values
 
     # -- parameters -----------------------------------------------------------------------------------------
     def _candidate(self, params: Sequence[Parameter]) -> tuple[dict[str, Any], Law]:

@@ -73,6 +73,7 @@ from smc_msgs_py.conversions import (
     parse_command,
     set_float_data,
 )
+from smc_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from smc_msgs_py.faults import InputFaults
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS, plant_diagnostics_layout
 from smc_msgs_py.node_util import run_node
@@ -102,6 +103,9 @@ CLOCK_TOPIC = "/clock"
 
 FOREIGN_SOURCE = "foreign_source"
 """Input fault key (``commands:foreign_source``): a command refused because the input has several publishers."""
+
+STALE_WARN_SHARE = 0.05
+"""``/diagnostics`` warns when more than this share of the last second's steps had no fresh command."""
 
 SOURCE_CHECK_PERIOD_S = 0.05
 """How often the plant counts the publishers on its command input (s, steady clock)."""
@@ -263,6 +267,8 @@ class PlantNode(Node):
         # the graph is watched on the steady clock (also in lockstep, where the node's clock is the step counter)
         self._sources_timer = self.create_timer(SOURCE_CHECK_PERIOD_S, self._check_sources,
                                                 clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._dg_prev = (time.monotonic(), 0, 0, 0)
+        self._diagnostics = DiagnosticsPublisher(self, self.plant_name, self._diagnostic_values)
         self._timer = self.create_timer(self.period_s, self._tick)
         self._diag_timer = self.create_timer(1.0 / float(values["diagnostics_rate_hz"]), self._on_diag_timer)
         if self.lockstep:
@@ -399,6 +405,33 @@ class PlantNode(Node):
             self._publish_diag(now, "commands_resumed")
         else:
             self._u = u
+
+    def _diagnostic_values(self) -> tuple[int, str, dict[str, Any]]:
+        """``/diagnostics`` (1 Hz): level, message and the values of the last second (steady clock)."""
+        t, steps, stale, commanded = time.monotonic(), self.steps, self.steps_stale, self.steps_commanded
+        t0, steps0, stale0, commanded0 = self._dg_prev
+        self._dg_prev = (t, steps, stale, commanded)
+        rate = (steps - steps0) / (t - t0) if t > t0 else math.nan
+        share = (stale - stale0) / (commanded - commanded0) if commanded > commanded0 else math.nan
+        if self._foreign:
+            level, text = ERROR, f"{self.command_sources} command sources: safe input applied"
+        elif self.watchdog_active:
+            level, text = WARN, ("waiting for commands: safe input applied" if self._last_cmd_ns is None else
+                                 "watchdog tripped: no commands, safe input applied")
+        elif share > STALE_WARN_SHARE:
+            level, text = WARN, f"{100.0 * share:.1f} % of steps without a fresh command"
+        else:
+            level, text = OK, "commands applied"
+        values: dict[str, Any] = {
+            "rate_hz": rate, "nominal_rate_hz": self.rate_hz, "stale_fraction": share,
+            "watchdog": "tripped" if self.watchdog_active else "released",
+            "command_timeout_s": self.command_timeout_s, "command_topic": self.command_topic,
+            "command_sources": self.command_sources, "commands_accepted": self.commands_accepted,
+            "commands_rejected": self.commands_rejected, "faults_total": self.input_faults.total,
+            "applied_input": self._u,
+        }
+        values.update({f"faults {k}": n for k, n in self.input_faults.counts.items() if n})
+        return level, text, values
 
     def _on_diag_timer(self) -> None:
         if self._t_ns is not None:
