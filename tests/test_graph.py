@@ -379,3 +379,53 @@ def test_plant_and_controller_publish_standard_diagnostics(tmp_path: Path, fresh
     finally:
         mon.close()
         stop_processes(list(procs.values()))
+
+
+def test_oversized_arrays_and_bad_offsets_or_strides_are_refused_and_counted(tmp_path: Path,
+                                                                            fresh_domain_id: int) -> None:
+    """Stands for ``ros2 topic pub`` of a 10^4-element array, and of commands with ``data_offset: 7`` or
+    ``stride: 999``, to a running plant (issue 11: the others were accepted): each is refused and counted on
+    ``/plant/input_faults``, and none is applied. (A 10^6-element array, 8 MB, never reaches the plant's
+    best-effort reader here: the transport drops it before rclpy sees it, so there is nothing to count; the
+    check itself costs the same for any length: tests/test_conversions.py.)"""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from smc_control.runtime.experiment import _Monitor
+    from smc_msgs_py import qos
+    from smc_msgs_py.conversions import make_command_msg, read_record, set_float_data
+
+    plant = start_node("plant", "smc_plant_sim.nodes.plant_node", run_dir=tmp_path, domain_id=fresh_domain_id)
+    mon = _Monitor(fresh_domain_id)
+    try:
+        states = _collect(mon, JointState, topics.JOINT_STATES, qos.LOOP_READ)
+        faults = _collect(mon, Float64MultiArray, "/plant/input_faults", qos.RECORD)
+        diags = _collect(mon, Float64MultiArray, topics.PLANT_DIAGNOSTICS, qos.RECORD)
+        pub = mon.node.create_publisher(Float64MultiArray, topics.CONTROLLER_COMMANDS, qos.PUBLISH)
+        deadline = time.monotonic() + 60.0
+        while pub.get_subscription_count() == 0 or not states or not faults:
+            assert time.monotonic() < deadline, "the plant never came up"
+            mon.spin(0.05)
+        mon.spin(0.3)
+        huge = Float64MultiArray()
+        set_float_data(huge, [6.0] * 10**4)
+        shifted = make_command_msg("voltage", 1)
+        set_float_data(shifted, [6.0])
+        shifted.layout.data_offset = 7
+        strided = make_command_msg("voltage", 1)
+        set_float_data(strided, [6.0])
+        strided.layout.dim[0].stride = 999
+        for msg in (huge, shifted, strided):
+            for _ in range(3):
+                pub.publish(msg)
+                mon.spin(0.2)
+        mon.spin(1.0)
+        counts = read_record(faults[-1])
+        assert counts["commands:wrong_length"][0] >= 1, counts  # 80 kB: arrived and refused
+        assert counts["commands:layout"][0] >= 2, counts  # the offset and the stride
+        rec = read_record(diags[-1])
+        assert rec["commands_accepted"][0] == 0 and rec["watchdog_active"][0] == 1.0
+        assert all(s.position[0] == 0.0 for s in states)  # 6 V never applied: the valve stays closed
+    finally:
+        mon.close()
+        stop_processes([plant])
