@@ -130,6 +130,14 @@ def _collect(mon: Any, msg_type: Any, topic: str, qos_profile: Any) -> list[Any]
     return out
 
 
+def _wait_for_plant(mon: Any, pub: Any, *received: list[Any]) -> None:
+    """Spin until the plant subscribed to ``pub`` and each of ``received`` got a message."""
+    deadline = time.monotonic() + 60.0
+    while pub.get_subscription_count() == 0 or not all(received):
+        assert time.monotonic() < deadline, "the plant never came up"
+        mon.spin(0.05)
+
+
 def test_a_plain_array_at_1_8_v_moves_the_egr_plant_to_its_constant_voltage_balance(
         tmp_path: Path, fresh_domain_id: int) -> None:
     """Stands for ``ros2 topic pub -r 100 /controller/commands std_msgs/msg/Float64MultiArray '{data: [1.8]}'``
@@ -162,10 +170,7 @@ def test_a_plain_array_at_1_8_v_moves_the_egr_plant_to_its_constant_voltage_bala
         pub = mon.node.create_publisher(Float64MultiArray, topics.CONTROLLER_COMMANDS, qos.PUBLISH)
         plain = Float64MultiArray()
         plain.data = [volts]
-        deadline = time.monotonic() + 60.0
-        while pub.get_subscription_count() == 0 or not states:
-            assert time.monotonic() < deadline, "the plant never came up"
-            mon.spin(0.05)
+        _wait_for_plant(mon, pub, states)
         mon.node.create_timer(0.01, lambda: pub.publish(plain))
         mon.spin(7.0)
         last = states[-1]
@@ -200,10 +205,7 @@ def test_a_second_controller_on_one_plant_is_detected_and_made_safe(tmp_path: Pa
         first = mon.node.create_publisher(Float64MultiArray, topics.CONTROLLER_COMMANDS, qos.PUBLISH)
         plus, minus = Float64MultiArray(), Float64MultiArray()
         plus.data, minus.data = [3.0], [-3.0]
-        deadline = time.monotonic() + 60.0
-        while first.get_subscription_count() == 0 or not states:
-            assert time.monotonic() < deadline, "the plant never came up"
-            mon.spin(0.05)
+        _wait_for_plant(mon, first, states)
         mon.node.create_timer(0.001, lambda: first.publish(plus))
         mon.spin(1.0)
         rec = read_record(diags[-1])
@@ -402,10 +404,7 @@ def test_oversized_arrays_and_bad_offsets_or_strides_are_refused_and_counted(tmp
         faults = _collect(mon, Float64MultiArray, "/plant/input_faults", qos.RECORD)
         diags = _collect(mon, Float64MultiArray, topics.PLANT_DIAGNOSTICS, qos.RECORD)
         pub = mon.node.create_publisher(Float64MultiArray, topics.CONTROLLER_COMMANDS, qos.PUBLISH)
-        deadline = time.monotonic() + 60.0
-        while pub.get_subscription_count() == 0 or not states or not faults:
-            assert time.monotonic() < deadline, "the plant never came up"
-            mon.spin(0.05)
+        _wait_for_plant(mon, pub, states, faults)
         mon.spin(0.3)
         huge = Float64MultiArray()
         set_float_data(huge, [6.0] * 10**4)
