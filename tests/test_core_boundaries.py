@@ -17,8 +17,9 @@ CORE_DIRS = [
 ]
 # Modules allowed to talk to ROS: the node adapters, the runtime tools, the ROS-facing vocabulary.
 ADAPTER_PARTS = {"nodes", "runtime"}
-ADAPTER_FILES = {"conversions.py", "ros_params.py", "node_util.py", "qos.py", "launch"}
-ROS_MODULES = ("rclpy", "sensor_msgs", "std_msgs", "rcl_interfaces", "rosgraph_msgs", "builtin_interfaces")
+ADAPTER_FILES = {"conversions.py", "ros_params.py", "node_util.py", "qos.py", "diagnostics.py", "launch"}
+ROS_MODULES = ("rclpy", "sensor_msgs", "std_msgs", "rcl_interfaces", "rosgraph_msgs", "builtin_interfaces",
+               "diagnostic_msgs")
 # Package layering: smc_msgs_py <- smc_plant_sim <- smc_control.
 LAYER = {"smc_msgs_py": 0, "smc_plant_sim": 1, "smc_control": 2}
 

@@ -76,27 +76,40 @@ def test_two_benches_in_namespaces_a_and_b_share_a_domain_without_mixing(tmp_pat
         assert abs(rms - rms_lone) <= tolerance * rms_lone, (ns, rms, rms_lone)
 
 
-def test_a_bench_moved_with_ros_args_ns_closes_its_loop(tmp_path: Path, fresh_domain_id: int) -> None:
+BENCH_CASES = {
+    # -r __ns:=/x on every node
+    "namespace": ({"plant": ["-r", "__ns:=/x"], "controller": ["-r", "__ns:=/x"], "reference": ["-r", "__ns:=/x"]},
+                  "/x", "/x/controller/state", "/x/plant/diagnostics"),
+    # the controller renamed, the plant pointed at it by its command_topic parameter
+    "renamed_controller": ({"plant": ["-p", "command_topic:=st_ctrl/commands"], "controller": ["-r", "__node:=st_ctrl"],
+                            "reference": []}, "/", "/st_ctrl/state", "/plant/diagnostics"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BENCH_CASES))
+def test_a_bench_moved_or_renamed_with_ros_args_closes_its_loop(tmp_path: Path, fresh_domain_id: int,
+                                                                case: str) -> None:
     """Stands for ``ros2 run smc_plant_sim plant --ros-args -r __ns:=/x`` (and the same for ``controller`` and
-    ``reference``), then ``ros2 topic echo /x/controller/state`` and ``/x/plant/diagnostics``."""
+    ``reference``), or ``ros2 run smc_control controller --ros-args -r __node:=st_ctrl`` with
+    ``ros2 run smc_plant_sim plant --ros-args -p command_topic:=st_ctrl/commands``, then ``ros2 topic echo``
+    of the controller's ``~/state`` and the plant's ``~/diagnostics``: the valve follows the reference."""
+    from std_msgs.msg import Float64MultiArray
+
     from smc_control.runtime.experiment import _Monitor
     from smc_msgs_py import qos
     from smc_msgs_py.conversions import read_record
 
-    ns_args = ["-r", "__ns:=/x"]
-    procs = [start_node(name, module, run_dir=tmp_path / name, domain_id=fresh_domain_id, extra_args=ns_args)
-             for name, module in (("plant", "smc_plant_sim.nodes.plant_node"),
-                                  ("controller", "smc_control.nodes.controller_node"),
-                                  ("reference", "smc_plant_sim.nodes.reference_node"))]
-    mon = _Monitor(fresh_domain_id, namespace="/x")
+    args, ns, state_topic, diag_topic = BENCH_CASES[case]
+    modules = {"plant": "smc_plant_sim.nodes.plant_node", "controller": "smc_control.nodes.controller_node",
+               "reference": "smc_plant_sim.nodes.reference_node"}
+    procs = [start_node(name, module, run_dir=tmp_path / name, domain_id=fresh_domain_id, extra_args=args[name])
+             for name, module in modules.items()]
+    mon = _Monitor(fresh_domain_id, namespace=ns)
     records: list[dict[str, Any]] = []
     diags: list[dict[str, Any]] = []
-    from std_msgs.msg import Float64MultiArray
-
-    mon.node.create_subscription(Float64MultiArray, "/x/controller/state",
-                                 lambda m: records.append(read_record(m)), qos.RECORD)
-    mon.node.create_subscription(Float64MultiArray, "/x/plant/diagnostics",
-                                 lambda m: diags.append(read_record(m)), qos.RECORD)
+    mon.node.create_subscription(Float64MultiArray, state_topic, lambda m: records.append(read_record(m)),
+                                 qos.RECORD)
+    mon.node.create_subscription(Float64MultiArray, diag_topic, lambda m: diags.append(read_record(m)), qos.RECORD)
     try:
         deadline = time.monotonic() + 90.0
         while time.monotonic() < deadline:
@@ -104,9 +117,7 @@ def test_a_bench_moved_with_ros_args_ns_closes_its_loop(tmp_path: Path, fresh_do
             t = [float(r["t_s"][0]) for r in records]
             if t and max(t) > 2.0:
                 break
-        names = {fqn for fqn in mon.nodes_in_namespace()}
-        assert {"/x/plant", "/x/controller", "/x/reference"} <= names
-        assert records, "no /x/controller/state"
+        assert records, f"no {state_topic}"
         late = [r for r in records if float(r["t_s"][0]) > 1.0]
         assert late, "the experiment time never passed 1 s"
         ref = np.array([float(r["reference_rad"][0]) for r in late])
@@ -116,9 +127,11 @@ def test_a_bench_moved_with_ros_args_ns_closes_its_loop(tmp_path: Path, fresh_do
         assert np.corrcoef(ref, pos)[0, 1] > 0.8
         last = diags[-1]
         assert last["commands_accepted"][0] > 1000 and last["watchdog_active"][0] == 0.0
-        # nothing of the bench is left in the root namespace
-        assert not [t for t, _ in mon.node.get_topic_names_and_types()
-                    if t in (topics.JOINT_STATES, topics.CONTROLLER_COMMANDS, topics.REFERENCE)]
+        if ns != "/":
+            assert {"/x/plant", "/x/controller", "/x/reference"} <= set(mon.nodes_in_namespace())
+            # nothing of the bench is left in the root namespace
+            assert not [t for t, _ in mon.node.get_topic_names_and_types()
+                        if t in (topics.JOINT_STATES, topics.CONTROLLER_COMMANDS, topics.REFERENCE)]
     finally:
         mon.close()
         stop_processes(procs)

@@ -24,11 +24,13 @@ a log line says so, and ``/plant/diagnostics`` gets an ``event`` record at once;
 after that resumes control (another event). A step is "without a fresh command" when no command was accepted
 between the previous tick and this one; the share is counted from the first accepted command on.
 
-One experiment per plant: the plant counts the publishers on its command input every ``SOURCE_CHECK_PERIOD_S``
-(graph API). With more than one (a second controller, a ``ros2 topic pub`` beside the controller, another bench
-on the same names) it logs an error naming them, publishes a ``foreign_source`` diagnostics event, applies its
-safe input and refuses every command (counted as ``commands:foreign_source``) until one publisher is left; the
-next command then resumes control (the ``commands_resumed`` event), as after a watchdog trip.
+One experiment per plant: the plant counts the nodes publishing on its command input every
+``SOURCE_CHECK_PERIOD_S`` (graph API; a node counts once, so a controller restarted under its name is not a second
+source while its killed predecessor lingers in the graph). With more than one (a second controller, a
+``ros2 topic pub`` beside the controller, another bench on the same names) it logs an error naming them,
+publishes a ``foreign_source`` diagnostics event, applies its safe input and refuses every command (counted as
+``commands:foreign_source``) until one is left; the next command then resumes control (the ``commands_resumed``
+event), as after a watchdog trip.
 
 Commands are refused (counted, never fatal) when the layout's unit label is not the plant's input unit, the
 size is not the number of inputs, or a value is not finite (:func:`smc_msgs_py.conversions.parse_command`).
@@ -351,10 +353,13 @@ class PlantNode(Node):
         self._faults_pub.publish(self._faults_msg)
 
     def _check_sources(self) -> None:
-        """One experiment per plant: more than one publisher on the command input is a fault. From the moment it
+        """One experiment per plant: more than one node publishing on the command input is a fault. From the moment it
         is seen the safe input is applied and every command is refused (counted as ``foreign_source``) until
         one publisher is left; then the next accepted command resumes control, as after a watchdog trip."""
-        n = self.count_publishers(self.command_topic)
+        # sources are nodes: a node restarted after a SIGKILL leaves its dead publisher in the graph until the DDS
+        # lease expires (seconds); under the same full name it is the same source, not a second one
+        nodes = {(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(self.command_topic)}
+        n = len(nodes)
         if n == self.command_sources:
             return
         self.command_sources = n
@@ -364,8 +369,7 @@ class PlantNode(Node):
             self._advance_to(now)
             self._u = self._safe
             self.watchdog_active = True
-            who = sorted(topics.node_fqn(i.node_name, i.node_namespace)
-                         for i in self.get_publishers_info_by_topic(self.command_topic))
+            who = sorted(topics.node_fqn(name, ns) for ns, name in nodes)
             self.get_logger().error(
                 f"{n} publishers on {self.command_topic} ({', '.join(who)}): a second command source is a fault; "
                 f"applying the safe input {self._safe} until one is left")
