@@ -441,3 +441,22 @@ def test_oversized_arrays_and_bad_offsets_or_strides_are_refused_and_counted(tmp
     finally:
         mon.close()
         stop_processes([plant])
+
+
+def test_two_smc_runs_started_at_once_in_one_namespace_never_mix(tmp_path: Path, fresh_domain_id: int) -> None:
+    """Stands for two ``ros2 launch`` of the bench typed at the same moment into one namespace (issue 10: the
+    second one's bag recorded the first one's data): the one started later sees the earlier one's monitor and
+    refuses (exit 2); if discovery is too slow for that, both see their node names doubled before the origin
+    and refuse. Never two runs exit 0, and a run that exits 0 has a bag of one experiment."""
+    runs = [subprocess.Popen([*SMC, "run", "--duration", "2", "--bag", str(tmp_path / f"bag{k}"), "--start-delay",
+                              "0.3", "--domain-id", str(fresh_domain_id), "--namespace", "same"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for k in range(2)]
+    outs = [p.communicate(timeout=240) for p in runs]
+    codes = [p.returncode for p in runs]
+    print(f"exit codes of the two runs: {codes}")
+    assert sorted(codes) in ([0, 2], [2, 2]), (codes, outs)
+    for k, (code, (out, err)) in enumerate(zip(codes, outs, strict=True)):
+        if code == 2:
+            assert "another experiment is running in namespace /same" in err, err
+        else:
+            load_run(tmp_path / f"bag{k}", t_max_s=2.0)  # refuses two origins or two controllers
