@@ -39,8 +39,8 @@ def test_two_benches_in_namespaces_a_and_b_share_a_domain_without_mixing(tmp_pat
     ROS_DOMAIN_ID, then ``ros2 bag info`` of each bag: each holds only its bench's topics and one controller,
     and both track as well as a bench alone. Lockstep (each bench on its own /NS/clock): the RMS equals the lone
     run's within 10 % (deterministic: equal). Real time, the two benches share two loaded cores: both track,
-    within 50 % of the lone run (measured here: 0.072 against 0.052 rad once, 0.056 and 0.054 against 0.052
-    another time)."""
+    within 50 % of the lone run (measured here under the other sessions' load, RMS in rad: a 0.072 against 0.052
+    alone (b not measured); a 0.057, b 0.054 against 0.052; a 0.055, b 0.058 against 0.050)."""
     more = ("--lockstep",) if mode == "lockstep" else ()
     tolerance = 0.10 if mode == "lockstep" else 0.50
     lone = tmp_path / "lone"
@@ -455,7 +455,7 @@ def test_two_smc_runs_started_at_once_in_one_namespace_never_mix(tmp_path: Path,
     codes = [p.returncode for p in runs]
     print(f"exit codes of the two runs: {codes}")
     assert sorted(codes) in ([0, 2], [2, 2]), (codes, outs)
-    for k, (code, (out, err)) in enumerate(zip(codes, outs, strict=True)):
+    for k, (code, (_out, err)) in enumerate(zip(codes, outs, strict=True)):
         if code == 2:
             assert "another experiment is running in namespace /same" in err, err
         else:
