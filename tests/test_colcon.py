@@ -49,10 +49,12 @@ class Recorded:
 
 def _stand_ins() -> dict[str, types.ModuleType]:
     mods = {name: types.ModuleType(name) for name in
-            ("launch", "launch.actions", "launch.substitutions", "launch_ros", "launch_ros.actions")}
+            ("launch", "launch.actions", "launch.substitutions", "launch.event_handlers", "launch_ros",
+             "launch_ros.actions")}
     kinds = {
         "launch": ["LaunchDescription"],
-        "launch.actions": ["DeclareLaunchArgument", "SetEnvironmentVariable"],
+        "launch.actions": ["DeclareLaunchArgument", "SetEnvironmentVariable", "RegisterEventHandler", "Shutdown"],
+        "launch.event_handlers": ["OnProcessExit"],
         "launch.substitutions": ["EnvironmentVariable", "LaunchConfiguration"],
         "launch_ros.actions": ["Node"],
     }
@@ -99,11 +101,16 @@ def test_launch_file_configures_the_benchmark(launch_actions: list[Recorded]) ->
     def value(v: Any) -> Any:  # a LaunchConfiguration stands for its argument's default
         return defaults[v.args[0]] if type(v).__name__ == "LaunchConfiguration" else v
 
+    assert set(defaults) == {"namespace", "plant", "law", "surface", "trajectory", "bag_path"}
     assert value(params["plant"]["plant"]) == "egr" and "egr" in PLANTS
     assert value(params["reference"]["trajectory"]) == "egr_benchmark" and "egr_benchmark" in TRAJECTORIES
     assert value(params["controller"]["law"]) == "super_twisting" and "super_twisting" in LAWS
     assert value(params["controller"]["surface"]) == "s2" and "s2" in SURFACES
     assert str(value(params["recorder"]["bag_path"])).startswith("runs/")
+    # the recorder records the bench's own topics (relative: resolved in its namespace), not every topic
+    from smc_msgs_py import topics
+
+    assert params["recorder"]["topics"] == [t.lstrip("/") for t in topics.EXPERIMENT_TOPICS]
     # discovery on localhost unless the variable is already set: set it to its own value, defaulting to LOCALHOST
     (env,) = _named(launch_actions, "SetEnvironmentVariable")
     name, sub = env.args
@@ -113,6 +120,102 @@ def test_launch_file_configures_the_benchmark(launch_actions: list[Recorded]) ->
     # the environment is set before any node starts
     kinds = [type(a).__name__ for a in launch_actions]
     assert kinds.index("SetEnvironmentVariable") < kinds.index("Node")
+
+
+def test_launch_file_runs_every_node_in_the_namespace_argument(launch_actions: list[Recorded]) -> None:
+    """Stands for ``ros2 launch smc_control egr_benchmark.launch.py namespace:=bench1``: every node gets the
+    namespace argument (an empty default: the root), and every parameter it is given is one the node declares."""
+    from smc_control.nodes.controller_node import controller_parameter_specs
+    from smc_plant_sim.nodes.plant_node import plant_parameter_specs
+    from smc_plant_sim.nodes.reference_node import reference_parameter_specs
+
+    declared = {"plant": set(plant_parameter_specs("egr")[0]), "controller": set(controller_parameter_specs()[0]),
+                "reference": set(reference_parameter_specs("egr_benchmark")[0]),
+                "recorder": {"bag_path", "topics", "discovery_period_s", "queue_depth", "storage", "flush_period_s"}}
+    defaults = {a.args[0]: a.kwargs["default_value"] for a in _named(launch_actions, "DeclareLaunchArgument")}
+    assert defaults["namespace"] == ""
+    for node in _named(launch_actions, "Node"):
+        ns = node.kwargs["namespace"]
+        assert type(ns).__name__ == "LaunchConfiguration" and ns.args == ("namespace",)
+        assert set(node.kwargs["parameters"][0]) <= declared[node.kwargs["name"]], node.kwargs["name"]
+
+
+def test_launch_file_stops_the_whole_experiment_when_any_node_exits(launch_actions: list[Recorded]) -> None:
+    """Stands for ``ros2 launch smc_control egr_benchmark.launch.py law:=nonsense``: the controller exits 2 at
+    start-up, and launch's on-exit handler of that node shuts the launch down (the other nodes get SIGINT, the
+    recorder closes the bag). Every node has such a handler."""
+    nodes = _named(launch_actions, "Node")
+    handlers = [h.args[0] for h in _named(launch_actions, "RegisterEventHandler")]
+    assert all(type(h).__name__ == "OnProcessExit" for h in handlers)
+    watched = [h.kwargs["target_action"] for h in handlers]
+    assert sorted(map(id, watched)) == sorted(map(id, nodes))
+    for h in handlers:
+        actions = h.kwargs["on_exit"]
+        assert [type(a).__name__ for a in actions] == ["Shutdown"]
+    # the handlers are registered in the description itself (active from the start)
+    kinds = [type(a).__name__ for a in launch_actions]
+    assert kinds.count("RegisterEventHandler") == len(nodes)
+
+
+# ---- the venv is a ROS prefix ------------------------------------------------------------------------------------
+
+
+def _data_files(pkg: str, monkeypatch: pytest.MonkeyPatch) -> list[tuple[str, list[str]]]:
+    """The ``data_files`` of a package's setup.py (read by running it with ``setup`` captured)."""
+    import setuptools
+
+    seen: dict[str, Any] = {}
+    monkeypatch.setattr(setuptools, "setup", lambda **kw: seen.update(kw))
+    monkeypatch.chdir(REPO / pkg)
+    runpy.run_path(str(REPO / pkg / "setup.py"))
+    return list(seen["data_files"])
+
+
+def test_the_venv_is_a_ros_prefix_for_ament_index_and_ros2_run(monkeypatch: pytest.MonkeyPatch,
+                                                               fresh_domain_id: int) -> None:
+    """Stands for ``AMENT_PREFIX_PATH=.venv ros2 pkg prefix <pkg>``, ``ros2 pkg executables`` and
+    ``ros2 run smc_plant_sim plant``: ament_index_python finds every package in the venv (its resource index
+    entry, ``share/<pkg>/package.xml``, every data file setup.py installs) and the executables in
+    ``lib/<pkg>``; the plant started from there runs and stops on SIGINT."""
+    import signal
+
+    for pkg in PACKAGES:
+        for folder, files in _data_files(pkg, monkeypatch):
+            for f in files:
+                assert (VENV / folder / Path(f).name).is_file(), (pkg, folder, f)
+    probe = ("import json, os\n"
+             "from ament_index_python.packages import get_package_prefix, get_package_share_directory\n"
+             f"pkgs = {list(PACKAGES)!r}\n"
+             "print(json.dumps({p: [get_package_prefix(p), get_package_share_directory(p),\n"
+             "    sorted(os.listdir(os.path.join(get_package_prefix(p), 'lib', p)))\n"
+             "    if os.path.isdir(os.path.join(get_package_prefix(p), 'lib', p)) else []] for p in pkgs}))\n")
+    env = dict(os.environ, AMENT_PREFIX_PATH=str(VENV))
+    done = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, timeout=60,
+                          check=True)
+    import json
+
+    found = json.loads(done.stdout)
+    for pkg in PACKAGES:
+        prefix, share, executables = found[pkg]
+        assert Path(prefix) == VENV and Path(share) == VENV / "share" / pkg
+        assert (Path(share) / "package.xml").is_file()
+        assert set(executables) >= set(EXECUTABLES.get(pkg, ())), (pkg, executables)
+    # `ros2 run smc_plant_sim plant` runs <prefix>/lib/smc_plant_sim/plant
+    plant = VENV / "lib" / "smc_plant_sim" / "plant"
+    assert os.access(plant, os.X_OK)
+    proc = subprocess.Popen([str(plant)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if "plant egr at" in line:
+                break
+        else:
+            pytest.fail("the plant never started")
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(30) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
 
 
 # ---- colcon build ----------------------------------------------------------------------------------------------

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -73,16 +74,18 @@ from smc_msgs_py.conversions import (
     read_preview,
     set_float_data,
 )
-from smc_msgs_py.faults import INPUT_FAULT_TOPICS, InputFaults
+from smc_msgs_py.diagnostics import OK, WARN, DiagnosticsPublisher
+from smc_msgs_py.faults import InputFaults
 from smc_msgs_py.layouts import RecordLayout, controller_state_layout
 from smc_msgs_py.node_util import run_node
-from smc_msgs_py.param_check import refuse_unknown_overrides
+from smc_msgs_py.param_check import warn_unknown_overrides
 from smc_msgs_py.ros_params import (
     LOCK_SAFETY,
     check_value,
     declare_specs,
     locked,
     node_spec,
+    own_changes,
     schema_specs,
     validation_result,
     with_changes,
@@ -252,11 +255,16 @@ class ControllerNode(Node):
         self._cmd_wire = FixedArrayWire(self._cmd_msg, self.n_inputs)
         self._cmd_pub = self.create_publisher(Float64MultiArray, "~/commands", qos.PUBLISH)
         self._state_pub = self.create_publisher(Float64MultiArray, "~/state", qos.PUBLISH)
-        self.create_subscription(Float64MultiArray, topics.REFERENCE, self._on_reference, qos.REFERENCE_READ)
-        self.create_subscription(JointState, topics.JOINT_STATES, self._on_state,
+        self.create_subscription(Float64MultiArray, topics.relative(topics.REFERENCE), self._on_reference,
+                                 qos.REFERENCE_READ)
+        self.create_subscription(JointState, topics.relative(topics.JOINT_STATES), self._on_state,
                                  LOCKSTEP_READ if self.lockstep else qos.LOOP_READ)
         self._setup_input_checks()
-        refuse_unknown_overrides(self)
+        self.steps = 0
+        self.steps_stale_reference = 0
+        self._dg_prev = (time.monotonic(), 0, 0, 0)
+        self._diagnostics = DiagnosticsPublisher(self, self.plant.name, self._diagnostic_values)
+        warn_unknown_overrides(self)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
         self.get_logger().info(
@@ -278,8 +286,7 @@ class ControllerNode(Node):
         self.input_faults = InputFaults(CONTROLLER_FAULTS, self.get_logger().warning,
                                         lambda: self._node_clock.now().nanoseconds * 1.0e-9)
         self._faults_msg = make_record_msg(self.input_faults.layout)
-        self._faults_pub = self.create_publisher(Float64MultiArray, INPUT_FAULT_TOPICS["controller"],
-                                                 qos.SLOW_PUBLISH)
+        self._faults_pub = self.create_publisher(Float64MultiArray, "~/input_faults", qos.SLOW_PUBLISH)
         self._faults_timer = self.create_timer(0.5, self._publish_input_faults)
         self._backward = 0
         self.resets = 0
@@ -391,6 +398,9 @@ class ControllerNode(Node):
         cmd = tuple(lo if c < lo else (hi if c > hi else c) for c in cmd)
         self._cmd_pub.publish(self._cmd_wire.payload(cmd))
         self._last_law_cmd = law_cmd
+        self.steps += 1
+        if not ok:
+            self.steps_stale_reference += 1
 
         gains = out.gains
         if tuple(gains) != self._gain_names:
@@ -417,6 +427,28 @@ class ControllerNode(Node):
                 vals += v
         self._state_pub.publish(self._state_wire.payload(vals))
 
+    def _diagnostic_values(self) -> tuple[int, str, dict[str, Any]]:
+        """``/diagnostics`` (1 Hz): level, message and the values of the last second (steady clock)."""
+        t, steps, stale, faults = time.monotonic(), self.steps, self.steps_stale_reference, self.input_faults.total
+        t0, steps0, stale0, faults0 = self._dg_prev
+        self._dg_prev = (t, steps, stale, faults)
+        rate = (steps - steps0) / (t - t0) if t > t0 else math.nan
+        share = (stale - stale0) / (steps - steps0) if steps > steps0 else math.nan
+        if self.preview is None:
+            level, text = WARN, "waiting for the reference: no commands sent"
+        elif steps == steps0:
+            level, text = WARN, "no joint states: no commands sent"
+        elif faults > faults0 or share > 0.0:
+            level, text = WARN, f"{faults - faults0} input faults, {100.0 * share:.1f} % of steps on a held reference"
+        else:
+            level, text = OK, f"law {self.law.name} on {self.law.context.config.surface}"
+        values: dict[str, Any] = {
+            "rate_hz": rate, "stale_fraction": share, "law": self.law.name, "switches": self.switches,
+            "resets": self.resets, "faults_total": faults, "previews_rejected": self.previews_rejected,
+        }
+        values.update({f"faults {k}": n for k, n in self.input_faults.counts.items() if n})
+        return level, text, values
+
     # -- parameters -----------------------------------------------------------------------------------------
     def _candidate(self, params: Sequence[Parameter]) -> tuple[dict[str, Any], Law]:
         values = with_changes(self.get_name(), self._specs, self._values, params)
@@ -427,7 +459,7 @@ class ControllerNode(Node):
         return values, build_law(values, self.plant, self.laws, self.period_s)
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
-        return validation_result(self._candidate, params)
+        return validation_result(self._candidate, own_changes(self._specs, self._values, params))
 
     def _set_stamp_rules(self, values: dict[str, Any]) -> None:
         self._gap_reset_s = float(values["gap_reset_s"])
@@ -435,6 +467,9 @@ class ControllerNode(Node):
         self._stamp_tol_ns = 0 if self.lockstep else round(float(values["stamp_tolerance_s"]) * 1.0e9)
 
     def _apply(self, params: list[Parameter]) -> None:
+        params = own_changes(self._specs, self._values, params)
+        if not params:
+            return
         if all(p.name in STAMP_RULES for p in params):  # no new law for these
             values = dict(self._values)
             values.update({p.name: check_value(self._specs[p.name], p.value, p.name) for p in params})

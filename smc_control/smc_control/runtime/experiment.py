@@ -73,6 +73,7 @@ __all__ = [
     "Experiment",
     "ExperimentError",
     "ExperimentSpec",
+    "OccupiedError",
     "check_output_paths",
     "lockstep_period_ns",
     "lockstep_steps",
@@ -103,8 +104,15 @@ LOCKSTEP_TAIL_S = 0.1
 """Lockstep: sim time the plant runs past the experiment's duration before it holds (s)."""
 
 
+MONITOR_PREFIX = "smc_run_monitor_"
+
+
 class ExperimentError(RuntimeError):
     """The experiment could not run (a node died, the origin never came, ...)."""
+
+
+class OccupiedError(ParameterError):
+    """Another experiment's nodes are in the namespace on the domain: nothing was started (``smc run`` exit 2)."""
 
 
 @dataclass
@@ -125,6 +133,15 @@ class ExperimentSpec:
     record: bool = True
     lockstep: bool = False
     """Deterministic sim-time mode (docs/timing.md): the plant publishes /clock and waits for each answer."""
+    namespace: str = "/"
+    """ROS namespace of every node of the bench (``-r __ns:=NS``); benches in other namespaces of the same domain
+    do not mix with this one (docs/runtime.md)."""
+    params_file: Path | None = None
+    """A user's ROS parameters file (``smc run --params-file``): checked by :func:`read_user_params_file` (its
+    values are in ``params``) and passed to every node after the experiment's own file."""
+    discovery_wait_s: float = 3.0
+    """How long the monitor watches the graph for another experiment's nodes in ``namespace`` before starting
+    (one period of Fast DDS's participant announcements)."""
     faults: tuple[FaultSpec, ...] = ()
     """Faults to inject (:mod:`smc_control.runtime.faults`), at experiment times."""
 
@@ -158,6 +175,47 @@ def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, str]]:
             raise ParameterError(f"--param {item!r}: expected NODE.NAME=VALUE (e.g. controller.lambda_per_s=50)")
         out.setdefault(node, {})[name] = value.strip()
     return out
+
+
+RCLPY_PARAMETERS = ("use_sim_time", "start_type_description_service")
+"""Parameters rclpy declares on every node itself."""
+
+RECORDER_PARAMETERS = ("bag_path", "topics", "discovery_period_s", "queue_depth", "storage", "flush_period_s")
+
+
+def read_user_params_file(spec: ExperimentSpec, path: Path) -> tuple[dict[str, dict[str, Any]], list[str]]:
+    """A user's parameters file checked against the experiment's nodes, as the nodes will read it.
+
+    Returns (the values for the plant, controller and reference, to be checked with the experiment's other
+    choices by :func:`validate_overrides`; warnings naming the keys a node does not declare, which the nodes
+    ignore, as ROS does). ParameterError (one line) for a missing or unreadable file, broken YAML, a file that is
+    no parameters file, and a node section that names no node of the experiment (a misspelt ``/plnt:``)."""
+    from smc_msgs_py.params_file import read_params_file
+
+    pf = read_params_file(path)
+    ns = topics.check_namespace(spec.namespace)
+    fqns = {name: topics.node_fqn(name, ns) for name in NODE_MODULES}
+    unmatched = pf.unmatched_sections(fqns.values())
+    if unmatched:
+        raise ParameterError(f"parameters file {path}: section(s) {', '.join(unmatched)} name no node of the "
+                             f"experiment ({', '.join(sorted(fqns.values()))})")
+    specs = node_parameter_specs(spec)
+    values: dict[str, dict[str, Any]] = {}
+    warnings = []
+    for name, fqn in fqns.items():
+        given = pf.for_node(fqn)
+        known = set(specs.get(name, RECORDER_PARAMETERS)) | set(RCLPY_PARAMETERS)
+        unknown = sorted(k for k in given if k not in known and not k.startswith("qos_overrides."))
+        if unknown:
+            warnings.append(f"parameters file {path}: {fqn} ignores {', '.join(unknown)} (not parameters of "
+                            "this node)")
+        if name in specs:
+            values[name] = {k: v for k, v in given.items() if k in specs[name]}
+            for k, v in values[name].items():  # ROS does not convert: an integer for a double refuses start-up
+                if specs[name][k].kind is float and isinstance(v, int) and not isinstance(v, bool):
+                    raise ParameterError(f"parameters file {path}: {fqn}.{k} = {v} is an integer; the node declares "
+                                         f"a double (write {v}.0)")
+    return values, warnings
 
 
 def _check_choice(kind: str, name: str, table: Mapping[str, str]) -> None:
@@ -311,10 +369,17 @@ def _trajectory_fields(trajectory: str) -> set[str]:
     return {f.name for f in fields_of(trajectory_class(trajectory).params_type)}
 
 
+def clock_topic(namespace: str) -> str:
+    """The lockstep clock of a bench: ``/clock`` in the root namespace, ``/NS/clock`` in a namespace (every node of
+    the bench gets ``-r /clock:=/NS/clock``, so lockstep benches side by side on one domain keep their own time)."""
+    return topics.in_namespace("/clock", namespace)
+
+
 class _Monitor:
     """The experiment's own rclpy node: learns the origin, watches diagnostics, sets parameters."""
 
-    def __init__(self, domain_id: int | None, sim_time: bool = False, description: str = "") -> None:
+    def __init__(self, domain_id: int | None, sim_time: bool = False, namespace: str = "/",
+                 description: str = "") -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.experimental import EventsExecutor
@@ -325,12 +390,16 @@ class _Monitor:
 
         from smc_msgs_py import qos
 
+        self.namespace = topics.check_namespace(namespace)
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
         from rclpy.parameter import Parameter
 
         overrides = [Parameter("use_sim_time", value=True)] if sim_time else []
-        self.node = Node(f"smc_run_monitor_{int(time.time() * 1e3) % 100000}", context=self.context,
+        # in the bench's namespace, named by its start time: two `smc run` started at once see each other
+        self.node = Node(f"{MONITOR_PREFIX}{int(time.time() * 1e3) % 10**10:010d}_{os.getpid()}", context=self.context,
+                         namespace=self.namespace,
+                         cli_args=["--ros-args", "-r", f"/clock:={clock_topic(self.namespace)}"],
                          parameter_overrides=overrides,
                          start_parameter_services=False, enable_rosout=False)
         self.executor = EventsExecutor(context=self.context)
@@ -339,16 +408,51 @@ class _Monitor:
         self.last_diag: dict[str, Any] | None = None
         self.diag_events: list[dict[str, Any]] = []
         self._clients: dict[str, Any] = {}
-        self.node.create_subscription(Float64MultiArray, topics.REFERENCE, self._on_reference, qos.REFERENCE_READ)
-        self.node.create_subscription(Float64MultiArray, topics.PLANT_DIAGNOSTICS, self._on_diag, qos.RECORD)
+        self.node.create_subscription(Float64MultiArray, self.topic(topics.REFERENCE), self._on_reference,
+                                      qos.REFERENCE_READ)
+        self.node.create_subscription(Float64MultiArray, self.topic(topics.PLANT_DIAGNOSTICS), self._on_diag,
+                                      qos.RECORD)
         # what the run did, kept for late subscribers (the recorder subscribes once it sees the publisher)
         latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._string = String
-        self._experiment_pub = self.node.create_publisher(String, fault_mod.EXPERIMENT_TOPIC, latched)
-        self._fault_pub = self.node.create_publisher(String, fault_mod.FAULTS_TOPIC, latched)
+        self._experiment_pub = self.node.create_publisher(String, self.topic(fault_mod.EXPERIMENT_TOPIC), latched)
+        self._fault_pub = self.node.create_publisher(String, self.topic(fault_mod.FAULTS_TOPIC), latched)
         if description:
             self._experiment_pub.publish(String(data=description))
+
+    def topic(self, name: str) -> str:
+        """A root-namespace topic name as it resolves in the bench's namespace."""
+        return topics.in_namespace(name, self.namespace)
+
+    def fqn(self, node: str) -> str:
+        return topics.node_fqn(node, self.namespace)
+
+    def nodes_in_namespace(self) -> list[str]:
+        """Fully qualified names of the nodes the graph shows in the bench's namespace (this monitor excepted)."""
+        own = self.node.get_name()
+        ns = self.namespace
+        return sorted(topics.node_fqn(name, node_ns) for name, node_ns in self.node.get_node_names_and_namespaces()
+                      if node_ns == ns and name != own)
+
+    def occupant(self, wait_s: float) -> list[str]:
+        """The experiment nodes (plant, controller, reference, recorder) already in the bench's namespace, after
+        watching the graph for ``wait_s`` (DDS discovery of the nodes already running)."""
+        names = {self.fqn(n) for n in NODE_MODULES}
+        own = self.fqn(self.node.get_name())
+        deadline = time.monotonic() + wait_s
+        def found() -> list[str]:
+            # another experiment's nodes, or the monitor of an `smc run` that started earlier than this one
+            return [n for n in self.nodes_in_namespace()
+                    if n in names or (n.rpartition("/")[2].startswith(MONITOR_PREFIX) and n < own)]
+
+        while not found() and time.monotonic() < deadline:
+            self.spin(0.05)
+        if found():  # the rest of that experiment's nodes, to name them all (discovery shows them one by one)
+            settle = time.monotonic() + 3.0
+            while not names <= set(found()) and time.monotonic() < settle:
+                self.spin(0.05)
+        return found()
 
     def publish_fault(self, record: Mapping[str, Any]) -> None:
         self._fault_pub.publish(self._string(data=fault_mod.encode(dict(record))))
@@ -385,12 +489,16 @@ class _Monitor:
             for topic in (*topics.EXPERIMENT_TOPICS, *fault_mod.RUN_TOPICS):
                 subscribers.setdefault(topic, []).append(topics.RECORDER_NODE)
         out = []
+        ns = self.namespace
         for topic, node in publishers.items():
-            if node not in {i.node_name for i in self.node.get_publishers_info_by_topic(topic)}:
-                out.append(f"{node} publishing {topic}")
+            name = self.topic(topic)
+            have = {i.node_name for i in self.node.get_publishers_info_by_topic(name) if i.node_namespace == ns}
+            if node not in have:
+                out.append(f"{node} publishing {name}")
         for topic, nodes in subscribers.items():
-            have = {i.node_name for i in self.node.get_subscriptions_info_by_topic(topic)}
-            out += [f"{node} subscribed to {topic}" for node in nodes if node not in have]
+            name = self.topic(topic)
+            have = {i.node_name for i in self.node.get_subscriptions_info_by_topic(name) if i.node_namespace == ns}
+            out += [f"{node} subscribed to {name}" for node in nodes if node not in have]
         return out
 
     def spin(self, seconds: float) -> None:
@@ -410,7 +518,7 @@ class _Monitor:
 
         client = self._clients.get(node)
         if client is None:
-            client = self._clients[node] = self.node.create_client(SetParameters, f"/{node}/set_parameters")
+            client = self._clients[node] = self.node.create_client(SetParameters, f"{self.fqn(node)}/set_parameters")
         deadline = time.monotonic() + timeout_s
         while not client.service_is_ready():
             if time.monotonic() > deadline:
@@ -432,7 +540,7 @@ class _Monitor:
         key = node + "/get"
         client = self._clients.get(key)
         if client is None:
-            client = self._clients[key] = self.node.create_client(GetParameters, f"/{node}/get_parameters")
+            client = self._clients[key] = self.node.create_client(GetParameters, f"{self.fqn(node)}/get_parameters")
         deadline = time.monotonic() + timeout_s
         while not client.service_is_ready():
             if time.monotonic() > deadline:
@@ -460,6 +568,7 @@ class Experiment:
         self.bag = spec.bag
         self.params = validate_overrides(spec)
         self.procs: dict[str, NodeProcess] = {}
+        self._extra_args: list[str] = []
         self.exit_codes: dict[str, int] = {}
         self.monitor: _Monitor | None = None
         self._start_sent = False
@@ -500,13 +609,29 @@ class Experiment:
             raise ExperimentError(str(err)) from None
         params: dict[str, dict[str, Any]] = {k: dict(v) for k, v in self.params.items()}
         if spec.record:
+            # relative names: the recorder resolves them in its namespace, so the bag holds this bench's topics
             params[topics.RECORDER_NODE] = {"bag_path": str(self.bag.resolve()),
-                                           "topics": [*topics.EXPERIMENT_TOPICS, *fault_mod.RUN_TOPICS]}
+                                           "topics": [topics.relative(t) for t in
+                                                      (*topics.EXPERIMENT_TOPICS, *fault_mod.RUN_TOPICS)]}
         if spec.lockstep:
             params[topics.PLANT_NODE].setdefault("lockstep_steps", lockstep_steps(spec, self.params))
-        write_params_file(self.run_dir / "params.yaml", params)
-        self.monitor = _Monitor(spec.domain_id, sim_time=spec.lockstep,
+        ns = topics.check_namespace(spec.namespace)
+        # sections by fully qualified node name (the file applies to this bench's nodes only)
+        write_params_file(self.run_dir / "params.yaml",
+                          {topics.node_fqn(k, ns).lstrip("/"): v for k, v in params.items()})
+        self.monitor = _Monitor(spec.domain_id, sim_time=spec.lockstep, namespace=ns,
                                 description=fault_mod.encode(self.description()))
+        occupied = self.monitor.occupant(spec.discovery_wait_s)
+        if occupied:
+            self.monitor.close()
+            self.monitor = None
+            where = "the root namespace" if ns == "/" else f"namespace {ns}"
+            domain = spec.domain_id if spec.domain_id is not None else os.environ.get("ROS_DOMAIN_ID", "0")
+            raise OccupiedError(f"another experiment is running in {where} on domain {domain}: "
+                                f"{', '.join(occupied)}; choose another --namespace or --domain-id")
+        self._extra_args = ["-r", f"__ns:={ns}", "-r", f"/clock:={clock_topic(ns)}"] if ns != "/" else []
+        if spec.params_file is not None:
+            self._extra_args += ["--params-file", str(Path(spec.params_file).resolve())]
         for name in NODE_MODULES:
             if name == topics.RECORDER_NODE and not spec.record:
                 continue
@@ -515,7 +640,7 @@ class Experiment:
     def _start_node(self, name: str, run_dir: Path) -> NodeProcess:
         death = signal.SIGTERM if name == topics.RECORDER_NODE else signal.SIGKILL
         return start_node(name, NODE_MODULES[name], run_dir=run_dir, params_file=self.run_dir / "params.yaml",
-                          domain_id=self.spec.domain_id, death_signal=death)
+                          domain_id=self.spec.domain_id, death_signal=death, extra_args=self._extra_args)
 
     def check_alive(self) -> None:
         """ExperimentError naming a node that died (one stopped with :meth:`stop_node` is not a death)."""
@@ -543,10 +668,12 @@ class Experiment:
         if mon.origin_ns is None and not self._start_sent:
             while missing := mon.missing(self.spec.record):
                 self.check_alive()
+                self._check_not_doubled(mon)
                 if time.monotonic() > deadline:
                     raise ExperimentError(f"the nodes were not ready within {limit:g} s: no {', '.join(missing)} "
                                           f"(logs in {self.run_dir / 'logs'})")
                 mon.spin(0.05)
+            self._check_not_doubled(mon)
             start_ns = LOCKSTEP_START_NS if self.spec.lockstep else mon.now_ns()
             origin = start_ns + round(self.spec.start_delay_s * 1e9)
             answer = mon.set_parameters(topics.REFERENCE_NODE, {"start_time_ns": origin},
@@ -560,6 +687,17 @@ class Experiment:
                 raise ExperimentError(f"no reference preview within {limit:g} s (logs in {self.run_dir / 'logs'})")
             mon.spin(0.05)
         return mon.origin_ns
+
+    def _check_not_doubled(self, mon: _Monitor) -> None:
+        """OccupiedError if an experiment node's name appears twice in the namespace: another experiment that
+        discovery had not shown before the start (the origin is never given to a graph of two experiments)."""
+        names = {mon.fqn(n) for n in NODE_MODULES}
+        seen = mon.nodes_in_namespace()
+        doubled = sorted({n for n in seen if n in names and seen.count(n) > 1})
+        if doubled:
+            raise OccupiedError(f"another experiment is running in namespace {mon.namespace}: {', '.join(doubled)} "
+                                "twice on the graph; stopped before the origin (choose another --namespace or "
+                                "--domain-id)")
 
     @property
     def origin_ns(self) -> int | None:

@@ -1,8 +1,8 @@
 """``smc run`` and ``smc demo``: a scenario through the ROS 2 nodes, recorded to a bag, with its metrics.
 
     smc run [--plant egr] [--law super_twisting] [--surface s2] [--trajectory egr_benchmark] [--duration S]
-            [--bag DIR] [--run-dir DIR] [--param NODE.NAME=VALUE ...] [--domain-id N] [--start-delay S]
-            [--fault NODE:ACTION@T ...]
+            [--bag DIR] [--run-dir DIR] [--param NODE.NAME=VALUE ...] [--domain-id N] [--namespace NS]
+            [--params-file FILE] [--start-delay S] [--fault NODE:ACTION@T ...]
     smc demo [--duration S] [--domain-id N] [--param NODE.NAME=VALUE ...]
 
 ``smc run`` starts the recorder, plant, controller and reference nodes as separate processes (same interpreter,
@@ -31,6 +31,16 @@ SIGKILL (Linux ``PR_SET_PDEATHSIG``: the loop's nodes get SIGKILL, the recorder 
 
 ``NODE`` in ``--param`` is ``plant``, ``controller`` or ``reference``; names and values are checked against the
 node's schema before anything starts (``smc param list NODE`` on a running node shows them all).
+
+Parameters file: ``--params-file FILE`` (ROS 2 format: ``/**`` and node sections, as ``ros2 run ... --ros-args
+--params-file`` reads it) is read and checked before anything starts: a missing file, broken YAML or a section
+naming no node of the experiment exit 2 with one line; a value of the wrong type or out of range exits 2 naming
+it; a key a node does not declare is ignored with one warning naming it (as the node itself does). The file is
+passed to every node after the experiment's own, and ``--param`` entries win over it.
+
+Namespace: ``--namespace NS`` runs every node as ``/NS/<node>`` (``-r __ns:=/NS``): the topics are ``/NS/...``
+and the bag holds this bench's topics only; a bench already running in that namespace on the domain is refused
+(exit 2, naming its nodes). Benches in different namespaces (or domains) run side by side.
 
 Domain: ``--domain-id``, else ``ROS_DOMAIN_ID`` from the environment, else ROS's default (0). DDS discovery
 stays on localhost unless ``ROS_AUTOMATIC_DISCOVERY_RANGE`` says otherwise.
@@ -122,6 +132,12 @@ def _parser(prog: str, demo: bool) -> argparse.ArgumentParser:
     p.add_argument("--param", action="append", default=[], metavar="NODE.NAME=VALUE",
                    help="a node parameter, e.g. controller.lambda_per_s=50 (repeatable)")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID of the nodes (default: environment)")
+    p.add_argument("--params-file", type=Path, default=None, metavar="FILE",
+                   help="a ROS 2 parameters file for the nodes (sections by node name, /** for all); checked "
+                        "before anything starts, --param entries win over it")
+    p.add_argument("--namespace", default="/", metavar="NS",
+                   help="ROS namespace of every node of the bench (default: the root); benches in different "
+                        "namespaces run side by side on one domain (docs/runtime.md)")
     p.add_argument("--start-delay", type=float, default=1.0,
                    help="time between the first plant sample and the origin (s, default 1)")
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
@@ -241,7 +257,7 @@ def _finish(spec: Any, exp: Any, out: Any, duration: float, origin_ns: int | Non
 
     if not spec.record:
         return 1 if failed else 0
-    report = bags.check_bag(spec.bag, REQUIRED_TOPICS)
+    report = bags.check_bag(spec.bag, [topics.in_namespace(t, spec.namespace) for t in REQUIRED_TOPICS])
     _say(out, report.summary())
     if not report.ok:
         return 1
@@ -250,13 +266,14 @@ def _finish(spec: Any, exp: Any, out: Any, duration: float, origin_ns: int | Non
                                "trajectory": spec.trajectory, "node_exit_codes": codes,
                                "faults": exp.fault_log}
     try:
-        timing = results.plant_timing(spec.bag, (0.0, duration), origin_ns)
+        timing = results.plant_timing(spec.bag, (0.0, duration), origin_ns, namespace=spec.namespace)
         _say(out, timing.text())
         summary["plant_timing"] = timing.__dict__
         # the same alignment and metrics as `smc analyze` (one implementation for a bag's numbers)
         from smc_control.analysis.align import load_run
 
-        metrics = load_run(spec.bag, segments=trajectory.segments(), t_max_s=duration).metrics()
+        metrics = load_run(spec.bag, segments=trajectory.segments(), t_max_s=duration,
+                           namespace=spec.namespace).metrics()
         metrics.pop("segments", None)
     except (bags.BagError, ValueError, KeyError) as err:
         _say(out, f"smc run: metrics unavailable: {err}")
@@ -326,6 +343,10 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
         if not (args.start_delay >= 0.0 and math.isfinite(args.start_delay)):
             raise ParameterError(f"--start-delay {args.start_delay}: must be >= 0 s")
         domain = _domain(args.domain_id)
+        try:
+            namespace = topics.check_namespace(args.namespace)
+        except ValueError as err:
+            raise ParameterError(f"--namespace: {err}") from None
         overrides = parse_overrides(args.param)
         faults = parse_faults(args.fault)
         set_rt_priority(args.rt_priority)
@@ -333,7 +354,7 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
             run_dir = Path("runs") / _timestamp()
             spec = ExperimentSpec(bag=run_dir / "bag", run_dir=run_dir, duration_s=args.duration,
                                   params=overrides, domain_id=domain, start_delay_s=args.start_delay,
-                                  lockstep=args.lockstep, faults=faults)
+                                  lockstep=args.lockstep, namespace=namespace, faults=faults)
         else:
             bag = args.bag
             run_dir = args.run_dir
@@ -343,7 +364,19 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
             spec = ExperimentSpec(plant=args.plant, law=args.law, surface=args.surface, trajectory=args.trajectory,
                                   duration_s=args.duration, bag=bag, run_dir=run_dir, params=overrides,
                                   domain_id=domain, start_delay_s=args.start_delay, lockstep=args.lockstep,
-                                  faults=faults)
+                                  namespace=namespace, faults=faults)
+        if args.params_file is not None:
+            from dataclasses import replace
+
+            from smc_control.runtime.experiment import read_user_params_file
+
+            spec = replace(spec, params_file=args.params_file)
+            from_file, warnings = read_user_params_file(spec, args.params_file)
+            for line in warnings:
+                print(f"{prog}: warning: {line}", file=sys.stderr)
+            merged = {node: {**from_file.get(node, {}), **spec.params.get(node, {})}
+                      for node in {*from_file, *spec.params}}
+            spec = replace(spec, params={k: v for k, v in merged.items() if v})
         code = run_experiment(spec)
     except ParameterError as err:
         print(f"{prog}: {err}", file=sys.stderr)

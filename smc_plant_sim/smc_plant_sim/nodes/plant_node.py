@@ -28,6 +28,14 @@ EGR valve's spring needs about 0.5 s to close it). ``lock_safety`` (start-up onl
 A step is "without a fresh command" when no command was accepted between the previous tick and this one; the
 share is counted from the first accepted command on.
 
+One experiment per plant: the plant counts the nodes publishing on its command input every
+``SOURCE_CHECK_PERIOD_S`` (graph API; a node counts once, so a controller restarted under its name is not a second
+source while its killed predecessor lingers in the graph). With more than one (a second controller, a
+``ros2 topic pub`` beside the controller, another bench on the same names) it logs an error naming them,
+publishes a ``foreign_source`` diagnostics event, applies its safe input and refuses every command (counted as
+``commands:foreign_source``) until one is left; the next command then resumes control (the ``commands_resumed``
+event), as after a watchdog trip.
+
 Commands are refused (counted, never fatal) when the layout's unit label is not the plant's input unit, the
 size is not the number of inputs, or a value is not finite (:func:`smc_msgs_py.conversions.parse_command`).
 A command beyond the input limits (the supply voltage, the torque limits) is clamped to them and applied. Both
@@ -71,15 +79,17 @@ from smc_msgs_py.conversions import (
     parse_command,
     set_float_data,
 )
-from smc_msgs_py.faults import INPUT_FAULT_TOPICS, InputFaults
+from smc_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
+from smc_msgs_py.faults import InputFaults
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS, plant_diagnostics_layout
 from smc_msgs_py.node_util import run_node
-from smc_msgs_py.param_check import refuse_unknown_overrides
+from smc_msgs_py.param_check import warn_unknown_overrides
 from smc_msgs_py.ros_params import (
     LOCK_SAFETY,
     declare_specs,
     locked,
     node_spec,
+    own_changes,
     schema_specs,
     validation_result,
     with_changes,
@@ -106,6 +116,15 @@ sample is ever in flight, so nothing queues)."""
 
 CLOCK_TOPIC = "/clock"
 
+FOREIGN_SOURCE = "foreign_source"
+"""Input fault key (``commands:foreign_source``): a command refused because the input has several publishers."""
+
+STALE_WARN_SHARE = 0.05
+"""``/diagnostics`` warns when more than this share of the last second's steps had no fresh command."""
+
+SOURCE_CHECK_PERIOD_S = 0.05
+"""How often the plant counts the publishers on its command input (s, steady clock)."""
+
 MAX_CATCH_UP_S = 1.0
 """Longest stretch of time one tick integrates (s); longer gaps are dropped, not simulated."""
 
@@ -131,6 +150,9 @@ NODE_SPECS: dict[str, FieldSpec] = {
     "lock_safety": LOCK_SAFETY,
     "diagnostics_rate_hz": node_spec("diagnostics_rate_hz", 10.0, lo=0.1, hi=1.0e3, unit="Hz",
                                      doc="rate of periodic /plant/diagnostics records"),
+    "command_topic": node_spec("command_topic", topics.COMMAND_INPUT, read_only=True,
+                               doc="the command input: a topic name resolved in the node's namespace (relative: "
+                                   "controller/commands is the ~/commands of the controller beside it)"),
     "seed": node_spec("seed", 0, lo=0, hi=2**31 - 1, read_only=True, doc="seed of the sensor noise"),
     "lockstep": node_spec("lockstep", False, read_only=True,
                           doc="deterministic sim-time mode: publish /clock and advance one period per answered "
@@ -254,23 +276,31 @@ class PlantNode(Node):
         self._js_wire = JointStateWire(self.plant.joint_names)
         self._diag_layout = plant_diagnostics_layout(self.n_inputs)
         self._diag_msg = make_record_msg(self._diag_layout)
-        self._js_pub = self.create_publisher(JointState, topics.JOINT_STATES, qos.PUBLISH)
-        self._diag_pub = self.create_publisher(Float64MultiArray, topics.PLANT_DIAGNOSTICS, qos.SLOW_PUBLISH)
-        self.create_subscription(Float64MultiArray, topics.CONTROLLER_COMMANDS,
+        self._js_pub = self.create_publisher(JointState, topics.relative(topics.JOINT_STATES), qos.PUBLISH)
+        self._diag_pub = self.create_publisher(Float64MultiArray, "~/diagnostics", qos.SLOW_PUBLISH)
+        self._cmd_sub = self.create_subscription(Float64MultiArray, str(values["command_topic"]),
                                  self._ls_on_command if self.lockstep else self._on_command,
                                  LOCKSTEP_READ if self.lockstep else qos.LOOP_READ)
+        self.command_topic = self._cmd_sub.topic_name
         self._setup_input_faults()
+        self.command_sources = 0
+        self._foreign = False
+        # the graph is watched on the steady clock (also in lockstep, where the node's clock is the step counter)
+        self._sources_timer = self.create_timer(SOURCE_CHECK_PERIOD_S, self._check_sources,
+                                                clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._dg_prev = (time.monotonic(), 0, 0, 0)
+        self._diagnostics = DiagnosticsPublisher(self, self.plant_name, self._diagnostic_values)
         self._timer = self.create_timer(self.period_s, self._tick)
         self._diag_timer = self.create_timer(1.0 / float(values["diagnostics_rate_hz"]), self._on_diag_timer)
         if self.lockstep:
             self._setup_lockstep(int(values["lockstep_steps"]), float(values["diagnostics_rate_hz"]))
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
-        refuse_unknown_overrides(self)
+        warn_unknown_overrides(self)
         unit = make_command_msg(self.input_mode, self.n_inputs).layout.dim[0].label
         self.get_logger().info(
             f"plant {self.plant_name} at {self.rate_hz:g} Hz; takes {self.input_mode} ({unit}) on "
-            f"{topics.CONTROLLER_COMMANDS}; watchdog {self.command_timeout_s:g} s; run-time conditions: "
+            f"{self.command_topic}; watchdog {self.command_timeout_s:g} s; run-time conditions: "
             f"{', '.join(sorted(self._condition_names)) or 'none'}"
         )
 
@@ -332,14 +362,40 @@ class PlantNode(Node):
         """Counters of refused/clamped commands (:mod:`smc_msgs_py.faults`), published on /plant/input_faults
         with every periodic diagnostics record; log lines at most one per reason every 5 s."""
         self._u_lo, self._u_hi = (float(x) for x in self.plant.input_limits)
-        self.input_faults = InputFaults([f"commands:{r}" for r in COMMAND_FAULTS], self.get_logger().warning,
-                                        lambda: self._now_ns() * 1.0e-9)
+        self.input_faults = InputFaults([f"commands:{r}" for r in (*COMMAND_FAULTS, FOREIGN_SOURCE)],
+                                        self.get_logger().warning, lambda: self._now_ns() * 1.0e-9)
         self._faults_msg = make_record_msg(self.input_faults.layout)
-        self._faults_pub = self.create_publisher(Float64MultiArray, INPUT_FAULT_TOPICS["plant"], qos.SLOW_PUBLISH)
+        self._faults_pub = self.create_publisher(Float64MultiArray, "~/input_faults", qos.SLOW_PUBLISH)
 
     def _publish_input_faults(self) -> None:
         set_float_data(self._faults_msg, self.input_faults.record())
         self._faults_pub.publish(self._faults_msg)
+
+    def _check_sources(self) -> None:
+        """One experiment per plant: more than one node publishing on the command input is a fault. From the moment it
+        is seen the safe input is applied and every command is refused (counted as ``foreign_source``) until
+        one publisher is left; then the next accepted command resumes control, as after a watchdog trip."""
+        # sources are nodes: a node restarted after a SIGKILL leaves its dead publisher in the graph until the DDS
+        # lease expires (seconds); under the same full name it is the same source, not a second one
+        nodes = {(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(self.command_topic)}
+        n = len(nodes)
+        if n == self.command_sources:
+            return
+        self.command_sources = n
+        if n > 1 and not self._foreign:
+            self._foreign = True
+            now = self._now_ns()
+            self._advance_to(now)
+            self._u = self._safe
+            self.watchdog_active = True
+            who = sorted(topics.node_fqn(name, ns) for ns, name in nodes)
+            self.get_logger().error(
+                f"{n} publishers on {self.command_topic} ({', '.join(who)}): a second command source is a fault; "
+                f"applying the safe input {self._safe} until one is left")
+            self._publish_diag(now, "foreign_source")
+        elif n <= 1 and self._foreign:
+            self._foreign = False
+            self.get_logger().warning(f"{n} publisher(s) on {self.command_topic}: the next command resumes control")
 
     def _on_command(self, msg: Float64MultiArray) -> None:
         try:
@@ -353,6 +409,10 @@ class PlantNode(Node):
         if clamped:
             self.input_faults.count("commands:beyond_limit",
                                     f"command beyond the input limits [{self._u_lo:g}, {self._u_hi:g}]: clamped")
+        if self._foreign:  # counted by reason (input faults), not with the malformed ones
+            self.input_faults.count(f"commands:{FOREIGN_SOURCE}",
+                                    f"command refused: {self.command_sources} publishers on {self.command_topic}")
+            return
         now = self._now_ns()
         self._advance_to(now)
         self._u_cmd = u
@@ -368,6 +428,33 @@ class PlantNode(Node):
             self._publish_diag(now, "commands_resumed")
         else:
             self._u = u
+
+    def _diagnostic_values(self) -> tuple[int, str, dict[str, Any]]:
+        """``/diagnostics`` (1 Hz): level, message and the values of the last second (steady clock)."""
+        t, steps, stale, commanded = time.monotonic(), self.steps, self.steps_stale, self.steps_commanded
+        t0, steps0, stale0, commanded0 = self._dg_prev
+        self._dg_prev = (t, steps, stale, commanded)
+        rate = (steps - steps0) / (t - t0) if t > t0 else math.nan
+        share = (stale - stale0) / (commanded - commanded0) if commanded > commanded0 else math.nan
+        if self._foreign:
+            level, text = ERROR, f"{self.command_sources} command sources: safe input applied"
+        elif self.watchdog_active:
+            level, text = WARN, ("waiting for commands: safe input applied" if self._last_cmd_ns is None else
+                                 "watchdog tripped: no commands, safe input applied")
+        elif share > STALE_WARN_SHARE:
+            level, text = WARN, f"{100.0 * share:.1f} % of steps without a fresh command"
+        else:
+            level, text = OK, "commands applied"
+        values: dict[str, Any] = {
+            "rate_hz": rate, "nominal_rate_hz": self.rate_hz, "stale_fraction": share,
+            "watchdog": "tripped" if self.watchdog_active else "released",
+            "command_timeout_s": self.command_timeout_s, "command_topic": self.command_topic,
+            "command_sources": self.command_sources, "commands_accepted": self.commands_accepted,
+            "commands_rejected": self.commands_rejected, "faults_total": self.input_faults.total,
+            "applied_input": self._u,
+        }
+        values.update({f"faults {k}": n for k, n in self.input_faults.counts.items() if n})
+        return level, text, values
 
     def _on_diag_timer(self) -> None:
         if self._t_ns is not None:
@@ -394,6 +481,7 @@ class PlantNode(Node):
             "commands_rejected": self.commands_rejected,
             "mean_rate_hz": mean_rate,
             "applied_input": self._u,
+            "command_sources": float(self.command_sources),
         }
         if event == "periodic":
             window = (t_ns - self._window_t0_ns) * 1.0e-9 if self._window_t0_ns is not None else 0.0
@@ -432,8 +520,11 @@ class PlantNode(Node):
         self._ls_wait_t0 = 0.0
         self._clock_msg = ClockMsg()
         self._clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, qos.PUBLISH)
-        self.create_subscription(Float64MultiArray, topics.REFERENCE, self._ls_on_reference, qos.REFERENCE_READ)
-        self.create_subscription(Float64MultiArray, topics.CONTROLLER_STATE, self._ls_on_record, LOCKSTEP_READ)
+        # the controller's ~/state beside its ~/commands (the command input's sibling)
+        state_topic = self.command_topic.rpartition("/")[0] + "/state"
+        self.create_subscription(Float64MultiArray, topics.relative(topics.REFERENCE), self._ls_on_reference,
+                                 qos.REFERENCE_READ)
+        self.create_subscription(Float64MultiArray, state_topic, self._ls_on_record, LOCKSTEP_READ)
         self._ls_timer = self.create_timer(0.1, self._ls_wall_tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._ls_publish_clock()
 
@@ -514,9 +605,12 @@ class PlantNode(Node):
         return values
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
-        return validation_result(self._candidate, params)
+        return validation_result(self._candidate, own_changes(self._specs, self._values, params))
 
     def _apply(self, params: list[Parameter]) -> None:
+        params = own_changes(self._specs, self._values, params)
+        if not params:
+            return
         values = self._candidate(params)
         now = self._now_ns()
         self._advance_to(now)  # a condition changes from now on, not from the previous tick

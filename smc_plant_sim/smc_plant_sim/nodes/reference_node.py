@@ -40,12 +40,16 @@ from std_msgs.msg import Float64MultiArray
 from smc_msgs_py import qos, topics
 from smc_msgs_py.conversions import NS_PER_S, make_preview_msg, stamp_ns
 from smc_msgs_py.node_util import run_node
-from smc_msgs_py.ros_params import declare_specs, node_spec, schema_specs, validation_result, with_changes
+from smc_msgs_py.param_check import warn_unknown_overrides
+from smc_msgs_py.ros_params import declare_specs, node_spec, own_changes, schema_specs, validation_result, with_changes
 from smc_msgs_py.schema import FieldSpec, ParameterError, from_mapping
 from smc_plant_sim.registry import PLANTS, TRAJECTORIES, plant_class, trajectory_class
 from smc_plant_sim.trajectory_base import Trajectory
 
 __all__ = ["NODE_SPECS", "PreviewCache", "ReferenceNode", "build_trajectory", "main", "reference_parameter_specs"]
+
+_REFERENCE = topics.relative(topics.REFERENCE)
+_JOINT_STATES = topics.relative(topics.JOINT_STATES)
 
 NODE_SPECS: dict[str, FieldSpec] = {
     "trajectory": node_spec("trajectory", "egr_benchmark", choices=tuple(TRAJECTORIES), read_only=True,
@@ -145,17 +149,18 @@ class ReferenceNode(Node):
         self.origin_ns: int | None = int(values["start_time_ns"]) or None
         self._now_clock = self.get_clock()
         self.previews = 0
-        self._pub = self.create_publisher(Float64MultiArray, topics.REFERENCE, qos.SLOW_PUBLISH)
+        self._pub = self.create_publisher(Float64MultiArray, _REFERENCE, qos.SLOW_PUBLISH)
         self._state_sub = None
         self.lockstep = bool(values["lockstep"])
         if self.lockstep:
             self._setup_lockstep(values)
         elif self.origin_ns is None and bool(values["auto_start"]):
-            self._state_sub = self.create_subscription(JointState, topics.JOINT_STATES, self._on_state,
+            self._state_sub = self.create_subscription(JointState, _JOINT_STATES, self._on_state,
                                                        qos.LOOP_READ)
         self._timer = self.create_timer(float(values["publish_period_s"]), self._publish)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
+        warn_unknown_overrides(self)
         if self.origin_ns is not None:
             how = f"{self.origin_ns} ns"
         elif self._state_sub is not None:
@@ -175,7 +180,7 @@ class ReferenceNode(Node):
     def _on_state(self, msg: JointState) -> None:
         if self.origin_ns is not None:
             return
-        if self.count_subscribers(topics.REFERENCE) < int(self._values["wait_subscribers"]):
+        if self.count_subscribers(_REFERENCE) < int(self._values["wait_subscribers"]):
             return
         self._fix_origin(stamp_ns(msg.header.stamp) + round(float(self._values["start_delay_s"]) * NS_PER_S))
 
@@ -205,7 +210,7 @@ class ReferenceNode(Node):
         if now_ns <= 0:
             return
         if self.origin_ns is None:
-            if self._ls_auto and self.count_subscribers(topics.REFERENCE) >= int(self._values["wait_subscribers"]):
+            if self._ls_auto and self.count_subscribers(_REFERENCE) >= int(self._values["wait_subscribers"]):
                 self._fix_origin(now_ns + round(float(self._values["start_delay_s"]) * NS_PER_S))
         elif self._ls_last_ns is None:
             self._publish()  # the sim-time timer may not have fired yet: the plant waits for this first preview
@@ -257,9 +262,12 @@ class ReferenceNode(Node):
         return values
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
-        return validation_result(self._candidate, params)
+        return validation_result(self._candidate, own_changes(self._specs, self._values, params))
 
     def _apply(self, params: list[Parameter]) -> None:
+        params = own_changes(self._specs, self._values, params)
+        if not params:
+            return
         values = self._candidate(params)
         self._values = values
         start = int(values["start_time_ns"])
