@@ -68,6 +68,10 @@ NODE_MODULES: dict[str, str] = {
 }
 """Start order: the recorder first (it must be subscribed before the origin), the reference last."""
 
+COMPOSED_PROCESS = "bench"
+COMPOSED_MODULE = "smc_control.nodes.bench_node"
+"""``ExperimentSpec.composed``: the one process that holds every node (:mod:`smc_control.nodes.bench_node`)."""
+
 STOP_ORDER: tuple[tuple[str, ...], ...] = (
     (topics.REFERENCE_NODE, topics.CONTROLLER_NODE, topics.PLANT_NODE),
     (topics.RECORDER_NODE,),
@@ -104,6 +108,9 @@ class ExperimentSpec:
     record: bool = True
     lockstep: bool = False
     """Deterministic sim-time mode (docs/timing.md): the plant publishes /clock and waits for each answer."""
+    composed: bool = False
+    """Every node in one process on one executor (:mod:`smc_control.nodes.bench_node`), as a component container
+    holds them; else one process per node (needed to kill, stop or restart one node)."""
 
     def resolved_run_dir(self) -> Path:
         """Where logs and params.yaml go: ``run_dir``, or ``<bag>_run`` next to the bag."""
@@ -424,10 +431,14 @@ class Experiment:
             params[topics.PLANT_NODE].setdefault("lockstep_steps", lockstep_steps(spec, self.params))
         params_file = write_params_file(self.run_dir / "params.yaml", params)
         self.monitor = _Monitor(spec.domain_id, sim_time=spec.lockstep)
-        for name, module in NODE_MODULES.items():
-            if name == topics.RECORDER_NODE and not spec.record:
-                continue
-            self.procs[name] = start_node(name, module, run_dir=self.run_dir, params_file=params_file,
+        names = [n for n in NODE_MODULES if spec.record or n != topics.RECORDER_NODE]
+        if spec.composed:
+            self.procs[COMPOSED_PROCESS] = start_node(COMPOSED_PROCESS, COMPOSED_MODULE, run_dir=self.run_dir,
+                                                      params_file=params_file, domain_id=spec.domain_id,
+                                                      program_args=["--nodes", ",".join(names)])
+            return
+        for name in names:
+            self.procs[name] = start_node(name, NODE_MODULES[name], run_dir=self.run_dir, params_file=params_file,
                                           domain_id=spec.domain_id)
 
     def check_alive(self) -> None:
@@ -520,18 +531,20 @@ class Experiment:
         return lockstep_period_ns(self.params)
 
     def stop_node(self, name: str) -> int:
-        """Stop one node now (SIGINT first); its exit code."""
+        """Stop one node now (SIGINT first); its exit code. Only with one process per node."""
+        if name not in self.procs:
+            raise ExperimentError(f"node {name} has no process of its own (composed: {sorted(self.procs)})")
         code = stop_processes([self.procs[name]])[name]
         self.exit_codes[name] = code
         return code
 
     def stop(self) -> dict[str, int]:
         """Stop every node: the loop's nodes first, the recorder last (it closes the bag); exit codes."""
-        for group in STOP_ORDER:
+        for group in (*STOP_ORDER, (COMPOSED_PROCESS,)):
             running = [self.procs[n] for n in group if n in self.procs and n not in self.exit_codes]
             if running:
-                self.exit_codes.update(stop_processes(running, sigint_wait_s=8.0 if group[0] == topics.RECORDER_NODE
-                                                      else 5.0))
+                holds_bag = group[0] in (topics.RECORDER_NODE, COMPOSED_PROCESS)
+                self.exit_codes.update(stop_processes(running, sigint_wait_s=8.0 if holds_bag else 5.0))
         if self.monitor is not None:
             self.monitor.close()
             self.monitor = None

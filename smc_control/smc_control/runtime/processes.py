@@ -129,12 +129,14 @@ def write_params_file(path: Path, params: Mapping[str, Mapping[str, Any]]) -> Pa
 
 
 def start_node(name: str, module: str, *, run_dir: Path, params_file: Path | None = None,
-               domain_id: int | None = None, extra_args: Sequence[str] = ()) -> NodeProcess:
-    """Start ``python -m module`` as node ``name``; logs under ``run_dir/logs``."""
+               domain_id: int | None = None, extra_args: Sequence[str] = (),
+               program_args: Sequence[str] = ()) -> NodeProcess:
+    """Start ``python -m module [program_args] --ros-args [--params-file F] [extra_args]`` as ``name``; logs under
+    ``run_dir/logs``."""
     run_dir = run_dir.resolve()
     logs = run_dir / "logs"
     (logs / name).mkdir(parents=True, exist_ok=True)
-    argv = [sys.executable, "-m", module, "--ros-args"]
+    argv = [sys.executable, "-m", module, *program_args, "--ros-args"]
     if params_file is not None:
         argv += ["--params-file", str(params_file.resolve())]
     argv += list(extra_args)

@@ -48,6 +48,8 @@ from smc_msgs_py.schema import ParameterError
 __all__ = ["REQUIRED_TOPICS", "demo_main", "main", "run_experiment"]
 
 REQUIRED_TOPICS = (topics.JOINT_STATES, topics.CONTROLLER_STATE)
+DEFAULT_COMPOSED = False
+"""``--composed`` or ``--separate`` when neither is given (docs/timing.md: what each costs)."""
 TAIL_S = 0.05
 """Experiment time run past ``duration`` so that the last sample is in the bag before the nodes stop."""
 
@@ -80,6 +82,13 @@ def _parser(prog: str, demo: bool) -> argparse.ArgumentParser:
     p.add_argument("--lockstep", action="store_true",
                    help="deterministic sim-time mode: the plant advances one period per answered sample "
                         "(docs/timing.md)")
+    form = p.add_mutually_exclusive_group()
+    form.add_argument("--composed", dest="composed", action="store_true", default=DEFAULT_COMPOSED,
+                      help="every node in one process on one executor, as a component container holds them"
+                           + (" (default)" if DEFAULT_COMPOSED else ""))
+    form.add_argument("--separate", dest="composed", action="store_false",
+                      help="one process per node, as `ros2 run` starts them"
+                           + ("" if DEFAULT_COMPOSED else " (default)"))
     return p
 
 
@@ -122,7 +131,8 @@ def run_experiment(spec: Any, *, out: Any = sys.stdout) -> int:
     trajectory = make_trajectory(spec.trajectory, {k: v for k, v in ref_params.items() if k in traj_fields},
                                  n_joints=n_joints)
     duration = float(spec.duration_s) if spec.duration_s is not None else float(trajectory.duration_s)
-    print(f"smc run: {spec.plant} / {spec.law} on {spec.surface} / {spec.trajectory}, {duration:g} s; "
+    form = "one process" if spec.composed else "one process per node"
+    print(f"smc run: {spec.plant} / {spec.law} on {spec.surface} / {spec.trajectory}, {duration:g} s, {form}; "
           f"bag {spec.bag}; logs {exp.run_dir / 'logs'}", file=out, flush=True)
     failure = ""
     origin_ns = None
@@ -240,7 +250,7 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
             run_dir = Path("runs") / _timestamp()
             spec = ExperimentSpec(bag=run_dir / "bag", run_dir=run_dir, duration_s=args.duration,
                                   params=overrides, domain_id=domain, start_delay_s=args.start_delay,
-                                  lockstep=args.lockstep)
+                                  lockstep=args.lockstep, composed=args.composed)
         else:
             bag = args.bag
             run_dir = args.run_dir
@@ -249,7 +259,8 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
                 bag = run_dir / "bag"
             spec = ExperimentSpec(plant=args.plant, law=args.law, surface=args.surface, trajectory=args.trajectory,
                                   duration_s=args.duration, bag=bag, run_dir=run_dir, params=overrides,
-                                  domain_id=domain, start_delay_s=args.start_delay, lockstep=args.lockstep)
+                                  domain_id=domain, start_delay_s=args.start_delay, lockstep=args.lockstep,
+                                  composed=args.composed)
         code = run_experiment(spec)
     except ParameterError as err:
         print(f"{prog}: {err}", file=sys.stderr)
