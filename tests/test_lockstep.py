@@ -1,7 +1,8 @@
 """Lockstep mode (``smc run --lockstep``): determinism, agreement with the offline simulator and with real time.
 
 Three short experiments over real DDS (localhost, a domain of this module's own): two lockstep runs of the same
-scenario and one real-time run. No timing is asserted: lockstep results must not depend on timing at all, and
+scenario, one with a process per node and one composed (every node in one process, ``smc run --composed``), and
+one real-time run, composed. No timing is asserted: lockstep results must not depend on timing at all, and
 the real-time run is compared on a tracking metric with a documented tolerance (docs/timing.md).
 """
 
@@ -40,8 +41,9 @@ class Runs:
     origin_a: int
 
 
-def _run(bag: Path, lockstep: bool, start_delay_s: float) -> int:
-    spec = ExperimentSpec(duration_s=DURATION_S, bag=bag, lockstep=lockstep, start_delay_s=start_delay_s)
+def _run(bag: Path, lockstep: bool, start_delay_s: float, composed: bool) -> int:
+    spec = ExperimentSpec(duration_s=DURATION_S, bag=bag, lockstep=lockstep, start_delay_s=start_delay_s,
+                          composed=composed)
     with Experiment(spec) as exp:
         origin = exp.wait_for_origin()
         exp.wait_until(DURATION_S + 0.05)
@@ -52,9 +54,9 @@ def _run(bag: Path, lockstep: bool, start_delay_s: float) -> int:
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory, module_domain_id: int) -> Iterator[Runs]:
     tmp = tmp_path_factory.mktemp("lockstep")
-    origin_a = _run(tmp / "lock_a", True, 0.0)
-    _run(tmp / "lock_b", True, 0.0)
-    _run(tmp / "realtime", False, 0.0)
+    origin_a = _run(tmp / "lock_a", True, 0.0, composed=False)
+    _run(tmp / "lock_b", True, 0.0, composed=True)
+    _run(tmp / "realtime", False, 0.0, composed=True)
     yield Runs(tmp / "lock_a", tmp / "lock_b", tmp / "realtime", origin_a)
 
 
@@ -63,6 +65,7 @@ def _counts(bag: Path) -> dict[str, int]:
 
 
 def test_lockstep_runs_are_identical(runs: Runs) -> None:
+    """Separate processes or one composed process: the same bag, message for message."""
     counts_a, counts_b = _counts(runs.lock_a), _counts(runs.lock_b)
     assert set(counts_a) == set(LOCKSTEP_TOPICS)
     assert counts_a == counts_b

@@ -160,7 +160,10 @@ PLANT_DIAGNOSTICS_FIELDS: tuple[tuple[str, str, str, str], ...] = (
     ("commands_rejected", "1", "", "commands refused (wrong unit label, size, non-finite values)"),
     ("mean_rate_hz", "1", "Hz", "mean step rate since the first step"),
     ("window_rate_hz", "1", "Hz", "step rate since the previous periodic record"),
-    ("window_max_period_s", "1", "s", "longest step period since the previous periodic record"),
+    ("window_max_period_s", "1", "s", "longest time between two of the plant's own ticks since the previous "
+                                      "periodic record"),
+    ("ticks_missed", "1", "", "periods of the plant's clock that passed with no tick since start (the timer fell "
+                              "behind by a whole period: the plant integrated across it, no sample was published)"),
     ("applied_input", "M", "V or N m", "the input applied over the last step (the safe input when tripped)"),
 )
 """The fields of ``/plant/diagnostics``; M = number of plant inputs."""

@@ -231,6 +231,8 @@ class PlantNode(Node):
         self._window_steps = 0
         self._window_t0_ns: int | None = None
         self._window_max_ns = 0
+        self._last_tick_ns: int | None = None
+        self._period_ns = round(1.0e9 / self.rate_hz)
 
         # /joint_states goes out as CDR bytes built on constant pieces (JointStateWire: same bytes, ~5x cheaper)
         self._js_wire = JointStateWire(self.plant.joint_names)
@@ -282,13 +284,13 @@ class PlantNode(Node):
     # -- callbacks ----------------------------------------------------------------------------------------
     def _tick(self) -> None:
         now = self._now_ns()
-        prev = self._t_ns
         self._advance_to(now)
         if self._t_first_ns is None:
             self._t_first_ns = now
             self._window_t0_ns = now
-        elif prev is not None:
-            self._window_max_ns = max(self._window_max_ns, now - prev)
+        if self._last_tick_ns is not None:
+            self._window_max_ns = max(self._window_max_ns, now - self._last_tick_ns)
+        self._last_tick_ns = now
         self.steps += 1
         self._window_steps += 1
         if self._last_cmd_ns is not None:
@@ -309,6 +311,14 @@ class PlantNode(Node):
                     f"applying the safe input {self._safe}"
                 )
                 self._publish_diag(now, "watchdog_tripped")
+
+    def ticks_missed(self, t_ns: int) -> int:
+        """Periods of the plant's clock up to ``t_ns`` that had no tick: the rclpy timer keeps its phase and skips
+        a period it is a whole period late for; the plant integrates across it (nothing of the physics is lost)
+        but publishes no sample for it. Elapsed periods since the first tick, less the ticks made."""
+        if self._t_first_ns is None:
+            return 0
+        return max(0, (t_ns - self._t_first_ns) // self._period_ns + 1 - self.steps)
 
     def _setup_input_faults(self) -> None:
         """Counters of refused/clamped commands (:mod:`smc_msgs_py.faults`), published on /plant/input_faults
@@ -375,6 +385,7 @@ class PlantNode(Node):
             "commands_accepted": self.commands_accepted,
             "commands_rejected": self.commands_rejected,
             "mean_rate_hz": mean_rate,
+            "ticks_missed": self.ticks_missed(t_ns),
             "applied_input": self._u,
         }
         if event == "periodic":

@@ -1,0 +1,72 @@
+"""The composed bench (``smc run --composed``): every node in one process, the same graph and the same bag.
+
+Real processes over real DDS (localhost, a domain of each test's own). What must hold: the graph shows the four
+nodes with their usual names and topics although one process holds them; the loop closes and tracks as the
+offline simulator does; a SIGTERM to the process closes the bag (metadata written, every topic readable).
+"""
+
+from __future__ import annotations
+
+import signal
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from smc_control import bags, simulator
+from smc_control.runtime import results
+from smc_control.runtime.experiment import COMPOSED_PROCESS, Experiment, ExperimentSpec, unavailable_reason
+from smc_msgs_py import topics
+
+_UNAVAILABLE = unavailable_reason()
+pytestmark = pytest.mark.skipif(bool(_UNAVAILABLE), reason=f"EGR scenario not available: {_UNAVAILABLE}")
+
+DURATION_S = 1.2
+NODES = {topics.PLANT_NODE, topics.CONTROLLER_NODE, topics.REFERENCE_NODE, topics.RECORDER_NODE}
+
+
+def _rms(t: np.ndarray, ref: np.ndarray, pos: np.ndarray) -> float:
+    keep = (t >= 0.0) & (t <= DURATION_S)
+    return float(np.sqrt(np.mean((ref[keep] - pos[keep]) ** 2)))
+
+
+def test_composed_bench_shows_the_same_graph_and_tracks(tmp_path: Path, fresh_domain_id: int) -> None:
+    """`ros2 node list` / `ros2 topic info` stand-in: the graph API of a separate rclpy node."""
+    bag = tmp_path / "bag"
+    with Experiment(ExperimentSpec(duration_s=DURATION_S, bag=bag, composed=True)) as exp:
+        exp.wait_for_origin()
+        assert list(exp.procs) == [COMPOSED_PROCESS]
+        node = exp._mon().node
+        names = {name for name, ns in node.get_node_names_and_namespaces() if ns == "/"}
+        assert names >= NODES, names
+        for topic, publisher in ((topics.JOINT_STATES, topics.PLANT_NODE),
+                                 (topics.CONTROLLER_COMMANDS, topics.CONTROLLER_NODE),
+                                 (topics.REFERENCE, topics.REFERENCE_NODE)):
+            assert {i.node_name for i in node.get_publishers_info_by_topic(topic)} == {publisher}, topic
+        exp.wait_until(DURATION_S + 0.05)
+    assert exp.exit_codes == {COMPOSED_PROCESS: 0}, exp.procs[COMPOSED_PROCESS].log_tail()
+    counts = {t: s.count for t, s in bags.list_topics(bag).items()}
+    assert all(counts.get(t, 0) > 0 for t in topics.EXPERIMENT_TOPICS), counts
+    state = results.read_state(bag)
+    real = _rms(state["t_s"].ravel(), state["reference_rad"].ravel(), state["position_rad"].ravel())
+    sim = simulator.run(simulator.Scenario(plant="egr", law="super_twisting", trajectory="egr_benchmark",
+                                           duration_s=DURATION_S, config={"surface": "s2"}))
+    offline = _rms(sim.t_s, sim.reference[:, 0], sim.position[:, 0])
+    assert abs(real - offline) <= 0.10 * offline + 2.0e-3, (real, offline)
+
+
+def test_sigterm_to_the_composed_process_closes_the_bag(tmp_path: Path, fresh_domain_id: int) -> None:
+    bag = tmp_path / "bag"
+    exp = Experiment(ExperimentSpec(duration_s=DURATION_S, bag=bag, composed=True))
+    try:
+        exp.start()
+        exp.wait_for_origin()
+        exp.wait_until(0.3)
+        proc = exp.procs[COMPOSED_PROCESS]
+        proc.send(signal.SIGTERM)
+        assert proc.wait(15.0), "the composed process ignored SIGTERM"
+        assert proc.returncode == 0, proc.log_tail()
+    finally:
+        exp.stop()
+    report = bags.check_bag(bag, (topics.JOINT_STATES, topics.CONTROLLER_STATE))
+    assert report.ok, report.summary()
