@@ -1,6 +1,7 @@
 """The closed loop over ROS 2 (plant, reference, controller, recorder as processes) for N s: its timing figures.
 
-    .venv/bin/python bench/loop_benchmark.py [--duration 60] [--load] [--lockstep] [--out DIR] [--domain-id N]
+    .venv/bin/python bench/loop_benchmark.py [--duration 60] [--load] [--lockstep] [--composed | --both]
+                                             [--no-floor] [--out DIR] [--domain-id N]
 
 A benchmark, not a test: it prints figures and the machine's load average; nothing is asserted. Figures, over
 0 <= t_s <= duration (experiment time) of the EGR benchmark with super-twisting on S2:
@@ -16,7 +17,12 @@ A benchmark, not a test: it prints figures and the machine's load average; nothi
 * ``os.getloadavg()`` before and after.
 
 ``--load`` starts one busy process per core (``while True: pass``) for the run and stops them (by pid) after.
-``--lockstep`` runs the deterministic mode instead and reports its speed against real time.
+``--lockstep`` runs the deterministic mode instead and reports its speed against real time. ``--composed`` runs
+every node in one process (``smc run --composed``); ``--both`` runs the separate form, then the composed one.
+
+The floor: unless ``--no-floor``, ``bench/rclpy_floor.py`` runs first in the same invocation (its separate and
+composed forms, 20 s each, same load and priority), and every CPU figure is also given as a ratio to the floor
+of the same form: what the project's nodes cost beyond the least two rclpy nodes can cost at 1 kHz.
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ from typing import Any
 
 import numpy as np
 from proc_stats import cpu_seconds, node_priority
+from rclpy_floor import measure as measure_floor
 
 from smc_control import bags
 from smc_control.analysis.align import load_run
@@ -39,6 +46,7 @@ from smc_control.analysis.analyze_cmd import run_summary
 from smc_control.runtime import results
 from smc_control.runtime.experiment import Experiment, ExperimentSpec
 from smc_msgs_py import topics
+from smc_msgs_py.environment import apply_defaults
 
 
 def start_load() -> list[subprocess.Popen[bytes]]:
@@ -53,9 +61,10 @@ def stop_load(procs: list[subprocess.Popen[bytes]]) -> None:
         p.wait(timeout=5)
 
 
-def run(duration_s: float, load: bool, lockstep: bool, out_dir: Path, domain_id: int | None) -> dict[str, Any]:
+def run(duration_s: float, load: bool, lockstep: bool, out_dir: Path, domain_id: int | None,
+        composed: bool = False) -> dict[str, Any]:
     bag = out_dir / "bag"
-    spec = ExperimentSpec(duration_s=duration_s, bag=bag, lockstep=lockstep, domain_id=domain_id)
+    spec = ExperimentSpec(duration_s=duration_s, bag=bag, lockstep=lockstep, domain_id=domain_id, composed=composed)
     load_before = os.getloadavg()
     loaders = start_load() if load else []
     cpu: dict[str, float] = {}
@@ -91,8 +100,12 @@ def run(duration_s: float, load: bool, lockstep: bool, out_dir: Path, domain_id:
         a, b = rows[0], rows[-1]
         published = int(diag["steps"][b, 0] - diag["steps"][a, 0])
         recorded = int(np.count_nonzero((js.t_stamp_ns > d_ns[a]) & (js.t_stamp_ns <= d_ns[b])))
+    timing = results.plant_timing(bag, (0.0, duration_s), origin)
     return {
-        "mode": ("lockstep" if lockstep else "real time") + (", loaded" if load else ", idle"),
+        "mode": ("lockstep" if lockstep else "real time") + (", composed" if composed else ", separate")
+                + (", loaded" if load else ", idle"),
+        "composed": composed,
+        "ticks_missed": timing.ticks_missed,
         "duration_s": duration_s,
         "plant_rate_hz": (stamps.size - 1) / ((stamps[-1] - stamps[0]) * 1e-9),
         "period_p50_ms": float(np.percentile(periods_ms, 50)),
@@ -122,8 +135,9 @@ def _print(r: dict[str, Any]) -> None:
           f"after {r['loadavg_after']}")
     for k in ("plant_rate_hz", "period_p50_ms", "period_p99_ms", "period_p99_9_ms", "period_max_ms",
               "latency_p50_ms", "latency_p99_ms", "stale_command_fraction", "cpu_total_cores",
-              "joint_states_published", "joint_states_recorded", "lockstep_speed_x_real_time", "rms_error_rad"):
-        print(f"  {k:28s} {f(r[k])}")
+              "ticks_missed", "joint_states_published", "joint_states_recorded", "lockstep_speed_x_real_time",
+              "rms_error_rad", "cpu_over_floor"):
+        print(f"  {k:28s} {f(r.get(k))}")
     print("  cpu per process (cores):    " + ", ".join(f"{k} {v:.3f}" for k, v in r["cpu_cores"].items()))
     print("  messages recorded:          " + ", ".join(f"{k} {v}" for k, v in r["messages_recorded"].items()))
 
@@ -133,6 +147,10 @@ def main() -> int:
     p.add_argument("--duration", type=float, default=60.0, help="experiment time (s, default 60)")
     p.add_argument("--load", action="store_true", help="one busy process per core during the run")
     p.add_argument("--lockstep", action="store_true", help="the deterministic sim-time mode")
+    form = p.add_mutually_exclusive_group()
+    form.add_argument("--composed", action="store_true", help="every node in one process")
+    form.add_argument("--both", action="store_true", help="separate processes, then composed")
+    p.add_argument("--no-floor", action="store_true", help="skip the rclpy floor probe")
     p.add_argument("--out", type=Path, default=None, help="folder for the bag (default: a temporary one)")
     p.add_argument("--domain-id", type=int, default=None)
     p.add_argument("--rt-priority", type=int, default=None,
@@ -140,8 +158,28 @@ def main() -> int:
     a = p.parse_args()
     node_priority(a.rt_priority)
     out = a.out or Path(tempfile.mkdtemp(prefix="loop_bench_"))
-    _print(run(a.duration, a.load, a.lockstep, out, a.domain_id))
-    print(f"  bag: {out / 'bag'}")
+    forms = [False, True] if a.both else [a.composed]
+    floor: dict[bool, float] = {}
+    if not a.no_floor:
+        env = dict(apply_defaults(dict(os.environ)))
+        if a.domain_id is not None:
+            env["ROS_DOMAIN_ID"] = str(a.domain_id)
+        loaders = start_load() if a.load else []
+        try:
+            for composed in forms:
+                fl = measure_floor("composed" if composed else "separate", 20.0, env)
+                floor[composed] = fl["cpu_total_cores"]
+                print(f"floor ({fl['form']}): rate {fl['rate_hz']:.1f} Hz, cpu {fl['cpu_total_cores']:.3f} cores, "
+                      f"without a fresh command {100 * fl['without_fresh_command']:.2f} %", flush=True)
+        finally:
+            stop_load(loaders)
+    for composed in forms:
+        bag_dir = out / ("composed" if composed else "separate")
+        r = run(a.duration, a.load, a.lockstep, bag_dir, a.domain_id, composed)
+        if composed in floor:
+            r["cpu_over_floor"] = r["cpu_total_cores"] / floor[composed]
+        _print(r)
+        print(f"  bag: {bag_dir / 'bag'}")
     return 0
 
 

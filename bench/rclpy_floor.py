@@ -14,8 +14,10 @@ dispatch in this rclpy, docs/timing.md), best effort at depth 1, as the project'
 * ``separate``: one process per node, as ``ros2 run`` starts them;
 * ``composed``: both nodes in one process on one executor, as a component container holds them.
 
-Figures per form: tick rate (Hz), the fraction of ticks without a command answering the previous sample, CPU of
-every process (utime + stime over wall time; 1.0 = one core) and their total. Every loop figure of the project
+The processes take the real-time priority the project's nodes take (``$SMC_RT_PRIORITY``, set by
+``bench/loop_benchmark.py`` as ``smc run`` sets it). Figures per form: tick rate (Hz), the fraction of ticks
+without a command answering the previous sample, CPU of every process (utime + stime over wall time; 1.0 = one
+core) and their total. Every loop figure of the project
 (``bench/loop_benchmark.py``) is meant to be read as a ratio to this floor, measured in the same run.
 """
 
@@ -85,6 +87,9 @@ def role_main(roles: str, duration_s: float) -> int:
     import rclpy
     from rclpy.experimental import EventsExecutor
 
+    from smc_msgs_py.node_util import apply_realtime_priority
+
+    apply_realtime_priority()   # the priority the project's nodes get ($SMC_RT_PRIORITY), so the two compare
     rclpy.init()
     nodes, counts = _nodes(set(roles.split(",")))
     executor = EventsExecutor()
