@@ -90,6 +90,10 @@ NODE_MODULES: dict[str, str] = {
 }
 """Start order: the recorder first (it must be subscribed before the origin), the reference last."""
 
+COMPOSED_PROCESS = "bench"
+COMPOSED_MODULE = "smc_control.nodes.bench_node"
+"""``ExperimentSpec.composed``: the one process that holds every node (:mod:`smc_control.nodes.bench_node`)."""
+
 STOP_ORDER: tuple[tuple[str, ...], ...] = (
     (topics.REFERENCE_NODE, topics.CONTROLLER_NODE, topics.PLANT_NODE),
     (topics.RECORDER_NODE,),
@@ -144,6 +148,9 @@ class ExperimentSpec:
     (one period of Fast DDS's participant announcements)."""
     faults: tuple[FaultSpec, ...] = ()
     """Faults to inject (:mod:`smc_control.runtime.faults`), at experiment times."""
+    composed: bool = False
+    """Every node in one process on one executor (:mod:`smc_control.nodes.bench_node`), as a component container
+    holds them; else one process per node (needed to kill, stop or restart one node)."""
 
     def resolved_run_dir(self) -> Path:
         """Where logs and params.yaml go: ``run_dir``, or ``<bag>_run`` next to the bag."""
@@ -632,9 +639,17 @@ class Experiment:
         self._extra_args = ["-r", f"__ns:={ns}", "-r", f"/clock:={clock_topic(ns)}"] if ns != "/" else []
         if spec.params_file is not None:
             self._extra_args += ["--params-file", str(Path(spec.params_file).resolve())]
-        for name in NODE_MODULES:
-            if name == topics.RECORDER_NODE and not spec.record:
-                continue
+        names = [n for n in NODE_MODULES if spec.record or n != topics.RECORDER_NODE]
+        if spec.composed:
+            if spec.faults:
+                raise ExperimentError("fault injection needs a process per node (composed: false)")
+            # SIGTERM if this process dies: the composed process then closes the bag itself
+            self.procs[COMPOSED_PROCESS] = start_node(
+                COMPOSED_PROCESS, COMPOSED_MODULE, run_dir=self.run_dir, params_file=self.run_dir / "params.yaml",
+                domain_id=spec.domain_id, death_signal=signal.SIGTERM, extra_args=self._extra_args,
+                program_args=["--nodes", ",".join(names)])
+            return
+        for name in names:
             self.procs[name] = self._start_node(name, self.run_dir)
 
     def _start_node(self, name: str, run_dir: Path) -> NodeProcess:
@@ -794,7 +809,9 @@ class Experiment:
         return lockstep_period_ns(self.params)
 
     def stop_node(self, name: str) -> int:
-        """Stop one node now (SIGINT first); its exit code."""
+        """Stop one node now (SIGINT first); its exit code. Only with one process per node."""
+        if name not in self.procs:
+            raise ExperimentError(f"node {name} has no process of its own (composed: {sorted(self.procs)})")
         code = stop_processes([self.procs[name]])[name]
         self.exit_codes[name] = code
         return code
@@ -804,11 +821,11 @@ class Experiment:
         for name in list(self.stopped):  # a stopped process cannot act on SIGINT
             self.procs[name].send(signal.SIGCONT)
         self.stopped.clear()
-        for group in STOP_ORDER:
+        for group in (*STOP_ORDER, (COMPOSED_PROCESS,)):
             running = [self.procs[n] for n in group if n in self.procs and n not in self.exit_codes]
             if running:
-                self.exit_codes.update(stop_processes(running, sigint_wait_s=8.0 if group[0] == topics.RECORDER_NODE
-                                                      else 5.0))
+                holds_bag = group[0] in (topics.RECORDER_NODE, COMPOSED_PROCESS)
+                self.exit_codes.update(stop_processes(running, sigint_wait_s=8.0 if holds_bag else 5.0))
         if self.monitor is not None:
             self.monitor.close()
             self.monitor = None

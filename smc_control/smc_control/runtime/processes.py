@@ -133,15 +133,16 @@ def write_params_file(path: Path, params: Mapping[str, Mapping[str, Any]]) -> Pa
 
 def start_node(name: str, module: str, *, run_dir: Path, params_file: Path | None = None,
                domain_id: int | None = None, extra_args: Sequence[str] = (),
-               death_signal: signal.Signals = signal.SIGTERM) -> NodeProcess:
-    """Start ``python -m module`` as node ``name``; logs under ``run_dir/logs``. ``death_signal``: what the node
-    gets if this process dies (SIGTERM: a clean stop; SIGKILL: also ends a node that is stopped by SIGSTOP)."""
+               death_signal: signal.Signals = signal.SIGTERM, program_args: Sequence[str] = ()) -> NodeProcess:
+    """Start ``python -m module [program_args] --ros-args [--params-file F] [extra_args]`` as ``name``; logs under
+    ``run_dir/logs``. ``death_signal``: what the node gets if this process dies (SIGTERM: a clean stop; SIGKILL:
+    also ends a node that is stopped by SIGSTOP)."""
     from smc_msgs_py.node_util import SUPERVISOR_ENV
 
     run_dir = run_dir.resolve()
     logs = run_dir / "logs"
     (logs / name).mkdir(parents=True, exist_ok=True)
-    argv = [sys.executable, "-m", module, "--ros-args"]
+    argv = [sys.executable, "-m", module, *program_args, "--ros-args"]
     if params_file is not None:
         argv += ["--params-file", str(params_file.resolve())]
     argv += list(extra_args)

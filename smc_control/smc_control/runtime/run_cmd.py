@@ -73,6 +73,8 @@ from smc_msgs_py.schema import ParameterError
 __all__ = ["REQUIRED_TOPICS", "STOP_SIGNALS", "StopSignalError", "demo_main", "main", "run_experiment"]
 
 REQUIRED_TOPICS = (topics.JOINT_STATES, topics.CONTROLLER_STATE)
+DEFAULT_COMPOSED = False
+"""``--composed`` or ``--separate`` when neither is given (docs/timing.md: what each costs)."""
 TAIL_S = 0.05
 """Experiment time run past ``duration`` so that the last sample is in the bag before the nodes stop."""
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -149,6 +151,13 @@ def _parser(prog: str, demo: bool) -> argparse.ArgumentParser:
     p.add_argument("--lockstep", action="store_true",
                    help="deterministic sim-time mode: the plant advances one period per answered sample "
                         "(docs/timing.md)")
+    form = p.add_mutually_exclusive_group()
+    form.add_argument("--composed", dest="composed", action="store_true", default=None,
+                      help="every node in one process on one executor, as a component container holds them"
+                           + (" (default, unless --fault)" if DEFAULT_COMPOSED else ""))
+    form.add_argument("--separate", dest="composed", action="store_false", default=None,
+                      help="one process per node, as `ros2 run` starts them"
+                           + ("" if DEFAULT_COMPOSED else " (default)"))
     return p
 
 
@@ -207,7 +216,8 @@ def _run_supervised(spec: Any, out: Any, supervisor: _Supervisor) -> int:
     late = [f.text for f in spec.faults if f.t_s >= duration]
     if late:
         raise ParameterError(f"--fault {late[0]}: after the end of the run ({duration:g} s)")
-    _say(out, f"smc run: {spec.plant} / {spec.law} on {spec.surface} / {spec.trajectory}, {duration:g} s; "
+    form = "one process" if spec.composed else "one process per node"
+    _say(out, f"smc run: {spec.plant} / {spec.law} on {spec.surface} / {spec.trajectory}, {duration:g} s, {form}; "
               f"bag {spec.bag}; logs {exp.run_dir / 'logs'}")
     failure = ""
     origin_ns = None
@@ -349,12 +359,15 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
             raise ParameterError(f"--namespace: {err}") from None
         overrides = parse_overrides(args.param)
         faults = parse_faults(args.fault)
+        if faults and args.composed:
+            raise ParameterError("--fault needs a process per node: leave out --composed")
+        composed = (DEFAULT_COMPOSED and not faults) if args.composed is None else args.composed
         set_rt_priority(args.rt_priority)
         if demo:
             run_dir = Path("runs") / _timestamp()
             spec = ExperimentSpec(bag=run_dir / "bag", run_dir=run_dir, duration_s=args.duration,
                                   params=overrides, domain_id=domain, start_delay_s=args.start_delay,
-                                  lockstep=args.lockstep, namespace=namespace, faults=faults)
+                                  lockstep=args.lockstep, namespace=namespace, faults=faults, composed=composed)
         else:
             bag = args.bag
             run_dir = args.run_dir
@@ -364,7 +377,7 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
             spec = ExperimentSpec(plant=args.plant, law=args.law, surface=args.surface, trajectory=args.trajectory,
                                   duration_s=args.duration, bag=bag, run_dir=run_dir, params=overrides,
                                   domain_id=domain, start_delay_s=args.start_delay, lockstep=args.lockstep,
-                                  namespace=namespace, faults=faults)
+                                  namespace=namespace, faults=faults, composed=composed)
         if args.params_file is not None:
             from dataclasses import replace
 
