@@ -12,10 +12,11 @@ process, and the machine runs one Python interpreter instead of four (docs/timin
 What is lost by composing: a node cannot be killed, stopped or restarted alone (fault injection needs the
 separate processes, ``smc run --separate``), and a node that fails at start-up ends the whole process.
 
-Stop (SIGINT, SIGTERM): the loop stops first (every node's timers cancelled: no new sample, preview or diagnostics
-record), then the recorder drains what is still arriving and closes the bag, as ``smc run`` stops the separate
-processes (the loop's nodes, then the recorder). Exit codes as the separate nodes: 0 on a clean stop, 2 for a
-parameter or bag refused at start-up (one line on stderr).
+Stop (SIGINT, SIGTERM, SIGHUP; SIGTERM also when the supervising ``smc run`` dies): the loop stops first (every
+node's timers cancelled: no new sample, preview or diagnostics record), then the recorder drains what is still
+arriving and closes the bag, as ``smc run`` stops the separate processes (the loop's nodes, then the recorder).
+Exit codes as the separate nodes: 0 on a clean stop, 2 for a parameter or bag refused at start-up (one line on
+stderr), 3 when the bag's storage failed (a full disk: the recorder's one line names ``smc bag repair``).
 """
 
 from __future__ import annotations
@@ -65,13 +66,14 @@ def main(args: Sequence[str] | None = None) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     from smc_control.bags import BagError
-    from smc_control.nodes.recorder_node import StopFlag
+    from smc_control.nodes.recorder_node import EXIT_STORAGE_FAILED, StopFlag
     from smc_msgs_py.environment import apply_defaults
-    from smc_msgs_py.node_util import SPIN_TIMEOUT_S, apply_realtime_priority, make_executor
+    from smc_msgs_py.node_util import SPIN_TIMEOUT_S, apply_realtime_priority, die_with_supervisor, make_executor
     from smc_msgs_py.schema import ParameterError
 
     names, rest = _parse(sys.argv[1:] if args is None else args)
     apply_defaults()
+    die_with_supervisor()
     apply_realtime_priority()
     stop = StopFlag()
     stop.install()
@@ -87,7 +89,8 @@ def main(args: Sequence[str] | None = None) -> int:
             executor.add_node(node)
         gc.collect()
         gc.freeze()   # as run_node: a full collection during the loop scans only what the loop made
-        while rclpy.ok() and stop.count == 0:
+        recorder = dict(built).get(topics.RECORDER_NODE)
+        while rclpy.ok() and stop.count == 0 and (recorder is None or recorder.bag.failure is None):
             executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -98,14 +101,17 @@ def main(args: Sequence[str] | None = None) -> int:
         # The loop stops first: every timer cancelled (the plant's ticks, the reference's previews), so nothing
         # new is published; then the recorder drains what is in flight, with every node still alive (the events
         # executor may still dispatch to a node removed from it), closes the bag; then every node is destroyed.
-        recorder = dict(built).get(topics.RECORDER_NODE)
+        recorder = dict(built).get(topics.RECORDER_NODE)   # again: the build may have failed half-way
         for _, node in built:
             for timer in node.timers:
                 timer.cancel()
         if recorder is not None:
-            if code == 0 and rclpy.ok():
+            if code == 0 and rclpy.ok() and recorder.bag.failure is None:
                 recorder.drain(executor, stop)
             recorder.close()
+            if recorder.bag.failure is not None:   # the disk is full: one line, and how to get the bag back
+                print(f"recorder: {recorder.bag.failure}", file=sys.stderr, flush=True)
+                code = EXIT_STORAGE_FAILED
         for _, node in reversed(built):
             node.destroy_node()
         rclpy.try_shutdown()
