@@ -115,6 +115,8 @@ class BagRun:
     scenario: dict[str, Any]
     extra: dict[str, NDArray[np.float64]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    namespace: str = "/"
+    """The bench's namespace in the bag (its topics are ``/<namespace>/joint_states`` ...)."""
 
     @property
     def label(self) -> str:
@@ -178,14 +180,15 @@ def read_parameters(path: str | Path, until_ns: int | None = None) -> tuple[dict
     return nodes, later
 
 
-def read_experiment(path: str | Path) -> dict[str, Any]:
-    """The run's ``/smc_run/experiment`` record (plant, law, surface, trajectory, ``parameters`` by node, faults),
-    ``{}`` when the bag has none or it is not readable."""
+def read_experiment(path: str | Path, namespace: str = "/") -> dict[str, Any]:
+    """The run's ``/smc_run/experiment`` record (plant, law, surface, trajectory, ``parameters`` by node, faults)
+    of the bench in ``namespace``, ``{}`` when the bag has none or it is not readable."""
     from smc_control.runtime.faults import EXPERIMENT_TOPIC, decode
 
-    if EXPERIMENT_TOPIC not in list_topics(path):
+    topic = tp.in_namespace(EXPERIMENT_TOPIC, namespace)
+    if topic not in list_topics(path):
         return {}
-    for _, msg in read_messages(path, EXPERIMENT_TOPIC):
+    for _, msg in read_messages(path, topic):
         try:
             return decode(str(msg.data))
         except ValueError:
@@ -614,7 +617,7 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
 
     # scenario: the parameters in force when the first sample was received, then a scenario file, then the fallback
     nodes, later = read_parameters(path, until_ns=int(js.t_recv_ns.min()))
-    experiment = read_experiment(path)
+    experiment = read_experiment(path, ns)
     if isinstance(experiment.get("parameters"), Mapping):
         nodes = {**{str(k): dict(v) for k, v in experiment["parameters"].items()}, **nodes}
     scenario = _from_experiment(experiment)
@@ -747,7 +750,7 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
         wall_s=float(recv[-1] - recv[0]) / NS_PER_S, sim_s=float(t[-1] - t[0]),
     )
     return BagRun(path=path, result=result, stamp_ns=stamps, timing=timing, scenario=scenario,
-                  extra={"latency_ms": latency_col, "fresh_command": fresh_col}, notes=notes)
+                  extra={"latency_ms": latency_col, "fresh_command": fresh_col}, notes=notes, namespace=ns)
 
 
 def _plant_stale_share(diag: Any) -> float | None:

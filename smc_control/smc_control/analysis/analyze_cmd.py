@@ -92,7 +92,7 @@ def run_summary(run: BagRun, *, segments: bool = True) -> dict[str, Any]:
     m.update({"bag": str(run.path), "plant": sc.get("plant"), "law": sc.get("law"),
               "trajectory": sc.get("trajectory"), "surface": sc.get("surface"),
               "command_unit": run.result.command_unit, "notes": list(run.notes),
-              "faults": fault_report(run.path, sc)})
+              "faults": fault_report(run.path, sc, run.namespace)})
     return _clean(m)  # type: ignore[no-any-return]
 
 

@@ -54,12 +54,13 @@ SAFE_STATES: dict[str, Callable[[Mapping[str, Any]], tuple[str, Callable[[NDArra
 """Plant -> (its plant parameters -> (what safe means, joint positions (N, J) -> safe per sample))."""
 
 
-def read_fault_records(path: str | Path) -> list[dict[str, Any]]:
-    """The records of ``/smc_run/faults`` in order (empty when the bag has none)."""
-    if fault_mod.FAULTS_TOPIC not in list_topics(path):
+def read_fault_records(path: str | Path, namespace: str = "/") -> list[dict[str, Any]]:
+    """The records of ``/smc_run/faults`` of the bench in ``namespace``, in order (empty when the bag has none)."""
+    topic = tp.in_namespace(fault_mod.FAULTS_TOPIC, namespace)
+    if topic not in list_topics(path):
         return []
     out = []
-    for _, msg in read_messages(path, fault_mod.FAULTS_TOPIC):
+    for _, msg in read_messages(path, topic):
         try:
             out.append(fault_mod.decode(str(msg.data)))
         except ValueError:
@@ -86,23 +87,26 @@ def _column(series: FloatArraySeries, name: str) -> NDArray[np.float64]:
     raise KeyError(name)
 
 
-def fault_report(path: str | Path, scenario: Mapping[str, Any]) -> list[dict[str, Any]]:
-    """One entry per injected fault (see the module docstring); empty for a bag without faults."""
-    records = read_fault_records(path)
+def fault_report(path: str | Path, scenario: Mapping[str, Any], namespace: str = "/") -> list[dict[str, Any]]:
+    """One entry per injected fault of the bench in ``namespace`` (see the module docstring); empty for a bag
+    without faults."""
+    records = read_fault_records(path, namespace)
     injects = [r for r in records if r.get("phase") == "inject"]
     if not injects:
         return []
     present = list_topics(path)
-    js = read_joint_states(path)
+    js_t, diag_t, state_t = (tp.in_namespace(t, namespace) for t in (tp.JOINT_STATES, tp.PLANT_DIAGNOSTICS,
+                                                                      tp.CONTROLLER_STATE))
+    js = read_joint_states(path, js_t)
     diag_stamp = np.zeros(0, np.int64)
     trip = np.zeros(0, bool)
-    if tp.PLANT_DIAGNOSTICS in present:
-        diag = read_float_arrays(path, tp.PLANT_DIAGNOSTICS)
+    if diag_t in present:
+        diag = read_float_arrays(path, diag_t)
         diag_stamp = np.round(_column(diag, "stamp_s") * NS_PER_S).astype(np.int64)
         trip = _column(diag, "event") == DIAGNOSTIC_EVENTS["watchdog_tripped"]
     rec_stamp = np.zeros(0, np.int64)
-    if tp.CONTROLLER_STATE in present:
-        rec_stamp = np.round(_column(read_float_arrays(path, tp.CONTROLLER_STATE), "stamp_s") * NS_PER_S
+    if state_t in present:
+        rec_stamp = np.round(_column(read_float_arrays(path, state_t), "stamp_s") * NS_PER_S
                              ).astype(np.int64)
     plant = str(scenario.get("plant") or "")
     safe_of = SAFE_STATES.get(plant)
