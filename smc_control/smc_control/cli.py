@@ -1,6 +1,8 @@
 """The ``smc`` command: one entry point, one module per subcommand.
 
     smc sim      offline closed-loop simulation (smc_control.sim_cmd)
+    smc campaign Monte Carlo robustness study on Dask (smc_control.campaign)
+    smc tune     robust gain tuning with Optuna on Dask (smc_control.tune)
     smc run      the same scenario as ROS 2 processes, recorded to a bag (smc_control.runtime.run_cmd)
     smc demo     the EGR benchmark with super-twisting on S2 through the nodes (smc_control.runtime.run_cmd)
     smc param    list/get/set parameters of a running node (smc_control.runtime.param_cmd)
@@ -23,6 +25,8 @@ __all__ = ["COMMANDS", "main"]
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("smc_control.sim_cmd:main", "offline closed-loop simulation of one scenario"),
+    "campaign": ("smc_control.campaign:main", "Monte Carlo robustness study over sampled scenarios (Dask)"),
+    "tune": ("smc_control.tune:main", "robust gain tuning over sampled scenarios (Optuna, Dask)"),
     "run": ("smc_control.runtime.run_cmd:main", "run a scenario as ROS 2 processes and record a bag"),
     "demo": ("smc_control.runtime.run_cmd:demo_main", "EGR benchmark, super-twisting on S2, through the nodes"),
     "param": ("smc_control.runtime.param_cmd:main", "list/get/set parameters of a running node"),
@@ -34,7 +38,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 def _usage() -> str:
     lines = ["usage: smc COMMAND [ARGS...]", "", "commands:"]
-    lines += [f"  {name:<8} {text}" for name, (_, text) in COMMANDS.items()]
+    lines += [f"  {name:<9} {text}" for name, (_, text) in COMMANDS.items()]
     return "\n".join(lines)
 
 

@@ -10,6 +10,10 @@ parameter mismatch) say it explicitly. Exit code 2 on anything refused.
 values as one batch (:func:`smc_control.batch.run_batch`): ``--json`` prints a list of one
 object per scenario (its metrics and its ``scenario`` values), the table one row per
 scenario, and ``--csv FILE`` writes those rows.
+
+``--params-file FILE`` takes a ROS parameters file (``smc tune``'s best.yaml, or one written for
+the controller node): its ``/controller`` section gives the law, its gains and the controller
+settings (:func:`controller_file_values`); ``--law``, ``--surface`` and ``--param`` win over it.
 """
 
 from __future__ import annotations
@@ -30,7 +34,8 @@ from smc_control.surfaces import SURFACES
 from smc_msgs_py.schema import ParameterError, fields_of
 from smc_plant_sim.registry import PLANTS, TRAJECTORIES, plant_class, trajectory_class
 
-__all__ = ["build_parser", "main", "scenario_from_args"]
+__all__ = ["add_scenario_arguments", "batch_axis", "build_parser", "controller_file_values", "main",
+           "scenario_from_args"]
 
 SCOPES = ("law", "config", "plant", "trajectory", "model")
 TABLE_KEYS = ("time_response_s", "rise_time_s", "overshoot_pct", "chattering_rad", "rms_error_rad",
@@ -38,10 +43,11 @@ TABLE_KEYS = ("time_response_s", "rise_time_s", "overshoot_pct", "chattering_rad
               "sim_s", "wall_s")
 
 
-def build_parser(prog: str = "smc sim") -> argparse.ArgumentParser:
-    p = ArgumentParser(prog=prog, description="Offline closed-loop simulation of one scenario.")
+def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
+    """The options that describe one scenario (shared by ``smc sim``, ``smc campaign`` and ``smc tune``)."""
     p.add_argument("--plant", default="egr", help=f"one of {', '.join(PLANTS)}")
-    p.add_argument("--law", default="super_twisting", help=f"one of {', '.join(LAWS)}")
+    p.add_argument("--law", default=None, help=f"one of {', '.join(LAWS)} (default super_twisting, or the "
+                                              "--params-file's law)")
     p.add_argument("--surface", default=None, help=f"one of {', '.join(SURFACES)} (default s2)")
     p.add_argument("--trajectory", default=None, help=f"one of {', '.join(TRAJECTORIES)}")
     p.add_argument("--temperature", type=float, default=None, help="winding temperature (degC)")
@@ -52,7 +58,15 @@ def build_parser(prog: str = "smc sim") -> argparse.ArgumentParser:
     p.add_argument("--latency", type=float, default=0.0,
                    help="command latency within the period (s): the previous command is held that long, as "
                         "through the nodes (their latency_p50_ms in smc analyze)")
+    p.add_argument("--params-file", metavar="FILE", default=None,
+                   help="a ROS parameters file (e.g. smc tune's best.yaml): the controller's section gives the law, "
+                        "its gains and the controller settings; --law and --param given here win over it")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a parameter (repeatable)")
+
+
+def build_parser(prog: str = "smc sim") -> argparse.ArgumentParser:
+    p = ArgumentParser(prog=prog, description="Offline closed-loop simulation of one scenario.")
+    add_scenario_arguments(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--csv", metavar="FILE", help="write the time series as CSV")
     p.add_argument("--segments", action="store_true", help="include per-segment metrics in the JSON")
@@ -98,23 +112,31 @@ def _known(ns: argparse.Namespace, traj: str) -> dict[str, set[str]]:
     return known
 
 
-def grid_from_args(ns: argparse.Namespace, sc: Scenario) -> dict[str, Any]:
-    """The ``--grid`` axes as scoped names -> value lists (empty without ``--grid``)."""
-    known = _known(ns, sc.trajectory)
-    axes: dict[str, list[float]] = {}
+def batch_axis(ns: argparse.Namespace, sc: Scenario, option: str, name: str) -> str:
+    """The scoped batch axis (``plant.NAME``, ``law.NAME`` or ``model.NAME``) of a ``--grid``/``--vary`` NAME;
+    ParameterError if it is unknown, not a batch axis, or already fixed by the scenario (``--param``...)."""
+    scope, bare = _resolve(option, name, _known(ns, sc.trajectory))
+    if scope in ("config", "trajectory"):
+        raise ParameterError(f"{option} {name}: {scope} settings are not batch axes (one surface, differentiator "
+                             "and reference for the whole batch); accepted scopes: law, plant, model")
+    key = f"{scope}.{bare}"
     given = {f"{scope}.{bare}" for scope, attr in (("plant", sc.plant_params), ("law", sc.law_params),
                                                   ("config", sc.config), ("model", sc.model_params),
                                                   ("trajectory", sc.trajectory_params)) for bare in attr}
+    if key in given:
+        raise ParameterError(f"{option} {name}: {key} is given twice")
+    return key
+
+
+def grid_from_args(ns: argparse.Namespace, sc: Scenario) -> dict[str, Any]:
+    """The ``--grid`` axes as scoped names -> value lists (empty without ``--grid``)."""
+    axes: dict[str, list[float]] = {}
     for item in ns.grid:
         name, sep, text = item.partition("=")
         if not sep or not name or not text:
             raise ParameterError(f"--grid {item!r}: expected NAME=V1,V2,...")
-        scope, bare = _resolve("--grid", name, known)
-        if scope in ("config", "trajectory"):
-            raise ParameterError(f"--grid {name}: {scope} settings are not batch axes (one surface, differentiator "
-                                 "and reference for the whole batch); accepted scopes: law, plant, model")
-        key = f"{scope}.{bare}"
-        if key in axes or key in given:
+        key = batch_axis(ns, sc, "--grid", name)
+        if key in axes:
             raise ParameterError(f"--grid {name}: {key} is given twice")
         try:
             axes[key] = [float(v) for v in text.split(",")]
@@ -123,9 +145,50 @@ def grid_from_args(ns: argparse.Namespace, sc: Scenario) -> dict[str, Any]:
     return axes
 
 
+CONTROLLER_NODE = "/controller"
+
+
+def controller_file_values(path: str, plant: str) -> tuple[str | None, dict[str, dict[str, Any]]]:
+    """The controller's section of a ROS parameters file as (law or None, {scope: {name: value}}).
+
+    Taken: ``law``, the shared controller settings (scope ``config``), the gains of that law
+    (``super_twisting.k1`` -> ``law.k1``) and ``param_set`` (the controller's nominal model: scope ``model``).
+    The node's own runtime settings (``period_s``, ``lockstep``, stamp rules, the other laws' gains) are not
+    the simulator's and are left out. A ``plant`` other than ``plant`` is refused."""
+    from smc_msgs_py.params_file import read_params_file
+
+    values = read_params_file(path).for_node(CONTROLLER_NODE)
+    if not values:
+        raise ParameterError(f"parameters file {path}: no section for the controller node ({CONTROLLER_NODE})")
+    if "plant" in values and str(values["plant"]) != plant:
+        raise ParameterError(f"parameters file {path}: the controller's plant is {values['plant']!r}, "
+                             f"not {plant!r} (--plant)")
+    law = str(values["law"]) if "law" in values else None
+    scopes: dict[str, dict[str, Any]] = {"config": {}, "law": {}, "model": {}}
+    config_names = _names(ControllerConfig)
+    for name, value in values.items():
+        prefix, dot, bare = name.partition(".")
+        if name in config_names:
+            scopes["config"][name] = value
+        elif name == "param_set" and value:
+            scopes["model"]["param_set"] = value
+        elif dot and law is not None and prefix == law:
+            scopes["law"][bare] = value
+    return law, scopes
+
+
 def scenario_from_args(ns: argparse.Namespace) -> Scenario:
     if ns.plant not in PLANTS:
         raise ParameterError(f"unknown plant {ns.plant!r}; accepted: {', '.join(PLANTS)}")
+    scopes: dict[str, dict[str, Any]] = {s: {} for s in SCOPES}
+    file_law = None
+    if getattr(ns, "params_file", None):
+        file_law, from_file = controller_file_values(ns.params_file, ns.plant)
+        if ns.law is not None and file_law is not None and ns.law != file_law:
+            from_file["law"] = {}  # the file's gains are for its own law
+        for scope, items in from_file.items():
+            scopes[scope].update(items)
+    ns.law = ns.law or file_law or "super_twisting"
     if ns.law not in LAWS:
         raise ParameterError(f"unknown law {ns.law!r}; accepted: {', '.join(LAWS)}")
     traj = ns.trajectory or _default_trajectory(ns.plant)
@@ -133,7 +196,6 @@ def scenario_from_args(ns: argparse.Namespace) -> Scenario:
         raise ParameterError(f"unknown trajectory {traj!r}; accepted: {', '.join(TRAJECTORIES)}")
     if ns.surface is not None and ns.surface not in SURFACES:
         raise ParameterError(f"unknown surface {ns.surface!r}; accepted: {', '.join(SURFACES)}")
-    scopes: dict[str, dict[str, Any]] = {s: {} for s in SCOPES}
     known = _known(ns, traj)
     for item in ns.param:
         name, sep, value = item.partition("=")

@@ -1,0 +1,211 @@
+"""Many scenarios on Dask (dask.distributed): one executor for ``smc campaign`` and ``smc tune``.
+
+:class:`Executor` is a Dask client: by default on a ``LocalCluster`` of one single-threaded worker
+process per core, all on 127.0.0.1 with the dashboard off; with ``scheduler="tcp://HOST:PORT"`` on a
+running cluster (``dask scheduler`` and ``dask worker`` processes, see docs/campaigns.md). The workers
+need this project installed, as the client has it.
+
+:meth:`Executor.run` takes a base :class:`~smc_control.simulator.Scenario` and the values of every
+batch axis ((N,) arrays, names scoped as :func:`smc_control.batch.run_batch` takes them) and ships
+them as batches of ``batch_size`` consecutive scenarios, each one :func:`run_batch` call on a worker.
+The cut depends on ``batch_size`` only, and batch ``i`` runs with the plant seed
+``SeedSequence([seed, i])`` (measurement noise), so every scenario's metrics are the same whatever the
+cluster's layout (one process or many, local or remote). Results come back ordered by scenario index.
+
+Ctrl-C (KeyboardInterrupt) while :meth:`Executor.run` waits cancels the batches not finished and
+returns what is done (:attr:`Outcome.interrupted`); the caller writes it and exits.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, replace
+from typing import Any, TextIO
+
+import numpy as np
+
+from smc_control.simulator import Scenario
+
+__all__ = ["DEFAULT_BATCH", "Executor", "Outcome", "Progress", "core_count", "run_scenario_batch"]
+
+DEFAULT_BATCH = 250
+"""Scenarios per task: one :func:`run_batch` call costs about the same for 1 or 250 scenarios on the
+array simulator (its per-period overhead dominates), and 250 scenarios of the 12 s EGR benchmark keep
+about 100 MB of traces on a worker."""
+
+
+def core_count() -> int:
+    """The cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored in the block (only the main thread may change it; elsewhere nothing changes)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def batch_seed(seed: int, index: int) -> int:
+    """The plant seed of batch ``index`` of a run seeded ``seed``."""
+    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
+
+
+def run_scenario_batch(base: Scenario, values: Mapping[str, np.ndarray]) -> list[dict[str, Any]]:
+    """One task on a worker: the batch's metrics, one dict per scenario (scalars only: no traces travel)."""
+    from smc_control.batch import run_batch
+
+    _, metrics = run_batch(base, values, workers=1)
+    return [{k: v for k, v in m.items() if k != "segments"} for m in metrics]
+
+
+@dataclass
+class Outcome:
+    """What :meth:`Executor.run` got: ``metrics[i]`` for scenario i (None if not run), and whether Ctrl-C
+    stopped it."""
+
+    metrics: list[dict[str, Any] | None]
+    interrupted: bool
+    wall_s: float
+    executor: str
+
+    @property
+    def done(self) -> int:
+        return sum(m is not None for m in self.metrics)
+
+
+class Progress:
+    """A plain progress bar on a stream (stderr): redrawn in place on a terminal, a line every 10 % otherwise."""
+
+    def __init__(self, total: int, label: str, stream: TextIO | None = None, enabled: bool = True) -> None:
+        self.total, self.label, self.enabled = total, label, enabled
+        self.stream = stream or sys.stderr
+        self.tty = self.stream.isatty()
+        self.t0 = time.perf_counter()
+        self.last_decile = -1
+
+    def update(self, done: int) -> None:
+        if not self.enabled:
+            return
+        elapsed = time.perf_counter() - self.t0
+        rate = done / elapsed if elapsed > 0 else 0.0
+        eta = (self.total - done) / rate if rate > 0 else math.inf
+        width = 30
+        fill = round(width * done / self.total) if self.total else width
+        text = (f"{self.label} [{'#' * fill}{'.' * (width - fill)}] {done}/{self.total} "
+                f"{rate:.1f}/s, {elapsed:.0f} s, eta {eta:.0f} s")
+        if self.tty:
+            self.stream.write("\r" + text + ("\n" if done >= self.total else ""))
+        else:
+            decile = 10 * done // max(self.total, 1)
+            if decile == self.last_decile:
+                return
+            self.last_decile = decile
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def stop(self) -> None:
+        if self.enabled and self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+class Executor:
+    """A Dask client on a local cluster (default) or on ``scheduler``; a context manager."""
+
+    def __init__(self, scheduler: str | None = None, workers: int | None = None) -> None:
+        if workers is not None and workers < 1:
+            raise ValueError(f"workers = {workers}: must be at least 1")
+        if scheduler is not None and workers is not None:
+            raise ValueError("--workers is for the local cluster; a --scheduler's cluster has its own workers")
+        self.scheduler = scheduler
+        self.n_workers = workers or core_count()
+        self.client: Any = None
+        self.cluster: Any = None
+
+    def __enter__(self) -> Executor:
+        from distributed import Client, LocalCluster
+
+        if self.scheduler is None:
+            # the worker processes inherit an ignored SIGINT: Ctrl-C (sent to the whole process group) is for
+            # this process, which cancels the work and closes the cluster; the workers do not print tracebacks
+            with _sigint_ignored():
+                self.cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1, processes=True,
+                                            host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
+            self.client = Client(self.cluster)
+        else:
+            try:
+                self.client = Client(self.scheduler, timeout="10s")
+            except (OSError, TimeoutError, ValueError) as err:
+                raise ConnectionError(f"cannot reach the Dask scheduler {self.scheduler}: {err}") from None
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Close the client and the local cluster (its worker processes end); a second Ctrl-C does not stop it."""
+        with _sigint_ignored():
+            if self.client is not None:
+                self.client.close()
+                self.client = None
+            if self.cluster is not None:
+                self.cluster.close()
+                self.cluster = None
+
+    def describe(self) -> str:
+        where = self.scheduler or "a local cluster"
+        workers = len(self.client.scheduler_info().get("workers", {})) if self.client is not None else 0
+        return f"{where} ({workers} workers)"
+
+    def run(self, base: Scenario, values: Mapping[str, np.ndarray], *, batch_size: int = DEFAULT_BATCH,
+            seed: int = 0, on_progress: Callable[[int], None] | None = None) -> Outcome:
+        """Every scenario of ``values`` (name -> (N,) array), in batches; see the module docstring."""
+        from distributed import as_completed
+
+        if batch_size < 1:
+            raise ValueError(f"batch size {batch_size}: must be at least 1")
+        arrays = {k: np.asarray(v, dtype=float) for k, v in values.items()}
+        n = len(next(iter(arrays.values())))
+        metrics: list[dict[str, Any] | None] = [None] * n
+        starts = list(range(0, n, batch_size))
+        t0 = time.perf_counter()
+        futures = {}
+        for i, lo in enumerate(starts):
+            chunk = {k: v[lo:lo + batch_size] for k, v in arrays.items()}
+            task = replace(base, seed=batch_seed(seed, i))
+            fut = self.client.submit(run_scenario_batch, task, chunk, key=f"scenarios-{seed}-{i}-{n}-{time.time_ns()}",
+                                     pure=False)
+            futures[fut] = lo
+        done = 0
+        where = self.describe()
+        pending = as_completed(list(futures))
+        try:
+            for fut in pending:
+                lo = futures[fut]
+                rows = fut.result()
+                metrics[lo:lo + len(rows)] = rows
+                done += len(rows)
+                if on_progress is not None:
+                    on_progress(done)
+        except KeyboardInterrupt:
+            self.client.cancel(list(futures))
+            return Outcome(metrics, True, time.perf_counter() - t0, where)
+        except BaseException:  # a batch failed (a refused parameter...): the others are not wanted
+            self.client.cancel(list(futures))
+            raise
+        return Outcome(metrics, False, time.perf_counter() - t0, where)
