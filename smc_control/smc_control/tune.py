@@ -22,8 +22,12 @@ simulated, not counted in ``--budget`` (the number of simulated trials), told to
 marked infeasible (``Trial.set_constraint``), so TPE learns the feasible region; a trial whose scenarios fail a
 ``--spec`` is simulated and marked infeasible by the fraction failing. The best trial is the best feasible one.
 
+``--corners`` adds the corners of the varied box (2^d scenarios) to the M draws: the worst case of a box is
+often at a corner that few random draws come near (docs/campaigns.md has an EGR example).
+
 Written to DIR: ``best.yaml`` (a ROS parameters file for the controller node, also taken by
-``smc sim --params-file``), ``history.csv`` (one row per trial), ``objective.png`` (objective against trial),
+``smc sim --params-file``), ``history.csv`` (one row per trial), ``scenarios.csv`` (the robust scenarios),
+``objective.png`` (objective against trial),
 ``summary.json`` (also printed with ``--json``). Ctrl-C stops after the trial under way (its scenarios
 cancelled) and writes the trials done. Exit code 2 on anything refused, 1 if no trial was feasible.
 """
@@ -175,6 +179,23 @@ def default_bound(law: str, gains: Mapping[str, float], plant_defaults: type) ->
     return float(10.0**lo)
 
 
+def robust_scenarios(dists: Sequence[tuple[str, Distribution]], m: int, seed: int,
+                     corners: bool) -> dict[str, np.ndarray]:
+    """The scenarios every trial runs: ``m`` draws, after the corners of the bounded ranges if ``corners``."""
+    from smc_control.batch import grid
+
+    drawn = sample(dists, m, seed)
+    if not corners:
+        return drawn
+    bounded = {a: d.bounds for a, d in dists if d.kind != "normal"}
+    if not bounded:
+        raise ParameterError("--corners: no varied parameter has a bounded range (normal distributions have none)")
+    box = grid({a: list(b) for a, b in bounded.items()})
+    k = len(next(iter(box.values())))
+    middle = {a: np.full(k, d.args[0]) for a, d in dists if d.kind == "normal"}  # a normal one at its mean
+    return {a: np.concatenate([box.get(a, middle.get(a)), drawn[a]]) for a, _ in dists}
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = ArgumentParser(prog="smc tune", description="Robust gain tuning over sampled scenarios (Optuna TPE).")
     add_scenario_arguments(p)
@@ -189,6 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="minimize this quantile of the objective over the scenarios (default: the worst case)")
     p.add_argument("--vary", action="append", default=[], metavar="NAME=DIST",
                    help="the scenarios' distribution (as smc campaign; default: the plant's operating range)")
+    p.add_argument("--corners", action="store_true",
+                   help="add the corners of the varied ranges (every combination of each bounded distribution's "
+                        "smallest and largest value) to the M sampled scenarios")
     p.add_argument("--search", action="append", default=[], metavar="GAIN=DIST",
                    help="a gain to search and its range: uniform(a,b), loguniform(a,b) or [v1,...] (repeatable)")
     p.add_argument("--bounds", default=None, metavar="C,KM_MIN,KM_MAX",
@@ -376,6 +400,16 @@ def write_history(path: Path, records: Sequence[TrialRecord], names: Sequence[st
                         repr(r.value), repr(r.mean), repr(r.spec_fail), " | ".join(r.violations)])
 
 
+def write_scenarios(path: Path, scenarios: Mapping[str, np.ndarray]) -> None:
+    """The robust scenarios every trial ran (``index`` and each varied parameter)."""
+    names = list(scenarios)
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["index", *names])
+        for i in range(len(scenarios[names[0]])):
+            w.writerow([i, *(repr(float(scenarios[n][i])) for n in names)])
+
+
 def plot_history(path: Path, records: Sequence[TrialRecord], label: str) -> None:
     import matplotlib
 
@@ -435,7 +469,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             bounds = DisturbanceBounds(default_bound(sc.law, shipped, law_class(sc.law).params_type), 1.0, 1.0)
         else:
             bounds = None
-        scenarios = sample(dists, ns.robust, ns.seed)
+        scenarios = robust_scenarios(dists, ns.robust, ns.seed, ns.corners)
         check_draws(sc, dists, scenarios)
         out = Path(ns.out)
         out.mkdir(parents=True, exist_ok=True)
@@ -455,6 +489,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     names = list(space)
     write_history(out / "history.csv", tuner.records, names)
+    write_scenarios(out / "scenarios.csv", scenarios)
     best = tuner.best()
     baseline = tuner.records[0] if tuner.records and all(
         tuner.records[0].gains[k] == float(tuner.fixed[k]) for k in names) else None
@@ -463,7 +498,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         plot_history(out / "objective.png", tuner.records, f"{what} of {ns.objective}")
     summary: dict[str, Any] = {
         "plant": sc.plant, "law": sc.law, "trajectory": sc.trajectory, "objective": ns.objective, "robust": what,
-        "scenarios": ns.robust, "vary": {a: d.text() for a, d in dists}, "specs": [s.text for s in specs],
+        "scenarios": len(next(iter(scenarios.values()))), "corners": ns.corners,
+        "vary": {a: d.text() for a, d in dists}, "specs": [s.text for s in specs],
         "search": {k: d.text() for k, d in space.items()},
         "bounds": None if bounds is None else {"c": bounds.c, "k_min": bounds.k_min, "k_max": bounds.k_max},
         "trials": len(tuner.records), "budget": ns.budget, "complete": not interrupted, "seed": ns.seed,
@@ -484,7 +520,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         state = "INTERRUPTED" if interrupted else "complete"
         print(f"tune {sc.plant}/{sc.law}: {len(tuner.records)} trials ({state}), "
-              f"{what} of {ns.objective} over {ns.robust} scenarios")
+              f"{what} of {ns.objective} over {summary['scenarios']} scenarios")
         if bounds is not None:
             print(f"  gain conditions checked with {bounds.text()}; {summary['infeasible_not_simulated']} trials "
                   "violated them (not simulated)")
