@@ -258,6 +258,7 @@ def test_sim_params_file_refuses_another_plant_or_no_controller(tmp_path: Path) 
     other.write_text("/controller:\n  ros__parameters:\n    plant: sea\n    law: super_twisting\n")
     none = tmp_path / "none.yaml"
     none.write_text("/plant:\n  ros__parameters:\n    temperature_c: 50.0\n")
-    for path, expect in ((other, "the controller's plant is 'sea', not 'egr'"), (none, "no section for the controller")):
+    cases = ((other, "the controller's plant is 'sea', not 'egr'"), (none, "no section for the controller"))
+    for path, expect in cases:
         p = smc("sim", "--duration", "0.1", "--params-file", str(path))
         assert p.returncode == 2 and expect in p.stderr and p.stderr.count("\n") == 1, p.stderr
