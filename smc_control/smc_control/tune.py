@@ -348,10 +348,10 @@ class Tuner:
         if all(v in d.args if d.kind == "list" else d.bounds[0] <= v <= d.bounds[1]
                for (k, v), d in zip(start.items(), self.space.values(), strict=True)):
             study.enqueue_trial(start)
-        progress = Progress(self.ns.budget, "smc tune", enabled=not self.ns.no_progress)
         simulated = 0
         with Executor(self.ns.scheduler, self.ns.workers) as ex:
             self.executor = ex.describe()
+            progress = Progress(self.ns.budget, "smc tune", enabled=not self.ns.no_progress)
             while simulated < self.ns.budget and len(self.records) < MAX_ASKS_PER_TRIAL * self.ns.budget:
                 try:
                     trial = study.ask(dists)
