@@ -44,13 +44,14 @@ import numpy as np
 from smc_control.cli_util import ArgumentParser, UsageError
 from smc_control.executor import DEFAULT_BATCH, Executor, Outcome, Progress
 from smc_control.laws import law_class
-from smc_control.sampling import Distribution, parse_vary, sample
+from smc_control.sampling import Distribution, parse_vary, read_expression, sample
 from smc_control.sim_cmd import TABLE_KEYS, add_scenario_arguments, batch_axis, scenario_from_args
 from smc_control.simulator import Scenario
 from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of
 from smc_plant_sim.registry import plant_class
 
-__all__ = ["METRICS", "Spec", "add_executor_arguments", "main", "parse_spec", "resolve_vary", "run_on_executor"]
+__all__ = ["METRICS", "Spec", "add_executor_arguments", "check_executor_arguments", "main", "parse_spec",
+           "resolve_vary", "run_on_executor"]
 
 METRICS = tuple(k for k in TABLE_KEYS if k not in ("sim_s", "wall_s"))
 """The per-scenario metrics a campaign keeps (those of ``smc sim``'s table but the batch's timings)."""
@@ -89,10 +90,7 @@ class Spec:
 def parse_spec(text: str) -> Spec:
     """``METRIC<=LIMIT`` (also <, >=, >), read as a Python comparison."""
     where = f"--spec {text!r}"
-    try:
-        node = ast.parse(text.strip(), mode="eval").body
-    except SyntaxError:
-        raise ParameterError(f"{where}: expected METRIC<=LIMIT (or <, >=, >)") from None
+    node = read_expression(text, where, "expected METRIC<=LIMIT (or <, >=, >)")
     if not (isinstance(node, ast.Compare) and len(node.ops) == 1 and isinstance(node.left, ast.Name)
             and type(node.ops[0]) in _OPS):
         raise ParameterError(f"{where}: expected METRIC<=LIMIT (or <, >=, >)")
@@ -121,6 +119,14 @@ def add_executor_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="output directory (created)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+
+def check_executor_arguments(ns: argparse.Namespace) -> None:
+    """UsageError for a batch size or a local worker count that cannot be."""
+    if ns.batch_size < 1:
+        raise UsageError(f"--batch-size {ns.batch_size}: must be at least 1")
+    if ns.workers is not None and (ns.workers < 1 or ns.scheduler):
+        raise UsageError(f"--workers {ns.workers}: must be at least 1, and only for the local cluster")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -336,10 +342,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise UsageError(f"--scenarios {ns.scenarios}: must be at least 1")
         if not ns.vary:
             raise UsageError("give at least one --vary NAME=DIST")
-        if ns.batch_size < 1:
-            raise UsageError(f"--batch-size {ns.batch_size}: must be at least 1")
-        if ns.workers is not None and (ns.workers < 1 or ns.scheduler):
-            raise UsageError(f"--workers {ns.workers}: must be at least 1, and only for the local cluster")
+        check_executor_arguments(ns)
         sc = scenario_from_args(ns)
         dists = resolve_vary(ns, sc, ns.vary)
         specs = [parse_spec(s) for s in ns.spec]

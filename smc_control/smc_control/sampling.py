@@ -27,7 +27,7 @@ import numpy as np
 
 from smc_msgs_py.schema import ParameterError
 
-__all__ = ["DISTRIBUTIONS", "Distribution", "parse_distribution", "parse_vary", "sample"]
+__all__ = ["DISTRIBUTIONS", "Distribution", "parse_distribution", "parse_vary", "read_expression", "sample"]
 
 DISTRIBUTIONS = ("uniform", "normal", "loguniform", "list")
 
@@ -72,13 +72,19 @@ def _number(node: ast.expr, where: str) -> float:
     return float(value)
 
 
+def read_expression(text: str, where: str, expected: str) -> ast.expr:
+    """``text`` parsed (never evaluated) as one Python expression; ParameterError ``where: expected`` if it is not
+    one. The command line's small languages (distributions, specs, objectives) are read this way."""
+    try:
+        return ast.parse(text.strip(), mode="eval").body
+    except SyntaxError:
+        raise ParameterError(f"{where}: {expected}") from None
+
+
 def parse_distribution(text: str, where: str) -> Distribution:
     """``uniform(a,b)``, ``normal(mu,sigma)``, ``loguniform(a,b)`` or ``[v1,v2,...]``; ``where`` prefixes errors."""
     accepted = "accepted: uniform(a,b), normal(mu,sigma), loguniform(a,b), [v1,v2,...]"
-    try:
-        node = ast.parse(text.strip(), mode="eval").body
-    except SyntaxError:
-        raise ParameterError(f"{where}: cannot read {text!r}; {accepted}") from None
+    node = read_expression(text, where, f"cannot read {text!r}; {accepted}")
     if isinstance(node, (ast.List, ast.Tuple)):
         values = tuple(_number(v, where) for v in node.elts)
         if not values:

@@ -54,6 +54,7 @@ from smc_control.campaign import (
     Spec,
     add_executor_arguments,
     check_draws,
+    check_executor_arguments,
     metric_table,
     parse_spec,
     resolve_vary,
@@ -63,7 +64,7 @@ from smc_control.executor import Executor, Progress
 from smc_control.gains import DisturbanceBounds, check_gains
 from smc_control.laws import law_class
 from smc_control.laws.base import ControllerConfig
-from smc_control.sampling import Distribution, parse_distribution, sample
+from smc_control.sampling import Distribution, parse_distribution, read_expression, sample
 from smc_control.scenario import law_defaults
 from smc_control.sim_cmd import add_scenario_arguments, scenario_from_args
 from smc_control.simulator import Scenario
@@ -127,10 +128,7 @@ class Objective:
 def parse_objective(text: str) -> Objective:
     """Read ``text`` (a Python expression) and check that it uses only metrics, numbers and the operators."""
     where = f"--objective {text!r}"
-    try:
-        tree = ast.parse(text.strip(), mode="eval").body
-    except SyntaxError:
-        raise ParameterError(f"{where}: not an expression of metric names") from None
+    tree = read_expression(text, where, "not an expression of metric names")
     for node in ast.walk(tree):
         if isinstance(node, ast.Name):
             if node.id not in METRICS and node.id not in _FUNCS:
@@ -445,13 +443,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     try:
         ns = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
-        for opt, v in (("--budget", ns.budget), ("--robust", ns.robust), ("--batch-size", ns.batch_size)):
+        for opt, v in (("--budget", ns.budget), ("--robust", ns.robust)):
             if v < 1:
                 raise UsageError(f"{opt} {v}: must be at least 1")
         if ns.quantile is not None and not 0.0 <= ns.quantile <= 1.0:
             raise UsageError(f"--quantile {ns.quantile:g}: must be within [0, 1]")
-        if ns.workers is not None and (ns.workers < 1 or ns.scheduler):
-            raise UsageError(f"--workers {ns.workers}: must be at least 1, and only for the local cluster")
+        check_executor_arguments(ns)
         sc = scenario_from_args(ns)
         vary = ns.vary or list(OPERATING_RANGES.get(sc.plant, ()))
         if not vary:
