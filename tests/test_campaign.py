@@ -262,3 +262,20 @@ def test_sim_params_file_refuses_another_plant_or_no_controller(tmp_path: Path) 
     for path, expect in cases:
         p = smc("sim", "--duration", "0.1", "--params-file", str(path))
         assert p.returncode == 2 and expect in p.stderr and p.stderr.count("\n") == 1, p.stderr
+
+
+def test_robust_value_and_corner_scenarios() -> None:
+    from smc_control.tune import robust_scenarios, robust_value
+
+    values = np.array([3.0, 1.0, 2.0, 4.0])
+    assert robust_value(values, None) == 4.0
+    assert robust_value(values, 0.5) == 3.0  # the next value up, not an interpolation
+    assert robust_value(np.array([1.0, math.inf]), 0.5) == math.inf
+    dists = [parse_vary("plant.temperature_c=uniform(20,100)"), parse_vary("model.resistance_20c_ohm=normal(3.35,0.1)"),
+             parse_vary("plant.noise_std_rad=[0,1e-4,5e-5]")]
+    sc = robust_scenarios(dists, 3, 1, corners=True)
+    corners = {(t, n) for t, n in zip(sc["plant.temperature_c"][:4], sc["plant.noise_std_rad"][:4], strict=True)}
+    assert corners == {(20.0, 0.0), (20.0, 1e-4), (100.0, 0.0), (100.0, 1e-4)}
+    assert np.all(sc["model.resistance_20c_ohm"][:4] == 3.35)  # an unbounded axis stays at its mean
+    drawn = sample(dists, 3, 1)
+    assert all(np.array_equal(sc[k][4:], drawn[k]) for k in drawn)  # the draws follow, as without corners

@@ -155,10 +155,11 @@ def parse_objective(text: str) -> Objective:
 
 
 def robust_value(values: np.ndarray, quantile: float | None) -> float:
-    """The worst case (``quantile`` None) or the ``quantile`` of the scenarios' objectives."""
-    if quantile is None or (np.any(np.isinf(values)) and quantile >= 1.0):
+    """The worst case (``quantile`` None) or the ``quantile`` of the scenarios' objectives, taken as the next
+    value up (no interpolation: never below a scenario's own value, and inf where that value is inf)."""
+    if quantile is None:
         return float(np.max(values))
-    return float(np.quantile(values, quantile))
+    return float(np.quantile(values, quantile, method="higher"))
 
 
 def default_bound(law: str, gains: Mapping[str, float], plant_defaults: type) -> float:
