@@ -2,7 +2,7 @@
 
 Three short experiments over real DDS (localhost, a domain of this module's own): two lockstep runs of the same
 scenario, one with a process per node and one composed (every node in one process, ``smc run --composed``), and
-one real-time run, composed. No timing is asserted: lockstep results must not depend on timing at all, and
+one real-time run. No timing is asserted: lockstep results must not depend on timing at all, and
 the real-time run is compared on a tracking metric with a documented tolerance (docs/timing.md).
 """
 
@@ -56,7 +56,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory, module_domain_id: int) -> Ite
     tmp = tmp_path_factory.mktemp("lockstep")
     origin_a = _run(tmp / "lock_a", True, 0.0, composed=False)
     _run(tmp / "lock_b", True, 0.0, composed=True)
-    _run(tmp / "realtime", False, 0.0, composed=True)
+    _run(tmp / "realtime", False, 0.0, composed=False)
     yield Runs(tmp / "lock_a", tmp / "lock_b", tmp / "realtime", origin_a)
 
 
