@@ -8,14 +8,23 @@ offline simulator does; a SIGTERM to the process closes the bag (metadata writte
 from __future__ import annotations
 
 import signal
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from smc_control import bags, simulator
+from smc_control.nodes.bench_node import COMPOSED_ORDER
 from smc_control.runtime import results
-from smc_control.runtime.experiment import COMPOSED_PROCESS, Experiment, ExperimentSpec, unavailable_reason
+from smc_control.runtime.experiment import (
+    COMPOSED_MODULE,
+    COMPOSED_PROCESS,
+    Experiment,
+    ExperimentSpec,
+    unavailable_reason,
+)
+from smc_control.runtime.processes import start_node, stop_processes, write_params_file
 from smc_msgs_py import topics
 
 _UNAVAILABLE = unavailable_reason()
@@ -55,18 +64,25 @@ def test_composed_bench_shows_the_same_graph_and_tracks(tmp_path: Path, fresh_do
     assert abs(real - offline) <= 0.10 * offline + 2.0e-3, (real, offline)
 
 
-def test_sigterm_to_the_composed_process_closes_the_bag(tmp_path: Path, fresh_domain_id: int) -> None:
+def test_sigterm_to_a_composed_bench_with_its_recorder_closes_the_bag(tmp_path: Path, fresh_domain_id: int) -> None:
+    """Stands for ``ros2 run smc_control bench`` (every node) stopped by SIGTERM, as a closed terminal or a CI
+    timeout stops it: the loop stops, the recorder drains and closes the bag, exit 0."""
     bag = tmp_path / "bag"
-    exp = Experiment(ExperimentSpec(duration_s=DURATION_S, bag=bag, composed=True))
+    params = write_params_file(tmp_path / "params.yaml", {topics.RECORDER_NODE: {"bag_path": str(bag)}})
+    proc = start_node(COMPOSED_PROCESS, COMPOSED_MODULE, run_dir=tmp_path, params_file=params,
+                      domain_id=fresh_domain_id, program_args=["--nodes", ",".join(COMPOSED_ORDER)])
     try:
-        exp.start()
-        exp.wait_for_origin()
-        exp.wait_until(0.3)
-        proc = exp.procs[COMPOSED_PROCESS]
+        deadline = time.monotonic() + 60.0
+        while "control starts" not in proc.log_path.read_text(errors="replace"):
+            assert proc.alive() and time.monotonic() < deadline, proc.log_tail()
+            time.sleep(0.1)
+        time.sleep(0.5)
         proc.send(signal.SIGTERM)
         assert proc.wait(15.0), "the composed process ignored SIGTERM"
         assert proc.returncode == 0, proc.log_tail()
     finally:
-        exp.stop()
+        stop_processes([proc])
     report = bags.check_bag(bag, (topics.JOINT_STATES, topics.CONTROLLER_STATE))
     assert report.ok, report.summary()
+    counts = {t: s.count for t, s in bags.list_topics(bag).items()}
+    assert counts[topics.JOINT_STATES] > 300 and counts[topics.CONTROLLER_COMMANDS] > 300, counts
