@@ -1,0 +1,69 @@
+"""Regenerate ``core_metrics.json``: every metric of every run the report makes offline.
+
+What it holds: for each experiment of :data:`smc_control.analysis.experiments.EXPERIMENTS`
+(the scenarios ``smc report`` runs, at scale 1, offline), for each run label, the metrics
+``SimResult.metrics()`` gives (the report's own table source), with the per-segment list and the
+wall-clock time left out. Nested per-joint metrics are kept as they are.
+
+How it was made: ``.venv/bin/python tests/golden/make_core_metrics.py`` on the commit named in
+the file's ``"commit"`` field (the core before the numba rework of issue 13). The golden values
+are the physics the rework must keep: tests/test_golden.py compares the current core against
+them within 1 % relative or 1e-6 absolute.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+OUT = HERE / "core_metrics.json"
+DROP = ("segments", "wall_s")
+
+
+def clean(value: Any) -> Any:
+    """JSON-safe: floats as they are (non-finite as None), dicts and lists recursively."""
+    if isinstance(value, dict):
+        return {str(k): clean(v) for k, v in value.items() if k not in DROP}
+    if isinstance(value, (list, tuple)):
+        return [clean(v) for v in value]
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return value
+    x = float(value)
+    return x if math.isfinite(x) else None
+
+
+def current_metrics() -> dict[str, dict[str, Any]]:
+    """{experiment key: {run label: metrics}} of the current core."""
+    from smc_control.analysis.experiments import EXPERIMENTS
+    from smc_control.analysis.report_cmd import run_experiment
+
+    out: dict[str, dict[str, Any]] = {}
+    for exp in EXPERIMENTS:
+        outcome = run_experiment(exp, scale=1.0)
+        runs = {}
+        for label, run in outcome.runs.items():
+            if run.error:
+                raise RuntimeError(f"{exp.key}/{label}: {run.error}")
+            runs[label] = clean(run.metrics)
+        out[exp.key] = runs
+    return out
+
+
+def main() -> int:
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=HERE,
+                            check=True).stdout.strip()
+    doc = {"what": "metrics of every run smc report makes offline (scale 1), per experiment and run label",
+           "how": "tests/golden/make_core_metrics.py", "commit": commit, "tolerance": {"rel": 0.01, "abs": 1e-6},
+           "experiments": current_metrics()}
+    OUT.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
+    print(f"wrote {OUT}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,63 @@
+"""The core against the golden metrics captured before the numba rework (tests/golden/core_metrics.json).
+
+Every metric of every run the report makes offline must stay within 1 % relative or 1e-6 absolute of its
+golden value (tests/golden/make_core_metrics.py says how the file was made and from which commit).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+GOLDEN = Path(__file__).resolve().parent / "golden"
+sys.path.insert(0, str(GOLDEN))
+from make_core_metrics import current_metrics  # noqa: E402
+
+REL, ABS = 0.01, 1.0e-6
+
+
+def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _flatten(f"{prefix}/{k}", v, out)
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _flatten(f"{prefix}[{i}]", v, out)
+    else:
+        out[prefix] = value
+
+
+def differences(golden: dict[str, Any], current: dict[str, Any]) -> list[str]:
+    """Every metric outside the tolerance (or missing on one side), one line each."""
+    g: dict[str, Any] = {}
+    c: dict[str, Any] = {}
+    _flatten("", golden, g)
+    _flatten("", current, c)
+    bad = [f"{k}: missing now" for k in sorted(set(g) - set(c))]
+    bad += [f"{k}: new metric" for k in sorted(set(c) - set(g))]
+    for key in sorted(set(g) & set(c)):
+        a, b = g[key], c[key]
+        if isinstance(a, str) or a is None or b is None:
+            if a != b:
+                bad.append(f"{key}: golden {a!r}, now {b!r}")
+            continue
+        if not math.isclose(a, b, rel_tol=REL, abs_tol=ABS):
+            bad.append(f"{key}: golden {a!r}, now {b!r} ({(b - a) / a if a else math.inf:+.3%})")
+    return bad
+
+
+def test_the_comparison_catches_a_moved_metric() -> None:
+    golden = {"e": {"run": {"rms_error_rad": 0.05, "chattering_rad": 1e-5}}}
+    assert differences(golden, golden) == []
+    assert differences(golden, {"e": {"run": {"rms_error_rad": 0.0506, "chattering_rad": 1e-5}}})
+    assert differences(golden, {"e": {"run": {"rms_error_rad": 0.05, "chattering_rad": 1e-5 + 5e-7}}}) == []
+    assert differences(golden, {"e": {"run": {"rms_error_rad": 0.05}}})
+
+
+def test_core_matches_golden_metrics() -> None:
+    doc = json.loads((GOLDEN / "core_metrics.json").read_text())
+    bad = differences(doc["experiments"], current_metrics())
+    assert not bad, "metrics moved beyond 1 % / 1e-6:\n" + "\n".join(bad)
