@@ -8,6 +8,8 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export PYTHONDONTWRITEBYTECODE = 1
+# numba's compiled kernels, cached once per checkout (a test run compiles each kernel once, its processes share it)
+export NUMBA_CACHE_DIR ?= $(CURDIR)/$(VENV)/numba_cache
 
 .PHONY: venv demo test lint bench clean
 

@@ -13,7 +13,7 @@ setup(
         ("share/" + PACKAGE, ["package.xml"]),
         ("share/" + PACKAGE + "/launch", ["launch/egr_benchmark.launch.py"]),
     ],
-    install_requires=["numpy", "scipy", "rosbags", "smc_msgs_py", "smc_plant_sim"],
+    install_requires=["numpy", "scipy", "numba", "rosbags", "smc_msgs_py", "smc_plant_sim"],
     zip_safe=True,
     description="Sliding-mode control laws, Levant differentiator, offline simulator, controller and recorder nodes, and the smc command.",
     license="Apache-2.0",

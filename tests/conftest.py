@@ -36,6 +36,11 @@ def _domain_range() -> tuple[int, int]:
 
 DOMAIN_LO, DOMAIN_HI = _domain_range()
 
+# numba's kernel cache inside the checkout (as `make test` sets it): a test run compiles each kernel once, and its
+# child processes (nodes, `smc` commands) load it instead of compiling again
+os.environ.setdefault("NUMBA_CACHE_DIR", os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                                                      ".venv", "numba_cache"))
+
 
 def _worker_index() -> int:
     match = re.search(r"(\d+)$", os.environ.get("PYTEST_XDIST_WORKER", ""))

@@ -192,6 +192,9 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
     # The loop makes no reference cycles, yet allocates enough tuples for the cyclic collector to
     # rescan the growing records over and over (about 10 % of a single run): it is paused until
     # the records are converted and gone (they die with _simulate's frame, before it resumes).
+    kernel = _kernel_loop(plant, law, trajectory, latency_s)
+    if kernel is not None:
+        return _simulate_compiled(plant, law, trajectory, n, dt_s, delay_periods, *kernel)
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
@@ -199,6 +202,76 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
     finally:
         if gc_was_enabled:
             gc.enable()
+
+
+def _kernel_loop(plant: Plant, law: Law, trajectory: Trajectory, latency_s: float) -> tuple[Any, Any] | None:
+    """(plant constants builder, law parameter vector) when the run is one of the compiled closed loop
+    (:func:`smc_control.kernels.egr_closed_loop`): an EGR valve without measurement noise, a law with a
+    reaching-law kernel in the plant's own input unit, one reference for every scenario, no latency.
+    None: the run goes through the objects, period by period."""
+    constants = getattr(plant, "constants", None)
+    if constants is None or latency_s > 0.0 or getattr(plant, "_noisy", True):
+        return None
+    if law.context.output_mode != plant.input_mode or np.ndim(trajectory.sample(0.0)[0][0]) != 0:
+        return None
+    p = law.kernel_params()
+    return None if p is None else (constants, p)
+
+
+_REFERENCES: dict[Any, np.ndarray] = {}
+
+
+def reference_table(trajectory: Trajectory, n: int, dt_s: float) -> np.ndarray:
+    """(N, 3): r, r', r'' of the first controlled joint at t_k = k dt (zero where the trajectory gives fewer
+    derivatives); kept for the next run of the same trajectory (a few tables: they are what a benchmark or a
+    batch of runs samples again and again)."""
+    try:
+        key: Any = (type(trajectory).__qualname__, trajectory.params, trajectory.n_joints, n, dt_s)
+        hash(key)
+    except TypeError:
+        key = None
+    table = _REFERENCES.get(key) if key is not None else None
+    if table is None:
+        table = np.zeros((n, 3))
+        sample = trajectory.sample
+        for k in range(n):
+            r = sample(k * dt_s)[0]
+            table[k, :len(r)] = r[:3]
+        table.flags.writeable = False
+        if key is not None:
+            if len(_REFERENCES) >= 8:
+                _REFERENCES.pop(next(iter(_REFERENCES)))
+            _REFERENCES[key] = table
+    return table
+
+
+def _simulate_compiled(plant: Plant, law: Law, trajectory: Trajectory, n: int, dt_s: float, delay_periods: int,
+                       constants: Any, params: np.ndarray) -> SimResult:
+    """:func:`simulate` as one call of the compiled closed loop (a batch: the loop over scenarios in parallel)."""
+    from smc_control import kernels
+
+    wall0 = time.perf_counter()
+    ref = reference_table(trajectory, n, dt_s)
+    c = constants(dt_s)
+    x = plant.state_vector  # type: ignore[attr-defined]  # the plant's own state: the run moves it on
+    st = law.kernel_state()  # type: ignore[attr-defined]
+    batch = plant.batch
+    if batch is None:
+        out = np.empty((n, 4))
+        kernels.egr_closed_loop(x, c, st, params, ref, dt_s, delay_periods, out)
+        pos, vel, cmd, sld = (out[:, i:i + 1] for i in range(4))
+    else:
+        out = np.empty((n, 4, batch))
+        kernels.egr_batch(x, c, st, params, ref, dt_s, delay_periods, out)
+        pos, vel, cmd, sld = (out[:, i:i + 1, :] for i in range(4))
+    law.load_kernel_state(st)  # type: ignore[attr-defined]
+    plant.t_s += (n - 1) * dt_s
+    wall = time.perf_counter() - wall0
+    return SimResult(
+        t_s=np.arange(n) * dt_s, reference=ref[:, :1].copy(), position=pos, velocity=vel, command=cmd, sliding=sld,
+        joint_names=tuple(plant.joint_names[j] for j in plant.controlled_joints),
+        input_names=tuple(plant.input_names), command_unit=plant.input_mode, segments=trajectory.segments(),
+        wall_s=wall, sim_s=(n - 1) * dt_s, batch=batch)
 
 
 def _simulate(plant: Plant, law: Law, trajectory: Trajectory, n: int, dt_s: float, delay_periods: int,

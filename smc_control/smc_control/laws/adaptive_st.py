@@ -87,6 +87,7 @@ class AdaptiveSuperTwisting(SuperTwisting):
     """Super-twisting on s2 with the gains adapted as Shtessel, Taleb and Plestan (2012)."""
 
     name = "adaptive_super_twisting"
+    reaching = None  # its gains adapt: no kernel yet (the object path)
     params_type = AdaptiveSuperTwistingParams  # type: ignore[assignment]
     params: AdaptiveSuperTwistingParams  # type: ignore[assignment]
     _alpha: list[Any]

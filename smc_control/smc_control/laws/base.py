@@ -277,6 +277,12 @@ class Law(abc.ABC):
         self._u_prev = command
         return LawOutput(command, (s,), (ds,), ((total < lo) | (total > hi),), gains)
 
+    def kernel_params(self) -> Any:
+        """The parameter vector of :func:`smc_control.kernels.law_step` ((LP.N,), or (B, LP.N) for a batch),
+        or None when this law does not run as that kernel (laws without a reaching-law kernel, several
+        joints, a non-linear model, a differentiator order other than 2)."""
+        return None
+
     @abc.abstractmethod
     def _control(self, data: StepData) -> tuple[Vector, dict[str, Vector]]:
         """The law proper: the unsaturated command per joint, and named gains to report."""

@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from smc_control.kernels import SWITCHING_IDS
 from smc_control.laws.base import StepData
 from smc_control.laws.second_order import SlidingModeLaw
 from smc_msgs_py.schema import ParamSet, param
@@ -53,6 +54,7 @@ class FirstOrderSmc(SlidingModeLaw):
     """First-order sliding mode ``smc``: u = u_eq - G^-1 K sw(s / phi) on s2."""
 
     name = "smc"
+    reaching = "first_order"
     params_type = FirstOrderSmcParams
     surfaces = ("s2",)
     params: FirstOrderSmcParams
@@ -64,6 +66,9 @@ class FirstOrderSmc(SlidingModeLaw):
         self._mode = p.switching
         n = self.context.n_joints
         self._gains = {"gain": (p.gain,) * n, "boundary_layer": (p.boundary_layer,) * n}
+
+    def reaching_gains(self) -> tuple[Any, Any, Any]:
+        return self._k, self._inv_phi, SWITCHING_IDS[self._mode]
 
     def _switch(self, s: Any) -> Any:
         ops = self.ops

@@ -50,6 +50,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from smc_control.kernels import ANTIWINDUP_IDS, LP, LS, REACHING, SURFACE_IDS
 from smc_control.laws.base import Law, LawContext, StepData
 from smc_msgs_py.schema import ParameterError, ParamSet, param
 from smc_plant_sim.backend import kernel
@@ -169,6 +170,8 @@ class SlidingModeLaw(Law):
     """
 
     uses_integrator: ClassVar[bool] = False
+    reaching: ClassVar[str | None] = None
+    """The reaching law's kernel (a key of :data:`smc_control.kernels.REACHING`), None: no kernel."""
     _gains: dict[str, Vector]
 
     def __init__(self, params: ParamSet | None = None, *, context: LawContext, batch: int | None = None) -> None:
@@ -207,6 +210,49 @@ class SlidingModeLaw(Law):
     def integrator(self) -> Vector:
         """The integrator state per joint (command units): w of super-twisting, x on s2."""
         return tuple(self._x)
+
+    # -- the compiled kernel (smc_control.kernels.law_step) ---------------------------------
+    def reaching_gains(self) -> tuple[Any, Any, Any]:
+        """(g1, g2, g3) of :func:`smc_control.kernels.reach` for this law's gains."""
+        raise NotImplementedError
+
+    def kernel_params(self) -> Any:
+        model = self.context.model
+        coeffs = getattr(model, "linear_coefficients", None)
+        if self.reaching is None or self.context.n_joints != 1 or self.diffs[0].order != 2 or (
+                model is not None and coeffs is None):
+            return None
+        cfg = self.context.config
+        wn2, damp, off, gain = coeffs() if coeffs is not None else (0.0, 0.0, 0.0, 1.0)
+        g1, g2, g3 = self.reaching_gains()
+        dg = self.diffs[0]._gains
+        cols = {LP.SURFACE: SURFACE_IDS[cfg.surface], LP.LAM: self._lambda, LP.REACH: REACHING[self.reaching],
+                LP.G1: g1, LP.G2: g2, LP.G3: g3, LP.DG0: dg[0], LP.DG1: dg[1], LP.DG2: dg[2],
+                LP.HAS_MODEL: float(model is not None), LP.WN2: wn2, LP.DAMP: damp, LP.OFF: off, LP.GAIN: gain,
+                LP.LO: self._lo, LP.HI: self._hi, LP.AW: ANTIWINDUP_IDS[self._aw_mode],
+                LP.TAU: cfg.transfer_tau_s, LP.RD2: float(isinstance(self, _RelativeDegreeTwoLaw))}
+        return _rows(cols, LP.N, self.batch)
+
+    def kernel_state(self) -> np.ndarray:
+        """The law's states in the layout of :class:`smc_control.kernels.LS` ((LS.N,) or (B, LS.N))."""
+        d = self.diffs[0]
+        z = d.z if d.initialized else [0.0, 0.0, 0.0]
+        cols = {LS.Z0: z[0], LS.Z1: z[1], LS.Z2: z[2], LS.INIT: float(d.initialized), LS.X: self._x[0],
+                LS.INC: self._inc[0], LS.OFFSET: self._offset[0], LS.U_PREV: self._u_prev[0],
+                LS.TRANSFER: float(self._pending_transfer), LS.LOAD: float(self._load_pending)}
+        return _rows(cols, LS.N, self.batch)
+
+    def load_kernel_state(self, st: np.ndarray) -> None:
+        """Take back the states a kernel run left in ``st`` (see :meth:`kernel_state`)."""
+        def col(i: int) -> Any:
+            return float(st[i]) if self.batch is None else st[:, i].copy()
+        d = self.diffs[0]
+        d.z = [col(LS.Z0), col(LS.Z1), col(LS.Z2)]
+        d.initialized = bool(np.all(st[..., LS.INIT] > 0.0))
+        self._x[0], self._inc[0], self._offset[0] = col(LS.X), col(LS.INC), col(LS.OFFSET)
+        self._u_prev = (col(LS.U_PREV),)
+        self._pending_transfer = bool(np.any(st[..., LS.TRANSFER] > 0.0))
+        self._load_pending = bool(np.any(st[..., LS.LOAD] > 0.0))
 
     # -- model mapping ------------------------------------------------------------------
     def _equivalent_accel(self, data: StepData) -> list[Any]:
@@ -294,6 +340,15 @@ class SlidingModeLaw(Law):
             self._antiwindup(data, raw)
 
 
+def _rows(cols: dict[int, Any], width: int, batch: int | None) -> np.ndarray:
+    """A kernel vector (width,) from its columns, or (B, width) when some are (B,) arrays."""
+    shape = () if batch is None else (batch,)
+    out = np.zeros((*shape, width))
+    for i, value in cols.items():
+        out[..., i] = np.broadcast_to(np.asarray(value, dtype=float), shape)
+    return out
+
+
 def _repeat(value: Any, n: int) -> tuple[Any, ...]:
     return (value,) * n
 
@@ -335,6 +390,7 @@ class Twisting(_RelativeDegreeTwoLaw):
     """
 
     name = "twisting"
+    reaching = "twisting"
     # on s1 the gains act on u (rad/s^2 through the model): tuned on the EGR benchmark (docs/results.md)
     surface_defaults: ClassVar[dict[str, dict[str, Any]]] = {"s1": {"r1": 300.0, "r2": 150.0}}
     params_type = TwistingParams
@@ -346,6 +402,9 @@ class Twisting(_RelativeDegreeTwoLaw):
         self._r2 = p.r2
         n = self.context.n_joints
         self._gains = {"r1": _repeat(p.r1, n), "r2": _repeat(p.r2, n)}
+
+    def reaching_gains(self) -> tuple[Any, Any, Any]:
+        return self._r1, self._r2, 0.0
 
     @kernel
     def _virtual(self, s: Any, ds: Any) -> Any:
@@ -362,6 +421,7 @@ class QuasiContinuous(_RelativeDegreeTwoLaw):
     """
 
     name = "quasi_continuous"
+    reaching = "quasi_continuous"
     surface_defaults: ClassVar[dict[str, dict[str, Any]]] = {"s1": {"alpha": 400.0, "beta": 10.0}}
     params_type = QuasiContinuousParams
     params: QuasiContinuousParams
@@ -372,6 +432,9 @@ class QuasiContinuous(_RelativeDegreeTwoLaw):
         self._beta = p.beta
         n = self.context.n_joints
         self._gains = {"alpha": _repeat(p.alpha, n), "beta": _repeat(p.beta, n)}
+
+    def reaching_gains(self) -> tuple[Any, Any, Any]:
+        return self._alpha, self._beta, 0.0
 
     @kernel
     def _virtual(self, s: Any, ds: Any) -> Any:
@@ -393,6 +456,7 @@ class SuperTwisting(SlidingModeLaw):
     """
 
     name = "super_twisting"
+    reaching = "super_twisting"
     params_type = SuperTwistingParams
     surfaces = ("s2",)
     uses_integrator = True
@@ -404,6 +468,9 @@ class SuperTwisting(SlidingModeLaw):
         self._k1: list[Any] = [p.k1] * n
         self._k2: list[Any] = [p.k2] * n
         self._gains = {"k1": _repeat(p.k1, n), "k2": _repeat(p.k2, n)}
+
+    def reaching_gains(self) -> tuple[Any, Any, Any]:
+        return self.params.k1, self.params.k2, 0.0
 
     def _report(self) -> dict[str, Vector]:
         return self._gains

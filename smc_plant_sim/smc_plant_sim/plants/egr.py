@@ -74,7 +74,8 @@ sub-mrad figure, excepted). Identification work that needs open-loop fidelity sh
 set ``substeps`` to 8 or more. Measured figures: ``docs/egr_plant.md``.
 
 Batch: with ``batch=B`` every float parameter may be a ``(B,)`` array and the state
-components are ``(B,)`` arrays; the same kernel serves both through ``self.ops``.
+components are ``(B,)`` arrays; the compiled kernel :func:`smc_plant_sim.kernels.egr_step` serves
+both (one row of state and of constants per scenario).
 """
 
 from __future__ import annotations
@@ -87,7 +88,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from smc_msgs_py.schema import ParameterError, ParamSet, fields_of, param, replace
-from smc_plant_sim.backend import Ops, bind_kernels, kernel
+from smc_plant_sim import kernels as k
+from smc_plant_sim.backend import Ops
 from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, Vector
 
 __all__ = [
@@ -95,17 +97,10 @@ __all__ = [
     "EgrNominalModel",
     "EgrParams",
     "EgrPlant",
-    "egr_params",
 ]
 
 _T_REF_C = 20.0
 """Reference temperature of R20 and of the flux coefficient (degC)."""
-_SERIES_BELOW = 1.0e-2
-"""Below this argument the fitted weight is taken from its Taylor series (no cancellation)."""
-_X_FLOOR = 1.0e-300
-"""Floor of the relaxation argument x = a h (x = 0 at rest): (1 - exp(-x))/x is then exactly 1."""
-_G_FLOOR_NM = 1.0e-12
-"""Floor of g(omega) so that a friction-free set (T_s = T_c = 0) stays finite."""
 _CONTROL_PERIOD_S = 1.0e-3
 """``substeps`` counts substeps per this much simulated time."""
 
@@ -189,14 +184,6 @@ EGR_PARAM_SETS: dict[str, EgrParams] = {
 (the printed J_tot = 9.65e-7 kg m^2 and sigma1 = 53 N m s/rad; very stiff, same integrator)."""
 
 
-def egr_params(name: str = "recommended", **overrides: Any) -> EgrParams:
-    """A named parameter set (see :data:`EGR_PARAM_SETS`), optionally with fields changed."""
-    if name not in EGR_PARAM_SETS:
-        raise ParameterError(f"unknown EGR parameter set {name!r}; accepted: {', '.join(EGR_PARAM_SETS)}")
-    base = EGR_PARAM_SETS[name]
-    return replace(base, **overrides) if overrides else base
-
-
 def _reduce(x: Any, how: str) -> float:
     """A float from a float or a batch array (min or max over the batch)."""
     arr = np.asarray(x, dtype=float)
@@ -251,6 +238,10 @@ class EgrNominalModel(NominalModel):
         """Static gain g / w_n^2 (rad/V in voltage mode: K = K_a/(K_spr R); rad/(N m) in torque mode)."""
         return self.gain / self.w_n2
 
+    def linear_coefficients(self) -> tuple[Any, Any, Any, Any]:
+        """(w_n^2, d, c, g) of q'' = -w_n^2 q - d dq - c + g u: what the compiled laws compensate."""
+        return self.w_n2, self.damping_per_s, self.offset, self.gain
+
     def drift(self, q: Vector, dq: Vector, ops: Ops) -> Vector:
         return (-self.w_n2 * q[0] - self.damping_per_s * dq[0] - self.offset,)
 
@@ -278,7 +269,11 @@ class EgrNominalModel(NominalModel):
 
 
 class EgrPlant(Plant):
-    """The EGR valve actuator (one joint, ``valve``). See the module docstring for the model."""
+    """The EGR valve actuator (one joint, ``valve``). See the module docstring for the model.
+
+    The step is the compiled kernel :func:`smc_plant_sim.kernels.egr_step` on the state vector
+    ``(theta, omega, z, u_applied)`` (one row per scenario in a batch) and the constants of
+    :meth:`constants`; the offline simulator's compiled loop calls the same kernel."""
 
     name = "egr"
     # the third derivative of theta reaches about 1e5 rad/s^3 on the benchmark's large steps
@@ -296,9 +291,7 @@ class EgrPlant(Plant):
             raise ParameterError(f"EgrPlant takes EgrParams, not {type(p).__name__}")
         _check_batch_shapes(p, batch)
         self._dt_cached = -1.0
-        self._u_applied: Any = 0.0
         super().__init__(p, batch=batch, seed=seed)
-        bind_kernels(self)
         self._derive()
 
     # -- parameters ---------------------------------------------------------------
@@ -310,35 +303,38 @@ class EgrPlant(Plant):
         """Constants that do not depend on the step length (temperature, supply, stops)."""
         p = self.p
         self._voltage = p.input_mode == "voltage"
-        self._supply_v = p.supply_v
         self._noisy = bool(np.any(np.asarray(p.noise_std_rad) > 0.0))
-        self._quantized = bool(np.any(np.asarray(p.encoder_resolution_rad) > 0.0))
         self._k_a = p.motor_constant_nm_per_a()
         self._r = p.resistance_ohm()
-        self._drive_gain = self._k_a / self._r  # N m per V at standstill
-        self._stall_nm = self._drive_gain * p.supply_v
-        self._emf_damping = self._k_a * self._k_a / self._r if p.input_mode == "voltage" else 0.0
-        self._offset_nm = p.precompression_nm + p.load_torque_nm
-        self._dt_cached = -1.0  # step constants depend on the damping: recompute
+        self._stall_nm = self._k_a / self._r * p.supply_v
+        self._dt_cached = -1.0  # the step constants depend on these: recompute
 
-    def _step_constants(self, dt_s: float) -> None:
+    def constants(self, dt_s: float) -> np.ndarray:
+        """The kernel's constants for a period ``dt_s``: (EGR_NC,) for one plant, (B, EGR_NC) for a batch
+        (layout: the ``E_*`` indices of :mod:`smc_plant_sim.kernels`)."""
         p = self.p
-        n = max(1, math.ceil(p.substeps * dt_s / _CONTROL_PERIOD_S - 1.0e-9))
+        n = np.maximum(1, np.ceil(np.asarray(p.substeps) * dt_s / _CONTROL_PERIOD_S - 1.0e-9))
         h = dt_s / n
         J = p.inertia_kg_m2
-        self._n = n
-        self._h = h
-        self._j_h = J / h
-        self._h_j = h / J
-        self._k_h_half = 0.5 * p.spring_nm_per_rad * h
-        self._damp = self._emf_damping + p.sigma2_nm_s_per_rad
+        emf = self._k_a * self._k_a / self._r if self._voltage else 0.0
+        damp = emf + p.sigma2_nm_s_per_rad
         sig0_half = 0.5 * p.sigma0_nm_per_rad
         sig1_h = p.sigma1_nm_s_per_rad / h
-        self._sig0_h = p.sigma0_nm_per_rad * h
-        self._bristle = sig0_half + sig1_h
-        self._c2 = sig0_half - sig1_h
-        self._kd = self._k_h_half + self._damp
-        self._dt_cached = dt_s
+        cols = {
+            k.E_N: n, k.E_H: h, k.E_J_H: J / h, k.E_H_J: h / J, k.E_KD: 0.5 * p.spring_nm_per_rad * h + damp,
+            k.E_DAMP: damp, k.E_SIG0_H: p.sigma0_nm_per_rad * h, k.E_BRISTLE: sig0_half + sig1_h,
+            k.E_C2: sig0_half - sig1_h, k.E_K: p.spring_nm_per_rad, k.E_TC: p.coulomb_friction_nm,
+            k.E_DTS: p.static_friction_nm - p.coulomb_friction_nm, k.E_INV_WS: 1.0 / p.stribeck_velocity_rad_s,
+            k.E_TH_MIN: p.travel_min_rad, k.E_TH_MAX: p.travel_max_rad, k.E_VOLTAGE: float(self._voltage),
+            k.E_LIMIT: p.supply_v if self._voltage else self._stall_nm, k.E_DRIVE: self._k_a / self._r,
+            k.E_OFFSET: p.precompression_nm + p.load_torque_nm, k.E_RES: p.encoder_resolution_rad,
+            k.E_K_A: self._k_a, k.E_R: self._r,
+        }
+        shape = () if self.batch is None else (self.batch,)
+        c = np.empty((*shape, k.EGR_NC))
+        for i, value in cols.items():
+            c[..., i] = np.broadcast_to(np.asarray(value, dtype=float), shape)
+        return c
 
     def set_condition(self, name: str, value: float) -> None:
         """Change ``temperature_c`` (degC) or ``load_torque_nm`` (N m) at run time (validated)."""
@@ -376,15 +372,15 @@ class EgrPlant(Plant):
     # -- state ----------------------------------------------------------------------
     def reset(self, state: Vector | None = None, t_s: float = 0.0) -> None:
         """Back to rest at ``initial_position_rad`` (or to ``state = (theta, omega, z)``) at ``t_s``."""
-        ops = self.ops
         if state is None:
             state = (self.p.initial_position_rad, 0.0, 0.0)
         if len(state) != 3:
             raise ValueError(f"EgrPlant.reset: state has {len(state)} components; expected (theta, omega, z)")
-        self._theta = ops.full(state[0]) if ops.is_batch else float(state[0])
-        self._w = ops.full(state[1]) if ops.is_batch else float(state[1])
-        self._z = ops.full(state[2]) if ops.is_batch else float(state[2])
-        self._u_applied = ops.full(0.0)
+        shape = () if self.batch is None else (self.batch,)
+        x = np.zeros((*shape, 4))
+        for i in range(3):
+            x[..., i] = np.broadcast_to(np.asarray(state[i], dtype=float), shape)
+        self._x = x
         self.t_s = float(t_s)
         if self.batch is None:
             self._rng_scalar = random.Random(self.seed)
@@ -394,114 +390,51 @@ class EgrPlant(Plant):
     @property
     def state(self) -> Vector:
         """(theta (rad), omega (rad/s), z (rad, LuGre bristle deflection))."""
-        return (self._theta, self._w, self._z)
+        x = self._x
+        if self.batch is None:
+            return (float(x[0]), float(x[1]), float(x[2]))
+        return (x[:, 0], x[:, 1], x[:, 2])
 
-    @kernel
+    @property
+    def state_vector(self) -> np.ndarray:
+        """The kernel's state ``(theta, omega, z, u_applied)`` ((4,), or (B, 4) for a batch): the array itself."""
+        return self._x
+
     def step(self, u: Vector, dt_s: float) -> None:
         """Advance ``dt_s`` (s) holding ``u = (V,)`` or ``(T_m,)``, clamped to the supply."""
         if not dt_s > 0.0 or not math.isfinite(dt_s):
             raise ValueError(f"dt_s = {dt_s!r}: the step must be positive and finite")
-        ops: Any = self.ops  # ScalarOps or ArrayOps: the same calls on floats or (B,) arrays
-        raw: Any
-        if ops.is_batch:
-            raw = np.asarray(u[0], dtype=float)
-            if not np.isfinite(raw).all():
-                raise ValueError(f"EgrPlant.step: non-finite input {raw!r}")
-        else:
+        if dt_s != self._dt_cached:
+            self._c = self.constants(dt_s)
+            self._dt_cached = dt_s
+        if self.batch is None:
             raw = float(u[0])
             if not math.isfinite(raw):
                 raise ValueError(f"EgrPlant.step: non-finite input {raw!r}")
-        if dt_s != self._dt_cached:
-            self._step_constants(dt_s)
-        if self._voltage:
-            supply = self._supply_v
-            applied = ops.clip(raw, -supply, supply)
-            drive = self._drive_gain * applied
+            k.egr_step(self._x, raw, self._c)
         else:
-            applied = ops.clip(raw, -self._stall_nm, self._stall_nm)
-            drive = applied
-        self._u_applied = applied
-        forcing = drive - self._offset_nm
-        self._theta, self._w, self._z = self._integrate(self._theta, self._w, self._z, forcing)
+            arr = np.broadcast_to(np.asarray(u[0], dtype=float), (self.batch,))
+            if not np.isfinite(arr).all():
+                raise ValueError(f"EgrPlant.step: non-finite input {arr!r}")
+            k.egr_step_rows(self._x, np.ascontiguousarray(arr), self._c)
         self.t_s += dt_s
-
-    @kernel
-    def _integrate(self, theta: Any, w: Any, z: Any, forcing: Any) -> tuple[Any, Any, Any]:
-        """``self._n`` substeps of the scheme in the module docstring (one kernel, both backends:
-        :func:`smc_plant_sim.backend.kernel` compiles its float variant).
-
-        Per substep, with d = w1 - w0 and wb = w0 + tb d (the fitted velocity):
-        ``J d/h = forcing - K (theta0 + theta1)/2 - damp wb - sigma0 (z0 + z1)/2 - sigma1 (z1 - z0)/h``,
-        ``theta1 = theta0 + h wb``, ``z1 = Z0 + zd tb d``, where Z0 is the exact bristle update at
-        constant w0 and zd its sensitivity to the velocity (see the module docstring).
-        """
-        ops: Any = self.ops
-        p: EgrParams = self.params  # type: ignore[assignment]
-        h, j_h, h_j, kd, damp = self._h, self._j_h, self._h_j, self._kd, self._damp
-        sig0_h, bristle, c2 = self._sig0_h, self._bristle, self._c2
-        K = p.spring_nm_per_rad
-        t_c = p.coulomb_friction_nm
-        d_ts = p.static_friction_nm - p.coulomb_friction_nm
-        inv_ws = 1.0 / p.stribeck_velocity_rad_s
-        th_min, th_max = p.travel_min_rad, p.travel_max_rad
-        for _ in range(self._n):
-            # bristle relaxation over the substep at the starting velocity: x = a h, a = sigma0 |w| / g(w)
-            wr = w * inv_ws
-            r2 = wr * wr
-            stribeck = d_ts * ops.exp(-r2)
-            g_inv = 1.0 / ops.maximum(t_c + stribeck, _G_FLOOR_NM)
-            sg = sig0_h * g_inv
-            neg_x = -ops.maximum(sg * abs(w), _X_FLOOR)
-            em1 = ops.expm1(neg_x)  # E - 1, accurate down to x = 1e-300 (no series, no 0/0)
-            e = 1.0 + em1
-            phi = em1 / neg_x  # (1 - E)/x
-            # d phi/dx = (E - phi)/x: its rounding error (about eps/x) enters below only times
-            # dx/dw w, which is of order x, so the product stays at rounding level as x -> 0
-            dphi = (phi - e) / neg_x
-            pz = h * phi  # P = (1 - E)/a
-            ez = e * z
-            z_w0 = ez + w * pz  # Z0 = Z(w0): exact update for a constant velocity w0
-            # dZ/dw at w0 (includes da/dw: in steady sliding it vanishes, friction does not act as damping)
-            dxdw = sg * ops.sign(w) * (1.0 + 2.0 * r2 * stribeck * g_inv)
-            dz = ops.maximum(pz + dxdw * (w * h * dphi - ez), 0.0)
-            # exponentially fitted weight: 1/2 (midpoint) for light damping, -> 1 (backward Euler) when stiff
-            q = (damp + bristle * ops.maximum(dz, pz)) * h_j
-            qs = ops.maximum(q, _SERIES_BELOW)
-            tb = ops.where(q < _SERIES_BELOW, 0.5 + q / 12.0, -1.0 / ops.expm1(-qs) - 1.0 / qs)
-            # sigma0 (z + Z0)/2 + sigma1 (Z0 - z)/h = bristle Z0 + c2 z
-            rhs = forcing - K * theta - kd * w - bristle * z_w0 - c2 * z
-            base = j_h + tb * kd
-            bt = bristle * tb
-            d_lin = rhs / (base + bt * dz)
-            # a reversal inside the substep invalidates the linearization: freeze the relaxation rate instead
-            rev = w * (w + d_lin) < 0.0
-            d = ops.where(rev, rhs / (base + bt * pz), d_lin)
-            zd = ops.where(rev, pz, dz)
-            th1 = theta + h * (w + tb * d)
-            w1 = w + d
-            # inelastic end stops: the angle is clamped, and a velocity that pushes further into the
-            # stop (the same sign as the overshoot th1 - theta) is set to zero
-            theta = ops.minimum(ops.maximum(th1, th_min), th_max)
-            w1 = ops.where(w1 * (th1 - theta) > 0.0, 0.0, w1)
-            z = z_w0 + zd * tb * (w1 - w)
-            w = w1
-        return theta, w, z
 
     # -- sensors ----------------------------------------------------------------------
     def motor_torque(self) -> Any:
         """The applied motor torque at the output shaft (N m) at the current state."""
+        u, w = self.applied_input, self.state[1]
         if self._voltage:
-            return self._k_a * (self._u_applied - self._k_a * self._w) / self._r
-        return self._u_applied
+            return self._k_a * (u - self._k_a * w) / self._r
+        return u
 
     @property
     def applied_input(self) -> Any:
         """The last input after clamping (V or N m)."""
-        return self._u_applied
+        return float(self._x[3]) if self.batch is None else self._x[:, 3]
 
     def measure(self) -> Measurement:
         p: EgrParams = self.params  # type: ignore[assignment]
-        theta: Any = self._theta
+        theta, w, _ = self.state
         if self.batch is None:
             if p.noise_std_rad > 0.0:
                 theta = theta + self._rng_scalar.gauss(0.0, p.noise_std_rad)
@@ -511,11 +444,11 @@ class EgrPlant(Plant):
         else:
             if self._noisy:
                 theta = theta + p.noise_std_rad * self._rng_array.standard_normal(self.batch)
-            if self._quantized:
-                res = np.asarray(p.encoder_resolution_rad, dtype=float)
+            res = np.asarray(p.encoder_resolution_rad, dtype=float)
+            if np.any(res > 0.0):
                 safe = np.where(res > 0.0, res, 1.0)
                 theta = np.where(res > 0.0, np.floor(theta / safe + 0.5) * safe, theta)
-        return Measurement(self.t_s, (theta,), (self._w,), (self.motor_torque(),))
+        return Measurement(self.t_s, (theta,), (w,), (self.motor_torque(),))
 
     def nominal_model(self, input_mode: InputMode | None = None, params: ParamSet | None = None,
                       *, include_precompression: bool = True) -> EgrNominalModel:
