@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -92,15 +91,6 @@ def test_kernel_methods_bind_to_their_objects_ops_and_overrides_win() -> None:
     assert Child(SCALAR).value(1.0) == 0.0
     np.testing.assert_array_equal(Child(ArrayOps(2)).value(np.array([1.0, -1.0])), [0.0, -1.0])
     assert "value" in vars(Child(SCALAR))  # cached on the object: no descriptor call per period
-
-
-def test_the_egr_plant_runs_the_compiled_substeps() -> None:
-    plant = EgrPlant()
-    step = vars(plant)["_integrate"].__func__
-    assert step is not EgrPlant._integrate.array
-    assert step.__code__.co_filename.endswith("egr.py")
-    plant.step((2.0,), 1e-3)
-    assert math.isfinite(plant.state[0])
 
 
 def test_warm_kernels_compiles_every_law_once_so_a_law_switch_compiles_nothing() -> None:

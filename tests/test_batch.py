@@ -1,15 +1,13 @@
-"""The batch runner: one array loop over a grid, cut into process shards without changing a number."""
+"""The batch runner: one compiled loop over a grid, in parallel over numba's threads without changing a number."""
 
 from __future__ import annotations
 
 import os
-import threading
-from typing import Any
 
+import numba
 import numpy as np
 import pytest
 
-import smc_control.batch as batch_module
 from smc_control.batch import default_workers, grid, run_batch
 from smc_control.simulator import Scenario, run
 from smc_msgs_py.schema import ParameterError
@@ -23,7 +21,7 @@ def _same_metrics(a: dict, b: dict) -> bool:
     return {k: v for k, v in a.items() if k not in drop} == {k: v for k, v in b.items() if k not in drop}
 
 
-def test_shards_give_the_single_process_result_number_for_number() -> None:
+def test_threads_give_the_single_thread_result_number_for_number() -> None:
     one, m_one = run_batch(BASE, GRID, workers=1)
     two, m_two = run_batch(BASE, GRID, workers=2)
     assert two.position.shape == one.position.shape == (1501, 1, 6)
@@ -36,27 +34,12 @@ def test_shards_give_the_single_process_result_number_for_number() -> None:
     assert m_two[3]["scenario"] == {"plant.temperature_c": 60.0, "plant.load_torque_nm": 0.025}
 
 
-def test_shards_run_in_forked_processes_unless_other_threads_run(monkeypatch: pytest.MonkeyPatch) -> None:
-    calls: list[int] = []
-    real = batch_module._run_sharded
-
-    def spy(*args: Any) -> Any:
-        calls.append(1)
-        return real(*args)
-
-    monkeypatch.setattr(batch_module, "_run_sharded", spy)
-    run_batch(Scenario(duration_s=0.2), GRID, workers=2)
-    assert calls == [1]
-    stop = threading.Event()
-    other = threading.Thread(target=stop.wait)
-    other.start()
-    try:
-        result, _ = run_batch(Scenario(duration_s=0.2), GRID, workers=2)
-    finally:
-        stop.set()
-        other.join()
-    assert calls == [1]  # fell back to one process
-    assert result.position.shape == (201, 1, 6)
+def test_a_batch_of_another_plant_runs_as_arrays() -> None:
+    result, metrics = run_batch(Scenario(plant="sea", law="pid", trajectory="sea_case1", duration_s=0.3,
+                                         plant_params={"enable_de": True}),
+                                {"plant.de_amplitude_rad_s2": np.array([0.0, 10.0])}, workers=2)
+    assert result.position.shape[2] == 2 and len(metrics) == 2
+    assert metrics[0]["rms_error_rad"] != metrics[1]["rms_error_rad"]
 
 
 def test_each_scenario_of_the_batch_is_its_scalar_run() -> None:
@@ -68,7 +51,7 @@ def test_each_scenario_of_the_batch_is_its_scalar_run() -> None:
             assert metrics[b][key] == pytest.approx(single[key], rel=1e-6, abs=1e-9), key
 
 
-def test_a_noisy_batch_stays_in_one_process_and_is_reproducible() -> None:
+def test_a_noisy_batch_is_reproducible() -> None:
     base = Scenario(duration_s=0.5, plant_params={"noise_std_rad": 1e-4})
     a, _ = run_batch(base, GRID, workers=2)
     b, _ = run_batch(base, GRID, workers=1)
@@ -78,11 +61,9 @@ def test_a_noisy_batch_stays_in_one_process_and_is_reproducible() -> None:
     assert 0.5e-4 < float(np.std(step)) < 5e-4  # the measurements carry the noise
 
 
-def test_worker_count_is_checked_and_defaults_to_cores_with_full_shards() -> None:
+def test_worker_count_is_checked_and_defaults_to_cores() -> None:
     with pytest.raises(ParameterError, match="workers = 0"):
         run_batch(BASE, GRID, workers=0)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     assert default_workers(1) == 1
-    assert default_workers(100) == 1  # under one full shard: one process
-    assert default_workers(256) == min(cores, 2)
-    assert default_workers(4096) == min(cores, 32)  # one per core, each shard at least 128 scenarios
+    assert default_workers(4096) == min(cores, numba.config.NUMBA_NUM_THREADS)

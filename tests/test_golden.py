@@ -58,6 +58,17 @@ def test_the_comparison_catches_a_moved_metric() -> None:
 
 
 def test_core_matches_golden_metrics() -> None:
+    """Every run as the golden file has it; a batch member may instead match the same run made on its own
+    before the rework (``scalar_runs``: the old array batch path did not reproduce its own single runs of
+    quasi-continuous on S2, see tests/golden/make_core_metrics.py)."""
     doc = json.loads((GOLDEN / "core_metrics.json").read_text())
-    bad = differences(doc["experiments"], current_metrics())
+    now = current_metrics()
+    bad = []
+    for key, runs in doc["experiments"].items():
+        for label, golden in runs.items():
+            moved = differences(golden, now.get(key, {}).get(label, {}))
+            alone = doc["scalar_runs"].get(key, {}).get(label)
+            if moved and alone is not None and not differences(alone, now[key][label]):
+                continue
+            bad += [f"{key}/{label}{line}" for line in moved]
     assert not bad, "metrics moved beyond 1 % / 1e-6:\n" + "\n".join(bad)

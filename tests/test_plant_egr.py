@@ -17,7 +17,7 @@ from scipy.integrate import solve_ivp
 from smc_control.simulator import Scenario, run
 from smc_msgs_py.schema import ParameterError
 from smc_plant_sim.backend import SCALAR
-from smc_plant_sim.plants.egr import EGR_PARAM_SETS, EgrParams, EgrPlant, egr_params
+from smc_plant_sim.plants.egr import EGR_PARAM_SETS, EgrParams, EgrPlant
 from smc_plant_sim.registry import plant_class
 
 DT = 1.0e-3
@@ -108,7 +108,7 @@ def test_constant_voltage_settles_in_the_friction_band_on_the_coulomb_side() -> 
 
 def test_constant_voltage_from_above_ends_on_the_upper_side() -> None:
     """Released from the open stop, the spring closes it until the friction (now opposite) holds it."""
-    p = egr_params(initial_position_rad=math.pi / 2.0)
+    p = EgrParams(initial_position_rad=math.pi / 2.0)
     volts = volts_for(p, 1.2 * p.spring_nm_per_rad + p.precompression_nm - p.static_friction_nm)
     plant = EgrPlant(p)
     theta = run_const(plant, volts, 6000)[-1][0]
@@ -147,7 +147,7 @@ def test_breakaway_at_the_closed_stop(fraction: float) -> None:
 def test_temperature_shifts_the_balance_as_resistance_says(temperature_c: float) -> None:
     """R(100) = 1.31 R20: the same 2.2 V drives 31 % less torque, the settled angle follows the closed form."""
     volts = 2.2
-    p = egr_params(temperature_c=temperature_c)
+    p = EgrParams(temperature_c=temperature_c)
     plant = EgrPlant(p)
     assert plant.nominal_model().r_ohm == pytest.approx(r_ohm(p, temperature_c), rel=1e-12)
     theta = run_const(plant, volts, 6000)[-1][0]
@@ -173,7 +173,7 @@ def test_static_gain_matches_the_nominal_model() -> None:
 # -- energy --------------------------------------------------------------------------------
 def test_unforced_undamped_energy_is_conserved() -> None:
     """Torque mode, u = 0, every friction and damping term 0: J w^2/2 + K theta^2/2 + T_pc theta is constant."""
-    p = egr_params(input_mode="torque", static_friction_nm=0.0, coulomb_friction_nm=0.0, sigma0_nm_per_rad=0.0,
+    p = EgrParams(input_mode="torque", static_friction_nm=0.0, coulomb_friction_nm=0.0, sigma0_nm_per_rad=0.0,
                    sigma1_nm_s_per_rad=0.0, sigma2_nm_s_per_rad=0.0,
                    travel_min_rad=-2.0 * math.pi, travel_max_rad=2.0 * math.pi)
     J, K, T_pc = p.inertia_kg_m2, p.spring_nm_per_rad, p.precompression_nm
@@ -224,7 +224,7 @@ def test_input_is_clamped_to_the_supply() -> None:
     a.step((-1.0e3,), DT)
     assert a.applied_input == -12.0
     # torque mode: clamped to the stall torque K_a * supply / R
-    p = egr_params(input_mode="torque")
+    p = EgrParams(input_mode="torque")
     plant = EgrPlant(p)
     plant.step((10.0,), DT)
     stall = drive_nm(p, p.supply_v)
@@ -238,7 +238,7 @@ def test_input_is_clamped_to_the_supply() -> None:
 
 def test_literal_table1_set_is_stable_at_1khz() -> None:
     """J = 9.65e-7 and sigma1 = 53 (fastest pole about -5e7 1/s): bounded, no ringing, and it settles."""
-    p = egr_params("table1_literal")
+    p = EGR_PARAM_SETS["table1_literal"]
     volts = 2.2
     states = run_const(EgrPlant(p), volts, 6000)
     theta = np.array([s[0] for s in states])
@@ -255,8 +255,8 @@ def test_literal_table1_set_is_stable_at_1khz() -> None:
 # -- batch and sensors ----------------------------------------------------------------------
 def test_batch_of_temperatures_equals_scalar_runs() -> None:
     temps = np.array([20.0, 45.0, 70.0, 100.0])
-    batch = EgrPlant(egr_params(temperature_c=temps), batch=4)
-    scalars = [EgrPlant(egr_params(temperature_c=float(t))) for t in temps]
+    batch = EgrPlant(EgrParams(temperature_c=temps), batch=4)
+    scalars = [EgrPlant(EgrParams(temperature_c=float(t))) for t in temps]
     for k in range(1500):
         volts = 2.2 + 1.5 * math.sin(2.0 * math.pi * 2.0 * k * DT)
         batch.step((volts,), DT)
@@ -271,14 +271,14 @@ def test_batch_of_temperatures_equals_scalar_runs() -> None:
 
 def test_batch_shapes_are_checked() -> None:
     with pytest.raises(ParameterError, match="batch"):
-        EgrPlant(egr_params(temperature_c=np.array([20.0, 100.0])))
+        EgrPlant(EgrParams(temperature_c=np.array([20.0, 100.0])))
     with pytest.raises(ParameterError, match="temperature_c"):
-        EgrPlant(egr_params(temperature_c=np.array([20.0, 100.0])), batch=3)
+        EgrPlant(EgrParams(temperature_c=np.array([20.0, 100.0])), batch=3)
 
 
 def test_encoder_quantization_puts_positions_on_the_grid() -> None:
     res = 2.0 * math.pi / 4096.0
-    plant = EgrPlant(egr_params(encoder_resolution_rad=res))
+    plant = EgrPlant(EgrParams(encoder_resolution_rad=res))
     counts = set()
     for k in range(400):
         plant.step((3.0 if k < 200 else 1.5,), DT)
@@ -293,7 +293,7 @@ def test_encoder_quantization_puts_positions_on_the_grid() -> None:
 
 def test_noise_is_seeded_and_reproducible() -> None:
     std = 1.0e-3
-    p = egr_params(noise_std_rad=std)
+    p = EgrParams(noise_std_rad=std)
 
     def samples(seed: int, n: int = 2000) -> np.ndarray:
         plant = EgrPlant(p, seed=seed)  # at rest on the closed stop: theta = 0 exactly
@@ -311,7 +311,7 @@ def test_noise_is_seeded_and_reproducible() -> None:
     plant.reset()
     assert [plant.measure().position[0] for _ in range(5)] == first == list(a[:5])
     # a batch is seeded too
-    pb = egr_params(noise_std_rad=np.full(3, std))
+    pb = EgrParams(noise_std_rad=np.full(3, std))
     x = EgrPlant(pb, batch=3, seed=1).measure().position[0]
     y = EgrPlant(pb, batch=3, seed=1).measure().position[0]
     assert np.array_equal(x, y) and np.ptp(x) > 0.0
@@ -324,7 +324,7 @@ def test_parameter_out_of_range_names_parameter_value_and_range() -> None:
         EgrParams(temperature_c=200.0)
     # a batch names the first offending element (the schema shows it as np.float64(200.0))
     with pytest.raises(ParameterError, match=r"temperature_c = (np\.float64\()?200\.0.*\[-40, 150\]"):
-        egr_params(temperature_c=np.array([20.0, 200.0]))
+        EgrParams(temperature_c=np.array([20.0, 200.0]))
     with pytest.raises(ParameterError, match=r"coulomb_friction_nm.*static_friction_nm"):
         EgrParams(coulomb_friction_nm=0.06)
     with pytest.raises(ParameterError, match="initial_position_rad"):
@@ -333,14 +333,12 @@ def test_parameter_out_of_range_names_parameter_value_and_range() -> None:
         EgrParams(travel_min_rad=1.0, travel_max_rad=0.5)
     with pytest.raises(ParameterError, match="input_mode"):
         EgrParams(input_mode="current")
-    with pytest.raises(ParameterError, match="unknown EGR parameter set"):
-        egr_params("table2")
 
 
 # -- nominal model ------------------------------------------------------------------------
 @pytest.mark.parametrize("temperature_c", [20.0, 100.0])
 def test_nominal_model_inverts_the_motor_law(temperature_c: float) -> None:
-    p = egr_params(temperature_c=temperature_c)
+    p = EgrParams(temperature_c=temperature_c)
     plant = EgrPlant(p)
     model = plant.nominal_model("voltage")
     Ka, R, J = k_a(p), r_ohm(p, temperature_c), p.inertia_kg_m2
@@ -428,7 +426,7 @@ def test_accuracy_against_radau_on_a_sliding_voltage_ramp() -> None:
     assert ref_arr[-1, 0] - ref_arr[0, 0] > 0.2  # a real motion
 
     def error(substeps: int) -> float:
-        plant = EgrPlant(egr_params(substeps=substeps))
+        plant = EgrPlant(EgrParams(substeps=substeps))
         plant.reset(tuple(x0))
         got = [plant.state[0]]
         for v in volts:

@@ -15,9 +15,8 @@ from __future__ import annotations
 
 import gc
 import itertools
-import mmap
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,7 +28,7 @@ from smc_control.scenario import DEFAULT_DT_S, make_law, make_plant, make_trajec
 from smc_plant_sim.plants.base import Plant
 from smc_plant_sim.trajectory_base import Segment, Trajectory
 
-__all__ = ["Scenario", "SimResult", "anonymous_array", "build", "run", "simulate"]
+__all__ = ["Scenario", "SimResult", "build", "reference_table", "run", "simulate"]
 
 
 @dataclass
@@ -128,38 +127,19 @@ def command_converter(plant: Plant, law: Law) -> Any:
 TRACES = ("position", "velocity", "sliding", "command")
 """The per-scenario traces of a batch, in :class:`SimResult`'s layout (N, K, B)."""
 
-Allocator = Callable[[str, tuple[int, ...]], np.ndarray]
-"""``alloc(name, shape)``: the array a batch's trace ``name`` (position, velocity, command,
-sliding) is written into, of shape (N, K, B)."""
-
-
-def anonymous_array(shape: tuple[int, ...]) -> np.ndarray:
-    """An uninitialised float array in anonymous shared memory (``mmap``), which forked
-    processes share. It is also the batch traces' default: numpy asks the kernel for huge
-    pages on large arrays, and where the kernel then compacts memory at the first touch of a
-    page, filling 400 MB took 1.2 s against 0.16 s for this mapping (measured here)."""
-    count = int(np.prod(shape))
-    buf = mmap.mmap(-1, max(1, count * 8))
-    return np.frombuffer(buf, dtype=float, count=count).reshape(shape)
-
-
-def _empty(name: str, shape: tuple[int, ...]) -> np.ndarray:
-    return anonymous_array(shape)
-
-
 class _ArrayRows:
     """A batch trace written row by row straight into an (N, K, B) array (allocated at the
     first row, when K is known): no list of N row tuples, no copy at the end."""
 
-    def __init__(self, name: str, n: int, batch: int, alloc: Allocator) -> None:
-        self.name, self.n, self.batch, self.alloc = name, n, batch, alloc
+    def __init__(self, name: str, n: int, batch: int) -> None:
+        self.name, self.n, self.batch = name, n, batch
         self.data: np.ndarray | None = None
         self.k = 0
 
     def append(self, row: tuple[Any, ...]) -> None:
         data = self.data
         if data is None:
-            data = self.data = self.alloc(self.name, (self.n, len(row), self.batch))
+            data = self.data = np.empty((self.n, len(row), self.batch))
         i = self.k
         for c, x in enumerate(row):
             data[i, c] = x
@@ -171,14 +151,12 @@ class _ArrayRows:
 
 
 def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, dt_s: float = DEFAULT_DT_S,
-             delay_periods: int = 0, latency_s: float = 0.0, alloc: Allocator | None = None) -> SimResult:
+             delay_periods: int = 0, latency_s: float = 0.0) -> SimResult:
     """Run the closed loop for ``duration_s`` and return the time series.
 
     ``latency_s`` (0 <= latency < dt) models the transport of the nodes: the command
     computed from sample k takes effect ``latency_s`` after it, the previous command
     being held until then (what the plant node does when a command arrives mid-period).
-    ``alloc`` (batch only) says where the traces go (default: new arrays); the sharded
-    batch runner passes views of memory shared between processes.
     """
     if not dt_s > 0.0:
         raise ValueError(f"dt_s = {dt_s!r}: must be positive")
@@ -198,7 +176,7 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        return _simulate(plant, law, trajectory, n, dt_s, delay_periods, latency_s, alloc)
+        return _simulate(plant, law, trajectory, n, dt_s, delay_periods, latency_s)
     finally:
         if gc_was_enabled:
             gc.enable()
@@ -261,9 +239,10 @@ def _simulate_compiled(plant: Plant, law: Law, trajectory: Trajectory, n: int, d
         kernels.egr_closed_loop(x, c, st, params, ref, dt_s, delay_periods, out)
         pos, vel, cmd, sld = (out[:, i:i + 1] for i in range(4))
     else:
-        out = np.empty((n, 4, batch))
+        out = np.empty((batch, n, 4))
         kernels.egr_batch(x, c, st, params, ref, dt_s, delay_periods, out)
-        pos, vel, cmd, sld = (out[:, i:i + 1, :] for i in range(4))
+        traces = out.transpose(1, 2, 0)  # (N, 4, B) as a view: no copy of the batch's traces
+        pos, vel, cmd, sld = (traces[:, i:i + 1, :] for i in range(4))
     law.load_kernel_state(st)  # type: ignore[attr-defined]
     plant.t_s += (n - 1) * dt_s
     wall = time.perf_counter() - wall0
@@ -275,7 +254,7 @@ def _simulate_compiled(plant: Plant, law: Law, trajectory: Trajectory, n: int, d
 
 
 def _simulate(plant: Plant, law: Law, trajectory: Trajectory, n: int, dt_s: float, delay_periods: int,
-              latency_s: float, alloc: Allocator | None) -> SimResult:
+              latency_s: float) -> SimResult:
     """The body of :func:`simulate` (arguments checked, ``n`` samples)."""
     ctrl = plant.controlled_joints
     convert = command_converter(plant, law)
@@ -283,7 +262,7 @@ def _simulate(plant: Plant, law: Law, trajectory: Trajectory, n: int, dt_s: floa
     t_rec: list[float] = []
     r_rec: list[Any] = []
     # one run: lists of the rows the objects return (columns picked at the end); a batch: arrays
-    traces: list[Any] = [[] for _ in TRACES] if batch is None else [_ArrayRows(name, n, batch, alloc or _empty)
+    traces: list[Any] = [[] for _ in TRACES] if batch is None else [_ArrayRows(name, n, batch)
                                                                    for name in TRACES]
     p_rec, v_rec, s_rec, u_rec = traces
     held = plant.safe_input()

@@ -34,7 +34,7 @@ in (rad/s^2)/(rad/s)^(1/2) and beta in rad/s^3; without a model in command units
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -87,7 +87,7 @@ class AdaptiveSuperTwisting(SuperTwisting):
     """Super-twisting on s2 with the gains adapted as Shtessel, Taleb and Plestan (2012)."""
 
     name = "adaptive_super_twisting"
-    reaching = None  # its gains adapt: no kernel yet (the object path)
+    reaching: ClassVar[str | None] = None  # its gains adapt: no kernel yet (the object path)
     params_type = AdaptiveSuperTwistingParams  # type: ignore[assignment]
     params: AdaptiveSuperTwistingParams  # type: ignore[assignment]
     _alpha: list[Any]

@@ -22,7 +22,7 @@ linear feedback -K s / phi, so the steady |s| is about phi d / K for a disturban
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 from smc_control.kernels import SWITCHING_IDS
 from smc_control.laws.base import StepData
@@ -54,7 +54,7 @@ class FirstOrderSmc(SlidingModeLaw):
     """First-order sliding mode ``smc``: u = u_eq - G^-1 K sw(s / phi) on s2."""
 
     name = "smc"
-    reaching = "first_order"
+    reaching: ClassVar[str | None] = "first_order"
     params_type = FirstOrderSmcParams
     surfaces = ("s2",)
     params: FirstOrderSmcParams

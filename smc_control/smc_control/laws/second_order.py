@@ -390,7 +390,7 @@ class Twisting(_RelativeDegreeTwoLaw):
     """
 
     name = "twisting"
-    reaching = "twisting"
+    reaching: ClassVar[str | None] = "twisting"
     # on s1 the gains act on u (rad/s^2 through the model): tuned on the EGR benchmark (docs/results.md)
     surface_defaults: ClassVar[dict[str, dict[str, Any]]] = {"s1": {"r1": 300.0, "r2": 150.0}}
     params_type = TwistingParams
@@ -421,7 +421,7 @@ class QuasiContinuous(_RelativeDegreeTwoLaw):
     """
 
     name = "quasi_continuous"
-    reaching = "quasi_continuous"
+    reaching: ClassVar[str | None] = "quasi_continuous"
     surface_defaults: ClassVar[dict[str, dict[str, Any]]] = {"s1": {"alpha": 400.0, "beta": 10.0}}
     params_type = QuasiContinuousParams
     params: QuasiContinuousParams
@@ -456,7 +456,7 @@ class SuperTwisting(SlidingModeLaw):
     """
 
     name = "super_twisting"
-    reaching = "super_twisting"
+    reaching: ClassVar[str | None] = "super_twisting"
     params_type = SuperTwistingParams
     surfaces = ("s2",)
     uses_integrator = True
