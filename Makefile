@@ -34,8 +34,10 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy
 
+# the offline simulator's speed and the nodes' per-step cost (figures: docs/timing.md)
 bench: $(STAMP)
-	$(PY) bench/run_all.py
+	$(PY) bench/sim_speed.py
+	$(PY) bench/step_cost.py
 
 clean:
 	rm -rf $(VENV) ros2_ws/build ros2_ws/install ros2_ws/log

@@ -17,9 +17,14 @@ CASES = [("super_twisting", "s2"), ("twisting", "s1"), ("twisting", "s2"), ("qua
          ("quasi_continuous", "s2"), ("smc", "s2")]
 
 
-def _object_loop(sc: Scenario, n: int) -> np.ndarray:
-    """The period loop of smc_control.simulator written out on the objects (measure, law step, plant step)."""
+def _object_loop(sc: Scenario, n: int, python_law: bool) -> np.ndarray:
+    """The period loop of smc_control.simulator written out on the objects (measure, law step, plant step);
+    ``python_law``: the law steps through its Python implementation (the batch and multi-joint path)
+    instead of its kernel."""
     plant, law, traj = build(sc)
+    if python_law:
+        law._kp = None
+        law.step = law._step_one
     rows = []
     for k in range(n):
         t = k * sc.dt_s
@@ -38,9 +43,10 @@ def test_the_compiled_closed_loop_is_the_objects_loop(law: str, surface: str) ->
     plant, law_obj, traj = build(sc)
     assert law_obj.kernel_params() is not None  # this run goes through the compiled loop
     r = simulate(plant, law_obj, traj, SHORT, sc.dt_s)
-    ref = _object_loop(sc, r.t_s.size)
     got = np.column_stack([r.position[:, 0], r.velocity[:, 0], r.command[:, 0], r.sliding[:, 0]])
-    np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12)
+    for python_law in (False, True):
+        ref = _object_loop(sc, r.t_s.size, python_law)
+        np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12)
     assert np.ptp(ref[:, 0]) > 0.1  # the valve moved: the comparison is not between two rests
 
 

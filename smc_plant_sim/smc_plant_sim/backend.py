@@ -73,14 +73,6 @@ class ScalarOps:
     def full(value: float, like: Any = None) -> float:
         return float(value)
 
-    @staticmethod
-    def any(x: Any) -> bool:
-        return bool(x)
-
-    @staticmethod
-    def asvalue(x: Any) -> float:
-        return float(x)
-
 
 class ArrayOps:
     """Operations on numpy arrays of shape (B,)."""
@@ -110,13 +102,6 @@ class ArrayOps:
 
     def full(self, value: Any, like: Any = None) -> np.ndarray:
         return np.broadcast_to(np.asarray(value, dtype=float), (self.batch,)).copy()
-
-    @staticmethod
-    def any(x: Any) -> bool:
-        return bool(np.any(x))
-
-    def asvalue(self, x: Any) -> np.ndarray:
-        return self.full(x)
 
 
 Ops = ScalarOps | ArrayOps

@@ -44,14 +44,15 @@ new law equals the command handed over (the base class's decaying offset is then
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
-from smc_control.kernels import ANTIWINDUP_IDS, LP, LS, REACHING, SURFACE_IDS
-from smc_control.laws.base import Law, LawContext, StepData
+from smc_control.kernels import ANTIWINDUP_IDS, LP, LS, REACHING, SURFACE_IDS, law_step
+from smc_control.laws.base import Law, LawContext, LawOutput, StepData
 from smc_msgs_py.schema import ParameterError, ParamSet, param
 from smc_plant_sim.backend import kernel
 from smc_plant_sim.plants.base import Vector
@@ -183,6 +184,12 @@ class SlidingModeLaw(Law):
         self._hi = context.u_max
         self._joint_range = range(context.n_joints)
         self._apply_params()
+        # one scenario on a law with a kernel: every period is one call of the compiled law_step (the nodes'
+        # path and the offline loop's); the differentiator's estimates are copied back after each call
+        self._kp = self.kernel_params() if batch is None else None
+        if self._kp is not None:
+            self._kst = self._state_from_fields()
+            self.step = self._kernel_step  # type: ignore[method-assign]
 
     def _apply_params(self) -> None:
         self._aw_mode = getattr(self.params, "antiwindup", "clamp")
@@ -194,6 +201,34 @@ class SlidingModeLaw(Law):
     def set_params(self, params: ParamSet) -> None:
         super().set_params(params)
         self._apply_params()
+        if self._kp is not None:
+            self._kp = self.kernel_params()
+
+    def _kernel_step(self, t_s: float, position: Vector, reference: tuple[tuple[Any, ...], ...],
+                     dt_s: float) -> LawOutput:
+        """:meth:`Law.step` as one call of :func:`smc_control.kernels.law_step`."""
+        if not dt_s > 0.0 or dt_s == math.inf:
+            raise ValueError(f"dt_s = {dt_s!r}: the control period must be positive and finite")
+        r = reference[0]
+        nr = len(r)
+        st = self._kst
+        cmd, s, ds, sat = law_step(st, self._kp, float(position[self._joint0]), r[0], r[1] if nr > 1 else 0.0,
+                                   r[2] if nr > 2 else 0.0, dt_s)
+        d = self.diffs[0]
+        d.z = st[:3].tolist()
+        d.initialized = True
+        self._u_prev = (cmd,)
+        return LawOutput((cmd,), (s,), (ds,), (sat,), self._gains)
+
+    def _sync(self) -> None:
+        """The kernel's states into the object's fields (before they are read or changed)."""
+        if self._kp is not None:
+            self.load_kernel_state(self._kst)
+
+    def reset(self) -> None:
+        super().reset()
+        if getattr(self, "_kp", None) is not None:
+            self._kst = self._state_from_fields()
 
     def _reset_law(self) -> None:
         zero = self.ops.full(0.0)
@@ -203,12 +238,16 @@ class SlidingModeLaw(Law):
         self._load_pending = False
 
     def warm_start(self, command: Vector, estimates: list[tuple[Any, ...]] | None = None) -> None:
+        self._sync()
         super().warm_start(command, estimates)
         self._load_pending = self.uses_integrator
+        if self._kp is not None:
+            self._kst = self._state_from_fields()
 
     @property
     def integrator(self) -> Vector:
         """The integrator state per joint (command units): w of super-twisting, x on s2."""
+        self._sync()
         return tuple(self._x)
 
     # -- the compiled kernel (smc_control.kernels.law_step) ---------------------------------
@@ -234,7 +273,12 @@ class SlidingModeLaw(Law):
         return _rows(cols, LP.N, self.batch)
 
     def kernel_state(self) -> np.ndarray:
-        """The law's states in the layout of :class:`smc_control.kernels.LS` ((LS.N,) or (B, LS.N))."""
+        """The law's states in the layout of :class:`smc_control.kernels.LS` ((LS.N,) or (B, LS.N)): a copy."""
+        if getattr(self, "_kp", None) is not None:
+            return self._kst.copy()
+        return self._state_from_fields()
+
+    def _state_from_fields(self) -> np.ndarray:
         d = self.diffs[0]
         z = d.z if d.initialized else [0.0, 0.0, 0.0]
         cols = {LS.Z0: z[0], LS.Z1: z[1], LS.Z2: z[2], LS.INIT: float(d.initialized), LS.X: self._x[0],
@@ -253,6 +297,8 @@ class SlidingModeLaw(Law):
         self._u_prev = (col(LS.U_PREV),)
         self._pending_transfer = bool(np.any(st[..., LS.TRANSFER] > 0.0))
         self._load_pending = bool(np.any(st[..., LS.LOAD] > 0.0))
+        if self._kp is not None and st is not self._kst:
+            self._kst = st.copy()
 
     # -- model mapping ------------------------------------------------------------------
     def _equivalent_accel(self, data: StepData) -> list[Any]:
