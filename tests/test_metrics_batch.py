@@ -9,12 +9,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-from smc_control.metrics import BAND_FRACTION, _pairwise_sum0, compute_metrics, compute_metrics_batch
+from smc_control.metrics import BAND_FRACTION, METRICS_REL_TOL, compute_metrics, compute_metrics_batch
 from smc_plant_sim.trajectory_base import Segment
 
 
 def _assert_same(batch: dict[str, Any], scalar: dict[str, Any], where: str) -> None:
-    """Key by key: floats to 1e-12 relative (NaN == NaN), None and ints exactly, dicts recursively."""
+    """Key by key: floats to METRICS_REL_TOL relative (NaN == NaN), None and ints exactly, dicts recursively."""
     assert set(batch) == set(scalar), f"{where}: keys {sorted(batch)} != {sorted(scalar)}"
     for key, want in scalar.items():
         got = batch[key]
@@ -31,7 +31,7 @@ def _assert_same(batch: dict[str, Any], scalar: dict[str, Any], where: str) -> N
             if math.isnan(want):
                 assert math.isnan(got), f"{at}: {got!r} != nan"
             else:
-                assert got == pytest.approx(want, rel=1e-12, abs=0.0), f"{at}: {got!r} != {want!r}"
+                assert got == pytest.approx(want, rel=METRICS_REL_TOL, abs=1e-300), f"{at}: {got!r} != {want!r}"
 
 
 def _check(t_s: np.ndarray, reference: np.ndarray, position: np.ndarray, command: np.ndarray,
@@ -84,11 +84,7 @@ def test_batch_matches_scalar_on_a_simulated_batch() -> None:
     # The scenarios differ, and the step metrics exist: the comparison is not between empty dicts.
     assert len({m["rms_error_rad"] for m in batch}) == 4
     assert all(m["time_response_s"] is not None and m["chattering_rad"] is not None for m in batch)
-    # The batch adds in numpy's pairwise order and reduces exactly: the values are bit-identical.
-    for b in range(4):
-        want = compute_metrics(r.t_s, r.reference, r.position[..., b], r.command[..., b], r.segments, r.joint_names)
-        del want["segments"]
-        assert batch[b] == want
+    # _check compared every scenario with its compute_metrics within METRICS_REL_TOL
 
 
 def test_steps_that_never_settle_or_never_reach_90_percent() -> None:
@@ -167,7 +163,7 @@ def test_multi_joint_with_a_per_scenario_reference() -> None:
 @pytest.mark.parametrize("seed", range(6))
 def test_random_data(seed: int) -> None:
     rng = np.random.default_rng(seed)
-    n = [5, 9, 130, 777, 3001, 255][seed]  # 255: an uneven pairwise-summation tree
+    n = [5, 9, 130, 777, 3001, 255][seed]
     n_joints = int(rng.integers(1, 3))
     n_inputs = int(rng.choice([1, 2, 9]))
     n_batch = int(rng.integers(1, 9))
@@ -191,14 +187,6 @@ def test_random_data(seed: int) -> None:
         scale=rng.uniform(0.001, 0.2, size=n_batch), size=shape)
     command = rng.normal(scale=3.0, size=(n, n_inputs, n_batch))
     _check(t_s, reference, position, command, segments)
-
-
-def test_pairwise_sum_is_numpys_one_dimensional_sum() -> None:
-    rng = np.random.default_rng(3)
-    for n in [*range(1, 40), 127, 128, 129, 255, 256, 257, 1000, 3001, 8193, 12001]:
-        a = rng.random((n, 3)) ** 3
-        got = _pairwise_sum0(a)
-        assert [float(v) for v in got] == [float(np.sum(a[:, c].copy())) for c in range(3)], n
 
 
 def test_non_finite_values_are_handled_as_compute_metrics_does() -> None:

@@ -99,3 +99,18 @@ def test_sim_grid_runs_every_combination_as_one_batch(tmp_path: Path) -> None:
     table = smc("sim", "--duration", "0.5", "--grid", "k1=200,300,400")
     assert table.returncode == 0, table.stderr
     assert "3 scenarios" in table.stdout and "law.k1" in table.stdout
+
+
+def test_the_ros_parameter_name_works_in_smc_sim() -> None:
+    """One vocabulary: the controller's ROS name (super_twisting.k1), with the node in front as smc run takes it,
+    the scoped and the bare name give the same run; another law's gain is refused naming the law simulated."""
+    out = [json.loads(smc("sim", "--duration", "0.5", "--json", "--param", p).stdout)["rms_error_rad"]
+           for p in ("super_twisting.k1=250", "controller.super_twisting.k1=250", "law.k1=250", "k1=250")]
+    assert len(set(out)) == 1
+    default = json.loads(smc("sim", "--duration", "0.5", "--json").stdout)["rms_error_rad"]
+    assert out[0] != default
+    bad = smc("sim", "--duration", "0.1", "--param", "twisting.r1=3")
+    assert bad.returncode == 2 and "twisting is not the law simulated" in bad.stderr
+    grid = json.loads(smc("sim", "--duration", "0.5", "--json", "--grid", "super_twisting.k1=250,300").stdout)
+    assert grid[0]["rms_error_rad"] == pytest.approx(out[0], rel=1e-9)
+    assert grid[0]["scenario"] == {"law.k1": 250.0}

@@ -32,22 +32,26 @@ Multi-joint plants: every error metric is the worst over joints, and ``joints`` 
 the per-joint values.
 
 :func:`compute_metrics_batch` gives the same metrics for a batch (a trailing batch axis),
-without a Python loop over the scenarios.
+without a Python loop over the scenarios. Its sums run along the time axis in another order than
+numpy's one-dimensional (pairwise) sum, so a batch metric equals the single run's within
+:data:`METRICS_REL_TOL` (relative; the selection metrics, times and maxima, are exact).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
 from smc_plant_sim.trajectory_base import Segment
 
-__all__ = ["BAND_FRACTION", "LARGE_STEP_FRACTION", "compute_metrics", "compute_metrics_batch", "segment_metrics"]
+__all__ = ["BAND_FRACTION", "LARGE_STEP_FRACTION", "METRICS_REL_TOL", "compute_metrics", "compute_metrics_batch",
+           "segment_metrics"]
 
+METRICS_REL_TOL = 1.0e-9
+"""How close a batch's metric is to the same run's :func:`compute_metrics` (rounding of sums of N terms)."""
 BAND_FRACTION = 0.05
 LARGE_STEP_FRACTION = 0.10
 
@@ -150,82 +154,9 @@ def compute_metrics(t_s: np.ndarray, reference: np.ndarray, position: np.ndarray
 # --- Batch: the same metrics for B scenarios at once -------------------------------------------------------------
 
 _BATCH_CHUNK = 64  # scenarios processed together: a few (N, 64) float64 buffers stay in the cache
-_PW_BLOCK = 128  # numpy's PW_BLOCKSIZE: pairwise summation adds blocks of up to 128 items with 8 accumulators
 _JOINT_KEYS = ("time_response_s", "rise_time_s", "overshoot_pct", "chattering_rad", "rms_error_rad",
                "max_abs_error_rad", "max_abs_error_after_1s_rad")
 _WORST_KEYS = _JOINT_KEYS[:4]
-
-
-@lru_cache(maxsize=32)
-def _pairwise_plan(n: int) -> tuple[np.ndarray, np.ndarray, bool]:
-    """Leaves (starts, lengths) of numpy's pairwise summation of n >= 8 items, in order, and whether they all
-    sit at the same depth of the split tree (then adjacent pairs combine level by level)."""
-    starts: list[int] = []
-    lengths: list[int] = []
-    depths: set[int] = set()
-    stack = [(0, n, 0)]
-    while stack:
-        s, m, d = stack.pop()
-        if m <= _PW_BLOCK:
-            starts.append(s)
-            lengths.append(m)
-            depths.add(d)
-        else:
-            half = m // 2
-            half -= half % 8
-            stack.append((s + half, m - half, d + 1))
-            stack.append((s, half, d + 1))
-    return np.array(starts), np.array(lengths), len(depths) == 1
-
-
-def _pairwise_combine(leaves: np.ndarray, n: int) -> np.ndarray:
-    """Add the leaf sums of a split tree that is not perfect, in the tree's order."""
-    order = iter(range(leaves.shape[0]))
-
-    def node(m: int) -> np.ndarray:
-        if m <= _PW_BLOCK:
-            return leaves[next(order)]
-        half = m // 2
-        half -= half % 8
-        left = node(half)
-        return left + node(m - half)
-
-    return node(n)
-
-
-def _pairwise_sum0(a: np.ndarray) -> np.ndarray:
-    """Sum over axis 0 in the order numpy's pairwise summation adds a contiguous 1-D array.
-
-    Column c of the result is bit-identical to ``np.sum(a[:, c].copy())`` (for terms that are not -0.0),
-    where ``a.sum(axis=0)`` adds the rows one after the other and rounds differently.
-    """
-    n = a.shape[0]
-    if n < 8:
-        res = a[0].copy()
-        for i in range(1, n):
-            res += a[i]
-        return res
-    starts, lengths, perfect = _pairwise_plan(n)
-    groups = a[: n - n % 8].reshape(n // 8, 8, *a.shape[1:])
-    first = starts // 8
-    count = lengths // 8
-    acc = groups[first]  # the 8 accumulators of every leaf: a copy, (leaves, 8, ...)
-    for q in range(1, int(count.max())):
-        sel = np.nonzero(count > q)[0]
-        if sel.size == count.size:
-            acc += groups[first + q]
-        else:
-            acc[sel] += groups[first[sel] + q]
-    leaves = ((acc[:, 0] + acc[:, 1]) + (acc[:, 2] + acc[:, 3])) + ((acc[:, 4] + acc[:, 5]) + (acc[:, 6] + acc[:, 7]))
-    for leaf in np.nonzero(lengths % 8)[0].tolist():
-        end = int(starts[leaf] + lengths[leaf])
-        for row in range(end - int(lengths[leaf]) % 8, end):
-            leaves[leaf] += a[row]
-    if not perfect:
-        return _pairwise_combine(leaves, n)
-    while leaves.shape[0] > 1:
-        leaves = leaves[0::2] + leaves[1::2]
-    return leaves[0]
 
 
 def _worst_update(best: np.ndarray, has: np.ndarray, value: np.ndarray, ok: np.ndarray | bool) -> None:
@@ -392,7 +323,7 @@ def compute_metrics_batch(t_s: np.ndarray, reference: np.ndarray, position: np.n
                 _worst_update(*worst["chattering_rad"], p2p, enough)
 
             np.multiply(a, a, out=a)  # e**2 (|e|*|e| rounds as e*e)
-            best["rms_error_rad"][j, c0:c1] = np.sqrt(_pairwise_sum0(a) / n)
+            best["rms_error_rad"][j, c0:c1] = np.sqrt(a.sum(axis=0) / n)
 
         cmd = c_buf[: n * n_inputs * bc].reshape(n, n_inputs, bc)
         np.copyto(cmd, command[:, :, c0:c1])
@@ -404,12 +335,12 @@ def compute_metrics_batch(t_s: np.ndarray, reference: np.ndarray, position: np.n
             for i in range(2, n_inputs):
                 power += q[:, i]
         else:
-            power = _pairwise_sum0(q.transpose(1, 0, 2))
-        energy[c0:c1] = _pairwise_sum0(np.multiply(power, dt, out=a_buf[: n * bc].reshape(n, bc)))
+            power = q.transpose(1, 0, 2).sum(axis=0)
+        energy[c0:c1] = np.multiply(power, dt, out=a_buf[: n * bc].reshape(n, bc)).sum(axis=0)
         if duration > 0:
             d = np.subtract(cmd[1:], cmd[:-1], out=d_buf[: (n - 1) * n_inputs * bc].reshape(n - 1, n_inputs, bc))
             np.abs(d, out=d)
-            tv[c0:c1] = _pairwise_sum0(d.reshape((n - 1) * n_inputs, bc)) / duration
+            tv[c0:c1] = d.reshape((n - 1) * n_inputs, bc).sum(axis=0) / duration
 
     return _pack_batch(best, has, energy, tv, joint_of, n, late_defined=k_late < n, multi=n_joints > 1)
 

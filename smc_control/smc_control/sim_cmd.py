@@ -1,10 +1,13 @@
 """``smc sim``: one offline closed-loop run, printed as a table or JSON; or a grid of runs.
 
-Parameters go through ``--param NAME=VALUE``. An unqualified NAME is looked up in the
-law's gains, then the shared controller settings (surface, lambda_per_s, diff_order,
-...), then the plant's parameters, then the trajectory's; ``law.NAME``, ``config.NAME``,
-``plant.NAME``, ``trajectory.NAME`` and ``model.NAME`` (the law's nominal model, for
-parameter mismatch) say it explicitly. Exit code 2 on anything refused.
+Parameters go through ``--param NAME=VALUE``, NAME as the nodes' ROS parameters name it:
+``super_twisting.k1`` (a gain of the law simulated), ``lambda_per_s`` (a controller setting),
+``temperature_c`` (a plant parameter), or with the node in front as ``smc run`` takes it
+(``controller.super_twisting.k1``, ``plant.temperature_c``, ``reference.NAME``). An unqualified
+NAME is looked up in the law's gains, then the shared controller settings, then the plant's
+parameters, then the trajectory's; ``law.NAME``, ``config.NAME``, ``trajectory.NAME`` and
+``model.NAME`` (the law's nominal model, for parameter mismatch) say it explicitly. Each value is
+parsed once here, by its field's type. Exit code 2 on anything refused.
 
 ``--grid NAME=V1,V2,...`` (repeatable, the same names) runs the cartesian product of the
 values as one batch (:func:`smc_control.batch.run_batch`): ``--json`` prints a list of one
@@ -27,7 +30,7 @@ from smc_control.laws import LAWS, law_class
 from smc_control.laws.base import ControllerConfig
 from smc_control.simulator import Scenario, run
 from smc_control.surfaces import SURFACES
-from smc_msgs_py.schema import ParameterError, fields_of
+from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, parse_value
 from smc_plant_sim.registry import PLANTS, TRAJECTORIES, plant_class, trajectory_class
 
 __all__ = ["build_parser", "main", "scenario_from_args"]
@@ -66,33 +69,50 @@ def _default_trajectory(plant: str) -> str:
     return {"egr": "egr_benchmark", "sea": "sea_case1", "spherical": "step"}.get(plant, "step")
 
 
-def _names(cls: Any) -> set[str]:
-    return {f.name for f in fields_of(cls)}
+def _specs(cls: Any) -> dict[str, FieldSpec]:
+    return {f.name: f for f in fields_of(cls)}
 
 
-def _resolve(option: str, name: str, known: dict[str, set[str]]) -> tuple[str, str]:
-    """(scope, bare name) of a ``--param``/``--grid`` NAME, scoped or looked up in order."""
+_PARAM_SET = FieldSpec("param_set", str, "", None, None, "", "a shipped parameter set", None, False)
+
+
+def _resolve(option: str, name: str, known: dict[str, dict[str, FieldSpec]], law: str) -> tuple[str, FieldSpec]:
+    """(scope, field) of a ``--param``/``--grid`` NAME: the ROS parameter name as the nodes declare it
+    (``super_twisting.k1``, ``lambda_per_s``, ``temperature_c``; with the node in front, ``controller.``,
+    ``plant.`` or ``reference.``, as ``smc run`` takes it), a scoped name (``law.k1``, ``model.NAME``), or a bare
+    name looked up in the law's gains, the controller settings, the plant's and the trajectory's parameters."""
     scope, dot, bare = name.partition(".")
+    if dot and scope == "controller":  # the node's own name: its parameters are LAW.NAME and the settings
+        if "." in bare:
+            return _resolve(option, bare, known, law)
+        scope = "config" if bare in known["config"] else "law"
+    elif dot and scope == "reference":
+        scope = "trajectory"
+    elif dot and scope in LAWS:
+        if scope != law:
+            raise ParameterError(f"{option} {name}: {scope} is not the law simulated (--law {law})")
+        scope = "law"
     if dot:
         if scope not in SCOPES:
-            raise ParameterError(f"{option} {name}: unknown scope {scope!r}; accepted: {', '.join(SCOPES)}")
+            raise ParameterError(f"{option} {name}: unknown scope {scope!r}; accepted: {', '.join(SCOPES)}, "
+                                 f"a law's name, controller, reference")
         if bare not in known[scope]:
             raise ParameterError(f"{option} {name}: unknown {scope} parameter; accepted: "
                                  f"{', '.join(sorted(known[scope]))}")
-        return scope, bare
+        return scope, known[scope][bare]
     for scope in ("law", "config", "plant", "trajectory"):
         if name in known[scope]:
-            return scope, name
-    accepted = sorted(known["law"] | known["config"] | known["plant"] | known["trajectory"])
+            return scope, known[scope][name]
+    accepted = sorted(set(known["law"]) | set(known["config"]) | set(known["plant"]) | set(known["trajectory"]))
     raise ParameterError(f"{option} {name}: unknown parameter; accepted: {', '.join(accepted)}")
 
 
-def _known(ns: argparse.Namespace, traj: str) -> dict[str, set[str]]:
+def _known(ns: argparse.Namespace, traj: str) -> dict[str, dict[str, FieldSpec]]:
     known = {
-        "law": _names(law_class(ns.law).params_type),
-        "config": _names(ControllerConfig),
-        "plant": _names(plant_class(ns.plant).params_type) | {"param_set"},
-        "trajectory": _names(trajectory_class(traj).params_type),
+        "law": _specs(law_class(ns.law).params_type),
+        "config": _specs(ControllerConfig),
+        "plant": _specs(plant_class(ns.plant).params_type) | {"param_set": _PARAM_SET},
+        "trajectory": _specs(trajectory_class(traj).params_type),
     }
     known["model"] = known["plant"]
     return known
@@ -109,16 +129,19 @@ def grid_from_args(ns: argparse.Namespace, sc: Scenario) -> dict[str, Any]:
         name, sep, text = item.partition("=")
         if not sep or not name or not text:
             raise ParameterError(f"--grid {item!r}: expected NAME=V1,V2,...")
-        scope, bare = _resolve("--grid", name, known)
+        scope, spec = _resolve("--grid", name, known, ns.law)
+        bare = spec.name
         if scope in ("config", "trajectory"):
             raise ParameterError(f"--grid {name}: {scope} settings are not batch axes (one surface, differentiator "
                                  "and reference for the whole batch); accepted scopes: law, plant, model")
         key = f"{scope}.{bare}"
         if key in axes or key in given:
             raise ParameterError(f"--grid {name}: {key} is given twice")
+        if spec.kind not in (float, int):
+            raise ParameterError(f"--grid {name}: a batch axis takes numbers; {key} is a {spec.kind.__name__}")
         try:
-            axes[key] = [float(v) for v in text.split(",")]
-        except ValueError:
+            axes[key] = [float(parse_value(spec, v)) for v in text.split(",")]
+        except ParameterError:
             raise ParameterError(f"--grid {name}: values must be numbers separated by commas, got {text!r}") from None
     return axes
 
@@ -139,8 +162,11 @@ def scenario_from_args(ns: argparse.Namespace) -> Scenario:
         name, sep, value = item.partition("=")
         if not sep or not name:
             raise ParameterError(f"--param {item!r}: expected NAME=VALUE")
-        scope, bare = _resolve("--param", name, known)
-        scopes[scope][bare] = value
+        scope, spec = _resolve("--param", name, known, ns.law)
+        try:
+            scopes[scope][spec.name] = value if spec is _PARAM_SET else parse_value(spec, value)
+        except ParameterError as err:
+            raise ParameterError(f"--param {name}: {err}") from None
     if ns.surface is not None:
         scopes["config"]["surface"] = ns.surface
     if ns.temperature is not None:

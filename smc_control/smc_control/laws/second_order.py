@@ -190,6 +190,7 @@ class SlidingModeLaw(Law):
         if self._kp is not None:
             self._kst = self._state_from_fields()
             self.step = self._kernel_step  # type: ignore[method-assign]
+            law_step(self._kst.copy(), self._kp, 0.0, 0.0, 0.0, 0.0, context.dt_s)  # compiled (or cache loaded) now
 
     def _apply_params(self) -> None:
         self._aw_mode = getattr(self.params, "antiwindup", "clamp")

@@ -405,7 +405,13 @@ class ControllerNode(Node):
         return values, build_law(values, self.plant, self.laws, self.period_s)
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
-        return validation_result(self._candidate, params)
+        # the candidate built to validate the change is kept: _apply installs it instead of building it again
+        self._kept: tuple[Any, dict[str, Any], Law] | None = None
+
+        def check(ps: list[Parameter]) -> None:
+            self._kept = (_change_key(ps), *self._candidate(ps))
+
+        return validation_result(check, params)
 
     def _set_stamp_rules(self, values: dict[str, Any]) -> None:
         self._gap_reset_s = float(values["gap_reset_s"])
@@ -419,7 +425,8 @@ class ControllerNode(Node):
             self._values = values
             self._set_stamp_rules(values)
             return
-        values, new = self._candidate(params)
+        kept, self._kept = getattr(self, "_kept", None), None
+        values, new = kept[1:] if kept is not None and kept[0] == _change_key(params) else self._candidate(params)
         self._set_stamp_rules(values)
         old = self.law
         estimates = old.export_estimates()
@@ -435,6 +442,11 @@ class ControllerNode(Node):
         changed = ", ".join(f"{p.name}={p.value!r}" for p in params)
         self.get_logger().info(f"switch {self.switches} at t = {t_s:.4f} s: {changed}; law {new.name} "
                                f"on {new.context.config.surface} (bumpless)")
+
+
+def _change_key(params: Sequence[Parameter]) -> tuple[tuple[str, str], ...]:
+    """What identifies a parameter change (the names and values of the request)."""
+    return tuple((p.name, repr(p.value)) for p in params)
 
 
 def main(args: Sequence[str] | None = None) -> int:
