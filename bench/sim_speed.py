@@ -1,21 +1,28 @@
 """Benchmark: offline simulator speed as simulated seconds per wall second.
 
-    .venv/bin/python bench/sim_speed.py [--batch 256,4096] [--workers N] [--duration 12]
+    .venv/bin/python bench/sim_speed.py [--batch 256,4096] [--workers N] [--duration 12] [--cold]
+        [--peer-python /tmp/opensmc_venv/bin/python]
 
-One EGR benchmark run (super-twisting on S2, 12 s, best of 3), then, for each batch size,
-a grid of temperature (20 to 100 degC) x load (0 to 25 mN m) scenarios run through
-``run_batch`` with its metrics: the figure is every scenario's simulated time over the
-wall time of the whole call (building, simulating, metrics). ``--workers`` fixes the
-number of processes (default: ``run_batch``'s, one per core with at least 128 scenarios
-each). Targets (issue 2): >= 100 for one run, >= 5000 in aggregate for a batch of at
-least 256. Prints the machine's load average beside the figures.
+One EGR benchmark run (super-twisting on S2, 12 s, warm: best of 3 ``run`` calls after a first one), then,
+for each batch size, a grid of temperature (20 to 100 degC) x load (0 to 25 mN m) scenarios run through
+``run_batch`` with its metrics: the figure is every scenario's simulated time over the wall time of the
+whole call (building, simulating, metrics). ``--workers`` fixes the number of numba threads (default:
+one per core). ``--cold``: ``smc sim`` (the same run, as a user types it) in a new process with an empty
+numba cache, compile included. ``--peer-python``: OpenSMC's loop (bench/opensmc_peer.py) timed in the same
+bench run by that interpreter. Targets (issue 13): >= 1000 sim-s per wall-s warm, cold ``smc sim`` within
+10 s, >= 8000 in aggregate for a batch of 4096 on 2 cores. Prints the machine's load average beside the
+figures.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -26,7 +33,9 @@ from smc_control.simulator import Scenario, run
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--batch", default="256,4096", help="comma-separated batch sizes (each a square grid)")
-    ap.add_argument("--workers", type=int, default=None, help="processes for the batch (default: one per core)")
+    ap.add_argument("--workers", type=int, default=None, help="numba threads for the batch (default: one per core)")
+    ap.add_argument("--cold", action="store_true", help="time smc sim in a new process with an empty numba cache")
+    ap.add_argument("--peer-python", default=None, help="an interpreter with opensmc installed: time its loop too")
     ap.add_argument("--duration", type=float, default=12.0)
     args = ap.parse_args()
     print(f"load average before: {os.getloadavg()}, cores: {os.cpu_count()}")
@@ -37,8 +46,23 @@ def main() -> None:
         t0 = time.perf_counter()
         r = run(sc)
         best = min(best, time.perf_counter() - t0)
-    print(f"single run: {r.sim_s:.1f} s simulated in {best:.3f} s wall -> {r.sim_s / best:.0f} sim-s per wall-s"
-          " (target >= 100)")
+    print(f"single run: {r.sim_s:.1f} s simulated in {best:.4f} s wall -> {r.sim_s / best:.0f} sim-s per wall-s"
+          " (target >= 1000)")
+    if args.peer_python:
+        peer = subprocess.run([args.peer_python, str(Path(__file__).with_name("opensmc_peer.py")), "--duration",
+                               str(args.duration)], capture_output=True, text=True, check=False)
+        print(peer.stdout.strip() or f"peer failed: {peer.stderr.strip()[-300:]}")
+    if args.cold:
+        with tempfile.TemporaryDirectory() as cache:
+            smc = [sys.executable, "-m", "smc_control.cli", "sim", "--duration", str(args.duration)]
+            t0 = time.perf_counter()
+            subprocess.run(smc, env=dict(os.environ, NUMBA_CACHE_DIR=cache), capture_output=True, check=True)
+            cold = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            subprocess.run(smc, env=dict(os.environ, NUMBA_CACHE_DIR=cache), capture_output=True, check=True)
+            again = time.perf_counter() - t0
+        print(f"smc sim (process start to exit): cold, empty numba cache {cold:.2f} s (target <= 10 s); "
+              f"second run, cache filled {again:.2f} s")
     for size in (int(x) for x in args.batch.split(",")):
         side = int(np.sqrt(size))
         values = grid({"plant.temperature_c": np.linspace(20, 100, side),
@@ -49,9 +73,9 @@ def main() -> None:
         _, metrics = run_batch(sc, values, workers=workers)
         wall = time.perf_counter() - t0
         worst = max(m["rms_error_rad"] for m in metrics)
-        print(f"batch of {b} ({side} x {b // side}), {workers} process(es): {b * args.duration:.0f} s simulated in "
+        print(f"batch of {b} ({side} x {b // side}), {workers} thread(s): {b * args.duration:.0f} s simulated in "
               f"{wall:.2f} s wall (metrics included) -> {b * args.duration / wall:.0f} sim-s per wall-s in aggregate"
-              f" (target >= 5000); worst RMS error {worst:.4g} rad")
+              f" (target >= 8000); worst RMS error {worst:.4g} rad")
     print(f"load average after: {os.getloadavg()}")
 
 

@@ -159,7 +159,8 @@ def law_step(st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: 
     lo, hi = p[P_LO], p[P_HI]
     off = st[S_OFFSET]
     total = raw + off
-    st[S_OFFSET] = off * math.exp(-dt / p[P_TAU])
+    if off != 0.0:  # the bumpless-transfer offset decays (it is exactly 0 until a warm start)
+        st[S_OFFSET] = off * math.exp(-dt / p[P_TAU])
     cmd = clip(total, lo, hi)
     if integrator:  # anti-windup on the unsaturated command
         aw = p[P_AW]
