@@ -28,7 +28,10 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from smc_plant_sim.backend import SCALAR, Ops, bind_kernels, kernel
+import numpy as np
+
+from smc_control.kernels import levant2, levant2_rows
+from smc_plant_sim.backend import SCALAR, Ops
 
 __all__ = ["LAMBDAS", "LevantDifferentiator"]
 
@@ -61,9 +64,9 @@ class LevantDifferentiator:
         self.z: list[Any] = [0.0] * (order + 1)
         self.initialized = False
         self._factorials = [1.0 / math.factorial(j) for j in range(order + 2)]
-        bind_kernels(self)
         if order == 2:
             self.update = self._update2  # type: ignore[method-assign]  # the same step, one call less
+
 
     @property
     def lipschitz(self) -> Any:
@@ -127,22 +130,22 @@ class LevantDifferentiator:
         self.z = new
         return tuple(new)
 
-    @kernel
     def _update2(self, f: Any, dt_s: float) -> tuple[Any, ...]:
-        """:meth:`_update_any` written out for order 2 (what every law runs): with c = cbrt(err),
-        |err|^(2/3) sign(err) = c |c| and |err|^(1/3) sign(err) = c, one cube root instead of two
-        powers. Equal to the general form to rounding (tests/test_differentiator.py)."""
+        """:meth:`_update_any` for order 2 (what every law runs), as the compiled kernel
+        :func:`smc_control.kernels.levant2` (with c = cbrt(err), |err|^(2/3) sign(err) = c |c| and
+        |err|^(1/3) sign(err) = c: one cube root instead of two powers). Equal to the general form to
+        rounding (tests/test_differentiator.py)."""
         if not self.initialized:
             self.reset(f)
             return tuple(self.z)
-        ops = self.ops
         z0, z1, z2 = self.z
         g0, g1, g2 = self._gains
-        dt_half = 0.5 * dt_s * dt_s
-        p0 = z0 + dt_s * z1 + dt_half * z2
-        p1 = z1 + dt_s * z2
-        err = p0 - f
-        c = ops.cbrt(err)
-        new = [p0 - (dt_s * g0) * (c * abs(c)), p1 - (dt_s * g1) * c, z2 - (dt_s * g2) * ops.sign(err)]
-        self.z = new
-        return tuple(new)
+        if self.ops.is_batch:
+            shape = np.shape(f) or np.shape(z0)
+            rows = [np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), shape))
+                    for v in (z0, z1, z2, f, g0, g1, g2)]
+            new: tuple[Any, ...] = levant2_rows(*rows[:4], float(dt_s), *rows[4:])
+        else:
+            new = levant2(z0, z1, z2, float(f), float(dt_s), g0, g1, g2)
+        self.z = list(new)
+        return new

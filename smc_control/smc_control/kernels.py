@@ -28,8 +28,8 @@ from numba import njit, prange
 
 from smc_plant_sim.kernels import JIT, clip, egr_measure, egr_step, sign
 
-__all__ = ["LP", "LS", "REACHING", "SURFACE_IDS", "egr_batch", "egr_closed_loop", "law_step", "levant2", "reach",
-           "sliding"]
+__all__ = ["LP", "LS", "REACHING", "SURFACE_IDS", "egr_batch", "egr_closed_loop", "law_step", "levant2",
+           "levant2_rows", "reach", "sliding"]
 
 SURFACE_IDS = {"s1": 0, "s2": 1}
 REACHING = {"first_order": 0, "twisting": 1, "super_twisting": 2, "quasi_continuous": 3}
@@ -72,6 +72,16 @@ def levant2(z0: float, z1: float, z2: float, f: float, dt: float, g0: float, g1:
     err = p0 - f
     c = np.cbrt(err)
     return p0 - (dt * g0) * (c * abs(c)), p1 - (dt * g1) * c, z2 - (dt * g2) * sign(err)
+
+
+@njit(**JIT)
+def levant2_rows(z0: np.ndarray, z1: np.ndarray, z2: np.ndarray, f: np.ndarray, dt: float, g0: np.ndarray,
+                 g1: np.ndarray, g2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`levant2` for every scenario of a batch ((B,) arrays)."""
+    n0, n1, n2 = np.empty_like(z0), np.empty_like(z0), np.empty_like(z0)
+    for b in range(z0.shape[0]):
+        n0[b], n1[b], n2[b] = levant2(z0[b], z1[b], z2[b], f[b], dt, g0[b], g1[b], g2[b])
+    return n0, n1, n2
 
 
 @njit(**JIT)
@@ -201,3 +211,8 @@ def egr_batch(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: 
     ``c`` (B, EGR_NC), ``st`` (B, S_N), ``p`` (B, P_N), ``ref`` (N, 3), ``out`` (B, N, 4)."""
     for b in prange(x.shape[0]):
         egr_closed_loop(x[b], c[b], st[b], p[b], ref, dt, delay, out[b])
+
+
+# loaded (or compiled) at import, as smc_plant_sim.kernels does
+levant2(0.0, 0.0, 0.0, 0.0, 1.0e-3, 1.0, 1.0, 1.0)
+law_step(np.zeros(LS.N), np.eye(1, LP.N, LP.GAIN)[0] + np.eye(1, LP.N, LP.TAU)[0], 0.0, 0.0, 0.0, 0.0, 1.0e-3)

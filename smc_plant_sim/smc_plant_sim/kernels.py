@@ -125,3 +125,9 @@ def egr_measure(x: np.ndarray, c: np.ndarray) -> float:
     if res > 0.0:
         return math.floor(x[0] / res + 0.5) * res
     return x[0]
+
+
+# Loaded from numba's cache (or compiled) at import: a node imports the core before it joins the ROS graph,
+# so it is never discovered while it still has to load its kernels (about 0.5 s for the first one, which
+# initializes numba's code generator; each further one is a few ms).
+egr_step(np.zeros(4), 0.0, np.zeros(EGR_NC))

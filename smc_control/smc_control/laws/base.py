@@ -26,7 +26,7 @@ from typing import Any, ClassVar
 from smc_control.differentiator import LevantDifferentiator
 from smc_control.surfaces import SURFACES
 from smc_msgs_py.schema import ParameterError, ParamSet, param
-from smc_plant_sim.backend import Ops, bind_kernels, kernel, ops_for
+from smc_plant_sim.backend import Ops, ops_for
 from smc_plant_sim.plants.base import InputMode, NominalModel, Vector
 
 __all__ = ["ControllerConfig", "Law", "LawContext", "LawOutput", "StepData"]
@@ -119,7 +119,6 @@ class Law(abc.ABC):
         self.context = context
         self.batch = batch
         self.ops: Ops = ops_for(batch)
-        bind_kernels(self)
         cfg = context.config
         if cfg.surface not in self.surfaces:
             raise ParameterError(
@@ -238,7 +237,6 @@ class Law(abc.ABC):
         self._u_prev = command
         return LawOutput(command, tuple(s), tuple(ds), tuple(sat), gains)
 
-    @kernel
     def _step_one(self, t_s: float, position: Any, reference: tuple[tuple[Any, ...], ...], dt_s: float) -> LawOutput:
         """``step`` for one controlled joint: the same computation without the per-joint lists
         (the 1 kHz path of the single-joint plants; ``position`` is every measured joint)."""

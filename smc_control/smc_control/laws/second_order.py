@@ -54,7 +54,6 @@ import numpy as np
 from smc_control.kernels import ANTIWINDUP_IDS, LP, LS, REACHING, SURFACE_IDS, law_step
 from smc_control.laws.base import Law, LawContext, LawOutput, StepData
 from smc_msgs_py.schema import ParameterError, ParamSet, param
-from smc_plant_sim.backend import kernel
 from smc_plant_sim.plants.base import Vector
 
 __all__ = [
@@ -190,7 +189,6 @@ class SlidingModeLaw(Law):
         if self._kp is not None:
             self._kst = self._state_from_fields()
             self.step = self._kernel_step  # type: ignore[method-assign]
-            law_step(self._kst.copy(), self._kp, 0.0, 0.0, 0.0, 0.0, context.dt_s)  # compiled (or cache loaded) now
 
     def _apply_params(self) -> None:
         self._aw_mode = getattr(self.params, "antiwindup", "clamp")
@@ -364,7 +362,6 @@ class SlidingModeLaw(Law):
         self._load_pending = False
         return out
 
-    @kernel
     def _antiwindup(self, data: StepData, raw: Vector) -> None:
         mode = self._aw_mode
         if mode == "none":
@@ -453,7 +450,6 @@ class Twisting(_RelativeDegreeTwoLaw):
     def reaching_gains(self) -> tuple[Any, Any, Any]:
         return self._r1, self._r2, 0.0
 
-    @kernel
     def _virtual(self, s: Any, ds: Any) -> Any:
         ops = self.ops
         return -self._r1 * ops.sign(s) - self._r2 * ops.sign(ds)
@@ -483,7 +479,6 @@ class QuasiContinuous(_RelativeDegreeTwoLaw):
     def reaching_gains(self) -> tuple[Any, Any, Any]:
         return self._alpha, self._beta, 0.0
 
-    @kernel
     def _virtual(self, s: Any, ds: Any) -> Any:
         ops = self.ops
         root = self._beta * ops.sqrt(abs(s))
@@ -522,7 +517,6 @@ class SuperTwisting(SlidingModeLaw):
     def _report(self) -> dict[str, Vector]:
         return self._gains
 
-    @kernel
     def _control(self, data: StepData) -> tuple[Vector, dict[str, Vector]]:
         ops = self.ops
         prop, step = [], []

@@ -54,7 +54,6 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from smc_control.differentiator import LevantDifferentiator
 from smc_control.laws import LAWS, law_class
 from smc_control.laws.base import ControllerConfig, Law
 from smc_control.scenario import DEFAULT_DT_S, law_defaults, make_law, make_plant
@@ -78,7 +77,6 @@ from smc_msgs_py.node_util import run_node
 from smc_msgs_py.param_check import refuse_unknown_overrides
 from smc_msgs_py.ros_params import check_value, declare_specs, node_spec, schema_specs, validation_result, with_changes
 from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, from_mapping
-from smc_plant_sim.backend import warm_kernels
 from smc_plant_sim.nodes.plant_node import LOCKSTEP_READ
 from smc_plant_sim.plants.base import Plant
 from smc_plant_sim.registry import PLANTS, plant_class
@@ -197,8 +195,6 @@ class ControllerNode(Node):
         specs, self.laws = controller_parameter_specs(str(early["plant"]), str(early["surface"]))
         if not self.laws:
             raise ParameterError("no control law could be imported")
-        # every law the node may switch to, compiled now rather than inside a control period
-        warm_kernels(*self.laws.values(), LevantDifferentiator)
         self._specs = specs
         self._values: dict[str, Any] = dict(early)
         self._values.update(declare_specs(self, {k: v for k, v in specs.items() if k not in early}))

@@ -293,8 +293,6 @@ class EgrPlant(Plant):
         self._dt_cached = -1.0
         super().__init__(p, batch=batch, seed=seed)
         self._derive()
-        k.egr_step(np.zeros(4), 0.0, np.asarray(self.constants(_CONTROL_PERIOD_S)).reshape(-1, k.EGR_NC)[0])
-        # ^ compiled (or loaded from numba's cache) now, not at the first period
 
     # -- parameters ---------------------------------------------------------------
     @property
