@@ -61,7 +61,7 @@ def build_parser(prog: str = "smc sim") -> argparse.ArgumentParser:
     p.add_argument("--segments", action="store_true", help="include per-segment metrics in the JSON")
     p.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
                    help="a batch axis (repeatable): every combination of the values is one scenario")
-    p.add_argument("--workers", type=int, default=None, help="processes for a --grid batch (default: one per core)")
+    p.add_argument("--workers", type=int, default=None, help="threads for a --grid batch (default: one per core)")
     return p
 
 
