@@ -9,6 +9,8 @@ STAMP := $(VENV)/.installed
 PACKAGES := smc_msgs_py smc_plant_sim smc_control
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export PYTHONDONTWRITEBYTECODE = 1
+# numba's compiled kernels, cached once per checkout (a test run compiles each kernel once, its processes share it)
+export NUMBA_CACHE_DIR ?= $(CURDIR)/$(VENV)/numba_cache
 
 .PHONY: venv demo test lint bench clean
 
@@ -41,8 +43,10 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy
 
+# the offline simulator's speed and the nodes' per-step cost (figures: docs/timing.md)
 bench: $(STAMP)
-	$(PY) bench/run_all.py
+	$(PY) bench/sim_speed.py
+	$(PY) bench/step_cost.py
 
 clean:
 	rm -rf $(VENV) ros2_ws/build ros2_ws/install ros2_ws/log

@@ -154,7 +154,7 @@ def resolve_vary(ns: argparse.Namespace, sc: Scenario, items: Sequence[str],
     out: list[tuple[str, Distribution]] = []
     for item in items:
         name, dist = parse_vary(item, option)
-        axis = batch_axis(ns, sc, option, name)
+        axis, _ = batch_axis(ns, sc, option, name)
         if axis in (a for a, _ in out):
             raise ParameterError(f"{option} {name}: {axis} is given twice")
         spec = _field(sc, axis)

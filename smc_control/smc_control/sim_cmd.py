@@ -1,10 +1,13 @@
 """``smc sim``: one offline closed-loop run, printed as a table or JSON; or a grid of runs.
 
-Parameters go through ``--param NAME=VALUE``. An unqualified NAME is looked up in the
-law's gains, then the shared controller settings (surface, lambda_per_s, diff_order,
-...), then the plant's parameters, then the trajectory's; ``law.NAME``, ``config.NAME``,
-``plant.NAME``, ``trajectory.NAME`` and ``model.NAME`` (the law's nominal model, for
-parameter mismatch) say it explicitly. Exit code 2 on anything refused.
+Parameters go through ``--param NAME=VALUE``, NAME as the nodes' ROS parameters name it:
+``super_twisting.k1`` (a gain of the law simulated), ``lambda_per_s`` (a controller setting),
+``temperature_c`` (a plant parameter), or with the node in front as ``smc run`` takes it
+(``controller.super_twisting.k1``, ``plant.temperature_c``, ``reference.NAME``). An unqualified
+NAME is looked up in the law's gains, then the shared controller settings, then the plant's
+parameters, then the trajectory's; ``law.NAME``, ``config.NAME``, ``trajectory.NAME`` and
+``model.NAME`` (the law's nominal model, for parameter mismatch) say it explicitly. Each value is
+parsed once here, by its field's type. Exit code 2 on anything refused.
 
 ``--grid NAME=V1,V2,...`` (repeatable, the same names) runs the cartesian product of the
 values as one batch (:func:`smc_control.batch.run_batch`): ``--json`` prints a list of one
@@ -31,7 +34,7 @@ from smc_control.laws import LAWS, law_class
 from smc_control.laws.base import ControllerConfig
 from smc_control.simulator import Scenario, run
 from smc_control.surfaces import SURFACES
-from smc_msgs_py.schema import ParameterError, fields_of
+from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, parse_value
 from smc_plant_sim.registry import PLANTS, TRAJECTORIES, plant_class, trajectory_class
 
 __all__ = ["add_scenario_arguments", "batch_axis", "build_parser", "controller_file_values", "main",
@@ -72,7 +75,7 @@ def build_parser(prog: str = "smc sim") -> argparse.ArgumentParser:
     p.add_argument("--segments", action="store_true", help="include per-segment metrics in the JSON")
     p.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
                    help="a batch axis (repeatable): every combination of the values is one scenario")
-    p.add_argument("--workers", type=int, default=None, help="processes for a --grid batch (default: one per core)")
+    p.add_argument("--workers", type=int, default=None, help="threads for a --grid batch (default: one per core)")
     return p
 
 
@@ -80,52 +83,72 @@ def _default_trajectory(plant: str) -> str:
     return {"egr": "egr_benchmark", "sea": "sea_case1", "spherical": "step"}.get(plant, "step")
 
 
-def _names(cls: Any) -> set[str]:
-    return {f.name for f in fields_of(cls)}
+def _specs(cls: Any) -> dict[str, FieldSpec]:
+    return {f.name: f for f in fields_of(cls)}
 
 
-def _resolve(option: str, name: str, known: dict[str, set[str]]) -> tuple[str, str]:
-    """(scope, bare name) of a ``--param``/``--grid`` NAME, scoped or looked up in order."""
+_PARAM_SET = FieldSpec("param_set", str, "", None, None, "", "a shipped parameter set", None, False)
+
+
+def _resolve(option: str, name: str, known: dict[str, dict[str, FieldSpec]], law: str) -> tuple[str, FieldSpec]:
+    """(scope, field) of a ``--param``/``--grid`` NAME: the ROS parameter name as the nodes declare it
+    (``super_twisting.k1``, ``lambda_per_s``, ``temperature_c``; with the node in front, ``controller.``,
+    ``plant.`` or ``reference.``, as ``smc run`` takes it), a scoped name (``law.k1``, ``model.NAME``), or a bare
+    name looked up in the law's gains, the controller settings, the plant's and the trajectory's parameters."""
     scope, dot, bare = name.partition(".")
+    if dot and scope == "controller":  # the node's own name: its parameters are LAW.NAME and the settings
+        if "." in bare:
+            return _resolve(option, bare, known, law)
+        scope = "config" if bare in known["config"] else "law"
+    elif dot and scope == "reference":
+        scope = "trajectory"
+    elif dot and scope in LAWS:
+        if scope != law:
+            raise ParameterError(f"{option} {name}: {scope} is not the law simulated (--law {law})")
+        scope = "law"
     if dot:
         if scope not in SCOPES:
-            raise ParameterError(f"{option} {name}: unknown scope {scope!r}; accepted: {', '.join(SCOPES)}")
+            raise ParameterError(f"{option} {name}: unknown scope {scope!r}; accepted: {', '.join(SCOPES)}, "
+                                 f"a law's name, controller, reference")
         if bare not in known[scope]:
             raise ParameterError(f"{option} {name}: unknown {scope} parameter; accepted: "
                                  f"{', '.join(sorted(known[scope]))}")
-        return scope, bare
+        return scope, known[scope][bare]
     for scope in ("law", "config", "plant", "trajectory"):
         if name in known[scope]:
-            return scope, name
-    accepted = sorted(known["law"] | known["config"] | known["plant"] | known["trajectory"])
+            return scope, known[scope][name]
+    accepted = sorted(set(known["law"]) | set(known["config"]) | set(known["plant"]) | set(known["trajectory"]))
     raise ParameterError(f"{option} {name}: unknown parameter; accepted: {', '.join(accepted)}")
 
 
-def _known(ns: argparse.Namespace, traj: str) -> dict[str, set[str]]:
+def _known(ns: argparse.Namespace, traj: str) -> dict[str, dict[str, FieldSpec]]:
     known = {
-        "law": _names(law_class(ns.law).params_type),
-        "config": _names(ControllerConfig),
-        "plant": _names(plant_class(ns.plant).params_type) | {"param_set"},
-        "trajectory": _names(trajectory_class(traj).params_type),
+        "law": _specs(law_class(ns.law).params_type),
+        "config": _specs(ControllerConfig),
+        "plant": _specs(plant_class(ns.plant).params_type) | {"param_set": _PARAM_SET},
+        "trajectory": _specs(trajectory_class(traj).params_type),
     }
     known["model"] = known["plant"]
     return known
 
 
-def batch_axis(ns: argparse.Namespace, sc: Scenario, option: str, name: str) -> str:
-    """The scoped batch axis (``plant.NAME``, ``law.NAME`` or ``model.NAME``) of a ``--grid``/``--vary`` NAME;
-    ParameterError if it is unknown, not a batch axis, or already fixed by the scenario (``--param``...)."""
-    scope, bare = _resolve(option, name, _known(ns, sc.trajectory))
+def batch_axis(ns: argparse.Namespace, sc: Scenario, option: str, name: str) -> tuple[str, FieldSpec]:
+    """The scoped batch axis (``plant.NAME``, ``law.NAME`` or ``model.NAME``) of a ``--grid``/``--vary`` NAME and
+    its field; ParameterError if it is unknown, not a number, not a batch axis, or already fixed by the scenario
+    (``--param``...)."""
+    scope, spec = _resolve(option, name, _known(ns, sc.trajectory), ns.law)
     if scope in ("config", "trajectory"):
         raise ParameterError(f"{option} {name}: {scope} settings are not batch axes (one surface, differentiator "
                              "and reference for the whole batch); accepted scopes: law, plant, model")
-    key = f"{scope}.{bare}"
+    key = f"{scope}.{spec.name}"
     given = {f"{scope}.{bare}" for scope, attr in (("plant", sc.plant_params), ("law", sc.law_params),
                                                   ("config", sc.config), ("model", sc.model_params),
                                                   ("trajectory", sc.trajectory_params)) for bare in attr}
     if key in given:
         raise ParameterError(f"{option} {name}: {key} is given twice")
-    return key
+    if spec.kind not in (float, int):
+        raise ParameterError(f"{option} {name}: a batch axis takes numbers; {key} is a {spec.kind.__name__}")
+    return key, spec
 
 
 def grid_from_args(ns: argparse.Namespace, sc: Scenario) -> dict[str, Any]:
@@ -135,12 +158,12 @@ def grid_from_args(ns: argparse.Namespace, sc: Scenario) -> dict[str, Any]:
         name, sep, text = item.partition("=")
         if not sep or not name or not text:
             raise ParameterError(f"--grid {item!r}: expected NAME=V1,V2,...")
-        key = batch_axis(ns, sc, "--grid", name)
+        key, spec = batch_axis(ns, sc, "--grid", name)
         if key in axes:
             raise ParameterError(f"--grid {name}: {key} is given twice")
         try:
-            axes[key] = [float(v) for v in text.split(",")]
-        except ValueError:
+            axes[key] = [float(parse_value(spec, v)) for v in text.split(",")]
+        except ParameterError:
             raise ParameterError(f"--grid {name}: values must be numbers separated by commas, got {text!r}") from None
     return axes
 
@@ -165,7 +188,7 @@ def controller_file_values(path: str, plant: str) -> tuple[str | None, dict[str,
                              f"not {plant!r} (--plant)")
     law = str(values["law"]) if "law" in values else None
     scopes: dict[str, dict[str, Any]] = {"config": {}, "law": {}, "model": {}}
-    config_names = _names(ControllerConfig)
+    config_names = set(_specs(ControllerConfig))
     for name, value in values.items():
         prefix, dot, bare = name.partition(".")
         if name in config_names:
@@ -201,8 +224,11 @@ def scenario_from_args(ns: argparse.Namespace) -> Scenario:
         name, sep, value = item.partition("=")
         if not sep or not name:
             raise ParameterError(f"--param {item!r}: expected NAME=VALUE")
-        scope, bare = _resolve("--param", name, known)
-        scopes[scope][bare] = value
+        scope, spec = _resolve("--param", name, known, ns.law)
+        try:
+            scopes[scope][spec.name] = value if spec is _PARAM_SET else parse_value(spec, value)
+        except ParameterError as err:
+            raise ParameterError(f"--param {name}: {err}") from None
     if ns.surface is not None:
         scopes["config"]["surface"] = ns.surface
     if ns.temperature is not None:

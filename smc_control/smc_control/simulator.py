@@ -17,7 +17,7 @@ import gc
 import itertools
 import mmap
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,7 +29,7 @@ from smc_control.scenario import DEFAULT_DT_S, make_law, make_plant, make_trajec
 from smc_plant_sim.plants.base import Plant
 from smc_plant_sim.trajectory_base import Segment, Trajectory
 
-__all__ = ["Scenario", "SimResult", "anonymous_array", "build", "run", "simulate"]
+__all__ = ["Scenario", "SimResult", "build", "reference_table", "run", "simulate"]
 
 
 @dataclass
@@ -128,38 +128,19 @@ def command_converter(plant: Plant, law: Law) -> Any:
 TRACES = ("position", "velocity", "sliding", "command")
 """The per-scenario traces of a batch, in :class:`SimResult`'s layout (N, K, B)."""
 
-Allocator = Callable[[str, tuple[int, ...]], np.ndarray]
-"""``alloc(name, shape)``: the array a batch's trace ``name`` (position, velocity, command,
-sliding) is written into, of shape (N, K, B)."""
-
-
-def anonymous_array(shape: tuple[int, ...]) -> np.ndarray:
-    """An uninitialised float array in anonymous shared memory (``mmap``), which forked
-    processes share. It is also the batch traces' default: numpy asks the kernel for huge
-    pages on large arrays, and where the kernel then compacts memory at the first touch of a
-    page, filling 400 MB took 1.2 s against 0.16 s for this mapping (measured here)."""
-    count = int(np.prod(shape))
-    buf = mmap.mmap(-1, max(1, count * 8))
-    return np.frombuffer(buf, dtype=float, count=count).reshape(shape)
-
-
-def _empty(name: str, shape: tuple[int, ...]) -> np.ndarray:
-    return anonymous_array(shape)
-
-
 class _ArrayRows:
     """A batch trace written row by row straight into an (N, K, B) array (allocated at the
     first row, when K is known): no list of N row tuples, no copy at the end."""
 
-    def __init__(self, name: str, n: int, batch: int, alloc: Allocator) -> None:
-        self.name, self.n, self.batch, self.alloc = name, n, batch, alloc
+    def __init__(self, name: str, n: int, batch: int) -> None:
+        self.name, self.n, self.batch = name, n, batch
         self.data: np.ndarray | None = None
         self.k = 0
 
     def append(self, row: tuple[Any, ...]) -> None:
         data = self.data
         if data is None:
-            data = self.data = self.alloc(self.name, (self.n, len(row), self.batch))
+            data = self.data = np.empty((self.n, len(row), self.batch))
         i = self.k
         for c, x in enumerate(row):
             data[i, c] = x
@@ -171,14 +152,12 @@ class _ArrayRows:
 
 
 def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, dt_s: float = DEFAULT_DT_S,
-             delay_periods: int = 0, latency_s: float = 0.0, alloc: Allocator | None = None) -> SimResult:
+             delay_periods: int = 0, latency_s: float = 0.0) -> SimResult:
     """Run the closed loop for ``duration_s`` and return the time series.
 
     ``latency_s`` (0 <= latency < dt) models the transport of the nodes: the command
     computed from sample k takes effect ``latency_s`` after it, the previous command
     being held until then (what the plant node does when a command arrives mid-period).
-    ``alloc`` (batch only) says where the traces go (default: new arrays); the sharded
-    batch runner passes views of memory shared between processes.
     """
     if not dt_s > 0.0:
         raise ValueError(f"dt_s = {dt_s!r}: must be positive")
@@ -192,17 +171,99 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
     # The loop makes no reference cycles, yet allocates enough tuples for the cyclic collector to
     # rescan the growing records over and over (about 10 % of a single run): it is paused until
     # the records are converted and gone (they die with _simulate's frame, before it resumes).
+    kernel = _kernel_loop(plant, law, trajectory, latency_s)
+    if kernel is not None:
+        return _simulate_compiled(plant, law, trajectory, n, dt_s, delay_periods, *kernel)
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        return _simulate(plant, law, trajectory, n, dt_s, delay_periods, latency_s, alloc)
+        return _simulate(plant, law, trajectory, n, dt_s, delay_periods, latency_s)
     finally:
         if gc_was_enabled:
             gc.enable()
 
 
+def _kernel_loop(plant: Plant, law: Law, trajectory: Trajectory, latency_s: float) -> tuple[Any, Any] | None:
+    """(plant constants builder, law parameter vector) when the run is one of the compiled closed loop
+    (:func:`smc_control.kernels.egr_closed_loop`): an EGR valve without measurement noise, a law with a
+    reaching-law kernel in the plant's own input unit, one reference for every scenario, no latency.
+    None: the run goes through the objects, period by period."""
+    constants = getattr(plant, "constants", None)
+    if constants is None or latency_s > 0.0 or getattr(plant, "_noisy", True):
+        return None
+    if law.context.output_mode != plant.input_mode or np.ndim(trajectory.sample(0.0)[0][0]) != 0:
+        return None
+    p = law.kernel_params()
+    return None if p is None else (constants, p)
+
+
+_REFERENCES: dict[Any, np.ndarray] = {}
+
+
+def reference_table(trajectory: Trajectory, n: int, dt_s: float) -> np.ndarray:
+    """(N, 3): r, r', r'' of the first controlled joint at t_k = k dt (zero where the trajectory gives fewer
+    derivatives); kept for the next run of the same trajectory (a few tables: they are what a benchmark or a
+    batch of runs samples again and again)."""
+    try:
+        key: Any = (type(trajectory).__qualname__, trajectory.params, trajectory.n_joints, n, dt_s)
+        hash(key)
+    except TypeError:
+        key = None
+    table = _REFERENCES.get(key) if key is not None else None
+    if table is None:
+        table = np.zeros((n, 3))
+        sample = trajectory.sample
+        for k in range(n):
+            r = sample(k * dt_s)[0]
+            table[k, :len(r)] = r[:3]
+        table.flags.writeable = False
+        if key is not None:
+            if len(_REFERENCES) >= 8:
+                _REFERENCES.pop(next(iter(_REFERENCES)))
+            _REFERENCES[key] = table
+    return table
+
+
+def _simulate_compiled(plant: Plant, law: Law, trajectory: Trajectory, n: int, dt_s: float, delay_periods: int,
+                       constants: Any, params: np.ndarray) -> SimResult:
+    """:func:`simulate` as one call of the compiled closed loop (a batch: the loop over scenarios in parallel)."""
+    from smc_control import kernels
+
+    wall0 = time.perf_counter()
+    ref = reference_table(trajectory, n, dt_s)
+    c = constants(dt_s)
+    x = plant.state_vector  # type: ignore[attr-defined]  # the plant's own state: the run moves it on
+    st = law.kernel_state()  # type: ignore[attr-defined]
+    batch = plant.batch
+    if batch is None:
+        out = np.empty((n, 4))
+        kernels.egr_closed_loop(x, c, st, params, ref, dt_s, delay_periods, out)
+        pos, vel, cmd, sld = (out[:, i:i + 1] for i in range(4))
+    else:
+        out = _anonymous((batch, n, 4))
+        kernels.egr_batch(x, c, st, params, ref, dt_s, delay_periods, out)
+        traces = out.transpose(1, 2, 0)  # (N, 4, B) as a view: no copy of the batch's traces
+        pos, vel, cmd, sld = (traces[:, i:i + 1, :] for i in range(4))
+    law.load_kernel_state(st)  # type: ignore[attr-defined]
+    plant.t_s += (n - 1) * dt_s
+    wall = time.perf_counter() - wall0
+    return SimResult(
+        t_s=np.arange(n) * dt_s, reference=ref[:, :1].copy(), position=pos, velocity=vel, command=cmd, sliding=sld,
+        joint_names=tuple(plant.joint_names[j] for j in plant.controlled_joints),
+        input_names=tuple(plant.input_names), command_unit=plant.input_mode, segments=trajectory.segments(),
+        wall_s=wall, sim_s=(n - 1) * dt_s, batch=batch)
+
+
+def _anonymous(shape: tuple[int, ...]) -> np.ndarray:
+    """An uninitialised float array in anonymous memory (``mmap``), for a batch's traces: numpy asks the kernel
+    for huge pages on large arrays, and where the kernel then compacts memory at the first touch of a page,
+    filling 1.6 GB took 3.2 to 6.4 s here (load 4 to 8) against 0.7 s for this mapping."""
+    count = int(np.prod(shape))
+    return np.frombuffer(mmap.mmap(-1, max(1, count * 8)), dtype=float, count=count).reshape(shape)
+
+
 def _simulate(plant: Plant, law: Law, trajectory: Trajectory, n: int, dt_s: float, delay_periods: int,
-              latency_s: float, alloc: Allocator | None) -> SimResult:
+              latency_s: float) -> SimResult:
     """The body of :func:`simulate` (arguments checked, ``n`` samples)."""
     ctrl = plant.controlled_joints
     convert = command_converter(plant, law)
@@ -210,7 +271,7 @@ def _simulate(plant: Plant, law: Law, trajectory: Trajectory, n: int, dt_s: floa
     t_rec: list[float] = []
     r_rec: list[Any] = []
     # one run: lists of the rows the objects return (columns picked at the end); a batch: arrays
-    traces: list[Any] = [[] for _ in TRACES] if batch is None else [_ArrayRows(name, n, batch, alloc or _empty)
+    traces: list[Any] = [[] for _ in TRACES] if batch is None else [_ArrayRows(name, n, batch)
                                                                    for name in TRACES]
     p_rec, v_rec, s_rec, u_rec = traces
     held = plant.safe_input()

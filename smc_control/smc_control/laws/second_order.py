@@ -44,15 +44,16 @@ new law equals the command handed over (the base class's decaying offset is then
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
-from smc_control.laws.base import Law, LawContext, StepData
+from smc_control.kernels import ANTIWINDUP_IDS, LP, LS, REACHING, SURFACE_IDS, law_step
+from smc_control.laws.base import Law, LawContext, LawOutput, StepData
 from smc_msgs_py.schema import ParameterError, ParamSet, param
-from smc_plant_sim.backend import kernel
 from smc_plant_sim.plants.base import Vector
 
 __all__ = [
@@ -169,6 +170,8 @@ class SlidingModeLaw(Law):
     """
 
     uses_integrator: ClassVar[bool] = False
+    reaching: ClassVar[str | None] = None
+    """The reaching law's kernel (a key of :data:`smc_control.kernels.REACHING`), None: no kernel."""
     _gains: dict[str, Vector]
 
     def __init__(self, params: ParamSet | None = None, *, context: LawContext, batch: int | None = None) -> None:
@@ -180,6 +183,12 @@ class SlidingModeLaw(Law):
         self._hi = context.u_max
         self._joint_range = range(context.n_joints)
         self._apply_params()
+        # one scenario on a law with a kernel: every period is one call of the compiled law_step (the nodes'
+        # path and the offline loop's); the differentiator's estimates are copied back after each call
+        self._kp = self.kernel_params() if batch is None else None
+        if self._kp is not None:
+            self._kst = self._state_from_fields()
+            self.step = self._kernel_step  # type: ignore[method-assign]
 
     def _apply_params(self) -> None:
         self._aw_mode = getattr(self.params, "antiwindup", "clamp")
@@ -191,6 +200,34 @@ class SlidingModeLaw(Law):
     def set_params(self, params: ParamSet) -> None:
         super().set_params(params)
         self._apply_params()
+        if self._kp is not None:
+            self._kp = self.kernel_params()
+
+    def _kernel_step(self, t_s: float, position: Vector, reference: tuple[tuple[Any, ...], ...],
+                     dt_s: float) -> LawOutput:
+        """:meth:`Law.step` as one call of :func:`smc_control.kernels.law_step`."""
+        if not dt_s > 0.0 or dt_s == math.inf:
+            raise ValueError(f"dt_s = {dt_s!r}: the control period must be positive and finite")
+        r = reference[0]
+        nr = len(r)
+        st = self._kst
+        cmd, s, ds, sat = law_step(st, self._kp, float(position[self._joint0]), r[0], r[1] if nr > 1 else 0.0,
+                                   r[2] if nr > 2 else 0.0, dt_s)
+        d = self.diffs[0]
+        d.z = st[:3].tolist()
+        d.initialized = True
+        self._u_prev = (cmd,)
+        return LawOutput((cmd,), (s,), (ds,), (sat,), self._gains)
+
+    def _sync(self) -> None:
+        """The kernel's states into the object's fields (before they are read or changed)."""
+        if self._kp is not None:
+            self.load_kernel_state(self._kst)
+
+    def reset(self) -> None:
+        super().reset()
+        if getattr(self, "_kp", None) is not None:
+            self._kst = self._state_from_fields()
 
     def _reset_law(self) -> None:
         zero = self.ops.full(0.0)
@@ -200,13 +237,67 @@ class SlidingModeLaw(Law):
         self._load_pending = False
 
     def warm_start(self, command: Vector, estimates: list[tuple[Any, ...]] | None = None) -> None:
+        self._sync()
         super().warm_start(command, estimates)
         self._load_pending = self.uses_integrator
+        if self._kp is not None:
+            self._kst = self._state_from_fields()
 
     @property
     def integrator(self) -> Vector:
         """The integrator state per joint (command units): w of super-twisting, x on s2."""
+        self._sync()
         return tuple(self._x)
+
+    # -- the compiled kernel (smc_control.kernels.law_step) ---------------------------------
+    def reaching_gains(self) -> tuple[Any, Any, Any]:
+        """(g1, g2, g3) of :func:`smc_control.kernels.reach` for this law's gains."""
+        raise NotImplementedError
+
+    def kernel_params(self) -> Any:
+        model = self.context.model
+        coeffs = getattr(model, "linear_coefficients", None)
+        if self.reaching is None or self.context.n_joints != 1 or self.diffs[0].order != 2 or (
+                model is not None and coeffs is None):
+            return None
+        cfg = self.context.config
+        wn2, damp, off, gain = coeffs() if coeffs is not None else (0.0, 0.0, 0.0, 1.0)
+        g1, g2, g3 = self.reaching_gains()
+        dg = self.diffs[0]._gains
+        cols = {LP.SURFACE: SURFACE_IDS[cfg.surface], LP.LAM: self._lambda, LP.REACH: REACHING[self.reaching],
+                LP.G1: g1, LP.G2: g2, LP.G3: g3, LP.DG0: dg[0], LP.DG1: dg[1], LP.DG2: dg[2],
+                LP.HAS_MODEL: float(model is not None), LP.WN2: wn2, LP.DAMP: damp, LP.OFF: off, LP.GAIN: gain,
+                LP.LO: self._lo, LP.HI: self._hi, LP.AW: ANTIWINDUP_IDS[self._aw_mode],
+                LP.TAU: cfg.transfer_tau_s, LP.RD2: float(isinstance(self, _RelativeDegreeTwoLaw))}
+        return _rows(cols, LP.N, self.batch)
+
+    def kernel_state(self) -> np.ndarray:
+        """The law's states in the layout of :class:`smc_control.kernels.LS` ((LS.N,) or (B, LS.N)): a copy."""
+        if getattr(self, "_kp", None) is not None:
+            return self._kst.copy()
+        return self._state_from_fields()
+
+    def _state_from_fields(self) -> np.ndarray:
+        d = self.diffs[0]
+        z = d.z if d.initialized else [0.0, 0.0, 0.0]
+        cols = {LS.Z0: z[0], LS.Z1: z[1], LS.Z2: z[2], LS.INIT: float(d.initialized), LS.X: self._x[0],
+                LS.INC: self._inc[0], LS.OFFSET: self._offset[0], LS.U_PREV: self._u_prev[0],
+                LS.TRANSFER: float(self._pending_transfer), LS.LOAD: float(self._load_pending)}
+        return _rows(cols, LS.N, self.batch)
+
+    def load_kernel_state(self, st: np.ndarray) -> None:
+        """Take back the states a kernel run left in ``st`` (see :meth:`kernel_state`)."""
+        def col(i: int) -> Any:
+            return float(st[i]) if self.batch is None else st[:, i].copy()
+        d = self.diffs[0]
+        d.z = [col(LS.Z0), col(LS.Z1), col(LS.Z2)]
+        d.initialized = bool(np.all(st[..., LS.INIT] > 0.0))
+        self._x[0], self._inc[0], self._offset[0] = col(LS.X), col(LS.INC), col(LS.OFFSET)
+        self._u_prev = (col(LS.U_PREV),)
+        self._pending_transfer = bool(np.any(st[..., LS.TRANSFER] > 0.0))
+        self._load_pending = bool(np.any(st[..., LS.LOAD] > 0.0))
+        if self._kp is not None and st is not self._kst:
+            self._kst = st.copy()
 
     # -- model mapping ------------------------------------------------------------------
     def _equivalent_accel(self, data: StepData) -> list[Any]:
@@ -271,7 +362,6 @@ class SlidingModeLaw(Law):
         self._load_pending = False
         return out
 
-    @kernel
     def _antiwindup(self, data: StepData, raw: Vector) -> None:
         mode = self._aw_mode
         if mode == "none":
@@ -292,6 +382,15 @@ class SlidingModeLaw(Law):
     def _after_saturation(self, data: StepData, raw: Vector, command: Vector) -> None:
         if self.uses_integrator:
             self._antiwindup(data, raw)
+
+
+def _rows(cols: dict[int, Any], width: int, batch: int | None) -> np.ndarray:
+    """A kernel vector (width,) from its columns, or (B, width) when some are (B,) arrays."""
+    shape = () if batch is None else (batch,)
+    out = np.zeros((*shape, width))
+    for i, value in cols.items():
+        out[..., i] = np.broadcast_to(np.asarray(value, dtype=float), shape)
+    return out
 
 
 def _repeat(value: Any, n: int) -> tuple[Any, ...]:
@@ -335,6 +434,7 @@ class Twisting(_RelativeDegreeTwoLaw):
     """
 
     name = "twisting"
+    reaching: ClassVar[str | None] = "twisting"
     # on s1 the gains act on u (rad/s^2 through the model): tuned on the EGR benchmark (docs/results.md)
     surface_defaults: ClassVar[dict[str, dict[str, Any]]] = {"s1": {"r1": 300.0, "r2": 150.0}}
     params_type = TwistingParams
@@ -347,7 +447,9 @@ class Twisting(_RelativeDegreeTwoLaw):
         n = self.context.n_joints
         self._gains = {"r1": _repeat(p.r1, n), "r2": _repeat(p.r2, n)}
 
-    @kernel
+    def reaching_gains(self) -> tuple[Any, Any, Any]:
+        return self._r1, self._r2, 0.0
+
     def _virtual(self, s: Any, ds: Any) -> Any:
         ops = self.ops
         return -self._r1 * ops.sign(s) - self._r2 * ops.sign(ds)
@@ -362,6 +464,7 @@ class QuasiContinuous(_RelativeDegreeTwoLaw):
     """
 
     name = "quasi_continuous"
+    reaching: ClassVar[str | None] = "quasi_continuous"
     surface_defaults: ClassVar[dict[str, dict[str, Any]]] = {"s1": {"alpha": 400.0, "beta": 10.0}}
     params_type = QuasiContinuousParams
     params: QuasiContinuousParams
@@ -373,7 +476,9 @@ class QuasiContinuous(_RelativeDegreeTwoLaw):
         n = self.context.n_joints
         self._gains = {"alpha": _repeat(p.alpha, n), "beta": _repeat(p.beta, n)}
 
-    @kernel
+    def reaching_gains(self) -> tuple[Any, Any, Any]:
+        return self._alpha, self._beta, 0.0
+
     def _virtual(self, s: Any, ds: Any) -> Any:
         ops = self.ops
         root = self._beta * ops.sqrt(abs(s))
@@ -393,6 +498,7 @@ class SuperTwisting(SlidingModeLaw):
     """
 
     name = "super_twisting"
+    reaching: ClassVar[str | None] = "super_twisting"
     params_type = SuperTwistingParams
     surfaces = ("s2",)
     uses_integrator = True
@@ -405,10 +511,12 @@ class SuperTwisting(SlidingModeLaw):
         self._k2: list[Any] = [p.k2] * n
         self._gains = {"k1": _repeat(p.k1, n), "k2": _repeat(p.k2, n)}
 
+    def reaching_gains(self) -> tuple[Any, Any, Any]:
+        return self.params.k1, self.params.k2, 0.0
+
     def _report(self) -> dict[str, Vector]:
         return self._gains
 
-    @kernel
     def _control(self, data: StepData) -> tuple[Vector, dict[str, Vector]]:
         ops = self.ops
         prop, step = [], []

@@ -56,7 +56,6 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from smc_control.differentiator import LevantDifferentiator
 from smc_control.laws import LAWS, law_class
 from smc_control.laws.base import ControllerConfig, Law
 from smc_control.scenario import DEFAULT_DT_S, law_defaults, make_law, make_plant
@@ -91,7 +90,6 @@ from smc_msgs_py.ros_params import (
     with_changes,
 )
 from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, from_mapping
-from smc_plant_sim.backend import warm_kernels
 from smc_plant_sim.nodes.plant_node import LOCKSTEP_READ
 from smc_plant_sim.plants.base import Plant
 from smc_plant_sim.registry import PLANTS, plant_class
@@ -222,8 +220,6 @@ class ControllerNode(Node):
             specs = locked(specs, SAFETY_PARAMETERS)
         if not self.laws:
             raise ParameterError("no control law could be imported")
-        # every law the node may switch to, compiled now rather than inside a control period
-        warm_kernels(*self.laws.values(), LevantDifferentiator)
         self._specs = specs
         self._values: dict[str, Any] = dict(early)
         self._values.update(declare_specs(self, {k: v for k, v in specs.items() if k not in early}))
@@ -459,7 +455,14 @@ class ControllerNode(Node):
         return values, build_law(values, self.plant, self.laws, self.period_s)
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
-        return validation_result(self._candidate, own_changes(self._specs, self._values, params))
+        # the candidate built to validate the change is kept: _apply installs it instead of building it again
+        self._kept: tuple[Any, dict[str, Any], Law] | None = None
+
+        def check(ps: list[Parameter]) -> None:
+            if ps:
+                self._kept = (_change_key(ps), *self._candidate(ps))
+
+        return validation_result(check, own_changes(self._specs, self._values, params))
 
     def _set_stamp_rules(self, values: dict[str, Any]) -> None:
         self._gap_reset_s = float(values["gap_reset_s"])
@@ -476,7 +479,8 @@ class ControllerNode(Node):
             self._values = values
             self._set_stamp_rules(values)
             return
-        values, new = self._candidate(params)
+        kept, self._kept = getattr(self, "_kept", None), None
+        values, new = kept[1:] if kept is not None and kept[0] == _change_key(params) else self._candidate(params)
         self._set_stamp_rules(values)
         old = self.law
         estimates = old.export_estimates()
@@ -492,6 +496,11 @@ class ControllerNode(Node):
         changed = ", ".join(f"{p.name}={p.value!r}" for p in params)
         self.get_logger().info(f"switch {self.switches} at t = {t_s:.4f} s: {changed}; law {new.name} "
                                f"on {new.context.config.surface} (bumpless)")
+
+
+def _change_key(params: Sequence[Parameter]) -> tuple[tuple[str, str], ...]:
+    """What identifies a parameter change (the names and values of the request)."""
+    return tuple((p.name, repr(p.value)) for p in params)
 
 
 def main(args: Sequence[str] | None = None) -> int:
