@@ -28,11 +28,13 @@ __all__ = [
     "make_plant",
     "make_plant_params",
     "make_trajectory",
+    "nominal_params",
     "param_sets",
 ]
 
 DEFAULT_DT_S = 1.0e-3
 PARAM_SET_KEY = "param_set"
+NOMINAL_ATTR = "nominal_params"
 
 
 def param_sets(plant_name: str) -> dict[str, ParamSet]:
@@ -41,11 +43,12 @@ def param_sets(plant_name: str) -> dict[str, ParamSet]:
     return dict(getattr(module, f"{plant_name.upper()}_PARAM_SETS", {}))
 
 
-def make_plant_params(plant_name: str, overrides: Mapping[str, Any] | None = None) -> ParamSet:
-    """A plant's parameter set: ``param_set=<name>`` picks a shipped set, the rest override it."""
+def make_plant_params(plant_name: str, overrides: Mapping[str, Any] | None = None, *,
+                      base: ParamSet | None = None) -> ParamSet:
+    """A plant's parameter set: ``param_set=<name>`` picks a shipped set, the rest override it
+    (or override ``base`` when no set is named; the class defaults without either)."""
     cls = plant_class(plant_name)
     values = dict(overrides or {})
-    base = None
     if PARAM_SET_KEY in values:
         name = str(values.pop(PARAM_SET_KEY))
         sets = param_sets(plant_name)
@@ -57,10 +60,26 @@ def make_plant_params(plant_name: str, overrides: Mapping[str, Any] | None = Non
 
 def make_plant(name: str, overrides: Mapping[str, Any] | None = None, *, batch: int | None = None,
                seed: int = 0) -> Plant:
-    """A plant by registry name with parameter overrides."""
+    """A plant by registry name with parameter overrides.
+
+    The plant carries its nominal parameter set as ``nominal_params``: the shipped set it
+    starts from (``param_set``, or the class defaults), without the overrides. A law's model
+    is built from it (:func:`make_law`), so the controller knows the nominal plant, never the
+    simulated plant's conditions (temperature, load) or a deliberate mismatch.
+    """
     cls = plant_class(name)
-    plant: Plant = cls(make_plant_params(name, overrides), batch=batch, seed=seed)
+    values = dict(overrides or {})
+    nominal = make_plant_params(name, {PARAM_SET_KEY: values[PARAM_SET_KEY]} if PARAM_SET_KEY in values else None)
+    plant: Plant = cls(make_plant_params(name, values), batch=batch, seed=seed)
+    setattr(plant, NOMINAL_ATTR, nominal)  # Plant does not declare it (yet)
     return plant
+
+
+def nominal_params(plant: Plant) -> ParamSet:
+    """The nominal parameter set of ``plant`` (:func:`make_plant`'s ``nominal_params``); a plant built
+    otherwise is its own nominal set."""
+    nominal: ParamSet = getattr(plant, NOMINAL_ATTR, None) or plant.params
+    return nominal
 
 
 def make_trajectory(name: str, overrides: Mapping[str, Any] | None = None, *, n_joints: int = 1) -> Trajectory:
@@ -83,16 +102,15 @@ def make_law(name: str, *, plant: Plant, config: ControllerConfig | Mapping[str,
              model_overrides: Mapping[str, Any] | None = None, batch: int | None = None) -> Law:
     """A law for ``plant``.
 
-    The law's nominal model is the plant's own model by default; ``model_overrides``
-    build it from a parameter set that differs from the simulated plant (mismatch).
+    The law's model is the plant's nominal parameter set (:func:`nominal_params`: the
+    shipped set, without the simulated plant's temperature, load or other overrides);
+    ``model_overrides`` (``model.NAME`` on the command line) change it, on top of that set.
     Output limits are the plant's input limits (converted when the law computes torque
     for a voltage plant: the controller converts through the motor model).
     """
     cls = law_class(name)
     cfg = config if isinstance(config, ControllerConfig) else make_config(plant, config)
-    model_params = None
-    if model_overrides:
-        model_params = make_plant_params(plant.name, model_overrides)
+    model_params = make_plant_params(plant.name, model_overrides, base=nominal_params(plant))
     try:
         model = plant.nominal_model(input_mode=cfg.output_mode, params=model_params)  # type: ignore[arg-type]
     except NotImplementedError:
