@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 SMC = [sys.executable, "-m", "smc_control.cli"]
-REQUIRED = {"time_response_s", "chattering_rad", "rms_error_rad", "max_abs_error_rad", "overshoot_pct",
+REQUIRED = {"time_response_s", "rise_time_s", "chattering_rad", "hold_error_mean_rad", "hold_error_peak_rad",
+            "command_chattering", "command_chattering_hz", "rms_error_rad", "max_abs_error_rad", "overshoot_pct",
             "control_energy", "control_tv_per_s", "sim_s", "wall_s"}
 
 

@@ -18,6 +18,18 @@ The error is e = position - reference (rad). Definitions (documented in docs/met
     Worst, over the holds, of the peak-to-peak of e in the settled part of the hold:
     from the settling time (as above; for small steps too) or the middle of the hold,
     whichever is later, to the end of the hold. ``None`` when the trajectory has no hold.
+``hold_error_mean_rad``, ``hold_error_peak_rad``
+    Steady hold error: worst, over the holds, of mean |e| and of max |e| over the
+    settled part of the hold (as for ``chattering_rad``). A deflection that stays
+    (an offset under load, a differentiator bias) shows here, where RMS is dominated by
+    the steps' transients. ``None`` without a hold.
+``command_chattering``, ``command_chattering_hz``
+    Command chattering: worst, over the holds' settled parts and the plant's inputs, of
+    half the peak-to-peak of u after its least-squares line is removed (the amplitude of
+    a sine; plant input unit, V or N m), and the dominant frequency of that same residual
+    (largest bin of its Hann-windowed spectrum, DC excluded; resolution 1 / the window's
+    length) in the hold and input of that worst amplitude (0 for a command that does not
+    chatter). ``None`` without a hold.
 ``rms_error_rad``
     sqrt(mean(e^2)) over the whole run.
 ``max_abs_error_rad``
@@ -46,10 +58,17 @@ import numpy as np
 
 from smc_plant_sim.trajectory_base import Segment
 
-__all__ = ["BAND_FRACTION", "LARGE_STEP_FRACTION", "compute_metrics", "compute_metrics_batch", "segment_metrics"]
+__all__ = ["BAND_FRACTION", "HOLD_KEYS", "LARGE_STEP_FRACTION", "command_chattering", "compute_metrics",
+           "compute_metrics_batch", "hold_metrics", "segment_metrics", "settled_start_s"]
 
 BAND_FRACTION = 0.05
 LARGE_STEP_FRACTION = 0.10
+MIN_SPECTRUM_SAMPLES = 8
+"""A hold's settled part needs this many samples for its command chattering."""
+FLAT_COMMAND = 1.0e-12
+"""A residual below this fraction of the command's size is rounding: its frequency is reported as 0."""
+HOLD_KEYS = ("hold_error_mean_rad", "hold_error_peak_rad", "command_chattering", "command_chattering_hz")
+"""The keys :func:`hold_metrics` adds to the metrics (the steady hold error and the command chattering)."""
 
 
 def _settle_index(err: np.ndarray, band: float) -> int | None:
@@ -91,12 +110,78 @@ def segment_metrics(t_s: np.ndarray, ref: np.ndarray, pos: np.ndarray, seg: Segm
                 out["rise_time_s"] = float(t[r90[0]] - t[r10[0]])
             out["overshoot_pct"] = float(max(0.0, np.max(e * direction)) / size * 100.0)
             out["large"] = size >= large_step
-        middle = seg.t_start_s + 0.5 * (seg.t_end_s - seg.t_start_s)
-        start = max(middle, seg.t_start_s + (settle_t or 0.0))
-        settled = e[t >= start]
+        settled = e[t >= settled_start_s(seg, settle_t)]
         if settled.size >= 2:
             out["chattering_rad"] = float(np.max(settled) - np.min(settled))
+            out["hold_error_mean_rad"] = float(np.mean(np.abs(settled)))
+            out["hold_error_peak_rad"] = float(np.max(np.abs(settled)))
     return out
+
+
+def settled_start_s(seg: Segment, settle_t: float | None) -> float:
+    """Start of a hold's settled part: the later of its settling time (``settle_t`` after the step;
+    None: never settled or no step) and the middle of the hold."""
+    middle = seg.t_start_s + 0.5 * (seg.t_end_s - seg.t_start_s)
+    return max(middle, seg.t_start_s + (settle_t or 0.0))
+
+
+def command_chattering(t_s: np.ndarray, u: np.ndarray) -> tuple[float, float]:
+    """(amplitude, dominant frequency in Hz) of the chattering of one command signal ``u`` (N,).
+
+    The amplitude is half the peak-to-peak of u once its least-squares line is removed (a sine of
+    amplitude A gives A); the frequency is the largest bin, DC excluded, of the Hann-windowed
+    spectrum of that residual, with a resolution of 1 / (N mean(dt)) Hz.
+    """
+    t = np.asarray(t_s, dtype=float)
+    u = np.asarray(u, dtype=float)
+    if t.size < MIN_SPECTRUM_SAMPLES or t.size != u.size:
+        raise ValueError(f"command chattering needs at least {MIN_SPECTRUM_SAMPLES} samples of t and u alike")
+    slope, offset = np.polyfit(t - t[0], u, 1)
+    r = u - (offset + slope * (t - t[0]))
+    amplitude = 0.5 * float(np.max(r) - np.min(r))
+    spectrum = np.abs(np.fft.rfft(r * np.hanning(r.size)))
+    dt = float(t[-1] - t[0]) / (t.size - 1)
+    if amplitude <= FLAT_COMMAND * (1.0 + float(np.max(np.abs(u)))):
+        return amplitude, 0.0  # no chattering: no frequency to speak of
+    k = int(np.argmax(spectrum[1:])) + 1
+    return amplitude, float(k / (r.size * dt))
+
+
+def hold_metrics(t_s: np.ndarray, reference: np.ndarray, position: np.ndarray, command: np.ndarray,
+                 segments: Sequence[Segment]) -> tuple[list[dict[str, float | None]], dict[str, float | None]]:
+    """The steady hold error of each joint and the command chattering of one run.
+
+    Arrays as :func:`compute_metrics` takes them, reshaped: ``reference`` and ``position`` (N, J),
+    ``command`` (N, M). Returns (per joint {hold_error_mean_rad, hold_error_peak_rad}, {command_chattering,
+    command_chattering_hz}); see the module docstring.
+    """
+    per_joint: list[dict[str, float | None]] = []
+    windows: list[np.ndarray] = []
+    for j in range(reference.shape[1]):
+        means: list[float | None] = []
+        peaks: list[float | None] = []
+        for seg in segments:
+            if seg.joint != j or seg.kind not in ("step", "hold"):
+                continue
+            m = segment_metrics(t_s, reference[:, j], position[:, j], seg, math.inf)
+            if "hold_error_mean_rad" not in m:
+                continue
+            means.append(m["hold_error_mean_rad"])
+            peaks.append(m["hold_error_peak_rad"])
+            start = settled_start_s(seg, m.get("time_response_s") if m.get("settled") else None)
+            windows.append((t_s >= start) & (t_s < seg.t_end_s))
+        per_joint.append({"hold_error_mean_rad": _worst(means), "hold_error_peak_rad": _worst(peaks)})
+    best: tuple[float, float] | None = None
+    for window in windows:
+        if np.count_nonzero(window) < MIN_SPECTRUM_SAMPLES:
+            continue
+        for k in range(command.shape[1]):
+            amp, hz = command_chattering(t_s[window], command[window, k])
+            if best is None or amp > best[0]:
+                best = (amp, hz)
+    top: dict[str, float | None] = {"command_chattering": None if best is None else best[0],
+                                    "command_chattering_hz": None if best is None else best[1]}
+    return per_joint, top
 
 
 def _worst(values: Sequence[float | None]) -> float | None:
@@ -136,8 +221,12 @@ def compute_metrics(t_s: np.ndarray, reference: np.ndarray, position: np.ndarray
             "max_abs_error_rad": float(np.max(np.abs(e))),
             "max_abs_error_after_1s_rad": float(np.max(np.abs(late))) if late.size else None,
         }
+    hold_joints, hold_top = hold_metrics(t_s, reference, position, command, segments)
+    for j, hold in enumerate(hold_joints):
+        per_joint[names[j]].update(hold)
     keys = list(next(iter(per_joint.values())).keys())
     out: dict[str, Any] = {k: _worst([pj[k] for pj in per_joint.values()]) for k in keys}
+    out.update(hold_top)
     out["control_energy"] = float(np.sum(np.sum(command**2, axis=1) * dt))
     out["control_tv_per_s"] = float(np.sum(np.abs(np.diff(command, axis=0))) / duration) if duration > 0 else 0.0
     out["samples"] = int(t_s.size)
@@ -411,7 +500,28 @@ def compute_metrics_batch(t_s: np.ndarray, reference: np.ndarray, position: np.n
             np.abs(d, out=d)
             tv[c0:c1] = _pairwise_sum0(d.reshape((n - 1) * n_inputs, bc)) / duration
 
-    return _pack_batch(best, has, energy, tv, joint_of, n, late_defined=k_late < n, multi=n_joints > 1)
+    out = _pack_batch(best, has, energy, tv, joint_of, n, late_defined=k_late < n, multi=n_joints > 1)
+    _add_hold_metrics(out, t_s, reference, position, command, segments, names)
+    return out
+
+
+def _add_hold_metrics(out: list[dict[str, Any]], t_s: np.ndarray, reference: np.ndarray, position: np.ndarray,
+                      command: np.ndarray, segments: Sequence[Segment], names: Sequence[str]) -> None:
+    """:func:`hold_metrics` into each scenario's dict, as :func:`compute_metrics` puts them.
+
+    One scenario at a time (a Python loop over the batch, unlike the rest): each hold's settled part
+    starts at that scenario's own settling time, and the spectrum is taken over that window.
+    """
+    for b, m in enumerate(out):
+        ref = reference if reference.ndim == 2 else reference[..., b]
+        per_joint, top = hold_metrics(t_s, ref, position[..., b], command[..., b], segments)
+        by_name = {names[j]: hold for j, hold in enumerate(per_joint)}  # a repeated name: its last joint
+        if "joints" in m:
+            for name, hold in by_name.items():
+                m["joints"][name].update(hold)
+        for key in ("hold_error_mean_rad", "hold_error_peak_rad"):
+            m[key] = _worst([pj[key] for pj in by_name.values()])
+        m.update(top)
 
 
 def _pack_batch(best: dict[str, np.ndarray], has: dict[str, np.ndarray], energy: np.ndarray, tv: np.ndarray,

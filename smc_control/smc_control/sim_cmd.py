@@ -33,7 +33,8 @@ from smc_plant_sim.registry import PLANTS, TRAJECTORIES, plant_class, trajectory
 __all__ = ["build_parser", "main", "scenario_from_args"]
 
 SCOPES = ("law", "config", "plant", "trajectory", "model")
-TABLE_KEYS = ("time_response_s", "rise_time_s", "overshoot_pct", "chattering_rad", "rms_error_rad",
+TABLE_KEYS = ("time_response_s", "rise_time_s", "overshoot_pct", "chattering_rad", "hold_error_mean_rad",
+              "hold_error_peak_rad", "command_chattering", "command_chattering_hz", "rms_error_rad",
               "max_abs_error_rad", "max_abs_error_after_1s_rad", "control_energy", "control_tv_per_s",
               "sim_s", "wall_s")
 
@@ -171,8 +172,8 @@ def write_csv(path: str, columns: dict[str, Any]) -> None:
             w.writerow([f"{v:.9g}" for v in row])
 
 
-GRID_KEYS = ("time_response_s", "chattering_rad", "rms_error_rad", "max_abs_error_rad", "overshoot_pct",
-             "control_energy", "control_tv_per_s")
+GRID_KEYS = ("time_response_s", "rise_time_s", "chattering_rad", "hold_error_mean_rad", "command_chattering",
+             "rms_error_rad", "max_abs_error_rad", "overshoot_pct", "control_energy", "control_tv_per_s")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -32,7 +32,8 @@ from smc_msgs_py.schema import ParameterError
 
 __all__ = ["TABLE_KEYS", "TIMING_KEYS", "build_parser", "comparison_table", "main", "run_summary", "write_columns"]
 
-TABLE_KEYS = ("time_response_s", "rise_time_s", "overshoot_pct", "chattering_rad", "rms_error_rad",
+TABLE_KEYS = ("time_response_s", "rise_time_s", "overshoot_pct", "chattering_rad", "hold_error_mean_rad",
+              "hold_error_peak_rad", "command_chattering", "command_chattering_hz", "rms_error_rad",
               "max_abs_error_rad", "max_abs_error_after_1s_rad", "control_energy", "control_tv_per_s", "sim_s")
 TIMING_KEYS = ("plant_rate_hz", "period_p50_ms", "period_p99_ms", "period_max_ms", "latency_p50_ms",
                "latency_p99_ms", "stale_command_fraction")
