@@ -11,7 +11,16 @@ import matplotlib.image as mpimg
 import pytest
 
 from smc_control.analysis import report_cmd
-from smc_control.analysis.experiments import EXPERIMENTS, Claim, Progress, evaluate_claim, format_metric
+from smc_control.analysis.experiments import (
+    EXPERIMENTS,
+    Claim,
+    Progress,
+    Sweep,
+    evaluate_claim,
+    format_metric,
+    judge_claim,
+    sweep_scenario,
+)
 from smc_control.analysis.report_cmd import ros_command
 from smc_control.simulator import Scenario
 
@@ -125,3 +134,45 @@ def test_report_end_to_end_on_the_shortened_setup(tmp_path: Path, capsys: pytest
             if c["agrees"] is False:
                 assert f"- {c['text']}: the paper {c['paper']}, here {c['ours']}." in md
     assert "Shortened set-up" in md
+
+
+def test_a_term_read_two_ways_is_determinable_only_when_both_readings_agree() -> None:
+    claim = Claim("time response", "100 ms", "value", "time_response_s", ("st",), 0.100, readings=("rise_time_s",))
+    both = judge_claim(claim, {"st": {"time_response_s": 0.11, "rise_time_s": 0.09}})
+    assert both["agrees"] is True and both["determinable"]
+    neither = judge_claim(claim, {"st": {"time_response_s": 0.5, "rise_time_s": 0.01}})
+    assert neither["agrees"] is False and neither["determinable"]
+    split = judge_claim(claim, {"st": {"time_response_s": 0.11, "rise_time_s": 0.01}})
+    assert split["agrees"] is None and not split["determinable"]
+    assert "settling: agrees" in split["verdict"] and "rise: differs" in split["verdict"]
+    missing = judge_claim(claim, {"st": {"time_response_s": 0.11}})
+    assert missing["agrees"] is None and missing["determinable"]  # not computed, not undetermined
+
+
+def test_a_robustness_claim_must_hold_on_the_hold_error_too() -> None:
+    claim = Claim("load changes nothing", "no deflection", "ratio_below", "rms_error_rad", ("load", "nominal"), 1.25,
+                  also=("hold_error_mean_rad",))
+    same = {"load": {"rms_error_rad": 1.0, "hold_error_mean_rad": 1e-3},
+            "nominal": {"rms_error_rad": 1.0, "hold_error_mean_rad": 1e-3}}
+    assert judge_claim(claim, same)["agrees"] is True
+    deflected = {**same, "load": {"rms_error_rad": 1.02, "hold_error_mean_rad": 5e-3}}  # RMS blind, the hold not
+    assert judge_claim(claim, deflected)["agrees"] is False
+
+
+def test_a_claim_whose_verdict_changes_along_its_gain_sweep_is_not_determinable() -> None:
+    sweep = Sweep("PID gain scale", "PID", ("kp",), (0.5, 1.0, 2.0))
+    claim = Claim("PID error exceeds 0.2 rad", "> 0.2 rad", "above", "e", ("PID",), 0.2, sweep=sweep)
+    metrics = {"PID": {"e": 0.1}}
+    flips = report_cmd._judge_sweep(claim, metrics, [{"e": 0.3}, {"e": 0.1}, {"e": 0.05}])
+    assert flips["agrees"] is None and flips["determinable"] is False
+    assert [r["agrees"] for r in flips["sweep"]] == [True, False, False]
+    steady = report_cmd._judge_sweep(claim, metrics, [{"e": 0.15}, {"e": 0.1}, None])
+    assert "agrees" not in steady and [r["agrees"] for r in steady["sweep"]] == [False, False, None]
+
+
+def test_sweep_scales_the_laws_gains_from_their_defaults() -> None:
+    sc = Scenario(plant="sea", law="pid", trajectory="sea_case1", law_params={"kp": 100.0})
+    swept = sweep_scenario(sc, Sweep("PID gain scale", "PID", ("kp", "kd")), 2.0)
+    assert swept.law_params["kp"] == pytest.approx(200.0)
+    assert swept.law_params["kd"] == pytest.approx(2.0 * 29.96)  # the law's default kd
+    assert sc.law_params == {"kp": 100.0}

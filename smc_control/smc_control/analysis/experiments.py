@@ -18,12 +18,13 @@ import math
 import sys
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal, TextIO
 
 from smc_control.simulator import Scenario
 
-__all__ = ["EXPERIMENTS", "Claim", "Experiment", "FigureSpec", "Group", "Progress", "evaluate_claim"]
+__all__ = ["EXPERIMENTS", "Claim", "Experiment", "FigureSpec", "Group", "Progress", "Sweep", "evaluate_claim",
+           "judge_claim", "sweep_scenario"]
 
 
 @dataclass(frozen=True)
@@ -58,12 +59,33 @@ ClaimKind = Literal["value", "below", "above", "order", "ratio_below"]
 
 
 @dataclass(frozen=True)
+class Sweep:
+    """Gains the paper does not give, scaled together on one run of a claim.
+
+    The report runs the swept run at every scale and judges the claim at each; when the
+    verdict changes along the sweep, the claim is not determinable from the paper.
+    """
+
+    what: str
+    run: str
+    params: tuple[str, ...]
+    scales: tuple[float, ...] = (0.25, 0.5, 1.0, 2.0, 4.0)
+
+
+@dataclass(frozen=True)
 class Claim:
     """A statement of the paper, checked on this project's metrics.
 
-    kinds: ``value`` ours within a ``factor`` of ``value`` (either way); ``below``/``above`` ours <= / >= ``value``
-    (the paper's bound); ``order`` the metric strictly increases along ``runs``; ``ratio_below``
-    metric(runs[0]) / metric(runs[1]) <= ``value``. ``why`` says what may explain a difference.
+    kinds: ``value`` ours within a ``factor`` of ``value`` (either way): a level the paper observed;
+    ``below``/``above`` ours <= / >= ``value``: a bound the paper states; ``order`` the metric strictly
+    increases along ``runs``; ``ratio_below`` metric(runs[0]) / metric(runs[1]) <= ``value``. ``why`` says
+    what may explain a difference.
+
+    ``readings``: other metrics the paper's term may mean (its "time response" is undefined: the 5 %
+    settling time or the 10-90 % rise time); the claim agrees or differs when every reading says so, and
+    is not determinable otherwise. ``also``: metrics the claim must hold on as well (a robustness claim on
+    the steady hold error beside the RMS error). ``sweep``: gains the paper does not give (see
+    :class:`Sweep`).
     """
 
     text: str
@@ -74,6 +96,9 @@ class Claim:
     value: float | None = None
     factor: float = 1.5
     why: str = ""
+    readings: tuple[str, ...] = ()
+    also: tuple[str, ...] = ()
+    sweep: Sweep | None = None
 
 
 @dataclass(frozen=True)
@@ -142,9 +167,61 @@ def evaluate_claim(claim: Claim, metrics: Mapping[str, Mapping[str, Any]]) -> tu
     return f"{ratio:.3g} x", ok, f"{claim.runs[0]} against {claim.runs[1]} (agreement: at most {claim.value:g} x)"
 
 
+READING_NAMES = {"time_response_s": "settling", "rise_time_s": "rise", "rms_error_rad": "RMS",
+                 "hold_error_mean_rad": "hold error"}
+
+
+def _reading(metric: str) -> str:
+    return READING_NAMES.get(metric, metric)
+
+
+def judge_claim(claim: Claim, metrics: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """A claim's verdict on every metric it is read on (without its sweep).
+
+    Returns {"ours", "agrees" (True, False or None), "determinable" (False when its readings disagree),
+    "verdict" (in a few words)}. ``agrees`` None and ``determinable`` True: not computed.
+    """
+    primary = evaluate_claim(claim, metrics)
+    if not claim.readings and not claim.also:
+        return {"ours": primary[0], "agrees": primary[1], "determinable": True, "verdict": primary[2]}
+    names = (claim.metric, *claim.readings, *claim.also)
+    found = [evaluate_claim(replace(claim, metric=m), metrics) for m in names]
+    ours = ", ".join(f"{o} ({_reading(m)})" for m, (o, _, _) in zip(names, found, strict=True))
+    missing = [m for m, (_, ok, _) in zip(names, found, strict=True) if ok is None]
+    if missing:
+        return {"ours": ours, "agrees": None, "determinable": True,
+                "verdict": f"{', '.join(missing)} not computed for {', '.join(claim.runs)}"}
+    each = "; ".join(f"{_reading(m)}: {'agrees' if ok else 'differs'} ({line})"
+                     for m, (_, ok, line) in zip(names, found, strict=True))
+    n_read = 1 + len(claim.readings)
+    reads = {bool(ok) for _, ok, _ in found[:n_read]}
+    if len(reads) > 1:
+        return {"ours": ours, "agrees": None, "determinable": False,
+                "verdict": f"depends on the reading of the paper's term; {each}"}
+    ok = reads.pop() and all(bool(f[1]) for f in found[n_read:])
+    return {"ours": ours, "agrees": ok, "determinable": True, "verdict": each}
+
+
+def sweep_scenario(sc: Scenario, sweep: Sweep, scale: float) -> Scenario:
+    """``sc`` with the law gains of ``sweep`` at ``scale`` times their value in ``sc`` (or the law's default)."""
+    from smc_control.laws import law_class
+    from smc_control.scenario import law_defaults
+    from smc_msgs_py.schema import from_mapping
+
+    cls = law_class(sc.law)
+    surface = str(sc.config.get("surface", "s2"))
+    gains = from_mapping(cls.params_type, {**law_defaults(cls, surface), **sc.law_params})
+    law_params = dict(sc.law_params)
+    for name in sweep.params:
+        law_params[name] = float(getattr(gains, name)) * scale
+    return replace(sc, law_params=law_params)
+
+
 # -- the experiments ----------------------------------------------------------------------------------------
 
-_TR = "time response here is a 5 % settling time on the reconstructed benchmark (docs/metrics.md)"
+_TR = ("the paper does not define its time response: it is read here as the 5 % settling time and as the "
+       "10-90 % rise time, on the reconstructed benchmark (docs/metrics.md)")
+_RT = ("rise_time_s",)
 _BENCH = "the benchmark trajectory is reconstructed (the paper's Figure 4 is not in the text)"
 
 
@@ -166,8 +243,8 @@ EGR_BENCHMARK = Experiment(
         Group(_egr("quasi_continuous", "s2"), ("quasi-continuous S2",), surface="s2"),
         Group(_egr("super_twisting", "s2"), ("super-twisting S2",), surface="s2"),
     ),
-    metrics=("time_response_s", "chattering_rad", "rms_error_rad", "overshoot_pct", "control_tv_per_s",
-             "control_energy"),
+    metrics=("time_response_s", "rise_time_s", "chattering_rad", "hold_error_mean_rad", "command_chattering",
+             "command_chattering_hz", "rms_error_rad", "overshoot_pct", "control_tv_per_s"),
     figures=(
         FigureSpec("fig5_twisting.png", ("twisting S1", "twisting S2"), "Twisting on S1 and S2", "Figure 5"),
         FigureSpec("fig6_quasi_continuous.png", ("quasi-continuous S1", "quasi-continuous S2"),
@@ -176,28 +253,32 @@ EGR_BENCHMARK = Experiment(
     ),
     claims=(
         Claim("twisting on S1: time response", "300 ms", "value", "time_response_s", ("twisting S1",), 0.300,
-              why=_TR),
+              why=_TR, readings=_RT),
         Claim("twisting on S2: time response", "600 ms", "value", "time_response_s", ("twisting S2",), 0.600,
-              why=_TR),
+              why=_TR, readings=_RT),
         Claim("quasi-continuous on S2: time response", "120 ms", "value", "time_response_s",
-              ("quasi-continuous S2",), 0.120, why=_TR),
+              ("quasi-continuous S2",), 0.120, why=_TR, readings=_RT),
         Claim("super-twisting on S2: time response", "100 ms", "value", "time_response_s", ("super-twisting S2",),
-              0.100, why=_TR),
+              0.100, why=_TR, readings=_RT),
         Claim("super-twisting on S2: chattering", "about 5 mrad", "value", "chattering_rad", ("super-twisting S2",),
               0.005, factor=2.0, why="the simulated sensor is ideal by default (plant encoder_resolution_rad = 0, "
               "no noise): the paper's 5 mrad includes its real encoder; " + _BENCH),
-        Claim("twisting on S1: chattering", "as high as 0.1 rad", "below", "chattering_rad", ("twisting S1",), 0.1,
-              why="S1 needs dS1/dt from the differentiator; the paper's level is the hardware's"),
-        Claim("quasi-continuous on S1: chattering", "as high as 0.1 rad", "below", "chattering_rad",
-              ("quasi-continuous S1",), 0.1, why="as for twisting on S1"),
+        Claim("twisting on S1: chattering", "a level as high as 0.1 rad", "value", "chattering_rad", ("twisting S1",),
+              0.1, factor=2.0, why="an observed level, compared as a level (within a factor 2); S1 needs dS1/dt "
+              "from the differentiator, and the paper's level is its hardware's (encoder, valve)"),
+        Claim("quasi-continuous on S1: chattering", "a level as high as 0.1 rad", "value", "chattering_rad",
+              ("quasi-continuous S1",), 0.1, factor=2.0, why="as for twisting on S1"),
         Claim("S2 reduces the twisting's chattering", "drastically", "order", "chattering_rad",
               ("twisting S2", "twisting S1"), why="the surfaces' relative merit depends on the gains' reading"),
         Claim("S2 slows the twisting down", "300 -> 600 ms", "order", "time_response_s",
-              ("twisting S1", "twisting S2"), why=_TR),
+              ("twisting S1", "twisting S2"), why=_TR, readings=_RT),
         Claim("S2 improves quasi-continuous chattering", "improved", "order", "chattering_rad",
               ("quasi-continuous S2", "quasi-continuous S1")),
+        Claim("S2 improves quasi-continuous time response", "improved", "order", "time_response_s",
+              ("quasi-continuous S2", "quasi-continuous S1"), why=_TR, readings=_RT),
         Claim("best on S2: super-twisting, then quasi-continuous, then twisting", "100 < 120 < 600 ms", "order",
-              "time_response_s", ("super-twisting S2", "quasi-continuous S2", "twisting S2"), why=_TR),
+              "time_response_s", ("super-twisting S2", "quasi-continuous S2", "twisting S2"), why=_TR,
+              readings=_RT),
     ),
 )
 
@@ -213,13 +294,15 @@ EGR_ROBUSTNESS = Experiment(
     seed="001",
     title="EGR actuator: quasi-continuous and super-twisting under load and heat (seed 001, Figures 8-9)",
     description="Both laws on S2: nominal, with a 25 mN m external load (the paper's hysteresis brake) and "
-                "at 100 degC (winding resistance +31 %, magnet flux weaker). Each law's three runs are one batch.",
+                "at 100 degC (winding resistance +31 %, magnet flux weaker). The laws' model is the nominal plant "
+                "(20 degC, no load) in every run: they are not told the load or the temperature. Each law's three "
+                "runs are one batch.",
     groups=(
         Group(_egr("quasi_continuous", "s2"), _rob_labels("quasi-continuous"), _ROB_VALUES, surface="s2"),
         Group(_egr("super_twisting", "s2"), _rob_labels("super-twisting"), _ROB_VALUES, surface="s2"),
     ),
-    metrics=("time_response_s", "chattering_rad", "rms_error_rad", "overshoot_pct", "control_tv_per_s",
-             "control_energy"),
+    metrics=("time_response_s", "rise_time_s", "chattering_rad", "hold_error_mean_rad", "hold_error_peak_rad",
+             "command_chattering", "rms_error_rad", "overshoot_pct", "control_tv_per_s"),
     figures=(
         FigureSpec("fig8_quasi_continuous_robustness.png", _rob_labels("quasi-continuous"),
                    "Quasi-continuous on S2: nominal, load, 100 degC", "Figure 8"),
@@ -228,15 +311,27 @@ EGR_ROBUSTNESS = Experiment(
     ),
     claims=tuple(
         Claim(f"{name}: {cond} leaves the tracking as it was", "no noticeable deflection", "ratio_below",
-              "rms_error_rad", (f"{name} {cond}", f"{name} nominal"), 1.25,
-              why="a law whose gain does not cover the extra torque or the weaker motor loses accuracy")
+              "rms_error_rad", (f"{name} {cond}", f"{name} nominal"), 1.25, also=("hold_error_mean_rad",),
+              why="judged on the RMS error and on the steady hold error (the RMS is the steps' transients', "
+                  "the hold error shows a deflection that stays); a law whose gain does not cover the extra "
+                  "torque or the weaker motor loses accuracy")
         for name in ("quasi-continuous", "super-twisting") for cond in ("25 mN m load", "100 degC")
     ),
 )
 
 
-def _sea(law: str, case: str, trajectory: str) -> Scenario:
-    return Scenario(plant="sea", law=law, trajectory=trajectory, plant_params={"param_set": case, "enable_de": True})
+SEA_X0_RAD = 0.2
+"""x_r(0) of both SEA references (seed 002 eqs. 23 and 25): the load starts there, at rest."""
+PBSMC_NARROW = {"phi_l_rad": 0.05}
+"""Remark 1 of seed 002 asks for a tanh "infinitely close to sign". The default width (4.8 rad) makes PBSMC a
+linear cascade; 0.05 rad is the narrowest of 4.8, 0.05, 0.02, 0.01, 0.005 rad that stays stable at 1 kHz with
+the other widths at their defaults (docs/sea_and_spherical.md)."""
+
+
+def _sea(law: str, case: str, trajectory: str, **plant: Any) -> Scenario:
+    gains = PBSMC_NARROW if law == "pbsmc" else {}
+    return Scenario(plant="sea", law=law, trajectory=trajectory, law_params=dict(gains),
+                    plant_params={"param_set": case, "theta_l0_rad": SEA_X0_RAD, **plant})
 
 
 _DE = {"plant.de_amplitude_rad_s2": (0.0, 10.0)}
@@ -249,7 +344,10 @@ def _sea_labels(name: str) -> tuple[str, str]:
 _SEA_LAWS = (("pbsmc", "PBSMC"), ("pid", "PID"), ("backstepping", "backstepping"))
 _SEA_SURFACE = {"pbsmc": "s1", "pid": "s2", "backstepping": "s2"}
 """The sliding variable each SEA law reports: PBSMC its own s1 = e1 (rad), the others the shared S2 (rad/s)."""
-_AFTER = "max |e| is taken from t = 1 s on (the paper's plots start from x_r(0) = 0.2 rad away from rest)"
+_AFTER = "max |e| over the whole run: the load starts on the reference, x(0) = x_r(0) = 0.2 rad"
+_PID_GAINS = "the PID gains are not in the paper; ours are a reading (docs/laws.md)"
+_PID_SWEEP = ("kp", "ki", "kd", "kv")
+_BS_SWEEP = ("c1", "c2", "c3", "c4")
 
 SEA_CASE1 = Experiment(
     key="sea_case1",
@@ -259,10 +357,11 @@ SEA_CASE1 = Experiment(
     description="Table 1 parameters, reference x_r'' = 10 sin(pi t) - 5 x_r - 2 x_r', torque limit 50 N m; "
                 "each law without and with the external disturbance dE = 10 sin(2 pi t) on the load "
                 "acceleration (one batch per law: dE amplitude 0 and 10 rad/s^2).",
-    groups=tuple(Group(_sea(law, "case1", "sea_case1"), _sea_labels(name), _DE, surface=_SEA_SURFACE[law])
+    groups=tuple(Group(_sea(law, "case1", "sea_case1", enable_de=True), _sea_labels(name), _DE,
+                       surface=_SEA_SURFACE[law])
                  for law, name in _SEA_LAWS),
-    metrics=("max_abs_error_after_1s_rad", "rms_error_rad", "max_abs_error_rad", "control_tv_per_s",
-             "control_energy"),
+    metrics=("max_abs_error_rad", "max_abs_error_after_1s_rad", "rms_error_rad", "control_tv_per_s",
+             "command_chattering", "control_energy"),
     figures=(
         FigureSpec("fig2_sea_case1.png", tuple(name for _, name in _SEA_LAWS),
                    "SEA Case 1 without external disturbance", "Figure 2"),
@@ -270,22 +369,25 @@ SEA_CASE1 = Experiment(
                    "SEA Case 1 with dE = 10 sin(2 pi t)", "Figure 3"),
     ),
     claims=(
-        Claim("PBSMC error within +-0.05 rad", "0.05 rad", "below", "max_abs_error_after_1s_rad", ("PBSMC",), 0.05,
+        Claim("PBSMC error within +-0.05 rad", "0.05 rad", "below", "max_abs_error_rad", ("PBSMC",), 0.05,
               why=_AFTER),
-        Claim("PBSMC error with dE within +-0.07 rad", "0.07 rad", "below", "max_abs_error_after_1s_rad",
+        Claim("PBSMC error with dE within +-0.07 rad", "0.07 rad", "below", "max_abs_error_rad",
               ("PBSMC with dE",), 0.07, why=_AFTER),
-        Claim("PID error exceeds 0.2 rad", "> 0.2 rad", "above", "max_abs_error_after_1s_rad", ("PID",), 0.2,
-              why="the PID gains are not in the paper; ours are a reading (docs/laws.md)"),
-        Claim("PID error with dE exceeds 0.2 rad", "> 0.2 rad", "above", "max_abs_error_after_1s_rad",
-              ("PID with dE",), 0.2, why="the PID gains are not in the paper; ours are a reading (docs/laws.md)"),
-        Claim("backstepping with dE: error above 0.08 rad", "> 0.08 rad", "above", "max_abs_error_after_1s_rad",
-              ("backstepping with dE",), 0.08, why="the backstepping gains are not in the paper"),
+        Claim("PID error exceeds 0.2 rad", "> 0.2 rad", "above", "max_abs_error_rad", ("PID",), 0.2,
+              why=_PID_GAINS, sweep=Sweep("PID gain scale", "PID", _PID_SWEEP)),
+        Claim("PID error with dE exceeds 0.2 rad", "> 0.2 rad", "above", "max_abs_error_rad",
+              ("PID with dE",), 0.2, why=_PID_GAINS, sweep=Sweep("PID gain scale", "PID with dE", _PID_SWEEP)),
+        Claim("backstepping with dE: error above 0.08 rad", "> 0.08 rad", "above", "max_abs_error_rad",
+              ("backstepping with dE",), 0.08, why="the backstepping gains are not in the paper",
+              sweep=Sweep("backstepping gain scale", "backstepping with dE", _BS_SWEEP, (0.5, 0.75, 1.0, 1.5, 2.0))),
         Claim("PBSMC < backstepping < PID (without dE)", "ordering of Figure 2b", "order",
-              "max_abs_error_after_1s_rad", ("PBSMC", "backstepping", "PID")),
-        Claim("PBSMC < backstepping < PID (with dE)", "ordering of Figure 3b", "order", "max_abs_error_after_1s_rad",
-              ("PBSMC with dE", "backstepping with dE", "PID with dE")),
+              "max_abs_error_rad", ("PBSMC", "backstepping", "PID"), why=_PID_GAINS,
+              sweep=Sweep("PID gain scale", "PID", _PID_SWEEP)),
+        Claim("PBSMC < backstepping < PID (with dE)", "ordering of Figure 3b", "order", "max_abs_error_rad",
+              ("PBSMC with dE", "backstepping with dE", "PID with dE"), why=_PID_GAINS,
+              sweep=Sweep("PID gain scale", "PID with dE", _PID_SWEEP)),
         Claim("PBSMC's command varies most", "fluctuates significantly", "order", "control_tv_per_s",
-              ("PID", "PBSMC")),
+              ("PID", "PBSMC"), why=_PID_GAINS, sweep=Sweep("PID gain scale", "PID", _PID_SWEEP)),
     ),
 )
 
@@ -294,46 +396,58 @@ SEA_CASE2 = Experiment(
     seed="002",
     title="SEA Case 2: the same laws on the second parameter set (seed 002, Figure 4)",
     description="Table 2 parameters (damped), reference x_r'' = 8 sin(2 pi t) - 5 x_r - 2 x_r', no dE.",
-    groups=tuple(Group(Scenario(plant="sea", law=law, trajectory="sea_case2", plant_params={"param_set": "case2"}),
-                       (name,), surface=_SEA_SURFACE[law]) for law, name in _SEA_LAWS),
-    metrics=("max_abs_error_after_1s_rad", "rms_error_rad", "control_tv_per_s", "control_energy"),
+    groups=tuple(Group(_sea(law, "case2", "sea_case2"), (name,), surface=_SEA_SURFACE[law]) for law, name in _SEA_LAWS),
+    metrics=("max_abs_error_rad", "max_abs_error_after_1s_rad", "rms_error_rad", "control_tv_per_s",
+             "control_energy"),
     figures=(FigureSpec("fig4_sea_case2.png", tuple(name for _, name in _SEA_LAWS), "SEA Case 2", "Figure 4"),),
     claims=(
-        Claim("PBSMC tracks best on Case 2", "smallest error", "order", "max_abs_error_after_1s_rad",
-              ("PBSMC", "backstepping")),
-        Claim("PBSMC better than PID on Case 2", "smallest error", "order", "max_abs_error_after_1s_rad",
-              ("PBSMC", "PID")),
+        Claim("PBSMC tracks best on Case 2", "smallest error", "order", "max_abs_error_rad",
+              ("PBSMC", "backstepping"), why="the backstepping gains are not in the paper",
+              sweep=Sweep("backstepping gain scale", "backstepping", _BS_SWEEP, (0.5, 0.75, 1.0, 1.5, 2.0))),
+        Claim("PBSMC better than PID on Case 2", "smallest error", "order", "max_abs_error_rad",
+              ("PBSMC", "PID"), why=_PID_GAINS, sweep=Sweep("PID gain scale", "PID", _PID_SWEEP)),
     ),
 )
 
 _NO_NUMBERS = "the paper gives no inertias, gains or reference: ours are documented choices (docs/sea_and_spherical.md)"
 
+_SMC_SWEEP = Sweep("SMC switching gain K scale (K = 400 rad/s^2 at 1)", "SMC", ("gain",), (0.125, 0.25, 0.5, 1.0, 2.0))
+SMC_PAPER = {"switching": "sign"}
+"""Seed 000's classical SMC: u = u_eq + K sgn(S) with a fixed K (eqs. 13, 16, 17), no boundary layer. The paper
+gives neither K nor lambda: K is the law's default, lambda the shared lambda_per_s = 100 1/s."""
+
 SPHERICAL = Experiment(
     key="spherical",
     seed="000",
     title="Spherical motor: adaptive (gain-scheduled) SMC against classical SMC (seed 000, Figures 3-5)",
-    description="3-DOF spherical motor, step references on the three angles; the classical law with equivalent "
-                "control and the adaptive law of eqs. 31-48.",
+    description="3-DOF spherical motor, step references on the three angles; the classical law as the paper writes "
+                "it (equivalent control plus K sgn(S), fixed K, eqs. 13-17; lambda = 100 1/s) and the adaptive law "
+                "of eqs. 31-48.",
     groups=(
         Group(Scenario(plant="spherical", law="adaptive_smc", trajectory="step"), ("adaptive SMC",), surface="s2"),
-        Group(Scenario(plant="spherical", law="smc", trajectory="step"), ("SMC",), surface="s2"),
+        Group(Scenario(plant="spherical", law="smc", trajectory="step", law_params=dict(SMC_PAPER)), ("SMC",),
+              surface="s2"),
     ),
-    metrics=("rise_time_s", "overshoot_pct", "rms_error_rad", "control_tv_per_s", "control_energy"),
+    metrics=("rise_time_s", "time_response_s", "overshoot_pct", "hold_error_mean_rad", "command_chattering",
+             "rms_error_rad", "control_tv_per_s", "control_energy"),
     figures=(FigureSpec("fig3_spherical.png", ("adaptive SMC", "SMC"), "Adaptive SMC and SMC", "Figures 3-5"),),
     claims=(
         Claim("adaptive SMC rise time", "0.4 s", "value", "rise_time_s", ("adaptive SMC",), 0.4, why=_NO_NUMBERS),
-        Claim("SMC rise time", "0.6 s", "value", "rise_time_s", ("SMC",), 0.6, why=_NO_NUMBERS),
+        Claim("SMC rise time", "0.6 s", "value", "rise_time_s", ("SMC",), 0.6, why=_NO_NUMBERS, sweep=_SMC_SWEEP),
         Claim("adaptive SMC overshoot", "1.3 %", "value", "overshoot_pct", ("adaptive SMC",), 1.3, factor=2.0,
               why=_NO_NUMBERS),
-        Claim("SMC overshoot", "4.9 %", "value", "overshoot_pct", ("SMC",), 4.9, factor=2.0, why=_NO_NUMBERS),
+        Claim("SMC overshoot", "4.9 %", "value", "overshoot_pct", ("SMC",), 4.9, factor=2.0, why=_NO_NUMBERS,
+              sweep=_SMC_SWEEP),
         Claim("adaptive rises faster", "0.4 < 0.6 s", "order", "rise_time_s", ("adaptive SMC", "SMC"),
-              why=_NO_NUMBERS),
+              why=_NO_NUMBERS, sweep=_SMC_SWEEP),
         Claim("adaptive overshoots less", "1.3 < 4.9 %", "order", "overshoot_pct", ("adaptive SMC", "SMC"),
-              why=_NO_NUMBERS),
+              why=_NO_NUMBERS, sweep=_SMC_SWEEP),
         Claim("adaptive chatters less (total variation of the torque)", "less chattering", "order",
-              "control_tv_per_s", ("adaptive SMC", "SMC"), why=_NO_NUMBERS),
+              "control_tv_per_s", ("adaptive SMC", "SMC"), why=_NO_NUMBERS, sweep=_SMC_SWEEP),
+        Claim("adaptive chatters less (command chattering in the holds)", "less chattering", "order",
+              "command_chattering", ("adaptive SMC", "SMC"), why=_NO_NUMBERS, sweep=_SMC_SWEEP),
         Claim("adaptive uses less energy", "less energy", "order", "control_energy", ("adaptive SMC", "SMC"),
-              why=_NO_NUMBERS),
+              why=_NO_NUMBERS, sweep=_SMC_SWEEP),
     ),
 )
 

@@ -34,9 +34,11 @@ from smc_control.analysis.experiments import (
     Experiment,
     Group,
     Progress,
-    evaluate_claim,
+    Sweep,
     format_metric,
+    judge_claim,
     scenario_command,
+    sweep_scenario,
 )
 from smc_control.analysis.plots import Trace, batch_member, plot_runs
 from smc_control.cli_util import ArgumentParser, UsageError
@@ -223,12 +225,49 @@ def run_experiment(exp: Experiment, *, scale: float = 1.0, ros: bool = False, ou
             plot_runs(traces, out_dir / fig.file, title=f"{fig.title} (this project; paper: {fig.paper_figure})")
             outcome.figures.append((fig.file, fig.title, fig.paper_figure))
     metrics = {lab: r.metrics for lab, r in outcome.runs.items()}
+    swept: dict[Sweep, list[dict[str, Any] | None]] = {}
     for claim in exp.claims:
-        ours, ok, line = evaluate_claim(claim, metrics)
-        outcome.claims.append({"text": claim.text, "paper": claim.paper, "ours": ours, "agrees": ok,
-                               "verdict": line, "why": claim.why, "metric": claim.metric,
-                               "runs": list(claim.runs)})
+        judged = judge_claim(claim, metrics)
+        entry = {"text": claim.text, "paper": claim.paper, "why": claim.why, "metric": claim.metric,
+                 "runs": list(claim.runs), **judged}
+        if claim.sweep is not None and not ros and judged["agrees"] is not None:
+            if claim.sweep not in swept:
+                swept[claim.sweep] = _run_sweep(outcome.runs[claim.sweep.run], claim.sweep, outcome.notes)
+            entry.update(_judge_sweep(claim, metrics, swept[claim.sweep]))
+        outcome.claims.append(entry)
     return outcome
+
+
+def _run_sweep(base: RunOutcome, sweep: Sweep, notes: list[str]) -> list[dict[str, Any] | None]:
+    """The metrics of ``base``'s run at every scale of ``sweep`` (None where a run failed)."""
+    out: list[dict[str, Any] | None] = []
+    for scale in sweep.scales:
+        try:
+            sc = sweep_scenario(replace(base.scenario, duration_s=base.duration_s), sweep, scale)
+            out.append(_metrics(run(sc)))
+        except Exception as err:
+            notes.append(f"{sweep.what} x{scale:g} on {sweep.run}: {type(err).__name__}: {err}")
+            out.append(None)
+    return out
+
+
+def _judge_sweep(claim: Any, metrics: Mapping[str, Mapping[str, Any]],
+                 swept: Sequence[Mapping[str, Any] | None]) -> dict[str, Any]:
+    """The claim judged at every scale of its sweep; not determinable when the verdict changes along it."""
+    sweep = claim.sweep
+    rows = []
+    for scale, m in zip(sweep.scales, swept, strict=True):
+        if m is None:
+            rows.append({"scale": scale, "ours": "-", "agrees": None})
+            continue
+        judged = judge_claim(claim, {**metrics, sweep.run: m})
+        rows.append({"scale": scale, "ours": judged["ours"], "agrees": judged["agrees"]})
+    verdicts = {r["agrees"] for r in rows if r["agrees"] is not None}
+    if len(verdicts) > 1:
+        return {"agrees": None, "determinable": False, "sweep": rows, "sweep_what": sweep.what, "sweep_run": sweep.run,
+                "verdict": f"the verdict changes with the {sweep.what} (gains the paper does not give), see the "
+                           "sweep below"}
+    return {"sweep": rows, "sweep_what": sweep.what, "sweep_run": sweep.run}
 
 
 # -- writing -----------------------------------------------------------------------------------------------
@@ -243,7 +282,16 @@ def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]
     return lines
 
 
-_MARK = {True: "agrees", False: "**differs**", None: "not computed"}
+def _mark(claim: Mapping[str, Any]) -> str:
+    if claim["agrees"] is None:
+        return "not computed" if claim.get("determinable", True) else "*not determinable*"
+    return "agrees" if claim["agrees"] else "**differs**"
+
+
+def _sweep_line(c: Mapping[str, Any]) -> str:
+    word = {True: "agrees", False: "differs", None: "not computed"}
+    cells = "; ".join(f"x{r['scale']:g}: {r['ours']} ({word[r['agrees']]})" for r in c["sweep"])
+    return f"{c['sweep_what']} on {c['sweep_run']}: {cells}"
 
 
 def _experiment_md(o: ExperimentOutcome) -> list[str]:
@@ -261,7 +309,7 @@ def _experiment_md(o: ExperimentOutcome) -> list[str]:
     lines += _md_table(["run", *exp.metrics, "note"], rows)
     lines += ["", "The paper's figures beside this project's:", ""]
     lines += _md_table(["the paper says", "paper", "this project", "verdict"],
-                       [[c["text"], c["paper"], c["ours"], f"{_MARK[c['agrees']]}: {c['verdict']}"]
+                       [[c["text"], c["paper"], c["ours"], f"{_mark(c)}: {c['verdict']}"]
                         for c in o.claims])
     differs = [c for c in o.claims if c["agrees"] is False]
     if differs:
@@ -269,6 +317,15 @@ def _experiment_md(o: ExperimentOutcome) -> list[str]:
         for c in differs:
             why = f" {c['why'][0].upper()}{c['why'][1:]}." if c["why"] else ""
             lines.append(f"- {c['text']}: the paper {c['paper']}, here {c['ours']}.{why}")
+            if c.get("sweep"):
+                lines.append(f"  The same at every scale of the sweep: {_sweep_line(c)}.")
+    undetermined = [c for c in o.claims if c["agrees"] is None and not c.get("determinable", True)]
+    if undetermined:
+        lines += ["", "Not determinable from the paper:", ""]
+        for c in undetermined:
+            lines.append(f"- {c['text']}: {c['verdict']}.")
+            if c.get("sweep"):
+                lines.append(f"  {_sweep_line(c)}.")
     if o.figures:
         lines.append("")
         for file, title, paper_fig in o.figures:
@@ -294,10 +351,13 @@ def _durations(o: ExperimentOutcome) -> str:
 
 
 def claim_counts(outcomes: Sequence[ExperimentOutcome]) -> dict[str, int]:
-    counts = {"agree": 0, "differ": 0, "not_computed": 0}
+    counts = {"agree": 0, "differ": 0, "not_determinable": 0, "not_computed": 0}
     for o in outcomes:
         for c in o.claims:
-            key = "agree" if c["agrees"] is True else "differ" if c["agrees"] is False else "not_computed"
+            if c["agrees"] is None:
+                key = "not_computed" if c.get("determinable", True) else "not_determinable"
+            else:
+                key = "agree" if c["agrees"] else "differ"
             counts[key] += 1
     return counts
 
@@ -313,11 +373,11 @@ def write_report(outcomes: Sequence[ExperimentOutcome], out_dir: Path, *, scale:
         f"Generated by `smc report` on {time.strftime('%Y-%m-%d %H:%M')}, {mode}; runs {scale:g} x their "
         f"trajectory's length; {wall_s:.1f} s of wall time.",
         "",
-        f"Claims checked: {counts['agree']} agree, {counts['differ']} differ, {counts['not_computed']} could not "
-        "be computed. Every difference has a line under its table. The papers' numbers come from their text "
-        "(see the checked reading of the seeds, shared/notes/models.md, summarized in docs/); "
-        "where a paper gives no number the "
-        "project's choices are documented in docs/.",
+        f"Claims checked: {counts['agree']} agree, {counts['differ']} differ, {counts['not_determinable']} are not "
+        f"determinable from the paper, {counts['not_computed']} could not be computed. Every difference has a "
+        "line under its table, every claim that is not determinable the sweep that shows it. The papers' numbers "
+        "come from their text (see the checked reading of the seeds, shared/notes/models.md, summarized in docs/); "
+        "where a paper gives no number the project's choices are documented in docs/.",
         "",
     ]
     if scale < 1.0:
@@ -387,7 +447,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     failed = [f"{o.experiment.key}/{lab}" for o in outcomes for lab in o.failed]
     summary = (f"{len(outcomes)} experiments, {sum(len(o.runs) for o in outcomes)} runs "
                f"({len(failed)} failed), claims: {counts['agree']} agree, {counts['differ']} differ, "
-               f"{counts['not_computed']} not computed; {wall:.1f} s")
+               f"{counts['not_determinable']} not determinable, {counts['not_computed']} not computed; {wall:.1f} s")
     progress.done(summary)
     for name in failed:
         print(f"smc report: run {name} failed", file=sys.stderr)
