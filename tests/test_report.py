@@ -13,9 +13,11 @@ import pytest
 from smc_control.analysis import report_cmd
 from smc_control.analysis.experiments import (
     EXPERIMENTS,
+    Cause,
     Claim,
     Progress,
     Sweep,
+    cause_scenario,
     evaluate_claim,
     format_metric,
     judge_claim,
@@ -176,3 +178,25 @@ def test_sweep_scales_the_laws_gains_from_their_defaults() -> None:
     assert swept.law_params["kp"] == pytest.approx(200.0)
     assert swept.law_params["kd"] == pytest.approx(2.0 * 29.96)  # the law's default kd
     assert sc.law_params == {"kp": 100.0}
+
+
+def test_a_cause_reruns_the_claims_run_with_its_changes() -> None:
+    sc = Scenario(plant="egr", law="super_twisting", trajectory="egr_benchmark", config={"surface": "s2"},
+                  plant_params={"temperature_c": 100.0})
+    cause = Cause("an encoder", "st", (("plant.encoder_resolution_rad", 1e-3), ("model.temperature_c", 100.0)))
+    changed = cause_scenario(sc, cause)
+    assert changed.plant_params == {"temperature_c": 100.0, "encoder_resolution_rad": 1e-3}
+    assert changed.model_params == {"temperature_c": 100.0}
+    assert sc.plant_params == {"temperature_c": 100.0}
+    with pytest.raises(ValueError, match=r"SCOPE\.NAME"):
+        cause_scenario(sc, Cause("bad", "st", (("encoder_resolution_rad", 1e-3),)))
+
+
+def test_the_ideal_sensor_difference_comes_with_the_encoder_run(tmp_path: Path) -> None:
+    """Seed 001's 5 mrad: ours with the ideal sensor is far below; the 12-bit encoder run is the cause shown."""
+    assert report_cmd.main(["--out", str(tmp_path), "--duration-scale", "0.25", "--only", "egr_benchmark"]) == 0
+    claims = json.loads((tmp_path / "report.json").read_text())["experiments"]["egr_benchmark"]["claims"]
+    st = next(c for c in claims if c["text"] == "super-twisting on S2: chattering")
+    assert st["agrees"] is False and st["cause"]["agrees"] is True
+    assert "encoder_resolution_rad" in st["cause"]["command"]
+    assert "The run that shows the cause" in (tmp_path / "report.md").read_text()

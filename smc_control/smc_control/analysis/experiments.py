@@ -23,8 +23,8 @@ from typing import Any, Literal, TextIO
 
 from smc_control.simulator import Scenario
 
-__all__ = ["EXPERIMENTS", "Claim", "Experiment", "FigureSpec", "Group", "Progress", "Sweep", "evaluate_claim",
-           "judge_claim", "sweep_scenario"]
+__all__ = ["EXPERIMENTS", "Cause", "Claim", "Experiment", "FigureSpec", "Group", "Progress", "Sweep",
+           "cause_scenario", "evaluate_claim", "judge_claim", "sweep_scenario"]
 
 
 @dataclass(frozen=True)
@@ -73,6 +73,17 @@ class Sweep:
 
 
 @dataclass(frozen=True)
+class Cause:
+    """The run that shows what a difference comes from: the claim's run ``run`` again with ``changes``
+    (scoped names, ``plant.NAME``, ``law.NAME``, ``config.NAME``, ``model.NAME``, ``trajectory.NAME``),
+    the claim judged on it."""
+
+    what: str
+    run: str
+    changes: tuple[tuple[str, Any], ...]
+
+
+@dataclass(frozen=True)
 class Claim:
     """A statement of the paper, checked on this project's metrics.
 
@@ -99,6 +110,7 @@ class Claim:
     readings: tuple[str, ...] = ()
     also: tuple[str, ...] = ()
     sweep: Sweep | None = None
+    cause: Cause | None = None
 
 
 @dataclass(frozen=True)
@@ -217,6 +229,22 @@ def sweep_scenario(sc: Scenario, sweep: Sweep, scale: float) -> Scenario:
     return replace(sc, law_params=law_params)
 
 
+_SCENARIO_SCOPES = {"plant": "plant_params", "law": "law_params", "config": "config", "model": "model_params",
+                    "trajectory": "trajectory_params"}
+
+
+def cause_scenario(sc: Scenario, cause: Cause) -> Scenario:
+    """``sc`` with the changes of ``cause`` (ValueError on an unknown scope)."""
+    scoped = {scope: dict(getattr(sc, attr)) for scope, attr in _SCENARIO_SCOPES.items()}
+    for name, value in cause.changes:
+        scope, dot, bare = name.partition(".")
+        if not dot or scope not in scoped:
+            raise ValueError(f"cause {cause.what!r}: {name!r} is not SCOPE.NAME with SCOPE in {', '.join(scoped)}")
+        scoped[scope][bare] = value
+    return replace(sc, plant_params=scoped["plant"], law_params=scoped["law"], config=scoped["config"],
+                   model_params=scoped["model"], trajectory_params=scoped["trajectory"])
+
+
 # -- the experiments ----------------------------------------------------------------------------------------
 
 _TR = ("the paper does not define its time response: it is read here as the 5 % settling time and as the "
@@ -262,7 +290,9 @@ EGR_BENCHMARK = Experiment(
               0.100, why=_TR, readings=_RT),
         Claim("super-twisting on S2: chattering", "about 5 mrad", "value", "chattering_rad", ("super-twisting S2",),
               0.005, factor=2.0, why="the simulated sensor is ideal by default (plant encoder_resolution_rad = 0, "
-              "no noise): the paper's 5 mrad includes its real encoder; " + _BENCH),
+              "no noise): the paper's 5 mrad includes its real encoder; " + _BENCH,
+              cause=Cause("a 12-bit encoder (2 pi / 4096 = 1.534 mrad a count), the run otherwise the same",
+                          "super-twisting S2", (("plant.encoder_resolution_rad", 2.0 * math.pi / 4096),))),
         Claim("twisting on S1: chattering", "a level as high as 0.1 rad", "value", "chattering_rad", ("twisting S1",),
               0.1, factor=2.0, why="an observed level, compared as a level (within a factor 2); S1 needs dS1/dt "
               "from the differentiator, and the paper's level is its hardware's (encoder, valve)"),

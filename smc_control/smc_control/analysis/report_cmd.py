@@ -35,6 +35,7 @@ from smc_control.analysis.experiments import (
     Group,
     Progress,
     Sweep,
+    cause_scenario,
     format_metric,
     judge_claim,
     scenario_command,
@@ -234,6 +235,8 @@ def run_experiment(exp: Experiment, *, scale: float = 1.0, ros: bool = False, ou
             if claim.sweep not in swept:
                 swept[claim.sweep] = _run_sweep(outcome.runs[claim.sweep.run], claim.sweep, outcome.notes)
             entry.update(_judge_sweep(claim, metrics, swept[claim.sweep]))
+        if claim.cause is not None and not ros:
+            entry["cause"] = _run_cause(claim, outcome.runs[claim.cause.run], metrics, outcome.notes)
         outcome.claims.append(entry)
     return outcome
 
@@ -249,6 +252,20 @@ def _run_sweep(base: RunOutcome, sweep: Sweep, notes: list[str]) -> list[dict[st
             notes.append(f"{sweep.what} x{scale:g} on {sweep.run}: {type(err).__name__}: {err}")
             out.append(None)
     return out
+
+
+def _run_cause(claim: Any, base: RunOutcome, metrics: Mapping[str, Mapping[str, Any]],
+               notes: list[str]) -> dict[str, Any]:
+    """The claim judged on its cause's run (``base`` with the cause's changes)."""
+    cause = claim.cause
+    sc = cause_scenario(replace(base.scenario, duration_s=base.duration_s), cause)
+    out: dict[str, Any] = {"what": cause.what, "run": cause.run, "command": scenario_command(sc, base.duration_s)}
+    try:
+        judged = judge_claim(claim, {**metrics, cause.run: _metrics(run(sc))})
+    except Exception as err:
+        notes.append(f"{cause.what} on {cause.run}: {type(err).__name__}: {err}")
+        return {**out, "ours": "-", "agrees": None}
+    return {**out, "ours": judged["ours"], "agrees": judged["agrees"]}
 
 
 def _judge_sweep(claim: Any, metrics: Mapping[str, Mapping[str, Any]],
@@ -319,6 +336,11 @@ def _experiment_md(o: ExperimentOutcome) -> list[str]:
             lines.append(f"- {c['text']}: the paper {c['paper']}, here {c['ours']}.{why}")
             if c.get("sweep"):
                 lines.append(f"  The same at every scale of the sweep: {_sweep_line(c)}.")
+            if c.get("cause"):
+                cause = c["cause"]
+                word = {True: "agrees", False: "still differs", None: "not computed"}[cause["agrees"]]
+                lines.append(f"  The run that shows the cause, {cause['what']}: {cause['ours']} ({word}); "
+                             f"`{cause['command']}`.")
     undetermined = [c for c in o.claims if c["agrees"] is None and not c.get("determinable", True)]
     if undetermined:
         lines += ["", "Not determinable from the paper:", ""]
