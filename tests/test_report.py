@@ -11,7 +11,18 @@ import matplotlib.image as mpimg
 import pytest
 
 from smc_control.analysis import report_cmd
-from smc_control.analysis.experiments import EXPERIMENTS, Claim, Progress, evaluate_claim, format_metric
+from smc_control.analysis.experiments import (
+    EXPERIMENTS,
+    Cause,
+    Claim,
+    Progress,
+    Sweep,
+    cause_scenario,
+    evaluate_claim,
+    format_metric,
+    judge_claim,
+    sweep_scenario,
+)
 from smc_control.analysis.report_cmd import ros_command
 from smc_control.simulator import Scenario
 
@@ -125,3 +136,67 @@ def test_report_end_to_end_on_the_shortened_setup(tmp_path: Path, capsys: pytest
             if c["agrees"] is False:
                 assert f"- {c['text']}: the paper {c['paper']}, here {c['ours']}." in md
     assert "Shortened set-up" in md
+
+
+def test_a_term_read_two_ways_is_determinable_only_when_both_readings_agree() -> None:
+    claim = Claim("time response", "100 ms", "value", "time_response_s", ("st",), 0.100, readings=("rise_time_s",))
+    both = judge_claim(claim, {"st": {"time_response_s": 0.11, "rise_time_s": 0.09}})
+    assert both["agrees"] is True and both["determinable"]
+    neither = judge_claim(claim, {"st": {"time_response_s": 0.5, "rise_time_s": 0.01}})
+    assert neither["agrees"] is False and neither["determinable"]
+    split = judge_claim(claim, {"st": {"time_response_s": 0.11, "rise_time_s": 0.01}})
+    assert split["agrees"] is None and not split["determinable"]
+    assert "settling: agrees" in split["verdict"] and "rise: differs" in split["verdict"]
+    missing = judge_claim(claim, {"st": {"time_response_s": 0.11}})
+    assert missing["agrees"] is None and missing["determinable"]  # not computed, not undetermined
+
+
+def test_a_robustness_claim_must_hold_on_the_hold_error_too() -> None:
+    claim = Claim("load changes nothing", "no deflection", "ratio_below", "rms_error_rad", ("load", "nominal"), 1.25,
+                  also=("hold_error_mean_rad",))
+    same = {"load": {"rms_error_rad": 1.0, "hold_error_mean_rad": 1e-3},
+            "nominal": {"rms_error_rad": 1.0, "hold_error_mean_rad": 1e-3}}
+    assert judge_claim(claim, same)["agrees"] is True
+    deflected = {**same, "load": {"rms_error_rad": 1.02, "hold_error_mean_rad": 5e-3}}  # RMS blind, the hold not
+    assert judge_claim(claim, deflected)["agrees"] is False
+
+
+def test_a_claim_whose_verdict_changes_along_its_gain_sweep_is_not_determinable() -> None:
+    sweep = Sweep("PID gain scale", "PID", ("kp",), (0.5, 1.0, 2.0))
+    claim = Claim("PID error exceeds 0.2 rad", "> 0.2 rad", "above", "e", ("PID",), 0.2, sweep=sweep)
+    metrics = {"PID": {"e": 0.1}}
+    flips = report_cmd._judge_sweep(claim, metrics, [{"e": 0.3}, {"e": 0.1}, {"e": 0.05}])
+    assert flips["agrees"] is None and flips["determinable"] is False
+    assert [r["agrees"] for r in flips["sweep"]] == [True, False, False]
+    steady = report_cmd._judge_sweep(claim, metrics, [{"e": 0.15}, {"e": 0.1}, None])
+    assert "agrees" not in steady and [r["agrees"] for r in steady["sweep"]] == [False, False, None]
+
+
+def test_sweep_scales_the_laws_gains_from_their_defaults() -> None:
+    sc = Scenario(plant="sea", law="pid", trajectory="sea_case1", law_params={"kp": 100.0})
+    swept = sweep_scenario(sc, Sweep("PID gain scale", "PID", ("kp", "kd")), 2.0)
+    assert swept.law_params["kp"] == pytest.approx(200.0)
+    assert swept.law_params["kd"] == pytest.approx(2.0 * 29.96)  # the law's default kd
+    assert sc.law_params == {"kp": 100.0}
+
+
+def test_a_cause_reruns_the_claims_run_with_its_changes() -> None:
+    sc = Scenario(plant="egr", law="super_twisting", trajectory="egr_benchmark", config={"surface": "s2"},
+                  plant_params={"temperature_c": 100.0})
+    cause = Cause("an encoder", "st", (("plant.encoder_resolution_rad", 1e-3), ("model.temperature_c", 100.0)))
+    changed = cause_scenario(sc, cause)
+    assert changed.plant_params == {"temperature_c": 100.0, "encoder_resolution_rad": 1e-3}
+    assert changed.model_params == {"temperature_c": 100.0}
+    assert sc.plant_params == {"temperature_c": 100.0}
+    with pytest.raises(ValueError, match=r"SCOPE\.NAME"):
+        cause_scenario(sc, Cause("bad", "st", (("encoder_resolution_rad", 1e-3),)))
+
+
+def test_the_ideal_sensor_difference_comes_with_the_encoder_run(tmp_path: Path) -> None:
+    """Seed 001's 5 mrad: ours with the ideal sensor is far below; the 12-bit encoder run is the cause shown."""
+    assert report_cmd.main(["--out", str(tmp_path), "--duration-scale", "0.25", "--only", "egr_benchmark"]) == 0
+    claims = json.loads((tmp_path / "report.json").read_text())["experiments"]["egr_benchmark"]["claims"]
+    st = next(c for c in claims if c["text"] == "super-twisting on S2: chattering")
+    assert st["agrees"] is False and st["cause"]["agrees"] is True
+    assert "encoder_resolution_rad" in st["cause"]["command"]
+    assert "The run that shows the cause" in (tmp_path / "report.md").read_text()
