@@ -18,6 +18,22 @@ from make_core_metrics import current_metrics  # noqa: E402
 
 REL, ABS = 0.01, 1.0e-6
 
+CHANGED_ON_PURPOSE: dict[str, str] = {
+    "egr_robustness/quasi-continuous 100 degC": "the law's model is the nominal plant (issue 12), not R(100 degC)",
+    "egr_robustness/quasi-continuous 25 mN m load": "the law's model is the nominal plant (issue 12), without the load",
+    "egr_robustness/super-twisting 100 degC": "the law's model is the nominal plant (issue 12), not R(100 degC)",
+    "sea_case1/*": "the load starts on the reference, x(0) = x_r(0) (issue 12); PBSMC with Remark 1's narrow layer",
+    "sea_case2/*": "the load starts on the reference, x(0) = x_r(0) (issue 12); PBSMC with Remark 1's narrow layer",
+    "spherical/SMC": "seed 000's classical SMC as the paper writes it: sgn with a fixed K (issue 12)",
+}
+"""Runs whose scenario the reproduction's second round changed after the golden file was made: their metrics
+measure another experiment, not the core, and are left out (the rest must still match). Metrics added since the
+capture (hold error, command chattering) have no golden value and are not compared either."""
+
+
+def _changed_on_purpose(key: str, label: str) -> bool:
+    return f"{key}/{label}" in CHANGED_ON_PURPOSE or f"{key}/*" in CHANGED_ON_PURPOSE
+
 
 def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
     if isinstance(value, dict):
@@ -37,7 +53,6 @@ def differences(golden: dict[str, Any], current: dict[str, Any]) -> list[str]:
     _flatten("", golden, g)
     _flatten("", current, c)
     bad = [f"{k}: missing now" for k in sorted(set(g) - set(c))]
-    bad += [f"{k}: new metric" for k in sorted(set(c) - set(g))]
     for key in sorted(set(g) & set(c)):
         a, b = g[key], c[key]
         if isinstance(a, str) or a is None or b is None:
@@ -55,6 +70,7 @@ def test_the_comparison_catches_a_moved_metric() -> None:
     assert differences(golden, {"e": {"run": {"rms_error_rad": 0.0506, "chattering_rad": 1e-5}}})
     assert differences(golden, {"e": {"run": {"rms_error_rad": 0.05, "chattering_rad": 1e-5 + 5e-7}}}) == []
     assert differences(golden, {"e": {"run": {"rms_error_rad": 0.05}}})
+    assert differences(golden, {"e": {"run": {"rms_error_rad": 0.05, "chattering_rad": 1e-5, "new": 1.0}}}) == []
 
 
 def test_core_matches_golden_metrics() -> None:
@@ -66,6 +82,8 @@ def test_core_matches_golden_metrics() -> None:
     bad = []
     for key, runs in doc["experiments"].items():
         for label, golden in runs.items():
+            if _changed_on_purpose(key, label):
+                continue
             moved = differences(golden, now.get(key, {}).get(label, {}))
             alone = doc["scalar_runs"].get(key, {}).get(label)
             if moved and alone is not None and not differences(alone, now[key][label]):
