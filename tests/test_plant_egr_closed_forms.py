@@ -23,7 +23,7 @@ from typing import Any
 
 import pytest
 
-from smc_plant_sim.plants.egr import EgrPlant, egr_params
+from smc_plant_sim.plants.egr import EGR_PARAM_SETS, EgrPlant
 
 DT = 1.0e-3
 K_A = 13.82e-3 * 27.5  # N m/A at the output shaft
@@ -70,7 +70,7 @@ def test_closed_forms_have_table_1s_values() -> None:
 def opening_voltage(temperature_c: float, *, level_rad: float = 1.0e-3, seconds: float = 8.0) -> float:
     """The voltage at which the valve, under a slow ramp from 0.9 to 1.1 x V_break (2.5 % a second, quasi-static),
     first passes ``level_rad`` open: 55 elastic bristle deflections, it is sliding."""
-    plant = EgrPlant(egr_params(temperature_c=temperature_c))
+    plant = EgrPlant(replace(EGR_PARAM_SETS["recommended"], temperature_c=temperature_c))
     v_break = breakaway_v(temperature_c)
     n = round(seconds / DT)
     for k in range(n):
@@ -97,7 +97,8 @@ def test_breakaway_scales_with_the_winding_resistance() -> None:
 @pytest.mark.parametrize("temperature_c", [20.0, 100.0])
 def test_frictionless_hold_voltage(temperature_c: float) -> None:
     theta0 = 0.5
-    plant = EgrPlant(replace(egr_params(initial_position_rad=theta0, temperature_c=temperature_c), **FRICTIONLESS))
+    plant = EgrPlant(replace(EGR_PARAM_SETS["recommended"], initial_position_rad=theta0, temperature_c=temperature_c,
+                             **FRICTIONLESS))
     states = run_const(plant, hold_v(theta0, temperature_c), 3.0)
     assert max(abs(s[0] - theta0) for s in states) < 1e-9  # an equilibrium: it does not move at all
     # 5 % more voltage: it moves to the closed form's new balance (slow pole 1.45 1/s: 6 s leaves 2e-5 rad)
