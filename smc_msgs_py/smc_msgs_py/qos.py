@@ -15,7 +15,8 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["LOOP_READ", "PUBLISH", "PUBLISH_DEPTH", "RECORD", "REFERENCE_READ", "SLOW_PUBLISH"]
+__all__ = ["LOCKSTEP_PUBLISH", "LOOP_READ", "PUBLISH", "PUBLISH_DEPTH", "RECORD", "REFERENCE_READ", "SLOW_PUBLISH",
+           "publish_profile"]
 
 PUBLISH_DEPTH = 10
 
@@ -58,3 +59,22 @@ RECORD = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
 )
 """A recorder's readers: reliable and deep enough for a second of 1 kHz traffic."""
+
+LOCKSTEP_PUBLISH = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=5000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+"""Writers of the experiment's topics in lockstep mode. A recorder's reader can match a writer some time after the
+graph shows it subscribed (DDS discovery runs pairwise); a volatile writer then never sends it the first samples,
+and two runs' bags differ by them. Transient local with 5 s of sim time of history hands a late reader what it
+missed (the recorder's adaptive QoS asks for transient local when every writer offers it)."""
+
+
+def publish_profile(lockstep: bool, slow: bool = False) -> QoSProfile:
+    """The writer profile of an experiment topic: :data:`LOCKSTEP_PUBLISH` in lockstep, else :data:`PUBLISH`
+    (:data:`SLOW_PUBLISH` for the slow topics)."""
+    if lockstep:
+        return LOCKSTEP_PUBLISH
+    return SLOW_PUBLISH if slow else PUBLISH

@@ -249,8 +249,8 @@ class ControllerNode(Node):
         self._state_wire = FixedArrayWire(self._state_msg, self._state_layout.size)
         self._cmd_msg = make_command_msg(self.plant.input_mode, self.n_inputs)
         self._cmd_wire = FixedArrayWire(self._cmd_msg, self.n_inputs)
-        self._cmd_pub = self.create_publisher(Float64MultiArray, "~/commands", qos.PUBLISH)
-        self._state_pub = self.create_publisher(Float64MultiArray, "~/state", qos.PUBLISH)
+        self._cmd_pub = self.create_publisher(Float64MultiArray, "~/commands", qos.publish_profile(self.lockstep))
+        self._state_pub = self.create_publisher(Float64MultiArray, "~/state", qos.publish_profile(self.lockstep))
         self.create_subscription(Float64MultiArray, topics.relative(topics.REFERENCE), self._on_reference,
                                  qos.REFERENCE_READ)
         self.create_subscription(JointState, topics.relative(topics.JOINT_STATES), self._on_state,

@@ -278,8 +278,10 @@ class PlantNode(Node):
         self._js_wire = JointStateWire(self.plant.joint_names)
         self._diag_layout = plant_diagnostics_layout(self.n_inputs)
         self._diag_msg = make_record_msg(self._diag_layout)
-        self._js_pub = self.create_publisher(JointState, topics.relative(topics.JOINT_STATES), qos.PUBLISH)
-        self._diag_pub = self.create_publisher(Float64MultiArray, "~/diagnostics", qos.SLOW_PUBLISH)
+        self._js_pub = self.create_publisher(JointState, topics.relative(topics.JOINT_STATES),
+                                             qos.publish_profile(self.lockstep))
+        self._diag_pub = self.create_publisher(Float64MultiArray, "~/diagnostics",
+                                               qos.publish_profile(self.lockstep, slow=True))
         self._cmd_sub = self.create_subscription(Float64MultiArray, str(values["command_topic"]),
                                  self._ls_on_command if self.lockstep else self._on_command,
                                  LOCKSTEP_READ if self.lockstep else qos.LOOP_READ)

@@ -149,9 +149,9 @@ class ReferenceNode(Node):
         self.origin_ns: int | None = int(values["start_time_ns"]) or None
         self._now_clock = self.get_clock()
         self.previews = 0
-        self._pub = self.create_publisher(Float64MultiArray, _REFERENCE, qos.SLOW_PUBLISH)
-        self._state_sub = None
         self.lockstep = bool(values["lockstep"])
+        self._pub = self.create_publisher(Float64MultiArray, _REFERENCE, qos.publish_profile(self.lockstep, slow=True))
+        self._state_sub = None
         if self.lockstep:
             self._setup_lockstep(values)
         elif self.origin_ns is None and bool(values["auto_start"]):
