@@ -38,11 +38,11 @@ def test_two_benches_in_namespaces_a_and_b_share_a_domain_without_mixing(tmp_pat
     """Stands for two ``ros2 launch smc_control egr_benchmark.launch.py namespace:=a`` / ``namespace:=b`` on one
     ROS_DOMAIN_ID, then ``ros2 bag info`` of each bag: each holds only its bench's topics and one controller,
     and both track as well as a bench alone. Lockstep (each bench on its own /NS/clock): the RMS equals the lone
-    run's within 10 % (deterministic: equal). Real time, the two benches share two loaded cores: both track,
-    within 50 % of the lone run (measured here under the other sessions' load, RMS in rad: a 0.072 against 0.052
-    alone (b not measured); a 0.057, b 0.054 against 0.052; a 0.055, b 0.058 against 0.050)."""
-    more = ("--lockstep",) if mode == "lockstep" else ()
-    tolerance = 0.10 if mode == "lockstep" else 0.50
+    run's within 10 % (deterministic: equal). Real time, every bench composed (``--composed``: one process, about
+    0.8 of a core, docs/timing.md; two benches of four processes each need more than the machine's two cores):
+    both track within 10 % of the lone run."""
+    more = ("--lockstep",) if mode == "lockstep" else ("--composed",)
+    tolerance = 0.10
     lone = tmp_path / "lone"
     done = subprocess.run(_run_args(lone, fresh_domain_id, "solo", *more), capture_output=True, text=True, timeout=180,
                           check=False)
