@@ -2,8 +2,9 @@
 
 Three short experiments over real DDS (localhost, a domain of this module's own): two lockstep runs of the same
 scenario, one with a process per node and one composed (every node in one process, ``smc run --composed``), and
-one real-time run. No timing is asserted: lockstep results must not depend on timing at all, and
-the real-time run is compared on a tracking metric with a documented tolerance (docs/timing.md).
+one real-time run, composed (its steps get a fresh command far more often than with a process per node on this
+2-core machine: 3 % without one against 23 %, docs/timing.md). No timing is asserted: lockstep results must not
+depend on timing at all, and the real-time run is compared on a tracking metric with a documented tolerance.
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory, module_domain_id: int) -> Ite
     tmp = tmp_path_factory.mktemp("lockstep")
     origin_a = _run(tmp / "lock_a", True, 0.0, composed=False)
     _run(tmp / "lock_b", True, 0.0, composed=True)
-    _run(tmp / "realtime", False, 0.0, composed=False)
+    _run(tmp / "realtime", False, 0.0, composed=True)
     yield Runs(tmp / "lock_a", tmp / "lock_b", tmp / "realtime", origin_a)
 
 
