@@ -140,6 +140,11 @@ class Executor:
     def __enter__(self) -> Executor:
         from distributed import Client, LocalCluster
 
+        # distributed's own callbacks can fail while a Ctrl-C interrupts a blocking call (seen here: a NameError in
+        # distributed.utils.sync's cancel, logged by tornado with a traceback); what went wrong with the work itself
+        # reaches this process through its futures, so tornado's application log is kept to critical errors
+        logging.getLogger("tornado.application").setLevel(logging.CRITICAL)
+
         if self.scheduler is None:
             # the worker processes inherit an ignored SIGINT: Ctrl-C (sent to the whole process group) is for
             # this process, which cancels the work and closes the cluster; the workers do not print tracebacks
