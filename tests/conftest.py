@@ -1,11 +1,11 @@
 """Shared fixtures: keep every ROS process of the test run on this machine, in its own domain, logging to tmp.
 
 * At session start this process's environment gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (unless set),
-  ``ROS_LOG_DIR`` in the session's tmp folder, and a ``ROS_DOMAIN_ID`` in 1..100 (or ``SMC_TEST_DOMAINS``)
+  ``ROS_LOG_DIR`` in the session's tmp folder, and a ``ROS_DOMAIN_ID`` in 1..232 (or ``SMC_TEST_DOMAINS``)
   derived from the pid and the pytest-xdist worker (so parallel sessions and workers do not share a domain).
   Child processes inherit them.
 * :func:`fresh_domain_id` gives a test a domain of its own (the next one after the session's, wrapping in
-  1..100), and points this process's environment at it for the test's duration; :func:`module_domain_id` does
+  1..232), and points this process's environment at it for the test's duration; :func:`module_domain_id` does
   the same for a module.
 * Fast DDS shared-memory files left in ``/dev/shm`` by processes that were killed are removed after every test
   that used a fresh domain, and at the end of the session (only files whose owner is dead).
@@ -23,11 +23,13 @@ import pytest
 
 
 def _domain_range() -> tuple[int, int]:
-    """1..100, or ``SMC_TEST_DOMAINS=LO-HI`` (within 1..232) so that test runs side by side never share a domain."""
+    """1..232 (every domain Fast DDS's default ports allow: a killed node's participant lingers in its domain until
+    its lease ends, so the longer before a domain comes round again the better), or ``SMC_TEST_DOMAINS=LO-HI``
+    (within 1..232) so that test runs side by side never share a domain."""
     text = os.environ.get("SMC_TEST_DOMAINS", "")
     match = re.fullmatch(r"(\d+)-(\d+)", text.strip())
     if not match:
-        return 1, 100
+        return 1, 232
     lo, hi = int(match.group(1)), int(match.group(2))
     if not 1 <= lo <= hi <= 232:
         raise pytest.UsageError(f"SMC_TEST_DOMAINS={text!r}: want LO-HI within 1-232")
