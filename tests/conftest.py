@@ -50,7 +50,7 @@ def _worker_index() -> int:
 
 
 def session_domain_id(pid: int | None = None, worker: int | None = None) -> int:
-    """A domain in 1..100 (never 0) from the process id and the xdist worker index."""
+    """A domain in DOMAIN_LO..DOMAIN_HI (never 0) from the process id and the xdist worker index."""
     pid = os.getpid() if pid is None else pid
     worker = _worker_index() if worker is None else worker
     span = DOMAIN_HI - DOMAIN_LO + 1
