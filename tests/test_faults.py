@@ -244,10 +244,15 @@ def test_restarted_controller_starts_from_fresh_measurements(fault_run: FaultRun
     stamp = state["stamp_s"][:, 0]
     i = _first_record_after(state, fault_run.controller_restart_ns)
     resumed = _events(diag, "commands_resumed")
-    t_resumed = [t for t in diag["stamp_s"][resumed, 0] if fault_run.controller_restart_ns * 1e-9 < t < stamp[i] + 1]
-    assert t_resumed, "the plant saw no command from the restarted controller"
-    print(f"restarted controller: its records of the first {max(0.0, stamp[i] - t_resumed[0]) * 1e3:.1f} ms are not in "
-          "the bag (recorder discovery of the new publisher)")
+    # the plant may take its commands only some time after the new controller's first record: until the killed
+    # controller's endpoint leaves the graph, the plant sees two command sources and keeps its safe output
+    t_resumed = [t for t in diag["stamp_s"][resumed, 0]
+                 if fault_run.controller_restart_ns < t * 1e9 < fault_run.plant_kill_ns]
+    stamp_ns = np.round(diag["stamp_s"][:, 0] * 1e9).astype(np.int64)
+    assert t_resumed, "the plant saw no command from the restarted controller; " + _event_timeline(diag, stamp_ns,
+                                                                                                   fault_run)
+    print(f"restarted controller: first record {(stamp[i] - fault_run.controller_restart_ns * 1e-9) * 1e3:.1f} ms "
+          f"after the restart, the plant's commands resumed {(t_resumed[0] - stamp[i]) * 1e3:+.1f} ms after it")
     from smc_control.scenario import make_plant
 
     plant = make_plant("egr")

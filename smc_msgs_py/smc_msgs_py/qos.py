@@ -15,8 +15,8 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["LOCKSTEP_PUBLISH", "LOOP_READ", "PUBLISH", "PUBLISH_DEPTH", "RECORD", "REFERENCE_READ", "SLOW_PUBLISH",
-           "publish_profile"]
+__all__ = ["LOCKSTEP_PUBLISH", "LOCKSTEP_READ", "LOCKSTEP_REFERENCE_READ", "LOOP_READ", "PUBLISH", "PUBLISH_DEPTH",
+           "RECORD", "REFERENCE_READ", "SLOW_PUBLISH", "publish_profile", "reference_read"]
 
 PUBLISH_DEPTH = 10
 
@@ -70,6 +70,34 @@ LOCKSTEP_PUBLISH = QoSProfile(
 graph shows it subscribed (DDS discovery runs pairwise); a volatile writer then never sends it the first samples,
 and two runs' bags differ by them. Transient local with 5 s of sim time of history hands a late reader what it
 missed (the recorder's adaptive QoS asks for transient local when every writer offers it)."""
+
+
+LOCKSTEP_READ = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+"""The loop's readers in lockstep mode (controller on ``/joint_states``, plant on the controller's commands and
+state). Reliable: a lost sample or answer would stall the handshake (only one sample is ever in flight, so nothing
+queues). Transient local, like the writers: discovery runs pairwise, so a reader can match its writer after the
+first sample was sent; a volatile reader would never get it, the plant would wait for the answer until its
+timeout and the run would start one period late."""
+
+LOCKSTEP_REFERENCE_READ = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=REFERENCE_READ.depth,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+"""The reference reader in lockstep mode: transient local, so that a controller matched late still gets the first
+preview (sim time stands still until the first sample is answered, so no later preview would come)."""
+
+
+def reference_read(lockstep: bool) -> QoSProfile:
+    """A reader profile of the reference preview: :data:`LOCKSTEP_REFERENCE_READ` in lockstep, else
+    :data:`REFERENCE_READ`."""
+    return LOCKSTEP_REFERENCE_READ if lockstep else REFERENCE_READ
 
 
 def publish_profile(lockstep: bool, slow: bool = False) -> QoSProfile:

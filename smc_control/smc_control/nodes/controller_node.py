@@ -90,7 +90,6 @@ from smc_msgs_py.ros_params import (
     with_changes,
 )
 from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, from_mapping
-from smc_plant_sim.nodes.plant_node import LOCKSTEP_READ
 from smc_plant_sim.plants.base import Plant
 from smc_plant_sim.registry import PLANTS, plant_class
 
@@ -252,9 +251,9 @@ class ControllerNode(Node):
         self._cmd_pub = self.create_publisher(Float64MultiArray, "~/commands", qos.publish_profile(self.lockstep))
         self._state_pub = self.create_publisher(Float64MultiArray, "~/state", qos.publish_profile(self.lockstep))
         self.create_subscription(Float64MultiArray, topics.relative(topics.REFERENCE), self._on_reference,
-                                 qos.REFERENCE_READ)
+                                 qos.reference_read(self.lockstep))
         self.create_subscription(JointState, topics.relative(topics.JOINT_STATES), self._on_state,
-                                 LOCKSTEP_READ if self.lockstep else qos.LOOP_READ)
+                                 qos.LOCKSTEP_READ if self.lockstep else qos.LOOP_READ)
         self._setup_input_checks()
         self.steps = 0
         self.steps_stale_reference = 0

@@ -43,9 +43,11 @@ The monitor is a small rclpy node in its own context (no global ``rclpy.init``),
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import math
 import os
 import signal
+import tempfile
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -119,6 +121,40 @@ class OccupiedError(ParameterError):
     """Another experiment's nodes are in the namespace on the domain: nothing was started (``smc run`` exit 2)."""
 
 
+class BenchLock:
+    """An exclusive lock on (domain, namespace) held by one ``smc run`` of this machine for its whole life.
+
+    Two runs into one namespace on one domain on this machine are refused at once, whatever DDS discovery has
+    shown yet (on a loaded machine it can take seconds to show a running bench's nodes). The lock is a
+    ``flock`` on a file in the temporary folder, so the kernel releases it when the holder exits or is killed;
+    the file says who holds it. Nodes started by other means (``ros2 run``, another machine on the subnet) are
+    found by the graph check of :meth:`_Monitor.occupant`.
+    """
+
+    FOLDER = Path(tempfile.gettempdir()) / "smc_run_locks"
+
+    def __init__(self, domain_id: int, namespace: str) -> None:
+        self.FOLDER.mkdir(mode=0o1777, exist_ok=True)
+        tag = namespace.strip("/").replace("/", ".") or "root"
+        self.path = self.FOLDER / f"domain{domain_id}.{tag}.lock"
+        self._fd: int | None = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = ""
+            with contextlib.suppress(OSError):
+                holder = os.pread(self._fd, 200, 0).decode(errors="replace").strip()
+            self.release()
+            raise BlockingIOError(holder or "an smc run of this machine") from None
+        os.ftruncate(self._fd, 0)
+        os.pwrite(self._fd, f"smc run pid {os.getpid()}".encode(), 0)
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor releases the flock
+            self._fd = None
+
+
 @dataclass
 class ExperimentSpec:
     """What to run. ``params`` holds user overrides ``{node: {name: text or value}}``."""
@@ -133,7 +169,7 @@ class ExperimentSpec:
     params: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     domain_id: int | None = None
     start_delay_s: float = 1.0
-    origin_timeout_s: float = 30.0
+    origin_timeout_s: float = 90.0  # start-up of four Python processes: seconds when quiet, 30 s seen under load
     record: bool = True
     lockstep: bool = False
     """Deterministic sim-time mode (docs/timing.md): the plant publishes /clock and waits for each answer."""
@@ -446,12 +482,12 @@ class _Monitor:
         """The experiment nodes (plant, controller, reference, recorder) already in the bench's namespace, after
         watching the graph for ``wait_s`` (DDS discovery of the nodes already running)."""
         names = {self.fqn(n) for n in NODE_MODULES}
-        own = self.fqn(self.node.get_name())
         deadline = time.monotonic() + wait_s
+
         def found() -> list[str]:
-            # another experiment's nodes, or the monitor of an `smc run` that started earlier than this one
-            return [n for n in self.nodes_in_namespace()
-                    if n in names or (n.rpartition("/")[2].startswith(MONITOR_PREFIX) and n < own)]
+            # another experiment's nodes (an `smc run` of this machine that has not started its nodes yet holds the
+            # bench's BenchLock; its monitor is no sign: a killed one shows in the graph until its lease ends)
+            return [n for n in self.nodes_in_namespace() if n in names]
 
         while not found() and time.monotonic() < deadline:
             self.spin(0.05)
@@ -519,46 +555,47 @@ class _Monitor:
     def now_ns(self) -> int:
         return int(self.node.get_clock().now().nanoseconds)
 
+    RESEND_S = 1.0
+    """A parameter request unanswered after this long is sent again (until the call's timeout): a service
+    server can show in the graph before its request reader has matched this client's writer, and a request sent
+    then is lost (more likely on a loaded machine). Setting or getting parameters again is harmless."""
+
+    def _call(self, srv_type: Any, node: str, service: str, request: Any, timeout_s: float) -> Any:
+        """The response of the node's ``~/service`` (SetParameters, GetParameters), or ExperimentError."""
+        key = f"{node}/{service}"
+        client = self._clients.get(key)
+        if client is None:
+            client = self._clients[key] = self.node.create_client(srv_type, f"{self.fqn(node)}/{service}")
+        deadline = time.monotonic() + timeout_s
+        while not client.service_is_ready():
+            if time.monotonic() > deadline:
+                raise ExperimentError(f"/{node}/{service} did not appear within {timeout_s:g} s")
+            self.executor.spin_once(timeout_sec=0.02)
+        while True:
+            future = client.call_async(request)
+            resend = min(deadline, time.monotonic() + self.RESEND_S)
+            while not future.done() and time.monotonic() < resend:
+                self.executor.spin_once(timeout_sec=0.02)
+            if future.done():
+                return future.result()
+            client.remove_pending_request(future)
+            if time.monotonic() >= deadline:
+                raise ExperimentError(f"/{node}/{service} did not answer within {timeout_s:g} s")
+
     def set_parameters(self, node: str, values: Mapping[str, Any], timeout_s: float = 5.0) -> list[tuple[bool, str]]:
         from rcl_interfaces.srv import SetParameters
         from rclpy.parameter import Parameter
 
-        client = self._clients.get(node)
-        if client is None:
-            client = self._clients[node] = self.node.create_client(SetParameters, f"{self.fqn(node)}/set_parameters")
-        deadline = time.monotonic() + timeout_s
-        while not client.service_is_ready():
-            if time.monotonic() > deadline:
-                raise ExperimentError(f"/{node}/set_parameters did not appear within {timeout_s:g} s")
-            self.executor.spin_once(timeout_sec=0.02)
         msgs = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
-        request = SetParameters.Request(parameters=msgs)
-        future = client.call_async(request)
-        while not future.done():
-            if time.monotonic() > deadline:
-                raise ExperimentError(f"/{node}/set_parameters did not answer within {timeout_s:g} s")
-            self.executor.spin_once(timeout_sec=0.02)
-        return [(bool(r.successful), str(r.reason)) for r in future.result().results]
+        answer = self._call(SetParameters, node, "set_parameters", SetParameters.Request(parameters=msgs), timeout_s)
+        return [(bool(r.successful), str(r.reason)) for r in answer.results]
 
     def get_parameters(self, node: str, names: Sequence[str], timeout_s: float = 5.0) -> dict[str, Any]:
         from rcl_interfaces.srv import GetParameters
         from rclpy.parameter import parameter_value_to_python
 
-        key = node + "/get"
-        client = self._clients.get(key)
-        if client is None:
-            client = self._clients[key] = self.node.create_client(GetParameters, f"{self.fqn(node)}/get_parameters")
-        deadline = time.monotonic() + timeout_s
-        while not client.service_is_ready():
-            if time.monotonic() > deadline:
-                raise ExperimentError(f"/{node}/get_parameters did not appear within {timeout_s:g} s")
-            self.executor.spin_once(timeout_sec=0.02)
-        future = client.call_async(GetParameters.Request(names=list(names)))
-        while not future.done():
-            if time.monotonic() > deadline:
-                raise ExperimentError(f"/{node}/get_parameters did not answer within {timeout_s:g} s")
-            self.executor.spin_once(timeout_sec=0.02)
-        return {n: parameter_value_to_python(v) for n, v in zip(names, future.result().values, strict=True)}
+        answer = self._call(GetParameters, node, "get_parameters", GetParameters.Request(names=list(names)), timeout_s)
+        return {n: parameter_value_to_python(v) for n, v in zip(names, answer.values, strict=True)}
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=1.0)
@@ -578,6 +615,7 @@ class Experiment:
         self._extra_args: list[str] = []
         self.exit_codes: dict[str, int] = {}
         self.monitor: _Monitor | None = None
+        self._lock: BenchLock | None = None
         self._start_sent = False
         self.finished_wall_s: float | None = None
         self.lockstep_sim_s = 0.0
@@ -609,6 +647,14 @@ class Experiment:
         self.stop()
 
     def start(self) -> None:
+        """Start the nodes (or raise, having started nothing or stopped what it started)."""
+        try:
+            self._start()
+        except BaseException:
+            self.stop()
+            raise
+
+    def _start(self) -> None:
         spec = self.spec
         try:
             check_output_paths(spec)
@@ -626,14 +672,18 @@ class Experiment:
         # sections by fully qualified node name (the file applies to this bench's nodes only)
         write_params_file(self.run_dir / "params.yaml",
                           {topics.node_fqn(k, ns).lstrip("/"): v for k, v in params.items()})
+        where = "the root namespace" if ns == "/" else f"namespace {ns}"
+        domain = spec.domain_id if spec.domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
+        names = [topics.node_fqn(n, ns) for n in NODE_MODULES]
+        try:
+            self._lock = BenchLock(domain, ns)
+        except BlockingIOError as err:
+            raise OccupiedError(f"another experiment is running in {where} on domain {domain}: {', '.join(names)} "
+                                f"of {err}; choose another --namespace or --domain-id") from None
         self.monitor = _Monitor(spec.domain_id, sim_time=spec.lockstep, namespace=ns,
                                 description=fault_mod.encode(self.description()))
         occupied = self.monitor.occupant(spec.discovery_wait_s)
         if occupied:
-            self.monitor.close()
-            self.monitor = None
-            where = "the root namespace" if ns == "/" else f"namespace {ns}"
-            domain = spec.domain_id if spec.domain_id is not None else os.environ.get("ROS_DOMAIN_ID", "0")
             raise OccupiedError(f"another experiment is running in {where} on domain {domain}: "
                                 f"{', '.join(occupied)}; choose another --namespace or --domain-id")
         self._extra_args = ["-r", f"__ns:={ns}", "-r", f"/clock:={clock_topic(ns)}"] if ns != "/" else []
@@ -829,6 +879,9 @@ class Experiment:
         if self.monitor is not None:
             self.monitor.close()
             self.monitor = None
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
         return dict(self.exit_codes)
 
     def _mon(self) -> _Monitor:

@@ -62,7 +62,6 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -98,7 +97,7 @@ from smc_msgs_py.schema import FieldSpec, ParameterError, ParamSet, fields_of, f
 from smc_plant_sim.plants.base import Plant
 from smc_plant_sim.registry import PLANTS, plant_class
 
-__all__ = ["CLOCK_TOPIC", "CONDITION_CANDIDATES", "LOCKSTEP_READ", "LOCKSTEP_START_NS", "LOCKSTEP_TIMEOUT_S",
+__all__ = ["CLOCK_TOPIC", "CONDITION_CANDIDATES", "LOCKSTEP_START_NS", "LOCKSTEP_TIMEOUT_S",
            "MAX_CATCH_UP_S", "PlantNode", "build_plant", "main", "plant_parameter_specs"]
 
 LOCKSTEP_START_NS = 1_000_000_000
@@ -108,11 +107,6 @@ LOCKSTEP_START_NS = 1_000_000_000
 LOCKSTEP_TIMEOUT_S = 2.0
 """Lockstep mode: wall time (s) the plant waits for the answer to a sample before it advances anyway with the
 input in force (a controller that skipped a sample must not stall the run; counted in ``lockstep_timeouts``)."""
-
-LOCKSTEP_READ = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                           durability=DurabilityPolicy.VOLATILE)
-"""Lockstep mode: the loop's readers are reliable (a lost sample or answer would stall the handshake; only one
-sample is ever in flight, so nothing queues)."""
 
 CLOCK_TOPIC = "/clock"
 
@@ -284,7 +278,7 @@ class PlantNode(Node):
                                                qos.publish_profile(self.lockstep, slow=True))
         self._cmd_sub = self.create_subscription(Float64MultiArray, str(values["command_topic"]),
                                  self._ls_on_command if self.lockstep else self._on_command,
-                                 LOCKSTEP_READ if self.lockstep else qos.LOOP_READ)
+                                 qos.LOCKSTEP_READ if self.lockstep else qos.LOOP_READ)
         self.command_topic = self._cmd_sub.topic_name
         self._setup_input_faults()
         self.command_sources = 0
@@ -536,8 +530,8 @@ class PlantNode(Node):
         # the controller's ~/state beside its ~/commands (the command input's sibling)
         state_topic = self.command_topic.rpartition("/")[0] + "/state"
         self.create_subscription(Float64MultiArray, topics.relative(topics.REFERENCE), self._ls_on_reference,
-                                 qos.REFERENCE_READ)
-        self.create_subscription(Float64MultiArray, state_topic, self._ls_on_record, LOCKSTEP_READ)
+                                 qos.reference_read(True))
+        self.create_subscription(Float64MultiArray, state_topic, self._ls_on_record, qos.LOCKSTEP_READ)
         self._ls_timer = self.create_timer(0.1, self._ls_wall_tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._ls_publish_clock()
 
