@@ -59,6 +59,7 @@ def test_sim_table_without_json() -> None:
         (["--temperature", "50", "--grid", "temperature_c=20,30"], "given twice"),
         (["--grid", "time_scale=1,2"], "not batch axes"),
         (["--grid", "k1=200,300", "--segments"], "--segments is per run"),
+        (["--plant", "sea", "--law", "twisting"], "cannot control plant sea"),
     ],
 )
 def test_sim_refuses_with_exit_code_2(args: list[str], expect: str) -> None:
@@ -115,3 +116,17 @@ def test_the_ros_parameter_name_works_in_smc_sim() -> None:
     grid = json.loads(smc("sim", "--duration", "0.5", "--json", "--grid", "super_twisting.k1=250,300").stdout)
     assert grid[0]["rms_error_rad"] == pytest.approx(out[0], rel=1e-9)
     assert grid[0]["scenario"] == {"law.k1": 250.0}
+
+
+def test_sim_of_the_sea_defaults_to_its_papers_law() -> None:
+    p = smc("sim", "--plant", "sea", "--duration", "0.2", "--json")
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["law"] == "pbsmc"
+
+
+def test_output_into_a_closed_pipe_is_quiet() -> None:
+    """``smc ... | head -1``: the reader leaves early; no BrokenPipeError traceback, the shell's SIGPIPE code."""
+    grid = ",".join(str(20 + i) for i in range(80))  # about 58 kB of JSON: more than the pipe takes at once
+    p = subprocess.run(f"{sys.executable} -m smc_control.cli sim --duration 0.2 --json --grid temperature_c={grid} "
+                       "| head -c 1", shell=True, capture_output=True, text=True, timeout=120, check=False)
+    assert p.stdout == "[" and "Traceback" not in p.stderr and "BrokenPipe" not in p.stderr, p.stderr

@@ -16,6 +16,7 @@ Exit codes: 0 success, 1 a run failed, 2 the command line or a parameter was ref
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -58,7 +59,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ModuleNotFoundError as err:
         print(f"smc {name}: not available in this build ({err})", file=sys.stderr)
         return 2
-    result = handler(rest)
+    try:
+        result = handler(rest)
+        sys.stdout.flush()
+    except BrokenPipeError:  # `smc ... | head`: the reader left; quiet, as a shell tool is
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + 13  # SIGPIPE
     return int(result or 0)
 
 

@@ -50,8 +50,8 @@ TABLE_KEYS = ("time_response_s", "rise_time_s", "overshoot_pct", "chattering_rad
 def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     """The options that describe one scenario (shared by ``smc sim``, ``smc campaign`` and ``smc tune``)."""
     p.add_argument("--plant", default="egr", help=f"one of {', '.join(PLANTS)}")
-    p.add_argument("--law", default=None, help=f"one of {', '.join(LAWS)} (default super_twisting, or the "
-                                              "--params-file's law)")
+    p.add_argument("--law", default=None, help=f"one of {', '.join(LAWS)} (default: the --params-file's law, "
+                                              "else pbsmc for sea and super_twisting for the others)")
     p.add_argument("--surface", default=None, help=f"one of {', '.join(SURFACES)} (default s2)")
     p.add_argument("--trajectory", default=None, help=f"one of {', '.join(TRAJECTORIES)}")
     p.add_argument("--temperature", type=float, default=None, help="winding temperature (degC)")
@@ -78,6 +78,11 @@ def build_parser(prog: str = "smc sim") -> argparse.ArgumentParser:
                    help="a batch axis (repeatable): every combination of the values is one scenario")
     p.add_argument("--workers", type=int, default=None, help="threads for a --grid batch (default: one per core)")
     return p
+
+
+def _default_law(plant: str) -> str:
+    """The law of the plant's paper: PBSMC for the series elastic actuator (seed 002), super-twisting else."""
+    return {"sea": "pbsmc"}.get(plant, "super_twisting")
 
 
 def _default_trajectory(plant: str) -> str:
@@ -212,7 +217,7 @@ def scenario_from_args(ns: argparse.Namespace) -> Scenario:
             from_file["law"] = {}  # the file's gains are for its own law
         for scope, items in from_file.items():
             scopes[scope].update(items)
-    ns.law = ns.law or file_law or "super_twisting"
+    ns.law = ns.law or file_law or _default_law(ns.plant)
     if ns.law not in LAWS:
         raise ParameterError(f"unknown law {ns.law!r}; accepted: {', '.join(LAWS)}")
     traj = ns.trajectory or _default_trajectory(ns.plant)
@@ -277,6 +282,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise UsageError(f"--workers {ns.workers}: must be at least 1")
             return _main_grid(ns, sc, axes)
         result = run(sc)
+    except NotImplementedError as err:  # a law whose surface needs a model the plant does not give
+        print(f"smc sim: law {sc.law} on surface {sc.config.get('surface', 's2')} cannot control plant {sc.plant} "
+              f"({err}); try --law {_default_law(sc.plant)}", file=sys.stderr)
+        return 2
     except (ParameterError, UsageError, ValueError) as err:
         print(f"smc sim: {err}", file=sys.stderr)
         return 2
