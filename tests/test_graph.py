@@ -124,12 +124,15 @@ def test_a_bench_moved_or_renamed_with_ros_args_closes_its_loop(tmp_path: Path, 
         pos = np.array([float(r["position_rad"][0]) for r in late])
         # the valve follows the reference (it moves with it), not resting at its stop
         assert np.ptp(ref) > 0.1 and np.ptp(pos) > 0.5 * np.ptp(ref), (np.ptp(ref), np.ptp(pos))
-        # closed loop, not tracking quality: with a process per node, a loaded machine leaves many steps without
-        # a fresh command (docs/timing.md), so the valve lags; an open loop gives no correlation at all
-        assert np.corrcoef(ref, pos)[0, 1] > 0.5
         last = diags[-1]
         # the plant takes the renamed controller's commands (a few hundred at least: DDS may match them late)
         assert last["commands_accepted"][0] > 300 and last["watchdog_active"][0] == 0.0
+        # and applies exactly what that controller sent (the wiring, not the tracking quality, which a loaded
+        # machine spoils with a process per node: docs/timing.md)
+        sent = {float(r["command"][0]) for r in records}
+        applied = [float(d["applied_input"][0]) for d in diags if d["watchdog_active"][0] == 0.0]
+        # (the last two records left out: their commands' records may still be on their way to this monitor)
+        assert len(applied) >= 6 and all(u in sent for u in applied[-6:-2]), (applied[-6:], len(sent))
         if ns != "/":
             assert {"/x/plant", "/x/controller", "/x/reference"} <= set(mon.nodes_in_namespace())
             # nothing of the bench is left in the root namespace

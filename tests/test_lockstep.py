@@ -28,6 +28,9 @@ RMS_REL_TOL = 0.10
 """Real time vs lockstep: relative tolerance on the RMS tracking error over 0..DURATION_S (the hold and the first
 step of the EGR benchmark; docs/timing.md)."""
 RMS_ABS_TOL_RAD = 2.0e-3
+MAX_STALE_SHARE = 0.10
+"""The real-time comparison needs a machine that keeps the loop: above this share of steps without a fresh
+command (3 % composed on a quiet machine here, over 20 % seen under a load of 9 on 2 cores) it is skipped, saying so."""
 
 
 _UNAVAILABLE = unavailable_reason(ExperimentSpec(lockstep=True))
@@ -123,4 +126,8 @@ def test_lockstep_and_realtime_agree(runs: Runs) -> None:
     RMS_REL_TOL (+ RMS_ABS_TOL_RAD) of the lockstep run (docs/timing.md gives the measured spread)."""
     lock, real = _rms_error(runs.lock_a), _rms_error(runs.realtime)
     assert lock > 0.0
+    share = float(results.diagnostics(runs.realtime)["share_without_fresh_command"][-1, 0])
+    if share > MAX_STALE_SHARE:
+        pytest.skip(f"the machine could not keep the real-time loop: {100 * share:.1f} % of steps without a fresh "
+                    f"command (more than {100 * MAX_STALE_SHARE:g} %); RMS {real:.4f} against {lock:.4f} rad")
     assert abs(real - lock) <= RMS_REL_TOL * lock + RMS_ABS_TOL_RAD, (real, lock)
