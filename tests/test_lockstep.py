@@ -9,6 +9,7 @@ depend on timing at all, and the real-time run is compared on a tracking metric 
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,8 +30,11 @@ RMS_REL_TOL = 0.10
 step of the EGR benchmark; docs/timing.md)."""
 RMS_ABS_TOL_RAD = 2.0e-3
 MAX_STALE_SHARE = 0.10
-"""The real-time comparison needs a machine that keeps the loop: above this share of steps without a fresh
-command (3 % composed on a quiet machine here, over 20 % seen under a load of 9 on 2 cores) it is skipped, saying so."""
+MAX_LOAD_PER_CORE = 1.5
+"""The real-time comparison needs a machine that keeps the loop. It is skipped, saying so, above this share of
+steps without a fresh command (3 % composed on a quiet machine here) or this load average per core (the test
+run itself makes about 1 a core here; under a load of 9 on 2 cores, other work's, the real-time RMS came 22 %
+and 64 % away from lockstep's with 3 to 20 % of steps without a fresh command)."""
 
 
 _UNAVAILABLE = unavailable_reason(ExperimentSpec(lockstep=True))
@@ -43,6 +47,8 @@ class Runs:
     lock_b: Path
     realtime: Path
     origin_a: int
+    load_after_realtime: float
+    """The 1-minute load average just after the real-time run."""
 
 
 def _run(bag: Path, lockstep: bool, start_delay_s: float, composed: bool) -> int:
@@ -61,7 +67,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory, module_domain_id: int) -> Ite
     origin_a = _run(tmp / "lock_a", True, 0.0, composed=False)
     _run(tmp / "lock_b", True, 0.0, composed=True)
     _run(tmp / "realtime", False, 0.0, composed=True)
-    yield Runs(tmp / "lock_a", tmp / "lock_b", tmp / "realtime", origin_a)
+    yield Runs(tmp / "lock_a", tmp / "lock_b", tmp / "realtime", origin_a, os.getloadavg()[0])
 
 
 def _counts(bag: Path) -> dict[str, int]:
@@ -127,7 +133,9 @@ def test_lockstep_and_realtime_agree(runs: Runs) -> None:
     lock, real = _rms_error(runs.lock_a), _rms_error(runs.realtime)
     assert lock > 0.0
     share = float(results.diagnostics(runs.realtime)["share_without_fresh_command"][-1, 0])
-    if share > MAX_STALE_SHARE:
+    cores = os.cpu_count() or 1
+    if share > MAX_STALE_SHARE or runs.load_after_realtime > MAX_LOAD_PER_CORE * cores:
         pytest.skip(f"the machine could not keep the real-time loop: {100 * share:.1f} % of steps without a fresh "
-                    f"command (more than {100 * MAX_STALE_SHARE:g} %); RMS {real:.4f} against {lock:.4f} rad")
+                    f"command (limit {100 * MAX_STALE_SHARE:g} %), load {runs.load_after_realtime:.1f} on {cores} "
+                    f"cores (limit {MAX_LOAD_PER_CORE:g} a core); RMS {real:.4f} against {lock:.4f} rad")
     assert abs(real - lock) <= RMS_REL_TOL * lock + RMS_ABS_TOL_RAD, (real, lock)
