@@ -34,7 +34,7 @@ MAX_LOAD_PER_CORE = 1.5
 """The real-time comparison needs a machine that keeps the loop. It is skipped, saying so, above this share of
 steps without a fresh command (3 % composed on a quiet machine here) or this load average per core (the test
 run itself makes about 1 a core here; under a load of 9 on 2 cores, other work's, the real-time RMS came 22 %
-and 64 % away from lockstep's with 3 to 20 % of steps without a fresh command)."""
+and 64 % away from lockstep's, the first with at most 10 % of steps without a fresh command)."""
 
 
 _UNAVAILABLE = unavailable_reason(ExperimentSpec(lockstep=True))
