@@ -7,12 +7,14 @@ offline simulator does; a SIGTERM to the process closes the bag (metadata writte
 
 from __future__ import annotations
 
+import os
 import signal
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import skip_unless_real_time
 
 from smc_control import bags, simulator
 from smc_control.nodes.bench_node import COMPOSED_ORDER
@@ -53,6 +55,7 @@ def test_composed_bench_shows_the_same_graph_and_tracks(tmp_path: Path, fresh_do
                                  (topics.REFERENCE, topics.REFERENCE_NODE)):
             assert {i.node_name for i in node.get_publishers_info_by_topic(topic)} == {publisher}, topic
         exp.wait_until(DURATION_S + 0.05)
+    load_after = os.getloadavg()[0]
     assert exp.exit_codes == {COMPOSED_PROCESS: 0}, exp.procs[COMPOSED_PROCESS].log_tail()
     counts = {t: s.count for t, s in bags.list_topics(bag).items()}
     assert all(counts.get(t, 0) > 0 for t in topics.EXPERIMENT_TOPICS), counts
@@ -61,6 +64,7 @@ def test_composed_bench_shows_the_same_graph_and_tracks(tmp_path: Path, fresh_do
     sim = simulator.run(simulator.Scenario(plant="egr", law="super_twisting", trajectory="egr_benchmark",
                                            duration_s=DURATION_S, config={"surface": "s2"}))
     offline = _rms(sim.t_s, sim.reference[:, 0], sim.position[:, 0])
+    skip_unless_real_time(bag, load_after, f"RMS {real:.4f} against {offline:.4f} rad offline")
     assert abs(real - offline) <= 0.10 * offline + 2.0e-3, (real, offline)
 
 

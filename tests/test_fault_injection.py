@@ -4,9 +4,10 @@ One run (EGR benchmark, super-twisting on S2, ``command_timeout_s`` 50 ms), thre
 
     t = 0.6 s  controller stopped (SIGSTOP) for 0.4 s: the watchdog trips, the loop closes again after SIGCONT
     t = 1.4 s  controller restarted (SIGKILL, a new process 0.2 s later): trip, then the new controller closes it
-    t = 8.0 s  controller killed: trip, the valve closes on its spring (the safe state), the loop stays open
-               (the restarted controller has 6.4 s to come up: a new interpreter, numba's cached kernels and DDS
-               discovery, which took over 3.4 s on a loaded machine here)
+    t = 12 s   controller killed: trip, the valve closes on its spring (the safe state), the loop stays open
+               (the restarted controller has 10.4 s to come up: a new interpreter, numba's cached kernels and DDS
+               discovery take about 2.6 s of CPU; beside the running bench on a loaded machine they took 4.4 s,
+               and more than 6.4 s once)
 
 The run must go on through all three (exit 0, whole bag); the bag holds the faults; ``smc analyze --json``
 reports each one with trip latencies within the timeout plus a few periods, and the valve closed within 1.5 s.
@@ -36,7 +37,7 @@ TIMEOUT_S = 0.05
 TRIP_SLACK_S = 0.03
 """A trip comes at the first plant tick after the timeout ran out: timeout + one period on a quiet machine; the
 slack covers a loaded one (the fault's own time is taken just after the signal is sent)."""
-FAULTS = ("controller:stop:0.4@0.6", "controller:restart:0.2@1.4", "controller:kill@8")
+FAULTS = ("controller:stop:0.4@0.6", "controller:restart:0.2@1.4", "controller:kill@12")
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +46,7 @@ def fault_run(tmp_path_factory: pytest.TempPathFactory, module_domain_id: int) -
         pytest.skip(f"EGR scenario not available: {_UNAVAILABLE}")
     tmp = tmp_path_factory.mktemp("fault_injection")
     bag = tmp / "bag"
-    cmd = [sys.executable, "-m", "smc_control.cli", "run", "--duration", "9", "--bag", str(bag),
+    cmd = [sys.executable, "-m", "smc_control.cli", "run", "--duration", "13", "--bag", str(bag),
            "--start-delay", "0.3", "--domain-id", str(module_domain_id),
            "--param", f"plant.command_timeout_s={TIMEOUT_S}"]
     for f in FAULTS:
@@ -71,7 +72,7 @@ def test_the_bag_records_each_fault_step(fault_run: dict[str, Any]) -> None:
     steps = [(r["fault"], r["phase"]) for r in records]
     assert steps == [("controller:stop:0.4@0.6", "inject"), ("controller:stop:0.4@0.6", "continue"),
                      ("controller:restart:0.2@1.4", "inject"), ("controller:restart:0.2@1.4", "restart"),
-                     ("controller:kill@8", "inject")]
+                     ("controller:kill@12", "inject")]
     late = [r["t_exp_s"] - r["t_s"] for r in records]
     print(f"fault steps done {min(late) * 1e3:.1f} to {max(late) * 1e3:.1f} ms after their planned times")
     # never early; late only by the monitor's spin step (20 ms) on a quiet machine, more on a loaded one: the
@@ -90,7 +91,7 @@ def test_analyze_reports_trip_safe_and_recovery_times(fault_run: dict[str, Any])
         assert TIMEOUT_S - 0.002 <= f["watchdog_trip_s"] <= TIMEOUT_S + TRIP_SLACK_S, f
     stop, restart, kill = faults
     assert 0.4 <= stop["recovery_s"] <= 0.4 + 0.5, stop
-    assert 0.2 <= restart["recovery_s"] <= 6.4, restart  # a new process: interpreter, kernels, DDS discovery
+    assert 0.2 <= restart["recovery_s"] <= 10.4, restart  # a new process: interpreter, kernels, DDS discovery
     assert kill["recovery_s"] is None
     # the killed controller leaves 0 V: the spring closes the valve, well within 1.5 s, after the trip
     assert kill["safe_s"] is not None and kill["watchdog_trip_s"] < kill["safe_s"] <= 1.5, kill

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import skip_unless_real_time
 
 from smc_control import bags, simulator
 from smc_control.runtime import results
@@ -29,12 +30,6 @@ RMS_REL_TOL = 0.10
 """Real time vs lockstep: relative tolerance on the RMS tracking error over 0..DURATION_S (the hold and the first
 step of the EGR benchmark; docs/timing.md)."""
 RMS_ABS_TOL_RAD = 2.0e-3
-MAX_STALE_SHARE = 0.10
-MAX_LOAD_PER_CORE = 1.5
-"""The real-time comparison needs a machine that keeps the loop. It is skipped, saying so, above this share of
-steps without a fresh command (3 % composed on a quiet machine here) or this load average per core (the test
-run itself makes about 1 a core here; under a load of 9 on 2 cores, other work's, the real-time RMS came 22 %
-and 64 % away from lockstep's, the first with at most 10 % of steps without a fresh command)."""
 
 
 _UNAVAILABLE = unavailable_reason(ExperimentSpec(lockstep=True))
@@ -132,10 +127,5 @@ def test_lockstep_and_realtime_agree(runs: Runs) -> None:
     RMS_REL_TOL (+ RMS_ABS_TOL_RAD) of the lockstep run (docs/timing.md gives the measured spread)."""
     lock, real = _rms_error(runs.lock_a), _rms_error(runs.realtime)
     assert lock > 0.0
-    share = float(results.diagnostics(runs.realtime)["share_without_fresh_command"][-1, 0])
-    cores = os.cpu_count() or 1
-    if share > MAX_STALE_SHARE or runs.load_after_realtime > MAX_LOAD_PER_CORE * cores:
-        pytest.skip(f"the machine could not keep the real-time loop: {100 * share:.1f} % of steps without a fresh "
-                    f"command (limit {100 * MAX_STALE_SHARE:g} %), load {runs.load_after_realtime:.1f} on {cores} "
-                    f"cores (limit {MAX_LOAD_PER_CORE:g} a core); RMS {real:.4f} against {lock:.4f} rad")
+    skip_unless_real_time(runs.realtime, runs.load_after_realtime, f"RMS {real:.4f} against {lock:.4f} rad")
     assert abs(real - lock) <= RMS_REL_TOL * lock + RMS_ABS_TOL_RAD, (real, lock)
