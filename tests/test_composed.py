@@ -80,7 +80,7 @@ def test_sigterm_to_a_composed_bench_with_its_recorder_closes_the_bag(tmp_path: 
         while "control starts" not in proc.log_path.read_text(errors="replace"):
             assert proc.alive() and time.monotonic() < deadline, proc.log_tail()
             time.sleep(0.1)
-        time.sleep(0.5)
+        time.sleep(1.0)
         proc.send(signal.SIGTERM)
         assert proc.wait(15.0), "the composed process ignored SIGTERM"
         assert proc.returncode == 0, proc.log_tail()
@@ -89,4 +89,6 @@ def test_sigterm_to_a_composed_bench_with_its_recorder_closes_the_bag(tmp_path: 
     report = bags.check_bag(bag, (topics.JOINT_STATES, topics.CONTROLLER_STATE))
     assert report.ok, report.summary()
     counts = {t: s.count for t, s in bags.list_topics(bag).items()}
-    assert counts[topics.JOINT_STATES] > 300 and counts[topics.CONTROLLER_COMMANDS] > 300, counts
+    # the loop ran until the signal (1 s of it: about 1000 of each on a quiet machine, 107 in 0.5 s seen at a load
+    # of 8 on 2 cores), and what was received before it is in the bag
+    assert counts[topics.JOINT_STATES] > 50 and counts[topics.CONTROLLER_COMMANDS] > 50, counts
