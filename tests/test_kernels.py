@@ -73,3 +73,30 @@ def test_numba_disable_jit_gives_the_same_run() -> None:
     np.testing.assert_allclose(position, r.position[:, 0], rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(command, r.command[:, 0], rtol=1e-12, atol=1e-12)
     assert np.ptp(position) > 0.1
+
+
+_PRINT_METRICS = ("import json; from smc_control.simulator import Scenario, run; "
+                  "m = run(Scenario(duration_s=3.0)).metrics(); m.pop('wall_s'); print(json.dumps(m))")
+
+
+def _flat(value: object, prefix: str = "") -> dict[str, object]:
+    if isinstance(value, dict):
+        return {k: v for key, item in value.items() for k, v in _flat(item, f"{prefix}/{key}").items()}
+    if isinstance(value, list):
+        return {k: v for i, item in enumerate(value) for k, v in _flat(item, f"{prefix}[{i}]").items()}
+    return {prefix: value}
+
+
+def test_numba_disable_jit_gives_the_same_metrics() -> None:
+    """The metrics kernel (smc_control.metrics) as plain Python: every metric, per segment too, as compiled."""
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    out = subprocess.run([sys.executable, "-c", _PRINT_METRICS], env=env, capture_output=True, text=True,
+                         check=True, timeout=300)
+    plain = json.loads(out.stdout)
+    compiled = json.loads(subprocess.run([sys.executable, "-c", _PRINT_METRICS], capture_output=True, text=True,
+                                         check=True, timeout=300).stdout)
+    assert _flat(plain).keys() == _flat(compiled).keys()
+    for key, value in _flat(plain).items():  # the two runs differ by rounding (the run's own test: 1e-12)
+        want = _flat(compiled)[key]
+        assert value == want if not isinstance(want, float) else value == pytest.approx(want, rel=1e-9), key
+    assert plain["segments"] and plain["time_response_s"] is not None and plain["command_chattering"] > 0.0

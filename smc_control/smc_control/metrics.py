@@ -43,10 +43,12 @@ The error is e = position - reference (rad). Definitions (documented in docs/met
 Multi-joint plants: every error metric is the worst over joints, and ``joints`` holds
 the per-joint values.
 
-:func:`compute_metrics_batch` gives the same metrics for a batch (a trailing batch axis),
-without a Python loop over the scenarios. Its sums run along the time axis in another order than
-numpy's one-dimensional (pairwise) sum, so a batch metric equals the single run's within
-:data:`METRICS_REL_TOL` (relative; the selection metrics, times and maxima, are exact).
+:func:`compute_metrics` and :func:`compute_metrics_batch` (a trailing batch axis) run the same
+compiled kernel (:func:`_run_kernel`: numba, ``cache=True``; plain Python under ``NUMBA_DISABLE_JIT=1``), the
+batch as a ``prange`` loop over its scenarios on numba's threads. Only the dominant frequency of the
+command chattering is computed outside it (numpy's FFT, on the one window and input of the worst
+amplitude). The kernel's sums run one after the other where numpy sums pairwise: a metric equals the
+numpy definition within :data:`METRICS_REL_TOL` (relative; the selection metrics, times and maxima, are exact).
 """
 
 from __future__ import annotations
@@ -56,14 +58,16 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from numba import njit, prange
 
+from smc_plant_sim.kernels import JIT
 from smc_plant_sim.trajectory_base import Segment
 
 __all__ = ["BAND_FRACTION", "HOLD_KEYS", "LARGE_STEP_FRACTION", "METRICS_REL_TOL", "command_chattering",
-           "compute_metrics", "compute_metrics_batch", "hold_metrics", "segment_metrics", "settled_start_s"]
+           "compute_metrics", "compute_metrics_batch", "settled_start_s"]
 
 METRICS_REL_TOL = 1.0e-9
-"""How close a batch's metric is to the same run's :func:`compute_metrics` (rounding of sums of N terms)."""
+"""How close a metric is to its numpy definition (rounding of sums of N terms in another order)."""
 BAND_FRACTION = 0.05
 LARGE_STEP_FRACTION = 0.10
 MIN_SPECTRUM_SAMPLES = 8
@@ -71,54 +75,18 @@ MIN_SPECTRUM_SAMPLES = 8
 FLAT_COMMAND = 1.0e-12
 """A residual below this fraction of the command's size is rounding: its frequency is reported as 0."""
 HOLD_KEYS = ("hold_error_mean_rad", "hold_error_peak_rad", "command_chattering", "command_chattering_hz")
-"""The keys :func:`hold_metrics` adds to the metrics (the steady hold error and the command chattering)."""
+"""The keys the hold metrics add (the steady hold error and the command chattering)."""
 
-
-def _settle_index(err: np.ndarray, band: float) -> int | None:
-    """First index after which |err| stays within band (None: never)."""
-    outside = np.nonzero(np.abs(err) > band)[0]
-    if outside.size == 0:
-        return 0
-    last = int(outside[-1]) + 1
-    return last if last < err.size else None
-
-
-def segment_metrics(t_s: np.ndarray, ref: np.ndarray, pos: np.ndarray, seg: Segment,
-                    large_step: float) -> dict[str, Any]:
-    """Metrics of one segment of one joint (step, hold, ramp or smooth)."""
-    mask = (t_s >= seg.t_start_s) & (t_s < seg.t_end_s)
-    idx = np.nonzero(mask)[0]
-    out: dict[str, Any] = {"kind": seg.kind, "t_start_s": seg.t_start_s, "t_end_s": seg.t_end_s,
-                           "step_rad": seg.step_rad, "joint": seg.joint}
-    if idx.size < 2:
-        return out
-    t = t_s[idx]
-    e = pos[idx] - ref[idx]
-    out["rms_error_rad"] = float(np.sqrt(np.mean(e**2)))
-    out["max_abs_error_rad"] = float(np.max(np.abs(e)))
-    if seg.kind in ("step", "hold"):
-        size = abs(seg.step_rad)
-        settle_t: float | None = None
-        if size > 0.0:
-            k = _settle_index(e, BAND_FRACTION * size)
-            settle_t = None if k is None else float(t[k] - seg.t_start_s)
-            out["time_response_s"] = settle_t if settle_t is not None else float(seg.t_end_s - seg.t_start_s)
-            out["settled"] = settle_t is not None
-            direction = np.sign(seg.step_rad)
-            start_val = pos[idx[0]]
-            progress = (pos[idx] - start_val) * direction / size
-            r10 = np.nonzero(progress >= 0.1)[0]
-            r90 = np.nonzero(progress >= 0.9)[0]
-            if r10.size and r90.size:
-                out["rise_time_s"] = float(t[r90[0]] - t[r10[0]])
-            out["overshoot_pct"] = float(max(0.0, np.max(e * direction)) / size * 100.0)
-            out["large"] = size >= large_step
-        settled = e[t >= settled_start_s(seg, settle_t)]
-        if settled.size >= 2:
-            out["chattering_rad"] = float(np.max(settled) - np.min(settled))
-            out["hold_error_mean_rad"] = float(np.mean(np.abs(settled)))
-            out["hold_error_peak_rad"] = float(np.max(np.abs(settled)))
-    return out
+_KINDS = {"step": 0, "hold": 1, "ramp": 2, "smooth": 3}
+# the kernel's outputs: per segment (G_*), per joint (J_*, NaN where compute_metrics has None), per run (R_*)
+(G_OK, G_RMS, G_MAX, G_SIZED, G_RESPONSE, G_SETTLED, G_HAS_RISE, G_RISE, G_OVERSHOOT, G_LARGE, G_HELD, G_CHATTER,
+ G_HOLD_MEAN, G_HOLD_PEAK, G_START) = range(15)
+NG = 15
+_JOINT_KEYS = ("time_response_s", "rise_time_s", "overshoot_pct", "chattering_rad", "rms_error_rad",
+               "max_abs_error_rad", "max_abs_error_after_1s_rad", "hold_error_mean_rad", "hold_error_peak_rad")
+NJ = len(_JOINT_KEYS)
+(R_ENERGY, R_TV, R_AMP, R_SEG, R_INPUT, R_SLOPE, R_OFFSET) = range(7)
+NR = 7
 
 
 def settled_start_s(seg: Segment, settle_t: float | None) -> float:
@@ -126,6 +94,197 @@ def settled_start_s(seg: Segment, settle_t: float | None) -> float:
     None: never settled or no step) and the middle of the hold."""
     middle = seg.t_start_s + 0.5 * (seg.t_end_s - seg.t_start_s)
     return max(middle, seg.t_start_s + (settle_t or 0.0))
+
+
+@njit(**JIT)
+def _line(t: np.ndarray, u: np.ndarray) -> tuple[float, float, float]:
+    """(slope, offset, half peak-to-peak of the residual) of u's least-squares line in x = t - t[0]."""
+    n = t.size
+    xm = 0.0
+    um = 0.0
+    for i in range(n):
+        xm += t[i] - t[0]
+        um += u[i]
+    xm /= n
+    um /= n
+    sxx = 0.0
+    sxu = 0.0
+    for i in range(n):
+        dx = (t[i] - t[0]) - xm
+        sxx += dx * dx
+        sxu += dx * (u[i] - um)
+    slope = sxu / sxx if sxx > 0.0 else 0.0
+    offset = um - slope * xm
+    lo = math.inf
+    hi = -math.inf
+    for i in range(n):
+        r = u[i] - (offset + slope * (t[i] - t[0]))
+        lo = min(lo, r)
+        hi = max(hi, r)
+    return slope, offset, 0.5 * (hi - lo)
+
+
+@njit(**JIT)
+def _segment(t_s: np.ndarray, ref: np.ndarray, pos: np.ndarray, cmd: np.ndarray, idx: np.ndarray, kind: int,
+             t0: float, t1: float, step: float, large: float, g: np.ndarray, best: np.ndarray, seg_index: int) -> None:
+    """One segment of one joint (its samples ``idx``: t_start <= t < t_end) into ``g`` (G_* layout, NaN where a key
+    is absent); the command chattering of its settled part into ``best`` (R_AMP.. of the worst so far)."""
+    g[:] = np.nan
+    g[G_OK] = 0.0
+    m = idx.size
+    if m < 2:
+        return
+    g[G_OK] = 1.0
+    t = t_s[idx]
+    e = pos[idx] - ref[idx]
+    g[G_RMS] = math.sqrt(np.sum(e * e) / m)
+    g[G_MAX] = np.max(np.abs(e))
+    if kind > 1:  # ramp, smooth: only the error's size
+        return
+    size = abs(step)
+    settle_t = math.nan
+    if size > 0.0:
+        band = BAND_FRACTION * size
+        k = 0
+        for i in range(m):
+            if abs(e[i]) > band:
+                k = i + 1
+        settled = k < m
+        if settled:
+            settle_t = t[k] - t0
+        g[G_SIZED] = 1.0
+        g[G_RESPONSE] = settle_t if settled else t1 - t0
+        g[G_SETTLED] = 1.0 if settled else 0.0
+        direction = 1.0 if step > 0.0 else -1.0
+        start_val = pos[idx[0]]
+        i10 = -1
+        i90 = -1
+        for i in range(m):
+            progress = (pos[idx[i]] - start_val) * direction / size
+            if i10 < 0 and progress >= 0.1:
+                i10 = i
+            if i90 < 0 and progress >= 0.9:
+                i90 = i
+        peak = np.max(e * direction)
+        g[G_HAS_RISE] = 1.0 if (i10 >= 0 and i90 >= 0) else 0.0
+        if i10 >= 0 and i90 >= 0:
+            g[G_RISE] = t[i90] - t[i10]
+        g[G_OVERSHOOT] = (peak if peak > 0.0 else 0.0) / size * 100.0
+        g[G_LARGE] = 1.0 if size >= large else 0.0
+    start = max(t0 + 0.5 * (t1 - t0), t0 + (0.0 if math.isnan(settle_t) else settle_t))
+    g[G_START] = start
+    keep = t >= start
+    held = e[keep]
+    if held.size < 2:
+        return
+    g[G_HELD] = 1.0
+    g[G_CHATTER] = np.max(held) - np.min(held)
+    a = np.abs(held)
+    g[G_HOLD_MEAN] = np.sum(a) / a.size
+    g[G_HOLD_PEAK] = np.max(a)
+    if held.size < MIN_SPECTRUM_SAMPLES:
+        return
+    tw = t[keep]
+    for k in range(cmd.shape[1]):
+        uw = cmd[idx, k][keep]
+        slope, offset, amp = _line(tw, uw)
+        if math.isnan(best[R_AMP]) or amp > best[R_AMP]:
+            best[R_AMP], best[R_SEG], best[R_INPUT] = amp, seg_index, k
+            best[R_SLOPE], best[R_OFFSET] = slope, offset
+
+
+@njit(**JIT)
+def _worst(acc: float, value: float) -> float:
+    """max over the finite values seen (NaN: none yet)."""
+    if not math.isfinite(value):
+        return acc
+    return value if math.isnan(acc) or value > acc else acc
+
+
+@njit(**JIT)
+def _run_kernel(t_s: np.ndarray, ref: np.ndarray, pos: np.ndarray, cmd: np.ndarray, segs: np.ndarray,
+                sidx: np.ndarray, late: np.ndarray, gout: np.ndarray, jout: np.ndarray, rout: np.ndarray) -> None:
+    """Every metric of one run: ``ref``, ``pos`` (N, J), ``cmd`` (N, M), ``segs`` (S, 7) rows of (joint, kind, t_start,
+    t_end, step, first, end) where ``sidx[first:end]`` are the segment's samples, ``late`` the samples from t0 + 1 s;
+    outputs ``gout`` (S, NG) per segment, ``jout`` (J, NJ) per joint, ``rout`` (NR,)."""
+    n = t_s.size
+    rout[:] = np.nan
+    jout[:] = np.nan
+    for j in range(ref.shape[1]):
+        rj = ref[:, j]
+        pj = pos[:, j]
+        span = np.max(rj) - np.min(rj)
+        large = LARGE_STEP_FRACTION * (span if span != 0.0 else 1.0)
+        e = pj - rj
+        jo = jout[j]
+        jo[4] = math.sqrt(np.sum(e * e) / n)
+        jo[5] = np.max(np.abs(e))
+        if late.size:
+            jo[6] = np.max(np.abs(e[late]))
+        for s in range(segs.shape[0]):
+            if int(segs[s, 0]) != j:
+                continue
+            g = gout[s]
+            kind = int(segs[s, 1])
+            idx = sidx[int(segs[s, 5]):int(segs[s, 6])]
+            _segment(t_s, rj, pj, cmd, idx, kind, segs[s, 2], segs[s, 3], segs[s, 4], large, g, rout, s)
+            if g[G_OK] == 0.0:
+                continue
+            if g[G_LARGE] == 1.0:
+                jo[0] = _worst(jo[0], g[G_RESPONSE])
+                jo[2] = _worst(jo[2], g[G_OVERSHOOT])
+                if g[G_HAS_RISE] == 1.0:
+                    jo[1] = _worst(jo[1], g[G_RISE])
+            if g[G_HELD] == 1.0:
+                jo[3] = _worst(jo[3], g[G_CHATTER])
+                jo[7] = _worst(jo[7], g[G_HOLD_MEAN])
+                jo[8] = _worst(jo[8], g[G_HOLD_PEAK])
+    energy = 0.0
+    tv = 0.0
+    for k in range(n):
+        dt = t_s[k + 1] - t_s[k] if k + 1 < n else t_s[n - 1] - t_s[n - 2]
+        p = 0.0
+        for i in range(cmd.shape[1]):
+            p += cmd[k, i] * cmd[k, i]
+            if k:
+                tv += abs(cmd[k, i] - cmd[k - 1, i])
+        energy += p * dt
+    duration = t_s[n - 1] - t_s[0]
+    rout[R_ENERGY] = energy
+    rout[R_TV] = tv / duration if duration > 0.0 else 0.0
+
+
+@njit(parallel=True, **JIT)
+def _batch_kernel(t_s: np.ndarray, ref: np.ndarray, pos: np.ndarray, cmd: np.ndarray, segs: np.ndarray,
+                  sidx: np.ndarray, late: np.ndarray, gout: np.ndarray, jout: np.ndarray, rout: np.ndarray) -> None:
+    """:func:`_run_kernel` for every scenario (leading axis of ``pos``, ``cmd``, ``ref`` (B, N, J) and the outputs),
+    in parallel over numba's threads."""
+    for b in prange(pos.shape[0]):
+        _run_kernel(t_s, ref[b], pos[b], cmd[b], segs, sidx, late, gout[b], jout[b], rout[b])
+
+
+def _segment_table(t_s: np.ndarray, segments: Sequence[Segment]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The kernel's view of the segments: (table (S, 7), the segments' sample indices, the samples from t0 + 1 s)."""
+    rows, parts, first = [], [], 0
+    for s in segments:
+        idx = np.nonzero((t_s >= s.t_start_s) & (t_s < s.t_end_s))[0]
+        rows.append([s.joint, _KINDS[s.kind], s.t_start_s, s.t_end_s, s.step_rad, first, first + idx.size])
+        parts.append(idx)
+        first += idx.size
+    sidx = np.concatenate(parts) if parts else np.zeros(0, dtype=np.intp)
+    late = np.nonzero(t_s >= t_s[0] + 1.0)[0]
+    return np.array(rows, dtype=float).reshape(len(rows), 7), sidx.astype(np.intp), late
+
+
+def _residual_hz(t: np.ndarray, u: np.ndarray, slope: float, offset: float, amplitude: float) -> float:
+    """The dominant frequency of u's residual about its line (largest bin of its Hann-windowed spectrum, DC
+    excluded); 0 for a residual at rounding level."""
+    if amplitude <= FLAT_COMMAND * (1.0 + float(np.max(np.abs(u)))):
+        return 0.0
+    r = u - (offset + slope * (t - t[0]))
+    spectrum = np.abs(np.fft.rfft(r * np.hanning(r.size)))
+    dt = float(t[-1] - t[0]) / (t.size - 1)
+    return float((int(np.argmax(spectrum[1:])) + 1) / (r.size * dt))
 
 
 def command_chattering(t_s: np.ndarray, u: np.ndarray) -> tuple[float, float]:
@@ -139,155 +298,108 @@ def command_chattering(t_s: np.ndarray, u: np.ndarray) -> tuple[float, float]:
     u = np.asarray(u, dtype=float)
     if t.size < MIN_SPECTRUM_SAMPLES or t.size != u.size:
         raise ValueError(f"command chattering needs at least {MIN_SPECTRUM_SAMPLES} samples of t and u alike")
-    slope, offset = np.polyfit(t - t[0], u, 1)
-    r = u - (offset + slope * (t - t[0]))
-    amplitude = 0.5 * float(np.max(r) - np.min(r))
-    spectrum = np.abs(np.fft.rfft(r * np.hanning(r.size)))
-    dt = float(t[-1] - t[0]) / (t.size - 1)
-    if amplitude <= FLAT_COMMAND * (1.0 + float(np.max(np.abs(u)))):
-        return amplitude, 0.0  # no chattering: no frequency to speak of
-    k = int(np.argmax(spectrum[1:])) + 1
-    return amplitude, float(k / (r.size * dt))
+    slope, offset, amplitude = _line(t, u)
+    return amplitude, _residual_hz(t, u, slope, offset, amplitude)
 
 
-def hold_metrics(t_s: np.ndarray, reference: np.ndarray, position: np.ndarray, command: np.ndarray,
-                 segments: Sequence[Segment]) -> tuple[list[dict[str, float | None]], dict[str, float | None]]:
-    """The steady hold error of each joint and the command chattering of one run.
-
-    Arrays as :func:`compute_metrics` takes them, reshaped: ``reference`` and ``position`` (N, J),
-    ``command`` (N, M). Returns (per joint {hold_error_mean_rad, hold_error_peak_rad}, {command_chattering,
-    command_chattering_hz}); see the module docstring.
-    """
-    per_joint: list[dict[str, float | None]] = []
-    windows: list[np.ndarray] = []
-    for j in range(reference.shape[1]):
-        means: list[float | None] = []
-        peaks: list[float | None] = []
-        for seg in segments:
-            if seg.joint != j or seg.kind not in ("step", "hold"):
-                continue
-            m = segment_metrics(t_s, reference[:, j], position[:, j], seg, math.inf)
-            if "hold_error_mean_rad" not in m:
-                continue
-            means.append(m["hold_error_mean_rad"])
-            peaks.append(m["hold_error_peak_rad"])
-            start = settled_start_s(seg, m.get("time_response_s") if m.get("settled") else None)
-            windows.append((t_s >= start) & (t_s < seg.t_end_s))
-        per_joint.append({"hold_error_mean_rad": _worst(means), "hold_error_peak_rad": _worst(peaks)})
-    best: tuple[float, float] | None = None
-    for window in windows:
-        if np.count_nonzero(window) < MIN_SPECTRUM_SAMPLES:
-            continue
-        for k in range(command.shape[1]):
-            amp, hz = command_chattering(t_s[window], command[window, k])
-            if best is None or amp > best[0]:
-                best = (amp, hz)
-    top: dict[str, float | None] = {"command_chattering": None if best is None else best[0],
-                                    "command_chattering_hz": None if best is None else best[1]}
-    return per_joint, top
+def _none(v: float) -> float | None:
+    return None if math.isnan(v) else float(v)
 
 
-def _worst(values: Sequence[float | None]) -> float | None:
-    vals = [v for v in values if v is not None and np.isfinite(v)]
-    return float(max(vals)) if vals else None
+def _assemble(t_s: np.ndarray, cmd: np.ndarray, segments: Sequence[Segment], names: Sequence[str],
+              late_defined: bool, g: np.ndarray, jo: np.ndarray, r: np.ndarray,
+              with_segments: bool) -> dict[str, Any]:
+    """One run's metrics dict from the kernel's outputs."""
+    per_joint: dict[str, dict[str, Any]] = {}
+    for j, name in enumerate(names):
+        pj = {key: _none(jo[j, i]) for i, key in enumerate(_JOINT_KEYS)}
+        pj["rms_error_rad"], pj["max_abs_error_rad"] = float(jo[j, 4]), float(jo[j, 5])
+        if late_defined:
+            pj["max_abs_error_after_1s_rad"] = float(jo[j, 6])
+        per_joint[name] = pj  # a repeated name keeps its first place and its last joint
+    out: dict[str, Any] = {}
+    for key in _JOINT_KEYS:
+        vals = [v for v in (pj[key] for pj in per_joint.values()) if v is not None and math.isfinite(v)]
+        out[key] = max(vals) if vals else None
+    amp, hz = _none(r[R_AMP]), None
+    if amp is not None:
+        seg = segments[int(r[R_SEG])]
+        window = (t_s >= g[int(r[R_SEG]), G_START]) & (t_s < seg.t_end_s)
+        hz = _residual_hz(t_s[window], cmd[window, int(r[R_INPUT])], float(r[R_SLOPE]), float(r[R_OFFSET]), amp)
+    out["command_chattering"], out["command_chattering_hz"] = amp, hz
+    out["control_energy"] = float(r[R_ENERGY])
+    out["control_tv_per_s"] = float(r[R_TV])
+    out["samples"] = int(t_s.size)
+    if len(names) > 1:
+        out["joints"] = per_joint
+    if with_segments:
+        out["segments"] = [_segment_dict(seg, g[s]) for s, seg in enumerate(segments)]
+    return out
+
+
+def _segment_dict(seg: Segment, g: np.ndarray) -> dict[str, Any]:
+    out: dict[str, Any] = {"kind": seg.kind, "t_start_s": seg.t_start_s, "t_end_s": seg.t_end_s,
+                           "step_rad": seg.step_rad, "joint": seg.joint}
+    if g[G_OK] != 1.0:
+        return out
+    out["rms_error_rad"], out["max_abs_error_rad"] = float(g[G_RMS]), float(g[G_MAX])
+    if g[G_SIZED] == 1.0:
+        out["time_response_s"] = float(g[G_RESPONSE])
+        out["settled"] = bool(g[G_SETTLED] == 1.0)
+        if g[G_HAS_RISE] == 1.0:
+            out["rise_time_s"] = float(g[G_RISE])
+        out["overshoot_pct"] = float(g[G_OVERSHOOT])
+        out["large"] = bool(g[G_LARGE] == 1.0)
+    if g[G_HELD] == 1.0:
+        out["chattering_rad"] = float(g[G_CHATTER])
+        out["hold_error_mean_rad"] = float(g[G_HOLD_MEAN])
+        out["hold_error_peak_rad"] = float(g[G_HOLD_PEAK])
+    return out
+
+
+def _by_joint(segments: Sequence[Segment], n_joints: int) -> list[Segment]:
+    """The segments of the run's joints, joint by joint (the order of the ``"segments"`` list)."""
+    return [s for j in range(n_joints) for s in segments if s.joint == j]
 
 
 def compute_metrics(t_s: np.ndarray, reference: np.ndarray, position: np.ndarray, command: np.ndarray,
                     segments: Sequence[Segment], joint_names: Sequence[str] | None = None) -> dict[str, Any]:
     """All metrics of one run; see the module docstring for the definitions."""
-    t_s = np.asarray(t_s, dtype=float)
-    reference = np.asarray(reference, dtype=float).reshape(t_s.size, -1)
-    position = np.asarray(position, dtype=float).reshape(t_s.size, -1)
-    command = np.asarray(command, dtype=float).reshape(t_s.size, -1)
+    t_s = np.ascontiguousarray(t_s, dtype=float)
+    reference = np.ascontiguousarray(np.asarray(reference, dtype=float).reshape(t_s.size, -1))
+    position = np.ascontiguousarray(np.asarray(position, dtype=float).reshape(t_s.size, -1))
+    command = np.ascontiguousarray(np.asarray(command, dtype=float).reshape(t_s.size, -1))
     n_joints = reference.shape[1]
     names = list(joint_names) if joint_names is not None else [f"joint{j}" for j in range(n_joints)]
     if t_s.size < 2:
         raise ValueError("metrics need at least two samples")
-    duration = float(t_s[-1] - t_s[0])
-    dt = np.diff(t_s, append=t_s[-1] + (t_s[-1] - t_s[-2]))
-    per_joint: dict[str, dict[str, Any]] = {}
-    seg_out: list[dict[str, Any]] = []
-    for j in range(n_joints):
-        e = position[:, j] - reference[:, j]
-        span = float(np.ptp(reference[:, j])) or 1.0
-        large = LARGE_STEP_FRACTION * span
-        segs = [segment_metrics(t_s, reference[:, j], position[:, j], s, large) for s in segments if s.joint == j]
-        seg_out.extend(segs)
-        steps = [s for s in segs if s.get("large")]
-        late = e[t_s >= t_s[0] + 1.0]
-        per_joint[names[j]] = {
-            "time_response_s": _worst([s.get("time_response_s") for s in steps]),
-            "rise_time_s": _worst([s.get("rise_time_s") for s in steps]),
-            "overshoot_pct": _worst([s.get("overshoot_pct") for s in steps]),
-            "chattering_rad": _worst([s.get("chattering_rad") for s in segs]),
-            "rms_error_rad": float(np.sqrt(np.mean(e**2))),
-            "max_abs_error_rad": float(np.max(np.abs(e))),
-            "max_abs_error_after_1s_rad": float(np.max(np.abs(late))) if late.size else None,
-        }
-    hold_joints, hold_top = hold_metrics(t_s, reference, position, command, segments)
-    for j, hold in enumerate(hold_joints):
-        per_joint[names[j]].update(hold)
-    keys = list(next(iter(per_joint.values())).keys())
-    out: dict[str, Any] = {k: _worst([pj[k] for pj in per_joint.values()]) for k in keys}
-    out.update(hold_top)
-    out["control_energy"] = float(np.sum(np.sum(command**2, axis=1) * dt))
-    out["control_tv_per_s"] = float(np.sum(np.abs(np.diff(command, axis=0))) / duration) if duration > 0 else 0.0
-    out["samples"] = int(t_s.size)
-    if n_joints > 1:
-        out["joints"] = per_joint
-    out["segments"] = seg_out
-    return out
-
-
-# --- Batch: the same metrics for B scenarios at once -------------------------------------------------------------
-
-_BATCH_CHUNK = 64  # scenarios processed together: a few (N, 64) float64 buffers stay in the cache
-_JOINT_KEYS = ("time_response_s", "rise_time_s", "overshoot_pct", "chattering_rad", "rms_error_rad",
-               "max_abs_error_rad", "max_abs_error_after_1s_rad")
-_WORST_KEYS = _JOINT_KEYS[:4]
-
-
-def _worst_update(best: np.ndarray, has: np.ndarray, value: np.ndarray, ok: np.ndarray | bool) -> None:
-    """In place, per scenario: best = max(best, value) where ok and value is finite (``_worst``'s rule)."""
-    ok = np.logical_and(ok, np.isfinite(value))
-    np.copyto(best, value, where=ok & (~has | (value > best)))
-    np.logical_or(has, ok, out=has)
-
-
-def _joint_segments(t_s: np.ndarray, segments: Sequence[Segment], joint: int) -> list[tuple[Segment, int, int]]:
-    """The step and hold segments of a joint with at least two samples, with their sample slice [lo, hi)."""
-    out: list[tuple[Segment, int, int]] = []
-    for seg in segments:
-        if seg.joint != joint or seg.kind not in ("step", "hold"):
-            continue
-        if math.isnan(seg.t_start_s) or math.isnan(seg.t_end_s):
-            continue
-        lo, hi = (int(i) for i in np.searchsorted(t_s, [seg.t_start_s, seg.t_end_s], side="left"))
-        if hi - lo >= 2:
-            out.append((seg, lo, hi))
-    return out
+    segs = _by_joint(segments, n_joints)
+    table, sidx, late = _segment_table(t_s, segs)
+    g = np.empty((len(segs), NG))
+    jo = np.empty((n_joints, NJ))
+    r = np.empty(NR)
+    _run_kernel(t_s, reference, position, command, table, sidx, late, g, jo, r)
+    return _assemble(t_s, command, segs, names, late.size > 0, g, jo, r, True)
 
 
 def compute_metrics_batch(t_s: np.ndarray, reference: np.ndarray, position: np.ndarray, command: np.ndarray,
                           segments: Sequence[Segment], joint_names: Sequence[str] | None = None,
                           ) -> list[dict[str, Any]]:
-    """The metrics of every scenario of a batch, without a Python loop over the scenarios.
+    """The metrics of every scenario of a batch: the kernel of :func:`compute_metrics`, the scenarios in parallel.
 
-    ``t_s`` (N,) sorted, shared by all scenarios; ``reference`` (N, J) shared or (N, J, B);
-    ``position`` (N, J, B); ``command`` (N, M, B). Returns B dicts: dict b equals
-    ``compute_metrics(t_s, reference[..., b], position[..., b], command[..., b], segments, joint_names)``
-    (values bit-identical, Python floats, ``None`` where it gives ``None``) without the per-segment
-    ``"segments"`` list. The batch is processed ``_BATCH_CHUNK`` scenarios at a time, so the working memory is
-    a few (N, chunk) buffers whatever B is. Raises ValueError on shapes that do not fit or an unsorted ``t_s``.
+    ``t_s`` (N,), shared by all scenarios; ``reference`` (N, J) shared or (N, J, B); ``position`` (N, J, B);
+    ``command`` (N, M, B). Returns B dicts: dict b equals ``compute_metrics(t_s, reference[..., b],
+    position[..., b], command[..., b], segments, joint_names)`` without the per-segment ``"segments"`` list.
+    Raises ValueError on shapes that do not fit.
     """
-    t_s = np.asarray(t_s, dtype=float)
+    t_s = np.ascontiguousarray(t_s, dtype=float)
     if t_s.ndim != 1:
         raise ValueError(f"t_s must be 1-D, got shape {t_s.shape}")
     n = t_s.size
     if n < 2:
         raise ValueError("metrics need at least two samples")
     if not np.all(t_s[1:] >= t_s[:-1]):
-        raise ValueError("t_s must be sorted (segments are cut as slices of it)")
+        raise ValueError("t_s must be sorted")
     position = np.asarray(position, dtype=float)
     if position.ndim != 3 or position.shape[0] != n:
         raise ValueError(f"position must be (N, J, B) with N = {n}, got shape {position.shape}")
@@ -304,188 +416,16 @@ def compute_metrics_batch(t_s: np.ndarray, reference: np.ndarray, position: np.n
         raise ValueError(f"command must be (N, M, B) with N = {n}, B = {n_batch}, got shape {command.shape}")
     if n_joints == 0:
         raise ValueError("metrics need at least one joint")
-    n_inputs = command.shape[1]
     names = list(joint_names) if joint_names is not None else [f"joint{j}" for j in range(n_joints)]
-    # As compute_metrics's per-joint dict: a repeated name keeps its first place and its last joint.
-    joint_of: dict[str, int] = {}
-    for j in range(n_joints):
-        joint_of[names[j]] = j
     if n_batch == 0:
         return []
-
-    duration = float(t_s[-1] - t_s[0])
-    dt = np.diff(t_s, append=t_s[-1] + (t_s[-1] - t_s[-2]))[:, None]
-    k_late = int(np.searchsorted(t_s, t_s[0] + 1.0, side="left"))
-    plans = [_joint_segments(t_s, segments, j) for j in range(n_joints)]
-    large_shared = [LARGE_STEP_FRACTION * (float(np.ptp(reference[:, j])) or 1.0) for j in range(n_joints)]
-
-    best = {k: np.full((n_joints, n_batch), np.nan) for k in _JOINT_KEYS}
-    has = {k: np.zeros((n_joints, n_batch), dtype=bool) for k in _WORST_KEYS}
-    energy = np.empty(n_batch)
-    tv = np.zeros(n_batch)
-
-    width = min(_BATCH_CHUNK, n_batch)
-    seg_len = max((hi - lo for plan in plans for _, lo, hi in plan), default=0)
-    p_buf = np.empty(n * width)
-    e_buf = np.empty(n * width)
-    a_buf = np.empty(n * width)
-    x_buf = np.empty(seg_len * width)
-    m_buf = np.empty(2 * seg_len * width, dtype=bool)
-    c_buf = np.empty(n * n_inputs * width)
-    q_buf = np.empty(n * n_inputs * width)
-    d_buf = np.empty((n - 1) * n_inputs * width)
-
-    for c0 in range(0, n_batch, width):
-        c1 = min(c0 + width, n_batch)
-        bc = c1 - c0
-        cols = np.arange(bc)
-        for j in range(n_joints):
-            pos = p_buf[: n * bc].reshape(n, bc)
-            np.copyto(pos, position[:, j, c0:c1])  # one read of the big array; the rest works in the cache
-            if shared_ref:
-                ref = reference[:, j, None]
-                large: float | np.ndarray = large_shared[j]
-            else:
-                ref = reference[:, j, c0:c1]
-                span = ref.max(axis=0) - ref.min(axis=0)
-                large = LARGE_STEP_FRACTION * np.where(span == 0.0, 1.0, span)
-            e = np.subtract(pos, ref, out=e_buf[: n * bc].reshape(n, bc))
-            a = np.abs(e, out=a_buf[: n * bc].reshape(n, bc))
-            if k_late < n:
-                late = a[k_late:].max(axis=0)
-                best["max_abs_error_after_1s_rad"][j, c0:c1] = late
-                best["max_abs_error_rad"][j, c0:c1] = np.maximum(a[:k_late].max(axis=0), late) if k_late else late
-            else:
-                best["max_abs_error_rad"][j, c0:c1] = a.max(axis=0)
-            worst = {k: (best[k][j, c0:c1], has[k][j, c0:c1]) for k in _WORST_KEYS}
-
-            for seg, lo, hi in plans[j]:
-                m = hi - lo
-                t = t_s[lo:hi]
-                es = e[lo:hi]
-                size = abs(seg.step_rad)
-                middle = seg.t_start_s + 0.5 * (seg.t_end_s - seg.t_start_s)
-                if size > 0.0:
-                    mask_a = m_buf[: m * bc].reshape(m, bc)
-                    mask_b = m_buf[m * bc: 2 * m * bc].reshape(m, bc)
-                    # Settling index: last sample outside the band, plus one (0 if none, "never" if it is m).
-                    rev = np.greater(a[lo:hi], BAND_FRACTION * size, out=mask_a)[::-1]
-                    last = rev.argmax(axis=0)
-                    k = np.where(rev[last, cols], m - last, 0)
-                    settled = k < m
-                    settle_t = t[np.minimum(k, m - 1)] - seg.t_start_s
-                    is_large = size >= large
-                    if np.any(is_large):
-                        _worst_update(*worst["time_response_s"],
-                                      np.where(settled, settle_t, float(seg.t_end_s - seg.t_start_s)), is_large)
-                        # progress = (pos - pos[lo]) * sign / size. Negation is exact, so a down-step compares
-                        # (pos - pos[lo]) / size with -0.1 and -0.9 instead (same booleans, one pass fewer).
-                        x = np.subtract(pos[lo:hi], pos[lo], out=x_buf[: m * bc].reshape(m, bc))
-                        np.divide(x, size, out=x)
-                        if seg.step_rad > 0:
-                            r10, r90 = np.greater_equal(x, 0.1, out=mask_a), np.greater_equal(x, 0.9, out=mask_b)
-                            peak = es.max(axis=0)
-                        else:
-                            r10, r90 = np.less_equal(x, -0.1, out=mask_a), np.less_equal(x, -0.9, out=mask_b)
-                            peak = -es.min(axis=0)
-                        i10, i90 = r10.argmax(axis=0), r90.argmax(axis=0)
-                        crossed = r10[i10, cols] & r90[i90, cols]
-                        _worst_update(*worst["rise_time_s"], t[i90] - t[i10], is_large & crossed)
-                        _worst_update(*worst["overshoot_pct"], np.where(peak > 0.0, peak, 0.0) / size * 100.0, is_large)
-                    start = np.maximum(middle, seg.t_start_s + np.where(settled, settle_t, 0.0))
-                    first = np.searchsorted(t, start, side="left")
-                else:
-                    first = np.full(bc, np.searchsorted(t, max(middle, seg.t_start_s + 0.0), side="left"))
-                # Chattering: peak-to-peak of e over t >= start, i.e. rows first.. of the segment.
-                enough = m - first >= 2
-                if not enough.any():
-                    continue
-                f0 = int(first[enough].min())
-                tail = es[f0:]
-                if np.all(first[enough] == f0):
-                    p2p = tail.max(axis=0) - tail.min(axis=0)
-                else:
-                    keep = np.greater_equal.outer(np.arange(f0, m), first)
-                    p2p = (np.maximum.reduce(tail, axis=0, where=keep, initial=-np.inf)
-                           - np.minimum.reduce(tail, axis=0, where=keep, initial=np.inf))
-                _worst_update(*worst["chattering_rad"], p2p, enough)
-
-            np.multiply(a, a, out=a)  # e**2 (|e|*|e| rounds as e*e)
-            best["rms_error_rad"][j, c0:c1] = np.sqrt(a.sum(axis=0) / n)
-
-        cmd = c_buf[: n * n_inputs * bc].reshape(n, n_inputs, bc)
-        np.copyto(cmd, command[:, :, c0:c1])
-        q = np.multiply(cmd, cmd, out=q_buf[: n * n_inputs * bc].reshape(n, n_inputs, bc))
-        if n_inputs == 1:
-            power = q[:, 0]
-        elif n_inputs < 8:  # numpy adds fewer than 8 items one after the other
-            power = np.add(q[:, 0], q[:, 1], out=e_buf[: n * bc].reshape(n, bc))
-            for i in range(2, n_inputs):
-                power += q[:, i]
-        else:
-            power = q.transpose(1, 0, 2).sum(axis=0)
-        energy[c0:c1] = np.multiply(power, dt, out=a_buf[: n * bc].reshape(n, bc)).sum(axis=0)
-        if duration > 0:
-            d = np.subtract(cmd[1:], cmd[:-1], out=d_buf[: (n - 1) * n_inputs * bc].reshape(n - 1, n_inputs, bc))
-            np.abs(d, out=d)
-            tv[c0:c1] = d.reshape((n - 1) * n_inputs, bc).sum(axis=0) / duration
-
-    out = _pack_batch(best, has, energy, tv, joint_of, n, late_defined=k_late < n, multi=n_joints > 1)
-    _add_hold_metrics(out, t_s, reference, position, command, segments, names)
-    return out
-
-
-def _add_hold_metrics(out: list[dict[str, Any]], t_s: np.ndarray, reference: np.ndarray, position: np.ndarray,
-                      command: np.ndarray, segments: Sequence[Segment], names: Sequence[str]) -> None:
-    """:func:`hold_metrics` into each scenario's dict, as :func:`compute_metrics` puts them.
-
-    One scenario at a time (a Python loop over the batch, unlike the rest): each hold's settled part
-    starts at that scenario's own settling time, and the spectrum is taken over that window.
-    """
-    for b, m in enumerate(out):
-        ref = reference if reference.ndim == 2 else reference[..., b]
-        per_joint, top = hold_metrics(t_s, ref, position[..., b], command[..., b], segments)
-        by_name = {names[j]: hold for j, hold in enumerate(per_joint)}  # a repeated name: its last joint
-        if "joints" in m:
-            for name, hold in by_name.items():
-                m["joints"][name].update(hold)
-        for key in ("hold_error_mean_rad", "hold_error_peak_rad"):
-            m[key] = _worst([pj[key] for pj in by_name.values()])
-        m.update(top)
-
-
-def _pack_batch(best: dict[str, np.ndarray], has: dict[str, np.ndarray], energy: np.ndarray, tv: np.ndarray,
-                joint_of: dict[str, int], samples: int, *, late_defined: bool, multi: bool) -> list[dict[str, Any]]:
-    """The B result dicts of :func:`compute_metrics_batch` (Python floats, None where compute_metrics has None)."""
-    n_batch = energy.size
-    per_joint: dict[str, dict[str, list[float | None]]] = {}
-    top: dict[str, list[float | None]] = {}
-    for key in _JOINT_KEYS:
-        if key in has:
-            present = has[key]
-        elif key == "max_abs_error_after_1s_rad" and not late_defined:
-            present = np.zeros_like(best[key], dtype=bool)
-        else:
-            present = np.ones_like(best[key], dtype=bool)
-        joints = list(joint_of.values())
-        for name, j in joint_of.items():
-            vals = best[key][j].tolist()
-            per_joint.setdefault(name, {})[key] = [v if p else None for v, p in zip(vals, present[j].tolist(),
-                                                                                      strict=True)]
-        # _worst over the joints: finite values only.
-        acc = np.full(n_batch, np.nan)
-        found = np.zeros(n_batch, dtype=bool)
-        for j in joints:
-            _worst_update(acc, found, best[key][j], present[j])
-        top[key] = [v if f else None for v, f in zip(acc.tolist(), found.tolist(), strict=True)]
-    energy_l, tv_l = energy.tolist(), tv.tolist()
-    out: list[dict[str, Any]] = []
-    for b in range(n_batch):
-        m: dict[str, Any] = {key: top[key][b] for key in _JOINT_KEYS}
-        m["control_energy"] = energy_l[b]
-        m["control_tv_per_s"] = tv_l[b]
-        m["samples"] = samples
-        if multi:
-            m["joints"] = {name: {key: vals[b] for key, vals in pj.items()} for name, pj in per_joint.items()}
-        out.append(m)
-    return out
+    segs = _by_joint(segments, n_joints)
+    table, sidx, late = _segment_table(t_s, segs)
+    # (B, N, K) views: a batch from the compiled closed loop is stored that way already (no copy)
+    pos_b, cmd_b = position.transpose(2, 0, 1), command.transpose(2, 0, 1)
+    ref_b = np.broadcast_to(reference, (n_batch, n, n_joints)) if shared_ref else reference.transpose(2, 0, 1)
+    g = np.empty((n_batch, len(segs), NG))
+    jo = np.empty((n_batch, n_joints, NJ))
+    r = np.empty((n_batch, NR))
+    _batch_kernel(t_s, ref_b, pos_b, cmd_b, table, sidx, late, g, jo, r)
+    return [_assemble(t_s, cmd_b[b], segs, names, late.size > 0, g[b], jo[b], r[b], False) for b in range(n_batch)]

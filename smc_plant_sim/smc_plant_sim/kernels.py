@@ -20,7 +20,7 @@ from numba import njit
 
 __all__ = ["EGR_NC", "JIT", "clip", "egr_step", "egr_step_rows", "sign"]
 
-JIT: dict[str, Any] = {"cache": True, "nogil": True}
+JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
 """numba options of every kernel of the project: cached on disk; no fastmath (the rounding of
 plain Python, so that NUMBA_DISABLE_JIT=1 gives the same numbers)."""
 
