@@ -38,6 +38,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from smc_msgs_py.schema import ParameterError, ParamSet, param, replace
+from smc_plant_sim import sea_kernel as sk
 from smc_plant_sim.backend import Ops
 from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, Vector
 
@@ -133,26 +134,38 @@ class SeaPlant(Plant):
         p = params if params is not None else SeaParams()
         if not isinstance(p, SeaParams):
             raise ParameterError(f"sea: takes SeaParams, not {type(p).__name__}")
-        # constants of the right-hand side, computed once
-        self._inv_jl = 1.0 / p.j_l_kgm2
-        self._inv_jm = 1.0 / p.j_m_kgm2
-        self._ks = p.k_s_nm_rad
-        self._bl = p.b_l_nms
-        self._bm = p.b_m_nms
-        self._gl = p.g_l_nm
-        self._umax = p.torque_limit_nm
-        self._dist_on = p.enable_disturbance
-        self._al = p.dist_load_nm * self._inv_jl  # zeta_l / J_l amplitude (rad/s^2)
-        self._am = p.dist_motor_nm * self._inv_jm
-        self._wl = TWO_PI * p.dist_load_hz
-        self._wm = TWO_PI * p.dist_motor_hz
-        self._de_on = p.enable_de
-        self._de_a = p.de_amplitude_rad_s2
-        self._de_w = TWO_PI * p.de_hz
         self._load_torque = 0.0
         self._rng = np.random.default_rng(seed)
-        self._u_applied: Any = 0.0
+        self._batch = batch
+        self._x = np.zeros(5 if batch is None else (batch, 5))
+        self._c = np.zeros(0)
+        self._dt_cached = -1.0
         super().__init__(p, batch=batch, seed=seed)
+
+    def constants(self, dt_s: float) -> np.ndarray:
+        """The kernel's constants for a period ``dt_s``: (SEA_NC,), or (B, SEA_NC) for a batch (layout: the
+        ``C_*`` indices of :mod:`smc_plant_sim.sea_kernel`)."""
+        p = self.params
+        inv_jl, inv_jm = 1.0 / np.asarray(p.j_l_kgm2), 1.0 / np.asarray(p.j_m_kgm2)
+        cols = {
+            sk.C_N: p.substeps, sk.C_H: dt_s / np.asarray(p.substeps), sk.C_INV_JL: inv_jl, sk.C_INV_JM: inv_jm,
+            sk.C_KS: p.k_s_nm_rad, sk.C_BL: p.b_l_nms, sk.C_BM: p.b_m_nms, sk.C_GL: p.g_l_nm,
+            sk.C_UMAX: p.torque_limit_nm, sk.C_DIST: p.enable_disturbance, sk.C_AL: p.dist_load_nm * inv_jl,
+            sk.C_AM: p.dist_motor_nm * inv_jm, sk.C_WL: TWO_PI * np.asarray(p.dist_load_hz),
+            sk.C_WM: TWO_PI * np.asarray(p.dist_motor_hz), sk.C_DE: p.enable_de, sk.C_DE_A: p.de_amplitude_rad_s2,
+            sk.C_DE_W: TWO_PI * np.asarray(p.de_hz), sk.C_LOAD: self._load_torque,
+        }
+        shape = () if self._batch is None else (self._batch,)
+        c = np.empty((*shape, sk.SEA_NC))
+        for i, value in cols.items():
+            c[..., i] = np.broadcast_to(np.asarray(value, dtype=float), shape)
+        return c
+
+    def _kernel_constants(self) -> np.ndarray:
+        """The constants of the last period (any period before the first step: only the time-free terms matter)."""
+        if self._dt_cached < 0.0:
+            return self.constants(1.0e-3)
+        return self._c
 
     # -- interface ----------------------------------------------------------------
     @property
@@ -165,91 +178,71 @@ class SeaPlant(Plant):
 
     @property
     def input_limits(self) -> tuple[float, float]:
-        return (-float(np.min(self._umax)), float(np.min(self._umax)))
+        umax = float(np.min(self.params.torque_limit_nm))
+        return (-umax, umax)
 
     def reset(self, state: Vector | None = None, t_s: float = 0.0) -> None:
-        ops = self.ops
         if state is None:
             p = self.params
-            x1 = p.theta_l0_rad
-            x3 = x1 + p.g_l_nm * ops.sin(x1) / p.k_s_nm_rad
+            x1 = np.asarray(p.theta_l0_rad, dtype=float)
+            x3 = x1 + p.g_l_nm * np.sin(x1) / p.k_s_nm_rad
             state = (x1, 0.0, x3, 0.0)
         if len(state) != 4:
             raise ValueError(f"sea: state needs 4 components (theta_l, dtheta_l, theta_m, dtheta_m), got {len(state)}")
-        self._x = tuple(ops.full(0.0) + v for v in state) if ops.is_batch else tuple(float(v) for v in state)
+        shape = () if self.batch is None else (self.batch,)
+        for i in range(4):
+            self._x[..., i] = np.broadcast_to(np.asarray(state[i], dtype=float), shape)
+        self._x[..., 4] = 0.0
         self.t_s = float(t_s)
-        self._u_applied = ops.full(0.0)
 
     @property
     def state(self) -> Vector:
-        return self._x
+        x = self._x
+        if self.batch is None:
+            return (float(x[0]), float(x[1]), float(x[2]), float(x[3]))
+        return (x[:, 0], x[:, 1], x[:, 2], x[:, 3])
 
     def set_condition(self, name: str, value: float) -> None:
         """``load_torque_nm``: a constant external torque on the load (N m), added to zeta_l."""
         if name == "load_torque_nm":
             self._load_torque = float(value)
+            self._dt_cached = -1.0  # the constants are built again at the next step
             return
         super().set_condition(name, value)
 
-    def load_accel_disturbance(self, t_s: float) -> Any:
-        """d_l(t) + dE(t): what is added to the load acceleration x2' (rad/s^2)."""
-        ops = self.ops
-        d = self._load_torque * self._inv_jl
-        if self._dist_on:
-            d = d + self._al * ops.sin(self._wl * t_s)
-        if self._de_on:
-            d = d + self._de_a * ops.sin(self._de_w * t_s)
-        return d
-
-    def motor_accel_disturbance(self, t_s: float) -> Any:
-        """d_m(t) = zeta_m(t) / J_m: what is added to the motor acceleration x4' (rad/s^2)."""
-        if self._dist_on:
-            return self._am * self.ops.cos(self._wm * t_s)
-        return 0.0
+    def load_accel_disturbance(self, t_s: float) -> float:
+        """d_l(t) + dE(t): what is added to the load acceleration x2' (rad/s^2; one plant)."""
+        return sk.sea_load_disturbance(t_s, self._kernel_constants())
 
     def derivatives(self, t_s: float, x: Vector, u: Any) -> Vector:
-        """dx/dt at (t, x) with motor torque u (N m, not clamped here)."""
-        x1, x2, x3, x4 = x
-        spring = self._ks * (x1 - x3)
-        dx2 = (-spring - self._bl * x2 - self._gl * self.ops.sin(x1)) * self._inv_jl + self.load_accel_disturbance(t_s)
-        dx4 = (spring - self._bm * x4 + u) * self._inv_jm + self.motor_accel_disturbance(t_s)
-        return (x2, dx2, x4, dx4)
+        """dx/dt at (t, x) with motor torque u (N m, not clamped here; one plant)."""
+        return sk.sea_derivatives(t_s, float(x[0]), float(x[1]), float(x[2]), float(x[3]), float(u),
+                                  self._kernel_constants())
 
     def step(self, u: Vector, dt_s: float) -> None:
         if not dt_s > 0.0:
             raise ValueError(f"dt_s = {dt_s!r}: must be positive")
-        ops = self.ops
-        torque = ops.clip(u[0], -self._umax, self._umax)
-        self._u_applied = torque
-        n = self.params.substeps
-        h = dt_s / n
-        t = self.t_s
-        x = self._x
-        f = self.derivatives
-        for _ in range(n):
-            k1 = f(t, x, torque)
-            x2 = tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k1, strict=True))
-            k2 = f(t + 0.5 * h, x2, torque)
-            x3 = tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k2, strict=True))
-            k3 = f(t + 0.5 * h, x3, torque)
-            x4 = tuple(xi + h * ki for xi, ki in zip(x, k3, strict=True))
-            k4 = f(t + h, x4, torque)
-            x = tuple(xi + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
-                      for xi, a, b, c, d in zip(x, k1, k2, k3, k4, strict=True))
-            t += h
-        self._x = x
+        if dt_s != self._dt_cached:
+            self._c = self.constants(dt_s)
+            self._dt_cached = dt_s
+        if self.batch is None:
+            sk.sea_step(self._x, float(u[0]), self.t_s, self._c)
+        else:
+            arr = np.ascontiguousarray(np.broadcast_to(np.asarray(u[0], dtype=float), (self.batch,)))
+            sk.sea_step_rows(self._x, arr, self.t_s, self._c)
         self.t_s = self.t_s + dt_s
 
     def measure(self) -> Measurement:
-        x1, x2, x3, x4 = self._x
+        x1, x2, x3, x4 = self.state
         p1, p3 = x1, x3
         sd = self.params.noise_std_rad
         if sd > 0.0:
             shape = None if self.batch is None else (self.batch,)
             n1, n3 = self._rng.normal(0.0, sd, size=shape), self._rng.normal(0.0, sd, size=shape)
             p1, p3 = (p1 + float(n1), p3 + float(n3)) if shape is None else (p1 + n1, p3 + n3)
-        spring_on_load = self._ks * (x3 - x1)
-        return Measurement(self.t_s, (p1, p3), (x2, x4), (spring_on_load, self._u_applied))
+        spring_on_load = self.params.k_s_nm_rad * (x3 - x1)
+        applied = float(self._x[4]) if self.batch is None else self._x[:, 4]
+        return Measurement(self.t_s, (p1, p3), (x2, x4), (spring_on_load, applied))
 
     def nominal_model(self, input_mode: InputMode | None = None, params: ParamSet | None = None) -> SeaNominalModel:
         if input_mode is not None and input_mode != "torque":
@@ -263,7 +256,7 @@ class SeaPlant(Plant):
     def energy(self) -> Any:
         """Kinetic + spring + gravity energy (J): 1/2 J_l x2^2 + 1/2 J_m x4^2 + 1/2 K_s (x1 - x3)^2
         + G_l (1 - cos x1)."""
-        x1, x2, x3, x4 = self._x
+        x1, x2, x3, x4 = self.state
         p = self.params
         return (0.5 * p.j_l_kgm2 * x2 * x2 + 0.5 * p.j_m_kgm2 * x4 * x4
-                + 0.5 * p.k_s_nm_rad * (x1 - x3) ** 2 + p.g_l_nm * (1.0 - self.ops.cos(x1)))
+                + 0.5 * p.k_s_nm_rad * (x1 - x3) ** 2 + p.g_l_nm * (1.0 - np.cos(x1)))
