@@ -100,3 +100,24 @@ def test_numba_disable_jit_gives_the_same_metrics() -> None:
         want = _flat(compiled)[key]
         assert value == want if not isinstance(want, float) else value == pytest.approx(want, rel=1e-9), key
     assert plain["segments"] and plain["time_response_s"] is not None and plain["command_chattering"] > 0.0
+
+
+_PRINT_PLANT_RUN = ("import json, sys; from smc_control.simulator import Scenario, run; "
+                    "r = run(Scenario(plant=sys.argv[1], law=sys.argv[2], trajectory='staircase', duration_s=0.5, "
+                    "plant_params={'enable_disturbance': True})); "
+                    "print(json.dumps([r.position.tolist(), r.command.tolist()]))")
+
+
+@pytest.mark.parametrize(("plant", "law"), [("sea", "pid"), ("spherical", "smc")])
+def test_numba_disable_jit_gives_the_same_plant_run(plant: str, law: str) -> None:
+    """The SEA and spherical plant kernels (smc_plant_sim.sea_kernel, .spherical_kernel) as plain Python."""
+    runs = []
+    for env in (dict(os.environ, NUMBA_DISABLE_JIT="1"), dict(os.environ)):
+        out = subprocess.run([sys.executable, "-c", _PRINT_PLANT_RUN, plant, law], env=env, capture_output=True,
+                             text=True, check=True, timeout=300)
+        runs.append([np.asarray(a) for a in json.loads(out.stdout)])
+    (pos_plain, cmd_plain), (pos, cmd) = runs
+    # sin and cos round differently by an ulp now and then (the laws' differentiators amplify that in the command)
+    np.testing.assert_allclose(pos_plain, pos, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(cmd_plain, cmd, rtol=1e-9, atol=1e-9)
+    assert np.ptp(pos[:, 0]) > 0.01  # the plant moved

@@ -200,7 +200,7 @@ class SeaPlant(Plant):
         x = self._x
         if self.batch is None:
             return (float(x[0]), float(x[1]), float(x[2]), float(x[3]))
-        return (x[:, 0], x[:, 1], x[:, 2], x[:, 3])
+        return (x[:, 0].copy(), x[:, 1].copy(), x[:, 2].copy(), x[:, 3].copy())  # the kernel moves x on in place
 
     def set_condition(self, name: str, value: float) -> None:
         """``load_torque_nm``: a constant external torque on the load (N m), added to zeta_l."""
@@ -241,7 +241,7 @@ class SeaPlant(Plant):
             n1, n3 = self._rng.normal(0.0, sd, size=shape), self._rng.normal(0.0, sd, size=shape)
             p1, p3 = (p1 + float(n1), p3 + float(n3)) if shape is None else (p1 + n1, p3 + n3)
         spring_on_load = self.params.k_s_nm_rad * (x3 - x1)
-        applied = float(self._x[4]) if self.batch is None else self._x[:, 4]
+        applied = float(self._x[4]) if self.batch is None else self._x[:, 4].copy()
         return Measurement(self.t_s, (p1, p3), (x2, x4), (spring_on_load, applied))
 
     def nominal_model(self, input_mode: InputMode | None = None, params: ParamSet | None = None) -> SeaNominalModel:

@@ -41,6 +41,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from smc_msgs_py.schema import ParameterError, ParamSet, param
+from smc_plant_sim import spherical_kernel as sk
 from smc_plant_sim.backend import Ops
 from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, Vector
 
@@ -186,19 +187,30 @@ class SphericalPlant(Plant):
         p = params if params is not None else SphericalParams()
         if not isinstance(p, SphericalParams):
             raise ParameterError(f"spherical: takes SphericalParams, not {type(p).__name__}")
-        self._i_a = p.i_a_kgm2
-        self._i_z = p.i_z_kgm2
-        self._c_v = p.damping_nms
-        self._umax = p.torque_limit_nm
         self._beta_max = 0.5 * math.pi - p.beta_margin_rad
-        self._cos2_floor = _cos2_floor(p.beta_margin_rad)
-        self._dist_on = p.enable_disturbance
-        self._dist_a = p.dist_amplitude_nm
-        self._dist_w = TWO_PI * p.dist_hz
         self._rng = np.random.default_rng(seed)
-        self._tau: Vector = (0.0, 0.0, 0.0)
         self._load: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._x = np.zeros(9 if batch is None else (batch, 9))
+        self._c = np.zeros(0)
+        self._dt_cached = -1.0
         super().__init__(p, batch=batch, seed=seed)
+
+    def constants(self, dt_s: float) -> np.ndarray:
+        """The kernel's constants for a period ``dt_s``: (SPHERICAL_NC,), or (B, SPHERICAL_NC) for a batch (layout:
+        the ``C_*`` indices of :mod:`smc_plant_sim.spherical_kernel`)."""
+        p = self.params
+        cols = {
+            sk.C_N: p.substeps, sk.C_H: dt_s / np.asarray(p.substeps), sk.C_I_A: p.i_a_kgm2, sk.C_I_Z: p.i_z_kgm2,
+            sk.C_C_V: p.damping_nms, sk.C_UMAX: p.torque_limit_nm, sk.C_BMAX: self._beta_max,
+            sk.C_COS2_FLOOR: _cos2_floor(p.beta_margin_rad), sk.C_DIST: p.enable_disturbance,
+            sk.C_DIST_A: p.dist_amplitude_nm, sk.C_DIST_W: TWO_PI * np.asarray(p.dist_hz),
+            sk.C_LOAD_A: self._load[0], sk.C_LOAD_B: self._load[1], sk.C_LOAD_G: self._load[2],
+        }
+        shape = () if self.batch is None else (self.batch,)
+        c = np.empty((*shape, sk.SPHERICAL_NC))
+        for i, value in cols.items():
+            c[..., i] = np.broadcast_to(np.asarray(value, dtype=float), shape)
+        return c
 
     @property
     def input_mode(self) -> InputMode:
@@ -210,7 +222,7 @@ class SphericalPlant(Plant):
 
     @property
     def input_limits(self) -> tuple[float, float]:
-        umax = float(np.min(self._umax))
+        umax = float(np.min(self.params.torque_limit_nm))
         return (-umax, umax)
 
     @property
@@ -219,21 +231,24 @@ class SphericalPlant(Plant):
         return self._beta_max
 
     def reset(self, state: Vector | None = None, t_s: float = 0.0) -> None:
-        ops = self.ops
         if state is None:
             p = self.params
             state = (p.alpha0_rad, p.beta0_rad, p.gamma0_rad, 0.0, 0.0, 0.0)
         if len(state) != 6:
             raise ValueError(f"spherical: state needs 6 components (q, dq), got {len(state)}")
-        x: Vector = tuple(ops.full(0.0) + v for v in state) if ops.is_batch else tuple(float(v) for v in state)
-        beta = ops.clip(x[1], -self._beta_max, self._beta_max)
-        self._x = (x[0], beta, *x[2:])
+        shape = () if self.batch is None else (self.batch,)
+        for i in range(6):
+            self._x[..., i] = np.broadcast_to(np.asarray(state[i], dtype=float), shape)
+        self._x[..., 1] = np.clip(self._x[..., 1], -self._beta_max, self._beta_max)
+        self._x[..., 6:] = 0.0
         self.t_s = float(t_s)
-        self._tau = tuple(ops.full(0.0) for _ in range(3))
 
     @property
     def state(self) -> Vector:
-        return self._x
+        x = self._x
+        if self.batch is None:
+            return tuple(float(v) for v in x[:6])
+        return tuple(x[:, i].copy() for i in range(6))  # copies: the kernel moves the state array on in place
 
     def set_condition(self, name: str, value: float) -> None:
         """``load_torque_<joint>_nm`` (joint alpha, beta or gamma): a constant external torque (N m)."""
@@ -242,68 +257,44 @@ class SphericalPlant(Plant):
                 loads = list(self._load)
                 loads[j] = float(value)
                 self._load = (loads[0], loads[1], loads[2])
+                self._dt_cached = -1.0  # the constants are built again at the next step
                 return
         super().set_condition(name, value)
 
-    def disturbance(self, t_s: float) -> Vector:
-        """tau_d(t) plus the constant load torques (N m)."""
-        if not self._dist_on:
-            return self._load
-        ops, a, w = self.ops, self._dist_a, self._dist_w
-        return tuple(a * ops.sin(w * t_s + TWO_PI * j / 3.0) + c for j, c in enumerate(self._load))
-
     def derivatives(self, t_s: float, x: Vector, tau: Vector) -> Vector:
-        """dx/dt at (t, x) with torques tau (N m, not clamped here)."""
-        ops = self.ops
-        beta = x[1]
-        dq = x[3:]
-        bias = bias_torque(beta, dq, self._i_a, self._i_z, ops)
-        dist = self.disturbance(t_s)
-        rhs = tuple(u - b - self._c_v * v + d for u, b, v, d in zip(tau, bias, dq, dist, strict=True))
-        acc = solve_inertia(beta, rhs, self._i_a, self._i_z, cos2_floor=self._cos2_floor, ops=ops)
-        return (*dq, *acc)
-
-    def _stop(self, x: Vector) -> Vector:
-        """The inelastic end stop on beta."""
-        ops = self.ops
-        bmax = self._beta_max
-        beta = ops.clip(x[1], -bmax, bmax)
-        db = x[4]
-        outward = ((beta >= bmax) & (db > 0.0)) | ((beta <= -bmax) & (db < 0.0))
-        return (x[0], beta, x[2], x[3], ops.where(outward, 0.0 * db, db), x[5])
+        """dx/dt at (t, x) with torques tau (N m, not clamped here; one plant)."""
+        c = self._c if self._dt_cached > 0.0 else self.constants(1.0e-3)
+        acc = sk.spherical_derivatives(t_s, float(x[1]), float(x[3]), float(x[4]), float(x[5]), float(tau[0]),
+                                       float(tau[1]), float(tau[2]), c)
+        return (*x[3:], *acc)
 
     def step(self, u: Vector, dt_s: float) -> None:
         if not dt_s > 0.0:
             raise ValueError(f"dt_s = {dt_s!r}: must be positive")
-        ops = self.ops
-        umax = self._umax
-        tau = tuple(ops.clip(ui, -umax, umax) for ui in u)
-        self._tau = tau
-        n = self.params.substeps
-        h = dt_s / n
-        t = self.t_s
-        x = self._x
-        f = self.derivatives
-        for _ in range(n):
-            k1 = f(t, x, tau)
-            k2 = f(t + 0.5 * h, tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k1, strict=True)), tau)
-            k3 = f(t + 0.5 * h, tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k2, strict=True)), tau)
-            k4 = f(t + h, tuple(xi + h * ki for xi, ki in zip(x, k3, strict=True)), tau)
-            x = self._stop(tuple(xi + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
-                                 for xi, a, b, c, d in zip(x, k1, k2, k3, k4, strict=True)))
-            t += h
-        self._x = x
+        if dt_s != self._dt_cached:
+            self._c = self.constants(dt_s)
+            self._dt_cached = dt_s
+        if self.batch is None:
+            sk.spherical_step(self._x, float(u[0]), float(u[1]), float(u[2]), self.t_s, self._c)
+        else:
+            arr = np.empty((self.batch, 3))
+            for j in range(3):
+                arr[:, j] = u[j]
+            sk.spherical_step_rows(self._x, arr, self.t_s, self._c)
         self.t_s = self.t_s + dt_s
 
     def measure(self) -> Measurement:
-        q = self._x[:3]
+        x = self.state
+        q = x[:3]
         sd = self.params.noise_std_rad
         if sd > 0.0:
             if self.batch is None:
                 q = tuple(qi + float(self._rng.normal(0.0, sd)) for qi in q)
             else:
                 q = tuple(qi + self._rng.normal(0.0, sd, size=self.batch) for qi in q)
-        return Measurement(self.t_s, q, self._x[3:], self._tau)
+        applied = self._x[..., 6:]
+        tau = tuple(float(v) for v in applied) if self.batch is None else tuple(applied[:, j].copy() for j in range(3))
+        return Measurement(self.t_s, q, x[3:], tau)
 
     def nominal_model(self, input_mode: InputMode | None = None,
                       params: ParamSet | None = None) -> SphericalNominalModel:
@@ -316,8 +307,8 @@ class SphericalPlant(Plant):
 
     def energy(self) -> Any:
         """Kinetic energy T = 1/2 I_a (a'^2 cos^2 b + b'^2) + 1/2 I_z (a' sin b + g')^2 (J)."""
-        _, beta, _, da, db, dg = self._x
-        ops = self.ops
-        c = ops.cos(beta)
-        w3 = da * ops.sin(beta) + dg
-        return 0.5 * self._i_a * (da * da * c * c + db * db) + 0.5 * self._i_z * w3 * w3
+        _, beta, _, da, db, dg = self.state
+        c = np.cos(beta)
+        w3 = da * np.sin(beta) + dg
+        p = self.params
+        return 0.5 * p.i_a_kgm2 * (da * da * c * c + db * db) + 0.5 * p.i_z_kgm2 * w3 * w3
