@@ -97,30 +97,44 @@ def settled_start_s(seg: Segment, settle_t: float | None) -> float:
 
 
 @njit(**JIT)
-def _line(t: np.ndarray, u: np.ndarray) -> tuple[float, float, float]:
-    """(slope, offset, half peak-to-peak of the residual) of u's least-squares line in x = t - t[0]."""
-    n = t.size
+def _up(acc: float, v: float) -> float:
+    """max(acc, v) as numpy's max: a NaN stays."""
+    return v if (v > acc or math.isnan(v)) else acc
+
+
+@njit(**JIT)
+def _down(acc: float, v: float) -> float:
+    """min(acc, v) as numpy's min: a NaN stays."""
+    return v if (v < acc or math.isnan(v)) else acc
+
+
+@njit(**JIT)
+def _line(t_s: np.ndarray, u_s: np.ndarray, window: np.ndarray) -> tuple[float, float, float]:
+    """(slope, offset, half peak-to-peak of the residual) of the least-squares line of u over the samples
+    ``window``, in x = t - t[first]."""
+    n = window.size
+    t0 = t_s[window[0]]
     xm = 0.0
     um = 0.0
-    for i in range(n):
-        xm += t[i] - t[0]
-        um += u[i]
+    for i in window:
+        xm += t_s[i] - t0
+        um += u_s[i]
     xm /= n
     um /= n
     sxx = 0.0
     sxu = 0.0
-    for i in range(n):
-        dx = (t[i] - t[0]) - xm
+    for i in window:
+        dx = (t_s[i] - t0) - xm
         sxx += dx * dx
-        sxu += dx * (u[i] - um)
+        sxu += dx * (u_s[i] - um)
     slope = sxu / sxx if sxx > 0.0 else 0.0
     offset = um - slope * xm
     lo = math.inf
     hi = -math.inf
-    for i in range(n):
-        r = u[i] - (offset + slope * (t[i] - t[0]))
-        lo = min(lo, r)
-        hi = max(hi, r)
+    for i in window:
+        r = u_s[i] - (offset + slope * (t_s[i] - t0))
+        lo = _down(lo, r)
+        hi = _up(hi, r)
     return slope, offset, 0.5 * (hi - lo)
 
 
@@ -135,59 +149,79 @@ def _segment(t_s: np.ndarray, ref: np.ndarray, pos: np.ndarray, cmd: np.ndarray,
     if m < 2:
         return
     g[G_OK] = 1.0
-    t = t_s[idx]
-    e = pos[idx] - ref[idx]
-    g[G_RMS] = math.sqrt(np.sum(e * e) / m)
-    g[G_MAX] = np.max(np.abs(e))
+    sq = 0.0
+    top = -math.inf
+    for i in idx:
+        e = pos[i] - ref[i]
+        sq += e * e
+        top = _up(top, abs(e))
+    g[G_RMS] = math.sqrt(sq / m)
+    g[G_MAX] = top
     if kind > 1:  # ramp, smooth: only the error's size
         return
     size = abs(step)
     settle_t = math.nan
     if size > 0.0:
         band = BAND_FRACTION * size
+        direction = 1.0 if step > 0.0 else -1.0
+        start_val = pos[idx[0]]
         k = 0
-        for i in range(m):
-            if abs(e[i]) > band:
-                k = i + 1
+        i10 = -1
+        i90 = -1
+        peak = -math.inf
+        for n in range(m):
+            i = idx[n]
+            e = pos[i] - ref[i]
+            if abs(e) > band:
+                k = n + 1
+            progress = (pos[i] - start_val) * direction / size
+            if i10 < 0 and progress >= 0.1:
+                i10 = n
+            if i90 < 0 and progress >= 0.9:
+                i90 = n
+            peak = _up(peak, e * direction)
         settled = k < m
         if settled:
-            settle_t = t[k] - t0
+            settle_t = t_s[idx[k]] - t0
         g[G_SIZED] = 1.0
         g[G_RESPONSE] = settle_t if settled else t1 - t0
         g[G_SETTLED] = 1.0 if settled else 0.0
-        direction = 1.0 if step > 0.0 else -1.0
-        start_val = pos[idx[0]]
-        i10 = -1
-        i90 = -1
-        for i in range(m):
-            progress = (pos[idx[i]] - start_val) * direction / size
-            if i10 < 0 and progress >= 0.1:
-                i10 = i
-            if i90 < 0 and progress >= 0.9:
-                i90 = i
-        peak = np.max(e * direction)
         g[G_HAS_RISE] = 1.0 if (i10 >= 0 and i90 >= 0) else 0.0
         if i10 >= 0 and i90 >= 0:
-            g[G_RISE] = t[i90] - t[i10]
+            g[G_RISE] = t_s[idx[i90]] - t_s[idx[i10]]
         g[G_OVERSHOOT] = (peak if peak > 0.0 else 0.0) / size * 100.0
         g[G_LARGE] = 1.0 if size >= large else 0.0
     start = max(t0 + 0.5 * (t1 - t0), t0 + (0.0 if math.isnan(settle_t) else settle_t))
     g[G_START] = start
-    keep = t >= start
-    held = e[keep]
-    if held.size < 2:
+    count = 0
+    hi = -math.inf
+    lo = math.inf
+    total = 0.0
+    peak_abs = -math.inf
+    for i in idx:
+        if t_s[i] >= start:
+            e = pos[i] - ref[i]
+            count += 1
+            hi = _up(hi, e)
+            lo = _down(lo, e)
+            total += abs(e)
+            peak_abs = _up(peak_abs, abs(e))
+    if count < 2:
         return
     g[G_HELD] = 1.0
-    g[G_CHATTER] = np.max(held) - np.min(held)
-    a = np.abs(held)
-    g[G_HOLD_MEAN] = np.sum(a) / a.size
-    g[G_HOLD_PEAK] = np.max(a)
-    if held.size < MIN_SPECTRUM_SAMPLES:
+    g[G_CHATTER] = hi - lo
+    g[G_HOLD_MEAN] = total / count
+    g[G_HOLD_PEAK] = peak_abs
+    if count < MIN_SPECTRUM_SAMPLES:
         return
-    tw = t[keep]
+    window = np.empty(count, dtype=np.intp)
+    n = 0
+    for i in idx:
+        if t_s[i] >= start:
+            window[n] = i
+            n += 1
     for k in range(cmd.shape[1]):
-        uw = cmd[idx, k][keep]
-        slope, offset, amp = _line(tw, uw)
+        slope, offset, amp = _line(t_s, cmd[:, k], window)
         if math.isnan(best[R_AMP]) or amp > best[R_AMP]:
             best[R_AMP], best[R_SEG], best[R_INPUT] = amp, seg_index, k
             best[R_SLOPE], best[R_OFFSET] = slope, offset
@@ -213,14 +247,25 @@ def _run_kernel(t_s: np.ndarray, ref: np.ndarray, pos: np.ndarray, cmd: np.ndarr
     for j in range(ref.shape[1]):
         rj = ref[:, j]
         pj = pos[:, j]
-        span = np.max(rj) - np.min(rj)
+        hi, lo = -math.inf, math.inf
+        for k in range(n):
+            hi, lo = _up(hi, rj[k]), _down(lo, rj[k])
+        span = hi - lo
         large = LARGE_STEP_FRACTION * (span if span != 0.0 else 1.0)
-        e = pj - rj
         jo = jout[j]
-        jo[4] = math.sqrt(np.sum(e * e) / n)
-        jo[5] = np.max(np.abs(e))
+        sq = 0.0
+        top = -math.inf
+        for k in range(n):
+            e = pj[k] - rj[k]
+            sq += e * e
+            top = _up(top, abs(e))
+        jo[4] = math.sqrt(sq / n)
+        jo[5] = top
         if late.size:
-            jo[6] = np.max(np.abs(e[late]))
+            top = -math.inf
+            for k in late:
+                top = _up(top, abs(pj[k] - rj[k]))
+            jo[6] = top
         for s in range(segs.shape[0]):
             if int(segs[s, 0]) != j:
                 continue
@@ -298,7 +343,7 @@ def command_chattering(t_s: np.ndarray, u: np.ndarray) -> tuple[float, float]:
     u = np.asarray(u, dtype=float)
     if t.size < MIN_SPECTRUM_SAMPLES or t.size != u.size:
         raise ValueError(f"command chattering needs at least {MIN_SPECTRUM_SAMPLES} samples of t and u alike")
-    slope, offset, amplitude = _line(t, u)
+    slope, offset, amplitude = _line(t, u, np.arange(t.size))
     return amplitude, _residual_hz(t, u, slope, offset, amplitude)
 
 
