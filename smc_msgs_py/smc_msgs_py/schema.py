@@ -111,7 +111,7 @@ class ParamSet:
     """Base of every parameter set. Subclasses are frozen dataclasses."""
 
     def __post_init__(self) -> None:
-        for spec in fields_of(type(self)):
+        for spec in _fields(type(self)):
             value = getattr(self, spec.name)
             checked = _check_field(type(self).__name__, spec, value)
             if checked is not value:
@@ -127,6 +127,21 @@ class ParamSet:
 
 def fields_of(cls: type[ParamSet]) -> list[FieldSpec]:
     """The schema of a parameter-set class, in declaration order."""
+    return list(_fields(cls))
+
+
+_FIELDS: dict[type, tuple[FieldSpec, ...]] = {}
+
+
+def _fields(cls: type[ParamSet]) -> tuple[FieldSpec, ...]:
+    """:func:`fields_of`, built once per class (every parameter set built validates against it)."""
+    known = _FIELDS.get(cls)
+    if known is None:
+        known = _FIELDS[cls] = _build_fields(cls)
+    return known
+
+
+def _build_fields(cls: type[ParamSet]) -> tuple[FieldSpec, ...]:
     hints = _type_hints(cls)
     out = []
     for f in dataclasses.fields(cls):
@@ -145,7 +160,7 @@ def fields_of(cls: type[ParamSet]) -> list[FieldSpec]:
                 read_only=meta.get("read_only", False),
             )
         )
-    return out
+    return tuple(out)
 
 
 def _type_hints(cls: type) -> dict[str, type]:
@@ -176,7 +191,7 @@ def _check_field(owner: str, spec: FieldSpec, value: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
             raise ParameterError(f"{where} = {shown(value)}: expected an integer in {spec.range_text()}")
         value = int(value)
-        _check_range(where, spec, np.asarray(float(value)), value)
+        _check_range(where, spec, float(value), value)
         return value
     # float: scalar number or an array of them (batch)
     if isinstance(value, np.ndarray):
@@ -190,11 +205,15 @@ def _check_field(owner: str, spec: FieldSpec, value: Any) -> Any:
     value = float(value)
     if not math.isfinite(value):
         raise ParameterError(f"{where} = {value!r}: not finite; range {spec.range_text()}")
-    _check_range(where, spec, np.asarray(value), value)
+    _check_range(where, spec, value, value)
     return value
 
 
-def _check_range(where: str, spec: FieldSpec, arr: np.ndarray, shown: Any) -> None:
+def _check_range(where: str, spec: FieldSpec, arr: np.ndarray | float, shown: Any) -> None:
+    if not isinstance(arr, np.ndarray):  # one number: no array round trip (a run builds a dozen parameter sets)
+        if (spec.lo is not None and arr < spec.lo) or (spec.hi is not None and arr > spec.hi):
+            raise ParameterError(f"{where} = {shown!r} is outside its range {spec.range_text()}")
+        return
     bad = np.zeros(arr.shape, dtype=bool)
     if spec.lo is not None:
         bad |= arr < spec.lo
