@@ -4,7 +4,8 @@ Conventions (SI units throughout):
 
 * A *vector* is a tuple with one component per joint or per input. A component is a
   Python ``float`` for one scenario, or a ``numpy`` array of shape ``(B,)`` for a batch
-  (see :mod:`smc_plant_sim.backend`).
+  (each plant steps through its compiled kernel, a batch row by row; the nominal models
+  take an ``ops`` namespace, see :mod:`smc_plant_sim.backend`).
 * ``step(u, dt_s)`` holds the input ``u`` constant over ``dt_s`` (zero-order hold)
   and integrates with the plant's own substeps.
 * ``measure()`` returns what a sensor sees (encoder quantization and noise applied
