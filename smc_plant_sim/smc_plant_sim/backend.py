@@ -3,9 +3,9 @@
 The compiled kernels (numba) serve the plants (``smc_plant_sim.kernels``: EGR valve,
 ``smc_plant_sim.sea_kernel``, ``smc_plant_sim.spherical_kernel``), the reaching-law laws on a single joint
 (``smc_control.kernels``) and the metrics. The rest (the nominal models the laws use, the multi-joint,
-adaptive, PBSMC, PID and backstepping laws, and batches of them) is written once against an ``ops`` namespace: ``SCALAR``
-works on Python floats through :mod:`math`, ``ARRAY`` on ``numpy`` arrays of shape ``(B,)`` (a
-batch of scenarios, one operation for all of them). Arithmetic operators and the builtin
+adaptive, PBSMC, PID and backstepping laws, and batches of them) is written once against an ``ops``
+namespace: ``SCALAR`` works on Python floats through :mod:`math`, ``ARRAY`` on ``numpy`` arrays of shape
+``(B,)`` (a batch of scenarios, one operation for all of them). Arithmetic operators and the builtin
 ``abs`` work on both; anything else goes through ``ops``. Such code must not branch in Python
 on values (``if x > 0``): use ``ops.where``.
 """
