@@ -73,3 +73,51 @@ def test_numba_disable_jit_gives_the_same_run() -> None:
     np.testing.assert_allclose(position, r.position[:, 0], rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(command, r.command[:, 0], rtol=1e-12, atol=1e-12)
     assert np.ptp(position) > 0.1
+
+
+_PRINT_METRICS = ("import json; from smc_control.simulator import Scenario, run; "
+                  "m = run(Scenario(duration_s=3.0)).metrics(); m.pop('wall_s'); print(json.dumps(m))")
+
+
+def _flat(value: object, prefix: str = "") -> dict[str, object]:
+    if isinstance(value, dict):
+        return {k: v for key, item in value.items() for k, v in _flat(item, f"{prefix}/{key}").items()}
+    if isinstance(value, list):
+        return {k: v for i, item in enumerate(value) for k, v in _flat(item, f"{prefix}[{i}]").items()}
+    return {prefix: value}
+
+
+def test_numba_disable_jit_gives_the_same_metrics() -> None:
+    """The metrics kernel (smc_control.metrics) as plain Python: every metric, per segment too, as compiled."""
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    out = subprocess.run([sys.executable, "-c", _PRINT_METRICS], env=env, capture_output=True, text=True,
+                         check=True, timeout=300)
+    plain = json.loads(out.stdout)
+    compiled = json.loads(subprocess.run([sys.executable, "-c", _PRINT_METRICS], capture_output=True, text=True,
+                                         check=True, timeout=300).stdout)
+    assert _flat(plain).keys() == _flat(compiled).keys()
+    for key, value in _flat(plain).items():  # the two runs differ by rounding (the run's own test: 1e-12)
+        want = _flat(compiled)[key]
+        assert value == want if not isinstance(want, float) else value == pytest.approx(want, rel=1e-9), key
+    assert plain["segments"] and plain["time_response_s"] is not None and plain["command_chattering"] > 0.0
+
+
+_PRINT_PLANT_RUN = ("import json, sys; from smc_control.simulator import Scenario, run; "
+                    "r = run(Scenario(plant=sys.argv[1], law=sys.argv[2], trajectory='staircase', duration_s=0.5, "
+                    "plant_params={'enable_disturbance': True})); "
+                    "print(json.dumps([r.position.tolist(), r.command.tolist()]))")
+
+
+@pytest.mark.parametrize(("plant", "law"), [("sea", "pid"), ("spherical", "smc")])
+def test_numba_disable_jit_gives_the_same_plant_run(plant: str, law: str) -> None:
+    """The SEA and spherical plant kernels (smc_plant_sim.sea_kernel, .spherical_kernel) as plain Python."""
+    runs = []
+    for env in (dict(os.environ, NUMBA_DISABLE_JIT="1"), dict(os.environ)):
+        out = subprocess.run([sys.executable, "-c", _PRINT_PLANT_RUN, plant, law], env=env, capture_output=True,
+                             text=True, check=True, timeout=300)
+        runs.append([np.asarray(a) for a in json.loads(out.stdout)])
+    (pos_plain, cmd_plain), (pos, cmd) = runs
+    # sin and cos round differently by an ulp now and then (the laws' differentiators amplify that in the command)
+    np.testing.assert_allclose(pos_plain, pos, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(cmd_plain, cmd, rtol=1e-9, atol=1e-9)
+    assert np.ptp(pos[:, 0]) > 0.01  # the plant moved
