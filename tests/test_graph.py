@@ -280,22 +280,32 @@ def _merge(out: Path, parts: list[tuple[Path, str, int]]) -> Path:
 def test_smc_analyze_refuses_a_bag_of_two_experiments_unless_told_which(
         tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
     """Stands for ``ros2 bag info`` showing two benches' topics in one bag, and for ``smc analyze`` of the bag
-    issue 10 found (two origins, two controllers on one plant): exit 2 with the reason; ``--namespace`` or
-    ``--law`` say which to take."""
+    issue 10 found (two origins, two controllers on one plant): exit 2 with the reason and the option that
+    chooses (``--namespace``, ``--origin``, ``--law``); two experiments at the same time on the same topics cannot be
+    told apart (exit 2 even with ``--origin``)."""
     import test_analysis  # the analysis tests' bag builder
 
     from smc_control.analysis import analyze_cmd
 
     res = test_analysis.synthetic_result(duration_s=1.0)
     test_analysis.write_run_bag(tmp_path / "one", res)
-    # a second experiment 2.0005 s later: its own origin, its samples between the first one's
-    monkeypatch.setattr(test_analysis, "ORIGIN_NS", test_analysis.ORIGIN_NS + 2_000_500_000)
+    first = test_analysis.ORIGIN_NS
+    # a second experiment 2.0005 s later (after the first one's end): its own origin
+    monkeypatch.setattr(test_analysis, "ORIGIN_NS", first + 2_000_500_000)
     test_analysis.write_run_bag(tmp_path / "two", res)
+    # a third 0.5 ms after the first: at the same time, its samples between the first one's
+    monkeypatch.setattr(test_analysis, "ORIGIN_NS", first + 500_000)
+    test_analysis.write_run_bag(tmp_path / "three", res)
+    second = first + 2_000_500_000
     cases = {
         "benches": (_merge(tmp_path / "benches", [(tmp_path / "one", "a", 0), (tmp_path / "two", "b", 0)]),
                     "benches (namespaces /a, /b); choose one with --namespace", ["--namespace", "a"]),
         "origins": (_merge(tmp_path / "origins", [(tmp_path / "one", "/", 0), (tmp_path / "two", "/", 0)]),
-                    "2 experiment origins", None),
+                    f"2 experiment origins ({first} ns (1 s of previews), {second} ns (1 s of previews)): several "
+                    "experiments were recorded one after another; choose one with --origin ORIGIN_NS",
+                    ["--origin", str(second)]),
+        "at once": (_merge(tmp_path / "at_once", [(tmp_path / "one", "/", 0), (tmp_path / "three", "/", 0)]),
+                    f"those of {first} and {first + 500_000} ns ran at the same time", None),
         "controllers": (_merge(tmp_path / "controllers", [(tmp_path / "one", "/", 0), (tmp_path / "one", "/", 7)]),
                         "answered by 2 controllers", None),
     }
@@ -306,9 +316,70 @@ def test_smc_analyze_refuses_a_bag_of_two_experiments_unless_told_which(
         if choose:
             assert analyze_cmd.main([str(bag), *choose, "--json"]) == 0, capsys.readouterr().err
             capsys.readouterr()
-    alone = load_run(tmp_path / "one")
-    chosen = load_run(cases["benches"][0], namespace="/a")
-    assert chosen.metrics()["rms_error_rad"] == pytest.approx(alone.metrics()["rms_error_rad"])
+    # --origin: an origin the bag does not hold, or one of two that ran at once, is refused naming the choices
+    for bag, origin, text in [(cases["origins"][0], first + 1, f"--origin {first + 1}: bag"),
+                              (cases["at once"][0], first, "ran at the same time")]:
+        assert analyze_cmd.main([str(bag), "--origin", str(origin)]) == 2
+        err = capsys.readouterr().err
+        assert text in err and str(first) in err and len(err.strip().splitlines()) == 1, err
+    alone = load_run(tmp_path / "one").metrics()
+    assert load_run(cases["benches"][0], namespace="/a").metrics()["rms_error_rad"] == pytest.approx(
+        alone["rms_error_rad"])
+    # each origin of the sequential bag gives its own experiment whole: the lone run's samples and metrics
+    for origin in (first, second):
+        chosen = load_run(cases["origins"][0], origin=origin)
+        assert chosen.stamp_ns[0] == origin and chosen.result.t_s.size == res.t_s.size
+        assert chosen.metrics()["rms_error_rad"] == pytest.approx(alone["rms_error_rad"])
+        np.testing.assert_array_equal(chosen.result.command, load_run(tmp_path / "one").result.command)
+        assert chosen.timing["stale_command_fraction"] == alone["stale_command_fraction"]
+
+
+def test_smc_analyze_origin_takes_one_of_two_runs_one_bag_recorded(tmp_path: Path, fresh_domain_id: int,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """Stands for ``ros2 bag record -a`` left running over two ``smc run`` (one after the other, same namespace),
+    then ``smc analyze`` of that bag: refused (exit 2) naming both origins and ``--origin``; ``--origin`` of each
+    reads that run alone: only its samples, tracking as in the run's own bag (physics and counts, not rates)."""
+    from rosbags.highlevel import AnyReader
+
+    from smc_control.analysis import analyze_cmd
+    from smc_msgs_py.conversions import read_preview
+
+    duration = 1.5
+    user_bag = tmp_path / "user_bag"
+    recorder = start_node("user_bag", "smc_control.nodes.recorder_node", run_dir=tmp_path / "rec",
+                          domain_id=fresh_domain_id,
+                          extra_args=["-r", "__node:=user_bag", "-p", f"bag_path:={user_bag}",
+                                      "-p", "discovery_period_s:=0.1"])
+    origins: list[int] = []
+    try:
+        for k in (1, 2):
+            done = subprocess.run([*SMC, "run", "--composed", "--duration", str(duration), "--start-delay", "0.5",
+                                   "--bag", str(tmp_path / f"run{k}"), "--domain-id", str(fresh_domain_id),
+                                   "--namespace", "lab"], capture_output=True, text=True, timeout=180, check=False)
+            assert done.returncode == 0, done.stdout + done.stderr
+            line = next(x for x in done.stdout.splitlines() if "experiment running (origin" in x)
+            origins.append(int(line.split("origin ")[1].split()[0]))
+    finally:
+        stop_processes([recorder])
+    with AnyReader([user_bag]) as reader:  # the bag reads back with rosbags: both runs' previews in it
+        conns = [c for c in reader.connections if c.topic == "/lab/reference"]
+        seen = {read_preview(reader.deserialize(raw, c.msgtype)).origin_ns for c, _, raw in reader.messages(conns)}
+    assert seen == set(origins), (seen, origins)
+    assert analyze_cmd.main([str(user_bag)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert all(str(o) in err for o in origins) and "--origin ORIGIN_NS" in err, err
+    for k, origin in enumerate(origins, start=1):
+        own = load_run(tmp_path / f"run{k}", t_max_s=duration)
+        chosen = load_run(user_bag, origin=origin, t_max_s=duration)
+        assert chosen.stamp_ns.min() >= origin and chosen.stamp_ns.max() <= origin + round(duration * 1e9)
+        # the samples are this run's (the stamps its own recorder wrote), nearly all of them
+        assert np.isin(chosen.stamp_ns, own.stamp_ns).mean() > 0.99
+        assert chosen.stamp_ns.size > 0.9 * own.stamp_ns.size, (chosen.stamp_ns.size, own.stamp_ns.size)
+        rms, rms_own = chosen.metrics()["rms_error_rad"], own.metrics()["rms_error_rad"]
+        assert abs(rms - rms_own) <= 0.05 * rms_own, (k, rms, rms_own)
+        assert analyze_cmd.main([str(user_bag), "--origin", str(origin), "--duration", str(duration)]) == 0
+        capsys.readouterr()
 
 
 def test_smc_run_refuses_a_namespace_where_an_experiment_runs(tmp_path: Path, fresh_domain_id: int) -> None:

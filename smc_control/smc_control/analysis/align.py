@@ -117,6 +117,8 @@ class BagRun:
     notes: list[str] = field(default_factory=list)
     namespace: str = "/"
     """The bench's namespace in the bag (its topics are ``/<namespace>/joint_states`` ...)."""
+    span_ns: tuple[int, int] | None = None
+    """The stamps (ns) of the experiment read, in a bag of several one after another (None: the whole bag)."""
 
     @property
     def label(self) -> str:
@@ -158,11 +160,13 @@ def _param_value(value: Any) -> Any:
     return None
 
 
-def read_parameters(path: str | Path, until_ns: int | None = None) -> tuple[dict[str, dict[str, Any]], list[str]]:
+def read_parameters(path: str | Path, until_ns: int | None = None,
+                    end_ns: int | None = None) -> tuple[dict[str, dict[str, Any]], list[str]]:
     """Parameters per node from ``/parameter_events`` (events up to ``until_ns``), and the later changes.
 
     Returns ({node: {name: value}}, ["node.name = value at t ns", ...]). A bag without the
     topic gives ({}, []). :data:`START_PARAMETERS` are start-up values whenever they come.
+    Events logged after ``end_ns`` (another experiment's, in a bag of several) are left out.
     """
     path = Path(path)
     if PARAMETER_EVENTS not in list_topics(path):
@@ -170,6 +174,8 @@ def read_parameters(path: str | Path, until_ns: int | None = None) -> tuple[dict
     nodes: dict[str, dict[str, Any]] = {}
     later: list[str] = []
     for t_ns, msg in read_messages(path, PARAMETER_EVENTS):
+        if end_ns is not None and t_ns > end_ns:
+            break
         node = str(msg.node).lstrip("/")
         for p in [*msg.new_parameters, *msg.changed_parameters]:
             value = _param_value(p.value)
@@ -180,20 +186,24 @@ def read_parameters(path: str | Path, until_ns: int | None = None) -> tuple[dict
     return nodes, later
 
 
-def read_experiment(path: str | Path, namespace: str = "/") -> dict[str, Any]:
+def read_experiment(path: str | Path, namespace: str = "/", until_ns: int | None = None) -> dict[str, Any]:
     """The run's ``/smc_run/experiment`` record (plant, law, surface, trajectory, ``parameters`` by node, faults)
-    of the bench in ``namespace``, ``{}`` when the bag has none or it is not readable."""
+    of the bench in ``namespace``, ``{}`` when the bag has none or it is not readable. In a bag of several runs,
+    ``until_ns`` takes the last record logged up to then (the run that was going on), else the first."""
     from smc_control.runtime.faults import EXPERIMENT_TOPIC, decode
 
     topic = tp.in_namespace(EXPERIMENT_TOPIC, namespace)
     if topic not in list_topics(path):
         return {}
-    for _, msg in read_messages(path, topic):
+    found: dict[str, Any] = {}
+    for t_ns, msg in read_messages(path, topic):
+        if found and (until_ns is None or t_ns > until_ns):
+            break
         try:
-            return decode(str(msg.data))
+            found = decode(str(msg.data))
         except ValueError:
             continue
-    return {}
+    return found
 
 
 def _from_experiment(record: Mapping[str, Any]) -> dict[str, Any]:
@@ -552,8 +562,7 @@ def _records_of_law(series: FloatArraySeries, law: str) -> FloatArraySeries:
     fields = _fields(series)
     if "law_index" not in fields:
         raise BagError(f"{series.topic} has no law_index field: the records cannot be told apart by law")
-    keep = series.data[:, fields["law_index"]][:, 0] == float(names.index(law))
-    return dataclasses.replace(series, t_recv_ns=series.t_recv_ns[keep], data=series.data[keep])
+    return _windowed(series, series.data[:, fields["law_index"]][:, 0] == float(names.index(law)))
 
 
 def _bench_namespace(path: Path, present: Mapping[str, Any], namespace: str | None) -> str:
@@ -573,9 +582,70 @@ def _bench_namespace(path: Path, present: Mapping[str, Any], namespace: str | No
     return found[0] if found else "/"
 
 
+def _origin_spans(previews: Sequence[Preview]) -> dict[int, tuple[int, int]]:
+    """Per experiment origin, the stamps (ns) its previews cover: from the first preview's first sample to one
+    sample period past the last one's last (the pre-roll included: the first preview comes with the origin's
+    setting, before it)."""
+    spans: dict[int, tuple[int, int]] = {}
+    for p in previews:
+        lo = p.origin_ns + round(p.t_first_s * NS_PER_S)
+        hi = p.origin_ns + round((p.t_last_s + p.dt_s) * NS_PER_S)
+        old = spans.get(p.origin_ns, (lo, hi))
+        spans[p.origin_ns] = (min(old[0], lo), max(old[1], hi))
+    return spans
+
+
+def _choose_origin(path: Path, topic: str, previews: Sequence[Preview],
+                   origin: int | None) -> tuple[list[Preview], tuple[int, int] | None]:
+    """The previews of the experiment to read and the stamps (ns) its samples lie in (None: the whole bag).
+
+    A bag of one origin is read whole (``origin``, if given, must be that one). Of several, ``origin`` chooses one
+    (:class:`MixedBagError` without it, naming the choices), provided no other experiment's previews cover the
+    same times: two experiments that ran at once on the same topics cannot be told apart."""
+    spans = _origin_spans(previews)
+    if origin is not None and spans and origin not in spans:
+        raise ScenarioMismatchError(f"--origin {origin}: bag {path} has no experiment of that origin; {topic} holds "
+                                    f"{_origin_choices(spans)}")
+    if len(spans) <= 1:
+        return list(previews), None
+    overlaps = [(a, b) for a in spans for b in spans
+                if a < b and spans[a][0] < spans[b][1] and spans[b][0] < spans[a][1]]
+    if origin is None or any(origin in pair for pair in overlaps):
+        if overlaps:
+            a, b = next(pair for pair in overlaps if origin in pair) if origin is not None else overlaps[0]
+            raise MixedBagError(f"bag {path}: {topic} holds {len(spans)} experiment origins, and those of {a} and {b} "
+                                "ns ran at the same time: their samples cannot be told apart; record each bench in its "
+                                "own namespace or domain")
+        raise MixedBagError(f"bag {path}: {topic} holds {len(spans)} experiment origins ({_origin_choices(spans)}): "
+                            "several experiments were recorded one after another; choose one with --origin ORIGIN_NS")
+    return [p for p in previews if p.origin_ns == origin], spans[origin]
+
+
+def _origin_choices(spans: Mapping[int, tuple[int, int]]) -> str:
+    """``<origin> ns (a s long), ...`` for a message: what ``--origin`` accepts."""
+    return ", ".join(f"{o} ns ({(hi - lo) / NS_PER_S:.3g} s of previews)" for o, (lo, hi) in sorted(spans.items()))
+
+
+def _between(t_ns: NDArray[np.int64], keep: NDArray[np.bool_], values: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """Where ``values`` (receive times) fall strictly between the last ``t_ns`` left out before the first kept one
+    and the first left out after the last kept one: the stretch of the recording that belongs to the kept samples."""
+    kept, dropped = t_ns[keep], t_ns[~keep]
+    if not kept.size:
+        return np.zeros(values.size, bool)
+    before, after = dropped[dropped < kept.min()], dropped[dropped > kept.max()]
+    lo = before.max() if before.size else np.iinfo(np.int64).min
+    hi = after.min() if after.size else np.iinfo(np.int64).max
+    return np.asarray((values > lo) & (values < hi))
+
+
+def _windowed(series: FloatArraySeries, keep: NDArray[np.bool_]) -> FloatArraySeries:
+    return dataclasses.replace(series, t_recv_ns=series.t_recv_ns[keep], data=series.data[keep])
+
+
 def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_params: Mapping[str, Any] | None = None,
              segments: Sequence[Segment] | None = None, keep_preroll: bool = False,
-             t_max_s: float | None = None, namespace: str | None = None, law: str | None = None) -> BagRun:
+             t_max_s: float | None = None, namespace: str | None = None, law: str | None = None,
+             origin: int | None = None) -> BagRun:
     """Read and align one bag (see the module docstring).
 
     ``trajectory``/``trajectory_params`` are the fallback when the bag does not say which
@@ -588,7 +658,9 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
     fewer than two samples, no reference at all), and :class:`MixedBagError` for a bag that holds more than one
     experiment: the topics of several benches (``namespace`` chooses one: ``/a`` reads ``/a/joint_states`` ...),
     or, within one bench, previews of several experiment origins, or records of several controllers answering the
-    same samples (``law`` takes the records of the controller running that law).
+    same samples (``law`` takes the records of the controller running that law). Of experiments recorded one after
+    another on the same topics, ``origin`` (ns, as the previews carry it) takes one: the samples its previews cover,
+    the commands, records and diagnostics received meanwhile.
     """
     path = Path(path)
     present = list_topics(path)
@@ -607,8 +679,27 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
         raise BagError(f"bag {path}: {js_t} holds {len(js)} message(s); at least two are needed")
     notes: list[str] = []
 
+    # one experiment: the origin's previews, and with several origins the samples and messages of the chosen one
+    has_preview = ref_t in present and present[ref_t].msgtype == tp.TOPIC_TYPES[tp.REFERENCE]
+    previews, span = _choose_origin(path, ref_t, _read_previews(path, ref_t) if has_preview else [], origin)
+    in_span = np.ones(len(js), bool)
+    end_ns: int | None = None
+    if span is not None:
+        in_span = (js.t_stamp_ns >= span[0]) & (js.t_stamp_ns < span[1])
+        if np.count_nonzero(in_span) < 2:
+            raise BagError(f"bag {path}: {int(np.count_nonzero(in_span))} {js_t} sample(s) of origin {origin} ns")
+        for topic in (state_t, cmd_t, diag_t):
+            sub = series.get(topic)
+            if isinstance(sub, FloatArraySeries):
+                series[topic] = _windowed(sub, _between(js.t_recv_ns, in_span, sub.t_recv_ns))
+        ends = js.t_recv_ns[~in_span & (js.t_recv_ns > js.t_recv_ns[in_span].max())]
+        end_ns = int(ends.min()) if ends.size else None
+        notes.append(f"experiment of origin {origin} ns: {int(np.count_nonzero(~in_span))} samples of the bag's "
+                     "other experiments left out")
+
     # samples: sorted by stamp, each stamp once
     order = np.argsort(js.t_stamp_ns, kind="stable")
+    order = order[in_span[order]]
     keep = np.concatenate([[True], np.diff(js.t_stamp_ns[order]) > 0])
     if not keep.all():
         notes.append(f"{int(np.count_nonzero(~keep))} repeated {js_t} stamps dropped")
@@ -616,8 +707,9 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
     all_stamps, all_recv = js.t_stamp_ns[sel], js.t_recv_ns[sel]
 
     # scenario: the parameters in force when the first sample was received, then a scenario file, then the fallback
-    nodes, later = read_parameters(path, until_ns=int(js.t_recv_ns.min()))
-    experiment = read_experiment(path, ns)
+    first_recv = int(all_recv.min())
+    nodes, later = read_parameters(path, until_ns=first_recv, end_ns=end_ns)
+    experiment = read_experiment(path, ns, until_ns=first_recv)
     if isinstance(experiment.get("parameters"), Mapping):
         nodes = {**{str(k): dict(v) for k, v in experiment["parameters"].items()}, **nodes}
     scenario = _from_experiment(experiment)
@@ -652,15 +744,8 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
     cols = _controlled_columns(js, rec_pos, recs.index, scenario)
     n_j = len(cols)
 
-    has_preview = ref_t in present and present[ref_t].msgtype == tp.TOPIC_TYPES[tp.REFERENCE]
-    previews = _read_previews(path, ref_t) if has_preview else []
-    origins = sorted({p.origin_ns for p in previews})
-    if len(origins) > 1:
-        raise MixedBagError(f"bag {path}: {ref_t} holds {len(origins)} experiment origins "
-                            f"({', '.join(str(o) for o in origins[:4])} ns): two experiments were recorded together "
-                            "and cannot be told apart; record each bench in its own namespace or domain")
-    origin = previews[-1].origin_ns if previews else None
-    all_t, origin_known = _experiment_time(all_stamps, recs.per_sample("t_s", 1)[:, 0], origin, notes)
+    origin_ns = previews[-1].origin_ns if previews else None
+    all_t, origin_known = _experiment_time(all_stamps, recs.per_sample("t_s", 1)[:, 0], origin_ns, notes)
 
     # the experiment window: t_s >= 0 when the bag says where t_s = 0 is
     window = np.ones(all_t.size, bool)
@@ -750,7 +835,8 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
         wall_s=float(recv[-1] - recv[0]) / NS_PER_S, sim_s=float(t[-1] - t[0]),
     )
     return BagRun(path=path, result=result, stamp_ns=stamps, timing=timing, scenario=scenario,
-                  extra={"latency_ms": latency_col, "fresh_command": fresh_col}, notes=notes, namespace=ns)
+                  extra={"latency_ms": latency_col, "fresh_command": fresh_col}, notes=notes, namespace=ns,
+                  span_ns=span)
 
 
 def _plant_stale_share(diag: Any) -> float | None:

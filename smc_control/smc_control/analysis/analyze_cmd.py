@@ -63,6 +63,9 @@ def build_parser(prog: str = "smc analyze") -> argparse.ArgumentParser:
                    help="the bench to read when the bag holds several (topics /NS/joint_states, ...)")
     p.add_argument("--law", default=None, metavar="LAW",
                    help="when two controllers drove one plant: take the records of the one running LAW")
+    p.add_argument("--origin", type=int, default=None, metavar="ORIGIN_NS",
+                   help="when the bag holds experiments run one after another: take the one of this origin "
+                        "(ns, as the refusal lists them)")
     p.add_argument("--keep-preroll", action="store_true", help="keep the samples before the origin (t_s < 0)")
     p.add_argument("--no-segments", action="store_true", help="leave per-segment metrics out of the JSON")
     return p
@@ -93,7 +96,7 @@ def run_summary(run: BagRun, *, segments: bool = True) -> dict[str, Any]:
     m.update({"bag": str(run.path), "plant": sc.get("plant"), "law": sc.get("law"),
               "trajectory": sc.get("trajectory"), "surface": sc.get("surface"),
               "command_unit": run.result.command_unit, "notes": list(run.notes),
-              "faults": fault_report(run.path, sc, run.namespace)})
+              "faults": fault_report(run.path, sc, run.namespace, run.span_ns)})
     return _clean(m)  # type: ignore[no-any-return]
 
 
@@ -182,7 +185,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             runs.append(load_run(bag, trajectory=ns.trajectory, trajectory_params=traj_params,
                                  keep_preroll=ns.keep_preroll, t_max_s=ns.duration, namespace=ns.namespace,
-                                 law=ns.law))
+                                 law=ns.law, origin=ns.origin))
         except (MixedBagError, ScenarioMismatchError) as err:
             print(f"smc analyze: {err}", file=sys.stderr)
             return 2

@@ -87,11 +87,13 @@ def _column(series: FloatArraySeries, name: str) -> NDArray[np.float64]:
     raise KeyError(name)
 
 
-def fault_report(path: str | Path, scenario: Mapping[str, Any], namespace: str = "/") -> list[dict[str, Any]]:
+def fault_report(path: str | Path, scenario: Mapping[str, Any], namespace: str = "/",
+                 span_ns: tuple[int, int] | None = None) -> list[dict[str, Any]]:
     """One entry per injected fault of the bench in ``namespace`` (see the module docstring); empty for a bag
-    without faults."""
+    without faults. ``span_ns``: only the faults injected in that stretch of stamps (one experiment of several)."""
     records = read_fault_records(path, namespace)
-    injects = [r for r in records if r.get("phase") == "inject"]
+    injects = [r for r in records if r.get("phase") == "inject"
+               and (span_ns is None or span_ns[0] <= int(r["wall_ns"]) < span_ns[1])]
     if not injects:
         return []
     present = list_topics(path)
