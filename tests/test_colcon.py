@@ -176,13 +176,19 @@ def test_the_venv_is_a_ros_prefix_for_ament_index_and_ros2_run(monkeypatch: pyte
     """Stands for ``AMENT_PREFIX_PATH=.venv ros2 pkg prefix <pkg>``, ``ros2 pkg executables`` and
     ``ros2 run smc_plant_sim plant``: ament_index_python finds every package in the venv (its resource index
     entry, ``share/<pkg>/package.xml``, every data file setup.py installs) and the executables in
-    ``lib/<pkg>``; the plant started from there runs and stops on SIGINT."""
+    ``lib/<pkg>``; the plant started from there runs and stops on SIGINT. ``ros2 launch smc_control
+    egr_benchmark.launch.py`` finds the file as ros2launch does: by ``os.walk`` of the share folder, which does not
+    enter a linked folder (a linked ``share/smc_control/launch`` made it answer "file ... was not found")."""
     import signal
 
     for pkg in PACKAGES:
+        walked = {str(Path(root, name).relative_to(VENV)) for root, _, names in os.walk(VENV / "share" / pkg)
+                  for name in names}
         for folder, files in _data_files(pkg, monkeypatch):
             for f in files:
                 assert (VENV / folder / Path(f).name).is_file(), (pkg, folder, f)
+                if folder.startswith(f"share/{pkg}"):
+                    assert f"{folder}/{Path(f).name}" in walked, (pkg, folder, f, sorted(walked))
     probe = ("import json, os\n"
              "from ament_index_python.packages import get_package_prefix, get_package_share_directory\n"
              f"pkgs = {list(PACKAGES)!r}\n"
