@@ -186,3 +186,41 @@ def test_a_full_disk_stops_recording_with_one_line_and_a_bag_repair_restores(tmp
         check = bags.check_bag(bag, [topics.JOINT_STATES, topics.CONTROLLER_STATE])
         assert check.ok, check.summary()
         assert check.topics[topics.JOINT_STATES].count > 500
+
+
+def test_ctrl_c_on_ros2_launch_stops_every_node_cleanly(tmp_path: Path, fresh_domain_id: int) -> None:
+    """Stands for Ctrl-C on ``ros2 launch smc_control egr_benchmark.launch.py``: the terminal sends SIGINT to every
+    process of its group and launch forwards one more SIGINT to each node, so each node gets two at once. Each
+    stops cleanly (exit 0, no "terminate called"/"Fatal Python error": a second signal raised KeyboardInterrupt
+    inside an executor callback and aborted plant and controller, exit -6), and the recorder closes its bag."""
+    from smc_control.runtime.processes import start_node, stop_processes
+
+    bag = tmp_path / "bag"
+    modules = {"recorder": "smc_control.nodes.recorder_node", "plant": "smc_plant_sim.nodes.plant_node",
+               "controller": "smc_control.nodes.controller_node", "reference": "smc_plant_sim.nodes.reference_node"}
+    extra = {"recorder": ["-p", f"bag_path:={bag}"], "reference": ["-p", "wait_subscribers:=2"]}
+    procs = {name: start_node(name, module, run_dir=tmp_path, domain_id=fresh_domain_id,
+                              extra_args=["-r", "__ns:=/ctrlc", *extra.get(name, [])])
+             for name, module in modules.items()}
+    try:
+        deadline = time.monotonic() + 120.0
+        while "control starts" not in procs["plant"].log_path.read_text():  # the loop closed: callbacks at 1 kHz
+            assert time.monotonic() < deadline and all(p.popen.poll() is None for p in procs.values()), \
+                {n: p.log_path.read_text()[-2000:] for n, p in procs.items()}
+            time.sleep(0.2)
+        time.sleep(1.0)
+        for p in procs.values():  # the terminal's SIGINT to the group
+            os.kill(p.popen.pid, signal.SIGINT)
+        time.sleep(0.03)  # launch's, a moment later (at once, the kernel would merge the two)
+        for p in procs.values():
+            os.kill(p.popen.pid, signal.SIGINT)
+        codes = {n: p.popen.wait(30) for n, p in procs.items()}
+    finally:
+        stop_processes(list(procs.values()))
+    logs = {n: p.log_path.read_text() for n, p in procs.items()}
+    for name, code in codes.items():
+        assert code == 0, (name, code, logs[name][-3000:])
+        assert "terminate called" not in logs[name] and "Fatal Python error" not in logs[name], logs[name][-3000:]
+    assert (bag / "metadata.yaml").is_file()
+    counts = {t: info.count for t, info in bags.list_topics(bag).items()}
+    assert counts["/ctrlc/joint_states"] > 100 and counts["/ctrlc/controller/commands"] > 100, counts

@@ -32,6 +32,7 @@ from smc_msgs_py.schema import ParameterError
 __all__ = [
     "RT_PRIORITY_ENV",
     "SPIN_TIMEOUT_S",
+    "STOP_BURST_S",
     "STOP_SIGNALS",
     "SUPERVISOR_ENV",
     "StopFlag",
@@ -77,20 +78,49 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 """What stops a node cleanly: Ctrl-C, a kill or a supervisor's stop, a closed terminal."""
 
 
-class StopFlag:
-    """Set by SIGINT/SIGTERM/SIGHUP; a second signal raises KeyboardInterrupt (a stuck loop can still be stopped)."""
+STOP_BURST_S = 1.0
+"""Stop signals this soon after the first are the same request: Ctrl-C on ``ros2 launch`` (or on a shell pipeline)
+sends SIGINT to every process of the terminal's group, and launch forwards one more to each node."""
 
-    def __init__(self) -> None:
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM/SIGHUP. ``count`` is how many stop requests came: signals within
+    :data:`STOP_BURST_S` of the first are one request (the terminal's and launch's SIGINT of one Ctrl-C); a later
+    one is a second request, which with ``escalate`` raises KeyboardInterrupt (a stuck loop can still be stopped).
+    Raising at the first duplicate aborted plant and controller on every Ctrl-C of ``ros2 launch``: the handler runs
+    inside an executor callback, where the exception reaches C++ ("terminate called ... KeyboardInterrupt",
+    exit -6, no clean stop)."""
+
+    def __init__(self, *, escalate: bool = True) -> None:
         self.signal: int | None = None
+        self.count = 0
+        self.escalate = escalate
+        self._first_s = 0.0
 
     def __call__(self, signum: int, frame: Any) -> None:
-        if self.signal is not None:
+        import time
+
+        now = time.monotonic()
+        if self.signal is None:
+            self.signal, self.count, self._first_s = signum, 1, now
+            return
+        if now - self._first_s < STOP_BURST_S:
+            return
+        self.count += 1
+        if self.escalate:
             raise KeyboardInterrupt
-        self.signal = signum
 
     def install(self) -> None:
         for sig in STOP_SIGNALS:
             signal.signal(sig, self)
+
+    @staticmethod
+    def stopped() -> None:
+        """The node is cleaned up: later stop signals are ignored. The interpreter's exit puts the default
+        handlers back, so a signal of the same Ctrl-C arriving then would kill a process that stopped cleanly
+        (exit -2, which launch reports as a died process)."""
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)
 
     def __bool__(self) -> bool:
         return self.signal is not None
@@ -200,4 +230,5 @@ def run_node(make_node: Callable[[], Any], args: Sequence[str] | None = None, *,
                 on_exit(node)
             node.destroy_node()
         rclpy.try_shutdown()
+        stop.stopped()
     return code

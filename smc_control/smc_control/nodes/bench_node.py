@@ -66,16 +66,22 @@ def main(args: Sequence[str] | None = None) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     from smc_control.bags import BagError
-    from smc_control.nodes.recorder_node import EXIT_STORAGE_FAILED, StopFlag
+    from smc_control.nodes.recorder_node import EXIT_STORAGE_FAILED
     from smc_msgs_py.environment import apply_defaults
-    from smc_msgs_py.node_util import SPIN_TIMEOUT_S, apply_realtime_priority, die_with_supervisor, make_executor
+    from smc_msgs_py.node_util import (
+        SPIN_TIMEOUT_S,
+        StopFlag,
+        apply_realtime_priority,
+        die_with_supervisor,
+        make_executor,
+    )
     from smc_msgs_py.schema import ParameterError
 
     names, rest = _parse(sys.argv[1:] if args is None else args)
     apply_defaults()
     die_with_supervisor()
     apply_realtime_priority()
-    stop = StopFlag()
+    stop = StopFlag(escalate=False)
     stop.install()
     rclpy.init(args=[sys.argv[0], *rest], signal_handler_options=SignalHandlerOptions.NO)
     makers = _makers()
@@ -115,6 +121,7 @@ def main(args: Sequence[str] | None = None) -> int:
         for _, node in reversed(built):
             node.destroy_node()
         rclpy.try_shutdown()
+        stop.stopped()
     return code
 
 

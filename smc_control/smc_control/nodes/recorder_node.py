@@ -34,7 +34,8 @@ Choices made here:
   hangs); measured to keep every message at 4 k msgs/s (docs/recording.md).
 - SIGINT, SIGTERM and SIGHUP only raise a flag (rclpy's own signal handlers are off, so the context stays usable); the
   loop then drains what is still arriving (until 50 ms pass without a message, at most 0.5 s), closes the bag
-  (``metadata.yaml`` with the counts) and logs a per-topic summary. A second signal cuts the drain short.
+  (``metadata.yaml`` with the counts) and logs a per-topic summary. A second stop request (a signal more than
+  ``STOP_BURST_S`` after the first: the terminal's and launch's SIGINT of one Ctrl-C are one) cuts the drain short.
 - A write to the storage that fails (a full disk, an I/O error) stops the recording: one line on stderr says so
   and names ``smc bag repair BAG``, which restores what reached the disk; the bag is left as it is (no summary,
   no ``metadata.yaml``: writing them would fail the same way) and the recorder exits with
@@ -45,13 +46,11 @@ from __future__ import annotations
 
 import contextlib
 import importlib
-import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 import rclpy
@@ -68,11 +67,11 @@ from rosbags.interfaces import Connection, Qos
 from smc_control.bags import STORAGE_FAILED_EXIT as EXIT_STORAGE_FAILED
 from smc_control.bags import BagError, BagStorageError, RawBagWriter, make_qos
 from smc_msgs_py.environment import apply_defaults
-from smc_msgs_py.node_util import STOP_SIGNALS, apply_realtime_priority, die_with_supervisor
+from smc_msgs_py.node_util import StopFlag, apply_realtime_priority, die_with_supervisor
 from smc_msgs_py.param_check import warn_unknown_overrides
 from smc_msgs_py.topics import RECORDER_NODE
 
-__all__ = ["ALWAYS_RECORDED", "EXIT_STORAGE_FAILED", "Recorder", "StopFlag", "main", "offered_qos",
+__all__ = ["ALWAYS_RECORDED", "EXIT_STORAGE_FAILED", "Recorder", "main", "offered_qos",
            "subscription_qos"]
 
 PARAMETER_EVENTS = "/parameter_events"
@@ -134,20 +133,6 @@ class _Topic:
     connection: Connection
     subscription: Subscription
     qos: QoSProfile
-
-
-class StopFlag:
-    """Set by SIGINT/SIGTERM/SIGHUP; ``count`` is how many stop signals arrived."""
-
-    def __init__(self) -> None:
-        self.count = 0
-
-    def __call__(self, signum: int, frame: FrameType | None) -> None:
-        self.count += 1
-
-    def install(self) -> None:
-        for sig in STOP_SIGNALS:
-            signal.signal(sig, self)
 
 
 class Recorder(Node):
@@ -331,7 +316,7 @@ def main(args: list[str] | None = None) -> int:
     # above the loop's nodes: log times are receive times, and latency is measured from them
     apply_realtime_priority(boost=1)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = StopFlag()
+    stop = StopFlag(escalate=False)
     stop.install()
     node: Recorder | None = None
     code = 0
@@ -353,6 +338,7 @@ def main(args: list[str] | None = None) -> int:
                 code = EXIT_STORAGE_FAILED
             node.destroy_node()
         rclpy.try_shutdown()
+        stop.stopped()
     return code
 
 
