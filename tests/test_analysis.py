@@ -15,7 +15,13 @@ import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from smc_control.analysis import analyze_cmd
-from smc_control.analysis.align import load_run, match_stamps, pair_commands, scenario_from_parameters
+from smc_control.analysis.align import (
+    load_run,
+    match_stamps,
+    pair_commands,
+    read_parameters,
+    scenario_from_parameters,
+)
 from smc_control.analysis.timing import TimingError, command_latency_ns, loop_timing, period_stats, stale_steps
 from smc_control.bags import BagError, jazzy_typestore
 from smc_control.metrics import compute_metrics
@@ -95,6 +101,30 @@ def _param_event(node: str, params: dict[str, Any], t_ns: int) -> bytes:
     msg = ty["rcl_interfaces/msg/ParameterEvent"](stamp=_time(t_ns), node=node, new_parameters=items,
                                                   changed_parameters=[], deleted_parameters=[])
     return bytes(TS.serialize_cdr(msg, "rcl_interfaces/msg/ParameterEvent"))
+
+
+def test_a_declaration_after_the_first_sample_is_a_start_up_value_not_a_change(tmp_path: Path) -> None:
+    """Under ``ros2 launch`` the controller may come up after the plant's first sample: its declarations
+    (``new_parameters``) state the run's values; only ``changed_parameters`` after the first sample are changes."""
+    def event(node: str, t_ns: int, new: dict[str, Any], changed: dict[str, Any]) -> bytes:
+        ty = TS.types
+        items = [[ty["rcl_interfaces/msg/Parameter"](name=k, value=_param_value(v)) for k, v in d.items()]
+                 for d in (new, changed)]
+        msg = ty["rcl_interfaces/msg/ParameterEvent"](stamp=_time(t_ns), node=node, new_parameters=items[0],
+                                                      changed_parameters=items[1], deleted_parameters=[])
+        return bytes(TS.serialize_cdr(msg, "rcl_interfaces/msg/ParameterEvent"))
+
+    t0 = ORIGIN_NS
+    with Writer(tmp_path / "bag", version=9) as w:
+        c = w.add_connection("/parameter_events", "rcl_interfaces/msg/ParameterEvent", typestore=TS)
+        w.write(c, t0 - MS, event("/b/plant", t0 - MS, {"plant": "egr"}, {}))
+        w.write(c, t0 + 5 * MS, event("/b/controller", t0 + 5 * MS, {"law": "twisting", "surface": "s2"}, {}))
+        w.write(c, t0 + 9 * MS, event("/b/controller", t0 + 9 * MS, {}, {"twisting.r1": 1.0}))
+        w.write(c, t0 + 12 * MS, event("/b/controller", t0 + 12 * MS, {"law": "smc"}, {}))  # a restart: not a change
+    nodes, later = read_parameters(tmp_path / "bag", until_ns=t0)
+    assert nodes == {"b/plant": {"plant": "egr"}, "b/controller": {"law": "twisting", "surface": "s2"}}
+    assert later == [f"b/controller.twisting.r1 = 1.0 at log time {t0 + 9 * MS} ns"]
+    assert scenario_from_parameters(nodes)["law"] == "twisting"
 
 
 def write_run_bag(path: Path, result: SimResult, *, stamps_ns: np.ndarray | None = None,

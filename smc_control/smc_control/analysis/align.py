@@ -165,7 +165,9 @@ def read_parameters(path: str | Path, until_ns: int | None = None,
     """Parameters per node from ``/parameter_events`` (events up to ``until_ns``), and the later changes.
 
     Returns ({node: {name: value}}, ["node.name = value at t ns", ...]). A bag without the
-    topic gives ({}, []). :data:`START_PARAMETERS` are start-up values whenever they come.
+    topic gives ({}, []). :data:`START_PARAMETERS` are start-up values whenever they come, and so is a
+    parameter's declaration (``new_parameters``: a node that came up after the first sample, as under ``ros2
+    launch``, states its values, it does not change them; the first declaration counts).
     Events logged after ``end_ns`` (another experiment's, in a bag of several) are left out.
     """
     path = Path(path)
@@ -177,10 +179,14 @@ def read_parameters(path: str | Path, until_ns: int | None = None,
         if end_ns is not None and t_ns > end_ns:
             break
         node = str(msg.node).lstrip("/")
-        for p in [*msg.new_parameters, *msg.changed_parameters]:
+        values = nodes.setdefault(node, {})
+        for p in msg.new_parameters:
+            if until_ns is None or t_ns <= until_ns or str(p.name) not in values:
+                values[str(p.name)] = _param_value(p.value)
+        for p in msg.changed_parameters:
             value = _param_value(p.value)
             if until_ns is None or t_ns <= until_ns or str(p.name) in START_PARAMETERS:
-                nodes.setdefault(node, {})[str(p.name)] = value
+                values[str(p.name)] = value
             else:
                 later.append(f"{node}.{p.name} = {value!r} at log time {t_ns} ns")
     return nodes, later
