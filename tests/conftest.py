@@ -127,12 +127,13 @@ run itself makes about 1 a core here; under a load of 9 on 2 cores, other work's
 64 % away from lockstep's or the offline simulator's, once with at most 10 % of steps without a fresh command)."""
 
 
-def skip_unless_real_time(bag: os.PathLike[str] | str, load_after: float, result: str) -> None:
+def skip_unless_real_time(bag: os.PathLike[str] | str, load_after: float, result: str, namespace: str = "/") -> None:
     """Skip the calling test when the real-time run recorded in ``bag`` (1-minute load average ``load_after``
-    just after it) was not run in real time; ``result`` says what was measured, for the skip message."""
+    just after it; the bench in ``namespace``) was not run in real time; ``result`` says what was measured, for
+    the skip message."""
     from smc_control.runtime import results
 
-    share = float(results.diagnostics(bag)["share_without_fresh_command"][-1, 0])
+    share = float(results.diagnostics(bag, namespace)["share_without_fresh_command"][-1, 0])
     cores = os.cpu_count() or 1
     if share > MAX_STALE_SHARE or load_after > MAX_LOAD_PER_CORE * cores:
         pytest.skip(f"the machine could not keep the real-time loop: {100 * share:.1f} % of steps without a fresh "

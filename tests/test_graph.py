@@ -5,6 +5,7 @@ Real processes, real DDS. The ``ros2`` command each test stands for is named in 
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -13,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import skip_unless_real_time
 
 from smc_control import bags
 from smc_control.analysis.align import load_run
@@ -56,6 +58,7 @@ def test_two_benches_in_namespaces_a_and_b_share_a_domain_without_mixing(tmp_pat
         for p in runs.values():
             if p.poll() is None:
                 p.kill()
+    load_after = os.getloadavg()[0]
     for ns, p in runs.items():
         assert p.returncode == 0, outs[ns]
     for ns in ("a", "b"):
@@ -73,6 +76,9 @@ def test_two_benches_in_namespaces_a_and_b_share_a_domain_without_mixing(tmp_pat
         assert np.all(np.diff(stamps) > 0)
         rms = _rms(bag)
         print(f"{mode}: bench {ns} RMS {rms:.5f} rad, lone {rms_lone:.5f} rad")
+        if mode != "lockstep":
+            skip_unless_real_time(bag, load_after, f"bench {ns} RMS {rms:.5f} against {rms_lone:.5f} rad alone",
+                                  namespace=ns)
         assert abs(rms - rms_lone) <= tolerance * rms_lone, (ns, rms, rms_lone)
 
 
