@@ -137,6 +137,33 @@ def test_command_accepted_in_the_plants_unit(values: list[float]) -> None:
     assert parse_command(msg, "voltage", len(values)) == tuple(values)
 
 
+def test_a_stamped_command_names_the_sample_it_answers_and_its_wire_bytes_are_rclpys() -> None:
+    from rclpy.serialization import serialize_message
+
+    from smc_msgs_py.conversions import CommandWire, parse_stamped_command
+
+    msg = make_command_msg("voltage", 1, 1_734_567_890_123_456_789)
+    set_float_data(msg, [3.5])
+    assert [(d.label, d.size, d.stride) for d in msg.layout.dim] == [
+        ("volts", 1, 1), ("stamp_ns=1734567890123456789", 1, 1)]
+    assert parse_stamped_command(msg, "voltage", 1) == ((3.5,), 1_734_567_890_123_456_789)
+    assert parse_stamped_command(make_command_msg("voltage", 1), "voltage", 1) == ((0.0,), None)
+    for mode, n, t_ns in (("voltage", 1, 1_000_000_000), ("torque", 3, 1_765_000_000_000_000_001)):
+        wire = CommandWire(mode, n)
+        assert wire.raw
+        values = [0.5 * (i + 1) for i in range(n)]
+        expected = make_command_msg(mode, n, t_ns)
+        set_float_data(expected, values)
+        assert wire.payload(t_ns, values) == serialize_message(expected)
+    for label, size in (("stamp_ns=12", 1), ("stamp_ns=00000000010000000001", 1), ("stamp_ns=1734567890123456789", 2),
+                        ("stamp_ns=+734567890123456789", 1), ("time", 1)):
+        bad = make_command_msg("voltage", 1, 1_734_567_890_123_456_789)
+        bad.layout.dim[1].label, bad.layout.dim[1].size = label, size
+        with pytest.raises(CommandError, match="is not a stamp") as err:
+            parse_stamped_command(bad, "voltage", 1)
+        assert err.value.reason == "layout"
+
+
 def test_a_plain_array_without_layout_is_a_command_in_the_plants_unit() -> None:
     """What ``ros2 topic pub /controller/commands std_msgs/msg/Float64MultiArray '{data: [6.0]}'`` and a
     ros2_control forward command controller send: no layout, one value per input."""

@@ -76,7 +76,8 @@ class JsMsg:
 
 
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
-labels = st.sampled_from([*COMMAND_UNIT_LABELS.values(), "", "volt", "samples", "joints", "derivatives"]) | st.text(
+labels = st.sampled_from([*COMMAND_UNIT_LABELS.values(), "", "volt", "samples", "joints", "derivatives",
+                          "stamp_ns=0000000001000000000", "stamp_ns=12", "stamp_ns=-000000001000000000"]) | st.text(
     max_size=8)
 dims = st.builds(Dim, labels, st.integers(0, 6), st.integers(0, 40))
 
@@ -93,9 +94,11 @@ def test_parse_command_accepts_only_well_formed_finite_commands(dim: list[Dim], 
         assert err.reason in COMMAND_FAULTS
         return
     assert len(out) == n and all(math.isfinite(v) for v in out)
-    # the project's form, or a plain array without layout (one value per input in the plant's unit)
-    assert not dim or (len(dim) == 1 and dim[0].label == COMMAND_UNIT_LABELS[mode] and dim[0].size == n
+    # the project's form (with or without the stamp of the sample answered), or a plain array without layout
+    # (one value per input in the plant's unit)
+    assert not dim or (len(dim) in (1, 2) and dim[0].label == COMMAND_UNIT_LABELS[mode] and dim[0].size == n
                        and dim[0].stride == n)
+    assert len(dim) < 2 or (dim[1].label == "stamp_ns=0000000001000000000" and dim[1].size == dim[1].stride == 1)
 
 
 @given(st.lists(st.floats(allow_nan=False, width=64), min_size=1, max_size=4), st.floats(-100, 0), st.floats(0, 100))

@@ -26,6 +26,8 @@ from typing import Any
 import numpy as np
 
 from smc_msgs_py.layouts import (
+    COMMAND_STAMP_DIGITS,
+    COMMAND_STAMP_PREFIX,
     COMMAND_UNIT_LABELS,
     PREVIEW_DIM_LABELS,
     PREVIEW_HEADER_SIZE,
@@ -39,6 +41,7 @@ __all__ = [
     "JOINT_STATE_FAULTS",
     "NS_PER_S",
     "CommandError",
+    "CommandWire",
     "FixedArrayWire",
     "JointStateError",
     "JointStateWire",
@@ -46,6 +49,7 @@ __all__ = [
     "PreviewError",
     "clamp_command",
     "command_dims",
+    "command_stamp_label",
     "join_ns",
     "make_command_msg",
     "make_joint_state_msg",
@@ -54,6 +58,7 @@ __all__ = [
     "pack_record",
     "parse_command",
     "parse_joint_state",
+    "parse_stamped_command",
     "preview_data",
     "read_joint_state",
     "read_preview",
@@ -146,7 +151,7 @@ class FixedArrayWire:
         msg.data = probe
         wire = serialize_message(msg)
         cut = len(wire) - 8 * self.n_values
-        self._prefix = wire[:cut]
+        self.prefix = wire[:cut]
         self.raw = cut > 0 and wire[cut:] == probe.tobytes()
         set_float_data(msg, [math.nan] * self.n_values)
 
@@ -158,7 +163,7 @@ class FixedArrayWire:
         if len(data) != self.n_values:
             raise ValueError(f"{len(data)} values for a message of {self.n_values}")
         if self.raw:
-            return self._prefix + data.tobytes()
+            return self.prefix + data.tobytes()
         self.msg.data = data
         return self.msg
 
@@ -166,32 +171,96 @@ class FixedArrayWire:
 # -- commands ---------------------------------------------------------------------------------------------
 
 
-def command_dims(input_mode: str, n_inputs: int) -> list[tuple[str, int, int]]:
-    """The single (label, size, stride) dimension of a command for a plant taking ``input_mode``."""
+def command_dims(input_mode: str, n_inputs: int, stamp_ns: int | None = None) -> list[tuple[str, int, int]]:
+    """The dimensions of a command for a plant taking ``input_mode``: (unit label, M, M), and with ``stamp_ns``
+    (the sample the command answers) a second one, (``stamp_ns=<19 digits>``, 1, 1) (:mod:`smc_msgs_py.layouts`)."""
     if input_mode not in COMMAND_UNIT_LABELS:
         raise ValueError(f"input mode {input_mode!r}: accepted {', '.join(COMMAND_UNIT_LABELS)}")
-    return [(COMMAND_UNIT_LABELS[input_mode], int(n_inputs), int(n_inputs))]
+    dims = [(COMMAND_UNIT_LABELS[input_mode], int(n_inputs), int(n_inputs))]
+    if stamp_ns is not None:
+        dims.append((command_stamp_label(stamp_ns), 1, 1))
+    return dims
 
 
-def make_command_msg(input_mode: str, n_inputs: int) -> Any:
-    """An empty command message with its layout filled (fill ``data`` with :func:`set_float_data`)."""
+def command_stamp_label(stamp_ns: int) -> str:
+    """The label of a command's stamp dimension (ValueError for a stamp that does not fit its 19 digits)."""
+    t = int(stamp_ns)
+    if not 0 <= t < 10**COMMAND_STAMP_DIGITS:
+        raise ValueError(f"command stamp {t} ns: accepted 0 to {10**COMMAND_STAMP_DIGITS - 1}")
+    return f"{COMMAND_STAMP_PREFIX}{t:0{COMMAND_STAMP_DIGITS}d}"
+
+
+def make_command_msg(input_mode: str, n_inputs: int, stamp_ns: int | None = None) -> Any:
+    """An empty command message with its layout filled (fill ``data`` with :func:`set_float_data`); with
+    ``stamp_ns``, stamped with the sample it answers."""
     from std_msgs.msg import Float64MultiArray
 
     msg = Float64MultiArray()
-    _set_dims(msg, command_dims(input_mode, n_inputs), 0)
+    _set_dims(msg, command_dims(input_mode, n_inputs, stamp_ns), 0)
     set_float_data(msg, [0.0] * n_inputs)
     return msg
 
 
-def parse_command(msg: Any, input_mode: str, n_inputs: int) -> tuple[float, ...]:
-    """The command values if the message is a well-formed command in ``input_mode``'s unit.
+class CommandWire:
+    """The CDR bytes of the controller's stamped command (:func:`make_command_msg` with a stamp), built without
+    rclpy's per-message conversion, as :class:`FixedArrayWire` does for a constant layout: the stamp's digits have a
+    fixed width, so they sit at a fixed place in the layout's bytes and are written there for each command.
 
-    Two forms are accepted: the project's (one layout dimension labelled with the unit, size = stride = the
-    number of inputs, ``data_offset`` 0), and a plain array without a layout, as ``ros2 topic pub``, rqt or a
-    ros2_control forward command controller sends it: then the values are one per input, in the plant's
-    ``input_mode`` unit. Raises :class:`CommandError` naming what is wrong: several dimensions, a unit label that
-    is not the plant's, a size, stride or offset that does not describe exactly the inputs, more or fewer values
-    than inputs (checked before any value is read: a huge array costs nothing more), non-finite values.
+    The construction checks the bytes against ``serialize_message`` on a second stamp and values; if they differ
+    (``raw`` False), or for a stamp that does not fit the digits, :meth:`payload` fills and returns the message."""
+
+    _PROBE_NS = 1_234_567_890_123_456_789
+
+    def __init__(self, input_mode: str, n_inputs: int) -> None:
+        from rclpy.serialization import serialize_message
+
+        self.msg = make_command_msg(input_mode, n_inputs, self._PROBE_NS)
+        self._wire = FixedArrayWire(self.msg, n_inputs)
+        token = command_stamp_label(self._PROBE_NS).encode()
+        prefix = self._wire.prefix
+        cut = prefix.find(token)
+        self.raw = self._wire.raw and cut > 0 and prefix.count(token) == 1
+        if self.raw:
+            start = cut + len(COMMAND_STAMP_PREFIX)
+            self._head, self._tail = prefix[:start], prefix[start + COMMAND_STAMP_DIGITS:]
+            check_ns, check = 987_654_321_000_000_001, [0.25 + i for i in range(n_inputs)]
+            wire = self.payload(check_ns, check)
+            self._fill(check_ns, check)
+            self.raw = wire == serialize_message(self.msg)
+
+    def _fill(self, stamp_ns: int, values: Sequence[float]) -> Any:
+        self.msg.layout.dim[1].label = command_stamp_label(stamp_ns)
+        set_float_data(self.msg, values)
+        return self.msg
+
+    def payload(self, stamp_ns: int, values: Sequence[float]) -> Any:
+        """What to publish for the command ``values`` answering the sample stamped ``stamp_ns``."""
+        data = array.array("d", values)
+        if len(data) != self._wire.n_values:
+            raise ValueError(f"{len(data)} values for a command of {self._wire.n_values}")
+        if not self.raw or not 0 <= stamp_ns < 10**COMMAND_STAMP_DIGITS:
+            return self._fill(stamp_ns, data)
+        return b"".join((self._head, b"%019d" % stamp_ns, self._tail, data.tobytes()))
+
+
+def parse_command(msg: Any, input_mode: str, n_inputs: int) -> tuple[float, ...]:
+    """The command values if the message is a well-formed command in ``input_mode``'s unit (see
+    :func:`parse_stamped_command`, which also gives the stamp of the sample it answers)."""
+    return parse_stamped_command(msg, input_mode, n_inputs)[0]
+
+
+def parse_stamped_command(msg: Any, input_mode: str, n_inputs: int) -> tuple[tuple[float, ...], int | None]:
+    """(command values, stamp in ns of the sample it answers or None) if the message is a well-formed command in
+    ``input_mode``'s unit.
+
+    Two forms are accepted: the project's (a first layout dimension labelled with the unit, size = stride = the
+    number of inputs, ``data_offset`` 0, and optionally a second dimension labelled
+    :data:`~smc_msgs_py.layouts.COMMAND_STAMP_PREFIX` + the sample's stamp in ns, size = stride = 1), and a plain
+    array without a layout, as ``ros2 topic pub``, rqt or a ros2_control forward command controller sends it: then
+    the values are one per input, in the plant's ``input_mode`` unit, and there is no stamp. Raises
+    :class:`CommandError` naming what is wrong: more dimensions, a unit label that is not the plant's, a size,
+    stride or offset that does not describe exactly the inputs, a stamp dimension that is not one, more or fewer
+    values than inputs (checked before any value is read: a huge array costs nothing more), non-finite values.
     """
     expected = COMMAND_UNIT_LABELS.get(input_mode)
     layout = msg.layout
@@ -204,24 +273,34 @@ def parse_command(msg: Any, input_mode: str, n_inputs: int) -> tuple[float, ...]
                            "wrong_length")
     if int(layout.data_offset) != 0:
         raise CommandError(f"command data_offset {int(layout.data_offset)} refused: the values start at 0", "layout")
-    if len(dims) > 1:
-        raise CommandError(f"command has {len(dims)} layout dimensions; expected none or 1 labelled {expected!r}",
-                           "layout")
+    if len(dims) > 2:
+        raise CommandError(f"command has {len(dims)} layout dimensions; expected none, 1 labelled {expected!r}, or "
+                           f"that and a {COMMAND_STAMP_PREFIX!r} one", "layout")
+    stamp: int | None = None
     if dims:
         label = dims[0].label
         if label != expected:
             known = UNIT_LABEL_MODES.get(label)
-            what = f"a {known} command" if known else f"unit label {label!r}"
+            what = f"a {known} command" if known else f"unit label {label[:60]!r}"
             raise CommandError(f"{what} refused: this plant takes {input_mode} ({expected!r})", "wrong_unit")
         size, stride = int(dims[0].size), int(dims[0].stride)
         if size != n_inputs or stride != n_inputs:
             raise CommandError(f"command layout size {size}, stride {stride}; this plant has {n_inputs} input(s) "
                                "(size = stride = inputs)", "wrong_length" if size != n_inputs else "layout")
+    if len(dims) == 2:
+        label, size, stride = dims[1].label, int(dims[1].size), int(dims[1].stride)
+        digits = label[len(COMMAND_STAMP_PREFIX):] if label.startswith(COMMAND_STAMP_PREFIX) else ""
+        if not (len(digits) == COMMAND_STAMP_DIGITS and digits.isdigit() and digits.isascii()) or size != 1 \
+                or stride != 1:
+            raise CommandError(f"command's second dimension ({label[:60]!r}, size {size}, stride {stride}) is not a "
+                               f"stamp ({COMMAND_STAMP_PREFIX}<{COMMAND_STAMP_DIGITS} digits>, size 1, stride 1)",
+                               "layout")
+        stamp = int(digits)
     out = tuple(float(v) for v in values)
     for v in out:
         if not math.isfinite(v):
             raise CommandError(f"command value {v!r} is not finite", "non_finite")
-    return out
+    return out, stamp
 
 
 def clamp_command(values: Sequence[float], lo: float, hi: float) -> tuple[tuple[float, ...], bool]:

@@ -5,7 +5,12 @@ Three kinds of layout, all documented here and decoded by :mod:`smc_msgs_py.conv
 **Commands** (``/controller/commands``): ``data`` holds one value per plant input, in the plant's input unit;
 ``layout.dim`` has one dimension whose ``label`` names that unit (``"volts"`` or ``"newton_metres"``,
 :data:`COMMAND_UNIT_LABELS`), ``size`` = number of inputs, ``stride`` = size. A plant refuses a command whose label
-is not its own unit.
+is not its own unit. The project's controller adds a second dimension that names the sample its command answers:
+``label`` = :data:`COMMAND_STAMP_PREFIX` + the sample's ``/joint_states`` stamp in integer ns (19 digits, zero
+padded: ``stamp_ns=1734567890123456789``), ``size`` = ``stride`` = 1 (the layout stays a valid M x 1 array, and
+``data`` stays exactly one value per input, as a ros2_control forward command controller reads it). The plant
+refuses a command that answers a sample older than its ``max_command_age_s``; a command without that dimension
+(``ros2 topic pub``, rqt) ages from its arrival.
 
 **Records** (``/controller/state``, ``/plant/diagnostics``): named fields laid end to end. Each ``layout.dim``
 entry is one field: ``label`` = the field name, ``size`` = its number of components, ``stride`` = the field's
@@ -31,6 +36,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 __all__ = [
+    "COMMAND_STAMP_DIGITS",
+    "COMMAND_STAMP_PREFIX",
     "COMMAND_UNIT_LABELS",
     "CONTROLLER_STATE_FIELDS",
     "DIAGNOSTIC_EVENTS",
@@ -49,6 +56,10 @@ __all__ = [
 COMMAND_UNIT_LABELS: dict[str, str] = {"voltage": "volts", "torque": "newton_metres"}
 """Plant input mode -> the label a command's dimension carries."""
 UNIT_LABEL_MODES: dict[str, str] = {label: mode for mode, label in COMMAND_UNIT_LABELS.items()}
+COMMAND_STAMP_PREFIX = "stamp_ns="
+"""A command's second dimension is labelled with this and the stamp (ns) of the sample the command answers."""
+COMMAND_STAMP_DIGITS = 19
+"""Digits of that stamp, zero padded (a fixed width: the label's bytes keep their place in the wire form)."""
 
 PREVIEW_HEADER: tuple[str, ...] = ("origin_sec", "origin_nanosec", "t_first_s", "dt_s")
 PREVIEW_HEADER_SIZE = len(PREVIEW_HEADER)
@@ -159,7 +170,16 @@ PLANT_DIAGNOSTICS_FIELDS: tuple[tuple[str, str, str, str], ...] = (
     ("steps_without_fresh_command", "1", "", "of those, steps for which no new command arrived in the period"),
     ("share_without_fresh_command", "1", "", "steps_without_fresh_command / steps_commanded (NaN before)"),
     ("commands_accepted", "1", "", "commands accepted since start"),
-    ("commands_rejected", "1", "", "commands refused (wrong unit label, size, non-finite values)"),
+    ("commands_rejected", "1", "", "commands refused (wrong unit label, size, non-finite values, a stamp ahead of "
+                                   "the plant's clock)"),
+    ("commands_stale", "1", "", "well-formed commands refused because the sample they answer is older than "
+                                "max_command_age_s at their arrival"),
+    ("commands_superseded", "1", "", "commands that arrived and were replaced by a newer one before the plant's next "
+                                     "tick (only the latest is read at a tick)"),
+    ("max_command_age_s", "1", "s", "the oldest sample a command may answer (at its arrival) to be applied"),
+    ("window_max_command_age_s", "1", "s", "oldest sample (at arrival) an accepted command answered since the "
+                                           "previous periodic record; a plain command's age is 0 at its arrival "
+                                           "(NaN: none accepted)"),
     ("mean_rate_hz", "1", "Hz", "mean step rate since the first step"),
     ("window_rate_hz", "1", "Hz", "step rate since the previous periodic record"),
     ("window_max_period_s", "1", "s", "longest time between two of the plant's own ticks since the previous "

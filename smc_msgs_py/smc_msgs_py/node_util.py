@@ -34,6 +34,7 @@ __all__ = [
     "SPIN_TIMEOUT_S",
     "STOP_SIGNALS",
     "SUPERVISOR_ENV",
+    "LatestReader",
     "StopFlag",
     "apply_realtime_priority",
     "die_with_supervisor",
@@ -56,6 +57,47 @@ def make_executor(kind: str = "events") -> Any:
 
         return SingleThreadedExecutor()
     raise ValueError(f"executor {kind!r}: accepted events, single")
+
+
+class LatestReader:
+    """A subscription no executor runs: its reader's history (best effort, depth 1) keeps the newest message as
+    bytes, and the owner takes it when it wants it (:meth:`take`: once per tick for the plant's commands).
+
+    Why (measured here, docs/safety.md): ``rclpy.experimental.EventsExecutor`` dispatches every message event of
+    a subscription before the timer's next tick gets its turn. Under a flood on the subscribed topic (about
+    100 k messages/s from one process) a node with a 1 kHz timer and a subscription doing nothing but keeping the
+    bytes ticked at 6 to 780 Hz, with gaps up to 0.72 s, and once never came back (100 % CPU, deaf to SIGTERM);
+    callback groups do not change that (this executor ignores them). The same node taking the newest message
+    itself at each tick held 658 to 958 Hz, gaps under 74 ms. The reader stays in the graph as the node's own
+    subscription (DDS matches it, ``get_subscriptions_info_by_topic`` shows it); only the executor does not see
+    it. Taken out of the node's list of subscriptions (``Node._subscriptions``, which executors walk), it is
+    destroyed by :meth:`destroy`.
+    """
+
+    def __init__(self, node: Any, msg_type: Any, topic: str, qos_profile: Any) -> None:
+        self.node = node
+        self.msg_type = msg_type
+        self.sub = node.create_subscription(msg_type, topic, self._never_called, qos_profile, raw=True)
+        node._subscriptions.remove(self.sub)
+        self.topic_name: str = self.sub.topic_name
+
+    @staticmethod
+    def _never_called(_: Any) -> None:  # pragma: no cover - no executor runs this subscription
+        raise AssertionError("LatestReader's subscription is not run by an executor")
+
+    def take(self) -> tuple[bytes, dict[str, Any]] | None:
+        """The newest message not taken yet, as (CDR bytes, message info), or None. The info has
+        ``received_timestamp`` (ns, system clock: when DDS received it) and ``publication_sequence_number``
+        (the publisher's count: a gap says how many it sent that were never taken)."""
+        with self.sub.handle:
+            got = self.sub.handle.take_message(self.msg_type, True)
+        if got is None:
+            return None
+        return got[0], got[1]
+
+    def destroy(self) -> None:
+        """Destroy the subscription (call it before the node's ``destroy_node``)."""
+        self.sub.destroy()
 
 
 def spin_until(executor: Any, done: Callable[[], bool], timeout_s: float | None = None,

@@ -17,12 +17,15 @@ covers for it.
 Input checks and resets (docs/safety.md): a ``/joint_states`` sample with other joint names, arrays of the wrong
 length or a non-finite position is refused (:func:`smc_msgs_py.conversions.parse_joint_state`); one stamped
 more than ``stamp_tolerance_s`` away from the node's clock is refused (future/past); a stamp at or before the
-last one is skipped. A pause longer than ``gap_reset_s`` (a plant restarted, the loop broken), or
+last one is skipped. A pause longer than ``gap_reset_s`` between two sample stamps (a plant restarted, the loop
+broken) or between two samples on the node's steady clock (this process was stopped, e.g. SIGSTOP), or
 ``BACKWARD_RESET_SAMPLES`` stamps in a row going back (a new time base), resets the law (``law.reset()``: the
 differentiators re-initialize from the next measurement, integrators and adaptive gains restart), so no stale
-integrator survives the gap. A malformed reference preview is refused. Every refusal and reset is counted by
-reason on ``/controller/input_faults`` (:mod:`smc_msgs_py.faults`, 2 Hz) and logged at most once per reason
-every 5 s.
+integrator survives the gap; after a pause of the node, samples queued in DDS during it are skipped
+(``queued_in_pause``). Each command is stamped with the sample it answers (the layout's second dimension,
+:class:`smc_msgs_py.conversions.CommandWire`): the plant refuses one answering too old a sample. A malformed
+reference preview is refused. Every refusal and reset is counted by reason on ``/controller/input_faults``
+(:mod:`smc_msgs_py.faults`, 2 Hz) and logged at most once per reason every 5 s.
 
 Parameters: ``plant``/``param_set`` (read-only: the nominal model and limits come from this plant's parameter
 set), ``law`` (every registered law that imports), the shared settings of
@@ -63,11 +66,11 @@ from smc_control.simulator import command_converter
 from smc_msgs_py import qos, topics
 from smc_msgs_py.conversions import (
     JOINT_STATE_FAULTS,
+    CommandWire,
     FixedArrayWire,
     JointStateError,
     Preview,
     PreviewError,
-    make_command_msg,
     make_record_msg,
     parse_joint_state,
     read_preview,
@@ -114,10 +117,11 @@ on a clock that went back): the law is reset and the new stamps are taken."""
 CONTROLLER_FAULTS: tuple[str, ...] = (
     *(f"joint_states:{r}" for r in JOINT_STATE_FAULTS),
     "joint_states:stamp_future", "joint_states:stamp_past", "joint_states:stamp_not_increasing",
-    "joint_states:gap_reset", "reference:malformed", "reference:wrong_joints",
+    "joint_states:gap_reset", "joint_states:queued_in_pause", "reference:malformed", "reference:wrong_joints",
     "steps:failed", "steps:non_finite_command",
 )
-"""Keys of ``/controller/input_faults`` (:mod:`smc_msgs_py.faults`); ``gap_reset`` counts law resets."""
+"""Keys of ``/controller/input_faults`` (:mod:`smc_msgs_py.faults`); ``gap_reset`` counts law resets,
+``queued_in_pause`` the samples skipped after a pause because they were taken before it ended."""
 
 
 def available_laws() -> dict[str, Any]:
@@ -247,8 +251,8 @@ class ControllerNode(Node):
         self._state_msg = make_record_msg(self._state_layout)
         # the 1 kHz messages go out as CDR bytes built on a constant prefix (FixedArrayWire: same bytes, ~10x cheaper)
         self._state_wire = FixedArrayWire(self._state_msg, self._state_layout.size)
-        self._cmd_msg = make_command_msg(self.plant.input_mode, self.n_inputs)
-        self._cmd_wire = FixedArrayWire(self._cmd_msg, self.n_inputs)
+        # stamped with the sample each command answers (layouts: the plant refuses one answering too old a sample)
+        self._cmd_wire = CommandWire(self.plant.input_mode, self.n_inputs)
         self._cmd_pub = self.create_publisher(Float64MultiArray, "~/commands", qos.publish_profile(self.lockstep))
         self._state_pub = self.create_publisher(Float64MultiArray, "~/state", qos.publish_profile(self.lockstep))
         self.create_subscription(Float64MultiArray, topics.relative(topics.REFERENCE), self._on_reference,
@@ -286,6 +290,8 @@ class ControllerNode(Node):
         self._faults_timer = self.create_timer(0.5, self._publish_input_faults)
         self._backward = 0
         self.resets = 0
+        self._last_sample_mono_ns: int | None = None
+        self._fresh_after_ns: int | None = None
 
     def _publish_input_faults(self) -> None:
         set_float_data(self._faults_msg, self.input_faults.record())
@@ -306,7 +312,25 @@ class ControllerNode(Node):
         base: reset); a pause longer than ``gap_reset_s`` resets the law (the plant restarted or the loop was
         broken: integrators and estimates of before the pause are stale); other periods are bounded by
         MAX_DT_FACTOR nominal periods. After a reset the law steps with the nominal period.
+
+        The same pause measured on this node's steady clock between two samples (this process was stopped:
+        SIGSTOP, swap, a debugger; or no sample came) resets the law too, and then the samples taken before the
+        pause ended (stamped more than MAX_DT_FACTOR periods before the node's clock when the pause was seen:
+        queued in DDS meanwhile) are skipped (``queued_in_pause``): the first command after a stall comes from a
+        fresh law stepped on a fresh sample. Not in lockstep (sim time: a wall-clock pause ages nothing).
         """
+        if not self.lockstep:  # lockstep: time is the plant's step counter, a wall-clock pause ages nothing
+            mono = time.monotonic_ns()
+            last_mono, self._last_sample_mono_ns = self._last_sample_mono_ns, mono
+            pause_s = (mono - last_mono) * 1.0e-9 if last_mono is not None else 0.0
+            if pause_s > self._gap_reset_s:
+                # this process was stopped, or no sample came: what the law holds is from before the pause, and
+                # the samples queued meanwhile (DDS buffers) are old; start afresh from one taken after it ended
+                self._reset_state(f"pause of {pause_s:.3f} s between two samples on this node's steady clock "
+                                  f"(gap_reset_s {self._gap_reset_s:g})")
+                self._last_ns = None
+                self._backward = 0
+                self._fresh_after_ns = self._node_clock.now().nanoseconds - round(self.max_dt_s * 1.0e9)
         tol_ns = self._stamp_tol_ns
         if tol_ns > 0:
             now = self._node_clock.now().nanoseconds
@@ -316,6 +340,12 @@ class ControllerNode(Node):
             if now - t_ns > tol_ns:
                 self.input_faults.count("joint_states:stamp_past", f"stamp {(now - t_ns) * 1e-9:.3f} s old")
                 return None
+        if self._fresh_after_ns is not None:
+            if t_ns < self._fresh_after_ns:
+                self.input_faults.count("joint_states:queued_in_pause",
+                                        "sample taken before the end of a pause of this node: skipped")
+                return None
+            self._fresh_after_ns = None
         last = self._last_ns
         if last is None:
             self._last_ns = t_ns
@@ -392,7 +422,7 @@ class ControllerNode(Node):
             return
         lo, hi = self.u_lo, self.u_hi
         cmd = tuple(lo if c < lo else (hi if c > hi else c) for c in cmd)
-        self._cmd_pub.publish(self._cmd_wire.payload(cmd))
+        self._cmd_pub.publish(self._cmd_wire.payload(t_ns, cmd))
         self._last_law_cmd = law_cmd
         self.steps += 1
         if not ok:

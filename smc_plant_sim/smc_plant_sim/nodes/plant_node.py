@@ -56,13 +56,14 @@ import math
 import sys
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock, ClockType, ROSClock
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -76,13 +77,13 @@ from smc_msgs_py.conversions import (
     make_command_msg,
     make_record_msg,
     pack_record,
-    parse_command,
+    parse_stamped_command,
     set_float_data,
 )
 from smc_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from smc_msgs_py.faults import InputFaults
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS, plant_diagnostics_layout
-from smc_msgs_py.node_util import run_node
+from smc_msgs_py.node_util import LatestReader, run_node
 from smc_msgs_py.param_check import warn_unknown_overrides
 from smc_msgs_py.ros_params import (
     LOCK_SAFETY,
@@ -119,6 +120,12 @@ CLOCK_TOPIC = "/clock"
 FOREIGN_SOURCE = "foreign_source"
 """Input fault key (``commands:foreign_source``): a command refused because the input has several publishers."""
 
+STALE = "stale"
+"""Input fault key (``commands:stale``): a command answering a sample older than ``max_command_age_s``."""
+
+STAMP_FUTURE = "stamp_future"
+"""Input fault key (``commands:stamp_future``): a command answering a sample stamped after its own arrival."""
+
 STALE_WARN_SHARE = 0.05
 """``/diagnostics`` warns when more than this share of the last second's steps had no fresh command."""
 
@@ -136,7 +143,7 @@ CONDITION_CANDIDATES: dict[str, FieldSpec] = {
 }
 """Run-time conditions probed on every plant; the plant's own ``CONDITIONS`` are added to them."""
 
-SAFETY_PARAMETERS = ("command_timeout_s",)
+SAFETY_PARAMETERS = ("command_timeout_s", "max_command_age_s")
 """What ``lock_safety`` makes read-only (the safe input itself is the plant's ``safe_input()``, not a parameter)."""
 
 NODE_SPECS: dict[str, FieldSpec] = {
@@ -147,6 +154,9 @@ NODE_SPECS: dict[str, FieldSpec] = {
                          doc="rate of plant steps and /joint_states"),
     "command_timeout_s": node_spec("command_timeout_s", 0.05, lo=1.0e-3, hi=1.0, unit="s",
                                    doc="watchdog: apply the safe input when no command came for this long"),
+    "max_command_age_s": node_spec("max_command_age_s", 0.005, lo=1.0e-4, hi=1.0, unit="s",
+                                   doc="refuse a command answering a sample older than this at its arrival (a "
+                                       "command without a stamp is 0 s old when it arrives)"),
     "lock_safety": LOCK_SAFETY,
     "diagnostics_rate_hz": node_spec("diagnostics_rate_hz", 10.0, lo=0.1, hi=1.0e3, unit="Hz",
                                      doc="rate of periodic /plant/diagnostics records"),
@@ -247,6 +257,7 @@ class PlantNode(Node):
         self.rate_hz = float(values["rate_hz"])
         self.period_s = 1.0 / self.rate_hz
         self.command_timeout_s = float(values["command_timeout_s"])
+        self.max_command_age_s = float(values["max_command_age_s"])
         self.input_mode = self.plant.input_mode
         self.n_inputs = len(self.plant.input_names)
         self._safe = tuple(float(x) for x in self.plant.safe_input())
@@ -255,6 +266,7 @@ class PlantNode(Node):
 
         # state of the loop (times in ns on the node's ROS clock)
         self._now_clock = self.get_clock()
+        self._ros_clock = cast(ROSClock, self._now_clock)
         self._t_ns: int | None = None
         self._t_first_ns: int | None = None
         self._u: tuple[float, ...] = self._safe
@@ -267,6 +279,10 @@ class PlantNode(Node):
         self.steps_stale = 0
         self.commands_accepted = 0
         self.commands_rejected = 0
+        self.commands_stale = 0
+        self.commands_superseded = 0
+        self._last_seq: int | None = None
+        self._window_max_age_ns = -1
         self.last_rejection = ""
         self._window_steps = 0
         self._window_t0_ns: int | None = None
@@ -282,10 +298,15 @@ class PlantNode(Node):
                                              qos.publish_profile(self.lockstep))
         self._diag_pub = self.create_publisher(Float64MultiArray, "~/diagnostics",
                                                qos.publish_profile(self.lockstep, slow=True))
-        self._cmd_sub = self.create_subscription(Float64MultiArray, str(values["command_topic"]),
-                                 self._ls_on_command if self.lockstep else self._on_command,
-                                 LOCKSTEP_READ if self.lockstep else qos.LOOP_READ)
-        self.command_topic = self._cmd_sub.topic_name
+        # real time: the newest command is taken at each tick, by the plant itself (LatestReader: no executor runs
+        # the subscription, so a flood on the input costs no Python work); lockstep: every answer, as it comes
+        self._cmd_reader: LatestReader | None = None
+        if self.lockstep:
+            self.command_topic = self.create_subscription(Float64MultiArray, str(values["command_topic"]),
+                                                          self._ls_on_command, LOCKSTEP_READ, raw=True).topic_name
+        else:
+            self._cmd_reader = LatestReader(self, Float64MultiArray, str(values["command_topic"]), qos.LOOP_READ)
+            self.command_topic = self._cmd_reader.topic_name
         self._setup_input_faults()
         self.command_sources = 0
         self._foreign = False
@@ -333,6 +354,7 @@ class PlantNode(Node):
 
     # -- callbacks ----------------------------------------------------------------------------------------
     def _tick(self) -> None:
+        self._take_pending()
         now = self._now_ns()
         self._advance_to(now)
         if self._t_first_ns is None:
@@ -374,7 +396,8 @@ class PlantNode(Node):
         """Counters of refused/clamped commands (:mod:`smc_msgs_py.faults`), published on /plant/input_faults
         with every periodic diagnostics record; log lines at most one per reason every 5 s."""
         self._u_lo, self._u_hi = (float(x) for x in self.plant.input_limits)
-        self.input_faults = InputFaults([f"commands:{r}" for r in (*COMMAND_FAULTS, FOREIGN_SOURCE)],
+        self.input_faults = InputFaults([f"commands:{r}" for r in (*COMMAND_FAULTS, STALE, STAMP_FUTURE,
+                                                                   FOREIGN_SOURCE)],
                                         self.get_logger().warning, lambda: self._now_ns() * 1.0e-9)
         self._faults_msg = make_record_msg(self.input_faults.layout)
         self._faults_pub = self.create_publisher(Float64MultiArray, "~/input_faults", qos.SLOW_PUBLISH)
@@ -393,6 +416,7 @@ class PlantNode(Node):
         n = len(nodes)
         if n == self.command_sources:
             return
+        self._take_pending()  # a command that came before this moment is handled as of its arrival
         self.command_sources = n
         if n > 1 and not self._foreign:
             self._foreign = True
@@ -409,13 +433,47 @@ class PlantNode(Node):
             self._foreign = False
             self.get_logger().warning(f"{n} publisher(s) on {self.command_topic}: the next command resumes control")
 
-    def _on_command(self, msg: Float64MultiArray) -> None:
+    def _take_pending(self) -> None:
+        """Take the newest command not read yet (if any) and handle it as of its arrival (its DDS reception time;
+        the node's clock now when that is ROS time from /clock). Those its publisher sent in between were never
+        read: counted as superseded (the publisher's sequence numbers)."""
+        if self._cmd_reader is None:
+            return
+        got = self._cmd_reader.take()
+        if got is None:
+            return
+        data, info = got
+        seq = info.get("publication_sequence_number")
+        if isinstance(seq, int):
+            if self._last_seq is not None and seq > self._last_seq + 1:
+                self.commands_superseded += seq - self._last_seq - 1
+            self._last_seq = seq
+        arrival = info.get("received_timestamp")
+        if self._ros_clock.ros_time_is_active or not isinstance(arrival, int) or arrival <= 0:
+            arrival = self._now_ns()
+        self._handle_command(data, arrival)
+
+    def _handle_command(self, data: bytes, arrival_ns: int) -> None:
+        """Check one command (layout, unit, length, finite values, the age of the sample it answers) and apply it
+        from ``arrival_ns`` on, or refuse and count it."""
         try:
-            u = parse_command(msg, self.input_mode, self.n_inputs)
-        except (CommandError, TypeError, ValueError, OverflowError) as err:
+            u, stamp = parse_stamped_command(deserialize_message(data, Float64MultiArray), self.input_mode,
+                                             self.n_inputs)
+        except (CommandError, TypeError, ValueError, OverflowError, RuntimeError) as err:
             self.commands_rejected += 1
-            self.last_rejection = str(err)
+            self.last_rejection = str(err)[:400]
             self.input_faults.count(f"commands:{getattr(err, 'reason', 'layout')}", f"command refused: {err}")
+            return
+        age_ns = 0 if stamp is None else arrival_ns - stamp
+        if age_ns < 0:
+            self.commands_rejected += 1
+            self.input_faults.count(f"commands:{STAMP_FUTURE}", f"command refused: it answers a sample stamped "
+                                    f"{-age_ns * 1e-9:.6f} s after its arrival")
+            return
+        if age_ns * 1.0e-9 > self.max_command_age_s:
+            self.commands_stale += 1
+            self.input_faults.count(f"commands:{STALE}", f"command refused: it answers a sample {age_ns * 1e-9:.4f} "
+                                    f"s old (max_command_age_s {self.max_command_age_s:g})")
             return
         u, clamped = clamp_command(u, self._u_lo, self._u_hi)
         if clamped:
@@ -425,21 +483,19 @@ class PlantNode(Node):
             self.input_faults.count(f"commands:{FOREIGN_SOURCE}",
                                     f"command refused: {self.command_sources} publishers on {self.command_topic}")
             return
-        now = self._now_ns()
-        self._advance_to(now)
+        self._advance_to(arrival_ns)
         self._u_cmd = u
-        self._last_cmd_ns = now
+        self._last_cmd_ns = arrival_ns
         self._fresh = True
         self.commands_accepted += 1
+        self._window_max_age_ns = max(self._window_max_age_ns, age_ns)
+        self._u = u
         if self.watchdog_active:
             self.watchdog_active = False
-            self._u = u
             first = self.commands_accepted == 1
             self.get_logger().info("commands received: control starts" if first else
                                    "commands resumed: watchdog released")
-            self._publish_diag(now, "commands_resumed")
-        else:
-            self._u = u
+            self._publish_diag(arrival_ns, "commands_resumed")
 
     def _diagnostic_values(self) -> tuple[int, str, dict[str, Any]]:
         """``/diagnostics`` (1 Hz): level, message and the values of the last second (steady clock)."""
@@ -462,7 +518,9 @@ class PlantNode(Node):
             "watchdog": "tripped" if self.watchdog_active else "released",
             "command_timeout_s": self.command_timeout_s, "command_topic": self.command_topic,
             "command_sources": self.command_sources, "commands_accepted": self.commands_accepted,
-            "commands_rejected": self.commands_rejected, "faults_total": self.input_faults.total,
+            "commands_rejected": self.commands_rejected, "commands_stale": self.commands_stale,
+            "commands_superseded": self.commands_superseded, "max_command_age_s": self.max_command_age_s,
+            "faults_total": self.input_faults.total,
             "applied_input": self._u,
         }
         values.update({f"faults {k}": n for k, n in self.input_faults.counts.items() if n})
@@ -491,6 +549,9 @@ class PlantNode(Node):
                                             else nan),
             "commands_accepted": self.commands_accepted,
             "commands_rejected": self.commands_rejected,
+            "commands_stale": self.commands_stale,
+            "commands_superseded": self.commands_superseded,
+            "max_command_age_s": self.max_command_age_s,
             "mean_rate_hz": mean_rate,
             "ticks_missed": self.ticks_missed(t_ns),
             "applied_input": self._u,
@@ -500,6 +561,9 @@ class PlantNode(Node):
             window = (t_ns - self._window_t0_ns) * 1.0e-9 if self._window_t0_ns is not None else 0.0
             values["window_rate_hz"] = self._window_steps / window if window > 0.0 else nan
             values["window_max_period_s"] = self._window_max_ns * 1.0e-9
+            values["window_max_command_age_s"] = self._window_max_age_ns * 1.0e-9 if self._window_max_age_ns >= 0 \
+                else nan
+            self._window_max_age_ns = -1
             self._window_steps = 0
             self._window_t0_ns = t_ns
             self._window_max_ns = 0
@@ -571,8 +635,8 @@ class PlantNode(Node):
         if self.lockstep_state == "running" and self._ls_answered and self.commands_accepted > self._ls_accepted0:
             self._ls_advance()
 
-    def _ls_on_command(self, msg: Float64MultiArray) -> None:
-        self._on_command(msg)
+    def _ls_on_command(self, data: bytes) -> None:
+        self._handle_command(data, self._now_ns())
         self._ls_try_advance()
 
     def _ls_on_record(self, msg: Float64MultiArray) -> None:
@@ -608,6 +672,12 @@ class PlantNode(Node):
                                       f"({self.lockstep_timeouts} so far)")
             self._ls_advance()
 
+    def destroy_node(self) -> None:
+        if self._cmd_reader is not None:
+            self._cmd_reader.destroy()
+            self._cmd_reader = None
+        super().destroy_node()
+
     # -- parameters -----------------------------------------------------------------------------------------
     def _candidate(self, params: Sequence[Parameter]) -> dict[str, Any]:
         """The full set of values after ``params``, every one checked; ParameterError otherwise."""
@@ -625,6 +695,7 @@ class PlantNode(Node):
         if not params:
             return
         values = self._candidate(params)
+        self._take_pending()  # a command that came before this change is handled as of its arrival
         now = self._now_ns()
         self._advance_to(now)  # a condition changes from now on, not from the previous tick
         for p in params:
@@ -634,6 +705,8 @@ class PlantNode(Node):
                 self.get_logger().info(f"condition {name} = {values[name]!r}")
             elif name == "command_timeout_s":
                 self.command_timeout_s = float(values[name])
+            elif name == "max_command_age_s":
+                self.max_command_age_s = float(values[name])
             elif name == "diagnostics_rate_hz":
                 self.destroy_timer(self._diag_timer)
                 self._diag_timer = self.create_timer(1.0 / float(values[name]), self._on_diag_timer)
