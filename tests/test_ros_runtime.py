@@ -97,7 +97,9 @@ def run(tmp_path_factory: pytest.TempPathFactory, module_domain_id: int) -> Iter
     yield out
 
 
-N_BAD_COMMANDS = 6
+N_BAD_COMMANDS = 20
+"""The plant reads the newest command at each tick: a bad one is read only when no controller command came after
+it in that period (about one in two), so enough are sent that some surely are."""
 
 
 def _send_bad_commands(exp: Experiment) -> tuple[int, int]:
@@ -145,7 +147,8 @@ def test_bag_is_whole_with_every_topic_and_clean_exits(run: Run) -> None:
 
 def test_messages_follow_their_layouts(run: Run) -> None:
     cmds = bags.read_float_arrays(run.bag, topics.CONTROLLER_COMMANDS)
-    assert cmds.labels == ("volts",) and cmds.sizes == (1,)
+    # the unit, then the stamp of the sample the command answers (docs/runtime.md, "Fresh commands only")
+    assert cmds.labels[0] == "volts" and cmds.labels[1].startswith("stamp_ns=") and cmds.sizes == (1, 1)
     (_, first_ref), *_ = bags.read_messages(run.bag, topics.REFERENCE)
     preview = read_preview(first_ref)
     assert tuple(d.label for d in first_ref.layout.dim) == PREVIEW_DIM_LABELS
@@ -159,8 +162,8 @@ def test_commands_in_the_wrong_unit_or_shape_are_refused_and_counted(run: Run) -
     stamp = diag["stamp_s"][:, 0] * 1e9
     rejected = diag["commands_rejected"][:, 0]
     assert np.all(rejected[stamp < run.bad_commands_ns[0]] == 0.0)
-    # the plant reads commands newest-first (depth 1): a bad one may be overtaken by the controller's next one
-    # before it is taken, so not all of them need to reach the plant; those that do are refused, none accepted
+    # the plant reads the newest command at each tick: a bad one may be overtaken by the controller's next one
+    # before the tick, so not all of them are read; those that are are refused, none accepted
     after = rejected[stamp > run.bad_commands_ns[1] + 0.2e9]
     assert after.size and np.all(after == after[0]) and 1 <= after[0] <= N_BAD_COMMANDS
     # the plant kept going: no gap in its samples around the refused commands

@@ -61,8 +61,9 @@ JOINT_STATES = "/joint_states"
 (N m, applied motor torque); header.stamp = the time the state holds at (ROS clock)."""
 
 CONTROLLER_COMMANDS = f"/{CONTROLLER_NODE}/commands"
-"""std_msgs/msg/Float64MultiArray, the controller's ``~/commands``: one value per plant input, the layout's
-single dimension labelled with the unit (``layouts.COMMAND_UNIT_LABELS``). The plant also takes a plain array
+"""std_msgs/msg/Float64MultiArray, the controller's ``~/commands``: one value per plant input, the layout's first
+dimension labelled with the unit (``layouts.COMMAND_UNIT_LABELS``), its second with the stamp of the sample the
+command answers (``layouts.COMMAND_STAMP_PREFIX``). The plant also takes a plain array
 without a layout (``ros2 topic pub``, a ros2_control forward command controller): one value per input, in its
 ``input_mode`` unit."""
 

@@ -7,10 +7,12 @@ wires it to topics, parameters and the clock.
 
 Time (a modelling choice): the plant runs in real time on the node's ROS clock. Each timer tick integrates the
 plant from the previous tick's time to now with the input in force, and publishes the state stamped with now.
-A command is applied from the moment it arrives: the plant is first integrated up to the arrival time with the
-input held so far (so a transport delay acts on the physics exactly as long as it lasts), then the new input is
-held. The offline simulator holds each command from its sample's time instead; the difference between the two
-is what the transport does to timing. A gap longer than ``MAX_CATCH_UP_S`` (the process was suspended) is not
+A command is applied from the moment it arrived (its DDS reception time): at each tick the plant takes the newest
+command (:class:`smc_msgs_py.node_util.LatestReader`: no executor runs that subscription, so a flood on the input
+costs the plant no Python work and cannot starve its timer; the ones never read are counted as superseded), is
+first integrated up to its arrival time with the input held so far (so a transport delay acts on the physics
+exactly as long as it lasts), then holds the new input. The offline simulator holds each command from its
+sample's time instead; the difference between the two is what the transport does to timing. A gap longer than ``MAX_CATCH_UP_S`` (the process was suspended) is not
 integrated beyond that.
 
 Lockstep (parameter ``lockstep``, read-only; docs/timing.md): the plant is the clock instead. It publishes
@@ -37,7 +39,11 @@ publishes a ``foreign_source`` diagnostics event, applies its safe input and ref
 event), as after a watchdog trip.
 
 Commands are refused (counted, never fatal) when the layout's unit label is not the plant's input unit, the
-size is not the number of inputs, or a value is not finite (:func:`smc_msgs_py.conversions.parse_command`).
+size is not the number of inputs, or a value is not finite (:func:`smc_msgs_py.conversions.parse_stamped_command`).
+Fresh commands only: a command that names the sample it answers (the layout's ``stamp_ns=`` dimension, as the
+project's controller sends it) is refused when that sample is older than ``max_command_age_s`` at the command's
+arrival (``commands:stale``, never applied) or stamped after it (``commands:stamp_future``); a plain array has no
+stamp and ages from its arrival (the watchdog bounds it).
 A command beyond the input limits (the supply voltage, the torque limits) is clamped to them and applied. Both
 are counted by reason on ``/plant/input_faults`` (:mod:`smc_msgs_py.faults`, published with each periodic
 diagnostics record) and logged at most once per reason every 5 s (docs/safety.md).
