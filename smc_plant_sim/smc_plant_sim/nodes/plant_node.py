@@ -12,8 +12,8 @@ command (:class:`smc_msgs_py.node_util.LatestReader`: no executor runs that subs
 costs the plant no Python work and cannot starve its timer; the ones never read are counted as superseded), is
 first integrated up to its arrival time with the input held so far (so a transport delay acts on the physics
 exactly as long as it lasts), then holds the new input. The offline simulator holds each command from its
-sample's time instead; the difference between the two is what the transport does to timing. A gap longer than ``MAX_CATCH_UP_S`` (the process was suspended) is not
-integrated beyond that.
+sample's time instead; the difference between the two is what the transport does to timing. A gap longer than
+``MAX_CATCH_UP_S`` (the process was suspended) is not integrated beyond that.
 
 Lockstep (parameter ``lockstep``, read-only; docs/timing.md): the plant is the clock instead. It publishes
 ``/clock`` and uses sim time; it publishes the sample at t and advances exactly one period (with the answer's
