@@ -38,6 +38,9 @@ pytestmark = pytest.mark.skipif(bool(_UNAVAILABLE), reason=f"EGR scenario not av
 PERIOD_S = 1.0e-3
 STOPS = ((0.8, 1.0), (2.0, 3.0))
 """(duration, experiment time) of each SIGSTOP of the controller in the stall run."""
+IN_FLIGHT_NS = 50_000_000
+"""A sample stamped up to this long after the stop's recorded time may be the one the SIGSTOP caught half-way
+(the time is taken just before the signal is sent; delivery takes a moment on a loaded machine)."""
 
 
 def _collect(mon: Any, msg_type: Any, topic: str, qos_profile: Any) -> list[Any]:
@@ -155,11 +158,12 @@ def test_after_a_stall_the_controller_starts_afresh_on_a_fresh_sample(stall_run:
     for d, t in STOPS:
         name = f"controller:stop:{d:g}@{t:g}"
         stop_ns, cont_ns = steps[(name, "inject")], steps[(name, "continue")]
-        # records sent after the SIGCONT: at most one for a sample before the stop (the step the signal stopped
-        # half-way), then every one answers a sample taken after the stall (none queued during it)
+        # records sent after the SIGCONT: at most one for a sample near the stop (the step the signal stopped
+        # half-way; the fault's time is taken just before the signal is sent, so that sample may be a few ms
+        # younger), then every one answers a sample taken after the stall (none queued during it)
         after = np.nonzero(state.t_recv_ns > cont_ns)[0]
-        late = after[stamp[after] <= stop_ns]
-        new = after[stamp[after] > stop_ns]
+        in_flight = stamp[after] <= stop_ns + IN_FLIGHT_NS
+        late, new = after[in_flight], after[~in_flight]
         assert late.size <= 1, (name, (stamp[late] - stop_ns) * 1e-6)
         assert new.size > 100, name
         first = int(new[0])
@@ -172,7 +176,7 @@ def test_after_a_stall_the_controller_starts_afresh_on_a_fresh_sample(stall_run:
         assert state["velocity_estimate_rad_s"][first, 0] == 0.0, name
         assert state["dt_s"][first, 0] == pytest.approx(PERIOD_S), name
         # the same from the commands themselves (their stamps): none answers a sample taken during the stall
-        cmds = (cmd_recv > cont_ns) & (cmd_stamp > stop_ns)
+        cmds = (cmd_recv > cont_ns) & (cmd_stamp > stop_ns + IN_FLIGHT_NS)
         assert cmds.any() and cmd_stamp[cmds].min() >= cont_ns - 10_000_000, name
     # the plant applied none answering a sample older than its max_command_age_s
     diag = results.diagnostics(bag)
