@@ -20,7 +20,10 @@ REL, ABS = 0.01, 1.0e-6
 
 CHANGED_ON_PURPOSE: dict[str, str] = {
     "egr_robustness/quasi-continuous 100 degC": "the law's model is the nominal plant (issue 12), not R(100 degC)",
-    "egr_robustness/quasi-continuous 25 mN m load": "the law's model is the nominal plant (issue 12), without the load",
+    "egr_robustness/quasi-continuous 25 mN m load": "the law's model is the nominal plant (issue 12), without "
+                                                    "the load; the load is the paper's brake, a friction (issue 12)",
+    "egr_robustness/super-twisting 25 mN m load": "the load is the paper's hysteresis brake, a friction opposing the "
+                                                  "motion, not a constant torque towards closed (issue 12)",
     "egr_robustness/super-twisting 100 degC": "the law's model is the nominal plant (issue 12), not R(100 degC)",
     "sea_case1/*": "the load starts on the reference, x(0) = x_r(0) (issue 12); PBSMC with Remark 1's narrow layer",
     "sea_case2/*": "the load starts on the reference, x(0) = x_r(0) (issue 12); PBSMC with Remark 1's narrow layer",

@@ -55,7 +55,9 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--surface", default=None, help=f"one of {', '.join(SURFACES)} (default s2)")
     p.add_argument("--trajectory", default=None, help=f"one of {', '.join(TRAJECTORIES)}")
     p.add_argument("--temperature", type=float, default=None, help="winding temperature (degC)")
-    p.add_argument("--load", type=float, default=None, help="external load torque (N m)")
+    p.add_argument("--load", type=float, default=None, help="external load torque (N m, constant, towards closed)")
+    p.add_argument("--brake", type=float, default=None,
+                   help="EGR hysteresis brake (N m): a friction opposing the motion, the paper's 25 mN m load test")
     p.add_argument("--duration", type=float, default=None, help="simulated time (s); default the trajectory's")
     p.add_argument("--dt", type=float, default=1e-3, help="control period (s)")
     p.add_argument("--delay", type=int, default=0, help="periods of command delay (0 or 1)")
@@ -236,6 +238,8 @@ def scenario_from_args(ns: argparse.Namespace) -> Scenario:
         scopes["plant"]["temperature_c"] = ns.temperature
     if ns.load is not None:
         scopes["plant"]["load_torque_nm"] = ns.load
+    if ns.brake is not None:
+        scopes["plant"]["brake_torque_nm"] = ns.brake
     return Scenario(plant=ns.plant, law=ns.law, trajectory=traj, duration_s=ns.duration, dt_s=ns.dt,
                     plant_params=scopes["plant"], law_params=scopes["law"], config=scopes["config"],
                     trajectory_params=scopes["trajectory"], model_params=scopes["model"], delay_periods=ns.delay,

@@ -43,7 +43,8 @@ _SERIES_BELOW = 1.0e-2
 _X_FLOOR = 1.0e-300
 _G_FLOOR_NM = 1.0e-12
 
-# layout of the EGR constants vector (EgrPlant.constants)
+# layout of the EGR constants vector (EgrPlant.constants); E_TC is the Coulomb level of g(w) with the hysteresis
+# brake's torque added (the brake is a friction acting through the same bristles: smc_plant_sim.plants.egr)
 (E_N, E_H, E_J_H, E_H_J, E_KD, E_DAMP, E_SIG0_H, E_BRISTLE, E_C2, E_K, E_TC, E_DTS, E_INV_WS, E_TH_MIN, E_TH_MAX,
  E_VOLTAGE, E_LIMIT, E_DRIVE, E_OFFSET, E_RES, E_K_A, E_R) = range(22)
 EGR_NC = 22

@@ -312,7 +312,9 @@ EGR_BENCHMARK = Experiment(
     ),
 )
 
-_ROB_VALUES = {"plant.load_torque_nm": (0.0, 0.025, 0.0), "plant.temperature_c": (20.0, 20.0, 100.0)}
+_ROB_VALUES = {"plant.brake_torque_nm": (0.0, 0.025, 0.0), "plant.temperature_c": (20.0, 20.0, 100.0)}
+"""The paper's load is its hysteresis brake: a friction of 25 mN m (opposing the motion, holding at rest), the
+plant's ``brake_torque_nm``, not a constant torque."""
 
 
 def _rob_labels(name: str) -> tuple[str, str, str]:
@@ -323,7 +325,8 @@ EGR_ROBUSTNESS = Experiment(
     key="egr_robustness",
     seed="001",
     title="EGR actuator: quasi-continuous and super-twisting under load and heat (seed 001, Figures 8-9)",
-    description="Both laws on S2: nominal, with a 25 mN m external load (the paper's hysteresis brake) and "
+    description="Both laws on S2: nominal, with the paper's 25 mN m hysteresis brake (a friction that opposes the "
+                "motion and holds at rest) and "
                 "at 100 degC (winding resistance +31 %, magnet flux weaker). The laws' model is the nominal plant "
                 "(20 degC, no load) in every run: they are not told the load or the temperature. Each law's three "
                 "runs are one batch.",

@@ -8,7 +8,7 @@ deflection (rad). Everything is written at the output shaft::
     T_m = K_a * (V - K_a*omega) / R(T)          voltage mode, inductance neglected
     T_m = u                                     torque mode (ideal current-controlled drive)
     T_f = sigma0*z + sigma1*dz/dt + sigma2*omega
-    dz/dt = omega - sigma0*|omega|*z / g(omega),  g(omega) = T_c + (T_s - T_c)*exp(-(omega/omega_s)^2)
+    dz/dt = omega - sigma0*|omega|*z / g(omega),  g(omega) = T_b + T_c + (T_s - T_c)*exp(-(omega/omega_s)^2)
 
 with ``K_a = K_em * r`` and ``R(T) = R20 * (1 + alpha_R*(T - 20))``.
 
@@ -24,6 +24,12 @@ Modelling choices (all of them selectable through :class:`EgrParams`):
 * Supply: the voltage command is clamped to +-``supply_v`` (12 V automotive). In torque mode
   the torque command is clamped to the stall torque +-K_a*supply_v/R(T) (what the supply can
   drive through the winding at standstill; back-EMF is the drive's problem).
+* The hysteresis brake of the paper's load test (``brake_torque_nm`` = T_b, 25e-3 N m there) is a friction: it
+  opposes the velocity with T_b when the valve moves and, at rest, holds it against up to T_b of other torque.
+  It adds T_b to the LuGre levels (both T_c and T_s), so it acts through the same bristles: in steady sliding
+  the friction is ``(g(omega) + T_b) sign(omega)``, at rest the valve breaks away at ``T_s + T_b``, and the
+  brake's pre-sliding stiffness is sigma0 (a hysteresis brake is Dahl-like: elastic up to its torque, then it
+  slips). It needs ``sigma0 > 0``. ``load_torque_nm`` stays a constant external torque (towards closed).
 * Pre-compression ``T_pc`` is a constant torque towards closed (it does not change sign with
   the angle: the spring is mounted pre-loaded and the valve never crosses its rest stop).
 * End stops at ``travel_min_rad``/``travel_max_rad`` (0 and pi/2 by default) are inelastic:
@@ -131,7 +137,10 @@ class EgrParams(ParamSet):
                                        doc="LuGre bristle damping sigma1 (Table 1 prints 53)")
     sigma2_nm_s_per_rad: float = param(0.012, lo=0.0, hi=100.0, unit="N m s/rad", doc="LuGre viscous sigma2")
     load_torque_nm: float = param(0.0, lo=-10.0, hi=10.0, unit="N m",
-                                  doc="external load torque T_load (towards closed when positive)")
+                                  doc="external load torque T_load (constant, towards closed when positive)")
+    brake_torque_nm: float = param(0.0, lo=0.0, hi=10.0, unit="N m",
+                                   doc="hysteresis brake T_b: opposes the motion, holds up to T_b at rest "
+                                       "(seed 001's test applied 25e-3)")
     supply_v: float = param(12.0, lo=0.1, hi=1.0e3, unit="V", doc="supply voltage: the input clamp")
     input_mode: str = param("voltage", choices=("voltage", "torque"),
                             doc="u is the armature voltage (V) or the motor torque at the output (N m)")
@@ -157,6 +166,11 @@ class EgrParams(ParamSet):
             raise ParameterError(
                 f"EgrParams: initial_position_rad = {self.initial_position_rad!r} is outside the travel "
                 f"[travel_min_rad, travel_max_rad] = [{self.travel_min_rad!r}, {self.travel_max_rad!r}]"
+            )
+        if np.any((np.asarray(self.brake_torque_nm) > 0.0) & (np.asarray(self.sigma0_nm_per_rad) <= 0.0)):
+            raise ParameterError(
+                f"EgrParams: brake_torque_nm = {self.brake_torque_nm!r} needs sigma0_nm_per_rad > 0 (the brake holds "
+                f"through the LuGre bristles), got {self.sigma0_nm_per_rad!r}"
             )
         if np.any(np.asarray(self.coulomb_friction_nm) > np.asarray(self.static_friction_nm)):
             raise ParameterError(
@@ -197,8 +211,8 @@ class EgrNominalModel(NominalModel):
     ``g = K w_n^2 = K_a/(R J)``, with ``2 zeta w_n = K_a^2/(R J)`` (back-EMF damping only).
     torque mode: ``f = -(K_spr q + T_pc + sigma2 dq)/J``, ``g = 1/J``.
     The pre-compression is a known constant and is included unless
-    ``include_precompression`` is false. LuGre friction (T_c to T_s plus the bristle terms)
-    and the external load are not in f: they are the disturbance the sliding-mode law must
+    ``include_precompression`` is false. LuGre friction (T_c to T_s plus the bristle terms),
+    the brake and the external load are not in f: they are the disturbance the sliding-mode law must
     dominate. R and K_a are taken at the parameter set's ``temperature_c``.
     """
 
@@ -283,7 +297,7 @@ class EgrPlant(Plant):
     joint_names = ("valve",)
     controlled_joints = (0,)
 
-    CONDITIONS = ("temperature_c", "load_torque_nm")
+    CONDITIONS = ("temperature_c", "load_torque_nm", "brake_torque_nm")
 
     def __init__(self, params: ParamSet | None = None, *, batch: int | None = None, seed: int = 0) -> None:
         p = params if params is not None else EgrParams()
@@ -323,7 +337,8 @@ class EgrPlant(Plant):
         cols = {
             k.E_N: n, k.E_H: h, k.E_J_H: J / h, k.E_H_J: h / J, k.E_KD: 0.5 * p.spring_nm_per_rad * h + damp,
             k.E_DAMP: damp, k.E_SIG0_H: p.sigma0_nm_per_rad * h, k.E_BRISTLE: sig0_half + sig1_h,
-            k.E_C2: sig0_half - sig1_h, k.E_K: p.spring_nm_per_rad, k.E_TC: p.coulomb_friction_nm,
+            k.E_C2: sig0_half - sig1_h, k.E_K: p.spring_nm_per_rad,
+            k.E_TC: p.coulomb_friction_nm + p.brake_torque_nm,
             k.E_DTS: p.static_friction_nm - p.coulomb_friction_nm, k.E_INV_WS: 1.0 / p.stribeck_velocity_rad_s,
             k.E_TH_MIN: p.travel_min_rad, k.E_TH_MAX: p.travel_max_rad, k.E_VOLTAGE: float(self._voltage),
             k.E_LIMIT: p.supply_v if self._voltage else self._stall_nm, k.E_DRIVE: self._k_a / self._r,
@@ -337,7 +352,7 @@ class EgrPlant(Plant):
         return c
 
     def set_condition(self, name: str, value: float) -> None:
-        """Change ``temperature_c`` (degC) or ``load_torque_nm`` (N m) at run time (validated)."""
+        """Change ``temperature_c`` (degC), ``load_torque_nm`` or ``brake_torque_nm`` (N m) at run time (validated)."""
         if name not in self.CONDITIONS:
             raise KeyError(f"{self.name}: no run-time condition {name!r}; accepted: {', '.join(self.CONDITIONS)}")
         new = replace(self.p, **{name: value})
