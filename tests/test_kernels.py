@@ -39,7 +39,7 @@ def _object_loop(sc: Scenario, n: int, python_law: bool) -> np.ndarray:
 @pytest.mark.parametrize(("law", "surface"), CASES)
 def test_the_compiled_closed_loop_is_the_objects_loop(law: str, surface: str) -> None:
     sc = Scenario(law=law, config={"surface": surface}, duration_s=SHORT,
-                  plant_params={"encoder_resolution_rad": 1e-4})
+                  plant_params={"encoder_counts_per_rev": 65536})
     plant, law_obj, traj = build(sc)
     assert law_obj.kernel_params() is not None  # this run goes through the compiled loop
     r = simulate(plant, law_obj, traj, SHORT, sc.dt_s)

@@ -278,7 +278,7 @@ def test_batch_shapes_are_checked() -> None:
 
 def test_encoder_quantization_puts_positions_on_the_grid() -> None:
     res = 2.0 * math.pi / 4096.0
-    plant = EgrPlant(EgrParams(encoder_resolution_rad=res))
+    plant = EgrPlant(EgrParams(encoder_counts_per_rev=4096))
     counts = set()
     for k in range(400):
         plant.step((3.0 if k < 200 else 1.5,), DT)

@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-__all__ = ["EGR_NC", "JIT", "clip", "egr_step", "egr_step_rows", "sign"]
+__all__ = ["EGR_NC", "JIT", "clip", "egr_measure", "egr_step", "egr_step_rows", "quantize", "sense", "sense_rows",
+           "sign"]
 
 JIT: dict[str, Any] = {"cache": True, "nogil": True}
 """numba options of every kernel of the project: cached on disk; no fastmath (the rounding of
@@ -119,16 +120,45 @@ def egr_step_rows(x: np.ndarray, u: np.ndarray, c: np.ndarray) -> None:
         egr_step(x[b], u[b], c[b])
 
 
+# -- the position sensor (smc_plant_sim.sensor: the model is documented there) ------------------------------
+@njit(**JIT)
+def quantize(q: float, res: float) -> float:
+    """An encoder's angle: ``q`` rounded to the nearest count of ``res`` rad (mid-tread); ``res`` = 0: ``q``."""
+    if res > 0.0:
+        return math.floor(q / res + 0.5) * res
+    return q
+
+
+@njit(**JIT)
+def sense(buf: np.ndarray, k: int, q: float, res: float) -> float:
+    """The sensor's reading at its sample ``k`` (0 after a reset) of the angle ``q`` (noise already added):
+    quantized to ``res``, delayed by ``d = len(buf) - 1`` samples through the ring buffer ``buf`` (sample k is
+    stored in slot k mod (d + 1); slot (k + 1) mod (d + 1) holds sample k - d). The first sample fills the
+    buffer: until d samples have passed, the sensor reads its first one."""
+    r = quantize(q, res)
+    n = buf.shape[0]
+    if k == 0:
+        buf[:] = r
+    buf[k % n] = r
+    return buf[(k + 1) % n]
+
+
+@njit(**JIT)
+def sense_rows(buf: np.ndarray, k: int, q: np.ndarray, res: np.ndarray, out: np.ndarray) -> None:
+    """:func:`sense` for every row of a batch: ``buf`` (B, d + 1), ``q``, ``res``, ``out`` (B,)."""
+    for b in range(q.shape[0]):
+        out[b] = sense(buf[b], k, q[b], res[b])
+
+
 @njit(**JIT)
 def egr_measure(x: np.ndarray, c: np.ndarray) -> float:
-    """The encoder's angle: the true angle rounded to the nearest count (``c[E_RES]`` > 0)."""
-    res = c[E_RES]
-    if res > 0.0:
-        return math.floor(x[0] / res + 0.5) * res
-    return x[0]
+    """The EGR valve's encoder angle without noise or delay (what the compiled closed loop reads): the true
+    angle quantized to ``c[E_RES]`` (0: exact)."""
+    return quantize(x[0], c[E_RES])
 
 
 # Loaded from numba's cache (or compiled) at import: a node imports the core before it joins the ROS graph,
 # so it is never discovered while it still has to load its kernels (about 0.5 s for the first one, which
 # initializes numba's code generator; each further one is a few ms).
 egr_step(np.zeros(4), 0.0, np.zeros(EGR_NC))
+sense(np.zeros(1), 0, 0.0, 0.0)

@@ -35,11 +35,11 @@ Modelling choices (all of them selectable through :class:`EgrParams`):
 * End stops at ``travel_min_rad``/``travel_max_rad`` (0 and pi/2 by default) are inelastic:
   the angle is clamped and the velocity towards the stop is set to zero (no bounce, no
   contact compliance). The bristle state is kept, so friction resumes from it.
-* Sensors: ``measure()`` adds seeded Gaussian noise (``noise_std_rad``) and then quantizes to
-  ``encoder_resolution_rad`` with a mid-tread quantizer (round to the nearest count: a real
-  incremental encoder truncates, which differs by a constant half count). Velocity is the
-  simulator's true velocity (laws use the differentiator on position, not this value);
-  effort is the applied motor torque at the output shaft (N m).
+* Sensor: ``measure()`` reads the angle through :class:`smc_plant_sim.sensor.Sensor` (encoder counts per
+  revolution, seeded Gaussian noise, a delay in samples; the ideal sensor by default). The parameter set
+  ``bench`` is the default set with seed 001's test-bench encoder (12 bits,
+  :data:`smc_plant_sim.sensor.BENCH_COUNTS_PER_REV`). Velocity is the simulator's true velocity (laws use the
+  differentiator on position, not this value); effort is the applied motor torque at the output shaft (N m).
 
 Integration (one scheme for both parameter sets, stiff-safe at any step): the control
 period ``dt_s`` is split into ``n = ceil(substeps * dt_s / 1 ms)`` substeps of length h, the
@@ -87,7 +87,6 @@ both (one row of state and of constants per scenario).
 from __future__ import annotations
 
 import math
-import random
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -97,6 +96,7 @@ from smc_msgs_py.schema import ParameterError, ParamSet, fields_of, param, repla
 from smc_plant_sim import kernels as k
 from smc_plant_sim.backend import Ops
 from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, Vector
+from smc_plant_sim.sensor import BENCH_COUNTS_PER_REV, Sensor, SensorParams
 
 __all__ = [
     "EGR_PARAM_SETS",
@@ -112,8 +112,9 @@ _CONTROL_PERIOD_S = 1.0e-3
 
 
 @dataclass(frozen=True)
-class EgrParams(ParamSet):
-    """EGR valve actuator parameters, SI units at the output shaft (seed 001, Table 1)."""
+class EgrParams(SensorParams):
+    """EGR valve actuator parameters, SI units at the output shaft (seed 001, Table 1), and its angle sensor's
+    (:class:`smc_plant_sim.sensor.SensorParams`)."""
 
     gear_ratio: float = param(27.5, lo=1.0, hi=1.0e3, doc="gear ratio r (motor turns per output turn)")
     k_em_nm_per_a: float = param(13.82e-3, lo=1.0e-6, hi=1.0, unit="N m/A",
@@ -150,8 +151,6 @@ class EgrParams(ParamSet):
                                   doc="open end stop (inelastic)")
     initial_position_rad: float = param(0.0, lo=-2.0 * math.pi, hi=2.0 * math.pi, unit="rad",
                                         doc="angle at reset (at rest, bristles relaxed)")
-    encoder_resolution_rad: float = param(0.0, lo=0.0, hi=1.0, unit="rad", doc="encoder count size (0 = ideal)")
-    noise_std_rad: float = param(0.0, lo=0.0, hi=1.0, unit="rad", doc="Gaussian position noise (0 = off)")
     substeps: int = param(2, lo=1, hi=1000, doc="integration substeps per millisecond of simulated time")
 
     def check(self) -> None:
@@ -193,9 +192,11 @@ class EgrParams(ParamSet):
 EGR_PARAM_SETS: dict[str, EgrParams] = {
     "recommended": EgrParams(),
     "table1_literal": EgrParams(inertia_kg_m2=9.65e-7, sigma1_nm_s_per_rad=53.0),
+    "bench": EgrParams(encoder_counts_per_rev=BENCH_COUNTS_PER_REV),
 }
-"""Named parameter sets: ``recommended`` (J_tot = J r^2, sigma1 = 53e-3) and ``table1_literal``
-(the printed J_tot = 9.65e-7 kg m^2 and sigma1 = 53 N m s/rad; very stiff, same integrator)."""
+"""Named parameter sets: ``recommended`` (J_tot = J r^2, sigma1 = 53e-3, the ideal sensor), ``table1_literal``
+(the printed J_tot = 9.65e-7 kg m^2 and sigma1 = 53 N m s/rad; very stiff, same integrator) and ``bench``
+(``recommended`` read through seed 001's test-bench encoder: 4096 counts a revolution, docs/sensor.md)."""
 
 
 def _reduce(x: Any, how: str) -> float:
@@ -305,6 +306,7 @@ class EgrPlant(Plant):
             raise ParameterError(f"EgrPlant takes EgrParams, not {type(p).__name__}")
         _check_batch_shapes(p, batch)
         self._dt_cached = -1.0
+        self.sensor = Sensor(p, batch=batch, seed=seed)
         super().__init__(p, batch=batch, seed=seed)
         self._derive()
 
@@ -317,7 +319,8 @@ class EgrPlant(Plant):
         """Constants that do not depend on the step length (temperature, supply, stops)."""
         p = self.p
         self._voltage = p.input_mode == "voltage"
-        self._noisy = bool(np.any(np.asarray(p.noise_std_rad) > 0.0))
+        # noise or delay: the reading needs the sensor object (the compiled closed loop only quantizes)
+        self._noisy = not self.sensor.compiled
         self._k_a = p.motor_constant_nm_per_a()
         self._r = p.resistance_ohm()
         self._stall_nm = self._k_a / self._r * p.supply_v
@@ -342,7 +345,7 @@ class EgrPlant(Plant):
             k.E_DTS: p.static_friction_nm - p.coulomb_friction_nm, k.E_INV_WS: 1.0 / p.stribeck_velocity_rad_s,
             k.E_TH_MIN: p.travel_min_rad, k.E_TH_MAX: p.travel_max_rad, k.E_VOLTAGE: float(self._voltage),
             k.E_LIMIT: p.supply_v if self._voltage else self._stall_nm, k.E_DRIVE: self._k_a / self._r,
-            k.E_OFFSET: p.precompression_nm + p.load_torque_nm, k.E_RES: p.encoder_resolution_rad,
+            k.E_OFFSET: p.precompression_nm + p.load_torque_nm, k.E_RES: self.sensor.res,
             k.E_K_A: self._k_a, k.E_R: self._r,
         }
         shape = () if self.batch is None else (self.batch,)
@@ -397,10 +400,7 @@ class EgrPlant(Plant):
             x[..., i] = np.broadcast_to(np.asarray(state[i], dtype=float), shape)
         self._x = x
         self.t_s = float(t_s)
-        if self.batch is None:
-            self._rng_scalar = random.Random(self.seed)
-        else:
-            self._rng_array = np.random.default_rng(self.seed)
+        self.sensor.reset()
 
     @property
     def state(self) -> Vector:
@@ -448,22 +448,10 @@ class EgrPlant(Plant):
         return float(self._x[3]) if self.batch is None else self._x[:, 3]
 
     def measure(self) -> Measurement:
-        p: EgrParams = self.params  # type: ignore[assignment]
+        """The angle as the sensor reads it (:class:`smc_plant_sim.sensor.Sensor`), the true velocity, the motor
+        torque. One call is one sample of the sensor (its noise and delay line advance)."""
         theta, w, _ = self.state
-        if self.batch is None:
-            if p.noise_std_rad > 0.0:
-                theta = theta + self._rng_scalar.gauss(0.0, p.noise_std_rad)
-            if p.encoder_resolution_rad > 0.0:
-                count = p.encoder_resolution_rad
-                theta = math.floor(theta / count + 0.5) * count
-        else:
-            if self._noisy:
-                theta = theta + p.noise_std_rad * self._rng_array.standard_normal(self.batch)
-            res = np.asarray(p.encoder_resolution_rad, dtype=float)
-            if np.any(res > 0.0):
-                safe = np.where(res > 0.0, res, 1.0)
-                theta = np.where(res > 0.0, np.floor(theta / safe + 0.5) * safe, theta)
-        return Measurement(self.t_s, (theta,), (w,), (self.motor_torque(),))
+        return Measurement(self.t_s, self.sensor.read((theta,)), (w,), (self.motor_torque(),))
 
     def nominal_model(self, input_mode: InputMode | None = None, params: ParamSet | None = None,
                       *, include_precompression: bool = True) -> EgrNominalModel:
