@@ -20,10 +20,7 @@ REL, ABS = 0.01, 1.0e-6
 
 CHANGED_ON_PURPOSE: dict[str, str] = {
     "egr_robustness/quasi-continuous 100 degC": "the law's model is the nominal plant (issue 12), not R(100 degC)",
-    "egr_robustness/quasi-continuous 25 mN m load": "the law's model is the nominal plant (issue 12), without "
-                                                    "the load; the load is the paper's brake, a friction (issue 12)",
-    "egr_robustness/super-twisting 25 mN m load": "the load is the paper's hysteresis brake, a friction opposing the "
-                                                  "motion, not a constant torque towards closed (issue 12)",
+    "egr_robustness/quasi-continuous 25 mN m load": "the law's model is the nominal plant (issue 12), without the load",
     "egr_robustness/super-twisting 100 degC": "the law's model is the nominal plant (issue 12), not R(100 degC)",
     "sea_case1/*": "the load starts on the reference, x(0) = x_r(0) (issue 12); PBSMC with Remark 1's narrow layer",
     "sea_case2/*": "the load starts on the reference, x(0) = x_r(0) (issue 12); PBSMC with Remark 1's narrow layer",
@@ -32,6 +29,31 @@ CHANGED_ON_PURPOSE: dict[str, str] = {
 """Runs whose scenario the reproduction's second round changed after the golden file was made: their metrics
 measure another experiment, not the core, and are left out (the rest must still match). Metrics added since the
 capture (hold error, command chattering) have no golden value and are not compared either."""
+
+AS_CAPTURED = ("the seed-001 runs read the valve through the bench encoder with the differentiator retuned for it, "
+               "and their 25 mN m load is the hysteresis brake (issue 12): compared as captured, with the ideal "
+               "sensor, the EGR's default L = 1e5 and the constant load torque, which the current plant still offers")
+"""Runs changed on purpose whose captured scenario can still be run: they are compared in that form (so the EGR
+core stays pinned), by :func:`as_captured`."""
+
+
+def as_captured(exp: Any) -> Any:
+    """A seed-001 experiment as the golden file captured it (:data:`AS_CAPTURED`); other experiments unchanged."""
+    from dataclasses import replace
+
+    if exp.seed != "001":
+        return exp
+
+    def scenario(sc: Any) -> Any:
+        plant = {k: v for k, v in sc.plant_params.items() if k != "param_set"}
+        config = {k: v for k, v in sc.config.items() if k != "diff_lipschitz"}
+        return replace(sc, plant_params=plant, config=config)
+
+    def values(vals: Any) -> dict[str, Any]:
+        return {("plant.load_torque_nm" if k == "plant.brake_torque_nm" else k): v for k, v in vals.items()}
+
+    groups = tuple(replace(g, base=scenario(g.base), values=values(g.values)) for g in exp.groups)
+    return replace(exp, groups=groups)
 
 
 def _changed_on_purpose(key: str, label: str) -> bool:
@@ -76,12 +98,26 @@ def test_the_comparison_catches_a_moved_metric() -> None:
     assert differences(golden, {"e": {"run": {"rms_error_rad": 0.05, "chattering_rad": 1e-5, "new": 1.0}}}) == []
 
 
+def test_the_captured_form_undoes_only_the_scenario_changes() -> None:
+    from smc_control.analysis.experiments import EGR_ROBUSTNESS, SEA_CASE1
+
+    assert as_captured(SEA_CASE1) is SEA_CASE1
+    captured = as_captured(EGR_ROBUSTNESS)
+    base = captured.groups[0].base
+    assert "param_set" not in base.plant_params and "diff_lipschitz" not in base.config
+    assert base.config["surface"] == "s2" and base.law == EGR_ROBUSTNESS.groups[0].base.law
+    assert captured.groups[0].values["plant.load_torque_nm"] == (0.0, 0.025, 0.0)
+    assert EGR_ROBUSTNESS.groups[0].base.plant_params["param_set"] == "bench"  # the report's own is untouched
+
+
 def test_core_matches_golden_metrics() -> None:
     """Every run as the golden file has it; a batch member may instead match the same run made on its own
     before the rework (``scalar_runs``: the old array batch path did not reproduce its own single runs of
     quasi-continuous on S2, see tests/golden/make_core_metrics.py)."""
+    from smc_control.analysis.experiments import EXPERIMENTS
+
     doc = json.loads((GOLDEN / "core_metrics.json").read_text())
-    now = current_metrics()
+    now = current_metrics([as_captured(exp) for exp in EXPERIMENTS])
     bad = []
     for key, runs in doc["experiments"].items():
         for label, golden in runs.items():

@@ -183,20 +183,21 @@ def test_sweep_scales_the_laws_gains_from_their_defaults() -> None:
 def test_a_cause_reruns_the_claims_run_with_its_changes() -> None:
     sc = Scenario(plant="egr", law="super_twisting", trajectory="egr_benchmark", config={"surface": "s2"},
                   plant_params={"temperature_c": 100.0})
-    cause = Cause("an encoder", "st", (("plant.encoder_resolution_rad", 1e-3), ("model.temperature_c", 100.0)))
+    cause = Cause("an encoder", "st", (("plant.encoder_counts_per_rev", 4096), ("model.temperature_c", 100.0)))
     changed = cause_scenario(sc, cause)
-    assert changed.plant_params == {"temperature_c": 100.0, "encoder_resolution_rad": 1e-3}
+    assert changed.plant_params == {"temperature_c": 100.0, "encoder_counts_per_rev": 4096}
     assert changed.model_params == {"temperature_c": 100.0}
     assert sc.plant_params == {"temperature_c": 100.0}
     with pytest.raises(ValueError, match=r"SCOPE\.NAME"):
-        cause_scenario(sc, Cause("bad", "st", (("encoder_resolution_rad", 1e-3),)))
+        cause_scenario(sc, Cause("bad", "st", (("encoder_counts_per_rev", 4096),)))
 
 
-def test_the_ideal_sensor_difference_comes_with_the_encoder_run(tmp_path: Path) -> None:
-    """Seed 001's 5 mrad: ours with the ideal sensor is far below; the 12-bit encoder run is the cause shown."""
+def test_the_bench_encoder_gives_the_papers_chattering_and_the_ideal_sensor_is_the_cause_run(tmp_path: Path) -> None:
+    """Seed 001's 5 mrad: through the bench's 12-bit encoder ours agrees; the same run with the ideal sensor (the
+    claim's cause run) is far below it."""
     assert report_cmd.main(["--out", str(tmp_path), "--duration-scale", "0.25", "--only", "egr_benchmark"]) == 0
     claims = json.loads((tmp_path / "report.json").read_text())["experiments"]["egr_benchmark"]["claims"]
     st = next(c for c in claims if c["text"] == "super-twisting on S2: chattering")
-    assert st["agrees"] is False and st["cause"]["agrees"] is True
-    assert "encoder_resolution_rad" in st["cause"]["command"]
-    assert "The run that shows the cause" in (tmp_path / "report.md").read_text()
+    assert st["agrees"] is True and st["cause"]["agrees"] is False
+    assert "plant.param_set=recommended" in st["cause"]["command"]
+    assert "plant.param_set=bench" in (tmp_path / "report.md").read_text()

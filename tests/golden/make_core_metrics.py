@@ -45,13 +45,13 @@ def clean(value: Any) -> Any:
     return x if math.isfinite(x) else None
 
 
-def current_metrics() -> dict[str, dict[str, Any]]:
-    """{experiment key: {run label: metrics}} of the current core."""
+def current_metrics(experiments: Any = None) -> dict[str, dict[str, Any]]:
+    """{experiment key: {run label: metrics}} of the current core (of ``experiments``, by default the report's)."""
     from smc_control.analysis.experiments import EXPERIMENTS
     from smc_control.analysis.report_cmd import run_experiment
 
     out: dict[str, dict[str, Any]] = {}
-    for exp in EXPERIMENTS:
+    for exp in EXPERIMENTS if experiments is None else experiments:
         outcome = run_experiment(exp, scale=1.0)
         runs = {}
         for label, run in outcome.runs.items():

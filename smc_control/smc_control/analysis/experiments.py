@@ -253,9 +253,25 @@ _RT = ("rise_time_s",)
 _BENCH = "the benchmark trajectory is reconstructed (the paper's Figure 4 is not in the text)"
 
 
+EGR_SENSOR = "bench"
+"""The plant parameter set of every seed-001 run: the default valve read through the paper's test-bench sensor
+(a 12-bit encoder, smc_plant_sim.sensor.BENCH_COUNTS_PER_REV; docs/sensor.md). The paper measured its chattering
+through it; the ideal sensor is the cause run of the chattering claim."""
+
+
+EGR_DIFF_LIPSCHITZ = {"s1": 2.0e5, "s2": 7.0e4}
+"""Levant's differentiator constant L of the seed-001 runs, by surface, retuned for the bench encoder (the EGR
+plant's default is 1e5, tuned on the ideal sensor). Swept over 5e4 to 1e6 on the benchmark through the 12-bit
+encoder (docs/sensor.md): on S2 the hold error falls with L (the differentiator's discretization error L tau^2 on
+de/dt becomes an offset of e = -de/(lambda) in the holds) while super-twisting's time response holds, down to
+6e4; at 5e4 super-twisting falls into a 0.26 rad limit cycle, so 7e4 keeps a margin. On S1 the laws need dS1/dt
+only and hold best at 2e5 (higher L differentiates the counts more, lower lags the steps)."""
+
+
 def _egr(law: str, surface: str, **plant: float) -> Scenario:
-    return Scenario(plant="egr", law=law, trajectory="egr_benchmark", config={"surface": surface},
-                    plant_params=dict(plant))
+    return Scenario(plant="egr", law=law, trajectory="egr_benchmark",
+                    config={"surface": surface, "diff_lipschitz": EGR_DIFF_LIPSCHITZ[surface]},
+                    plant_params={"param_set": EGR_SENSOR, **plant})
 
 
 EGR_BENCHMARK = Experiment(
@@ -263,7 +279,8 @@ EGR_BENCHMARK = Experiment(
     seed="001",
     title="EGR actuator: the three 2-SMC algorithms on S1 and S2 (seed 001, Figures 5-7)",
     description="Twisting and quasi-continuous on S1 = e and S2 = de/dt + 100 e, super-twisting on S2 "
-                "(relative degree 1 only), on the EGR benchmark trajectory, nominal plant (20 degC, no load).",
+                "(relative degree 1 only), on the EGR benchmark trajectory, nominal plant (20 degC, no load), "
+                "measured through the bench's 12-bit encoder (plant param_set bench).",
     groups=(
         Group(_egr("twisting", "s1"), ("twisting S1",), surface="s1"),
         Group(_egr("twisting", "s2"), ("twisting S2",), surface="s2"),
@@ -289,10 +306,10 @@ EGR_BENCHMARK = Experiment(
         Claim("super-twisting on S2: time response", "100 ms", "value", "time_response_s", ("super-twisting S2",),
               0.100, why=_TR, readings=_RT),
         Claim("super-twisting on S2: chattering", "about 5 mrad", "value", "chattering_rad", ("super-twisting S2",),
-              0.005, factor=2.0, why="the simulated sensor is ideal by default (plant encoder_resolution_rad = 0, "
-              "no noise): the paper's 5 mrad includes its real encoder; " + _BENCH,
-              cause=Cause("a 12-bit encoder (2 pi / 4096 = 1.534 mrad a count), the run otherwise the same",
-                          "super-twisting S2", (("plant.encoder_resolution_rad", 2.0 * math.pi / 4096),))),
+              0.005, factor=2.0, why="the runs read the valve through the bench's 12-bit encoder (1.534 mrad a count, "
+              "docs/sensor.md): the chattering measured is mostly the encoder's counts; " + _BENCH,
+              cause=Cause("the ideal sensor (param_set recommended), the run otherwise the same", "super-twisting S2",
+                          (("plant.param_set", "recommended"),))),
         Claim("twisting on S1: chattering", "a level as high as 0.1 rad", "value", "chattering_rad", ("twisting S1",),
               0.1, factor=2.0, why="an observed level, compared as a level (within a factor 2); S1 needs dS1/dt "
               "from the differentiator, and the paper's level is its hardware's (encoder, valve)"),
@@ -329,7 +346,7 @@ EGR_ROBUSTNESS = Experiment(
                 "motion and holds at rest) and "
                 "at 100 degC (winding resistance +31 %, magnet flux weaker). The laws' model is the nominal plant "
                 "(20 degC, no load) in every run: they are not told the load or the temperature. Each law's three "
-                "runs are one batch.",
+                "runs are one batch, read through the bench's 12-bit encoder.",
     groups=(
         Group(_egr("quasi_continuous", "s2"), _rob_labels("quasi-continuous"), _ROB_VALUES, surface="s2"),
         Group(_egr("super_twisting", "s2"), _rob_labels("super-twisting"), _ROB_VALUES, surface="s2"),
