@@ -259,13 +259,14 @@ EGR_SENSOR = "bench"
 through it; the ideal sensor is the cause run of the chattering claim."""
 
 
-EGR_DIFF_LIPSCHITZ = {"s1": 2.0e5, "s2": 7.0e4}
+EGR_DIFF_LIPSCHITZ = {"s1": 2.0e5, "s2": 1.0e5}
 """Levant's differentiator constant L of the seed-001 runs, by surface, retuned for the bench encoder (the EGR
-plant's default is 1e5, tuned on the ideal sensor). Swept over 5e4 to 1e6 on the benchmark through the 12-bit
-encoder (docs/sensor.md): on S2 the hold error falls with L (the differentiator's discretization error L tau^2 on
-de/dt becomes an offset of e = -de/(lambda) in the holds) while super-twisting's time response holds, down to
-6e4; at 5e4 super-twisting falls into a 0.26 rad limit cycle, so 7e4 keeps a margin. On S1 the laws need dS1/dt
-only and hold best at 2e5 (higher L differentiates the counts more, lower lags the steps)."""
+plant's default is 1e5, tuned on the ideal sensor). Swept from 5e4 to 1e6 on the benchmark through the 12-bit
+encoder, nominal and with one period of delay (docs/sensor.md). On S1 the laws need dS1/dt only and hold best at
+2e5 (higher L differentiates the counts more, lower lags the steps). On S2 a lower L lowers the hold error (by
+0.3 mrad for super-twisting, 2 mrad for quasi-continuous at 7e4) but takes super-twisting's margin: at 7e4 one
+period of delay (a reply that misses its period, as through the nodes) puts it in a 0.2 rad limit cycle, at 5e4
+it is there without delay; 1e5 keeps it, so S2 stays at 1e5."""
 
 
 def _egr(law: str, surface: str, **plant: float) -> Scenario:
