@@ -185,8 +185,9 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
 
 def _kernel_loop(plant: Plant, law: Law, trajectory: Trajectory, latency_s: float) -> tuple[Any, Any] | None:
     """(plant constants builder, law parameter vector) when the run is one of the compiled closed loop
-    (:func:`smc_control.kernels.egr_closed_loop`): an EGR valve without measurement noise, a law with a
-    reaching-law kernel in the plant's own input unit, one reference for every scenario, no latency.
+    (:func:`smc_control.kernels.egr_closed_loop`): an EGR valve whose sensor only quantizes (no noise, no
+    delay: docs/sensor.md), a law with a reaching-law kernel in the plant's own input unit, one reference for
+    every scenario, no latency.
     None: the run goes through the objects, period by period."""
     constants = getattr(plant, "constants", None)
     if constants is None or latency_s > 0.0 or getattr(plant, "_noisy", True):

@@ -77,6 +77,8 @@ class Sensor:
         self.delay = int(delay)
         self.std = std
         self.noisy = bool(np.any(np.asarray(std) > 0.0))
+        # the reading is the true angle: read() skips the kernel (the plant node's hot path, about 2 us a sample)
+        self.ideal = self.compiled and self.res == 0.0
         self.reset()
 
     @property
@@ -99,6 +101,8 @@ class Sensor:
 
     def read(self, positions: tuple[Any, ...]) -> tuple[Any, ...]:
         """The sensor's reading of the true ``positions`` (one float, or one (B,) array, per joint) at this sample."""
+        if self.ideal:
+            return positions
         k_now = self._k
         self._k = k_now + 1
         if self.batch is None:
