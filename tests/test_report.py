@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import json
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import matplotlib.image as mpimg
@@ -201,3 +202,20 @@ def test_the_bench_encoder_gives_the_papers_chattering_and_the_ideal_sensor_is_t
     assert st["agrees"] is True and st["cause"]["agrees"] is False
     assert "plant.param_set=recommended" in st["cause"]["command"]
     assert "plant.param_set=bench" in (tmp_path / "report.md").read_text()
+
+
+def test_a_runs_command_gives_smc_sim_the_same_scenario() -> None:
+    """The "to reproduce" line of a seed-001 run on S1 carries everything the run was given: the bench set, the
+    brake, the differentiator constant of its surface, a model change; parsed by smc sim it is the same scenario."""
+    import shlex
+
+    from smc_control.analysis.experiments import EGR_DIFF_LIPSCHITZ, _egr, scenario_command
+    from smc_control.sim_cmd import build_parser, scenario_from_args
+
+    sc = replace(_egr("twisting", "s1", brake_torque_nm=0.025), model_params={"temperature_c": 60.0})
+    line = scenario_command(sc, 12.0)
+    assert f"--param config.diff_lipschitz={EGR_DIFF_LIPSCHITZ['s1']}" in line
+    parsed = scenario_from_args(build_parser().parse_args(shlex.split(line)[2:]))
+    assert (parsed.plant_params, parsed.config, parsed.model_params, parsed.law, parsed.duration_s) == (
+        {"param_set": "bench", "brake_torque_nm": 0.025}, {"surface": "s1", "diff_lipschitz": 2.0e5},
+        {"temperature_c": 60.0}, "twisting", 12.0)

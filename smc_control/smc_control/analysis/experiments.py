@@ -553,7 +553,9 @@ def scenario_command(sc: Scenario, duration_s: float | None = None) -> str:
         parts.append(f"--surface {surface}")
     if duration_s is not None:
         parts.append(f"--duration {duration_s:g}")
-    for scope, values in (("plant", sc.plant_params), ("law", sc.law_params), ("trajectory", sc.trajectory_params)):
+    config = {k: v for k, v in sc.config.items() if k != "surface"}
+    for scope, values in (("plant", sc.plant_params), ("law", sc.law_params), ("config", config),
+                          ("model", sc.model_params), ("trajectory", sc.trajectory_params)):
         for name, value in values.items():
             parts.append(f"--param {scope}.{name}={value}")
     return " ".join(parts)
