@@ -253,9 +253,26 @@ _RT = ("rise_time_s",)
 _BENCH = "the benchmark trajectory is reconstructed (the paper's Figure 4 is not in the text)"
 
 
+EGR_SENSOR = "bench"
+"""The plant parameter set of every seed-001 run: the default valve read through the paper's test-bench sensor
+(a 12-bit encoder, smc_plant_sim.sensor.BENCH_COUNTS_PER_REV; docs/sensor.md). The paper measured its chattering
+through it; the ideal sensor is the cause run of the chattering claim."""
+
+
+EGR_DIFF_LIPSCHITZ = {"s1": 2.0e5, "s2": 1.0e5}
+"""Levant's differentiator constant L of the seed-001 runs, by surface, retuned for the bench encoder (the EGR
+plant's default is 1e5, tuned on the ideal sensor). Swept from 5e4 to 1e6 on the benchmark through the 12-bit
+encoder, nominal and with one period of delay (docs/sensor.md). On S1 the laws need dS1/dt only and hold best at
+2e5 (higher L differentiates the counts more, lower lags the steps). On S2 a lower L lowers the hold error (by
+0.3 mrad for super-twisting, 2 mrad for quasi-continuous at 7e4) but takes super-twisting's margin: at 7e4 one
+period of delay (a reply that misses its period, as through the nodes) puts it in a 0.2 rad limit cycle, at 5e4
+it is there without delay; 1e5 keeps it, so S2 stays at 1e5."""
+
+
 def _egr(law: str, surface: str, **plant: float) -> Scenario:
-    return Scenario(plant="egr", law=law, trajectory="egr_benchmark", config={"surface": surface},
-                    plant_params=dict(plant))
+    return Scenario(plant="egr", law=law, trajectory="egr_benchmark",
+                    config={"surface": surface, "diff_lipschitz": EGR_DIFF_LIPSCHITZ[surface]},
+                    plant_params={"param_set": EGR_SENSOR, **plant})
 
 
 EGR_BENCHMARK = Experiment(
@@ -263,7 +280,8 @@ EGR_BENCHMARK = Experiment(
     seed="001",
     title="EGR actuator: the three 2-SMC algorithms on S1 and S2 (seed 001, Figures 5-7)",
     description="Twisting and quasi-continuous on S1 = e and S2 = de/dt + 100 e, super-twisting on S2 "
-                "(relative degree 1 only), on the EGR benchmark trajectory, nominal plant (20 degC, no load).",
+                "(relative degree 1 only), on the EGR benchmark trajectory, nominal plant (20 degC, no load), "
+                "measured through the bench's 12-bit encoder (plant param_set bench).",
     groups=(
         Group(_egr("twisting", "s1"), ("twisting S1",), surface="s1"),
         Group(_egr("twisting", "s2"), ("twisting S2",), surface="s2"),
@@ -289,10 +307,10 @@ EGR_BENCHMARK = Experiment(
         Claim("super-twisting on S2: time response", "100 ms", "value", "time_response_s", ("super-twisting S2",),
               0.100, why=_TR, readings=_RT),
         Claim("super-twisting on S2: chattering", "about 5 mrad", "value", "chattering_rad", ("super-twisting S2",),
-              0.005, factor=2.0, why="the simulated sensor is ideal by default (plant encoder_resolution_rad = 0, "
-              "no noise): the paper's 5 mrad includes its real encoder; " + _BENCH,
-              cause=Cause("a 12-bit encoder (2 pi / 4096 = 1.534 mrad a count), the run otherwise the same",
-                          "super-twisting S2", (("plant.encoder_resolution_rad", 2.0 * math.pi / 4096),))),
+              0.005, factor=2.0, why="the runs read the valve through the bench's 12-bit encoder (1.534 mrad a count, "
+              "docs/sensor.md): the chattering measured is mostly the encoder's counts; " + _BENCH,
+              cause=Cause("the ideal sensor (param_set recommended), the run otherwise the same", "super-twisting S2",
+                          (("plant.param_set", "recommended"),))),
         Claim("twisting on S1: chattering", "a level as high as 0.1 rad", "value", "chattering_rad", ("twisting S1",),
               0.1, factor=2.0, why="an observed level, compared as a level (within a factor 2); S1 needs dS1/dt "
               "from the differentiator, and the paper's level is its hardware's (encoder, valve)"),
@@ -312,7 +330,9 @@ EGR_BENCHMARK = Experiment(
     ),
 )
 
-_ROB_VALUES = {"plant.load_torque_nm": (0.0, 0.025, 0.0), "plant.temperature_c": (20.0, 20.0, 100.0)}
+_ROB_VALUES = {"plant.brake_torque_nm": (0.0, 0.025, 0.0), "plant.temperature_c": (20.0, 20.0, 100.0)}
+"""The paper's load is its hysteresis brake: a friction of 25 mN m (opposing the motion, holding at rest), the
+plant's ``brake_torque_nm``, not a constant torque."""
 
 
 def _rob_labels(name: str) -> tuple[str, str, str]:
@@ -323,10 +343,11 @@ EGR_ROBUSTNESS = Experiment(
     key="egr_robustness",
     seed="001",
     title="EGR actuator: quasi-continuous and super-twisting under load and heat (seed 001, Figures 8-9)",
-    description="Both laws on S2: nominal, with a 25 mN m external load (the paper's hysteresis brake) and "
+    description="Both laws on S2: nominal, with the paper's 25 mN m hysteresis brake (a friction that opposes the "
+                "motion and holds at rest) and "
                 "at 100 degC (winding resistance +31 %, magnet flux weaker). The laws' model is the nominal plant "
                 "(20 degC, no load) in every run: they are not told the load or the temperature. Each law's three "
-                "runs are one batch.",
+                "runs are one batch, read through the bench's 12-bit encoder.",
     groups=(
         Group(_egr("quasi_continuous", "s2"), _rob_labels("quasi-continuous"), _ROB_VALUES, surface="s2"),
         Group(_egr("super_twisting", "s2"), _rob_labels("super-twisting"), _ROB_VALUES, surface="s2"),
@@ -532,7 +553,9 @@ def scenario_command(sc: Scenario, duration_s: float | None = None) -> str:
         parts.append(f"--surface {surface}")
     if duration_s is not None:
         parts.append(f"--duration {duration_s:g}")
-    for scope, values in (("plant", sc.plant_params), ("law", sc.law_params), ("trajectory", sc.trajectory_params)):
+    config = {k: v for k, v in sc.config.items() if k != "surface"}
+    for scope, values in (("plant", sc.plant_params), ("law", sc.law_params), ("config", config),
+                          ("model", sc.model_params), ("trajectory", sc.trajectory_params)):
         for name, value in values.items():
             parts.append(f"--param {scope}.{name}={value}")
     return " ".join(parts)
