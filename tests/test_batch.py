@@ -51,6 +51,19 @@ def test_each_scenario_of_the_batch_is_its_scalar_run() -> None:
             assert metrics[b][key] == pytest.approx(single[key], rel=1e-6, abs=1e-9), key
 
 
+@pytest.mark.parametrize("law", ["pid", "adaptive_smc"])
+def test_a_batch_of_a_law_without_a_compiled_loop_is_its_scalar_runs(law: str) -> None:
+    """Laws stepped in Python over a batch plant (no compiled closed loop: PID, adaptive SMC): the plant's state is
+    read as a copy, not a view the kernel moves on in place (a law that kept a view saw the next step's state:
+    0.3127 against 0.3153 rad RMS at 60 degC for PID before)."""
+    temps = [20.0, 60.0]
+    _, metrics = run_batch(Scenario(law=law, duration_s=1.0), {"plant.temperature_c": np.array(temps)}, workers=1)
+    for b, t in enumerate(temps):
+        single = run(Scenario(law=law, duration_s=1.0, plant_params={"temperature_c": t})).metrics()
+        for key in ("rms_error_rad", "control_energy"):
+            assert metrics[b][key] == pytest.approx(single[key], rel=1e-9, abs=1e-12), (t, key)
+
+
 def test_a_noisy_batch_is_reproducible() -> None:
     base = Scenario(duration_s=0.5, plant_params={"noise_std_rad": 1e-4})
     a, _ = run_batch(base, GRID, workers=2)

@@ -408,7 +408,7 @@ class EgrPlant(Plant):
         x = self._x
         if self.batch is None:
             return (float(x[0]), float(x[1]), float(x[2]))
-        return (x[:, 0], x[:, 1], x[:, 2])
+        return (x[:, 0].copy(), x[:, 1].copy(), x[:, 2].copy())  # the kernel moves x on in place
 
     @property
     def state_vector(self) -> np.ndarray:
@@ -445,7 +445,7 @@ class EgrPlant(Plant):
     @property
     def applied_input(self) -> Any:
         """The last input after clamping (V or N m)."""
-        return float(self._x[3]) if self.batch is None else self._x[:, 3]
+        return float(self._x[3]) if self.batch is None else self._x[:, 3].copy()
 
     def measure(self) -> Measurement:
         """The angle as the sensor reads it (:class:`smc_plant_sim.sensor.Sensor`), the true velocity, the motor
