@@ -122,20 +122,23 @@ def module_domain_id(ros_session_env: dict[str, str]) -> Iterator[int]:
 MAX_STALE_SHARE = 0.10
 MAX_LOAD_PER_CORE = 1.5
 """A real-time tracking comparison needs a machine that keeps the loop. It is skipped, saying so, above this share
-of steps without a fresh command (3 % composed on a quiet machine here) or this load average per core (the test
-run itself makes about 1 a core here; under a load of 9 on 2 cores, other work's, the real-time RMS came 22 % to
-64 % away from lockstep's or the offline simulator's, once with at most 10 % of steps without a fresh command)."""
+of steps without a fresh command (3 % composed on a quiet machine here) or this load average per core and per
+bench run at once. One bench makes about 1 a core here; two side by side left 5.6 on 2 cores (after the lockstep
+pair before them). Under a load of 9 on 2 cores, other work's, the real-time RMS came 22 % to 64 % away from
+lockstep's or the offline simulator's, once with at most 10 % of steps without a fresh command."""
 
 
-def skip_unless_real_time(bag: os.PathLike[str] | str, load_after: float, result: str, namespace: str = "/") -> None:
+def skip_unless_real_time(bag: os.PathLike[str] | str, load_after: float, result: str, namespace: str = "/",
+                          benches: int = 1) -> None:
     """Skip the calling test when the real-time run recorded in ``bag`` (1-minute load average ``load_after``
-    just after it; the bench in ``namespace``) was not run in real time; ``result`` says what was measured, for
-    the skip message."""
+    just after it; the bench in ``namespace``; ``benches`` run at once, each adding its own load) was not run in
+    real time; ``result`` says what was measured, for the skip message."""
     from smc_control.runtime import results
 
     share = float(results.diagnostics(bag, namespace)["share_without_fresh_command"][-1, 0])
     cores = os.cpu_count() or 1
-    if share > MAX_STALE_SHARE or load_after > MAX_LOAD_PER_CORE * cores:
+    limit = MAX_LOAD_PER_CORE * cores * benches
+    if share > MAX_STALE_SHARE or load_after > limit:
         pytest.skip(f"the machine could not keep the real-time loop: {100 * share:.1f} % of steps without a fresh "
                     f"command (limit {100 * MAX_STALE_SHARE:g} %), load {load_after:.1f} on {cores} cores "
-                    f"(limit {MAX_LOAD_PER_CORE:g} a core); {result}")
+                    f"(limit {limit:g}: {MAX_LOAD_PER_CORE:g} a core and bench); {result}")

@@ -78,7 +78,7 @@ def test_two_benches_in_namespaces_a_and_b_share_a_domain_without_mixing(tmp_pat
         print(f"{mode}: bench {ns} RMS {rms:.5f} rad, lone {rms_lone:.5f} rad")
         if mode != "lockstep":
             skip_unless_real_time(bag, load_after, f"bench {ns} RMS {rms:.5f} against {rms_lone:.5f} rad alone",
-                                  namespace=ns)
+                                  namespace=ns, benches=2)
         assert abs(rms - rms_lone) <= tolerance * rms_lone, (ns, rms, rms_lone)
 
 
