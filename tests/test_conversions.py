@@ -138,7 +138,7 @@ def test_command_accepted_in_the_plants_unit(values: list[float]) -> None:
 
 
 def test_a_stamped_command_names_the_sample_it_answers_and_its_wire_bytes_are_rclpys() -> None:
-    from rclpy.serialization import serialize_message
+    from rclpy.serialization import deserialize_message
 
     from smc_msgs_py.conversions import CommandWire, parse_stamped_command
 
@@ -154,7 +154,11 @@ def test_a_stamped_command_names_the_sample_it_answers_and_its_wire_bytes_are_rc
         values = [0.5 * (i + 1) for i in range(n)]
         expected = make_command_msg(mode, n, t_ns)
         set_float_data(expected, values)
-        assert wire.payload(t_ns, values) == serialize_message(expected)
+        # what a subscriber reads (field by field: CDR's alignment padding bytes need not be zero)
+        back = deserialize_message(wire.payload(t_ns, values), Float64MultiArray)
+        assert [(d.label, d.size, d.stride) for d in back.layout.dim] == [
+            (d.label, d.size, d.stride) for d in expected.layout.dim]
+        assert back.layout.data_offset == 0 and list(back.data) == values
     for label, size in (("stamp_ns=12", 1), ("stamp_ns=00000000010000000001", 1), ("stamp_ns=1734567890123456789", 2),
                         ("stamp_ns=+734567890123456789", 1), ("time", 1)):
         bad = make_command_msg("voltage", 1, 1_734_567_890_123_456_789)

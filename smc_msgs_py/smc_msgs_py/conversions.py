@@ -201,18 +201,27 @@ def make_command_msg(input_mode: str, n_inputs: int, stamp_ns: int | None = None
     return msg
 
 
+def _same_array_msg(a: Any, b: Any) -> bool:
+    """Two Float64MultiArray messages with the same layout and data."""
+    dims = [(d.label, d.size, d.stride) for d in a.layout.dim] == [(d.label, d.size, d.stride) for d in b.layout.dim]
+    return dims and a.layout.data_offset == b.layout.data_offset and list(a.data) == list(b.data)
+
+
 class CommandWire:
     """The CDR bytes of the controller's stamped command (:func:`make_command_msg` with a stamp), built without
     rclpy's per-message conversion, as :class:`FixedArrayWire` does for a constant layout: the stamp's digits have a
     fixed width, so they sit at a fixed place in the layout's bytes and are written there for each command.
 
-    The construction checks the bytes against ``serialize_message`` on a second stamp and values; if they differ
-    (``raw`` False), or for a stamp that does not fit the digits, :meth:`payload` fills and returns the message."""
+    The construction checks the bytes on a second stamp and values: read back with ``deserialize_message`` they
+    must give the message rclpy would send (compared field by field, not byte by byte: CDR's alignment padding
+    need not be zero, and the prefix's came from one serialization). If not (``raw`` False), or for a stamp
+    that does not fit the digits, :meth:`payload` fills and returns the message."""
 
     _PROBE_NS = 1_234_567_890_123_456_789
 
     def __init__(self, input_mode: str, n_inputs: int) -> None:
-        from rclpy.serialization import serialize_message
+        from rclpy.serialization import deserialize_message
+        from std_msgs.msg import Float64MultiArray
 
         self.msg = make_command_msg(input_mode, n_inputs, self._PROBE_NS)
         self._wire = FixedArrayWire(self.msg, n_inputs)
@@ -224,9 +233,9 @@ class CommandWire:
             start = cut + len(COMMAND_STAMP_PREFIX)
             self._head, self._tail = prefix[:start], prefix[start + COMMAND_STAMP_DIGITS:]
             check_ns, check = 987_654_321_000_000_001, [0.25 + i for i in range(n_inputs)]
-            wire = self.payload(check_ns, check)
+            back = deserialize_message(self.payload(check_ns, check), Float64MultiArray)
             self._fill(check_ns, check)
-            self.raw = wire == serialize_message(self.msg)
+            self.raw = _same_array_msg(back, self.msg)
 
     def _fill(self, stamp_ns: int, values: Sequence[float]) -> Any:
         self.msg.layout.dim[1].label = command_stamp_label(stamp_ns)
