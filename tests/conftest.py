@@ -120,12 +120,13 @@ def module_domain_id(ros_session_env: dict[str, str]) -> Iterator[int]:
 
 
 MAX_STALE_SHARE = 0.10
-MAX_LOAD_PER_CORE = 1.5
+MAX_LOAD_PER_CORE = 2.0
 """A real-time tracking comparison needs a machine that keeps the loop. It is skipped, saying so, above this share
 of steps without a fresh command (3 % composed on a quiet machine here) or this load average per core and per
-bench run at once. One bench makes about 1 a core here; two side by side left 5.6 on 2 cores (after the lockstep
-pair before them). Under a load of 9 on 2 cores, other work's, the real-time RMS came 22 % to 64 % away from
-lockstep's or the offline simulator's, once with at most 10 % of steps without a fresh command."""
+bench run at once. One bench makes about 1 a core here; two side by side left 5.6 and 6.8 on 2 cores on a quiet
+machine (after the lockstep pair before them), and tracked within 3 % of a lone bench. Under a load of 9 on 2
+cores, other work's, the real-time RMS came 22 % to 64 % away from lockstep's or the offline simulator's, once
+with at most 10 % of steps without a fresh command."""
 
 
 def skip_unless_real_time(bag: os.PathLike[str] | str, load_after: float, result: str, namespace: str = "/",

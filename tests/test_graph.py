@@ -244,12 +244,19 @@ def test_a_second_controller_on_one_plant_is_detected_and_made_safe(tmp_path: Pa
         other = _Monitor(fresh_domain_id)
         second = other.node.create_publisher(Float64MultiArray, topics.CONTROLLER_COMMANDS, qos.PUBLISH)
         other.node.create_timer(0.001, lambda: second.publish(minus))
-        t_end = time.monotonic() + 1.5
-        while time.monotonic() < t_end:
+
+        def made_safe() -> bool:  # three periodic records in a row: two sources, the safe input applied
+            last = [read_record(m) for m in diags[-3:]]
+            return len(last) == 3 and all(r["command_sources"][0] == 2.0 and r["applied_input"][0] == 0.0
+                                          for r in last)
+
+        deadline = time.monotonic() + 20.0  # the plant sees the second publisher after DDS discovery
+        while not made_safe():
+            assert time.monotonic() < deadline, [
+                {k: read_record(m)[k][0] for k in ("command_sources", "applied_input", "watchdog_active")}
+                for m in diags[-5:]]
             mon.spin(0.01)
             other.spin(0.01)
-        safe = [read_record(m) for m in diags[-5:]]
-        assert all(r["command_sources"][0] == 2.0 and r["applied_input"][0] == 0.0 for r in safe[-3:]), safe
         assert any(read_record(m)["event"][0] == 3.0 for m in diags)  # the foreign_source event
         # the motor torque is the one of 0 V, K_a (0 - K_a w)/R (back-EMF only): neither +3 V nor -3 V is applied
         from smc_plant_sim.plants.egr import EgrParams
