@@ -263,7 +263,12 @@ def test_a_second_controller_on_one_plant_is_detected_and_made_safe(tmp_path: Pa
 
         p = EgrParams()
         k_a = p.k_em_nm_per_a * p.gear_ratio
-        for s in states[-200:]:
+        # (the samples of the plant's safe stretch: stamped after the first of the three safe records, since the
+        # monitor's two readers need not deliver in step)
+        t_safe_ns = round(float(read_record(diags[-3])["stamp_s"][0]) * 1e9)
+        safe_states = [s for s in states if s.header.stamp.sec * 10**9 + s.header.stamp.nanosec >= t_safe_ns]
+        assert len(safe_states) > 20
+        for s in safe_states:
             assert abs(s.effort[0] + k_a * k_a * s.velocity[0] / p.resistance_20c_ohm) < 1e-6, (s.effort, s.velocity)
         counts = read_record(faults[-1])
         assert counts["commands:foreign_source"][0] > 100

@@ -64,12 +64,13 @@ FAST_ANNOUNCE_XML = """<?xml version="1.0" encoding="UTF-8" ?>
 
 
 @pytest.fixture(scope="module")
-def target(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, str]]:
-    """The node under test in its own process; this process's environment points at its domain."""
+def target(tmp_path_factory: pytest.TempPathFactory, module_domain_id: int) -> Iterator[dict[str, str]]:
+    """The node under test in its own process; this process's environment points at its domain (conftest's
+    allocation, so that no earlier test's lingering participant shares it)."""
     tmp = tmp_path_factory.mktemp("param")
     env = {
         "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-        "ROS_DOMAIN_ID": str(101 + (os.getpid() + 50) % 100),
+        "ROS_DOMAIN_ID": str(module_domain_id),
         "ROS_LOG_DIR": str(tmp / "ros_log"),
     }
     script = tmp / "node.py"

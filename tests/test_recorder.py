@@ -99,11 +99,13 @@ rclpy.try_shutdown()
 
 
 @pytest.fixture
-def ros_env(tmp_path: Path) -> Iterator[dict[str, str]]:
-    """Environment of every ROS process of a test: localhost discovery, own domain (101..200), logs in tmp."""
+def ros_env(tmp_path: Path, fresh_domain_id: int) -> Iterator[dict[str, str]]:
+    """Environment of every ROS process of a test: localhost discovery, a domain of the test's own (conftest's
+    allocation: a domain of its own pid-derived choice met an earlier test's lingering publishers, whose QoS the
+    recorder then wrote down), logs in tmp."""
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env["ROS_DOMAIN_ID"] = str(101 + os.getpid() % 100)
+    env["ROS_DOMAIN_ID"] = str(fresh_domain_id)
     env["ROS_LOG_DIR"] = str(tmp_path / "ros_log")
     env["PYTHONUNBUFFERED"] = "1"
     yield env

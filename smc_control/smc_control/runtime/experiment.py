@@ -448,6 +448,7 @@ class _Monitor:
         self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.origin_ns: int | None = None
+        self.previews_seen = 0
         self.last_diag: dict[str, Any] | None = None
         self.diag_events: list[dict[str, Any]] = []
         self._clients: dict[str, Any] = {}
@@ -503,6 +504,7 @@ class _Monitor:
     def _on_reference(self, msg: Any) -> None:
         from smc_msgs_py.conversions import PreviewError, read_preview
 
+        self.previews_seen += 1
         with contextlib.suppress(PreviewError):
             self.origin_ns = read_preview(msg).origin_ns
 
@@ -837,8 +839,9 @@ class Experiment:
 
     def finish(self, timeout_s: float = 60.0) -> None:
         """Lockstep: wait until the plant has made its ``lockstep_steps`` and holds (the monitor's sim clock at the
-        last sample), then 0.5 s of wall time for the last answer and the recorder; so the bag does not depend on
-        when the nodes are stopped. Real time: nothing to wait for."""
+        last sample), then until the reference has published its last previews (0.5 s of wall time without a new
+        one: a busy reference can see the last /clock late), which also leaves time for the last answer and the
+        recorder; so the bag does not depend on when the nodes are stopped. Real time: nothing to wait for."""
         if not self.spec.lockstep:
             return
         mon = self._mon()
@@ -853,7 +856,12 @@ class Experiment:
             mon.spin(0.05)
         self.finished_wall_s = time.monotonic()
         self.lockstep_sim_s = (end_ns - LOCKSTEP_START_NS) * 1.0e-9
-        mon.spin(0.5)
+        quiet_deadline = time.monotonic() + 10.0
+        while True:
+            seen = mon.previews_seen
+            mon.spin(0.5)
+            if mon.previews_seen == seen or time.monotonic() > quiet_deadline:
+                break
 
     def _period_ns(self) -> int:
         return lockstep_period_ns(self.params)
