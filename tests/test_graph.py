@@ -270,8 +270,13 @@ def test_a_second_controller_on_one_plant_is_detected_and_made_safe(tmp_path: Pa
         assert len(safe_states) > 20
         for s in safe_states:
             assert abs(s.effort[0] + k_a * k_a * s.velocity[0] / p.resistance_20c_ohm) < 1e-6, (s.effort, s.velocity)
-        counts = read_record(faults[-1])
-        assert counts["commands:foreign_source"][0] > 100
+        # refused commands are counted (the count grows about 1000 a second while both publish; the counters come
+        # with the periodic records, so wait for them)
+        deadline = time.monotonic() + 10.0
+        while read_record(faults[-1])["commands:foreign_source"][0] <= 100:
+            assert time.monotonic() < deadline, read_record(faults[-1])["commands:foreign_source"]
+            mon.spin(0.01)
+            other.spin(0.01)
         log = (tmp_path / "logs" / "plant.log").read_text()
         assert "2 publishers on /controller/commands" in log
         # the second source leaves: control resumes with the one left
