@@ -184,8 +184,11 @@ PLANT_DIAGNOSTICS_FIELDS: tuple[tuple[str, str, str, str], ...] = (
     ("window_rate_hz", "1", "Hz", "step rate since the previous periodic record"),
     ("window_max_period_s", "1", "s", "longest time between two of the plant's own ticks since the previous "
                                       "periodic record"),
-    ("ticks_missed", "1", "", "periods of the plant's clock that passed with no tick since start (the timer fell "
-                              "behind by a whole period: the plant integrated across it, no sample was published)"),
+    ("ticks_missed", "1", "", "periods of the plant's clock that passed with no tick since start (its clock fell "
+                              "more than 10 periods behind and resumed at the current phase: the plant integrated "
+                              "across them, no sample was published)"),
+    ("ticks_caught_up", "1", "", "ticks since start that ran a period or more after they were due (each as soon as "
+                                 "possible after the one before, so the mean rate holds)"),
     ("applied_input", "M", "V or N m", "the input applied over the last step (the safe input when tripped)"),
     ("command_sources", "1", "", "publishers on the command input (more than 1: a fault, the safe input is applied)"),
 )

@@ -23,6 +23,7 @@ import gc
 import os
 import signal
 import sys
+import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -36,11 +37,13 @@ __all__ = [
     "STOP_SIGNALS",
     "SUPERVISOR_ENV",
     "LatestReader",
+    "PhaseClock",
     "StopFlag",
     "apply_realtime_priority",
     "die_with_supervisor",
     "make_executor",
     "run_node",
+    "spin_nodes",
     "spin_until",
 ]
 
@@ -101,11 +104,95 @@ class LatestReader:
         self.sub.destroy()
 
 
+MAX_CATCH_UP_PERIODS = 10
+"""How far behind (in periods) a :class:`PhaseClock` still catches up tick by tick; further behind (the process was
+stopped, or the machine could not run it for 10 ms), it resumes at the current phase and counts the periods it
+skipped."""
+
+
+class PhaseClock:
+    """A periodic callback that keeps its phase: tick k is due at ``t0 + k * period`` on the monotonic clock.
+
+    Why not an rclpy timer (measured here, docs/timing.md): rclpy's timer skips every period it is a whole period
+    late for, and on this machine an otherwise idle 1 kHz timer under SCHED_FIFO made 980 ticks a second (43 gaps
+    of 2 periods or more in 8 s); the same process waiting for its deadlines itself made 999.9. A late tick is
+    run as soon as possible, one per call, so the executor can dispatch what is waiting in between (the
+    controller's answer, in a composed bench); ``late`` counts them. More than ``MAX_CATCH_UP_PERIODS`` behind,
+    the clock resumes at the current phase and counts the periods it ``skipped``.
+
+    Driving: :func:`spin_nodes` (what :func:`run_node` and the composed bench spin) waits for each node's clocks'
+    deadlines itself. A node spun by anyone else (``rclpy.spin``, a user's executor) is driven by an rclpy timer
+    of the same period, which :meth:`drive` cancels when :func:`spin_nodes` takes over.
+    """
+
+    def __init__(self, node: Any, period_s: float, callback: Callable[[], None]) -> None:
+        from rclpy.clock import Clock, ClockType
+
+        self.period_ns = round(period_s * 1.0e9)
+        self.callback = callback
+        self.next_ns: int | None = None
+        self.ticks = 0
+        self.late = 0
+        self.skipped = 0
+        self.active = True
+        self._timer = node.create_timer(period_s, self.run_due, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        clocks: list[PhaseClock] = getattr(node, "phase_clocks", [])
+        node.phase_clocks = [*clocks, self]
+
+    def drive(self) -> None:
+        """The caller waits for the deadlines from now on: the fallback timer is cancelled."""
+        self._timer.cancel()
+
+    def cancel(self) -> None:
+        """No more ticks."""
+        self.active = False
+        self._timer.cancel()
+
+    def due_in_s(self, now_ns: int) -> float:
+        """Seconds until the next tick is due (0 when it is due or the clock has not started)."""
+        if self.next_ns is None:
+            return 0.0
+        return max(0.0, (self.next_ns - now_ns) * 1.0e-9)
+
+    def run_due(self) -> None:
+        """Run the tick that is due, if one is (at most one per call)."""
+        if not self.active:
+            return
+        now = time.monotonic_ns()
+        if self.next_ns is None:
+            self.next_ns = now
+        if now < self.next_ns:
+            return
+        behind = (now - self.next_ns) // self.period_ns
+        if behind > MAX_CATCH_UP_PERIODS:
+            self.skipped += behind
+            self.next_ns += behind * self.period_ns
+        elif behind >= 1:
+            self.late += 1
+        self.next_ns += self.period_ns
+        self.ticks += 1
+        self.callback()
+
+
+def spin_nodes(executor: Any, nodes: Sequence[Any], keep_going: Callable[[], bool]) -> None:
+    """Spin ``executor`` while ``keep_going()``, waiting for the deadlines of the nodes' :class:`PhaseClock` s
+    (``node.phase_clocks``) and running their ticks; between deadlines the executor dispatches what comes."""
+    clocks = [c for node in nodes for c in getattr(node, "phase_clocks", ())]
+    for c in clocks:
+        c.drive()
+    while keep_going():
+        timeout = SPIN_TIMEOUT_S
+        if clocks:
+            now = time.monotonic_ns()
+            timeout = min([timeout, *(c.due_in_s(now) for c in clocks if c.active)])
+        executor.spin_once(timeout_sec=timeout)
+        for c in clocks:
+            c.run_due()
+
+
 def spin_until(executor: Any, done: Callable[[], bool], timeout_s: float | None = None,
                step_s: float = 0.01) -> bool:
     """Spin ``executor`` until ``done()`` or ``timeout_s`` (monotonic); returns ``done()``."""
-    import time
-
     import rclpy
 
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
@@ -140,8 +227,6 @@ class StopFlag:
         self._first_s = 0.0
 
     def __call__(self, signum: int, frame: Any) -> None:
-        import time
-
         now = time.monotonic()
         if self.signal is None:
             self.signal, self.count, self._first_s = signum, 1, now
@@ -259,8 +344,7 @@ def run_node(make_node: Callable[[], Any], args: Sequence[str] | None = None, *,
         # the loop made (a full collection of a node here: 5 to 8 ms idle, more under load).
         gc.collect()
         gc.freeze()
-        while rclpy.ok() and not stop:
-            ex.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+        spin_nodes(ex, [node], lambda: rclpy.ok() and not stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ParameterError as err:

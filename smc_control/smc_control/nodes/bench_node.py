@@ -69,11 +69,11 @@ def main(args: Sequence[str] | None = None) -> int:
     from smc_control.nodes.recorder_node import EXIT_STORAGE_FAILED
     from smc_msgs_py.environment import apply_defaults
     from smc_msgs_py.node_util import (
-        SPIN_TIMEOUT_S,
         StopFlag,
         apply_realtime_priority,
         die_with_supervisor,
         make_executor,
+        spin_nodes,
     )
     from smc_msgs_py.schema import ParameterError
 
@@ -96,8 +96,8 @@ def main(args: Sequence[str] | None = None) -> int:
         gc.collect()
         gc.freeze()   # as run_node: a full collection during the loop scans only what the loop made
         recorder = dict(built).get(topics.RECORDER_NODE)
-        while rclpy.ok() and stop.count == 0 and (recorder is None or recorder.bag.failure is None):
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+        spin_nodes(executor, [node for _, node in built],
+                   lambda: rclpy.ok() and stop.count == 0 and (recorder is None or recorder.bag.failure is None))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ParameterError, BagError) as err:
@@ -111,6 +111,8 @@ def main(args: Sequence[str] | None = None) -> int:
         for _, node in built:
             for timer in node.timers:
                 timer.cancel()
+            for clock in getattr(node, "phase_clocks", ()):
+                clock.cancel()
         if recorder is not None:
             if code == 0 and rclpy.ok() and recorder.bag.failure is None:
                 recorder.drain(executor, stop)

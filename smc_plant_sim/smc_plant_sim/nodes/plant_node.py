@@ -88,7 +88,7 @@ from smc_msgs_py.conversions import (
 from smc_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from smc_msgs_py.faults import InputFaults
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS, plant_diagnostics_layout
-from smc_msgs_py.node_util import LatestReader, run_node
+from smc_msgs_py.node_util import LatestReader, PhaseClock, run_node
 from smc_msgs_py.param_check import warn_unknown_overrides
 from smc_msgs_py.ros_params import (
     LOCK_SAFETY,
@@ -315,7 +315,13 @@ class PlantNode(Node):
                                                 clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._dg_prev = (time.monotonic(), 0, 0, 0)
         self._diagnostics = DiagnosticsPublisher(self, self.plant_name, self._diagnostic_values)
-        self._timer = self.create_timer(self.period_s, self._tick)
+        # real time: a clock that keeps its phase (late ticks caught up, node_util.PhaseClock); under an external
+        # /clock (use_sim_time, not lockstep) an rclpy timer on the node's clock, which follows it
+        self._phase: PhaseClock | None = None
+        if self.get_parameter("use_sim_time").value and not self.lockstep:
+            self._timer = self.create_timer(self.period_s, self._tick)
+        else:
+            self._phase = PhaseClock(self, self.period_s, self._tick)
         self._diag_timer = self.create_timer(1.0 / float(values["diagnostics_rate_hz"]), self._on_diag_timer)
         if self.lockstep:
             self._setup_lockstep(int(values["lockstep_steps"]), float(values["diagnostics_rate_hz"]))
@@ -385,12 +391,20 @@ class PlantNode(Node):
                 self._publish_diag(now, "watchdog_tripped")
 
     def ticks_missed(self, t_ns: int) -> int:
-        """Periods of the plant's clock up to ``t_ns`` that had no tick: the rclpy timer keeps its phase and skips
-        a period it is a whole period late for; the plant integrates across it (nothing of the physics is lost)
-        but publishes no sample for it. Elapsed periods since the first tick, less the ticks made."""
+        """Periods of the plant's clock up to ``t_ns`` that had no tick. The plant's :class:`PhaseClock` catches a
+        late tick up and skips only when it is more than ``MAX_CATCH_UP_PERIODS`` behind (the process was stopped);
+        it counts what it skipped. Under an external clock (an rclpy timer, which skips every period it is a whole
+        period late for): the elapsed periods since the first tick, less the ticks made. The plant integrates
+        across a skipped period (nothing of the physics is lost) but publishes no sample for it."""
+        if self._phase is not None:
+            return self._phase.skipped
         if self._t_first_ns is None:
             return 0
         return max(0, (t_ns - self._t_first_ns) // self._period_ns + 1 - self.steps)
+
+    def ticks_caught_up(self) -> int:
+        """Ticks run a period or more after they were due (each as soon as possible after the one before)."""
+        return self._phase.late if self._phase is not None else 0
 
     def _setup_input_faults(self) -> None:
         """Counters of refused/clamped commands (:mod:`smc_msgs_py.faults`), published on /plant/input_faults
@@ -554,6 +568,7 @@ class PlantNode(Node):
             "max_command_age_s": self.max_command_age_s,
             "mean_rate_hz": mean_rate,
             "ticks_missed": self.ticks_missed(t_ns),
+            "ticks_caught_up": self.ticks_caught_up(),
             "applied_input": self._u,
             "command_sources": float(self.command_sources),
         }
@@ -584,7 +599,8 @@ class PlantNode(Node):
         timer on the node's sim clock would fire when this node happens to see /clock).
         """
         self.set_parameters([Parameter("use_sim_time", value=True)])
-        self._timer.cancel()
+        if self._phase is not None:
+            self._phase.cancel()
         self._diag_timer.cancel()
         self._ls_period_ns = round(1.0e9 / self.rate_hz)
         self._ls_diag_ns = max(self._ls_period_ns, round(1.0e9 / diag_rate_hz))

@@ -330,17 +330,9 @@ class EgrPlant(Plant):
         """The kernel's constants for a period ``dt_s``: (EGR_NC,) for one plant, (B, EGR_NC) for a batch
         (layout: the ``E_*`` indices of :mod:`smc_plant_sim.kernels`)."""
         p = self.p
-        n = np.maximum(1, np.ceil(np.asarray(p.substeps) * dt_s / _CONTROL_PERIOD_S - 1.0e-9))
-        h = dt_s / n
-        J = p.inertia_kg_m2
         emf = self._k_a * self._k_a / self._r if self._voltage else 0.0
-        damp = emf + p.sigma2_nm_s_per_rad
-        sig0_half = 0.5 * p.sigma0_nm_per_rad
-        sig1_h = p.sigma1_nm_s_per_rad / h
         cols = {
-            k.E_N: n, k.E_H: h, k.E_J_H: J / h, k.E_H_J: h / J, k.E_KD: 0.5 * p.spring_nm_per_rad * h + damp,
-            k.E_DAMP: damp, k.E_SIG0_H: p.sigma0_nm_per_rad * h, k.E_BRISTLE: sig0_half + sig1_h,
-            k.E_C2: sig0_half - sig1_h, k.E_K: p.spring_nm_per_rad,
+            k.E_DAMP: emf + p.sigma2_nm_s_per_rad, k.E_K: p.spring_nm_per_rad,
             k.E_TC: p.coulomb_friction_nm + p.brake_torque_nm,
             k.E_DTS: p.static_friction_nm - p.coulomb_friction_nm, k.E_INV_WS: 1.0 / p.stribeck_velocity_rad_s,
             k.E_TH_MIN: p.travel_min_rad, k.E_TH_MAX: p.travel_max_rad, k.E_VOLTAGE: float(self._voltage),
@@ -352,7 +344,23 @@ class EgrPlant(Plant):
         c = np.empty((*shape, k.EGR_NC))
         for i, value in cols.items():
             c[..., i] = np.broadcast_to(np.asarray(value, dtype=float), shape)
+        for i, value in self._step_columns(dt_s, c[..., k.E_DAMP]).items():
+            c[..., i] = np.broadcast_to(np.asarray(value, dtype=float), shape)
         return c
+
+    def _step_columns(self, dt_s: float, damp: Any) -> dict[int, Any]:
+        """The constants that depend on the period: the substeps and their length h. The nodes step by the time
+        between events (a tick, a command's arrival), a different ``dt_s`` nearly every call: these are all that
+        is recomputed then (floats for one plant)."""
+        p = self.p
+        wanted = p.substeps * dt_s / _CONTROL_PERIOD_S - 1.0e-9
+        n = np.maximum(1.0, np.ceil(wanted)) if self.batch is not None else max(1.0, float(math.ceil(wanted)))
+        h = dt_s / n
+        J = p.inertia_kg_m2
+        sig0_half = 0.5 * p.sigma0_nm_per_rad
+        sig1_h = p.sigma1_nm_s_per_rad / h
+        return {k.E_N: n, k.E_H: h, k.E_J_H: J / h, k.E_H_J: h / J, k.E_KD: 0.5 * p.spring_nm_per_rad * h + damp,
+                k.E_SIG0_H: p.sigma0_nm_per_rad * h, k.E_BRISTLE: sig0_half + sig1_h, k.E_C2: sig0_half - sig1_h}
 
     def set_condition(self, name: str, value: float) -> None:
         """Change ``temperature_c`` (degC), ``load_torque_nm`` or ``brake_torque_nm`` (N m) at run time (validated)."""
@@ -420,7 +428,12 @@ class EgrPlant(Plant):
         if not dt_s > 0.0 or not math.isfinite(dt_s):
             raise ValueError(f"dt_s = {dt_s!r}: the step must be positive and finite")
         if dt_s != self._dt_cached:
-            self._c = self.constants(dt_s)
+            if self._dt_cached < 0.0 or self.batch is not None:
+                self._c = self.constants(dt_s)
+            else:   # one plant, a new period: only the period's constants
+                c = self._c
+                for i, value in self._step_columns(dt_s, float(c[k.E_DAMP])).items():
+                    c[i] = value
             self._dt_cached = dt_s
         if self.batch is None:
             raw = float(u[0])

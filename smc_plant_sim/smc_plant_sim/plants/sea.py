@@ -223,7 +223,10 @@ class SeaPlant(Plant):
         if not dt_s > 0.0:
             raise ValueError(f"dt_s = {dt_s!r}: must be positive")
         if dt_s != self._dt_cached:
-            self._c = self.constants(dt_s)
+            if self._dt_cached < 0.0 or self.batch is not None:
+                self._c = self.constants(dt_s)
+            else:   # one plant, a new period (the nodes step by the time between events): only the substep length
+                self._c[sk.C_H] = dt_s / self.params.substeps
             self._dt_cached = dt_s
         if self.batch is None:
             sk.sea_step(self._x, float(u[0]), self.t_s, self._c)
