@@ -174,20 +174,33 @@ class PhaseClock:
         self.callback()
 
 
+STOP_CHECK_NS = 10_000_000
+"""How often :func:`spin_nodes` asks whether to go on (10 ms): asking at every event cost 6 to 11 % of a composed
+lockstep bench's time (py-spy), where several events come every simulated millisecond."""
+
+
 def spin_nodes(executor: Any, nodes: Sequence[Any], keep_going: Callable[[], bool]) -> None:
-    """Spin ``executor`` while ``keep_going()``, waiting for the deadlines of the nodes' :class:`PhaseClock` s
-    (``node.phase_clocks``) and running their ticks; between deadlines the executor dispatches what comes."""
+    """Spin ``executor`` while ``keep_going()`` (asked every ``STOP_CHECK_NS``), waiting for the deadlines of the
+    nodes' :class:`PhaseClock` s (``node.phase_clocks``) and running their ticks; between deadlines the executor
+    dispatches what comes."""
     clocks = [c for node in nodes for c in getattr(node, "phase_clocks", ())]
     for c in clocks:
         c.drive()
-    while keep_going():
-        timeout = SPIN_TIMEOUT_S
+    spin_once = executor.spin_once
+    check_ns = 0
+    while True:
+        now = time.monotonic_ns()
+        if now >= check_ns:
+            if not keep_going():
+                return
+            check_ns = now + STOP_CHECK_NS
+            clocks = [c for c in clocks if c.active]
         if clocks:
-            now = time.monotonic_ns()
-            timeout = min([timeout, *(c.due_in_s(now) for c in clocks if c.active)])
-        executor.spin_once(timeout_sec=timeout)
-        for c in clocks:
-            c.run_due()
+            spin_once(timeout_sec=min([SPIN_TIMEOUT_S, *(c.due_in_s(now) for c in clocks)]))
+            for c in clocks:
+                c.run_due()
+        else:
+            spin_once(timeout_sec=SPIN_TIMEOUT_S)
 
 
 def spin_until(executor: Any, done: Callable[[], bool], timeout_s: float | None = None,
