@@ -301,7 +301,7 @@ def test_smc_run_takes_a_params_file_and_warns_about_undeclared_keys(tmp_path: P
     path.write_text("/**:\n  ros__parameters: {use_sim_time: false, gain_everywhere: 1.0}\n"
                     "/controller:\n  ros__parameters:\n    super_twisting: {k1: 150.0}\n")
     bag = tmp_path / "bag"
-    done = subprocess.run([*SMC_RUN, "--bag", str(bag), "--params-file", str(path), "--duration", "1",
+    done = subprocess.run([*SMC_RUN, "--separate", "--bag", str(bag), "--params-file", str(path), "--duration", "1",
                            "--start-delay", "0.3", "--domain-id", str(fresh_domain_id)],
                           capture_output=True, text=True, timeout=180, check=False)
     assert done.returncode == 0, done.stdout + done.stderr

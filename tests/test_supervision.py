@@ -87,13 +87,19 @@ def started_run(cmd: list[str], log: Path, wait_for: str = "experiment running",
         clean_dead_dds_segments()
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
-def test_a_stop_signal_to_smc_run_stops_the_nodes_and_closes_the_bag(sig: signal.Signals, tmp_path: Path,
+FORMS = {"separate": (("--separate",), 4), "composed (the default)": ((), 1)}
+"""``smc run``'s forms: the flags, and the node processes it starts."""
+
+
+@pytest.mark.parametrize(("sig", "form"), [(signal.SIGTERM, "separate"), (signal.SIGHUP, "separate"),
+                                           (signal.SIGTERM, "composed (the default)")])
+def test_a_stop_signal_to_smc_run_stops_the_nodes_and_closes_the_bag(sig: signal.Signals, form: str, tmp_path: Path,
                                                                      fresh_domain_id: int) -> None:
     bag = tmp_path / "bag"
-    with started_run(smc_run_cmd(bag, fresh_domain_id), tmp_path / "out.txt") as proc:
+    flags, processes = FORMS[form]
+    with started_run(smc_run_cmd(bag, fresh_domain_id, *flags), tmp_path / "out.txt") as proc:
         nodes = _children(proc.pid)
-        assert len(nodes) == 4, nodes
+        assert len(nodes) == processes, nodes
         time.sleep(0.5)
         proc.send_signal(sig)
         code = proc.wait(60)
@@ -107,11 +113,13 @@ def test_a_stop_signal_to_smc_run_stops_the_nodes_and_closes_the_bag(sig: signal
     assert report.topics[topics.JOINT_STATES].count > 300  # about 0.3 s of pre-roll + 0.5 s at 1 kHz
 
 
-def test_the_nodes_die_with_a_killed_smc_run(tmp_path: Path, fresh_domain_id: int) -> None:
+@pytest.mark.parametrize("form", list(FORMS))
+def test_the_nodes_die_with_a_killed_smc_run(form: str, tmp_path: Path, fresh_domain_id: int) -> None:
     bag = tmp_path / "bag"
-    with started_run(smc_run_cmd(bag, fresh_domain_id), tmp_path / "out.txt") as proc:
+    flags, processes = FORMS[form]
+    with started_run(smc_run_cmd(bag, fresh_domain_id, *flags), tmp_path / "out.txt") as proc:
         nodes = _children(proc.pid)
-        assert len(nodes) == 4, nodes
+        assert len(nodes) == processes, nodes
         proc.send_signal(signal.SIGKILL)
         t0 = time.monotonic()
         while any(_running(p) for p in nodes) and time.monotonic() - t0 < ORPHAN_BOUND_S:

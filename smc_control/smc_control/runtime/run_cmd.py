@@ -5,8 +5,10 @@
             [--params-file FILE] [--start-delay S] [--fault NODE:ACTION@T ...]
     smc demo [--duration S] [--domain-id N] [--param NODE.NAME=VALUE ...]
 
-``smc run`` starts the recorder, plant, controller and reference nodes as separate processes (same interpreter,
-logs and ``params.yaml`` in the run folder: ``--run-dir``, by default ``<bag>_run`` next to the bag), waits for
+``smc run`` starts the recorder, plant, controller and reference nodes in one process on one executor (the
+composed bench, :mod:`smc_control.nodes.bench_node`; ``--separate``: one process per node, as ``ros2 run`` starts
+them, and what ``--fault`` needs) with the same interpreter,
+logs and ``params.yaml`` in the run folder (``--run-dir``, by default ``<bag>_run`` next to the bag), waits for
 the experiment time origin, lets the experiment run ``--duration`` seconds of experiment time (default: the
 trajectory's own length), stops the nodes (SIGINT, then SIGTERM/SIGKILL as fallback; the recorder last), checks
 the bag and prints the plant's timing and the run's metrics (also written to ``<run>/metrics.json``).
@@ -73,8 +75,9 @@ from smc_msgs_py.schema import ParameterError
 __all__ = ["REQUIRED_TOPICS", "STOP_SIGNALS", "StopSignalError", "demo_main", "main", "run_experiment"]
 
 REQUIRED_TOPICS = (topics.JOINT_STATES, topics.CONTROLLER_STATE)
-DEFAULT_COMPOSED = False
-"""``--composed`` or ``--separate`` when neither is given (docs/timing.md: what each costs)."""
+DEFAULT_COMPOSED = True
+"""``--composed`` or ``--separate`` when neither is given (docs/timing.md: what each costs; composed measured
+better here on CPU and fresh commands, at the same rate)."""
 TAIL_S = 0.05
 """Experiment time run past ``duration`` so that the last sample is in the bag before the nodes stop."""
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
