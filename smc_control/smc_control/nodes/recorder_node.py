@@ -190,6 +190,7 @@ class Recorder(Node):
         self.bag = RawBagWriter(Path(bag_path), storage=str(storage)).open()
         self._topics: dict[str, _Topic] = {}
         self._skipped: set[str] = set()
+        self._pub_counts: dict[str, int] = {}
         self._t_open_ns = time.time_ns()
         self._timer = self.create_timer(float(period_s), self.discover)
         self._flush_timer = self.create_timer(float(flush_s), self._flush)
@@ -208,10 +209,16 @@ class Recorder(Node):
         return topic in self._wanted
 
     def discover(self) -> None:
-        """Subscribe to wanted topics that gained publishers; weaken QoS where a new publisher needs it."""
+        """Subscribe to wanted topics that gained publishers; weaken QoS where a new publisher needs it (the
+        publishers' QoS is read when a topic's publisher count has changed since the last scan)."""
         for topic, types in self.get_topic_names_and_types():
             if topic in self._skipped or not self._wants(topic):
                 continue
+            # counting a topic's publishers is cheap, reading their QoS is not: read only when the count changed
+            count = self.count_publishers(topic)
+            if count == self._pub_counts.get(topic, 0):
+                continue
+            self._pub_counts[topic] = count
             infos = [i for i in self.get_publishers_info_by_topic(topic) if i.topic_type == types[0]]
             if not infos:
                 continue

@@ -169,6 +169,9 @@ NODE_SPECS: dict[str, FieldSpec] = {
                               "sample (docs/timing.md)"),
     "lockstep_steps": node_spec("lockstep_steps", 0, lo=0, hi=2**31 - 1, read_only=True,
                                 doc="lockstep: periods to advance after the first sample, then hold (0 = no limit)"),
+    "clock_period_s": node_spec("clock_period_s", 0.01, lo=1.0e-4, hi=1.0, unit="s", read_only=True,
+                                doc="lockstep: publish /clock every this much sim time (at least every period; "
+                                    "and at the last sample); the samples keep their exact stamps"),
 }
 
 
@@ -309,6 +312,7 @@ class PlantNode(Node):
             self.command_topic = self._cmd_reader.topic_name
         self._setup_input_faults()
         self.command_sources = 0
+        self._source_endpoints = 0
         self._foreign = False
         # the graph is watched on the steady clock (also in lockstep, where the node's clock is the step counter)
         self._sources_timer = self.create_timer(SOURCE_CHECK_PERIOD_S, self._check_sources,
@@ -324,7 +328,8 @@ class PlantNode(Node):
             self._phase = PhaseClock(self, self.period_s, self._tick)
         self._diag_timer = self.create_timer(1.0 / float(values["diagnostics_rate_hz"]), self._on_diag_timer)
         if self.lockstep:
-            self._setup_lockstep(int(values["lockstep_steps"]), float(values["diagnostics_rate_hz"]))
+            self._setup_lockstep(int(values["lockstep_steps"]), float(values["diagnostics_rate_hz"]),
+                                 float(values["clock_period_s"]))
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
         warn_unknown_overrides(self)
@@ -426,6 +431,12 @@ class PlantNode(Node):
         one publisher is left; then the next accepted command resumes control, as after a watchdog trip."""
         # sources are nodes: a node restarted after a SIGKILL leaves its dead publisher in the graph until the DDS
         # lease expires (seconds); under the same full name it is the same source, not a second one
+        # counting endpoints is cheap; naming their nodes is not (about 3 ms at 20 Hz in a composed bench): the
+        # nodes are named only when the count changed
+        endpoints = self.count_publishers(self.command_topic)
+        if endpoints == self._source_endpoints:
+            return
+        self._source_endpoints = endpoints
         nodes = {(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(self.command_topic)}
         n = len(nodes)
         if n == self.command_sources:
@@ -586,7 +597,7 @@ class PlantNode(Node):
         self._diag_pub.publish(self._diag_msg)
 
     # -- lockstep --------------------------------------------------------------------------------------------
-    def _setup_lockstep(self, steps: int, diag_rate_hz: float) -> None:
+    def _setup_lockstep(self, steps: int, diag_rate_hz: float, clock_period_s: float) -> None:
         """Lockstep mode: time is a step counter published on /clock; see docs/timing.md.
 
         States: ``armed`` (/clock = LOCKSTEP_START_NS re-published every 0.1 s of wall time, no sample yet) until
@@ -604,6 +615,9 @@ class PlantNode(Node):
         self._diag_timer.cancel()
         self._ls_period_ns = round(1.0e9 / self.rate_hz)
         self._ls_diag_ns = max(self._ls_period_ns, round(1.0e9 / diag_rate_hz))
+        # /clock every clock_period_s of sim time, on the period grid: every node's TimeSource takes each one (a
+        # Python callback per node), which cost about a quarter of a composed lockstep bench's time at every step
+        self._ls_clock_ns = max(1, round(clock_period_s * 1.0e9) // self._ls_period_ns) * self._ls_period_ns
         self._ls_steps_left = steps if steps > 0 else -1
         self.lockstep_state = "armed"
         self.lockstep_timeouts = 0
@@ -628,8 +642,9 @@ class PlantNode(Node):
         self._clock_pub.publish(self._clock_msg)
 
     def _ls_sample(self) -> None:
-        """Publish the sample at the lockstep time and wait for its answer."""
-        self._ls_publish_clock()
+        """Publish the sample at the lockstep time and wait for its answer; /clock first when it is due."""
+        if (self._ls_t_ns - LOCKSTEP_START_NS) % self._ls_clock_ns == 0 or self._ls_steps_left == 0:
+            self._ls_publish_clock()
         self._tick()
         if self._ls_t_ns > LOCKSTEP_START_NS and (self._ls_t_ns - LOCKSTEP_START_NS) % self._ls_diag_ns == 0:
             self._on_diag_timer()
