@@ -106,6 +106,7 @@ def run(duration_s: float, load: bool, lockstep: bool, out_dir: Path, domain_id:
                 + (", loaded" if load else ", idle"),
         "composed": composed,
         "ticks_missed": timing.ticks_missed,
+        "ticks_caught_up": timing.ticks_caught_up,
         "duration_s": duration_s,
         "plant_rate_hz": (stamps.size - 1) / ((stamps[-1] - stamps[0]) * 1e-9),
         "period_p50_ms": float(np.percentile(periods_ms, 50)),
@@ -135,8 +136,8 @@ def _print(r: dict[str, Any]) -> None:
           f"after {r['loadavg_after']}")
     for k in ("plant_rate_hz", "period_p50_ms", "period_p99_ms", "period_p99_9_ms", "period_max_ms",
               "latency_p50_ms", "latency_p99_ms", "stale_command_fraction", "cpu_total_cores",
-              "ticks_missed", "joint_states_published", "joint_states_recorded", "lockstep_speed_x_real_time",
-              "rms_error_rad", "cpu_over_floor"):
+              "ticks_missed", "ticks_caught_up", "joint_states_published", "joint_states_recorded",
+              "lockstep_speed_x_real_time", "rms_error_rad", "cpu_over_floor"):
         print(f"  {k:28s} {f(r.get(k))}")
     print("  cpu per process (cores):    " + ", ".join(f"{k} {v:.3f}" for k, v in r["cpu_cores"].items()))
     print("  messages recorded:          " + ", ".join(f"{k} {v}" for k, v in r["messages_recorded"].items()))

@@ -157,6 +157,25 @@ def test_messages_follow_their_layouts(run: Run) -> None:
     assert set(diag) >= {"watchdog_active", "share_without_fresh_command", "commands_rejected"}
 
 
+def test_no_period_of_the_plant_clock_is_lost_silently(run: Run) -> None:
+    """Every period since the first tick is either a published sample or counted as skipped (``ticks_missed``),
+    and every sample the plant counted between two records is in the bag: the clock keeps its phase and says what
+    it could not do."""
+    diag = results.diagnostics(run.bag)
+    rows = np.nonzero(diag["event"][:, 0] == 0)[0]
+    first, last = rows[0], rows[-1]
+    steps, missed = diag["steps"][:, 0].astype(int), diag["ticks_missed"][:, 0].astype(int)
+    caught_up = int(diag["ticks_caught_up"][last, 0])
+    elapsed_s = (steps[last] - 1) / float(diag["mean_rate_hz"][last, 0])   # since the plant's first tick
+    elapsed_periods = round(elapsed_s / 1e-3) + 1
+    assert abs(steps[last] + missed[last] - elapsed_periods) <= 2, (steps[last], missed[last], elapsed_periods)
+    assert 0 <= caught_up <= steps[last]
+    js = bags.read_joint_states(run.bag, topics.JOINT_STATES)
+    t_ns = np.round(diag["stamp_s"][:, 0] * 1e9).astype(np.int64)   # stamp_s is a float: 0.24 us of rounding
+    inside = int(np.sum((js.t_stamp_ns > t_ns[first] + 1000) & (js.t_stamp_ns <= t_ns[last] + 1000)))
+    assert inside == steps[last] - steps[first]
+
+
 def test_commands_in_the_wrong_unit_or_shape_are_refused_and_counted(run: Run) -> None:
     diag = results.diagnostics(run.bag)
     stamp = diag["stamp_s"][:, 0] * 1e9

@@ -125,11 +125,13 @@ class PhaseClock:
     of the same period, which :meth:`drive` cancels when :func:`spin_nodes` takes over.
     """
 
-    def __init__(self, node: Any, period_s: float, callback: Callable[[], None]) -> None:
+    def __init__(self, node: Any, period_s: float, callback: Callable[[], None],
+                 now_ns: Callable[[], int] = time.monotonic_ns) -> None:
         from rclpy.clock import Clock, ClockType
 
         self.period_ns = round(period_s * 1.0e9)
         self.callback = callback
+        self.now_ns = now_ns
         self.next_ns: int | None = None
         self.ticks = 0
         self.late = 0
@@ -158,7 +160,7 @@ class PhaseClock:
         """Run the tick that is due, if one is (at most one per call)."""
         if not self.active:
             return
-        now = time.monotonic_ns()
+        now = self.now_ns()
         if self.next_ns is None:
             self.next_ns = now
         if now < self.next_ns:
@@ -189,7 +191,7 @@ def spin_nodes(executor: Any, nodes: Sequence[Any], keep_going: Callable[[], boo
     spin_once = executor.spin_once
     check_ns = 0
     while True:
-        now = time.monotonic_ns()
+        now = time.monotonic_ns()   # the clocks' own (monotonic_ns by default)
         if now >= check_ns:
             if not keep_going():
                 return

@@ -218,8 +218,10 @@ class Recorder(Node):
             count = self.count_publishers(topic)
             if count == self._pub_counts.get(topic, 0):
                 continue
-            self._pub_counts[topic] = count
-            infos = [i for i in self.get_publishers_info_by_topic(topic) if i.topic_type == types[0]]
+            described = self.get_publishers_info_by_topic(topic)
+            if len(described) >= count:   # the graph may count a publisher before it describes it: ask again then
+                self._pub_counts[topic] = count
+            infos = [i for i in described if i.topic_type == types[0]]
             if not infos:
                 continue
             want = subscription_qos([i.qos_profile for i in infos], self._depth)

@@ -71,12 +71,16 @@ class PlantTiming:
     watchdog_trips: int
     ticks_missed: int
     """Periods of the plant's clock with no tick in the window (the diagnostics' counter; 0 for bags before it)."""
+    ticks_caught_up: int = 0
+    """Ticks in the window run a period or more late, as soon as possible after the one before (0 for bags
+    before the counter)."""
 
     def text(self) -> str:
         return (f"plant: {self.samples} samples, mean rate {self.mean_rate_hz:.1f} Hz, period median "
                 f"{self.median_period_s * 1e3:.3f} ms, p99 {self.p99_period_s * 1e3:.3f} ms, max "
                 f"{self.max_period_s * 1e3:.3f} ms; steps without a fresh command "
-                f"{100.0 * self.share_without_fresh_command:.2f} %; ticks missed {self.ticks_missed}; "
+                f"{100.0 * self.share_without_fresh_command:.2f} %; ticks missed {self.ticks_missed}, caught up "
+                f"{self.ticks_caught_up}; "
                 f"watchdog trips {self.watchdog_trips}")
 
 
@@ -107,10 +111,13 @@ def plant_timing(bag: str | Path, t_range_s: tuple[float, float] | None = None,
         elif commanded[last] > 0:
             share = float(stale[last] / commanded[last])
     trips = int(np.sum(diag["event"][rows, 0] == DIAGNOSTIC_EVENTS["watchdog_tripped"]))
-    missed = 0
-    if "ticks_missed" in diag and rows.size:
-        counter = diag["ticks_missed"][:, 0]
-        missed = int(counter[rows[-1]] - (counter[rows[0]] if rows.size > 1 else 0))
+    def counted(name: str) -> int:
+        """How much a counter of the diagnostics grew over the window (0 for bags without it)."""
+        if name not in diag or not rows.size:
+            return 0
+        counter = diag[name][:, 0]
+        return int(counter[rows[-1]] - (counter[rows[0]] if rows.size > 1 else 0))
+
     return PlantTiming(
         samples=int(stamps.size),
         mean_rate_hz=(stamps.size - 1) / span if span > 0 else float("nan"),
@@ -119,7 +126,8 @@ def plant_timing(bag: str | Path, t_range_s: tuple[float, float] | None = None,
         max_period_s=float(np.max(periods)) if periods.size else float("nan"),
         share_without_fresh_command=share,
         watchdog_trips=trips,
-        ticks_missed=missed,
+        ticks_missed=counted("ticks_missed"),
+        ticks_caught_up=counted("ticks_caught_up"),
     )
 
 
