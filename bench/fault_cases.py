@@ -183,8 +183,8 @@ def _stop_signal(ctx: Ctx, case: str, sig: signal.Signals) -> list[Row]:
         time.sleep(1.0)
         t0 = time.monotonic()
         proc.send_signal(sig)
+        gone, each = _gone_ms(nodes, t0)  # polled while smc run stops them (it reaps them when it exits)
         code = proc.wait(60)
-        gone, each = _gone_ms(nodes, t0)
     out = (d / "out.txt").read_text()
     trace = "traceback" if "Traceback" in out else "no traceback"
     return [(case, f"{sig.name} to smc run ({len(nodes)} nodes): {one_line(out, 'stopped by')}",
@@ -633,7 +633,7 @@ def case_13(ctx: Ctx) -> list[Row]:
     from smc_control.runtime.processes import start_node, stop_processes
 
     d = ctx.dir("case13")
-    spec = ExperimentSpec(bag=d / "bag", run_dir=d / "run", duration_s=5.0, domain_id=ctx.domain,
+    spec = ExperimentSpec(bag=d / "bag", run_dir=d / "run", duration_s=6.0, domain_id=ctx.domain,
                           start_delay_s=0.5, faults=tuple(parse_faults(["controller:kill@3"])))
     answers: dict[str, Any] = {}
     with Experiment(spec) as exp:
@@ -644,7 +644,7 @@ def case_13(ctx: Ctx) -> list[Row]:
         answers["command_timeout_s 60"] = exp.set_parameters("plant", {"command_timeout_s": 60.0})
         answers["command_timeout_s 1"] = exp.set_parameters("plant", {"command_timeout_s": 1.0})
         answers["output_limit 20"] = exp.set_parameters("controller", {"output_limit": 20.0})
-        exp.wait_until(5.0)
+        exp.wait_until(6.0)
     diag = results.diagnostics(spec.bag)
     kill_s = read_fault_records(spec.bag)[0]["wall_ns"] * 1e-9
     t = diag["stamp_s"][:, 0] - kill_s
