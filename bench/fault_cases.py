@@ -9,8 +9,8 @@ the printed line or the bag (the project's bag reader). Cases (issue 11's "What 
 
 1. SIGTERM to ``smc run``; 2. SIGHUP; 3. SIGKILL (nodes gone, ``smc bag repair``); 4. ``--fault`` stop, restart
 and kill (``smc analyze --json``); 5. stale commands after two stalls; 6. two command sources (+3 V and -3 V at
-1 kHz); 7. a 20 kHz flood (``bench/command_flood.py``); 8. oversized input (10 MB ``law``, 10^6- and 10^4-element
-commands, ``data_offset`` 7, ``stride`` 999); 9. a full disk (a 2 MB tmpfs: root only, else skipped); 10. an
+1 kHz); 7. a 20 kHz flood (``bench/command_flood.py``, 3 rounds); 8. oversized input (10 MB ``law``, 10^6- and
+10^4-element commands, ``data_offset`` 7, ``stride`` 999); 9. a full disk (a 2 MB tmpfs, root only); 10. an
 existing or unwritable ``--bag``; 11. ``smc bag repair`` on a truncated bag and on a garbage metadata.yaml, ``smc
 analyze`` on counts that disagree; 12. params-file errors and a recorder's misspelt key; 13. what anyone on the
 domain can set (12 V, a 60 s watchdog) and what ``lock_safety`` makes read-only; 14. the law's period bound in the
@@ -417,7 +417,7 @@ def case_6(ctx: Ctx) -> list[Row]:
 def case_7(ctx: Ctx) -> list[Row]:
     load0 = os.getloadavg()
     done = run([sys.executable, str(REPO / "bench" / "command_flood.py"), "--domain-id", str(ctx.domain),
-                "--rounds", "1", "--phase-s", "4"], timeout=300)
+                "--rounds", "3", "--phase-s", "4"], timeout=300)
     meds = {m.group(1).strip(): m.group(2) for m in
             re.finditer(r"median (quiet|flood valid|flood NaN)\s+(.*)", done.stdout)}
     if len(meds) < 3:
