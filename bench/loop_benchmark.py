@@ -20,6 +20,10 @@ A benchmark, not a test: it prints figures and the machine's load average; nothi
 ``--lockstep`` runs the deterministic mode instead and reports its speed against real time. ``--composed`` runs
 every node in one process (``smc run --composed``); ``--both`` runs the separate form, then the composed one.
 
+``--headroom`` runs issue 15's whole set in one invocation, each form after the other: the floor (both forms),
+separate, composed, composed lockstep and composed with one busy process per core; then each target against its
+figure (docs/timing.md).
+
 The floor: unless ``--no-floor``, ``bench/rclpy_floor.py`` runs first in the same invocation (its separate and
 composed forms, 20 s each, same load and priority), and every CPU figure is also given as a ratio to the floor
 of the same form: what the project's nodes cost beyond the least two rclpy nodes can cost at 1 kHz.
@@ -151,6 +155,8 @@ def main() -> int:
     form = p.add_mutually_exclusive_group()
     form.add_argument("--composed", action="store_true", help="every node in one process")
     form.add_argument("--both", action="store_true", help="separate processes, then composed")
+    form.add_argument("--headroom", action="store_true",
+                      help="the floor, separate, composed, composed lockstep, composed loaded; then the targets")
     p.add_argument("--no-floor", action="store_true", help="skip the rclpy floor probe")
     p.add_argument("--out", type=Path, default=None, help="folder for the bag (default: a temporary one)")
     p.add_argument("--domain-id", type=int, default=None)
@@ -159,7 +165,7 @@ def main() -> int:
     a = p.parse_args()
     node_priority(a.rt_priority)
     out = a.out or Path(tempfile.mkdtemp(prefix="loop_bench_"))
-    forms = [False, True] if a.both else [a.composed]
+    forms = [False, True] if a.both or a.headroom else [a.composed]
     floor: dict[bool, float] = {}
     if not a.no_floor:
         env = dict(apply_defaults(dict(os.environ)))
@@ -174,14 +180,43 @@ def main() -> int:
                       f"without a fresh command {100 * fl['without_fresh_command']:.2f} %", flush=True)
         finally:
             stop_load(loaders)
-    for composed in forms:
-        bag_dir = out / ("composed" if composed else "separate")
-        r = run(a.duration, a.load, a.lockstep, bag_dir, a.domain_id, composed)
+    cases = [(c, a.lockstep, a.load) for c in forms]   # (composed, lockstep, load)
+    if a.headroom:
+        cases = [(False, False, False), (True, False, False), (True, True, False), (True, False, True)]
+    done: dict[tuple[bool, bool, bool], dict[str, Any]] = {}
+    for composed, lockstep, load in cases:
+        bag_dir = out / "_".join(["composed" if composed else "separate"] + ["lockstep"] * lockstep + ["load"] * load)
+        r = run(a.duration, load, lockstep, bag_dir, a.domain_id, composed)
         if composed in floor:
             r["cpu_over_floor"] = r["cpu_total_cores"] / floor[composed]
         _print(r)
         print(f"  bag: {bag_dir / 'bag'}")
+        done[(composed, lockstep, load)] = r
+    if a.headroom:
+        _targets(done)
     return 0
+
+
+def _targets(done: dict[tuple[bool, bool, bool], dict[str, Any]]) -> None:
+    """Issue 15's targets against this run's figures."""
+    sep, comp = done[(False, False, False)], done[(True, False, False)]
+    lock, loaded = done[(True, True, False)], done[(True, False, True)]
+    rows = [
+        ("composed: mean rate within 0.5 % of 1000 Hz", f"{comp['plant_rate_hz']:.1f} Hz",
+         abs(comp["plant_rate_hz"] - 1000.0) <= 5.0),
+        ("composed: steps without a fresh command < 2 %", f"{100 * comp['stale_command_fraction']:.2f} %",
+         comp["stale_command_fraction"] < 0.02),
+        ("composed: period p99 <= 1.5 ms", f"{comp['period_p99_ms']:.3f} ms", comp["period_p99_ms"] <= 1.5),
+        ("composed: total CPU <= 1.2 cores", f"{comp['cpu_total_cores']:.3f} cores", comp["cpu_total_cores"] <= 1.2),
+        ("separate: total CPU <= 1.2 cores", f"{sep['cpu_total_cores']:.3f} cores", sep["cpu_total_cores"] <= 1.2),
+        ("composed lockstep: >= 3x real time", f"{lock['lockstep_speed_x_real_time']:.2f} x",
+         lock["lockstep_speed_x_real_time"] >= 3.0),
+        ("composed, one busy process per core: rate within 1 %", f"{loaded['plant_rate_hz']:.1f} Hz",
+         abs(loaded["plant_rate_hz"] - 1000.0) <= 10.0),
+    ]
+    print("targets (issue 15):")
+    for what, figure, ok in rows:
+        print(f"  {what:56s} {figure:>14s}  {'met' if ok else 'MISSED'}")
 
 
 if __name__ == "__main__":

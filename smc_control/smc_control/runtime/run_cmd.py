@@ -240,6 +240,11 @@ def _run_supervised(spec: Any, out: Any, supervisor: _Supervisor) -> int:
         failure = str(err)
     except (StopSignalError, KeyboardInterrupt):
         pass  # the supervisor knows the signal
+    except RuntimeError:
+        # the signal came while rclpy's executor was calling back into Python: its C++ layer replaced the handler's
+        # StopSignalError by "Unable to convert call argument" (1 of 9 SIGHUPs in issue 11's case table)
+        if not supervisor.stopping:
+            raise
     finally:
         supervisor.stopping = True
         codes = exp.stop()
