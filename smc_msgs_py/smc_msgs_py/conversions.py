@@ -548,36 +548,42 @@ class Preview:
         return tuple(out), True
 
 
-def preview_data(origin_ns: int, t_first_s: float, dt_s: float,
-                 samples: Sequence[Sequence[Sequence[float]]]) -> tuple[list[tuple[str, int, int]], list[float]]:
-    """(dims, data) of a preview message; ``samples[i][j][k]`` = k-th derivative of joint j at sample i."""
+def _preview_values(origin_ns: int, t_first_s: float, dt_s: float,
+                    samples: Any) -> tuple[list[tuple[str, int, int]], np.ndarray]:
+    """(dims, data as a float array) of a preview message; ``samples[i][j][k]`` = k-th derivative of joint j at
+    sample i (nested sequences, or an array of shape (samples, joints, derivatives))."""
     if not dt_s > 0.0:
         raise PreviewError(f"preview sample period {dt_s!r} must be positive")
-    n = len(samples)
-    if n == 0:
+    if len(samples) == 0:
         raise PreviewError("a preview needs at least one sample")
-    n_joints = len(samples[0])
-    n_der = len(samples[0][0]) if n_joints else 0
+    try:
+        arr = np.asarray(samples, dtype=float)
+    except ValueError as err:   # ragged
+        raise PreviewError("every preview sample needs the same joints and derivatives") from err
+    if arr.ndim != 3:
+        raise PreviewError("every preview sample needs the same joints and derivatives")
+    n, n_joints, n_der = arr.shape
     sec, nanosec = split_ns(origin_ns)
-    data = [float(sec), float(nanosec), float(t_first_s), float(dt_s)]
-    for row in samples:
-        if len(row) != n_joints or any(len(r) != n_der for r in row):
-            raise PreviewError("every preview sample needs the same joints and derivatives")
-        for r in row:
-            data.extend(float(x) for x in r)
+    data = np.concatenate([(float(sec), float(nanosec), float(t_first_s), float(dt_s)), arr.ravel()])
     labels = PREVIEW_DIM_LABELS
     dims = [(labels[0], n, n * n_joints * n_der), (labels[1], n_joints, n_joints * n_der), (labels[2], n_der, n_der)]
     return dims, data
 
 
-def make_preview_msg(origin_ns: int, t_first_s: float, dt_s: float,
-                     samples: Sequence[Sequence[Sequence[float]]]) -> Any:
+def preview_data(origin_ns: int, t_first_s: float, dt_s: float,
+                 samples: Any) -> tuple[list[tuple[str, int, int]], list[float]]:
+    """(dims, data) of a preview message; ``samples[i][j][k]`` = k-th derivative of joint j at sample i."""
+    dims, data = _preview_values(origin_ns, t_first_s, dt_s, samples)
+    return dims, data.tolist()
+
+
+def make_preview_msg(origin_ns: int, t_first_s: float, dt_s: float, samples: Any) -> Any:
     from std_msgs.msg import Float64MultiArray
 
-    dims, data = preview_data(origin_ns, t_first_s, dt_s, samples)
+    dims, data = _preview_values(origin_ns, t_first_s, dt_s, samples)
     msg = Float64MultiArray()
     _set_dims(msg, dims, PREVIEW_HEADER_SIZE)
-    set_float_data(msg, data)
+    msg.data = array.array("d", data.tobytes())
     return msg
 
 

@@ -30,6 +30,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -96,17 +97,22 @@ def build_trajectory(name: str, values: dict[str, Any], n_joints: int) -> Trajec
 class PreviewCache:
     """Trajectory samples on the grid t_k = k * dt_s (k may be negative: the pre-roll), computed once each.
 
-    ``window(k0, k1)`` returns samples k0..k1 (inclusive) per joint as (r, r', r'', r'''); for t_k < 0 the
-    sample at 0 is held with zero derivatives.
+    ``array(k0, k1)`` returns samples k0..k1 (inclusive) as an array (samples, joints, 4) of the reference and its
+    first three derivatives; ``window`` the same as tuples. For t_k < 0 the sample at 0 is held with zero
+    derivatives. The samples are kept in one array from the oldest asked for on (older ones are dropped): a
+    preview of 251 samples cost 0.5 ms of Python per publication as tuples, on the 20 ms grid the plant ticks on
+    (late ticks in a composed bench).
     """
 
     def __init__(self, trajectory: Trajectory, dt_s: float, n_derivatives: int = 4) -> None:
         self.trajectory = trajectory
         self.dt_s = dt_s
         self.n_derivatives = n_derivatives
-        self._cache: dict[int, tuple[tuple[float, ...], ...]] = {}
         first = self._eval(0.0)
-        self._hold = tuple((r[0],) + (0.0,) * (n_derivatives - 1) for r in first)
+        self._hold = np.array([(r[0],) + (0.0,) * (n_derivatives - 1) for r in first])
+        self._base = 0                                   # k of row 0
+        self._rows = np.empty((0, *self._hold.shape))
+        self._known = np.zeros(0, dtype=bool)
 
     def _eval(self, t_s: float) -> tuple[tuple[float, ...], ...]:
         d = self.n_derivatives
@@ -116,19 +122,30 @@ class PreviewCache:
             out.append(vals + (0.0,) * (d - len(vals)))
         return tuple(out)
 
-    def at_index(self, k: int) -> tuple[tuple[float, ...], ...]:
-        if k < 0:
-            return self._hold
-        s = self._cache.get(k)
-        if s is None:
-            s = self._eval(k * self.dt_s)
-            self._cache[k] = s
-        return s
+    def array(self, k0: int, k1: int) -> np.ndarray:
+        """Samples k0..k1 as an array (k1 - k0 + 1, joints, derivatives)."""
+        lo = max(k0, 0)
+        if lo > self._base:   # nothing before k0 is asked for again: drop it
+            drop = min(lo - self._base, self._rows.shape[0])
+            self._rows, self._known = self._rows[drop:], self._known[drop:]
+            self._base = lo if not self._rows.shape[0] else self._base + drop
+        need = k1 + 1 - self._base - self._rows.shape[0]
+        if need > 0:          # room for the new samples (twice what is missing: fewer copies)
+            self._rows = np.concatenate([self._rows, np.empty((2 * need, *self._hold.shape))])
+            self._known = np.concatenate([self._known, np.zeros(2 * need, dtype=bool)])
+        i0, i1 = lo - self._base, k1 + 1 - self._base
+        for i in np.flatnonzero(~self._known[i0:max(i0, i1)]) + i0:
+            self._rows[i] = self._eval((self._base + int(i)) * self.dt_s)
+            self._known[i] = True
+        rows = self._rows[i0:max(i0, i1)]
+        before = min(k1 + 1, 0) - k0                     # pre-roll samples: the hold
+        if before <= 0:
+            return rows
+        return np.concatenate([np.broadcast_to(self._hold, (before, *self._hold.shape)), rows])
 
     def window(self, k0: int, k1: int) -> list[tuple[tuple[float, ...], ...]]:
-        for k in [k for k in self._cache if k < k0]:
-            del self._cache[k]
-        return [self.at_index(k) for k in range(k0, k1 + 1)]
+        """:meth:`array` as a list of samples, each a tuple per joint of (r, r', r'', r''')."""
+        return [tuple(tuple(float(x) for x in joint) for joint in row) for row in self.array(k0, k1)]
 
 
 class ReferenceNode(Node):
@@ -234,7 +251,7 @@ class ReferenceNode(Node):
         dt = self.dt_s
         k0 = math.floor((t_now - float(self._values["history_s"])) / dt)
         k1 = math.ceil((t_now + float(self._values["horizon_s"])) / dt)
-        return make_preview_msg(self.origin_ns, k0 * dt, dt, self.cache.window(k0, k1))
+        return make_preview_msg(self.origin_ns, k0 * dt, dt, self.cache.array(k0, k1))
 
     def _publish(self) -> None:
         if self.lockstep:
@@ -247,7 +264,7 @@ class ReferenceNode(Node):
         dt = self.dt_s
         k0 = math.floor((t_now - float(self._values["history_s"])) / dt)
         k1 = math.ceil((t_now + float(self._values["horizon_s"])) / dt)
-        samples = self.cache.window(k0, k1)
+        samples = self.cache.array(k0, k1)
         self._pub.publish(make_preview_msg(self.origin_ns, k0 * dt, dt, samples))
         self.previews += 1
 
