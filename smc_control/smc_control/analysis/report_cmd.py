@@ -77,6 +77,8 @@ class RunOutcome:
     scenario: Scenario
     duration_s: float
     error: str | None = None
+    offline: dict[str, Any] | None = None
+    """With ``--ros``: the same scenario's metrics from the offline simulator, beside the nodes'."""
 
 
 @dataclass
@@ -148,9 +150,10 @@ ROS_NODE_OF_SCOPE = {"plant_params": "plant", "law_params": "controller", "confi
 
 
 def ros_command(sc: Scenario, bag: Path) -> list[str]:
-    """The ``smc run`` command line of a scenario, recording to ``bag``."""
+    """The ``smc run`` command line of a scenario, recording to ``bag``, in lockstep (the plant advances one period
+    per answered sample, so the figures do not depend on the machine's load: docs/timing.md)."""
     cmd = [sys.executable, "-m", "smc_control.cli", "run", "--plant", sc.plant, "--law", sc.law,
-           "--trajectory", sc.trajectory, "--bag", str(bag)]
+           "--trajectory", sc.trajectory, "--bag", str(bag), "--lockstep"]
     if sc.duration_s is not None:
         cmd += ["--duration", f"{sc.duration_s:g}"]
     surface = sc.config.get("surface")
@@ -200,20 +203,23 @@ def run_experiment(exp: Experiment, *, scale: float = 1.0, ros: bool = False, ou
     for group in exp.groups:
         try:
             duration = _duration(group.base, scale)
+            offline = _run_offline(group, duration, outcome.notes)
             if ros:
                 bag_dir = (out_dir or Path(".")) / "bags" / exp.key
                 bag_dir.mkdir(parents=True, exist_ok=True)
                 results = _run_ros(group, duration, bag_dir, outcome.notes)
             else:
-                results = _run_offline(group, duration, outcome.notes)
+                results = offline
         except Exception as err:  # a name the registry refuses, a law not built yet, ...
             duration = float("nan")
-            results = [(None, f"{type(err).__name__}: {err}")] * len(group.labels)
+            results = offline = [(None, f"{type(err).__name__}: {err}")] * len(group.labels)
         for b, (label, (res, error)) in enumerate(zip(group.labels, results, strict=True)):
             sc = _member(group.base, group.values, b) if group.values else group.base
             metrics = _metrics(res) if res is not None else {}
+            off = offline[b][0]
             outcome.runs[label] = RunOutcome(label, res, metrics, group.surface or sc.config.get("surface"), sc,
-                                             duration, error)
+                                             duration, error,
+                                             offline=(_metrics(off) if off is not None else {}) if ros else None)
         if progress is not None:
             progress.advance(f"{exp.key}: {', '.join(group.labels)}", steps=len(group.labels))
     if out_dir is not None:
@@ -231,6 +237,8 @@ def run_experiment(exp: Experiment, *, scale: float = 1.0, ros: bool = False, ou
         judged = judge_claim(claim, metrics)
         entry = {"text": claim.text, "paper": claim.paper, "why": claim.why, "metric": claim.metric,
                  "runs": list(claim.runs), **judged}
+        if ros:
+            entry["offline"] = judge_claim(claim, {lab: r.offline or {} for lab, r in outcome.runs.items()})
         if claim.sweep is not None and not ros and judged["agrees"] is not None:
             if claim.sweep not in swept:
                 swept[claim.sweep] = _run_sweep(outcome.runs[claim.sweep.run], claim.sweep, outcome.notes)
@@ -317,17 +325,28 @@ def _experiment_md(o: ExperimentOutcome) -> list[str]:
     rows = []
     for label in exp.labels:
         r = o.runs[label]
+        name = label
+        if r.offline is not None:  # --ros: the offline run first, the nodes' beside it
+            rows.append([f"{label} (offline)", *(format_metric(m, r.offline.get(m)) for m in exp.metrics), ""])
+            name = f"{label} (ROS)"
         if r.error:
-            rows.append([label, *(["-"] * len(exp.metrics)), f"failed: {r.error}"])
+            rows.append([name, *(["-"] * len(exp.metrics)), f"failed: {r.error}"])
         else:
-            rows.append([label, *(format_metric(m, r.metrics.get(m)) for m in exp.metrics), ""])
+            rows.append([name, *(format_metric(m, r.metrics.get(m)) for m in exp.metrics), ""])
+    side = (", each run offline (smc sim) and through the nodes (ROS, lockstep); the verdicts are the ROS runs'"
+            if any(r.offline is not None for r in o.runs.values()) else "")
     lines += [f"Metrics of this project's runs (definitions: docs/metrics.md; run length "
-              f"{_durations(o)}):", ""]
+              f"{_durations(o)}{side}):", ""]
     lines += _md_table(["run", *exp.metrics, "note"], rows)
     lines += ["", "The paper's figures beside this project's:", ""]
-    lines += _md_table(["the paper says", "paper", "this project", "verdict"],
-                       [[c["text"], c["paper"], c["ours"], f"{_mark(c)}: {c['verdict']}"]
-                        for c in o.claims])
+    if any("offline" in c for c in o.claims):
+        lines += _md_table(["the paper says", "paper", "offline", "ROS", "verdict (ROS)"],
+                           [[c["text"], c["paper"], f"{c['offline']['ours']} ({_mark(c['offline'])})", c["ours"],
+                             f"{_mark(c)}: {c['verdict']}"] for c in o.claims])
+    else:
+        lines += _md_table(["the paper says", "paper", "this project", "verdict"],
+                           [[c["text"], c["paper"], c["ours"], f"{_mark(c)}: {c['verdict']}"]
+                            for c in o.claims])
     differs = [c for c in o.claims if c["agrees"] is False]
     if differs:
         lines += ["", "Differences:", ""]
@@ -372,10 +391,12 @@ def _durations(o: ExperimentOutcome) -> str:
     return ", ".join(ds) or "-"
 
 
-def claim_counts(outcomes: Sequence[ExperimentOutcome]) -> dict[str, int]:
+def claim_counts(outcomes: Sequence[ExperimentOutcome], *, offline: bool = False) -> dict[str, int]:
+    """The verdicts' counts: of the report's runs, or (``offline``, with ``--ros``) of the offline runs beside them."""
     counts = {"agree": 0, "differ": 0, "not_determinable": 0, "not_computed": 0}
     for o in outcomes:
-        for c in o.claims:
+        for claim in o.claims:
+            c = claim["offline"] if offline else claim
             if c["agrees"] is None:
                 key = "not_computed" if c.get("determinable", True) else "not_determinable"
             else:
@@ -402,6 +423,11 @@ def write_report(outcomes: Sequence[ExperimentOutcome], out_dir: Path, *, scale:
         "where a paper gives no number the project's choices are documented in docs/.",
         "",
     ]
+    if ros:
+        off = claim_counts(outcomes, offline=True)
+        lines += [f"The same scenarios offline (smc sim, beside the ROS figures in every table): {off['agree']} agree, "
+                  f"{off['differ']} differ, {off['not_determinable']} not determinable, {off['not_computed']} not "
+                  "computed (the ROS column has no gain sweeps and no cause runs: those are the offline report's).", ""]
     if scale < 1.0:
         lines += [f"**Shortened set-up** (x{scale:g}): step metrics only cover the steps inside the run; "
                   "the numbers are not the full benchmark's.", ""]
@@ -417,9 +443,11 @@ def write_report(outcomes: Sequence[ExperimentOutcome], out_dir: Path, *, scale:
     report.write_text("\n".join(lines))
     data = {
         "scale": scale, "ros": ros, "wall_s": wall_s, "claims": counts,
+        **({"claims_offline": claim_counts(outcomes, offline=True)} if ros else {}),
         "experiments": {o.experiment.key: {
             "seed": o.experiment.seed, "title": o.experiment.title,
-            "runs": {lab: {"metrics": _json_safe(r.metrics), "error": r.error, "duration_s": r.duration_s}
+            "runs": {lab: {"metrics": _json_safe(r.metrics), "error": r.error, "duration_s": r.duration_s,
+                           **({"offline_metrics": _json_safe(r.offline)} if r.offline is not None else {})}
                      for lab, r in o.runs.items()},
             "claims": o.claims, "figures": [f[0] for f in o.figures], "notes": o.notes,
         } for o in outcomes},
