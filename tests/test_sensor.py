@@ -136,3 +136,56 @@ def test_the_plant_node_publishes_what_the_bench_encoder_reads(tmp_path: Path, f
     counts = q / (2.0 * math.pi / 4096)
     assert q.size > 500 and np.allclose(counts, np.round(counts), atol=1e-6)
     assert np.unique(np.round(counts)).size > 20
+
+
+# -- the SEA and the spherical motor read their angles through the same sensor ---------------------------------
+
+def _plant_readings(plant_name: str, n: int, **sensor: int | float) -> tuple[np.ndarray, np.ndarray]:
+    """(measured, true) positions, shape (n, joints), over n periods of a constant torque that moves every joint."""
+    plant = make_plant(plant_name, dict(sensor))
+    torque = (5.0,) if plant_name == "sea" else (0.05, 0.03, 0.02)
+    got, true = [], []
+    for _ in range(n):
+        got.append(plant.measure().position)
+        true.append(plant.state[0:4:2] if plant_name == "sea" else plant.state[:3])
+        plant.step(torque, DT)
+    return np.array(got, dtype=float), np.array(true, dtype=float)
+
+
+@pytest.mark.parametrize("plant_name", ["sea", "spherical"])
+def test_the_sea_and_spherical_sensors_are_ideal_by_default(plant_name: str) -> None:
+    got, true = _plant_readings(plant_name, 300)
+    assert np.array_equal(got, true) and np.all(np.ptp(true, axis=0) > 1e-3)
+
+
+@pytest.mark.parametrize("plant_name", ["sea", "spherical"])
+@pytest.mark.parametrize(("counts", "delay"), [(4096, 0), (1000, 3)])
+def test_the_sea_and_spherical_encoders_round_to_a_count_d_samples_late(plant_name: str, counts: int,
+                                                                        delay: int) -> None:
+    """Closed form: y_k = res round(theta_(k-d) / res), res = 2 pi / counts, on every joint; the first sample
+    fills the delay line."""
+    got, true = _plant_readings(plant_name, 400, encoder_counts_per_rev=counts, sensor_delay_samples=delay)
+    res = 2.0 * math.pi / counts
+    expected = res * np.floor(true / res + 0.5)
+    assert np.array_equal(got[delay:], expected[:len(expected) - delay])
+    assert np.all(got[:delay] == expected[0])
+    assert np.max(np.abs(got[delay:] - true[:len(true) - delay])) <= 0.5 * res + 1e-15
+    assert len(np.unique(got[:, 0])) > 3  # the joints moved across several counts
+
+
+@pytest.mark.parametrize("plant_name", ["sea", "spherical"])
+def test_the_sea_and_spherical_noise_is_seeded_and_restarts_on_reset(plant_name: str) -> None:
+    std = 1.0e-3
+    a, true = _plant_readings(plant_name, 300, noise_std_rad=std)
+    b, _ = _plant_readings(plant_name, 300, noise_std_rad=std)
+    assert np.array_equal(a, b)  # the same seed, the same sequence
+    assert 0.7 * std < float(np.std(a - true)) < 1.3 * std
+
+
+@pytest.mark.parametrize("plant_name", ["sea", "spherical"])
+def test_the_sea_and_spherical_nodes_take_the_sensor_under_its_names(plant_name: str) -> None:
+    specs, fields, conditions = plant_parameter_specs(plant_name)
+    for name in ("encoder_counts_per_rev", "noise_std_rad", "sensor_delay_samples"):
+        assert name in fields and name not in conditions and specs[name].read_only
+    with pytest.raises(ParameterError, match=r"sensor_delay_samples = 1001 is outside its range \[0, 1000\]"):
+        make_plant(plant_name, {"sensor_delay_samples": "1001"})

@@ -269,6 +269,19 @@ period of delay (a reply that misses its period, as through the nodes) puts it i
 it is there without delay; 1e5 keeps it, so S2 stays at 1e5."""
 
 
+_GAINS_001 = ("the gains are this project's (docs/laws.md): the paper's Table 2 has no units and its values do not "
+              "run on this model as rad/s^n (super-twisting's phi = 15 limit-cycles), and the time response scales "
+              "with them (the sweep)")
+SLOW_DIFF_LIPSCHITZ = 5.0e3
+"""The cause run of the S1 chattering claims: Levant's differentiator 40 x slower than the report's 2e5 on S1
+(the paper's Table 2 gives L = 260 for a differentiator of its own, in no stated unit)."""
+
+
+def _SLOW_DIFF(run: str) -> Cause:  # noqa: N802 - reads as the constant it stands for
+    return Cause(f"a slow differentiator (L = {SLOW_DIFF_LIPSCHITZ:g} instead of {EGR_DIFF_LIPSCHITZ['s1']:g})", run,
+                 (("config.diff_lipschitz", SLOW_DIFF_LIPSCHITZ),))
+
+
 def _egr(law: str, surface: str, **plant: float) -> Scenario:
     return Scenario(plant="egr", law=law, trajectory="egr_benchmark",
                     config={"surface": surface, "diff_lipschitz": EGR_DIFF_LIPSCHITZ[surface]},
@@ -299,13 +312,19 @@ EGR_BENCHMARK = Experiment(
     ),
     claims=(
         Claim("twisting on S1: time response", "300 ms", "value", "time_response_s", ("twisting S1",), 0.300,
-              why=_TR, readings=_RT),
+              why=_TR + "; " + _GAINS_001, readings=_RT,
+              sweep=Sweep("twisting gain scale (r1, r2 = 300, 150 rad/s^2 at 1)", "twisting S1", ("r1", "r2"),
+                          (0.75, 1.0, 2.0))),
         Claim("twisting on S2: time response", "600 ms", "value", "time_response_s", ("twisting S2",), 0.600,
-              why=_TR, readings=_RT),
+              why=_TR + "; " + _GAINS_001, readings=_RT,
+              sweep=Sweep("twisting gain scale (r1, r2 = 2e4, 1e4 rad/s^3 at 1)", "twisting S2", ("r1", "r2"),
+                          (0.25, 0.5, 1.0, 2.0))),
         Claim("quasi-continuous on S2: time response", "120 ms", "value", "time_response_s",
               ("quasi-continuous S2",), 0.120, why=_TR, readings=_RT),
         Claim("super-twisting on S2: time response", "100 ms", "value", "time_response_s", ("super-twisting S2",),
-              0.100, why=_TR, readings=_RT),
+              0.100, why=_TR + "; " + _GAINS_001, readings=_RT,
+              sweep=Sweep("super-twisting gain scale (k1, k2 = 300, 2e4 at 1)", "super-twisting S2", ("k1", "k2"),
+                          (0.5, 0.75, 1.0, 1.5))),
         Claim("super-twisting on S2: chattering", "about 5 mrad", "value", "chattering_rad", ("super-twisting S2",),
               0.005, factor=2.0, why="the runs read the valve through the bench's 12-bit encoder (1.534 mrad a count, "
               "docs/sensor.md): the chattering measured is mostly the encoder's counts; " + _BENCH,
@@ -313,15 +332,21 @@ EGR_BENCHMARK = Experiment(
                           (("plant.param_set", "recommended"),))),
         Claim("twisting on S1: chattering", "a level as high as 0.1 rad", "value", "chattering_rad", ("twisting S1",),
               0.1, factor=2.0, why="an observed level, compared as a level (within a factor 2); S1 needs dS1/dt "
-              "from the differentiator, and the paper's level is its hardware's (encoder, valve)"),
+              "from the differentiator: with the report's L = 2e5 the loop holds within a few counts, with a slow "
+              "one it limit-cycles at the paper's level (the cause run)",
+              cause=_SLOW_DIFF("twisting S1")),
         Claim("quasi-continuous on S1: chattering", "a level as high as 0.1 rad", "value", "chattering_rad",
-              ("quasi-continuous S1",), 0.1, factor=2.0, why="as for twisting on S1"),
+              ("quasi-continuous S1",), 0.1, factor=2.0, why="as for twisting on S1",
+              cause=_SLOW_DIFF("quasi-continuous S1")),
         Claim("S2 reduces the twisting's chattering", "drastically", "order", "chattering_rad",
-              ("twisting S2", "twisting S1"), why="the surfaces' relative merit depends on the gains' reading"),
+              ("twisting S2", "twisting S1"), why="S1's chattering is the differentiator's (as for the S1 levels)",
+              cause=_SLOW_DIFF("twisting S1")),
         Claim("S2 slows the twisting down", "300 -> 600 ms", "order", "time_response_s",
               ("twisting S1", "twisting S2"), why=_TR, readings=_RT),
         Claim("S2 improves quasi-continuous chattering", "improved", "order", "chattering_rad",
-              ("quasi-continuous S2", "quasi-continuous S1")),
+              ("quasi-continuous S2", "quasi-continuous S1"),
+              why="S1's chattering is the differentiator's (as for the S1 levels)",
+              cause=_SLOW_DIFF("quasi-continuous S1")),
         Claim("S2 improves quasi-continuous time response", "improved", "order", "time_response_s",
               ("quasi-continuous S2", "quasi-continuous S1"), why=_TR, readings=_RT),
         Claim("best on S2: super-twisting, then quasi-continuous, then twisting", "100 < 120 < 600 ms", "order",
@@ -438,7 +463,12 @@ SEA_CASE1 = Experiment(
               ("PBSMC with dE", "backstepping with dE", "PID with dE"), why=_PID_GAINS,
               sweep=Sweep("PID gain scale", "PID with dE", _PID_SWEEP)),
         Claim("PBSMC's command varies most", "fluctuates significantly", "order", "control_tv_per_s",
-              ("PID", "PBSMC"), why=_PID_GAINS, sweep=Sweep("PID gain scale", "PID", _PID_SWEEP)),
+              ("PID", "PBSMC"), why="the paper puts its fluctuations down to the signum functions of eqs. (5) and "
+              "(9); this project's law smooths the outer one with tanh (outer_switch, docs/laws.md), and with the "
+              "literal sign (the cause run) the command varies most but, a relay at the 50 N m limit, no longer "
+              "tracks (docs/results.md); " + _PID_GAINS, sweep=Sweep("PID gain scale", "PID", _PID_SWEEP),
+              cause=Cause("the outer law's literal sign (outer_switch sign)", "PBSMC",
+                          (("law.outer_switch", "sign"),))),
     ),
 )
 
@@ -463,6 +493,8 @@ SEA_CASE2 = Experiment(
 _NO_NUMBERS = "the paper gives no inertias, gains or reference: ours are documented choices (docs/sea_and_spherical.md)"
 
 _SMC_SWEEP = Sweep("SMC switching gain K scale (K = 400 rad/s^2 at 1)", "SMC", ("gain",), (0.125, 0.25, 0.5, 1.0, 2.0))
+_ADAPTIVE_SWEEP = Sweep("adaptive gain scale (k_s = 10 1/s, gamma = 50 at 1)", "adaptive SMC", ("k_s_per_s", "gamma"),
+                        (0.125, 0.25, 0.5, 1.0, 2.0))
 SMC_PAPER = {"switching": "sign"}
 """Seed 000's classical SMC: u = u_eq + K sgn(S) with a fixed K (eqs. 13, 16, 17), no boundary layer. The paper
 gives neither K nor lambda: K is the law's default, lambda the shared lambda_per_s = 100 1/s."""
@@ -483,12 +515,16 @@ SPHERICAL = Experiment(
              "rms_error_rad", "control_tv_per_s", "control_energy"),
     figures=(FigureSpec("fig3_spherical.png", ("adaptive SMC", "SMC"), "Adaptive SMC and SMC", "Figures 3-5"),),
     claims=(
-        Claim("adaptive SMC rise time", "0.4 s", "value", "rise_time_s", ("adaptive SMC",), 0.4, why=_NO_NUMBERS),
+        Claim("adaptive SMC rise time", "0.4 s", "value", "rise_time_s", ("adaptive SMC",), 0.4, why=_NO_NUMBERS,
+              sweep=_ADAPTIVE_SWEEP),
         Claim("SMC rise time", "0.6 s", "value", "rise_time_s", ("SMC",), 0.6, why=_NO_NUMBERS, sweep=_SMC_SWEEP),
         Claim("adaptive SMC overshoot", "1.3 %", "value", "overshoot_pct", ("adaptive SMC",), 1.3, factor=2.0,
               why=_NO_NUMBERS),
-        Claim("SMC overshoot", "4.9 %", "value", "overshoot_pct", ("SMC",), 4.9, factor=2.0, why=_NO_NUMBERS,
-              sweep=_SMC_SWEEP),
+        Claim("SMC overshoot", "4.9 %", "value", "overshoot_pct", ("SMC",), 4.9, factor=2.0,
+              why=_NO_NUMBERS + "; the overshoot is the sgn relay's at the 1 N m torque limit (the cause run: a limit "
+                                "that does not bind)", sweep=_SMC_SWEEP,
+              cause=Cause("a torque limit that does not bind (10 N m instead of 1)", "SMC",
+                          (("plant.torque_limit_nm", 10.0),))),
         Claim("adaptive rises faster", "0.4 < 0.6 s", "order", "rise_time_s", ("adaptive SMC", "SMC"),
               why=_NO_NUMBERS, sweep=_SMC_SWEEP),
         Claim("adaptive overshoots less", "1.3 < 4.9 %", "order", "overshoot_pct", ("adaptive SMC", "SMC"),

@@ -286,7 +286,8 @@ def _judge_sweep(claim: Any, metrics: Mapping[str, Mapping[str, Any]],
             rows.append({"scale": scale, "ours": "-", "agrees": None})
             continue
         judged = judge_claim(claim, {**metrics, sweep.run: m})
-        rows.append({"scale": scale, "ours": judged["ours"], "agrees": judged["agrees"]})
+        rows.append({"scale": scale, "ours": judged["ours"], "agrees": judged["agrees"],
+                     "determinable": judged["determinable"]})
     verdicts = {r["agrees"] for r in rows if r["agrees"] is not None}
     if len(verdicts) > 1:
         return {"agrees": None, "determinable": False, "sweep": rows, "sweep_what": sweep.what, "sweep_run": sweep.run,
@@ -314,8 +315,12 @@ def _mark(claim: Mapping[str, Any]) -> str:
 
 
 def _sweep_line(c: Mapping[str, Any]) -> str:
-    word = {True: "agrees", False: "differs", None: "not computed"}
-    cells = "; ".join(f"x{r['scale']:g}: {r['ours']} ({word[r['agrees']]})" for r in c["sweep"])
+    def word(row: Mapping[str, Any]) -> str:
+        if row["agrees"] is None:
+            return "not computed" if row.get("determinable", True) else "the readings disagree"
+        return "agrees" if row["agrees"] else "differs"
+
+    cells = "; ".join(f"x{r['scale']:g}: {r['ours']} ({word(r)})" for r in c["sweep"])
     return f"{c['sweep_what']} on {c['sweep_run']}: {cells}"
 
 

@@ -24,7 +24,9 @@ Modelling choices (not in the paper, documented here and in ``docs/sea_and_spher
   for Case 1, so with dt = 1 ms and 2 substeps h * omega = 0.026: RK4's error is negligible.
 * Initial state: the load at ``theta_l0_rad`` at rest, the motor at the static equilibrium
   theta_m0 = theta_l0 + G_l sin(theta_l0) / K_s (spring balancing gravity).
-* Measurement: positions (rad) with optional Gaussian noise ``noise_std_rad``; velocities are
+* Measurement: positions (rad) through :class:`smc_plant_sim.sensor.Sensor` (encoder counts per revolution,
+  seeded Gaussian noise ``noise_std_rad``, a delay in samples; ideal by default: the paper is a simulation and
+  states no sensor, docs/sensor.md); velocities are
   the true ones (a law that follows the paper's Remark 2 does not use them); effort is
   (spring torque on the load K_s (x3 - x1), applied motor torque u) in N m.
 """
@@ -41,6 +43,7 @@ from smc_msgs_py.schema import ParameterError, ParamSet, param, replace
 from smc_plant_sim import sea_kernel as sk
 from smc_plant_sim.backend import Ops
 from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, Vector
+from smc_plant_sim.sensor import Sensor, SensorParams
 
 __all__ = ["SEA_PARAM_SETS", "SeaNominalModel", "SeaParams", "SeaPlant", "sea_params"]
 
@@ -48,7 +51,7 @@ TWO_PI = 2.0 * math.pi
 
 
 @dataclass(frozen=True)
-class SeaParams(ParamSet):
+class SeaParams(SensorParams):
     """Physical and simulation parameters of the SEA (defaults: the paper's Case 1, Table 1)."""
 
     j_m_kgm2: float = param(1.6, lo=1.0e-4, hi=1.0e3, unit="kg m^2", doc="motor-side inertia J_m")
@@ -68,11 +71,7 @@ class SeaParams(ParamSet):
     de_hz: float = param(1.0, lo=0.0, hi=1.0e3, unit="Hz", doc="frequency of dE (paper: 1 Hz, i.e. 2 pi rad/s)")
     theta_l0_rad: float = param(0.0, lo=-10.0, hi=10.0, unit="rad", doc="initial load angle (at rest)")
     substeps: int = param(2, lo=1, hi=1000, doc="RK4 substeps per control period")
-    noise_std_rad: float = param(0.0, lo=0.0, hi=1.0, unit="rad", doc="std of Gaussian position measurement noise")
 
-    def check(self) -> None:
-        if isinstance(self.noise_std_rad, np.ndarray):
-            raise ParameterError("SeaParams.noise_std_rad: must be one value for the whole batch")
 
 
 SEA_PARAM_SETS: dict[str, SeaParams] = {
@@ -135,7 +134,7 @@ class SeaPlant(Plant):
         if not isinstance(p, SeaParams):
             raise ParameterError(f"sea: takes SeaParams, not {type(p).__name__}")
         self._load_torque = 0.0
-        self._rng = np.random.default_rng(seed)
+        self.sensor = Sensor(p, 2, batch=batch, seed=seed)
         self._batch = batch
         self._x = np.zeros(5 if batch is None else (batch, 5))
         self._c = np.zeros(0)
@@ -194,6 +193,7 @@ class SeaPlant(Plant):
             self._x[..., i] = np.broadcast_to(np.asarray(state[i], dtype=float), shape)
         self._x[..., 4] = 0.0
         self.t_s = float(t_s)
+        self.sensor.reset()
 
     @property
     def state(self) -> Vector:
@@ -233,13 +233,10 @@ class SeaPlant(Plant):
         self.t_s = self.t_s + dt_s
 
     def measure(self) -> Measurement:
+        """Both angles as the sensor reads them (:class:`smc_plant_sim.sensor.Sensor`: counts, noise, delay; one call
+        is one sample), the true velocities, the spring torque on the load and the applied motor torque."""
         x1, x2, x3, x4 = self.state
-        p1, p3 = x1, x3
-        sd = self.params.noise_std_rad
-        if sd > 0.0:
-            shape = None if self.batch is None else (self.batch,)
-            n1, n3 = self._rng.normal(0.0, sd, size=shape), self._rng.normal(0.0, sd, size=shape)
-            p1, p3 = (p1 + float(n1), p3 + float(n3)) if shape is None else (p1 + n1, p3 + n3)
+        p1, p3 = self.sensor.read((x1, x3))
         spring_on_load = self.params.k_s_nm_rad * (x3 - x1)
         applied = float(self._x[4]) if self.batch is None else self._x[:, 4].copy()
         return Measurement(self.t_s, (p1, p3), (x2, x4), (spring_on_load, applied))

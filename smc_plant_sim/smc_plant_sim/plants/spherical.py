@@ -29,7 +29,9 @@ Modelling choices (documented here and in ``docs/sea_and_spherical.md``):
 * H is solved in closed form (block structure: beta decouples, the (alpha, gamma) block is 2x2):
   alpha'' = (r_a - s r_g) / (I_a c^2), beta'' = r_b / I_a, gamma'' = r_g / I_z - s alpha''.
 * Integration: RK4 with ``substeps`` per control period, tau held (zero-order hold).
-* Measurement: positions with optional Gaussian noise, true velocities, applied torques as effort.
+* Measurement: positions through :class:`smc_plant_sim.sensor.Sensor` (encoder counts per revolution, seeded
+  Gaussian noise, a delay in samples; ideal by default: the paper is a simulation and states no sensor,
+  docs/sensor.md), true velocities, applied torques as effort.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ from smc_msgs_py.schema import ParameterError, ParamSet, param
 from smc_plant_sim import spherical_kernel as sk
 from smc_plant_sim.backend import Ops
 from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, Vector
+from smc_plant_sim.sensor import Sensor, SensorParams
 
 __all__ = [
     "SPHERICAL_PARAM_SETS",
@@ -59,7 +62,7 @@ TWO_PI = 2.0 * math.pi
 
 
 @dataclass(frozen=True)
-class SphericalParams(ParamSet):
+class SphericalParams(SensorParams):
     """Rotor inertias, limits and options of the spherical motor."""
 
     i_a_kgm2: float = param(5.0e-3, lo=1.0e-6, hi=10.0, unit="kg m^2", doc="transverse inertia I_xx = I_yy = I_a")
@@ -74,7 +77,6 @@ class SphericalParams(ParamSet):
     beta0_rad: float = param(0.0, lo=-1.5, hi=1.5, unit="rad", doc="initial beta (at rest, inside the stops)")
     gamma0_rad: float = param(0.0, lo=-10.0, hi=10.0, unit="rad", doc="initial gamma (at rest)")
     substeps: int = param(2, lo=1, hi=1000, doc="RK4 substeps per control period")
-    noise_std_rad: float = param(0.0, lo=0.0, hi=1.0, unit="rad", doc="std of Gaussian position measurement noise")
 
     def check(self) -> None:
         if np.any(np.asarray(self.i_z_kgm2) > 2.0 * np.asarray(self.i_a_kgm2)):
@@ -87,8 +89,6 @@ class SphericalParams(ParamSet):
                 f"SphericalParams: |beta0_rad| = {self.beta0_rad!r} is beyond the end stop "
                 f"pi/2 - beta_margin_rad = pi/2 - {self.beta_margin_rad!r}"
             )
-        if isinstance(self.noise_std_rad, np.ndarray):
-            raise ParameterError("SphericalParams.noise_std_rad: must be one value for the whole batch")
 
 
 SPHERICAL_PARAM_SETS: dict[str, SphericalParams] = {"default": SphericalParams()}
@@ -188,7 +188,7 @@ class SphericalPlant(Plant):
         if not isinstance(p, SphericalParams):
             raise ParameterError(f"spherical: takes SphericalParams, not {type(p).__name__}")
         self._beta_max = 0.5 * math.pi - p.beta_margin_rad
-        self._rng = np.random.default_rng(seed)
+        self.sensor = Sensor(p, 3, batch=batch, seed=seed)
         self._load: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._x = np.zeros(9 if batch is None else (batch, 9))
         self._c = np.zeros(0)
@@ -242,6 +242,7 @@ class SphericalPlant(Plant):
         self._x[..., 1] = np.clip(self._x[..., 1], -self._beta_max, self._beta_max)
         self._x[..., 6:] = 0.0
         self.t_s = float(t_s)
+        self.sensor.reset()
 
     @property
     def state(self) -> Vector:
@@ -284,14 +285,10 @@ class SphericalPlant(Plant):
         self.t_s = self.t_s + dt_s
 
     def measure(self) -> Measurement:
+        """The three angles as the sensor reads them (:class:`smc_plant_sim.sensor.Sensor`: counts, noise, delay;
+        one call is one sample), the true velocities, the applied torques."""
         x = self.state
-        q = x[:3]
-        sd = self.params.noise_std_rad
-        if sd > 0.0:
-            if self.batch is None:
-                q = tuple(qi + float(self._rng.normal(0.0, sd)) for qi in q)
-            else:
-                q = tuple(qi + self._rng.normal(0.0, sd, size=self.batch) for qi in q)
+        q = self.sensor.read(tuple(x[:3]))
         applied = self._x[..., 6:]
         tau = tuple(float(v) for v in applied) if self.batch is None else tuple(applied[:, j].copy() for j in range(3))
         return Measurement(self.t_s, q, x[3:], tau)
