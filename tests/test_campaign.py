@@ -279,3 +279,22 @@ def test_robust_value_and_corner_scenarios() -> None:
     assert np.all(sc["model.resistance_20c_ohm"][:4] == 3.35)  # an unbounded axis stays at its mean
     drawn = sample(dists, 3, 1)
     assert all(np.array_equal(sc[k][4:], drawn[k]) for k in drawn)  # the draws follow, as without corners
+
+
+def test_every_axis_of_tunes_default_range_reaches_the_loop() -> None:
+    """The default robust range varies what the law is not told (the nominal-model rule): each axis alone, at
+    the end of its range, changes the run; a model field the law does not use (the model's load) does not."""
+    from smc_control.tune import OPERATING_RANGES
+
+    base = Scenario(plant="egr", law="super_twisting", trajectory="egr_benchmark", duration_s=2.0)
+    nominal = run(base).metrics()["rms_error_rad"]
+    for item in OPERATING_RANGES["egr"]:
+        name, dist = parse_vary(item)
+        scope, dot, bare = name.partition(".")
+        scope, bare = (scope, bare) if dot else ("plant", name)
+        attr = {"plant": "plant_params", "model": "model_params"}[scope]
+        sc = Scenario(**{**base.__dict__, attr: {bare: float(dist.args[1])}})
+        assert run(sc).metrics()["rms_error_rad"] != nominal, item
+    assert "brake_torque_nm=uniform(0,0.025)" in OPERATING_RANGES["egr"]  # the paper's load, a friction
+    told = Scenario(**{**base.__dict__, "model_params": {"load_torque_nm": 0.025}})
+    assert run(told).metrics()["rms_error_rad"] == nominal

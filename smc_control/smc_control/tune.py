@@ -75,11 +75,15 @@ __all__ = ["OPERATING_RANGES", "Objective", "default_bound", "main", "parse_obje
 
 DEFAULT_OBJECTIVE = "rms_error_rad + 10*chattering_rad"
 OPERATING_RANGES: dict[str, tuple[str, ...]] = {
-    "egr": ("temperature_c=uniform(20,100)", "load_torque_nm=uniform(0,0.025)",
+    "egr": ("temperature_c=uniform(20,100)", "brake_torque_nm=uniform(0,0.025)",
             "model.resistance_20c_ohm=uniform(2.68,4.02)"),
 }
 """``--vary`` of ``smc tune`` when none is given: the EGR valve's range of issue 14 (20 to 100 degC, 0 to
-25 mN m of load, +-20 % resistance mismatch of the controller's model)."""
+25 mN m of load, +-20 % resistance mismatch of the controller's model). Every axis reaches the loop: the law's
+model is the nominal plant, so the plant's temperature and brake are disturbances it is not told, and the model's
+resistance is a mismatch of its own. The load is seed 001's hysteresis brake (a friction opposing the motion,
+``brake_torque_nm``), what the report's robustness runs apply; the constant torque towards closed
+(``load_torque_nm``) stays available through ``--vary``."""
 CONDITIONED_LAWS = ("twisting", "super_twisting", "quasi_continuous")
 TUNE_BATCH = 16
 MAX_ASKS_PER_TRIAL = 50
