@@ -219,3 +219,22 @@ def test_a_runs_command_gives_smc_sim_the_same_scenario() -> None:
     assert (parsed.plant_params, parsed.config, parsed.model_params, parsed.law, parsed.duration_s) == (
         {"param_set": "bench", "brake_torque_nm": 0.025}, {"surface": "s1", "diff_lipschitz": 2.0e5},
         {"temperature_c": 60.0}, "twisting", 12.0)
+
+
+def test_every_seed_001_difference_comes_with_the_run_that_shows_its_cause() -> None:
+    """The full benchmark (issue 12, "What it must show"): each claim that differs carries a gain sweep or a
+    cause run. The S1 levels: with a slow differentiator S1 limit-cycles at the paper's 0.1 rad (the cause run
+    agrees), and then S2 reduces the chattering as the paper says. Super-twisting's time response scales with
+    its gains: at half of them the settling time is the paper's 100 ms within 1.5 x."""
+    from smc_control.analysis.experiments import EGR_BENCHMARK
+
+    claims = {c["text"]: c for c in report_cmd.run_experiment(EGR_BENCHMARK).claims}
+    differs = [t for t, c in claims.items() if c["agrees"] is False]
+    assert differs and all(claims[t].get("sweep") or claims[t].get("cause") for t in differs), differs
+    for text in ("twisting on S1: chattering", "quasi-continuous on S1: chattering",
+                 "S2 reduces the twisting's chattering", "S2 improves quasi-continuous chattering"):
+        assert claims[text]["agrees"] is False and claims[text]["cause"]["agrees"] is True, text
+    st = claims["super-twisting on S2: time response"]
+    half = next(r for r in st["sweep"] if r["scale"] == 0.5)
+    settling_ms = float(half["ours"].split(" ms (settling)")[0])
+    assert 100.0 < settling_ms <= 150.0
