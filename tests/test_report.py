@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import io
 import json
 import re
@@ -92,6 +93,7 @@ def test_ros_command_maps_scopes_to_nodes(tmp_path: Path) -> None:
     sc = Scenario(plant="egr", law="twisting", trajectory="staircase", duration_s=2.0, config={"surface": "s1"},
                   plant_params={"temperature_c": 100.0}, law_params={"r1": 5.0}, trajectory_params={"hold_s": 1})
     cmd = ros_command(sc, tmp_path / "bag")
+    assert "--lockstep" in cmd  # deterministic figures, whatever the machine's load
     assert cmd[cmd.index("--surface") + 1] == "s1"
     params = [cmd[i + 1] for i, a in enumerate(cmd) if a == "--param"]
     assert params == ["plant.temperature_c=100.0", "controller.twisting.r1=5.0", "reference.hold_s=1"]
@@ -238,3 +240,32 @@ def test_every_seed_001_difference_comes_with_the_run_that_shows_its_cause() -> 
     half = next(r for r in st["sweep"] if r["scale"] == 0.5)
     settling_ms = float(half["ours"].split(" ms (settling)")[0])
     assert 100.0 < settling_ms <= 150.0
+
+
+def test_the_ros_report_puts_the_offline_figures_beside_the_nodes(tmp_path: Path,
+                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """--ros: each run's offline metrics and verdicts beside the ROS ones (the nodes stood in for by the offline
+    runs with one metric changed, so the two columns must differ where it matters)."""
+    from smc_control.analysis.experiments import SPHERICAL
+
+    def fake_ros(group, duration_s, bag_dir, notes):  # type: ignore[no-untyped-def]
+        out = report_cmd._run_offline(group, duration_s, notes)
+        for res, _ in out:
+            assert res is not None
+            changed = {**res.metrics(), "overshoot_pct": 4.0}
+            res.metrics = functools.partial(dict, changed)  # type: ignore[method-assign]
+        return out
+
+    monkeypatch.setattr(report_cmd, "_run_ros", fake_ros)
+    o = report_cmd.run_experiment(SPHERICAL, scale=0.5, ros=True, out_dir=tmp_path)
+    run = o.runs["SMC"]
+    assert run.offline is not None and run.metrics["overshoot_pct"] == 4.0 != run.offline["overshoot_pct"]
+    smc_overshoot = next(c for c in o.claims if c["text"] == "SMC overshoot")
+    assert smc_overshoot["agrees"] is True and smc_overshoot["offline"]["agrees"] is False
+    report_cmd.write_report([o], tmp_path, scale=0.5, ros=True, wall_s=1.0)
+    md = (tmp_path / "report.md").read_text()
+    assert "| SMC (offline) |" in md and "| SMC (ROS) |" in md
+    assert "| the paper says | paper | offline | ROS | verdict (ROS) |" in md
+    data = json.loads((tmp_path / "report.json").read_text())
+    assert data["claims_offline"] != data["claims"]
+    assert data["experiments"]["spherical"]["runs"]["SMC"]["offline_metrics"]["overshoot_pct"] > 10.0
