@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from smc_control.runtime.processes import child_pids, is_running
 from smc_msgs_py.environment import apply_defaults
 
 REPO = Path(__file__).resolve().parent.parent
@@ -91,25 +92,6 @@ def first_line(done: subprocess.CompletedProcess[str]) -> str:
     return (lines[0][:200] + "...") if len(lines[0]) > 200 else lines[0]
 
 
-def _children(pid: int) -> list[int]:
-    out = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                stat = Path(f"/proc/{entry}/stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rpartition(")")[2].split()[1]) == pid:
-                out.append(int(entry))
-    return out
-
-
-def _running(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rpartition(")")[2].split()[0] != "Z"
 
 
 @contextmanager
@@ -126,11 +108,11 @@ def started_run(cmd: list[str], log: Path, timeout_s: float = 120.0) -> Iterator
             if proc.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError(f"smc run did not come up: {log.read_text()[-2000:]}")
             time.sleep(0.05)
-        nodes = {pid: _node_name(pid) for pid in _children(proc.pid)}
+        nodes = {pid: _node_name(pid) for pid in child_pids(proc.pid)}
         yield proc, nodes
     finally:
         for pid in [proc.pid, *nodes]:
-            if _running(pid):
+            if is_running(pid):
                 os.kill(pid, signal.SIGKILL)
         proc.wait(10)
 
@@ -151,7 +133,7 @@ def _gone_ms(nodes: dict[int, str], t0: float, limit_s: float = 30.0) -> tuple[f
     when: dict[str, float] = {}
     while len(when) < len(nodes) and time.monotonic() - t0 < limit_s:
         for pid, name in nodes.items():
-            if name not in when and not _running(pid):
+            if name not in when and not is_running(pid):
                 when[name] = (time.monotonic() - t0) * 1e3
         time.sleep(0.005)
     each = ", ".join(f"{n} {ms:.0f}" for n, ms in sorted(when.items(), key=lambda e: e[1]))

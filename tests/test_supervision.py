@@ -25,7 +25,7 @@ import pytest
 from smc_control import bags
 from smc_control.bag_repair import repair_bag
 from smc_control.runtime.experiment import unavailable_reason
-from smc_control.runtime.processes import clean_dead_dds_segments
+from smc_control.runtime.processes import child_pids, clean_dead_dds_segments, is_running
 from smc_msgs_py import topics
 
 _UNAVAILABLE = unavailable_reason()
@@ -41,27 +41,6 @@ def smc_run_cmd(bag: Path, domain: int, *extra: str, duration: float = 30.0) -> 
             "--start-delay", "0.3", "--domain-id", str(domain), *extra]
 
 
-def _children(pid: int) -> list[int]:
-    """Processes whose parent is ``pid`` (from /proc)."""
-    out = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                stat = Path(f"/proc/{entry}/stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rpartition(")")[2].split()[1]) == pid:
-                out.append(int(entry))
-    return out
-
-
-def _running(pid: int) -> bool:
-    """Alive and not a zombie (a zombie runs nothing; this machine's init may not reap orphans)."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rpartition(")")[2].split()[0] != "Z"
 
 
 @contextmanager
@@ -77,11 +56,11 @@ def started_run(cmd: list[str], log: Path, wait_for: str = "experiment running",
             assert proc.poll() is None, log.read_text()
             assert time.monotonic() < deadline, f"no {wait_for!r} within {timeout_s:g} s: {log.read_text()}"
             time.sleep(0.05)
-        nodes = _children(proc.pid)
+        nodes = child_pids(proc.pid)
         yield proc
     finally:
         for pid in [proc.pid, *nodes]:
-            if _running(pid):
+            if is_running(pid):
                 os.kill(pid, signal.SIGKILL)
         proc.wait(10)
         clean_dead_dds_segments()
@@ -98,7 +77,7 @@ def test_a_stop_signal_to_smc_run_stops_the_nodes_and_closes_the_bag(sig: signal
     bag = tmp_path / "bag"
     flags, processes = FORMS[form]
     with started_run(smc_run_cmd(bag, fresh_domain_id, *flags), tmp_path / "out.txt") as proc:
-        nodes = _children(proc.pid)
+        nodes = child_pids(proc.pid)
         assert len(nodes) == processes, nodes
         time.sleep(0.5)
         proc.send_signal(sig)
@@ -106,7 +85,7 @@ def test_a_stop_signal_to_smc_run_stops_the_nodes_and_closes_the_bag(sig: signal
         out = (tmp_path / "out.txt").read_text()
         assert code == 128 + sig, out
         assert f"stopped by {sig.name}" in out and "Traceback" not in out
-        assert [p for p in nodes if _running(p)] == []
+        assert [p for p in nodes if is_running(p)] == []
     assert (bag / "metadata.yaml").is_file()
     report = bags.check_bag(bag, [topics.JOINT_STATES, topics.CONTROLLER_STATE])
     assert report.ok, report.summary()
@@ -118,14 +97,14 @@ def test_the_nodes_die_with_a_killed_smc_run(form: str, tmp_path: Path, fresh_do
     bag = tmp_path / "bag"
     flags, processes = FORMS[form]
     with started_run(smc_run_cmd(bag, fresh_domain_id, *flags), tmp_path / "out.txt") as proc:
-        nodes = _children(proc.pid)
+        nodes = child_pids(proc.pid)
         assert len(nodes) == processes, nodes
         proc.send_signal(signal.SIGKILL)
         t0 = time.monotonic()
-        while any(_running(p) for p in nodes) and time.monotonic() - t0 < ORPHAN_BOUND_S:
+        while any(is_running(p) for p in nodes) and time.monotonic() - t0 < ORPHAN_BOUND_S:
             time.sleep(0.02)
         gone_s = time.monotonic() - t0
-        left = [p for p in nodes if _running(p)]
+        left = [p for p in nodes if is_running(p)]
         assert left == [], f"nodes {left} survived smc run by {gone_s:.2f} s"
         print(f"the nodes of a SIGKILLed smc run were gone {gone_s * 1e3:.0f} ms after the kill")
     # the recorder got SIGTERM from the kernel and closed its bag

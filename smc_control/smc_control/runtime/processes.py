@@ -34,7 +34,9 @@ from smc_msgs_py.environment import apply_defaults
 
 __all__ = [
     "NodeProcess",
+    "child_pids",
     "clean_dead_dds_segments",
+    "is_running",
     "node_env",
     "start_node",
     "stop_processes",
@@ -228,3 +230,26 @@ def clean_dead_dds_segments(shm_dir: Path = SHM_DIR) -> list[Path]:
             except OSError:
                 pass
     return removed
+
+
+def child_pids(pid: int) -> list[int]:
+    """Processes whose parent is ``pid`` (from /proc; Linux)."""
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rpartition(")")[2].split()[1]) == pid:
+                out.append(int(entry))
+    return out
+
+
+def is_running(pid: int) -> bool:
+    """Alive and not a zombie (a zombie runs nothing; a container's init may not reap orphans)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rpartition(")")[2].split()[0] != "Z"
