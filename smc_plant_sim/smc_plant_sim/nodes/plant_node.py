@@ -129,6 +129,9 @@ STAMP_FUTURE = "stamp_future"
 STALE_WARN_SHARE = 0.05
 """``/diagnostics`` warns when more than this share of the last second's steps had no fresh command."""
 
+UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
+"""What the graph names a publisher whose node it has not learnt yet (rmw)."""
+
 SOURCE_CHECK_PERIOD_S = 0.05
 """How often the plant counts the publishers on its command input (s, steady clock)."""
 
@@ -432,12 +435,15 @@ class PlantNode(Node):
         # sources are nodes: a node restarted after a SIGKILL leaves its dead publisher in the graph until the DDS
         # lease expires (seconds); under the same full name it is the same source, not a second one
         # counting endpoints is cheap; naming their nodes is not (about 3 ms at 20 Hz in a composed bench): the
-        # nodes are named only when the count changed
+        # nodes are named again only when the count changed, while a fault stands, or while a name was not known
+        # yet (a restarted node's endpoint shows as _NODE_NAME_UNKNOWN_ for tens of ms)
         endpoints = self.count_publishers(self.command_topic)
-        if endpoints == self._source_endpoints:
+        if endpoints == self._source_endpoints and not self._foreign:
             return
-        self._source_endpoints = endpoints
-        nodes = {(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(self.command_topic)}
+        infos = self.get_publishers_info_by_topic(self.command_topic)
+        named = all(i.node_name != UNKNOWN_NODE_NAME for i in infos)
+        self._source_endpoints = endpoints if named else -1
+        nodes = {(i.node_namespace, i.node_name) for i in infos}
         n = len(nodes)
         if n == self.command_sources:
             return
