@@ -33,7 +33,7 @@ import numpy as np
 from smc_control.kernels import levant2, levant2_rows
 from smc_plant_sim.backend import SCALAR, Ops
 
-__all__ = ["LAMBDAS", "LevantDifferentiator"]
+__all__ = ["LAMBDAS", "LevantDifferentiator", "differentiator_gains"]
 
 LAMBDAS: dict[int, tuple[float, ...]] = {
     1: (1.1, 1.5),
@@ -42,6 +42,12 @@ LAMBDAS: dict[int, tuple[float, ...]] = {
     4: (1.1, 4.57, 9.30, 10.03, 5.0),
     5: (1.1, 6.75, 20.26, 32.24, 23.72, 7.0),
 }
+
+
+def differentiator_gains(order: int, lipschitz: Any, lambdas: tuple[float, ...] | None = None) -> list[Any]:
+    """The correction gains lambda_(n-i) L^((i+1)/(n+1)), i = 0..n, of the order-n differentiator."""
+    lam = lambdas if lambdas is not None else LAMBDAS[order]
+    return [lam[order - i] * lipschitz ** ((i + 1) / (order + 1)) for i in range(order + 1)]
 
 
 class LevantDifferentiator:
@@ -77,7 +83,7 @@ class LevantDifferentiator:
         n = self.order
         self._lipschitz = value
         # gain of each correction term: lambda_(n-i) L^((i+1)/(n+1)), and its exponent
-        self._gains = [self.lambdas[n - i] * value ** ((i + 1) / (n + 1)) for i in range(n + 1)]
+        self._gains = differentiator_gains(n, value, self.lambdas)
         self._powers = [(n - i) / (n + 1) for i in range(n + 1)]
 
     def reset(self, value: Any, derivatives: tuple[Any, ...] = ()) -> None:

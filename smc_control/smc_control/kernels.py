@@ -22,13 +22,14 @@ over scenarios, numba's threads).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit, prange
 
 from smc_plant_sim.kernels import JIT, clip, egr_measure, egr_step, sign
 
-__all__ = ["LP", "LS", "REACHING", "SURFACE_IDS", "egr_batch", "egr_closed_loop", "law_step", "levant2",
+__all__ = ["LP", "LS", "REACHING", "SURFACE_IDS", "egr_batch", "egr_closed_loop", "kernel_rows", "law_step", "levant", "levant2",
            "levant2_rows", "reach", "sliding"]
 
 SURFACE_IDS = {"s1": 0, "s2": 1}
@@ -72,6 +73,38 @@ def levant2(z0: float, z1: float, z2: float, f: float, dt: float, g0: float, g1:
     err = p0 - f
     c = np.cbrt(err)
     return p0 - (dt * g0) * (c * abs(c)), p1 - (dt * g1) * c, z2 - (dt * g2) * sign(err)
+
+
+@njit(**JIT)
+def levant(st: np.ndarray, i0: int, n: int, f: float, dt: float, p: np.ndarray, j0: int) -> None:
+    """Levant's order-``n`` differentiator (1 to 5) on ``st[i0:i0 + n + 1]`` (z_0..z_n) in place, the sample ``f``
+    taken ``dt`` after the previous one, the gains lambda_(n-i) L^((i+1)/(n+1)) in ``p[j0:j0 + n + 1]``: the
+    predict-correct step of :mod:`smc_control.differentiator` (order 2: :func:`levant2`). ``st[i0 + 6]`` > 0 once
+    it has started (the first sample starts it at z_0 = f, derivatives 0)."""
+    if st[i0 + 6] == 0.0:
+        st[i0] = f
+        for i in range(1, 6):
+            st[i0 + i] = 0.0 * f
+        st[i0 + 6] = 1.0
+        return
+    if n == 2:
+        st[i0], st[i0 + 1], st[i0 + 2] = levant2(st[i0], st[i0 + 1], st[i0 + 2], f, dt, p[j0], p[j0 + 1], p[j0 + 2])
+        return
+    for i in range(n + 1):  # predict (upwards: z_i needs only z_(i+1).. of the previous sample)
+        acc = st[i0 + i]
+        h = dt
+        fact = 1
+        for j in range(1, n + 1 - i):
+            fact = fact * j
+            acc = acc + h * (1.0 / fact) * st[i0 + i + j]
+            h = h * dt
+        st[i0 + i] = acc
+    err = st[i0] - f
+    mag = abs(err)
+    sgn = sign(err)
+    for i in range(n + 1):
+        pw = (n - i) / (n + 1)
+        st[i0 + i] = st[i0 + i] + dt * (-p[j0 + i] * (mag**pw if pw > 0.0 else 1.0) * sgn)
 
 
 @njit(**JIT)
@@ -211,6 +244,16 @@ def egr_batch(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: 
     ``c`` (B, EGR_NC), ``st`` (B, S_N), ``p`` (B, P_N), ``ref`` (N, 3), ``out`` (B, N, 4)."""
     for b in prange(x.shape[0]):
         egr_closed_loop(x[b], c[b], st[b], p[b], ref, dt, delay, out[b])
+
+
+def kernel_rows(cols: dict[int, Any], width: int, batch: int | None) -> np.ndarray:
+    """A kernel's parameter or state vector (width,) from its columns, or (B, width) for a batch (a column may then
+    be a (B,) array)."""
+    shape = () if batch is None else (batch,)
+    out = np.zeros((*shape, width))
+    for i, value in cols.items():
+        out[..., i] = np.broadcast_to(np.asarray(value, dtype=float), shape)
+    return out
 
 
 # loaded (or compiled) at import, as smc_plant_sim.kernels does

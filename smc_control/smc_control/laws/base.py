@@ -281,9 +281,9 @@ class Law(abc.ABC):
         joints, a non-linear model, a differentiator order other than 2)."""
         return None
 
-    @abc.abstractmethod
     def _control(self, data: StepData) -> tuple[Vector, dict[str, Vector]]:
         """The law proper: the unsaturated command per joint, and named gains to report."""
+        raise NotImplementedError
 
     def _after_saturation(self, data: StepData, raw: Vector, command: Vector) -> None:
         """Hook for anti-windup (the applied command is known now)."""

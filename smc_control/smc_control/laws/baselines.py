@@ -146,7 +146,7 @@ class Backstepping(SeaLaw):
     """Backstepping position control of the SEA load (relative degree 4), on the normal form.
 
     Coordinates: xi_i = y^(i-1) - x1d^(i-1), i = 1..4, with y = x1 and y'', y''' from the nominal
-    model (``pbsmc.sea_load_derivatives``); y'''' = Phi(x) + a_l1 a_m3 u, where
+    model (as in ``pbsmc.sea_law_step``); y'''' = Phi(x) + a_l1 a_m3 u, where
     Phi = a_l1 (a_m1 (x1 - x3) - a_m2 x4 - y'') - a_l2 y''' - a_l3 (cos x1 y'' - sin x1 x2^2).
     The four steps (virtual controls alpha_i, errors z_1 = xi_1, z_(i+1) = xi_(i+1) - alpha_i):
 
@@ -165,34 +165,15 @@ class Backstepping(SeaLaw):
     name = "backstepping"
     params_type = BacksteppingParams
     params: BacksteppingParams
+    law_id = 1
+    reported = ("v",)
 
-    def __init__(self, params: ParamSet | None = None, *, context: LawContext, batch: int | None = None) -> None:
-        super().__init__(params, context=context, batch=batch)
-        self._set_gains()
-
-    def set_params(self, params: ParamSet) -> None:
-        super().set_params(params)
-        self._set_gains()
-
-    def _set_gains(self) -> None:
+    def _gains(self) -> dict[int, Any]:
         p = self.params
         if any(isinstance(c, np.ndarray) for c in (p.c1, p.c2, p.c3, p.c4)):
             raise ParameterError("backstepping: c1..c4 must be one value for the whole batch")
         self.k = backstepping_gains((p.c1, p.c2, p.c3, p.c4))
-
-    def _control(self, data: StepData) -> tuple[Vector, dict[str, Vector]]:
-        m = self.model
-        sg = self._signals(data)
-        x1, x2, x3, x4 = sg.x1, sg.x2, sg.x3, sg.x4
-        r0, r1, r2, r3, r4 = sg.ref
-        y2, y3 = sg.ddx1, sg.dddx1
-        k0, k1, k2, k3 = self.k
-        sin1, cos1 = self.ops.sin(x1), self.ops.cos(x1)
-        phi = (m.a_l1 * (m.a_m1 * (x1 - x3) - m.a_m2 * x4 - y2) - m.a_l2 * y3
-               - m.a_l3 * (cos1 * y2 - sin1 * x2 * x2))
-        v = r4 - k0 * (x1 - r0) - k1 * (x2 - r1) - k2 * (y2 - r2) - k3 * (y3 - r3)
-        u = (v - phi) / (m.a_l1 * m.a_m3)
-        return (u,), {"v": (v,)}
+        return dict(enumerate(self.k))
 
 
 @dataclass(frozen=True)

@@ -37,48 +37,21 @@ with r = r2/r1 = 0.5 (twisting with r2 = r1/2). Modelling choices, documented:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
-from smc_control.differentiator import LevantDifferentiator
-from smc_control.laws.base import Law, LawContext, LawOutput, StepData
+import numpy as np
+from numba import njit
+
+from smc_control.differentiator import differentiator_gains
+from smc_control.kernels import kernel_rows, levant
+from smc_control.laws.base import Law, LawContext, LawOutput
 from smc_msgs_py.schema import ParameterError, ParamSet, param
-from smc_plant_sim.backend import Ops, ops_for
+from smc_plant_sim.kernels import JIT, clip, sign
 from smc_plant_sim.plants.base import Vector
 from smc_plant_sim.plants.sea import SeaNominalModel
 
-__all__ = [
-    "ExtendedStateObserver",
-    "PassivityBasedTwisting",
-    "PbsmcParams",
-    "SeaLaw",
-    "SeaSignals",
-        "boundary_layer_dynamics",
-    "sea_load_derivatives",
-]
-
-
-@dataclass(frozen=True)
-class SeaSignals:
-    """One step's SEA state estimates (rad, rad/s) and the load's model-based derivatives."""
-
-    x1: Any
-    x2: Any
-    x3: Any
-    x4: Any
-    ddx1: Any
-    """x1'' from the nominal model (rad/s^2)."""
-    dddx1: Any
-    """x1''' from the nominal model (rad/s^3)."""
-    ref: tuple[Any, Any, Any, Any, Any]
-    """x1d and its first four derivatives."""
-
-
-def sea_load_derivatives(model: SeaNominalModel, x1: Any, x2: Any, x3: Any, x4: Any, *, ops: Ops) -> tuple[Any, Any]:
-    """(x1'', x1''') of the load along the nominal model without disturbance (rad/s^2, rad/s^3)."""
-    ddx1 = model.a_l1 * (x3 - x1) - model.a_l2 * x2 - model.a_l3 * ops.sin(x1)
-    dddx1 = model.a_l1 * (x4 - x2) - model.a_l2 * ddx1 - model.a_l3 * ops.cos(x1) * x2
-    return ddx1, dddx1
+__all__ = ["PassivityBasedTwisting", "PbsmcParams", "SeaLaw", "boundary_layer_dynamics", "sea_law_step"]
 
 
 def boundary_layer_dynamics(alpha: float, phi: float, phi_dot: float, ratio: float = 0.5) -> tuple[float, float]:
@@ -88,60 +61,125 @@ def boundary_layer_dynamics(alpha: float, phi: float, phi_dot: float, ratio: flo
     return w, ratio * alpha / phi_dot / (2.0 * w)
 
 
-class ExtendedStateObserver:
-    """Model-aided linear extended-state observer of one mechanical coordinate (Han; Gao 2003).
+# -- the compiled kernel of the SEA laws ------------------------------------------------------------------------
+# state vector: the load and motor differentiators (z_0..z_5 and a started flag each, smc_control.kernels.levant),
+# the extended-state observers (p, v, d of the load and of the motor, a started flag), the previous x1d''' (for
+# x1d'''' by a backward difference) and its flag, the bumpless-transfer offset, the last command, a transfer pending
+S_ZL, S_ZM, S_OLP, S_OLV, S_OLD, S_OMP, S_OMV, S_OMD, S_OBS, S_R3, S_R3_INIT, S_OFFSET, S_U_PREV, S_TRANSFER = (
+    0, 7, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25)
+SEA_NS = 26
+# parameter vector: the law (0 PBSMC, 1 backstepping), the differentiators' orders and gains, the observers, the
+# nominal model's coefficients, the output limits, the transfer time, then the law's own gains (from Q_K)
+(Q_LAW, Q_NL, Q_NM, Q_GL, Q_GM, Q_OBS, Q_L1, Q_L2, Q_L3, Q_AL1, Q_AL2, Q_AL3, Q_AM1, Q_AM2, Q_AM3, Q_LO, Q_HI, Q_TAU,
+ Q_K) = (0, 1, 2, 3, 9, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28)
+SEA_NQ = Q_K + 8
 
-    With the measured position y, the model's known acceleration ``accel`` and the lumped unknown
-    acceleration d as a third state (constant between updates):
 
-        p' = v + l1 (y - p),   v' = accel + d + l2 (y - p),   d' = l3 (y - p),
-        l1 = 3 w_o, l2 = 3 w_o^2, l3 = w_o^3  (error poles at -w_o, bandwidth ``w_o`` rad/s).
+@njit(**JIT)
+def _observer(st: np.ndarray, i: int, y: float, accel: float, dt: float, l1: float, l2: float, l3: float) -> None:
+    """One explicit step of an extended-state observer (p, v, d at ``st[i:i + 3]``; :class:`SeaLaw`)."""
+    e = y - st[i]
+    acc = accel + st[i + 2]
+    st[i] = st[i] + dt * (st[i + 1] + l1 * e) + 0.5 * dt * dt * acc
+    st[i + 1] = st[i + 1] + dt * (acc + l2 * e)
+    st[i + 2] = st[i + 2] + dt * l3 * e
 
-    One explicit step per control period (stable for w_o dt < 1; 0.25 by default); p, v, d are
-    floats or (B,) arrays. A linear observer rather than a sliding-mode one: the discrete
-    super-twisting or Levant differentiator chatters in v by about 1.1 L dt per period, which the
-    SEA laws' high gains turn into torque chattering.
-    """
 
-    def __init__(self, bandwidth_rad_s: Any, ops: Ops) -> None:
-        self.ops = ops
-        w = bandwidth_rad_s
-        self.l1, self.l2, self.l3 = 3.0 * w, 3.0 * w * w, w * w * w
-        self.p: Any = 0.0
-        self.v: Any = 0.0
-        self.d: Any = 0.0
-        self.initialized = False
-
-    def reset(self, y: Any, v: Any = 0.0) -> None:
-        self.p, self.v, self.d = y, 0.0 * y + v, 0.0 * y
-        self.initialized = True
-
-    def update(self, y: Any, accel: Any, dt_s: float) -> None:
-        """Advance one period from the sample y (rad) with the known acceleration ``accel`` (rad/s^2)."""
-        e = y - self.p
-        acc = accel + self.d
-        self.p = self.p + dt_s * (self.v + self.l1 * e) + 0.5 * dt_s * dt_s * acc
-        self.v = self.v + dt_s * (acc + self.l2 * e)
-        self.d = self.d + dt_s * self.l3 * e
+@njit(**JIT)
+def sea_law_step(st: np.ndarray, p: np.ndarray, y_l: float, y_m: float, r0: float, r1: float, r2: float, r3: float,
+                 r4: float, nr: int, dt: float) -> tuple[float, float, float, bool, float, float, float, float, float]:
+    """One period of a SEA law (``st`` in place) from the measured load and motor angles and the reference x1d and
+    its derivatives (``nr`` of them given; x1d'''' by a backward difference when ``nr`` < 5). Returns (command,
+    s1, s1', saturated, and the law's reported signals: PBSMC s1, s3, x3d, x2, x4; backstepping v)."""
+    levant(st, S_ZM, int(p[Q_NM]), y_m, dt, p, Q_GM)
+    levant(st, S_ZL, int(p[Q_NL]), y_l, dt, p, Q_GL)
+    if nr < 5:
+        r4 = 0.0 * r3 if st[S_R3_INIT] == 0.0 else (r3 - st[S_R3]) / dt
+    st[S_R3], st[S_R3_INIT] = r3, 1.0
+    observer = p[Q_OBS] > 0.0
+    if observer:
+        if st[S_OBS] == 0.0:  # start from the differentiators (zero velocity on a cold start)
+            st[S_OLP], st[S_OLV], st[S_OLD] = y_l, 0.0 * y_l + st[S_ZL + 1], 0.0 * y_l
+            st[S_OMP], st[S_OMV], st[S_OMD] = y_m, 0.0 * y_m + st[S_ZM + 1], 0.0 * y_m
+            st[S_OBS] = 1.0
+        x1, x2, x3, x4 = y_l, st[S_OLV], y_m, st[S_OMV]
+    else:
+        x1, x2, x3, x4 = st[S_ZL], st[S_ZL + 1], st[S_ZM], st[S_ZM + 1]
+    al1, al2, al3, am1, am2, am3 = p[Q_AL1], p[Q_AL2], p[Q_AL3], p[Q_AM1], p[Q_AM2], p[Q_AM3]
+    sin1, cos1 = math.sin(x1), math.cos(x1)
+    # x1'' and x1''' along the nominal model without disturbance
+    ddx1 = al1 * (x3 - x1) - al2 * x2 - al3 * sin1
+    dddx1 = al1 * (x4 - x2) - al2 * ddx1 - al3 * cos1 * x2
+    s1, ds1 = x1 - r0, x2 - r1
+    k = p[Q_K:]
+    if p[Q_LAW] == 0.0:  # PBSMC: the inner law (5) with tanh (Remark 1) and its two derivatives, the outer law (8)
+        alpha_l, alpha_m, ratio, wa, wb = k[0], k[1], k[2], k[3], k[4]
+        dds1, ddds1 = ddx1 - r2, dddx1 - r3
+        ta, tb = math.tanh(s1 * wa), math.tanh(ds1 * wb)
+        sa, sb = 1.0 - ta * ta, 1.0 - tb * tb
+        da, db = ds1 * wa, dds1 * wb
+        g = alpha_l * (ta + ratio * tb)
+        dg = alpha_l * (sa * da + ratio * sb * db)
+        ddg = alpha_l * (sa * (dds1 * wa - 2.0 * ta * da * da) + ratio * sb * (ddds1 * wb - 2.0 * tb * db * db))
+        inv = 1.0 / al1
+        x3d = x1 + (al2 * x2 + al3 * sin1 + r2 - g) * inv
+        dx3d = x2 + (al2 * ddx1 + al3 * cos1 * x2 + r3 - dg) * inv
+        ddx3d = ddx1 + (al2 * dddx1 + al3 * (cos1 * ddx1 - sin1 * x2 * x2) + r4 - ddg) * inv
+        s3, ds3 = x3 - x3d, x4 - dx3d
+        if k[5] > 0.0:
+            sw = sign(s3) + ratio * sign(ds3)
+        else:
+            sw = math.tanh(s3 / k[6]) + ratio * math.tanh(ds3 / k[7])
+        raw = (am1 * (x3 - x1) + am2 * x4 + ddx3d - alpha_m * sw) / am3
+        report = (s1, s3, x3d, x2, x4)
+    else:  # backstepping on the normal form: v = x1d'''' - k . xi, u = (v - Phi) / (a_l1 a_m3)
+        phi = al1 * (am1 * (x1 - x3) - am2 * x4 - ddx1) - al2 * dddx1 - al3 * (cos1 * ddx1 - sin1 * x2 * x2)
+        v = r4 - k[0] * (x1 - r0) - k[1] * (x2 - r1) - k[2] * (ddx1 - r2) - k[3] * (dddx1 - r3)
+        raw = (v - phi) / (al1 * am3)
+        report = (v, 0.0, 0.0, 0.0, 0.0)
+    if st[S_TRANSFER] > 0.0:
+        st[S_OFFSET] = st[S_U_PREV] - raw
+        st[S_TRANSFER] = 0.0
+    lo, hi = p[Q_LO], p[Q_HI]
+    off = st[S_OFFSET]
+    total = raw + off
+    if off != 0.0:  # the bumpless-transfer offset decays (it is exactly 0 until a warm start)
+        st[S_OFFSET] = off * math.exp(-dt / p[Q_TAU])
+    cmd = clip(total, lo, hi)
+    if observer:  # advance the observers over the coming period with the command just decided
+        _observer(st, S_OLP, x1, al1 * (x3 - x1) - al2 * x2 - al3 * sin1, dt, p[Q_L1], p[Q_L2], p[Q_L3])
+        _observer(st, S_OMP, x3, am1 * (x1 - x3) - am2 * x4 + am3 * cmd, dt, p[Q_L1], p[Q_L2], p[Q_L3])
+    st[S_U_PREV] = cmd
+    return cmd, s1, ds1, (total < lo) or (total > hi), report[0], report[1], report[2], report[3], report[4]
 
 
 class SeaLaw(Law):
-    """Base of the SEA laws that need the motor angle too (see the module docstring's contract).
+    """Base of the SEA laws that need the motor angle too (see the module docstring's contract); every period is
+    one call of the compiled :func:`sea_law_step` (a batch: one call per scenario, from Python).
 
-    Velocity estimates (``velocity_source``): ``"observer"`` (default) runs an extended-state observer
-    per mass with the nominal model's known acceleration, fed with the measured angles and the
-    law's own saturated command (the plant must apply that command: the law's limits are the
-    plant's torque limits); ``"differentiator"`` is the model-free reading of Remark 2: Levant
-    differentiators on the two measured angles (the base pipeline's, ``ControllerConfig.diff_*``,
-    for the load; the law's ``motor_diff_*`` one for the motor). Positions are the measured angles
-    in observer mode and the differentiators' z0 otherwise.
+    Velocity estimates (``velocity_source``): ``"observer"`` (default) runs a model-aided linear extended-state
+    observer per mass (Han; Gao 2003) with the nominal model's known acceleration, fed with the measured angles
+    and the law's own saturated command (the plant must apply that command: the law's limits are the plant's
+    torque limits):
 
-    Subclass params must define ``motor_index``, ``velocity_source``, ``observer_bandwidth_rad_s``,
-    ``motor_diff_order`` and ``motor_diff_lipschitz``.
+        p' = v + l1 (y - p),   v' = accel + d + l2 (y - p),   d' = l3 (y - p),
+        l1 = 3 w_o, l2 = 3 w_o^2, l3 = w_o^3  (error poles at -w_o, bandwidth ``observer_bandwidth_rad_s``),
+
+    one explicit step per period (stable for w_o dt < 1; 0.25 by default), started from the differentiators. A
+    linear observer rather than a sliding-mode one: the discrete super-twisting or Levant differentiator chatters
+    in v by about 1.1 L dt per period, which the SEA laws' high gains turn into torque chattering.
+    ``"differentiator"`` is the model-free reading of Remark 2: Levant differentiators on the two measured angles
+    (``ControllerConfig.diff_*`` for the load, the law's ``motor_diff_*`` for the motor). Positions are the
+    measured angles in observer mode and the differentiators' z0 otherwise.
+
+    Subclasses set ``law_id`` (the kernel's branch), :meth:`_gains` and :meth:`_report`.
     """
 
     needs_model = True
     model: SeaNominalModel
+    law_id: ClassVar[int]
+    reported: ClassVar[tuple[str, ...]]
+    """Names of the signals the kernel reports (its last five outputs, in order)."""
 
     def __init__(self, params: ParamSet | None = None, *, context: LawContext, batch: int | None = None) -> None:
         if not isinstance(context.model, SeaNominalModel):
@@ -149,89 +187,86 @@ class SeaLaw(Law):
         if context.n_joints != 1:
             raise ParameterError(f"law {self.name} controls one joint (the SEA load), not {context.n_joints}")
         self.model = context.model
-        p: Any = params if params is not None else self.params_type()
-        ops = ops_for(batch)
-        self._motor_diff = LevantDifferentiator(order=p.motor_diff_order, lipschitz=p.motor_diff_lipschitz, ops=ops)
-        self._obs_l = ExtendedStateObserver(p.observer_bandwidth_rad_s, ops)
-        self._obs_m = ExtendedStateObserver(p.observer_bandwidth_rad_s, ops)
-        self._use_observer = p.velocity_source == "observer"
-        self._pos: Vector = ()
-        self._motor_est: tuple[Any, ...] = (0.0, 0.0)
-        self._x_now: tuple[Any, Any, Any, Any] = (0.0, 0.0, 0.0, 0.0)
-        self._r3_prev: Any = None
-        self._s1: Any = 0.0
-        self._ds1: Any = 0.0
-        super().__init__(p, context=context, batch=batch)
+        super().__init__(params, context=context, batch=batch)
+        self._p = self._kernel_params()
 
-    def _reset_law(self) -> None:
-        self._motor_diff.initialized = False
-        self._obs_l.initialized = False
-        self._obs_m.initialized = False
-        self._r3_prev = None
-        self._reset_sea_law()
+    def set_params(self, params: ParamSet) -> None:
+        super().set_params(params)
+        self._p = self._kernel_params()
 
-    def _reset_sea_law(self) -> None:
-        """Reset the subclass's own states."""
+    def _gains(self) -> dict[int, Any]:
+        """The law's own gains: index (from ``Q_K``) -> value."""
+        raise NotImplementedError
+
+    def _kernel_params(self) -> np.ndarray:
+        p: Any = self.params
+        cfg = self.context.config
+        m = self.model
+        w = p.observer_bandwidth_rad_s
+        cols: dict[int, Any] = {Q_LAW: self.law_id, Q_NL: self._orders()[0], Q_NM: p.motor_diff_order,
+                                Q_OBS: float(p.velocity_source == "observer"), Q_L1: 3.0 * w, Q_L2: 3.0 * w * w,
+                                Q_L3: w * w * w, Q_AL1: m.a_l1, Q_AL2: m.a_l2, Q_AL3: m.a_l3, Q_AM1: m.a_m1,
+                                Q_AM2: m.a_m2, Q_AM3: m.a_m3, Q_LO: self.context.u_min, Q_HI: self.context.u_max,
+                                Q_TAU: cfg.transfer_tau_s}
+        for first, order, lipschitz in ((Q_GL, self._orders()[0], cfg.diff_lipschitz),
+                                        (Q_GM, p.motor_diff_order, p.motor_diff_lipschitz)):
+            for i, g in enumerate(differentiator_gains(order, lipschitz)):
+                cols[first + i] = g
+        cols.update({Q_K + i: v for i, v in self._gains().items()})
+        return kernel_rows(cols, SEA_NQ, self.batch)
+
+    def _orders(self) -> tuple[int, int]:
+        """The orders of the load and motor differentiators."""
+        return max(self.context.config.diff_order, 2), self.params.motor_diff_order  # type: ignore[attr-defined]
+
+    def reset(self) -> None:
+        self._st = np.zeros(SEA_NS if self.batch is None else (self.batch, SEA_NS))
 
     def export_estimates(self) -> list[tuple[Any, ...]]:
-        return [*super().export_estimates(), self._motor_diff.state()]
+        """The load and motor differentiators' states (z_0..z_order each)."""
+        return [tuple(_column(self._st, first + i, self.batch) for i in range(order + 1))
+                for first, order in zip((S_ZL, S_ZM), self._orders(), strict=True)]
 
     def warm_start(self, command: Vector, estimates: list[tuple[Any, ...]] | None = None) -> None:
-        if estimates is not None and len(estimates) == len(self.diffs) + 1:
-            self._motor_diff.load_state(estimates[-1])
-            estimates = estimates[:-1]
-        elif estimates is not None and len(estimates) != len(self.diffs):
-            estimates = None
-        super().warm_start(command, estimates)
+        """Start from the command in force (a decaying offset makes the first command equal to it) and, when given,
+        the load's (and the motor's) differentiator states."""
+        st = self._st
+        if estimates is not None and len(estimates) in (1, 2):
+            for first, order, z in zip((S_ZL, S_ZM), self._orders(), estimates, strict=False):
+                for i in range(order + 1):
+                    st[..., first + i] = z[i] if i < len(z) else 0.0
+                st[..., first + 6] = 1.0
+        st[..., S_U_PREV] = command[0]
+        st[..., S_TRANSFER] = 1.0
 
     def step(self, t_s: float, position: Vector, reference: tuple[tuple[Any, ...], ...], dt_s: float) -> LawOutput:
         """``position`` = (theta_l, theta_m) in rad; ``reference[0]`` = (x1d and 3 or 4 derivatives)."""
         mi: int = self.params.motor_index  # type: ignore[attr-defined]
         if len(position) <= mi:
             raise ValueError(f"law {self.name}: position needs (theta_l, theta_m), got {len(position)} component(s)")
-        self._pos = position
-        if dt_s > 0.0:  # always run: it seeds the observers (cold start, warm start) and is exported
-            self._motor_est = self._motor_diff.update(position[mi], dt_s)
-        out = super().step(t_s, position, reference, dt_s)
-        return replace(out, sliding=(self._s1,), sliding_rate=(self._ds1,))
-
-    def _states(self, data: StepData) -> tuple[Any, Any, Any, Any]:
-        """(x1, x2, x3, x4): load and motor angle (rad) and velocity (rad/s) estimates."""
-        if not self._use_observer:
-            return data.q[0], data.dq[0], self._motor_est[0], self._motor_est[1]
-        joints = self.context.joints or (0,)
-        y_l, y_m = self._pos[joints[0]], self._pos[self.params.motor_index]  # type: ignore[attr-defined]
-        if not self._obs_l.initialized:  # start from the differentiators (zero velocity on a cold start)
-            self._obs_l.reset(y_l, data.dq[0])
-            self._obs_m.reset(y_m, self._motor_est[1])
-        return y_l, self._obs_l.v, y_m, self._obs_m.v
-
-    def _signals(self, data: StepData) -> SeaSignals:
-        r = data.ref[0]
-        r_pad = [r[i] if len(r) > i else 0.0 for i in range(4)]
-        if len(r) > 4:
-            r4 = r[4]
-        elif self._r3_prev is None:
-            r4 = 0.0 * r_pad[3]
+        if not dt_s > 0.0 or dt_s == math.inf:
+            raise ValueError(f"dt_s = {dt_s!r}: the control period must be positive and finite")
+        r = reference[0]
+        nr = len(r)
+        ref = [r[i] if nr > i else 0.0 for i in range(5)]
+        y_l, y_m = position[self._joint0], position[mi]
+        if self.batch is None:
+            out: Any = sea_law_step(self._st, self._p, float(y_l), float(y_m), *ref, nr, dt_s)
         else:
-            r4 = (r_pad[3] - self._r3_prev) / data.dt_s
-        self._r3_prev = r_pad[3]
-        x1, x2, x3, x4 = self._states(data)
-        self._x_now = (x1, x2, x3, x4)
-        ddx1, dddx1 = sea_load_derivatives(self.model, x1, x2, x3, x4, ops=self.ops)
-        self._s1, self._ds1 = x1 - r_pad[0], x2 - r_pad[1]
-        return SeaSignals(x1, x2, x3, x4, ddx1, dddx1, (r_pad[0], r_pad[1], r_pad[2], r_pad[3], r4))
+            rows = [sea_law_step(self._st[b], self._p[b], *_at((y_l, y_m, *ref), b), nr, dt_s)
+                    for b in range(self.batch)]
+            out = [np.array(c) for c in zip(*rows, strict=True)]
+        gains = {name: (value,) for name, value in zip(self.reported, out[4:], strict=False)}
+        return LawOutput((out[0],), (out[1],), (out[2],), (out[3],), gains)
 
-    def _after_saturation(self, data: StepData, raw: Vector, command: Vector) -> None:
-        """Advance the observers over the coming period with the command just decided."""
-        if not self._use_observer:
-            return
-        m = self.model
-        x1, x2, x3, x4 = self._x_now
-        acc_l = m.a_l1 * (x3 - x1) - m.a_l2 * x2 - m.a_l3 * self.ops.sin(x1)
-        acc_m = m.a_m1 * (x1 - x3) - m.a_m2 * x4 + m.a_m3 * command[0]
-        self._obs_l.update(x1, acc_l, data.dt_s)
-        self._obs_m.update(x3, acc_m, data.dt_s)
+
+def _column(st: np.ndarray, i: int, batch: int | None) -> Any:
+    return float(st[i]) if batch is None else st[:, i].copy()
+
+
+def _at(values: tuple[Any, ...], b: int) -> list[float]:
+    """Scenario ``b``'s floats of one-run or (B,) values."""
+    return [float(v) if np.ndim(v) == 0 else float(v[b]) for v in values]
 
 
 @dataclass(frozen=True)
@@ -268,35 +303,10 @@ class PassivityBasedTwisting(SeaLaw):
     name = "pbsmc"
     params_type = PbsmcParams
     params: PbsmcParams
+    law_id = 0
+    reported = ("s1", "s3", "x3d", "dtheta_l_hat", "dtheta_m_hat")
 
-    def _control(self, data: StepData) -> tuple[Vector, dict[str, Vector]]:
-        ops = self.ops
+    def _gains(self) -> dict[int, Any]:
         p = self.params
-        m = self.model
-        sg = self._signals(data)
-        x1, x2, x3, x4 = sg.x1, sg.x2, sg.x3, sg.x4
-        r0, r1, r2, r3, r4 = sg.ref
-        s1, ds1, dds1, ddds1 = x1 - r0, x2 - r1, sg.ddx1 - r2, sg.dddx1 - r3
-        k = p.twist_ratio
-        # inner law (5) with tanh (Remark 1) and its first two time derivatives
-        wa, wb = 1.0 / p.phi_l_rad, 1.0 / p.phi_l_dot_rad_s
-        ta, tb = ops.tanh(s1 * wa), ops.tanh(ds1 * wb)
-        sa, sb = 1.0 - ta * ta, 1.0 - tb * tb
-        da, db = ds1 * wa, dds1 * wb
-        g = p.alpha_l * (ta + k * tb)
-        dg = p.alpha_l * (sa * da + k * sb * db)
-        ddg = p.alpha_l * (sa * (dds1 * wa - 2.0 * ta * da * da) + k * sb * (ddds1 * wb - 2.0 * tb * db * db))
-        sin1, cos1 = ops.sin(x1), ops.cos(x1)
-        inv = 1.0 / m.a_l1
-        x3d = x1 + (m.a_l2 * x2 + m.a_l3 * sin1 + r2 - g) * inv
-        dx3d = x2 + (m.a_l2 * sg.ddx1 + m.a_l3 * cos1 * x2 + r3 - dg) * inv
-        ddx3d = sg.ddx1 + (m.a_l2 * sg.dddx1 + m.a_l3 * (cos1 * sg.ddx1 - sin1 * x2 * x2) + r4 - ddg) * inv
-        # outer law (8)
-        s3, ds3 = x3 - x3d, x4 - dx3d
-        if p.outer_switch == "sign":
-            sw = ops.sign(s3) + k * ops.sign(ds3)
-        else:
-            sw = ops.tanh(s3 / p.phi_m_rad) + k * ops.tanh(ds3 / p.phi_m_dot_rad_s)
-        u = (m.a_m1 * (x3 - x1) + m.a_m2 * x4 + ddx3d - p.alpha_m * sw) / m.a_m3
-        gains = {"s1": (s1,), "s3": (s3,), "x3d": (x3d,), "dtheta_l_hat": (x2,), "dtheta_m_hat": (x4,)}
-        return (u,), gains
+        return dict(enumerate((p.alpha_l, p.alpha_m, p.twist_ratio, 1.0 / p.phi_l_rad, 1.0 / p.phi_l_dot_rad_s,
+                               float(p.outer_switch == "sign"), p.phi_m_rad, p.phi_m_dot_rad_s)))

@@ -51,7 +51,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from smc_control.kernels import ANTIWINDUP_IDS, LP, LS, REACHING, SURFACE_IDS, law_step
+from smc_control.kernels import ANTIWINDUP_IDS, LP, LS, REACHING, SURFACE_IDS, kernel_rows, law_step
 from smc_control.laws.base import Law, LawContext, LawOutput, StepData
 from smc_msgs_py.schema import ParameterError, ParamSet, param
 from smc_plant_sim.plants.base import Vector
@@ -269,7 +269,7 @@ class SlidingModeLaw(Law):
                 LP.HAS_MODEL: float(model is not None), LP.WN2: wn2, LP.DAMP: damp, LP.OFF: off, LP.GAIN: gain,
                 LP.LO: self._lo, LP.HI: self._hi, LP.AW: ANTIWINDUP_IDS[self._aw_mode],
                 LP.TAU: cfg.transfer_tau_s, LP.RD2: float(isinstance(self, _RelativeDegreeTwoLaw))}
-        return _rows(cols, LP.N, self.batch)
+        return kernel_rows(cols, LP.N, self.batch)
 
     def kernel_state(self) -> np.ndarray:
         """The law's states in the layout of :class:`smc_control.kernels.LS` ((LS.N,) or (B, LS.N)): a copy."""
@@ -283,7 +283,7 @@ class SlidingModeLaw(Law):
         cols = {LS.Z0: z[0], LS.Z1: z[1], LS.Z2: z[2], LS.INIT: float(d.initialized), LS.X: self._x[0],
                 LS.INC: self._inc[0], LS.OFFSET: self._offset[0], LS.U_PREV: self._u_prev[0],
                 LS.TRANSFER: float(self._pending_transfer), LS.LOAD: float(self._load_pending)}
-        return _rows(cols, LS.N, self.batch)
+        return kernel_rows(cols, LS.N, self.batch)
 
     def load_kernel_state(self, st: np.ndarray) -> None:
         """Take back the states a kernel run left in ``st`` (see :meth:`kernel_state`)."""
@@ -382,15 +382,6 @@ class SlidingModeLaw(Law):
     def _after_saturation(self, data: StepData, raw: Vector, command: Vector) -> None:
         if self.uses_integrator:
             self._antiwindup(data, raw)
-
-
-def _rows(cols: dict[int, Any], width: int, batch: int | None) -> np.ndarray:
-    """A kernel vector (width,) from its columns, or (B, width) when some are (B,) arrays."""
-    shape = () if batch is None else (batch,)
-    out = np.zeros((*shape, width))
-    for i, value in cols.items():
-        out[..., i] = np.broadcast_to(np.asarray(value, dtype=float), shape)
-    return out
 
 
 def _repeat(value: Any, n: int) -> tuple[Any, ...]:
