@@ -29,8 +29,8 @@ from numba import njit, prange
 
 from smc_plant_sim.kernels import JIT, clip, egr_measure, egr_step, sign
 
-__all__ = ["LP", "LS", "REACHING", "SURFACE_IDS", "egr_batch", "egr_closed_loop", "kernel_rows", "law_step", "levant", "levant2",
-           "levant2_rows", "reach", "sliding"]
+__all__ = ["LP", "LS", "REACHING", "SURFACE_IDS", "egr_batch", "egr_closed_loop", "kernel_rows", "law_step", "levant",
+           "levant2", "levant2_rows", "reach", "sliding"]
 
 SURFACE_IDS = {"s1": 0, "s2": 1}
 REACHING = {"first_order": 0, "twisting": 1, "super_twisting": 2, "quasi_continuous": 3}

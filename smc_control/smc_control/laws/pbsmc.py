@@ -126,10 +126,7 @@ def sea_law_step(st: np.ndarray, p: np.ndarray, y_l: float, y_m: float, r0: floa
         dx3d = x2 + (al2 * ddx1 + al3 * cos1 * x2 + r3 - dg) * inv
         ddx3d = ddx1 + (al2 * dddx1 + al3 * (cos1 * ddx1 - sin1 * x2 * x2) + r4 - ddg) * inv
         s3, ds3 = x3 - x3d, x4 - dx3d
-        if k[5] > 0.0:
-            sw = sign(s3) + ratio * sign(ds3)
-        else:
-            sw = math.tanh(s3 / k[6]) + ratio * math.tanh(ds3 / k[7])
+        sw = sign(s3) + ratio * sign(ds3) if k[5] > 0.0 else math.tanh(s3 / k[6]) + ratio * math.tanh(ds3 / k[7])
         raw = (am1 * (x3 - x1) + am2 * x4 + ddx3d - alpha_m * sw) / am3
         report = (s1, s3, x3d, x2, x4)
     else:  # backstepping on the normal form: v = x1d'''' - k . xi, u = (v - Phi) / (a_l1 a_m3)
