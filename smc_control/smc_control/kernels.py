@@ -29,8 +29,8 @@ from numba import njit, prange
 
 from smc_plant_sim.kernels import JIT, clip, egr_measure, egr_step, sign
 
-__all__ = ["LP", "LS", "REACHING", "SURFACE_IDS", "egr_batch", "egr_closed_loop", "kernel_rows", "law_step", "levant",
-           "levant2", "levant2_rows", "reach", "sliding"]
+__all__ = ["LP", "LS", "REACHING", "SURFACE_IDS", "egr_batch", "egr_closed_loop", "hand_over", "kernel_rows",
+           "law_step", "levant", "levant2", "levant2_rows", "reach", "sliding"]
 
 SURFACE_IDS = {"s1": 0, "s2": 1}
 REACHING = {"first_order": 0, "twisting": 1, "super_twisting": 2, "quasi_continuous": 3}
@@ -151,6 +151,21 @@ def reach(law: int, g1: float, g2: float, g3: float, s: float, ds: float) -> tup
 
 
 @njit(**JIT)
+def hand_over(st: np.ndarray, i: int, raw: float, dt: float, lo: float, hi: float, tau: float) -> tuple[float, float]:
+    """(command, unsaturated total) of the law's raw command: the bumpless-transfer offset added (``st[i]``; set at
+    the first step after a warm start, ``st[i + 2]`` > 0, so that the command equals the last one, ``st[i + 1]``,
+    then decaying with the time constant ``tau``) and the output clamp [lo, hi]. Every law kernel ends with it."""
+    if st[i + 2] > 0.0:
+        st[i] = st[i + 1] - raw
+        st[i + 2] = 0.0
+    off = st[i]
+    total = raw + off
+    if off != 0.0:  # the offset decays (it is exactly 0 until a warm start)
+        st[i] = off * math.exp(-dt / tau)
+    return clip(total, lo, hi), total
+
+
+@njit(**JIT)
 def law_step(st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: float,
              dt: float) -> tuple[float, float, float, bool]:
     """One control period of a single-joint law: ``st`` (LS layout) in place; returns (command, s, s', saturated)."""
@@ -196,15 +211,8 @@ def law_step(st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: 
         raw = (v + a_eq) / gain
     else:
         raw = v
-    if st[S_TRANSFER] > 0.0:
-        st[S_OFFSET] = st[S_U_PREV] - raw
-        st[S_TRANSFER] = 0.0
     lo, hi = p[P_LO], p[P_HI]
-    off = st[S_OFFSET]
-    total = raw + off
-    if off != 0.0:  # the bumpless-transfer offset decays (it is exactly 0 until a warm start)
-        st[S_OFFSET] = off * math.exp(-dt / p[P_TAU])
-    cmd = clip(total, lo, hi)
+    cmd, total = hand_over(st, S_OFFSET, raw, dt, lo, hi, p[P_TAU])
     if integrator:  # anti-windup on the unsaturated command
         aw = p[P_AW]
         x, inc = st[S_X], st[S_INC]

@@ -24,15 +24,19 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 
-from smc_control.differentiator import LevantDifferentiator
+from smc_control.differentiator import differentiator_gains
+from smc_control.kernels import SURFACE_IDS, hand_over, kernel_rows, levant, sliding
 from smc_control.laws.base import Law, LawContext, LawOutput, StepData
-from smc_control.laws.pbsmc import SeaEstimatorParams, SeaLaw
+from smc_control.laws.pbsmc import SeaEstimatorParams, SeaLaw, _at
 from smc_msgs_py.schema import ParameterError, ParamSet, param
+from smc_plant_sim.kernels import JIT, clip
 from smc_plant_sim.plants.base import Vector
 
 __all__ = [
@@ -43,6 +47,7 @@ __all__ = [
     "Pid",
     "PidParams",
     "backstepping_gains",
+    "pid_step",
 ]
 
 @dataclass(frozen=True)
@@ -61,8 +66,47 @@ class PidParams(ParamSet):
     integral_limit: float = param(1.0e6, lo=0.0, hi=1.0e12, unit="cmd", doc="hard bound of |I|")
 
 
+# -- the compiled kernel of the PID ----------------------------------------------------------------------------
+# state of one joint: its differentiator (z_0..z_5, a started flag: smc_control.kernels.levant), the integral I,
+# the bumpless-transfer offset, the last command, a transfer pending (smc_control.kernels.hand_over); the row after
+# the joints' holds the differentiator of the coupled (non-controlled) joint
+I_Z, I_INTEGRAL, I_OFFSET = 0, 7, 8
+PID_NS = 11
+(K_ORDER, K_DG, K_SURFACE, K_LAM, K_KP, K_KI, K_KD, K_KV, K_AW, K_TT, K_LIMIT, K_LO, K_HI, K_TAU) = (
+    0, 1, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18)
+PID_NK = 19
+_PID_ANTIWINDUP = {"back_calculation": 0, "conditional": 1, "none": 2}
+
+
+@njit(**JIT)
+def pid_step(st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: float, v_c: float, coupled: bool,
+             dt: float) -> tuple[float, float, float, bool, float]:
+    """One period of the PID on one joint (``st`` its row, in place): the measured position ``q``, the reference
+    and its two derivatives, the coupled joint's velocity estimate ``v_c`` (used when ``coupled``). Returns
+    (command, s, s', saturated, the integral term of this period)."""
+    levant(st, I_Z, int(p[K_ORDER]), q, dt, p, K_DG)
+    z1 = st[I_Z + 1]
+    e, de = st[I_Z] - r0, z1 - r1
+    s, ds = sliding(int(p[K_SURFACE]), p[K_LAM], e, de, st[I_Z + 2] - r2)
+    integral = st[I_INTEGRAL]
+    raw = -(p[K_KP] * e + p[K_KD] * de) + integral
+    if coupled:
+        raw = raw - p[K_KV] * (v_c - z1)
+    lo, hi = p[K_LO], p[K_HI]
+    cmd, total = hand_over(st, I_OFFSET, raw, dt, lo, hi, p[K_TAU])
+    rate = -p[K_KI] * e  # the integrator, once the saturated command is known (without the transfer offset)
+    if p[K_AW] == 0.0:
+        rate = rate + (cmd - raw) / p[K_TT]
+    elif p[K_AW] == 1.0 and ((raw > cmd and rate > 0.0) or (raw < cmd and rate < 0.0)):
+        rate = 0.0 * rate
+    st[I_INTEGRAL] = clip(integral + dt * rate, -p[K_LIMIT], p[K_LIMIT])
+    st[I_OFFSET + 1] = cmd
+    return cmd, s, ds, (total < lo) or (total > hi), integral
+
+
 class Pid(Law):
-    """PID on each controlled joint's error, derivative from the differentiator, with anti-windup."""
+    """PID on each controlled joint's error, derivative from the differentiator, with anti-windup; every period
+    is one call of the compiled :func:`pid_step` per joint (and scenario of a batch)."""
 
     name = "pid"
     params_type = PidParams
@@ -70,55 +114,86 @@ class Pid(Law):
 
     def __init__(self, params: ParamSet | None = None, *, context: LawContext, batch: int | None = None) -> None:
         self._coupled: int | None = None
-        self._coupled_diff: LevantDifferentiator | None = None
-        self._coupled_v: Any = 0.0
         super().__init__(params, context=context, batch=batch)
+        self._p = self._kernel_params()
 
-    def _reset_law(self) -> None:
-        self._integral: list[Any] = [self.ops.full(0.0) for _ in range(self.context.n_joints)]
-        if self._coupled_diff is not None:
-            self._coupled_diff.initialized = False
+    def set_params(self, params: ParamSet) -> None:
+        super().set_params(params)
+        self._p = self._kernel_params()
+
+    def _kernel_params(self) -> np.ndarray:
+        p = self.params
+        cfg = self.context.config
+        order = max(cfg.diff_order, 2)
+        cols: dict[int, Any] = {K_ORDER: order, K_SURFACE: SURFACE_IDS[cfg.surface], K_LAM: cfg.lambda_per_s,
+                                K_KP: p.kp, K_KI: p.ki, K_KD: p.kd, K_KV: p.kv, K_AW: _PID_ANTIWINDUP[p.antiwindup],
+                                K_TT: p.tracking_time_s, K_LIMIT: p.integral_limit, K_LO: self.context.u_min,
+                                K_HI: self.context.u_max, K_TAU: cfg.transfer_tau_s}
+        cols.update({K_DG + i: g for i, g in enumerate(differentiator_gains(order, cfg.diff_lipschitz))})
+        return kernel_rows(cols, PID_NK, self.batch)
+
+    def reset(self) -> None:
+        rows = self.context.n_joints + 1
+        self._st = np.zeros((rows, PID_NS) if self.batch is None else (self.batch, rows, PID_NS))
 
     @property
     def integral(self) -> tuple[Any, ...]:
         """The integral terms I_j (command units)."""
-        return tuple(self._integral)
+        return tuple(self._column(j, I_INTEGRAL) for j in range(self.context.n_joints))
+
+    def _column(self, j: int, i: int) -> Any:
+        return float(self._st[j, i]) if self.batch is None else self._st[:, j, i].copy()
+
+    def export_estimates(self) -> list[tuple[Any, ...]]:
+        order = max(self.context.config.diff_order, 2)
+        return [tuple(self._column(j, I_Z + i) for i in range(order + 1)) for j in range(self.context.n_joints)]
+
+    def warm_start(self, command: Vector, estimates: list[tuple[Any, ...]] | None = None) -> None:
+        st = self._st
+        n = self.context.n_joints
+        if estimates is not None:
+            if len(estimates) != n:
+                raise ValueError(f"law {self.name}: {len(estimates)} differentiator states for {n} joints")
+            for j, z in enumerate(estimates):
+                for i, value in enumerate(z[:6]):
+                    st[..., j, I_Z + i] = value
+                st[..., j, I_Z + 6] = 1.0
+        for j in range(n):
+            st[..., j, I_OFFSET + 1] = command[j]
+            st[..., j, I_OFFSET + 2] = 1.0
 
     def step(self, t_s: float, position: Vector, reference: tuple[tuple[Any, ...], ...], dt_s: float) -> LawOutput:
         """As :meth:`Law.step`; a non-controlled joint in ``position`` gets the kv damping."""
-        if self._coupled_diff is None and self.params.kv != 0.0:
-            joints = self.context.joints or ()
+        if not dt_s > 0.0 or dt_s == math.inf:
+            raise ValueError(f"dt_s = {dt_s!r}: the control period must be positive and finite")
+        joints = self.context.joints or ()
+        if self._coupled is None and self.params.kv != 0.0:
             free = [i for i in range(len(position)) if i not in joints]
-            if free:
-                cfg = self.context.config
-                self._coupled = free[0]
-                self._coupled_diff = LevantDifferentiator(order=max(cfg.diff_order, 2), lipschitz=cfg.diff_lipschitz,
-                                                          ops=self.ops)
-        if self._coupled_diff is not None and self._coupled is not None and dt_s > 0.0:
-            self._coupled_v = self._coupled_diff.update(position[self._coupled], dt_s)[1]
-        return super().step(t_s, position, reference, dt_s)
-
-    def _control(self, data: StepData) -> tuple[Vector, dict[str, Vector]]:
-        p = self.params
-        u = [-(p.kp * e + p.kd * de) + i for e, de, i in zip(data.e, data.de, self._integral, strict=True)]
-        if self._coupled_diff is not None:
-            u = [uj - p.kv * (self._coupled_v - dq) for uj, dq in zip(u, data.dq, strict=True)]
-        return tuple(u), {"integral": tuple(self._integral)}
-
-    def _after_saturation(self, data: StepData, raw: Vector, command: Vector) -> None:
-        p = self.params
-        ops = self.ops
-        dt = data.dt_s
-        out = []
-        for e, i, ur, us in zip(data.e, self._integral, raw, command, strict=True):
-            rate = -p.ki * e
-            if p.antiwindup == "back_calculation":
-                rate = rate + (us - ur) / p.tracking_time_s
-            elif p.antiwindup == "conditional":
-                pushing = ((ur > us) & (rate > 0.0)) | ((ur < us) & (rate < 0.0))
-                rate = ops.where(pushing, 0.0 * rate, rate)
-            out.append(ops.clip(i + dt * rate, -p.integral_limit, p.integral_limit))
-        self._integral = out
+            self._coupled = free[0] if free else None
+        c = self._coupled
+        n = len(joints)
+        refs = [[r[i] if len(r) > i else 0.0 for i in range(3)] for r in reference]
+        if self.batch is None:
+            st, p = self._st, self._p
+            v_c = 0.0
+            if c is not None:
+                levant(st[n], I_Z, int(p[K_ORDER]), float(position[c]), dt_s, p, K_DG)
+                v_c = st[n, I_Z + 1]
+            rows = [pid_step(st[j], p, float(position[joints[j]]), *refs[j], v_c, c is not None, dt_s)
+                    for j in range(n)]
+        else:
+            per = []
+            for b in range(self.batch):
+                st, p = self._st[b], self._p[b]
+                v_c = 0.0
+                if c is not None:
+                    levant(st[n], I_Z, int(p[K_ORDER]), float(np.asarray(position[c])[b]), dt_s, p, K_DG)
+                    v_c = st[n, I_Z + 1]
+                per.append([pid_step(st[j], p, *_at((position[joints[j]], *refs[j]), b), v_c, c is not None, dt_s)
+                            for j in range(n)])
+            rows = [tuple(np.array(col) for col in zip(*(scen[j] for scen in per), strict=True)) for j in range(n)]
+        cmd, s, ds, sat, integral = (tuple(col) for col in zip(*rows, strict=True))
+        return LawOutput(cmd, s, ds, sat, {"integral": integral})
 
 
 def backstepping_gains(c: tuple[float, float, float, float]) -> tuple[float, float, float, float]:

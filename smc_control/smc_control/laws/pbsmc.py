@@ -44,10 +44,10 @@ import numpy as np
 from numba import njit
 
 from smc_control.differentiator import differentiator_gains
-from smc_control.kernels import kernel_rows, levant
+from smc_control.kernels import hand_over, kernel_rows, levant
 from smc_control.laws.base import Law, LawContext, LawOutput
 from smc_msgs_py.schema import ParameterError, ParamSet, param
-from smc_plant_sim.kernels import JIT, clip, sign
+from smc_plant_sim.kernels import JIT, sign
 from smc_plant_sim.plants.base import Vector
 from smc_plant_sim.plants.sea import SeaNominalModel
 
@@ -134,15 +134,8 @@ def sea_law_step(st: np.ndarray, p: np.ndarray, y_l: float, y_m: float, r0: floa
         v = r4 - k[0] * (x1 - r0) - k[1] * (x2 - r1) - k[2] * (ddx1 - r2) - k[3] * (dddx1 - r3)
         raw = (v - phi) / (al1 * am3)
         report = (v, 0.0, 0.0, 0.0, 0.0)
-    if st[S_TRANSFER] > 0.0:
-        st[S_OFFSET] = st[S_U_PREV] - raw
-        st[S_TRANSFER] = 0.0
     lo, hi = p[Q_LO], p[Q_HI]
-    off = st[S_OFFSET]
-    total = raw + off
-    if off != 0.0:  # the bumpless-transfer offset decays (it is exactly 0 until a warm start)
-        st[S_OFFSET] = off * math.exp(-dt / p[Q_TAU])
-    cmd = clip(total, lo, hi)
+    cmd, total = hand_over(st, S_OFFSET, raw, dt, lo, hi, p[Q_TAU])
     if observer:  # advance the observers over the coming period with the command just decided
         _observer(st, S_OLP, x1, al1 * (x3 - x1) - al2 * x2 - al3 * sin1, dt, p[Q_L1], p[Q_L2], p[Q_L3])
         _observer(st, S_OMP, x3, am1 * (x1 - x3) - am2 * x4 + am3 * cmd, dt, p[Q_L1], p[Q_L2], p[Q_L3])
