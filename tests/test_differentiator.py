@@ -16,8 +16,7 @@ import math
 import numpy as np
 import pytest
 
-from smc_control.differentiator import LAMBDAS, LevantDifferentiator
-from smc_plant_sim.backend import ArrayOps
+from smc_control.differentiator import LAMBDAS, LevantDifferentiator, differentiator_gains
 
 # measured max over i of mu_i (dt = 1 ms, f = sin) times about 3
 MU_BOUND = {1: 7.0, 2: 12.0, 3: 60.0, 4: 1200.0, 5: 4.0e4}
@@ -100,42 +99,33 @@ def test_converges_in_finite_time_from_a_wrong_start() -> None:
     assert max(errors[3000:]) < 8.0 * 20.0 * dt**2  # then within the sampling accuracy
 
 
-def test_batch_equals_scalar() -> None:
-    lips = np.array([1.0, 30.0, 500.0])
-    batch = LevantDifferentiator(order=3, lipschitz=lips, ops=ArrayOps(3))
-    singles = [LevantDifferentiator(order=3, lipschitz=float(v)) for v in lips]
-    dt = 1.0e-3
-    for k in range(800):
-        t = k * dt
-        f = np.array([math.sin(t), math.sin(3.0 * t), math.cos(5.0 * t)])
-        zb = batch.update(f, dt)
-        for b, d in enumerate(singles):
-            zs = d.update(float(f[b]), dt)
-            for i in range(4):
-                assert zb[i][b] == pytest.approx(zs[i], rel=1e-9, abs=1e-9)
+def _general_step(z: list[float], f: float, dt: float, gains: list[float]) -> list[float]:
+    """The module docstring's predict-correct step for any order, written out here in plain Python."""
+    n = len(z) - 1
+    pred = [sum(dt**j / math.factorial(j) * z[i + j] for j in range(n + 1 - i)) for i in range(n + 1)]
+    err = pred[0] - f
+    sgn = (err > 0.0) - (err < 0.0)
+    return [pred[i] - dt * gains[i] * abs(err) ** ((n - i) / (n + 1)) * sgn for i in range(n + 1)]
 
 
-@pytest.mark.parametrize("batch", [None, 4])
-def test_order_two_fast_path_equals_the_general_form(batch: int | None) -> None:
-    """The written-out order-2 step (one cube root) against the loop over any order (two powers),
-    on a signal with noise and jumps (every branch of sign and magnitude), scalar and batch."""
-    ops = ArrayOps(batch) if batch else None
-    fast = LevantDifferentiator(order=2, lipschitz=2.0e4, **({"ops": ops} if ops else {}))
-    slow = LevantDifferentiator(order=2, lipschitz=2.0e4, **({"ops": ops} if ops else {}))
+@pytest.mark.parametrize("order", [2, 3])
+def test_the_compiled_step_is_the_general_form(order: int) -> None:
+    """The kernel's step (order 2: the written-out form with one cube root; other orders: its loop) against the
+    general form, on a signal with noise and jumps (every branch of sign and magnitude), one step at a time."""
+    diff = LevantDifferentiator(order=order, lipschitz=2.0e4)
+    gains = differentiator_gains(order, 2.0e4)
     rng = np.random.default_rng(3)
     dt = 1.0e-3
     for k in range(3000):
         t = k * dt
         f = math.sin(7.0 * t) + (0.3 if (k // 500) % 2 else 0.0) + 1e-4 * rng.standard_normal()
-        x = np.full(batch, f) + np.arange(batch) * 0.01 if batch else f
-        zf = fast.update(x, dt)
+        before = list(diff.state())
+        z = diff.update(f, dt)
         if k == 0:
-            slow.update(x, dt)
             continue
-        zs = slow._update_any(x, dt)
-        for i in range(3):
-            assert np.allclose(zf[i], zs[i], rtol=1e-12, atol=1e-9 * 10.0**i), (k, i)
-        slow.z = list(zf)  # compare one step at a time: the error loop must not amplify rounding
+        ref = _general_step(before, f, dt, gains)
+        for i in range(order + 1):
+            assert z[i] == pytest.approx(ref[i], rel=1e-12, abs=1e-9 * 10.0**i), (k, i)
 
 
 def test_state_round_trip_and_reset() -> None:

@@ -24,7 +24,6 @@ from smc_control.gains import (
 )
 from smc_control.laws.second_order import QuasiContinuousParams, SuperTwistingParams, TwistingParams
 from smc_msgs_py.schema import ParameterError
-from smc_plant_sim.backend import Ops
 from smc_plant_sim.plants.base import NominalModel, Vector
 
 BOUNDS = [DisturbanceBounds(1.0, 1.0, 1.0), DisturbanceBounds(3.0, 0.5, 2.0), DisturbanceBounds(250.0, 0.76, 1.0)]
@@ -135,10 +134,10 @@ class SpringModel(NominalModel):
     def __init__(self, *, a: float, b: float, c0: float, g: float, g_lo: float, g_hi: float) -> None:
         self.a, self.b, self.c0, self.g, self.g_lo, self.g_hi = a, b, c0, g, g_lo, g_hi
 
-    def drift(self, q: Vector, dq: Vector, ops: Ops) -> Vector:
+    def drift(self, q: Vector, dq: Vector) -> Vector:
         return (-self.a * q[0] - self.b * dq[0] - self.c0,)
 
-    def input_for_accel(self, q: Vector, dq: Vector, accel: Vector, ops: Ops) -> Vector:
+    def input_for_accel(self, q: Vector, dq: Vector, accel: Vector) -> Vector:
         return (accel[0] / self.g,)
 
     def gain_bounds(self) -> tuple[float, float]:

@@ -14,17 +14,13 @@ from smc_control.simulator import Scenario, build, run, simulate
 
 SHORT = 0.6
 CASES = [("super_twisting", "s2"), ("twisting", "s1"), ("twisting", "s2"), ("quasi_continuous", "s1"),
-         ("quasi_continuous", "s2"), ("smc", "s2")]
+         ("quasi_continuous", "s2"), ("smc", "s2"), ("adaptive_super_twisting", "s2"), ("adaptive_smc", "s2")]
 
 
-def _object_loop(sc: Scenario, n: int, python_law: bool) -> np.ndarray:
-    """The period loop of smc_control.simulator written out on the objects (measure, law step, plant step);
-    ``python_law``: the law steps through its Python implementation (the batch and multi-joint path)
-    instead of its kernel."""
+def _object_loop(sc: Scenario, n: int) -> np.ndarray:
+    """The period loop of smc_control.simulator written out on the objects (measure, law step, plant step): the
+    nodes' path, one kernel call per object and period."""
     plant, law, traj = build(sc)
-    if python_law:
-        law._kp = None
-        law.step = law._step_one
     rows = []
     for k in range(n):
         t = k * sc.dt_s
@@ -41,12 +37,11 @@ def test_the_compiled_closed_loop_is_the_objects_loop(law: str, surface: str) ->
     sc = Scenario(law=law, config={"surface": surface}, duration_s=SHORT,
                   plant_params={"encoder_counts_per_rev": 65536})
     plant, law_obj, traj = build(sc)
-    assert law_obj.kernel_params() is not None  # this run goes through the compiled loop
+    assert law_obj.loop_params() is not None  # this run goes through the compiled loop
     r = simulate(plant, law_obj, traj, SHORT, sc.dt_s)
     got = np.column_stack([r.position[:, 0], r.velocity[:, 0], r.command[:, 0], r.sliding[:, 0]])
-    for python_law in (False, True):
-        ref = _object_loop(sc, r.t_s.size, python_law)
-        np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12)
+    ref = _object_loop(sc, r.t_s.size)
+    np.testing.assert_array_equal(got, ref)
     assert np.ptp(ref[:, 0]) > 0.1  # the valve moved: the comparison is not between two rests
 
 
@@ -55,7 +50,7 @@ def test_the_plant_and_law_keep_their_states_after_a_compiled_run() -> None:
     plant, law, traj = build(sc)
     simulate(plant, law, traj, 0.3, sc.dt_s)
     assert plant.t_s == pytest.approx(0.3)
-    assert plant.state[0] > 0.01 and law.diffs[0].initialized
+    assert plant.state[0] > 0.01 and law.velocity_estimate()[0] != 0.0
     assert law.integrator[0] != 0.0
 
 
@@ -102,22 +97,30 @@ def test_numba_disable_jit_gives_the_same_metrics() -> None:
     assert plain["segments"] and plain["time_response_s"] is not None and plain["command_chattering"] > 0.0
 
 
-_PRINT_PLANT_RUN = ("import json, sys; from smc_control.simulator import Scenario, run; "
-                    "r = run(Scenario(plant=sys.argv[1], law=sys.argv[2], trajectory='staircase', duration_s=0.5, "
-                    "plant_params={'enable_disturbance': True})); "
-                    "print(json.dumps([r.position.tolist(), r.command.tolist()]))")
+PLANT_LAWS = [("sea", "pid"), ("sea", "pbsmc"), ("sea", "backstepping"), ("spherical", "smc"),
+              ("spherical", "super_twisting"), ("spherical", "adaptive_smc"), ("spherical", "adaptive_super_twisting"),
+              ("spherical", "pid"), ("egr", "pid"), ("egr", "adaptive_smc")]
+_PRINT_PLANT_RUNS = ("import json, sys; from smc_control.simulator import Scenario, run; "
+                     f"cases = {PLANT_LAWS!r}; "
+                     "rs = [run(Scenario(plant=p, law=law, trajectory='staircase', duration_s=0.5, "
+                     "plant_params={} if p == 'egr' else {'enable_disturbance': True})) for p, law in cases]; "
+                     "print(json.dumps([[r.position.tolist(), r.command.tolist()] for r in rs]))")
 
 
-@pytest.mark.parametrize(("plant", "law"), [("sea", "pid"), ("spherical", "smc")])
-def test_numba_disable_jit_gives_the_same_plant_run(plant: str, law: str) -> None:
-    """The SEA and spherical plant kernels (smc_plant_sim.sea_kernel, .spherical_kernel) as plain Python."""
+def test_numba_disable_jit_gives_the_same_plant_runs() -> None:
+    """Every plant and law kernel (smc_plant_sim.sea_kernel, .spherical_kernel, the SEA laws', the PID's, the
+    multi-joint and adaptive laws' of smc_control.kernels) as plain Python: the same runs as compiled."""
     runs = []
     for env in (dict(os.environ, NUMBA_DISABLE_JIT="1"), dict(os.environ)):
-        out = subprocess.run([sys.executable, "-c", _PRINT_PLANT_RUN, plant, law], env=env, capture_output=True,
-                             text=True, check=True, timeout=300)
-        runs.append([np.asarray(a) for a in json.loads(out.stdout)])
-    (pos_plain, cmd_plain), (pos, cmd) = runs
-    # sin and cos round differently by an ulp now and then (the laws' differentiators amplify that in the command)
-    np.testing.assert_allclose(pos_plain, pos, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(cmd_plain, cmd, rtol=1e-9, atol=1e-9)
-    assert np.ptp(pos[:, 0]) > 0.01  # the plant moved
+        out = subprocess.run([sys.executable, "-c", _PRINT_PLANT_RUNS], env=env, capture_output=True, text=True,
+                             check=True, timeout=600)
+        runs.append(json.loads(out.stdout))
+    for case, plain, compiled in zip(PLANT_LAWS, *runs, strict=True):
+        (pos_plain, cmd_plain), (pos, cmd) = ([np.asarray(a) for a in run] for run in (plain, compiled))
+        # sin, cos and cbrt round differently by an ulp now and then, and the differentiators' sign term amplifies
+        # that (the PID on the spherical motor: 3e-15 N m at the 12th period, 2e-5 N m after 0.5 s, 3e-7 relative in
+        # position): the first 100 periods agree to rounding, the rest within the amplified rounding
+        np.testing.assert_allclose(cmd_plain[:100], cmd[:100], rtol=1e-9, atol=1e-9, err_msg=str(case))
+        np.testing.assert_allclose(pos_plain, pos, rtol=1e-6, atol=1e-9, err_msg=str(case))
+        np.testing.assert_allclose(cmd_plain, cmd, rtol=1e-4, atol=1e-4, err_msg=str(case))
+        assert np.ptp(pos[:, 0]) > 0.01, case  # the plant moved

@@ -291,10 +291,9 @@ def test_adaptive_smc_chatters_less_than_a_switching_smc() -> None:
             e, de = q[j] - r[j][0], dq[j] - r[j][1]
             s = de + 20.0 * e
             acc.append(r[j][2] - 20.0 * de - 20.0 * math.copysign(1.0, s))
-        f = model.drift(q, dq, plant.ops)
+        f = model.drift(q, dq)
         tau = tuple(max(-1.0, min(1.0, u)) for u in model.input_for_accel(q, dq, tuple(a - b for a, b in
-                                                                                      zip(acc, f, strict=True)),
-                                                                             plant.ops))
+                                                                                      zip(acc, f, strict=True))))
         if x_prev is not None:
             tv_smc += sum(abs(a - b) for a, b in zip(tau, x_prev, strict=True))
         x_prev = tau

@@ -33,6 +33,7 @@ import numpy as np
 import pytest
 
 from smc_control.gains import DisturbanceBounds, check_super_twisting, check_twisting, twisting_gains
+from smc_control.kernels import LS
 from smc_control.laws import law_class
 from smc_control.laws.adaptive_st import AdaptiveSuperTwisting, AdaptiveSuperTwistingParams
 from smc_control.laws.base import ControllerConfig, Law, LawContext
@@ -46,7 +47,6 @@ from smc_control.laws.second_order import (
     TwistingParams,
 )
 from smc_msgs_py.schema import ParameterError, ParamSet
-from smc_plant_sim.backend import Ops
 from smc_plant_sim.plants.base import NominalModel, Vector
 
 ZERO_REF = ((0.0, 0.0, 0.0),)
@@ -106,14 +106,18 @@ class LinearModel(NominalModel):
         self.a, self.b, self.g = a, b, g
         self.n_joints = n_joints
 
-    def drift(self, q: Vector, dq: Vector, ops: Ops) -> Vector:
+    def drift(self, q: Vector, dq: Vector) -> Vector:
         return tuple(-self.a * q[j] - self.b * dq[j] for j in range(self.n_joints))
 
-    def input_for_accel(self, q: Vector, dq: Vector, accel: Vector, ops: Ops) -> Vector:
+    def input_for_accel(self, q: Vector, dq: Vector, accel: Vector) -> Vector:
         return tuple(accel[j] / self.g for j in range(self.n_joints))
 
     def gain_bounds(self) -> tuple[float, float]:
         return self.g, self.g
+
+    def linear_coefficients(self) -> tuple[float, float, float, float]:
+        """(w_n^2, d, c, g): what the law kernels compensate."""
+        return self.a, self.b, 0.0, self.g
 
 
 def make(cls: type[Law], params: ParamSet | None, *, surface: str, lam: float = 0.0, lip: float = 1.0e3,
@@ -462,7 +466,7 @@ def test_warm_start_is_bumpless(cls: type[Law], gains: dict[str, Any], surface: 
     assert first.command[0] == pytest.approx(handed[0], abs=1e-12)
     if getattr(law, "uses_integrator", False):
         # the integrator took the command over: no decaying offset is left to carry it
-        assert all(abs(o) < 1e-12 for o in law._offset)
+        assert np.all(np.abs(law._st[..., LS.OFFSET]) < 1e-12)  # type: ignore[attr-defined]
 
 
 def test_set_params_keeps_the_integrator_and_reset_clears_it() -> None:

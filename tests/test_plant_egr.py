@@ -16,7 +16,6 @@ from scipy.integrate import solve_ivp
 
 from smc_control.simulator import Scenario, run
 from smc_msgs_py.schema import ParameterError
-from smc_plant_sim.backend import SCALAR
 from smc_plant_sim.plants.egr import EGR_PARAM_SETS, EgrParams, EgrPlant
 from smc_plant_sim.registry import plant_class
 
@@ -343,20 +342,20 @@ def test_nominal_model_inverts_the_motor_law(temperature_c: float) -> None:
     model = plant.nominal_model("voltage")
     Ka, R, J = k_a(p), r_ohm(p, temperature_c), p.inertia_kg_m2
     for torque, w in [(0.1, 0.0), (-0.05, 3.0), (0.2, -7.5)]:
-        (volts,) = model.torque_to_input((torque,), (w,), SCALAR)
+        (volts,) = model.torque_to_input((torque,), (w,))
         assert volts == pytest.approx(R / Ka * torque + Ka * w, rel=1e-12)
         assert Ka * (volts - Ka * w) / R == pytest.approx(torque, rel=1e-12, abs=1e-15)  # the motor law
     # g = K_a/(R J) and the drift of seed 001 eq. 4/5
     a = 123.0
-    assert model.input_for_accel((0.4,), (2.0,), (a,), SCALAR)[0] == pytest.approx(a * R * J / Ka, rel=1e-12)
-    (f,) = model.drift((0.4,), (2.0,), SCALAR)
+    assert model.input_for_accel((0.4,), (2.0,), (a,))[0] == pytest.approx(a * R * J / Ka, rel=1e-12)
+    (f,) = model.drift((0.4,), (2.0,))
     assert f == pytest.approx((-p.spring_nm_per_rad * 0.4 - Ka * Ka / R * 2.0 - p.precompression_nm) / J, rel=1e-12)
     km, kmax = model.gain_bounds()  # over 20..100 degC: the hot end is the weakest
     assert km == pytest.approx(Ka / (r_ohm(p, 100.0) * J), rel=1e-12)
     assert kmax == pytest.approx(Ka / (r_ohm(p, 20.0) * J), rel=1e-12)
     tmodel = plant.nominal_model("torque")
-    assert tmodel.input_for_accel((0.0,), (0.0,), (a,), SCALAR)[0] == pytest.approx(a * J, rel=1e-12)
-    assert tmodel.torque_to_input((0.3,), (1.0,), SCALAR) == (0.3,)
+    assert tmodel.input_for_accel((0.0,), (0.0,), (a,))[0] == pytest.approx(a * J, rel=1e-12)
+    assert tmodel.torque_to_input((0.3,), (1.0,)) == (0.3,)
 
 
 def test_plant_accelerates_as_the_nominal_gain_says() -> None:

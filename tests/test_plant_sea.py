@@ -171,4 +171,4 @@ def test_nominal_model_coefficients() -> None:
     assert abs(d[1] - (-m.a_l1 * x1 - m.a_l2 * x2 + m.a_l1 * x3 - m.a_l3 * math.sin(x1))) < 1.0e-9
     assert abs(d[3] - (m.a_m1 * x1 - m.a_m1 * x3 - m.a_m2 * x4 + m.a_m3 * u)) < 1.0e-9
     with pytest.raises(NotImplementedError):
-        m.drift((x1,), (x2,), plant.ops)
+        m.drift((x1,), (x2,))

@@ -9,15 +9,13 @@ import numpy as np
 import pytest
 
 from smc_msgs_py.schema import ParameterError
-from smc_plant_sim.backend import SCALAR
 from smc_plant_sim.plants.spherical import (
     SPHERICAL_PARAM_SETS,
     SphericalParams,
     SphericalPlant,
-    bias_torque,
-    inertia_matrix,
 )
 from smc_plant_sim.registry import plant_class
+from smc_plant_sim.spherical_kernel import spherical_bias, spherical_inertia
 
 DT = 1.0e-3
 I_A, I_Z = 5.0e-3, 2.0e-3
@@ -76,7 +74,8 @@ def test_registry_and_interface() -> None:
 def test_inertia_is_symmetric_positive_definite_over_the_workspace() -> None:
     beta_max = 0.5 * math.pi - 0.1
     for beta in np.linspace(-beta_max, beta_max, 61):
-        h11, h13, h22, h33, h31 = inertia_matrix(float(beta), I_A, I_Z, SCALAR)
+        h11, h13, h22, h33 = spherical_inertia(float(beta), I_A, I_Z)
+        h31 = h13
         h = np.array([[h11, 0.0, h13], [0.0, h22, 0.0], [h31, 0.0, h33]])
         assert np.array_equal(h, h.T)
         assert np.linalg.eigvalsh(h).min() > 0.0
@@ -88,11 +87,12 @@ def test_equations_match_the_lagrangian() -> None:
     plant = SphericalPlant()
     for q, dq in random_states(8, 1.3):
         m_fd = mass_matrix_fd(q)
-        h11, h13, h22, h33, h31 = inertia_matrix(float(q[1]), I_A, I_Z, SCALAR)
+        h11, h13, h22, h33 = spherical_inertia(float(q[1]), I_A, I_Z)
+        h31 = h13
         h = np.array([[h11, 0.0, h13], [0.0, h22, 0.0], [h31, 0.0, h33]])
         assert np.allclose(h, m_fd, rtol=0.0, atol=1.0e-9)
         bias_fd = euler_lagrange_bias_fd(q, dq)
-        bias = np.array(bias_torque(float(q[1]), tuple(dq), I_A, I_Z, SCALAR))
+        bias = np.array(spherical_bias(float(q[1]), *(float(v) for v in dq), I_A, I_Z))
         assert np.allclose(bias, bias_fd, rtol=1.0e-6, atol=1.0e-8)
         tau = np.array([0.2, -0.1, 0.05])
         acc = np.array(plant.derivatives(0.0, (*q, *dq), tuple(tau))[3:])
@@ -167,8 +167,8 @@ def test_nominal_model_inverts_the_plant() -> None:
     model = plant.nominal_model()
     for q, dq in random_states(6, 1.4, seed=9):
         a = np.array([3.0, -2.0, 5.0])
-        f = model.drift(tuple(q), tuple(dq), SCALAR)
-        tau = model.input_for_accel(tuple(q), tuple(dq), tuple(a - np.array(f)), SCALAR)
+        f = model.drift(tuple(q), tuple(dq))
+        tau = model.input_for_accel(tuple(q), tuple(dq), tuple(a - np.array(f)))
         acc = plant.derivatives(0.0, (*q, *dq), tau)[3:]
         assert np.allclose(acc, a, rtol=1.0e-9, atol=1.0e-9)
     km, kmax = model.gain_bounds()

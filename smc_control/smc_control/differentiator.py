@@ -25,13 +25,11 @@ a next interval assumed equal to the current one.)
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
-from smc_control.kernels import levant2, levant2_rows
-from smc_plant_sim.backend import SCALAR, Ops
+from smc_control.kernels import levant
 
 __all__ = ["LAMBDAS", "LevantDifferentiator", "differentiator_gains"]
 
@@ -51,107 +49,62 @@ def differentiator_gains(order: int, lipschitz: Any, lambdas: tuple[float, ...] 
 
 
 class LevantDifferentiator:
-    """Order-``order`` differentiator of one signal (a float or a (B,) array).
+    """Order-``order`` differentiator of one signal: a float wrapper on the compiled step
+    :func:`smc_control.kernels.levant`, the one the laws' kernels run.
 
     lipschitz: L, the bound of |f^(order+1)| (unit of f per s^(order+1)).
     """
 
-    def __init__(self, order: int = 2, lipschitz: Any = 1.0, ops: Ops = SCALAR,
-                 lambdas: tuple[float, ...] | None = None) -> None:
+    def __init__(self, order: int = 2, lipschitz: float = 1.0, lambdas: tuple[float, ...] | None = None) -> None:
         if order not in LAMBDAS and lambdas is None:
             raise ValueError(f"differentiator order = {order}: accepted 1 to 5 (or give lambdas)")
         lam = lambdas if lambdas is not None else LAMBDAS[order]
         if len(lam) != order + 1:
             raise ValueError(f"differentiator order {order} needs {order + 1} lambdas, got {len(lam)}")
         self.order = order
-        self.ops = ops
         self.lambdas = tuple(lam)
+        self._st = np.zeros(7)  # z_0..z_5 and the started flag (the kernel's layout)
+        self._gains = np.zeros(6)
         self.lipschitz = lipschitz
-        self.z: list[Any] = [0.0] * (order + 1)
-        self.initialized = False
-        self._factorials = [1.0 / math.factorial(j) for j in range(order + 2)]
-        if order == 2:
-            self.update = self._update2  # type: ignore[method-assign]  # the same step, one call less
-
 
     @property
-    def lipschitz(self) -> Any:
+    def lipschitz(self) -> float:
         return self._lipschitz
 
     @lipschitz.setter
-    def lipschitz(self, value: Any) -> None:
-        n = self.order
+    def lipschitz(self, value: float) -> None:
         self._lipschitz = value
-        # gain of each correction term: lambda_(n-i) L^((i+1)/(n+1)), and its exponent
-        self._gains = differentiator_gains(n, value, self.lambdas)
-        self._powers = [(n - i) / (n + 1) for i in range(n + 1)]
+        self._gains[: self.order + 1] = differentiator_gains(self.order, value, self.lambdas)
 
-    def reset(self, value: Any, derivatives: tuple[Any, ...] = ()) -> None:
+    @property
+    def initialized(self) -> bool:
+        return bool(self._st[6] > 0.0)
+
+    @initialized.setter
+    def initialized(self, value: bool) -> None:
+        self._st[6] = float(value)
+
+    @property
+    def z(self) -> list[float]:
+        return self._st[: self.order + 1].tolist()
+
+    def reset(self, value: float, derivatives: tuple[float, ...] = ()) -> None:
         """Start at ``value`` with the given derivatives (zero where not given)."""
         z = [value, *list(derivatives)[: self.order]]
-        z += [0.0 * value] * (self.order + 1 - len(z))
-        self.z = z
-        self.initialized = True
+        self._st[:6] = 0.0
+        self._st[: len(z)] = z
+        self._st[6] = 1.0
 
-    def state(self) -> tuple[Any, ...]:
+    def state(self) -> tuple[float, ...]:
         return tuple(self.z)
 
-    def load_state(self, z: tuple[Any, ...]) -> None:
+    def load_state(self, z: tuple[float, ...]) -> None:
         if len(z) < 1:
             return
         self.reset(z[0], tuple(z[1:]))
 
-    def update(self, f: Any, dt_s: float) -> tuple[Any, ...]:
+    def update(self, f: float, dt_s: float) -> tuple[float, ...]:
         """Feed one sample of f taken ``dt_s`` after the previous one; return (z_0..z_n),
         the estimates of f and its derivatives at this sample's time."""
-        if not self.initialized:
-            self.reset(f)
-            return tuple(self.z)
-        return self._update_any(f, dt_s)  # order 2 objects step through _update2 instead (bound at init)
-
-    def _update_any(self, f: Any, dt_s: float) -> tuple[Any, ...]:
-        """The predict-correct step of the module docstring, for any order."""
-        ops = self.ops
-        z = self.z
-        n = self.order
-        fact = self._factorials
-        # predict: Taylor step of the chain of integrators over dt_s
-        pred = []
-        for i in range(n + 1):
-            acc = z[i]
-            h = dt_s
-            for j in range(1, n + 1 - i):
-                acc = acc + h * fact[j] * z[i + j]
-                h = h * dt_s
-            pred.append(acc)
-        # correct with the new sample
-        err = pred[0] - f
-        mag = abs(err)
-        sgn = ops.sign(err)
-        new = []
-        for i in range(n + 1):
-            p = self._powers[i]
-            corr = -self._gains[i] * (mag**p if p > 0.0 else 1.0) * sgn
-            new.append(pred[i] + dt_s * corr)
-        self.z = new
-        return tuple(new)
-
-    def _update2(self, f: Any, dt_s: float) -> tuple[Any, ...]:
-        """:meth:`_update_any` for order 2 (what every law runs), as the compiled kernel
-        :func:`smc_control.kernels.levant2` (with c = cbrt(err), |err|^(2/3) sign(err) = c |c| and
-        |err|^(1/3) sign(err) = c: one cube root instead of two powers). Equal to the general form to
-        rounding (tests/test_differentiator.py)."""
-        if not self.initialized:
-            self.reset(f)
-            return tuple(self.z)
-        z0, z1, z2 = self.z
-        g0, g1, g2 = self._gains
-        if self.ops.is_batch:
-            shape = np.shape(f) or np.shape(z0)
-            rows = [np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), shape))
-                    for v in (z0, z1, z2, f, g0, g1, g2)]
-            new: tuple[Any, ...] = levant2_rows(*rows[:4], float(dt_s), *rows[4:])
-        else:
-            new = levant2(z0, z1, z2, float(f), float(dt_s), g0, g1, g2)
-        self.z = list(new)
-        return new
+        levant(self._st, 0, self.order, float(f), float(dt_s), self._gains, 0)
+        return tuple(self.z)

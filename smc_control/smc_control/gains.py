@@ -40,7 +40,6 @@ from typing import Any
 
 from smc_control.laws.second_order import QuasiContinuousParams, SuperTwistingParams, TwistingParams
 from smc_msgs_py.schema import ParameterError, ParamSet
-from smc_plant_sim.backend import SCALAR
 from smc_plant_sim.plants.base import NominalModel
 
 __all__ = [
@@ -324,8 +323,8 @@ def _check_margin(margin: float) -> None:
 def _nominal_gain(model: NominalModel) -> float:
     zero = (0.0,) * model.n_joints
     one = (1.0,) + (0.0,) * (model.n_joints - 1)
-    per_accel = float(model.input_for_accel(zero, zero, one, SCALAR)[0]) - float(
-        model.input_for_accel(zero, zero, zero, SCALAR)[0]
+    per_accel = float(model.input_for_accel(zero, zero, one)[0]) - float(
+        model.input_for_accel(zero, zero, zero)[0]
     )
     if not per_accel > 0.0:
         raise ParameterError(f"egr_disturbance_bounds: the model's input per unit acceleration is {per_accel:g}")
@@ -340,7 +339,7 @@ def _drift_extremes(model: NominalModel, travel: Sequence[float], speed: float, 
     qs = _linspace(float(travel[0]), float(travel[1]), n)
     ws = _linspace(-abs(speed), abs(speed), n)
     rest = (0.0,) * (model.n_joints - 1)
-    table = [[float(model.drift((q, *rest), (w, *rest), SCALAR)[0]) for w in ws] for q in qs]
+    table = [[float(model.drift((q, *rest), (w, *rest))[0]) for w in ws] for q in qs]
     f_max = max(abs(v) for row in table for v in row)
     hq = qs[1] - qs[0]
     hw = ws[1] - ws[0]

@@ -28,39 +28,56 @@ import numpy as np
 from numba import njit, prange
 
 from smc_plant_sim.kernels import JIT, clip, egr_measure, egr_step, sign
+from smc_plant_sim.spherical_kernel import spherical_bias, spherical_inertia, spherical_solve
 
 __all__ = ["LP", "LS", "REACHING", "SURFACE_IDS", "egr_batch", "egr_closed_loop", "hand_over", "kernel_rows",
-           "law_step", "levant", "levant2", "levant2_rows", "reach", "sliding"]
+           "law_step", "law_steps", "levant", "levant2", "model_drift", "model_input", "reach",
+           "sliding"]
 
 SURFACE_IDS = {"s1": 0, "s2": 1}
-REACHING = {"first_order": 0, "twisting": 1, "super_twisting": 2, "quasi_continuous": 3}
+REACHING = {"first_order": 0, "twisting": 1, "super_twisting": 2, "quasi_continuous": 3,
+            "adaptive_super_twisting": 4, "adaptive_smc": 5, "constant": 6}
 """Reaching laws by name -> kernel id (:func:`reach`). Adding one: a branch in :func:`reach`, a line here."""
 SWITCHING_IDS = {"sign": 0, "sat": 1, "tanh": 2}
 ANTIWINDUP_IDS = {"clamp": 0, "seed": 1, "none": 2}
+MODEL_IDS = {"none": 0, "linear": 1, "spherical": 2}
+"""The nominal models a law kernel compensates (:func:`model_drift`, :func:`model_input`)."""
 _TINY = 1.0e-300
+MAX_SETS = 15
+"""Most membership functions of the adaptive SMC (its ``n_sets``)."""
 
 
-# layouts of a law's state vector (S_*) and parameter vector (P_*, built by ``Law.kernel_params``): module
-# constants, which numba freezes into the kernels; LS and LP name them for Python
-S_Z0, S_Z1, S_Z2, S_INIT, S_X, S_INC, S_OFFSET, S_U_PREV, S_TRANSFER, S_LOAD = range(10)
-(P_SURFACE, P_LAM, P_REACH, P_G1, P_G2, P_G3, P_DG0, P_DG1, P_DG2, P_HAS_MODEL, P_WN2, P_DAMP, P_OFF, P_GAIN, P_LO,
- P_HI, P_AW, P_TAU, P_RD2) = range(19)
+# layouts of a law's state vector, one row per joint (S_*), and of its parameter vector (P_*, built by
+# ``Law.kernel_params``): module constants, which numba freezes into the kernels; LS and LP name them for Python.
+# State: the differentiator z_0..z_5 and its started flag (levant), the integrator x and its last increment, the
+# transfer offset, the last command, a transfer pending (hand_over), an integrator load pending (warm start), the
+# adapted gain alpha (adaptive super-twisting), the adapted weights theta (adaptive SMC), then the period's scratch
+S_Z0, S_Z1, S_Z2, S_INIT, S_X, S_INC, S_OFFSET, S_U_PREV, S_TRANSFER, S_LOAD, S_ALPHA, S_THETA = (
+    0, 1, 2, 6, 7, 8, 9, 10, 11, 12, 13, 14)
+S_V, S_RATE, S_E, S_DE, S_R2, S_S, S_DS, S_GA, S_GB = range(S_THETA + MAX_SETS, S_THETA + MAX_SETS + 9)
+S_N = S_GB + 1
+(P_SURFACE, P_LAM, P_REACH, P_G1, P_G2, P_G3, P_ORDER, P_DG, P_MODEL, P_WN2, P_DAMP, P_OFF, P_GAIN, P_I_A, P_I_Z,
+ P_C_V, P_COS2, P_LO, P_HI, P_AW, P_TAU, P_RD2, P_A) = (0, 1, 2, 3, 4, 5, 6, 7, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22,
+                                                        23, 24, 25, 26, 27)
+P_N = P_A + 10
 
 
 class LS:
-    """Layout of a law's state vector."""
+    """Layout of a law's state vector (one row per joint)."""
 
-    Z0, Z1, Z2, INIT, X, INC, OFFSET, U_PREV, TRANSFER, LOAD = S_Z0, S_Z1, S_Z2, S_INIT, S_X, S_INC, S_OFFSET, \
-        S_U_PREV, S_TRANSFER, S_LOAD
-    N = 10
+    Z0, Z1, Z2, INIT, X, INC, OFFSET, U_PREV, TRANSFER, LOAD, ALPHA, THETA = (
+        S_Z0, S_Z1, S_Z2, S_INIT, S_X, S_INC, S_OFFSET, S_U_PREV, S_TRANSFER, S_LOAD, S_ALPHA, S_THETA)
+    N = S_N
 
 
 class LP:
-    """Layout of a law's parameter vector."""
+    """Layout of a law's parameter vector (``DG``: the differentiator's gains, six; ``A``: the adaptive laws' ten
+    constants, see :func:`reach` and :func:`adapt`)."""
 
-    (SURFACE, LAM, REACH, G1, G2, G3, DG0, DG1, DG2, HAS_MODEL, WN2, DAMP, OFF, GAIN, LO, HI, AW, TAU,
-     RD2) = range(19)
-    N = 19
+    (SURFACE, LAM, REACH, G1, G2, G3, ORDER, DG, MODEL, WN2, DAMP, OFF, GAIN, I_A, I_Z, C_V, COS2, LO, HI, AW, TAU, RD2,
+     A) = (P_SURFACE, P_LAM, P_REACH, P_G1, P_G2, P_G3, P_ORDER, P_DG, P_MODEL, P_WN2, P_DAMP, P_OFF, P_GAIN, P_I_A,
+           P_I_Z, P_C_V, P_COS2, P_LO, P_HI, P_AW, P_TAU, P_RD2, P_A)
+    N = P_N
 
 
 @njit(**JIT)
@@ -108,16 +125,6 @@ def levant(st: np.ndarray, i0: int, n: int, f: float, dt: float, p: np.ndarray, 
 
 
 @njit(**JIT)
-def levant2_rows(z0: np.ndarray, z1: np.ndarray, z2: np.ndarray, f: np.ndarray, dt: float, g0: np.ndarray,
-                 g1: np.ndarray, g2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`levant2` for every scenario of a batch ((B,) arrays)."""
-    n0, n1, n2 = np.empty_like(z0), np.empty_like(z0), np.empty_like(z0)
-    for b in range(z0.shape[0]):
-        n0[b], n1[b], n2[b] = levant2(z0[b], z1[b], z2[b], f[b], dt, g0[b], g1[b], g2[b])
-    return n0, n1, n2
-
-
-@njit(**JIT)
 def sliding(surface: int, lam: float, e: float, de: float, dde: float) -> tuple[float, float]:
     """(s, s') of the surface: 0 = s1 (s = e), 1 = s2 (s = de + lambda e)."""
     if surface == 1:
@@ -126,13 +133,31 @@ def sliding(surface: int, lam: float, e: float, de: float, dde: float) -> tuple[
 
 
 @njit(**JIT)
-def reach(law: int, g1: float, g2: float, g3: float, s: float, ds: float) -> tuple[float, float]:
-    """(v, rate): the reaching law's output and, for super-twisting, its integrator's rate.
+def _memberships(p: np.ndarray, s: float) -> tuple[float, float]:
+    """(s clipped to [-s_range, s_range], 1 / sum of the memberships) of the adaptive SMC's Gaussian sets."""
+    a = p[P_A:]
+    sc = clip(s, -a[2], a[2])
+    total = 0.0
+    for i in range(int(a[1])):
+        mu = math.exp(-((sc - (-a[2] + i * a[9])) * a[3]) ** 2)
+        total = mu if i == 0 else total + mu
+    return sc, 1.0 / total
+
+
+@njit(**JIT)
+def reach(st: np.ndarray, p: np.ndarray, s: float, ds: float) -> tuple[float, float]:
+    """(v, rate): the reaching law's output and, for super-twisting, its integrator's rate; the gains it reports go
+    to ``st[S_GA]``, ``st[S_GB]``. Gains g1, g2, g3 = ``p[P_G1:P_G3 + 1]``, the adaptive laws' constants ``p[P_A:]``.
 
     0 first-order: v = -K sw(s/phi) (g1 = K, g2 = 1/phi, g3 = 0 sign, 1 sat, 2 tanh);
     1 twisting: v = -r1 sign s - r2 sign s';  2 super-twisting: v = -k1 |s|^(1/2) sign s, rate -k2 sign s;
-    3 quasi-continuous: v = -alpha (s' + beta |s|^(1/2) sign s) / (|s'| + beta |s|^(1/2)).
+    3 quasi-continuous: v = -alpha (s' + beta |s|^(1/2) sign s) / (|s'| + beta |s|^(1/2));
+    4 adaptive super-twisting: 2 with k1 = alpha (state), k2 = 2 eps alpha + offset (A1, A2);
+    5 adaptive SMC: v = -k_s s - K - k_sw sat(s/phi), K = theta . zeta(s) (K sat(s/phi) in the magnitude reading);
+    6 constant: v = g1 (open loop).
     """
+    law = int(p[P_REACH])
+    g1, g2, g3 = p[P_G1], p[P_G2], p[P_G3]
     if law == 0:
         if g3 == 0.0:
             return -g1 * sign(s), 0.0
@@ -141,13 +166,57 @@ def reach(law: int, g1: float, g2: float, g3: float, s: float, ds: float) -> tup
         return -g1 * math.tanh(s * g2), 0.0
     if law == 1:
         return -g1 * sign(s) - g2 * sign(ds), 0.0
-    if law == 2:
+    if law in (2, 4):
+        if law == 4:
+            g1 = st[S_ALPHA]
+            g2 = p[P_A + 1] * g1 + p[P_A + 2]
+            st[S_GA], st[S_GB] = g1, g2
         sgn = sign(s)
         return -g1 * math.sqrt(abs(s)) * sgn, -g2 * sgn
+    if law == 5:
+        a = p[P_A:]
+        sc, inv = _memberships(p, s)
+        k = 0.0
+        for i in range(int(a[1])):
+            z = math.exp(-((sc - (-a[2] + i * a[9])) * a[3]) ** 2) * inv
+            k = z * st[S_THETA + i] if i == 0 else k + z * st[S_THETA + i]
+        sat = clip(s / a[7], -1.0, 1.0)
+        corr = k * sat if a[6] > 0.0 else k
+        st[S_GA] = k
+        return -a[0] * s - corr - a[8] * sat, 0.0
+    if law == 6:
+        return g1, 0.0
     root = g2 * math.sqrt(abs(s))
     num = ds + root * sign(s)
     den = abs(ds) + root
     return -g1 * num / (den if den > _TINY else _TINY), 0.0
+
+
+@njit(**JIT)
+def adapt(st: np.ndarray, p: np.ndarray, s: float, raw: float, dt: float) -> None:
+    """The adaptive laws' gains after the period's command (``raw``: before the clamp), explicit Euler.
+
+    4: alpha' = rate sign(|s| - mu) above alpha_m, eta at it (A0 rate, A3 alpha_m, A4 alpha_max, A5 mu, A6 eta),
+    frozen (no increase) while the command saturates when A7 > 0, alpha kept in [alpha_m, alpha_max];
+    5: theta_i' = gamma s zeta_i(s) (|s| in the magnitude reading, A6 > 0), frozen while the command saturates,
+    projected on [-theta_max, theta_max] ([0, theta_max]) (A4 gamma, A5 theta_max)."""
+    law = int(p[P_REACH])
+    a = p[P_A:]
+    lo, hi = p[P_LO], p[P_HI]
+    if law == 4:
+        alpha = st[S_ALPHA]
+        rate = a[0] * sign(abs(s) - a[5]) if alpha > a[3] else a[6]
+        if a[7] > 0.0 and (raw > hi or raw < lo) and rate > 0.0:
+            rate = 0.0
+        st[S_ALPHA] = clip(alpha + dt * rate, a[3], a[4])
+    elif law == 5:
+        magnitude = a[6] > 0.0
+        drive = (abs(s) if magnitude else s) if lo <= raw <= hi else 0.0 * s
+        th_lo = 0.0 if magnitude else -a[5]
+        sc, inv = _memberships(p, s)
+        for i in range(int(a[1])):
+            z = math.exp(-((sc - (-a[2] + i * a[9])) * a[3]) ** 2) * inv
+            st[S_THETA + i] = clip(st[S_THETA + i] + dt * a[4] * drive * z, th_lo, a[5])
 
 
 @njit(**JIT)
@@ -166,39 +235,44 @@ def hand_over(st: np.ndarray, i: int, raw: float, dt: float, lo: float, hi: floa
 
 
 @njit(**JIT)
-def law_step(st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: float,
-             dt: float) -> tuple[float, float, float, bool]:
-    """One control period of a single-joint law: ``st`` (LS layout) in place; returns (command, s, s', saturated)."""
-    if st[S_INIT] == 0.0:  # the differentiator starts at the first sample
-        z0, z1, z2 = q, 0.0 * q, 0.0 * q
-        st[S_INIT] = 1.0
-    else:
-        z0, z1, z2 = levant2(st[S_Z0], st[S_Z1], st[S_Z2], q, dt, p[P_DG0], p[P_DG1], p[P_DG2])
-    st[S_Z0], st[S_Z1], st[S_Z2] = z0, z1, z2
-    e, de, dde = z0 - r0, z1 - r1, z2 - r2
-    s2 = p[P_SURFACE] == 1.0
-    lam = p[P_LAM]
-    s, ds = sliding(int(p[P_SURFACE]), lam, e, de, dde)
+def _head(st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: float,
+          dt: float) -> tuple[float, float, float, float, float, float]:
+    """The differentiator on one joint's measured position and the sliding variable: (z0, z1, e, de, s, s')."""
+    levant(st, S_Z0, int(p[P_ORDER]), q, dt, p, P_DG)
+    z0, z1 = st[S_Z0], st[S_Z1]
+    e, de = z0 - r0, z1 - r1
+    s, ds = sliding(int(p[P_SURFACE]), p[P_LAM], e, de, st[S_Z2] - r2)
+    return z0, z1, e, de, s, ds
+
+
+@njit(**JIT)
+def _integrates(p: np.ndarray) -> bool:
+    """Whether the law has an integrator: super-twisting's w, or x of a law on du/dt on s2."""
     law = int(p[P_REACH])
-    v, rate = reach(law, p[P_G1], p[P_G2], p[P_G3], s, ds)
-    has_model = p[P_HAS_MODEL] > 0.0
-    gain = p[P_GAIN]
-    # model compensation: a_eq = -f(q, dq) + r'' (- lambda de on s2), mapped by G^-1 = 1/g
-    a_eq = 0.0
-    if has_model:
-        f = -p[P_WN2] * z0 - p[P_DAMP] * z1 - p[P_OFF]
-        a_eq = -f + r2
-        if s2:
-            a_eq = a_eq - lam * de
-    integrator = law == 2 or (p[P_RD2] > 0.0 and s2)
+    return law in (2, 4) or (p[P_RD2] > 0.0 and p[P_SURFACE] == 1.0)
+
+
+@njit(**JIT)
+def _to_map(p: np.ndarray, a_eq: float, v: float, rate: float) -> tuple[float, float]:
+    """The accelerations the model's G^-1 maps to (command base, integrator rate): with an integrator on u
+    (super-twisting) a_eq + v and its rate; on du/dt (twisting, quasi-continuous on s2) a_eq and v; without one
+    v + a_eq (a_eq = 0 without a model)."""
+    law = int(p[P_REACH])
+    if law in (2, 4):
+        return a_eq + v, rate
+    if _integrates(p):
+        return a_eq, v
+    return v + a_eq, 0.0
+
+
+@njit(**JIT)
+def _tail(st: np.ndarray, p: np.ndarray, s: float, base: float, rate: float, dt: float) -> tuple[float, float]:
+    """The integrator (or its load at a warm start: base + x is then the command handed over), the transfer offset,
+    the clamp, the anti-windup and the adaptation of one joint: (command, unsaturated total)."""
+    integrator = _integrates(p)
+    raw = base
     if integrator:
-        if law == 2:  # super-twisting acts on u: base = G^-1 (a_eq + v), the integrator takes -k2 sign s
-            base = (a_eq + v) / gain if has_model else v
-            rate = rate / gain if has_model else rate
-        else:  # twisting, quasi-continuous on s2 act on du/dt: x' = G^-1 v
-            base = a_eq / gain if has_model else 0.0
-            rate = v / gain if has_model else v
-        if st[S_LOAD] > 0.0:  # warm start: x makes base + x the command handed over
+        if st[S_LOAD] > 0.0:
             x = st[S_U_PREV] - base
             inc = 0.0 * x
             st[S_LOAD] = 0.0
@@ -207,10 +281,6 @@ def law_step(st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: 
             x = st[S_X] + inc
         st[S_X], st[S_INC] = x, inc
         raw = base + x
-    elif has_model:
-        raw = (v + a_eq) / gain
-    else:
-        raw = v
     lo, hi = p[P_LO], p[P_HI]
     cmd, total = hand_over(st, S_OFFSET, raw, dt, lo, hi, p[P_TAU])
     if integrator:  # anti-windup on the unsaturated command
@@ -222,8 +292,100 @@ def law_step(st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: 
             st[S_X] = clip(x, lo, hi)
         elif aw == 1.0 and (raw > hi or raw < lo):
             st[S_X] = x - inc - dt * raw
+    adapt(st, p, s, raw, dt)
     st[S_U_PREV] = cmd
-    return cmd, s, ds, (total < lo) or (total > hi)
+    return cmd, total
+
+
+@njit(**JIT)
+def law_step(st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: float,
+             dt: float) -> tuple[float, float, float, bool, float, float]:
+    """One control period of a single-joint law with a linear (or no) nominal model: ``st`` (LS layout) in place;
+    returns (command, s, s', saturated, and the two gains the law reports)."""
+    z0, z1, _e, de, s, ds = _head(st, p, q, r0, r1, r2, dt)
+    v, rate = reach(st, p, s, ds)
+    has_model = p[P_MODEL] > 0.0
+    a_eq = 0.0
+    if has_model:  # model compensation: a_eq = -f(q, dq) + r'' (- lambda de on s2), mapped by G^-1 = 1/g
+        f = -p[P_WN2] * z0 - p[P_DAMP] * z1 - p[P_OFF]
+        a_eq = -f + r2
+        if p[P_SURFACE] == 1.0:
+            a_eq = a_eq - p[P_LAM] * de
+    base, rate = _to_map(p, a_eq, v, rate)
+    if has_model:
+        base, rate = base / p[P_GAIN], rate / p[P_GAIN]
+    cmd, total = _tail(st, p, s, base, rate, dt)
+    return cmd, s, ds, (total < p[P_LO]) or (total > p[P_HI]), st[S_GA], st[S_GB]
+
+
+@njit(**JIT)
+def model_drift(p: np.ndarray, st: np.ndarray) -> tuple[float, float, float]:
+    """f(q, dq) of the nominal model q'' = f + G u at the joints' estimates (``st`` rows: z0, z1): linear per joint
+    (f_j = -w_n^2 q_j - d dq_j - c) or the spherical motor's -H^-1 (B.. + C.. + c_v dq); three components (the
+    unused ones 0)."""
+    n = st.shape[0]
+    if p[P_MODEL] == 2.0:
+        beta, da, db, dg = st[1, S_Z0], st[0, S_Z1], st[1, S_Z1], st[2, S_Z1]
+        i_a, i_z, c_v = p[P_I_A], p[P_I_Z], p[P_C_V]
+        ba, bb, bg = spherical_bias(beta, da, db, dg, i_a, i_z)
+        return spherical_solve(beta, -ba - c_v * da, -bb - c_v * db, -bg - c_v * dg, i_a, i_z, p[P_COS2])
+    f0 = f1 = f2 = 0.0
+    for j in range(n):
+        f = -p[P_WN2] * st[j, S_Z0] - p[P_DAMP] * st[j, S_Z1] - p[P_OFF]
+        if j == 0:
+            f0 = f
+        elif j == 1:
+            f1 = f
+        else:
+            f2 = f
+    return f0, f1, f2
+
+
+@njit(**JIT)
+def model_input(p: np.ndarray, st: np.ndarray, a0: float, a1: float, a2: float) -> tuple[float, float, float]:
+    """G^-1 a: the input giving the accelerations a (1/g per joint; the spherical motor's H(q) a)."""
+    if p[P_MODEL] == 2.0:
+        h11, h13, h22, h33 = spherical_inertia(st[1, S_Z0], p[P_I_A], p[P_I_Z])
+        return h11 * a0 + h13 * a2, h22 * a1, h13 * a0 + h33 * a2
+    g = p[P_GAIN]
+    return a0 / g, a1 / g, a2 / g
+
+
+@njit(**JIT)
+def law_steps(st: np.ndarray, p: np.ndarray, q: np.ndarray, ref: np.ndarray, dt: float, out: np.ndarray) -> None:
+    """One control period of a law on n joints (1 to 3) coupled through the nominal model: ``st`` (n, LS.N) in
+    place, ``q`` (n,) the controlled joints' measured positions, ``ref`` (n, 3) their r, r', r''; ``out`` (n, 6) per
+    joint as :func:`law_step` returns."""
+    n = st.shape[0]
+    for j in range(n):
+        row = st[j]
+        _z0, _z1, e, de, s, ds = _head(row, p, q[j], ref[j, 0], ref[j, 1], ref[j, 2], dt)
+        v, rate = reach(row, p, s, ds)
+        row[S_V], row[S_RATE], row[S_E], row[S_DE], row[S_S], row[S_DS] = v, rate, e, de, s, ds
+    has_model = p[P_MODEL] > 0.0
+    f = model_drift(p, st) if has_model else (0.0, 0.0, 0.0)
+    mb = [0.0, 0.0, 0.0]
+    mr = [0.0, 0.0, 0.0]
+    for j in range(n):
+        row = st[j]
+        a_eq = 0.0
+        if has_model:
+            a_eq = -f[j] + ref[j, 2]
+            if p[P_SURFACE] == 1.0:
+                a_eq = a_eq - p[P_LAM] * row[S_DE]
+        mb[j], mr[j] = _to_map(p, a_eq, row[S_V], row[S_RATE])
+    if has_model:
+        b0, b1, b2 = model_input(p, st, mb[0], mb[1], mb[2])
+        mb[0], mb[1], mb[2] = b0, b1, b2
+        if _integrates(p):
+            c0, c1, c2 = model_input(p, st, mr[0], mr[1], mr[2])
+            mr[0], mr[1], mr[2] = c0, c1, c2
+    for j in range(n):
+        row = st[j]
+        cmd, total = _tail(row, p, row[S_S], mb[j], mr[j], dt)
+        out[j, 0], out[j, 1], out[j, 2] = cmd, row[S_S], row[S_DS]
+        out[j, 3] = 1.0 if (total < p[P_LO]) or (total > p[P_HI]) else 0.0
+        out[j, 4], out[j, 5] = row[S_GA], row[S_GB]
 
 
 @njit(**JIT)
@@ -237,7 +399,7 @@ def egr_closed_loop(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray,
     for k in range(n):
         q = egr_measure(x, c)
         w = x[1]
-        cmd, s, _ds, _sat = law_step(st, p, q, ref[k, 0], ref[k, 1], ref[k, 2], dt)
+        cmd, s, _ds, _sat, _ga, _gb = law_step(st, p, q, ref[k, 0], ref[k, 1], ref[k, 2], dt)
         applied = held if delay else cmd
         out[k, 0], out[k, 1], out[k, 2], out[k, 3] = q, w, applied, s
         if k < n - 1:
@@ -266,4 +428,7 @@ def kernel_rows(cols: dict[int, Any], width: int, batch: int | None) -> np.ndarr
 
 # loaded (or compiled) at import, as smc_plant_sim.kernels does
 levant2(0.0, 0.0, 0.0, 0.0, 1.0e-3, 1.0, 1.0, 1.0)
-law_step(np.zeros(LS.N), np.eye(1, LP.N, LP.GAIN)[0] + np.eye(1, LP.N, LP.TAU)[0], 0.0, 0.0, 0.0, 0.0, 1.0e-3)
+_P0 = np.zeros(LP.N)
+_P0[LP.GAIN] = _P0[LP.TAU] = 1.0
+_P0[LP.ORDER] = 2.0
+law_step(np.zeros(LS.N), _P0, 0.0, 0.0, 0.0, 0.0, 1.0e-3)

@@ -119,8 +119,7 @@ def command_converter(plant: Plant, law: Law) -> Any:
     model = plant.nominal_model(input_mode=plant.input_mode)
 
     def convert(command: tuple[Any, ...], law: Law = law) -> tuple[Any, ...]:
-        dq = tuple(d.z[1] for d in law.diffs)
-        return tuple(model.torque_to_input(command, dq, law.ops))
+        return tuple(model.torque_to_input(command, law.velocity_estimate()))
 
     return convert
 
@@ -194,7 +193,8 @@ def _kernel_loop(plant: Plant, law: Law, trajectory: Trajectory, latency_s: floa
         return None
     if law.context.output_mode != plant.input_mode or np.ndim(trajectory.sample(0.0)[0][0]) != 0:
         return None
-    p = law.kernel_params()
+    loop_params = getattr(law, "loop_params", None)
+    p = None if loop_params is None else loop_params()
     return None if p is None else (constants, p)
 
 

@@ -15,7 +15,8 @@ from numba import njit
 
 from smc_plant_sim.kernels import JIT, clip
 
-__all__ = ["SPHERICAL_NC", "spherical_derivatives", "spherical_step", "spherical_step_rows"]
+__all__ = ["SPHERICAL_NC", "spherical_bias", "spherical_derivatives", "spherical_inertia", "spherical_solve",
+           "spherical_step", "spherical_step_rows"]
 
 (C_N, C_H, C_I_A, C_I_Z, C_C_V, C_UMAX, C_BMAX, C_COS2_FLOOR, C_DIST, C_DIST_A, C_DIST_W, C_LOAD_A, C_LOAD_B,
  C_LOAD_G) = range(14)
@@ -25,32 +26,51 @@ _THIRD, _TWO_THIRDS = _TWO_PI * 1 / 3.0, _TWO_PI * 2 / 3.0  # the phases 2 pi j 
 
 
 @njit(**JIT)
+def spherical_bias(beta: float, da: float, db: float, dg: float, i_a: float, i_z: float) -> tuple[float, float, float]:
+    """B(q) [a'b', a'g', b'g'] + C(q) [a'^2, b'^2, g'^2]: the Coriolis and centrifugal torques (N m)."""
+    s = math.sin(beta)
+    co = math.cos(beta)
+    sc = s * co
+    izc = i_z * co
+    return (2.0 * (i_z - i_a) * sc * da * db + izc * db * dg, -izc * da * dg + (i_a - i_z) * sc * da * da,
+            izc * da * db)
+
+
+@njit(**JIT)
+def spherical_solve(beta: float, ra: float, rb: float, rg: float, i_a: float, i_z: float,
+                    floor: float) -> tuple[float, float, float]:
+    """H(beta)^-1 r in closed form, cos^2 beta floored at ``floor`` (> 0)."""
+    s = math.sin(beta)
+    co = math.cos(beta)
+    c2 = co * co
+    c2 = c2 if c2 > floor else floor
+    acc_a = (ra - s * rg) / (i_a * c2)
+    return acc_a, rb / i_a, rg / i_z - s * acc_a
+
+
+@njit(**JIT)
+def spherical_inertia(beta: float, i_a: float, i_z: float) -> tuple[float, float, float, float]:
+    """The distinct entries (H11, H13 = H31, H22, H33) of the symmetric H(beta) (kg m^2); the others are zero."""
+    s = math.sin(beta)
+    c = math.cos(beta)
+    return i_a * c * c + i_z * s * s, i_z * s, i_a + 0.0 * s, i_z + 0.0 * s
+
+
+@njit(**JIT)
 def spherical_derivatives(t: float, beta: float, da: float, db: float, dg: float, ua: float, ub: float, ug: float,
                           c: np.ndarray) -> tuple[float, float, float]:
     """(alpha'', beta'', gamma'') at (t, beta, q') with torques u (N m, not clamped here): H^-1 (u - B.. - C.. - c_v q'
     + tau_d), H solved in closed form with cos^2 beta floored."""
     i_a, i_z, c_v = c[C_I_A], c[C_I_Z], c[C_C_V]
-    s = math.sin(beta)
-    co = math.cos(beta)
-    sc = s * co
-    izc = i_z * co
-    ba = 2.0 * (i_z - i_a) * sc * da * db + izc * db * dg
-    bb = -izc * da * dg + (i_a - i_z) * sc * da * da
-    bg = izc * da * db
+    ba, bb, bg = spherical_bias(beta, da, db, dg, i_a, i_z)
     la, lb, lg = c[C_LOAD_A], c[C_LOAD_B], c[C_LOAD_G]
     if c[C_DIST] > 0.0:
         a, w = c[C_DIST_A], c[C_DIST_W]
         la = a * math.sin(w * t + 0.0) + la
         lb = a * math.sin(w * t + _THIRD) + lb
         lg = a * math.sin(w * t + _TWO_THIRDS) + lg
-    ra = ua - ba - c_v * da + la
-    rb = ub - bb - c_v * db + lb
-    rg = ug - bg - c_v * dg + lg
-    c2 = co * co
-    floor = c[C_COS2_FLOOR]
-    c2 = c2 if c2 > floor else floor
-    acc_a = (ra - s * rg) / (i_a * c2)
-    return acc_a, rb / i_a, rg / i_z - s * acc_a
+    return spherical_solve(beta, ua - ba - c_v * da + la, ub - bb - c_v * db + lb, ug - bg - c_v * dg + lg, i_a, i_z,
+                           c[C_COS2_FLOOR])
 
 
 @njit(**JIT)

@@ -36,12 +36,15 @@ same on torque and voltage plants); gamma in 1/s per unit of S (S in rad/s).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
-from smc_control.laws.base import Law, LawContext, StepData
+import numpy as np
+
+from smc_control.kernels import LS, MAX_SETS
+from smc_control.laws.second_order import SlidingModeLaw
 from smc_msgs_py.schema import ParameterError, ParamSet, param
-from smc_plant_sim.plants.base import Vector
 
 __all__ = ["AdaptiveSmc", "AdaptiveSmcParams", "membership_centres"]
 
@@ -71,89 +74,47 @@ def membership_centres(n_sets: int, s_range: float) -> tuple[list[float], float]
     return [-s_range + i * spacing for i in range(n_sets)], spacing
 
 
-class AdaptiveSmc(Law):
+class AdaptiveSmc(SlidingModeLaw):
     """Seed 000's adaptive SMC: equivalent control from the nominal model, fuzzy-scheduled gain."""
 
     name = "adaptive_smc"
+    reaching = "adaptive_smc"
     params_type = AdaptiveSmcParams
     params: AdaptiveSmcParams
     needs_model = True
     surfaces = ("s2",)
-
-    def __init__(self, params: ParamSet | None = None, *, context: LawContext, batch: int | None = None) -> None:
-        super().__init__(params, context=context, batch=batch)
-        self._set_sets()
+    reported = ("K",)
 
     def set_params(self, params: ParamSet) -> None:
         old_n = self.params.n_sets
         super().set_params(params)
-        self._set_sets()
         if self.params.n_sets != old_n:
-            self._reset_law()
+            self._reset_states()
 
-    def _set_sets(self) -> None:
+    def adaptive_constants(self) -> tuple[Any, ...]:
         p = self.params
         if not isinstance(p.s_range, float):
             raise ParameterError("adaptive_smc: s_range must be one value for the whole batch")
-        self._centres, sigma = membership_centres(p.n_sets, p.s_range)
-        self._inv_sigma = 1.0 / sigma
+        _centres, sigma = membership_centres(p.n_sets, p.s_range)
+        return (p.k_s_per_s, p.n_sets, p.s_range, 1.0 / sigma, p.gamma, p.theta_max,
+                float(p.adaptation == "magnitude"), p.boundary_width, p.k_switch, sigma)
 
-    def _reset_law(self) -> None:
+    def _reset_states(self) -> None:
         p = self.params
-        self.theta: list[list[Any]] = [[self.ops.full(p.theta0) for _ in range(p.n_sets)]
-                                       for _ in range(self.context.n_joints)]
-        self._zeta: list[list[Any]] = []
+        self._st[..., LS.THETA:LS.THETA + MAX_SETS] = 0.0
+        theta0 = np.asarray(p.theta0)[..., None, None] if self.batch else p.theta0
+        self._st[..., LS.THETA:LS.THETA + p.n_sets] = theta0
 
-    def memberships(self, s: Any) -> list[Any]:
+    @property
+    def theta(self) -> list[list[Any]]:
+        """The adapted weights theta_i per joint."""
+        return [[self._state(j, LS.THETA + i) for i in range(self.params.n_sets)]
+                for j in range(self.context.n_joints)]
+
+    def memberships(self, s: float) -> list[float]:
         """zeta(S): the normalised memberships of S (they sum to 1)."""
-        ops = self.ops
-        sr = self.params.s_range
-        sc = ops.clip(s, -sr, sr)
-        w = self._inv_sigma
-        mu = [ops.exp(-((sc - c) * w) ** 2) for c in self._centres]
-        total = mu[0]
-        for m in mu[1:]:
-            total = total + m
-        inv = 1.0 / total
-        return [m * inv for m in mu]
-
-    def _control(self, data: StepData) -> tuple[Vector, dict[str, Vector]]:
-        ops = self.ops
         p = self.params
-        model = self.context.model
-        assert model is not None
-        lam = self.context.config.lambda_per_s
-        magnitude = p.adaptation == "magnitude"
-        drift = model.drift(data.q, data.dq, ops)
-        accel, gains, zetas = [], [], []
-        for j in range(self.context.n_joints):
-            s = data.s[j]
-            zeta = self.memberships(s)
-            k = zeta[0] * self.theta[j][0]
-            for z, th in zip(zeta[1:], self.theta[j][1:], strict=True):
-                k = k + z * th
-            sat = ops.clip(s / p.boundary_width, -1.0, 1.0)
-            corr = k * sat if magnitude else k
-            r2 = data.ref[j][2] if len(data.ref[j]) > 2 else 0.0
-            a = r2 - lam * data.de[j] - p.k_s_per_s * s - corr - p.k_switch * sat
-            accel.append(a - drift[j])
-            gains.append(k)
-            zetas.append(zeta)
-        self._zeta = zetas
-        u = model.input_for_accel(data.q, data.dq, tuple(accel), ops)
-        return tuple(u), {"K": tuple(gains)}
-
-    def _after_saturation(self, data: StepData, raw: Vector, command: Vector) -> None:
-        ops = self.ops
-        p = self.params
-        dt = data.dt_s
-        magnitude = p.adaptation == "magnitude"
-        lo = 0.0 if magnitude else -p.theta_max
-        u_lo, u_hi = self.context.u_min, self.context.u_max
-        for j, zeta in enumerate(self._zeta):
-            s = data.s[j]
-            free = (raw[j] >= u_lo) & (raw[j] <= u_hi)
-            s_val: Any = s
-            drive: Any = ops.where(free, abs(s_val) if magnitude else s_val, 0.0 * s_val)
-            self.theta[j] = [ops.clip(th + dt * p.gamma * drive * z, lo, p.theta_max)
-                             for th, z in zip(self.theta[j], zeta, strict=True)]
+        centres, sigma = membership_centres(p.n_sets, p.s_range)
+        sc = min(max(s, -p.s_range), p.s_range)
+        mu = [math.exp(-((sc - c) / sigma) ** 2) for c in centres]
+        return [m / sum(mu) for m in mu]

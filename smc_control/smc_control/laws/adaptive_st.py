@@ -34,11 +34,11 @@ in (rad/s^2)/(rad/s)^(1/2) and beta in rad/s^3; without a model in command units
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 
-from smc_control.laws.base import StepData
+from smc_control.kernels import LS
 from smc_control.laws.second_order import ANTIWINDUP_MODES, SuperTwisting
 from smc_msgs_py.schema import ParameterError, ParamSet, param
 from smc_plant_sim.plants.base import Vector
@@ -87,52 +87,33 @@ class AdaptiveSuperTwisting(SuperTwisting):
     """Super-twisting on s2 with the gains adapted as Shtessel, Taleb and Plestan (2012)."""
 
     name = "adaptive_super_twisting"
-    reaching: ClassVar[str | None] = None  # its gains adapt: no kernel yet (the object path)
+    reaching = "adaptive_super_twisting"
     params_type = AdaptiveSuperTwistingParams  # type: ignore[assignment]
     params: AdaptiveSuperTwistingParams  # type: ignore[assignment]
-    _alpha: list[Any]
+    reported = ("alpha", "beta")
 
-    def _configure(self) -> None:
+    def reaching_gains(self) -> tuple[Any, Any, Any]:
+        return 0.0, 0.0, 0.0
+
+    def reported_gains(self) -> dict[str, Any]:
+        return {}
+
+    def adaptive_constants(self) -> tuple[Any, ...]:
         p = self.params
-        self._rate = p.omega1 * (p.gamma1 / 2.0) ** 0.5
-        self._beta_offset = p.beta_lambda + 4.0 * p.eps**2 if p.beta_rule == "paper" else 0.0
-        self._two_eps = 2.0 * p.eps
-        # a gain change keeps alpha, brought into the new bounds
-        self._alpha = [self.ops.clip(a, p.alpha_min, p.alpha_max) for a in self._alpha]
-        self._set_gains()
+        offset = p.beta_lambda + 4.0 * p.eps**2 if p.beta_rule == "paper" else 0.0
+        return (p.omega1 * (p.gamma1 / 2.0) ** 0.5, 2.0 * p.eps, offset, p.alpha_min, p.alpha_max, p.mu, p.eta,
+                float(p.freeze_when_saturated))
 
-    def _reset_law(self) -> None:
-        super()._reset_law()
-        self._alpha = [self.ops.full(self.params.alpha0) for _ in range(self.context.n_joints)]
+    def _reset_states(self) -> None:
+        self._st[..., LS.ALPHA] = np.asarray(self.params.alpha0)[..., None] if self.batch else self.params.alpha0
 
-    def reset(self) -> None:
-        super().reset()
-        if hasattr(self, "_two_eps"):
-            self._set_gains()
-
-    def _set_gains(self) -> None:
-        self._k1 = list(self._alpha)
-        self._k2 = [self._two_eps * a + self._beta_offset for a in self._alpha]
+    def set_params(self, params: ParamSet) -> None:
+        super().set_params(params)
+        p = self.params  # a gain change keeps alpha, brought into the new bounds
+        lo, hi = (np.asarray(v)[..., None] if self.batch else v for v in (p.alpha_min, p.alpha_max))
+        self._st[..., LS.ALPHA] = np.minimum(np.maximum(self._st[..., LS.ALPHA], lo), hi)
 
     @property
     def alpha(self) -> Vector:
         """The adapted alpha per joint."""
-        return tuple(self._alpha)
-
-    def _report(self) -> dict[str, Vector]:
-        return {"alpha": tuple(self._k1), "beta": tuple(self._k2)}
-
-    def _after_saturation(self, data: StepData, raw: Vector, command: Vector) -> None:
-        super()._after_saturation(data, raw, command)
-        ops: Any = self.ops  # floats or (B,) arrays: numpy's overloads do not type-check on the union
-        p = self.params
-        dt = data.dt_s
-        lo, hi = self._lo, self._hi
-        for j in self._joint_range:
-            a = self._alpha[j]
-            rate = ops.where(a > p.alpha_min, self._rate * ops.sign(abs(data.s[j]) - p.mu), p.eta)
-            if p.freeze_when_saturated:
-                u = raw[j]
-                rate = ops.where(((u > hi) | (u < lo)) & (rate > 0.0), 0.0, rate)
-            self._alpha[j] = ops.clip(a + dt * rate, p.alpha_min, p.alpha_max)
-        self._set_gains()
+        return tuple(self._state(j, LS.ALPHA) for j in range(self.context.n_joints))

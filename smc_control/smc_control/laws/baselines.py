@@ -24,17 +24,16 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numba import njit
 
-from smc_control.differentiator import differentiator_gains
 from smc_control.kernels import SURFACE_IDS, hand_over, kernel_rows, levant, sliding
-from smc_control.laws.base import Law, LawContext, LawOutput, StepData
-from smc_control.laws.pbsmc import SeaEstimatorParams, SeaLaw, _at
+from smc_control.laws.base import Law, LawContext, LawOutput, at, check_period, padded
+from smc_control.laws.pbsmc import SeaEstimatorParams, SeaLaw
+from smc_control.laws.second_order import SlidingModeLaw
 from smc_msgs_py.schema import ParameterError, ParamSet, param
 from smc_plant_sim.kernels import JIT, clip
 from smc_plant_sim.plants.base import Vector
@@ -111,6 +110,7 @@ class Pid(Law):
     name = "pid"
     params_type = PidParams
     params: PidParams
+    transfer_column = I_OFFSET
 
     def __init__(self, params: ParamSet | None = None, *, context: LawContext, batch: int | None = None) -> None:
         self._coupled: int | None = None
@@ -124,12 +124,11 @@ class Pid(Law):
     def _kernel_params(self) -> np.ndarray:
         p = self.params
         cfg = self.context.config
-        order = max(cfg.diff_order, 2)
-        cols: dict[int, Any] = {K_ORDER: order, K_SURFACE: SURFACE_IDS[cfg.surface], K_LAM: cfg.lambda_per_s,
+        cols: dict[int, Any] = {K_ORDER: self.diff_order, K_SURFACE: SURFACE_IDS[cfg.surface], K_LAM: cfg.lambda_per_s,
                                 K_KP: p.kp, K_KI: p.ki, K_KD: p.kd, K_KV: p.kv, K_AW: _PID_ANTIWINDUP[p.antiwindup],
                                 K_TT: p.tracking_time_s, K_LIMIT: p.integral_limit, K_LO: self.context.u_min,
                                 K_HI: self.context.u_max, K_TAU: cfg.transfer_tau_s}
-        cols.update({K_DG + i: g for i, g in enumerate(differentiator_gains(order, cfg.diff_lipschitz))})
+        cols.update({K_DG + i: g for i, g in enumerate(self.diff_gains)})
         return kernel_rows(cols, PID_NK, self.batch)
 
     def reset(self) -> None:
@@ -139,40 +138,18 @@ class Pid(Law):
     @property
     def integral(self) -> tuple[Any, ...]:
         """The integral terms I_j (command units)."""
-        return tuple(self._column(j, I_INTEGRAL) for j in range(self.context.n_joints))
-
-    def _column(self, j: int, i: int) -> Any:
-        return float(self._st[j, i]) if self.batch is None else self._st[:, j, i].copy()
-
-    def export_estimates(self) -> list[tuple[Any, ...]]:
-        order = max(self.context.config.diff_order, 2)
-        return [tuple(self._column(j, I_Z + i) for i in range(order + 1)) for j in range(self.context.n_joints)]
-
-    def warm_start(self, command: Vector, estimates: list[tuple[Any, ...]] | None = None) -> None:
-        st = self._st
-        n = self.context.n_joints
-        if estimates is not None:
-            if len(estimates) != n:
-                raise ValueError(f"law {self.name}: {len(estimates)} differentiator states for {n} joints")
-            for j, z in enumerate(estimates):
-                for i, value in enumerate(z[:6]):
-                    st[..., j, I_Z + i] = value
-                st[..., j, I_Z + 6] = 1.0
-        for j in range(n):
-            st[..., j, I_OFFSET + 1] = command[j]
-            st[..., j, I_OFFSET + 2] = 1.0
+        return tuple(self._state(j, I_INTEGRAL) for j in range(self.context.n_joints))
 
     def step(self, t_s: float, position: Vector, reference: tuple[tuple[Any, ...], ...], dt_s: float) -> LawOutput:
         """As :meth:`Law.step`; a non-controlled joint in ``position`` gets the kv damping."""
-        if not dt_s > 0.0 or dt_s == math.inf:
-            raise ValueError(f"dt_s = {dt_s!r}: the control period must be positive and finite")
+        check_period(dt_s)
         joints = self.context.joints or ()
         if self._coupled is None and self.params.kv != 0.0:
             free = [i for i in range(len(position)) if i not in joints]
             self._coupled = free[0] if free else None
         c = self._coupled
         n = len(joints)
-        refs = [[r[i] if len(r) > i else 0.0 for i in range(3)] for r in reference]
+        refs = padded(reference, 3)
         if self.batch is None:
             st, p = self._st, self._p
             v_c = 0.0
@@ -189,7 +166,7 @@ class Pid(Law):
                 if c is not None:
                     levant(st[n], I_Z, int(p[K_ORDER]), float(np.asarray(position[c])[b]), dt_s, p, K_DG)
                     v_c = st[n, I_Z + 1]
-                per.append([pid_step(st[j], p, *_at((position[joints[j]], *refs[j]), b), v_c, c is not None, dt_s)
+                per.append([pid_step(st[j], p, *at((position[joints[j]], *refs[j]), b), v_c, c is not None, dt_s)
                             for j in range(n)])
             rows = [tuple(np.array(col) for col in zip(*(scen[j] for scen in per), strict=True)) for j in range(n)]
         cmd, s, ds, sat, integral = (tuple(col) for col in zip(*rows, strict=True))
@@ -258,12 +235,14 @@ class ConstantParams(ParamSet):
     u: float = param(0.0, lo=-1.0e6, hi=1.0e6, unit="cmd", doc="command on every controlled joint (V or N m)")
 
 
-class Constant(Law):
-    """Open-loop constant command u (identification and tests); saturated by the base."""
+class Constant(SlidingModeLaw):
+    """Open-loop constant command u (identification and tests); saturated like every law's."""
 
     name = "constant"
+    reaching = "constant"
+    uses_model = False
     params_type = ConstantParams
     params: ConstantParams
 
-    def _control(self, data: StepData) -> tuple[Vector, dict[str, Vector]]:
-        return tuple(self.params.u + 0.0 * e for e in data.e), {}
+    def reaching_gains(self) -> tuple[Any, Any, Any]:
+        return self.params.u, 0.0, 0.0

@@ -22,13 +22,11 @@ linear feedback -K s / phi, so the steady |s| is about phi d / K for a disturban
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any
 
 from smc_control.kernels import SWITCHING_IDS
-from smc_control.laws.base import StepData
 from smc_control.laws.second_order import SlidingModeLaw
 from smc_msgs_py.schema import ParamSet, param
-from smc_plant_sim.plants.base import Vector
 
 __all__ = ["SWITCHING", "FirstOrderSmc", "FirstOrderSmcParams"]
 
@@ -54,33 +52,14 @@ class FirstOrderSmc(SlidingModeLaw):
     """First-order sliding mode ``smc``: u = u_eq - G^-1 K sw(s / phi) on s2."""
 
     name = "smc"
-    reaching: ClassVar[str | None] = "first_order"
+    reaching = "first_order"
     params_type = FirstOrderSmcParams
     surfaces = ("s2",)
     params: FirstOrderSmcParams
 
-    def _configure(self) -> None:
-        p = self.params
-        self._k = p.gain
-        self._inv_phi = 1.0 / p.boundary_layer
-        self._mode = p.switching
-        n = self.context.n_joints
-        self._gains = {"gain": (p.gain,) * n, "boundary_layer": (p.boundary_layer,) * n}
-
     def reaching_gains(self) -> tuple[Any, Any, Any]:
-        return self._k, self._inv_phi, SWITCHING_IDS[self._mode]
+        p = self.params
+        return p.gain, 1.0 / p.boundary_layer, SWITCHING_IDS[p.switching]
 
-    def _switch(self, s: Any) -> Any:
-        ops = self.ops
-        if self._mode == "sign":
-            return ops.sign(s)
-        if self._mode == "sat":
-            return ops.clip(s * self._inv_phi, -1.0, 1.0)
-        return ops.tanh(s * self._inv_phi)
-
-    def _control(self, data: StepData) -> tuple[Vector, dict[str, Vector]]:
-        v = [-self._k * self._switch(data.s[j]) for j in self._joint_range]
-        if self.context.model is not None:
-            a_eq = self._equivalent_accel(data)
-            return self._to_input(data, [a_eq[j] + v[j] for j in self._joint_range]), self._gains
-        return tuple(v), self._gains
+    def reported_gains(self) -> dict[str, Any]:
+        return {"gain": self.params.gain, "boundary_layer": self.params.boundary_layer}

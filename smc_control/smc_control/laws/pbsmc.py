@@ -45,7 +45,7 @@ from numba import njit
 
 from smc_control.differentiator import differentiator_gains
 from smc_control.kernels import hand_over, kernel_rows, levant
-from smc_control.laws.base import Law, LawContext, LawOutput
+from smc_control.laws.base import Law, LawContext, LawOutput, at, check_period, padded
 from smc_msgs_py.schema import ParameterError, ParamSet, param
 from smc_plant_sim.kernels import JIT, sign
 from smc_plant_sim.plants.base import Vector
@@ -167,6 +167,7 @@ class SeaLaw(Law):
 
     needs_model = True
     model: SeaNominalModel
+    transfer_column = S_OFFSET
     law_id: ClassVar[int]
     reported: ClassVar[tuple[str, ...]]
     """Names of the signals the kernel reports (its last five outputs, in order)."""
@@ -193,70 +194,55 @@ class SeaLaw(Law):
         cfg = self.context.config
         m = self.model
         w = p.observer_bandwidth_rad_s
-        cols: dict[int, Any] = {Q_LAW: self.law_id, Q_NL: self._orders()[0], Q_NM: p.motor_diff_order,
+        cols: dict[int, Any] = {Q_LAW: self.law_id, Q_NL: self.diff_order, Q_NM: p.motor_diff_order,
                                 Q_OBS: float(p.velocity_source == "observer"), Q_L1: 3.0 * w, Q_L2: 3.0 * w * w,
                                 Q_L3: w * w * w, Q_AL1: m.a_l1, Q_AL2: m.a_l2, Q_AL3: m.a_l3, Q_AM1: m.a_m1,
                                 Q_AM2: m.a_m2, Q_AM3: m.a_m3, Q_LO: self.context.u_min, Q_HI: self.context.u_max,
                                 Q_TAU: cfg.transfer_tau_s}
-        for first, order, lipschitz in ((Q_GL, self._orders()[0], cfg.diff_lipschitz),
-                                        (Q_GM, p.motor_diff_order, p.motor_diff_lipschitz)):
-            for i, g in enumerate(differentiator_gains(order, lipschitz)):
-                cols[first + i] = g
+        cols.update({Q_GL + i: g for i, g in enumerate(self.diff_gains)})
+        cols.update({Q_GM + i: g for i, g in enumerate(differentiator_gains(p.motor_diff_order,
+                                                                              p.motor_diff_lipschitz))})
         cols.update({Q_K + i: v for i, v in self._gains().items()})
         return kernel_rows(cols, SEA_NQ, self.batch)
 
     def _orders(self) -> tuple[int, int]:
         """The orders of the load and motor differentiators."""
-        return max(self.context.config.diff_order, 2), self.params.motor_diff_order  # type: ignore[attr-defined]
+        return self.diff_order, self.params.motor_diff_order  # type: ignore[attr-defined]
 
     def reset(self) -> None:
-        self._st = np.zeros(SEA_NS if self.batch is None else (self.batch, SEA_NS))
+        self._st = np.zeros((1, SEA_NS) if self.batch is None else (self.batch, 1, SEA_NS))
 
     def export_estimates(self) -> list[tuple[Any, ...]]:
         """The load and motor differentiators' states (z_0..z_order each)."""
-        return [tuple(_column(self._st, first + i, self.batch) for i in range(order + 1))
+        return [tuple(self._state(0, first + i) for i in range(order + 1))
                 for first, order in zip((S_ZL, S_ZM), self._orders(), strict=True)]
 
-    def warm_start(self, command: Vector, estimates: list[tuple[Any, ...]] | None = None) -> None:
-        """Start from the command in force (a decaying offset makes the first command equal to it) and, when given,
-        the load's (and the motor's) differentiator states."""
-        st = self._st
-        if estimates is not None and len(estimates) in (1, 2):
-            for first, order, z in zip((S_ZL, S_ZM), self._orders(), estimates, strict=False):
-                for i in range(order + 1):
-                    st[..., first + i] = z[i] if i < len(z) else 0.0
-                st[..., first + 6] = 1.0
-        st[..., S_U_PREV] = command[0]
-        st[..., S_TRANSFER] = 1.0
+    def load_estimates(self, estimates: list[tuple[Any, ...]]) -> None:
+        """The load's (and, when given, the motor's) differentiator states; other counts are ignored."""
+        if len(estimates) not in (1, 2):
+            return
+        for first, z in zip((S_ZL, S_ZM), estimates, strict=False):
+            for i in range(6):
+                self._st[..., 0, first + i] = z[i] if i < len(z) else 0.0
+            self._st[..., 0, first + 6] = 1.0
 
     def step(self, t_s: float, position: Vector, reference: tuple[tuple[Any, ...], ...], dt_s: float) -> LawOutput:
         """``position`` = (theta_l, theta_m) in rad; ``reference[0]`` = (x1d and 3 or 4 derivatives)."""
         mi: int = self.params.motor_index  # type: ignore[attr-defined]
         if len(position) <= mi:
             raise ValueError(f"law {self.name}: position needs (theta_l, theta_m), got {len(position)} component(s)")
-        if not dt_s > 0.0 or dt_s == math.inf:
-            raise ValueError(f"dt_s = {dt_s!r}: the control period must be positive and finite")
-        r = reference[0]
-        nr = len(r)
-        ref = [r[i] if nr > i else 0.0 for i in range(5)]
+        check_period(dt_s)
+        nr = len(reference[0])
+        ref = padded(reference, 5)[0]
         y_l, y_m = position[self._joint0], position[mi]
         if self.batch is None:
-            out: Any = sea_law_step(self._st, self._p, float(y_l), float(y_m), *ref, nr, dt_s)
+            out: Any = sea_law_step(self._st[0], self._p, float(y_l), float(y_m), *ref, nr, dt_s)
         else:
-            rows = [sea_law_step(self._st[b], self._p[b], *_at((y_l, y_m, *ref), b), nr, dt_s)
+            rows = [sea_law_step(self._st[b, 0], self._p[b], *at((y_l, y_m, *ref), b), nr, dt_s)
                     for b in range(self.batch)]
             out = [np.array(c) for c in zip(*rows, strict=True)]
         gains = {name: (value,) for name, value in zip(self.reported, out[4:], strict=False)}
         return LawOutput((out[0],), (out[1],), (out[2],), (out[3],), gains)
-
-
-def _column(st: np.ndarray, i: int, batch: int | None) -> Any:
-    return float(st[i]) if batch is None else st[:, i].copy()
-
-
-def _at(values: tuple[Any, ...], b: int) -> list[float]:
-    """Scenario ``b``'s floats of one-run or (B,) values."""
-    return [float(v) if np.ndim(v) == 0 else float(v[b]) for v in values]
 
 
 @dataclass(frozen=True)

@@ -44,17 +44,27 @@ new law equals the command handed over (the base class's decaying offset is then
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
-from smc_control.kernels import ANTIWINDUP_IDS, LP, LS, REACHING, SURFACE_IDS, kernel_rows, law_step
-from smc_control.laws.base import Law, LawContext, LawOutput, StepData
+from smc_control.kernels import (
+    ANTIWINDUP_IDS,
+    LP,
+    LS,
+    MODEL_IDS,
+    REACHING,
+    SURFACE_IDS,
+    kernel_rows,
+    law_step,
+    law_steps,
+)
+from smc_control.laws.base import Law, LawContext, LawOutput, at, check_period, padded
 from smc_msgs_py.schema import ParameterError, ParamSet, param
 from smc_plant_sim.plants.base import Vector
+from smc_plant_sim.plants.spherical import SphericalNominalModel
 
 __all__ = [
     "ANTIWINDUP_MODES",
@@ -68,9 +78,6 @@ __all__ = [
 ]
 
 ANTIWINDUP_MODES = ("clamp", "seed", "none")
-_TINY = 1.0e-300
-"""Floor of the quasi-continuous denominator: |numerator| <= denominator, so any positive
-floor turns 0/0 into 0 and leaves every other value unchanged."""
 
 
 def _show(value: Any) -> str:
@@ -162,261 +169,160 @@ class QuasiContinuousParams(ParamSet):
 
 # -- shared machinery --------------------------------------------------------------------
 class SlidingModeLaw(Law):
-    """Shared by the sliding-mode laws: the model mapping, the integrators, anti-windup.
+    """A law as sliding variable + reaching law + model compensation, one compiled kernel call per period
+    (:func:`smc_control.kernels.law_step` for one joint, :func:`smc_control.kernels.law_steps` for joints coupled
+    through the model; a batch: one call per scenario).
 
-    Subclasses implement :meth:`_configure` (constants from ``self.params``: called at
-    construction and on every ``set_params``, so gain changes keep the states) and
-    ``_control``. Integrator states ``self._x`` are per joint, in command units.
+    Subclasses set ``reaching`` (a key of :data:`smc_control.kernels.REACHING`), :meth:`reaching_gains` and, for the
+    adaptive laws, :meth:`adaptive_constants`, :meth:`_reset_states` and the names of the gains they report.
     """
 
-    uses_integrator: ClassVar[bool] = False
-    reaching: ClassVar[str | None] = None
-    """The reaching law's kernel (a key of :data:`smc_control.kernels.REACHING`), None: no kernel."""
+    reaching: ClassVar[str]
+    """The reaching law's kernel (a key of :data:`smc_control.kernels.REACHING`)."""
+    acts_on_rate: ClassVar[bool] = False
+    """The law's output v drives s'' (twisting, quasi-continuous): on u for s1, on du/dt (an integrator) for s2."""
+    uses_model: ClassVar[bool] = True
+    """Whether the law compensates the nominal model (when it has one)."""
+    reported: ClassVar[tuple[str, ...]] = ()
+    """Names of the adapted gains the kernel reports (its last two outputs), per joint."""
+    transfer_column = LS.OFFSET
     _gains: dict[str, Vector]
 
     def __init__(self, params: ParamSet | None = None, *, context: LawContext, batch: int | None = None) -> None:
+        model = context.model if self.uses_model else None
+        if model is not None and getattr(model, "linear_coefficients", None) is None and not isinstance(
+                model, SphericalNominalModel):
+            raise ParameterError(f"law {self.name}: no kernel for the nominal model {type(model).__name__}")
+        self._model = model
         super().__init__(params, context=context, batch=batch)
         cfg = context.config
-        self._lambda = cfg.lambda_per_s
         self._s2 = cfg.surface == "s2"
-        self._lo = context.u_min
-        self._hi = context.u_max
-        self._joint_range = range(context.n_joints)
+        self.uses_integrator = REACHING[self.reaching] in (2, 4) or (self.acts_on_rate and self._s2)
         self._apply_params()
-        # one scenario on a law with a kernel: every period is one call of the compiled law_step (the nodes'
-        # path and the offline loop's); the differentiator's estimates are copied back after each call
-        self._kp = self.kernel_params() if batch is None else None
-        if self._kp is not None:
-            self._kst = self._state_from_fields()
-            self.step = self._kernel_step  # type: ignore[method-assign]
 
     def _apply_params(self) -> None:
-        self._aw_mode = getattr(self.params, "antiwindup", "clamp")
-        self._configure()
-
-    def _configure(self) -> None:
-        """Precompute constants from ``self.params``."""
+        n = self.context.n_joints
+        self._gains = {name: (value,) * n for name, value in self.reported_gains().items()}
+        self._p = self.kernel_params()
+        self._single = n == 1 and self._model_id() != MODEL_IDS["spherical"]
+        self._out = np.zeros((n, 6))
 
     def set_params(self, params: ParamSet) -> None:
         super().set_params(params)
         self._apply_params()
-        if self._kp is not None:
-            self._kp = self.kernel_params()
-
-    def _kernel_step(self, t_s: float, position: Vector, reference: tuple[tuple[Any, ...], ...],
-                     dt_s: float) -> LawOutput:
-        """:meth:`Law.step` as one call of :func:`smc_control.kernels.law_step`."""
-        if not dt_s > 0.0 or dt_s == math.inf:
-            raise ValueError(f"dt_s = {dt_s!r}: the control period must be positive and finite")
-        r = reference[0]
-        nr = len(r)
-        st = self._kst
-        cmd, s, ds, sat = law_step(st, self._kp, float(position[self._joint0]), r[0], r[1] if nr > 1 else 0.0,
-                                   r[2] if nr > 2 else 0.0, dt_s)
-        d = self.diffs[0]
-        d.z = st[:3].tolist()
-        d.initialized = True
-        self._u_prev = (cmd,)
-        return LawOutput((cmd,), (s,), (ds,), (sat,), self._gains)
-
-    def _sync(self) -> None:
-        """The kernel's states into the object's fields (before they are read or changed)."""
-        if self._kp is not None:
-            self.load_kernel_state(self._kst)
 
     def reset(self) -> None:
-        super().reset()
-        if getattr(self, "_kp", None) is not None:
-            self._kst = self._state_from_fields()
-
-    def _reset_law(self) -> None:
-        zero = self.ops.full(0.0)
         n = self.context.n_joints
-        self._x: list[Any] = [zero] * n
-        self._inc: list[Any] = [zero] * n
-        self._load_pending = False
+        self._st = np.zeros((n, LS.N) if self.batch is None else (self.batch, n, LS.N))
+        self._reset_states()
 
-    def warm_start(self, command: Vector, estimates: list[tuple[Any, ...]] | None = None) -> None:
-        self._sync()
-        super().warm_start(command, estimates)
-        self._load_pending = self.uses_integrator
-        if self._kp is not None:
-            self._kst = self._state_from_fields()
+    def _reset_states(self) -> None:
+        """Initial values of the law's own states (adapted gains) in ``_st``."""
 
     @property
     def integrator(self) -> Vector:
         """The integrator state per joint (command units): w of super-twisting, x on s2."""
-        self._sync()
-        return tuple(self._x)
+        return tuple(self._state(j, LS.X) for j in range(self.context.n_joints))
 
-    # -- the compiled kernel (smc_control.kernels.law_step) ---------------------------------
+    def warm_start(self, command: Vector, estimates: list[tuple[Any, ...]] | None = None) -> None:
+        super().warm_start(command, estimates)
+        if self.uses_integrator:  # the integrator takes the command over: base + x equals the command handed over
+            self._st[..., LS.LOAD] = 1.0
+
+    # -- the kernel's parameters ----------------------------------------------------------
     def reaching_gains(self) -> tuple[Any, Any, Any]:
         """(g1, g2, g3) of :func:`smc_control.kernels.reach` for this law's gains."""
-        raise NotImplementedError
+        return 0.0, 0.0, 0.0
 
-    def kernel_params(self) -> Any:
-        model = self.context.model
-        coeffs = getattr(model, "linear_coefficients", None)
-        if self.reaching is None or self.context.n_joints != 1 or self.diffs[0].order != 2 or (
-                model is not None and coeffs is None):
-            return None
+    def reported_gains(self) -> dict[str, Any]:
+        """The fixed gains the law reports (``LawOutput.gains``)."""
+        return {}
+
+    def adaptive_constants(self) -> tuple[Any, ...]:
+        """The adaptive laws' constants (``LP.A`` onwards, see :func:`smc_control.kernels.adapt`)."""
+        return ()
+
+    def _model_id(self) -> int:
+        if self._model is None:
+            return MODEL_IDS["none"]
+        return MODEL_IDS["spherical"] if isinstance(self._model, SphericalNominalModel) else MODEL_IDS["linear"]
+
+    def kernel_params(self) -> np.ndarray:
+        """The parameter vector of the law's kernel ((LP.N,), or (B, LP.N) for a batch)."""
         cfg = self.context.config
-        wn2, damp, off, gain = coeffs() if coeffs is not None else (0.0, 0.0, 0.0, 1.0)
+        model = self._model
         g1, g2, g3 = self.reaching_gains()
-        dg = self.diffs[0]._gains
-        cols = {LP.SURFACE: SURFACE_IDS[cfg.surface], LP.LAM: self._lambda, LP.REACH: REACHING[self.reaching],
-                LP.G1: g1, LP.G2: g2, LP.G3: g3, LP.DG0: dg[0], LP.DG1: dg[1], LP.DG2: dg[2],
-                LP.HAS_MODEL: float(model is not None), LP.WN2: wn2, LP.DAMP: damp, LP.OFF: off, LP.GAIN: gain,
-                LP.LO: self._lo, LP.HI: self._hi, LP.AW: ANTIWINDUP_IDS[self._aw_mode],
-                LP.TAU: cfg.transfer_tau_s, LP.RD2: float(isinstance(self, _RelativeDegreeTwoLaw))}
+        cols: dict[int, Any] = {LP.SURFACE: SURFACE_IDS[cfg.surface], LP.LAM: cfg.lambda_per_s,
+                                LP.REACH: REACHING[self.reaching], LP.G1: g1, LP.G2: g2, LP.G3: g3,
+                                LP.ORDER: self.diff_order, LP.MODEL: self._model_id(), LP.GAIN: 1.0,
+                                LP.LO: self.context.u_min, LP.HI: self.context.u_max,
+                                LP.AW: ANTIWINDUP_IDS[getattr(self.params, "antiwindup", "clamp")],
+                                LP.TAU: cfg.transfer_tau_s, LP.RD2: float(self.acts_on_rate)}
+        cols.update({LP.DG + i: g for i, g in enumerate(self.diff_gains)})
+        if isinstance(model, SphericalNominalModel):
+            cols.update({LP.I_A: model.i_a, LP.I_Z: model.i_z, LP.C_V: model.damping, LP.COS2: model.cos2_floor})
+        elif model is not None:
+            cols[LP.WN2], cols[LP.DAMP], cols[LP.OFF], cols[LP.GAIN] = model.linear_coefficients()  # type: ignore
+        cols.update({LP.A + i: v for i, v in enumerate(self.adaptive_constants())})
         return kernel_rows(cols, LP.N, self.batch)
 
-    def kernel_state(self) -> np.ndarray:
-        """The law's states in the layout of :class:`smc_control.kernels.LS` ((LS.N,) or (B, LS.N)): a copy."""
-        if getattr(self, "_kp", None) is not None:
-            return self._kst.copy()
-        return self._state_from_fields()
+    def loop_params(self) -> np.ndarray | None:
+        """The parameter vector when the law can run inside a compiled closed loop (one joint, a linear or no
+        model: :func:`smc_control.kernels.egr_closed_loop`), else None."""
+        return self._p if self._single else None
 
-    def _state_from_fields(self) -> np.ndarray:
-        d = self.diffs[0]
-        z = d.z if d.initialized else [0.0, 0.0, 0.0]
-        cols = {LS.Z0: z[0], LS.Z1: z[1], LS.Z2: z[2], LS.INIT: float(d.initialized), LS.X: self._x[0],
-                LS.INC: self._inc[0], LS.OFFSET: self._offset[0], LS.U_PREV: self._u_prev[0],
-                LS.TRANSFER: float(self._pending_transfer), LS.LOAD: float(self._load_pending)}
-        return kernel_rows(cols, LS.N, self.batch)
+    def kernel_state(self) -> np.ndarray:
+        """The single joint's state row ((LS.N,), or (B, LS.N) for a batch): a contiguous copy."""
+        return np.ascontiguousarray(self._st[..., 0, :])
 
     def load_kernel_state(self, st: np.ndarray) -> None:
-        """Take back the states a kernel run left in ``st`` (see :meth:`kernel_state`)."""
-        def col(i: int) -> Any:
-            return float(st[i]) if self.batch is None else st[:, i].copy()
-        d = self.diffs[0]
-        d.z = [col(LS.Z0), col(LS.Z1), col(LS.Z2)]
-        d.initialized = bool(np.all(st[..., LS.INIT] > 0.0))
-        self._x[0], self._inc[0], self._offset[0] = col(LS.X), col(LS.INC), col(LS.OFFSET)
-        self._u_prev = (col(LS.U_PREV),)
-        self._pending_transfer = bool(np.any(st[..., LS.TRANSFER] > 0.0))
-        self._load_pending = bool(np.any(st[..., LS.LOAD] > 0.0))
-        if self._kp is not None and st is not self._kst:
-            self._kst = st.copy()
+        """Take back the state a compiled loop left in ``st`` (see :meth:`kernel_state`)."""
+        self._st[..., 0, :] = st
 
-    # -- model mapping ------------------------------------------------------------------
-    def _equivalent_accel(self, data: StepData) -> list[Any]:
-        """The known part to cancel, per joint: -f + r'' (s1) or -f + r'' - lambda de (s2)."""
-        model = self.context.model
-        assert model is not None
-        f = model.drift(data.q, data.dq, self.ops)
-        out = []
-        for j in self._joint_range:
-            r = data.ref[j]
-            a = -f[j] + (r[2] if len(r) > 2 else 0.0)
-            if self._s2:
-                a = a - self._lambda * data.de[j]
-            out.append(a)
-        return out
-
-    def _to_input(self, data: StepData, accel: list[Any]) -> Vector:
-        """G^-1 accel through the model (the identity without a model)."""
-        model = self.context.model
-        if model is None:
-            return tuple(accel)
-        return model.input_for_accel(data.q, data.dq, tuple(accel), self.ops)
-
-    def _compose(self, data: StepData, extra: list[Any], rate: list[Any]) -> tuple[Any, ...]:
-        """The command base + x per joint, in one pass (the per-period path of the laws):
-        ``base = G^-1 (a_eq + extra)`` and the integrator rate ``G^-1 rate`` with a model
-        (:meth:`_equivalent_accel`, :meth:`_to_input`), ``base = extra`` and ``rate`` as they
-        are without one; then :meth:`_integrate`."""
-        model = self.context.model
-        if model is None:
-            return tuple(self._integrate(data, extra, rate))
-        ops = self.ops
-        q, dq = data.q, data.dq
-        f = model.drift(q, dq, ops)
-        lam = self._lambda
-        acc = []
-        for j in self._joint_range:
-            r = data.ref[j]
-            a = -f[j] + (r[2] if len(r) > 2 else 0.0)
-            if self._s2:
-                a = a - lam * data.de[j]
-            acc.append(a + extra[j])
-        base = model.input_for_accel(q, dq, tuple(acc), ops)
-        return tuple(self._integrate(data, base, model.input_for_accel(q, dq, tuple(rate), ops)))
-
-    # -- integrators ----------------------------------------------------------------------
-    def _integrate(self, data: StepData, base: Sequence[Any], rate: Sequence[Any]) -> list[Any]:
-        """x += dt * rate (or load x so that base + x equals the handed-over command); return base + x."""
-        dt = data.dt_s
-        out = []
-        load = self._load_pending
-        for j in self._joint_range:
-            if load:
-                x = data.u_prev[j] - base[j]
-                inc = 0.0 * x
-            else:
-                inc = dt * rate[j]
-                x = self._x[j] + inc
-            self._x[j] = x
-            self._inc[j] = inc
-            out.append(base[j] + x)
-        self._load_pending = False
-        return out
-
-    def _antiwindup(self, data: StepData, raw: Vector) -> None:
-        mode = self._aw_mode
-        if mode == "none":
-            return
-        ops: Any = self.ops  # floats or (B,) arrays: numpy's overloads do not type-check on the union
-        lo, hi = self._lo, self._hi
-        for j in self._joint_range:
-            u = raw[j]
-            x = self._x[j]
-            inc = self._inc[j]
-            if mode == "clamp":
-                deeper = ((u > hi) & (inc > 0.0)) | ((u < lo) & (inc < 0.0))
-                x = ops.clip(ops.where(deeper, x - inc, x), lo, hi)
-            else:  # seed: x' = -u while the command is beyond its limits
-                x = ops.where((u > hi) | (u < lo), x - inc - data.dt_s * u, x)
-            self._x[j] = x
-
-    def _after_saturation(self, data: StepData, raw: Vector, command: Vector) -> None:
-        if self.uses_integrator:
-            self._antiwindup(data, raw)
-
-
-def _repeat(value: Any, n: int) -> tuple[Any, ...]:
-    return (value,) * n
-
-
-class _RelativeDegreeTwoLaw(SlidingModeLaw):
-    """A law whose output v drives s'' (twisting, quasi-continuous): on u for s1, on du/dt for s2."""
-
-    def __init__(self, params: ParamSet | None = None, *, context: LawContext, batch: int | None = None) -> None:
-        super().__init__(params, context=context, batch=batch)
-        self.uses_integrator = self._s2  # type: ignore[misc]
-
-    def _virtual(self, s: Any, ds: Any) -> Any:
-        raise NotImplementedError
-
-    def _control(self, data: StepData) -> tuple[Vector, dict[str, Vector]]:
-        v = [self._virtual(data.s[j], data.ds[j]) for j in self._joint_range]
-        has_model = self.context.model is not None
-        if not self._s2:
-            if has_model:
-                a_eq = self._equivalent_accel(data)
-                v = [v[j] + a_eq[j] for j in self._joint_range]
-            return self._to_input(data, v), self._gains
-        if has_model:
-            base = self._to_input(data, self._equivalent_accel(data))
-            rate = self._to_input(data, v)
+    # -- one period -------------------------------------------------------------------------
+    def step(self, t_s: float, position: Vector, reference: tuple[tuple[Any, ...], ...], dt_s: float) -> LawOutput:
+        check_period(dt_s)
+        joints = self.context.joints or ()
+        if self._single:
+            r = reference[0]
+            nr = len(r)
+            q = position[self._joint0]
+            if self.batch is None:
+                cmd, s, ds, sat, ga, gb = law_step(self._st[0], self._p, float(q), r[0], r[1] if nr > 1 else 0.0,
+                                                   r[2] if nr > 2 else 0.0, dt_s)
+                return LawOutput((cmd,), (s,), (ds,), (sat,), self._report(((ga, gb),)))
+            ref = padded(reference, 3)[0]
+            rows = [law_step(self._st[b, 0], self._p[b], *at((q, *ref), b), dt_s) for b in range(self.batch)]
+            cols = [np.array(c) for c in zip(*rows, strict=True)]
+            return LawOutput((cols[0],), (cols[1],), (cols[2],), (cols[3] > 0.0,), self._report(((cols[4], cols[5]),)))
+        n = len(joints)
+        refs = padded(reference, 3)
+        out = self._out
+        if self.batch is None:
+            law_steps(self._st, self._p, np.array([float(position[j]) for j in joints]), np.array(refs, dtype=float),
+                      dt_s, out)
+            per = out.T.copy()
         else:
-            base = _repeat(0.0, self.context.n_joints)
-            rate = tuple(v)
-        return tuple(self._integrate(data, base, rate)), self._gains
+            per = np.empty((6, n, self.batch))
+            for b in range(self.batch):
+                law_steps(self._st[b], self._p[b], np.array(at([position[j] for j in joints], b)),
+                          np.array([at(r, b) for r in refs]), dt_s, out)
+                per[:, :, b] = out.T
+        if self.batch is None:
+            return LawOutput(tuple(per[0].tolist()), tuple(per[1].tolist()), tuple(per[2].tolist()),
+                             tuple(bool(x) for x in per[3]), self._report(list(zip(per[4], per[5], strict=True))))
+        return LawOutput(tuple(per[0]), tuple(per[1]), tuple(per[2]), tuple(per[3] > 0.0),
+                         self._report(list(zip(per[4], per[5], strict=True))))
+
+    def _report(self, adapted: Sequence[tuple[Any, Any]]) -> dict[str, Vector]:
+        """The gains to report: the fixed ones, or the adapted ones per joint (the kernel's last two outputs)."""
+        if not self.reported:
+            return self._gains
+        return {name: tuple(pair[i] for pair in adapted) for i, name in enumerate(self.reported)}
 
 
 # -- the laws ----------------------------------------------------------------------------
-class Twisting(_RelativeDegreeTwoLaw):
+class Twisting(SlidingModeLaw):
     """Twisting algorithm v = -r1 sign(s) - r2 sign(s') (seed 001 section IV.B.1).
 
     Converges in finite time if (r1 - r2) Km > C and (r1 + r2) Km - C > (r1 - r2) KM + C
@@ -425,28 +331,21 @@ class Twisting(_RelativeDegreeTwoLaw):
     """
 
     name = "twisting"
-    reaching: ClassVar[str | None] = "twisting"
+    reaching = "twisting"
+    acts_on_rate = True
     # on s1 the gains act on u (rad/s^2 through the model): tuned on the EGR benchmark (docs/results.md)
     surface_defaults: ClassVar[dict[str, dict[str, Any]]] = {"s1": {"r1": 300.0, "r2": 150.0}}
     params_type = TwistingParams
     params: TwistingParams
 
-    def _configure(self) -> None:
-        p = self.params
-        self._r1 = p.r1
-        self._r2 = p.r2
-        n = self.context.n_joints
-        self._gains = {"r1": _repeat(p.r1, n), "r2": _repeat(p.r2, n)}
-
     def reaching_gains(self) -> tuple[Any, Any, Any]:
-        return self._r1, self._r2, 0.0
+        return self.params.r1, self.params.r2, 0.0
 
-    def _virtual(self, s: Any, ds: Any) -> Any:
-        ops = self.ops
-        return -self._r1 * ops.sign(s) - self._r2 * ops.sign(ds)
+    def reported_gains(self) -> dict[str, Any]:
+        return {"r1": self.params.r1, "r2": self.params.r2}
 
 
-class QuasiContinuous(_RelativeDegreeTwoLaw):
+class QuasiContinuous(SlidingModeLaw):
     """Quasi-continuous 2-SMC v = -alpha (s' + beta |s|^(1/2) sign s) / (|s'| + beta |s|^(1/2)).
 
     Continuous everywhere except at s = s' = 0 (where v = 0 is taken); |v| <= alpha. No
@@ -455,27 +354,17 @@ class QuasiContinuous(_RelativeDegreeTwoLaw):
     """
 
     name = "quasi_continuous"
-    reaching: ClassVar[str | None] = "quasi_continuous"
+    reaching = "quasi_continuous"
+    acts_on_rate = True
     surface_defaults: ClassVar[dict[str, dict[str, Any]]] = {"s1": {"alpha": 400.0, "beta": 10.0}}
     params_type = QuasiContinuousParams
     params: QuasiContinuousParams
 
-    def _configure(self) -> None:
-        p = self.params
-        self._alpha = p.alpha
-        self._beta = p.beta
-        n = self.context.n_joints
-        self._gains = {"alpha": _repeat(p.alpha, n), "beta": _repeat(p.beta, n)}
-
     def reaching_gains(self) -> tuple[Any, Any, Any]:
-        return self._alpha, self._beta, 0.0
+        return self.params.alpha, self.params.beta, 0.0
 
-    def _virtual(self, s: Any, ds: Any) -> Any:
-        ops = self.ops
-        root = self._beta * ops.sqrt(abs(s))
-        num = ds + root * ops.sign(s)
-        den = ops.maximum(abs(ds) + root, _TINY)
-        return -self._alpha * num / den
+    def reported_gains(self) -> dict[str, Any]:
+        return {"alpha": self.params.alpha, "beta": self.params.beta}
 
 
 class SuperTwisting(SlidingModeLaw):
@@ -489,32 +378,13 @@ class SuperTwisting(SlidingModeLaw):
     """
 
     name = "super_twisting"
-    reaching: ClassVar[str | None] = "super_twisting"
+    reaching = "super_twisting"
     params_type = SuperTwistingParams
     surfaces = ("s2",)
-    uses_integrator = True
     params: SuperTwistingParams
-
-    def _configure(self) -> None:
-        p = self.params
-        n = self.context.n_joints
-        self._k1: list[Any] = [p.k1] * n
-        self._k2: list[Any] = [p.k2] * n
-        self._gains = {"k1": _repeat(p.k1, n), "k2": _repeat(p.k2, n)}
 
     def reaching_gains(self) -> tuple[Any, Any, Any]:
         return self.params.k1, self.params.k2, 0.0
 
-    def _report(self) -> dict[str, Vector]:
-        return self._gains
-
-    def _control(self, data: StepData) -> tuple[Vector, dict[str, Vector]]:
-        ops = self.ops
-        prop, step = [], []
-        k1, k2 = self._k1, self._k2
-        for j in self._joint_range:
-            s = data.s[j]
-            sgn = ops.sign(s)
-            prop.append(-k1[j] * ops.sqrt(abs(s)) * sgn)
-            step.append(-k2[j] * sgn)
-        return self._compose(data, prop, step), self._report()
+    def reported_gains(self) -> dict[str, Any]:
+        return {"k1": self.params.k1, "k2": self.params.k2}

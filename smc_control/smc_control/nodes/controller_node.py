@@ -439,7 +439,7 @@ class ControllerNode(Node):
         vals += [position[j] for j in self.joints]
         vals += [r[0] for r in ref]
         vals += [r[1] if len(r) > 1 else 0.0 for r in ref]
-        vals += [d.z[1] for d in law.diffs]
+        vals += law.velocity_estimate()
         vals += out.sliding
         vals += out.sliding_rate
         vals += law_cmd
@@ -516,8 +516,7 @@ class ControllerNode(Node):
         if self._last_law_cmd is not None and new.context.output_mode == old.context.output_mode:
             new.warm_start(self._last_law_cmd, estimates)
         elif self._last_law_cmd is not None:
-            for diff, z in zip(new.diffs, estimates, strict=True):
-                diff.load_state(z)
+            new.load_estimates(estimates)
         self._values = values
         self._install(new)
         self.switches += 1

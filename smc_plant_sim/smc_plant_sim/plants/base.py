@@ -4,8 +4,7 @@ Conventions (SI units throughout):
 
 * A *vector* is a tuple with one component per joint or per input. A component is a
   Python ``float`` for one scenario, or a ``numpy`` array of shape ``(B,)`` for a batch
-  (each plant steps through its compiled kernel, a batch row by row; the nominal models
-  take an ``ops`` namespace, see :mod:`smc_plant_sim.backend`).
+  (each plant steps through its compiled kernel, a batch row by row).
 * ``step(u, dt_s)`` holds the input ``u`` constant over ``dt_s`` (zero-order hold)
   and integrates with the plant's own substeps.
 * ``measure()`` returns what a sensor sees (encoder quantization and noise applied
@@ -20,8 +19,9 @@ from __future__ import annotations
 import abc
 from typing import Any, ClassVar, Literal, NamedTuple
 
+import numpy as np
+
 from smc_msgs_py.schema import ParamSet
-from smc_plant_sim.backend import Ops, ops_for
 
 __all__ = ["InputMode", "Measurement", "NominalModel", "Plant", "Vector"]
 
@@ -56,18 +56,18 @@ class NominalModel(abc.ABC):
     n_joints: int
 
     @abc.abstractmethod
-    def drift(self, q: Vector, dq: Vector, ops: Ops) -> Vector:
+    def drift(self, q: Vector, dq: Vector) -> Vector:
         """f(q, dq): the joints' acceleration with zero input (rad/s^2)."""
 
     @abc.abstractmethod
-    def input_for_accel(self, q: Vector, dq: Vector, accel: Vector, ops: Ops) -> Vector:
+    def input_for_accel(self, q: Vector, dq: Vector, accel: Vector) -> Vector:
         """u such that G(q) u = accel (the inverse of the input gain)."""
 
     def gain_bounds(self) -> tuple[float, float]:
         """(Km, KM): bounds of the scalar input gain g over the parameter ranges."""
         raise NotImplementedError
 
-    def torque_to_input(self, torque: Vector, dq: Vector, ops: Ops) -> Vector:
+    def torque_to_input(self, torque: Vector, dq: Vector) -> Vector:
         """Convert a joint torque (N m) into this model's input (identity for torque)."""
         return torque
 
@@ -88,8 +88,9 @@ class Plant(abc.ABC):
 
     def __init__(self, params: ParamSet | None = None, *, batch: int | None = None, seed: int = 0) -> None:
         self.params = params if params is not None else self.params_type()
+        if batch is not None and batch < 1:
+            raise ValueError(f"batch = {batch}: must be at least 1")
         self.batch = batch
-        self.ops: Ops = ops_for(batch)
         self.seed = seed
         self.t_s = 0.0
         self.reset()
@@ -112,7 +113,7 @@ class Plant(abc.ABC):
 
     def safe_input(self) -> Vector:
         """The fail-safe input, applied by the watchdog (zero by default)."""
-        return tuple(self.ops.full(0.0) for _ in self.input_names)
+        return tuple(0.0 if self.batch is None else np.zeros(self.batch) for _ in self.input_names)
 
     # -- state ----------------------------------------------------------------
     @abc.abstractmethod

@@ -94,7 +94,6 @@ import numpy as np
 
 from smc_msgs_py.schema import ParameterError, ParamSet, fields_of, param, replace
 from smc_plant_sim import kernels as k
-from smc_plant_sim.backend import Ops
 from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, Vector
 from smc_plant_sim.sensor import BENCH_COUNTS_PER_REV, Sensor, SensorParams
 
@@ -257,10 +256,10 @@ class EgrNominalModel(NominalModel):
         """(w_n^2, d, c, g) of q'' = -w_n^2 q - d dq - c + g u: what the compiled laws compensate."""
         return self.w_n2, self.damping_per_s, self.offset, self.gain
 
-    def drift(self, q: Vector, dq: Vector, ops: Ops) -> Vector:
+    def drift(self, q: Vector, dq: Vector) -> Vector:
         return (-self.w_n2 * q[0] - self.damping_per_s * dq[0] - self.offset,)
 
-    def input_for_accel(self, q: Vector, dq: Vector, accel: Vector, ops: Ops) -> Vector:
+    def input_for_accel(self, q: Vector, dq: Vector, accel: Vector) -> Vector:
         return (accel[0] / self.gain,)
 
     def gain_bounds(self) -> tuple[float, float]:
@@ -276,7 +275,7 @@ class EgrNominalModel(NominalModel):
         # g(T) = K_a (1 + beta dT) / (R20 (1 + alpha dT) J) is monotonic in T: the ends bound it.
         return float(min(v.min() for v in values)), float(max(v.max() for v in values))
 
-    def torque_to_input(self, torque: Vector, dq: Vector, ops: Ops) -> Vector:
+    def torque_to_input(self, torque: Vector, dq: Vector) -> Vector:
         """Voltage mode: V = R/K_a T + K_a w (the voltage that makes T at speed w); torque: identity."""
         if self.input_mode == "torque":
             return tuple(torque)

@@ -39,7 +39,6 @@ import numpy as np
 
 from smc_msgs_py.schema import ParameterError, ParamSet, param, replace
 from smc_plant_sim import sea_kernel as sk
-from smc_plant_sim.backend import Ops
 from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, Vector
 
 __all__ = ["SEA_PARAM_SETS", "SeaNominalModel", "SeaParams", "SeaPlant", "sea_params"]
@@ -114,10 +113,10 @@ class SeaNominalModel(NominalModel):
         self.a_m2 = params.b_m_nms / params.j_m_kgm2
         self.a_m3 = 1.0 / params.j_m_kgm2
 
-    def drift(self, q: Vector, dq: Vector, ops: Ops) -> Vector:
+    def drift(self, q: Vector, dq: Vector) -> Vector:
         raise NotImplementedError("sea: the load angle has relative degree 4; use the a_l*/a_m* coefficients")
 
-    def input_for_accel(self, q: Vector, dq: Vector, accel: Vector, ops: Ops) -> Vector:
+    def input_for_accel(self, q: Vector, dq: Vector, accel: Vector) -> Vector:
         raise NotImplementedError("sea: the load angle has relative degree 4; use the a_l*/a_m* coefficients")
 
 

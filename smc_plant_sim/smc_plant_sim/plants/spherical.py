@@ -42,7 +42,6 @@ import numpy as np
 
 from smc_msgs_py.schema import ParameterError, ParamSet, param
 from smc_plant_sim import spherical_kernel as sk
-from smc_plant_sim.backend import Ops
 from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, Vector
 
 __all__ = [
@@ -50,9 +49,6 @@ __all__ = [
     "SphericalNominalModel",
     "SphericalParams",
     "SphericalPlant",
-    "bias_torque",
-    "inertia_matrix",
-    "solve_inertia",
 ]
 
 TWO_PI = 2.0 * math.pi
@@ -94,40 +90,6 @@ class SphericalParams(ParamSet):
 SPHERICAL_PARAM_SETS: dict[str, SphericalParams] = {"default": SphericalParams()}
 
 
-def inertia_matrix(beta: Any, i_a: Any, i_z: Any, ops: Ops) -> tuple[Any, Any, Any, Any, Any]:
-    """The distinct entries (H11, H13, H22, H33, and H13 again as H31) of H(beta) (kg m^2).
-
-    The other entries are zero; H is symmetric. Returned as (h11, h13, h22, h33, h13)."""
-    s = ops.sin(beta)
-    c = ops.cos(beta)
-    h13 = i_z * s
-    return (i_a * c * c + i_z * s * s, h13, i_a + 0.0 * s, i_z + 0.0 * s, h13)
-
-
-def bias_torque(beta: Any, dq: Vector, i_a: Any, i_z: Any, ops: Ops) -> Vector:
-    """B(q) [a'b', a'g', b'g'] + C(q) [a'^2, b'^2, g'^2]: Coriolis and centrifugal torques (N m)."""
-    da, db, dg = dq
-    s = ops.sin(beta)
-    c = ops.cos(beta)
-    sc = s * c
-    izc = i_z * c
-    return (
-        2.0 * (i_z - i_a) * sc * da * db + izc * db * dg,
-        -izc * da * dg + (i_a - i_z) * sc * da * da,
-        izc * da * db,
-    )
-
-
-def solve_inertia(beta: Any, rhs: Vector, i_a: Any, i_z: Any, *, cos2_floor: Any, ops: Ops) -> Vector:
-    """H(beta)^-1 rhs in closed form; cos^2 beta is floored at ``cos2_floor`` (> 0)."""
-    ra, rb, rg = rhs
-    s = ops.sin(beta)
-    c = ops.cos(beta)
-    c2 = ops.maximum(c * c, cos2_floor)
-    acc_a = (ra - s * rg) / (i_a * c2)
-    return (acc_a, rb / i_a, rg / i_z - s * acc_a)
-
-
 def _cos2_floor(margin: Any) -> Any:
     """Half of cos^2 at the end stop pi/2 - margin, i.e. 0.5 sin^2(margin)."""
     sm = np.sin(margin)
@@ -150,14 +112,17 @@ class SphericalNominalModel(NominalModel):
         self.damping = params.damping_nms
         self.cos2_floor = _cos2_floor(params.beta_margin_rad)
 
-    def drift(self, q: Vector, dq: Vector, ops: Ops) -> Vector:
-        beta = q[1]
-        bias = bias_torque(beta, dq, self.i_a, self.i_z, ops)
-        rhs = tuple(-b - self.damping * v for b, v in zip(bias, dq, strict=True))
-        return solve_inertia(beta, rhs, self.i_a, self.i_z, cos2_floor=self.cos2_floor, ops=ops)
+    def drift(self, q: Vector, dq: Vector) -> Vector:
+        """(One scenario: floats.) The kernels' :func:`~smc_plant_sim.spherical_kernel.spherical_bias` and
+        :func:`~smc_plant_sim.spherical_kernel.spherical_solve`, as the law kernels compute it."""
+        beta, (da, db, dg), c_v = float(q[1]), (float(v) for v in dq), float(self.damping)
+        i_a, i_z = float(self.i_a), float(self.i_z)
+        ba, bb, bg = sk.spherical_bias(beta, da, db, dg, i_a, i_z)
+        return sk.spherical_solve(beta, -ba - c_v * da, -bb - c_v * db, -bg - c_v * dg, i_a, i_z,
+                                  float(self.cos2_floor))
 
-    def input_for_accel(self, q: Vector, dq: Vector, accel: Vector, ops: Ops) -> Vector:
-        h11, h13, h22, h33, _ = inertia_matrix(q[1], self.i_a, self.i_z, ops)
+    def input_for_accel(self, q: Vector, dq: Vector, accel: Vector) -> Vector:
+        h11, h13, h22, h33 = sk.spherical_inertia(float(q[1]), float(self.i_a), float(self.i_z))
         aa, ab, ag = accel
         return (h11 * aa + h13 * ag, h22 * ab, h13 * aa + h33 * ag)
 
