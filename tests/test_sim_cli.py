@@ -59,7 +59,7 @@ def test_sim_table_without_json() -> None:
         (["--temperature", "50", "--grid", "temperature_c=20,30"], "given twice"),
         (["--grid", "time_scale=1,2"], "not batch axes"),
         (["--grid", "k1=200,300", "--segments"], "--segments is per run"),
-        (["--plant", "sea", "--law", "twisting"], "cannot control plant sea"),
+        (["--plant", "sea", "--law", "twisting"], "cannot control a plant with the nominal model SeaNominalModel"),
     ],
 )
 def test_sim_refuses_with_exit_code_2(args: list[str], expect: str) -> None:

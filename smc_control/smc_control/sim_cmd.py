@@ -286,10 +286,6 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise UsageError(f"--workers {ns.workers}: must be at least 1")
             return _main_grid(ns, sc, axes)
         result = run(sc)
-    except NotImplementedError as err:  # a law whose surface needs a model the plant does not give
-        print(f"smc sim: law {sc.law} on surface {sc.config.get('surface', 's2')} cannot control plant {sc.plant} "
-              f"({err}); try --law {_default_law(sc.plant)}", file=sys.stderr)
-        return 2
     except (ParameterError, UsageError, ValueError) as err:
         print(f"smc sim: {err}", file=sys.stderr)
         return 2

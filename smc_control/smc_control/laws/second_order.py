@@ -192,7 +192,8 @@ class SlidingModeLaw(Law):
         model = context.model if self.uses_model else None
         if model is not None and getattr(model, "linear_coefficients", None) is None and not isinstance(
                 model, SphericalNominalModel):
-            raise ParameterError(f"law {self.name}: no kernel for the nominal model {type(model).__name__}")
+            raise ParameterError(f"law {self.name} cannot control a plant with the nominal model {type(model).__name__}"
+                                 " (the law kernels compensate a linear model or the spherical motor's)")
         self._model = model
         super().__init__(params, context=context, batch=batch)
         cfg = context.config
