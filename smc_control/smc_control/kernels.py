@@ -30,9 +30,26 @@ from numba import njit, prange
 from smc_plant_sim.kernels import JIT, clip, egr_measure, egr_step, sign
 from smc_plant_sim.spherical_kernel import spherical_bias, spherical_inertia, spherical_solve
 
-__all__ = ["LP", "LS", "REACHING", "SURFACE_IDS", "egr_batch", "egr_closed_loop", "hand_over", "kernel_rows",
-           "law_step", "law_steps", "levant", "levant2", "model_drift", "model_input", "reach",
-           "sliding"]
+__all__ = [
+    "LP",
+    "LS",
+    "REACHING",
+    "SURFACE_IDS",
+    "batch_inputs",
+    "egr_batch",
+    "egr_closed_loop",
+    "hand_over",
+    "kernel_rows",
+    "law_step",
+    "law_steps",
+    "law_steps_rows",
+    "levant",
+    "levant2",
+    "model_drift",
+    "model_input",
+    "reach",
+    "sliding",
+]
 
 SURFACE_IDS = {"s1": 0, "s2": 1}
 REACHING = {"first_order": 0, "twisting": 1, "super_twisting": 2, "quasi_continuous": 3,
@@ -386,6 +403,27 @@ def law_steps(st: np.ndarray, p: np.ndarray, q: np.ndarray, ref: np.ndarray, dt:
         out[j, 0], out[j, 1], out[j, 2] = cmd, row[S_S], row[S_DS]
         out[j, 3] = 1.0 if (total < p[P_LO]) or (total > p[P_HI]) else 0.0
         out[j, 4], out[j, 5] = row[S_GA], row[S_GB]
+
+
+@njit(**JIT)
+def law_steps_rows(st: np.ndarray, p: np.ndarray, q: np.ndarray, ref: np.ndarray, dt: float, out: np.ndarray) -> None:
+    """:func:`law_steps` for every scenario of a batch: ``st`` (B, n, LS.N), ``p`` (B, LP.N), ``q`` (B, n), ``ref``
+    (B, n, 3), ``out`` (B, n, 6)."""
+    for b in range(st.shape[0]):
+        law_steps(st[b], p[b], q[b], ref[b], dt, out[b])
+
+
+def batch_inputs(batch: int, position: Any, joints: Any, reference: Any, derivatives: int) -> tuple[Any, Any]:
+    """A batch law's inputs as the rows kernels take them: (B, n) positions of the controlled ``joints`` and the
+    (B, n, ``derivatives``) references (zero where the trajectory gives fewer), from floats or (B,) arrays."""
+    q = np.empty((batch, len(joints)))
+    for i, j in enumerate(joints):
+        q[:, i] = position[j]
+    ref = np.zeros((batch, len(reference), derivatives))
+    for j, r in enumerate(reference):
+        for i in range(min(len(r), derivatives)):
+            ref[:, j, i] = r[i]
+    return q, ref
 
 
 @njit(**JIT)

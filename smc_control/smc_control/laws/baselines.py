@@ -30,8 +30,8 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from smc_control.kernels import SURFACE_IDS, hand_over, kernel_rows, levant, sliding
-from smc_control.laws.base import Law, LawContext, LawOutput, at, check_period, padded
+from smc_control.kernels import SURFACE_IDS, batch_inputs, hand_over, kernel_rows, levant, sliding
+from smc_control.laws.base import Law, LawContext, LawOutput, check_period
 from smc_control.laws.pbsmc import SeaEstimatorParams, SeaLaw
 from smc_control.laws.second_order import SlidingModeLaw
 from smc_msgs_py.schema import ParameterError, ParamSet, param
@@ -46,6 +46,7 @@ __all__ = [
     "Pid",
     "PidParams",
     "backstepping_gains",
+    "pid_rows",
     "pid_step",
 ]
 
@@ -103,6 +104,25 @@ def pid_step(st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: 
     return cmd, s, ds, (total < lo) or (total > hi), integral
 
 
+@njit(**JIT)
+def pid_rows(st: np.ndarray, p: np.ndarray, q: np.ndarray, ref: np.ndarray, coupled: bool, dt: float,
+             out: np.ndarray) -> None:
+    """One period of the PID on every joint and, for a batch, every scenario: ``st`` (B, n + 1, PID_NS), ``p``
+    (B, PID_NK), ``q`` (B, n + 1) the joints' measured positions then the coupled joint's (unused unless
+    ``coupled``), ``ref`` (B, n, 3), ``out`` (B, n, 5) as :func:`pid_step` returns."""
+    n = ref.shape[1]
+    for b in range(st.shape[0]):
+        v_c = 0.0
+        if coupled:
+            levant(st[b, n], I_Z, int(p[b, K_ORDER]), q[b, n], dt, p[b], K_DG)
+            v_c = st[b, n, I_Z + 1]
+        for j in range(n):
+            r = ref[b, j]
+            cmd, s, ds, sat, integral = pid_step(st[b, j], p[b], q[b, j], r[0], r[1], r[2], v_c, coupled, dt)
+            out[b, j, 0], out[b, j, 1], out[b, j, 2] = cmd, s, ds
+            out[b, j, 3], out[b, j, 4] = 1.0 if sat else 0.0, integral
+
+
 class Pid(Law):
     """PID on each controlled joint's error, derivative from the differentiator, with anti-windup; every period
     is one call of the compiled :func:`pid_step` per joint (and scenario of a batch)."""
@@ -149,28 +169,17 @@ class Pid(Law):
             self._coupled = free[0] if free else None
         c = self._coupled
         n = len(joints)
-        refs = padded(reference, 3)
+        batch = 1 if self.batch is None else self.batch
+        q, ref = batch_inputs(batch, position, (*joints, joints[0] if c is None else c), reference, 3)
+        out = np.empty((batch, n, 5))
+        st = self._st if self.batch is not None else self._st[None]
+        pid_rows(st, self._p if self.batch is not None else self._p[None], q, ref, c is not None, dt_s, out)
         if self.batch is None:
-            st, p = self._st, self._p
-            v_c = 0.0
-            if c is not None:
-                levant(st[n], I_Z, int(p[K_ORDER]), float(position[c]), dt_s, p, K_DG)
-                v_c = st[n, I_Z + 1]
-            rows = [pid_step(st[j], p, float(position[joints[j]]), *refs[j], v_c, c is not None, dt_s)
-                    for j in range(n)]
-        else:
-            per = []
-            for b in range(self.batch):
-                st, p = self._st[b], self._p[b]
-                v_c = 0.0
-                if c is not None:
-                    levant(st[n], I_Z, int(p[K_ORDER]), float(np.asarray(position[c])[b]), dt_s, p, K_DG)
-                    v_c = st[n, I_Z + 1]
-                per.append([pid_step(st[j], p, *at((position[joints[j]], *refs[j]), b), v_c, c is not None, dt_s)
-                            for j in range(n)])
-            rows = [tuple(np.array(col) for col in zip(*(scen[j] for scen in per), strict=True)) for j in range(n)]
-        cmd, s, ds, sat, integral = (tuple(col) for col in zip(*rows, strict=True))
-        return LawOutput(cmd, s, ds, sat, {"integral": integral})
+            rows = out[0].T
+            return LawOutput(tuple(rows[0].tolist()), tuple(rows[1].tolist()), tuple(rows[2].tolist()),
+                             tuple(bool(x) for x in rows[3]), {"integral": tuple(rows[4].tolist())})
+        per = out.transpose(2, 1, 0)
+        return LawOutput(tuple(per[0]), tuple(per[1]), tuple(per[2]), tuple(per[3] > 0.0), {"integral": tuple(per[4])})
 
 
 def backstepping_gains(c: tuple[float, float, float, float]) -> tuple[float, float, float, float]:

@@ -44,8 +44,8 @@ import numpy as np
 from numba import njit
 
 from smc_control.differentiator import differentiator_gains
-from smc_control.kernels import hand_over, kernel_rows, levant
-from smc_control.laws.base import Law, LawContext, LawOutput, at, check_period, padded
+from smc_control.kernels import batch_inputs, hand_over, kernel_rows, levant
+from smc_control.laws.base import Law, LawContext, LawOutput, check_period, padded
 from smc_msgs_py.schema import ParameterError, ParamSet, param
 from smc_plant_sim.kernels import JIT, sign
 from smc_plant_sim.plants.base import Vector
@@ -143,6 +143,19 @@ def sea_law_step(st: np.ndarray, p: np.ndarray, y_l: float, y_m: float, r0: floa
     return cmd, s1, ds1, (total < lo) or (total > hi), report[0], report[1], report[2], report[3], report[4]
 
 
+@njit(**JIT)
+def sea_law_rows(st: np.ndarray, p: np.ndarray, y: np.ndarray, ref: np.ndarray, nr: int, dt: float,
+                 out: np.ndarray) -> None:
+    """:func:`sea_law_step` for every scenario of a batch: ``st`` (B, 1, SEA_NS), ``p`` (B, SEA_NQ), ``y`` (B, 2) the
+    load and motor angles, ``ref`` (B, 1, 5), ``out`` (B, 9)."""
+    for b in range(st.shape[0]):
+        r = ref[b, 0]
+        cmd, s1, ds1, sat, g0, g1, g2, g3, g4 = sea_law_step(st[b, 0], p[b], y[b, 0], y[b, 1], r[0], r[1], r[2],
+                                                             r[3], r[4], nr, dt)
+        out[b, 0], out[b, 1], out[b, 2], out[b, 3] = cmd, s1, ds1, 1.0 if sat else 0.0
+        out[b, 4], out[b, 5], out[b, 6], out[b, 7], out[b, 8] = g0, g1, g2, g3, g4
+
+
 class SeaLaw(Law):
     """Base of the SEA laws that need the motor angle too (see the module docstring's contract); every period is
     one call of the compiled :func:`sea_law_step` (a batch: one call per scenario, from Python).
@@ -233,14 +246,15 @@ class SeaLaw(Law):
             raise ValueError(f"law {self.name}: position needs (theta_l, theta_m), got {len(position)} component(s)")
         check_period(dt_s)
         nr = len(reference[0])
-        ref = padded(reference, 5)[0]
-        y_l, y_m = position[self._joint0], position[mi]
         if self.batch is None:
-            out: Any = sea_law_step(self._st[0], self._p, float(y_l), float(y_m), *ref, nr, dt_s)
+            out: Any = sea_law_step(self._st[0], self._p, float(position[self._joint0]), float(position[mi]),
+                                    *padded(reference, 5)[0], nr, dt_s)
         else:
-            rows = [sea_law_step(self._st[b, 0], self._p[b], *at((y_l, y_m, *ref), b), nr, dt_s)
-                    for b in range(self.batch)]
-            out = [np.array(c) for c in zip(*rows, strict=True)]
+            y, ref = batch_inputs(self.batch, position, (self._joint0, mi), reference, 5)
+            rows = np.empty((self.batch, 9))
+            sea_law_rows(self._st, self._p, y, ref, nr, dt_s, rows)
+            out = list(rows.T)
+            out[3] = out[3] > 0.0
         gains = {name: (value,) for name, value in zip(self.reported, out[4:], strict=False)}
         return LawOutput((out[0],), (out[1],), (out[2],), (out[3],), gains)
 

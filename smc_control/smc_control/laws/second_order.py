@@ -57,11 +57,13 @@ from smc_control.kernels import (
     MODEL_IDS,
     REACHING,
     SURFACE_IDS,
+    batch_inputs,
     kernel_rows,
     law_step,
     law_steps,
+    law_steps_rows,
 )
-from smc_control.laws.base import Law, LawContext, LawOutput, at, check_period, padded
+from smc_control.laws.base import Law, LawContext, LawOutput, check_period, padded
 from smc_msgs_py.schema import ParameterError, ParamSet, param
 from smc_plant_sim.plants.base import Vector
 from smc_plant_sim.plants.spherical import SphericalNominalModel
@@ -284,36 +286,24 @@ class SlidingModeLaw(Law):
     def step(self, t_s: float, position: Vector, reference: tuple[tuple[Any, ...], ...], dt_s: float) -> LawOutput:
         check_period(dt_s)
         joints = self.context.joints or ()
-        if self._single:
+        if self._single and self.batch is None:
             r = reference[0]
             nr = len(r)
-            q = position[self._joint0]
-            if self.batch is None:
-                cmd, s, ds, sat, ga, gb = law_step(self._st[0], self._p, float(q), r[0], r[1] if nr > 1 else 0.0,
-                                                   r[2] if nr > 2 else 0.0, dt_s)
-                return LawOutput((cmd,), (s,), (ds,), (sat,), self._report(((ga, gb),)))
-            ref = padded(reference, 3)[0]
-            rows = [law_step(self._st[b, 0], self._p[b], *at((q, *ref), b), dt_s) for b in range(self.batch)]
-            cols = [np.array(c) for c in zip(*rows, strict=True)]
-            return LawOutput((cols[0],), (cols[1],), (cols[2],), (cols[3] > 0.0,), self._report(((cols[4], cols[5]),)))
-        n = len(joints)
-        refs = padded(reference, 3)
-        out = self._out
-        if self.batch is None:
-            law_steps(self._st, self._p, np.array([float(position[j]) for j in joints]), np.array(refs, dtype=float),
-                      dt_s, out)
-            per = out.T.copy()
-        else:
-            per = np.empty((6, n, self.batch))
-            for b in range(self.batch):
-                law_steps(self._st[b], self._p[b], np.array(at([position[j] for j in joints], b)),
-                          np.array([at(r, b) for r in refs]), dt_s, out)
-                per[:, :, b] = out.T
-        if self.batch is None:
-            return LawOutput(tuple(per[0].tolist()), tuple(per[1].tolist()), tuple(per[2].tolist()),
-                             tuple(bool(x) for x in per[3]), self._report(list(zip(per[4], per[5], strict=True))))
-        return LawOutput(tuple(per[0]), tuple(per[1]), tuple(per[2]), tuple(per[3] > 0.0),
-                         self._report(list(zip(per[4], per[5], strict=True))))
+            cmd, s, ds, sat, ga, gb = law_step(self._st[0], self._p, float(position[self._joint0]), r[0],
+                                               r[1] if nr > 1 else 0.0, r[2] if nr > 2 else 0.0, dt_s)
+            return LawOutput((cmd,), (s,), (ds,), (sat,), self._report(((ga, gb),)))
+        if self.batch is not None:
+            q, ref = batch_inputs(self.batch, position, joints, reference, 3)
+            out = np.empty((self.batch, len(joints), 6))
+            law_steps_rows(self._st, self._p, q, ref, dt_s, out)
+            per = out.transpose(2, 1, 0)  # (6, n, B)
+            return LawOutput(tuple(per[0]), tuple(per[1]), tuple(per[2]), tuple(per[3] > 0.0),
+                             self._report(list(zip(per[4], per[5], strict=True))))
+        law_steps(self._st, self._p, np.array([float(position[j]) for j in joints]),
+                  np.array(padded(reference, 3), dtype=float), dt_s, self._out)
+        one = self._out.T
+        return LawOutput(tuple(one[0].tolist()), tuple(one[1].tolist()), tuple(one[2].tolist()),
+                         tuple(bool(x) for x in one[3]), self._report(list(zip(one[4], one[5], strict=True))))
 
     def _report(self, adapted: Sequence[tuple[Any, Any]]) -> dict[str, Vector]:
         """The gains to report: the fixed ones, or the adapted ones per joint (the kernel's last two outputs)."""
