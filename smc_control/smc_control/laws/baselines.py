@@ -154,6 +154,7 @@ class Pid(Law):
     def reset(self) -> None:
         rows = self.context.n_joints + 1
         self._st = np.zeros((rows, PID_NS) if self.batch is None else (self.batch, rows, PID_NS))
+        self._rows = list(self._st) if self.batch is None else []  # row views, as the nodes' path passes them
 
     @property
     def integral(self) -> tuple[Any, ...]:
@@ -169,15 +170,26 @@ class Pid(Law):
             self._coupled = free[0] if free else None
         c = self._coupled
         n = len(joints)
-        batch = 1 if self.batch is None else self.batch
-        q, ref = batch_inputs(batch, position, (*joints, joints[0] if c is None else c), reference, 3)
-        out = np.empty((batch, n, 5))
-        st = self._st if self.batch is not None else self._st[None]
-        pid_rows(st, self._p if self.batch is not None else self._p[None], q, ref, c is not None, dt_s, out)
-        if self.batch is None:
-            rows = out[0].T
-            return LawOutput(tuple(rows[0].tolist()), tuple(rows[1].tolist()), tuple(rows[2].tolist()),
-                             tuple(bool(x) for x in rows[3]), {"integral": tuple(rows[4].tolist())})
+        if self.batch is None:  # the nodes' path: floats, one kernel call per joint
+            st, p = self._st, self._p
+            v_c = 0.0
+            if c is not None:
+                levant(self._rows[n], I_Z, self.diff_order, float(position[c]), dt_s, p, K_DG)
+                v_c = st[n, I_Z + 1]
+            rows = []
+            for j in range(n):
+                r = reference[j]
+                nr = len(r)
+                rows.append(pid_step(self._rows[j], p, float(position[joints[j]]), r[0], r[1] if nr > 1 else 0.0,
+                                     r[2] if nr > 2 else 0.0, v_c, c is not None, dt_s))
+            if n == 1:
+                cmd, s, ds, sat, integral = rows[0]
+                return LawOutput((cmd,), (s,), (ds,), (sat,), {"integral": (integral,)})
+            cols = list(zip(*rows, strict=True))
+            return LawOutput(cols[0], cols[1], cols[2], cols[3], {"integral": cols[4]})
+        q, ref = batch_inputs(self.batch, position, (*joints, joints[0] if c is None else c), reference, 3)
+        out = np.empty((self.batch, n, 5))
+        pid_rows(self._st, self._p, q, ref, c is not None, dt_s, out)
         per = out.transpose(2, 1, 0)
         return LawOutput(tuple(per[0]), tuple(per[1]), tuple(per[2]), tuple(per[3] > 0.0), {"integral": tuple(per[4])})
 

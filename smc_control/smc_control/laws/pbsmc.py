@@ -224,6 +224,7 @@ class SeaLaw(Law):
 
     def reset(self) -> None:
         self._st = np.zeros((1, SEA_NS) if self.batch is None else (self.batch, 1, SEA_NS))
+        self._row0 = self._st[0]
 
     def export_estimates(self) -> list[tuple[Any, ...]]:
         """The load and motor differentiators' states (z_0..z_order each)."""
@@ -247,7 +248,7 @@ class SeaLaw(Law):
         check_period(dt_s)
         nr = len(reference[0])
         if self.batch is None:
-            out: Any = sea_law_step(self._st[0], self._p, float(position[self._joint0]), float(position[mi]),
+            out: Any = sea_law_step(self._row0, self._p, float(position[self._joint0]), float(position[mi]),
                                     *padded(reference, 5)[0], nr, dt_s)
         else:
             y, ref = batch_inputs(self.batch, position, (self._joint0, mi), reference, 5)

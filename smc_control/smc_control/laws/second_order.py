@@ -44,6 +44,7 @@ new law equals the command handed over (the base class's decaying offset is then
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -63,7 +64,7 @@ from smc_control.kernels import (
     law_steps,
     law_steps_rows,
 )
-from smc_control.laws.base import Law, LawContext, LawOutput, check_period, padded
+from smc_control.laws.base import Law, LawContext, LawOutput, check_period
 from smc_msgs_py.schema import ParameterError, ParamSet, param
 from smc_plant_sim.plants.base import Vector
 from smc_plant_sim.plants.spherical import SphericalNominalModel
@@ -209,6 +210,8 @@ class SlidingModeLaw(Law):
         self._p = self.kernel_params()
         self._single = n == 1 and self._model_id() != MODEL_IDS["spherical"]
         self._out = np.zeros((n, 6))
+        self._q = np.zeros(n)
+        self._ref = np.zeros((n, 3))
 
     def set_params(self, params: ParamSet) -> None:
         super().set_params(params)
@@ -217,6 +220,7 @@ class SlidingModeLaw(Law):
     def reset(self) -> None:
         n = self.context.n_joints
         self._st = np.zeros((n, LS.N) if self.batch is None else (self.batch, n, LS.N))
+        self._row0 = self._st[0]  # the single joint's row, as the 1 kHz path passes it
         self._reset_states()
 
     def _reset_states(self) -> None:
@@ -284,14 +288,15 @@ class SlidingModeLaw(Law):
 
     # -- one period -------------------------------------------------------------------------
     def step(self, t_s: float, position: Vector, reference: tuple[tuple[Any, ...], ...], dt_s: float) -> LawOutput:
-        check_period(dt_s)
-        joints = self.context.joints or ()
-        if self._single and self.batch is None:
+        if not dt_s > 0.0 or dt_s == math.inf:
+            check_period(dt_s)
+        if self._single and self.batch is None:  # the 1 kHz path of the single-joint plants: floats in and out
             r = reference[0]
             nr = len(r)
-            cmd, s, ds, sat, ga, gb = law_step(self._st[0], self._p, float(position[self._joint0]), r[0],
+            cmd, s, ds, sat, ga, gb = law_step(self._row0, self._p, float(position[self._joint0]), r[0],
                                                r[1] if nr > 1 else 0.0, r[2] if nr > 2 else 0.0, dt_s)
-            return LawOutput((cmd,), (s,), (ds,), (sat,), self._report(((ga, gb),)))
+            return LawOutput((cmd,), (s,), (ds,), (sat,), self._report(((ga, gb),)) if self.reported else self._gains)
+        joints = self.context.joints or ()
         if self.batch is not None:
             q, ref = batch_inputs(self.batch, position, joints, reference, 3)
             out = np.empty((self.batch, len(joints), 6))
@@ -299,11 +304,17 @@ class SlidingModeLaw(Law):
             per = out.transpose(2, 1, 0)  # (6, n, B)
             return LawOutput(tuple(per[0]), tuple(per[1]), tuple(per[2]), tuple(per[3] > 0.0),
                              self._report(list(zip(per[4], per[5], strict=True))))
-        law_steps(self._st, self._p, np.array([float(position[j]) for j in joints]),
-                  np.array(padded(reference, 3), dtype=float), dt_s, self._out)
-        one = self._out.T
-        return LawOutput(tuple(one[0].tolist()), tuple(one[1].tolist()), tuple(one[2].tolist()),
-                         tuple(bool(x) for x in one[3]), self._report(list(zip(one[4], one[5], strict=True))))
+        qb, rb, ob = self._q, self._ref, self._out
+        for i, j in enumerate(joints):
+            qb[i] = position[j]
+            r = reference[i]
+            rb[i] = r[:3] if len(r) >= 3 else (*r, 0.0, 0.0)[:3]
+        law_steps(self._st, self._p, qb, rb, dt_s, ob)
+        sat = ob[:, 3].tolist()
+        return LawOutput(tuple(ob[:, 0].tolist()), tuple(ob[:, 1].tolist()), tuple(ob[:, 2].tolist()),
+                         tuple(x > 0.0 for x in sat),
+                         self._report(list(zip(ob[:, 4].tolist(), ob[:, 5].tolist(), strict=True)))
+                         if self.reported else self._gains)
 
     def _report(self, adapted: Sequence[tuple[Any, Any]]) -> dict[str, Vector]:
         """The gains to report: the fixed ones, or the adapted ones per joint (the kernel's last two outputs)."""
