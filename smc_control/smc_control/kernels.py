@@ -123,7 +123,13 @@ def levant(st: np.ndarray, i0: int, n: int, f: float, dt: float, p: np.ndarray, 
         return
     if n == 2:
         st[i0], st[i0 + 1], st[i0 + 2] = levant2(st[i0], st[i0 + 1], st[i0 + 2], f, dt, p[j0], p[j0 + 1], p[j0 + 2])
-        return
+    else:
+        _levant_any(st, i0, n, f, dt, p, j0)
+
+
+@njit(**JIT)
+def _levant_any(st: np.ndarray, i0: int, n: int, f: float, dt: float, p: np.ndarray, j0: int) -> None:
+    """:func:`levant`'s step for any order (the general form of smc_control.differentiator)."""
     for i in range(n + 1):  # predict (upwards: z_i needs only z_(i+1).. of the previous sample)
         acc = st[i0 + i]
         h = dt
@@ -162,6 +168,21 @@ def _memberships(p: np.ndarray, s: float) -> tuple[float, float]:
 
 
 @njit(**JIT)
+def _fuzzy_reach(st: np.ndarray, p: np.ndarray, s: float) -> float:
+    """The adaptive SMC's v (:func:`reach`, law 5)."""
+    a = p[P_A:]
+    sc, inv = _memberships(p, s)
+    k = 0.0
+    for i in range(int(a[1])):
+        z = math.exp(-((sc - (-a[2] + i * a[9])) * a[3]) ** 2) * inv
+        k = z * st[S_THETA + i] if i == 0 else k + z * st[S_THETA + i]
+    sat = clip(s / a[7], -1.0, 1.0)
+    corr = k * sat if a[6] > 0.0 else k
+    st[S_GA] = k
+    return -a[0] * s - corr - a[8] * sat
+
+
+@njit(**JIT)
 def reach(st: np.ndarray, p: np.ndarray, s: float, ds: float) -> tuple[float, float]:
     """(v, rate): the reaching law's output and, for super-twisting, its integrator's rate; the gains it reports go
     to ``st[S_GA]``, ``st[S_GB]``. Gains g1, g2, g3 = ``p[P_G1:P_G3 + 1]``, the adaptive laws' constants ``p[P_A:]``.
@@ -191,16 +212,7 @@ def reach(st: np.ndarray, p: np.ndarray, s: float, ds: float) -> tuple[float, fl
         sgn = sign(s)
         return -g1 * math.sqrt(abs(s)) * sgn, -g2 * sgn
     if law == 5:
-        a = p[P_A:]
-        sc, inv = _memberships(p, s)
-        k = 0.0
-        for i in range(int(a[1])):
-            z = math.exp(-((sc - (-a[2] + i * a[9])) * a[3]) ** 2) * inv
-            k = z * st[S_THETA + i] if i == 0 else k + z * st[S_THETA + i]
-        sat = clip(s / a[7], -1.0, 1.0)
-        corr = k * sat if a[6] > 0.0 else k
-        st[S_GA] = k
-        return -a[0] * s - corr - a[8] * sat, 0.0
+        return _fuzzy_reach(st, p, s), 0.0
     if law == 6:
         return g1, 0.0
     root = g2 * math.sqrt(abs(s))
@@ -218,6 +230,8 @@ def adapt(st: np.ndarray, p: np.ndarray, s: float, raw: float, dt: float) -> Non
     5: theta_i' = gamma s zeta_i(s) (|s| in the magnitude reading, A6 > 0), frozen while the command saturates,
     projected on [-theta_max, theta_max] ([0, theta_max]) (A4 gamma, A5 theta_max)."""
     law = int(p[P_REACH])
+    if law < 4 or law > 5:
+        return
     a = p[P_A:]
     lo, hi = p[P_LO], p[P_HI]
     if law == 4:
@@ -226,7 +240,7 @@ def adapt(st: np.ndarray, p: np.ndarray, s: float, raw: float, dt: float) -> Non
         if a[7] > 0.0 and (raw > hi or raw < lo) and rate > 0.0:
             rate = 0.0
         st[S_ALPHA] = clip(alpha + dt * rate, a[3], a[4])
-    elif law == 5:
+    else:
         magnitude = a[6] > 0.0
         drive = (abs(s) if magnitude else s) if lo <= raw <= hi else 0.0 * s
         th_lo = 0.0 if magnitude else -a[5]
