@@ -170,6 +170,9 @@ class QuasiContinuousParams(ParamSet):
     antiwindup: str = param("clamp", choices=ANTIWINDUP_MODES, doc="integrator anti-windup on s2 (du/dt control)")
 
 
+_INF = math.inf
+
+
 # -- shared machinery --------------------------------------------------------------------
 class SlidingModeLaw(Law):
     """A law as sliding variable + reaching law + model compensation, one compiled kernel call per period
@@ -209,6 +212,7 @@ class SlidingModeLaw(Law):
         self._gains = {name: (value,) * n for name, value in self.reported_gains().items()}
         self._p = self.kernel_params()
         self._single = n == 1 and self._model_id() != MODEL_IDS["spherical"]
+        self._fast = self._single and self.batch is None
         self._out = np.zeros((n, 6))
         self._q = np.zeros(n)
         self._ref = np.zeros((n, 3))
@@ -288,9 +292,9 @@ class SlidingModeLaw(Law):
 
     # -- one period -------------------------------------------------------------------------
     def step(self, t_s: float, position: Vector, reference: tuple[tuple[Any, ...], ...], dt_s: float) -> LawOutput:
-        if not dt_s > 0.0 or dt_s == math.inf:
+        if not 0.0 < dt_s < _INF:
             check_period(dt_s)
-        if self._single and self.batch is None:  # the 1 kHz path of the single-joint plants: floats in and out
+        if self._fast:  # the 1 kHz path of the single-joint plants: floats in and out
             r = reference[0]
             nr = len(r)
             cmd, s, ds, sat, ga, gb = law_step(self._row0, self._p, float(position[self._joint0]), r[0],
