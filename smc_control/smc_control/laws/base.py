@@ -33,7 +33,7 @@ from smc_control.surfaces import SURFACES
 from smc_msgs_py.schema import ParameterError, ParamSet, param
 from smc_plant_sim.plants.base import InputMode, NominalModel, Vector
 
-__all__ = ["ControllerConfig", "Law", "LawContext", "LawOutput", "at", "check_period", "padded"]
+__all__ = ["ControllerConfig", "Law", "LawContext", "LawOutput", "check_period", "padded"]
 
 
 @dataclass(frozen=True)
@@ -189,7 +189,3 @@ def padded(reference: tuple[tuple[Any, ...], ...], n: int) -> list[list[Any]]:
     """Each joint's reference and its first ``n - 1`` derivatives, zero where the trajectory gives fewer."""
     return [[r[i] if len(r) > i else 0.0 for i in range(n)] for r in reference]
 
-
-def at(values: Any, b: int) -> list[float]:
-    """Scenario ``b``'s floats of one-run or (B,) values."""
-    return [float(v) if np.ndim(v) == 0 else float(v[b]) for v in values]
