@@ -28,11 +28,14 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 
-from smc_control.differentiator import LevantDifferentiator
-from smc_control.laws.base import Law, LawContext, LawOutput, StepData
+from smc_control.kernels import SURFACE_IDS, batch_inputs, hand_over, kernel_rows, levant, sliding
+from smc_control.laws.base import Law, LawContext, LawOutput, check_period
 from smc_control.laws.pbsmc import SeaEstimatorParams, SeaLaw
+from smc_control.laws.second_order import SlidingModeLaw
 from smc_msgs_py.schema import ParameterError, ParamSet, param
+from smc_plant_sim.kernels import JIT, clip
 from smc_plant_sim.plants.base import Vector
 
 __all__ = [
@@ -43,6 +46,8 @@ __all__ = [
     "Pid",
     "PidParams",
     "backstepping_gains",
+    "pid_rows",
+    "pid_step",
 ]
 
 @dataclass(frozen=True)
@@ -61,64 +66,132 @@ class PidParams(ParamSet):
     integral_limit: float = param(1.0e6, lo=0.0, hi=1.0e12, unit="cmd", doc="hard bound of |I|")
 
 
+# -- the compiled kernel of the PID ----------------------------------------------------------------------------
+# state of one joint: its differentiator (z_0..z_5, a started flag: smc_control.kernels.levant), the integral I,
+# the bumpless-transfer offset, the last command, a transfer pending (smc_control.kernels.hand_over); the row after
+# the joints' holds the differentiator of the coupled (non-controlled) joint
+I_Z, I_INTEGRAL, I_OFFSET = 0, 7, 8
+PID_NS = 11
+(K_ORDER, K_DG, K_SURFACE, K_LAM, K_KP, K_KI, K_KD, K_KV, K_AW, K_TT, K_LIMIT, K_LO, K_HI, K_TAU) = (
+    0, 1, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18)
+PID_NK = 19
+_PID_ANTIWINDUP = {"back_calculation": 0, "conditional": 1, "none": 2}
+
+
+@njit(**JIT)
+def pid_step(st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: float, v_c: float, coupled: bool,
+             dt: float) -> tuple[float, float, float, bool, float]:
+    """One period of the PID on one joint (``st`` its row, in place): the measured position ``q``, the reference
+    and its two derivatives, the coupled joint's velocity estimate ``v_c`` (used when ``coupled``). Returns
+    (command, s, s', saturated, the integral term of this period)."""
+    levant(st, I_Z, int(p[K_ORDER]), q, dt, p, K_DG)
+    z1 = st[I_Z + 1]
+    e, de = st[I_Z] - r0, z1 - r1
+    s, ds = sliding(int(p[K_SURFACE]), p[K_LAM], e, de, st[I_Z + 2] - r2)
+    integral = st[I_INTEGRAL]
+    raw = -(p[K_KP] * e + p[K_KD] * de) + integral
+    if coupled:
+        raw = raw - p[K_KV] * (v_c - z1)
+    lo, hi = p[K_LO], p[K_HI]
+    cmd, total = hand_over(st, I_OFFSET, raw, dt, lo, hi, p[K_TAU])
+    rate = -p[K_KI] * e  # the integrator, once the saturated command is known (without the transfer offset)
+    if p[K_AW] == 0.0:
+        rate = rate + (cmd - raw) / p[K_TT]
+    elif p[K_AW] == 1.0 and ((raw > cmd and rate > 0.0) or (raw < cmd and rate < 0.0)):
+        rate = 0.0 * rate
+    st[I_INTEGRAL] = clip(integral + dt * rate, -p[K_LIMIT], p[K_LIMIT])
+    st[I_OFFSET + 1] = cmd
+    return cmd, s, ds, (total < lo) or (total > hi), integral
+
+
+@njit(**JIT)
+def pid_rows(st: np.ndarray, p: np.ndarray, q: np.ndarray, ref: np.ndarray, coupled: bool, dt: float,
+             out: np.ndarray) -> None:
+    """One period of the PID on every joint and, for a batch, every scenario: ``st`` (B, n + 1, PID_NS), ``p``
+    (B, PID_NK), ``q`` (B, n + 1) the joints' measured positions then the coupled joint's (unused unless
+    ``coupled``), ``ref`` (B, n, 3), ``out`` (B, n, 5) as :func:`pid_step` returns."""
+    n = ref.shape[1]
+    for b in range(st.shape[0]):
+        v_c = 0.0
+        if coupled:
+            levant(st[b, n], I_Z, int(p[b, K_ORDER]), q[b, n], dt, p[b], K_DG)
+            v_c = st[b, n, I_Z + 1]
+        for j in range(n):
+            r = ref[b, j]
+            cmd, s, ds, sat, integral = pid_step(st[b, j], p[b], q[b, j], r[0], r[1], r[2], v_c, coupled, dt)
+            out[b, j, 0], out[b, j, 1], out[b, j, 2] = cmd, s, ds
+            out[b, j, 3], out[b, j, 4] = 1.0 if sat else 0.0, integral
+
+
 class Pid(Law):
-    """PID on each controlled joint's error, derivative from the differentiator, with anti-windup."""
+    """PID on each controlled joint's error, derivative from the differentiator, with anti-windup; every period
+    is one call of the compiled :func:`pid_step` per joint (and scenario of a batch)."""
 
     name = "pid"
     params_type = PidParams
     params: PidParams
+    transfer_column = I_OFFSET
 
     def __init__(self, params: ParamSet | None = None, *, context: LawContext, batch: int | None = None) -> None:
         self._coupled: int | None = None
-        self._coupled_diff: LevantDifferentiator | None = None
-        self._coupled_v: Any = 0.0
         super().__init__(params, context=context, batch=batch)
+        self._p = self._kernel_params()
 
-    def _reset_law(self) -> None:
-        self._integral: list[Any] = [self.ops.full(0.0) for _ in range(self.context.n_joints)]
-        if self._coupled_diff is not None:
-            self._coupled_diff.initialized = False
+    def set_params(self, params: ParamSet) -> None:
+        super().set_params(params)
+        self._p = self._kernel_params()
+
+    def _kernel_params(self) -> np.ndarray:
+        p = self.params
+        cfg = self.context.config
+        cols: dict[int, Any] = {K_ORDER: self.diff_order, K_SURFACE: SURFACE_IDS[cfg.surface], K_LAM: cfg.lambda_per_s,
+                                K_KP: p.kp, K_KI: p.ki, K_KD: p.kd, K_KV: p.kv, K_AW: _PID_ANTIWINDUP[p.antiwindup],
+                                K_TT: p.tracking_time_s, K_LIMIT: p.integral_limit, K_LO: self.context.u_min,
+                                K_HI: self.context.u_max, K_TAU: cfg.transfer_tau_s}
+        cols.update({K_DG + i: g for i, g in enumerate(self.diff_gains)})
+        return kernel_rows(cols, PID_NK, self.batch)
+
+    def reset(self) -> None:
+        rows = self.context.n_joints + 1
+        self._st = np.zeros((rows, PID_NS) if self.batch is None else (self.batch, rows, PID_NS))
+        self._rows = list(self._st) if self.batch is None else []  # row views, as the nodes' path passes them
 
     @property
     def integral(self) -> tuple[Any, ...]:
         """The integral terms I_j (command units)."""
-        return tuple(self._integral)
+        return tuple(self._state(j, I_INTEGRAL) for j in range(self.context.n_joints))
 
     def step(self, t_s: float, position: Vector, reference: tuple[tuple[Any, ...], ...], dt_s: float) -> LawOutput:
         """As :meth:`Law.step`; a non-controlled joint in ``position`` gets the kv damping."""
-        if self._coupled_diff is None and self.params.kv != 0.0:
-            joints = self.context.joints or ()
+        check_period(dt_s)
+        joints = self.context.joints or ()
+        if self._coupled is None and self.params.kv != 0.0:
             free = [i for i in range(len(position)) if i not in joints]
-            if free:
-                cfg = self.context.config
-                self._coupled = free[0]
-                self._coupled_diff = LevantDifferentiator(order=max(cfg.diff_order, 2), lipschitz=cfg.diff_lipschitz,
-                                                          ops=self.ops)
-        if self._coupled_diff is not None and self._coupled is not None and dt_s > 0.0:
-            self._coupled_v = self._coupled_diff.update(position[self._coupled], dt_s)[1]
-        return super().step(t_s, position, reference, dt_s)
-
-    def _control(self, data: StepData) -> tuple[Vector, dict[str, Vector]]:
-        p = self.params
-        u = [-(p.kp * e + p.kd * de) + i for e, de, i in zip(data.e, data.de, self._integral, strict=True)]
-        if self._coupled_diff is not None:
-            u = [uj - p.kv * (self._coupled_v - dq) for uj, dq in zip(u, data.dq, strict=True)]
-        return tuple(u), {"integral": tuple(self._integral)}
-
-    def _after_saturation(self, data: StepData, raw: Vector, command: Vector) -> None:
-        p = self.params
-        ops = self.ops
-        dt = data.dt_s
-        out = []
-        for e, i, ur, us in zip(data.e, self._integral, raw, command, strict=True):
-            rate = -p.ki * e
-            if p.antiwindup == "back_calculation":
-                rate = rate + (us - ur) / p.tracking_time_s
-            elif p.antiwindup == "conditional":
-                pushing = ((ur > us) & (rate > 0.0)) | ((ur < us) & (rate < 0.0))
-                rate = ops.where(pushing, 0.0 * rate, rate)
-            out.append(ops.clip(i + dt * rate, -p.integral_limit, p.integral_limit))
-        self._integral = out
+            self._coupled = free[0] if free else None
+        c = self._coupled
+        n = len(joints)
+        if self.batch is None:  # the nodes' path: floats, one kernel call per joint
+            st, p = self._st, self._p
+            v_c = 0.0
+            if c is not None:
+                levant(self._rows[n], I_Z, self.diff_order, float(position[c]), dt_s, p, K_DG)
+                v_c = st[n, I_Z + 1]
+            rows = []
+            for j in range(n):
+                r = reference[j]
+                nr = len(r)
+                rows.append(pid_step(self._rows[j], p, float(position[joints[j]]), r[0], r[1] if nr > 1 else 0.0,
+                                     r[2] if nr > 2 else 0.0, v_c, c is not None, dt_s))
+            if n == 1:
+                cmd, s, ds, sat, integral = rows[0]
+                return LawOutput((cmd,), (s,), (ds,), (sat,), {"integral": (integral,)})
+            cols = list(zip(*rows, strict=True))
+            return LawOutput(cols[0], cols[1], cols[2], cols[3], {"integral": cols[4]})
+        q, ref = batch_inputs(self.batch, position, (*joints, joints[0] if c is None else c), reference, 3)
+        out = np.empty((self.batch, n, 5))
+        pid_rows(self._st, self._p, q, ref, c is not None, dt_s, out)
+        per = out.transpose(2, 1, 0)
+        return LawOutput(tuple(per[0]), tuple(per[1]), tuple(per[2]), tuple(per[3] > 0.0), {"integral": tuple(per[4])})
 
 
 def backstepping_gains(c: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
@@ -146,7 +219,7 @@ class Backstepping(SeaLaw):
     """Backstepping position control of the SEA load (relative degree 4), on the normal form.
 
     Coordinates: xi_i = y^(i-1) - x1d^(i-1), i = 1..4, with y = x1 and y'', y''' from the nominal
-    model (``pbsmc.sea_load_derivatives``); y'''' = Phi(x) + a_l1 a_m3 u, where
+    model (as in ``pbsmc.sea_law_step``); y'''' = Phi(x) + a_l1 a_m3 u, where
     Phi = a_l1 (a_m1 (x1 - x3) - a_m2 x4 - y'') - a_l2 y''' - a_l3 (cos x1 y'' - sin x1 x2^2).
     The four steps (virtual controls alpha_i, errors z_1 = xi_1, z_(i+1) = xi_(i+1) - alpha_i):
 
@@ -165,34 +238,15 @@ class Backstepping(SeaLaw):
     name = "backstepping"
     params_type = BacksteppingParams
     params: BacksteppingParams
+    law_id = 1
+    reported = ("v",)
 
-    def __init__(self, params: ParamSet | None = None, *, context: LawContext, batch: int | None = None) -> None:
-        super().__init__(params, context=context, batch=batch)
-        self._set_gains()
-
-    def set_params(self, params: ParamSet) -> None:
-        super().set_params(params)
-        self._set_gains()
-
-    def _set_gains(self) -> None:
+    def _gains(self) -> dict[int, Any]:
         p = self.params
         if any(isinstance(c, np.ndarray) for c in (p.c1, p.c2, p.c3, p.c4)):
             raise ParameterError("backstepping: c1..c4 must be one value for the whole batch")
         self.k = backstepping_gains((p.c1, p.c2, p.c3, p.c4))
-
-    def _control(self, data: StepData) -> tuple[Vector, dict[str, Vector]]:
-        m = self.model
-        sg = self._signals(data)
-        x1, x2, x3, x4 = sg.x1, sg.x2, sg.x3, sg.x4
-        r0, r1, r2, r3, r4 = sg.ref
-        y2, y3 = sg.ddx1, sg.dddx1
-        k0, k1, k2, k3 = self.k
-        sin1, cos1 = self.ops.sin(x1), self.ops.cos(x1)
-        phi = (m.a_l1 * (m.a_m1 * (x1 - x3) - m.a_m2 * x4 - y2) - m.a_l2 * y3
-               - m.a_l3 * (cos1 * y2 - sin1 * x2 * x2))
-        v = r4 - k0 * (x1 - r0) - k1 * (x2 - r1) - k2 * (y2 - r2) - k3 * (y3 - r3)
-        u = (v - phi) / (m.a_l1 * m.a_m3)
-        return (u,), {"v": (v,)}
+        return dict(enumerate(self.k))
 
 
 @dataclass(frozen=True)
@@ -202,12 +256,14 @@ class ConstantParams(ParamSet):
     u: float = param(0.0, lo=-1.0e6, hi=1.0e6, unit="cmd", doc="command on every controlled joint (V or N m)")
 
 
-class Constant(Law):
-    """Open-loop constant command u (identification and tests); saturated by the base."""
+class Constant(SlidingModeLaw):
+    """Open-loop constant command u (identification and tests); saturated like every law's."""
 
     name = "constant"
+    reaching = "constant"
+    uses_model = False
     params_type = ConstantParams
     params: ConstantParams
 
-    def _control(self, data: StepData) -> tuple[Vector, dict[str, Vector]]:
-        return tuple(self.params.u + 0.0 * e for e in data.e), {}
+    def reaching_gains(self) -> tuple[Any, Any, Any]:
+        return self.params.u, 0.0, 0.0
