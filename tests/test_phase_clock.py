@@ -86,3 +86,22 @@ def test_a_cancelled_clock_does_not_tick(node: object) -> None:
     clock.cancel()
     t.ns += 3 * PERIOD_NS
     assert _drain(clock) == 0 and ticks == [1]
+
+
+def test_the_cpu_latency_request_writes_zero_and_stays_open(tmp_path: object, monkeypatch: pytest.MonkeyPatch) -> None:
+    import os
+    from pathlib import Path
+
+    from smc_msgs_py import node_util
+
+    device = Path(str(tmp_path)) / "cpu_dma_latency"
+    device.write_bytes(b"")
+    monkeypatch.setattr(node_util, "_cpu_latency_fd", None)
+    assert node_util.hold_cpu_latency(str(device))
+    fd = node_util._cpu_latency_fd
+    assert fd is not None and os.fstat(fd).st_size == 4   # held open: the kernel keeps the request while it is
+    assert device.read_bytes() == b"\0\0\0\0"             # 0 us, as a binary s32
+    os.close(fd)
+    monkeypatch.setattr(node_util, "_cpu_latency_fd", None)
+    assert not node_util.hold_cpu_latency(str(Path(str(tmp_path)) / "missing"))   # refused: no error, not held
+    assert node_util._cpu_latency_fd is None

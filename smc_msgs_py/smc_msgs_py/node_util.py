@@ -293,7 +293,36 @@ def apply_realtime_priority(env: Mapping[str, str] | None = None, boost: int = 0
     except (ValueError, OSError, AttributeError) as err:
         print(f"{RT_PRIORITY_ENV}={text!r}: real-time priority not applied ({err})", file=sys.stderr)
         return 0
+    hold_cpu_latency()
     return prio
+
+
+CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
+_cpu_latency_fd: int | None = None
+
+
+def hold_cpu_latency(device: str = CPU_LATENCY_DEVICE) -> bool:
+    """Ask the kernel for 0 us of CPU wake-up latency for as long as this process lives (Linux PM QoS: the file
+    descriptor of ``/dev/cpu_dma_latency`` held open with 0 written to it; closed by the kernel when the process
+    ends). What cyclictest and a real-time bench set-up do: without it the idle CPUs of this machine sleep in
+    states that took a 1 kHz SCHED_FIFO loop's wake-ups 0.3 to 1 ms late on a fixed 10 ms phase (494 of 10000
+    ticks more than 1.3 ms apart, period p99 1.86 ms, on an otherwise idle machine; with it 1 tick and 1.04 ms).
+    It costs power while a bench runs. Taken with the real-time priority (root or CAP_SYS_NICE); refused
+    silently elsewhere (returns whether it is held)."""
+    global _cpu_latency_fd
+    if _cpu_latency_fd is not None:
+        return True
+    try:
+        fd = os.open(device, os.O_WRONLY)
+    except OSError:
+        return False
+    try:
+        os.write(fd, (0).to_bytes(4, sys.byteorder))
+    except OSError:
+        os.close(fd)
+        return False
+    _cpu_latency_fd = fd
+    return True
 
 
 SUPERVISOR_ENV = "SMC_SUPERVISOR"
