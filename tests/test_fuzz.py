@@ -212,6 +212,16 @@ def _random_js(rng: random.Random, now_ns: int) -> Any:
     return msg
 
 
+def _future_js(now_ns: int) -> Any:
+    """A well-formed sample of the valve stamped 5 s ahead: past the name and size checks, refused by the stamp
+    check. Random samples rarely get that far (most fail on their names first): this one is sent every round."""
+    from sensor_msgs.msg import JointState
+
+    msg = JointState(name=["valve"], position=[0.1], velocity=[0.0], effort=[0.0])
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(now_ns + 5_000_000_000, 1_000_000_000)
+    return msg
+
+
 def _bad_commands() -> list[tuple[str, Any]]:
     from smc_msgs_py.conversions import make_command_msg, set_float_data
 
@@ -268,6 +278,7 @@ def test_fuzzing_the_running_nodes_never_crashes_them_and_faults_are_counted(
             cmd_pub.publish(_random_array(rng))
             ref_pub.publish(_random_array(rng))
             js_pub.publish(_random_js(rng, mon.now_ns()))
+            js_pub.publish(_future_js(mon.now_ns()))
             sent += 1
             mon.spin(0.005)
             exp.check_alive()
