@@ -140,3 +140,27 @@ class Plant(abc.ABC):
     def set_condition(self, name: str, value: float) -> None:
         """Change an operating condition at run time (temperature_c, load_torque_nm, ...)."""
         raise KeyError(f"{self.name}: no run-time condition {name!r}")
+
+
+class SubstepConstants:
+    """The kernel constants of a plant whose only period-dependent constant is its substep length: ``constants``
+    builds them all, :meth:`_retime` keeps them for the period of the coming step."""
+
+    _c: np.ndarray
+    _dt_cached: float
+    params: Any
+    batch: int | None
+
+    def constants(self, dt_s: float) -> np.ndarray:
+        raise NotImplementedError
+
+    def _retime(self, dt_s: float, h_index: int) -> None:
+        """Constants for a step of ``dt_s``: all of them at the first step and for a batch; for one plant at a new
+        period (the nodes step by the time between events) only the substep length, column ``h_index``."""
+        if dt_s == self._dt_cached:
+            return
+        if self._dt_cached < 0.0 or self.batch is not None:
+            self._c = self.constants(dt_s)
+        else:
+            self._c[h_index] = dt_s / self.params.substeps
+        self._dt_cached = dt_s

@@ -41,7 +41,7 @@ import numpy as np
 
 from smc_msgs_py.schema import ParameterError, ParamSet, param, replace
 from smc_plant_sim import sea_kernel as sk
-from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, Vector
+from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, SubstepConstants, Vector
 from smc_plant_sim.sensor import Sensor, SensorParams
 
 __all__ = ["SEA_PARAM_SETS", "SeaNominalModel", "SeaParams", "SeaPlant", "sea_params"]
@@ -119,7 +119,7 @@ class SeaNominalModel(NominalModel):
         raise NotImplementedError("sea: the load angle has relative degree 4; use the a_l*/a_m* coefficients")
 
 
-class SeaPlant(Plant):
+class SeaPlant(Plant, SubstepConstants):
     """Two-mass series elastic actuator, torque input; state (theta_l, dtheta_l, theta_m, dtheta_m)."""
 
     name = "sea"
@@ -221,12 +221,7 @@ class SeaPlant(Plant):
     def step(self, u: Vector, dt_s: float) -> None:
         if not dt_s > 0.0:
             raise ValueError(f"dt_s = {dt_s!r}: must be positive")
-        if dt_s != self._dt_cached:
-            if self._dt_cached < 0.0 or self.batch is not None:
-                self._c = self.constants(dt_s)
-            else:   # one plant, a new period (the nodes step by the time between events): only the substep length
-                self._c[sk.C_H] = dt_s / self.params.substeps
-            self._dt_cached = dt_s
+        self._retime(dt_s, sk.C_H)
         if self.batch is None:
             sk.sea_step(self._x, float(u[0]), self.t_s, self._c)
         else:

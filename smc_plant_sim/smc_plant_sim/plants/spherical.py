@@ -44,7 +44,7 @@ import numpy as np
 
 from smc_msgs_py.schema import ParameterError, ParamSet, param
 from smc_plant_sim import spherical_kernel as sk
-from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, Vector
+from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, SubstepConstants, Vector
 from smc_plant_sim.sensor import Sensor, SensorParams
 
 __all__ = [
@@ -139,7 +139,7 @@ class SphericalNominalModel(NominalModel):
         return lo, hi
 
 
-class SphericalPlant(Plant):
+class SphericalPlant(Plant, SubstepConstants):
     """Axisymmetric 3-DOF spherical motor, torque input; state (alpha, beta, gamma, alpha', beta', gamma')."""
 
     name = "spherical"
@@ -237,12 +237,7 @@ class SphericalPlant(Plant):
     def step(self, u: Vector, dt_s: float) -> None:
         if not dt_s > 0.0:
             raise ValueError(f"dt_s = {dt_s!r}: must be positive")
-        if dt_s != self._dt_cached:
-            if self._dt_cached < 0.0 or self.batch is not None:
-                self._c = self.constants(dt_s)
-            else:   # one plant, a new period (the nodes step by the time between events): only the substep length
-                self._c[sk.C_H] = dt_s / self.params.substeps
-            self._dt_cached = dt_s
+        self._retime(dt_s, sk.C_H)
         if self.batch is None:
             sk.spherical_step(self._x, float(u[0]), float(u[1]), float(u[2]), self.t_s, self._c)
         else:
