@@ -87,9 +87,12 @@ rclpy.try_shutdown()
 '''
 
 
-def _env(tmp_path: Path, domain: int, name: str) -> dict[str, str]:
-    """The project's default environment (discovery range left to apply_defaults) on ``domain``."""
-    env = {k: v for k, v in os.environ.items() if k not in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS")}
+def _env(tmp_path: Path, domain: int, name: str, transport: str = "default") -> dict[str, str]:
+    """The project's default environment (discovery range left to apply_defaults) on ``domain``, with
+    ``SMC_DDS_TRANSPORT=transport``."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS", "FASTRTPS_DEFAULT_PROFILES_FILE")}
+    env["SMC_DDS_TRANSPORT"] = transport
     apply_defaults(env)
     env["ROS_DOMAIN_ID"] = str(domain)
     env["ROS_LOG_DIR"] = str(tmp_path / "ros_log" / name)
@@ -114,14 +117,15 @@ def _stop(proc: subprocess.Popen[str]) -> None:
             proc.wait()
 
 
-def _run_pairs(tmp_path: Path, domains: dict[str, int], want: int = 25, linger_s: float = 1.0) -> dict[str, dict]:
+def _run_pairs(tmp_path: Path, domains: dict[str, int], want: int = 25, linger_s: float = 1.0,
+               transport: str = "default") -> dict[str, dict]:
     """Start a talker (tag = key) and a listener on each domain at once; returns what each listener heard."""
     talker, listener = _scripts(tmp_path)
-    talkers = [subprocess.Popen([sys.executable, str(talker), tag], env=_env(tmp_path, d, f"talker_{tag}"),
+    talkers = [subprocess.Popen([sys.executable, str(talker), tag], env=_env(tmp_path, d, f"talker_{tag}", transport),
                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
                for tag, d in domains.items()]
     listeners = {tag: subprocess.Popen([sys.executable, str(listener), str(want), str(linger_s), "30"],
-                                       env=_env(tmp_path, d, f"listener_{tag}"), stdout=subprocess.PIPE,
+                                       env=_env(tmp_path, d, f"listener_{tag}", transport), stdout=subprocess.PIPE,
                                        stderr=subprocess.PIPE, text=True)
                  for tag, d in domains.items()}
     heard: dict[str, dict] = {}
@@ -247,7 +251,8 @@ def _interfaces() -> list[str]:
     return [name for _, name in socket.if_nameindex()]
 
 
-def test_no_dds_packet_leaves_loopback_by_default(tmp_path: Path, fresh_domain_id: int) -> None:
+@pytest.mark.parametrize("transport", ["default", "udp"])
+def test_no_dds_packet_leaves_loopback_by_default(transport: str, tmp_path: Path, fresh_domain_id: int) -> None:
     others = [name for name in _interfaces() if name != "lo"]
     if not others:
         pytest.skip("no non-loopback interface to listen on")
@@ -255,17 +260,18 @@ def test_no_dds_packet_leaves_loopback_by_default(tmp_path: Path, fresh_domain_i
         capture = Capture()
     except PermissionError as err:
         pytest.skip(f"raw AF_PACKET sockets not permitted here (needs root or CAP_NET_RAW): {err}")
-    env = _env(tmp_path, fresh_domain_id, "probe")
-    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    env = _env(tmp_path, fresh_domain_id, "probe", transport)
+    # udp (SMC_DDS_TRANSPORT): the range is SYSTEM_DEFAULT and the loopback profile alone keeps DDS local
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == ("LOCALHOST" if transport == "default" else "SYSTEM_DEFAULT")
     with capture:
         time.sleep(0.3)  # the capture thread is up before the first participant announces itself
-        heard = _run_pairs(tmp_path, {"A": fresh_domain_id}, want=25, linger_s=1.5)
+        heard = _run_pairs(tmp_path, {"A": fresh_domain_id}, want=25, linger_s=1.5, transport=transport)
         time.sleep(0.3)
     ours = {iface: n for (iface, dom), n in capture.counts.items() if dom == fresh_domain_id}
     foreign = {f"{iface}/domain {dom} ports {sorted(capture.ports[(iface, dom)])[:4]}": n
                for (iface, dom), n in capture.counts.items() if dom != fresh_domain_id and iface != "lo"}
-    print(f"domain {fresh_domain_id}, interfaces {others}: {capture.frames} frames seen; RTPS datagrams of the "
-          f"run per interface {ours}; other domains off loopback {foreign}; heard {heard}")
+    print(f"{transport}: domain {fresh_domain_id}, interfaces {others}: {capture.frames} frames seen; RTPS "
+          f"datagrams of the run per interface {ours}; other domains off loopback {foreign}; heard {heard}")
     assert heard["A"].get("A", 0) >= 25, heard
     # positive control: the capture does see the run's RTPS traffic on loopback
     assert ours.get("lo", 0) > 0, f"capture saw no RTPS datagram of domain {fresh_domain_id} on lo: {capture.counts}"

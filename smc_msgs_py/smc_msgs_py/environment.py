@@ -3,25 +3,137 @@
 DDS must never leave this machine unless the user says so: discovery is limited to
 localhost (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) by default. A user who wants
 another range sets the variable explicitly; we never override an explicit choice.
+
+The transport (``SMC_DDS_TRANSPORT``, docs/safety.md "Killed processes and Fast DDS shared memory"):
+
+* ``default``: what the RMW picks. With ``LOCALHOST``, rmw_fastrtps always adds its shared-memory
+  transport, and over shared memory a reader process that is killed can stall the processes writing to it
+  for 0.3 to 1 s: the writer waits on a lock the dead process held (Fast DDS 2.14 gives up after 1 s), in
+  its ``publish()``, which holds the GIL. Measured with ``bench/shm_stall.py``.
+* ``udp``: UDP on 127.0.0.1 only, no shared memory, through a Fast DDS XML profile written by
+  :func:`loopback_profile_path` (its sockets bind 127.0.0.1 alone, so nothing leaves the machine either).
+  rmw_fastrtps adds shared memory whenever the range is ``LOCALHOST``, so this choice sets the range to
+  ``SYSTEM_DEFAULT``: the profile, not the range, keeps discovery on the loopback. Processes of both kinds
+  discover each other. ``smc run --fault`` picks it for its experiment, which kills processes on purpose.
+
+It applies only to rmw_fastrtps_cpp, and only when the user has set neither a Fast DDS profile file
+(``FASTRTPS_DEFAULT_PROFILES_FILE``) nor a discovery range other than ``LOCALHOST``; otherwise their choice
+stands and one warning line says so.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import MutableMapping
+import sys
+import tempfile
+from collections.abc import Iterator, MutableMapping
+from pathlib import Path
 
-__all__ = ["DEFAULTS", "apply_defaults"]
+__all__ = ["DEFAULTS", "LOOPBACK_UDP_PROFILE", "TRANSPORTS", "TRANSPORT_ENV", "apply_defaults",
+           "loopback_profile_path", "transport_applied"]
 
 DEFAULTS = {
     "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
     "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
 }
 
+TRANSPORT_ENV = "SMC_DDS_TRANSPORT"
+TRANSPORTS = ("default", "udp")
+PROFILES_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
+
+LOOPBACK_UDP_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
+<!-- Written by smc_msgs_py.environment (SMC_DDS_TRANSPORT=udp): UDP on 127.0.0.1 only, no shared memory. -->
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>smc_udp_loopback</transport_id>
+        <type>UDPv4</type>
+        <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+        <maxInitialPeersRange>32</maxInitialPeersRange>
+      </transport_descriptor>
+    </transport_descriptors>
+    <participant profile_name="smc_udp_loopback" is_default_profile="true">
+      <rtps>
+        <userTransports><transport_id>smc_udp_loopback</transport_id></userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+        <builtin>
+          <metatrafficUnicastLocatorList>
+            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+          </metatrafficUnicastLocatorList>
+          <initialPeersList>
+            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+          </initialPeersList>
+        </builtin>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>
+"""
+
+
+def loopback_profile_path(directory: Path | None = None) -> Path:
+    """The loopback-UDP profile as a file (written once per user, rewritten only if its text differs)."""
+    folder = Path(directory) if directory is not None else Path(tempfile.gettempdir())
+    path = folder / f"smc-fastdds-udp-loopback-{os.getuid()}.xml"
+    try:
+        if path.read_text() == LOOPBACK_UDP_PROFILE:
+            return path
+    except OSError:
+        pass
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(LOOPBACK_UDP_PROFILE)
+    tmp.replace(path)
+    return path
+
+
+def _apply_transport(target: MutableMapping[str, str]) -> None:
+    choice = target.get(TRANSPORT_ENV, "").strip() or "default"
+    if choice not in TRANSPORTS:
+        print(f"{TRANSPORT_ENV}={choice}: not a transport; choose one of {', '.join(TRANSPORTS)}", file=sys.stderr)
+        raise SystemExit(2)
+    if choice == "default" or target.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") != "rmw_fastrtps_cpp":
+        return
+    profile = target.get(PROFILES_ENV, "")
+    if profile and profile != str(loopback_profile_path()):
+        print(f"{TRANSPORT_ENV}=udp ignored: {PROFILES_ENV} is set ({profile}); that profile decides the transport",
+              file=sys.stderr)
+        return
+    rng = target.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "")
+    if rng not in ("", "LOCALHOST", "SYSTEM_DEFAULT"):
+        print(f"{TRANSPORT_ENV}=udp ignored: ROS_AUTOMATIC_DISCOVERY_RANGE={rng} asks for more than this machine",
+              file=sys.stderr)
+        return
+    target[PROFILES_ENV] = str(loopback_profile_path())
+    target["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
+
 
 def apply_defaults(env: MutableMapping[str, str] | None = None) -> MutableMapping[str, str]:
-    """Fill in the project's defaults where the variable is unset (or empty)."""
+    """Fill in the project's defaults where the variable is unset (or empty), then apply ``SMC_DDS_TRANSPORT``."""
     target = os.environ if env is None else env
     for key, value in DEFAULTS.items():
         if not target.get(key):
             target[key] = value
+    _apply_transport(target)
     return target
+
+
+@contextlib.contextmanager
+def transport_applied(transport: str | None) -> Iterator[None]:
+    """This process's environment with ``SMC_DDS_TRANSPORT=transport`` applied, for an ``rclpy.init`` inside the
+    block (a participant reads it when it is created); the environment is restored afterwards."""
+    if transport is None:
+        yield
+        return
+    saved = dict(os.environ)
+    env = dict(os.environ)
+    env[TRANSPORT_ENV] = transport
+    apply_defaults(env)
+    os.environ.update(env)
+    try:
+        yield
+    finally:
+        for key in set(os.environ) - set(saved):
+            del os.environ[key]
+        os.environ.update(saved)

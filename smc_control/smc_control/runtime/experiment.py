@@ -65,6 +65,7 @@ from smc_control.runtime.processes import (
     write_params_file,
 )
 from smc_msgs_py import topics
+from smc_msgs_py.environment import TRANSPORT_ENV, transport_applied
 from smc_msgs_py.schema import FieldSpec, ParameterError
 from smc_plant_sim.registry import PLANTS, TRAJECTORIES
 
@@ -184,6 +185,10 @@ class ExperimentSpec:
     (one period of Fast DDS's participant announcements)."""
     faults: tuple[FaultSpec, ...] = ()
     """Faults to inject (:mod:`smc_control.runtime.faults`), at experiment times."""
+    dds_transport: str | None = None
+    """``SMC_DDS_TRANSPORT`` of the nodes and the monitor (:mod:`smc_msgs_py.environment`); None: ``udp`` when the
+    experiment injects faults (a killed process stalls Fast DDS shared-memory writers, docs/safety.md), else the
+    environment's."""
     composed: bool = False
     """Every node in one process on one executor (:mod:`smc_control.nodes.bench_node`), as a component container
     holds them; else one process per node (needed to kill, stop or restart one node)."""
@@ -422,7 +427,7 @@ class _Monitor:
     """The experiment's own rclpy node: learns the origin, watches diagnostics, sets parameters."""
 
     def __init__(self, domain_id: int | None, sim_time: bool = False, namespace: str = "/",
-                 description: str = "") -> None:
+                 description: str = "", transport: str | None = None) -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.experimental import EventsExecutor
@@ -435,7 +440,8 @@ class _Monitor:
 
         self.namespace = topics.check_namespace(namespace)
         self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
+        with transport_applied(transport):
+            rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
         from rclpy.parameter import Parameter
 
         overrides = [Parameter("use_sim_time", value=True)] if sim_time else []
@@ -632,13 +638,16 @@ class Experiment:
         self._restarts = 0
         self.storage_failure = ""
         """The recorder's one line when writing the bag failed (a full disk); the bag then needs a repair."""
+        self.transport = spec.dds_transport or ("udp" if spec.faults else None)
+        """``SMC_DDS_TRANSPORT`` given to every process of the experiment (None: inherited)."""
 
     def description(self) -> dict[str, Any]:
         """What ``/smc_run/experiment`` says about this run."""
         s = self.spec
         return {"plant": s.plant, "law": s.law, "surface": s.surface, "trajectory": s.trajectory,
                 "duration_s": s.duration_s, "start_delay_s": s.start_delay_s, "lockstep": s.lockstep,
-                "parameters": self.params, "faults": [f.text for f in s.faults]}
+                "parameters": self.params, "faults": [f.text for f in s.faults],
+                "dds_transport": self.transport or os.environ.get(TRANSPORT_ENV, "") or "default"}
 
     # -- life cycle -----------------------------------------------------------------------------------------
     def __enter__(self) -> Experiment:
@@ -683,7 +692,7 @@ class Experiment:
             raise OccupiedError(f"another experiment is running in {where} on domain {domain}: {', '.join(names)} "
                                 f"of {err}; choose another --namespace or --domain-id") from None
         self.monitor = _Monitor(spec.domain_id, sim_time=spec.lockstep, namespace=ns,
-                                description=fault_mod.encode(self.description()))
+                                description=fault_mod.encode(self.description()), transport=self.transport)
         occupied = self.monitor.occupant(spec.discovery_wait_s)
         if occupied:
             raise OccupiedError(f"another experiment is running in {where} on domain {domain}: "
@@ -699,7 +708,7 @@ class Experiment:
             self.procs[COMPOSED_PROCESS] = start_node(
                 COMPOSED_PROCESS, COMPOSED_MODULE, run_dir=self.run_dir, params_file=self.run_dir / "params.yaml",
                 domain_id=spec.domain_id, death_signal=signal.SIGTERM, extra_args=self._extra_args,
-                program_args=["--nodes", ",".join(names)])
+                program_args=["--nodes", ",".join(names)], transport=self.transport)
             return
         for name in names:
             self.procs[name] = self._start_node(name, self.run_dir)
@@ -707,7 +716,8 @@ class Experiment:
     def _start_node(self, name: str, run_dir: Path) -> NodeProcess:
         death = signal.SIGTERM if name == topics.RECORDER_NODE else signal.SIGKILL
         return start_node(name, NODE_MODULES[name], run_dir=run_dir, params_file=self.run_dir / "params.yaml",
-                          domain_id=self.spec.domain_id, death_signal=death, extra_args=self._extra_args)
+                          domain_id=self.spec.domain_id, death_signal=death, extra_args=self._extra_args,
+                          transport=self.transport)
 
     def check_alive(self) -> None:
         """ExperimentError naming a node that died (one stopped with :meth:`stop_node` is not a death)."""

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from smc_msgs_py.environment import apply_defaults
+from smc_msgs_py.environment import TRANSPORT_ENV, apply_defaults
 
 __all__ = [
     "NodeProcess",
@@ -93,9 +93,13 @@ class NodeProcess:
         return "\n".join(text.splitlines()[-lines:])
 
 
-def node_env(log_dir: Path, domain_id: int | None = None, base: Mapping[str, str] | None = None) -> dict[str, str]:
-    """The environment of a node process (see the module docstring)."""
+def node_env(log_dir: Path, domain_id: int | None = None, base: Mapping[str, str] | None = None,
+             transport: str | None = None) -> dict[str, str]:
+    """The environment of a node process (see the module docstring); ``transport``: ``SMC_DDS_TRANSPORT``
+    for this process (:mod:`smc_msgs_py.environment`), else the one inherited."""
     env = dict(os.environ if base is None else base)
+    if transport is not None:
+        env[TRANSPORT_ENV] = transport
     apply_defaults(env)
     env["ROS_LOG_DIR"] = str(log_dir)
     env["PYTHONUNBUFFERED"] = "1"
@@ -135,10 +139,11 @@ def write_params_file(path: Path, params: Mapping[str, Mapping[str, Any]]) -> Pa
 
 def start_node(name: str, module: str, *, run_dir: Path, params_file: Path | None = None,
                domain_id: int | None = None, extra_args: Sequence[str] = (),
-               death_signal: signal.Signals = signal.SIGTERM, program_args: Sequence[str] = ()) -> NodeProcess:
+               death_signal: signal.Signals = signal.SIGTERM, program_args: Sequence[str] = (),
+               transport: str | None = None) -> NodeProcess:
     """Start ``python -m module [program_args] --ros-args [--params-file F] [extra_args]`` as ``name``; logs under
     ``run_dir/logs``. ``death_signal``: what the node gets if this process dies (SIGTERM: a clean stop; SIGKILL:
-    also ends a node that is stopped by SIGSTOP)."""
+    also ends a node that is stopped by SIGSTOP). ``transport``: see :func:`node_env`."""
     from smc_msgs_py.node_util import SUPERVISOR_ENV
 
     run_dir = run_dir.resolve()
@@ -150,7 +155,7 @@ def start_node(name: str, module: str, *, run_dir: Path, params_file: Path | Non
     argv += list(extra_args)
     log_path = logs / f"{name}.log"
     log = log_path.open("w")
-    env = node_env(logs / name, domain_id)
+    env = node_env(logs / name, domain_id, transport=transport)
     env[SUPERVISOR_ENV] = f"{os.getpid()}:{death_signal.name}"
     popen = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                              env=env, cwd=str(run_dir))

@@ -220,6 +220,8 @@ def _run_supervised(spec: Any, out: Any, supervisor: _Supervisor) -> int:
     if late:
         raise ParameterError(f"--fault {late[0]}: after the end of the run ({duration:g} s)")
     form = "one process" if spec.composed else "one process per node"
+    if exp.transport == "udp":
+        form += ", DDS over UDP on 127.0.0.1 (a fault run: no shared memory, docs/safety.md)"
     _say(out, f"smc run: {spec.plant} / {spec.law} on {spec.surface} / {spec.trajectory}, {duration:g} s, {form}; "
               f"bag {spec.bag}; logs {exp.run_dir / 'logs'}")
     failure = ""
