@@ -69,7 +69,7 @@ def _kill(exp: Experiment, name: str) -> int:
 
 def _restart(exp: Experiment, name: str) -> NodeProcess:
     proc = start_node(name, NODE_MODULES[name], run_dir=exp.run_dir / f"restart_{name}",
-                      params_file=exp.run_dir / "params.yaml", domain_id=exp.spec.domain_id)
+                      params_file=exp.run_dir / "params.yaml", domain_id=exp.spec.domain_id, transport=exp.transport)
     exp.procs[name] = proc
     return proc
 
@@ -91,7 +91,8 @@ def fault_run(tmp_path_factory: pytest.TempPathFactory, module_domain_id: int) -
 
     tmp = tmp_path_factory.mktemp("faults")
     spec = ExperimentSpec(bag=tmp / "bag", run_dir=tmp / "run", domain_id=module_domain_id, start_delay_s=0.5,
-                          params={"plant": {"command_timeout_s": str(TIMEOUT_S)}})
+                          params={"plant": {"command_timeout_s": str(TIMEOUT_S)}},
+                          dds_transport="udp")  # processes are killed here, as in smc run --fault (docs/safety.md)
     exp = Experiment(spec)
     out: FaultRun | None = None
     try:
