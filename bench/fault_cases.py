@@ -448,10 +448,10 @@ def case_8(ctx: Ctx) -> list[Row]:
             return [*rows, ("8", "the plant did not come up", plant.log_tail(3))]
         watch.mon.spin(0.5)
         msgs: list[tuple[str, str, Any]] = []
-        for n in (10**6, 10**4):
+        for n, key in ((10**6, "commands:lost"), (10**4, "commands:wrong_length")):
             m = Float64MultiArray()
             set_float_data(m, [6.0] * n)
-            msgs.append((f"{n}-element command", "commands:wrong_length", m))
+            msgs.append((f"{n}-element command", key, m))
         shifted = make_command_msg("voltage", 1)
         set_float_data(shifted, [6.0])
         shifted.layout.data_offset = 7

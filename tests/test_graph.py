@@ -519,9 +519,9 @@ def test_oversized_arrays_and_bad_offsets_or_strides_are_refused_and_counted(tmp
                                                                             fresh_domain_id: int) -> None:
     """Stands for ``ros2 topic pub`` of a 10^4-element array, and of commands with ``data_offset: 7`` or
     ``stride: 999``, to a running plant (issue 11: the others were accepted): each is refused and counted on
-    ``/plant/input_faults``, and none is applied. (A 10^6-element array, 8 MB, never reaches the plant's
-    best-effort reader here: the transport drops it before rclpy sees it, so there is nothing to count; the
-    check itself costs the same for any length: tests/test_conversions.py.)"""
+    ``/plant/input_faults``, and none is applied. A 10^6-element array, 8 MB, never reaches the plant's
+    best-effort reader whole (the transport drops it before rclpy sees it): DDS reports it lost when the next
+    message arrives, and the plant counts that (``commands:lost``, at most once per array sent)."""
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
@@ -540,18 +540,21 @@ def test_oversized_arrays_and_bad_offsets_or_strides_are_refused_and_counted(tmp
         mon.spin(0.3)
         huge = Float64MultiArray()
         set_float_data(huge, [6.0] * 10**4)
+        too_big = Float64MultiArray()
+        set_float_data(too_big, [6.0] * 10**6)
         shifted = make_command_msg("voltage", 1)
         set_float_data(shifted, [6.0])
         shifted.layout.data_offset = 7
         strided = make_command_msg("voltage", 1)
         set_float_data(strided, [6.0])
         strided.layout.dim[0].stride = 999
-        for msg in (huge, shifted, strided):
+        for msg in (too_big, huge, shifted, strided):
             for _ in range(3):
                 pub.publish(msg)
                 mon.spin(0.2)
         mon.spin(1.0)
         counts = read_record(faults[-1])
+        assert 1 <= counts["commands:lost"][0] <= 3, counts  # 8 MB: never whole at the plant, reported lost
         assert counts["commands:wrong_length"][0] >= 1, counts  # 80 kB: arrived and refused
         assert counts["commands:layout"][0] >= 2, counts  # the offset and the stride
         rec = read_record(diags[-1])

@@ -56,11 +56,11 @@ class InputFaults:
         self._last_log: dict[str, float] = {}
         self._unlogged: dict[str, int] = dict.fromkeys(self.keys, 0)
 
-    def count(self, key: str, text: str) -> None:
-        """One fault of ``key`` (must be one of ``keys``), described by ``text``."""
-        self.counts[key] += 1
-        self.total += 1
-        self._unlogged[key] += 1
+    def count(self, key: str, text: str, n: int = 1) -> None:
+        """``n`` faults of ``key`` (must be one of ``keys``), described by ``text``."""
+        self.counts[key] += n
+        self.total += n
+        self._unlogged[key] += n
         now = self._clock()
         last = self._last_log.get(key, -math.inf)
         if now - last >= self._interval:
