@@ -211,3 +211,26 @@ def test_ctrl_c_on_ros2_launch_stops_every_node_cleanly(tmp_path: Path, fresh_do
     assert (bag / "metadata.yaml").is_file()
     counts = {t: info.count for t, info in bags.list_topics(bag).items()}
     assert counts["/ctrlc/joint_states"] > 100 and counts["/ctrlc/controller/commands"] > 100, counts
+
+
+def test_sigusr1_writes_a_nodes_stacks_to_its_log_and_the_node_runs_on(tmp_path: Path, fresh_domain_id: int) -> None:
+    """What ``stop_processes`` sends a node that ignored SIGINT for 5 s, before its SIGTERM (a node stuck in a DDS
+    call runs no Python handler; faulthandler's runs in C): every thread's stack goes to the node's log, and a
+    node that is not stuck carries on and still stops cleanly on SIGINT."""
+    from smc_control.runtime.processes import start_node, stop_processes
+    from smc_msgs_py.node_util import STACK_DUMP_SIGNAL
+
+    proc = start_node("reference", "smc_plant_sim.nodes.reference_node", run_dir=tmp_path, domain_id=fresh_domain_id)
+    try:
+        deadline = time.monotonic() + 60.0
+        while "trajectory " not in proc.log_tail(50) and time.monotonic() < deadline and proc.alive():
+            time.sleep(0.2)
+        time.sleep(0.5)
+        proc.send(STACK_DUMP_SIGNAL)
+        time.sleep(1.0)
+        log = proc.log_tail(400)
+        assert proc.alive(), log
+        assert "most recent call first" in log and "spin_nodes" in log, log
+    finally:
+        codes = stop_processes([proc])
+    assert codes == {"reference": 0}, proc.log_tail(20)

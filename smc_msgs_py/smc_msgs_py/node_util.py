@@ -19,6 +19,7 @@ and one line on stderr, no traceback.
 
 from __future__ import annotations
 
+import faulthandler
 import gc
 import os
 import signal
@@ -33,6 +34,7 @@ from smc_msgs_py.schema import ParameterError
 __all__ = [
     "RT_PRIORITY_ENV",
     "SPIN_TIMEOUT_S",
+    "STACK_DUMP_SIGNAL",
     "STOP_BURST_S",
     "STOP_SIGNALS",
     "SUPERVISOR_ENV",
@@ -253,6 +255,10 @@ STOP_BURST_S = 1.0
 sends SIGINT to every process of the terminal's group, and launch forwards one more to each node."""
 
 
+STACK_DUMP_SIGNAL = signal.SIGUSR1
+"""A node's threads' stacks to its stderr, on this signal (:meth:`StopFlag.install`)."""
+
+
 class StopFlag:
     """Set by SIGINT/SIGTERM/SIGHUP. ``count`` is how many stop requests came: signals within
     :data:`STOP_BURST_S` of the first are one request (the terminal's and launch's SIGINT of one Ctrl-C); a later
@@ -281,6 +287,10 @@ class StopFlag:
     def install(self) -> None:
         for sig in STOP_SIGNALS:
             signal.signal(sig, self)
+        # SIGUSR1 writes every thread's Python stack to stderr (the node's log), from C, without the GIL: what a
+        # supervisor sends a node that did not stop on SIGINT, to see where it is stuck (a DDS call holding the
+        # GIL runs no Python signal handler)
+        faulthandler.register(STACK_DUMP_SIGNAL, all_threads=True)
 
     @staticmethod
     def stopped() -> None:

@@ -166,15 +166,22 @@ def stop_processes(procs: Iterable[NodeProcess], *, sigint_wait_s: float = 5.0,
                    sigterm_wait_s: float = 3.0) -> dict[str, int]:
     """Stop processes together: SIGINT, then SIGTERM, then SIGKILL for those still running.
 
-    Returns each process's exit code (negative: killed by that signal). Shared-memory files left by a killed
-    process are cleaned.
+    Before the SIGTERM, a node still running gets ``STACK_DUMP_SIGNAL``: its threads' stacks go to its log (where
+    it was stuck). Returns each process's exit code (negative: killed by that signal). Shared-memory files left by
+    a killed process are cleaned.
     """
+    from smc_msgs_py.node_util import STACK_DUMP_SIGNAL
+
     procs = list(procs)
     killed = False
     for sig, wait_s in ((signal.SIGINT, sigint_wait_s), (signal.SIGTERM, sigterm_wait_s), (signal.SIGKILL, 2.0)):
         running = [p for p in procs if p.alive()]
         if not running:
             break
+        if sig == signal.SIGTERM:
+            for p in running:
+                p.send(STACK_DUMP_SIGNAL)
+            time.sleep(0.2)
         for p in running:
             p.send(sig)
         killed = killed or sig == signal.SIGKILL
