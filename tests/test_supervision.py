@@ -133,7 +133,7 @@ def test_a_bag_path_that_exists_or_cannot_be_written_exits_2_before_any_node_sta
     existing.mkdir()
     blocker = tmp_path / "a_file"
     blocker.write_text("not a folder")
-    cases = [(existing, "exists already"), (blocker / "bag", "cannot write in")]
+    cases = [(existing, "exists already"), (blocker / "bag", f"{blocker} is a file, not a folder")]
     with mounted_tmpfs(tmp_path / "ro", "ro,size=1m") as read_only:
         cases.append((read_only / "bag", "Read-only file system"))
         _refused_before_start(cases)

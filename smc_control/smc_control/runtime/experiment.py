@@ -369,7 +369,9 @@ def check_output_paths(spec: ExperimentSpec) -> None:
                 os.close(fd)
                 os.unlink(probe)
         except OSError as err:
-            raise ParameterError(f"cannot write in {folder}: {err.strerror or err}") from None
+            blocker = next((p for p in (folder, *folder.parents) if p.exists() and not p.is_dir()), None)
+            why = f"{blocker} is a file, not a folder" if blocker is not None else (err.strerror or str(err))
+            raise ParameterError(f"cannot write in {folder}: {why}") from None
 
 
 def unavailable_reason(spec: ExperimentSpec | None = None) -> str:
