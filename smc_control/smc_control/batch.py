@@ -88,7 +88,7 @@ def run_batch(base: Scenario, values: Mapping[str, np.ndarray], *,
     plant, law, traj = build(sc, batch=batch)
     duration = sc.duration_s if sc.duration_s is not None else traj.duration_s
     with _threads(min(default_workers(batch) if workers is None else workers, _MAX_THREADS)):
-        result = simulate(plant, law, traj, duration, sc.dt_s, sc.delay_periods, sc.latency_s)
+        result = simulate(plant, law, traj, duration, sc.dt_s, sc.delay_periods, sc.latency_s, sc.pre_roll_s)
     metrics = compute_metrics_batch(result.t_s, result.reference, result.position, result.command, result.segments,
                                     result.joint_names)
     for b, m in enumerate(metrics):

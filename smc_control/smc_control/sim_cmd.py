@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -64,6 +65,9 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--latency", type=float, default=0.0,
                    help="command latency within the period (s): the previous command is held that long, as "
                         "through the nodes (their latency_p50_ms in smc analyze)")
+    p.add_argument("--pre-roll", type=float, default=0.0, metavar="S",
+                   help="run S s before t = 0 on the reference's first value held, as the nodes do before their "
+                        "origin (smc run --start-delay, 1 s by default); recorded from t = 0 (default 0)")
     p.add_argument("--params-file", metavar="FILE", default=None,
                    help="a ROS parameters file (e.g. smc tune's best.yaml): the controller's section gives the law, "
                         "its gains and the controller settings; --law and --param given here win over it")
@@ -248,7 +252,14 @@ def scenario_from_args(ns: argparse.Namespace) -> Scenario:
     return Scenario(plant=ns.plant, law=ns.law, trajectory=traj, duration_s=ns.duration, dt_s=ns.dt,
                     plant_params=scopes["plant"], law_params=scopes["law"], config=scopes["config"],
                     trajectory_params=scopes["trajectory"], model_params=scopes["model"], delay_periods=ns.delay,
-                    latency_s=ns.latency)
+                    latency_s=ns.latency, pre_roll_s=_pre_roll(ns))
+
+
+def _pre_roll(ns: argparse.Namespace) -> float:
+    value = float(getattr(ns, "pre_roll", 0.0))
+    if not (value >= 0.0 and math.isfinite(value)):
+        raise ParameterError(f"--pre-roll {value}: must be >= 0 s")
+    return value
 
 
 def _fmt(value: Any) -> str:

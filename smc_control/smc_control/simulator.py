@@ -14,6 +14,7 @@ law gains or model parameters vary across scenarios, and no Python loop runs ove
 from __future__ import annotations
 
 import gc
+import math
 import itertools
 import mmap
 import time
@@ -101,6 +102,7 @@ class Scenario:
     delay_periods: int = 0
     latency_s: float = 0.0
     seed: int = 0
+    pre_roll_s: float = 0.0
 
 
 def build(sc: Scenario, batch: int | None = None) -> tuple[Plant, Law, Trajectory]:
@@ -151,12 +153,17 @@ class _ArrayRows:
 
 
 def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, dt_s: float = DEFAULT_DT_S,
-             delay_periods: int = 0, latency_s: float = 0.0) -> SimResult:
+             delay_periods: int = 0, latency_s: float = 0.0, pre_roll_s: float = 0.0) -> SimResult:
     """Run the closed loop for ``duration_s`` and return the time series.
 
     ``latency_s`` (0 <= latency < dt) models the transport of the nodes: the command
     computed from sample k takes effect ``latency_s`` after it, the previous command
     being held until then (what the plant node does when a command arrives mid-period).
+
+    ``pre_roll_s`` models the nodes' start (``smc run --start-delay``, 1 s by default): for that long before
+    t = 0 the loop runs on the trajectory's first value held, its derivatives 0 (what the controller node takes
+    from a reference preview before its first sample), the plant's clock running; the records start at t = 0.
+    ``smc run --lockstep --start-delay S`` and ``pre_roll_s = S`` are the same loop (tests/test_pre_roll.py).
     """
     if not dt_s > 0.0:
         raise ValueError(f"dt_s = {dt_s!r}: must be positive")
@@ -166,17 +173,20 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
         raise ValueError(f"latency_s = {latency_s!r}: accepted 0 <= latency_s < dt_s ({dt_s})")
     if latency_s > 0.0 and delay_periods:
         raise ValueError("latency_s and delay_periods are alternatives: give one")
+    if not (pre_roll_s >= 0.0 and math.isfinite(pre_roll_s)):
+        raise ValueError(f"pre_roll_s = {pre_roll_s!r}: must be >= 0 s")
     n = round(duration_s / dt_s) + 1
+    n_pre = round(pre_roll_s / dt_s)
     # The loop makes no reference cycles, yet allocates enough tuples for the cyclic collector to
     # rescan the growing records over and over (about 10 % of a single run): it is paused until
     # the records are converted and gone (they die with _simulate's frame, before it resumes).
-    kernel = _kernel_loop(plant, law, trajectory, latency_s)
+    kernel = None if n_pre else _kernel_loop(plant, law, trajectory, latency_s)
     if kernel is not None:
         return _simulate_compiled(plant, law, trajectory, n, dt_s, delay_periods, *kernel)
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        return _simulate(plant, law, trajectory, n, dt_s, delay_periods, latency_s)
+        return _simulate(plant, law, trajectory, n, dt_s, delay_periods, latency_s, n_pre)
     finally:
         if gc_was_enabled:
             gc.enable()
@@ -264,8 +274,8 @@ def _anonymous(shape: tuple[int, ...]) -> np.ndarray:
 
 
 def _simulate(plant: Plant, law: Law, trajectory: Trajectory, n: int, dt_s: float, delay_periods: int,
-              latency_s: float) -> SimResult:
-    """The body of :func:`simulate` (arguments checked, ``n`` samples)."""
+              latency_s: float, n_pre: int = 0) -> SimResult:
+    """The body of :func:`simulate` (arguments checked, ``n`` samples after ``n_pre`` of pre-roll)."""
     ctrl = plant.controlled_joints
     convert = command_converter(plant, law)
     batch = plant.batch
@@ -282,6 +292,10 @@ def _simulate(plant: Plant, law: Law, trajectory: Trajectory, n: int, dt_s: floa
                                                 s_rec.append, u_rec.append)
     last = n - 1
     wall0 = time.perf_counter()
+    if n_pre:
+        first = tuple((r[0],) + (0.0,) * (len(r) - 1) for r in sample(0.0))  # held, as a preview before its start
+        held = _loop(n_pre, n_pre, dt_s, delay_periods, latency_s, held, convert, measure,
+                     lambda t: first, law_step, plant_step, None, t0_s=-n_pre * dt_s)
     _loop(n, last, dt_s, delay_periods, latency_s, held, convert, measure, sample, law_step, plant_step,
           (t_add, r_add, p_add, v_add, s_add, u_add))
     wall = time.perf_counter() - wall0
@@ -309,11 +323,14 @@ def _pick(trace: np.ndarray, joints: tuple[int, ...]) -> np.ndarray:
 
 
 def _loop(n: int, last: int, dt_s: float, delay_periods: int, latency_s: float, held: Any, convert: Any,
-          measure: Any, sample: Any, law_step: Any, plant_step: Any, adders: tuple[Any, ...]) -> None:
-    """The periods of :func:`simulate` (its hot path: locals only)."""
-    t_add, r_add, p_add, v_add, s_add, u_add = adders
+          measure: Any, sample: Any, law_step: Any, plant_step: Any, adders: tuple[Any, ...] | None,
+          t0_s: float = 0.0) -> Any:
+    """The periods of :func:`simulate` (its hot path: locals only): ``n`` samples from ``t0_s``, the plant stepped
+    after each but the ``last``; recorded by ``adders`` (None: not recorded, the pre-roll). Returns the command
+    held at the end."""
+    t_add, r_add, p_add, v_add, s_add, u_add = adders if adders is not None else (lambda row: None,) * 6
     for k in range(n):
-        t = k * dt_s
+        t = t0_s + k * dt_s
         m = measure()
         ref = sample(t)
         out = law_step(t, m.position, ref, dt_s)
@@ -333,6 +350,7 @@ def _loop(n: int, last: int, dt_s: float, delay_periods: int, latency_s: float, 
             else:
                 plant_step(applied, dt_s)
         held = cmd
+    return held
 
 
 def _columns(rows: Any, batch: int | None) -> np.ndarray:
@@ -346,4 +364,4 @@ def run(sc: Scenario, batch: int | None = None) -> SimResult:
     """Build and simulate a scenario (``duration_s`` defaults to the trajectory's own)."""
     plant, law, traj = build(sc, batch=batch)
     duration = sc.duration_s if sc.duration_s is not None else traj.duration_s
-    return simulate(plant, law, traj, duration, sc.dt_s, sc.delay_periods, sc.latency_s)
+    return simulate(plant, law, traj, duration, sc.dt_s, sc.delay_periods, sc.latency_s, sc.pre_roll_s)

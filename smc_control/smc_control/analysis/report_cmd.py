@@ -151,9 +151,11 @@ ROS_NODE_OF_SCOPE = {"plant_params": "plant", "law_params": "controller", "confi
 
 def ros_command(sc: Scenario, bag: Path) -> list[str]:
     """The ``smc run`` command line of a scenario, recording to ``bag``, in lockstep (the plant advances one period
-    per answered sample, so the figures do not depend on the machine's load: docs/timing.md)."""
+    per answered sample, so the figures do not depend on the machine's load: docs/timing.md) and without the
+    nodes' pre-roll (``--start-delay 0``: the law starts at the origin from the plant's initial state, as offline;
+    a pre-roll is ``smc sim --pre-roll``'s loop, and it changes a run: docs/results.md)."""
     cmd = [sys.executable, "-m", "smc_control.cli", "run", "--plant", sc.plant, "--law", sc.law,
-           "--trajectory", sc.trajectory, "--bag", str(bag), "--lockstep"]
+           "--trajectory", sc.trajectory, "--bag", str(bag), "--lockstep", "--start-delay", "0"]
     if sc.duration_s is not None:
         cmd += ["--duration", f"{sc.duration_s:g}"]
     surface = sc.config.get("surface")
