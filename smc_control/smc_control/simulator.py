@@ -14,8 +14,8 @@ law gains or model parameters vary across scenarios, and no Python loop runs ove
 from __future__ import annotations
 
 import gc
-import math
 import itertools
+import math
 import mmap
 import time
 from collections.abc import Mapping
