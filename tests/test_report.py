@@ -226,8 +226,9 @@ def test_a_runs_command_gives_smc_sim_the_same_scenario() -> None:
 def test_every_seed_001_difference_comes_with_the_run_that_shows_its_cause() -> None:
     """The full benchmark (issue 12, "What it must show"): each claim that differs carries a gain sweep or a
     cause run. The S1 levels: with a slow differentiator S1 limit-cycles at the paper's 0.1 rad (the cause run
-    agrees), and then S2 reduces the chattering as the paper says. Super-twisting's time response scales with
-    its gains: at half of them the settling time is the paper's 100 ms within 1.5 x."""
+    agrees), and then S2 reduces the chattering as the paper says. Super-twisting's time response, with
+    the standard rule's gains, shortens as the rule's C grows on both readings, and at no C of the sweep are both
+    readings within 1.5 x of the paper's 100 ms (docs/results.md, issue 12 round 4)."""
     from smc_control.analysis.experiments import EGR_BENCHMARK
 
     claims = {c["text"]: c for c in report_cmd.run_experiment(EGR_BENCHMARK).claims}
@@ -237,9 +238,11 @@ def test_every_seed_001_difference_comes_with_the_run_that_shows_its_cause() -> 
                  "S2 reduces the twisting's chattering", "S2 improves quasi-continuous chattering"):
         assert claims[text]["agrees"] is False and claims[text]["cause"]["agrees"] is True, text
     st = claims["super-twisting on S2: time response"]
-    half = next(r for r in st["sweep"] if r["scale"] == 0.5)
-    settling_ms = float(half["ours"].split(" ms (settling)")[0])
-    assert 100.0 < settling_ms <= 150.0
+    rows = sorted(st["sweep"], key=lambda r: r["scale"])
+    settling = [float(r["ours"].split(" ms (settling)")[0]) for r in rows]
+    rise = [float(r["ours"].split("), ")[1].split(" ms (rise)")[0]) for r in rows]
+    assert settling == sorted(settling, reverse=True) and rise == sorted(rise, reverse=True), (settling, rise)
+    assert not any(r["agrees"] for r in rows), rows
 
 
 def test_the_ros_report_puts_the_offline_figures_beside_the_nodes(tmp_path: Path,

@@ -70,6 +70,9 @@ class Sweep:
     run: str
     params: tuple[str, ...]
     scales: tuple[float, ...] = (0.25, 0.5, 1.0, 2.0, 4.0)
+    exponents: tuple[float, ...] = ()
+    """Per parameter, the power of the scale it is multiplied by (default 1 for each): a gain rule's constant
+    swept, e.g. super-twisting's C with k1 ~ C^(1/2), k2 ~ C: (0.5, 1.0)."""
 
 
 @dataclass(frozen=True)
@@ -224,8 +227,9 @@ def sweep_scenario(sc: Scenario, sweep: Sweep, scale: float) -> Scenario:
     surface = str(sc.config.get("surface", "s2"))
     gains = from_mapping(cls.params_type, {**law_defaults(cls, surface), **sc.law_params})
     law_params = dict(sc.law_params)
-    for name in sweep.params:
-        law_params[name] = float(getattr(gains, name)) * scale
+    exponents = sweep.exponents or (1.0,) * len(sweep.params)
+    for name, power in zip(sweep.params, exponents, strict=True):
+        law_params[name] = float(getattr(gains, name)) * scale**power
     return replace(sc, law_params=law_params)
 
 
@@ -272,6 +276,12 @@ it is there without delay; 1e5 keeps it, so S2 stays at 1e5."""
 _GAINS_001 = ("the gains are this project's (docs/laws.md): the paper's Table 2 has no units and its values do not "
               "run on this model as rad/s^n (super-twisting's phi = 15 limit-cycles), and the time response scales "
               "with them (the sweep)")
+_ST_GAINS = ("super-twisting's gains follow the standard rule k1 = 1.5 C^(1/2), k2 = 1.1 C (the coefficients of the "
+             "paper's Table 2) at this project's C = 6400 rad/s^3 (docs/laws.md; the paper's phi = 15 has no unit "
+             "and limit-cycles here): along the rule no C gives both readings within 1.5 x, settling within 150 ms "
+             "needs C >= 1e4, where the rise is 59 ms or less (the sweep)")
+_ST_SWEEP = Sweep("C of super-twisting's standard rule (k1 = 1.5 C^(1/2), k2 = 1.1 C; C = 6400 rad/s^3 at 1)",
+                  "super-twisting S2", ("k1", "k2"), (0.5, 1.0, 1.5, 2.0, 4.0), exponents=(0.5, 1.0))
 SLOW_DIFF_LIPSCHITZ = 5.0e3
 """The cause run of the S1 chattering claims: Levant's differentiator 40 x slower than the report's 2e5 on S1
 (the paper's Table 2 gives L = 260 for a differentiator of its own, in no stated unit)."""
@@ -282,10 +292,22 @@ def _SLOW_DIFF(run: str) -> Cause:  # noqa: N802 - reads as the constant it stan
                  (("config.diff_lipschitz", SLOW_DIFF_LIPSCHITZ),))
 
 
+ST_RULE_C = 6400.0
+"""C (rad/s^3, the bound of |d/dt| of the disturbance on dS2/dt) of the super-twisting gains of every seed-001
+run: k1 = 1.5 C^(1/2) = 120, k2 = 1.1 C = 7040 (:func:`smc_control.gains.super_twisting_gains`, rule
+``standard``). The paper's Table 2 lists the rule's coefficients (1.1, 1.5) and phi = 15 in no unit (by the rule
+C = 100; as rad/s^n k1 = 15, k2 = 110 limit-cycle on this model: 1000 ms, 330 mrad). C = 6400 is this project's
+first design of the law (docs/laws.md), made before any run was compared with the paper; the law's own defaults
+(k1 = 300, k2 = 2e4) were tuned later against the seed's figures and are not the rule's. The claim's sweep varies C
+along the rule (docs/results.md has the grid off the rule)."""
+ST_RULE_GAINS = {"k1": 1.5 * ST_RULE_C**0.5, "k2": 1.1 * ST_RULE_C}
+
+
 def _egr(law: str, surface: str, **plant: float) -> Scenario:
+    gains = ST_RULE_GAINS if law == "super_twisting" else {}
     return Scenario(plant="egr", law=law, trajectory="egr_benchmark",
                     config={"surface": surface, "diff_lipschitz": EGR_DIFF_LIPSCHITZ[surface]},
-                    plant_params={"param_set": EGR_SENSOR, **plant})
+                    plant_params={"param_set": EGR_SENSOR, **plant}, law_params=dict(gains))
 
 
 EGR_BENCHMARK = Experiment(
@@ -322,9 +344,8 @@ EGR_BENCHMARK = Experiment(
         Claim("quasi-continuous on S2: time response", "120 ms", "value", "time_response_s",
               ("quasi-continuous S2",), 0.120, why=_TR, readings=_RT),
         Claim("super-twisting on S2: time response", "100 ms", "value", "time_response_s", ("super-twisting S2",),
-              0.100, why=_TR + "; " + _GAINS_001, readings=_RT,
-              sweep=Sweep("super-twisting gain scale (k1, k2 = 300, 2e4 at 1)", "super-twisting S2", ("k1", "k2"),
-                          (0.5, 0.75, 1.0, 1.5))),
+              0.100, why=_TR + "; " + _ST_GAINS, readings=_RT,
+              sweep=_ST_SWEEP),
         Claim("super-twisting on S2: chattering", "about 5 mrad", "value", "chattering_rad", ("super-twisting S2",),
               0.005, factor=2.0, why="the runs read the valve through the bench's 12-bit encoder (1.534 mrad a count, "
               "docs/sensor.md): the chattering measured is mostly the encoder's counts; " + _BENCH,
@@ -350,8 +371,9 @@ EGR_BENCHMARK = Experiment(
         Claim("S2 improves quasi-continuous time response", "improved", "order", "time_response_s",
               ("quasi-continuous S2", "quasi-continuous S1"), why=_TR, readings=_RT),
         Claim("best on S2: super-twisting, then quasi-continuous, then twisting", "100 < 120 < 600 ms", "order",
-              "time_response_s", ("super-twisting S2", "quasi-continuous S2", "twisting S2"), why=_TR,
-              readings=_RT),
+              "time_response_s", ("super-twisting S2", "quasi-continuous S2", "twisting S2"),
+              why=_TR + "; super-twisting's place depends on its rule's C (the sweep), twisting's rise on S2 on its "
+              "gains (the twisting S2 sweep)", readings=_RT, sweep=_ST_SWEEP),
     ),
 )
 

@@ -241,7 +241,7 @@ def run_experiment(exp: Experiment, *, scale: float = 1.0, ros: bool = False, ou
                  "runs": list(claim.runs), **judged}
         if ros:
             entry["offline"] = judge_claim(claim, {lab: r.offline or {} for lab, r in outcome.runs.items()})
-        if claim.sweep is not None and not ros and judged["agrees"] is not None:
+        if claim.sweep is not None and not ros:  # also when the readings disagree: the sweep shows where they meet
             if claim.sweep not in swept:
                 swept[claim.sweep] = _run_sweep(outcome.runs[claim.sweep.run], claim.sweep, outcome.notes)
             entry.update(_judge_sweep(claim, metrics, swept[claim.sweep]))
