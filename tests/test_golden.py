@@ -31,8 +31,8 @@ measure another experiment, not the core, and are left out (the rest must still 
 capture (hold error, command chattering) have no golden value and are not compared either."""
 
 AS_CAPTURED = ("the seed-001 runs read the valve through the bench encoder with the differentiator retuned for it, "
-               "and their 25 mN m load is the hysteresis brake (issue 12), super-twisting with the standard rule's gains "
-               "(issue 12, round 4): compared as captured, with the ideal sensor, the EGR's default L = 1e5, the "
+               "and their 25 mN m load is the hysteresis brake (issue 12), super-twisting with the standard rule's "
+               "gains (issue 12, round 4): compared as captured, with the ideal sensor, the EGR's default L = 1e5, the "
                "constant load torque and the law's default gains, which the current plant and law still offer")
 """Runs changed on purpose whose captured scenario can still be run: they are compared in that form (so the EGR
 core stays pinned), by :func:`as_captured`."""
