@@ -300,7 +300,7 @@ C = 100; as rad/s^n k1 = 15, k2 = 110 limit-cycle on this model: 1000 ms, 330 mr
 first design of the law (docs/laws.md), made before any run was compared with the paper; the law's own defaults
 (k1 = 300, k2 = 2e4) were tuned later against the seed's figures and are not the rule's. The claim's sweep varies C
 along the rule (docs/results.md has the grid off the rule)."""
-ST_RULE_GAINS = {"k1": 1.5 * ST_RULE_C**0.5, "k2": 1.1 * ST_RULE_C}
+ST_RULE_GAINS = {"k1": round(1.5 * ST_RULE_C**0.5, 9), "k2": round(1.1 * ST_RULE_C, 9)}  # 120, 7040 exactly
 
 
 def _egr(law: str, surface: str, **plant: float) -> Scenario:

@@ -371,7 +371,8 @@ def _experiment_md(o: ExperimentOutcome) -> list[str]:
     if undetermined:
         lines += ["", "Not determinable from the paper:", ""]
         for c in undetermined:
-            lines.append(f"- {c['text']}: {c['verdict']}.")
+            why = f" {c['why'][0].upper()}{c['why'][1:]}." if c["why"] else ""
+            lines.append(f"- {c['text']}: {c['verdict']}.{why}")
             if c.get("sweep"):
                 lines.append(f"  {_sweep_line(c)}.")
     if o.figures:
