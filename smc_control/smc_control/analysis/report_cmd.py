@@ -151,9 +151,11 @@ ROS_NODE_OF_SCOPE = {"plant_params": "plant", "law_params": "controller", "confi
 
 def ros_command(sc: Scenario, bag: Path) -> list[str]:
     """The ``smc run`` command line of a scenario, recording to ``bag``, in lockstep (the plant advances one period
-    per answered sample, so the figures do not depend on the machine's load: docs/timing.md)."""
+    per answered sample, so the figures do not depend on the machine's load: docs/timing.md) and without the
+    nodes' pre-roll (``--start-delay 0``: the law starts at the origin from the plant's initial state, as offline;
+    a pre-roll is ``smc sim --pre-roll``'s loop, and it changes a run: docs/results.md)."""
     cmd = [sys.executable, "-m", "smc_control.cli", "run", "--plant", sc.plant, "--law", sc.law,
-           "--trajectory", sc.trajectory, "--bag", str(bag), "--lockstep"]
+           "--trajectory", sc.trajectory, "--bag", str(bag), "--lockstep", "--start-delay", "0"]
     if sc.duration_s is not None:
         cmd += ["--duration", f"{sc.duration_s:g}"]
     surface = sc.config.get("surface")
@@ -239,7 +241,7 @@ def run_experiment(exp: Experiment, *, scale: float = 1.0, ros: bool = False, ou
                  "runs": list(claim.runs), **judged}
         if ros:
             entry["offline"] = judge_claim(claim, {lab: r.offline or {} for lab, r in outcome.runs.items()})
-        if claim.sweep is not None and not ros and judged["agrees"] is not None:
+        if claim.sweep is not None and not ros:  # also when the readings disagree: the sweep shows where they meet
             if claim.sweep not in swept:
                 swept[claim.sweep] = _run_sweep(outcome.runs[claim.sweep.run], claim.sweep, outcome.notes)
             entry.update(_judge_sweep(claim, metrics, swept[claim.sweep]))
@@ -369,7 +371,8 @@ def _experiment_md(o: ExperimentOutcome) -> list[str]:
     if undetermined:
         lines += ["", "Not determinable from the paper:", ""]
         for c in undetermined:
-            lines.append(f"- {c['text']}: {c['verdict']}.")
+            why = f" {c['why'][0].upper()}{c['why'][1:]}." if c["why"] else ""
+            lines.append(f"- {c['text']}: {c['verdict']}.{why}")
             if c.get("sweep"):
                 lines.append(f"  {_sweep_line(c)}.")
     if o.figures:
