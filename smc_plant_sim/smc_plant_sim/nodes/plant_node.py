@@ -115,6 +115,11 @@ LOCKSTEP_TIMEOUT_S = 2.0
 """Lockstep mode: wall time (s) the plant waits for the answer to a sample before it advances anyway with the
 input in force (a controller that skipped a sample must not stall the run; counted in ``lockstep_timeouts``)."""
 
+LOCKSTEP_FIRST_TIMEOUT_S = 30.0
+"""Lockstep mode: the same wait for the first sample's answer. A controller started beside the plant may match it
+and answer seconds later under load (transient local hands it the sample); with the 2 s wait, a run once began
+with the safe input for its first period."""
+
 CLOCK_TOPIC = "/clock"
 
 FOREIGN_SOURCE = "foreign_source"
@@ -639,6 +644,7 @@ class PlantNode(Node):
         self.lockstep_timeouts = 0
         self._ls_accepted0 = 0
         self._ls_answered = False
+        self._ls_any_answer = False
         self._ls_stamp_offset: int | None = None
         self._ls_wait_t0 = 0.0
         self._clock_msg = ClockMsg()
@@ -680,6 +686,7 @@ class PlantNode(Node):
 
     def _ls_try_advance(self) -> None:
         if self.lockstep_state == "running" and self._ls_answered and self.commands_accepted > self._ls_accepted0:
+            self._ls_any_answer = True
             self._ls_advance()
 
     def _ls_on_command(self, data: bytes) -> None:
@@ -712,10 +719,11 @@ class PlantNode(Node):
     def _ls_wall_tick(self) -> None:
         if self.lockstep_state != "running":
             self._ls_publish_clock()  # late joiners learn the time
-        elif time.monotonic() - self._ls_wait_t0 > LOCKSTEP_TIMEOUT_S:
+        elif time.monotonic() - self._ls_wait_t0 > (limit := LOCKSTEP_TIMEOUT_S if self._ls_any_answer
+                                                     else LOCKSTEP_FIRST_TIMEOUT_S):
             self.lockstep_timeouts += 1
             self.get_logger().warning(f"lockstep: no answer to the sample at {self._ls_t_ns} ns within "
-                                      f"{LOCKSTEP_TIMEOUT_S:g} s; advancing with the input in force "
+                                      f"{limit:g} s; advancing with the input in force "
                                       f"({self.lockstep_timeouts} so far)")
             self._ls_advance()
 
