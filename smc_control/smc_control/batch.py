@@ -3,9 +3,10 @@ mismatch or gains. Axis names are scoped like ``smc sim --param``: ``plant.tempe
 ``plant.load_torque_nm``, ``law.k1``, ``config.lambda_per_s``, ``model.sigma1``...
 
 A batch the compiled closed loop covers (the EGR valve with a reaching-law kernel, see
-:func:`smc_control.simulator.simulate`) runs as one call of :func:`smc_control.kernels.egr_batch`: a
-``prange`` loop over the scenarios, spread over numba's threads (``workers``), every scenario
-independent of the others, so the result does not depend on the thread count. Other batches run
+:func:`smc_control.simulator.simulate`) runs as one call of the batch loop of
+:func:`smc_control.kernels.egr_loops`: a ``prange`` loop over the scenarios, spread over numba's
+threads (``workers``), every scenario independent of the others, so the result does not depend on
+the thread count. Other batches run
 as one array loop over time with (B,) arrays. Work across processes or machines goes through the
 campaign's executor, which calls :func:`run_batch` per chunk.
 """

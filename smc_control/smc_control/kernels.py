@@ -15,19 +15,22 @@ Python under ``NUMBA_DISABLE_JIT=1``):
 :func:`law_step` composes them with Levant's order-2 differentiator (:func:`levant2`), the
 bumpless-transfer offset and the output clamp; ``LawState``/``LawParams`` below are the layouts
 of its two vectors. The law objects call it (the nodes' path), and so do the offline simulator's
-compiled closed loop :func:`egr_closed_loop` and the batch loop :func:`egr_batch` (``prange``
-over scenarios, numba's threads).
+compiled closed loops of :func:`egr_loops` (one run, and a batch in a ``prange`` over scenarios,
+numba's threads), compiled once per law family with the reaching law and the differentiator's order
+as constants. The kernels that take arrays and create none run without numba's reference counting
+(``BORROW``, :mod:`smc_plant_sim.kernels`).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
 import numpy as np
 from numba import njit, prange
 
-from smc_plant_sim.kernels import JIT, clip, egr_measure, egr_step, sign
+from smc_plant_sim.kernels import BORROW, JIT, clip, egr_measure, egr_step, sign
 from smc_plant_sim.spherical_kernel import spherical_bias, spherical_inertia, spherical_solve
 
 __all__ = [
@@ -36,8 +39,7 @@ __all__ = [
     "REACHING",
     "SURFACE_IDS",
     "batch_inputs",
-    "egr_batch",
-    "egr_closed_loop",
+    "egr_loops",
     "hand_over",
     "kernel_rows",
     "law_step",
@@ -109,7 +111,7 @@ def levant2(z0: float, z1: float, z2: float, f: float, dt: float, g0: float, g1:
     return p0 - (dt * g0) * (c * abs(c)), p1 - (dt * g1) * c, z2 - (dt * g2) * sign(err)
 
 
-@njit(**JIT)
+@njit(**BORROW)
 def levant(st: np.ndarray, i0: int, n: int, f: float, dt: float, p: np.ndarray, j0: int) -> None:
     """Levant's order-``n`` differentiator (1 to 5) on ``st[i0:i0 + n + 1]`` (z_0..z_n) in place, the sample ``f``
     taken ``dt`` after the previous one, the gains lambda_(n-i) L^((i+1)/(n+1)) in ``p[j0:j0 + n + 1]``: the
@@ -127,7 +129,7 @@ def levant(st: np.ndarray, i0: int, n: int, f: float, dt: float, p: np.ndarray, 
         _levant_any(st, i0, n, f, dt, p, j0)
 
 
-@njit(**JIT)
+@njit(**BORROW)
 def _levant_any(st: np.ndarray, i0: int, n: int, f: float, dt: float, p: np.ndarray, j0: int) -> None:
     """:func:`levant`'s step for any order (the general form of smc_control.differentiator)."""
     for i in range(n + 1):  # predict (upwards: z_i needs only z_(i+1).. of the previous sample)
@@ -155,7 +157,7 @@ def sliding(surface: int, lam: float, e: float, de: float, dde: float) -> tuple[
     return e, de
 
 
-@njit(**JIT)
+@njit(**BORROW)
 def _memberships(p: np.ndarray, s: float) -> tuple[float, float]:
     """(s clipped to [-s_range, s_range], 1 / sum of the memberships) of the adaptive SMC's Gaussian sets."""
     a = p[P_A:]
@@ -167,7 +169,7 @@ def _memberships(p: np.ndarray, s: float) -> tuple[float, float]:
     return sc, 1.0 / total
 
 
-@njit(**JIT)
+@njit(**BORROW)
 def _fuzzy_reach(st: np.ndarray, p: np.ndarray, s: float) -> float:
     """The adaptive SMC's v (:func:`reach`, law 5)."""
     a = p[P_A:]
@@ -182,8 +184,8 @@ def _fuzzy_reach(st: np.ndarray, p: np.ndarray, s: float) -> float:
     return -a[0] * s - corr - a[8] * sat
 
 
-@njit(**JIT)
-def reach(st: np.ndarray, p: np.ndarray, s: float, ds: float) -> tuple[float, float]:
+@njit(**BORROW)
+def reach(law: int, st: np.ndarray, p: np.ndarray, s: float, ds: float) -> tuple[float, float]:
     """(v, rate): the reaching law's output and, for super-twisting, its integrator's rate; the gains it reports go
     to ``st[S_GA]``, ``st[S_GB]``. Gains g1, g2, g3 = ``p[P_G1:P_G3 + 1]``, the adaptive laws' constants ``p[P_A:]``.
 
@@ -194,7 +196,6 @@ def reach(st: np.ndarray, p: np.ndarray, s: float, ds: float) -> tuple[float, fl
     5 adaptive SMC: v = -k_s s - K - k_sw sat(s/phi), K = theta . zeta(s) (K sat(s/phi) in the magnitude reading);
     6 constant: v = g1 (open loop).
     """
-    law = int(p[P_REACH])
     g1, g2, g3 = p[P_G1], p[P_G2], p[P_G3]
     if law == 0:
         if g3 == 0.0:
@@ -221,15 +222,14 @@ def reach(st: np.ndarray, p: np.ndarray, s: float, ds: float) -> tuple[float, fl
     return -g1 * num / (den if den > _TINY else _TINY), 0.0
 
 
-@njit(**JIT)
-def adapt(st: np.ndarray, p: np.ndarray, s: float, raw: float, dt: float) -> None:
+@njit(**BORROW)
+def adapt(law: int, st: np.ndarray, p: np.ndarray, s: float, raw: float, dt: float) -> None:
     """The adaptive laws' gains after the period's command (``raw``: before the clamp), explicit Euler.
 
     4: alpha' = rate sign(|s| - mu) above alpha_m, eta at it (A0 rate, A3 alpha_m, A4 alpha_max, A5 mu, A6 eta),
     frozen (no increase) while the command saturates when A7 > 0, alpha kept in [alpha_m, alpha_max];
     5: theta_i' = gamma s zeta_i(s) (|s| in the magnitude reading, A6 > 0), frozen while the command saturates,
     projected on [-theta_max, theta_max] ([0, theta_max]) (A4 gamma, A5 theta_max)."""
-    law = int(p[P_REACH])
     if law < 4 or law > 5:
         return
     a = p[P_A:]
@@ -250,7 +250,7 @@ def adapt(st: np.ndarray, p: np.ndarray, s: float, raw: float, dt: float) -> Non
             st[S_THETA + i] = clip(st[S_THETA + i] + dt * a[4] * drive * z, th_lo, a[5])
 
 
-@njit(**JIT)
+@njit(**BORROW)
 def hand_over(st: np.ndarray, i: int, raw: float, dt: float, lo: float, hi: float, tau: float) -> tuple[float, float]:
     """(command, unsaturated total) of the law's raw command: the bumpless-transfer offset added (``st[i]``; set at
     the first step after a warm start, ``st[i + 2]`` > 0, so that the command equals the last one, ``st[i + 1]``,
@@ -265,42 +265,41 @@ def hand_over(st: np.ndarray, i: int, raw: float, dt: float, lo: float, hi: floa
     return clip(total, lo, hi), total
 
 
-@njit(**JIT)
-def _head(st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: float,
+@njit(**BORROW)
+def _head(order: int, st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: float,
           dt: float) -> tuple[float, float, float, float, float, float]:
     """The differentiator on one joint's measured position and the sliding variable: (z0, z1, e, de, s, s')."""
-    levant(st, S_Z0, int(p[P_ORDER]), q, dt, p, P_DG)
+    levant(st, S_Z0, order, q, dt, p, P_DG)
     z0, z1 = st[S_Z0], st[S_Z1]
     e, de = z0 - r0, z1 - r1
     s, ds = sliding(int(p[P_SURFACE]), p[P_LAM], e, de, st[S_Z2] - r2)
     return z0, z1, e, de, s, ds
 
 
-@njit(**JIT)
-def _integrates(p: np.ndarray) -> bool:
+@njit(**BORROW)
+def _integrates(law: int, p: np.ndarray) -> bool:
     """Whether the law has an integrator: super-twisting's w, or x of a law on du/dt on s2."""
-    law = int(p[P_REACH])
     return law in (2, 4) or (p[P_RD2] > 0.0 and p[P_SURFACE] == 1.0)
 
 
-@njit(**JIT)
-def _to_map(p: np.ndarray, a_eq: float, v: float, rate: float) -> tuple[float, float]:
+@njit(**BORROW)
+def _to_map(law: int, p: np.ndarray, a_eq: float, v: float, rate: float) -> tuple[float, float]:
     """The accelerations the model's G^-1 maps to (command base, integrator rate): with an integrator on u
     (super-twisting) a_eq + v and its rate; on du/dt (twisting, quasi-continuous on s2) a_eq and v; without one
     v + a_eq (a_eq = 0 without a model)."""
-    law = int(p[P_REACH])
     if law in (2, 4):
         return a_eq + v, rate
-    if _integrates(p):
+    if _integrates(law, p):
         return a_eq, v
     return v + a_eq, 0.0
 
 
-@njit(**JIT)
-def _tail(st: np.ndarray, p: np.ndarray, s: float, base: float, rate: float, dt: float) -> tuple[float, float]:
+@njit(**BORROW)
+def _tail(law: int, st: np.ndarray, p: np.ndarray, s: float, base: float, rate: float,
+          dt: float) -> tuple[float, float]:
     """The integrator (or its load at a warm start: base + x is then the command handed over), the transfer offset,
     the clamp, the anti-windup and the adaptation of one joint: (command, unsaturated total)."""
-    integrator = _integrates(p)
+    integrator = _integrates(law, p)
     raw = base
     if integrator:
         if st[S_LOAD] > 0.0:
@@ -323,18 +322,27 @@ def _tail(st: np.ndarray, p: np.ndarray, s: float, base: float, rate: float, dt:
             st[S_X] = clip(x, lo, hi)
         elif aw == 1.0 and (raw > hi or raw < lo):
             st[S_X] = x - inc - dt * raw
-    adapt(st, p, s, raw, dt)
+    adapt(law, st, p, s, raw, dt)
     st[S_U_PREV] = cmd
     return cmd, total
 
 
-@njit(**JIT)
+@njit(**BORROW)
 def law_step(st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: float,
              dt: float) -> tuple[float, float, float, bool, float, float]:
     """One control period of a single-joint law with a linear (or no) nominal model: ``st`` (LS layout) in place;
     returns (command, s, s', saturated, and the two gains the law reports)."""
-    z0, z1, _e, de, s, ds = _head(st, p, q, r0, r1, r2, dt)
-    v, rate = reach(st, p, s, ds)
+    return _law_step(int(p[P_REACH]), int(p[P_ORDER]), st, p, q, r0, r1, r2, dt)
+
+
+@njit(**BORROW)
+def _law_step(law: int, order: int, st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: float,
+              dt: float) -> tuple[float, float, float, bool, float, float]:
+    """:func:`law_step` with the reaching law's id ``p[P_REACH]`` and the differentiator's order ``p[P_ORDER]`` as
+    arguments. Given as compile-time constants (:func:`egr_loops`), numba compiles it for them: the helpers see
+    them as constants too, and the other laws' branches fold away."""
+    z0, z1, _e, de, s, ds = _head(order, st, p, q, r0, r1, r2, dt)
+    v, rate = reach(law, st, p, s, ds)
     has_model = p[P_MODEL] > 0.0
     a_eq = 0.0
     if has_model:  # model compensation: a_eq = -f(q, dq) + r'' (- lambda de on s2), mapped by G^-1 = 1/g
@@ -342,10 +350,10 @@ def law_step(st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: 
         a_eq = -f + r2
         if p[P_SURFACE] == 1.0:
             a_eq = a_eq - p[P_LAM] * de
-    base, rate = _to_map(p, a_eq, v, rate)
+    base, rate = _to_map(law, p, a_eq, v, rate)
     if has_model:
         base, rate = base / p[P_GAIN], rate / p[P_GAIN]
-    cmd, total = _tail(st, p, s, base, rate, dt)
+    cmd, total = _tail(law, st, p, s, base, rate, dt)
     return cmd, s, ds, (total < p[P_LO]) or (total > p[P_HI]), st[S_GA], st[S_GB]
 
 
@@ -388,10 +396,11 @@ def law_steps(st: np.ndarray, p: np.ndarray, q: np.ndarray, ref: np.ndarray, dt:
     place, ``q`` (n,) the controlled joints' measured positions, ``ref`` (n, 3) their r, r', r''; ``out`` (n, 6) per
     joint as :func:`law_step` returns."""
     n = st.shape[0]
+    law, order = int(p[P_REACH]), int(p[P_ORDER])
     for j in range(n):
         row = st[j]
-        _z0, _z1, e, de, s, ds = _head(row, p, q[j], ref[j, 0], ref[j, 1], ref[j, 2], dt)
-        v, rate = reach(row, p, s, ds)
+        _z0, _z1, e, de, s, ds = _head(order, row, p, q[j], ref[j, 0], ref[j, 1], ref[j, 2], dt)
+        v, rate = reach(law, row, p, s, ds)
         row[S_V], row[S_RATE], row[S_E], row[S_DE], row[S_S], row[S_DS] = v, rate, e, de, s, ds
     has_model = p[P_MODEL] > 0.0
     f = model_drift(p, st) if has_model else (0.0, 0.0, 0.0)
@@ -404,16 +413,16 @@ def law_steps(st: np.ndarray, p: np.ndarray, q: np.ndarray, ref: np.ndarray, dt:
             a_eq = -f[j] + ref[j, 2]
             if p[P_SURFACE] == 1.0:
                 a_eq = a_eq - p[P_LAM] * row[S_DE]
-        mb[j], mr[j] = _to_map(p, a_eq, row[S_V], row[S_RATE])
+        mb[j], mr[j] = _to_map(law, p, a_eq, row[S_V], row[S_RATE])
     if has_model:
         b0, b1, b2 = model_input(p, st, mb[0], mb[1], mb[2])
         mb[0], mb[1], mb[2] = b0, b1, b2
-        if _integrates(p):
+        if _integrates(law, p):
             c0, c1, c2 = model_input(p, st, mr[0], mr[1], mr[2])
             mr[0], mr[1], mr[2] = c0, c1, c2
     for j in range(n):
         row = st[j]
-        cmd, total = _tail(row, p, row[S_S], mb[j], mr[j], dt)
+        cmd, total = _tail(law, row, p, row[S_S], mb[j], mr[j], dt)
         out[j, 0], out[j, 1], out[j, 2] = cmd, row[S_S], row[S_DS]
         out[j, 3] = 1.0 if (total < p[P_LO]) or (total > p[P_HI]) else 0.0
         out[j, 4], out[j, 5] = row[S_GA], row[S_GB]
@@ -440,9 +449,9 @@ def batch_inputs(batch: int, position: Any, joints: Any, reference: Any, derivat
     return q, ref
 
 
-@njit(**JIT)
-def egr_closed_loop(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: np.ndarray, dt: float,
-                    delay: int, out: np.ndarray) -> None:
+@njit(**BORROW)
+def _egr_loop(law: int, order: int, x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: np.ndarray,
+              dt: float, delay: int, out: np.ndarray) -> None:
     """The offline closed loop of an EGR valve and a law, period by period as :func:`smc_control.simulator.simulate`
     runs it: measure, law step on the reference sample ``ref[k]`` (r, r', r''), the command held over the period
     (``delay`` = 1: the previous period's). ``out`` (N, 4): position, velocity, command applied, s."""
@@ -451,7 +460,7 @@ def egr_closed_loop(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray,
     for k in range(n):
         q = egr_measure(x, c)
         w = x[1]
-        cmd, s, _ds, _sat, _ga, _gb = law_step(st, p, q, ref[k, 0], ref[k, 1], ref[k, 2], dt)
+        cmd, s, _ds, _sat, _ga, _gb = _law_step(law, order, st, p, q, ref[k, 0], ref[k, 1], ref[k, 2], dt)
         applied = held if delay else cmd
         out[k, 0], out[k, 1], out[k, 2], out[k, 3] = q, w, applied, s
         if k < n - 1:
@@ -459,13 +468,32 @@ def egr_closed_loop(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray,
         held = cmd
 
 
-@njit(parallel=True, **JIT)
-def egr_batch(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: np.ndarray, dt: float,
-              delay: int, out: np.ndarray) -> None:
-    """:func:`egr_closed_loop` for every scenario of a batch, in parallel over numba's threads: ``x`` (B, 4),
-    ``c`` (B, EGR_NC), ``st`` (B, S_N), ``p`` (B, P_N), ``ref`` (N, 3), ``out`` (B, N, 4)."""
-    for b in prange(x.shape[0]):
-        egr_closed_loop(x[b], c[b], st[b], p[b], ref, dt, delay, out[b])
+@functools.cache
+def egr_loops(law: int, order: int) -> tuple[Any, Any]:
+    """The compiled closed loops of an EGR valve and a law of the family (reaching-law id ``law``, differentiator
+    order ``order``: ``p[LP.REACH]``, ``p[LP.ORDER]``), as (one run, batch):
+
+    * ``run(x, c, st, p, ref, dt, delay, out)``: :func:`_egr_loop`, ``x`` (4,), ``c`` (EGR_NC,), ``st`` (S_N,),
+      ``p`` (P_N,), ``ref`` (N, 3), ``out`` (N, 4);
+    * ``batch(...)``: the same for every scenario, in parallel over numba's threads (``prange``): ``x`` (B, 4),
+      ``c`` (B, EGR_NC), ``st`` (B, S_N), ``p`` (B, P_N), ``ref`` (N, 3), ``out`` (B, N, 4).
+
+    The two numbers are constants of the compiled code (closure variables, which numba freezes): each family has
+    its own machine code, without the other laws' branches (a third of the period's cost of the general
+    :func:`law_step`, docs/timing.md), cached on disk per family."""
+
+    @njit(**JIT)
+    def run(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: np.ndarray, dt: float, delay: int,
+            out: np.ndarray) -> None:
+        _egr_loop(law, order, x, c, st, p, ref, dt, delay, out)
+
+    @njit(parallel=True, **JIT)
+    def batch(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: np.ndarray, dt: float, delay: int,
+              out: np.ndarray) -> None:
+        for b in prange(x.shape[0]):
+            _egr_loop(law, order, x[b], c[b], st[b], p[b], ref, dt, delay, out[b])
+
+    return run, batch
 
 
 def kernel_rows(cols: dict[int, Any], width: int, batch: int | None) -> np.ndarray:

@@ -184,7 +184,7 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
 
 def _kernel_loop(plant: Plant, law: Law, trajectory: Trajectory, latency_s: float) -> tuple[Any, Any] | None:
     """(plant constants builder, law parameter vector) when the run is one of the compiled closed loop
-    (:func:`smc_control.kernels.egr_closed_loop`): an EGR valve whose sensor only quantizes (no noise, no
+    (:func:`smc_control.kernels.egr_loops`): an EGR valve whose sensor only quantizes (no noise, no
     delay: docs/sensor.md), a law with a reaching-law kernel in the plant's own input unit, one reference for
     every scenario, no latency.
     None: the run goes through the objects, period by period."""
@@ -236,13 +236,15 @@ def _simulate_compiled(plant: Plant, law: Law, trajectory: Trajectory, n: int, d
     x = plant.state_vector  # type: ignore[attr-defined]  # the plant's own state: the run moves it on
     st = law.kernel_state()  # type: ignore[attr-defined]
     batch = plant.batch
+    lp = kernels.LP
+    one, many = kernels.egr_loops(int(params[..., lp.REACH].flat[0]), int(params[..., lp.ORDER].flat[0]))
     if batch is None:
         out = np.empty((n, 4))
-        kernels.egr_closed_loop(x, c, st, params, ref, dt_s, delay_periods, out)
+        one(x, c, st, params, ref, dt_s, delay_periods, out)
         pos, vel, cmd, sld = (out[:, i:i + 1] for i in range(4))
     else:
         out = _anonymous((batch, n, 4))
-        kernels.egr_batch(x, c, st, params, ref, dt_s, delay_periods, out)
+        many(x, c, st, params, ref, dt_s, delay_periods, out)
         traces = out.transpose(1, 2, 0)  # (N, 4, B) as a view: no copy of the batch's traces
         pos, vel, cmd, sld = (traces[:, i:i + 1, :] for i in range(4))
     law.load_kernel_state(st)  # type: ignore[attr-defined]

@@ -18,12 +18,19 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-__all__ = ["EGR_NC", "JIT", "clip", "egr_measure", "egr_step", "egr_step_rows", "quantize", "sense", "sense_rows",
-           "sign"]
+__all__ = ["BORROW", "EGR_NC", "JIT", "clip", "egr_measure", "egr_step", "egr_step_rows", "quantize", "sense",
+           "sense_rows", "sign"]
 
 JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
 """numba options of every kernel of the project: cached on disk; no fastmath (the rounding of
 plain Python, so that NUMBA_DISABLE_JIT=1 gives the same numbers)."""
+BORROW: dict[str, Any] = {**JIT, "_nrt": False}
+"""numba options of the kernels that take arrays and create none (the law kernels, the compiled closed loop): the
+arrays are borrowed for the call, so numba's runtime is off for them (``_nrt=False``). With it, numba adds an
+atomic increment and decrement of a reference count for each array a function is given or binds, which its
+pruning pass leaves in place across branches and calls: on the EGR closed loop's ten kernel calls a period that
+was 0.75 ms of a 3.55 ms run of 12 s (docs/timing.md, issue 13 fourth round). A kernel that allocated an array
+would not compile with it."""
 
 
 @njit(**JIT)

@@ -279,7 +279,7 @@ class SlidingModeLaw(Law):
 
     def loop_params(self) -> np.ndarray | None:
         """The parameter vector when the law can run inside a compiled closed loop (one joint, a linear or no
-        model: :func:`smc_control.kernels.egr_closed_loop`), else None."""
+        model: :func:`smc_control.kernels.egr_loops`), else None."""
         return self._p if self._single else None
 
     def kernel_state(self) -> np.ndarray:
