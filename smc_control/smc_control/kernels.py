@@ -479,8 +479,8 @@ def egr_loops(law: int, order: int) -> tuple[Any, Any]:
       ``c`` (B, EGR_NC), ``st`` (B, S_N), ``p`` (B, P_N), ``ref`` (N, 3), ``out`` (B, N, 4).
 
     The two numbers are constants of the compiled code (closure variables, which numba freezes): each family has
-    its own machine code, without the other laws' branches (a third of the period's cost of the general
-    :func:`law_step`, docs/timing.md), cached on disk per family."""
+    its own machine code, without the other laws' branches (the 12 s benchmark's loop 3.1 -> 2.8 ms against the
+    general :func:`law_step`'s, docs/timing.md), cached on disk per family."""
 
     @njit(**JIT)
     def run(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: np.ndarray, dt: float, delay: int,
