@@ -40,8 +40,9 @@ $(STAMP): Makefile requirements.txt smc_msgs_py/setup.py smc_plant_sim/setup.py 
 demo: $(STAMP)
 	$(VENV)/bin/smc demo
 
+# two workers (pytest-xdist): the tests of a module sharing a module-scoped bench stay on one worker (conftest.py)
 test: $(STAMP)
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q -n 2 --dist loadgroup tests
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -2,7 +2,8 @@
 
 * At session start this process's environment gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (unless set),
   ``ROS_LOG_DIR`` in the session's tmp folder, and a ``ROS_DOMAIN_ID`` in 1..232 (or ``SMC_TEST_DOMAINS``)
-  derived from the pid and the pytest-xdist worker (so parallel sessions and workers do not share a domain).
+  derived from the pid (or the xdist run) and dealt out among pytest-xdist workers (so workers never share a
+  domain).
   Child processes inherit them.
 * :func:`fresh_domain_id` gives a test a domain of its own (the next one after the session's, wrapping in
   1..232), and points this process's environment at it for the test's duration; :func:`module_domain_id` does
@@ -44,17 +45,32 @@ os.environ.setdefault("NUMBA_CACHE_DIR", os.path.join(os.path.dirname(os.path.di
                                                       ".venv", "numba_cache"))
 
 
-def _worker_index() -> int:
+def _worker() -> tuple[int, int]:
+    """This process's pytest-xdist worker index and the run's worker count ((0, 1) without xdist)."""
     match = re.search(r"(\d+)$", os.environ.get("PYTEST_XDIST_WORKER", ""))
-    return int(match.group(1)) if match else 0
+    return (int(match.group(1)) if match else 0), max(1, int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
 
 
-def session_domain_id(pid: int | None = None, worker: int | None = None) -> int:
-    """A domain in DOMAIN_LO..DOMAIN_HI (never 0) from the process id and the xdist worker index."""
-    pid = os.getpid() if pid is None else pid
-    worker = _worker_index() if worker is None else worker
-    span = DOMAIN_HI - DOMAIN_LO + 1
-    return DOMAIN_LO + (pid * 7 + worker * 31) % span
+def _run_base() -> int:
+    """Where this run starts in the range: from the pid (without xdist), or from the run's id, which every
+    xdist worker of one run shares (so that two runs side by side on the default range rarely meet)."""
+    run_id = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+    return int(run_id[:8], 16) if run_id else os.getpid() * 7
+
+
+def domain_for(slot: int, worker: int | None = None, workers: int | None = None) -> int:
+    """The domain of ``slot`` (0, 1, 2, ... the session's and then each fresh domain in turn) of one worker: the
+    range is dealt out in turn (worker ``k`` of ``n`` gets ``LO + k``, ``LO + k + n``, ...), so that xdist workers
+    never share a domain, and each worker's domains come round again as late as its share allows."""
+    if worker is None or workers is None:
+        worker, workers = _worker()
+    per_worker = max(1, (DOMAIN_HI - DOMAIN_LO + 1) // workers)
+    return DOMAIN_LO + ((_run_base() + slot) % per_worker) * workers + worker % workers
+
+
+def session_domain_id() -> int:
+    """This process's session domain in DOMAIN_LO..DOMAIN_HI (never 0)."""
+    return domain_for(0)
 
 
 _next_domain = itertools.count(1)
@@ -87,16 +103,14 @@ def ros_session_env(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[s
             os.environ[k] = v
 
 
-def _allocate(session_env: dict[str, str]) -> int:
-    base = int(session_env["ROS_DOMAIN_ID"])
-    span = DOMAIN_HI - DOMAIN_LO + 1
-    return DOMAIN_LO + (base - DOMAIN_LO + next(_next_domain)) % span
+def _allocate() -> int:
+    return domain_for(next(_next_domain))
 
 
 @contextlib.contextmanager
 def _own_domain(ros_session_env: dict[str, str]) -> Iterator[int]:
     """A newly allocated domain in ``os.environ`` meanwhile; afterwards the session's, and dead shm cleaned."""
-    domain = _allocate(ros_session_env)
+    domain = _allocate()
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     try:
         yield domain
@@ -143,3 +157,12 @@ def skip_unless_real_time(bag: os.PathLike[str] | str, load_after: float, result
         pytest.skip(f"the machine could not keep the real-time loop: {100 * share:.1f} % of steps without a fresh "
                     f"command (limit {100 * MAX_STALE_SHARE:g} %), load {load_after:.1f} on {cores} cores "
                     f"(limit {limit:g}: {MAX_LOAD_PER_CORE:g} a core and bench); {result}")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Under pytest-xdist's ``--dist loadgroup`` (``make test``), the tests of a module that share a module-scoped
+    experiment (every such fixture takes :func:`module_domain_id`) run on one worker, so the bench starts once;
+    the others are dealt out one by one."""
+    for item in items:
+        if "module_domain_id" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))

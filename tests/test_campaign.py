@@ -9,6 +9,7 @@ import json
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -175,13 +176,32 @@ def test_campaign_on_a_dask_cluster_equals_the_local_run(tmp_path: Path, dask_cl
         "metric_vs_model.resistance_20c_ohm.png", "metric_vs_plant.noise_std_rad.png", "pass_fail.png"}
 
 
+def _hold_port(port: int) -> socket.socket | None:
+    """A listening socket on 127.0.0.1:``port``, or None when something else holds it already."""
+    sock = socket.socket()
+    try:
+        sock.bind(("127.0.0.1", port))
+    except OSError:
+        sock.close()
+        return None
+    sock.listen()
+    return sock
+
+
 def test_ctrl_c_keeps_a_valid_partial_campaign(tmp_path: Path) -> None:
+    """Also: with Dask's default HTTP port (8787) taken, as by another campaign running at once, the campaign's
+    first line on stderr is still its progress bar (no "Port 8787 is already in use" warning)."""
     out = tmp_path / "c"
+    held = _hold_port(8787)
     proc = subprocess.Popen([*SMC, "campaign", "--scenarios", "400", "--duration", "0.5", "--batch-size", "2",
                              "--workers", "1", "--vary", "temperature_c=uniform(20,100)", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     assert proc.stderr is not None
-    first = proc.stderr.readline()  # the progress bar's first line: scenarios are done
+    try:
+        first = proc.stderr.readline()  # the progress bar's first line: scenarios are done
+    finally:
+        if held is not None:
+            held.close()
     assert "smc campaign [" in first, first
     os.killpg(proc.pid, signal.SIGINT)  # as Ctrl-C in a terminal: the whole process group
     _, stderr = proc.communicate(timeout=120)

@@ -149,8 +149,12 @@ class Executor:
             # the worker processes inherit an ignored SIGINT: Ctrl-C (sent to the whole process group) is for
             # this process, which cancels the work and closes the cluster; the workers do not print tracebacks
             with _sigint_ignored():
+                # the scheduler's HTTP server (health and metrics routes) starts even with the dashboard off, by
+                # default on port 8787: a second campaign at once warned "Port 8787 is already in use" on stderr.
+                # An OS-chosen port on 127.0.0.1 instead
                 self.cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1, processes=True,
-                                            host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
+                                            host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR,
+                                            scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"})
             self.client = Client(self.cluster)
         else:
             try:
