@@ -40,9 +40,12 @@ $(STAMP): Makefile requirements.txt smc_msgs_py/setup.py smc_plant_sim/setup.py 
 demo: $(STAMP)
 	$(VENV)/bin/smc demo
 
-# two workers (pytest-xdist): the tests of a module sharing a module-scoped bench stay on one worker (conftest.py)
+# `make test TEST_WORKERS=2` runs the test files on 2 pytest-xdist workers (the tests of a module sharing a
+# module-scoped bench stay on one worker, conftest.py); serial by default: beside other work on 2 cores, the
+# real-time ROS tests flaked more on 2 workers than serially (docs/timing.md, "The suite's wall time")
+TEST_WORKERS ?= 1
 test: $(STAMP)
-	$(PY) -m pytest -q -n 2 --dist loadgroup tests
+	$(PY) -m pytest -q $(if $(filter-out 1,$(TEST_WORKERS)),-n $(TEST_WORKERS) --dist loadgroup) tests
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
