@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
-from smc_plant_sim.kernels import BORROW, JIT, clip, egr_measure, egr_step, sign
+from smc_plant_sim.kernels import BORROW, E_N, JIT, clip, egr_input, egr_measure, egr_substep, sign
 from smc_plant_sim.spherical_kernel import spherical_bias, spherical_inertia, spherical_solve
 
 __all__ = [
@@ -449,49 +449,71 @@ def batch_inputs(batch: int, position: Any, joints: Any, reference: Any, derivat
     return q, ref
 
 
+INTERLEAVE = 4
+"""Scenarios a thread of the batch loop advances together, period by period (:func:`_egr_rows`)."""
+
+
 @njit(**BORROW)
-def _egr_loop(law: int, order: int, x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: np.ndarray,
-              dt: float, delay: int, out: np.ndarray) -> None:
-    """The offline closed loop of an EGR valve and a law, period by period as :func:`smc_control.simulator.simulate`
-    runs it: measure, law step on the reference sample ``ref[k]`` (r, r', r''), the command held over the period
-    (``delay`` = 1: the previous period's). ``out`` (N, 4): position, velocity, command applied, s."""
+def _egr_rows(law: int, order: int, x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: np.ndarray,
+              dt: float, delay: int, out: np.ndarray, held: np.ndarray, b0: int, b1: int) -> None:
+    """The offline closed loop of EGR valves and a law for the rows ``b0`` to ``b1 - 1``, period by period as
+    :func:`smc_control.simulator.simulate` runs it: measure, law step on the reference sample ``ref[k]`` (r, r', r''),
+    the command held over the period (``delay`` = 1: the previous period's). ``out`` (B, N, 4): position, velocity,
+    command applied, s; ``held`` (B, 2): the last command and the one applied (scratch).
+
+    The rows advance together: each period every row's law step, then every row's plant step. One scenario is a
+    serial chain of arithmetic (the plant's next substep needs the last one's exponentials and divisions), which
+    leaves most of a core idle; the independent chains of a few scenarios side by side fill it (docs/timing.md).
+    Each row's operations are the same as alone: the results do not depend on the grouping."""
     n = ref.shape[0]
-    held = 0.0
+    substeps = 0
+    for b in range(b0, b1):
+        substeps = max(substeps, int(c[b, E_N]))
     for k in range(n):
-        q = egr_measure(x, c)
-        w = x[1]
-        cmd, s, _ds, _sat, _ga, _gb = _law_step(law, order, st, p, q, ref[k, 0], ref[k, 1], ref[k, 2], dt)
-        applied = held if delay else cmd
-        out[k, 0], out[k, 1], out[k, 2], out[k, 3] = q, w, applied, s
-        if k < n - 1:
-            egr_step(x, applied, c)
-        held = cmd
+        r0, r1, r2 = ref[k, 0], ref[k, 1], ref[k, 2]
+        for b in range(b0, b1):
+            xb = x[b]
+            q = egr_measure(xb, c[b])
+            cmd, s, _ds, _sat, _ga, _gb = _law_step(law, order, st[b], p[b], q, r0, r1, r2, dt)
+            applied = held[b, 0] if delay else cmd
+            out[b, k, 0], out[b, k, 1], out[b, k, 2], out[b, k, 3] = q, xb[1], applied, s
+            held[b, 0], held[b, 1] = cmd, applied
+        if k < n - 1:  # egr_step row by row, one substep of every row at a time
+            for b in range(b0, b1):
+                held[b, 1] = egr_input(x[b], held[b, 1], c[b])
+            for i in range(substeps):
+                for b in range(b0, b1):
+                    if i < c[b, E_N]:
+                        egr_substep(x[b], held[b, 1], c[b])
 
 
 @functools.cache
 def egr_loops(law: int, order: int) -> tuple[Any, Any]:
-    """The compiled closed loops of an EGR valve and a law of the family (reaching-law id ``law``, differentiator
-    order ``order``: ``p[LP.REACH]``, ``p[LP.ORDER]``), as (one run, batch):
+    """The compiled closed loops of EGR valves and a law of the family (reaching-law id ``law``, differentiator
+    order ``order``: ``p[LP.REACH]``, ``p[LP.ORDER]``), as (one run, batch), both on rows (one row for one run):
+    ``x`` (B, 4), ``c`` (B, EGR_NC), ``st`` (B, S_N), ``p`` (B, P_N), ``ref`` (N, 3), ``out`` (B, N, 4), ``held``
+    (B, 2), called ``(x, c, st, p, ref, dt, delay, out, held)``:
 
-    * ``run(x, c, st, p, ref, dt, delay, out)``: :func:`_egr_loop`, ``x`` (4,), ``c`` (EGR_NC,), ``st`` (S_N,),
-      ``p`` (P_N,), ``ref`` (N, 3), ``out`` (N, 4);
-    * ``batch(...)``: the same for every scenario, in parallel over numba's threads (``prange``): ``x`` (B, 4),
-      ``c`` (B, EGR_NC), ``st`` (B, S_N), ``p`` (B, P_N), ``ref`` (N, 3), ``out`` (B, N, 4).
+    * ``run``: :func:`_egr_rows` on every row in turn, in one thread;
+    * ``batch``: the same in parallel over numba's threads (``prange`` over groups of :data:`INTERLEAVE` rows).
 
     The two numbers are constants of the compiled code (closure variables, which numba freezes): each family has
     its own machine code, without the other laws' branches (the 12 s benchmark's loop 3.1 -> 2.8 ms against the
     general :func:`law_step`'s, docs/timing.md), cached on disk per family."""
 
-    @njit(**JIT)
+    @njit(**BORROW)
     def run(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: np.ndarray, dt: float, delay: int,
-            out: np.ndarray) -> None:
-        _egr_loop(law, order, x, c, st, p, ref, dt, delay, out)
+            out: np.ndarray, held: np.ndarray) -> None:
+        for b in range(x.shape[0]):
+            _egr_rows(law, order, x, c, st, p, ref, dt, delay, out, held, b, b + 1)
 
-    @njit(parallel=True, **JIT)
+    @njit(parallel=True, **BORROW)
     def batch(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: np.ndarray, dt: float, delay: int,
-              out: np.ndarray) -> None:
-        for b in prange(x.shape[0]):
-            _egr_loop(law, order, x[b], c[b], st[b], p[b], ref, dt, delay, out[b])
+              out: np.ndarray, held: np.ndarray) -> None:
+        rows = x.shape[0]
+        for g in prange((rows + INTERLEAVE - 1) // INTERLEAVE):
+            _egr_rows(law, order, x, c, st, p, ref, dt, delay, out, held, g * INTERLEAVE,
+                      min(rows, (g + 1) * INTERLEAVE))
 
     return run, batch
 

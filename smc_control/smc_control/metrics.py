@@ -53,6 +53,7 @@ numpy definition within :data:`METRICS_REL_TOL` (relative; the selection metrics
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -321,13 +322,21 @@ def _segment_table(t_s: np.ndarray, segments: Sequence[Segment]) -> tuple[np.nda
     return np.array(rows, dtype=float).reshape(len(rows), 7), sidx.astype(np.intp), late
 
 
+@functools.lru_cache(maxsize=8)
+def _hann(size: int) -> np.ndarray:
+    """The Hann window of ``size`` samples (kept: a batch's scenarios share their windows' lengths)."""
+    w = np.hanning(size)
+    w.flags.writeable = False
+    return w
+
+
 def _residual_hz(t: np.ndarray, u: np.ndarray, slope: float, offset: float, amplitude: float) -> float:
     """The dominant frequency of u's residual about its line (largest bin of its Hann-windowed spectrum, DC
     excluded); 0 for a residual at rounding level."""
     if amplitude <= FLAT_COMMAND * (1.0 + float(np.max(np.abs(u)))):
         return 0.0
     r = u - (offset + slope * (t - t[0]))
-    spectrum = np.abs(np.fft.rfft(r * np.hanning(r.size)))
+    spectrum = np.abs(np.fft.rfft(r * _hann(r.size)))
     dt = float(t[-1] - t[0]) / (t.size - 1)
     return float((int(np.argmax(spectrum[1:])) + 1) / (r.size * dt))
 
@@ -353,8 +362,9 @@ def _none(v: float) -> float | None:
 
 def _assemble(t_s: np.ndarray, cmd: np.ndarray, segments: Sequence[Segment], names: Sequence[str],
               late_defined: bool, g: np.ndarray, jo: np.ndarray, r: np.ndarray,
-              with_segments: bool) -> dict[str, Any]:
-    """One run's metrics dict from the kernel's outputs."""
+              with_segments: bool, windows: dict[tuple[float, float], np.ndarray]) -> dict[str, Any]:
+    """One run's metrics dict from the kernel's outputs (``windows``: the samples of a chattering window by its
+    start and end, kept across a batch's scenarios)."""
     per_joint: dict[str, dict[str, Any]] = {}
     for j, name in enumerate(names):
         pj = {key: _none(jo[j, i]) for i, key in enumerate(_JOINT_KEYS)}
@@ -368,8 +378,10 @@ def _assemble(t_s: np.ndarray, cmd: np.ndarray, segments: Sequence[Segment], nam
         out[key] = max(vals) if vals else None
     amp, hz = _none(r[R_AMP]), None
     if amp is not None:
-        seg = segments[int(r[R_SEG])]
-        window = (t_s >= g[int(r[R_SEG]), G_START]) & (t_s < seg.t_end_s)
+        bounds = (float(g[int(r[R_SEG]), G_START]), segments[int(r[R_SEG])].t_end_s)
+        window = windows.get(bounds)
+        if window is None:
+            window = windows[bounds] = np.nonzero((t_s >= bounds[0]) & (t_s < bounds[1]))[0]
         hz = _residual_hz(t_s[window], cmd[window, int(r[R_INPUT])], float(r[R_SLOPE]), float(r[R_OFFSET]), amp)
     out["command_chattering"], out["command_chattering_hz"] = amp, hz
     out["control_energy"] = float(r[R_ENERGY])
@@ -424,7 +436,7 @@ def compute_metrics(t_s: np.ndarray, reference: np.ndarray, position: np.ndarray
     jo = np.empty((n_joints, NJ))
     r = np.empty(NR)
     _run_kernel(t_s, reference, position, command, table, sidx, late, g, jo, r)
-    return _assemble(t_s, command, segs, names, late.size > 0, g, jo, r, True)
+    return _assemble(t_s, command, segs, names, late.size > 0, g, jo, r, True, {})
 
 
 def compute_metrics_batch(t_s: np.ndarray, reference: np.ndarray, position: np.ndarray, command: np.ndarray,
@@ -473,4 +485,6 @@ def compute_metrics_batch(t_s: np.ndarray, reference: np.ndarray, position: np.n
     jo = np.empty((n_batch, n_joints, NJ))
     r = np.empty((n_batch, NR))
     _batch_kernel(t_s, ref_b, pos_b, cmd_b, table, sidx, late, g, jo, r)
-    return [_assemble(t_s, cmd_b[b], segs, names, late.size > 0, g[b], jo[b], r[b], False) for b in range(n_batch)]
+    windows: dict[tuple[float, float], np.ndarray] = {}
+    return [_assemble(t_s, cmd_b[b], segs, names, late.size > 0, g[b], jo[b], r[b], False, windows)
+            for b in range(n_batch)]

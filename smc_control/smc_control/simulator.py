@@ -248,14 +248,15 @@ def _simulate_compiled(plant: Plant, law: Law, trajectory: Trajectory, n: int, d
     batch = plant.batch
     lp = kernels.LP
     one, many = kernels.egr_loops(int(params[..., lp.REACH].flat[0]), int(params[..., lp.ORDER].flat[0]))
+    rows = 1 if batch is None else batch
+    out = np.empty((1, n, 4)) if batch is None else _anonymous((batch, n, 4))
+    # the loops take rows: one run is a batch of one (views of the plant's and the law's own vectors)
+    x_r, c_r, st_r, p_r = (a if batch is not None else a[None] for a in (x, c, st, params))
+    (one if batch is None else many)(x_r, c_r, st_r, p_r, ref, dt_s, delay_periods, out, np.zeros((rows, 2)))
+    traces = out.transpose(1, 2, 0)  # (N, 4, B) as a view: no copy of the batch's traces
     if batch is None:
-        out = np.empty((n, 4))
-        one(x, c, st, params, ref, dt_s, delay_periods, out)
-        pos, vel, cmd, sld = (out[:, i:i + 1] for i in range(4))
+        pos, vel, cmd, sld = (traces[:, i, :] for i in range(4))
     else:
-        out = _anonymous((batch, n, 4))
-        many(x, c, st, params, ref, dt_s, delay_periods, out)
-        traces = out.transpose(1, 2, 0)  # (N, 4, B) as a view: no copy of the batch's traces
         pos, vel, cmd, sld = (traces[:, i:i + 1, :] for i in range(4))
     law.load_kernel_state(st)  # type: ignore[attr-defined]
     plant.t_s += (n - 1) * dt_s
