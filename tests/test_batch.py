@@ -51,6 +51,18 @@ def test_each_scenario_of_the_batch_is_its_scalar_run() -> None:
             assert metrics[b][key] == pytest.approx(single[key], rel=1e-6, abs=1e-9), key
 
 
+def test_scenarios_advanced_together_are_each_their_own_run_number_for_number() -> None:
+    """The batch loop advances a group of scenarios together, period by period and substep by substep
+    (smc_control.kernels.INTERLEAVE, four): the six scenarios are a full group and a partial one, and every trace of
+    each is its own single run's, to the last bit (no scenario reads another's state or constants)."""
+    result, _ = run_batch(BASE, GRID, workers=2)
+    for b in range(6):
+        point = {k.split(".", 1)[1]: float(v[b]) for k, v in GRID.items()}
+        single = run(Scenario(duration_s=1.5, plant_params=point))
+        for name in ("position", "velocity", "command", "sliding"):
+            assert np.array_equal(getattr(result, name)[:, 0, b], getattr(single, name)[:, 0]), (b, name)
+
+
 @pytest.mark.parametrize("law", ["pid", "adaptive_smc"])
 def test_a_batch_of_a_law_without_a_compiled_loop_is_its_scalar_runs(law: str) -> None:
     """Laws stepped in Python over a batch plant (no compiled closed loop: PID, adaptive SMC): the plant's state is
