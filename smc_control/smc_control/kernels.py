@@ -459,11 +459,12 @@ def _egr_rows(law: int, order: int, x: np.ndarray, c: np.ndarray, st: np.ndarray
     """The offline closed loop of EGR valves and a law for the rows ``b0`` to ``b1 - 1``, period by period as
     :func:`smc_control.simulator.simulate` runs it: measure, law step on the reference sample ``ref[k]`` (r, r', r''),
     the command held over the period (``delay`` = 1: the previous period's). ``out`` (B, N, 4): position, velocity,
-    command applied, s; ``held`` (B, 2): the last command and the one applied (scratch).
+    command applied, s; ``held`` (B, 2): the last command, and the command applied then its forcing (scratch).
 
-    The rows advance together: each period every row's law step, then every row's plant step. One scenario is a
-    serial chain of arithmetic (the plant's next substep needs the last one's exponentials and divisions), which
-    leaves most of a core idle; the independent chains of a few scenarios side by side fill it (docs/timing.md).
+    The rows advance together: each period every row's law step, then the plant's substeps (:func:`egr_step` split
+    into :func:`egr_input` and :func:`egr_substep`), one substep of every row at a time. One scenario is a serial
+    chain of arithmetic (a substep needs the last one's exponentials and divisions), which leaves most of a core
+    idle; the independent chains of a few scenarios side by side fill it (docs/timing.md, issue 13's fifth round).
     Each row's operations are the same as alone: the results do not depend on the grouping."""
     n = ref.shape[0]
     substeps = 0
