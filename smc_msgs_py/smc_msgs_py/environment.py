@@ -73,10 +73,14 @@ LOOPBACK_UDP_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
 """
 
 
+def _profile_location(directory: Path | None = None) -> Path:
+    folder = Path(directory) if directory is not None else Path(tempfile.gettempdir())
+    return folder / f"smc-fastdds-udp-loopback-{os.getuid()}.xml"
+
+
 def loopback_profile_path(directory: Path | None = None) -> Path:
     """The loopback-UDP profile as a file (written once per user, rewritten only if its text differs)."""
-    folder = Path(directory) if directory is not None else Path(tempfile.gettempdir())
-    path = folder / f"smc-fastdds-udp-loopback-{os.getuid()}.xml"
+    path = _profile_location(directory)
     try:
         if path.read_text() == LOOPBACK_UDP_PROFILE:
             return path
@@ -96,7 +100,7 @@ def _apply_transport(target: MutableMapping[str, str]) -> None:
     if choice == "default" or target.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") != "rmw_fastrtps_cpp":
         return
     profile = target.get(PROFILES_ENV, "")
-    if profile and profile != str(loopback_profile_path()):
+    if profile and profile != str(_profile_location()):  # (the file is written only when it is used)
         print(f"{TRANSPORT_ENV}=udp ignored: {PROFILES_ENV} is set ({profile}); that profile decides the transport",
               file=sys.stderr)
         return
