@@ -249,17 +249,16 @@ def _run_kernel(t_s: np.ndarray, ref: np.ndarray, pos: np.ndarray, cmd: np.ndarr
         rj = ref[:, j]
         pj = pos[:, j]
         hi, lo = -math.inf, math.inf
-        for k in range(n):
-            hi, lo = _up(hi, rj[k]), _down(lo, rj[k])
-        span = hi - lo
-        large = LARGE_STEP_FRACTION * (span if span != 0.0 else 1.0)
-        jo = jout[j]
         sq = 0.0
         top = -math.inf
-        for k in range(n):
+        for k in range(n):  # the reference's span and the error's size, in one pass
+            hi, lo = _up(hi, rj[k]), _down(lo, rj[k])
             e = pj[k] - rj[k]
             sq += e * e
             top = _up(top, abs(e))
+        span = hi - lo
+        large = LARGE_STEP_FRACTION * (span if span != 0.0 else 1.0)
+        jo = jout[j]
         jo[4] = math.sqrt(sq / n)
         jo[5] = top
         if late.size:
@@ -366,11 +365,11 @@ def _assemble(t_s: np.ndarray, cmd: np.ndarray, segments: Sequence[Segment], nam
     """One run's metrics dict from the kernel's outputs (``windows``: the samples of a chattering window by its
     start and end, kept across a batch's scenarios)."""
     per_joint: dict[str, dict[str, Any]] = {}
-    for j, name in enumerate(names):
-        pj = {key: _none(jo[j, i]) for i, key in enumerate(_JOINT_KEYS)}
-        pj["rms_error_rad"], pj["max_abs_error_rad"] = float(jo[j, 4]), float(jo[j, 5])
+    for name, row in zip(names, jo.tolist(), strict=True):
+        pj = {key: None if math.isnan(v) else v for key, v in zip(_JOINT_KEYS, row, strict=True)}
+        pj["rms_error_rad"], pj["max_abs_error_rad"] = row[4], row[5]
         if late_defined:
-            pj["max_abs_error_after_1s_rad"] = float(jo[j, 6])
+            pj["max_abs_error_after_1s_rad"] = row[6]
         per_joint[name] = pj  # a repeated name keeps its first place and its last joint
     out: dict[str, Any] = {}
     for key in _JOINT_KEYS:
