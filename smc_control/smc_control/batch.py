@@ -48,14 +48,10 @@ def default_workers(batch: int) -> int:
 
 @contextmanager
 def _threads(n: int) -> Iterator[None]:
-    """``n`` numba threads, which take the iterations of a ``prange`` one at a time as each is free (a dynamic
-    schedule, numba's chunk size 1) rather than half of them each up front: scenarios do not cost the same (a cold
-    valve's stick-slip costs more), and a thread the machine's other work delays does not hold the batch up."""
     before = numba.get_num_threads()
     numba.set_num_threads(n)
     try:
-        with numba.parallel_chunksize(1):
-            yield
+        yield
     finally:
         numba.set_num_threads(before)
 
