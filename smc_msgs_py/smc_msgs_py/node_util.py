@@ -13,6 +13,11 @@ SingleThreadedExecutor instead.
 Supervision: a node started by ``smc run`` dies with its supervisor (:func:`die_with_supervisor`, Linux
 ``PR_SET_PDEATHSIG``), even when the supervisor is killed with SIGKILL: no orphan loop survives it.
 
+Start gate: ``smc run`` starts its nodes while it still watches the graph for another experiment, and gives them
+``SMC_START_GATE`` (:func:`wait_for_go`): such a process imports everything (rclpy, the core, its compiled
+kernels), then waits for ``go`` on its stdin before ``rclpy.init()``, so it is on no graph until the watch is over.
+A node started any other way (``ros2 run``, ``ros2 launch``) has no such variable and starts at once.
+
 A parameter refused at start-up (:class:`~smc_msgs_py.schema.ParameterError`) ends the process with exit code 2
 and one line on stderr, no traceback.
 """
@@ -35,6 +40,7 @@ __all__ = [
     "RT_PRIORITY_ENV",
     "SPIN_TIMEOUT_S",
     "STACK_DUMP_SIGNAL",
+    "START_GATE_ENV",
     "STOP_BURST_S",
     "STOP_SIGNALS",
     "SUPERVISOR_ENV",
@@ -48,6 +54,7 @@ __all__ = [
     "run_node",
     "spin_nodes",
     "spin_until",
+    "wait_for_go",
 ]
 
 SPIN_TIMEOUT_S = 0.1
@@ -395,13 +402,44 @@ def die_with_supervisor(env: Mapping[str, str] | None = None) -> int:
     return int(sig)
 
 
+START_GATE_ENV = "SMC_START_GATE"
+"""Environment variable set by ``smc run`` (to ``1``) for the node processes it starts before its graph watch ends:
+they wait for :func:`wait_for_go` before joining the graph."""
+
+
+def wait_for_go(env: Mapping[str, str] | None = None) -> bool:
+    """Whether to go on: True at once without ``$SMC_START_GATE``; with it, wait for one line on stdin and go on if
+    it is ``go``. End of input (the supervisor closed the pipe: another experiment occupies the namespace, or the
+    supervisor died), another line or a stop signal (SIGINT, SIGTERM, SIGHUP) while waiting: False, and the caller
+    ends with exit code 0, quietly, having never joined the graph (rclpy not initialized)."""
+    if not (os.environ if env is None else env).get(START_GATE_ENV, "").strip():
+        return True
+
+    class _StopError(Exception):
+        pass
+
+    def stop(signum: int, frame: Any) -> None:
+        raise _StopError
+
+    old = {sig: signal.signal(sig, stop) for sig in STOP_SIGNALS}
+    try:
+        line = sys.stdin.readline()
+    except (_StopError, OSError, ValueError):
+        return False
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+    return line.strip() == "go"
+
+
 def run_node(make_node: Callable[[], Any], args: Sequence[str] | None = None, *, executor: str = "events",
              on_exit: Callable[[Any], None] | None = None) -> int:
     """Build the node with ``make_node()`` and spin it until a signal; returns the process exit code.
 
     rclpy's own signal handlers are not installed: they shut the context down at once, possibly while a timer
     callback is publishing (which then fails). Here SIGINT, SIGTERM and SIGHUP only set a flag; the loop sees it after
-    the callback in progress, and the node is destroyed before the context is shut down.
+    the callback in progress, and the node is destroyed before the context is shut down. Under ``smc run``'s start
+    gate (:func:`wait_for_go`) rclpy starts only after the go; a process told not to go returns 0.
     """
     apply_defaults()
     die_with_supervisor()
@@ -410,6 +448,8 @@ def run_node(make_node: Callable[[], Any], args: Sequence[str] | None = None, *,
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
+    if not wait_for_go():
+        return 0
     stop = StopFlag()
     stop.install()
     rclpy.init(args=list(args) if args is not None else None, signal_handler_options=SignalHandlerOptions.NO)

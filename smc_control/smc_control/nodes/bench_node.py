@@ -74,17 +74,20 @@ def main(args: Sequence[str] | None = None) -> int:
         die_with_supervisor,
         make_executor,
         spin_nodes,
+        wait_for_go,
     )
     from smc_msgs_py.schema import ParameterError
 
     names, rest = _parse(sys.argv[1:] if args is None else args)
+    makers = _makers()
     apply_defaults()
     die_with_supervisor()
     apply_realtime_priority()
+    if not wait_for_go():  # smc run's start gate (node_util): every import done, not on the graph before the go
+        return 0
     stop = StopFlag(escalate=False)
     stop.install()
     rclpy.init(args=[sys.argv[0], *rest], signal_handler_options=SignalHandlerOptions.NO)
-    makers = _makers()
     built: list[tuple[str, Any]] = []
     executor = make_executor()
     code = 0

@@ -67,7 +67,7 @@ from rosbags.interfaces import Connection, Qos
 from smc_control.bags import STORAGE_FAILED_EXIT as EXIT_STORAGE_FAILED
 from smc_control.bags import BagError, BagStorageError, RawBagWriter, make_qos
 from smc_msgs_py.environment import apply_defaults
-from smc_msgs_py.node_util import StopFlag, apply_realtime_priority, die_with_supervisor
+from smc_msgs_py.node_util import StopFlag, apply_realtime_priority, die_with_supervisor, wait_for_go
 from smc_msgs_py.param_check import warn_unknown_overrides
 from smc_msgs_py.topics import RECORDER_NODE
 
@@ -324,6 +324,8 @@ def main(args: list[str] | None = None) -> int:
     die_with_supervisor()
     # above the loop's nodes: log times are receive times, and latency is measured from them
     apply_realtime_priority(boost=1)
+    if not wait_for_go():  # smc run's start gate (node_util): not on the graph before the go
+        return 0
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopFlag(escalate=False)
     stop.install()

@@ -15,6 +15,14 @@ user's ``NODE.NAME=VALUE`` overrides, every one checked beforehand against the n
 (:func:`validate_overrides`: an unknown node, name or a bad value raises ParameterError listing what is
 accepted, before any process starts).
 
+Start: with the bench's :class:`BenchLock` held, the node processes start at once and import what they need
+(rclpy, the core, the compiled kernels), each then waiting at its start gate before ``rclpy.init``
+(:func:`smc_msgs_py.node_util.wait_for_go`); meanwhile the monitor watches the graph for ``discovery_wait_s`` for
+another experiment's nodes in the namespace. Only then are the gates opened, so the watch sees no node of this run,
+and the imports cost no time after it. If the watch finds an occupant, the gates are closed instead: the processes
+end (exit 0) having never joined the graph, and :class:`OccupiedError` is raised as if nothing had started. A
+node restarted by a fault starts without a gate.
+
 Origin: the reference node is started with ``auto_start`` off. The monitor waits until the graph shows every
 node's publishers and subscriptions and the recorder subscribed to every experiment topic (so the bag misses
 nothing of the experiment), then sets the reference node's ``start_time_ns`` to now + ``start_delay_s`` (a start
@@ -189,6 +197,9 @@ class ExperimentSpec:
     """``SMC_DDS_TRANSPORT`` of the nodes and the monitor (:mod:`smc_msgs_py.environment`); None: ``udp`` when the
     experiment injects faults (a killed process stalls Fast DDS shared-memory writers, docs/safety.md), else the
     environment's."""
+    gated_start: bool = True
+    """The node processes start with the graph watch and wait at their start gate (the module docstring); False:
+    they start after the watch (the order before; ``bench/run_startup.py`` compares the two)."""
     composed: bool = False
     """Every node in one process on one executor (:mod:`smc_control.nodes.bench_node`), as a component container
     holds them; else one process per node (needed to kill, stop or restart one node)."""
@@ -627,6 +638,8 @@ class Experiment:
         self.monitor: _Monitor | None = None
         self._lock: BenchLock | None = None
         self._start_sent = False
+        self._released = False
+        """The node processes were let through their start gates (False: none is on the graph yet)."""
         self.finished_wall_s: float | None = None
         self.lockstep_sim_s = 0.0
         self.down: set[str] = set()
@@ -693,33 +706,57 @@ class Experiment:
         except BlockingIOError as err:
             raise OccupiedError(f"another experiment is running in {where} on domain {domain}: {', '.join(names)} "
                                 f"of {err}; choose another --namespace or --domain-id") from None
-        self.monitor = _Monitor(spec.domain_id, sim_time=spec.lockstep, namespace=ns,
-                                description=fault_mod.encode(self.description()), transport=self.transport)
-        occupied = self.monitor.occupant(spec.discovery_wait_s)
-        if occupied:
-            raise OccupiedError(f"another experiment is running in {where} on domain {domain}: "
-                                f"{', '.join(occupied)}; choose another --namespace or --domain-id")
         self._extra_args = ["-r", f"__ns:={ns}", "-r", f"/clock:={clock_topic(ns)}"] if ns != "/" else []
         if spec.params_file is not None:
             self._extra_args += ["--params-file", str(Path(spec.params_file).resolve())]
         names = [n for n in NODE_MODULES if spec.record or n != topics.RECORDER_NODE]
-        if spec.composed:
-            if spec.faults:
-                raise ExperimentError("fault injection needs a process per node (composed: false)")
+        if spec.composed and spec.faults:
+            raise ExperimentError("fault injection needs a process per node (composed: false)")
+        # The node processes start now and import (rclpy, the core, the compiled kernels) while the monitor watches
+        # the graph, but each waits at its start gate before rclpy.init: none is on the graph during the watch.
+        if spec.gated_start:
+            self._start_processes(names, gated=True)
+        self.monitor = _Monitor(spec.domain_id, sim_time=spec.lockstep, namespace=ns,
+                                description=fault_mod.encode(self.description()), transport=self.transport)
+        occupied = self.monitor.occupant(spec.discovery_wait_s)
+        if occupied:
+            self._cancel_gated()
+            raise OccupiedError(f"another experiment is running in {where} on domain {domain}: "
+                                f"{', '.join(occupied)}; choose another --namespace or --domain-id")
+        if not spec.gated_start:
+            self._start_processes(names, gated=False)
+        for proc in self.procs.values():  # in start order: the recorder first
+            proc.release()
+        self._released = True
+
+    def _start_processes(self, names: Sequence[str], gated: bool) -> None:
+        if self.spec.composed:
             # SIGTERM if this process dies: the composed process then closes the bag itself
             self.procs[COMPOSED_PROCESS] = start_node(
                 COMPOSED_PROCESS, COMPOSED_MODULE, run_dir=self.run_dir, params_file=self.run_dir / "params.yaml",
-                domain_id=spec.domain_id, death_signal=signal.SIGTERM, extra_args=self._extra_args,
-                program_args=["--nodes", ",".join(names)], transport=self.transport)
-            return
-        for name in names:
-            self.procs[name] = self._start_node(name, self.run_dir)
+                domain_id=self.spec.domain_id, death_signal=signal.SIGTERM, extra_args=self._extra_args,
+                program_args=["--nodes", ",".join(names)], transport=self.transport, gated=gated)
+        else:
+            for name in names:
+                self.procs[name] = self._start_node(name, self.run_dir, gated=gated)
 
-    def _start_node(self, name: str, run_dir: Path) -> NodeProcess:
+    def _cancel_gated(self, timeout_s: float = 30.0) -> None:
+        """The processes waiting at their start gate end (exit 0, never on the graph) and are forgotten, as if they
+        had never started; one still importing after ``timeout_s`` is stopped."""
+        procs = list(self.procs.values())
+        for proc in procs:
+            proc.cancel()
+        deadline = time.monotonic() + timeout_s
+        for proc in procs:
+            proc.wait(max(0.0, deadline - time.monotonic()))
+        stop_processes(procs)
+        self.procs.clear()
+
+    def _start_node(self, name: str, run_dir: Path, gated: bool = False) -> NodeProcess:
         death = signal.SIGTERM if name == topics.RECORDER_NODE else signal.SIGKILL
         return start_node(name, NODE_MODULES[name], run_dir=run_dir, params_file=self.run_dir / "params.yaml",
                           domain_id=self.spec.domain_id, death_signal=death, extra_args=self._extra_args,
-                          transport=self.transport)
+                          transport=self.transport, gated=gated)
 
     def check_alive(self) -> None:
         """ExperimentError naming a node that died (one stopped with :meth:`stop_node` is not a death)."""
@@ -888,6 +925,8 @@ class Experiment:
 
     def stop(self) -> dict[str, int]:
         """Stop every node: the loop's nodes first, the recorder last (it closes the bag); exit codes."""
+        if not self._released:  # stopped during the watch (a signal): the processes end at their gates
+            self._cancel_gated()
         for name in list(self.stopped):  # a stopped process cannot act on SIGINT
             self.procs[name].send(signal.SIGCONT)
         self.stopped.clear()

@@ -10,6 +10,10 @@
 * Supervision: the child's environment names this process as its supervisor (``SMC_SUPERVISOR=<pid>:<signal>``);
   the node asks Linux for that signal when this process dies (:func:`smc_msgs_py.node_util.die_with_supervisor`,
   ``PR_SET_PDEATHSIG``), so a node never outlives its supervisor, even one killed with SIGKILL.
+* Start gate (``gated``): the child gets ``SMC_START_GATE`` and a pipe on its stdin; it imports everything, then
+  waits before ``rclpy.init()`` (:func:`smc_msgs_py.node_util.wait_for_go`) until :meth:`NodeProcess.release`
+  writes ``go``, or ends with exit code 0, never on the graph, when :meth:`NodeProcess.cancel` closes the pipe.
+  ``smc run`` starts its nodes this way while it watches the graph (:mod:`smc_control.runtime.experiment`).
 * Stopping: SIGINT (what Ctrl-C sends; rclpy turns it into a clean shutdown), wait; then SIGTERM, wait; then
   SIGKILL. After a SIGKILL the Fast DDS shared-memory files of the dead process stay in ``/dev/shm``:
   :func:`clean_dead_dds_segments` removes the files whose owner is gone (a live owner holds a lock on the
@@ -18,6 +22,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
 import re
@@ -80,7 +85,26 @@ class NodeProcess:
             return False
         return True
 
+    def release(self) -> None:
+        """A gated process (``start_node(gated=True)``) starts rclpy and its node now (nothing if it is not gated or
+        has ended: a process that died while waiting is found by whoever watches it)."""
+        self._close_gate(b"go\n")
+
+    def cancel(self) -> None:
+        """A gated process ends with exit code 0 once it is at its gate (it never joins the graph)."""
+        self._close_gate(b"")
+
+    def _close_gate(self, line: bytes) -> None:
+        gate = self.popen.stdin
+        if gate is None or gate.closed:
+            return
+        with contextlib.suppress(OSError):  # BrokenPipeError: the process has ended
+            if line:
+                gate.write(line)
+            gate.close()
+
     def close_log(self) -> None:
+        self._close_gate(b"")
         if self._log is not None:
             self._log.close()
             self._log = None
@@ -140,11 +164,12 @@ def write_params_file(path: Path, params: Mapping[str, Mapping[str, Any]]) -> Pa
 def start_node(name: str, module: str, *, run_dir: Path, params_file: Path | None = None,
                domain_id: int | None = None, extra_args: Sequence[str] = (),
                death_signal: signal.Signals = signal.SIGTERM, program_args: Sequence[str] = (),
-               transport: str | None = None) -> NodeProcess:
+               transport: str | None = None, gated: bool = False) -> NodeProcess:
     """Start ``python -m module [program_args] --ros-args [--params-file F] [extra_args]`` as ``name``; logs under
     ``run_dir/logs``. ``death_signal``: what the node gets if this process dies (SIGTERM: a clean stop; SIGKILL:
-    also ends a node that is stopped by SIGSTOP). ``transport``: see :func:`node_env`."""
-    from smc_msgs_py.node_util import SUPERVISOR_ENV
+    also ends a node that is stopped by SIGSTOP). ``transport``: see :func:`node_env`. ``gated``: the process
+    waits for :meth:`NodeProcess.release` before it joins the graph (the module docstring)."""
+    from smc_msgs_py.node_util import START_GATE_ENV, SUPERVISOR_ENV
 
     run_dir = run_dir.resolve()
     logs = run_dir / "logs"
@@ -157,8 +182,11 @@ def start_node(name: str, module: str, *, run_dir: Path, params_file: Path | Non
     log = log_path.open("w")
     env = node_env(logs / name, domain_id, transport=transport)
     env[SUPERVISOR_ENV] = f"{os.getpid()}:{death_signal.name}"
-    popen = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                             env=env, cwd=str(run_dir))
+    env.pop(START_GATE_ENV, None)
+    if gated:
+        env[START_GATE_ENV] = "1"
+    popen = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
+                             stdin=subprocess.PIPE if gated else subprocess.DEVNULL, env=env, cwd=str(run_dir))
     return NodeProcess(name, popen, log_path, log)
 
 
