@@ -58,6 +58,7 @@ __all__ = [
     "RawBagWriter",
     "TopicSummary",
     "check_bag",
+    "held_open",
     "jazzy_typestore",
     "list_topics",
     "make_qos",
@@ -365,13 +366,45 @@ def _reader_error(path: Path, err: BaseException) -> BagError:
     return BagError(f"cannot open bag {path}: {text}")
 
 
+_HELD: dict[Path, AnyReader] = {}
+"""Readers kept open by :func:`held_open`, by absolute path."""
+_HELD_SERIES: dict[tuple[Path, str], JointStateSeries | FloatArraySeries] = {}
+"""Series :func:`read_topics` read under :func:`held_open`, by (absolute path, topic)."""
+
+
+@contextmanager
+def held_open(path: str | Path) -> Iterator[None]:
+    """Within the block, every read of the bag at ``path`` shares one open reader (:func:`open_bag` opens it once:
+    rosbags parses ``metadata.yaml`` and the storage's summary at every open), and each topic
+    :func:`read_topics` reads is deserialized once (a later read gets the same arrays: do not change them). What
+    ``smc run`` does when it has stopped the nodes: it checks the bag, then reads the plant's timing and the metrics
+    from it. The bag must not change meanwhile. A bag that does not open raises :class:`BagError` on entry."""
+    key = Path(path).absolute()
+    if key in _HELD:
+        yield
+        return
+    with open_bag(key) as reader:
+        _HELD[key] = reader
+        try:
+            yield
+        finally:
+            del _HELD[key]
+            for k in [k for k in _HELD_SERIES if k[0] == key]:
+                del _HELD_SERIES[k]
+
+
 @contextmanager
 def open_bag(path: str | Path) -> Iterator[AnyReader]:
-    """An open ``rosbags`` AnyReader on a rosbag2 folder (MCAP or sqlite3) or a ROS 1 bag file.
+    """An open ``rosbags`` AnyReader on a rosbag2 folder (MCAP or sqlite3) or a ROS 1 bag file (the one
+    :func:`held_open` holds, if it holds this bag).
 
     Errors (no such path, no metadata, unreadable storage) become :class:`BagError` with the path in the message.
     """
     path = Path(path)
+    held = _HELD.get(path.absolute())
+    if held is not None:
+        yield held
+        return
     if not path.exists():
         raise BagError(f"bag {path} does not exist")
     try:
@@ -508,8 +541,12 @@ def read_topics(path: str | Path, topics: Iterable[str]) -> dict[str, JointState
     """
     path = Path(path)
     wanted = list(dict.fromkeys(topics))
+    held = path.absolute() in _HELD
+    done = {t: _HELD_SERIES[(path.absolute(), t)] for t in wanted if held and (path.absolute(), t) in _HELD_SERIES}
+    if len(done) == len(wanted):
+        return done
     with open_bag(path) as reader:
-        conns = _connections(reader, path, wanted)
+        conns = _connections(reader, path, [t for t in wanted if t not in done])
         accs: dict[str, _JointStateAcc | _FloatArrayAcc] = {}
         for conn in conns:
             kind = _ACCUMULATORS.get(conn.msgtype)
@@ -523,7 +560,10 @@ def read_topics(path: str | Path, topics: Iterable[str]) -> dict[str, JointState
             accs.setdefault(conn.topic, kind(conn.topic))
         for conn, t_ns, raw in reader.messages(connections=conns):
             accs[conn.topic].add(t_ns, reader.deserialize(raw, conn.msgtype))
-    return {name: accs[name].result() for name in wanted}
+    done.update((name, acc.result()) for name, acc in accs.items())
+    if held:
+        _HELD_SERIES.update(((path.absolute(), name), series) for name, series in done.items())
+    return {name: done[name] for name in wanted}
 
 
 def read_topic(path: str | Path, topic: str) -> JointStateSeries | FloatArraySeries:

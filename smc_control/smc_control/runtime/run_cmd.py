@@ -273,10 +273,21 @@ def _finish(spec: Any, exp: Any, out: Any, duration: float, origin_ns: int | Non
             trajectory: Any, failed: bool) -> int:
     """The bag checked, timing and metrics printed and written; the exit code (0 or 1)."""
     from smc_control import bags
-    from smc_control.runtime import results
 
     if not spec.record:
         return 1 if failed else 0
+    with contextlib.ExitStack() as held:
+        # the bag opened once for the check, the timing and the metrics (a bag that does not open: check_bag says so)
+        with contextlib.suppress(bags.BagError):
+            held.enter_context(bags.held_open(spec.bag))
+        return _report(spec, exp, out, duration, origin_ns, codes, trajectory, failed)
+
+
+def _report(spec: Any, exp: Any, out: Any, duration: float, origin_ns: int | None, codes: dict[str, int],
+            trajectory: Any, failed: bool) -> int:
+    from smc_control import bags
+    from smc_control.runtime import results
+
     report = bags.check_bag(spec.bag, [topics.in_namespace(t, spec.namespace) for t in REQUIRED_TOPICS])
     _say(out, report.summary())
     if not report.ok:
