@@ -36,7 +36,7 @@ _UNAVAILABLE = unavailable_reason()
 TIMEOUT_S = 0.05
 TRIP_SLACK_S = 0.03
 """A trip comes at the first plant tick after the timeout ran out: timeout + one period on a quiet machine; the
-slack covers a loaded one (the fault's own time is taken just after the signal is sent)."""
+slack covers a loaded one (the fault's own time is taken just before the signal is sent)."""
 FAULTS = ("controller:stop:0.4@0.6", "controller:restart:0.2@1.4", "controller:kill@12")
 
 
@@ -87,8 +87,20 @@ def test_analyze_reports_trip_safe_and_recovery_times(fault_run: dict[str, Any])
     faults = json.loads(done.stdout)["faults"]
     assert [f["fault"] for f in faults] == list(FAULTS)
     for f in faults:
-        print(f"{f['fault']}: trip {f['watchdog_trip_s']}, safe {f['safe_s']}, recovery {f['recovery_s']}")
-        assert TIMEOUT_S - 0.002 <= f["watchdog_trip_s"] <= TIMEOUT_S + TRIP_SLACK_S, f
+        # What is measured: ``watchdog_trip_s`` runs from the fault's injection (the monitor's clock read just before
+        # it sends the signal) to the stamp of the plant tick that tripped; the watchdog itself counts from the
+        # arrival of the last command it accepted, ``trip_command_age_s`` before that tick. That command came before
+        # the injection, by one command interval on a quiet machine, by several when the loaded controller (no
+        # real-time priority) had not answered for a few periods (measured 47.2 to 47.8 ms from the injection for a
+        # 50 ms timeout: the last command at least 2.2 to 2.8 ms before it). So the exact lower bound is on the
+        # watchdog's own count: the plant never trips before the timeout ran out, and trips within a tick (plus
+        # the slack of a loaded machine) after it. From the injection, the trip comes after it and no later than
+        # the timeout plus that slack (the controller was silenced at the injection).
+        lead = f["trip_command_age_s"] - f["watchdog_trip_s"]
+        print(f"{f['fault']}: trip {f['watchdog_trip_s']} (command age {f['trip_command_age_s']}: last command "
+              f"{lead * 1e3:.2f} ms before the injection), safe {f['safe_s']}, recovery {f['recovery_s']}")
+        assert TIMEOUT_S < f["trip_command_age_s"] <= TIMEOUT_S + TRIP_SLACK_S, f
+        assert 0.0 < f["watchdog_trip_s"] <= TIMEOUT_S + TRIP_SLACK_S, f
     stop, restart, kill = faults
     assert 0.4 <= stop["recovery_s"] <= 0.4 + 0.5, stop
     assert 0.2 <= restart["recovery_s"] <= 10.4, restart  # a new process: interpreter, kernels, DDS discovery

@@ -6,6 +6,10 @@ For each one, measured from the moment it was injected (``wall_ns``, the scale o
 - ``watchdog_trip_s``: until the plant's first ``watchdog_tripped`` event (``/plant/diagnostics``); None if the
   watchdog did not trip before the next fault of the run (a stop shorter than ``command_timeout_s``, a fault of
   the reference node).
+- ``trip_command_age_s``: the watchdog's own measure at that trip (the plant's ``command_age_s``): how long before
+  the trip its last accepted command had arrived, always more than ``command_timeout_s``. It exceeds
+  ``watchdog_trip_s`` by how long before the injection that command arrived (a loaded controller that had not
+  answered for a few periods when the fault came: the watchdog's count had already begun).
 - ``safe_s``: until the first plant sample in the plant's safe state, for plants that have one
   (:data:`SAFE_STATES`; EGR: the valve within :data:`CLOSED_TOL_RAD` of its closed stop ``travel_min_rad``,
   where its return spring takes it once the watchdog applies 0 V). None when it was not reached.
@@ -102,10 +106,12 @@ def fault_report(path: str | Path, scenario: Mapping[str, Any], namespace: str =
     js = read_joint_states(path, js_t)
     diag_stamp = np.zeros(0, np.int64)
     trip = np.zeros(0, bool)
+    age = np.zeros(0)
     if diag_t in present:
         diag = read_float_arrays(path, diag_t)
         diag_stamp = np.round(_column(diag, "stamp_s") * NS_PER_S).astype(np.int64)
         trip = _column(diag, "event") == DIAGNOSTIC_EVENTS["watchdog_tripped"]
+        age = _column(diag, "command_age_s")
     rec_stamp = np.zeros(0, np.int64)
     if state_t in present:
         rec_stamp = np.round(_column(read_float_arrays(path, state_t), "stamp_s") * NS_PER_S
@@ -121,6 +127,7 @@ def fault_report(path: str | Path, scenario: Mapping[str, Any], namespace: str =
         ends = [int(r["wall_ns"]) for r in records if r.get("fault") == fault.get("fault")
                 and r.get("phase") in ("continue", "restart") and int(r["wall_ns"]) >= t0]
         t_trip = _first_after(diag_stamp, trip, t0, t_next)
+        trip_age = None if t_trip is None else float(age[np.nonzero(trip & (diag_stamp == t_trip))[0][0]])
         t_safe = None
         if safe_mask is not None and len(js):
             t_safe = _first_after(js.t_stamp_ns, safe_mask(js.position), t0, t_next)
@@ -129,6 +136,7 @@ def fault_report(path: str | Path, scenario: Mapping[str, Any], namespace: str =
             t_back = _first_after(rec_stamp, np.ones(rec_stamp.size, bool), ends[0], np.inf)
         out.append({"fault": fault.get("fault"), "node": fault.get("node"), "action": fault.get("action"),
                     "t_s": fault.get("t_exp_s"), "watchdog_trip_s": _seconds(t_trip, t0),
+                    "trip_command_age_s": trip_age,
                     "safe_s": _seconds(t_safe, t0), "safe_state": safe_text or f"none defined for {plant or '?'}",
                     "recovery_s": _seconds(t_back, t0)})
     return out
