@@ -47,6 +47,7 @@ def _at_gate(proc: NodeProcess, timeout_s: float = 120.0) -> None:
     deadline = time.monotonic() + timeout_s
     while "pipe_read" not in Path(f"/proc/{proc.pid}/wchan").read_text():
         assert proc.alive(), proc.log_tail()
+        assert proc.log_path.read_text() == "", f"{proc.name} went past its gate: {proc.log_tail()}"
         assert time.monotonic() < deadline, f"{proc.name} never reached its gate: {proc.log_tail()}"
         time.sleep(0.05)
 
