@@ -19,6 +19,7 @@ import itertools
 import os
 import re
 from collections.abc import Iterator
+from typing import Any
 
 import pytest
 
@@ -131,6 +132,37 @@ def module_domain_id(ros_session_env: dict[str, str]) -> Iterator[int]:
     """A domain shared by the tests of one module (for a module-scoped experiment)."""
     with _own_domain(ros_session_env) as domain:
         yield domain
+
+
+SHARED_RUN_PARAMS_FILE = ("/**:\n  ros__parameters: {use_sim_time: false, gain_everywhere: 1.0}\n"
+                          "/controller:\n  ros__parameters:\n    super_twisting: {k1: 150.0, k2: 9000.0}\n")
+SHARED_RUN_K2 = 15000.0
+"""``--param controller.super_twisting.k2`` of :func:`shared_smc_run` (the file's 9000 must lose to it)."""
+
+
+@pytest.fixture(scope="session")
+def shared_smc_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """One ``smc run`` shared by the tests that each check one thing any such run must do, in their own modules
+    (one run instead of three, issue 13): ``smc run --separate`` of the EGR benchmark with super-twisting on S2,
+    named explicitly, 2 s, the bench parameter set (``plant.param_set=bench``: the 12-bit encoder), a user's
+    parameters file (:data:`SHARED_RUN_PARAMS_FILE`: a ``/**`` section with a key no node declares, the
+    controller's k1 and k2) and ``--param controller.super_twisting.k2`` over the file's k2. Its own domain (given
+    with ``--domain-id``; the environment is left as it is). Returns the bag, the run folder, the completed
+    process."""
+    import subprocess
+    import sys
+
+    tmp = tmp_path_factory.mktemp("shared_smc_run")
+    path = tmp / "p.yaml"
+    path.write_text(SHARED_RUN_PARAMS_FILE)
+    bag = tmp / "bag"
+    cmd = [sys.executable, "-m", "smc_control.cli", "run", "--separate", "--plant", "egr", "--law", "super_twisting",
+           "--surface", "s2", "--trajectory", "egr_benchmark", "--duration", "2", "--bag", str(bag),
+           "--start-delay", "0.3", "--domain-id", str(_allocate()), "--params-file", str(path),
+           "--param", "plant.param_set=bench", "--param", f"controller.super_twisting.k2={SHARED_RUN_K2:g}"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=180, check=False)
+    _clean_shm()
+    return {"bag": bag, "run_dir": tmp / "bag_run", "done": done}
 
 
 MAX_STALE_SHARE = 0.10

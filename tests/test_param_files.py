@@ -293,26 +293,20 @@ def test_smc_run_refuses_a_bad_params_file_with_one_line(tmp_path: Path, text: s
     assert not (tmp_path / "b").exists()
 
 
-def test_smc_run_takes_a_params_file_and_warns_about_undeclared_keys(tmp_path: Path, fresh_domain_id: int) -> None:
+def test_smc_run_takes_a_params_file_and_warns_about_undeclared_keys(shared_smc_run: dict[str, Any]) -> None:
     """Stands for ``ros2 launch smc_control egr_benchmark.launch.py`` with a params file of ``/**`` and node
-    sections: the values reach the nodes (read back from the bag's parameter events and the controller's own
-    log), the undeclared key is named in one warning, and the run completes."""
-    path = tmp_path / "p.yaml"
-    path.write_text("/**:\n  ros__parameters: {use_sim_time: false, gain_everywhere: 1.0}\n"
-                    "/controller:\n  ros__parameters:\n    super_twisting: {k1: 150.0}\n")
-    bag = tmp_path / "bag"
-    done = subprocess.run([*SMC_RUN, "--separate", "--bag", str(bag), "--params-file", str(path), "--duration", "1",
-                           "--start-delay", "0.3", "--domain-id", str(fresh_domain_id)],
-                          capture_output=True, text=True, timeout=180, check=False)
+    sections (conftest.py's shared run): the values reach the nodes (read back from the bag's parameter events and
+    the controller's own log), the undeclared key is named in one warning, and the run completes."""
+    done = shared_smc_run["done"]
     assert done.returncode == 0, done.stdout + done.stderr
     warnings = [ln for ln in done.stderr.splitlines() if "gain_everywhere" in ln]
     assert len(warnings) == 4 and all("warning" in ln for ln in warnings), done.stderr  # one per node
-    params = (tmp_path / "bag_run" / "params.yaml").read_text()
+    params = (shared_smc_run["run_dir"] / "params.yaml").read_text()
     assert "super_twisting.k1: 150.0" in params
-    log = (tmp_path / "bag_run" / "logs" / "controller.log").read_text()
+    log = (shared_smc_run["run_dir"] / "logs" / "controller.log").read_text()
     assert "ignoring parameter(s) gain_everywhere" in log
     from smc_control.runtime import results
 
-    state = results.read_state(bag)  # the law reports its gains in every record
+    state = results.read_state(shared_smc_run["bag"])  # the law reports its gains in every record
     gains = [k for k in state.fields if k.startswith("gain:")]
     assert "gain:k1" in state.fields and np.all(state["gain:k1"] == 150.0), gains

@@ -287,22 +287,25 @@ def test_stopping_the_controller_trips_the_watchdog_within_the_timeout(run: Run)
     assert cmds.t_recv_ns[-1] < stamp_ns
 
 
-def test_smc_run_records_a_whole_bag_and_prints_metrics(tmp_path: Path, fresh_domain_id: int) -> None:
-    bag = tmp_path / "bag"
-    cmd = [sys.executable, "-m", "smc_control.cli", "run", "--plant", "egr", "--law", "super_twisting",
-           "--surface", "s2", "--trajectory", "egr_benchmark", "--duration", "2", "--bag", str(bag),
-           "--start-delay", "0.3", "--domain-id", str(fresh_domain_id),
-           "--param", "controller.super_twisting.k1=150"]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+def test_smc_run_records_a_whole_bag_and_prints_metrics(shared_smc_run: dict[str, Any]) -> None:
+    """``smc run`` with every name given and a ``--param`` (conftest.py's shared run, 2 s): exit 0, timing and
+    metrics printed and in metrics.json, the bag whole from the pre-roll to the end, the value in params.yaml and
+    in force in the controller."""
+    from conftest import SHARED_RUN_K2
+
+    bag, done = shared_smc_run["bag"], shared_smc_run["done"]
     assert done.returncode == 0, done.stdout + done.stderr
     assert "rms_error_rad" in done.stdout and "mean rate" in done.stdout
     assert bags.check_bag(bag, [topics.JOINT_STATES]).ok
-    summary = json.loads((tmp_path / "bag_run" / "metrics.json").read_text())
+    summary = json.loads((shared_smc_run["run_dir"] / "metrics.json").read_text())
     assert summary["law"] == "super_twisting" and summary["metrics"]["samples"] > 0
-    t = results.read_state(bag)["t_s"][:, 0]
+    state = results.read_state(bag)
+    t = state["t_s"][:, 0]
     assert t.min() < 0.0 and t.max() >= 2.0  # the pre-roll and the whole duration are in the bag
-    params = (tmp_path / "bag_run" / "params.yaml").read_text()
-    assert "super_twisting.k1: 150.0" in params
+    params = (shared_smc_run["run_dir"] / "params.yaml").read_text()
+    assert f"super_twisting.k2: {SHARED_RUN_K2}" in params
+    # --param wins over the user's parameters file (which sets k2 = 9000)
+    assert np.all(state["gain:k2"] == SHARED_RUN_K2), np.unique(state["gain:k2"])
 
 
 def test_smc_run_refuses_unknown_names_without_starting_anything(tmp_path: Path) -> None:

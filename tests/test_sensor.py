@@ -4,9 +4,7 @@
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
-from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -123,16 +121,13 @@ def test_the_offline_run_takes_the_compiled_loop_only_without_noise_and_delay() 
     assert not np.allclose(delayed.command, compiled.command)
 
 
-def test_the_plant_node_publishes_what_the_bench_encoder_reads(tmp_path: Path, fresh_domain_id: int) -> None:
-    """Through the nodes (smc run, real processes): with the bench set every position on /joint_states is a whole
-    count of the 12-bit encoder, and the valve moved across many counts."""
-    bag = tmp_path / "bag"
-    cmd = [sys.executable, "-m", "smc_control.cli", "run", "--plant", "egr", "--law", "super_twisting",
-           "--surface", "s2", "--trajectory", "egr_benchmark", "--duration", "1.5", "--bag", str(bag),
-           "--start-delay", "0.3", "--domain-id", str(fresh_domain_id), "--param", "plant.param_set=bench"]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+def test_the_plant_node_publishes_what_the_bench_encoder_reads(shared_smc_run: dict[str, Any]) -> None:
+    """Through the nodes (smc run, real processes: conftest.py's shared run, ``--param plant.param_set=bench``): with
+    the bench set every position on /joint_states is a whole count of the 12-bit encoder, and the valve moved
+    across many counts."""
+    done = shared_smc_run["done"]
     assert done.returncode == 0, done.stdout + done.stderr
-    q = bags.read_joint_states(bag).position[:, 0]
+    q = bags.read_joint_states(shared_smc_run["bag"]).position[:, 0]
     counts = q / (2.0 * math.pi / 4096)
     assert q.size > 500 and np.allclose(counts, np.round(counts), atol=1e-6)
     assert np.unique(np.round(counts)).size > 20

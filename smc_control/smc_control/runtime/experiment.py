@@ -187,7 +187,8 @@ class ExperimentSpec:
     do not mix with this one (docs/runtime.md)."""
     params_file: Path | None = None
     """A user's ROS parameters file (``smc run --params-file``): checked by :func:`read_user_params_file` (its
-    values are in ``params``) and passed to every node after the experiment's own file."""
+    values are in ``params``, under the ``--param`` entries) and passed to every node before the experiment's own
+    file (whose values win: a ``--param`` entry, the recorder's bag)."""
     discovery_wait_s: float = 3.0
     """How long the monitor watches the graph for another experiment's nodes in ``namespace`` before starting
     (one period of Fast DDS's participant announcements)."""
@@ -634,6 +635,7 @@ class Experiment:
         self.params = validate_overrides(spec)
         self.procs: dict[str, NodeProcess] = {}
         self._extra_args: list[str] = []
+        self._params_files: list[Path] = []
         self.exit_codes: dict[str, int] = {}
         self.monitor: _Monitor | None = None
         self._lock: BenchLock | None = None
@@ -707,8 +709,10 @@ class Experiment:
             raise OccupiedError(f"another experiment is running in {where} on domain {domain}: {', '.join(names)} "
                                 f"of {err}; choose another --namespace or --domain-id") from None
         self._extra_args = ["-r", f"__ns:={ns}", "-r", f"/clock:={clock_topic(ns)}"] if ns != "/" else []
-        if spec.params_file is not None:
-            self._extra_args += ["--params-file", str(Path(spec.params_file).resolve())]
+        # the user's file first: ROS applies the later file's values, and params.yaml holds the experiment's own
+        # (the recorder's bag) and the user's file with --param entries over it (read_user_params_file)
+        self._params_files = [*([Path(spec.params_file)] if spec.params_file is not None else []),
+                              self.run_dir / "params.yaml"]
         names = [n for n in NODE_MODULES if spec.record or n != topics.RECORDER_NODE]
         if spec.composed and spec.faults:
             raise ExperimentError("fault injection needs a process per node (composed: false)")
@@ -733,7 +737,7 @@ class Experiment:
         if self.spec.composed:
             # SIGTERM if this process dies: the composed process then closes the bag itself
             self.procs[COMPOSED_PROCESS] = start_node(
-                COMPOSED_PROCESS, COMPOSED_MODULE, run_dir=self.run_dir, params_file=self.run_dir / "params.yaml",
+                COMPOSED_PROCESS, COMPOSED_MODULE, run_dir=self.run_dir, params_file=self._params_files,
                 domain_id=self.spec.domain_id, death_signal=signal.SIGTERM, extra_args=self._extra_args,
                 program_args=["--nodes", ",".join(names)], transport=self.transport, gated=gated)
         else:
@@ -754,7 +758,7 @@ class Experiment:
 
     def _start_node(self, name: str, run_dir: Path, gated: bool = False) -> NodeProcess:
         death = signal.SIGTERM if name == topics.RECORDER_NODE else signal.SIGKILL
-        return start_node(name, NODE_MODULES[name], run_dir=run_dir, params_file=self.run_dir / "params.yaml",
+        return start_node(name, NODE_MODULES[name], run_dir=run_dir, params_file=self._params_files,
                           domain_id=self.spec.domain_id, death_signal=death, extra_args=self._extra_args,
                           transport=self.transport, gated=gated)
 

@@ -161,12 +161,12 @@ def write_params_file(path: Path, params: Mapping[str, Mapping[str, Any]]) -> Pa
     return path
 
 
-def start_node(name: str, module: str, *, run_dir: Path, params_file: Path | None = None,
+def start_node(name: str, module: str, *, run_dir: Path, params_file: Path | Sequence[Path] | None = None,
                domain_id: int | None = None, extra_args: Sequence[str] = (),
                death_signal: signal.Signals = signal.SIGTERM, program_args: Sequence[str] = (),
                transport: str | None = None, gated: bool = False) -> NodeProcess:
-    """Start ``python -m module [program_args] --ros-args [--params-file F] [extra_args]`` as ``name``; logs under
-    ``run_dir/logs``. ``death_signal``: what the node gets if this process dies (SIGTERM: a clean stop; SIGKILL:
+    """Start ``python -m module [program_args] --ros-args [--params-file F ...] [extra_args]`` as ``name``; logs under
+    ``run_dir/logs`` (of several parameters files, ROS applies a later one's value over an earlier one's). ``death_signal``: what the node gets if this process dies (SIGTERM: a clean stop; SIGKILL:
     also ends a node that is stopped by SIGSTOP). ``transport``: see :func:`node_env`. ``gated``: the process
     waits for :meth:`NodeProcess.release` before it joins the graph (the module docstring)."""
     from smc_msgs_py.node_util import START_GATE_ENV, SUPERVISOR_ENV
@@ -175,8 +175,8 @@ def start_node(name: str, module: str, *, run_dir: Path, params_file: Path | Non
     logs = run_dir / "logs"
     (logs / name).mkdir(parents=True, exist_ok=True)
     argv = [sys.executable, "-m", module, *program_args, "--ros-args"]
-    if params_file is not None:
-        argv += ["--params-file", str(params_file.resolve())]
+    for path in [params_file] if isinstance(params_file, Path) else params_file or ():
+        argv += ["--params-file", str(path.resolve())]
     argv += list(extra_args)
     log_path = logs / f"{name}.log"
     log = log_path.open("w")

@@ -38,7 +38,8 @@ Parameters file: ``--params-file FILE`` (ROS 2 format: ``/**`` and node sections
 --params-file`` reads it) is read and checked before anything starts: a missing file, broken YAML or a section
 naming no node of the experiment exit 2 with one line; a value of the wrong type or out of range exits 2 naming
 it; a key a node does not declare is ignored with one warning naming it (as the node itself does). The file is
-passed to every node after the experiment's own, and ``--param`` entries win over it.
+passed to every node before the experiment's own (which holds its values with the ``--param`` entries over them),
+so ``--param`` entries win over it.
 
 Namespace: ``--namespace NS`` runs every node as ``/NS/<node>`` (``-r __ns:=/NS``): the topics are ``/NS/...``
 and the bag holds this bench's topics only; a bench already running in that namespace on the domain is refused
