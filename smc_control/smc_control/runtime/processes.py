@@ -165,9 +165,10 @@ def start_node(name: str, module: str, *, run_dir: Path, params_file: Path | Seq
                domain_id: int | None = None, extra_args: Sequence[str] = (),
                death_signal: signal.Signals = signal.SIGTERM, program_args: Sequence[str] = (),
                transport: str | None = None, gated: bool = False) -> NodeProcess:
-    """Start ``python -m module [program_args] --ros-args [--params-file F ...] [extra_args]`` as ``name``; logs under
-    ``run_dir/logs`` (of several parameters files, ROS applies a later one's value over an earlier one's). ``death_signal``: what the node gets if this process dies (SIGTERM: a clean stop; SIGKILL:
-    also ends a node that is stopped by SIGSTOP). ``transport``: see :func:`node_env`. ``gated``: the process
+    """Start ``python -m module [program_args] --ros-args [--params-file F ...] [extra_args]`` as ``name``; logs
+    under ``run_dir/logs`` (of several parameters files, ROS applies a later one's value over an earlier one's).
+    ``death_signal``: what the node gets if this process dies (SIGTERM: a clean stop; SIGKILL: also ends a node
+    that is stopped by SIGSTOP). ``transport``: see :func:`node_env`. ``gated``: the process
     waits for :meth:`NodeProcess.release` before it joins the graph (the module docstring)."""
     from smc_msgs_py.node_util import START_GATE_ENV, SUPERVISOR_ENV
 
