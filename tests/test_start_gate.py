@@ -134,3 +134,48 @@ def test_the_watch_refuses_a_namespace_a_hand_started_node_is_in(tmp_path: Path,
         if mon is not None:
             mon.close()
         stop_processes([hand])
+
+
+def test_a_stop_signal_during_the_watch_ends_the_waiting_nodes_quietly(tmp_path: Path, fresh_domain_id: int) -> None:
+    """``smc run --separate`` stopped (SIGINT to it alone, as ``kill -INT``) while its nodes wait at their gates:
+    exit 130, no bag, every node process gone, having exited 0 with an empty log (never on the graph). The watch
+    is made 120 s long here (a signal is to come during it, whatever the load: four imports on two cores can take
+    longer than the 3 s watch)."""
+    import subprocess
+    import sys
+
+    bag = tmp_path / "bag"
+    longer_watch = ("import dataclasses, sys\n"
+                    "from smc_control.runtime import run_cmd\n"
+                    "run = run_cmd.run_experiment\n"
+                    "run_cmd.run_experiment = lambda spec, **kw: run(dataclasses.replace(spec, discovery_wait_s=120.0),"
+                    " **kw)\n"
+                    "sys.exit(run_cmd.main(sys.argv[1:]))\n")
+    run = subprocess.Popen([sys.executable, "-c", longer_watch, "--separate", "--duration", "2",
+                            "--bag", str(bag), "--domain-id", str(fresh_domain_id)],
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 120.0
+        waiting: list[int] = []
+        while len(waiting) < 4:  # recorder, plant, controller, reference at their gates
+            assert run.poll() is None and time.monotonic() < deadline, run.communicate(timeout=30)[0]
+            waiting = [p for p in child_pids(run.pid) if "pipe_read" in _wchan(p)]
+            time.sleep(0.02)
+        run.send_signal(signal.SIGINT)
+        out, _ = run.communicate(timeout=60)
+    finally:
+        if run.poll() is None:
+            run.kill()
+            run.communicate()
+    assert run.returncode == 130, out
+    assert "Traceback" not in out and not bag.exists(), out
+    assert not [p for p in waiting if is_running(p)]
+    logs = sorted((tmp_path / "bag_run" / "logs").glob("*.log"))
+    assert len(logs) == 4 and all(p.read_text() == "" for p in logs), [(p.name, p.read_text()[:300]) for p in logs]
+
+
+def _wchan(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/wchan").read_text()
+    except OSError:
+        return ""
