@@ -38,7 +38,8 @@ Parameters file: ``--params-file FILE`` (ROS 2 format: ``/**`` and node sections
 --params-file`` reads it) is read and checked before anything starts: a missing file, broken YAML or a section
 naming no node of the experiment exit 2 with one line; a value of the wrong type or out of range exits 2 naming
 it; a key a node does not declare is ignored with one warning naming it (as the node itself does). The file is
-passed to every node after the experiment's own, and ``--param`` entries win over it.
+passed to every node before the experiment's own (which holds its values with the ``--param`` entries over them),
+so ``--param`` entries win over it.
 
 Namespace: ``--namespace NS`` runs every node as ``/NS/<node>`` (``-r __ns:=/NS``): the topics are ``/NS/...``
 and the bag holds this bench's topics only; a bench already running in that namespace on the domain is refused
@@ -273,10 +274,21 @@ def _finish(spec: Any, exp: Any, out: Any, duration: float, origin_ns: int | Non
             trajectory: Any, failed: bool) -> int:
     """The bag checked, timing and metrics printed and written; the exit code (0 or 1)."""
     from smc_control import bags
-    from smc_control.runtime import results
 
     if not spec.record:
         return 1 if failed else 0
+    with contextlib.ExitStack() as held:
+        # the bag opened once for the check, the timing and the metrics (a bag that does not open: check_bag says so)
+        with contextlib.suppress(bags.BagError):
+            held.enter_context(bags.held_open(spec.bag))
+        return _report(spec, exp, out, duration, origin_ns, codes, trajectory, failed)
+
+
+def _report(spec: Any, exp: Any, out: Any, duration: float, origin_ns: int | None, codes: dict[str, int],
+            trajectory: Any, failed: bool) -> int:
+    from smc_control import bags
+    from smc_control.runtime import results
+
     report = bags.check_bag(spec.bag, [topics.in_namespace(t, spec.namespace) for t in REQUIRED_TOPICS])
     _say(out, report.summary())
     if not report.ok:
