@@ -447,29 +447,32 @@ def case_8(ctx: Ctx) -> list[Row]:
         if not watch.until(lambda: bool(watch.states and watch.faults and pub.get_subscription_count()), 90.0):
             return [*rows, ("8", "the plant did not come up", plant.log_tail(3))]
         watch.mon.spin(0.5)
-        msgs: list[tuple[str, str, Any]] = []
-        for n, key in ((10**6, "commands:lost"), (10**4, "commands:wrong_length")):
+        msgs: list[tuple[str, Any]] = []
+        for n in (10**6, 10**4):
             m = Float64MultiArray()
             set_float_data(m, [6.0] * n)
-            msgs.append((f"{n}-element command", key, m))
+            msgs.append((f"{n}-element command", m))
         shifted = make_command_msg("voltage", 1)
         set_float_data(shifted, [6.0])
         shifted.layout.data_offset = 7
         strided = make_command_msg("voltage", 1)
         set_float_data(strided, [6.0])
         strided.layout.dim[0].stride = 999
-        msgs += [("data_offset=7", "commands:layout", shifted), ("stride=999", "commands:layout", strided)]
-        for what, key, m in msgs:
-            before = watch.last(watch.faults)
+        msgs += [("data_offset=7", shifted), ("stride=999", strided)]
+        # an 8 MB command never arrives whole: it is the gap in the sequence numbers (commands_superseded) that the
+        # next command read shows, here in the 10^4-element phase
+        keys = ("commands:wrong_length", "commands:layout", "commands_superseded")
+        for what, m in msgs:
+            before = {**watch.last(watch.faults), **watch.last(watch.diags)}
             for _ in range(3):
                 pub.publish(m)
                 watch.mon.spin(0.2)
             watch.mon.spin(1.2)  # the counts come with the periodic records
-            after = watch.last(watch.faults)
             diag_now = watch.last(watch.diags)
-            counted = after.get(key, 0.0) - before.get(key, 0.0)
+            after = {**watch.last(watch.faults), **diag_now}
+            counted = ", ".join(f"{k} +{after.get(k, 0.0) - before.get(k, 0.0):.0f}" for k in keys)
             rows.append(("8", f"{what}, sent 3 times",
-                         f"{key} +{counted:.0f}; commands_accepted {diag_now.get('commands_accepted', 0):.0f}; "
+                         f"{counted}; commands_accepted {diag_now.get('commands_accepted', 0):.0f}; "
                          f"valve max {max(s.position[0] for s in watch.states):.4f} rad"))
     finally:
         watch.close()

@@ -520,8 +520,8 @@ def test_oversized_arrays_and_bad_offsets_or_strides_are_refused_and_counted(tmp
     """Stands for ``ros2 topic pub`` of a 10^4-element array, and of commands with ``data_offset: 7`` or
     ``stride: 999``, to a running plant (issue 11: the others were accepted): each is refused and counted on
     ``/plant/input_faults``, and none is applied. A 10^6-element array, 8 MB, never reaches the plant's
-    best-effort reader whole (the transport drops it before rclpy sees it): DDS reports it lost when the next
-    message arrives, and the plant counts that (``commands:lost``, at most once per array sent)."""
+    best-effort reader whole (the transport drops it before rclpy sees it): the next message read shows the gap in
+    the publisher's sequence numbers, and the plant counts it (``commands_superseded``: each of the three sent)."""
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
@@ -548,14 +548,20 @@ def test_oversized_arrays_and_bad_offsets_or_strides_are_refused_and_counted(tmp
         strided = make_command_msg("voltage", 1)
         set_float_data(strided, [6.0])
         strided.layout.dim[0].stride = 999
-        for msg in (too_big, huge, shifted, strided):
-            for _ in range(3):
-                pub.publish(msg)
-                mon.spin(0.2)
-        mon.spin(1.0)
+        seen: list[tuple[float, float]] = []  # (commands_superseded, commands:wrong_length) after each phase
+        for phase in ((huge,), (too_big, shifted, strided)):
+            for msg in phase:
+                for _ in range(3):
+                    pub.publish(msg)
+                    mon.spin(0.2)
+            mon.spin(1.2)  # the counts come with the periodic records
+            seen.append((read_record(diags[-1])["commands_superseded"][0],
+                         read_record(faults[-1])["commands:wrong_length"][0]))
         counts = read_record(faults[-1])
-        assert 1 <= counts["commands:lost"][0] <= 3, counts  # 8 MB: never whole at the plant, reported lost
-        assert counts["commands:wrong_length"][0] >= 1, counts  # 80 kB: arrived and refused
+        assert seen[0][1] >= 1, counts  # 80 kB: arrived and refused
+        # 8 MB: each one sent either arrived whole and was refused, or never did and is in the gap the offset message
+        # read after it shows in the publisher's sequence numbers
+        assert (seen[1][0] - seen[0][0]) + (seen[1][1] - seen[0][1]) >= 3, seen
         assert counts["commands:layout"][0] >= 2, counts  # the offset and the stride
         rec = read_record(diags[-1])
         assert rec["commands_accepted"][0] == 0 and rec["watchdog_active"][0] == 1.0

@@ -49,7 +49,6 @@ __all__ = [
     "StopFlag",
     "apply_realtime_priority",
     "die_with_supervisor",
-    "lost_callbacks",
     "make_executor",
     "run_node",
     "spin_nodes",
@@ -73,29 +72,6 @@ def make_executor(kind: str = "events") -> Any:
     raise ValueError(f"executor {kind!r}: accepted events, single")
 
 
-LOST_COUNT_BOGUS = 2**31 - 1
-"""Fast DDS 2.14 reports a lost fragmented sample (one too large for a datagram) as two events, one of them with
-a count change of 2**31 - 1 and a wrapped total (measured: three 8 MB commands gave five events, two of them
-these); such a change is not a count and is ignored."""
-
-
-def lost_callbacks(on_lost: Callable[[int], None] | None) -> Any:
-    """Event callbacks for a subscription: ``on_lost(n)`` when DDS reports ``n`` messages lost before they reached
-    the reader (never received whole: too large for the transport, dropped by the network stack). The executor
-    running the node dispatches them (the handlers are the node's waitables, also for a :class:`LatestReader`)."""
-    from rclpy.event_handler import SubscriptionEventCallbacks
-
-    if on_lost is None:
-        return SubscriptionEventCallbacks()
-
-    def lost(info: Any) -> None:
-        change = int(info.total_count_change)
-        if 0 < change < LOST_COUNT_BOGUS:
-            on_lost(change)
-
-    return SubscriptionEventCallbacks(message_lost=lost)
-
-
 class LatestReader:
     """A subscription no executor runs: its reader's history (best effort, depth 1) keeps the newest message as
     bytes, and the owner takes it when it wants it (:meth:`take`: once per tick for the plant's commands).
@@ -109,14 +85,19 @@ class LatestReader:
     subscription (DDS matches it, ``get_subscriptions_info_by_topic`` shows it); only the executor does not see
     it. Taken out of the node's list of subscriptions (``Node._subscriptions``, which executors walk), it is
     destroyed by :meth:`destroy`.
+
+    No ``message_lost`` event handler (DDS's count of samples that never arrived whole): with rmw_fastrtps (jazzy)
+    taking that event locks the event's mutex and then the reader's, while Fast DDS reports a loss holding the
+    reader's and then waits for the event's. Under a flood the executor takes the event again and again, and a
+    plant node froze in ``take_event`` (holding the GIL: no tick, deaf to SIGTERM) in 1 run of 3 of
+    tests/test_fresh_commands.py's flood test. A message that never arrived is a gap in the publisher's sequence
+    numbers instead (:meth:`take`'s info).
     """
 
-    def __init__(self, node: Any, msg_type: Any, topic: str, qos_profile: Any,
-                 on_lost: Callable[[int], None] | None = None) -> None:
+    def __init__(self, node: Any, msg_type: Any, topic: str, qos_profile: Any) -> None:
         self.node = node
         self.msg_type = msg_type
-        self.sub = node.create_subscription(msg_type, topic, self._never_called, qos_profile, raw=True,
-                                            event_callbacks=lost_callbacks(on_lost))
+        self.sub = node.create_subscription(msg_type, topic, self._never_called, qos_profile, raw=True)
         node._subscriptions.remove(self.sub)
         self.topic_name: str = self.sub.topic_name
 

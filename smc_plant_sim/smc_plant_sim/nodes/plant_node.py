@@ -88,7 +88,7 @@ from smc_msgs_py.conversions import (
 from smc_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from smc_msgs_py.faults import InputFaults
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS, plant_diagnostics_layout
-from smc_msgs_py.node_util import LatestReader, PhaseClock, lost_callbacks, run_node
+from smc_msgs_py.node_util import LatestReader, PhaseClock, run_node
 from smc_msgs_py.param_check import warn_unknown_overrides
 from smc_msgs_py.ros_params import (
     LOCK_SAFETY,
@@ -130,10 +130,6 @@ STALE = "stale"
 
 STAMP_FUTURE = "stamp_future"
 """Input fault key (``commands:stamp_future``): a command answering a sample stamped after its own arrival."""
-
-LOST = "lost"
-"""Input fault key (``commands:lost``): commands DDS reports lost before they reached the plant (a message too large
-for the transport, such as a 10^6-element array, is never received whole)."""
 
 STALE_WARN_SHARE = 0.05
 """``/diagnostics`` warns when more than this share of the last second's steps had no fresh command."""
@@ -318,11 +314,10 @@ class PlantNode(Node):
         self._cmd_reader: LatestReader | None = None
         if self.lockstep:
             self.command_topic = self.create_subscription(
-                Float64MultiArray, str(values["command_topic"]), self._ls_on_command, qos.LOCKSTEP_READ, raw=True,
-                event_callbacks=lost_callbacks(self._on_commands_lost)).topic_name
+                Float64MultiArray, str(values["command_topic"]), self._ls_on_command, qos.LOCKSTEP_READ,
+                raw=True).topic_name
         else:
-            self._cmd_reader = LatestReader(self, Float64MultiArray, str(values["command_topic"]), qos.LOOP_READ,
-                                            on_lost=self._on_commands_lost)
+            self._cmd_reader = LatestReader(self, Float64MultiArray, str(values["command_topic"]), qos.LOOP_READ)
             self.command_topic = self._cmd_reader.topic_name
         self._setup_input_faults()
         self.command_sources = 0
@@ -430,14 +425,10 @@ class PlantNode(Node):
         with every periodic diagnostics record; log lines at most one per reason every 5 s."""
         self._u_lo, self._u_hi = (float(x) for x in self.plant.input_limits)
         self.input_faults = InputFaults([f"commands:{r}" for r in (*COMMAND_FAULTS, STALE, STAMP_FUTURE,
-                                                                   FOREIGN_SOURCE, LOST)],
+                                                                   FOREIGN_SOURCE)],
                                         self.get_logger().warning, lambda: self._now_ns() * 1.0e-9)
         self._faults_msg = make_record_msg(self.input_faults.layout)
         self._faults_pub = self.create_publisher(Float64MultiArray, "~/input_faults", qos.SLOW_PUBLISH)
-
-    def _on_commands_lost(self, n: int) -> None:
-        self.input_faults.count(f"commands:{LOST}", f"{n} command message(s) lost by DDS before reaching the plant "
-                                "(never received whole: e.g. too large for the transport)", n)
 
     def _publish_input_faults(self) -> None:
         set_float_data(self._faults_msg, self.input_faults.record())
@@ -482,7 +473,8 @@ class PlantNode(Node):
     def _take_pending(self) -> None:
         """Take the newest command not read yet (if any) and handle it as of its arrival (its DDS reception time;
         the node's clock now when that is ROS time from /clock). Those its publisher sent in between were never
-        read: counted as superseded (the publisher's sequence numbers)."""
+        read, and those that never arrived whole (a message too large for the transport), are counted as superseded
+        (a gap in the publisher's sequence numbers; DDS's own lost-sample event is not used: LatestReader)."""
         if self._cmd_reader is None:
             return
         got = self._cmd_reader.take()
