@@ -33,6 +33,7 @@ from smc_control.runtime.experiment import Experiment, ExperimentSpec, unavailab
 from smc_msgs_py import topics
 from smc_msgs_py.conversions import read_preview, read_record
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS, PREVIEW_DIM_LABELS
+from smc_msgs_py.node_util import MAX_CATCH_UP_PERIODS
 
 _UNAVAILABLE = unavailable_reason()
 pytestmark = pytest.mark.skipif(bool(_UNAVAILABLE), reason=f"EGR scenario not available: {_UNAVAILABLE}")
@@ -166,9 +167,15 @@ def test_no_period_of_the_plant_clock_is_lost_silently(run: Run) -> None:
     first, last = rows[0], rows[-1]
     steps, missed = diag["steps"][:, 0].astype(int), diag["ticks_missed"][:, 0].astype(int)
     caught_up = int(diag["ticks_caught_up"][last, 0])
-    elapsed_s = (steps[last] - 1) / float(diag["mean_rate_hz"][last, 0])   # since the plant's first tick
-    elapsed_periods = round(elapsed_s / 1e-3) + 1
-    assert abs(steps[last] + missed[last] - elapsed_periods) <= 2, (steps[last], missed[last], elapsed_periods)
+    # at each record: the periods elapsed since the first tick against those ticked or counted as skipped. At the
+    # moment of a record the clock may be behind by up to MAX_CATCH_UP_PERIODS periods it has yet to tick (it
+    # catches them up next; further behind it skips and counts them), as on a loaded machine (CI at load 2.6:
+    # 3438 ticked, 0 skipped, 3443 elapsed); a period lost silently would stay in every later record's gap
+    timed = rows[steps[rows] > 1]  # (the rate needs two ticks)
+    elapsed_s = (steps[timed] - 1) / diag["mean_rate_hz"][timed, 0]   # since the plant's first tick
+    gap = np.round(elapsed_s / 1e-3).astype(int) + 1 - (steps[timed] + missed[timed])
+    assert np.all((gap >= -2) & (gap <= MAX_CATCH_UP_PERIODS + 2)), gap
+    assert np.min(gap[len(gap) // 2:]) <= 2, gap  # caught up at some record of the second half: nothing lost
     assert 0 <= caught_up <= steps[last]
     js = bags.read_joint_states(run.bag, topics.JOINT_STATES)
     t_ns = np.round(diag["stamp_s"][:, 0] * 1e9).astype(np.int64)   # stamp_s is a float: 0.24 us of rounding
