@@ -6,7 +6,8 @@
 One EGR benchmark run (super-twisting on S2, 12 s, warm: best of 3 ``run`` calls after a first one), then,
 for each batch size, a grid of temperature (20 to 100 degC) x load (0 to 25 mN m) scenarios run through
 ``run_batch`` with its metrics: the figure is every scenario's simulated time over the wall time of the
-whole call (building, simulating, metrics). ``--workers`` fixes the number of numba threads (default:
+whole call (building, simulating, metrics), warm (a batch of two short scenarios runs first: the batch
+loop's compile is paid before). ``--workers`` fixes the number of numba threads (default:
 one per core). ``--cold``: ``smc sim`` (the same run, as a user types it) in a new process with an empty
 numba cache, compile included. ``--peer-python``: OpenSMC's loop (bench/opensmc_peer.py) timed in the same
 bench run by that interpreter. Targets (issue 13): >= 1000 sim-s per wall-s warm, cold ``smc sim`` within
@@ -63,6 +64,8 @@ def main() -> None:
             again = time.perf_counter() - t0
         print(f"smc sim (process start to exit): cold, empty numba cache {cold:.2f} s (target <= 10 s); "
               f"second run, cache filled {again:.2f} s")
+    # the batch loop's compile (or its load from numba's cache) paid before timing, as the single run's
+    run_batch(Scenario(duration_s=0.1), grid({"plant.temperature_c": [20.0, 100.0]}))
     for size in (int(x) for x in args.batch.split(",")):
         side = int(np.sqrt(size))
         values = grid({"plant.temperature_c": np.linspace(20, 100, side),
