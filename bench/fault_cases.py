@@ -448,7 +448,7 @@ def case_8(ctx: Ctx) -> list[Row]:
             return [*rows, ("8", "the plant did not come up", plant.log_tail(3))]
         watch.mon.spin(0.5)
         msgs: list[tuple[str, Any]] = []
-        for n in (10**6, 10**4):
+        for n in (10**4, 10**6):
             m = Float64MultiArray()
             set_float_data(m, [6.0] * n)
             msgs.append((f"{n}-element command", m))
@@ -460,7 +460,8 @@ def case_8(ctx: Ctx) -> list[Row]:
         strided.layout.dim[0].stride = 999
         msgs += [("data_offset=7", shifted), ("stride=999", strided)]
         # an 8 MB command never arrives whole: it is the gap in the sequence numbers (commands_superseded) that the
-        # next command read shows, here in the 10^4-element phase
+        # next command read shows, here in the data_offset phase (the 80 kB ones first: the plant counts gaps from
+        # the first command it reads)
         keys = ("commands:wrong_length", "commands:layout", "commands_superseded")
         for what, m in msgs:
             before = {**watch.last(watch.faults), **watch.last(watch.diags)}
