@@ -10,6 +10,7 @@ range raise :class:`~smc_msgs_py.schema.ParameterError` naming them.
 from __future__ import annotations
 
 import importlib
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -106,7 +107,10 @@ def make_law(name: str, *, plant: Plant, config: ControllerConfig | Mapping[str,
     shipped set, without the simulated plant's temperature, load or other overrides);
     ``model_overrides`` (``model.NAME`` on the command line) change it, on top of that set.
     Output limits are the plant's input limits (converted when the law computes torque
-    for a voltage plant: the controller converts through the motor model).
+    for a voltage plant: the controller converts through the motor model), tightened to
+    ``[-output_limit, output_limit]`` when the configuration's ``output_limit`` > 0 (in the
+    law's unit). The limits are in the law's context before
+    the law is built: each law copies them into its kernel's parameters at construction.
     """
     cls = law_class(name)
     cfg = config if isinstance(config, ControllerConfig) else make_config(plant, config)
@@ -115,7 +119,7 @@ def make_law(name: str, *, plant: Plant, config: ControllerConfig | Mapping[str,
         model = plant.nominal_model(input_mode=cfg.output_mode, params=model_params)  # type: ignore[arg-type]
     except NotImplementedError:
         model = None
-    lo, hi = law_output_limits(plant, cfg.output_mode)
+    lo, hi = bounded_output_limits(law_output_limits(plant, cfg.output_mode), cfg.output_limit, cfg.output_mode)
     context = LawContext(n_joints=len(plant.controlled_joints), dt_s=dt_s, model=model, u_min=lo, u_max=hi,
                          config=cfg, joints=tuple(plant.controlled_joints))
     values = law_defaults(cls, cfg.surface)
@@ -128,6 +132,19 @@ def make_law(name: str, *, plant: Plant, config: ControllerConfig | Mapping[str,
 def law_defaults(cls: Any, surface: str) -> dict[str, Any]:
     """The gains a law starts from on ``surface`` where they differ from its ParamSet defaults."""
     return dict(getattr(cls, "surface_defaults", {}).get(surface, {}))
+
+
+def bounded_output_limits(limits: tuple[float, float], output_limit: float, output_mode: str) -> tuple[float, float]:
+    """``limits`` tightened to ``[-output_limit, output_limit]`` (0: unchanged); a bound beyond them is refused."""
+    lo, hi = float(limits[0]), float(limits[1])
+    limit = float(output_limit)
+    supply = max(abs(lo), abs(hi))
+    if not (math.isfinite(limit) and 0.0 <= limit <= supply):
+        raise ParameterError(f"output_limit = {limit:g}: above the plant's own limit {supply:g} "
+                             f"({output_mode}: the supply); accepted 0 to {supply:g}")
+    if limit > 0.0:
+        lo, hi = max(lo, -limit), min(hi, limit)
+    return lo, hi
 
 
 def law_output_limits(plant: Plant, output_mode: str) -> tuple[float, float]:

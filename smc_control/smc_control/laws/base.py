@@ -49,6 +49,9 @@ class ControllerConfig(ParamSet):
     )
     output_mode: str = param("voltage", choices=("voltage", "torque"), doc="unit of the law's command")
     transfer_tau_s: float = param(0.05, lo=1.0e-4, hi=10.0, unit="s", doc="bumpless-transfer decay time")
+    output_limit: float = param(0.0, lo=0.0, hi=1.0e6, unit="V or N m",
+                                doc="bound of |command| in the law's unit (0 = the plant's own limits; never "
+                                    "above them)")
 
 
 @dataclass

@@ -145,9 +145,6 @@ def node_specs(laws: Sequence[str]) -> dict[str, FieldSpec]:
                                doc="named parameter set of the plant's nominal model ('' = its defaults)"),
         "law": node_spec("law", "super_twisting" if "super_twisting" in laws else laws[0], choices=tuple(laws),
                          doc="control law"),
-        "output_limit": node_spec("output_limit", 0.0, lo=0.0, hi=1.0e6, unit="V or N m",
-                                  doc="bound of |command| in the law's unit (0 = the plant's own limits; never "
-                                      "above them)"),
         "lock_safety": LOCK_SAFETY,
         "period_s": node_spec("period_s", DEFAULT_DT_S, lo=1.0e-5, hi=1.0, unit="s", read_only=True,
                               doc="nominal control period given to the law (the plant's 1/rate_hz)"),
@@ -197,17 +194,7 @@ def build_law(values: dict[str, Any], plant: Plant, laws: dict[str, Any], period
         raise ParameterError(f"unknown law {name!r}; accepted: {', '.join(laws)}")
     cfg = from_mapping(ControllerConfig, {k: values[k] for k in CONFIG_FIELDS})
     gains = {f.name: values[f"{name}.{f.name}"] for f in fields_of(laws[name].params_type)}
-    law = make_law(name, plant=plant, config=cfg, overrides=gains, dt_s=period_s)
-    limit = float(values["output_limit"])
-    ctx = law.context
-    supply = max(abs(float(ctx.u_min)), abs(float(ctx.u_max)))
-    if limit > supply:
-        raise ParameterError(f"controller.output_limit = {limit:g}: above the plant's own limit {supply:g} "
-                             f"({ctx.output_mode}: the supply); accepted 0 to {supply:g}")
-    if limit > 0.0:
-        ctx.u_min = max(ctx.u_min, -limit)
-        ctx.u_max = min(ctx.u_max, limit)
-    return law
+    return make_law(name, plant=plant, config=cfg, overrides=gains, dt_s=period_s)
 
 
 class ControllerNode(Node):
@@ -277,6 +264,8 @@ class ControllerNode(Node):
         self.n_joints = law.context.n_joints
         self.joints = tuple(law.context.joints or ())
         self._convert = command_converter(self.plant, law)
+        # the bound every command leaves with, in the law's unit (the plant's limits tightened by output_limit)
+        self._law_lo, self._law_hi = float(law.context.u_min), float(law.context.u_max)
 
     # -- input checks and resets ---------------------------------------------------------------------------
     def _setup_input_checks(self) -> None:
@@ -410,8 +399,9 @@ class ControllerNode(Node):
         law = self.law
         try:
             out = law.step(t_s, position, ref, dt)
-            law_cmd = tuple(float(c) for c in out.command)
-            cmd = law_cmd if self._convert is None else tuple(float(c) for c in self._convert(out.command))
+            lo, hi = self._law_lo, self._law_hi
+            law_cmd = tuple(lo if c < lo else (hi if c > hi else c) for c in (float(c) for c in out.command))
+            cmd = law_cmd if self._convert is None else tuple(float(c) for c in self._convert(law_cmd))
         except (ValueError, ArithmeticError, IndexError) as err:
             self.input_faults.count("steps:failed", f"law step failed at t = {t_s:.4f} s: {err}")
             return
