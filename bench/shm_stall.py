@@ -3,9 +3,9 @@
 Each arm is a writer process publishing a 3-element ``Float64MultiArray`` about every 0.5 ms (and answering
 nothing), and a reader process that is started, heard from, and killed with SIGKILL, ``--kills`` times. The
 writer times every ``publish()`` call; a call that takes ``--stall-s`` or more is a stall. The two arms run at
-once on two domains, so they share the machine's load: ``default`` (``SMC_DDS_TRANSPORT=default``: Fast DDS's
-shared memory, what ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` gives) and ``udp`` (the loopback-UDP profile of
-``smc_msgs_py.environment``).
+once on two domains, so they share the machine's load: ``shm`` (``SMC_DDS_TRANSPORT=shm``: Fast DDS's
+shared memory, what ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` gives) and ``udp`` (the project's default, the
+loopback-UDP profile of ``smc_msgs_py.environment``).
 
 Over shared memory a reader killed while it holds its port's lock leaves the writer waiting on that lock; Fast
 DDS 2.14 gives up after 1 s (its boost ``interprocess_mutex`` lock timeout), and its port watchdog works in thirds
@@ -28,7 +28,7 @@ import time
 
 from smc_msgs_py.environment import TRANSPORT_ENV, apply_defaults
 
-ARMS = ("default", "udp")
+ARMS = ("shm", "udp")
 
 
 def writer(stall_s: float) -> None:

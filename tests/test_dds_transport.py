@@ -33,6 +33,10 @@ def _env(**values: str) -> dict[str, str]:
 
 def test_udp_sets_the_loopback_profile_and_leaves_the_range_to_it() -> None:
     env = envmod.apply_defaults(_env(SMC_DDS_TRANSPORT="udp"))
+    # udp is the default: unset gives the same environment
+    unset = envmod.apply_defaults(_env())
+    assert {k: v for k, v in unset.items() if k != "SMC_DDS_TRANSPORT"} == {
+        k: v for k, v in env.items() if k != "SMC_DDS_TRANSPORT"}
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SYSTEM_DEFAULT"
     profile = Path(env["FASTRTPS_DEFAULT_PROFILES_FILE"])
     assert profile.read_text() == envmod.LOOPBACK_UDP_PROFILE
@@ -46,10 +50,10 @@ def test_udp_sets_the_loopback_profile_and_leaves_the_range_to_it() -> None:
     assert envmod.apply_defaults(dict(env)) == env
 
 
-def test_default_transport_keeps_localhost_and_no_profile() -> None:
-    for env in (envmod.apply_defaults(_env()), envmod.apply_defaults(_env(SMC_DDS_TRANSPORT="default"))):
-        assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
-        assert "FASTRTPS_DEFAULT_PROFILES_FILE" not in env
+def test_shm_keeps_localhost_and_no_profile() -> None:
+    env = envmod.apply_defaults(_env(SMC_DDS_TRANSPORT="shm"))
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert "FASTRTPS_DEFAULT_PROFILES_FILE" not in env
 
 
 def test_an_explicit_choice_of_the_user_stands(capsys: pytest.CaptureFixture[str]) -> None:
@@ -61,13 +65,20 @@ def test_an_explicit_choice_of_the_user_stands(capsys: pytest.CaptureFixture[str
     assert cyclone["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST" and "FASTRTPS_DEFAULT_PROFILES_FILE" not in cyclone
     lines = capsys.readouterr().err.splitlines()
     assert len(lines) == 2 and all(line.startswith("SMC_DDS_TRANSPORT=udp ignored: ") for line in lines), lines
+    # left unset, the default steps aside silently for the user's own profile or range
+    assert envmod.apply_defaults(_env(FASTRTPS_DEFAULT_PROFILES_FILE="/etc/my_profile.xml"))[
+        "FASTRTPS_DEFAULT_PROFILES_FILE"] == "/etc/my_profile.xml"
+    for rng in ("SUBNET", "SYSTEM_DEFAULT"):
+        own = envmod.apply_defaults(_env(ROS_AUTOMATIC_DISCOVERY_RANGE=rng))
+        assert own["ROS_AUTOMATIC_DISCOVERY_RANGE"] == rng and "FASTRTPS_DEFAULT_PROFILES_FILE" not in own
+    assert capsys.readouterr().err == ""
 
 
 def test_an_unknown_transport_is_one_line_and_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exc:
-        envmod.apply_defaults(_env(SMC_DDS_TRANSPORT="shm"))
+        envmod.apply_defaults(_env(SMC_DDS_TRANSPORT="default"))
     assert exc.value.code == 2
-    assert capsys.readouterr().err == "SMC_DDS_TRANSPORT=shm: not a transport; choose one of default, udp\n"
+    assert capsys.readouterr().err == "SMC_DDS_TRANSPORT=default: not a transport; choose one of udp, shm\n"
 
 
 def test_transport_applied_restores_the_environment() -> None:
@@ -78,13 +89,17 @@ def test_transport_applied_restores_the_environment() -> None:
     assert dict(os.environ) == before
 
 
-def test_a_fault_experiment_picks_udp_and_a_plain_one_inherits(tmp_path: Path) -> None:
+def test_a_fault_experiment_picks_udp_and_a_plain_one_inherits(tmp_path: Path,
+                                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("SMC_DDS_TRANSPORT", "shm")
     faulty = Experiment(ExperimentSpec(bag=tmp_path / "a", faults=(parse_fault("controller:kill@1"),)))
     plain = Experiment(ExperimentSpec(bag=tmp_path / "b"))
     assert faulty.transport == "udp" and faulty.description()["dds_transport"] == "udp"
-    assert plain.transport is None
-    assert Experiment(ExperimentSpec(bag=tmp_path / "c", dds_transport="default",
-                                     faults=(parse_fault("controller:kill@1"),))).transport == "default"
+    assert plain.transport is None and plain.description()["dds_transport"] == "shm"
+    monkeypatch.delenv("SMC_DDS_TRANSPORT")
+    assert Experiment(ExperimentSpec(bag=tmp_path / "b")).description()["dds_transport"] == "udp"
+    assert Experiment(ExperimentSpec(bag=tmp_path / "c", dds_transport="shm",
+                                     faults=(parse_fault("controller:kill@1"),))).transport == "shm"
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -119,7 +134,8 @@ def _shm_maps(pid: int) -> set[str]:
 
 @pytest.fixture
 def listener(fresh_domain_id: int) -> Iterator[tuple[object, list[int]]]:
-    """A node of the test process, in the default environment (LOCALHOST, shared memory), counting joint_states."""
+    """A node of the test process, in a plain ROS environment (LOCALHOST, shared memory: what a ROS tool in a shell
+    has), counting joint_states."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
@@ -143,7 +159,7 @@ def listener(fresh_domain_id: int) -> Iterator[tuple[object, list[int]]]:
         rclpy.try_shutdown(context=ctx)
 
 
-@pytest.mark.parametrize("transport", ["udp", "default"])
+@pytest.mark.parametrize("transport", ["udp", "shm"])
 def test_a_udp_plant_uses_no_shared_memory_binds_loopback_only_and_is_heard(
         transport: str, tmp_path: Path, fresh_domain_id: int, listener: tuple[object, list[int]]) -> None:
     executor, heard = listener
@@ -162,5 +178,5 @@ def test_a_udp_plant_uses_no_shared_memory_binds_loopback_only_and_is_heard(
     if transport == "udp":
         assert not shm
         assert set(addresses) == {"127.0.0.1"}
-    else:  # the control: the default environment does map Fast DDS shared memory (the check can fail)
+    else:  # the control: shm does map Fast DDS shared memory (the check can fail)
         assert shm

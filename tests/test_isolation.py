@@ -87,7 +87,7 @@ rclpy.try_shutdown()
 '''
 
 
-def _env(tmp_path: Path, domain: int, name: str, transport: str = "default") -> dict[str, str]:
+def _env(tmp_path: Path, domain: int, name: str, transport: str = "udp") -> dict[str, str]:
     """The project's default environment (discovery range left to apply_defaults) on ``domain``, with
     ``SMC_DDS_TRANSPORT=transport``."""
     env = {k: v for k, v in os.environ.items()
@@ -118,7 +118,7 @@ def _stop(proc: subprocess.Popen[str]) -> None:
 
 
 def _run_pairs(tmp_path: Path, domains: dict[str, int], want: int = 25, linger_s: float = 1.0,
-               transport: str = "default") -> dict[str, dict]:
+               transport: str = "udp") -> dict[str, dict]:
     """Start a talker (tag = key) and a listener on each domain at once; returns what each listener heard."""
     talker, listener = _scripts(tmp_path)
     talkers = [subprocess.Popen([sys.executable, str(talker), tag], env=_env(tmp_path, d, f"talker_{tag}", transport),
@@ -251,7 +251,7 @@ def _interfaces() -> list[str]:
     return [name for _, name in socket.if_nameindex()]
 
 
-@pytest.mark.parametrize("transport", ["default", "udp"])
+@pytest.mark.parametrize("transport", ["shm", "udp"])
 def test_no_dds_packet_leaves_loopback_by_default(transport: str, tmp_path: Path, fresh_domain_id: int) -> None:
     others = [name for name in _interfaces() if name != "lo"]
     if not others:
@@ -262,7 +262,7 @@ def test_no_dds_packet_leaves_loopback_by_default(transport: str, tmp_path: Path
         pytest.skip(f"raw AF_PACKET sockets not permitted here (needs root or CAP_NET_RAW): {err}")
     env = _env(tmp_path, fresh_domain_id, "probe", transport)
     # udp (SMC_DDS_TRANSPORT): the range is SYSTEM_DEFAULT and the loopback profile alone keeps DDS local
-    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == ("LOCALHOST" if transport == "default" else "SYSTEM_DEFAULT")
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == ("LOCALHOST" if transport == "shm" else "SYSTEM_DEFAULT")
     with capture:
         time.sleep(0.3)  # the capture thread is up before the first participant announces itself
         heard = _run_pairs(tmp_path, {"A": fresh_domain_id}, want=25, linger_s=1.5, transport=transport)

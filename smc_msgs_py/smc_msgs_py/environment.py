@@ -6,19 +6,20 @@ another range sets the variable explicitly; we never override an explicit choice
 
 The transport (``SMC_DDS_TRANSPORT``, docs/safety.md "Killed processes and Fast DDS shared memory"):
 
-* ``default``: what the RMW picks. With ``LOCALHOST``, rmw_fastrtps always adds its shared-memory
-  transport, and over shared memory a reader process that is killed can stall the processes writing to it
-  for 0.3 to 1 s: the writer waits on a lock the dead process held (Fast DDS 2.14 gives up after 1 s), in
-  its ``publish()``, which holds the GIL. Measured with ``bench/shm_stall.py``.
-* ``udp``: UDP on 127.0.0.1 only, no shared memory, through a Fast DDS XML profile written by
-  :func:`loopback_profile_path` (its sockets bind 127.0.0.1 alone, so nothing leaves the machine either).
-  rmw_fastrtps adds shared memory whenever the range is ``LOCALHOST``, so this choice sets the range to
-  ``SYSTEM_DEFAULT``: the profile, not the range, keeps discovery on the loopback. Processes of both kinds
-  discover each other. ``smc run --fault`` picks it for its experiment, which kills processes on purpose.
+* ``udp`` (the default): UDP on 127.0.0.1 only, no shared memory, through a Fast DDS XML profile written by
+  :func:`loopback_profile_path` (its sockets bind 127.0.0.1 alone, so nothing leaves the machine). Over shared
+  memory a reader process that is killed can stall the processes writing to it for 0.3 to 1 s (the writer
+  waits on a lock the dead process held, in its ``publish()``, which holds the GIL; ``bench/shm_stall.py``), so
+  a crashing ``ros2 topic echo`` beside the bench could trip the plant's watchdog: the loop must not depend on
+  its neighbours. rmw_fastrtps adds shared memory whenever the range is ``LOCALHOST``, so this choice sets the
+  range to ``SYSTEM_DEFAULT``: the profile, not the range, keeps discovery on the loopback. Processes of both
+  kinds discover each other (a ``ros2`` tool in a plain ROS shell sees the bench).
+* ``shm``: what the RMW picks with ``LOCALHOST`` (Fast DDS's shared memory between local processes, and UDP),
+  with the risk above.
 
-It applies only to rmw_fastrtps_cpp, and only when the user has set neither a Fast DDS profile file
-(``FASTRTPS_DEFAULT_PROFILES_FILE``) nor a discovery range other than ``LOCALHOST``; otherwise their choice
-stands and one warning line says so.
+Left unset, ``udp`` applies only to rmw_fastrtps_cpp, and only when the user has set neither a Fast DDS profile
+file (``FASTRTPS_DEFAULT_PROFILES_FILE``) nor a discovery range other than ``LOCALHOST``: their choice stands,
+silently. Set to ``udp`` explicitly in those cases, one warning line says it is ignored.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import tempfile
 from collections.abc import Iterator, MutableMapping
 from pathlib import Path
 
-__all__ = ["DEFAULTS", "LOOPBACK_UDP_PROFILE", "TRANSPORTS", "TRANSPORT_ENV", "apply_defaults",
+__all__ = ["DEFAULTS", "DEFAULT_TRANSPORT", "LOOPBACK_UDP_PROFILE", "TRANSPORTS", "TRANSPORT_ENV", "apply_defaults",
            "loopback_profile_path", "transport_applied"]
 
 DEFAULTS = {
@@ -39,7 +40,8 @@ DEFAULTS = {
 }
 
 TRANSPORT_ENV = "SMC_DDS_TRANSPORT"
-TRANSPORTS = ("default", "udp")
+TRANSPORTS = ("udp", "shm")
+DEFAULT_TRANSPORT = "udp"
 PROFILES_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
 
 LOOPBACK_UDP_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
@@ -93,21 +95,27 @@ def loopback_profile_path(directory: Path | None = None) -> Path:
 
 
 def _apply_transport(target: MutableMapping[str, str]) -> None:
-    choice = target.get(TRANSPORT_ENV, "").strip() or "default"
+    given = target.get(TRANSPORT_ENV, "").strip()
+    choice = given or DEFAULT_TRANSPORT
     if choice not in TRANSPORTS:
         print(f"{TRANSPORT_ENV}={choice}: not a transport; choose one of {', '.join(TRANSPORTS)}", file=sys.stderr)
         raise SystemExit(2)
-    if choice == "default" or target.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") != "rmw_fastrtps_cpp":
+    if choice == "shm" or target.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") != "rmw_fastrtps_cpp":
         return
+    ours = str(_profile_location())
     profile = target.get(PROFILES_ENV, "")
-    if profile and profile != str(_profile_location()):  # (the file is written only when it is used)
-        print(f"{TRANSPORT_ENV}=udp ignored: {PROFILES_ENV} is set ({profile}); that profile decides the transport",
-              file=sys.stderr)
+    if profile and profile != ours:  # (the file is written only when it is used)
+        if given:
+            print(f"{TRANSPORT_ENV}=udp ignored: {PROFILES_ENV} is set ({profile}); that profile decides the "
+                  "transport", file=sys.stderr)
         return
     rng = target.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "")
-    if rng not in ("", "LOCALHOST", "SYSTEM_DEFAULT"):
-        print(f"{TRANSPORT_ENV}=udp ignored: ROS_AUTOMATIC_DISCOVERY_RANGE={rng} asks for more than this machine",
-              file=sys.stderr)
+    # SYSTEM_DEFAULT without our profile is the user's own range (this function sets both together)
+    mine = rng in ("", "LOCALHOST") or (rng == "SYSTEM_DEFAULT" and profile == ours)
+    if not mine and not (given and rng == "SYSTEM_DEFAULT"):
+        if given:
+            print(f"{TRANSPORT_ENV}=udp ignored: ROS_AUTOMATIC_DISCOVERY_RANGE={rng} asks for more than this "
+                  "machine", file=sys.stderr)
         return
     target[PROFILES_ENV] = str(loopback_profile_path())
     target["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"

@@ -73,7 +73,7 @@ from smc_control.runtime.processes import (
     write_params_file,
 )
 from smc_msgs_py import topics
-from smc_msgs_py.environment import TRANSPORT_ENV, transport_applied
+from smc_msgs_py.environment import DEFAULT_TRANSPORT, TRANSPORT_ENV, transport_applied
 from smc_msgs_py.schema import FieldSpec, ParameterError
 from smc_plant_sim.registry import PLANTS, TRAJECTORIES
 
@@ -196,8 +196,8 @@ class ExperimentSpec:
     """Faults to inject (:mod:`smc_control.runtime.faults`), at experiment times."""
     dds_transport: str | None = None
     """``SMC_DDS_TRANSPORT`` of the nodes and the monitor (:mod:`smc_msgs_py.environment`); None: ``udp`` when the
-    experiment injects faults (a killed process stalls Fast DDS shared-memory writers, docs/safety.md), else the
-    environment's."""
+    experiment injects faults (a killed process stalls Fast DDS shared-memory writers, docs/safety.md), even if
+    the environment says ``shm``; else the environment's (``udp`` unless set)."""
     gated_start: bool = True
     """The node processes start with the graph watch and wait at their start gate (the module docstring); False:
     they start after the watch (the order before; ``bench/run_startup.py`` compares the two)."""
@@ -664,7 +664,7 @@ class Experiment:
         return {"plant": s.plant, "law": s.law, "surface": s.surface, "trajectory": s.trajectory,
                 "duration_s": s.duration_s, "start_delay_s": s.start_delay_s, "lockstep": s.lockstep,
                 "parameters": self.params, "faults": [f.text for f in s.faults],
-                "dds_transport": self.transport or os.environ.get(TRANSPORT_ENV, "") or "default"}
+                "dds_transport": self.transport or os.environ.get(TRANSPORT_ENV, "") or DEFAULT_TRANSPORT}
 
     # -- life cycle -----------------------------------------------------------------------------------------
     def __enter__(self) -> Experiment:

@@ -70,7 +70,7 @@ from pathlib import Path
 from typing import Any
 
 from smc_msgs_py import topics
-from smc_msgs_py.environment import apply_defaults
+from smc_msgs_py.environment import TRANSPORT_ENV, apply_defaults
 from smc_msgs_py.schema import ParameterError
 
 __all__ = ["REQUIRED_TOPICS", "STOP_SIGNALS", "StopSignalError", "demo_main", "main", "run_experiment"]
@@ -221,7 +221,7 @@ def _run_supervised(spec: Any, out: Any, supervisor: _Supervisor) -> int:
     if late:
         raise ParameterError(f"--fault {late[0]}: after the end of the run ({duration:g} s)")
     form = "one process" if spec.composed else "one process per node"
-    if exp.transport == "udp":
+    if exp.transport == "udp" and os.environ.get(TRANSPORT_ENV, "").strip() == "shm":
         form += ", DDS over UDP on 127.0.0.1 (a fault run: no shared memory, docs/safety.md)"
     _say(out, f"smc run: {spec.plant} / {spec.law} on {spec.surface} / {spec.trajectory}, {duration:g} s, {form}; "
               f"bag {spec.bag}; logs {exp.run_dir / 'logs'}")
