@@ -84,6 +84,7 @@ __all__ = [
     "Experiment",
     "ExperimentError",
     "ExperimentSpec",
+    "ForeignSourceError",
     "OccupiedError",
     "check_output_paths",
     "lockstep_period_ns",
@@ -121,9 +122,24 @@ LOCKSTEP_TAIL_S = 0.1
 
 MONITOR_PREFIX = "smc_run_monitor_"
 
+LOCKSTEP_STALL_S = 35.0
+"""Lockstep: wall time (s) the bench's sim time may stand still after the origin before the run ends with exit 1
+(longer than any wait of the plant: 30 s for the first answer, 2 s for the later ones)."""
+
+FOREIGN_NAME_WAIT_S = 2.0
+"""Lockstep: how long the monitor waits for the graph to name the publisher of a /clock value the bench's plant
+cannot have sent (discovery shows a new endpoint about when its first sample arrives)."""
+
+FOREIGN_PUBLISHER = "foreign_publisher"
+"""``action`` of the ``/smc_run/faults`` record that marks a lockstep bag holding another source's samples."""
+
 
 class ExperimentError(RuntimeError):
     """The experiment could not run (a node died, the origin never came, ...)."""
+
+
+class ForeignSourceError(ExperimentError):
+    """Lockstep: a publisher other than the bench's plant on its ``/joint_states`` or ``/clock``."""
 
 
 class OccupiedError(ParameterError):
@@ -431,6 +447,21 @@ def _trajectory_fields(trajectory: str) -> set[str]:
     return {f.name for f in fields_of(trajectory_class(trajectory).params_type)}
 
 
+UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
+"""What the graph names a publisher whose node it has not learnt yet (rmw)."""
+
+
+UNNAMED = "a node not named yet"
+
+
+def _describe_endpoint(info: Any) -> str:
+    """``/ns/node (gid 01.0f....)`` of a graph endpoint (the gid alone while its node is not known)."""
+    gid = ".".join(f"{b:02x}" for b in bytes(info.endpoint_gid))
+    if info.node_name == UNKNOWN_NODE_NAME:
+        return f"{UNNAMED} (gid {gid})"
+    return f"{topics.node_fqn(info.node_name, info.node_namespace)} (gid {gid})"
+
+
 def clock_topic(namespace: str) -> str:
     """The lockstep clock of a bench: ``/clock`` in the root namespace, ``/NS/clock`` in a namespace (every node of
     the bench gets ``-r /clock:=/NS/clock``, so lockstep benches side by side on one domain keep their own time)."""
@@ -484,6 +515,22 @@ class _Monitor:
         self._fault_pub = self.node.create_publisher(String, self.topic(fault_mod.FAULTS_TOPIC), latched)
         if description:
             self._experiment_pub.publish(String(data=description))
+        # lockstep: the bench's time as its plant publishes it (every value seen), and who publishes its samples
+        self.clock_topic = clock_topic(self.namespace)
+        self.clock_end_ns: int | None = None
+        """Lockstep: the last sim time the bench's plant publishes (set by the experiment)."""
+        self.clock_max_ns = 0
+        self.clock_advanced_at = time.monotonic()
+        self.clock_evidence = ""
+        """Lockstep: the first /clock value the bench's plant cannot have sent ('' none yet)."""
+        self.clock_evidence_at = 0.0
+        self._pub_counts: dict[str, int] = {}
+        self._foreign: dict[str, list[str]] = {}
+        if sim_time:
+            from rosgraph_msgs.msg import Clock
+
+            self.node.create_subscription(Clock, self.clock_topic, self._on_clock,
+                                          QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
 
     def topic(self, name: str) -> str:
         """A root-namespace topic name as it resolves in the bench's namespace."""
@@ -535,6 +582,42 @@ class _Monitor:
         self.last_diag = rec
         if rec.get("event", 0.0) != 0.0:
             self.diag_events.append(rec)
+
+    def _on_clock(self, msg: Any) -> None:
+        """Lockstep: the bench's plant publishes its sim time from ``LOCKSTEP_START_NS`` to ``clock_end_ns``, never
+        going back; any other value is another publisher's (kept as evidence until the graph names it)."""
+        t = int(msg.clock.sec) * 1_000_000_000 + int(msg.clock.nanosec)
+        end = self.clock_end_ns
+        if t < LOCKSTEP_START_NS or (end is not None and t > end) or t < self.clock_max_ns:
+            if not self.clock_evidence:
+                self.clock_evidence = (f"a /clock of {t * 1e-9:.9g} s while the bench's time was "
+                                       f"{self.clock_max_ns * 1e-9:.9g} s (its plant publishes "
+                                       f"{LOCKSTEP_START_NS * 1e-9:g} s to "
+                                       f"{'the end' if end is None else f'{end * 1e-9:.9g} s'}, never going back)")
+                self.clock_evidence_at = time.monotonic()
+            return
+        if t > self.clock_max_ns:
+            self.clock_max_ns = t
+            self.clock_advanced_at = time.monotonic()
+
+    def foreign_publishers(self) -> list[str]:
+        """Lockstep: every publisher on the bench's ``/joint_states`` and ``/clock`` but its plant's one, as
+        ``NODE (gid G) on TOPIC``. The graph is asked to name them only when a topic's count of publishers
+        changed (counting is cheap; naming is not)."""
+        owner = (self.namespace, topics.PLANT_NODE)
+        out = []
+        for name in (self.topic(topics.JOINT_STATES), self.clock_topic):
+            n = self.node.count_publishers(name)
+            if self._pub_counts.get(name) != n:
+                infos = self.node.get_publishers_info_by_topic(name)
+                own = [i for i in infos if (i.node_namespace, i.node_name) == owner]
+                others = [i for i in infos if (i.node_namespace, i.node_name) != owner] + own[1:]
+                self._foreign[name] = [_describe_endpoint(i) for i in others]
+                # a new endpoint's node is named a little after it shows: ask again next time
+                named = all(i.node_name != UNKNOWN_NODE_NAME for i in infos)
+                self._pub_counts[name] = n if named else -1
+            out += [f"{who} on {name}" for who in self._foreign.get(name, [])]
+        return out
 
     def missing(self, record: bool) -> list[str]:
         """What the graph still lacks before the experiment can start (empty when every node is up)."""
@@ -655,6 +738,9 @@ class Experiment:
         self._restarts = 0
         self.storage_failure = ""
         """The recorder's one line when writing the bag failed (a full disk); the bag then needs a repair."""
+        self._unnamed_since: float | None = None
+        self.foreign = ""
+        """Lockstep: the foreign publishers found on the bench's /joint_states or /clock ('' none)."""
         self.transport = spec.dds_transport or ("udp" if spec.faults else None)
         """``SMC_DDS_TRANSPORT`` given to every process of the experiment (None: inherited)."""
 
@@ -722,6 +808,9 @@ class Experiment:
             self._start_processes(names, gated=True)
         self.monitor = _Monitor(spec.domain_id, sim_time=spec.lockstep, namespace=ns,
                                 description=fault_mod.encode(self.description()), transport=self.transport)
+        if spec.lockstep:
+            self.monitor.clock_end_ns = LOCKSTEP_START_NS + int(params[topics.PLANT_NODE]["lockstep_steps"]) * \
+                lockstep_period_ns(params)
         occupied = self.monitor.occupant(spec.discovery_wait_s)
         if occupied:
             self._cancel_gated()
@@ -789,11 +878,13 @@ class Experiment:
             while missing := mon.missing(self.spec.record):
                 self.check_alive()
                 self._check_not_doubled(mon)
+                self._check_lockstep(started=False)
                 if time.monotonic() > deadline:
                     raise ExperimentError(f"the nodes were not ready within {limit:g} s: no {', '.join(missing)} "
                                           f"(logs in {self.run_dir / 'logs'})")
                 mon.spin(0.05)
             self._check_not_doubled(mon)
+            self._check_lockstep(started=False)
             start_ns = LOCKSTEP_START_NS if self.spec.lockstep else mon.now_ns()
             origin = start_ns + round(self.spec.start_delay_s * 1e9)
             answer = mon.set_parameters(topics.REFERENCE_NODE, {"start_time_ns": origin},
@@ -803,10 +894,57 @@ class Experiment:
             self._start_sent = True
         while mon.origin_ns is None:
             self.check_alive()
+            self._check_lockstep(started=False)
             if time.monotonic() > deadline:
                 raise ExperimentError(f"no reference preview within {limit:g} s (logs in {self.run_dir / 'logs'})")
             mon.spin(0.05)
+        mon.clock_advanced_at = time.monotonic()  # the stall bound counts from the first sample
         return mon.origin_ns
+
+    def _check_lockstep(self, started: bool, final: bool = False) -> None:
+        """Lockstep: one experiment per record. :class:`ForeignSourceError` when a publisher other than the
+        bench's plant is on its ``/joint_states`` or ``/clock`` (the graph's count, or a /clock value the plant
+        cannot have sent): the bag is marked (a ``foreign_publisher`` record on ``/smc_run/faults``) and the run
+        stops. ``started`` (after the origin): ExperimentError when the sim time stood still for
+        ``LOCKSTEP_STALL_S``. ``final``: a /clock value not named yet is waited for (``FOREIGN_NAME_WAIT_S``)."""
+        if not self.spec.lockstep:
+            return
+        mon = self._mon()
+        found = mon.foreign_publishers()
+        if not found and mon.clock_evidence:
+            while final and not found and time.monotonic() - mon.clock_evidence_at < FOREIGN_NAME_WAIT_S:
+                mon.spin(0.05)
+                found = mon.foreign_publishers()
+            if not found and time.monotonic() - mon.clock_evidence_at >= FOREIGN_NAME_WAIT_S:
+                found = [f"a publisher the graph did not show ({mon.clock_evidence}) on {mon.clock_topic}"]
+        if found and any(UNNAMED in f for f in found):  # a node is named a little after its endpoint shows
+            if self._unnamed_since is None:
+                self._unnamed_since = time.monotonic()
+            while final and any(UNNAMED in f for f in found) and \
+                    time.monotonic() - self._unnamed_since < FOREIGN_NAME_WAIT_S:
+                mon.spin(0.05)
+                found = mon.foreign_publishers()
+            if any(UNNAMED in f for f in found) and time.monotonic() - self._unnamed_since < FOREIGN_NAME_WAIT_S:
+                return
+        if found:
+            self._stop_foreign(found)
+        stood_s = time.monotonic() - mon.clock_advanced_at
+        if started and stood_s > LOCKSTEP_STALL_S:
+            raise ExperimentError(f"lockstep: sim time stood still at {mon.clock_max_ns * 1e-9:.3f} s for "
+                                  f"{stood_s:.0f} s of wall time (the plant advanced no further; its log says "
+                                  f"why: {self.run_dir / 'logs'})")
+
+    def _stop_foreign(self, found: list[str]) -> None:
+        mon = self._mon()
+        self.foreign = "; ".join(found)
+        t_exp_s = ((mon.clock_max_ns - mon.origin_ns) * 1.0e-9 if mon.origin_ns is not None and mon.clock_max_ns
+                   else math.nan)
+        mon.publish_fault({"action": FOREIGN_PUBLISHER, "phase": "detected", "publishers": found,
+                           "t_exp_s": t_exp_s, "sim_ns": mon.clock_max_ns, "wall_ns": time.time_ns()})
+        mon.spin(0.2)  # the recorder takes the mark before the nodes stop
+        when = "before the start" if mon.origin_ns is None else f"at t = {t_exp_s:.3f} s"
+        raise ForeignSourceError(f"lockstep: foreign publisher {self.foreign}: one experiment per record, so the "
+                                 f"run stopped {when} (the bag is marked on {mon.topic(fault_mod.FAULTS_TOPIC)})")
 
     def _check_not_doubled(self, mon: _Monitor) -> None:
         """OccupiedError if an experiment node's name appears twice in the namespace: another experiment that
@@ -844,6 +982,7 @@ class Experiment:
             if left <= 0.0:
                 return
             self.check_alive()
+            self._check_lockstep(started=True)
             next_fault = self._due[0][0] - now if self._due else math.inf
             mon.spin(max(0.0, min(left, 0.1, next_fault)))
 
@@ -903,6 +1042,7 @@ class Experiment:
         deadline = time.monotonic() + timeout_s
         while mon.now_ns() < end_ns:
             self.check_alive()
+            self._check_lockstep(started=True)
             if time.monotonic() > deadline:
                 raise ExperimentError(f"lockstep: sim time {mon.now_ns()} ns did not reach {end_ns} ns within "
                                       f"{timeout_s:g} s")
@@ -915,6 +1055,7 @@ class Experiment:
             mon.spin(0.5)
             if mon.previews_seen == seen or time.monotonic() > quiet_deadline:
                 break
+        self._check_lockstep(started=True, final=True)
 
     def _period_ns(self) -> int:
         return lockstep_period_ns(self.params)

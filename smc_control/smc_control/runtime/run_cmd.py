@@ -293,6 +293,10 @@ def _report(spec: Any, exp: Any, out: Any, duration: float, origin_ns: int | Non
     _say(out, report.summary())
     if not report.ok:
         return 1
+    if getattr(exp, "foreign", ""):  # lockstep: the record holds another source's samples (or time)
+        _say(out, "smc run: no timing or metrics: the bag holds samples of a foreign publisher (marked on "
+                  f"{topics.in_namespace('/smc_run/faults', spec.namespace)})")
+        return 1
     summary: dict[str, Any] = {"bag": str(spec.bag), "duration_s": duration, "origin_ns": origin_ns,
                                "plant": spec.plant, "law": spec.law, "surface": spec.surface,
                                "trajectory": spec.trajectory, "node_exit_codes": codes,
