@@ -37,6 +37,7 @@ from smc_msgs_py.environment import apply_defaults
 from smc_msgs_py.schema import ParameterError
 
 __all__ = [
+    "guard_clock_messages",
     "RT_PRIORITY_ENV",
     "SPIN_TIMEOUT_S",
     "STACK_DUMP_SIGNAL",
@@ -355,6 +356,34 @@ SUPERVISOR_ENV = "SMC_SUPERVISOR"
 _PR_SET_PDEATHSIG = 1
 
 
+def guard_clock_messages() -> None:
+    """Make every node of this process drop a ``/clock`` message rclpy cannot take as a time, with a warning.
+
+    rclpy's ``TimeSource.clock_callback`` raises ValueError for negative seconds (a clock of 4e9 s wraps to a
+    negative ``int32`` in ``builtin_interfaces/Time``); raised in the executor, that ended every node of the process
+    at once (a composed lockstep bench closed no bag). Whose /clock it was is the run's monitor's business
+    (docs/safety.md); a node keeps the time it had. Patches the class once, before any node subscribes to /clock.
+    """
+    from rclpy.time_source import TimeSource
+
+    original = TimeSource.clock_callback
+    if getattr(original, "_smc_guarded", False):
+        return
+
+    def clock_callback(self: Any, msg: Any) -> None:
+        try:
+            original(self, msg)
+        except ValueError as err:
+            node = self._node_weak_ref() if self._node_weak_ref is not None else None
+            if node is not None and not getattr(self, "_smc_warned", False):
+                self._smc_warned = True
+                node.get_logger().warning(f"/clock message refused ({err}: sec {msg.clock.sec}); the node keeps "
+                                          "its time (reported once)")
+
+    clock_callback._smc_guarded = True  # type: ignore[attr-defined]
+    TimeSource.clock_callback = clock_callback  # type: ignore[method-assign]
+
+
 def die_with_supervisor(env: Mapping[str, str] | None = None) -> int:
     """Ask Linux to send this process a signal when its supervisor dies (``$SMC_SUPERVISOR`` = ``pid:SIGNAME``).
 
@@ -431,6 +460,7 @@ def run_node(make_node: Callable[[], Any], args: Sequence[str] | None = None, *,
 
     if not wait_for_go():
         return 0
+    guard_clock_messages()
     stop = StopFlag()
     stop.install()
     rclpy.init(args=list(args) if args is not None else None, signal_handler_options=SignalHandlerOptions.NO)

@@ -72,6 +72,7 @@ def main(args: Sequence[str] | None = None) -> int:
         StopFlag,
         apply_realtime_priority,
         die_with_supervisor,
+        guard_clock_messages,
         make_executor,
         spin_nodes,
         wait_for_go,
@@ -85,6 +86,7 @@ def main(args: Sequence[str] | None = None) -> int:
     apply_realtime_priority()
     if not wait_for_go():  # smc run's start gate (node_util): every import done, not on the graph before the go
         return 0
+    guard_clock_messages()
     stop = StopFlag(escalate=False)
     stop.install()
     rclpy.init(args=[sys.argv[0], *rest], signal_handler_options=SignalHandlerOptions.NO)

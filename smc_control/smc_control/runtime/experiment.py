@@ -30,7 +30,7 @@ stamp shared by parameter) and learns the origin back from the first preview. Th
 pre-roll at t_s < 0, the reference held at r(0).
 
 Lockstep (``ExperimentSpec.lockstep``, ``smc run --lockstep``; docs/timing.md): every node gets ``lockstep``
-(the plant also ``lockstep_steps``: pre-roll + duration + ``LOCKSTEP_TAIL_S``), the monitor runs on sim time,
+(the plant also ``lockstep_steps``: pre-roll + duration + ``LOCKSTEP_TAIL_S``), the monitor keeps the bench's sim time from its /clock,
 the origin is ``LOCKSTEP_START_NS + start_delay_s`` (the same in every run), and :meth:`Experiment.finish` waits
 until the plant has made its steps and holds, so the bag does not depend on when the nodes are stopped.
 
@@ -451,14 +451,9 @@ UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
 """What the graph names a publisher whose node it has not learnt yet (rmw)."""
 
 
-UNNAMED = "a node not named yet"
-
-
 def _describe_endpoint(info: Any) -> str:
-    """``/ns/node (gid 01.0f....)`` of a graph endpoint (the gid alone while its node is not known)."""
+    """``/ns/node (gid 01.0f....)`` of a graph endpoint."""
     gid = ".".join(f"{b:02x}" for b in bytes(info.endpoint_gid))
-    if info.node_name == UNKNOWN_NODE_NAME:
-        return f"{UNNAMED} (gid {gid})"
     return f"{topics.node_fqn(info.node_name, info.node_namespace)} (gid {gid})"
 
 
@@ -489,7 +484,10 @@ class _Monitor:
             rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
         from rclpy.parameter import Parameter
 
-        overrides = [Parameter("use_sim_time", value=True)] if sim_time else []
+        # lockstep: the monitor's time is the bench's /clock as its plant publishes it (:meth:`_on_clock`), not a
+        # TimeSource: a foreign /clock would move that one (or, negative, raise in its callback)
+        self.sim_time = sim_time
+        overrides: list[Parameter] = []
         # in the bench's namespace, named by its start time: two `smc run` started at once see each other
         self.node = Node(f"{MONITOR_PREFIX}{int(time.time() * 1e3) % 10**10:010d}_{os.getpid()}", context=self.context,
                          namespace=self.namespace,
@@ -610,12 +608,13 @@ class _Monitor:
             n = self.node.count_publishers(name)
             if self._pub_counts.get(name) != n:
                 infos = self.node.get_publishers_info_by_topic(name)
-                own = [i for i in infos if (i.node_namespace, i.node_name) == owner]
-                others = [i for i in infos if (i.node_namespace, i.node_name) != owner] + own[1:]
+                # a new endpoint's node is named a little after it shows (tens of ms): until then it is neither
+                # the plant's nor foreign, and the graph is asked again next time
+                known = [i for i in infos if i.node_name != UNKNOWN_NODE_NAME]
+                own = [i for i in known if (i.node_namespace, i.node_name) == owner]
+                others = [i for i in known if (i.node_namespace, i.node_name) != owner] + own[1:]
                 self._foreign[name] = [_describe_endpoint(i) for i in others]
-                # a new endpoint's node is named a little after it shows: ask again next time
-                named = all(i.node_name != UNKNOWN_NODE_NAME for i in infos)
-                self._pub_counts[name] = n if named else -1
+                self._pub_counts[name] = n if len(known) == len(infos) else -1
             out += [f"{who} on {name}" for who in self._foreign.get(name, [])]
         return out
 
@@ -658,6 +657,9 @@ class _Monitor:
             self.executor.spin_once(timeout_sec=min(left, 0.02))
 
     def now_ns(self) -> int:
+        """ROS time (ns); in lockstep the bench's sim time (the newest /clock of its plant)."""
+        if self.sim_time:
+            return self.clock_max_ns
         return int(self.node.get_clock().now().nanoseconds)
 
     RESEND_S = 1.0
@@ -738,7 +740,6 @@ class Experiment:
         self._restarts = 0
         self.storage_failure = ""
         """The recorder's one line when writing the bag failed (a full disk); the bag then needs a repair."""
-        self._unnamed_since: float | None = None
         self.foreign = ""
         """Lockstep: the foreign publishers found on the bench's /joint_states or /clock ('' none)."""
         self.transport = spec.dds_transport or ("udp" if spec.faults else None)
@@ -876,9 +877,9 @@ class Experiment:
         deadline = time.monotonic() + limit
         if mon.origin_ns is None and not self._start_sent:
             while missing := mon.missing(self.spec.record):
+                self._check_lockstep(started=False)
                 self.check_alive()
                 self._check_not_doubled(mon)
-                self._check_lockstep(started=False)
                 if time.monotonic() > deadline:
                     raise ExperimentError(f"the nodes were not ready within {limit:g} s: no {', '.join(missing)} "
                                           f"(logs in {self.run_dir / 'logs'})")
@@ -893,55 +894,53 @@ class Experiment:
                 raise ExperimentError(f"the reference node refused the origin: {answer[0][1]}")
             self._start_sent = True
         while mon.origin_ns is None:
-            self.check_alive()
             self._check_lockstep(started=False)
+            self.check_alive()
             if time.monotonic() > deadline:
                 raise ExperimentError(f"no reference preview within {limit:g} s (logs in {self.run_dir / 'logs'})")
             mon.spin(0.05)
         mon.clock_advanced_at = time.monotonic()  # the stall bound counts from the first sample
         return mon.origin_ns
 
-    def _check_lockstep(self, started: bool, final: bool = False) -> None:
+    def _check_lockstep(self, started: bool) -> None:
         """Lockstep: one experiment per record. :class:`ForeignSourceError` when a publisher other than the
         bench's plant is on its ``/joint_states`` or ``/clock`` (the graph's count, or a /clock value the plant
         cannot have sent): the bag is marked (a ``foreign_publisher`` record on ``/smc_run/faults``) and the run
         stops. ``started`` (after the origin): ExperimentError when the sim time stood still for
-        ``LOCKSTEP_STALL_S``. ``final``: a /clock value not named yet is waited for (``FOREIGN_NAME_WAIT_S``)."""
+        ``LOCKSTEP_STALL_S``. A /clock value found before the graph shows its publisher is given
+        ``FOREIGN_NAME_WAIT_S`` to be named (a node that died of it is not named as the cause)."""
         if not self.spec.lockstep:
             return
         mon = self._mon()
         found = mon.foreign_publishers()
-        if not found and mon.clock_evidence:
-            while final and not found and time.monotonic() - mon.clock_evidence_at < FOREIGN_NAME_WAIT_S:
+        if not found and mon.clock_evidence:  # the run fails: first a moment for the graph to name the publisher
+            while not found and time.monotonic() - mon.clock_evidence_at < FOREIGN_NAME_WAIT_S:
                 mon.spin(0.05)
                 found = mon.foreign_publishers()
-            if not found and time.monotonic() - mon.clock_evidence_at >= FOREIGN_NAME_WAIT_S:
-                found = [f"a publisher the graph did not show ({mon.clock_evidence}) on {mon.clock_topic}"]
-        if found and any(UNNAMED in f for f in found):  # a node is named a little after its endpoint shows
-            if self._unnamed_since is None:
-                self._unnamed_since = time.monotonic()
-            while final and any(UNNAMED in f for f in found) and \
-                    time.monotonic() - self._unnamed_since < FOREIGN_NAME_WAIT_S:
-                mon.spin(0.05)
-                found = mon.foreign_publishers()
-            if any(UNNAMED in f for f in found) and time.monotonic() - self._unnamed_since < FOREIGN_NAME_WAIT_S:
-                return
+            found = found or [f"a publisher the graph did not show ({mon.clock_evidence}) on {mon.clock_topic}"]
         if found:
-            self._stop_foreign(found)
+            self._stop_foreign(found, mon.clock_max_ns)
         stood_s = time.monotonic() - mon.clock_advanced_at
         if started and stood_s > LOCKSTEP_STALL_S:
             raise ExperimentError(f"lockstep: sim time stood still at {mon.clock_max_ns * 1e-9:.3f} s for "
                                   f"{stood_s:.0f} s of wall time (the plant advanced no further; its log says "
                                   f"why: {self.run_dir / 'logs'})")
 
-    def _stop_foreign(self, found: list[str]) -> None:
+    def _stop_foreign(self, found: list[str], t_found_ns: int) -> None:
         mon = self._mon()
         self.foreign = "; ".join(found)
-        t_exp_s = ((mon.clock_max_ns - mon.origin_ns) * 1.0e-9 if mon.origin_ns is not None and mon.clock_max_ns
+        t_exp_s = ((t_found_ns - mon.origin_ns) * 1.0e-9 if mon.origin_ns is not None and t_found_ns
                    else math.nan)
         mon.publish_fault({"action": FOREIGN_PUBLISHER, "phase": "detected", "publishers": found,
-                           "t_exp_s": t_exp_s, "sim_ns": mon.clock_max_ns, "wall_ns": time.time_ns()})
-        mon.spin(0.2)  # the recorder takes the mark before the nodes stop
+                           "t_exp_s": t_exp_s, "sim_ns": t_found_ns, "wall_ns": time.time_ns()})
+        # the recorder takes the mark (transient local) before the nodes stop, also when it was not subscribed yet
+        faults_topic = mon.topic(fault_mod.FAULTS_TOPIC)
+        deadline = time.monotonic() + 5.0
+        while self.spec.record and time.monotonic() < deadline and topics.RECORDER_NODE not in {
+                i.node_name for i in mon.node.get_subscriptions_info_by_topic(faults_topic)
+                if i.node_namespace == mon.namespace}:
+            mon.spin(0.05)
+        mon.spin(0.3)
         when = "before the start" if mon.origin_ns is None else f"at t = {t_exp_s:.3f} s"
         raise ForeignSourceError(f"lockstep: foreign publisher {self.foreign}: one experiment per record, so the "
                                  f"run stopped {when} (the bag is marked on {mon.topic(fault_mod.FAULTS_TOPIC)})")
@@ -981,8 +980,8 @@ class Experiment:
             left = t_s - now
             if left <= 0.0:
                 return
-            self.check_alive()
             self._check_lockstep(started=True)
+            self.check_alive()
             next_fault = self._due[0][0] - now if self._due else math.inf
             mon.spin(max(0.0, min(left, 0.1, next_fault)))
 
@@ -1041,8 +1040,8 @@ class Experiment:
         end_ns = LOCKSTEP_START_NS + steps * self._period_ns()
         deadline = time.monotonic() + timeout_s
         while mon.now_ns() < end_ns:
-            self.check_alive()
             self._check_lockstep(started=True)
+            self.check_alive()
             if time.monotonic() > deadline:
                 raise ExperimentError(f"lockstep: sim time {mon.now_ns()} ns did not reach {end_ns} ns within "
                                       f"{timeout_s:g} s")
@@ -1055,7 +1054,7 @@ class Experiment:
             mon.spin(0.5)
             if mon.previews_seen == seen or time.monotonic() > quiet_deadline:
                 break
-        self._check_lockstep(started=True, final=True)
+        self._check_lockstep(started=True)
 
     def _period_ns(self) -> int:
         return lockstep_period_ns(self.params)
