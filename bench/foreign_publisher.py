@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
             t = lo + ((sent * period) % span if span > 0 else 0.0)
             c = Clock()
             c.clock.sec = int(t)
-            c.clock.nanosec = int(round((t - int(t)) * 1e9)) % 1_000_000_000
+            c.clock.nanosec = round((t - int(t)) * 1e9) % 1_000_000_000
             pub.publish(c)
         sent += 1
         if (args.count and sent >= args.count) or (args.seconds and time.monotonic() - t0 >= args.seconds):

@@ -37,7 +37,6 @@ from smc_msgs_py.environment import apply_defaults
 from smc_msgs_py.schema import ParameterError
 
 __all__ = [
-    "guard_clock_messages",
     "RT_PRIORITY_ENV",
     "SPIN_TIMEOUT_S",
     "STACK_DUMP_SIGNAL",
@@ -50,6 +49,7 @@ __all__ = [
     "StopFlag",
     "apply_realtime_priority",
     "die_with_supervisor",
+    "guard_clock_messages",
     "make_executor",
     "run_node",
     "spin_nodes",

@@ -30,9 +30,12 @@ stamp shared by parameter) and learns the origin back from the first preview. Th
 pre-roll at t_s < 0, the reference held at r(0).
 
 Lockstep (``ExperimentSpec.lockstep``, ``smc run --lockstep``; docs/timing.md): every node gets ``lockstep``
-(the plant also ``lockstep_steps``: pre-roll + duration + ``LOCKSTEP_TAIL_S``), the monitor keeps the bench's sim time from its /clock,
-the origin is ``LOCKSTEP_START_NS + start_delay_s`` (the same in every run), and :meth:`Experiment.finish` waits
-until the plant has made its steps and holds, so the bag does not depend on when the nodes are stopped.
+(the plant also ``lockstep_steps``: pre-roll + duration + ``LOCKSTEP_TAIL_S``), the monitor keeps the bench's sim
+time from its plant's /clock, the origin is ``LOCKSTEP_START_NS + start_delay_s`` (the same in every run), and
+:meth:`Experiment.finish` waits until the plant has made its steps and holds, so the bag does not depend on when the
+nodes are stopped. One experiment per record: a publisher other than the bench's plant on its /joint_states or
+/clock stops the run (:meth:`Experiment._check_lockstep`, docs/safety.md), and sim time standing still for
+``LOCKSTEP_STALL_S`` ends it.
 
 Faults (``ExperimentSpec.faults``, ``smc run --fault``; :mod:`smc_control.runtime.faults`): :meth:`wait_until`
 injects each planned fault at its experiment time (kill, stop for D s, restart), and the monitor publishes what
