@@ -56,6 +56,7 @@ import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -99,6 +100,19 @@ from smc_plant_sim.registry import PLANTS, plant_class
 __all__ = ["BACKWARD_RESET_SAMPLES", "CONTROLLER_FAULTS", "MAX_DT_FACTOR", "STAMP_RULES", "ControllerNode",
            "available_laws", "build_law", "controller_parameter_specs", "main"]
 
+JOINT_STATE_SLACK_BYTES = 1024
+"""A ``/joint_states`` message longer than one of the plant's joints (names, three arrays) by more than this
+(a frame_id, say) is refused unread (``joint_states:oversized``): its size is checked before it is deserialized."""
+
+
+def joint_state_max_bytes(joint_names: Sequence[str]) -> int:
+    """The longest ``/joint_states`` message (CDR bytes) the controller reads for these joints."""
+    n = len(joint_names)
+    zeros = [0.0] * n
+    base = serialize_message(JointState(name=list(joint_names), position=zeros, velocity=zeros, effort=zeros))
+    return len(base) + JOINT_STATE_SLACK_BYTES
+
+
 MAX_DT_FACTOR = 3.0
 """The law's period is bounded to this many nominal periods: a pause of the loop (a stalled process) is not
 integrated as one long step. The differentiator's discrete update (gains lambda_i L^((i+1)/(n+1)) dt) and the
@@ -116,7 +130,8 @@ on a clock that went back): the law is reset and the new stamps are taken."""
 CONTROLLER_FAULTS: tuple[str, ...] = (
     *(f"joint_states:{r}" for r in JOINT_STATE_FAULTS),
     "joint_states:stamp_future", "joint_states:stamp_past", "joint_states:stamp_not_increasing",
-    "joint_states:gap_reset", "joint_states:queued_in_pause", "reference:malformed", "reference:wrong_joints",
+    "joint_states:gap_reset", "joint_states:queued_in_pause", "joint_states:oversized", "reference:malformed",
+    "reference:wrong_joints",
     "steps:failed", "steps:non_finite_command",
 )
 """Keys of ``/controller/input_faults`` (:mod:`smc_msgs_py.faults`); ``gap_reset`` counts law resets,
@@ -256,8 +271,11 @@ class ControllerNode(Node):
         self._state_pub = self.create_publisher(Float64MultiArray, "~/state", qos.publish_profile(self.lockstep))
         self.create_subscription(Float64MultiArray, topics.relative(topics.REFERENCE), self._on_reference,
                                  qos.reference_read(self.lockstep))
-        self.create_subscription(JointState, topics.relative(topics.JOINT_STATES), self._on_state,
-                                 qos.LOCKSTEP_READ if self.lockstep else qos.LOOP_READ)
+        # raw: a sample's size is checked before it costs a deserialization (a 10^5-element JointState took
+        # milliseconds, and a flood of them froze a composed bench's executor)
+        self._js_max_bytes = joint_state_max_bytes(self.plant.joint_names)
+        self.create_subscription(JointState, topics.relative(topics.JOINT_STATES), self._on_state_bytes,
+                                 qos.LOCKSTEP_READ if self.lockstep else qos.LOOP_READ, raw=True)
         self._setup_input_checks()
         self.steps = 0
         self.steps_stale_reference = 0
@@ -387,6 +405,18 @@ class ControllerNode(Node):
         if self._pending is not None:  # lockstep: the sample waiting for a preview that covers it
             pending, self._pending = self._pending, None
             self._on_state(pending)
+
+    def _on_state_bytes(self, data: bytes) -> None:
+        if len(data) > self._js_max_bytes:
+            self.input_faults.count("joint_states:oversized", f"joint state refused unread: {len(data)} bytes, more "
+                                    f"than {self._js_max_bytes} for {len(self.plant.joint_names)} joint(s)")
+            return
+        try:
+            msg = deserialize_message(data, JointState)
+        except Exception as err:  # malformed CDR: rclpy raises assorted types
+            self.input_faults.count("joint_states:wrong_length", f"joint state refused: not a JointState ({err})")
+            return
+        self._on_state(msg)
 
     def _on_state(self, msg: JointState) -> None:
         preview = self.preview
