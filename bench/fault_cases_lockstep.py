@@ -170,7 +170,7 @@ def main() -> int:
     args = p.parse_args()
     out = args.out or Path(tempfile.mkdtemp(prefix="fault_cases_lockstep_"))
     names = [n for n in args.only.split(",") if n] or list(CASES)
-    print(f"load before: {open('/proc/loadavg').read().strip()}")
+    print(f"load before: {Path('/proc/loadavg').read_text().strip()}")
     rows: list[Row] = []
     for k, name in enumerate(names):
         rows += CASES[name](args.domain_id + k, out / name)
@@ -182,7 +182,7 @@ def main() -> int:
     print("|---|---|---|")
     for row in rows:
         print("| " + " | ".join(cell(c) for c in row) + " |")
-    print(f"load after: {open('/proc/loadavg').read().strip()}")
+    print(f"load after: {Path('/proc/loadavg').read_text().strip()}")
     return 0
 
 
