@@ -30,9 +30,12 @@ stamp shared by parameter) and learns the origin back from the first preview. Th
 pre-roll at t_s < 0, the reference held at r(0).
 
 Lockstep (``ExperimentSpec.lockstep``, ``smc run --lockstep``; docs/timing.md): every node gets ``lockstep``
-(the plant also ``lockstep_steps``: pre-roll + duration + ``LOCKSTEP_TAIL_S``), the monitor runs on sim time,
-the origin is ``LOCKSTEP_START_NS + start_delay_s`` (the same in every run), and :meth:`Experiment.finish` waits
-until the plant has made its steps and holds, so the bag does not depend on when the nodes are stopped.
+(the plant also ``lockstep_steps``: pre-roll + duration + ``LOCKSTEP_TAIL_S``), the monitor keeps the bench's sim
+time from its plant's /clock, the origin is ``LOCKSTEP_START_NS + start_delay_s`` (the same in every run), and
+:meth:`Experiment.finish` waits until the plant has made its steps and holds, so the bag does not depend on when the
+nodes are stopped. One experiment per record: a publisher other than the bench's plant on its /joint_states or
+/clock stops the run (:meth:`Experiment._check_lockstep`, docs/safety.md), and sim time standing still for
+``LOCKSTEP_STALL_S`` ends it.
 
 Faults (``ExperimentSpec.faults``, ``smc run --fault``; :mod:`smc_control.runtime.faults`): :meth:`wait_until`
 injects each planned fault at its experiment time (kill, stop for D s, restart), and the monitor publishes what
@@ -84,6 +87,7 @@ __all__ = [
     "Experiment",
     "ExperimentError",
     "ExperimentSpec",
+    "ForeignSourceError",
     "OccupiedError",
     "check_output_paths",
     "lockstep_period_ns",
@@ -121,9 +125,24 @@ LOCKSTEP_TAIL_S = 0.1
 
 MONITOR_PREFIX = "smc_run_monitor_"
 
+LOCKSTEP_STALL_S = 35.0
+"""Lockstep: wall time (s) the bench's sim time may stand still after the origin before the run ends with exit 1
+(longer than any wait of the plant: 30 s for the first answer, 2 s for the later ones)."""
+
+FOREIGN_NAME_WAIT_S = 2.0
+"""Lockstep: how long the monitor waits for the graph to name the publisher of a /clock value the bench's plant
+cannot have sent (discovery shows a new endpoint about when its first sample arrives)."""
+
+FOREIGN_PUBLISHER = "foreign_publisher"
+"""``action`` of the ``/smc_run/faults`` record that marks a lockstep bag holding another source's samples."""
+
 
 class ExperimentError(RuntimeError):
     """The experiment could not run (a node died, the origin never came, ...)."""
+
+
+class ForeignSourceError(ExperimentError):
+    """Lockstep: a publisher other than the bench's plant on its ``/joint_states`` or ``/clock``."""
 
 
 class OccupiedError(ParameterError):
@@ -431,6 +450,16 @@ def _trajectory_fields(trajectory: str) -> set[str]:
     return {f.name for f in fields_of(trajectory_class(trajectory).params_type)}
 
 
+UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
+"""What the graph names a publisher whose node it has not learnt yet (rmw)."""
+
+
+def _describe_endpoint(info: Any) -> str:
+    """``/ns/node (gid 01.0f....)`` of a graph endpoint."""
+    gid = ".".join(f"{b:02x}" for b in bytes(info.endpoint_gid))
+    return f"{topics.node_fqn(info.node_name, info.node_namespace)} (gid {gid})"
+
+
 def clock_topic(namespace: str) -> str:
     """The lockstep clock of a bench: ``/clock`` in the root namespace, ``/NS/clock`` in a namespace (every node of
     the bench gets ``-r /clock:=/NS/clock``, so lockstep benches side by side on one domain keep their own time)."""
@@ -458,7 +487,10 @@ class _Monitor:
             rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
         from rclpy.parameter import Parameter
 
-        overrides = [Parameter("use_sim_time", value=True)] if sim_time else []
+        # lockstep: the monitor's time is the bench's /clock as its plant publishes it (:meth:`_on_clock`), not a
+        # TimeSource: a foreign /clock would move that one (or, negative, raise in its callback)
+        self.sim_time = sim_time
+        overrides: list[Parameter] = []
         # in the bench's namespace, named by its start time: two `smc run` started at once see each other
         self.node = Node(f"{MONITOR_PREFIX}{int(time.time() * 1e3) % 10**10:010d}_{os.getpid()}", context=self.context,
                          namespace=self.namespace,
@@ -484,6 +516,22 @@ class _Monitor:
         self._fault_pub = self.node.create_publisher(String, self.topic(fault_mod.FAULTS_TOPIC), latched)
         if description:
             self._experiment_pub.publish(String(data=description))
+        # lockstep: the bench's time as its plant publishes it (every value seen), and who publishes its samples
+        self.clock_topic = clock_topic(self.namespace)
+        self.clock_end_ns: int | None = None
+        """Lockstep: the last sim time the bench's plant publishes (set by the experiment)."""
+        self.clock_max_ns = 0
+        self.clock_advanced_at = time.monotonic()
+        self.clock_evidence = ""
+        """Lockstep: the first /clock value the bench's plant cannot have sent ('' none yet)."""
+        self.clock_evidence_at = 0.0
+        self._pub_counts: dict[str, int] = {}
+        self._foreign: dict[str, list[str]] = {}
+        if sim_time:
+            from rosgraph_msgs.msg import Clock
+
+            self.node.create_subscription(Clock, self.clock_topic, self._on_clock,
+                                          QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
 
     def topic(self, name: str) -> str:
         """A root-namespace topic name as it resolves in the bench's namespace."""
@@ -536,6 +584,43 @@ class _Monitor:
         if rec.get("event", 0.0) != 0.0:
             self.diag_events.append(rec)
 
+    def _on_clock(self, msg: Any) -> None:
+        """Lockstep: the bench's plant publishes its sim time from ``LOCKSTEP_START_NS`` to ``clock_end_ns``, never
+        going back; any other value is another publisher's (kept as evidence until the graph names it)."""
+        t = int(msg.clock.sec) * 1_000_000_000 + int(msg.clock.nanosec)
+        end = self.clock_end_ns
+        if t < LOCKSTEP_START_NS or (end is not None and t > end) or t < self.clock_max_ns:
+            if not self.clock_evidence:
+                self.clock_evidence = (f"a /clock of {t * 1e-9:.9g} s while the bench's time was "
+                                       f"{self.clock_max_ns * 1e-9:.9g} s (its plant publishes "
+                                       f"{LOCKSTEP_START_NS * 1e-9:g} s to "
+                                       f"{'the end' if end is None else f'{end * 1e-9:.9g} s'}, never going back)")
+                self.clock_evidence_at = time.monotonic()
+            return
+        if t > self.clock_max_ns:
+            self.clock_max_ns = t
+            self.clock_advanced_at = time.monotonic()
+
+    def foreign_publishers(self) -> list[str]:
+        """Lockstep: every publisher on the bench's ``/joint_states`` and ``/clock`` but its plant's one, as
+        ``NODE (gid G) on TOPIC``. The graph is asked to name them only when a topic's count of publishers
+        changed (counting is cheap; naming is not)."""
+        owner = (self.namespace, topics.PLANT_NODE)
+        out = []
+        for name in (self.topic(topics.JOINT_STATES), self.clock_topic):
+            n = self.node.count_publishers(name)
+            if self._pub_counts.get(name) != n:
+                infos = self.node.get_publishers_info_by_topic(name)
+                # a new endpoint's node is named a little after it shows (tens of ms): until then it is neither
+                # the plant's nor foreign, and the graph is asked again next time
+                known = [i for i in infos if i.node_name != UNKNOWN_NODE_NAME]
+                own = [i for i in known if (i.node_namespace, i.node_name) == owner]
+                others = [i for i in known if (i.node_namespace, i.node_name) != owner] + own[1:]
+                self._foreign[name] = [_describe_endpoint(i) for i in others]
+                self._pub_counts[name] = n if len(known) == len(infos) else -1
+            out += [f"{who} on {name}" for who in self._foreign.get(name, [])]
+        return out
+
     def missing(self, record: bool) -> list[str]:
         """What the graph still lacks before the experiment can start (empty when every node is up)."""
         publishers = {
@@ -575,6 +660,9 @@ class _Monitor:
             self.executor.spin_once(timeout_sec=min(left, 0.02))
 
     def now_ns(self) -> int:
+        """ROS time (ns); in lockstep the bench's sim time (the newest /clock of its plant)."""
+        if self.sim_time:
+            return self.clock_max_ns
         return int(self.node.get_clock().now().nanoseconds)
 
     RESEND_S = 1.0
@@ -655,6 +743,8 @@ class Experiment:
         self._restarts = 0
         self.storage_failure = ""
         """The recorder's one line when writing the bag failed (a full disk); the bag then needs a repair."""
+        self.foreign = ""
+        """Lockstep: the foreign publishers found on the bench's /joint_states or /clock ('' none)."""
         self.transport = spec.dds_transport or ("udp" if spec.faults else None)
         """``SMC_DDS_TRANSPORT`` given to every process of the experiment (None: inherited)."""
 
@@ -722,6 +812,9 @@ class Experiment:
             self._start_processes(names, gated=True)
         self.monitor = _Monitor(spec.domain_id, sim_time=spec.lockstep, namespace=ns,
                                 description=fault_mod.encode(self.description()), transport=self.transport)
+        if spec.lockstep:
+            self.monitor.clock_end_ns = LOCKSTEP_START_NS + int(params[topics.PLANT_NODE]["lockstep_steps"]) * \
+                lockstep_period_ns(params)
         occupied = self.monitor.occupant(spec.discovery_wait_s)
         if occupied:
             self._cancel_gated()
@@ -787,6 +880,7 @@ class Experiment:
         deadline = time.monotonic() + limit
         if mon.origin_ns is None and not self._start_sent:
             while missing := mon.missing(self.spec.record):
+                self._check_lockstep(started=False)
                 self.check_alive()
                 self._check_not_doubled(mon)
                 if time.monotonic() > deadline:
@@ -794,6 +888,7 @@ class Experiment:
                                           f"(logs in {self.run_dir / 'logs'})")
                 mon.spin(0.05)
             self._check_not_doubled(mon)
+            self._check_lockstep(started=False)
             start_ns = LOCKSTEP_START_NS if self.spec.lockstep else mon.now_ns()
             origin = start_ns + round(self.spec.start_delay_s * 1e9)
             answer = mon.set_parameters(topics.REFERENCE_NODE, {"start_time_ns": origin},
@@ -802,11 +897,56 @@ class Experiment:
                 raise ExperimentError(f"the reference node refused the origin: {answer[0][1]}")
             self._start_sent = True
         while mon.origin_ns is None:
+            self._check_lockstep(started=False)
             self.check_alive()
             if time.monotonic() > deadline:
                 raise ExperimentError(f"no reference preview within {limit:g} s (logs in {self.run_dir / 'logs'})")
             mon.spin(0.05)
+        mon.clock_advanced_at = time.monotonic()  # the stall bound counts from the first sample
         return mon.origin_ns
+
+    def _check_lockstep(self, started: bool) -> None:
+        """Lockstep: one experiment per record. :class:`ForeignSourceError` when a publisher other than the
+        bench's plant is on its ``/joint_states`` or ``/clock`` (the graph's count, or a /clock value the plant
+        cannot have sent): the bag is marked (a ``foreign_publisher`` record on ``/smc_run/faults``) and the run
+        stops. ``started`` (after the origin): ExperimentError when the sim time stood still for
+        ``LOCKSTEP_STALL_S``. A /clock value found before the graph shows its publisher is given
+        ``FOREIGN_NAME_WAIT_S`` to be named (a node that died of it is not named as the cause)."""
+        if not self.spec.lockstep:
+            return
+        mon = self._mon()
+        found = mon.foreign_publishers()
+        if not found and mon.clock_evidence:  # the run fails: first a moment for the graph to name the publisher
+            while not found and time.monotonic() - mon.clock_evidence_at < FOREIGN_NAME_WAIT_S:
+                mon.spin(0.05)
+                found = mon.foreign_publishers()
+            found = found or [f"a publisher the graph did not show ({mon.clock_evidence}) on {mon.clock_topic}"]
+        if found:
+            self._stop_foreign(found, mon.clock_max_ns)
+        stood_s = time.monotonic() - mon.clock_advanced_at
+        if started and stood_s > LOCKSTEP_STALL_S:
+            raise ExperimentError(f"lockstep: sim time stood still at {mon.clock_max_ns * 1e-9:.3f} s for "
+                                  f"{stood_s:.0f} s of wall time (the plant advanced no further; its log says "
+                                  f"why: {self.run_dir / 'logs'})")
+
+    def _stop_foreign(self, found: list[str], t_found_ns: int) -> None:
+        mon = self._mon()
+        self.foreign = "; ".join(found)
+        t_exp_s = ((t_found_ns - mon.origin_ns) * 1.0e-9 if mon.origin_ns is not None and t_found_ns
+                   else math.nan)
+        mon.publish_fault({"action": FOREIGN_PUBLISHER, "phase": "detected", "publishers": found,
+                           "t_exp_s": t_exp_s, "sim_ns": t_found_ns, "wall_ns": time.time_ns()})
+        # the recorder takes the mark (transient local) before the nodes stop, also when it was not subscribed yet
+        faults_topic = mon.topic(fault_mod.FAULTS_TOPIC)
+        deadline = time.monotonic() + 5.0
+        while self.spec.record and time.monotonic() < deadline and topics.RECORDER_NODE not in {
+                i.node_name for i in mon.node.get_subscriptions_info_by_topic(faults_topic)
+                if i.node_namespace == mon.namespace}:
+            mon.spin(0.05)
+        mon.spin(0.3)
+        when = "before the start" if mon.origin_ns is None else f"at t = {t_exp_s:.3f} s"
+        raise ForeignSourceError(f"lockstep: foreign publisher {self.foreign}: one experiment per record, so the "
+                                 f"run stopped {when} (the bag is marked on {mon.topic(fault_mod.FAULTS_TOPIC)})")
 
     def _check_not_doubled(self, mon: _Monitor) -> None:
         """OccupiedError if an experiment node's name appears twice in the namespace: another experiment that
@@ -843,6 +983,7 @@ class Experiment:
             left = t_s - now
             if left <= 0.0:
                 return
+            self._check_lockstep(started=True)
             self.check_alive()
             next_fault = self._due[0][0] - now if self._due else math.inf
             mon.spin(max(0.0, min(left, 0.1, next_fault)))
@@ -902,6 +1043,7 @@ class Experiment:
         end_ns = LOCKSTEP_START_NS + steps * self._period_ns()
         deadline = time.monotonic() + timeout_s
         while mon.now_ns() < end_ns:
+            self._check_lockstep(started=True)
             self.check_alive()
             if time.monotonic() > deadline:
                 raise ExperimentError(f"lockstep: sim time {mon.now_ns()} ns did not reach {end_ns} ns within "
@@ -915,6 +1057,7 @@ class Experiment:
             mon.spin(0.5)
             if mon.previews_seen == seen or time.monotonic() > quiet_deadline:
                 break
+        self._check_lockstep(started=True)
 
     def _period_ns(self) -> int:
         return lockstep_period_ns(self.params)
