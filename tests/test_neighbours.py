@@ -3,13 +3,13 @@
 ``smc run`` as a user types it (composed, the default environment: ``SMC_DDS_TRANSPORT`` unset), while a
 neighbour process sets ``super_twisting.k1`` on the controller as fast as each request is answered, and another
 tool joins, reads ``/joint_states`` for 0.6 s and is SIGKILLed, every second. Over Fast DDS shared memory a
-reader killed while holding its port's lock stalls every process writing to it for 0.33 to 1 s (docs/safety.md), which trips
-the plant's 50 ms watchdog: the project's processes therefore use loopback UDP unless told ``shm``.
+reader killed while holding its port's lock stalls every process writing to it for 0.33 to 1 s
+(docs/safety.md), which trips the plant's 50 ms watchdog: the project's processes therefore use loopback UDP
+unless told ``shm``.
 
-What must hold, read from the bag: no watchdog trip and no period of the plant's clock left silently (ticks
-missed are counted); every parameter set was answered and accepted and lands in the bag as a parameter event;
-and the bench process maps no Fast DDS shared memory (the cause, checked directly: with shared memory in use the
-stalls come by chance, the mapping always).
+What must hold, read from the bag: no watchdog trip; every parameter set was answered and accepted and lands in
+the bag as a parameter event; and the bench process maps no Fast DDS shared memory (the cause, checked
+directly: with shared memory in use the stalls come by chance, the mapping always).
 """
 
 from __future__ import annotations
