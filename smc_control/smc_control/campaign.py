@@ -41,9 +41,11 @@ from typing import Any
 
 import numpy as np
 
+from smc_control.batch import check_batch_memory
 from smc_control.cli_util import ArgumentParser, UsageError
 from smc_control.executor import DEFAULT_BATCH, Executor, Outcome, Progress
 from smc_control.laws import law_class
+from smc_control.limits import check_limit
 from smc_control.sampling import Distribution, parse_vary, read_expression, sample
 from smc_control.sim_cmd import TABLE_KEYS, add_scenario_arguments, batch_axis, scenario_from_args
 from smc_control.simulator import Scenario
@@ -138,6 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "[v1,v2,...]")
     p.add_argument("--spec", action="append", default=[], metavar="METRIC<=LIMIT",
                    help="a specification each scenario is checked against (repeatable)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the campaign of --out DIR (same arguments): its finished scenarios are kept")
     add_executor_arguments(p)
     return p
 
@@ -182,7 +186,7 @@ def check_draws(sc: Scenario, dists: Sequence[tuple[str, Distribution]], values:
 def run_on_executor(ns: argparse.Namespace, sc: Scenario, values: dict[str, np.ndarray], label: str) -> Outcome:
     """The scenarios on the executor ``ns`` describes, with a progress bar on stderr."""
     n = len(next(iter(values.values())))
-    with Executor(ns.scheduler, ns.workers) as ex:
+    with Executor(ns.scheduler, ns.workers, label=label) as ex:
         progress = Progress(n, label, enabled=not ns.no_progress)
         outcome = ex.run(sc, values, batch_size=ns.batch_size, seed=ns.seed, on_progress=progress.update)
         progress.stop()
@@ -334,59 +338,190 @@ def _print_summary(summary: dict[str, Any], out: Path) -> None:
     print(f"  written: {out}/scenarios.csv, summary.json, {', '.join(summary['figures'])}")
 
 
+RECORD = "campaign.json"
+"""The arguments a campaign ran with, in its output folder: what ``--resume`` checks."""
+NOT_RECORDED = ("out", "resume", "json", "no_progress", "scheduler", "workers")
+"""Options that do not change the scenarios or their results (where they run, what is printed)."""
+
+
+def recorded_arguments(ns: argparse.Namespace) -> dict[str, Any]:
+    """The arguments that fix a campaign's scenarios and results (as JSON reads them back)."""
+    args = {k: v for k, v in sorted(vars(ns).items()) if k not in NOT_RECORDED}
+    return dict(json.loads(json.dumps(args, default=str)))
+
+
+def check_on_dummy_row(specs: Sequence[Spec], objective: Any = None) -> None:
+    """Each spec (and ``objective``, an :class:`smc_control.tune.Objective`) evaluated once on a row of every
+    metric a run produces (value 1): an expression that fails there (``1/0``, an unknown name) is refused before
+    any scenario runs, naming it and the error."""
+    row = {k: np.ones(1) for k in METRICS}
+    for spec in specs:
+        try:
+            spec.holds(row[spec.metric])
+        except Exception as err:
+            raise ParameterError(f"--spec {spec.text!r}: {type(err).__name__}: {err}") from None
+    if objective is not None:
+        try:
+            objective.evaluate(row)
+        except Exception as err:
+            raise ParameterError(f"--objective {objective.text!r}: {type(err).__name__}: {err}") from None
+
+
+class Journal:
+    """``scenarios.csv`` written batch by batch as they finish (appended, flushed): a campaign holds its metrics
+    as arrays (what the summary needs), never the batches' rows, and a campaign that dies keeps the batches done.
+    :meth:`finish` rewrites it in index order."""
+
+    def __init__(self, path: Path, values: dict[str, np.ndarray], specs: Sequence[Spec], append: bool) -> None:
+        self.path, self.values, self.specs = path, values, specs
+        n = len(next(iter(values.values())))
+        self.table = {k: np.full(n, math.nan) for k in METRICS}
+        self.done = np.zeros(n, dtype=bool)
+        self.header = ["index", *values, *METRICS, "pass"]
+        self.fh: Any = None
+        self.append = append
+
+    def load(self) -> int:
+        """Read the rows of an earlier run of the same campaign (``--resume``); returns how many. A last line cut
+        short (the campaign killed while writing it) is dropped, and so is the file's tail after it."""
+        text = self.path.read_text() if self.path.exists() else ""
+        if text and not text.endswith("\n"):
+            text = text[:text.rfind("\n") + 1]
+            self.path.write_text(text)
+        lines = list(csv.reader(text.splitlines()))
+        if not lines:
+            raise ParameterError(f"--resume: {self.path} holds no scenarios")
+        if lines[0] != self.header:
+            raise ParameterError(f"--resume: {self.path} has other columns than this campaign's")
+        names = list(self.values)
+        for row in lines[1:]:
+            i = int(row[0])
+            if not 0 <= i < self.done.size or any(row[1 + j] != repr(float(self.values[n][i]))
+                                                  for j, n in enumerate(names)):
+                raise ParameterError(f"--resume: row {i} of {self.path} is not this campaign's scenario {i}")
+            for j, k in enumerate(METRICS):
+                cell = row[1 + len(names) + j]
+                self.table[k][i] = float(cell) if cell else math.nan
+            self.done[i] = True
+        return int(self.done.sum())
+
+    def open(self) -> None:
+        self.fh = self.path.open("a" if self.append else "w", newline="")
+        self.writer = csv.writer(self.fh)
+        if not self.append:
+            self.writer.writerow(self.header)
+            self.fh.flush()
+
+    def add(self, lo: int, rows: Sequence[dict[str, Any]]) -> None:
+        """A finished batch: scenarios ``lo``, ``lo + 1``... into the table and the file."""
+        idx = np.arange(lo, lo + len(rows))
+        for k in METRICS:
+            self.table[k][idx] = [math.nan if m.get(k) is None else float(m[k]) for m in rows]
+        self.done[idx] = True
+        passed = passes_all(self.specs, {k: v[idx] for k, v in self.table.items()})
+        for j, i in enumerate(idx):
+            self.writer.writerow([int(i), *(repr(float(v[i])) for v in self.values.values()),
+                                  *("" if not math.isfinite(self.table[k][i]) else repr(float(self.table[k][i]))
+                                    for k in METRICS), "" if passed is None else int(passed[j])])
+        self.fh.flush()
+
+    def finish(self) -> np.ndarray | None:
+        """Close the file and write it again in index order (each scenario once); returns the pass column."""
+        if self.fh is not None:
+            self.fh.close()
+            self.fh = None
+        passed = passes_all(self.specs, self.table)
+        write_scenarios_csv(self.path, self.values, self.table, passed, self.done)
+        return passed
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     try:
         ns = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+        recorded = recorded_arguments(ns)
         if ns.scenarios < 1:
             raise UsageError(f"--scenarios {ns.scenarios}: must be at least 1")
+        check_limit("SMC_MAX_SCENARIOS", ns.scenarios, f"--scenarios {ns.scenarios}")
         if not ns.vary:
             raise UsageError("give at least one --vary NAME=DIST")
         check_executor_arguments(ns)
         sc = scenario_from_args(ns)
         dists = resolve_vary(ns, sc, ns.vary)
         specs = [parse_spec(s) for s in ns.spec]
+        check_on_dummy_row(specs)
+        check_batch_memory(sc, min(ns.batch_size, ns.scenarios), f"--batch-size {ns.batch_size}")
+        out = Path(ns.out)
+        if ns.resume:
+            record = out / RECORD
+            if not record.exists() or not (out / "scenarios.csv").exists():
+                raise UsageError(f"--resume: {out} holds no campaign ({RECORD} and scenarios.csv)")
+            before = json.loads(record.read_text())
+            differ = sorted(k for k in set(before) | set(recorded) if before.get(k) != recorded.get(k))
+            if differ:
+                raise UsageError(f"--resume: {out} was run with other arguments ({', '.join(differ)}): "
+                                 f"give the same ones, or another --out")
         values = sample(dists, ns.scenarios, ns.seed)
         check_draws(sc, dists, values)
-        out = Path(ns.out)
+        journal = Journal(out / "scenarios.csv", values, specs, append=ns.resume)
+        kept = journal.load() if ns.resume else 0
         out.mkdir(parents=True, exist_ok=True)
+        (out / RECORD).write_text(json.dumps(recorded, indent=2) + "\n")
     except (ParameterError, UsageError, ValueError, OSError) as err:
         print(f"smc campaign: {err}", file=sys.stderr)
         return 2
+    batches = range(0, ns.scenarios, ns.batch_size)
+    skip = {b for b, lo in enumerate(batches) if journal.done[lo:lo + ns.batch_size].all()}
+    error: str | None = None
+    code = 0
+    outcome: Outcome | None = None
+    journal.open()
     try:
-        outcome = run_on_executor(ns, sc, values, "smc campaign")
+        with Executor(ns.scheduler, ns.workers, label="smc campaign") as ex:
+            progress = Progress(ns.scenarios, "smc campaign", enabled=not ns.no_progress)
+            first = int(journal.done.sum())
+            outcome = ex.run(sc, values, batch_size=ns.batch_size, seed=ns.seed, skip=skip, on_batch=journal.add,
+                             on_progress=lambda d: progress.update(first + d))
+            progress.stop()
     except KeyboardInterrupt:
-        print("smc campaign: interrupted before any scenario ran; nothing written", file=sys.stderr)
-        return INTERRUPTED
-    except ConnectionError as err:
-        print(f"smc campaign: {err}", file=sys.stderr)
-        return 2
-    except ParameterError as err:
-        print(f"smc campaign: {err}", file=sys.stderr)
-        return 2
+        error, code = "interrupted before any scenario ran", INTERRUPTED
+    except (ConnectionError, ParameterError) as err:
+        error, code = str(err), 2
     except Exception as err:  # a worker's failure, reported in one line
-        print(f"smc campaign: a scenario batch failed: {type(err).__name__}: {err}", file=sys.stderr)
-        return 1
-    done = np.array([m is not None for m in outcome.metrics])
-    table = metric_table(outcome.metrics)
-    passed = passes_all(specs, table)
+        error, code = f"a scenario batch failed: {type(err).__name__}: {err}", 1
+    if outcome is not None and outcome.error is not None:
+        error, code = outcome.error, 1
+    interrupted = outcome is not None and outcome.interrupted
+    passed = journal.finish()
+    done = journal.done
+    if outcome is None:
+        if kept == 0 and not done.any():
+            (out / "scenarios.csv").unlink(missing_ok=True)
+        print(f"smc campaign: {error}" + (f"; {int(done.sum())} scenarios kept in {out}" if done.any() else ""),
+              file=sys.stderr)
+        return code
+    table = journal.table
     summary = summarize(values, table, specs, done)
-    write_scenarios_csv(out / "scenarios.csv", values, table, passed, done)
     summary["figures"] = [p.name for p in plot_campaign(out, values, table, passed, summary["influence"], done)]
     summary["campaign"] = {
         "plant": sc.plant, "law": sc.law, "trajectory": sc.trajectory, "scenarios": ns.scenarios,
-        "done": int(done.sum()), "complete": not outcome.interrupted, "seed": ns.seed, "batch_size": ns.batch_size,
+        "done": int(done.sum()), "complete": bool(done.all()), "resumed": kept, "run": outcome.done,
+        "seed": ns.seed, "batch_size": ns.batch_size,
         "vary": {a: d.text() for a, d in dists}, "fixed": {"plant": dict(sc.plant_params), "law": dict(sc.law_params),
                                                           "config": dict(sc.config), "model": dict(sc.model_params)},
         "executor": outcome.executor, "wall_s": outcome.wall_s,
-        "scenarios_per_s": int(done.sum()) / outcome.wall_s if outcome.wall_s > 0 else 0.0,
+        "scenarios_per_s": outcome.done / outcome.wall_s if outcome.wall_s > 0 else 0.0,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     if ns.json:
         print(json.dumps(summary, indent=2, default=str))
     else:
         _print_summary(summary, out)
-    if outcome.interrupted:
+    if error is not None:
+        print(f"smc campaign: {error}; {int(done.sum())} of {ns.scenarios} scenarios kept in {out} "
+              "(--resume continues)", file=sys.stderr)
+        return code
+    if interrupted:
         print(f"smc campaign: interrupted; {int(done.sum())} of {ns.scenarios} scenarios kept in {out}",
               file=sys.stderr)
         return INTERRUPTED

@@ -19,6 +19,7 @@ returns what is done (:attr:`Outcome.interrupted`); the caller writes it and exi
 from __future__ import annotations
 
 import contextlib
+import itertools
 import logging
 import math
 import os
@@ -26,7 +27,8 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Collection, Iterator, Mapping
+from concurrent.futures import CancelledError
 from dataclasses import dataclass, replace
 from typing import Any, TextIO
 
@@ -42,9 +44,24 @@ array simulator (its per-period overhead dominates), and 250 scenarios of the 12
 about 100 MB of traces on a worker."""
 
 
+IN_FLIGHT = 64
+"""Batches on the cluster at once (more are submitted as these finish)."""
+POLL_S = 0.2
+NO_WORKER_S = 60.0
+"""Seconds without any worker (a nanny restarting one takes a few) before a run gives up."""
+RESULT_TIMEOUT_S = 120.0
+
+
 def core_count() -> int:
     """The cores this process may run on."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def _quiet_distributed() -> None:
+    """distributed's loggers (each has its level from dask's config) kept to critical errors."""
+    for name in ["distributed", *logging.root.manager.loggerDict]:
+        if name.startswith("distributed"):
+            logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
 @contextlib.contextmanager
@@ -75,17 +92,17 @@ def run_scenario_batch(base: Scenario, values: Mapping[str, np.ndarray]) -> list
 
 @dataclass
 class Outcome:
-    """What :meth:`Executor.run` got: ``metrics[i]`` for scenario i (None if not run), and whether Ctrl-C
-    stopped it."""
+    """What :meth:`Executor.run` got: ``metrics[i]`` for scenario i (None if not run, or handed to ``on_batch``
+    instead of kept), how many scenarios were done, whether Ctrl-C stopped it, and ``error``: one line when the
+    cluster failed it (the scheduler lost, a batch whose workers kept dying, no progress for
+    ``SMC_STALL_TIMEOUT_S``)."""
 
     metrics: list[dict[str, Any] | None]
     interrupted: bool
     wall_s: float
     executor: str
-
-    @property
-    def done(self) -> int:
-        return sum(m is not None for m in self.metrics)
+    done: int = 0
+    error: str | None = None
 
 
 class Progress:
@@ -127,12 +144,13 @@ class Progress:
 class Executor:
     """A Dask client on a local cluster (default) or on ``scheduler``; a context manager."""
 
-    def __init__(self, scheduler: str | None = None, workers: int | None = None) -> None:
+    def __init__(self, scheduler: str | None = None, workers: int | None = None, label: str = "smc") -> None:
         if workers is not None and workers < 1:
             raise ValueError(f"workers = {workers}: must be at least 1")
         if scheduler is not None and workers is not None:
             raise ValueError("--workers is for the local cluster; a --scheduler's cluster has its own workers")
         self.scheduler = scheduler
+        self.label = label
         self.n_workers = workers or core_count()
         self.client: Any = None
         self.cluster: Any = None
@@ -144,6 +162,9 @@ class Executor:
         # distributed.utils.sync's cancel, logged by tornado with a traceback); what went wrong with the work itself
         # reaches this process through its futures, so tornado's application log is kept to critical errors
         logging.getLogger("tornado.application").setLevel(logging.CRITICAL)
+        # a lost scheduler or worker is what the run reports, in one line (Outcome.error, the lost-worker note):
+        # distributed's own log of it (tracebacks of the closed comms, the reconnection attempts) is not printed
+        _quiet_distributed()
 
         if self.scheduler is None:
             # the worker processes inherit an ignored SIGINT: Ctrl-C (sent to the whole process group) is for
@@ -161,6 +182,7 @@ class Executor:
                 self.client = Client(self.scheduler, timeout="10s")
             except (OSError, TimeoutError, ValueError) as err:
                 raise ConnectionError(f"cannot reach the Dask scheduler {self.scheduler}: {err}") from None
+        _quiet_distributed()
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -182,39 +204,106 @@ class Executor:
         return f"{where} ({workers} workers)"
 
     def run(self, base: Scenario, values: Mapping[str, np.ndarray], *, batch_size: int = DEFAULT_BATCH,
-            seed: int = 0, on_progress: Callable[[int], None] | None = None) -> Outcome:
-        """Every scenario of ``values`` (name -> (N,) array), in batches; see the module docstring."""
-        from distributed import as_completed
+            seed: int = 0, on_progress: Callable[[int], None] | None = None,
+            on_batch: Callable[[int, list[dict[str, Any]]], None] | None = None,
+            skip: Collection[int] = (), stall_timeout_s: float | None = None) -> Outcome:
+        """Every scenario of ``values`` (name -> (N,) array), in batches; see the module docstring.
+
+        ``on_batch(lo, rows)``: each finished batch (its first scenario's index and its rows), as it finishes; the
+        rows are then not kept in :attr:`Outcome.metrics` (a campaign streams them to its file). ``skip``: batch
+        indices not to run (done before: ``--resume``). At most :data:`IN_FLIGHT` batches are on the cluster at
+        once, so the client's memory does not grow with the scenario count. A worker that dies has its batch
+        rescheduled by the scheduler (on the other workers, or on the one its nanny restarts); a lost worker is
+        told on stderr in one line. No batch finished for ``stall_timeout_s`` (default ``SMC_STALL_TIMEOUT_S``), no
+        worker for :data:`NO_WORKER_S`, the scheduler lost, or a batch whose workers died
+        ``distributed.scheduler.allowed-failures`` times: the run stops with :attr:`Outcome.error` set (the
+        batches done are kept)."""
+        from distributed.scheduler import KilledWorker
+
+        from smc_control.limits import limit
 
         if batch_size < 1:
             raise ValueError(f"batch size {batch_size}: must be at least 1")
+        stall = limit("SMC_STALL_TIMEOUT_S") if stall_timeout_s is None else stall_timeout_s
         arrays = {k: np.asarray(v, dtype=float) for k, v in values.items()}
         n = len(next(iter(arrays.values())))
-        metrics: list[dict[str, Any] | None] = [None] * n
-        starts = list(range(0, n, batch_size))
+        metrics: list[dict[str, Any] | None] = [None] * (0 if on_batch is not None else n)
+        skipped = set(skip)
+        todo = [(i, lo) for i, lo in enumerate(range(0, n, batch_size)) if i not in skipped]
         t0 = time.perf_counter()
-        futures = {}
-        for i, lo in enumerate(starts):
+        where = self.describe()
+        active: dict[Any, tuple[int, int]] = {}
+        done = 0
+        stamp = f"{time.time_ns()}"
+
+        def submit(i: int, lo: int) -> None:
             chunk = {k: v[lo:lo + batch_size] for k, v in arrays.items()}
             task = replace(base, seed=batch_seed(seed, i))
-            fut = self.client.submit(run_scenario_batch, task, chunk, key=f"scenarios-{seed}-{i}-{n}-{time.time_ns()}",
+            fut = self.client.submit(run_scenario_batch, task, chunk, key=f"scenarios-{seed}-{i}-{n}-{stamp}",
                                      pure=False)
-            futures[fut] = lo
-        done = 0
-        where = self.describe()
-        pending = as_completed(list(futures))
+            active[fut] = (i, lo)
+
+        def outcome(error: str | None = None, interrupted: bool = False) -> Outcome:
+            if active:
+                with contextlib.suppress(Exception):
+                    self.client.cancel(list(active))
+            return Outcome(metrics, interrupted, time.perf_counter() - t0, where, done, error)
+
+        queue = iter(todo)
+        last_progress = time.monotonic()
+        no_worker_since: float | None = None
+        workers_seen = self._worker_count()
         try:
-            for fut in pending:
-                lo = futures[fut]
-                rows = fut.result()
-                metrics[lo:lo + len(rows)] = rows
-                done += len(rows)
-                if on_progress is not None:
-                    on_progress(done)
+            for i, lo in itertools.islice(queue, IN_FLIGHT):
+                submit(i, lo)
+            while active:
+                finished = [f for f in active if f.status != "pending"]
+                if not finished:
+                    time.sleep(POLL_S)
+                    now = time.monotonic()
+                    if self.client.status not in ("running", "newly-created"):
+                        return outcome(f"lost the Dask scheduler (client {self.client.status})")
+                    count = self._worker_count()
+                    if count < workers_seen:
+                        print(f"{self.label}: {workers_seen - count} Dask worker(s) lost; their batches are "
+                              "rescheduled", file=sys.stderr, flush=True)
+                    workers_seen = count
+                    no_worker_since = None if count else (no_worker_since or now)
+                    if no_worker_since is not None and now - no_worker_since > NO_WORKER_S:
+                        return outcome(f"no Dask worker for {NO_WORKER_S:.0f} s")
+                    if now - last_progress > stall:
+                        return outcome(f"no batch finished for {stall:.0f} s (SMC_STALL_TIMEOUT_S)")
+                    continue
+                for fut in finished:
+                    i, lo = active.pop(fut)
+                    try:
+                        rows = fut.result(timeout=RESULT_TIMEOUT_S)
+                    except KilledWorker as err:
+                        return outcome(f"batch {i} killed every worker that ran it ({err.__class__.__name__})")
+                    except CancelledError as err:
+                        return outcome(f"lost the Dask scheduler (batch {i} cancelled: {err})")
+                    except (OSError, TimeoutError) as err:
+                        return outcome(f"lost the Dask scheduler ({type(err).__name__}: {err})")
+                    if on_batch is not None:
+                        on_batch(lo, rows)
+                    else:
+                        metrics[lo:lo + len(rows)] = rows
+                    done += len(rows)
+                    last_progress = time.monotonic()
+                    if on_progress is not None:
+                        on_progress(done)
+                    nxt = next(queue, None)
+                    if nxt is not None:
+                        submit(*nxt)
         except KeyboardInterrupt:
-            self.client.cancel(list(futures))
-            return Outcome(metrics, True, time.perf_counter() - t0, where)
+            return outcome(interrupted=True)
         except BaseException:  # a batch failed (a refused parameter...): the others are not wanted
-            self.client.cancel(list(futures))
+            outcome()
             raise
-        return Outcome(metrics, False, time.perf_counter() - t0, where)
+        return outcome()
+
+    def _worker_count(self) -> int:
+        try:
+            return len(self.client.scheduler_info().get("workers", {}))
+        except Exception:  # the scheduler gone: the client's status tells it
+            return 0

@@ -324,9 +324,10 @@ def _labels(sc: Scenario, command_unit: str) -> dict[str, Any]:
 
 def _main_grid(ns: argparse.Namespace, sc: Scenario, axes: dict[str, list[float]]) -> int:
     """``smc sim --grid ...``: the batch, one row or JSON object per scenario."""
-    from smc_control.batch import grid, run_batch
+    from smc_control.batch import check_batch_memory, grid, grid_size, run_batch
 
-    values = grid(axes)
+    values = grid(axes, "--grid")  # refused before the product is built: more than SMC_MAX_GRID scenarios
+    check_batch_memory(sc, grid_size(axes), "--grid")
     t0 = time.perf_counter()
     result, metrics = run_batch(sc, values, workers=ns.workers)
     wall = time.perf_counter() - t0

@@ -55,6 +55,7 @@ from smc_control.campaign import (
     add_executor_arguments,
     check_draws,
     check_executor_arguments,
+    check_on_dummy_row,
     metric_table,
     parse_spec,
     resolve_vary,
@@ -64,6 +65,7 @@ from smc_control.executor import Executor, Progress
 from smc_control.gains import DisturbanceBounds, check_gains
 from smc_control.laws import law_class
 from smc_control.laws.base import ControllerConfig
+from smc_control.limits import check_limit
 from smc_control.sampling import Distribution, parse_distribution, read_expression, sample
 from smc_control.scenario import law_defaults
 from smc_control.sim_cmd import add_scenario_arguments, scenario_from_args
@@ -288,6 +290,10 @@ def _optuna_distribution(dist: Distribution) -> Any:
     return optuna.distributions.FloatDistribution(dist.args[0], dist.args[1], log=dist.kind == "loguniform")
 
 
+class ClusterError(RuntimeError):
+    """The cluster failed a trial (the scheduler lost, no progress...): one line."""
+
+
 @dataclass
 class TrialRecord:
     number: int
@@ -329,6 +335,8 @@ class Tuner:
         m = len(next(iter(self.scenarios.values())))
         values = {**self.scenarios, **{f"law.{k}": np.full(m, float(v)) for k, v in gains.items()}}
         outcome = ex.run(self.sc, values, batch_size=self.ns.batch_size, seed=self.ns.seed)
+        if outcome.error is not None:
+            raise ClusterError(outcome.error)
         if outcome.interrupted:
             return math.inf, math.inf, 1.0, True
         table = metric_table(outcome.metrics)
@@ -352,7 +360,7 @@ class Tuner:
                for (k, v), d in zip(start.items(), self.space.values(), strict=True)):
             study.enqueue_trial(start)
         simulated = 0
-        with Executor(self.ns.scheduler, self.ns.workers) as ex:
+        with Executor(self.ns.scheduler, self.ns.workers, label="smc tune") as ex:
             self.executor = ex.describe()
             progress = Progress(self.ns.budget, "smc tune", enabled=not self.ns.no_progress)
             while simulated < self.ns.budget and len(self.records) < MAX_ASKS_PER_TRIAL * self.ns.budget:
@@ -463,6 +471,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise UsageError("--vary: the law's gains are what smc tune searches (--search), not scenario axes")
         objective = parse_objective(ns.objective)
         specs = [parse_spec(s) for s in ns.spec]
+        check_on_dummy_row(specs, objective)
         space = search_space(sc, ns.search)
         if ns.bounds is not None:
             bounds: DisturbanceBounds | None = _parse_bounds(ns.bounds)
@@ -471,6 +480,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             bounds = DisturbanceBounds(default_bound(sc.law, shipped, law_class(sc.law).params_type), 1.0, 1.0)
         else:
             bounds = None
+        corners = 2 ** sum(d.kind != "normal" for _, d in dists) if ns.corners else 0
+        total = ns.robust + corners
+        check_limit("SMC_MAX_SCENARIOS", total, f"--robust {ns.robust}" + (f" with {corners} corners" * bool(corners)))
+        from smc_control.batch import check_batch_memory
+
+        check_batch_memory(sc, min(ns.batch_size, total), f"--batch-size {ns.batch_size}")
         scenarios = robust_scenarios(dists, ns.robust, ns.seed, ns.corners)
         check_draws(sc, dists, scenarios)
         out = Path(ns.out)
@@ -486,6 +501,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ConnectionError, ParameterError) as err:
         print(f"smc tune: {err}", file=sys.stderr)
         return 2
+    except ClusterError as err:
+        print(f"smc tune: {err}", file=sys.stderr)
+        return 1
     except Exception as err:  # a worker's failure, in one line
         print(f"smc tune: a scenario batch failed: {type(err).__name__}: {err}", file=sys.stderr)
         return 1
