@@ -252,27 +252,30 @@ class Executor:
         queue = iter(todo)
         last_progress = time.monotonic()
         no_worker_since: float | None = None
-        workers_seen = self._worker_count()
+        workers_seen = self._workers()
+        checked = time.monotonic()
         try:
             for i, lo in itertools.islice(queue, IN_FLIGHT):
                 submit(i, lo)
             while active:
                 finished = [f for f in active if f.status != "pending"]
-                if not finished:
-                    time.sleep(POLL_S)
-                    now = time.monotonic()
+                now = time.monotonic()
+                if now - checked >= POLL_S:  # the cluster's health, a few times a second
+                    checked = now
                     if self.client.status not in ("running", "newly-created"):
                         return outcome(f"lost the Dask scheduler (client {self.client.status})")
-                    count = self._worker_count()
-                    if count < workers_seen:
-                        print(f"{self.label}: {workers_seen - count} Dask worker(s) lost; their batches are "
-                              "rescheduled", file=sys.stderr, flush=True)
-                    workers_seen = count
-                    no_worker_since = None if count else (no_worker_since or now)
+                    current = self._workers()
+                    if lost := workers_seen - current:
+                        print(f"{self.label}: {len(lost)} Dask worker(s) lost; their batches are rescheduled",
+                              file=sys.stderr, flush=True)
+                    workers_seen = current
+                    no_worker_since = None if current else (no_worker_since or now)
                     if no_worker_since is not None and now - no_worker_since > NO_WORKER_S:
                         return outcome(f"no Dask worker for {NO_WORKER_S:.0f} s")
                     if now - last_progress > stall:
                         return outcome(f"no batch finished for {stall:.0f} s (SMC_STALL_TIMEOUT_S)")
+                if not finished:
+                    time.sleep(POLL_S / 4)
                     continue
                 for fut in finished:
                     i, lo = active.pop(fut)
@@ -302,8 +305,9 @@ class Executor:
             raise
         return outcome()
 
-    def _worker_count(self) -> int:
+    def _workers(self) -> set[str]:
+        """The addresses of the cluster's workers (a worker its nanny restarted has a new one)."""
         try:
-            return len(self.client.scheduler_info().get("workers", {}))
+            return set(self.client.scheduler_info(n_workers=-1).get("workers", {}))
         except Exception:  # the scheduler gone: the client's status tells it
-            return 0
+            return set()
