@@ -1,11 +1,11 @@
-"""Issue 11's case table, re-run on this commit: each adversarial case against real processes, one figure each.
+"""The fault table: each adversarial case against real processes, one figure each, on this commit.
 
     .venv/bin/python bench/fault_cases.py [--domain-id N] [--only 1,4,7] [--out DIR]
 
 A benchmark, not a test: it asserts nothing; it prints the markdown table ``| case | what happened | figure |``
 (also written to ``DIR/table.md``). Each case starts the processes with the project's own commands (``smc run``,
 ``smc analyze``, ``smc bag repair``, the nodes' modules), does the attack and reads its figure from the exit code,
-the printed line or the bag (the project's bag reader). Cases (issue 11's "What failed" list):
+the printed line or the bag (the project's bag reader). Cases:
 
 1. SIGTERM to ``smc run``; 2. SIGHUP; 3. SIGKILL (nodes gone, ``smc bag repair``); 4. ``--fault`` stop, restart
 and kill (``smc analyze --json``); 5. stale commands after two stalls; 6. two command sources (+3 V and -3 V at
@@ -14,7 +14,12 @@ and kill (``smc analyze --json``); 5. stale commands after two stalls; 6. two co
 existing or unwritable ``--bag``; 11. ``smc bag repair`` on a truncated bag and on a garbage metadata.yaml, ``smc
 analyze`` on counts that disagree; 12. params-file errors and a recorder's misspelt key; 13. what anyone on the
 domain can set (12 V, a 60 s watchdog) and what ``lock_safety`` makes read-only; 14. the law's period bound in the
-docs against the code, and ``smc analyze --trajectory egr_step`` on an ``egr_benchmark`` bag.
+docs against the code, and ``smc analyze --trajectory egr_step`` on an ``egr_benchmark`` bag; 15. the controller's
+``output_limit`` read back from the bag; 16 to 18. a default run beside a parameter flood, tools killed beside it,
+and busy neighbours (``bench/neighbours.py``), each beside the same run without; 19 to 22. a foreign
+``/joint_states`` or ``/clock`` in a lockstep run, a 10^5-element ``JointState`` flood beside a composed run
+(``bench/fault_cases_lockstep.py``); 23 to 27. the offline tools' limits, an objective that fails, a Dask worker
+and scheduler killed mid-campaign and ``--resume`` (``bench/fault_cases_offline.py``).
 
 Every process runs in ``--domain-id`` (default: ``ROS_DOMAIN_ID``, else 141), discovery on localhost. The
 machine's load average is printed before and after.
@@ -690,9 +695,82 @@ def case_14(ctx: Ctx) -> list[Row]:
     return rows
 
 
+def case_15(ctx: Ctx) -> list[Row]:
+    """The controller's output_limit, read back from the bag's /controller/commands."""
+    from smc_control import bags
+    from smc_msgs_py import topics
+
+    rows: list[Row] = []
+    for law, extra, what in (
+            ("constant", ["--param", "controller.constant.u=12"], "constant 12 V, output_limit 3 V at start-up"),
+            ("super_twisting", [], "super-twisting on the benchmark, output_limit 3 V at start-up")):
+        d = ctx.dir(f"15_{law}")
+        done = run([*smc_run_cmd(ctx, d / "bag", 6.0, "--law", law, "--param", "controller.output_limit=3", *extra)],
+                   timeout=240)
+        try:
+            u = bags.read_float_arrays(d / "bag", topics.CONTROLLER_COMMANDS).data[:, 0]
+        except Exception as err:  # the row says why
+            rows.append(("15", what, f"exit {done.returncode}; bag unreadable: {err}"))
+            continue
+        above = int(np.count_nonzero(np.abs(u) > 3.0))
+        rows.append(("15", what, f"exit {done.returncode}; {u.size} commands, {u.min():.3f} to {u.max():.3f} V, "
+                                 f"{above} above 3 V, {np.mean(np.abs(u) == 3.0) * 100:.1f} % at the bound"))
+    return rows
+
+
+def _neighbour_case(ctx: Ctx, number: str, case: str, what: str) -> list[Row]:
+    """A 20 s default ``smc run`` beside one of bench/neighbours.py's neighbours (same minutes as a quiet run)."""
+    import neighbours
+
+    out = ctx.dir(f"{number}_{case}")
+    rows: list[Row] = []
+    for kind in ("quiet", case):
+        r = neighbours.one_run(kind, 20.0, None, ctx.domain, out, separate=False, clean_shm=False)
+        own = ", ".join(f"{k} {v:.0f}" if isinstance(v, float) else f"{k} {v}" for k, v in r.items()
+                        if k.startswith(("sets", "tools", "neighbour")))
+        fig = (f"exit {r['exit']}; {r['rate_hz']:.1f} Hz, {r['trips']} watchdog trips, longest period "
+               f"{r['max_period_ms']:.1f} ms, {r['stale_pct']:.2f} % without a fresh command; load {r['load']}"
+               if "error" not in r else f"exit {r['exit']}; {r['error']}")
+        rows.append((number, f"{what if kind != 'quiet' else 'the same run without it'}" + (f" ({own})" if own else ""),
+                     fig))
+    return rows
+
+
+def case_16(ctx: Ctx) -> list[Row]:
+    return _neighbour_case(ctx, "16", "params", "parameter sets on the controller as fast as answered")
+
+
+def case_17(ctx: Ctx) -> list[Row]:
+    return _neighbour_case(ctx, "17", "killed", "a tool reading /joint_states joins and is killed every second, "
+                                                "4 of 5 with SIGKILL")
+
+
+def case_18(ctx: Ctx) -> list[Row]:
+    return _neighbour_case(ctx, "18", "busy", "200 sets a second, 20 extra readers, malformed /joint_states at "
+                                              "500 Hz")
+
+
+def _imported(number: int, module: str, name: str) -> Callable[[Ctx], list[Row]]:
+    """A case of one of the companion modules (``case_NAME(domain, out)``), numbered in this table."""
+
+    def case(ctx: Ctx) -> list[Row]:
+        got = getattr(__import__(module), name)(ctx.domain, ctx.dir(f"{number}_{name}"))
+        return [(f"{number}: {c}", w, f) for c, w, f in got]
+
+    return case
+
+
 CASES: dict[int, Callable[[Ctx], list[Row]]] = {
     1: case_1, 2: case_2, 3: case_3, 4: case_4, 5: case_5, 6: case_6, 7: case_7, 8: case_8, 9: case_9,
-    10: case_10, 11: case_11, 12: case_12, 13: case_13, 14: case_14}
+    10: case_10, 11: case_11, 12: case_12, 13: case_13, 14: case_14, 15: case_15, 16: case_16, 17: case_17,
+    18: case_18}
+for _n, (_module, _name) in enumerate((
+        ("fault_cases_lockstep", "case_foreign_joint_states"), ("fault_cases_lockstep", "case_foreign_clock_0_1"),
+        ("fault_cases_lockstep", "case_foreign_clock_4e9"), ("fault_cases_lockstep", "case_big_joint_state"),
+        ("fault_cases_offline", "case_campaign_1e9"), ("fault_cases_offline", "case_grid_too_large"),
+        ("fault_cases_offline", "case_objective_div0"), ("fault_cases_offline", "case_worker_killed"),
+        ("fault_cases_offline", "case_scheduler_killed")), start=19):
+    CASES[_n] = _imported(_n, _module, _name)
 
 
 def main() -> int:
