@@ -1,16 +1,19 @@
-"""``SMC_DDS_TRANSPORT`` (smc_msgs_py.environment): the loopback-UDP choice, on its own and on real processes.
+"""``SMC_DDS_TRANSPORT`` (smc_msgs_py.environment): the loopback-UDP default, on its own and on real processes.
 
-Why it exists (docs/safety.md, "Killed processes and Fast DDS shared memory"): over Fast DDS's shared memory, a
+Why it exists (docs/safety.md, "The DDS transport"): over Fast DDS's shared memory, a
 killed reader can stall its writers' ``publish()`` for 0.3 to 1 s. The stall needs the kill to land while the
 reader holds its port's lock, so it cannot be produced on demand; ``bench/shm_stall.py`` counts it over many kills.
-What is tested here is the mechanism that avoids it: a process with ``udp`` maps no Fast DDS shared memory, binds
-its sockets to 127.0.0.1 only, and still talks with a process of the default environment; a fault experiment picks
-it for every process, and says so in its description.
+What is tested here is the mechanism that avoids it: a process with ``udp`` (the default) maps no Fast DDS shared
+memory, binds its sockets to 127.0.0.1 only, and still talks with a process of a plain ROS environment (shared
+memory and UDP); a node started as ``ros2 run`` starts it, from a plain ROS shell, does the same; a fault experiment
+picks it for every process, and says so in its description.
 """
 
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import time
 import xml.etree.ElementTree as ET
 from collections.abc import Iterator
@@ -180,3 +183,28 @@ def test_a_udp_plant_uses_no_shared_memory_binds_loopback_only_and_is_heard(
         assert set(addresses) == {"127.0.0.1"}
     else:  # the control: shm does map Fast DDS shared memory (the check can fail)
         assert shm
+
+
+def test_a_node_started_as_ros2_run_does_from_a_plain_ros_shell_uses_udp(
+        tmp_path: Path, fresh_domain_id: int, listener: tuple[object, list[int]]) -> None:
+    """The plant's installed executable (where ``ros2 run smc_plant_sim plant`` finds it), started with a plain ROS
+    shell's environment (LOCALHOST, no SMC_DDS_TRANSPORT, no profile): it applies the default itself."""
+    executor, heard = listener
+    exe = Path(sys.executable).parent.parent / "lib" / "smc_plant_sim" / "plant"
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("SMC_DDS_TRANSPORT", "FASTRTPS_DEFAULT_PROFILES_FILE", "SMC_START_GATE")}
+    env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(fresh_domain_id),
+               ROS_LOG_DIR=str(tmp_path / "log"))
+    proc = subprocess.Popen([str(exe)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60.0
+        while heard[0] < 50 and time.monotonic() < deadline and proc.poll() is None:
+            executor.spin_once(timeout_sec=0.05)  # type: ignore[attr-defined]
+        assert heard[0] >= 50, f"heard {heard[0]} joint_states from the plant started as ros2 run does"
+        shm, addresses = _shm_maps(proc.pid), _udp_local_addresses(proc.pid)
+    finally:
+        proc.terminate()
+        proc.wait(30)
+    print(f"ros2 run plant: shared memory {sorted(shm)}; UDP sockets on {addresses}")
+    assert not shm
+    assert addresses and set(addresses) == {"127.0.0.1"}
