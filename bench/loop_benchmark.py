@@ -20,7 +20,7 @@ A benchmark, not a test: it prints figures and the machine's load average; nothi
 ``--lockstep`` runs the deterministic mode instead and reports its speed against real time. ``--composed`` runs
 every node in one process (``smc run --composed``); ``--both`` runs the separate form, then the composed one.
 
-``--headroom`` runs issue 15's whole set in one invocation, each form after the other: the floor (both forms),
+``--headroom`` runs the whole set of loop targets in one invocation, each form after the other: the floor (both forms),
 separate, composed, composed lockstep and composed with one busy process per core; then each target against its
 figure (docs/timing.md).
 
@@ -214,7 +214,7 @@ def _targets(done: dict[tuple[bool, bool, bool], dict[str, Any]]) -> None:
         ("composed, one busy process per core: rate within 1 %", f"{loaded['plant_rate_hz']:.1f} Hz",
          abs(loaded["plant_rate_hz"] - 1000.0) <= 10.0),
     ]
-    print("targets (issue 15):")
+    print("targets:")
     for what, figure, ok in rows:
         print(f"  {what:56s} {figure:>14s}  {'met' if ok else 'MISSED'}")
 

@@ -1,4 +1,4 @@
-"""The fixed costs of one ``smc run`` (issue 13), each against the way before, in the same run:
+"""The fixed costs of one ``smc run``, each against the way before, in the same run:
 
 * the start gate: the node processes importing during the graph watch, against starting them after it
   (``ExperimentSpec.gated_start=False``, the order before);

@@ -10,7 +10,7 @@ whole call (building, simulating, metrics), warm (a batch of two short scenarios
 loop's compile is paid before). ``--workers`` fixes the number of numba threads (default:
 one per core). ``--cold``: ``smc sim`` (the same run, as a user types it) in a new process with an empty
 numba cache, compile included. ``--peer-python``: OpenSMC's loop (bench/opensmc_peer.py) timed in the same
-bench run by that interpreter. Targets (issue 13): >= 1000 sim-s per wall-s warm, cold ``smc sim`` within
+bench run by that interpreter. Targets: >= 1000 sim-s per wall-s warm, cold ``smc sim`` within
 10 s, >= 8000 in aggregate for a batch of 4096 on 2 cores. Prints the machine's load average beside the
 figures.
 """

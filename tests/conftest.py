@@ -143,7 +143,7 @@ SHARED_RUN_K2 = 15000.0
 @pytest.fixture(scope="session")
 def shared_smc_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """One ``smc run`` shared by the tests that each check one thing any such run must do, in their own modules
-    (one run instead of three, issue 13): ``smc run --separate`` of the EGR benchmark with super-twisting on S2,
+    (one run instead of three): ``smc run --separate`` of the EGR benchmark with super-twisting on S2,
     named explicitly, 2 s, the bench parameter set (``plant.param_set=bench``: the 12-bit encoder), a user's
     parameters file (:data:`SHARED_RUN_PARAMS_FILE`: a ``/**`` section with a key no node declares, the
     controller's k1 and k2) and ``--param controller.super_twisting.k2`` over the file's k2. Its own domain (given

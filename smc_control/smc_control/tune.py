@@ -80,7 +80,7 @@ OPERATING_RANGES: dict[str, tuple[str, ...]] = {
     "egr": ("temperature_c=uniform(20,100)", "brake_torque_nm=uniform(0,0.025)",
             "model.resistance_20c_ohm=uniform(2.68,4.02)"),
 }
-"""``--vary`` of ``smc tune`` when none is given: the EGR valve's range of issue 14 (20 to 100 degC, 0 to
+"""``--vary`` of ``smc tune`` when none is given: the EGR valve's operating range (20 to 100 degC, 0 to
 25 mN m of load, +-20 % resistance mismatch of the controller's model). Every axis reaches the loop: the law's
 model is the nominal plant, so the plant's temperature and brake are disturbances it is not told, and the model's
 resistance is a mismatch of its own. The load is seed 001's hysteresis brake (a friction opposing the motion,
