@@ -40,6 +40,11 @@ def r_of(traj: Trajectory, t: float, joint: int = 0) -> tuple[float, ...]:
     return traj.sample(t)[joint]
 
 
+def r_array(traj: Trajectory, ts: np.ndarray, joint: int = 0) -> np.ndarray:
+    """(N, 4): :func:`r_of` at every time of ``ts`` (one array call; the same values, tests/test_trajectory_arrays.py)."""
+    return traj.sample_array(np.asarray(ts, dtype=float))[:, joint, :]
+
+
 def smoothed_trajectories() -> list[Trajectory]:
     """Every registered profile, the stepped ones with minimum-jerk transitions."""
     return [
@@ -137,7 +142,7 @@ def test_derivatives_are_consistent(traj: Trajectory) -> None:
 def test_smoothed_benchmark_is_continuous_with_bounded_rate() -> None:
     traj = EgrBenchmark(EgrBenchmarkParams(smoothing_s=0.02))
     ts = np.arange(0.0, traj.duration_s, 1.0e-5)
-    r = np.array([r_of(traj, float(t)) for t in ts])
+    r = r_array(traj, ts)
     vmax = float(np.max(np.abs(r[:, 1])))
     # minimum-jerk peak rate: 1.875 * largest step / T (the 45 % steps: 0.707 rad in 20 ms)
     assert vmax == pytest.approx(1.875 * 0.45 * math.pi / 2.0 / 0.02, rel=1e-3)
@@ -199,7 +204,7 @@ def test_multi_joint_copies_are_scaled() -> None:
 # -- the EGR benchmark reconstruction -------------------------------------------------------------
 def benchmark_run(traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
     ts = np.arange(0.0, traj.duration_s + 1e-9, 1.0e-3)
-    return ts, np.array([r_of(traj, float(t))[0] for t in ts])
+    return ts, r_array(traj, ts)[:, 0]
 
 
 def test_egr_benchmark_shape() -> None:

@@ -2,18 +2,24 @@
 parameterized step, staircase, ramp and sine.
 
 Every trajectory gives, per controlled joint, (r, r', r'', r''') in rad, rad/s, rad/s^2,
-rad/s^3, exactly (closed forms, no numerical differentiation). Multi-joint plants (the
-spherical motor has three joints): a generic trajectory gives joint j the same profile
-scaled by (1 - 0.25 j), so the joints get distinct targets (a project choice).
+rad/s^3, exactly (closed forms, no numerical differentiation), on a whole array of times at
+once (``sample_array``; ``sample`` is its view at one time). The array code does the same
+floating-point operations in the same order as one-time formulas with ``math`` and ``cmath``
+would, and takes exp and pow from the C library as they do (numpy's own differ in the last bit
+for some arguments), so the values are those of Python's scalar arithmetic to the bit
+(tests/test_trajectory_arrays.py). Multi-joint plants (the spherical motor has three joints):
+a generic trajectory gives joint j the same profile scaled by (1 - 0.25 j), so the joints get
+distinct targets (a project choice).
 """
 
 from __future__ import annotations
 
-import bisect
-import cmath
 import math
+import sys
 from dataclasses import dataclass
 from typing import Literal
+
+import numpy as np
 
 from smc_msgs_py.schema import ParamSet, param
 from smc_plant_sim.trajectory_base import Segment, Trajectory
@@ -37,6 +43,47 @@ def joint_scale(j: int) -> float:
     return 1.0 - 0.25 * j
 
 
+def _times(t_s: np.ndarray) -> np.ndarray:
+    t = np.asarray(t_s, dtype=float)
+    if t.ndim != 1:
+        raise ValueError(f"t_s: expected a (N,) array of times, got shape {t.shape}")
+    return t
+
+
+def _joints(r: np.ndarray, n_joints: int) -> np.ndarray:
+    """(N, 4) profile -> (N, n_joints, 4), joint j scaled by :func:`joint_scale` (joint 0 by 1.0: unchanged)."""
+    if n_joints == 1:
+        return r[:, None, :]
+    scale = np.array([joint_scale(j) for j in range(n_joints)])
+    return scale[None, :, None] * r[:, None, :]
+
+
+def _libm_exp(x: np.ndarray) -> np.ndarray:
+    """exp of every element by the C library (``math.exp``): numpy's vectorized exp differs from it in the
+    last bit for some arguments. exp(0) = 1 is not computed (the particular parts' unit circle)."""
+    out = np.ones_like(x)
+    nz = x != 0.0
+    if nz.any():
+        out[nz] = np.fromiter(map(math.exp, x[nz].tolist()), dtype=float, count=int(nz.sum()))
+    return out
+
+
+_LOG_LARGE_DOUBLE = math.log(sys.float_info.max / 4.0)
+
+
+def _cexp_times(z: complex, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(real, imag) of ``cmath.exp(z * t)`` for every t, by the operations CPython does: z * t as the complex
+    product with (t, 0), then exp(re) cos(im), exp(re) sin(im) (exp(re - 1) cos(im) e above log(DBL_MAX / 4))."""
+    zr = z.real * t - z.imag * 0.0
+    zi = z.real * 0.0 + z.imag * t
+    big = zr > _LOG_LARGE_DOUBLE
+    lv = _libm_exp(np.where(big, zr - 1.0, zr))
+    re, im = lv * np.cos(zi), lv * np.sin(zi)
+    if big.any():
+        re, im = np.where(big, re * math.e, re), np.where(big, im * math.e, im)
+    return re, im
+
+
 @dataclass(frozen=True)
 class _Piece:
     t0: float
@@ -46,13 +93,17 @@ class _Piece:
     v1: float
 
 
-def _blend(tau: float, T: float) -> tuple[float, float, float, float]:
-    """Minimum-jerk (quintic) transition 0 -> 1 over T: value and three derivatives at tau."""
-    x = min(max(tau / T, 0.0), 1.0)
+def _blend(tau: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Minimum-jerk (quintic) transition 0 -> 1 over T: value and three derivatives at each tau.
+    (1 - x)^2 is the C library's pow, as Python's ``**`` computes it (numpy squares: another last bit)."""
+    y = tau / T
+    y = np.where(y < 0.0, 0.0, y)  # Python's max(y, 0.0) and min(., 1.0): y itself when equal (keeps -0.0)
+    x = np.where(y > 1.0, 1.0, y)
     p = x * x * x * (10.0 - 15.0 * x + 6.0 * x * x)
-    dp = 30.0 * x * x * (1.0 - x) ** 2 / T
+    sq = np.fromiter((v**2 for v in (1.0 - x).tolist()), dtype=float, count=x.shape[0])
+    dp = 30.0 * x * x * sq / T
     ddp = 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x) / T**2
-    dddp = 60.0 * (1.0 - 6.0 * x + 6.0 * x * x) / T**3 if 0.0 < x < 1.0 else 0.0
+    dddp = np.where((x > 0.0) & (x < 1.0), 60.0 * (1.0 - 6.0 * x + 6.0 * x * x) / T**3, 0.0)
     return p, dp, ddp, dddp
 
 
@@ -75,38 +126,46 @@ class _Piecewise(Trajectory):
         if self._cache is None:
             pieces = self._pieces()
             self._cache = pieces
-            self._starts = [p.t0 for p in pieces]
             self._smooth = self._smoothing_s()
-            # a hold's sample is the same tuple every time (built once: sampling runs at 1 kHz)
-            self._rest = [(p.v1, 0.0, 0.0, 0.0) for p in pieces]
+            # per piece, as arrays (a ramp's rate and a step's jump computed once, as Python floats)
+            self._t0 = np.array([p.t0 for p in pieces], dtype=float)
+            self._t1 = np.array([p.t1 for p in pieces], dtype=float)
+            self._v0 = np.array([p.v0 for p in pieces], dtype=float)
+            self._v1 = np.array([p.v1 for p in pieces], dtype=float)
+            self._rate = np.array([(p.v1 - p.v0) / (p.t1 - p.t0) if p.kind == "ramp" else 0.0 for p in pieces])
+            self._jump = np.array([p.v1 - p.v0 for p in pieces], dtype=float)
+            self._is_ramp = np.array([p.kind == "ramp" for p in pieces])
+            self._is_step = np.array([p.kind == "step" for p in pieces])
         return self._cache
 
     @property
     def duration_s(self) -> float:
         return self._ensure()[-1].t1
 
-    def _value(self, t_s: float) -> tuple[float, float, float, float]:
-        cache = self._cache if self._cache is not None else self._ensure()
-        i = max(bisect.bisect_right(self._starts, t_s) - 1, 0)
-        p = cache[i]
-        if p.kind == "ramp":
-            if t_s >= p.t1:
-                return self._rest[i]
-            rate = (p.v1 - p.v0) / (p.t1 - p.t0)
-            return (p.v0 + rate * (max(t_s, p.t0) - p.t0), rate, 0.0, 0.0)
+    def sample_array(self, t_s: np.ndarray) -> np.ndarray:
+        """Each time's piece is the last one starting at or before it (the first before 0): a hold, or a step
+        after its transition, gives (v1, 0, 0, 0); a ramp before its end v0 + rate (max(t, t0) - t0) and its
+        rate; a smoothed step during its transition v0 + jump x the minimum-jerk blend."""
+        self._ensure()
+        t = _times(t_s)
+        i = np.maximum(np.searchsorted(self._t0, t, side="right") - 1, 0)
+        r = np.zeros((t.shape[0], 4))
+        r[:, 0] = self._v1[i]
+        ramp = self._is_ramp[i] & (t < self._t1[i])
+        if ramp.any():
+            k, tk = i[ramp], t[ramp]
+            t0, rate = self._t0[k], self._rate[k]
+            r[ramp, 0] = self._v0[k] + rate * (np.where(t0 > tk, t0, tk) - t0)  # Python's max(t, t0)
+            r[ramp, 1] = rate
         T = self._smooth
-        if T > 0.0 and p.kind == "step" and t_s < p.t0 + T:
-            b, db, ddb, dddb = _blend(t_s - p.t0, T)
-            d = p.v1 - p.v0
-            return (p.v0 + d * b, d * db, d * ddb, d * dddb)
-        return self._rest[i]
-
-    def sample(self, t_s: float) -> tuple[tuple[float, ...], ...]:
-        r = self._value(t_s)
-        if self.n_joints == 1:
-            return (r,)
-        return tuple(tuple(joint_scale(j) * x for x in r) for j in range(self.n_joints))
-
+        if T > 0.0:
+            moving = self._is_step[i] & (t < self._t0[i] + T)
+            if moving.any():
+                k = i[moving]
+                b, db, ddb, dddb = _blend(t[moving] - self._t0[k], T)
+                d = self._jump[k]
+                r[moving] = np.stack([self._v0[k] + d * b, d * db, d * ddb, d * dddb], axis=1)
+        return _joints(r, self.n_joints)
     def segments(self) -> list[Segment]:
         cache = self._ensure()
         out = []
@@ -275,15 +334,15 @@ class SineTrajectory(Trajectory):
     def duration_s(self) -> float:
         return self.params.duration_s
 
-    def sample(self, t_s: float) -> tuple[tuple[float, ...], ...]:
+    def sample_array(self, t_s: np.ndarray) -> np.ndarray:
         p = self.params
+        t = _times(t_s)
         w = 2.0 * math.pi * p.frequency_hz
-        s, c = math.sin(w * t_s), math.cos(w * t_s)
+        s, c = np.sin(w * t), np.cos(w * t)
         a = p.amplitude_rad
-        r = (p.offset_rad + a * s, a * w * c, -a * w * w * s, -a * w**3 * c)
-        return tuple(tuple(joint_scale(j) * x for x in r) for j in range(self.n_joints))
-
-
+        # the coefficients as Python floats: a * w * c, -a * w * w * s and -a * w**3 * c associate that way
+        r = np.stack([p.offset_rad + a * s, (a * w) * c, (-a * w * w) * s, (-a * w**3) * c], axis=1)
+        return _joints(r, self.n_joints)
 # -- the SEA references (seed 002) -----------------------------------------------------
 @dataclass(frozen=True)
 class SeaCaseParams(ParamSet):
@@ -324,13 +383,19 @@ class _SeaCase(Trajectory):
     def steady_amplitude_rad(self) -> float:
         return abs(self._X)
 
-    def sample(self, t_s: float) -> tuple[tuple[float, ...], ...]:
-        w = self.params.omega_rad_s
-        ep = self._X * cmath.exp(1j * w * t_s)
-        eh = self._c * cmath.exp(self._mu * t_s)
-        iw, mu = 1j * w, self._mu
-        r = tuple((ep * iw**k).imag + (eh * mu**k).real for k in range(4))
-        return tuple(tuple(joint_scale(j) * x for x in r) for j in range(self.n_joints))
+    def sample_array(self, t_s: np.ndarray) -> np.ndarray:
+        """r^(k) = Im(X e^(i w t) (i w)^k) + Re(c e^(mu t) mu^k), the complex products written out."""
+        t = _times(t_s)
+        iw, mu, X, c = 1j * self.params.omega_rad_s, self._mu, self._X, self._c
+        er, ei = _cexp_times(iw, t)
+        hr, hi = _cexp_times(mu, t)
+        ep_r, ep_i = X.real * er - X.imag * ei, X.real * ei + X.imag * er
+        eh_r, eh_i = c.real * hr - c.imag * hi, c.real * hi + c.imag * hr
+        cols = []
+        for k in range(4):
+            P, Q = iw**k, mu**k
+            cols.append((ep_r * P.imag + ep_i * P.real) + (eh_r * Q.real - eh_i * Q.imag))
+        return _joints(np.stack(cols, axis=1), self.n_joints)
 
 
 @dataclass(frozen=True)

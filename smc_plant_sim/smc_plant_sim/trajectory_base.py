@@ -1,8 +1,10 @@
 """What every reference trajectory offers.
 
-``sample(t_s)`` returns, per controlled joint, the tuple (r, r', r'', r''') in rad,
-rad/s, rad/s^2, rad/s^3 at time ``t_s``. ``segments()`` lists the pieces the metrics
-score separately (each step, hold or ramp). Time is passed in; nothing reads a clock.
+``sample_array(t_s)`` evaluates the trajectory on a whole (N,) array of times: an array
+(N, joints, 4) holding, per controlled joint, r, r', r'', r''' in rad, rad/s, rad/s^2,
+rad/s^3. ``sample(t_s)`` is its view at one time (a tuple per joint of those four floats),
+computed by the same call, so the two cannot disagree. ``segments()`` lists the pieces the
+metrics score separately (each step, hold or ramp). Time is passed in; nothing reads a clock.
 """
 
 from __future__ import annotations
@@ -10,6 +12,8 @@ from __future__ import annotations
 import abc
 from dataclasses import dataclass
 from typing import ClassVar, Literal
+
+import numpy as np
 
 from smc_msgs_py.schema import ParamSet
 
@@ -50,8 +54,13 @@ class Trajectory(abc.ABC):
         """The natural length of the trajectory (s)."""
 
     @abc.abstractmethod
+    def sample_array(self, t_s: np.ndarray) -> np.ndarray:
+        """(N, n_joints, 4) floats: r, r', r'', r''' of every joint at each time of the (N,) array ``t_s``."""
+
     def sample(self, t_s: float) -> tuple[tuple[float, ...], ...]:
-        """Per joint: (r, r', r'', r''') at ``t_s``."""
+        """Per joint: (r, r', r'', r''') at ``t_s``, as Python floats (:meth:`sample_array` at that one time)."""
+        row: list[list[float]] = self.sample_array(np.array([t_s], dtype=float))[0].tolist()
+        return tuple(map(tuple, row))
 
     def segments(self) -> list[Segment]:
         """The scored pieces; one 'smooth' segment over the whole duration by default."""
