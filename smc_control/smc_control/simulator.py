@@ -222,11 +222,7 @@ def reference_table(trajectory: Trajectory, n: int, dt_s: float) -> np.ndarray:
         key = None
     table = _REFERENCES.get(key) if key is not None else None
     if table is None:
-        table = np.zeros((n, 3))
-        sample = trajectory.sample
-        for k in range(n):
-            r = sample(k * dt_s)[0]
-            table[k, :len(r)] = r[:3]
+        table = np.ascontiguousarray(trajectory.sample_array(np.arange(n) * dt_s)[:, 0, :3])
         table.flags.writeable = False
         if key is not None:
             if len(_REFERENCES) >= 8:
@@ -283,32 +279,28 @@ def _simulate(plant: Plant, law: Law, trajectory: Trajectory, n: int, dt_s: floa
     convert = command_converter(plant, law)
     batch = plant.batch
     t_rec: list[float] = []
-    r_rec: list[Any] = []
     # one run: lists of the rows the objects return (columns picked at the end); a batch: arrays
     traces: list[Any] = [[] for _ in TRACES] if batch is None else [_ArrayRows(name, n, batch)
                                                                    for name in TRACES]
     p_rec, v_rec, s_rec, u_rec = traces
     held = plant.safe_input()
     # bound methods: this loop is the offline hot path (tens of microseconds a period)
-    measure, sample, law_step, plant_step = plant.measure, trajectory.sample, law.step, plant.step
-    t_add, r_add, p_add, v_add, s_add, u_add = (t_rec.append, r_rec.append, p_rec.append, v_rec.append,
-                                                s_rec.append, u_rec.append)
+    measure, law_step, plant_step = plant.measure, law.step, plant.step
+    t_add, p_add, v_add, s_add, u_add = (t_rec.append, p_rec.append, v_rec.append, s_rec.append, u_rec.append)
     last = n - 1
     wall0 = time.perf_counter()
+    # the reference at every t_k = k dt in one call, as the rows the law takes (a tuple per joint of floats)
+    table = trajectory.sample_array(np.arange(n) * dt_s)
+    refs = [tuple(map(tuple, row)) for row in table.tolist()]
     if n_pre:
-        first = tuple((r[0],) + (0.0,) * (len(r) - 1) for r in sample(0.0))  # held, as a preview before its start
+        first = tuple((r[0],) + (0.0,) * (len(r) - 1) for r in refs[0])  # held, as a preview before its start
         held = _loop(n_pre, n_pre, dt_s, delay_periods, latency_s, held, convert, measure,
-                     lambda t: first, law_step, plant_step, None, t0_s=-n_pre * dt_s)
-    _loop(n, last, dt_s, delay_periods, latency_s, held, convert, measure, sample, law_step, plant_step,
-          (t_add, r_add, p_add, v_add, s_add, u_add))
+                     (first,) * n_pre, law_step, plant_step, None, t0_s=-n_pre * dt_s)
+    _loop(n, last, dt_s, delay_periods, latency_s, held, convert, measure, refs, law_step, plant_step,
+          (t_add, p_add, v_add, s_add, u_add))
     wall = time.perf_counter() - wall0
     names = tuple(plant.joint_names[j] for j in ctrl)
-    n_ctrl = len(ctrl)
-    if n_ctrl and np.ndim(r_rec[0][0][0]) == 0:
-        reference = np.column_stack([np.fromiter((row[j][0] for row in r_rec), dtype=float, count=n)
-                                     for j in range(n_ctrl)])
-    else:  # a batch over trajectory parameters: (N, J, B)
-        reference = np.asarray([[r[0] for r in row] for row in r_rec], dtype=float)
+    reference = np.ascontiguousarray(table[:, :, 0])
     return SimResult(
         t_s=np.asarray(t_rec), reference=reference,
         position=_pick(_columns(p_rec, batch), ctrl), velocity=_pick(_columns(v_rec, batch), ctrl),
@@ -326,22 +318,20 @@ def _pick(trace: np.ndarray, joints: tuple[int, ...]) -> np.ndarray:
 
 
 def _loop(n: int, last: int, dt_s: float, delay_periods: int, latency_s: float, held: Any, convert: Any,
-          measure: Any, sample: Any, law_step: Any, plant_step: Any, adders: tuple[Any, ...] | None,
+          measure: Any, refs: Any, law_step: Any, plant_step: Any, adders: tuple[Any, ...] | None,
           t0_s: float = 0.0) -> Any:
     """The periods of :func:`simulate` (its hot path: locals only): ``n`` samples from ``t0_s``, the plant stepped
-    after each but the ``last``; recorded by ``adders`` (None: not recorded, the pre-roll). Returns the command
-    held at the end."""
-    t_add, r_add, p_add, v_add, s_add, u_add = adders if adders is not None else (lambda row: None,) * 6
+    after each but the ``last``, the law given ``refs[k]``; recorded by ``adders`` (None: not recorded, the
+    pre-roll). Returns the command held at the end."""
+    t_add, p_add, v_add, s_add, u_add = adders if adders is not None else (lambda row: None,) * 5
     for k in range(n):
         t = t0_s + k * dt_s
         m = measure()
-        ref = sample(t)
-        out = law_step(t, m.position, ref, dt_s)
+        out = law_step(t, m.position, refs[k], dt_s)
         cmd = out.command if convert is None else convert(out.command)
         applied = held if delay_periods else cmd
         # rows are kept as the tuples the objects return; columns are picked once at the end
         t_add(t)
-        r_add(ref)
         p_add(m.position)
         v_add(m.velocity)
         s_add(out.sliding)
