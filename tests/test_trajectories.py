@@ -41,7 +41,7 @@ def r_of(traj: Trajectory, t: float, joint: int = 0) -> tuple[float, ...]:
 
 
 def r_array(traj: Trajectory, ts: np.ndarray, joint: int = 0) -> np.ndarray:
-    """(N, 4): :func:`r_of` at every time of ``ts`` (one array call; the same values, tests/test_trajectory_arrays.py)."""
+    """(N, 4): :func:`r_of` at every time of ``ts``, in one array call (tests/test_trajectory_arrays.py)."""
     return traj.sample_array(np.asarray(ts, dtype=float))[:, joint, :]
 
 
