@@ -426,14 +426,14 @@ def test_only_segments_of_dead_owners_are_removed(tmp_path: Path) -> None:
 
 
 class _Counting:
-    """A trajectory r(t) = 1 + t (one joint) that counts its evaluations."""
+    """A trajectory r(t) = 1 + t (one joint, r and r' only) that counts the times it is evaluated at."""
 
     def __init__(self) -> None:
         self.calls = 0
 
-    def sample(self, t_s: float) -> tuple[tuple[float, ...], ...]:
-        self.calls += 1
-        return ((1.0 + t_s, 1.0),)
+    def sample_array(self, t_s: np.ndarray) -> np.ndarray:
+        self.calls += len(t_s)
+        return np.stack([1.0 + t_s, np.ones_like(t_s)], axis=1)[:, None, :]
 
 
 def test_preview_cache_holds_r0_before_the_origin_and_computes_each_sample_once() -> None:

@@ -108,19 +108,20 @@ class PreviewCache:
         self.trajectory = trajectory
         self.dt_s = dt_s
         self.n_derivatives = n_derivatives
-        first = self._eval(0.0)
-        self._hold = np.array([(r[0],) + (0.0,) * (n_derivatives - 1) for r in first])
+        self._hold = self._eval(np.zeros(1))[0]
+        self._hold[:, 1:] = 0.0
         self._base = 0                                   # k of row 0
         self._rows = np.empty((0, *self._hold.shape))
         self._known = np.zeros(0, dtype=bool)
 
-    def _eval(self, t_s: float) -> tuple[tuple[float, ...], ...]:
+    def _eval(self, t_s: np.ndarray) -> np.ndarray:
+        """(N, joints, n_derivatives) at the times ``t_s``: one :meth:`Trajectory.sample_array` call (columns past
+        the trajectory's four are zero)."""
+        r = self.trajectory.sample_array(t_s)
         d = self.n_derivatives
-        out = []
-        for r in self.trajectory.sample(t_s):
-            vals = tuple(float(x) for x in r[:d])
-            out.append(vals + (0.0,) * (d - len(vals)))
-        return tuple(out)
+        out = np.zeros((r.shape[0], r.shape[1], d))
+        out[:, :, :min(d, r.shape[2])] = r[:, :, :d]
+        return out
 
     def array(self, k0: int, k1: int) -> np.ndarray:
         """Samples k0..k1 as an array (k1 - k0 + 1, joints, derivatives)."""
@@ -134,9 +135,10 @@ class PreviewCache:
             self._rows = np.concatenate([self._rows, np.empty((2 * need, *self._hold.shape))])
             self._known = np.concatenate([self._known, np.zeros(2 * need, dtype=bool)])
         i0, i1 = lo - self._base, k1 + 1 - self._base
-        for i in np.flatnonzero(~self._known[i0:max(i0, i1)]) + i0:
-            self._rows[i] = self._eval((self._base + int(i)) * self.dt_s)
-            self._known[i] = True
+        missing = np.flatnonzero(~self._known[i0:max(i0, i1)]) + i0
+        if missing.size:
+            self._rows[missing] = self._eval((self._base + missing) * self.dt_s)
+            self._known[missing] = True
         rows = self._rows[i0:max(i0, i1)]
         before = min(k1 + 1, 0) - k0                     # pre-roll samples: the hold
         if before <= 0:
