@@ -53,7 +53,7 @@ def test_each_scenario_of_the_batch_is_its_scalar_run() -> None:
 
 def test_scenarios_advanced_together_are_each_their_own_run_number_for_number() -> None:
     """The batch loop advances a group of scenarios together, period by period and substep by substep
-    (smc_control.kernels.INTERLEAVE, four): the six scenarios are a full group and a partial one, and every trace of
+    (smc_control.closed_loop.INTERLEAVE, four): the six scenarios are a full group and a partial one, and every trace of
     each is its own single run's, to the last bit (no scenario reads another's state or constants)."""
     result, _ = run_batch(BASE, GRID, workers=2)
     for b in range(6):

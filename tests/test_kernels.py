@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -108,7 +109,7 @@ _PRINT_PLANT_RUNS = ("import json, sys; from smc_control.simulator import Scenar
 
 
 def test_numba_disable_jit_gives_the_same_plant_runs() -> None:
-    """Every plant and law kernel (smc_plant_sim.sea_kernel, .spherical_kernel, the SEA laws', the PID's, the
+    """Every plant and law kernel (smc_plant_sim.kernels.sea, .spherical, the SEA laws', the PID's, the
     multi-joint and adaptive laws' of smc_control.kernels) as plain Python: the same runs as compiled."""
     runs = []
     for env in (dict(os.environ, NUMBA_DISABLE_JIT="1"), dict(os.environ)):
@@ -124,3 +125,54 @@ def test_numba_disable_jit_gives_the_same_plant_runs() -> None:
         np.testing.assert_allclose(pos_plain, pos, rtol=1e-6, atol=1e-9, err_msg=str(case))
         np.testing.assert_allclose(cmd_plain, cmd, rtol=1e-4, atol=1e-4, err_msg=str(case))
         assert np.ptp(pos[:, 0]) > 0.01, case  # the plant moved
+
+
+def test_kernels_without_numba_runtime_compile_as_such() -> None:
+    """``borrowed`` (the one use of numba's private ``_nrt`` option) still works with the installed numba: the option
+    is known to numba's CPU target, a borrowed kernel runs on arrays, has the runtime off, and one that allocates an
+    array is refused (so the option is not silently ignored). The project's borrowed kernels carry it."""
+    from numba import njit
+    from numba.core import cpu, errors
+
+    from smc_control import closed_loop, kernels
+    from smc_plant_sim.kernels import common, egr
+
+    assert hasattr(cpu.CPUTargetOptions, "_nrt"), "numba lost its _nrt option: see smc_plant_sim.kernels.common"
+
+    def bump(x: np.ndarray) -> None:
+        x[0] += 1.0
+
+    def allocate(n: int) -> np.ndarray:
+        return np.zeros(n)
+
+    kernel = common.borrowed(bump, cache=False)
+    x = np.zeros(2)
+    kernel(x)
+    assert x.tolist() == [1.0, 0.0]
+    assert kernel.targetoptions["_nrt"] is False
+    assert njit(cache=False)(allocate)(3).shape == (3,)
+    with pytest.raises(errors.TypingError):
+        common.borrowed(allocate, cache=False)(3)
+    for k in (egr.egr_step, egr.egr_substep, kernels.law_step, kernels.family_step, kernels.reach):
+        assert k.targetoptions["_nrt"] is False, k
+    run_one, run_batch = closed_loop.egr_loops(kernels.REACH_SUPER_TWISTING, 2)
+    assert run_one.targetoptions["_nrt"] is False and run_batch.targetoptions["parallel"]
+
+
+def test_numba_private_options_are_named_in_one_module() -> None:
+    """``_nrt`` appears in the product's sources only in smc_plant_sim/kernels/common.py."""
+    root = Path(__file__).resolve().parents[1]
+    users = [str(f.relative_to(root)) for pkg in ("smc_msgs_py", "smc_plant_sim", "smc_control")
+             for f in sorted((root / pkg / pkg).rglob("*.py")) if "_nrt" in f.read_text()]
+    assert users == ["smc_plant_sim/smc_plant_sim/kernels/common.py"]
+
+
+def test_reaching_law_ids_are_the_named_constants() -> None:
+    """REACHING maps every reaching law to its own ``REACH_*`` constant, which the kernels compare."""
+    from smc_control import kernels
+
+    named = {name: value for name, value in vars(kernels).items() if name.startswith("REACH_")}
+    ids = list(kernels.REACHING.values())
+    assert sorted(ids) == sorted(named.values())
+    assert len(set(ids)) == len(named) == len(kernels.REACHING)
+    assert set(kernels.INTEGRATING) <= set(named.values())

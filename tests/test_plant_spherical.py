@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from smc_msgs_py.schema import ParameterError
+from smc_plant_sim.kernels.spherical import spherical_bias, spherical_inertia
 from smc_plant_sim.plants.spherical import (
     SPHERICAL_PARAM_SETS,
     SphericalParams,
     SphericalPlant,
 )
 from smc_plant_sim.registry import plant_class
-from smc_plant_sim.spherical_kernel import spherical_bias, spherical_inertia
 
 DT = 1.0e-3
 I_A, I_Z = 5.0e-3, 2.0e-3

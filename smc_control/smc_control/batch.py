@@ -4,7 +4,7 @@ mismatch or gains. Axis names are scoped like ``smc sim --param``: ``plant.tempe
 
 A batch the compiled closed loop covers (the EGR valve with a reaching-law kernel, see
 :func:`smc_control.simulator.simulate`) runs as one call of the batch loop of
-:func:`smc_control.kernels.egr_loops`: a ``prange`` loop over the scenarios, spread over numba's
+:func:`smc_control.closed_loop.egr_loops`: a ``prange`` loop over the scenarios, spread over numba's
 threads (``workers``), every scenario independent of the others, so the result does not depend on
 the thread count. Other batches run
 as one array loop over time with (B,) arrays. Work across processes or machines goes through the

@@ -15,23 +15,25 @@ Python under ``NUMBA_DISABLE_JIT=1``):
 :func:`law_step` composes them with Levant's order-2 differentiator (:func:`levant2`), the
 bumpless-transfer offset and the output clamp; ``LawState``/``LawParams`` below are the layouts
 of its two vectors. The law objects call it (the nodes' path), and so do the offline simulator's
-compiled closed loops of :func:`egr_loops` (one run, and a batch in a ``prange`` over scenarios,
-numba's threads), compiled once per law family with the reaching law and the differentiator's order
-as constants. The kernels that take arrays and create none run without numba's reference counting
-(``BORROW``, :mod:`smc_plant_sim.kernels`).
+compiled closed loops (:mod:`smc_control.closed_loop`), compiled once per law family with the reaching law and the
+differentiator's order as constants (:func:`family_step`). The kernels that take arrays and create none run
+without numba's runtime (:func:`~smc_plant_sim.kernels.common.borrowed`).
+
+Ids (the reaching law, the surface, the switching function, the anti-windup scheme, the nominal model) are named
+module constants (``REACH_*``, ``SURFACE_*``, ``SWITCH_*``, ``AW_*``, ``MODEL_*``), which numba freezes into the
+compiled code; the name -> id tables the law objects read (:data:`REACHING`, ...) are built from them.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from typing import Any
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
-from smc_plant_sim.kernels import BORROW, E_N, JIT, clip, egr_input, egr_measure, egr_substep, sign
-from smc_plant_sim.spherical_kernel import spherical_bias, spherical_inertia, spherical_solve
+from smc_plant_sim.kernels.common import JIT, borrowed, clip, sign
+from smc_plant_sim.kernels.spherical import spherical_bias, spherical_inertia, spherical_solve
 
 __all__ = [
     "LP",
@@ -39,7 +41,7 @@ __all__ = [
     "REACHING",
     "SURFACE_IDS",
     "batch_inputs",
-    "egr_loops",
+    "family_step",
     "hand_over",
     "kernel_rows",
     "law_step",
@@ -53,14 +55,31 @@ __all__ = [
     "sliding",
 ]
 
-SURFACE_IDS = {"s1": 0, "s2": 1}
-REACHING = {"first_order": 0, "twisting": 1, "super_twisting": 2, "quasi_continuous": 3,
-            "adaptive_super_twisting": 4, "adaptive_smc": 5, "constant": 6}
-"""Reaching laws by name -> kernel id (:func:`reach`). Adding one: a branch in :func:`reach`, a line here."""
-SWITCHING_IDS = {"sign": 0, "sat": 1, "tanh": 2}
-ANTIWINDUP_IDS = {"clamp": 0, "seed": 1, "none": 2}
-MODEL_IDS = {"none": 0, "linear": 1, "spherical": 2}
+# the ids the kernels compare (module constants: numba compiles them in as constants)
+SURFACE_S1, SURFACE_S2 = 0, 1
+"""The sliding variables (:func:`sliding`)."""
+(REACH_FIRST_ORDER, REACH_TWISTING, REACH_SUPER_TWISTING, REACH_QUASI_CONTINUOUS, REACH_ADAPTIVE_SUPER_TWISTING,
+ REACH_ADAPTIVE_SMC, REACH_CONSTANT) = range(7)
+"""The reaching laws (:func:`reach`)."""
+SWITCH_SIGN, SWITCH_SAT, SWITCH_TANH = 0, 1, 2
+"""The first-order reaching law's switching functions (its g3)."""
+AW_CLAMP, AW_SEED, AW_NONE = 0, 1, 2
+"""The anti-windup schemes of a law's integrator (:func:`_tail`)."""
+MODEL_NONE, MODEL_LINEAR, MODEL_SPHERICAL = 0, 1, 2
 """The nominal models a law kernel compensates (:func:`model_drift`, :func:`model_input`)."""
+
+SURFACE_IDS = {"s1": SURFACE_S1, "s2": SURFACE_S2}
+REACHING = {"first_order": REACH_FIRST_ORDER, "twisting": REACH_TWISTING, "super_twisting": REACH_SUPER_TWISTING,
+            "quasi_continuous": REACH_QUASI_CONTINUOUS, "adaptive_super_twisting": REACH_ADAPTIVE_SUPER_TWISTING,
+            "adaptive_smc": REACH_ADAPTIVE_SMC, "constant": REACH_CONSTANT}
+"""Reaching laws by name -> kernel id. Adding one: its ``REACH_*`` constant, its branch in :func:`reach`, its line
+here."""
+INTEGRATING = (REACH_SUPER_TWISTING, REACH_ADAPTIVE_SUPER_TWISTING)
+"""The reaching laws with an integrator on u (super-twisting's w)."""
+ADAPTIVE = (REACH_ADAPTIVE_SUPER_TWISTING, REACH_ADAPTIVE_SMC)
+"""The reaching laws that adapt their gains (:func:`adapt`)."""
+SWITCHING_IDS = {"sign": SWITCH_SIGN, "sat": SWITCH_SAT, "tanh": SWITCH_TANH}
+ANTIWINDUP_IDS = {"clamp": AW_CLAMP, "seed": AW_SEED, "none": AW_NONE}
 _TINY = 1.0e-300
 MAX_SETS = 15
 """Most membership functions of the adaptive SMC (its ``n_sets``)."""
@@ -111,7 +130,7 @@ def levant2(z0: float, z1: float, z2: float, f: float, dt: float, g0: float, g1:
     return p0 - (dt * g0) * (c * abs(c)), p1 - (dt * g1) * c, z2 - (dt * g2) * sign(err)
 
 
-@njit(**BORROW)
+@borrowed
 def levant(st: np.ndarray, i0: int, n: int, f: float, dt: float, p: np.ndarray, j0: int) -> None:
     """Levant's order-``n`` differentiator (1 to 5) on ``st[i0:i0 + n + 1]`` (z_0..z_n) in place, the sample ``f``
     taken ``dt`` after the previous one, the gains lambda_(n-i) L^((i+1)/(n+1)) in ``p[j0:j0 + n + 1]``: the
@@ -129,7 +148,7 @@ def levant(st: np.ndarray, i0: int, n: int, f: float, dt: float, p: np.ndarray, 
         _levant_any(st, i0, n, f, dt, p, j0)
 
 
-@njit(**BORROW)
+@borrowed
 def _levant_any(st: np.ndarray, i0: int, n: int, f: float, dt: float, p: np.ndarray, j0: int) -> None:
     """:func:`levant`'s step for any order (the general form of smc_control.differentiator)."""
     for i in range(n + 1):  # predict (upwards: z_i needs only z_(i+1).. of the previous sample)
@@ -151,13 +170,13 @@ def _levant_any(st: np.ndarray, i0: int, n: int, f: float, dt: float, p: np.ndar
 
 @njit(**JIT)
 def sliding(surface: int, lam: float, e: float, de: float, dde: float) -> tuple[float, float]:
-    """(s, s') of the surface: 0 = s1 (s = e), 1 = s2 (s = de + lambda e)."""
-    if surface == 1:
+    """(s, s') of the surface: s1 (s = e), s2 (s = de + lambda e)."""
+    if surface == SURFACE_S2:
         return de + lam * e, dde + lam * de
     return e, de
 
 
-@njit(**BORROW)
+@borrowed
 def _memberships(p: np.ndarray, s: float) -> tuple[float, float]:
     """(s clipped to [-s_range, s_range], 1 / sum of the memberships) of the adaptive SMC's Gaussian sets."""
     a = p[P_A:]
@@ -169,9 +188,9 @@ def _memberships(p: np.ndarray, s: float) -> tuple[float, float]:
     return sc, 1.0 / total
 
 
-@njit(**BORROW)
+@borrowed
 def _fuzzy_reach(st: np.ndarray, p: np.ndarray, s: float) -> float:
-    """The adaptive SMC's v (:func:`reach`, law 5)."""
+    """The adaptive SMC's v (:func:`reach`)."""
     a = p[P_A:]
     sc, inv = _memberships(p, s)
     k = 0.0
@@ -184,57 +203,58 @@ def _fuzzy_reach(st: np.ndarray, p: np.ndarray, s: float) -> float:
     return -a[0] * s - corr - a[8] * sat
 
 
-@njit(**BORROW)
+@borrowed
 def reach(law: int, st: np.ndarray, p: np.ndarray, s: float, ds: float) -> tuple[float, float]:
     """(v, rate): the reaching law's output and, for super-twisting, its integrator's rate; the gains it reports go
     to ``st[S_GA]``, ``st[S_GB]``. Gains g1, g2, g3 = ``p[P_G1:P_G3 + 1]``, the adaptive laws' constants ``p[P_A:]``.
 
-    0 first-order: v = -K sw(s/phi) (g1 = K, g2 = 1/phi, g3 = 0 sign, 1 sat, 2 tanh);
-    1 twisting: v = -r1 sign s - r2 sign s';  2 super-twisting: v = -k1 |s|^(1/2) sign s, rate -k2 sign s;
-    3 quasi-continuous: v = -alpha (s' + beta |s|^(1/2) sign s) / (|s'| + beta |s|^(1/2));
-    4 adaptive super-twisting: 2 with k1 = alpha (state), k2 = 2 eps alpha + offset (A1, A2);
-    5 adaptive SMC: v = -k_s s - K - k_sw sat(s/phi), K = theta . zeta(s) (K sat(s/phi) in the magnitude reading);
-    6 constant: v = g1 (open loop).
+    first-order: v = -K sw(s/phi) (g1 = K, g2 = 1/phi, g3 = ``SWITCH_*``: sign, sat or tanh);
+    twisting: v = -r1 sign s - r2 sign s';  super-twisting: v = -k1 |s|^(1/2) sign s, rate -k2 sign s;
+    quasi-continuous: v = -alpha (s' + beta |s|^(1/2) sign s) / (|s'| + beta |s|^(1/2));
+    adaptive super-twisting: super-twisting with k1 = alpha (state), k2 = 2 eps alpha + offset (A1, A2);
+    adaptive SMC: v = -k_s s - K - k_sw sat(s/phi), K = theta . zeta(s) (K sat(s/phi) in the magnitude reading);
+    constant: v = g1 (open loop).
     """
     g1, g2, g3 = p[P_G1], p[P_G2], p[P_G3]
-    if law == 0:
-        if g3 == 0.0:
+    if law == REACH_FIRST_ORDER:
+        if g3 == SWITCH_SIGN:
             return -g1 * sign(s), 0.0
-        if g3 == 1.0:
+        if g3 == SWITCH_SAT:
             return -g1 * clip(s * g2, -1.0, 1.0), 0.0
         return -g1 * math.tanh(s * g2), 0.0
-    if law == 1:
+    if law == REACH_TWISTING:
         return -g1 * sign(s) - g2 * sign(ds), 0.0
-    if law in (2, 4):
-        if law == 4:
+    if law in INTEGRATING:
+        if law == REACH_ADAPTIVE_SUPER_TWISTING:
             g1 = st[S_ALPHA]
             g2 = p[P_A + 1] * g1 + p[P_A + 2]
             st[S_GA], st[S_GB] = g1, g2
         sgn = sign(s)
         return -g1 * math.sqrt(abs(s)) * sgn, -g2 * sgn
-    if law == 5:
+    if law == REACH_ADAPTIVE_SMC:
         return _fuzzy_reach(st, p, s), 0.0
-    if law == 6:
+    if law == REACH_CONSTANT:
         return g1, 0.0
+    # REACH_QUASI_CONTINUOUS
     root = g2 * math.sqrt(abs(s))
     num = ds + root * sign(s)
     den = abs(ds) + root
     return -g1 * num / (den if den > _TINY else _TINY), 0.0
 
 
-@njit(**BORROW)
+@borrowed
 def adapt(law: int, st: np.ndarray, p: np.ndarray, s: float, raw: float, dt: float) -> None:
     """The adaptive laws' gains after the period's command (``raw``: before the clamp), explicit Euler.
 
-    4: alpha' = rate sign(|s| - mu) above alpha_m, eta at it (A0 rate, A3 alpha_m, A4 alpha_max, A5 mu, A6 eta),
-    frozen (no increase) while the command saturates when A7 > 0, alpha kept in [alpha_m, alpha_max];
-    5: theta_i' = gamma s zeta_i(s) (|s| in the magnitude reading, A6 > 0), frozen while the command saturates,
-    projected on [-theta_max, theta_max] ([0, theta_max]) (A4 gamma, A5 theta_max)."""
-    if law < 4 or law > 5:
+    adaptive super-twisting: alpha' = rate sign(|s| - mu) above alpha_m, eta at it (A0 rate, A3 alpha_m,
+    A4 alpha_max, A5 mu, A6 eta), frozen (no increase) while the command saturates when A7 > 0, alpha kept in
+    [alpha_m, alpha_max]; adaptive SMC: theta_i' = gamma s zeta_i(s) (|s| in the magnitude reading, A6 > 0), frozen
+    while the command saturates, projected on [-theta_max, theta_max] ([0, theta_max]) (A4 gamma, A5 theta_max)."""
+    if law not in ADAPTIVE:
         return
     a = p[P_A:]
     lo, hi = p[P_LO], p[P_HI]
-    if law == 4:
+    if law == REACH_ADAPTIVE_SUPER_TWISTING:
         alpha = st[S_ALPHA]
         rate = a[0] * sign(abs(s) - a[5]) if alpha > a[3] else a[6]
         if a[7] > 0.0 and (raw > hi or raw < lo) and rate > 0.0:
@@ -250,7 +270,7 @@ def adapt(law: int, st: np.ndarray, p: np.ndarray, s: float, raw: float, dt: flo
             st[S_THETA + i] = clip(st[S_THETA + i] + dt * a[4] * drive * z, th_lo, a[5])
 
 
-@njit(**BORROW)
+@borrowed
 def hand_over(st: np.ndarray, i: int, raw: float, dt: float, lo: float, hi: float, tau: float) -> tuple[float, float]:
     """(command, unsaturated total) of the law's raw command: the bumpless-transfer offset added (``st[i]``; set at
     the first step after a warm start, ``st[i + 2]`` > 0, so that the command equals the last one, ``st[i + 1]``,
@@ -265,7 +285,7 @@ def hand_over(st: np.ndarray, i: int, raw: float, dt: float, lo: float, hi: floa
     return clip(total, lo, hi), total
 
 
-@njit(**BORROW)
+@borrowed
 def _head(order: int, st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: float,
           dt: float) -> tuple[float, float, float, float, float, float]:
     """The differentiator on one joint's measured position and the sliding variable: (z0, z1, e, de, s, s')."""
@@ -276,25 +296,25 @@ def _head(order: int, st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: fl
     return z0, z1, e, de, s, ds
 
 
-@njit(**BORROW)
+@borrowed
 def _integrates(law: int, p: np.ndarray) -> bool:
     """Whether the law has an integrator: super-twisting's w, or x of a law on du/dt on s2."""
-    return law in (2, 4) or (p[P_RD2] > 0.0 and p[P_SURFACE] == 1.0)
+    return law in INTEGRATING or (p[P_RD2] > 0.0 and p[P_SURFACE] == SURFACE_S2)
 
 
-@njit(**BORROW)
+@borrowed
 def _to_map(law: int, p: np.ndarray, a_eq: float, v: float, rate: float) -> tuple[float, float]:
     """The accelerations the model's G^-1 maps to (command base, integrator rate): with an integrator on u
     (super-twisting) a_eq + v and its rate; on du/dt (twisting, quasi-continuous on s2) a_eq and v; without one
     v + a_eq (a_eq = 0 without a model)."""
-    if law in (2, 4):
+    if law in INTEGRATING:
         return a_eq + v, rate
     if _integrates(law, p):
         return a_eq, v
     return v + a_eq, 0.0
 
 
-@njit(**BORROW)
+@borrowed
 def _tail(law: int, st: np.ndarray, p: np.ndarray, s: float, base: float, rate: float,
           dt: float) -> tuple[float, float]:
     """The integrator (or its load at a warm start: base + x is then the command handed over), the transfer offset,
@@ -316,39 +336,39 @@ def _tail(law: int, st: np.ndarray, p: np.ndarray, s: float, base: float, rate: 
     if integrator:  # anti-windup on the unsaturated command
         aw = p[P_AW]
         x, inc = st[S_X], st[S_INC]
-        if aw == 0.0:
+        if aw == AW_CLAMP:
             if (raw > hi and inc > 0.0) or (raw < lo and inc < 0.0):
                 x = x - inc
             st[S_X] = clip(x, lo, hi)
-        elif aw == 1.0 and (raw > hi or raw < lo):
+        elif aw == AW_SEED and (raw > hi or raw < lo):
             st[S_X] = x - inc - dt * raw
     adapt(law, st, p, s, raw, dt)
     st[S_U_PREV] = cmd
     return cmd, total
 
 
-@njit(**BORROW)
+@borrowed
 def law_step(st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: float,
              dt: float) -> tuple[float, float, float, bool, float, float]:
     """One control period of a single-joint law with a linear (or no) nominal model: ``st`` (LS layout) in place;
     returns (command, s, s', saturated, and the two gains the law reports)."""
-    return _law_step(int(p[P_REACH]), int(p[P_ORDER]), st, p, q, r0, r1, r2, dt)
+    return family_step(int(p[P_REACH]), int(p[P_ORDER]), st, p, q, r0, r1, r2, dt)
 
 
-@njit(**BORROW)
-def _law_step(law: int, order: int, st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: float,
-              dt: float) -> tuple[float, float, float, bool, float, float]:
+@borrowed
+def family_step(law: int, order: int, st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: float,
+                dt: float) -> tuple[float, float, float, bool, float, float]:
     """:func:`law_step` with the reaching law's id ``p[P_REACH]`` and the differentiator's order ``p[P_ORDER]`` as
-    arguments. Given as compile-time constants (:func:`egr_loops`), numba compiles it for them: the helpers see
-    them as constants too, and the other laws' branches fold away."""
+    arguments. Given as compile-time constants (:func:`smc_control.closed_loop.egr_loops`), numba compiles it for
+    them: the helpers see them as constants too, and the other laws' branches fold away."""
     z0, z1, _e, de, s, ds = _head(order, st, p, q, r0, r1, r2, dt)
     v, rate = reach(law, st, p, s, ds)
-    has_model = p[P_MODEL] > 0.0
+    has_model = p[P_MODEL] != MODEL_NONE
     a_eq = 0.0
     if has_model:  # model compensation: a_eq = -f(q, dq) + r'' (- lambda de on s2), mapped by G^-1 = 1/g
         f = -p[P_WN2] * z0 - p[P_DAMP] * z1 - p[P_OFF]
         a_eq = -f + r2
-        if p[P_SURFACE] == 1.0:
+        if p[P_SURFACE] == SURFACE_S2:
             a_eq = a_eq - p[P_LAM] * de
     base, rate = _to_map(law, p, a_eq, v, rate)
     if has_model:
@@ -363,7 +383,7 @@ def model_drift(p: np.ndarray, st: np.ndarray) -> tuple[float, float, float]:
     (f_j = -w_n^2 q_j - d dq_j - c) or the spherical motor's -H^-1 (B.. + C.. + c_v dq); three components (the
     unused ones 0)."""
     n = st.shape[0]
-    if p[P_MODEL] == 2.0:
+    if p[P_MODEL] == MODEL_SPHERICAL:
         beta, da, db, dg = st[1, S_Z0], st[0, S_Z1], st[1, S_Z1], st[2, S_Z1]
         i_a, i_z, c_v = p[P_I_A], p[P_I_Z], p[P_C_V]
         ba, bb, bg = spherical_bias(beta, da, db, dg, i_a, i_z)
@@ -383,7 +403,7 @@ def model_drift(p: np.ndarray, st: np.ndarray) -> tuple[float, float, float]:
 @njit(**JIT)
 def model_input(p: np.ndarray, st: np.ndarray, a0: float, a1: float, a2: float) -> tuple[float, float, float]:
     """G^-1 a: the input giving the accelerations a (1/g per joint; the spherical motor's H(q) a)."""
-    if p[P_MODEL] == 2.0:
+    if p[P_MODEL] == MODEL_SPHERICAL:
         h11, h13, h22, h33 = spherical_inertia(st[1, S_Z0], p[P_I_A], p[P_I_Z])
         return h11 * a0 + h13 * a2, h22 * a1, h13 * a0 + h33 * a2
     g = p[P_GAIN]
@@ -402,7 +422,7 @@ def law_steps(st: np.ndarray, p: np.ndarray, q: np.ndarray, ref: np.ndarray, dt:
         _z0, _z1, e, de, s, ds = _head(order, row, p, q[j], ref[j, 0], ref[j, 1], ref[j, 2], dt)
         v, rate = reach(law, row, p, s, ds)
         row[S_V], row[S_RATE], row[S_E], row[S_DE], row[S_S], row[S_DS] = v, rate, e, de, s, ds
-    has_model = p[P_MODEL] > 0.0
+    has_model = p[P_MODEL] != MODEL_NONE
     f = model_drift(p, st) if has_model else (0.0, 0.0, 0.0)
     mb = [0.0, 0.0, 0.0]
     mr = [0.0, 0.0, 0.0]
@@ -411,7 +431,7 @@ def law_steps(st: np.ndarray, p: np.ndarray, q: np.ndarray, ref: np.ndarray, dt:
         a_eq = 0.0
         if has_model:
             a_eq = -f[j] + ref[j, 2]
-            if p[P_SURFACE] == 1.0:
+            if p[P_SURFACE] == SURFACE_S2:
                 a_eq = a_eq - p[P_LAM] * row[S_DE]
         mb[j], mr[j] = _to_map(law, p, a_eq, row[S_V], row[S_RATE])
     if has_model:
@@ -447,76 +467,6 @@ def batch_inputs(batch: int, position: Any, joints: Any, reference: Any, derivat
         for i in range(min(len(r), derivatives)):
             ref[:, j, i] = r[i]
     return q, ref
-
-
-INTERLEAVE = 4
-"""Scenarios a thread of the batch loop advances together, period by period (:func:`_egr_rows`)."""
-
-
-@njit(**BORROW)
-def _egr_rows(law: int, order: int, x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: np.ndarray,
-              dt: float, delay: int, out: np.ndarray, held: np.ndarray, b0: int, b1: int) -> None:
-    """The offline closed loop of EGR valves and a law for the rows ``b0`` to ``b1 - 1``, period by period as
-    :func:`smc_control.simulator.simulate` runs it: measure, law step on the reference sample ``ref[k]`` (r, r', r''),
-    the command held over the period (``delay`` = 1: the previous period's). ``out`` (B, N, 4): position, velocity,
-    command applied, s; ``held`` (B, 2): the last command, and the command applied then its forcing (scratch).
-
-    The rows advance together: each period every row's law step, then the plant's substeps (:func:`egr_step` split
-    into :func:`egr_input` and :func:`egr_substep`), one substep of every row at a time. One scenario is a serial
-    chain of arithmetic (a substep needs the last one's exponentials and divisions), which leaves most of a core
-    idle; the independent chains of a few scenarios side by side fill it (docs/timing.md, issue 13's fifth round).
-    Each row's operations are the same as alone: the results do not depend on the grouping."""
-    n = ref.shape[0]
-    substeps = 0
-    for b in range(b0, b1):
-        substeps = max(substeps, int(c[b, E_N]))
-    for k in range(n):
-        r0, r1, r2 = ref[k, 0], ref[k, 1], ref[k, 2]
-        for b in range(b0, b1):
-            xb = x[b]
-            q = egr_measure(xb, c[b])
-            cmd, s, _ds, _sat, _ga, _gb = _law_step(law, order, st[b], p[b], q, r0, r1, r2, dt)
-            applied = held[b, 0] if delay else cmd
-            out[b, k, 0], out[b, k, 1], out[b, k, 2], out[b, k, 3] = q, xb[1], applied, s
-            held[b, 0], held[b, 1] = cmd, applied
-        if k < n - 1:  # egr_step row by row, one substep of every row at a time
-            for b in range(b0, b1):
-                held[b, 1] = egr_input(x[b], held[b, 1], c[b])
-            for i in range(substeps):
-                for b in range(b0, b1):
-                    if i < c[b, E_N]:
-                        egr_substep(x[b], held[b, 1], c[b])
-
-
-@functools.cache
-def egr_loops(law: int, order: int) -> tuple[Any, Any]:
-    """The compiled closed loops of EGR valves and a law of the family (reaching-law id ``law``, differentiator
-    order ``order``: ``p[LP.REACH]``, ``p[LP.ORDER]``), as (one run, batch), both on rows (one row for one run):
-    ``x`` (B, 4), ``c`` (B, EGR_NC), ``st`` (B, S_N), ``p`` (B, P_N), ``ref`` (N, 3), ``out`` (B, N, 4), ``held``
-    (B, 2), called ``(x, c, st, p, ref, dt, delay, out, held)``:
-
-    * ``run``: :func:`_egr_rows` on every row in turn, in one thread;
-    * ``batch``: the same in parallel over numba's threads (``prange`` over groups of :data:`INTERLEAVE` rows).
-
-    The two numbers are constants of the compiled code (closure variables, which numba freezes): each family has
-    its own machine code, without the other laws' branches (the 12 s benchmark's loop 3.1 -> 2.8 ms against the
-    general :func:`law_step`'s, docs/timing.md), cached on disk per family."""
-
-    @njit(**BORROW)
-    def run(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: np.ndarray, dt: float, delay: int,
-            out: np.ndarray, held: np.ndarray) -> None:
-        for b in range(x.shape[0]):
-            _egr_rows(law, order, x, c, st, p, ref, dt, delay, out, held, b, b + 1)
-
-    @njit(parallel=True, **BORROW)
-    def batch(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: np.ndarray, dt: float, delay: int,
-              out: np.ndarray, held: np.ndarray) -> None:
-        rows = x.shape[0]
-        for g in prange((rows + INTERLEAVE - 1) // INTERLEAVE):
-            _egr_rows(law, order, x, c, st, p, ref, dt, delay, out, held, g * INTERLEAVE,
-                      min(rows, (g + 1) * INTERLEAVE))
-
-    return run, batch
 
 
 def kernel_rows(cols: dict[int, Any], width: int, batch: int | None) -> np.ndarray:

@@ -61,7 +61,7 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
-from smc_plant_sim.kernels import JIT
+from smc_plant_sim.kernels.common import JIT
 from smc_plant_sim.trajectory_base import Segment
 
 __all__ = ["BAND_FRACTION", "HOLD_KEYS", "LARGE_STEP_FRACTION", "METRICS_REL_TOL", "command_chattering",

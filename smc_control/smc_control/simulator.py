@@ -194,7 +194,7 @@ def simulate(plant: Plant, law: Law, trajectory: Trajectory, duration_s: float, 
 
 def _kernel_loop(plant: Plant, law: Law, trajectory: Trajectory, latency_s: float) -> tuple[Any, Any] | None:
     """(plant constants builder, law parameter vector) when the run is one of the compiled closed loop
-    (:func:`smc_control.kernels.egr_loops`): an EGR valve whose sensor only quantizes (no noise, no
+    (:func:`smc_control.closed_loop.egr_loops`): an EGR valve whose sensor only quantizes (no noise, no
     delay: docs/sensor.md), a law with a reaching-law kernel in the plant's own input unit, one reference for
     every scenario, no latency.
     None: the run goes through the objects, period by period."""
@@ -238,7 +238,7 @@ def reference_table(trajectory: Trajectory, n: int, dt_s: float) -> np.ndarray:
 def _simulate_compiled(plant: Plant, law: Law, trajectory: Trajectory, n: int, dt_s: float, delay_periods: int,
                        constants: Any, params: np.ndarray) -> SimResult:
     """:func:`simulate` as one call of the compiled closed loop (a batch: the loop over scenarios in parallel)."""
-    from smc_control import kernels
+    from smc_control import closed_loop, kernels
 
     wall0 = time.perf_counter()
     ref = reference_table(trajectory, n, dt_s)
@@ -247,7 +247,7 @@ def _simulate_compiled(plant: Plant, law: Law, trajectory: Trajectory, n: int, d
     st = law.kernel_state()  # type: ignore[attr-defined]
     batch = plant.batch
     lp = kernels.LP
-    one, many = kernels.egr_loops(int(params[..., lp.REACH].flat[0]), int(params[..., lp.ORDER].flat[0]))
+    one, many = closed_loop.egr_loops(int(params[..., lp.REACH].flat[0]), int(params[..., lp.ORDER].flat[0]))
     rows = 1 if batch is None else batch
     out = np.empty((1, n, 4)) if batch is None else _anonymous((batch, n, 4))
     # the loops take rows: one run is a batch of one (views of the plant's and the law's own vectors)

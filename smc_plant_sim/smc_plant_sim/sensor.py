@@ -13,9 +13,9 @@ sensor reads, for each joint's true angle theta_k,
 * ``sensor_delay_samples``: d, the samples the reading lags the plant (a filtering or transport stage). The first
   sample after a reset fills the delay line: until d samples have passed the sensor reads its first one.
 
-The kernel :func:`smc_plant_sim.kernels.sense` (quantizer and delay line) is what every path calls: the plant's
+The kernel :func:`smc_plant_sim.kernels.sensor.sense` (quantizer and delay line) is what every path calls: the plant's
 ``measure()`` through :class:`Sensor`, for one plant or a batch, in the offline simulator and the plant node; the
-compiled closed loop of the offline simulator reads through :func:`smc_plant_sim.kernels.quantize` (the same
+compiled closed loop of the offline simulator reads through :func:`smc_plant_sim.kernels.sensor.quantize` (the same
 quantizer) and is used only when there is no noise and no delay (:attr:`Sensor.compiled`).
 
 Velocities are not measured by this model (a plant reports its true velocity; the laws differentiate the
@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from smc_msgs_py.schema import ParameterError, ParamSet, param
-from smc_plant_sim import kernels as k
+from smc_plant_sim.kernels import sensor as k
 
 __all__ = ["BENCH_COUNTS_PER_REV", "Sensor", "SensorParams", "resolution_rad"]
 

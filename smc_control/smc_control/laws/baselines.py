@@ -32,10 +32,10 @@ from numba import njit
 
 from smc_control.kernels import SURFACE_IDS, batch_inputs, hand_over, kernel_rows, levant, sliding
 from smc_control.laws.base import Law, LawContext, LawOutput, check_period
-from smc_control.laws.pbsmc import SeaEstimatorParams, SeaLaw
+from smc_control.laws.pbsmc import SEA_BACKSTEPPING, SeaEstimatorParams, SeaLaw
 from smc_control.laws.second_order import SlidingModeLaw
 from smc_msgs_py.schema import ParameterError, ParamSet, param
-from smc_plant_sim.kernels import JIT, clip
+from smc_plant_sim.kernels.common import JIT, clip
 from smc_plant_sim.plants.base import Vector
 
 __all__ = [
@@ -75,7 +75,10 @@ PID_NS = 11
 (K_ORDER, K_DG, K_SURFACE, K_LAM, K_KP, K_KI, K_KD, K_KV, K_AW, K_TT, K_LIMIT, K_LO, K_HI, K_TAU) = (
     0, 1, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18)
 PID_NK = 19
-_PID_ANTIWINDUP = {"back_calculation": 0, "conditional": 1, "none": 2}
+PID_BACK_CALCULATION, PID_CONDITIONAL, PID_NO_ANTIWINDUP = 0, 1, 2
+"""The PID's anti-windup schemes (``p[K_AW]``)."""
+_PID_ANTIWINDUP = {"back_calculation": PID_BACK_CALCULATION, "conditional": PID_CONDITIONAL,
+                   "none": PID_NO_ANTIWINDUP}
 
 
 @njit(**JIT)
@@ -95,9 +98,9 @@ def pid_step(st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: 
     lo, hi = p[K_LO], p[K_HI]
     cmd, total = hand_over(st, I_OFFSET, raw, dt, lo, hi, p[K_TAU])
     rate = -p[K_KI] * e  # the integrator, once the saturated command is known (without the transfer offset)
-    if p[K_AW] == 0.0:
+    if p[K_AW] == PID_BACK_CALCULATION:
         rate = rate + (cmd - raw) / p[K_TT]
-    elif p[K_AW] == 1.0 and ((raw > cmd and rate > 0.0) or (raw < cmd and rate < 0.0)):
+    elif p[K_AW] == PID_CONDITIONAL and ((raw > cmd and rate > 0.0) or (raw < cmd and rate < 0.0)):
         rate = 0.0 * rate
     st[I_INTEGRAL] = clip(integral + dt * rate, -p[K_LIMIT], p[K_LIMIT])
     st[I_OFFSET + 1] = cmd
@@ -238,7 +241,7 @@ class Backstepping(SeaLaw):
     name = "backstepping"
     params_type = BacksteppingParams
     params: BacksteppingParams
-    law_id = 1
+    law_id = SEA_BACKSTEPPING
     reported = ("v",)
 
     def _gains(self) -> dict[int, Any]:

@@ -47,7 +47,7 @@ from smc_control.differentiator import differentiator_gains
 from smc_control.kernels import batch_inputs, hand_over, kernel_rows, levant
 from smc_control.laws.base import Law, LawContext, LawOutput, check_period, padded
 from smc_msgs_py.schema import ParameterError, ParamSet, param
-from smc_plant_sim.kernels import JIT, sign
+from smc_plant_sim.kernels.common import JIT, sign
 from smc_plant_sim.plants.base import Vector
 from smc_plant_sim.plants.sea import SeaNominalModel
 
@@ -68,11 +68,13 @@ def boundary_layer_dynamics(alpha: float, phi: float, phi_dot: float, ratio: flo
 S_ZL, S_ZM, S_OLP, S_OLV, S_OLD, S_OMP, S_OMV, S_OMD, S_OBS, S_R3, S_R3_INIT, S_OFFSET, S_U_PREV, S_TRANSFER = (
     0, 7, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25)
 SEA_NS = 26
-# parameter vector: the law (0 PBSMC, 1 backstepping), the differentiators' orders and gains, the observers, the
+# parameter vector: the law (SEA_PBSMC, SEA_BACKSTEPPING), the differentiators' orders and gains, the observers, the
 # nominal model's coefficients, the output limits, the transfer time, then the law's own gains (from Q_K)
 (Q_LAW, Q_NL, Q_NM, Q_GL, Q_GM, Q_OBS, Q_L1, Q_L2, Q_L3, Q_AL1, Q_AL2, Q_AL3, Q_AM1, Q_AM2, Q_AM3, Q_LO, Q_HI, Q_TAU,
  Q_K) = (0, 1, 2, 3, 9, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28)
 SEA_NQ = Q_K + 8
+SEA_PBSMC, SEA_BACKSTEPPING = 0, 1
+"""The SEA laws of :func:`sea_law_step` (``p[Q_LAW]``; a subclass's ``law_id``)."""
 
 
 @njit(**JIT)
@@ -112,7 +114,7 @@ def sea_law_step(st: np.ndarray, p: np.ndarray, y_l: float, y_m: float, r0: floa
     dddx1 = al1 * (x4 - x2) - al2 * ddx1 - al3 * cos1 * x2
     s1, ds1 = x1 - r0, x2 - r1
     k = p[Q_K:]
-    if p[Q_LAW] == 0.0:  # PBSMC: the inner law (5) with tanh (Remark 1) and its two derivatives, the outer law (8)
+    if p[Q_LAW] == SEA_PBSMC:  # the inner law (5) with tanh (Remark 1) and its two derivatives, the outer law (8)
         alpha_l, alpha_m, ratio, wa, wb = k[0], k[1], k[2], k[3], k[4]
         dds1, ddds1 = ddx1 - r2, dddx1 - r3
         ta, tb = math.tanh(s1 * wa), math.tanh(ds1 * wb)
@@ -294,7 +296,7 @@ class PassivityBasedTwisting(SeaLaw):
     name = "pbsmc"
     params_type = PbsmcParams
     params: PbsmcParams
-    law_id = 0
+    law_id = SEA_PBSMC
     reported = ("s1", "s3", "x3d", "dtheta_l_hat", "dtheta_m_hat")
 
     def _gains(self) -> dict[int, Any]:

@@ -53,9 +53,12 @@ import numpy as np
 
 from smc_control.kernels import (
     ANTIWINDUP_IDS,
+    INTEGRATING,
     LP,
     LS,
-    MODEL_IDS,
+    MODEL_LINEAR,
+    MODEL_NONE,
+    MODEL_SPHERICAL,
     REACHING,
     SURFACE_IDS,
     batch_inputs,
@@ -204,14 +207,14 @@ class SlidingModeLaw(Law):
         super().__init__(params, context=context, batch=batch)
         cfg = context.config
         self._s2 = cfg.surface == "s2"
-        self.uses_integrator = REACHING[self.reaching] in (2, 4) or (self.acts_on_rate and self._s2)
+        self.uses_integrator = REACHING[self.reaching] in INTEGRATING or (self.acts_on_rate and self._s2)
         self._apply_params()
 
     def _apply_params(self) -> None:
         n = self.context.n_joints
         self._gains = {name: (value,) * n for name, value in self.reported_gains().items()}
         self._p = self.kernel_params()
-        self._single = n == 1 and self._model_id() != MODEL_IDS["spherical"]
+        self._single = n == 1 and self._model_id() != MODEL_SPHERICAL
         self._fast = self._single and self.batch is None
         self._out = np.zeros((n, 6))
         self._q = np.zeros(n)
@@ -255,8 +258,8 @@ class SlidingModeLaw(Law):
 
     def _model_id(self) -> int:
         if self._model is None:
-            return MODEL_IDS["none"]
-        return MODEL_IDS["spherical"] if isinstance(self._model, SphericalNominalModel) else MODEL_IDS["linear"]
+            return MODEL_NONE
+        return MODEL_SPHERICAL if isinstance(self._model, SphericalNominalModel) else MODEL_LINEAR
 
     def kernel_params(self) -> np.ndarray:
         """The parameter vector of the law's kernel ((LP.N,), or (B, LP.N) for a batch)."""
@@ -279,7 +282,7 @@ class SlidingModeLaw(Law):
 
     def loop_params(self) -> np.ndarray | None:
         """The parameter vector when the law can run inside a compiled closed loop (one joint, a linear or no
-        model: :func:`smc_control.kernels.egr_loops`), else None."""
+        model: :func:`smc_control.closed_loop.egr_loops`), else None."""
         return self._p if self._single else None
 
     def kernel_state(self) -> np.ndarray:

@@ -80,7 +80,7 @@ sub-mrad figure, excepted). Identification work that needs open-loop fidelity sh
 set ``substeps`` to 8 or more. Measured figures: ``docs/egr_plant.md``.
 
 Batch: with ``batch=B`` every float parameter may be a ``(B,)`` array and the state
-components are ``(B,)`` arrays; the compiled kernel :func:`smc_plant_sim.kernels.egr_step` serves
+components are ``(B,)`` arrays; the compiled kernel :func:`smc_plant_sim.kernels.egr.egr_step` serves
 both (one row of state and of constants per scenario).
 """
 
@@ -93,7 +93,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from smc_msgs_py.schema import ParameterError, ParamSet, fields_of, param, replace
-from smc_plant_sim import kernels as k
+from smc_plant_sim.kernels import egr as k
 from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, Vector
 from smc_plant_sim.sensor import BENCH_COUNTS_PER_REV, Sensor, SensorParams
 
@@ -285,7 +285,7 @@ class EgrNominalModel(NominalModel):
 class EgrPlant(Plant):
     """The EGR valve actuator (one joint, ``valve``). See the module docstring for the model.
 
-    The step is the compiled kernel :func:`smc_plant_sim.kernels.egr_step` on the state vector
+    The step is the compiled kernel :func:`smc_plant_sim.kernels.egr.egr_step` on the state vector
     ``(theta, omega, z, u_applied)`` (one row per scenario in a batch) and the constants of
     :meth:`constants`; the offline simulator's compiled loop calls the same kernel."""
 
@@ -327,7 +327,7 @@ class EgrPlant(Plant):
 
     def constants(self, dt_s: float) -> np.ndarray:
         """The kernel's constants for a period ``dt_s``: (EGR_NC,) for one plant, (B, EGR_NC) for a batch
-        (layout: the ``E_*`` indices of :mod:`smc_plant_sim.kernels`)."""
+        (layout: the ``E_*`` indices of :mod:`smc_plant_sim.kernels.egr`)."""
         p = self.p
         emf = self._k_a * self._k_a / self._r if self._voltage else 0.0
         cols = {

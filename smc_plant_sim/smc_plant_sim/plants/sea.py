@@ -40,7 +40,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from smc_msgs_py.schema import ParameterError, ParamSet, param, replace
-from smc_plant_sim import sea_kernel as sk
+from smc_plant_sim.kernels import sea as sk
 from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, SubstepConstants, Vector
 from smc_plant_sim.sensor import Sensor, SensorParams
 
@@ -142,7 +142,7 @@ class SeaPlant(Plant, SubstepConstants):
 
     def constants(self, dt_s: float) -> np.ndarray:
         """The kernel's constants for a period ``dt_s``: (SEA_NC,), or (B, SEA_NC) for a batch (layout: the
-        ``C_*`` indices of :mod:`smc_plant_sim.sea_kernel`)."""
+        ``C_*`` indices of :mod:`smc_plant_sim.kernels.sea`)."""
         p = self.params
         inv_jl, inv_jm = 1.0 / np.asarray(p.j_l_kgm2), 1.0 / np.asarray(p.j_m_kgm2)
         cols = {

@@ -43,7 +43,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from smc_msgs_py.schema import ParameterError, ParamSet, param
-from smc_plant_sim import spherical_kernel as sk
+from smc_plant_sim.kernels import spherical as sk
 from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, SubstepConstants, Vector
 from smc_plant_sim.sensor import Sensor, SensorParams
 
@@ -113,8 +113,8 @@ class SphericalNominalModel(NominalModel):
         self.cos2_floor = _cos2_floor(params.beta_margin_rad)
 
     def drift(self, q: Vector, dq: Vector) -> Vector:
-        """(One scenario: floats.) The kernels' :func:`~smc_plant_sim.spherical_kernel.spherical_bias` and
-        :func:`~smc_plant_sim.spherical_kernel.spherical_solve`, as the law kernels compute it."""
+        """(One scenario: floats.) The kernels' :func:`~smc_plant_sim.kernels.spherical.spherical_bias` and
+        :func:`~smc_plant_sim.kernels.spherical.spherical_solve`, as the law kernels compute it."""
         beta, (da, db, dg), c_v = float(q[1]), (float(v) for v in dq), float(self.damping)
         i_a, i_z = float(self.i_a), float(self.i_z)
         ba, bb, bg = sk.spherical_bias(beta, da, db, dg, i_a, i_z)
@@ -162,7 +162,7 @@ class SphericalPlant(Plant, SubstepConstants):
 
     def constants(self, dt_s: float) -> np.ndarray:
         """The kernel's constants for a period ``dt_s``: (SPHERICAL_NC,), or (B, SPHERICAL_NC) for a batch (layout:
-        the ``C_*`` indices of :mod:`smc_plant_sim.spherical_kernel`)."""
+        the ``C_*`` indices of :mod:`smc_plant_sim.kernels.spherical`)."""
         p = self.params
         cols = {
             sk.C_N: p.substeps, sk.C_H: dt_s / np.asarray(p.substeps), sk.C_I_A: p.i_a_kgm2, sk.C_I_Z: p.i_z_kgm2,

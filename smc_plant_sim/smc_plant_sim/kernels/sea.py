@@ -1,8 +1,8 @@
 """Compiled kernel of the series elastic actuator (smc_plant_sim.plants.sea documents the model and its scheme).
 
-As :mod:`smc_plant_sim.kernels`: pure functions (state, input, time, constants) -> new state, compiled by numba
-(``cache=True``), plain Python under ``NUMBA_DISABLE_JIT=1``. The state is ``(theta_l, dtheta_l, theta_m, dtheta_m,
-u_applied)`` updated in place; the constants vector is built by :meth:`SeaPlant.constants` (layout ``C_*``).
+As every plant's (:mod:`smc_plant_sim.kernels`): pure functions (state, input, time, constants) -> new state,
+compiled by numba (``cache=True``), plain Python under ``NUMBA_DISABLE_JIT=1``. The state is
+``(theta_l, dtheta_l, theta_m, dtheta_m, u_applied)`` updated in place; the constants vector is built by :meth:`SeaPlant.constants` (layout ``C_*``).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
-from smc_plant_sim.kernels import JIT, clip
+from smc_plant_sim.kernels.common import JIT, clip
 
 __all__ = ["SEA_NC", "sea_derivatives", "sea_load_disturbance", "sea_step", "sea_step_rows"]
 

@@ -1,9 +1,9 @@
 """Compiled kernel of the 3-DOF spherical motor (smc_plant_sim.plants.spherical documents the model and its scheme).
 
-As :mod:`smc_plant_sim.kernels`: pure functions (state, input, time, constants) -> new state, compiled by numba
-(``cache=True``), plain Python under ``NUMBA_DISABLE_JIT=1``. The state is ``(alpha, beta, gamma, alpha', beta',
-gamma', tau_alpha, tau_beta, tau_gamma)`` (the last three: the torques applied over the period) updated in place;
-the constants vector is built by :meth:`SphericalPlant.constants` (layout ``C_*``).
+As every plant's (:mod:`smc_plant_sim.kernels`): pure functions (state, input, time, constants) -> new state,
+compiled by numba (``cache=True``), plain Python under ``NUMBA_DISABLE_JIT=1``. The state is ``(alpha, beta,
+gamma, alpha', beta', gamma', tau_alpha, tau_beta, tau_gamma)`` (the last three: the torques applied over the period)
+updated in place; the constants vector is built by :meth:`SphericalPlant.constants` (layout ``C_*``).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-from smc_plant_sim.kernels import JIT, clip
+from smc_plant_sim.kernels.common import JIT, clip
 
 __all__ = ["SPHERICAL_NC", "spherical_bias", "spherical_derivatives", "spherical_inertia", "spherical_solve",
            "spherical_step", "spherical_step_rows"]

@@ -1,53 +1,22 @@
-"""Compiled plant kernels: pure functions (state, input, constants) -> new state, written once.
+"""Compiled kernel of the EGR valve (smc_plant_sim.plants.egr documents the model and its scheme).
 
-numba compiles each kernel on first use and caches the machine code on disk (``cache=True``:
-a second process pays no compile). ``NUMBA_DISABLE_JIT=1`` runs the very same functions as
-plain Python, for debugging (tests/test_kernels.py checks that both give the same run).
-
-A kernel takes its plant's state as a small float array it updates in place, the input held
-over the period, and a constants vector built once per parameter set and period by the plant
-class (``EgrPlant.constants``): the plant object, the offline simulator's compiled loop, the
-batch loop (one row of constants per scenario) and the nodes all call the same function.
+A pure function (state, input, constants) -> new state (:mod:`smc_plant_sim.kernels`): the state is
+``(theta, omega, z, u_applied)`` updated in place; the constants vector is built once per parameter set and period
+by :meth:`EgrPlant.constants` (layout ``E_*``).
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 from numba import njit
 
-__all__ = ["BORROW", "EGR_NC", "JIT", "clip", "egr_input", "egr_measure", "egr_step", "egr_step_rows",
-           "egr_substep", "quantize", "sense",
-           "sense_rows", "sign"]
+from smc_plant_sim.kernels.common import JIT, borrowed, clip, sign
+from smc_plant_sim.kernels.sensor import quantize
 
-JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
-"""numba options of every kernel of the project: cached on disk; no fastmath (the rounding of
-plain Python, so that NUMBA_DISABLE_JIT=1 gives the same numbers)."""
-BORROW: dict[str, Any] = {**JIT, "_nrt": False}
-"""numba options of the kernels that take arrays and create none (the EGR plant's, the law kernels, the compiled
-closed loop): the arrays are borrowed for the call, so numba's runtime is off for them (``_nrt=False``). With it,
-numba adds an atomic increment and decrement of a reference count for each array a function is given or binds,
-which its pruning pass leaves in place across branches and calls: on the EGR closed loop's ten kernel calls a
-period that was 0.75 ms of a 3.55 ms run of 12 s (docs/timing.md, issue 13 fourth round). A kernel that allocated an
-array would not compile with it."""
+__all__ = ["EGR_NC", "egr_input", "egr_measure", "egr_step", "egr_step_rows", "egr_substep"]
 
-
-@njit(**JIT)
-def sign(x: float) -> float:
-    """sign(x) with sign(0) = 0."""
-    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
-
-
-@njit(**JIT)
-def clip(x: float, lo: float, hi: float) -> float:
-    """min(max(x, lo), hi)."""
-    m = lo if x < lo else x
-    return hi if m > hi else m
-
-
-# -- EGR valve (smc_plant_sim.plants.egr: the scheme is documented there) ------------------------------------
 _SERIES_BELOW = 1.0e-2
 _X_FLOOR = 1.0e-300
 _G_FLOOR_NM = 1.0e-12
@@ -59,7 +28,7 @@ _G_FLOOR_NM = 1.0e-12
 EGR_NC = 22
 
 
-@njit(**BORROW)
+@borrowed
 def egr_step(x: np.ndarray, u: float, c: np.ndarray) -> None:
     """One period of the EGR valve with ``u`` (V or N m) held: ``x = (theta, omega, z, u_applied)`` in place
     (:func:`egr_input`, then ``c[E_N]`` substeps of :func:`egr_substep`)."""
@@ -68,7 +37,7 @@ def egr_step(x: np.ndarray, u: float, c: np.ndarray) -> None:
         egr_substep(x, forcing, c)
 
 
-@njit(**BORROW)
+@borrowed
 def egr_input(x: np.ndarray, u: float, c: np.ndarray) -> float:
     """The input the valve applies over a period (``u`` clamped to the limit, stored in ``x[3]``) and the forcing
     torque it gives (N m: the motor's torque of a voltage, less the spring's preload offset)."""
@@ -79,7 +48,7 @@ def egr_input(x: np.ndarray, u: float, c: np.ndarray) -> float:
     return drive - c[E_OFFSET]
 
 
-@njit(**BORROW)
+@borrowed
 def egr_substep(x: np.ndarray, forcing: float, c: np.ndarray) -> None:
     """One substep of the EGR valve under the torque ``forcing``: ``x[:3] = (theta, omega, z)`` in place.
 
@@ -143,36 +112,6 @@ def egr_step_rows(x: np.ndarray, u: np.ndarray, c: np.ndarray) -> None:
         egr_step(x[b], u[b], c[b])
 
 
-# -- the position sensor (smc_plant_sim.sensor: the model is documented there) ------------------------------
-@njit(**JIT)
-def quantize(q: float, res: float) -> float:
-    """An encoder's angle: ``q`` rounded to the nearest count of ``res`` rad (mid-tread); ``res`` = 0: ``q``."""
-    if res > 0.0:
-        return math.floor(q / res + 0.5) * res
-    return q
-
-
-@njit(**JIT)
-def sense(buf: np.ndarray, k: int, q: float, res: float) -> float:
-    """The sensor's reading at its sample ``k`` (0 after a reset) of the angle ``q`` (noise already added):
-    quantized to ``res``, delayed by ``d = len(buf) - 1`` samples through the ring buffer ``buf`` (sample k is
-    stored in slot k mod (d + 1); slot (k + 1) mod (d + 1) holds sample k - d). The first sample fills the
-    buffer: until d samples have passed, the sensor reads its first one."""
-    r = quantize(q, res)
-    n = buf.shape[0]
-    if k == 0:
-        buf[:] = r
-    buf[k % n] = r
-    return buf[(k + 1) % n]
-
-
-@njit(**JIT)
-def sense_rows(buf: np.ndarray, k: int, q: np.ndarray, res: np.ndarray, out: np.ndarray) -> None:
-    """:func:`sense` for every row of a batch: ``buf`` (B, d + 1), ``q``, ``res``, ``out`` (B,)."""
-    for b in range(q.shape[0]):
-        out[b] = sense(buf[b], k, q[b], res[b])
-
-
 @njit(**JIT)
 def egr_measure(x: np.ndarray, c: np.ndarray) -> float:
     """The EGR valve's encoder angle without noise or delay (what the compiled closed loop reads): the true
@@ -184,4 +123,3 @@ def egr_measure(x: np.ndarray, c: np.ndarray) -> float:
 # so it is never discovered while it still has to load its kernels (about 0.5 s for the first one, which
 # initializes numba's code generator; each further one is a few ms).
 egr_step(np.zeros(4), 0.0, np.zeros(EGR_NC))
-sense(np.zeros(1), 0, 0.0, 0.0)
