@@ -120,6 +120,6 @@ def egr_measure(x: np.ndarray, c: np.ndarray) -> float:
 
 
 # Loaded from numba's cache (or compiled) at import: a node imports the core before it joins the ROS graph,
-# so it is never discovered while it still has to load its kernels (about 0.5 s for the first one, which
-# initializes numba's code generator; each further one is a few ms).
+# so it is never discovered while it still has to load its kernels (the first one also starts numba's code
+# generator).
 egr_step(np.zeros(4), 0.0, np.zeros(EGR_NC))

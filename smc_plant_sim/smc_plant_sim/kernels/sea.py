@@ -2,7 +2,8 @@
 
 As every plant's (:mod:`smc_plant_sim.kernels`): pure functions (state, input, time, constants) -> new state,
 compiled by numba (``cache=True``), plain Python under ``NUMBA_DISABLE_JIT=1``. The state is
-``(theta_l, dtheta_l, theta_m, dtheta_m, u_applied)`` updated in place; the constants vector is built by :meth:`SeaPlant.constants` (layout ``C_*``).
+``(theta_l, dtheta_l, theta_m, dtheta_m, u_applied)`` updated in place; the constants vector is built by
+:meth:`SeaPlant.constants` (layout ``C_*``).
 """
 
 from __future__ import annotations
