@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 PACKAGES := smc_msgs_py smc_plant_sim smc_control
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export PYTHONDONTWRITEBYTECODE = 1
-# numba's compiled kernels, cached once per checkout (a test run compiles each kernel once, its processes share it)
+# numba's compiled kernels, cached once per checkout and version of their sources (smc_plant_sim/kernel_cache.py: <dir>/src-<hash>)
 export NUMBA_CACHE_DIR ?= $(CURDIR)/$(VENV)/numba_cache
 
 .PHONY: venv demo test lint bench clean

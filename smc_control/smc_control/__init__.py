@@ -1,1 +1,5 @@
 """smc_control."""
+
+from smc_plant_sim import kernel_cache as _kernel_cache
+
+_kernel_cache.apply()
