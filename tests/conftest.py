@@ -93,7 +93,8 @@ def ros_session_env(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[s
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if not os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]:
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ["ROS_DOMAIN_ID"] = str(session_domain_id())
+    # the fast tier (make check) runs no ROS process: a domain no participant can join makes one that tries fail
+    os.environ["ROS_DOMAIN_ID"] = str(NO_DOMAIN if FAST_TIER else session_domain_id())
     os.environ["ROS_LOG_DIR"] = str(tmp_path_factory.mktemp("ros_log"))
     yield {k: os.environ[k] for k in keys}
     _clean_shm()
@@ -191,10 +192,34 @@ def skip_unless_real_time(bag: os.PathLike[str] | str, load_after: float, result
                     f"(limit {limit:g}: {MAX_LOAD_PER_CORE:g} a core and bench); {result}")
 
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Under pytest-xdist's ``--dist loadgroup`` (``make test``), the tests of a module that share a module-scoped
+ROS_FIXTURES = frozenset({"fresh_domain_id", "module_domain_id", "shared_smc_run"})
+"""A test that starts ROS processes takes one of these (a domain of its own, or the shared ``smc run``)."""
+
+FAST_TIER = bool(os.environ.get("SMC_FAST_TIER", "").strip())
+"""``make check``: only the tests that start no ROS process (marked ``ros`` otherwise), plus ruff and mypy."""
+
+NO_DOMAIN = 233
+"""The fast tier's ROS_DOMAIN_ID: beyond Fast DDS's default port mapping (0 to 232), so a test of the fast tier that
+starts a ROS participant after all fails instead of running in a shared domain (it must take a ROS fixture)."""
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "ros: starts ROS processes (left out of make check's fast tier)")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Tests that take a ROS fixture are marked ``ros`` (and deselected in the fast tier, ``SMC_FAST_TIER=1``).
+    Under pytest-xdist's ``--dist loadgroup`` (``make test``), the tests of a module that share a module-scoped
     experiment (every such fixture takes :func:`module_domain_id`) run on one worker, so the bench starts once;
     the others are dealt out one by one."""
+    kept, dropped = [], []
     for item in items:
-        if "module_domain_id" in getattr(item, "fixturenames", ()):
+        names = set(getattr(item, "fixturenames", ()))
+        if names & ROS_FIXTURES:
+            item.add_marker(pytest.mark.ros)
+        if "module_domain_id" in names:
             item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
+        (dropped if FAST_TIER and names & ROS_FIXTURES else kept).append(item)
+    if dropped:
+        config.hook.pytest_deselected(items=dropped)
+        items[:] = kept
