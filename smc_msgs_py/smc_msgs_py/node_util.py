@@ -50,6 +50,7 @@ __all__ = [
     "apply_realtime_priority",
     "die_with_supervisor",
     "guard_clock_messages",
+    "keep_freed_memory",
     "make_executor",
     "run_node",
     "spin_nodes",
@@ -322,6 +323,37 @@ def apply_realtime_priority(env: Mapping[str, str] | None = None, boost: int = 0
     return prio
 
 
+MALLOC_MMAP_THRESHOLD_BYTES = 32 * 1024 * 1024
+"""Blocks up to this size come from the heap, never from a fresh mapping (glibc's ``M_MMAP_THRESHOLD``; 32 MiB
+is the most it accepts on 64-bit)."""
+MALLOC_TRIM_THRESHOLD_BYTES = 128 * 1024 * 1024
+"""Free memory at the heap's top kept, up to this much, instead of given back (``M_TRIM_THRESHOLD``)."""
+
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3   # glibc's malloc.h
+
+
+def keep_freed_memory() -> bool:
+    """Keep the memory a large message took for the next one (glibc ``mallopt``; False where that is not glibc).
+
+    Why (measured here, docs/safety.md "Oversized messages"): rclpy takes a raw message by copying it twice (rmw's
+    buffer, then Python's ``bytes``), holding the GIL. With glibc's defaults each copy of a 3.6 MB message gets a
+    fresh mapping (or a heap grown and trimmed again), and writing it faults in every page: a take beside a flood
+    of 10^5-element JointStates cost a median 7 to 20 ms, the 1 kHz timer of the same process fell to 250 to
+    570 Hz. With the freed blocks kept (mappings only above 32 MiB, the heap trimmed only past 128 MiB free) the
+    same take cost 0.8 to 0.9 ms and the timer ticked 810 to 840 Hz. The price: a process keeps, after a burst of
+    large messages, up to its largest use of the heap plus 128 MiB."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    return bool(mallopt(_M_MMAP_THRESHOLD, MALLOC_MMAP_THRESHOLD_BYTES)
+                and mallopt(_M_TRIM_THRESHOLD, MALLOC_TRIM_THRESHOLD_BYTES))
+
+
 CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
 _cpu_latency_fd: int | None = None
 
@@ -454,6 +486,7 @@ def run_node(make_node: Callable[[], Any], args: Sequence[str] | None = None, *,
     apply_defaults()
     die_with_supervisor()
     apply_realtime_priority()
+    keep_freed_memory()
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
