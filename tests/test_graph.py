@@ -519,11 +519,13 @@ def test_oversized_arrays_and_bad_offsets_or_strides_are_refused_and_counted(tmp
                                                                             fresh_domain_id: int) -> None:
     """Stands for ``ros2 topic pub`` of a 10^4-element array, and of commands with ``data_offset: 7`` or
     ``stride: 999``, to a running plant (issue 11: the others were accepted): each is refused and counted on
-    ``/plant/input_faults``, and none is applied. A 10^6-element array, 8 MB, never reaches the plant's
-    best-effort reader whole (the transport drops it before rclpy sees it): the next message read shows the gap in
-    the publisher's sequence numbers, and the plant counts it (``commands_superseded``: each of the three sent)."""
+    ``/plant/input_faults``, and none is applied. The 80 kB array and a 0.9 MB command of 25000 layout dimensions
+    (55 ms to deserialize) are refused unread, by their byte length (``commands:oversized``). A 10^6-element
+    array, 8 MB, never reaches the plant's best-effort reader whole (the transport drops it before rclpy sees
+    it): the next message read shows the gap in the publisher's sequence numbers, and the plant counts it
+    (``commands_superseded``: each of the three sent)."""
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
     from smc_control.runtime.experiment import _Monitor
     from smc_msgs_py import qos
@@ -540,6 +542,9 @@ def test_oversized_arrays_and_bad_offsets_or_strides_are_refused_and_counted(tmp
         mon.spin(0.3)
         huge = Float64MultiArray()
         set_float_data(huge, [6.0] * 10**4)
+        dims = make_command_msg("voltage", 1)
+        set_float_data(dims, [6.0])
+        dims.layout.dim += [MultiArrayDimension(label="x" * 20, size=1, stride=1) for _ in range(25000)]
         too_big = Float64MultiArray()
         set_float_data(too_big, [6.0] * 10**6)
         shifted = make_command_msg("voltage", 1)
@@ -548,17 +553,17 @@ def test_oversized_arrays_and_bad_offsets_or_strides_are_refused_and_counted(tmp
         strided = make_command_msg("voltage", 1)
         set_float_data(strided, [6.0])
         strided.layout.dim[0].stride = 999
-        seen: list[tuple[float, float]] = []  # (commands_superseded, commands:wrong_length) after each phase
-        for phase in ((huge,), (too_big, shifted, strided)):
+        seen: list[tuple[float, float]] = []  # (commands_superseded, commands:oversized) after each phase
+        for phase in ((huge, dims), (too_big, shifted, strided)):
             for msg in phase:
                 for _ in range(3):
                     pub.publish(msg)
                     mon.spin(0.2)
             mon.spin(1.2)  # the counts come with the periodic records
             seen.append((read_record(diags[-1])["commands_superseded"][0],
-                         read_record(faults[-1])["commands:wrong_length"][0]))
+                         read_record(faults[-1])["commands:oversized"][0]))
         counts = read_record(faults[-1])
-        assert seen[0][1] >= 1, counts  # 80 kB: arrived and refused
+        assert seen[0][1] >= 2, counts  # 80 kB and 0.9 MB: arrived and refused unread
         # 8 MB: each one sent either arrived whole and was refused, or never did and is in the gap the offset message
         # read after it shows in the publisher's sequence numbers
         assert (seen[1][0] - seen[0][0]) + (seen[1][1] - seen[0][1]) >= 3, seen

@@ -68,7 +68,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType, ROSClock
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -130,6 +130,19 @@ STALE = "stale"
 
 STAMP_FUTURE = "stamp_future"
 """Input fault key (``commands:stamp_future``): a command answering a sample stamped after its own arrival."""
+
+OVERSIZED = "oversized"
+"""Input fault key (``commands:oversized``): a command longer than :func:`command_max_bytes`, refused unread."""
+
+COMMAND_SLACK_BYTES = 1024
+"""A command longer than the plant's own stamped command by more than this is refused before it is deserialized:
+a 0.9 MB command of layout dimensions took 55 ms to deserialize (one tick of the plant, holding the GIL)."""
+
+
+def command_max_bytes(input_mode: str, n_inputs: int) -> int:
+    """The longest command (CDR bytes) the plant reads: its stamped command plus :data:`COMMAND_SLACK_BYTES`."""
+    return len(serialize_message(make_command_msg(input_mode, n_inputs, 0))) + COMMAND_SLACK_BYTES
+
 
 STALE_WARN_SHARE = 0.05
 """``/diagnostics`` warns when more than this share of the last second's steps had no fresh command."""
@@ -424,8 +437,9 @@ class PlantNode(Node):
         """Counters of refused/clamped commands (:mod:`smc_msgs_py.faults`), published on /plant/input_faults
         with every periodic diagnostics record; log lines at most one per reason every 5 s."""
         self._u_lo, self._u_hi = (float(x) for x in self.plant.input_limits)
+        self.command_max_bytes = command_max_bytes(self.input_mode, self.n_inputs)
         self.input_faults = InputFaults([f"commands:{r}" for r in (*COMMAND_FAULTS, STALE, STAMP_FUTURE,
-                                                                   FOREIGN_SOURCE)],
+                                                                   FOREIGN_SOURCE, OVERSIZED)],
                                         self.get_logger().warning, lambda: self._now_ns() * 1.0e-9)
         self._faults_msg = make_record_msg(self.input_faults.layout)
         self._faults_pub = self.create_publisher(Float64MultiArray, "~/input_faults", qos.SLOW_PUBLISH)
@@ -493,7 +507,12 @@ class PlantNode(Node):
 
     def _handle_command(self, data: bytes, arrival_ns: int) -> None:
         """Check one command (layout, unit, length, finite values, the age of the sample it answers) and apply it
-        from ``arrival_ns`` on, or refuse and count it."""
+        from ``arrival_ns`` on, or refuse and count it (one longer than ``command_max_bytes``: unread)."""
+        if len(data) > self.command_max_bytes:
+            self.commands_rejected += 1
+            self.last_rejection = f"{len(data)} bytes, more than {self.command_max_bytes}"
+            self.input_faults.count(f"commands:{OVERSIZED}", f"command refused unread: {self.last_rejection}")
+            return
         try:
             u, stamp = parse_stamped_command(deserialize_message(data, Float64MultiArray), self.input_mode,
                                              self.n_inputs)
