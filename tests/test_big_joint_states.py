@@ -5,7 +5,7 @@ A foreign process publishes 10^5-element ``sensor_msgs/JointState`` (3.6 MB each
 (``Experiment(composed=True)``, under SCHED_FIFO as ``smc run`` starts it). The controller's reader is raw
 and refuses each by its byte length (``joint_states:oversized``), but taking one still copies it twice holding
 the GIL: with glibc's default ``malloc`` each copy faulted in fresh pages (7 to 20 ms a take), and the plant
-beside it missed ticks and its watchdog tripped (docs/safety.md, oversized messages).
+beside it missed ticks and its watchdog tripped (docs/safety.md, the controller).
 
 The composed process here holds plant, reference and controller (``record=False``); a recorder of its own process
 records the plant's diagnostics and both input-fault topics only, so what is measured is the loop's process and

@@ -335,13 +335,14 @@ _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3   # glibc's malloc.h
 def keep_freed_memory() -> bool:
     """Keep the memory a large message took for the next one (glibc ``mallopt``; False where that is not glibc).
 
-    Why (measured here, docs/safety.md "Oversized messages"): rclpy takes a raw message by copying it twice (rmw's
-    buffer, then Python's ``bytes``), holding the GIL. With glibc's defaults each copy of a 3.6 MB message gets a
-    fresh mapping (or a heap grown and trimmed again), and writing it faults in every page: a take beside a flood
-    of 10^5-element JointStates cost a median 7 to 20 ms, the 1 kHz timer of the same process fell to 250 to
-    570 Hz. With the freed blocks kept (mappings only above 32 MiB, the heap trimmed only past 128 MiB free) the
-    same take cost 0.8 to 0.9 ms and the timer ticked 810 to 840 Hz. The price: a process keeps, after a burst of
-    large messages, up to its largest use of the heap plus 128 MiB."""
+    Why (measured here; docs/safety.md, a flood of JointStates beside a composed bench): rclpy takes a raw message
+    by copying it twice (rmw's buffer, then Python's ``bytes``), holding the GIL. With glibc's defaults each copy of
+    a 3.6 MB message gets a fresh mapping (or a heap grown and trimmed again), and writing it faults in every page:
+    a take beside a flood of 10^5-element JointStates cost a median 7 to 20 ms, the 1 kHz timer of the same process
+    fell to 250 to 630 Hz (not under SCHED_FIFO, beside the flooding process). With the freed blocks kept (mappings
+    only above 32 MiB, the heap trimmed only past 128 MiB free) the same take cost a median 0.8 to 4 ms and the
+    timer ticked 810 to 840 Hz; a composed bench under SCHED_FIFO kept 1000 Hz (tests/test_big_joint_states.py). The
+    price: a process keeps, after a burst of large messages, up to its largest use of the heap plus 128 MiB."""
     import ctypes
     import ctypes.util
 
