@@ -12,7 +12,7 @@ export PYTHONDONTWRITEBYTECODE = 1
 # numba's compiled kernels, cached once per checkout and version of their sources (smc_plant_sim/kernel_cache.py: <dir>/src-<hash>)
 export NUMBA_CACHE_DIR ?= $(CURDIR)/$(VENV)/numba_cache
 
-.PHONY: venv demo test lint bench clean
+.PHONY: venv demo test check lint bench clean
 
 venv: $(STAMP)
 
@@ -46,6 +46,14 @@ demo: $(STAMP)
 TEST_WORKERS ?= 1
 test: $(STAMP)
 	$(PY) -m pytest -q $(if $(filter-out 1,$(TEST_WORKERS)),-n $(TEST_WORKERS) --dist loadgroup) tests
+
+# the edit loop's tier: every test that starts no ROS process (tests/conftest.py marks the others `ros`), on two
+# workers (no real-time test among them), then ruff and mypy
+CHECK_WORKERS ?= 2
+check: $(STAMP)
+	SMC_FAST_TIER=1 $(PY) -m pytest -q $(if $(filter-out 1,$(CHECK_WORKERS)),-n $(CHECK_WORKERS)) tests
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
