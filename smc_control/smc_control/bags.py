@@ -22,8 +22,10 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 import math
-from collections.abc import Collection, Iterable, Iterator, Mapping, Sequence
+import time
+from collections.abc import Callable, Collection, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from types import TracebackType
@@ -47,9 +49,13 @@ from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
 __all__ = [
+    "BUDGET_REACHED_EXIT",
     "FLOAT64_MULTI_ARRAY",
     "JOINT_STATE",
+    "MESSAGE_RECORD_BYTES",
+    "RECORDER_FAULTS_TOPIC",
     "STORAGE_FAILED_EXIT",
+    "BagBudgetError",
     "BagError",
     "BagReport",
     "BagStorageError",
@@ -67,12 +73,17 @@ __all__ = [
     "read_float_arrays",
     "read_joint_states",
     "read_messages",
+    "read_recorder_faults",
     "read_topic",
     "read_topics",
 ]
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
+STRING = "std_msgs/msg/String"
+RECORDER_FAULTS_TOPIC = "~/faults"
+"""What the recorder refused (``/recorder/faults`` for the node ``recorder``), written by the recorder itself:
+``std_msgs/msg/String``, one JSON object a message (:func:`read_recorder_faults`)."""
 NS_PER_S = 1_000_000_000
 
 _STORAGE = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
@@ -85,6 +96,16 @@ class BagError(ValueError):
 
 STORAGE_FAILED_EXIT = 3
 """Exit code of a recorder whose storage failed (:class:`BagStorageError`)."""
+BUDGET_REACHED_EXIT = 4
+"""Exit code of a recorder that stopped at its bag budget (:class:`BagBudgetError`); the bag is whole."""
+MESSAGE_RECORD_BYTES = 47
+"""What the MCAP storage adds to a message's payload: its record (opcode, length, channel, sequence, log and
+publish times: 31 bytes) and its entry in the chunk's message index (16 bytes)."""
+
+
+class BagBudgetError(BagError):
+    """The bag reached the size it was allowed (``max_bytes``): the writer takes no more messages. Unlike a storage
+    failure, the bag is closed whole (summary and ``metadata.yaml``)."""
 
 
 class BagStorageError(BagError):
@@ -154,9 +175,17 @@ class RawBagWriter:
 
     ``close()`` writes ``metadata.yaml`` with the message counts; a bag whose writer never closed (a recorder
     killed with SIGKILL) has none and :func:`check_bag` says so.
+
+    ``max_bytes`` bounds the bag: :attr:`bytes_written` counts each message's payload plus
+    :data:`MESSAGE_RECORD_BYTES`, and the write that would take it past ``max_bytes`` is refused with
+    :class:`BagBudgetError` (that one and every later one; the bag stays open for :meth:`close` to finish whole).
+    ``on_near_budget`` is called once, by the write that takes :attr:`bytes_written` to ``near_fraction`` of
+    ``max_bytes`` or past it.
     """
 
-    def __init__(self, path: str | Path, *, storage: str = "mcap", typestore: Typestore | None = None) -> None:
+    def __init__(self, path: str | Path, *, storage: str = "mcap", typestore: Typestore | None = None,
+                 max_bytes: int | None = None, near_fraction: float = 0.9,
+                 on_near_budget: Callable[[int, int], None] | None = None) -> None:
         if storage not in _STORAGE:
             raise BagError(f"storage {storage!r} unknown; accepted: {', '.join(_STORAGE)}")
         self.path = Path(path)
@@ -171,6 +200,17 @@ class RawBagWriter:
         """Set once a write to the storage failed (see :class:`BagStorageError`)."""
         self.n_written = 0
         """Messages written so far, all topics (cheap progress counter)."""
+        self.bytes_written = 0
+        """Bytes the messages written so far take in the storage (payload + :data:`MESSAGE_RECORD_BYTES` each)."""
+        self.max_bytes = max_bytes
+        self.full: BagBudgetError | None = None
+        """Set once a write was refused at ``max_bytes``."""
+        self.full_at_ns: int | None = None
+        """When (Unix epoch, ns) that write came."""
+        big = 1 << 62
+        self._limit = big if max_bytes is None else int(max_bytes)
+        self._near = big if max_bytes is None or on_near_budget is None else int(near_fraction * max_bytes)
+        self._on_near = on_near_budget
 
     def open(self) -> RawBagWriter:
         """Create the bag folder and its storage file."""
@@ -202,14 +242,53 @@ class RawBagWriter:
     def write(self, connection: Connection, timestamp_ns: int, data: bytes | memoryview) -> None:
         """Append one serialized message; ``timestamp_ns`` is its log (receive) time, Unix epoch (ns).
 
-        :class:`BagStorageError` when the storage cannot take it (then and for every later call)."""
+        :class:`BagStorageError` when the storage cannot take it (then and for every later call);
+        :class:`BagBudgetError` when it would take the bag past ``max_bytes`` (likewise)."""
         if self.failure is not None:
             raise self.failure
+        size = self.bytes_written + len(data) + MESSAGE_RECORD_BYTES
+        if size > self._limit:
+            raise self._budget_reached(len(data))
         try:
             self._writer.write(connection, timestamp_ns, data)
         except OSError as err:
             raise self._fail(err) from err
         self.n_written += 1
+        self.bytes_written = size
+        if size >= self._near:
+            self._near = 1 << 62
+            if self._on_near is not None:
+                self._on_near(size, self._limit)
+
+    def write_over_budget(self, connection: Connection, timestamp_ns: int, data: bytes | memoryview) -> None:
+        """:meth:`write` that ignores ``max_bytes`` (the few bytes of a record of why the bag stopped)."""
+        limit, self._limit = self._limit, 1 << 62
+        try:
+            self.write(connection, timestamp_ns, data)
+        finally:
+            self._limit = limit
+
+    def write_records(self, topic: str, texts: Sequence[str]) -> None:
+        """Write ``std_msgs/msg/String`` messages on ``topic`` (added if new), past any budget: the recorder's own
+        records of what it refused."""
+        conn = self._topics.get(topic) or self.add_topic(topic, STRING)
+        msgclass = self.typestore.types[STRING]
+        for text in texts:
+            self.write_over_budget(conn, time.time_ns(), self.typestore.serialize_cdr(msgclass(data=text), STRING))
+
+    @property
+    def closed(self) -> bool:
+        """Whether :meth:`close` ran."""
+        return self._closed
+
+    def _budget_reached(self, size: int) -> BagBudgetError:
+        if self.full is None:
+            self.full_at_ns = time.time_ns()
+            self.full = BagBudgetError(
+                f"bag {self.path} reached its budget of {self.max_bytes} bytes (a message of {size} bytes more "
+                f"would pass it) after {self.n_written} messages, {self.bytes_written} bytes")
+            self._limit = -1  # every later write refused by the same comparison
+        return self.full
 
     def _fail(self, err: OSError) -> BagStorageError:
         self.failure = BagStorageError(
@@ -458,72 +537,132 @@ def read_messages(path: str | Path, topic: str) -> Iterator[tuple[int, Any]]:
             yield t_ns, reader.deserialize(raw, conn.msgtype)
 
 
+def read_recorder_faults(path: str | Path, namespace: str = "/") -> list[dict[str, Any]]:
+    """The recorder's records of what it refused (budget reached, oversized messages), ``[]`` when none: the
+    JSON objects of ``/recorder/faults`` (``/NS/recorder/faults`` for a bench in namespace NS)."""
+    topic = "/recorder/faults" if namespace in ("", "/") else f"{namespace.rstrip('/')}/recorder/faults"
+    if topic not in list_topics(path):
+        return []
+    out = []
+    for _, msg in read_messages(path, topic):
+        with contextlib.suppress(ValueError):
+            record = json.loads(str(msg.data))
+            if isinstance(record, dict):
+                out.append(record)
+    return out
+
+
+class _Rows:
+    """A float64 matrix filled a row at a time, preallocated for the count the bag's index gives (grown if the
+    storage holds more, widened for a longer row), NaN where nothing was put. Each message's values are copied in
+    as it is read, so no message (nor the deserialized arrays that are views of its bytes) outlives its row."""
+
+    def __init__(self, n: int, width: int = 0) -> None:
+        self.data = np.full((max(n, 1), width), np.nan)
+
+    def put(self, i: int, values: Any) -> None:
+        n = len(values)
+        if i >= self.data.shape[0] or n > self.data.shape[1]:
+            grown = np.full((max(self.data.shape[0], (i + 1) * 2 if i >= self.data.shape[0] else 0),
+                             max(self.data.shape[1], n)), np.nan)
+            grown[: self.data.shape[0], : self.data.shape[1]] = self.data
+            self.data = grown
+        self.data[i, :n] = values
+
+    def result(self, n: int, width: int) -> NDArray[np.float64]:
+        """The first ``n`` rows, ``width`` columns (a copy unless that is the whole matrix)."""
+        if self.data.shape == (n, width):
+            return self.data
+        return self.data[:n, :width].copy()
+
+
+class _Times:
+    """int64 times filled one at a time (preallocated as :class:`_Rows`)."""
+
+    def __init__(self, n: int) -> None:
+        self.data = np.zeros(max(n, 1), np.int64)
+
+    def put(self, i: int, t_ns: int) -> None:
+        if i >= self.data.shape[0]:
+            self.data = np.concatenate([self.data, np.zeros(i + 1, np.int64)])
+        self.data[i] = t_ns
+
+    def result(self, n: int) -> NDArray[np.int64]:
+        return self.data[:n].copy() if n < self.data.shape[0] else self.data
+
+
 class _JointStateAcc:
-    def __init__(self, topic: str) -> None:
+    def __init__(self, topic: str, count: int) -> None:
         self.topic = topic
         self.names: tuple[str, ...] | None = None
-        self.t_stamp: list[int] = []
-        self.t_recv: list[int] = []
-        self.rows: tuple[list[Any], list[Any], list[Any]] = ([], [], [])
+        self.n = 0
+        self.t_stamp = _Times(count)
+        self.t_recv = _Times(count)
+        self.count = count
+        self.rows: tuple[_Rows, _Rows, _Rows] | None = None
 
     def add(self, t_ns: int, msg: Any) -> None:
         names = tuple(msg.name)
         if self.names is None:
             self.names = names
+            self.rows = (_Rows(self.count, len(names)), _Rows(self.count, len(names)), _Rows(self.count, len(names)))
         elif names != self.names:
             raise BagError(
-                f"{self.topic}: message {len(self.t_recv)} names joints {list(names)}, "
+                f"{self.topic}: message {self.n} names joints {list(names)}, "
                 f"the first named {list(self.names)}"
             )
+        assert self.rows is not None
         n = len(names)
+        i = self.n
         for rows, field in zip(self.rows, ("position", "velocity", "effort"), strict=True):
             values = getattr(msg, field)
-            if len(values) == 0:
-                rows.append(None)
-            elif len(values) == n:
-                rows.append(values)
-            else:
+            if len(values) == n:
+                rows.put(i, values)
+            elif len(values) != 0:
                 raise BagError(
-                    f"{self.topic}: message {len(self.t_recv)} has {len(values)} {field} values for {n} joints"
+                    f"{self.topic}: message {i} has {len(values)} {field} values for {n} joints"
                 )
-        self.t_stamp.append(msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec)
-        self.t_recv.append(t_ns)
+            elif i >= rows.data.shape[0]:
+                rows.put(i, ())
+        self.t_stamp.put(i, msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec)
+        self.t_recv.put(i, t_ns)
+        self.n = i + 1
 
     def result(self) -> JointStateSeries:
         names = self.names or ()
-        mats = []
-        for rows in self.rows:
-            mat = np.full((len(rows), len(names)), np.nan)
-            for i, row in enumerate(rows):
-                if row is not None:
-                    mat[i] = row
-            mats.append(mat)
-        return JointStateSeries(
-            self.topic, names, np.asarray(self.t_stamp, np.int64), np.asarray(self.t_recv, np.int64), *mats
-        )
+        if self.rows is None:
+            mats = [np.full((0, 0), np.nan) for _ in range(3)]
+        else:
+            mats = [rows.result(self.n, len(names)) for rows in self.rows]
+        return JointStateSeries(self.topic, names, self.t_stamp.result(self.n), self.t_recv.result(self.n), *mats)
 
 
 class _FloatArrayAcc:
-    def __init__(self, topic: str) -> None:
+    def __init__(self, topic: str, count: int) -> None:
         self.topic = topic
         self.labels: tuple[str, ...] | None = None
         self.sizes: tuple[int, ...] = ()
-        self.t_recv: list[int] = []
-        self.rows: list[Any] = []
+        self.n = 0
+        self.width = 0
+        self.t_recv = _Times(count)
+        self.rows: _Rows | None = None
+        self.count = count
 
     def add(self, t_ns: int, msg: Any) -> None:
         if self.labels is None:
             self.labels = tuple(d.label for d in msg.layout.dim)
             self.sizes = tuple(int(d.size) for d in msg.layout.dim)
-        self.t_recv.append(t_ns)
-        self.rows.append(msg.data)
+            self.rows = _Rows(self.count, len(msg.data))
+        assert self.rows is not None
+        i = self.n
+        self.t_recv.put(i, t_ns)
+        self.rows.put(i, msg.data)
+        self.width = max(self.width, len(msg.data))
+        self.n = i + 1
 
     def result(self) -> FloatArraySeries:
-        width = max((len(r) for r in self.rows), default=0)
-        data = np.full((len(self.rows), width), np.nan)
-        for i, row in enumerate(self.rows):
-            data[i, : len(row)] = row
-        return FloatArraySeries(self.topic, np.asarray(self.t_recv, np.int64), data, self.labels or (), self.sizes)
+        data = np.full((0, 0), np.nan) if self.rows is None else self.rows.result(self.n, self.width)
+        return FloatArraySeries(self.topic, self.t_recv.result(self.n), data, self.labels or (), self.sizes)
 
 
 _ACCUMULATORS: Mapping[str, type[_JointStateAcc] | type[_FloatArrayAcc]] = {
@@ -547,6 +686,7 @@ def read_topics(path: str | Path, topics: Iterable[str]) -> dict[str, JointState
         return done
     with open_bag(path) as reader:
         conns = _connections(reader, path, [t for t in wanted if t not in done])
+        counts = {name: info.count for name, info in _summaries(reader).items()}
         accs: dict[str, _JointStateAcc | _FloatArrayAcc] = {}
         for conn in conns:
             kind = _ACCUMULATORS.get(conn.msgtype)
@@ -557,7 +697,7 @@ def read_topics(path: str | Path, topics: Iterable[str]) -> dict[str, JointState
                 )
             if conn.topic in accs and not isinstance(accs[conn.topic], kind):
                 raise BagError(f"bag {path}: topic {conn.topic} carries more than one message type")
-            accs.setdefault(conn.topic, kind(conn.topic))
+            accs.setdefault(conn.topic, kind(conn.topic, counts.get(conn.topic, 0)))
         for conn, t_ns, raw in reader.messages(connections=conns):
             accs[conn.topic].add(t_ns, reader.deserialize(raw, conn.msgtype))
     done.update((name, acc.result()) for name, acc in accs.items())

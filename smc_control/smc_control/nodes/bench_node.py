@@ -16,7 +16,9 @@ Stop (SIGINT, SIGTERM, SIGHUP; SIGTERM also when the supervising ``smc run`` die
 node's timers cancelled: no new sample, preview or diagnostics record), then the recorder drains what is still
 arriving and closes the bag, as ``smc run`` stops the separate processes (the loop's nodes, then the recorder).
 Exit codes as the separate nodes: 0 on a clean stop, 2 for a parameter or bag refused at start-up (one line on
-stderr), 3 when the bag's storage failed (a full disk: the recorder's one line names ``smc bag repair``).
+stderr), 3 when the bag's storage failed (a full disk: the recorder's one line names ``smc bag repair``), 4 when
+the bag reached its budget (the recorder's ``max_bag_bytes``: the whole process stops, the bag closed whole, one
+line naming the budget).
 """
 
 from __future__ import annotations
@@ -66,7 +68,7 @@ def main(args: Sequence[str] | None = None) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     from smc_control.bags import BagError
-    from smc_control.nodes.recorder_node import EXIT_STORAGE_FAILED
+    from smc_control.nodes.recorder_node import EXIT_BUDGET_REACHED, EXIT_STORAGE_FAILED, budget_line
     from smc_msgs_py.environment import apply_defaults
     from smc_msgs_py.node_util import (
         StopFlag,
@@ -100,7 +102,7 @@ def main(args: Sequence[str] | None = None) -> int:
         gc.freeze()   # as run_node: a full collection during the loop scans only what the loop made
         recorder = dict(built).get(topics.RECORDER_NODE)
         spin_nodes(executor, [node for _, node in built],
-                   lambda: rclpy.ok() and stop.count == 0 and (recorder is None or recorder.bag.failure is None))
+                   lambda: rclpy.ok() and stop.count == 0 and (recorder is None or recorder.recording))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ParameterError, BagError) as err:
@@ -117,12 +119,15 @@ def main(args: Sequence[str] | None = None) -> int:
             for clock in getattr(node, "phase_clocks", ()):
                 clock.cancel()
         if recorder is not None:
-            if code == 0 and rclpy.ok() and recorder.bag.failure is None:
+            if code == 0 and rclpy.ok() and recorder.recording:
                 recorder.drain(executor, stop)
             recorder.close()
             if recorder.bag.failure is not None:   # the disk is full: one line, and how to get the bag back
                 print(f"recorder: {recorder.bag.failure}", file=sys.stderr, flush=True)
                 code = EXIT_STORAGE_FAILED
+            elif recorder.bag.full is not None:   # the budget: one line, and how to raise it
+                print(f"recorder: {budget_line(recorder)}", file=sys.stderr, flush=True)
+                code = EXIT_BUDGET_REACHED
         for _, node in reversed(built):
             node.destroy_node()
         rclpy.try_shutdown()

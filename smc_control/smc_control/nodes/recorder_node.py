@@ -14,6 +14,18 @@ Parameters (all read-only once the node runs):
 - ``flush_period_s`` (double, s): at least this often the open MCAP chunk is closed and handed to the OS
   (sqlite3: the transaction committed), so a recorder killed with SIGKILL loses at most about this much of the
   recording; ``smc bag repair BAG`` makes such a bag readable (docs/recording.md). Default 1 s.
+- ``max_bag_bytes`` (int, bytes): the bag's budget (default :data:`DEFAULT_MAX_BAG_BYTES`, 2 GiB: 27 minutes of
+  the default ``smc run``, which writes about 1.3 MB/s). Counted as each message's payload plus the storage's
+  47 bytes a message (:data:`smc_control.bags.MESSAGE_RECORD_BYTES`); one warning when the bag reaches 90 % of
+  it; at it the recording stops: the message that would pass it and every later one are not written, the bag is
+  closed whole (summary, ``metadata.yaml``), the stop is recorded on :data:`FAULTS_TOPIC` (``bag_budget_reached``)
+  and the node exits with :data:`EXIT_BUDGET_REACHED` after one line on stderr naming the budget.
+- ``max_message_bytes`` (int, bytes): the largest message recorded, on every topic (default
+  :data:`DEFAULT_MAX_MESSAGE_BYTES`, 256 KiB: the project's largest message, a ``/parameter_events`` record of a
+  node's declarations, is about 10 kB; a JointState of the loop is under 200 bytes). A larger one is refused
+  before it is written, and counted by topic: one warning for a topic's first, and at the close one
+  ``message_oversized`` record per topic on :data:`FAULTS_TOPIC` (count, largest size) and a line in the
+  summary. So a foreign publisher of huge messages on a recorded topic cannot fill the disk.
 
 A start-up override the node does not declare (``-p bag_pth:=...``, a params-file key) is ignored with one
 warning naming it, as on every node of the project.
@@ -36,6 +48,11 @@ Choices made here:
   loop then drains what is still arriving (until 50 ms pass without a message, at most 0.5 s), closes the bag
   (``metadata.yaml`` with the counts) and logs a per-topic summary. A second stop request (a signal more than
   ``STOP_BURST_S`` after the first: the terminal's and launch's SIGINT of one Ctrl-C are one) cuts the drain short.
+- :data:`FAULTS_TOPIC` (``~/faults``: ``/recorder/faults``, in a namespace ``/NS/recorder/faults``) is written by
+  the recorder itself into its bag, only when something was refused (a normal bag has no such topic):
+  ``std_msgs/msg/String``, one JSON object a message with a ``fault`` key (``bag_budget_reached``,
+  ``message_oversized``); :func:`smc_control.bags.read_recorder_faults` reads them. These few hundred bytes may
+  pass the budget.
 - A write to the storage that fails (a full disk, an I/O error) stops the recording: one line on stderr says so
   and names ``smc bag repair BAG``, which restores what reached the disk; the bag is left as it is (no summary,
   no ``metadata.yaml``: writing them would fail the same way) and the recorder exits with
@@ -46,6 +63,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib
+import json
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -64,15 +82,17 @@ from rclpy.subscription import Subscription
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from rosbags.interfaces import Connection, Qos
 
+from smc_control.bags import BUDGET_REACHED_EXIT as EXIT_BUDGET_REACHED
+from smc_control.bags import RECORDER_FAULTS_TOPIC as FAULTS_TOPIC
 from smc_control.bags import STORAGE_FAILED_EXIT as EXIT_STORAGE_FAILED
-from smc_control.bags import BagError, BagStorageError, RawBagWriter, make_qos
+from smc_control.bags import BagBudgetError, BagError, BagStorageError, RawBagWriter, make_qos
 from smc_msgs_py.environment import apply_defaults
 from smc_msgs_py.node_util import StopFlag, apply_realtime_priority, die_with_supervisor, wait_for_go
 from smc_msgs_py.param_check import warn_unknown_overrides
 from smc_msgs_py.topics import RECORDER_NODE
 
-__all__ = ["ALWAYS_RECORDED", "EXIT_STORAGE_FAILED", "Recorder", "main", "offered_qos",
-           "subscription_qos"]
+__all__ = ["ALWAYS_RECORDED", "DEFAULT_MAX_BAG_BYTES", "DEFAULT_MAX_MESSAGE_BYTES", "EXIT_BUDGET_REACHED",
+           "EXIT_STORAGE_FAILED", "FAULTS_TOPIC", "Recorder", "main", "offered_qos", "subscription_qos"]
 
 PARAMETER_EVENTS = "/parameter_events"
 ALL_TOPICS = "*"
@@ -81,6 +101,12 @@ ALWAYS_RECORDED = (PARAMETER_EVENTS,)
 SPIN_TIMEOUT_S = 0.1
 DRAIN_QUIET_S = 0.05
 DRAIN_MAX_S = 0.5
+DEFAULT_MAX_BAG_BYTES = 2 * 1024**3
+MAX_BAG_BYTES_RANGE = (64 * 1024, 2**50)
+DEFAULT_MAX_MESSAGE_BYTES = 256 * 1024
+MAX_MESSAGE_BYTES_RANGE = (1024, 2**31 - 1)
+NEAR_BUDGET = 0.9
+"""Share of ``max_bag_bytes`` at which the recorder warns (once)."""
 
 
 def subscription_qos(offered: Sequence[QoSProfile], depth: int) -> QoSProfile:
@@ -181,13 +207,37 @@ class Recorder(Node):
                 **ro,
             ),
         ).value
+        max_bag = self.declare_parameter(
+            "max_bag_bytes",
+            DEFAULT_MAX_BAG_BYTES,
+            ParameterDescriptor(
+                description="the bag's budget (bytes): warned at 90 %, recording stopped and the bag closed at it",
+                integer_range=[IntegerRange(from_value=MAX_BAG_BYTES_RANGE[0], to_value=MAX_BAG_BYTES_RANGE[1],
+                                            step=1)],
+                **ro,
+            ),
+        ).value
+        self.max_message_bytes = int(self.declare_parameter(
+            "max_message_bytes",
+            DEFAULT_MAX_MESSAGE_BYTES,
+            ParameterDescriptor(
+                description="largest message recorded (bytes, every topic): a larger one is refused and counted",
+                integer_range=[IntegerRange(from_value=MAX_MESSAGE_BYTES_RANGE[0],
+                                            to_value=MAX_MESSAGE_BYTES_RANGE[1], step=1)],
+                **ro,
+            ),
+        ).value)
         if not bag_path:
             bag_path = time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
         self._wanted: set[str] | None = None
         topics = [t for t in (topics or []) if t != ALL_TOPICS]
         if topics:
             self._wanted = {self.resolve_topic_name(t) for t in topics} | set(ALWAYS_RECORDED)
-        self.bag = RawBagWriter(Path(bag_path), storage=str(storage)).open()
+        self.bag = RawBagWriter(Path(bag_path), storage=str(storage), max_bytes=int(max_bag),
+                                near_fraction=NEAR_BUDGET, on_near_budget=self._near_budget).open()
+        self.faults_topic = self.resolve_topic_name(FAULTS_TOPIC)
+        self.refused: dict[str, list[int]] = {}
+        """Oversized messages refused, by topic: [count, largest size (bytes)]."""
         self._topics: dict[str, _Topic] = {}
         self._skipped: set[str] = set()
         self._pub_counts: dict[str, int] = {}
@@ -198,6 +248,28 @@ class Recorder(Node):
         self.discover()
         what = "every topic" if self._wanted is None else ", ".join(sorted(self._wanted))
         self.get_logger().info(f"recording {what} to {self.bag.path}")
+
+    def _near_budget(self, written: int, limit: int) -> None:
+        self.get_logger().warning(
+            f"bag {self.bag.path} holds {written} bytes, {100.0 * written / limit:.0f} % of its budget "
+            f"max_bag_bytes = {limit}: recording stops at it (smc run --param recorder.max_bag_bytes=BYTES raises it)")
+
+    def _refuse(self, topic: str, size: int) -> None:
+        """Count an oversized message (never written); the first of a topic is logged."""
+        seen = self.refused.get(topic)
+        if seen is None:
+            self.refused[topic] = [1, size]
+            self.get_logger().warning(
+                f"{topic}: refused a message of {size} bytes (max_message_bytes = {self.max_message_bytes}); "
+                "such messages are counted, not recorded")
+        else:
+            seen[0] += 1
+            seen[1] = max(seen[1], size)
+
+    @property
+    def recording(self) -> bool:
+        """False once the storage failed or the bag reached its budget (the loop then stops)."""
+        return self.bag.failure is None and self.bag.full is None
 
     def _flush(self) -> None:
         with contextlib.suppress(BagStorageError):  # kept in self.bag.failure; the loop stops on it
@@ -266,16 +338,25 @@ class Recorder(Node):
 
             def on_event(data: bytes) -> None:
                 t = now()
-                if str(deserialize_message(data, ParameterEvent).node).startswith(prefix):
-                    write(conn, t, data)
+                if len(data) > self.max_message_bytes:
+                    self._refuse(topic, len(data))
+                elif str(deserialize_message(data, ParameterEvent).node).startswith(prefix):
+                    with contextlib.suppress(BagStorageError, BagBudgetError):  # the loop stops on either
+                        write(conn, t, data)
 
             return self.create_subscription(_message_class(msgtype), topic, on_event, qos, raw=True)
 
+        limit = self.max_message_bytes
+        refuse = self._refuse
+
         def on_message(data: bytes) -> None:
+            if len(data) > limit:
+                refuse(topic, len(data))
+                return
             try:  # noqa: SIM105 (per message: a try costs nothing, a suppress() context an object)
                 write(conn, now(), data)
-            except BagStorageError:
-                pass  # kept in self.bag.failure; the loop stops on it
+            except (BagStorageError, BagBudgetError):
+                pass  # kept in self.bag.failure / self.bag.full; the loop stops on it
 
         return self.create_subscription(_message_class(msgtype), topic, on_message, qos, raw=True)
 
@@ -289,10 +370,27 @@ class Recorder(Node):
             if self.bag.n_written != last_n:
                 last_n, t_last = self.bag.n_written, time.monotonic()
 
+    def fault_records(self) -> list[dict[str, Any]]:
+        """What the recorder refused, as the records :data:`FAULTS_TOPIC` gets at the close."""
+        out: list[dict[str, Any]] = []
+        if self.bag.full is not None:
+            out.append({"fault": "bag_budget_reached", "max_bag_bytes": self.bag.max_bytes,
+                        "bag_bytes": self.bag.bytes_written, "messages": self.bag.n_written,
+                        "wall_ns": self.bag.full_at_ns, "text": str(self.bag.full)})
+        for topic, (count, largest) in sorted(self.refused.items()):
+            out.append({"fault": "message_oversized", "topic": topic, "refused": count, "largest_bytes": largest,
+                        "max_message_bytes": self.max_message_bytes})
+        return out
+
     def close(self) -> dict[str, int]:
-        """Stop subscribing, close the bag, log the summary; returns the counts per topic."""
+        """Stop subscribing, record what was refused, close the bag, log the summary; returns the counts per topic."""
         for entry in self._topics.values():
             self.destroy_subscription(entry.subscription)
+        if self.bag.failure is None and not self.bag.closed:
+            records = self.fault_records()
+            if records:
+                with contextlib.suppress(BagError):  # a failed storage: the loop's one line says it
+                    self.bag.write_records(self.faults_topic, [json.dumps(r, sort_keys=True) for r in records])
         failed = self.bag.failure is not None
         try:
             counts = self.bag.close()
@@ -306,15 +404,25 @@ class Recorder(Node):
         lines += [f"  {t}: {n}" for t, n in sorted(counts.items())]
         if self._wanted is not None:
             lines += [f"  {t}: never published" for t in sorted(self._wanted - set(counts) - self._skipped)]
+        lines += [f"  {t}: {n} oversized messages refused (largest {big} bytes > max_message_bytes = "
+                  f"{self.max_message_bytes})" for t, (n, big) in sorted(self.refused.items())]
+        if self.bag.full is not None:
+            lines.append(f"  recording stopped: {self.bag.full}")
         self.get_logger().info("\n".join(lines))
         return counts
 
 
+def budget_line(node: Recorder) -> str:
+    """The one line a recorder stopped at its budget prints (after ``recorder: ``)."""
+    return (f"{node.bag.full}: recording stopped, the bag closed whole; raise the budget with "
+            f"--param recorder.max_bag_bytes=BYTES (now {node.bag.max_bytes})")
+
+
 def spin_until_stopped(node: Recorder, executor: Any, stop: StopFlag, should_stop: Callable[[], bool]) -> None:
     """The recording loop: events executor with a bounded ``spin_once`` until a stop signal."""
-    while stop.count == 0 and not should_stop() and node.bag.failure is None:
+    while stop.count == 0 and not should_stop() and node.recording:
         executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
-    if node.bag.failure is None:
+    if node.recording:
         node.drain(executor, stop)
 
 
@@ -347,6 +455,9 @@ def main(args: list[str] | None = None) -> int:
             if node.bag.failure is not None:
                 print(f"recorder: {node.bag.failure}", file=sys.stderr, flush=True)
                 code = EXIT_STORAGE_FAILED
+            elif node.bag.full is not None:
+                print(f"recorder: {budget_line(node)}", file=sys.stderr, flush=True)
+                code = EXIT_BUDGET_REACHED
             node.destroy_node()
         rclpy.try_shutdown()
         stop.stopped()

@@ -240,7 +240,21 @@ def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, str]]:
 RCLPY_PARAMETERS = ("use_sim_time", "start_type_description_service")
 """Parameters rclpy declares on every node itself."""
 
-RECORDER_PARAMETERS = ("bag_path", "topics", "discovery_period_s", "queue_depth", "storage", "flush_period_s")
+RECORDER_PARAMETERS = ("bag_path", "topics", "discovery_period_s", "queue_depth", "storage", "flush_period_s",
+                       "max_bag_bytes", "max_message_bytes")
+
+
+def recorder_parameter_specs() -> dict[str, FieldSpec]:
+    """The recorder's parameters ``smc run --param recorder.NAME=VALUE`` sets (the others are the run's own)."""
+    from smc_control.nodes import recorder_node as rec
+
+    return {
+        "max_bag_bytes": FieldSpec("max_bag_bytes", int, rec.DEFAULT_MAX_BAG_BYTES, *rec.MAX_BAG_BYTES_RANGE,
+                                   "bytes", "the bag's budget", None, True),
+        "max_message_bytes": FieldSpec("max_message_bytes", int, rec.DEFAULT_MAX_MESSAGE_BYTES,
+                                       *rec.MAX_MESSAGE_BYTES_RANGE, "bytes", "largest message recorded", None,
+                                       True),
+    }
 
 
 def read_user_params_file(spec: ExperimentSpec, path: Path) -> tuple[dict[str, dict[str, Any]], list[str]]:
@@ -307,6 +321,8 @@ def validate_overrides(spec: ExperimentSpec) -> dict[str, dict[str, Any]]:
     _check_choice("law", spec.law, LAWS)
     _check_choice("trajectory", spec.trajectory, TRAJECTORIES)
     specs = node_parameter_specs(spec)
+    if topics.RECORDER_NODE in spec.params:  # only when given: a run without them describes itself as before
+        specs[topics.RECORDER_NODE] = recorder_parameter_specs()
     law_choices = specs[topics.CONTROLLER_NODE]["law"].choices or ()
     if spec.law not in law_choices:
         raise ParameterError(f"law {spec.law!r} is not available in this build; accepted: {', '.join(law_choices)}")
@@ -316,6 +332,8 @@ def validate_overrides(spec: ExperimentSpec) -> dict[str, dict[str, Any]]:
         topics.REFERENCE_NODE: {"plant": spec.plant, "trajectory": spec.trajectory, "auto_start": False,
                                 "start_delay_s": float(spec.start_delay_s)},
     }
+    if topics.RECORDER_NODE in spec.params:
+        typed[topics.RECORDER_NODE] = {}
     if spec.lockstep:
         if spec.faults:
             raise ParameterError("--fault needs a real-time run (not --lockstep): a lockstep plant waits for every "
@@ -655,6 +673,8 @@ class Experiment:
         self._restarts = 0
         self.storage_failure = ""
         """The recorder's one line when writing the bag failed (a full disk); the bag then needs a repair."""
+        self.budget_stop = ""
+        """The recorder's one line when the bag reached its budget (``max_bag_bytes``); the bag is whole."""
         self.transport = spec.dds_transport or ("udp" if spec.faults else None)
         """``SMC_DDS_TRANSPORT`` given to every process of the experiment (None: inherited)."""
 
@@ -691,7 +711,7 @@ class Experiment:
         params: dict[str, dict[str, Any]] = {k: dict(v) for k, v in self.params.items()}
         if spec.record:
             # relative names: the recorder resolves them in its namespace, so the bag holds this bench's topics
-            params[topics.RECORDER_NODE] = {"bag_path": str(self.bag.resolve()),
+            params[topics.RECORDER_NODE] = {**params.get(topics.RECORDER_NODE, {}), "bag_path": str(self.bag.resolve()),
                                            "topics": [topics.relative(t) for t in
                                                       (*topics.EXPERIMENT_TOPICS, *fault_mod.RUN_TOPICS)]}
         if spec.lockstep:
@@ -766,13 +786,18 @@ class Experiment:
         """ExperimentError naming a node that died (one stopped with :meth:`stop_node` is not a death)."""
         dead = [p for p in self.procs.values()
                 if not p.alive() and p.name not in self.exit_codes and p.name not in self.down]
-        from smc_control.bags import STORAGE_FAILED_EXIT
+        from smc_control.bags import BUDGET_REACHED_EXIT, STORAGE_FAILED_EXIT
 
         for p in dead:
-            if p.name == topics.RECORDER_NODE and p.returncode == STORAGE_FAILED_EXIT:
-                lines = [line for line in p.log_tail(40).splitlines() if line.startswith("recorder: ")]
+            if p.name not in (topics.RECORDER_NODE, COMPOSED_PROCESS):
+                continue
+            lines = [line for line in p.log_tail(40).splitlines() if line.startswith("recorder: ")]
+            if p.returncode == STORAGE_FAILED_EXIT:
                 self.storage_failure = lines[-1] if lines else f"the recorder could not write {self.bag}"
                 raise ExperimentError(self.storage_failure)
+            if p.returncode == BUDGET_REACHED_EXIT:
+                self.budget_stop = lines[-1] if lines else f"the bag {self.bag} reached the recorder's max_bag_bytes"
+                raise ExperimentError(self.budget_stop)
         if dead:
             lines = [f"node {p.name} exited with code {p.returncode}; last log lines ({p.log_path}):\n"
                      f"{p.log_tail(12)}" for p in dead]

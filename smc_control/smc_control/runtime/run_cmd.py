@@ -49,7 +49,9 @@ Domain: ``--domain-id``, else ``ROS_DOMAIN_ID`` from the environment, else ROS's
 stays on localhost unless ``ROS_AUTOMATIC_DISCOVERY_RANGE`` says otherwise.
 
 Exit codes: 0 the run completed and the bag is whole (it opens, and ``/joint_states`` and ``/controller/state``
-are in it); 1 the run failed (a node died unasked, no origin, a broken bag); 2 a name, parameter, fault or output
+are in it); 1 the run failed (a node died unasked, no origin, a broken bag, the bag reached the recorder's budget
+``max_bag_bytes``: one line names it and ``--param recorder.max_bag_bytes=BYTES``, the bag is closed whole and
+checked, its metrics cover what was recorded); 2 a name, parameter, fault or output
 path was refused, before any node started (the message lists what is accepted); 128 + N the run was stopped by
 signal N (130 SIGINT, 129 SIGHUP, 143 SIGTERM) after the nodes were stopped and the bag closed and checked.
 """
@@ -258,6 +260,10 @@ def _run_supervised(spec: Any, out: Any, supervisor: _Supervisor) -> int:
     if exp.storage_failure:  # one line says it all, and how to get the bag back
         _say(out, f"smc run: run failed: {exp.storage_failure}")
         return 128 + supervisor.signum if supervisor.signum is not None else 1
+    if exp.budget_stop:  # the recorder's one line names the budget; its exit code says nothing more
+        from smc_control.bags import BUDGET_REACHED_EXIT
+
+        bad = {n: c for n, c in bad.items() if c != BUDGET_REACHED_EXIT}
     if bad:
         _say(out, f"smc run: node exit codes {bad} (logs in {exp.run_dir / 'logs'})")
     if failure:
@@ -297,6 +303,14 @@ def _report(spec: Any, exp: Any, out: Any, duration: float, origin_ns: int | Non
                                "plant": spec.plant, "law": spec.law, "surface": spec.surface,
                                "trajectory": spec.trajectory, "node_exit_codes": codes,
                                "faults": exp.fault_log}
+    recorder_faults = bags.read_recorder_faults(spec.bag, spec.namespace)
+    if recorder_faults:
+        summary["recorder_faults"] = recorder_faults
+    for record in recorder_faults:
+        if record.get("fault") == "message_oversized":
+            _say(out, f"smc run: recorder refused {record.get('refused')} oversized messages on {record.get('topic')} "
+                      f"(largest {record.get('largest_bytes')} bytes, max_message_bytes "
+                      f"{record.get('max_message_bytes')})")
     try:
         timing = results.plant_timing(spec.bag, (0.0, duration), origin_ns, namespace=spec.namespace)
         _say(out, timing.text())
@@ -309,6 +323,8 @@ def _report(spec: Any, exp: Any, out: Any, duration: float, origin_ns: int | Non
         metrics.pop("segments", None)
     except (bags.BagError, ValueError, KeyError) as err:
         _say(out, f"smc run: metrics unavailable: {err}")
+        if recorder_faults:  # what the recorder refused is in the summary all the same
+            (exp.run_dir / "metrics.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
         return 1
     summary["metrics"] = metrics
     _say(out, f"metrics (0 <= t <= {duration:g} s):")
