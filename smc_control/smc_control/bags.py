@@ -447,7 +447,7 @@ def _reader_error(path: Path, err: BaseException) -> BagError:
 
 _HELD: dict[Path, AnyReader] = {}
 """Readers kept open by :func:`held_open`, by absolute path."""
-_HELD_SERIES: dict[tuple[Path, str], JointStateSeries | FloatArraySeries] = {}
+_HELD_SERIES: dict[tuple[Path, str, frozenset[str] | None], JointStateSeries | FloatArraySeries] = {}
 """Series :func:`read_topics` read under :func:`held_open`, by (absolute path, topic)."""
 
 
@@ -638,7 +638,7 @@ class _JointStateAcc:
 
 
 class _FloatArrayAcc:
-    def __init__(self, topic: str, count: int) -> None:
+    def __init__(self, topic: str, count: int, fields: Collection[str] | None = None) -> None:
         self.topic = topic
         self.labels: tuple[str, ...] | None = None
         self.sizes: tuple[int, ...] = ()
@@ -647,17 +647,46 @@ class _FloatArrayAcc:
         self.t_recv = _Times(count)
         self.rows: _Rows | None = None
         self.count = count
+        self.fields = fields
+        self.take: NDArray[np.intp] | None = None
+        """With ``fields``: the columns kept, in the layout's order."""
+
+    def _select(self, msg: Any) -> None:
+        labels = tuple(d.label for d in msg.layout.dim)
+        sizes = tuple(int(d.size) for d in msg.layout.dim)
+        if self.fields is None:
+            self.labels, self.sizes = labels, sizes
+            self.rows = _Rows(self.count, len(msg.data))
+            return
+        keep: list[tuple[str, int]] = []
+        cols: list[int] = []
+        offset = 0
+        for label, size in zip(labels, sizes, strict=False):
+            if label in self.fields:
+                keep.append((label, size))
+                cols.extend(range(offset, offset + size))
+            offset += size
+        self.labels, self.sizes = tuple(k[0] for k in keep), tuple(k[1] for k in keep)
+        self.take = np.asarray(cols, np.intp)
+        self.width = len(cols)
+        self.rows = _Rows(self.count, len(cols))
 
     def add(self, t_ns: int, msg: Any) -> None:
         if self.labels is None:
-            self.labels = tuple(d.label for d in msg.layout.dim)
-            self.sizes = tuple(int(d.size) for d in msg.layout.dim)
-            self.rows = _Rows(self.count, len(msg.data))
+            self._select(msg)
         assert self.rows is not None
         i = self.n
         self.t_recv.put(i, t_ns)
-        self.rows.put(i, msg.data)
-        self.width = max(self.width, len(msg.data))
+        data = msg.data
+        if self.take is None:
+            self.rows.put(i, data)
+            self.width = max(self.width, len(data))
+        elif len(self.take) and len(data) > self.take[-1]:
+            self.rows.put(i, np.asarray(data)[self.take])
+        else:  # a row shorter than the layout: what it lacks is NaN, as in a whole read
+            padded = np.full(int(self.take[-1]) + 1 if len(self.take) else 0, np.nan)
+            padded[: len(data)] = data[: len(padded)]
+            self.rows.put(i, padded[self.take])
         self.n = i + 1
 
     def result(self) -> FloatArraySeries:
@@ -671,17 +700,26 @@ _ACCUMULATORS: Mapping[str, type[_JointStateAcc] | type[_FloatArrayAcc]] = {
 }
 
 
-def read_topics(path: str | Path, topics: Iterable[str]) -> dict[str, JointStateSeries | FloatArraySeries]:
+def read_topics(path: str | Path, topics: Iterable[str],
+                fields: Mapping[str, Collection[str]] | None = None) -> dict[str, JointStateSeries | FloatArraySeries]:
     """Several topics in one pass over the bag, each as a series by its type.
 
     Supported types: ``sensor_msgs/msg/JointState`` (-> :class:`JointStateSeries`) and
     ``std_msgs/msg/Float64MultiArray`` (-> :class:`FloatArraySeries`); use :func:`read_messages` for others.
-    A topic not in the bag, or of another type, raises :class:`BagError` naming it.
+    A topic not in the bag, or of another type, raises :class:`BagError` naming it. ``fields`` (by topic, for
+    Float64MultiArray topics) keeps only the layout's dimensions of those labels (``labels``/``sizes`` then
+    name only them): a reader that needs a few columns of a wide record does not hold the others.
+
+    Memory: each message is deserialized, its values copied into arrays preallocated for the count the bag's
+    index gives, and dropped, so a read holds the arrays it returns and one storage chunk, whatever the bag's
+    length.
     """
     path = Path(path)
     wanted = list(dict.fromkeys(topics))
-    held = path.absolute() in _HELD
-    done = {t: _HELD_SERIES[(path.absolute(), t)] for t in wanted if held and (path.absolute(), t) in _HELD_SERIES}
+    picks = {t: (frozenset(fields[t]) if fields and t in fields else None) for t in wanted}
+    key = path.absolute()
+    held = key in _HELD
+    done = {t: _HELD_SERIES[(key, t, picks[t])] for t in wanted if held and (key, t, picks[t]) in _HELD_SERIES}
     if len(done) == len(wanted):
         return done
     with open_bag(path) as reader:
@@ -697,12 +735,15 @@ def read_topics(path: str | Path, topics: Iterable[str]) -> dict[str, JointState
                 )
             if conn.topic in accs and not isinstance(accs[conn.topic], kind):
                 raise BagError(f"bag {path}: topic {conn.topic} carries more than one message type")
-            accs.setdefault(conn.topic, kind(conn.topic, counts.get(conn.topic, 0)))
+            if conn.topic not in accs:
+                n = counts.get(conn.topic, 0)
+                accs[conn.topic] = (_FloatArrayAcc(conn.topic, n, picks[conn.topic]) if kind is _FloatArrayAcc
+                                    else _JointStateAcc(conn.topic, n))
         for conn, t_ns, raw in reader.messages(connections=conns):
             accs[conn.topic].add(t_ns, reader.deserialize(raw, conn.msgtype))
     done.update((name, acc.result()) for name, acc in accs.items())
     if held:
-        _HELD_SERIES.update(((path.absolute(), name), series) for name, series in done.items())
+        _HELD_SERIES.update(((key, name, picks[name]), series) for name, series in done.items())
     return {name: done[name] for name in wanted}
 
 

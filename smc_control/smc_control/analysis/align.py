@@ -84,6 +84,9 @@ __all__ = [
 STAMP_MATCH_NS = 2_000
 """Largest difference (ns) between a record's float ``stamp_s`` and a sample stamp that still matches."""
 NS_PER_S = 1_000_000_000
+STATE_FIELDS = frozenset({"stamp_s", "t_s", "law_index", "reference_ok", "position_rad", "reference_rad", "sliding",
+                          "command"})
+"""The ``/controller/state`` fields :func:`load_run` uses."""
 PARAMETER_EVENTS = "/parameter_events"
 SCENARIO_FILE = "scenario.json"
 PARAMS_FILE = "params.yaml"
@@ -436,15 +439,50 @@ def _controlled_columns(js: JointStateSeries, rec_pos: NDArray[np.float64] | Non
 
 
 def _read_previews(path: Path, topic: str = tp.REFERENCE) -> list[Preview]:
-    """Every decodable ``/reference`` preview, by increasing ``t_first_s``."""
-    previews = []
-    for _, msg in read_messages(path, topic):
+    """Every decodable ``/reference`` preview, by increasing ``t_first_s``, WITHOUT its samples (a
+    :class:`_Header`: ``values`` empty, ``message`` its index in the topic, for :func:`_with_values`): a 10-minute
+    run has some 17 000 previews of 1000 values, and only the few samples without a controller record need any."""
+    previews: list[Preview] = []
+    for i, (_, msg) in enumerate(read_messages(path, topic)):
         try:
-            previews.append(read_preview(msg))
+            p = read_preview(msg)
         except PreviewError:
             continue
+        previews.append(_Header(p.origin_ns, p.t_first_s, p.dt_s, p.n_samples, p.n_joints, p.n_derivatives, (), i))
     previews.sort(key=lambda p: p.t_first_s)
     return previews
+
+
+@dataclass(frozen=True)
+class _Header(Preview):
+    """A preview without its samples, and which message of its topic it is."""
+
+    message: int = -1
+
+
+def _with_values(path: Path, topic: str, previews: Sequence[Preview], wanted: Sequence[int]) -> list[Preview]:
+    """``previews`` with the samples of those at positions ``wanted`` read again from the bag (the others as
+    they are)."""
+    by_message = {p.message: k for k in wanted if isinstance(p := previews[k], _Header)}
+    out = list(previews)
+    if not by_message:
+        return out
+    last = max(by_message)
+    for i, (_, msg) in enumerate(read_messages(path, topic)):
+        if i in by_message:
+            out[by_message[i]] = read_preview(msg)
+        if i >= last:
+            break
+    return out
+
+
+def _previews_used(previews: Sequence[Preview], t_s: NDArray[np.float64]) -> list[int]:
+    """The positions in ``previews`` that :func:`preview_reference` reads at times ``t_s``."""
+    if not previews:
+        return []
+    firsts = np.array([p.t_first_s for p in previews])
+    i = np.searchsorted(firsts, t_s + 1e-9, side="right") - 1
+    return sorted(int(k) for k in np.unique(i[i >= 0]))
 
 
 def preview_reference(previews: Sequence[Preview], t_s: NDArray[np.float64], n_joints: int) -> NDArray[np.float64]:
@@ -679,7 +717,8 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
     wanted = [t for t, root in ((js_t, tp.JOINT_STATES), (state_t, tp.CONTROLLER_STATE),
                                 (cmd_t, tp.CONTROLLER_COMMANDS), (diag_t, tp.PLANT_DIAGNOSTICS))
               if t in present and present[t].msgtype == tp.TOPIC_TYPES[root]]
-    series = read_topics(path, wanted)
+    # of the controller's records, the fields read here (a record has a dozen more: gains, estimates)
+    series = read_topics(path, wanted, fields={state_t: STATE_FIELDS})
     js = series[js_t]
     if not isinstance(js, JointStateSeries) or len(js) < 2:
         raise BagError(f"bag {path}: {js_t} holds {len(js)} message(s); at least two are needed")
@@ -775,7 +814,9 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
     reference = recs.per_sample("reference_rad", n_j)[window]
     missing = ~np.isfinite(reference).all(axis=1)
     if missing.any() and previews:
-        reference[missing] = preview_reference(previews, t[missing], n_j)
+        full = _with_values(path, ref_t, previews, _previews_used(previews, t[missing]))
+        reference[missing] = preview_reference(full, t[missing], n_j)
+        del full
     if not np.isfinite(reference).any():
         raise BagError(f"bag {path}: no reference recorded ({state_t} records or {ref_t} previews)")
     if not np.isfinite(reference).all():
