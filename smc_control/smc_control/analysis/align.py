@@ -682,6 +682,15 @@ def _between(t_ns: NDArray[np.int64], keep: NDArray[np.bool_], values: NDArray[n
     return np.asarray((values > lo) & (values < hi))
 
 
+def _sorted_by(t_ns: NDArray[np.int64], rows: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """``t_ns`` and ``rows`` in the (stable) order of ``t_ns``: the arrays themselves when already in it (a bag's
+    log times are), so no copy is made."""
+    if t_ns.size < 2 or bool(np.all(t_ns[1:] >= t_ns[:-1])):
+        return t_ns, rows
+    order = np.argsort(t_ns, kind="stable")
+    return t_ns[order], rows[order]
+
+
 def _windowed(series: FloatArraySeries, keep: NDArray[np.bool_]) -> FloatArraySeries:
     return dataclasses.replace(series, t_recv_ns=series.t_recv_ns[keep], data=series.data[keep])
 
@@ -830,8 +839,7 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
     cmd = series.get(cmd_t)
     labels: tuple[str, ...] = ()
     if isinstance(cmd, FloatArraySeries) and len(cmd):
-        c_order = np.argsort(cmd.t_recv_ns, kind="stable")
-        cmd_recv, cmd_vals = cmd.t_recv_ns[c_order], cmd.data[c_order]
+        cmd_recv, cmd_vals = _sorted_by(cmd.t_recv_ns, cmd.data)
         n_in, labels = cmd_vals.shape[1], cmd.labels
     else:
         cmd_recv, cmd_vals = np.zeros(0, np.int64), np.zeros((0, 0))
@@ -845,7 +853,9 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
     answered: NDArray[np.int64] | None = None
     if recs.series is not None and cmd_recv.size and recs.has("command"):
         r_order = np.argsort(recs.series.t_recv_ns, kind="stable")
-        pairs = pair_commands(cmd_recv, cmd_vals, recs.series.t_recv_ns[r_order], recs.raw("command")[r_order])
+        r_recv, r_command = _sorted_by(recs.series.t_recv_ns, recs.raw("command"))
+        pairs = pair_commands(cmd_recv, cmd_vals, r_recv, r_command)
+        del r_recv, r_command
         answered = np.full(cmd_recv.size, -1, np.int64)
         ok = pairs >= 0
         sample = recs.index[r_order[pairs[ok]]]
