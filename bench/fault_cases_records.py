@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import time
@@ -32,7 +31,8 @@ from sensor_msgs.msg import JointState
 seconds, width, rate_hz = float(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
 rclpy.init()
 node = rclpy.create_node("foreign_flooder")
-pub = node.create_publisher(JointState, "/joint_states", QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+pub = node.create_publisher(JointState, "/joint_states", qos)
 msg = JointState(name=[f"j{i}" for i in range(width)], position=[0.5] * width, velocity=[0.0] * width,
                  effort=[0.0] * width)
 t_end = time.monotonic() + seconds
@@ -89,6 +89,7 @@ def case_budget_reached(domain: int, out: Path) -> list[Row]:
     report = check_bag(bag)
     repair = subprocess.run([*SMC, "bag", "repair", str(bag)], capture_output=True, text=True, timeout=120)
     stops = [r for r in read_recorder_faults(bag) if r.get("fault") == "bag_budget_reached"] if report.ok else []
+    record = json.dumps(stops[0], sort_keys=True)[:200] if stops else "none"
     size = _bag_bytes(bag)
     return [
         ("budget reached (`--param recorder.max_bag_bytes=2000000`, 10 s run)",
@@ -98,7 +99,7 @@ def case_budget_reached(domain: int, out: Path) -> list[Row]:
          f"({report.message_count} messages over {report.duration_s:.2f} s); `smc bag repair`: "
          f"{repair.stdout.strip().splitlines()[-1] if repair.stdout.strip() else repair.stderr.strip()}",
          f"files {size} B = {100.0 * size / budget:.2f} % of the budget"),
-        ("budget reached: the record", f"/recorder/faults: {json.dumps(stops[0], sort_keys=True)[:200] if stops else 'none'}",
+        ("budget reached: the record", f"/recorder/faults: {record}",
          f"bag_bytes {stops[0]['bag_bytes'] if stops else '-'}"),
     ]
 
