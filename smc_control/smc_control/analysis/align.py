@@ -727,7 +727,8 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
                                 (cmd_t, tp.CONTROLLER_COMMANDS), (diag_t, tp.PLANT_DIAGNOSTICS))
               if t in present and present[t].msgtype == tp.TOPIC_TYPES[root]]
     # of the controller's records, the fields read here (a record has a dozen more: gains, estimates)
-    series = read_topics(path, wanted, fields={state_t: STATE_FIELDS})
+    fields = STATE_FIELDS if law is not None else STATE_FIELDS - {"law_index"}
+    series = read_topics(path, wanted, fields={state_t: fields})
     js = series[js_t]
     if not isinstance(js, JointStateSeries) or len(js) < 2:
         raise BagError(f"bag {path}: {js_t} holds {len(js)} message(s); at least two are needed")
@@ -817,6 +818,8 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
                        "(no reference origin reached); --keep-preroll analyses what is there")
     t, stamps, recv = all_t[window], all_stamps[window], all_recv[window]
     position, velocity = js.position[sel][window][:, cols], js.velocity[sel][window][:, cols]
+    names = js.names
+    del js, series[js_t], order, keep, sel, all_recv   # what the samples gave is in the arrays above
     n = stamps.size
 
     # reference: records, then the preview, then interpolation
@@ -883,7 +886,7 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
     fresh_col = np.concatenate([fresh.astype(float), [np.nan]])
 
     segs = list(segments) if segments is not None else _segments(scenario, t, n_j, notes)
-    joint_names = tuple(js.names[c] for c in cols) if js.names else tuple(f"joint{j}" for j in range(n_j))
+    joint_names = tuple(names[c] for c in cols) if names else tuple(f"joint{j}" for j in range(n_j))
     input_names = tuple(f"u{m}" for m in range(n_in)) if n_in > 1 else ("u",)
     result = SimResult(
         t_s=t, reference=reference, position=position, velocity=velocity, command=command,
