@@ -865,11 +865,16 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
         answered[ok] = np.where(sample >= 0, all_stamps[np.maximum(sample, 0)], -1)
         if np.any(~ok):
             notes.append(f"{int(np.count_nonzero(~ok))} commands without a controller record")
+        del r_order, pairs, ok, sample
+    # the records have given what they give: free them before the timing's own arrays
+    sliding = recs.per_sample("sliding", n_j)[window]
+    plant_share = _plant_stale_share(series.get(diag_t))
+    del recs, rec_series, rec_pos, cmd, cmd_vals, all_stamps
+    series.clear()
 
     timing = loop_timing(stamps, recv, cmd_recv if cmd_recv.size else None, answered_stamp_ns=answered,
                          messages={k: v.count for k, v in present.items()})
     timing["stale_source"] = "bag receive times"
-    plant_share = _plant_stale_share(series.get(diag_t))
     if plant_share is not None:
         timing["stale_command_fraction_bag"] = timing["stale_command_fraction"]
         timing["stale_command_fraction"] = plant_share
@@ -890,7 +895,7 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
     input_names = tuple(f"u{m}" for m in range(n_in)) if n_in > 1 else ("u",)
     result = SimResult(
         t_s=t, reference=reference, position=position, velocity=velocity, command=command,
-        sliding=recs.per_sample("sliding", n_j)[window], joint_names=joint_names, input_names=input_names,
+        sliding=sliding, joint_names=joint_names, input_names=input_names,
         command_unit=_command_unit(labels, scenario), segments=segs,
         wall_s=float(recv[-1] - recv[0]) / NS_PER_S, sim_s=float(t[-1] - t[0]),
     )
