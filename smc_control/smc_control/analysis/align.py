@@ -84,6 +84,9 @@ __all__ = [
 STAMP_MATCH_NS = 2_000
 """Largest difference (ns) between a record's float ``stamp_s`` and a sample stamp that still matches."""
 NS_PER_S = 1_000_000_000
+STATE_FIELDS = frozenset({"stamp_s", "t_s", "law_index", "reference_ok", "position_rad", "reference_rad", "sliding",
+                          "command"})
+"""The ``/controller/state`` fields :func:`load_run` uses."""
 PARAMETER_EVENTS = "/parameter_events"
 SCENARIO_FILE = "scenario.json"
 PARAMS_FILE = "params.yaml"
@@ -436,15 +439,50 @@ def _controlled_columns(js: JointStateSeries, rec_pos: NDArray[np.float64] | Non
 
 
 def _read_previews(path: Path, topic: str = tp.REFERENCE) -> list[Preview]:
-    """Every decodable ``/reference`` preview, by increasing ``t_first_s``."""
-    previews = []
-    for _, msg in read_messages(path, topic):
+    """Every decodable ``/reference`` preview, by increasing ``t_first_s``, WITHOUT its samples (a
+    :class:`_Header`: ``values`` empty, ``message`` its index in the topic, for :func:`_with_values`): a 10-minute
+    run has some 17 000 previews of 1000 values, and only the few samples without a controller record need any."""
+    previews: list[Preview] = []
+    for i, (_, msg) in enumerate(read_messages(path, topic)):
         try:
-            previews.append(read_preview(msg))
+            p = read_preview(msg)
         except PreviewError:
             continue
+        previews.append(_Header(p.origin_ns, p.t_first_s, p.dt_s, p.n_samples, p.n_joints, p.n_derivatives, (), i))
     previews.sort(key=lambda p: p.t_first_s)
     return previews
+
+
+@dataclass(frozen=True)
+class _Header(Preview):
+    """A preview without its samples, and which message of its topic it is."""
+
+    message: int = -1
+
+
+def _with_values(path: Path, topic: str, previews: Sequence[Preview], wanted: Sequence[int]) -> list[Preview]:
+    """``previews`` with the samples of those at positions ``wanted`` read again from the bag (the others as
+    they are)."""
+    by_message = {p.message: k for k in wanted if isinstance(p := previews[k], _Header)}
+    out = list(previews)
+    if not by_message:
+        return out
+    last = max(by_message)
+    for i, (_, msg) in enumerate(read_messages(path, topic)):
+        if i in by_message:
+            out[by_message[i]] = read_preview(msg)
+        if i >= last:
+            break
+    return out
+
+
+def _previews_used(previews: Sequence[Preview], t_s: NDArray[np.float64]) -> list[int]:
+    """The positions in ``previews`` that :func:`preview_reference` reads at times ``t_s``."""
+    if not previews:
+        return []
+    firsts = np.array([p.t_first_s for p in previews])
+    i = np.searchsorted(firsts, t_s + 1e-9, side="right") - 1
+    return sorted(int(k) for k in np.unique(i[i >= 0]))
 
 
 def preview_reference(previews: Sequence[Preview], t_s: NDArray[np.float64], n_joints: int) -> NDArray[np.float64]:
@@ -644,6 +682,15 @@ def _between(t_ns: NDArray[np.int64], keep: NDArray[np.bool_], values: NDArray[n
     return np.asarray((values > lo) & (values < hi))
 
 
+def _sorted_by(t_ns: NDArray[np.int64], rows: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """``t_ns`` and ``rows`` in the (stable) order of ``t_ns``: the arrays themselves when already in it (a bag's
+    log times are), so no copy is made."""
+    if t_ns.size < 2 or bool(np.all(t_ns[1:] >= t_ns[:-1])):
+        return t_ns, rows
+    order = np.argsort(t_ns, kind="stable")
+    return t_ns[order], rows[order]
+
+
 def _windowed(series: FloatArraySeries, keep: NDArray[np.bool_]) -> FloatArraySeries:
     return dataclasses.replace(series, t_recv_ns=series.t_recv_ns[keep], data=series.data[keep])
 
@@ -679,7 +726,9 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
     wanted = [t for t, root in ((js_t, tp.JOINT_STATES), (state_t, tp.CONTROLLER_STATE),
                                 (cmd_t, tp.CONTROLLER_COMMANDS), (diag_t, tp.PLANT_DIAGNOSTICS))
               if t in present and present[t].msgtype == tp.TOPIC_TYPES[root]]
-    series = read_topics(path, wanted)
+    # of the controller's records, the fields read here (a record has a dozen more: gains, estimates)
+    fields = STATE_FIELDS if law is not None else STATE_FIELDS - {"law_index"}
+    series = read_topics(path, wanted, fields={state_t: fields})
     js = series[js_t]
     if not isinstance(js, JointStateSeries) or len(js) < 2:
         raise BagError(f"bag {path}: {js_t} holds {len(js)} message(s); at least two are needed")
@@ -769,13 +818,17 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
                        "(no reference origin reached); --keep-preroll analyses what is there")
     t, stamps, recv = all_t[window], all_stamps[window], all_recv[window]
     position, velocity = js.position[sel][window][:, cols], js.velocity[sel][window][:, cols]
+    names = js.names
+    del js, series[js_t], order, keep, sel, all_recv   # what the samples gave is in the arrays above
     n = stamps.size
 
     # reference: records, then the preview, then interpolation
     reference = recs.per_sample("reference_rad", n_j)[window]
     missing = ~np.isfinite(reference).all(axis=1)
     if missing.any() and previews:
-        reference[missing] = preview_reference(previews, t[missing], n_j)
+        full = _with_values(path, ref_t, previews, _previews_used(previews, t[missing]))
+        reference[missing] = preview_reference(full, t[missing], n_j)
+        del full
     if not np.isfinite(reference).any():
         raise BagError(f"bag {path}: no reference recorded ({state_t} records or {ref_t} previews)")
     if not np.isfinite(reference).all():
@@ -789,8 +842,7 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
     cmd = series.get(cmd_t)
     labels: tuple[str, ...] = ()
     if isinstance(cmd, FloatArraySeries) and len(cmd):
-        c_order = np.argsort(cmd.t_recv_ns, kind="stable")
-        cmd_recv, cmd_vals = cmd.t_recv_ns[c_order], cmd.data[c_order]
+        cmd_recv, cmd_vals = _sorted_by(cmd.t_recv_ns, cmd.data)
         n_in, labels = cmd_vals.shape[1], cmd.labels
     else:
         cmd_recv, cmd_vals = np.zeros(0, np.int64), np.zeros((0, 0))
@@ -804,18 +856,25 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
     answered: NDArray[np.int64] | None = None
     if recs.series is not None and cmd_recv.size and recs.has("command"):
         r_order = np.argsort(recs.series.t_recv_ns, kind="stable")
-        pairs = pair_commands(cmd_recv, cmd_vals, recs.series.t_recv_ns[r_order], recs.raw("command")[r_order])
+        r_recv, r_command = _sorted_by(recs.series.t_recv_ns, recs.raw("command"))
+        pairs = pair_commands(cmd_recv, cmd_vals, r_recv, r_command)
+        del r_recv, r_command
         answered = np.full(cmd_recv.size, -1, np.int64)
         ok = pairs >= 0
         sample = recs.index[r_order[pairs[ok]]]
         answered[ok] = np.where(sample >= 0, all_stamps[np.maximum(sample, 0)], -1)
         if np.any(~ok):
             notes.append(f"{int(np.count_nonzero(~ok))} commands without a controller record")
+        del r_order, pairs, ok, sample
+    # the records have given what they give: free them before the timing's own arrays
+    sliding = recs.per_sample("sliding", n_j)[window]
+    plant_share = _plant_stale_share(series.get(diag_t))
+    del recs, rec_series, rec_pos, cmd, cmd_vals, all_stamps
+    series.clear()
 
     timing = loop_timing(stamps, recv, cmd_recv if cmd_recv.size else None, answered_stamp_ns=answered,
                          messages={k: v.count for k, v in present.items()})
     timing["stale_source"] = "bag receive times"
-    plant_share = _plant_stale_share(series.get(diag_t))
     if plant_share is not None:
         timing["stale_command_fraction_bag"] = timing["stale_command_fraction"]
         timing["stale_command_fraction"] = plant_share
@@ -832,11 +891,11 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
     fresh_col = np.concatenate([fresh.astype(float), [np.nan]])
 
     segs = list(segments) if segments is not None else _segments(scenario, t, n_j, notes)
-    joint_names = tuple(js.names[c] for c in cols) if js.names else tuple(f"joint{j}" for j in range(n_j))
+    joint_names = tuple(names[c] for c in cols) if names else tuple(f"joint{j}" for j in range(n_j))
     input_names = tuple(f"u{m}" for m in range(n_in)) if n_in > 1 else ("u",)
     result = SimResult(
         t_s=t, reference=reference, position=position, velocity=velocity, command=command,
-        sliding=recs.per_sample("sliding", n_j)[window], joint_names=joint_names, input_names=input_names,
+        sliding=sliding, joint_names=joint_names, input_names=input_names,
         command_unit=_command_unit(labels, scenario), segments=segs,
         wall_s=float(recv[-1] - recv[0]) / NS_PER_S, sim_s=float(t[-1] - t[0]),
     )
