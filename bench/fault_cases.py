@@ -19,7 +19,10 @@ docs against the code, and ``smc analyze --trajectory egr_step`` on an ``egr_ben
 and busy neighbours (``bench/neighbours.py``), each beside the same run without; 19 to 22. a foreign
 ``/joint_states`` or ``/clock`` in a lockstep run, a 10^5-element ``JointState`` flood beside a composed run
 (``bench/fault_cases_lockstep.py``); 23 to 27. the offline tools' limits, an objective that fails, a Dask worker
-and scheduler killed mid-campaign and ``--resume`` (``bench/fault_cases_offline.py``).
+and scheduler killed mid-campaign and ``--resume`` (``bench/fault_cases_offline.py``); 28. the loop's process
+beside a 10^5-element ``JointState`` flood (``bench/big_joint_state_loop.py``); 29 to 31. the recorder's bag budget,
+a foreign flood of huge messages on a recorded topic, the read-back's peak memory on a 60 s bag
+(``bench/fault_cases_records.py``; ``--long-bag`` there for a longer one).
 
 Every process runs in ``--domain-id`` (default: ``ROS_DOMAIN_ID``, else 141), discovery on localhost. The
 machine's load average is printed before and after.
@@ -769,7 +772,9 @@ for _n, (_module, _name) in enumerate((
         ("fault_cases_lockstep", "case_foreign_clock_4e9"), ("fault_cases_lockstep", "case_big_joint_state"),
         ("fault_cases_offline", "case_campaign_1e9"), ("fault_cases_offline", "case_grid_too_large"),
         ("fault_cases_offline", "case_objective_div0"), ("fault_cases_offline", "case_worker_killed"),
-        ("fault_cases_offline", "case_scheduler_killed")), start=19):
+        ("fault_cases_offline", "case_scheduler_killed"), ("big_joint_state_loop", "case_big_joint_state_loop"),
+        ("fault_cases_records", "case_budget_reached"), ("fault_cases_records", "case_foreign_flood"),
+        ("fault_cases_records", "case_readback_memory")), start=19):
     CASES[_n] = _imported(_n, _module, _name)
 
 

@@ -18,8 +18,7 @@ from smc_control.laws import law_class
 from smc_control.laws.base import ControllerConfig, Law, LawContext
 from smc_msgs_py.schema import ParameterError, ParamSet, from_mapping
 from smc_plant_sim.plants.base import Plant
-from smc_plant_sim.registry import PLANTS, plant_class, trajectory_class
-from smc_plant_sim.trajectory_base import Trajectory
+from smc_plant_sim.registry import PLANTS, make_trajectory, plant_class
 
 __all__ = [
     "DEFAULT_DT_S",
@@ -81,13 +80,6 @@ def nominal_params(plant: Plant) -> ParamSet:
     otherwise is its own nominal set."""
     nominal: ParamSet = getattr(plant, NOMINAL_ATTR, None) or plant.params
     return nominal
-
-
-def make_trajectory(name: str, overrides: Mapping[str, Any] | None = None, *, n_joints: int = 1) -> Trajectory:
-    """A reference trajectory by registry name."""
-    cls = trajectory_class(name)
-    traj: Trajectory = cls(from_mapping(cls.params_type, dict(overrides or {})), n_joints=n_joints)
-    return traj
 
 
 def make_config(plant: Plant, overrides: Mapping[str, Any] | None = None) -> ControllerConfig:

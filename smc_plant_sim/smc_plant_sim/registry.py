@@ -6,11 +6,15 @@ Entries are loaded lazily (``module:Class``) so that importing the registry is c
 from __future__ import annotations
 
 import importlib
-from typing import Any
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
-from smc_msgs_py.schema import ParameterError
+from smc_msgs_py.schema import ParameterError, from_mapping
 
-__all__ = ["PLANTS", "TRAJECTORIES", "load", "plant_class", "trajectory_class"]
+if TYPE_CHECKING:
+    from smc_plant_sim.trajectory_base import Trajectory
+
+__all__ = ["PLANTS", "TRAJECTORIES", "load", "make_trajectory", "plant_class", "trajectory_class"]
 
 PLANTS: dict[str, str] = {
     "egr": "smc_plant_sim.plants.egr:EgrPlant",
@@ -43,3 +47,10 @@ def plant_class(name: str) -> Any:
 
 def trajectory_class(name: str) -> Any:
     return load(TRAJECTORIES, "trajectory", name)
+
+
+def make_trajectory(name: str, overrides: Mapping[str, Any] | None = None, *, n_joints: int = 1) -> Trajectory:
+    """A reference trajectory by registry name, its parameters from ``overrides`` over its defaults."""
+    cls = trajectory_class(name)
+    traj: Trajectory = cls(from_mapping(cls.params_type, dict(overrides or {})), n_joints=n_joints)
+    return traj

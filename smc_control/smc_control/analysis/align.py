@@ -61,7 +61,7 @@ from smc_control.bags import (
     read_messages,
     read_topics,
 )
-from smc_control.simulator import SimResult
+from smc_control.sim_result import SimResult
 from smc_msgs_py import topics as tp
 from smc_msgs_py.conversions import Preview, PreviewError, read_preview
 from smc_msgs_py.layouts import UNIT_LABEL_MODES
@@ -302,7 +302,7 @@ def _trajectory(scenario: Mapping[str, Any], n_joints: int) -> Trajectory | None
     name = scenario.get("trajectory")
     if not name:
         return None
-    from smc_control.scenario import make_trajectory
+    from smc_plant_sim.registry import make_trajectory
 
     return make_trajectory(str(name), dict(scenario.get("trajectory_params") or {}), n_joints=n_joints)
 
@@ -337,6 +337,10 @@ def _same(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.bool_]:
     return np.asarray(np.all(close, axis=-1))
 
 
+PAIR_BLOCK = 65536
+"""Commands paired with their records a block at a time (:func:`pair_commands`)."""
+
+
 def pair_commands(cmd_recv_ns: NDArray[np.int64], cmd_values: NDArray[np.float64], rec_recv_ns: NDArray[np.int64],
                   rec_command: NDArray[np.float64]) -> NDArray[np.int64]:
     """The controller record each command message belongs to (-1: none); both sorted by receive time.
@@ -352,14 +356,26 @@ def pair_commands(cmd_recv_ns: NDArray[np.int64], cmd_values: NDArray[np.float64
     width = min(cmd_values.shape[1], rec_command.shape[1])
     cmd_v, rec_v = cmd_values[:, :width], rec_command[:, :width]
     pos = np.searchsorted(rec_recv_ns, cmd_recv_ns)
-    left, right = np.clip(pos - 1, 0, n_rec - 1), np.clip(pos, 0, n_rec - 1)
-    nearest = np.where(np.abs(rec_recv_ns[left] - cmd_recv_ns) <= np.abs(rec_recv_ns[right] - cmd_recv_ns),
-                       left, right)
-    ok = _same(rec_v[nearest], cmd_v)
+    # the nearest record and the equality test a block of commands at a time: a 10-minute bag's full-length
+    # temporaries would be most of the read-back's peak memory
+    nearest = np.empty(cmd_recv_ns.size, np.int64)
+    ok = np.empty(cmd_recv_ns.size, bool)
+    for lo in range(0, cmd_recv_ns.size, PAIR_BLOCK):
+        hi = lo + PAIR_BLOCK
+        at, t = pos[lo:hi], cmd_recv_ns[lo:hi]
+        left, right = np.clip(at - 1, 0, n_rec - 1), np.clip(at, 0, n_rec - 1)
+        near = np.where(np.abs(rec_recv_ns[left] - t) <= np.abs(rec_recv_ns[right] - t), left, right)
+        nearest[lo:hi] = near
+        ok[lo:hi] = _same(rec_v[near], cmd_v[lo:hi])
     taken = np.zeros(n_rec, bool)
     first_use = np.zeros(cmd_recv_ns.size, bool)
     idx = np.nonzero(ok)[0]
-    _, first = np.unique(nearest[idx], return_index=True)
+    chosen = nearest[idx]
+    if chosen.size < 2 or bool(np.all(chosen[1:] >= chosen[:-1])):  # sorted (both sides are): first of each run
+        first = np.flatnonzero(np.concatenate(([True], chosen[1:] != chosen[:-1]))) if chosen.size else chosen
+    else:
+        _, first = np.unique(chosen, return_index=True)
+    del chosen
     first_use[idx[first]] = True
     out[first_use] = nearest[first_use]
     taken[nearest[first_use]] = True

@@ -31,9 +31,7 @@ from typing import Any
 import numpy as np
 
 from smc_control.analysis.align import BagRun, MixedBagError, ScenarioMismatchError, load_run
-from smc_control.analysis.experiments import Progress
 from smc_control.analysis.fault_report import fault_lines, fault_report
-from smc_control.analysis.plots import Trace, plot_runs
 from smc_control.analysis.timing import TimingError
 from smc_control.bags import BagError, check_bag
 from smc_control.cli_util import ArgumentParser, UsageError
@@ -177,7 +175,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"smc analyze: {err}", file=sys.stderr)
         return 2
     runs: list[BagRun] = []
-    progress = Progress("analyze", len(ns.bags)) if len(ns.bags) > 1 else None
+    progress = None
+    if len(ns.bags) > 1:  # imported where used: one bag's analysis loads neither the simulator's kernels nor pyplot
+        from smc_control.analysis.experiments import Progress
+
+        progress = Progress("analyze", len(ns.bags))
     for bag in ns.bags:
         for problem in _storage_problems(bag):
             print(f"smc analyze: warning: {problem} (`smc bag repair {bag}` rebuilds the metadata from the storage)",
@@ -207,6 +209,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         for run in runs:
             write_columns(out / _csv_name(run.path, used), run.columns())
     if ns.plot:
+        from smc_control.analysis.plots import Trace, plot_runs
+
         traces = [Trace(r.label, r.result, r.scenario.get("surface")) for r in runs]
         plot_runs(traces, ns.plot, title="recorded runs")
     if ns.json:

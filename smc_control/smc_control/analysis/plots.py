@@ -22,7 +22,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from smc_control.simulator import SimResult
+from smc_control.sim_result import SimResult
 
 __all__ = ["DPI", "ROWS", "FigureInfo", "Trace", "batch_member", "plot_runs", "sliding_unit"]
 
