@@ -144,6 +144,9 @@ def readback(bag: Path, duration_s: float) -> None:
     from smc_control.analysis.align import load_run
     from smc_control.runtime import results
     from smc_control.runtime.run_cmd import _jsonable
+    from smc_msgs_py.node_util import return_freed_memory
+
+    return_freed_memory()  # as the smc command's process does (smc_control.cli.main)
 
     with bags.held_open(bag):
         report = bags.check_bag(bag, ["/joint_states", "/controller/state"])

@@ -76,6 +76,7 @@ __all__ = [
     "read_recorder_faults",
     "read_topic",
     "read_topics",
+    "release",
 ]
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
@@ -470,6 +471,13 @@ def held_open(path: str | Path) -> Iterator[None]:
             del _HELD[key]
             for k in [k for k in _HELD_SERIES if k[0] == key]:
                 del _HELD_SERIES[k]
+
+
+def release(path: str | Path, topic: str) -> None:
+    """Drop what :func:`held_open` keeps of ``topic`` (a reader that has copied what it needs frees its arrays)."""
+    key = Path(path).absolute()
+    for k in [k for k in _HELD_SERIES if k[0] == key and k[1] == topic]:
+        del _HELD_SERIES[k]
 
 
 @contextmanager

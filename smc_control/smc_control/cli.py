@@ -21,6 +21,7 @@ import sys
 from collections.abc import Sequence
 
 from smc_msgs_py.environment import apply_defaults
+from smc_msgs_py.node_util import return_freed_memory
 
 __all__ = ["COMMANDS", "main"]
 
@@ -46,6 +47,7 @@ def _usage() -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     apply_defaults()
+    return_freed_memory()  # the commands read bags and build traces into large arrays: keep no freed ones
     if not args or args[0] in ("-h", "--help", "help"):
         print(_usage())
         return 0 if args else 2

@@ -343,6 +343,19 @@ def keep_freed_memory() -> bool:
     only above 32 MiB, the heap trimmed only past 128 MiB free) the same take cost a median 0.8 to 4 ms and the
     timer ticked 810 to 840 Hz; a composed bench under SCHED_FIFO kept 1000 Hz (tests/test_big_joint_states.py). The
     price: a process keeps, after a burst of large messages, up to its largest use of the heap plus 128 MiB."""
+    return _mallopt((_M_MMAP_THRESHOLD, MALLOC_MMAP_THRESHOLD_BYTES), (_M_TRIM_THRESHOLD, MALLOC_TRIM_THRESHOLD_BYTES))
+
+
+def return_freed_memory() -> bool:
+    """Give every large array back to the system when it is freed (glibc ``mallopt``: a fixed mmap threshold of
+    128 KiB; False where that is not glibc): what a process that reads a long bag into arrays wants. glibc's
+    default raises the threshold after the first large free (up to 32 MiB), so later arrays of a few MB come from
+    the heap, which a read-back's mixture of sizes fragments and never trims: the analysis of a 10-minute bag
+    (``smc analyze``, ``smc run``'s read-back) then peaked tens of MB higher."""
+    return _mallopt((_M_MMAP_THRESHOLD, 128 * 1024))
+
+
+def _mallopt(*settings: tuple[int, int]) -> bool:
     import ctypes
     import ctypes.util
 
@@ -351,8 +364,7 @@ def keep_freed_memory() -> bool:
         mallopt = libc.mallopt
     except (OSError, AttributeError):
         return False
-    return bool(mallopt(_M_MMAP_THRESHOLD, MALLOC_MMAP_THRESHOLD_BYTES)
-                and mallopt(_M_TRIM_THRESHOLD, MALLOC_TRIM_THRESHOLD_BYTES))
+    return all(bool(mallopt(option, value)) for option, value in settings)
 
 
 CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"

@@ -60,6 +60,7 @@ from smc_control.bags import (
     list_topics,
     read_messages,
     read_topics,
+    release,
 )
 from smc_control.sim_result import SimResult
 from smc_msgs_py import topics as tp
@@ -836,6 +837,7 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
     position, velocity = js.position[sel][window][:, cols], js.velocity[sel][window][:, cols]
     names = js.names
     del js, series[js_t], order, keep, sel, all_recv   # what the samples gave is in the arrays above
+    release(path, js_t)  # and not kept by a held-open bag either
     n = stamps.size
 
     # reference: records, then the preview, then interpolation
