@@ -13,7 +13,10 @@ The transport (``SMC_DDS_TRANSPORT``, docs/safety.md "Killed processes and Fast 
   a crashing ``ros2 topic echo`` beside the bench could trip the plant's watchdog: the loop must not depend on
   its neighbours. rmw_fastrtps adds shared memory whenever the range is ``LOCALHOST``, so this choice sets the
   range to ``SYSTEM_DEFAULT``: the profile, not the range, keeps discovery on the loopback. Processes of both
-  kinds discover each other (a ``ros2`` tool in a plain ROS shell sees the bench).
+  kinds discover each other (a ``ros2`` tool in a plain ROS shell sees the bench). Each participant announces
+  itself every 0.25 s (Fast DDS's default is 3 s): over unicast a participant that joins learns of the others
+  only from their next announcement, and with 3 s a recorder left running missed the first 1.3 s of a new
+  publisher's messages (measured here; shared memory's discovery does not wait).
 * ``shm``: what the RMW picks with ``LOCALHOST`` (Fast DDS's shared memory between local processes, and UDP),
   with the risk above.
 
@@ -61,6 +64,9 @@ LOOPBACK_UDP_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
         <userTransports><transport_id>smc_udp_loopback</transport_id></userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
         <builtin>
+          <discovery_config>
+            <leaseAnnouncement><sec>0</sec><nanosec>250000000</nanosec></leaseAnnouncement>
+          </discovery_config>
           <metatrafficUnicastLocatorList>
             <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
           </metatrafficUnicastLocatorList>
