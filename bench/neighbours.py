@@ -179,14 +179,17 @@ def _figures(bag: Path) -> dict[str, float]:
 
     from smc_control import bags
     from smc_control.runtime import results
+    from smc_plant_sim.registry import plant_class
 
-    timing = results.plant_timing(bag)
-    stamps = bags.read_joint_states(bag).t_stamp_ns
+    joints = plant_class("egr").joint_names  # the plant's samples (a busy neighbour publishes others)
+    timing = results.plant_timing(bag, joint_names=joints)
+    stamps = bags.read_joint_states(bag, names=joints).t_stamp_ns
     worst = int(np.argmax(np.diff(stamps))) if stamps.size > 1 else 0
     return {"rate_hz": timing.mean_rate_hz, "trips": timing.watchdog_trips,
             "max_period_ms": timing.max_period_s * 1e3, "p99_period_ms": timing.p99_period_s * 1e3,
             "stale_pct": 100.0 * timing.share_without_fresh_command,
-            "longest_at_s": (stamps[worst] - stamps[0]) * 1e-9, "span_s": (stamps[-1] - stamps[0]) * 1e-9}
+            "longest_at_s": (stamps[worst] - stamps[0]) * 1e-9, "span_s": (stamps[-1] - stamps[0]) * 1e-9,
+            "foreign_samples": timing.foreign_samples}
 
 
 def one_run(case: str, seconds: float, transport: str | None, domain: int, out: Path, separate: bool,

@@ -153,12 +153,18 @@ def test_missing_topic_is_a_clear_error(tmp_path: Path) -> None:
         list_topics(tmp_path / "nowhere")
 
 
-def test_changing_joint_names_are_refused(tmp_path: Path) -> None:
+def test_samples_of_other_joints_are_left_out_and_counted(tmp_path: Path) -> None:
+    """Another publisher on the topic (a foreign node's JointState, first or later) never lands in the plant's
+    series: the samples naming other joints than those asked (else the first message's) are counted apart."""
     bag = tmp_path / "bag"
-    msgs = [(T0_NS, joint_state(T0_NS, ["a"], [0.0], [], [])), (T0_NS + 1, joint_state(T0_NS, ["b"], [0.0], [], []))]
+    msgs = [(T0_NS + k, joint_state(T0_NS + k, ["not_a_joint"] if k % 3 == 0 else ["valve"], [float(k)], [], []))
+            for k in range(9)]
     write_bag(bag, {"/joint_states": (JOINT_STATE, msgs)})
-    with pytest.raises(BagError, match=r"message 1 names joints \['b'\]"):
-        read_joint_states(bag)
+    plant = read_joint_states(bag, names=["valve"])
+    assert plant.names == ("valve",) and plant.foreign == 3 and plant.foreign_names == (("not_a_joint",),)
+    np.testing.assert_array_equal(plant.position[:, 0], [1, 2, 4, 5, 7, 8])
+    first = read_joint_states(bag)  # without names: the first message's joints
+    assert first.names == ("not_a_joint",) and first.foreign == 6 and len(first) == 3
 
 
 def test_raw_writer_round_trip_with_qos(tmp_path: Path) -> None:

@@ -398,6 +398,10 @@ class JointStateSeries:
     position: NDArray[np.float64]
     velocity: NDArray[np.float64]
     effort: NDArray[np.float64]
+    foreign: int = 0
+    """Messages left out: they named other joints than ``names`` (another publisher on the topic)."""
+    foreign_names: tuple[tuple[str, ...], ...] = ()
+    """The first few other joint lists seen (each cut to 5 names)."""
 
     @property
     def t_stamp_s(self) -> NDArray[np.float64]:
@@ -448,7 +452,7 @@ def _reader_error(path: Path, err: BaseException) -> BagError:
 
 _HELD: dict[Path, AnyReader] = {}
 """Readers kept open by :func:`held_open`, by absolute path."""
-_HELD_SERIES: dict[tuple[Path, str, frozenset[str] | None], JointStateSeries | FloatArraySeries] = {}
+_HELD_SERIES: dict[tuple[Path, str, frozenset[str] | tuple[str, ...] | None], JointStateSeries | FloatArraySeries] = {}
 """Series :func:`read_topics` read under :func:`held_open`, by (absolute path, topic)."""
 
 
@@ -600,7 +604,7 @@ class _Times:
 
 
 class _JointStateAcc:
-    def __init__(self, topic: str, count: int) -> None:
+    def __init__(self, topic: str, count: int, names: Sequence[str] | None = None) -> None:
         self.topic = topic
         self.names: tuple[str, ...] | None = None
         self.n = 0
@@ -608,17 +612,25 @@ class _JointStateAcc:
         self.t_recv = _Times(count)
         self.count = count
         self.rows: tuple[_Rows, _Rows, _Rows] | None = None
+        self.foreign = 0
+        self.foreign_names: list[tuple[str, ...]] = []
+        if names is not None:
+            self._start(tuple(names))
+
+    def _start(self, names: tuple[str, ...]) -> None:
+        self.names = names
+        self.rows = (_Rows(self.count, len(names)), _Rows(self.count, len(names)), _Rows(self.count, len(names)))
 
     def add(self, t_ns: int, msg: Any) -> None:
         names = tuple(msg.name)
         if self.names is None:
-            self.names = names
-            self.rows = (_Rows(self.count, len(names)), _Rows(self.count, len(names)), _Rows(self.count, len(names)))
-        elif names != self.names:
-            raise BagError(
-                f"{self.topic}: message {self.n} names joints {list(names)}, "
-                f"the first named {list(self.names)}"
-            )
+            self._start(names)
+        elif names != self.names:  # another publisher's: left out, counted
+            self.foreign += 1
+            short = names[:5]
+            if len(self.foreign_names) < 3 and short not in self.foreign_names:
+                self.foreign_names.append(short)
+            return
         assert self.rows is not None
         n = len(names)
         i = self.n
@@ -642,7 +654,9 @@ class _JointStateAcc:
             mats = [np.full((0, 0), np.nan) for _ in range(3)]
         else:
             mats = [rows.result(self.n, len(names)) for rows in self.rows]
-        return JointStateSeries(self.topic, names, self.t_stamp.result(self.n), self.t_recv.result(self.n), *mats)
+        position, velocity, effort = mats
+        return JointStateSeries(self.topic, names, self.t_stamp.result(self.n), self.t_recv.result(self.n), position,
+                                velocity, effort, foreign=self.foreign, foreign_names=tuple(self.foreign_names))
 
 
 class _FloatArrayAcc:
@@ -708,15 +722,18 @@ _ACCUMULATORS: Mapping[str, type[_JointStateAcc] | type[_FloatArrayAcc]] = {
 }
 
 
-def read_topics(path: str | Path, topics: Iterable[str],
-                fields: Mapping[str, Collection[str]] | None = None) -> dict[str, JointStateSeries | FloatArraySeries]:
+def read_topics(path: str | Path, topics: Iterable[str], fields: Mapping[str, Collection[str]] | None = None,
+                joints: Mapping[str, Sequence[str]] | None = None) -> dict[str, JointStateSeries | FloatArraySeries]:
     """Several topics in one pass over the bag, each as a series by its type.
 
     Supported types: ``sensor_msgs/msg/JointState`` (-> :class:`JointStateSeries`) and
     ``std_msgs/msg/Float64MultiArray`` (-> :class:`FloatArraySeries`); use :func:`read_messages` for others.
     A topic not in the bag, or of another type, raises :class:`BagError` naming it. ``fields`` (by topic, for
     Float64MultiArray topics) keeps only the layout's dimensions of those labels (``labels``/``sizes`` then
-    name only them): a reader that needs a few columns of a wide record does not hold the others.
+    name only them): a reader that needs a few columns of a wide record does not hold the others. ``joints`` (by
+    topic, for JointState topics) are the joint names of the samples to keep (the plant's); without it, those of
+    the first message. A message naming other joints (another publisher on the topic) is left out and counted in
+    the series' ``foreign``.
 
     Memory: each message is deserialized, its values copied into arrays preallocated for the count the bag's
     index gives, and dropped, so a read holds the arrays it returns and one storage chunk, whatever the bag's
@@ -724,7 +741,9 @@ def read_topics(path: str | Path, topics: Iterable[str],
     """
     path = Path(path)
     wanted = list(dict.fromkeys(topics))
-    picks = {t: (frozenset(fields[t]) if fields and t in fields else None) for t in wanted}
+    picks: dict[str, frozenset[str] | tuple[str, ...] | None] = {
+        t: (frozenset(fields[t]) if fields and t in fields else tuple(joints[t]) if joints and t in joints else None)
+        for t in wanted}
     key = path.absolute()
     held = key in _HELD
     done = {t: _HELD_SERIES[(key, t, picks[t])] for t in wanted if held and (key, t, picks[t]) in _HELD_SERIES}
@@ -745,8 +764,9 @@ def read_topics(path: str | Path, topics: Iterable[str],
                 raise BagError(f"bag {path}: topic {conn.topic} carries more than one message type")
             if conn.topic not in accs:
                 n = counts.get(conn.topic, 0)
-                accs[conn.topic] = (_FloatArrayAcc(conn.topic, n, picks[conn.topic]) if kind is _FloatArrayAcc
-                                    else _JointStateAcc(conn.topic, n))
+                pick = picks[conn.topic]
+                accs[conn.topic] = (_FloatArrayAcc(conn.topic, n, pick) if kind is _FloatArrayAcc
+                                    else _JointStateAcc(conn.topic, n, pick if isinstance(pick, tuple) else None))
         for conn, t_ns, raw in reader.messages(connections=conns):
             accs[conn.topic].add(t_ns, reader.deserialize(raw, conn.msgtype))
     done.update((name, acc.result()) for name, acc in accs.items())
@@ -760,9 +780,10 @@ def read_topic(path: str | Path, topic: str) -> JointStateSeries | FloatArraySer
     return read_topics(path, [topic])[topic]
 
 
-def read_joint_states(path: str | Path, topic: str = "/joint_states") -> JointStateSeries:
-    """A JointState topic as arrays."""
-    series = read_topic(path, topic)
+def read_joint_states(path: str | Path, topic: str = "/joint_states",
+                      names: Sequence[str] | None = None) -> JointStateSeries:
+    """A JointState topic as arrays: the samples naming ``names`` (else the first message's joints)."""
+    series = read_topics(path, [topic], joints={topic: names} if names is not None else None)[topic]
     if not isinstance(series, JointStateSeries):
         raise BagError(f"bag {path}: topic {topic} is not {JOINT_STATE}")
     return series

@@ -745,11 +745,24 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
               if t in present and present[t].msgtype == tp.TOPIC_TYPES[root]]
     # of the controller's records, the fields read here (a record has a dozen more: gains, estimates)
     fields = STATE_FIELDS if law is not None else STATE_FIELDS - {"law_index"}
-    series = read_topics(path, wanted, fields={state_t: fields})
+    # the plant's samples by its joint names (the run's record names the plant): another publisher's are left out
+    plant = read_experiment(path, ns).get("plant")
+    joints = None
+    if isinstance(plant, str):
+        from smc_plant_sim.registry import plant_class
+
+        try:
+            joints = {js_t: tuple(plant_class(plant).joint_names)}
+        except ParameterError:
+            joints = None
+    series = read_topics(path, wanted, fields={state_t: fields}, joints=joints)
     js = series[js_t]
     if not isinstance(js, JointStateSeries) or len(js) < 2:
         raise BagError(f"bag {path}: {js_t} holds {len(js)} message(s); at least two are needed")
     notes: list[str] = []
+    if js.foreign:
+        notes.append(f"{js.foreign} {js_t} messages of another publisher (joints {list(js.foreign_names[0])}) "
+                     "left out")
 
     # one experiment: the origin's previews, and with several origins the samples and messages of the chosen one
     has_preview = ref_t in present and present[ref_t].msgtype == tp.TOPIC_TYPES[tp.REFERENCE]

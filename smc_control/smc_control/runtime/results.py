@@ -10,6 +10,7 @@ record.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -74,6 +75,8 @@ class PlantTiming:
     ticks_caught_up: int = 0
     """Ticks in the window run a period or more late, as soon as possible after the one before (0 for bags
     before the counter)."""
+    foreign_samples: int = 0
+    """``/joint_states`` messages naming other joints than the plant's (another publisher): left out."""
 
     def text(self) -> str:
         return (f"plant: {self.samples} samples, mean rate {self.mean_rate_hz:.1f} Hz, period median "
@@ -81,14 +84,17 @@ class PlantTiming:
                 f"{self.max_period_s * 1e3:.3f} ms; steps without a fresh command "
                 f"{100.0 * self.share_without_fresh_command:.2f} %; ticks missed {self.ticks_missed}, caught up "
                 f"{self.ticks_caught_up}; "
-                f"watchdog trips {self.watchdog_trips}")
+                f"watchdog trips {self.watchdog_trips}"
+                + (f"; {self.foreign_samples} foreign /joint_states samples (other joints) left out"
+                   if self.foreign_samples else ""))
 
 
 def plant_timing(bag: str | Path, t_range_s: tuple[float, float] | None = None,
-                 origin_ns: int | None = None, namespace: str = "/") -> PlantTiming:
+                 origin_ns: int | None = None, namespace: str = "/",
+                 joint_names: Sequence[str] | None = None) -> PlantTiming:
     """Timing of the plant; ``t_range_s`` (experiment time, needs ``origin_ns``) restricts the window (the share
     of steps without a fresh command is then the difference of the diagnostics' counters across it)."""
-    js = bags.read_joint_states(bag, topics.in_namespace(topics.JOINT_STATES, namespace))
+    js = bags.read_joint_states(bag, topics.in_namespace(topics.JOINT_STATES, namespace), names=joint_names)
     stamps = js.t_stamp_ns
     if t_range_s is not None and origin_ns is not None:
         t = (stamps - origin_ns) * 1.0e-9
@@ -128,6 +134,7 @@ def plant_timing(bag: str | Path, t_range_s: tuple[float, float] | None = None,
         watchdog_trips=trips,
         ticks_missed=counted("ticks_missed"),
         ticks_caught_up=counted("ticks_caught_up"),
+        foreign_samples=js.foreign,
     )
 
 
