@@ -179,9 +179,9 @@ def _figures(bag: Path) -> dict[str, float]:
 
     from smc_control import bags
     from smc_control.runtime import results
-    from smc_plant_sim.registry import plant_class
+    from smc_plant_sim.registry import PLANT_JOINTS
 
-    joints = plant_class("egr").joint_names  # the plant's samples (a busy neighbour publishes others)
+    joints = PLANT_JOINTS["egr"]  # the plant's samples (a busy neighbour publishes others)
     timing = results.plant_timing(bag, joint_names=joints)
     stamps = bags.read_joint_states(bag, names=joints).t_stamp_ns
     worst = int(np.argmax(np.diff(stamps))) if stamps.size > 1 else 0

@@ -14,13 +14,19 @@ from smc_msgs_py.schema import ParameterError, from_mapping
 if TYPE_CHECKING:
     from smc_plant_sim.trajectory_base import Trajectory
 
-__all__ = ["PLANTS", "TRAJECTORIES", "load", "make_trajectory", "plant_class", "trajectory_class"]
+__all__ = ["PLANTS", "PLANT_JOINTS", "TRAJECTORIES", "load", "make_trajectory", "plant_class", "trajectory_class"]
 
 PLANTS: dict[str, str] = {
     "egr": "smc_plant_sim.plants.egr:EgrPlant",
     "sea": "smc_plant_sim.plants.sea:SeaPlant",
     "spherical": "smc_plant_sim.plants.spherical:SphericalPlant",
 }
+
+PLANT_JOINTS: dict[str, tuple[str, ...]] = {"egr": ("valve",), "sea": ("load", "motor"),
+                                            "spherical": ("alpha", "beta", "gamma")}
+"""Each plant's ``joint_names`` without importing its module (which loads its compiled kernels): what a reader of
+bags needs to tell the plant's ``/joint_states`` samples from another publisher's (``tests/test_plant_registry.py``
+checks them against the classes)."""
 
 TRAJECTORIES: dict[str, str] = {
     "egr_benchmark": "smc_plant_sim.trajectories:EgrBenchmark",

@@ -67,6 +67,7 @@ from smc_msgs_py import topics as tp
 from smc_msgs_py.conversions import Preview, PreviewError, read_preview
 from smc_msgs_py.layouts import UNIT_LABEL_MODES
 from smc_msgs_py.schema import ParameterError
+from smc_plant_sim.registry import PLANT_JOINTS
 from smc_plant_sim.trajectory_base import Segment, Trajectory
 
 __all__ = [
@@ -747,14 +748,7 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
     fields = STATE_FIELDS if law is not None else STATE_FIELDS - {"law_index"}
     # the plant's samples by its joint names (the run's record names the plant): another publisher's are left out
     plant = read_experiment(path, ns).get("plant")
-    joints = None
-    if isinstance(plant, str):
-        from smc_plant_sim.registry import plant_class
-
-        try:
-            joints = {js_t: tuple(plant_class(plant).joint_names)}
-        except ParameterError:
-            joints = None
+    joints = {js_t: PLANT_JOINTS[plant]} if isinstance(plant, str) and plant in PLANT_JOINTS else None
     series = read_topics(path, wanted, fields={state_t: fields}, joints=joints)
     js = series[js_t]
     if not isinstance(js, JointStateSeries) or len(js) < 2:

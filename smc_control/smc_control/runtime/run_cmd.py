@@ -316,10 +316,10 @@ def _report(spec: Any, exp: Any, out: Any, duration: float, origin_ns: int | Non
                       f"(largest {record.get('largest_bytes')} bytes, max_message_bytes "
                       f"{record.get('max_message_bytes')})")
     try:
-        from smc_plant_sim.registry import plant_class
+        from smc_plant_sim.registry import PLANT_JOINTS
 
         timing = results.plant_timing(spec.bag, (0.0, duration), origin_ns, namespace=spec.namespace,
-                                      joint_names=plant_class(spec.plant).joint_names)
+                                      joint_names=PLANT_JOINTS.get(spec.plant))
         _say(out, timing.text())
         summary["plant_timing"] = timing.__dict__
         # the same alignment and metrics as `smc analyze` (one implementation for a bag's numbers)
