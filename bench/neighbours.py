@@ -87,6 +87,20 @@ def role_params(seconds: float, in_flight: int, rate_hz: float) -> dict[str, flo
     return {"sets_answered": answered, "sets_per_s": answered / seconds, "sets_refused": refused}
 
 
+def _spin_until_stopped(node: object) -> None:
+    """Spin ``node`` until SIGTERM or SIGINT, then leave rclpy cleanly."""
+    import rclpy
+
+    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+    try:
+        while True:
+            rclpy.spin_once(node, timeout_sec=0.1)  # type: ignore[arg-type]
+    except KeyboardInterrupt:
+        pass
+    node.destroy_node()  # type: ignore[attr-defined]
+    rclpy.try_shutdown()
+
+
 def role_reader(n_readers: int) -> None:
     """``n_readers`` subscriptions to ``/joint_states`` (default QoS, as ``ros2 topic echo``), until killed."""
     import rclpy
@@ -95,18 +109,9 @@ def role_reader(n_readers: int) -> None:
 
     rclpy.init()
     node = rclpy.create_node(f"neighbour_reader_{os.getpid()}")
-    got = [0]
     for _ in range(n_readers):
-        node.create_subscription(JointState, "/joint_states", lambda _m: got.__setitem__(0, got[0] + 1),
-                                 qos_profile_sensor_data)
-    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
-    try:
-        while True:
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except KeyboardInterrupt:
-        pass
-    node.destroy_node()
-    rclpy.try_shutdown()
+        node.create_subscription(JointState, "/joint_states", lambda _m: None, qos_profile_sensor_data)
+    _spin_until_stopped(node)
 
 
 def role_malformed(rate_hz: float) -> None:
@@ -119,14 +124,7 @@ def role_malformed(rate_hz: float) -> None:
     pub = node.create_publisher(JointState, "/joint_states", 10)
     msg = JointState(name=["not_a_joint"], position=[0.0])
     node.create_timer(1.0 / rate_hz, lambda: pub.publish(msg))
-    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
-    try:
-        while True:
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except KeyboardInterrupt:
-        pass
-    node.destroy_node()
-    rclpy.try_shutdown()
+    _spin_until_stopped(node)
 
 
 def _spawn(role: str, *args: str, env: dict[str, str]) -> subprocess.Popen[bytes]:
