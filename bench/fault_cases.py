@@ -621,9 +621,9 @@ def _values(a: np.ndarray) -> list[float]:
 
 def case_13(ctx: Ctx) -> list[Row]:
     from smc_control.analysis.fault_report import read_fault_records
+    from smc_control.fault_plan import parse_faults
     from smc_control.runtime import results
     from smc_control.runtime.experiment import NODE_MODULES, Experiment, ExperimentSpec, _Monitor
-    from smc_control.runtime.faults import parse_faults
     from smc_control.runtime.processes import start_node, stop_processes
 
     d = ctx.dir("case13")
@@ -679,8 +679,8 @@ def case_13(ctx: Ctx) -> list[Row]:
 
 def case_14(ctx: Ctx) -> list[Row]:
     from smc_control import bags
+    from smc_control.fault_plan import EXPERIMENT_TOPIC
     from smc_control.nodes.controller_node import MAX_DT_FACTOR
-    from smc_control.runtime.faults import EXPERIMENT_TOPIC
 
     rows: list[Row] = []
     for doc in ("docs/safety.md", "docs/runtime.md"):

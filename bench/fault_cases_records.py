@@ -142,8 +142,8 @@ def readback(bag: Path, duration_s: float) -> None:
     timing, the metrics. Prints the metrics as JSON."""
     from smc_control import bags
     from smc_control.analysis.align import load_run
+    from smc_control.commands.run import _jsonable
     from smc_control.runtime import results
-    from smc_control.runtime.run_cmd import _jsonable
     from smc_msgs_py.node_util import return_freed_memory
 
     return_freed_memory()  # as the smc command's process does (smc_control.cli.main)

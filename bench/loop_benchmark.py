@@ -46,7 +46,7 @@ from rclpy_floor import measure as measure_floor
 
 from smc_control import bags
 from smc_control.analysis.align import load_run
-from smc_control.analysis.analyze_cmd import run_summary
+from smc_control.commands.analyze import run_summary
 from smc_control.runtime import results
 from smc_control.runtime.experiment import Experiment, ExperimentSpec
 from smc_msgs_py import topics

@@ -49,7 +49,7 @@ def rss_kb(pid: int) -> int:
 
 def node_priority(requested: int | None) -> None:
     """Give the benchmark's nodes the real-time priority `smc run` gives them, and say which."""
-    from smc_control.runtime.run_cmd import set_rt_priority
+    from smc_control.commands.run import set_rt_priority
 
     set_rt_priority(requested)
     print(f"node priority: SCHED_FIFO {os.environ.get('SMC_RT_PRIORITY', '0')} (0 = default policy)", flush=True)

@@ -28,7 +28,7 @@ from pathlib import Path
 
 # `smc run` with the start order chosen: the spec of every run replaced before it runs
 WRAPPER = ("import dataclasses, sys\n"
-           "from smc_control.runtime import run_cmd\n"
+           "from smc_control.commands import run as run_cmd\n"
            "run = run_cmd.run_experiment\n"
            "run_cmd.run_experiment = lambda spec, **kw: run(dataclasses.replace(spec, gated_start={gated}), **kw)\n"
            "sys.exit(run_cmd.main(sys.argv[1:]))\n")
@@ -62,8 +62,8 @@ def read_back(bag: Path, duration_s: float, held: bool) -> float:
 
     from smc_control import bags
     from smc_control.analysis.align import load_run
+    from smc_control.commands.run import REQUIRED_TOPICS
     from smc_control.runtime import results
-    from smc_control.runtime.run_cmd import REQUIRED_TOPICS
     from smc_control.scenario import make_trajectory
 
     origin_ns = json.loads((bag.with_name(bag.name + "_run") / "metrics.json").read_text())["origin_ns"]

@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from smc_control.analysis import analyze_cmd
 from smc_control.analysis.align import (
     load_run,
     match_stamps,
@@ -24,6 +23,7 @@ from smc_control.analysis.align import (
 )
 from smc_control.analysis.timing import TimingError, command_latency_ns, loop_timing, period_stats, stale_steps
 from smc_control.bags import BagError, jazzy_typestore
+from smc_control.commands import analyze as analyze_cmd
 from smc_control.metrics import compute_metrics
 from smc_control.simulator import Scenario, SimResult, run
 from smc_msgs_py import topics

@@ -1,4 +1,4 @@
-"""Recorder stopped by SIGINT, SIGTERM and SIGKILL, and ``smc bag repair`` (smc_control.bag_repair).
+"""Recorder stopped by SIGINT, SIGTERM and SIGKILL, and ``smc bag repair`` (smc_control.commands.bag).
 
 Offline: a bag written with the project's writer, flushed every 500 messages, is cut at many byte offsets (as a
 killed process leaves it); the repair must give a bag that ``rosbags`` reads, holding exactly a prefix of the
@@ -31,8 +31,8 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
-from smc_control.bag_repair import RepairError, main, repair_bag, scan_mcap
 from smc_control.bags import RawBagWriter, check_bag, jazzy_typestore, read_float_arrays, read_joint_states
+from smc_control.commands.bag import RepairError, main, repair_bag, scan_mcap
 from smc_control.runtime.processes import clean_dead_dds_segments
 
 FLUSH_PERIOD_S = 1.0  # the recorder's default
@@ -159,7 +159,7 @@ def test_repair_cuts_in_place_when_there_is_no_room_for_a_copy(tmp_path: Path,
                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
     import errno
 
-    from smc_control import bag_repair
+    from smc_control.commands import bag as bag_repair
 
     src = _write_flushed_bag(tmp_path / "nospace")
 

@@ -20,11 +20,11 @@ import numpy as np
 import pytest
 
 from smc_control.batch import run_batch
-from smc_control.campaign import parse_spec
+from smc_control.commands.campaign import parse_spec
+from smc_control.commands.tune import default_bound, parse_objective
 from smc_control.gains import DisturbanceBounds, check_super_twisting
 from smc_control.sampling import parse_vary, sample
 from smc_control.simulator import Scenario, run
-from smc_control.tune import default_bound, parse_objective
 from smc_msgs_py.params_file import read_params_file
 from smc_msgs_py.schema import ParameterError
 
@@ -285,7 +285,7 @@ def test_sim_params_file_refuses_another_plant_or_no_controller(tmp_path: Path) 
 
 
 def test_robust_value_and_corner_scenarios() -> None:
-    from smc_control.tune import robust_scenarios, robust_value
+    from smc_control.commands.tune import robust_scenarios, robust_value
 
     values = np.array([3.0, 1.0, 2.0, 4.0])
     assert robust_value(values, None) == 4.0
@@ -304,7 +304,7 @@ def test_robust_value_and_corner_scenarios() -> None:
 def test_every_axis_of_tunes_default_range_reaches_the_loop() -> None:
     """The default robust range varies what the law is not told (the nominal-model rule): each axis alone, at
     the end of its range, changes the run; a model field the law does not use (the model's load) does not."""
-    from smc_control.tune import OPERATING_RANGES
+    from smc_control.commands.tune import OPERATING_RANGES
 
     base = Scenario(plant="egr", law="super_twisting", trajectory="egr_benchmark", duration_s=2.0)
     nominal = run(base).metrics()["rms_error_rad"]

@@ -125,9 +125,9 @@ def test_launch_file_configures_the_benchmark(launch_actions: list[Recorded]) ->
 def test_launch_file_runs_every_node_in_the_namespace_argument(launch_actions: list[Recorded]) -> None:
     """Stands for ``ros2 launch smc_control egr_benchmark.launch.py namespace:=bench1``: every node gets the
     namespace argument (an empty default: the root), and every parameter it is given is one the node declares."""
-    from smc_control.nodes.controller_node import controller_parameter_specs
-    from smc_plant_sim.nodes.plant_node import plant_parameter_specs
-    from smc_plant_sim.nodes.reference_node import reference_parameter_specs
+    from smc_control.controller_schema import controller_parameter_specs
+    from smc_plant_sim.plant_schema import plant_parameter_specs
+    from smc_plant_sim.reference_schema import reference_parameter_specs
 
     declared = {"plant": set(plant_parameter_specs("egr")[0]), "controller": set(controller_parameter_specs()[0]),
                 "reference": set(reference_parameter_specs("egr_benchmark")[0]),

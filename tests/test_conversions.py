@@ -51,7 +51,8 @@ from smc_msgs_py.layouts import (
     controller_state_layout,
     plant_diagnostics_layout,
 )
-from smc_msgs_py.ros_params import check_value, descriptor, format_value, node_spec, parse_text, schema_specs
+from smc_msgs_py.param_specs import check_value, format_value, node_spec, parse_text, schema_specs
+from smc_msgs_py.ros_params import descriptor
 from smc_msgs_py.schema import ParameterError, ParamSet, param
 
 finite = st.floats(min_value=-1.0e6, max_value=1.0e6, allow_nan=False, allow_infinity=False)

@@ -214,7 +214,7 @@ def test_control_resumes_when_a_controller_comes_back(fault_run: FaultRun) -> No
 
 def _fresh_first_command(fault_run: FaultRun, t_s: float, position: float) -> tuple[float, float]:
     """(law command, sliding) of a freshly built controller law stepped once on this sample."""
-    from smc_control.nodes.controller_node import build_law, controller_parameter_specs
+    from smc_control.controller_schema import build_law, controller_parameter_specs
     from smc_control.scenario import make_plant
 
     specs, laws = controller_parameter_specs("egr", "s2")

@@ -325,7 +325,7 @@ def test_smc_analyze_refuses_a_bag_of_two_experiments_unless_told_which(
     told apart (exit 2 even with ``--origin``)."""
     import test_analysis  # the analysis tests' bag builder
 
-    from smc_control.analysis import analyze_cmd
+    from smc_control.commands import analyze as analyze_cmd
 
     res = test_analysis.synthetic_result(duration_s=1.0)
     test_analysis.write_run_bag(tmp_path / "one", res)
@@ -381,7 +381,7 @@ def test_smc_analyze_origin_takes_one_of_two_runs_one_bag_recorded(tmp_path: Pat
     reads that run alone: only its samples, tracking as in the run's own bag (physics and counts, not rates)."""
     from rosbags.highlevel import AnyReader
 
-    from smc_control.analysis import analyze_cmd
+    from smc_control.commands import analyze as analyze_cmd
     from smc_msgs_py.conversions import read_preview
 
     duration = 1.5

@@ -15,7 +15,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from rcl_interfaces.msg import ParameterType
 
-from smc_control.runtime.param_cmd import format_value, from_parameter_value, main, parse_value, to_parameter_value
+from smc_control.commands.param import format_value, from_parameter_value, main, parse_value, to_parameter_value
 
 TARGET = "param_target"
 NODE_SCRIPT = r'''

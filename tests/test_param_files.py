@@ -143,7 +143,7 @@ def _set_atomically(mon: Any, values: dict[str, Any]) -> tuple[bool, str]:
 
 
 def _all(mon: Any) -> dict[str, Any]:
-    from smc_control.nodes.controller_node import controller_parameter_specs
+    from smc_control.controller_schema import controller_parameter_specs
 
     names = sorted(controller_parameter_specs("egr", "s2")[0])
     return mon.get_parameters("controller", names, timeout_s=60.0)

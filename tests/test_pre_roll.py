@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from smc_control import bags, simulator
-from smc_control.analysis.report_cmd import ros_command
+from smc_control.commands.report import ros_command
 from smc_control.runtime.experiment import LOCKSTEP_START_NS, Experiment, ExperimentSpec, unavailable_reason
 from smc_msgs_py import topics
 

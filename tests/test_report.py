@@ -12,7 +12,6 @@ from pathlib import Path
 import matplotlib.image as mpimg
 import pytest
 
-from smc_control.analysis import report_cmd
 from smc_control.analysis.experiments import (
     EXPERIMENTS,
     Cause,
@@ -25,7 +24,8 @@ from smc_control.analysis.experiments import (
     judge_claim,
     sweep_scenario,
 )
-from smc_control.analysis.report_cmd import ros_command
+from smc_control.commands import report as report_cmd
+from smc_control.commands.report import ros_command
 from smc_control.simulator import Scenario
 
 
@@ -212,7 +212,7 @@ def test_a_runs_command_gives_smc_sim_the_same_scenario() -> None:
     import shlex
 
     from smc_control.analysis.experiments import EGR_DIFF_LIPSCHITZ, _egr, scenario_command
-    from smc_control.sim_cmd import build_parser, scenario_from_args
+    from smc_control.commands.sim import build_parser, scenario_from_args
 
     sc = replace(_egr("twisting", "s1", brake_torque_nm=0.025), model_params={"temperature_c": 60.0})
     line = scenario_command(sc, 12.0)

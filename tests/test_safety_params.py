@@ -71,8 +71,8 @@ def test_a_10_mb_law_is_refused_with_a_short_reason_and_the_watchdog_holds(answe
 
 
 def test_huge_values_are_refused_in_microseconds() -> None:
-    from smc_control.nodes.controller_node import controller_parameter_specs
-    from smc_msgs_py.ros_params import check_value
+    from smc_control.controller_schema import controller_parameter_specs
+    from smc_msgs_py.param_specs import check_value
     from smc_msgs_py.schema import ParameterError
 
     specs, _ = controller_parameter_specs("egr", "s2")

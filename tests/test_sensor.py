@@ -13,7 +13,7 @@ from smc_control import bags
 from smc_control.scenario import make_plant
 from smc_control.simulator import Scenario, build, run, simulate
 from smc_msgs_py.schema import ParameterError
-from smc_plant_sim.nodes.plant_node import plant_parameter_specs
+from smc_plant_sim.plant_schema import plant_parameter_specs
 from smc_plant_sim.plants.egr import EGR_PARAM_SETS, EgrParams, EgrPlant
 
 DT = 1.0e-3

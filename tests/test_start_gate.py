@@ -146,7 +146,7 @@ def test_a_stop_signal_during_the_watch_ends_the_waiting_nodes_quietly(tmp_path:
 
     bag = tmp_path / "bag"
     longer_watch = ("import dataclasses, sys\n"
-                    "from smc_control.runtime import run_cmd\n"
+                    "from smc_control.commands import run as run_cmd\n"
                     "run = run_cmd.run_experiment\n"
                     "run_cmd.run_experiment = lambda spec, **kw: run(dataclasses.replace(spec, discovery_wait_s=120.0),"
                     " **kw)\n"

@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 
 from smc_control import bags
-from smc_control.bag_repair import repair_bag
+from smc_control.commands.bag import repair_bag
 from smc_control.runtime.experiment import unavailable_reason
 from smc_control.runtime.processes import child_pids, clean_dead_dds_segments, is_running
 from smc_msgs_py import topics

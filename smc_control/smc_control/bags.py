@@ -48,6 +48,8 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
+from smc_msgs_py.errors import SmcError
+
 __all__ = [
     "BUDGET_REACHED_EXIT",
     "FLOAT64_MULTI_ARRAY",
@@ -91,7 +93,7 @@ _STORAGE = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 _TYPESTORE: Typestore | None = None
 
 
-class BagError(ValueError):
+class BagError(SmcError, ValueError):
     """A bag cannot be written or read, or does not hold what was asked for."""
 
 
@@ -301,7 +303,7 @@ class RawBagWriter:
         """Put what was written so far into the storage file, so that a killed writer loses nothing before it.
 
         MCAP: the pending chunk is closed (if it holds a message) and the file buffer handed to the OS; each
-        closed chunk with its message index is then whole on disk and :mod:`smc_control.bag_repair` can recover
+        closed chunk with its message index is then whole on disk and :mod:`smc_control.commands.bag` can recover
         it. sqlite3: the open transaction is committed. Not an ``fsync``: this bounds the loss when the process
         dies, not when the machine does. Returns whether anything was flushed. Reaches into the ``rosbags``
         0.11 storage writers (``McapWriter.chunk``/``close_chunk``/``bio``, ``Sqlite3Writer.conn``).

@@ -1,14 +1,14 @@
 """The ``smc`` command: one entry point, one module per subcommand.
 
-    smc sim      offline closed-loop simulation (smc_control.sim_cmd)
-    smc campaign Monte Carlo robustness study on Dask (smc_control.campaign)
-    smc tune     robust gain tuning with Optuna on Dask (smc_control.tune)
-    smc run      the same scenario as ROS 2 processes, recorded to a bag (smc_control.runtime.run_cmd)
-    smc demo     the EGR benchmark with super-twisting on S2 through the nodes (smc_control.runtime.run_cmd)
-    smc param    list/get/set parameters of a running node (smc_control.runtime.param_cmd)
-    smc analyze  metrics and timing from bags (smc_control.analysis.analyze_cmd)
-    smc report   reproduction report of the seed papers (smc_control.analysis.report_cmd)
-    smc bag      bag repair: make the MCAP bag of a killed recorder readable (smc_control.bag_repair)
+    smc sim      offline closed-loop simulation (smc_control.commands.sim)
+    smc campaign Monte Carlo robustness study on Dask (smc_control.commands.campaign)
+    smc tune     robust gain tuning with Optuna on Dask (smc_control.commands.tune)
+    smc run      the same scenario as ROS 2 processes, recorded to a bag (smc_control.commands.run)
+    smc demo     the EGR benchmark with super-twisting on S2 through the nodes (smc_control.commands.run)
+    smc param    list/get/set parameters of a running node (smc_control.commands.param)
+    smc analyze  metrics and timing from bags (smc_control.commands.analyze)
+    smc report   reproduction report of the seed papers (smc_control.commands.report)
+    smc bag      bag repair: make the MCAP bag of a killed recorder readable (smc_control.commands.bag)
 
 Exit codes: 0 success, 1 a run failed, 2 the command line or a parameter was refused.
 """
@@ -26,15 +26,15 @@ from smc_msgs_py.node_util import return_freed_memory
 __all__ = ["COMMANDS", "main"]
 
 COMMANDS: dict[str, tuple[str, str]] = {
-    "sim": ("smc_control.sim_cmd:main", "offline closed-loop simulation of one scenario"),
-    "campaign": ("smc_control.campaign:main", "Monte Carlo robustness study over sampled scenarios (Dask)"),
-    "tune": ("smc_control.tune:main", "robust gain tuning over sampled scenarios (Optuna, Dask)"),
-    "run": ("smc_control.runtime.run_cmd:main", "run a scenario as ROS 2 processes and record a bag"),
-    "demo": ("smc_control.runtime.run_cmd:demo_main", "EGR benchmark, super-twisting on S2, through the nodes"),
-    "param": ("smc_control.runtime.param_cmd:main", "list/get/set parameters of a running node"),
-    "analyze": ("smc_control.analysis.analyze_cmd:main", "metrics and loop timing from rosbag2 bags"),
-    "report": ("smc_control.analysis.report_cmd:main", "reproduction report of the seed papers"),
-    "bag": ("smc_control.bag_repair:main", "bag maintenance: repair the MCAP bag of a killed recorder"),
+    "sim": ("smc_control.commands.sim:main", "offline closed-loop simulation of one scenario"),
+    "campaign": ("smc_control.commands.campaign:main", "Monte Carlo robustness study over sampled scenarios (Dask)"),
+    "tune": ("smc_control.commands.tune:main", "robust gain tuning over sampled scenarios (Optuna, Dask)"),
+    "run": ("smc_control.commands.run:main", "run a scenario as ROS 2 processes and record a bag"),
+    "demo": ("smc_control.commands.run:demo_main", "EGR benchmark, super-twisting on S2, through the nodes"),
+    "param": ("smc_control.commands.param:main", "list/get/set parameters of a running node"),
+    "analyze": ("smc_control.commands.analyze:main", "metrics and loop timing from rosbag2 bags"),
+    "report": ("smc_control.commands.report:main", "reproduction report of the seed papers"),
+    "bag": ("smc_control.commands.bag:main", "bag maintenance: repair the MCAP bag of a killed recorder"),
 }
 
 

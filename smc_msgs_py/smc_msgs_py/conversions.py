@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from smc_msgs_py.errors import SmcError
 from smc_msgs_py.layouts import (
     COMMAND_STAMP_DIGITS,
     COMMAND_STAMP_PREFIX,
@@ -81,7 +82,7 @@ JOINT_STATE_FAULTS: tuple[str, ...] = ("wrong_names", "wrong_length", "non_finit
 """Reasons :func:`parse_joint_state` refuses a ``/joint_states`` sample (``JointStateError.reason``)."""
 
 
-class CommandError(ValueError):
+class CommandError(SmcError, ValueError):
     """A command message that the plant refuses; the text says why, ``reason`` is one of :data:`COMMAND_FAULTS`."""
 
     def __init__(self, text: str, reason: str = "layout") -> None:
@@ -89,7 +90,7 @@ class CommandError(ValueError):
         self.reason = reason
 
 
-class JointStateError(ValueError):
+class JointStateError(SmcError, ValueError):
     """A ``/joint_states`` sample a node refuses; ``reason`` is one of :data:`JOINT_STATE_FAULTS`."""
 
     def __init__(self, text: str, reason: str) -> None:
@@ -97,7 +98,7 @@ class JointStateError(ValueError):
         self.reason = reason
 
 
-class PreviewError(ValueError):
+class PreviewError(SmcError, ValueError):
     """A reference preview message whose layout does not match :mod:`smc_msgs_py.layouts`."""
 
 

@@ -1,10 +1,9 @@
-"""ROS parameters generated from the project's one schema (:mod:`smc_msgs_py.schema`).
+"""ROS parameters served from the project's one schema: descriptors, declaration and the parameter host.
 
-Every ROS parameter of the nodes is described by a :class:`~smc_msgs_py.schema.FieldSpec`: either a field of a
-parameter set (``fields_of(cls)``, optionally under a ``prefix.``) or a node-level setting built with
-:func:`node_spec`. From a spec come the ROS type, the descriptor (description with the unit and range,
-``FloatingPointRange``/``IntegerRange``, accepted choices in ``additional_constraints``, read-only flag), the
-value check the nodes run in their on-set callbacks, and the text form ``smc run`` passes on a command line.
+Every ROS parameter of the nodes is a :class:`~smc_msgs_py.schema.FieldSpec` (:mod:`smc_msgs_py.param_specs`).
+From a spec come the ROS type and the descriptor (description with the unit and range,
+``FloatingPointRange``/``IntegerRange``, accepted choices in ``additional_constraints``, read-only flag);
+:class:`ParameterHost` declares a node's specs and runs every change through the node's one build and apply.
 
 Choices made here: an open end of a range is given to ROS as +-DBL_MAX (or the int64 limits), so that
 ``ros2 param describe`` always shows a range; string choices cannot be expressed as a ROS range and are checked
@@ -13,31 +12,18 @@ by the node (and listed in ``additional_constraints``).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import sys
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 
-from smc_msgs_py.schema import FieldSpec, ParameterError, ParamSet, _check_field, fields_of, parse_value, shown
+from smc_msgs_py.param_specs import changed_values, check_value
+from smc_msgs_py.schema import FieldSpec, ParameterError
 
-__all__ = [
-    "check_value",
-    "declare_specs",
-    "descriptor",
-    "format_value",
-    "locked",
-    "node_spec",
-    "own_changes",
-    "parse_text",
-    "ros_type",
-    "ros_value",
-    "schema_specs",
-    "validation_result",
-    "with_changes",
-]
+__all__ = ["MAX_REASON_CHARS", "ParameterHost", "declare_specs", "descriptor", "own_changes", "ros_type", "ros_value",
+           "validation_result"]
 
 _INT64 = (-(2**63), 2**63 - 1)
 _ROS_TYPES = {
@@ -46,41 +32,6 @@ _ROS_TYPES = {
     float: ParameterType.PARAMETER_DOUBLE,
     str: ParameterType.PARAMETER_STRING,
 }
-
-
-def node_spec(name: str, default: Any, *, kind: type | None = None, lo: float | None = None,
-              hi: float | None = None, unit: str = "", doc: str = "", choices: Iterable[str] | None = None,
-              read_only: bool = False) -> FieldSpec:
-    """A node-level parameter described like a schema field."""
-    return FieldSpec(
-        name=name,
-        kind=kind if kind is not None else type(default),
-        default=default,
-        lo=lo,
-        hi=hi,
-        unit=unit,
-        doc=doc,
-        choices=tuple(choices) if choices is not None else None,
-        read_only=read_only,
-    )
-
-
-def schema_specs(cls: type[ParamSet], *, prefix: str = "", base: ParamSet | None = None,
-                 read_only: bool | Iterable[str] = False) -> dict[str, FieldSpec]:
-    """The specs of a parameter set's fields, keyed by ROS name (``prefix.field``).
-
-    ``base`` gives the defaults (a shipped parameter set, say); ``read_only`` is a flag for all fields or the
-    names of the fields that are read-only (a field the schema marks read-only always is).
-    """
-    ro_all = read_only is True
-    ro_names = set() if isinstance(read_only, bool) else set(read_only)
-    out: dict[str, FieldSpec] = {}
-    for spec in fields_of(cls):
-        default = getattr(base, spec.name) if base is not None else spec.default
-        name = f"{prefix}.{spec.name}" if prefix else spec.name
-        ro = spec.read_only or ro_all or spec.name in ro_names
-        out[name] = FieldSpec(spec.name, spec.kind, default, spec.lo, spec.hi, spec.unit, spec.doc, spec.choices, ro)
-    return out
 
 
 def ros_type(spec: FieldSpec) -> int:
@@ -121,29 +72,6 @@ def descriptor(spec: FieldSpec, name: str | None = None) -> ParameterDescriptor:
     return desc
 
 
-def check_value(spec: FieldSpec, value: Any, where: str | None = None) -> Any:
-    """The checked value (type, range, choices) or :class:`ParameterError` naming the parameter as ``where``
-    (e.g. ``controller.super_twisting.k1``; default: the spec's name)."""
-    if spec.kind is float and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
-    owner, _, name = (where or spec.name).rpartition(".")
-    named = dataclasses.replace(spec, name=name) if name != spec.name else spec
-    return _check_field(owner or "parameter", named, value)
-
-
-def with_changes(node_name: str, specs: Mapping[str, FieldSpec], values: Mapping[str, Any],
-                 params: Any) -> dict[str, Any]:
-    """A copy of ``values`` with each of ``params`` (rclpy Parameters) applied, every one checked with
-    :func:`check_value` as ``<node_name>.<name>``; :class:`ParameterError` for an undeclared name."""
-    out = dict(values)
-    for p in params:
-        spec = specs.get(p.name)
-        if spec is None:
-            raise ParameterError(f"{node_name}: unknown parameter {shown(p.name)}")
-        out[p.name] = check_value(spec, p.value, f"{node_name}.{p.name}")
-    return out
-
-
 def own_changes(specs: Mapping[str, FieldSpec], values: Mapping[str, Any], params: Any) -> list[Any]:
     """The parameters of ``params`` that are the node's own (in ``specs``) and change a value.
 
@@ -171,17 +99,6 @@ def validation_result(check: Callable[[Any], Any], params: Any) -> SetParameters
 MAX_REASON_CHARS = 400
 """Longest refusal reason sent back (the messages are short already; this bounds any that is not)."""
 
-LOCK_SAFETY = node_spec("lock_safety", False, read_only=True,
-                        doc="make the node's safety parameters read-only for this experiment (set at start-up)")
-"""The start-up switch that locks a node's safety parameters (:func:`locked`)."""
-
-
-def locked(specs: Mapping[str, FieldSpec], names: Iterable[str]) -> dict[str, FieldSpec]:
-    """``specs`` with ``names`` made read-only: ROS then refuses every run-time change of them (``ros2 param
-    describe`` shows it), while start-up values still set them."""
-    lock = set(names)
-    return {k: dataclasses.replace(v, read_only=True) if k in lock else v for k, v in specs.items()}
-
 
 def declare_specs(node: Any, specs: Mapping[str, FieldSpec]) -> dict[str, Any]:
     """Declare every spec on ``node`` (typed default and descriptor); returns the values in force.
@@ -202,33 +119,72 @@ def declare_specs(node: Any, specs: Mapping[str, FieldSpec]) -> dict[str, Any]:
     return values
 
 
-def parse_text(spec: FieldSpec, text: str, where: str | None = None) -> Any:
-    """A command-line string as the spec's type, checked (:class:`ParameterError` naming ``where``)."""
-    label = where or spec.name
-    return check_value(spec, parse_value(dataclasses.replace(spec, name=label), text), label)
 
 
-def format_value(spec: FieldSpec, value: Any) -> str:
-    """The text ROS's ``-p name:=value`` parser reads back as the spec's type (doubles always look like doubles,
-    strings are quoted when YAML would read them as something else)."""
-    if spec.kind is bool:
-        return "true" if value else "false"
-    if spec.kind is int:
-        return str(int(value))
-    if spec.kind is float:
-        text = repr(float(value))
-        return text if any(c in text for c in ".eEn") else text + ".0"
-    text = str(value)
-    plain = text and all(c.isalnum() or c in "_-/." for c in text) and not _yaml_special(text)
-    return text if plain else "'" + text.replace("'", "''") + "'"
+Build = Callable[[dict[str, Any], tuple[str, ...]], Any]
+"""``build(values, changed)``: what a change makes (a law, a trajectory, ...) from all the node's values after it
+and the names it changes; pure (the node is untouched), raising :class:`ParameterError` to refuse it."""
+
+Apply = Callable[[Any, dict[str, Any], tuple[str, ...]], None]
+"""``apply(built, values, changed)``: puts an accepted change in force."""
 
 
-def _yaml_special(text: str) -> bool:
-    low = text.lower()
-    if low in ("true", "false", "yes", "no", "on", "off", "null", "~", ""):
-        return True
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
+class ParameterHost:
+    """A node's parameters: declared from their specs, and every change run through one build and one apply.
+
+    ``ros2 param set`` (and ``set_parameters`` of any client) reaches the node's on-set callback, which checks the
+    changed values against their specs (:func:`smc_msgs_py.param_specs.changed_values`) and calls ``build`` with
+    all the values after the change: anything raised as :class:`ParameterError` refuses the whole request with
+    that reason, and every old value stays. The post-set callback then calls ``apply`` with what ``build`` made
+    for that very request (it is built once). Values equal to the ones in force and rclpy's own parameters
+    (``use_sim_time``) pass untouched (:func:`own_changes`).
+
+    ``values`` are parameters declared already (read first because they decide the others' specs); the rest of
+    ``specs`` is declared here. :attr:`values` holds every value in force.
+    """
+
+    def __init__(self, node: Any, specs: Mapping[str, FieldSpec], build: Build, apply: Apply,
+                 values: Mapping[str, Any] | None = None) -> None:
+        self.node = node
+        self.specs = dict(specs)
+        self.values: dict[str, Any] = dict(values or {})
+        self.values.update(declare_specs(node, {k: v for k, v in self.specs.items() if k not in self.values}))
+        self._build = build
+        self._apply = apply
+        self._kept: tuple[tuple[tuple[str, str], ...], dict[str, Any], tuple[str, ...], Any] | None = None
+        node.add_on_set_parameters_callback(self._on_set)
+        node.add_post_set_parameters_callback(self._post_set)
+
+    def candidate(self, changes: Mapping[str, Any]) -> tuple[dict[str, Any], tuple[str, ...], Any]:
+        """(all values after ``changes``, the changed names, what ``build`` makes of them); ParameterError if
+        refused. Nothing is applied."""
+        values = changed_values(self.node.get_name(), self.specs, self.values, changes)
+        names = tuple(changes)
+        return values, names, self._build(values, names)
+
+    def _on_set(self, params: list[Any]) -> SetParametersResult:
+        self._kept = None
+        changes = own_changes(self.specs, self.values, params)
+
+        def check(ps: list[Any]) -> None:
+            if ps:
+                self._kept = (_change_key(ps), *self.candidate({p.name: p.value for p in ps}))
+
+        return validation_result(check, changes)
+
+    def _post_set(self, params: list[Any]) -> None:
+        changes = own_changes(self.specs, self.values, params)
+        if not changes:
+            return
+        kept, self._kept = self._kept, None
+        if kept is not None and kept[0] == _change_key(changes):
+            values, names, built = kept[1:]
+        else:  # a change the on-set callback did not see (rclpy calls both for every accepted request)
+            values, names, built = self.candidate({p.name: p.value for p in changes})
+        self.values = values
+        self._apply(built, values, names)
+
+
+def _change_key(params: Sequence[Any]) -> tuple[tuple[str, str], ...]:
+    """What identifies a parameter change (the names and values of the request)."""
+    return tuple((p.name, repr(p.value)) for p in params)

@@ -21,6 +21,8 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from smc_msgs_py.errors import RefusedError
+
 __all__ = [
     "MAX_STRING_CHARS",
     "SHOWN_CHARS",
@@ -51,7 +53,7 @@ def shown(value: Any) -> str:
     return text if len(text) <= SHOWN_CHARS else f"{text[:SHOWN_CHARS]}... ({len(text)} characters)"
 
 
-class ParameterError(ValueError):
+class ParameterError(RefusedError, ValueError):
     """A parameter value is of the wrong type, outside its range or inconsistent."""
 
 

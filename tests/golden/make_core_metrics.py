@@ -48,7 +48,7 @@ def clean(value: Any) -> Any:
 def current_metrics(experiments: Any = None) -> dict[str, dict[str, Any]]:
     """{experiment key: {run label: metrics}} of the current core (of ``experiments``, by default the report's)."""
     from smc_control.analysis.experiments import EXPERIMENTS
-    from smc_control.analysis.report_cmd import run_experiment
+    from smc_control.commands.report import run_experiment
 
     out: dict[str, dict[str, Any]] = {}
     for exp in EXPERIMENTS if experiments is None else experiments:
@@ -67,7 +67,7 @@ def scalar_metrics() -> dict[str, dict[str, Any]]:
     from dataclasses import replace
 
     from smc_control.analysis.experiments import EXPERIMENTS
-    from smc_control.analysis.report_cmd import _duration, _member
+    from smc_control.commands.report import _duration, _member
     from smc_control.simulator import run
 
     out: dict[str, dict[str, Any]] = {}

@@ -5,7 +5,7 @@
 - :mod:`~smc_control.analysis.timing`: plant rate and period, command latency, stale commands.
 - :mod:`~smc_control.analysis.plots`: figures like the papers' (PNG, Agg backend).
 - :mod:`~smc_control.analysis.experiments`: the seed experiments and the papers' claims about them.
-- :mod:`~smc_control.analysis.analyze_cmd`, :mod:`~smc_control.analysis.report_cmd`: the two commands.
+- :mod:`~smc_control.commands.analyze`, :mod:`~smc_control.commands.report`: the two commands.
 
 Nothing here imports rclpy: ``smc report --ros`` starts ``smc run`` as a separate process.
 Submodules are imported on use (``import smc_control.analysis`` stays cheap).

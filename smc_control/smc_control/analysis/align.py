@@ -33,7 +33,7 @@ Choices made here (also in ``docs/analysis.md``):
   overtaken by the next is applied last, as the plant applied it.
 - **Sliding variable**: the controller's ``sliding``; NaN where it did not step.
 - **Segments** come from the run's trajectory: its name and parameters from the bag's
-  ``/smc_run/experiment`` record (what ``smc run`` ran, :mod:`smc_control.runtime.faults`), else its
+  ``/smc_run/experiment`` record (what ``smc run`` ran, :mod:`smc_control.fault_plan`), else its
   ``/parameter_events`` (or the ``<bag>_run/params.yaml`` that ``smc run`` writes, or a ``scenario.json``
   in the bag folder), else ``--trajectory``;
   without either, one 'smooth' segment per joint (no step metrics). A ``--trajectory`` naming another
@@ -201,7 +201,7 @@ def read_experiment(path: str | Path, namespace: str = "/", until_ns: int | None
     """The run's ``/smc_run/experiment`` record (plant, law, surface, trajectory, ``parameters`` by node, faults)
     of the bench in ``namespace``, ``{}`` when the bag has none or it is not readable. In a bag of several runs,
     ``until_ns`` takes the last record logged up to then (the run that was going on), else the first."""
-    from smc_control.runtime.faults import EXPERIMENT_TOPIC, decode
+    from smc_control.fault_plan import EXPERIMENT_TOPIC, decode
 
     topic = tp.in_namespace(EXPERIMENT_TOPIC, namespace)
     if topic not in list_topics(path):

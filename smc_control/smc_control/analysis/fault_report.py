@@ -1,6 +1,6 @@
 """What each fault of a run did, from its bag: ``smc analyze`` reports it (``faults`` in ``--json``).
 
-A fault is what ``smc run --fault`` injected (:mod:`smc_control.runtime.faults`, recorded on ``/smc_run/faults``).
+A fault is what ``smc run --fault`` injected (:mod:`smc_control.fault_plan`, recorded on ``/smc_run/faults``).
 For each one, measured from the moment it was injected (``wall_ns``, the scale of the plant's stamps):
 
 - ``watchdog_trip_s``: until the plant's first ``watchdog_tripped`` event (``/plant/diagnostics``); None if the
@@ -29,8 +29,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from smc_control import fault_plan as fault_mod
 from smc_control.bags import FloatArraySeries, list_topics, read_float_arrays, read_joint_states, read_messages
-from smc_control.runtime import faults as fault_mod
 from smc_msgs_py import topics as tp
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS
 

@@ -35,6 +35,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from smc_msgs_py.errors import SmcError
+
 __all__ = [
     "NS_PER_MS",
     "TimingError",
@@ -48,7 +50,7 @@ NS_PER_MS = 1.0e6
 NS_PER_S = 1.0e9
 
 
-class TimingError(ValueError):
+class TimingError(SmcError, ValueError):
     """The timing cannot be computed from what was recorded (too few samples, unordered stamps)."""
 
 

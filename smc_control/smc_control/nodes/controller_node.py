@@ -60,9 +60,10 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from smc_control.laws import LAWS, law_class
-from smc_control.laws.base import ControllerConfig, Law
-from smc_control.scenario import DEFAULT_DT_S, law_defaults, make_law, make_plant
+from smc_control.controller_schema import SAFETY_PARAMETERS, STAMP_RULES, build_law, controller_parameter_specs
+from smc_control.laws import LAWS
+from smc_control.laws.base import Law
+from smc_control.scenario import make_plant
 from smc_control.simulator import command_converter
 from smc_msgs_py import qos, topics
 from smc_msgs_py.conversions import (
@@ -82,23 +83,11 @@ from smc_msgs_py.faults import InputFaults
 from smc_msgs_py.layouts import RecordLayout, controller_state_layout
 from smc_msgs_py.node_util import run_node
 from smc_msgs_py.param_check import warn_unknown_overrides
-from smc_msgs_py.ros_params import (
-    LOCK_SAFETY,
-    check_value,
-    declare_specs,
-    locked,
-    node_spec,
-    own_changes,
-    schema_specs,
-    validation_result,
-    with_changes,
-)
-from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, from_mapping
-from smc_plant_sim.plants.base import Plant
-from smc_plant_sim.registry import PLANTS, plant_class
+from smc_msgs_py.param_specs import changed_values, check_value, locked
+from smc_msgs_py.ros_params import declare_specs, own_changes, validation_result
+from smc_msgs_py.schema import ParameterError, fields_of, from_mapping
 
-__all__ = ["BACKWARD_RESET_SAMPLES", "CONTROLLER_FAULTS", "MAX_DT_FACTOR", "STAMP_RULES", "ControllerNode",
-           "available_laws", "build_law", "controller_parameter_specs", "main"]
+__all__ = ["BACKWARD_RESET_SAMPLES", "CONTROLLER_FAULTS", "MAX_DT_FACTOR", "ControllerNode", "main"]
 
 JOINT_STATE_SLACK_BYTES = 1024
 """A ``/joint_states`` message longer than one of the plant's joints (names, three arrays) by more than this
@@ -119,10 +108,6 @@ integrated as one long step. The differentiator's discrete update (gains lambda_
 integrators are tuned for the nominal period; one 20-37 ms step after a stall was seen to kick the EGR loop off
 its hold. Longer pauses than ``gap_reset_s`` reset the law."""
 
-CONFIG_FIELDS = tuple(f.name for f in fields_of(ControllerConfig))
-
-STAMP_RULES = ("gap_reset_s", "stamp_tolerance_s")
-
 BACKWARD_RESET_SAMPLES = 5
 """This many consecutive /joint_states stamps at or before the last one mean a new time base (a plant restarted
 on a clock that went back): the law is reset and the new stamps are taken."""
@@ -136,80 +121,6 @@ CONTROLLER_FAULTS: tuple[str, ...] = (
 )
 """Keys of ``/controller/input_faults`` (:mod:`smc_msgs_py.faults`); ``gap_reset`` counts law resets,
 ``queued_in_pause`` the samples skipped after a pause because they were taken before it ended."""
-
-
-def available_laws() -> dict[str, Any]:
-    """Law classes of the registry that import (a law whose module is missing is left out)."""
-    out: dict[str, Any] = {}
-    for name in LAWS:
-        try:
-            out[name] = law_class(name)
-        except (ImportError, AttributeError):
-            continue
-    return out
-
-
-SAFETY_PARAMETERS = ("law", "output_limit")
-"""What ``lock_safety`` (start-up only) makes read-only: which law drives the plant, and its output bound."""
-
-
-def node_specs(laws: Sequence[str]) -> dict[str, FieldSpec]:
-    return {
-        "plant": node_spec("plant", "egr", choices=tuple(PLANTS), read_only=True, doc="plant the law is for"),
-        "param_set": node_spec("param_set", "", read_only=True,
-                               doc="named parameter set of the plant's nominal model ('' = its defaults)"),
-        "law": node_spec("law", "super_twisting" if "super_twisting" in laws else laws[0], choices=tuple(laws),
-                         doc="control law"),
-        "lock_safety": LOCK_SAFETY,
-        "period_s": node_spec("period_s", DEFAULT_DT_S, lo=1.0e-5, hi=1.0, unit="s", read_only=True,
-                              doc="nominal control period given to the law (the plant's 1/rate_hz)"),
-        "gap_reset_s": node_spec("gap_reset_s", 0.5, lo=1.0e-3, hi=60.0, unit="s",
-                                 doc="a pause in /joint_states longer than this resets the law (plant restarted)"),
-        "stamp_tolerance_s": node_spec("stamp_tolerance_s", 1.0, lo=0.0, hi=1.0e6, unit="s",
-                                       doc="refuse /joint_states stamped further than this from the node's clock "
-                                           "(0 = no check)"),
-        "lockstep": node_spec("lockstep", False, read_only=True,
-                              doc="deterministic sim-time mode: sim time, reliable loop reader, every sample answered "
-                                  "once a preview covers it (docs/timing.md)"),
-    }
-
-
-def controller_parameter_specs(plant_name: str | None = None,
-                               surface: str | None = None) -> tuple[dict[str, FieldSpec], dict[str, Any]]:
-    """(every parameter of the controller node by ROS name, the law classes offered).
-
-    Also what ``smc run`` checks ``--param controller.NAME=VALUE`` against. With a plant
-    (and a surface) the defaults are the ones the offline simulator uses for them: the
-    plant's ``controller_defaults`` and input unit for the shared settings, each law's
-    ``surface_defaults`` for its gains (one source of defaults for both paths).
-    """
-    laws = available_laws()
-    specs = node_specs(tuple(laws))
-    base_cfg = None
-    if plant_name is not None:
-        cls = plant_class(plant_name)
-        values = dict(getattr(cls, "controller_defaults", {}))
-        if surface is not None:
-            values["surface"] = surface
-        values["output_mode"] = make_plant(plant_name).input_mode
-        base_cfg = from_mapping(ControllerConfig, values)
-    specs.update(schema_specs(ControllerConfig, base=base_cfg))
-    surf = base_cfg.surface if base_cfg is not None else ControllerConfig().surface
-    for name, law_cls in laws.items():
-        preset = law_defaults(law_cls, surf)
-        base = from_mapping(law_cls.params_type, preset) if preset else None
-        specs.update(schema_specs(law_cls.params_type, prefix=name, base=base))
-    return specs, laws
-
-
-def build_law(values: dict[str, Any], plant: Plant, laws: dict[str, Any], period_s: float) -> Law:
-    """The law the values describe (ParameterError naming what is wrong)."""
-    name = str(values["law"])
-    if name not in laws:
-        raise ParameterError(f"unknown law {name!r}; accepted: {', '.join(laws)}")
-    cfg = from_mapping(ControllerConfig, {k: values[k] for k in CONFIG_FIELDS})
-    gains = {f.name: values[f"{name}.{f.name}"] for f in fields_of(laws[name].params_type)}
-    return make_law(name, plant=plant, config=cfg, overrides=gains, dt_s=period_s)
 
 
 class ControllerNode(Node):
@@ -496,7 +407,7 @@ class ControllerNode(Node):
 
     # -- parameters -----------------------------------------------------------------------------------------
     def _candidate(self, params: Sequence[Parameter]) -> tuple[dict[str, Any], Law]:
-        values = with_changes(self.get_name(), self._specs, self._values, params)
+        values = changed_values(self.get_name(), self._specs, self._values, {p.name: p.value for p in params})
         # the cross-field rules of every law whose gains change (twisting: r1 > r2 > 0), active or not
         for name in {p.name.partition(".")[0] for p in params if "." in p.name} & set(self.laws):
             gains = {f.name: values[f"{name}.{f.name}"] for f in fields_of(self.laws[name].params_type)}

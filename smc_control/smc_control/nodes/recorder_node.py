@@ -86,6 +86,12 @@ from smc_control.bags import BUDGET_REACHED_EXIT as EXIT_BUDGET_REACHED
 from smc_control.bags import RECORDER_FAULTS_TOPIC as FAULTS_TOPIC
 from smc_control.bags import STORAGE_FAILED_EXIT as EXIT_STORAGE_FAILED
 from smc_control.bags import BagBudgetError, BagError, BagStorageError, RawBagWriter, make_qos
+from smc_control.recorder_schema import (
+    DEFAULT_MAX_BAG_BYTES,
+    DEFAULT_MAX_MESSAGE_BYTES,
+    MAX_BAG_BYTES_RANGE,
+    MAX_MESSAGE_BYTES_RANGE,
+)
 from smc_msgs_py.environment import apply_defaults
 from smc_msgs_py.node_util import StopFlag, apply_realtime_priority, die_with_supervisor, wait_for_go
 from smc_msgs_py.param_check import warn_unknown_overrides
@@ -101,10 +107,6 @@ ALWAYS_RECORDED = (PARAMETER_EVENTS,)
 SPIN_TIMEOUT_S = 0.1
 DRAIN_QUIET_S = 0.05
 DRAIN_MAX_S = 0.5
-DEFAULT_MAX_BAG_BYTES = 2 * 1024**3
-MAX_BAG_BYTES_RANGE = (64 * 1024, 2**50)
-DEFAULT_MAX_MESSAGE_BYTES = 256 * 1024
-MAX_MESSAGE_BYTES_RANGE = (1024, 2**31 - 1)
 NEAR_BUDGET = 0.9
 """Share of ``max_bag_bytes`` at which the recorder warns (once)."""
 

@@ -37,7 +37,7 @@ nodes are stopped. One experiment per record: a publisher other than the bench's
 /clock stops the run (:meth:`Experiment._check_lockstep`, docs/safety.md), and sim time standing still for
 ``LOCKSTEP_STALL_S`` ends it.
 
-Faults (``ExperimentSpec.faults``, ``smc run --fault``; :mod:`smc_control.runtime.faults`): :meth:`wait_until`
+Faults (``ExperimentSpec.faults``, ``smc run --fault``; :mod:`smc_control.fault_plan`): :meth:`wait_until`
 injects each planned fault at its experiment time (kill, stop for D s, restart), and the monitor publishes what
 it did on ``/smc_run/faults``; a node exit a fault caused is not a failure of the run. The monitor also publishes
 the experiment's description (scenario, typed parameters, planned faults) on ``/smc_run/experiment``; the recorder
@@ -65,9 +65,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from smc_control import fault_plan as fault_mod
+from smc_control.fault_plan import FaultSpec
 from smc_control.laws import LAWS
-from smc_control.runtime import faults as fault_mod
-from smc_control.runtime.faults import FaultSpec
+from smc_control.recorder_schema import recorder_parameter_specs
 from smc_control.runtime.processes import (
     NodeProcess,
     clean_dead_dds_segments,
@@ -77,6 +78,7 @@ from smc_control.runtime.processes import (
 )
 from smc_msgs_py import topics
 from smc_msgs_py.environment import DEFAULT_TRANSPORT, TRANSPORT_ENV, transport_applied
+from smc_msgs_py.errors import RefusedError, SmcError
 from smc_msgs_py.schema import FieldSpec, ParameterError
 from smc_plant_sim.registry import PLANTS, TRAJECTORIES
 
@@ -137,7 +139,7 @@ FOREIGN_PUBLISHER = "foreign_publisher"
 """``action`` of the ``/smc_run/faults`` record that marks a lockstep bag holding another source's samples."""
 
 
-class ExperimentError(RuntimeError):
+class ExperimentError(SmcError, RuntimeError):
     """The experiment could not run (a node died, the origin never came, ...)."""
 
 
@@ -145,7 +147,7 @@ class ForeignSourceError(ExperimentError):
     """Lockstep: a publisher other than the bench's plant on its ``/joint_states`` or ``/clock``."""
 
 
-class OccupiedError(ParameterError):
+class OccupiedError(RefusedError):
     """Another experiment's nodes are in the namespace on the domain: nothing was started (``smc run`` exit 2)."""
 
 
@@ -212,7 +214,7 @@ class ExperimentSpec:
     """How long the monitor watches the graph for another experiment's nodes in ``namespace`` before starting
     (one period of Fast DDS's participant announcements)."""
     faults: tuple[FaultSpec, ...] = ()
-    """Faults to inject (:mod:`smc_control.runtime.faults`), at experiment times."""
+    """Faults to inject (:mod:`smc_control.fault_plan`), at experiment times."""
     dds_transport: str | None = None
     """``SMC_DDS_TRANSPORT`` of the nodes and the monitor (:mod:`smc_msgs_py.environment`); None: ``udp`` when the
     experiment injects faults (a killed process stalls Fast DDS shared-memory writers, docs/safety.md), even if
@@ -231,9 +233,9 @@ class ExperimentSpec:
 
 def node_parameter_specs(spec: ExperimentSpec) -> dict[str, dict[str, FieldSpec]]:
     """Every parameter each node of the experiment declares, by node and name."""
-    from smc_control.nodes.controller_node import controller_parameter_specs
-    from smc_plant_sim.nodes.plant_node import plant_parameter_specs
-    from smc_plant_sim.nodes.reference_node import reference_parameter_specs
+    from smc_control.controller_schema import controller_parameter_specs
+    from smc_plant_sim.plant_schema import plant_parameter_specs
+    from smc_plant_sim.reference_schema import reference_parameter_specs
 
     plant_overrides = spec.params.get(topics.PLANT_NODE, {})
     param_set = str(plant_overrides.get("param_set", ""))
@@ -261,19 +263,6 @@ RCLPY_PARAMETERS = ("use_sim_time", "start_type_description_service")
 
 RECORDER_PARAMETERS = ("bag_path", "topics", "discovery_period_s", "queue_depth", "storage", "flush_period_s",
                        "max_bag_bytes", "max_message_bytes")
-
-
-def recorder_parameter_specs() -> dict[str, FieldSpec]:
-    """The recorder's parameters ``smc run --param recorder.NAME=VALUE`` sets (the others are the run's own)."""
-    from smc_control.nodes import recorder_node as rec
-
-    return {
-        "max_bag_bytes": FieldSpec("max_bag_bytes", int, rec.DEFAULT_MAX_BAG_BYTES, *rec.MAX_BAG_BYTES_RANGE,
-                                   "bytes", "the bag's budget", None, True),
-        "max_message_bytes": FieldSpec("max_message_bytes", int, rec.DEFAULT_MAX_MESSAGE_BYTES,
-                                       *rec.MAX_MESSAGE_BYTES_RANGE, "bytes", "largest message recorded", None,
-                                       True),
-    }
 
 
 def read_user_params_file(spec: ExperimentSpec, path: Path) -> tuple[dict[str, dict[str, Any]], list[str]]:
@@ -332,9 +321,9 @@ def validate_overrides(spec: ExperimentSpec) -> dict[str, dict[str, Any]]:
     read-only parameters (that is what read-only after start means). The controller's nominal model follows the
     plant's ``param_set`` unless ``controller.param_set`` is given.
     """
-    from smc_control.nodes.controller_node import available_laws, build_law
+    from smc_control.controller_schema import available_laws, build_law
     from smc_control.scenario import make_plant, make_trajectory
-    from smc_msgs_py.ros_params import check_value, parse_text
+    from smc_msgs_py.param_specs import check_value, parse_text
 
     _check_choice("plant", spec.plant, PLANTS)
     _check_choice("law", spec.law, LAWS)

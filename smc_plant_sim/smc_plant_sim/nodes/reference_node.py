@@ -42,57 +42,17 @@ from smc_msgs_py import qos, topics
 from smc_msgs_py.conversions import NS_PER_S, make_preview_msg, stamp_ns
 from smc_msgs_py.node_util import run_node
 from smc_msgs_py.param_check import warn_unknown_overrides
-from smc_msgs_py.ros_params import declare_specs, node_spec, own_changes, schema_specs, validation_result, with_changes
-from smc_msgs_py.schema import FieldSpec, ParameterError, from_mapping
-from smc_plant_sim.registry import PLANTS, TRAJECTORIES, plant_class, trajectory_class
+from smc_msgs_py.param_specs import changed_values
+from smc_msgs_py.ros_params import declare_specs, own_changes, validation_result
+from smc_msgs_py.schema import ParameterError
+from smc_plant_sim.reference_schema import NODE_SPECS, build_trajectory, reference_parameter_specs
+from smc_plant_sim.registry import plant_class
 from smc_plant_sim.trajectory_base import Trajectory
 
-__all__ = ["NODE_SPECS", "PreviewCache", "ReferenceNode", "build_trajectory", "main", "reference_parameter_specs"]
+__all__ = ["PreviewCache", "ReferenceNode", "main"]
 
 _REFERENCE = topics.relative(topics.REFERENCE)
 _JOINT_STATES = topics.relative(topics.JOINT_STATES)
-
-NODE_SPECS: dict[str, FieldSpec] = {
-    "trajectory": node_spec("trajectory", "egr_benchmark", choices=tuple(TRAJECTORIES), read_only=True,
-                            doc="reference trajectory"),
-    "plant": node_spec("plant", "egr", choices=tuple(PLANTS), read_only=True,
-                       doc="plant the reference is for (gives the number of controlled joints)"),
-    "sample_period_s": node_spec("sample_period_s", 1.0e-3, lo=1.0e-5, hi=0.1, unit="s", read_only=True,
-                                 doc="spacing of the preview samples"),
-    "horizon_s": node_spec("horizon_s", 0.2, lo=1.0e-3, hi=10.0, unit="s", doc="how far ahead a preview reaches"),
-    "history_s": node_spec("history_s", 0.05, lo=0.0, hi=10.0, unit="s", doc="how far back a preview starts"),
-    "publish_period_s": node_spec("publish_period_s", 0.02, lo=1.0e-3, hi=5.0, unit="s", read_only=True,
-                                  doc="period of preview messages"),
-    "start_time_ns": node_spec("start_time_ns", 0, lo=0, unit="ns",
-                               doc="experiment time origin as a ROS time (0 = not given: automatic, or set it once "
-                                   "while running)"),
-    "auto_start": node_spec("auto_start", True, read_only=True,
-                            doc="without start_time_ns, fix the origin automatically (see wait_subscribers)"),
-    "start_delay_s": node_spec("start_delay_s", 1.0, lo=0.0, hi=60.0, unit="s", read_only=True,
-                               doc="automatic origin: this long after the first state once subscribers are there"),
-    "wait_subscribers": node_spec("wait_subscribers", 1, lo=0, hi=100, read_only=True,
-                                  doc="automatic origin: subscriptions to /reference to wait for"),
-    "lockstep": node_spec("lockstep", False, read_only=True,
-                          doc="deterministic sim-time mode: sim time, previews on a fixed grid of sim time "
-                              "(docs/timing.md)"),
-}
-
-
-def reference_parameter_specs(trajectory: str = "egr_benchmark") -> tuple[dict[str, FieldSpec], set[str]]:
-    """(every parameter of the node by name, names of the trajectory's fields)."""
-    cls = trajectory_class(trajectory)
-    fields = schema_specs(cls.params_type)
-    clash = set(fields) & set(NODE_SPECS)
-    if clash:
-        raise ParameterError(f"trajectory {trajectory}: parameter names {sorted(clash)} clash with the node's own")
-    return {**NODE_SPECS, **fields}, set(fields)
-
-
-def build_trajectory(name: str, values: dict[str, Any], n_joints: int) -> Trajectory:
-    cls = trajectory_class(name)
-    traj: Trajectory = cls(from_mapping(cls.params_type, values), n_joints=n_joints)
-    return traj
-
 
 class PreviewCache:
     """Trajectory samples on the grid t_k = k * dt_s (k may be negative: the pre-roll), computed once each.
@@ -272,7 +232,7 @@ class ReferenceNode(Node):
 
     # -- parameters ---------------------------------------------------------------------------------------
     def _candidate(self, params: Sequence[Parameter]) -> dict[str, Any]:
-        values = with_changes(self.get_name(), self._specs, self._values, params)
+        values = changed_values(self.get_name(), self._specs, self._values, {p.name: p.value for p in params})
         if any(p.name in self._field_names for p in params):
             build_trajectory(self.trajectory_name, self._fields(values), self.n_joints)
         start = values["start_time_ns"]

@@ -42,7 +42,7 @@ from smc_control.analysis.experiments import (
     sweep_scenario,
 )
 from smc_control.analysis.plots import Trace, batch_member, plot_runs
-from smc_control.cli_util import ArgumentParser, UsageError
+from smc_control.commands.util import ArgumentParser, UsageError
 from smc_control.simulator import Scenario, SimResult, run
 
 __all__ = ["QUICK_SCALE", "ExperimentOutcome", "build_parser", "main", "run_experiment", "write_report"]

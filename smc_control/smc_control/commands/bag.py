@@ -49,13 +49,15 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
 from ruamel.yaml import YAML
 
+from smc_msgs_py.errors import SmcError
+
 __all__ = ["McapScan", "RepairError", "RepairReport", "main", "repair_bag", "scan_mcap"]
 
 _UNREADABLE = (McapError, struct.error, ValueError, UnicodeDecodeError, MemoryError, EOFError)
 """What a cut or garbled record raises in the mcap reader."""
 
 
-class RepairError(ValueError):
+class RepairError(SmcError, ValueError):
     """The bag cannot be repaired (no MCAP file, not an MCAP file, several storage files)."""
 
 

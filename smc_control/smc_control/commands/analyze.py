@@ -34,7 +34,7 @@ from smc_control.analysis.align import BagRun, MixedBagError, ScenarioMismatchEr
 from smc_control.analysis.fault_report import fault_lines, fault_report
 from smc_control.analysis.timing import TimingError
 from smc_control.bags import BagError, check_bag
-from smc_control.cli_util import ArgumentParser, UsageError
+from smc_control.commands.util import ArgumentParser, UsageError
 from smc_msgs_py.schema import ParameterError
 
 __all__ = ["TABLE_KEYS", "TIMING_KEYS", "build_parser", "comparison_table", "main", "run_summary", "write_columns"]

@@ -48,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-from smc_control.campaign import (
+from smc_control.commands.campaign import (
     INTERRUPTED,
     METRICS,
     Spec,
@@ -60,7 +60,8 @@ from smc_control.campaign import (
     parse_spec,
     resolve_vary,
 )
-from smc_control.cli_util import ArgumentParser, UsageError
+from smc_control.commands.sim import add_scenario_arguments, scenario_from_args
+from smc_control.commands.util import ArgumentParser, UsageError
 from smc_control.executor import Executor, Progress
 from smc_control.gains import DisturbanceBounds, check_gains
 from smc_control.laws import law_class
@@ -68,8 +69,8 @@ from smc_control.laws.base import ControllerConfig
 from smc_control.limits import check_limit
 from smc_control.sampling import Distribution, parse_distribution, read_expression, sample
 from smc_control.scenario import law_defaults
-from smc_control.sim_cmd import add_scenario_arguments, scenario_from_args
 from smc_control.simulator import Scenario
+from smc_msgs_py.errors import SmcError
 from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, from_mapping
 from smc_plant_sim.registry import plant_class
 
@@ -290,7 +291,7 @@ def _optuna_distribution(dist: Distribution) -> Any:
     return optuna.distributions.FloatDistribution(dist.args[0], dist.args[1], log=dist.kind == "loguniform")
 
 
-class ClusterError(RuntimeError):
+class ClusterError(SmcError, RuntimeError):
     """The cluster failed a trial (the scheduler lost, no progress...): one line."""
 
 

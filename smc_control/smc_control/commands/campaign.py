@@ -42,12 +42,12 @@ from typing import Any
 import numpy as np
 
 from smc_control.batch import check_batch_memory
-from smc_control.cli_util import ArgumentParser, UsageError
+from smc_control.commands.sim import TABLE_KEYS, add_scenario_arguments, batch_axis, scenario_from_args
+from smc_control.commands.util import ArgumentParser, UsageError
 from smc_control.executor import DEFAULT_BATCH, Executor, Outcome, Progress
 from smc_control.laws import law_class
 from smc_control.limits import check_limit
 from smc_control.sampling import Distribution, parse_vary, read_expression, sample
-from smc_control.sim_cmd import TABLE_KEYS, add_scenario_arguments, batch_axis, scenario_from_args
 from smc_control.simulator import Scenario
 from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of
 from smc_plant_sim.registry import plant_class
@@ -351,7 +351,7 @@ def recorded_arguments(ns: argparse.Namespace) -> dict[str, Any]:
 
 
 def check_on_dummy_row(specs: Sequence[Spec], objective: Any = None) -> None:
-    """Each spec (and ``objective``, an :class:`smc_control.tune.Objective`) evaluated once on a row of every
+    """Each spec (and ``objective``, an :class:`smc_control.commands.tune.Objective`) evaluated once on a row of every
     metric a run produces (value 1): an expression that fails there (``1/0``, an unknown name) is refused before
     any scenario runs, naming it and the error."""
     row = {k: np.ones(1) for k in METRICS}

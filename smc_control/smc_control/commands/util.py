@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import argparse
 
+from smc_msgs_py.errors import RefusedError
+
 __all__ = ["ArgumentParser", "UsageError"]
 
 
-class UsageError(Exception):
+class UsageError(RefusedError):
     """A command-line value was refused (exit code 2)."""
 
 

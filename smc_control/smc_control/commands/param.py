@@ -50,11 +50,12 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.validate_full_topic_name import validate_full_topic_name
 
 from smc_msgs_py.environment import apply_defaults
+from smc_msgs_py.errors import SmcError
 
 __all__ = [
     "TYPE_NAMES",
-    "CommandError",
     "ParamClient",
+    "ParamServiceError",
     "format_value",
     "from_parameter_value",
     "main",
@@ -101,7 +102,7 @@ _TRUE = {"true", "yes", "on", "1"}
 _FALSE = {"false", "no", "off", "0"}
 
 
-class CommandError(Exception):
+class ParamServiceError(SmcError):
     """A failure with its exit code and the message to print."""
 
     def __init__(self, message: str, code: int) -> None:
@@ -238,7 +239,7 @@ def node_path(name: str) -> str:
     try:
         validate_full_topic_name(path, is_service=True)
     except InvalidServiceNameException:
-        raise CommandError(f"invalid node name {name!r}", 2) from None
+        raise ParamServiceError(f"invalid node name {name!r}", 2) from None
     return path
 
 
@@ -286,7 +287,7 @@ class ParamClient:
                 (ns.rstrip("/") + "/" + n) for n, ns in self.node.get_node_names_and_namespaces()
                 if n != self.node.get_name()
             )
-            raise CommandError(
+            raise ParamServiceError(
                 f"no node {self.target} (its parameter services did not appear within {self.timeout_s:g} s); "
                 f"nodes seen: {', '.join(nodes) or 'none'}",
                 2,
@@ -307,28 +308,28 @@ class ParamClient:
                 break
             client.remove_pending_request(future)
             if time.monotonic() >= deadline:
-                raise CommandError(f"{self.target}/{service} did not answer within {self.timeout_s:g} s", 1)
+                raise ParamServiceError(f"{self.target}/{service} did not answer within {self.timeout_s:g} s", 1)
             wait *= 2.0
         if probe is request:
             return future.result()
         future = client.call_async(request)
         self.executor.spin_until_future_complete(future, timeout_sec=self.timeout_s)
         if not future.done() or future.result() is None:
-            raise CommandError(f"{self.target}/{service} did not answer within {self.timeout_s:g} s", 1)
+            raise ParamServiceError(f"{self.target}/{service} did not answer within {self.timeout_s:g} s", 1)
         return future.result()
 
     def list_names(self) -> list[str]:
         return sorted(self._call(ListParameters, "list_parameters", ListParameters.Request()).result.names)
 
     def describe(self, names: Sequence[str]) -> list[ParameterDescriptor]:
-        """Descriptors in ``names`` order; an undeclared name raises CommandError (exit 2) listing the declared."""
+        """Descriptors in ``names`` order; an undeclared name raises ParamServiceError (exit 2) listing the declared."""
         descriptors = self._call(
             DescribeParameters, "describe_parameters", DescribeParameters.Request(names=list(names))
         ).descriptors
         if len(descriptors) != len(names):  # rclpy answers an empty list when one name is not declared
             declared = set(self.list_names())
             unknown = [n for n in names if n not in declared]
-            raise CommandError(
+            raise ParamServiceError(
                 f"node {self.target} has no parameter {', '.join(unknown) or ', '.join(names)}; "
                 f"declared: {', '.join(sorted(declared))}",
                 2,
@@ -391,11 +392,12 @@ def _cmd_set(client: ParamClient, name: str, text: str) -> None:
     try:
         value = parse_value(text, kind)
     except ValueError as err:
-        raise CommandError(f"{client.target} {name} is {TYPE_NAMES.get(kind, '?')}: {err}", 2) from None
+        raise ParamServiceError(f"{client.target} {name} is {TYPE_NAMES.get(kind, '?')}: {err}", 2) from None
     kind = kind if kind != ParameterType.PARAMETER_NOT_SET else _infer_type(text)
     ok, reason = client.set(name, to_parameter_value(value, kind))
     if not ok:
-        raise CommandError(f"{client.target} refused {name} = {format_value(value)}: {reason or 'no reason given'}", 1)
+        why = reason or "no reason given"
+        raise ParamServiceError(f"{client.target} refused {name} = {format_value(value)}: {why}", 1)
     print(f"{client.target}: {name} = {format_value(value)}")
 
 
@@ -438,7 +440,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 _cmd_describe(client, args.name)
             else:
                 _cmd_set(client, args.name, args.value)
-    except CommandError as err:
+    except ParamServiceError as err:
         print(f"smc param: {err}", file=sys.stderr)
         return err.code
     return 0

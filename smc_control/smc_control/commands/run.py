@@ -20,7 +20,7 @@ time is printed.
 ``smc demo`` is ``smc run`` of the EGR benchmark with super-twisting on S2, in ``runs/<timestamp>/`` (the bag in
 ``runs/<timestamp>/bag``).
 
-``--fault NODE:ACTION@T`` (repeatable; :mod:`smc_control.runtime.faults`): at experiment time T, ``kill`` the
+``--fault NODE:ACTION@T`` (repeatable; :mod:`smc_control.fault_plan`): at experiment time T, ``kill`` the
 node (SIGKILL), ``stop:D`` it (SIGSTOP, SIGCONT D s later) or ``restart[:D]`` it (SIGKILL, started again D s
 later); NODE is plant, controller or reference. The run records on through the fault (an exit the user asked for
 is no failure), the bag records each fault on ``/smc_run/faults``, and ``smc analyze`` reports the watchdog's
@@ -73,6 +73,7 @@ from typing import Any
 
 from smc_msgs_py import topics
 from smc_msgs_py.environment import TRANSPORT_ENV, apply_defaults
+from smc_msgs_py.errors import RefusedError, SmcError
 from smc_msgs_py.schema import ParameterError
 
 __all__ = ["REQUIRED_TOPICS", "STOP_SIGNALS", "StopSignalError", "demo_main", "main", "run_experiment"]
@@ -86,7 +87,7 @@ TAIL_S = 0.05
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
-class StopSignalError(Exception):
+class StopSignalError(SmcError):
     """A stop signal arrived while the run was going (raised from the signal handler)."""
 
     def __init__(self, signum: int) -> None:
@@ -386,8 +387,8 @@ def _has_rt_limit() -> bool:
 
 
 def _run(argv: Sequence[str] | None, demo: bool) -> int:
+    from smc_control.fault_plan import parse_faults
     from smc_control.runtime.experiment import ExperimentSpec, parse_overrides
-    from smc_control.runtime.faults import parse_faults
 
     apply_defaults()
     prog = "smc demo" if demo else "smc run"
@@ -436,7 +437,7 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
                       for node in {*from_file, *spec.params}}
             spec = replace(spec, params={k: v for k, v in merged.items() if v})
         code = run_experiment(spec)
-    except ParameterError as err:
+    except RefusedError as err:
         print(f"{prog}: {err}", file=sys.stderr)
         return 2
     if demo and code == 0:

@@ -30,7 +30,7 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from smc_control.cli_util import ArgumentParser, UsageError
+from smc_control.commands.util import ArgumentParser, UsageError
 from smc_control.laws import LAWS, law_class
 from smc_control.laws.base import ControllerConfig
 from smc_control.simulator import Scenario, run

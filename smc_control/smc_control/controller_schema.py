@@ -1,0 +1,102 @@
+"""The controller node's parameters (executable ``controller``): their specs, and the law they describe.
+
+``plant``/``param_set`` (read-only: the nominal model and limits come from this plant's parameter set), ``law``
+(every registered law that imports), the shared settings of :class:`~smc_control.laws.base.ControllerConfig`
+(``surface``, ``lambda_per_s``, ``output_mode``, ``diff_order``, ``diff_lipschitz``, ``transfer_tau_s``,
+``output_limit``), ``lock_safety`` (start-up only: :data:`SAFETY_PARAMETERS` become read-only), the stamp rules,
+and the gains of EVERY law under its name (``super_twisting.k1``, ``twisting.r1``, ...), so a law can be prepared
+before switching to it. ``smc run`` checks ``--param controller.NAME=VALUE`` against the same specs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from smc_control.laws import LAWS, law_class
+from smc_control.laws.base import ControllerConfig, Law
+from smc_control.scenario import DEFAULT_DT_S, law_defaults, make_law, make_plant
+from smc_msgs_py.param_specs import LOCK_SAFETY, node_spec, schema_specs
+from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, from_mapping
+from smc_plant_sim.plants.base import Plant
+from smc_plant_sim.registry import PLANTS, plant_class
+
+__all__ = ["CONFIG_FIELDS", "SAFETY_PARAMETERS", "STAMP_RULES", "available_laws", "build_law",
+           "controller_parameter_specs", "node_specs"]
+
+CONFIG_FIELDS = tuple(f.name for f in fields_of(ControllerConfig))
+
+STAMP_RULES = ("gap_reset_s", "stamp_tolerance_s")
+
+def available_laws() -> dict[str, Any]:
+    """Law classes of the registry that import (a law whose module is missing is left out)."""
+    out: dict[str, Any] = {}
+    for name in LAWS:
+        try:
+            out[name] = law_class(name)
+        except (ImportError, AttributeError):
+            continue
+    return out
+
+
+SAFETY_PARAMETERS = ("law", "output_limit")
+"""What ``lock_safety`` (start-up only) makes read-only: which law drives the plant, and its output bound."""
+
+
+def node_specs(laws: Sequence[str]) -> dict[str, FieldSpec]:
+    return {
+        "plant": node_spec("plant", "egr", choices=tuple(PLANTS), read_only=True, doc="plant the law is for"),
+        "param_set": node_spec("param_set", "", read_only=True,
+                               doc="named parameter set of the plant's nominal model ('' = its defaults)"),
+        "law": node_spec("law", "super_twisting" if "super_twisting" in laws else laws[0], choices=tuple(laws),
+                         doc="control law"),
+        "lock_safety": LOCK_SAFETY,
+        "period_s": node_spec("period_s", DEFAULT_DT_S, lo=1.0e-5, hi=1.0, unit="s", read_only=True,
+                              doc="nominal control period given to the law (the plant's 1/rate_hz)"),
+        "gap_reset_s": node_spec("gap_reset_s", 0.5, lo=1.0e-3, hi=60.0, unit="s",
+                                 doc="a pause in /joint_states longer than this resets the law (plant restarted)"),
+        "stamp_tolerance_s": node_spec("stamp_tolerance_s", 1.0, lo=0.0, hi=1.0e6, unit="s",
+                                       doc="refuse /joint_states stamped further than this from the node's clock "
+                                           "(0 = no check)"),
+        "lockstep": node_spec("lockstep", False, read_only=True,
+                              doc="deterministic sim-time mode: sim time, reliable loop reader, every sample answered "
+                                  "once a preview covers it (docs/timing.md)"),
+    }
+
+
+def controller_parameter_specs(plant_name: str | None = None,
+                               surface: str | None = None) -> tuple[dict[str, FieldSpec], dict[str, Any]]:
+    """(every parameter of the controller node by ROS name, the law classes offered).
+
+    Also what ``smc run`` checks ``--param controller.NAME=VALUE`` against. With a plant
+    (and a surface) the defaults are the ones the offline simulator uses for them: the
+    plant's ``controller_defaults`` and input unit for the shared settings, each law's
+    ``surface_defaults`` for its gains (one source of defaults for both paths).
+    """
+    laws = available_laws()
+    specs = node_specs(tuple(laws))
+    base_cfg = None
+    if plant_name is not None:
+        cls = plant_class(plant_name)
+        values = dict(getattr(cls, "controller_defaults", {}))
+        if surface is not None:
+            values["surface"] = surface
+        values["output_mode"] = make_plant(plant_name).input_mode
+        base_cfg = from_mapping(ControllerConfig, values)
+    specs.update(schema_specs(ControllerConfig, base=base_cfg))
+    surf = base_cfg.surface if base_cfg is not None else ControllerConfig().surface
+    for name, law_cls in laws.items():
+        preset = law_defaults(law_cls, surf)
+        base = from_mapping(law_cls.params_type, preset) if preset else None
+        specs.update(schema_specs(law_cls.params_type, prefix=name, base=base))
+    return specs, laws
+
+
+def build_law(values: dict[str, Any], plant: Plant, laws: dict[str, Any], period_s: float) -> Law:
+    """The law the values describe (ParameterError naming what is wrong)."""
+    name = str(values["law"])
+    if name not in laws:
+        raise ParameterError(f"unknown law {name!r}; accepted: {', '.join(laws)}")
+    cfg = from_mapping(ControllerConfig, {k: values[k] for k in CONFIG_FIELDS})
+    gains = {f.name: values[f"{name}.{f.name}"] for f in fields_of(laws[name].params_type)}
+    return make_law(name, plant=plant, config=cfg, overrides=gains, dt_s=period_s)
