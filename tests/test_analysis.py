@@ -14,13 +14,9 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from smc_control.analysis.align import (
-    load_run,
-    match_stamps,
-    pair_commands,
-    read_parameters,
-    scenario_from_parameters,
-)
+from smc_control.analysis.align import load_run
+from smc_control.analysis.recorded_scenario import read_parameters, scenario_from_parameters
+from smc_control.analysis.time_alignment import match_stamps, pair_commands
 from smc_control.analysis.timing import TimingError, command_latency_ns, loop_timing, period_stats, stale_steps
 from smc_control.bags import BagError, jazzy_typestore
 from smc_control.commands import analyze as analyze_cmd

@@ -144,10 +144,10 @@ READER = r'''
 import sys
 from pathlib import Path
 from smc_control.bags import read_topics
-from smc_control.analysis.align import _read_previews
+from smc_control.analysis.experiment_choice import read_previews
 bag = Path(sys.argv[1])
 series = read_topics(bag, ["/joint_states", "/controller/state"])
-previews = _read_previews(bag, "/reference")
+previews = read_previews(bag, "/reference")
 print(len(series["/joint_states"]), len(series["/controller/state"]), len(previews))
 '''
 

@@ -30,8 +30,10 @@ from typing import Any
 
 import numpy as np
 
-from smc_control.analysis.align import BagRun, MixedBagError, ScenarioMismatchError, load_run
+from smc_control.analysis.align import BagRun, load_run
+from smc_control.analysis.experiment_choice import MixedBagError
 from smc_control.analysis.fault_report import fault_lines, fault_report
+from smc_control.analysis.recorded_scenario import ScenarioMismatchError
 from smc_control.analysis.timing import TimingError
 from smc_control.bags import BagError, check_bag
 from smc_control.commands.util import ArgumentParser, UsageError
