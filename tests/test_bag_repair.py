@@ -31,7 +31,8 @@ import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 
-from smc_control.bags import RawBagWriter, check_bag, jazzy_typestore, read_float_arrays, read_joint_states
+from smc_control.bag_writer import RawBagWriter
+from smc_control.bags import check_bag, jazzy_typestore, read_float_arrays, read_joint_states
 from smc_control.commands.bag import RepairError, main, repair_bag, scan_mcap
 from smc_control.runtime.processes import clean_dead_dds_segments
 

@@ -9,17 +9,16 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 
+from smc_control.bag_writer import RawBagWriter, make_qos
 from smc_control.bags import (
     FLOAT64_MULTI_ARRAY,
     JOINT_STATE,
     BagError,
     FloatArraySeries,
     JointStateSeries,
-    RawBagWriter,
     check_bag,
     jazzy_typestore,
     list_topics,
-    make_qos,
     offered_qos,
     read_float_arrays,
     read_joint_states,

@@ -20,7 +20,8 @@ import numpy as np
 import pytest
 
 from smc_control import bags as bags_mod
-from smc_control.bags import RawBagWriter, check_bag, jazzy_typestore
+from smc_control.bag_writer import RawBagWriter
+from smc_control.bags import check_bag, jazzy_typestore
 from smc_msgs_py.layouts import PREVIEW_DIM_LABELS, PREVIEW_HEADER_SIZE
 
 SMC = [sys.executable, "-m", "smc_control.cli"]

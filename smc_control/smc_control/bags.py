@@ -1,13 +1,13 @@
-"""rosbag2 bags without ROS: write raw CDR messages, list topics, read topics into arrays, check a bag is whole.
+"""rosbag2 bags without ROS: list topics, read topics into arrays, check a bag is whole; the names bags share.
 
-Everything here runs on plain Python with ``rosbags`` (no rclpy): the recorder node hands it the bytes a
-``raw=True`` subscription delivered, and ``smc run`` / ``smc analyze`` read the result back.
+Everything here runs on plain Python with ``rosbags`` (no rclpy): ``smc run`` / ``smc analyze`` read what the
+recorder wrote (:class:`smc_control.bag_writer.RawBagWriter`); the arrays are filled one message at a time
+(:mod:`smc_control.bag_arrays`).
 
 Choices made here:
 
-- Bags are written as rosbag2 version 9 with the MCAP storage plugin (what Jazzy's ``ros2 bag record`` writes);
-  message definitions and RIHS01 type hashes come from the Jazzy typestore of ``rosbags``. Reading accepts MCAP and
-  sqlite3 rosbag2 folders (and ROS 1 bag files) through ``rosbags.highlevel.AnyReader``.
+- Reading accepts MCAP and sqlite3 rosbag2 folders (and ROS 1 bag files) through ``rosbags.highlevel.AnyReader``,
+  with the message definitions of the Jazzy typestore of ``rosbags`` (:func:`jazzy_typestore`).
 - Times are kept in integer nanoseconds (``*_ns``, exact) and also given as float seconds (``*_s``) on the same
   absolute (Unix epoch) scale. A float64 at about 1.8e9 s resolves about 0.24 us, far below the 1 ms period of the
   loops recorded here; subtract an origin in ``*_ns`` first where sub-microsecond work matters.
@@ -24,27 +24,15 @@ import contextlib
 import dataclasses
 import json
 import math
-import time
-from collections.abc import Callable, Collection, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Collection, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from rosbags.highlevel import AnyReader
-from rosbags.interfaces import (
-    Connection,
-    ConnectionExtRosbag2,
-    Qos,
-    QosDurability,
-    QosHistory,
-    QosLiveliness,
-    QosReliability,
-    QosTime,
-)
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.interfaces import Connection, ConnectionExtRosbag2, Qos
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
@@ -63,13 +51,11 @@ __all__ = [
     "BagStorageError",
     "FloatArraySeries",
     "JointStateSeries",
-    "RawBagWriter",
     "TopicSummary",
     "check_bag",
     "held_open",
     "jazzy_typestore",
     "list_topics",
-    "make_qos",
     "offered_qos",
     "open_bag",
     "read_float_arrays",
@@ -89,7 +75,6 @@ RECORDER_FAULTS_TOPIC = "~/faults"
 ``std_msgs/msg/String``, one JSON object a message (:func:`read_recorder_faults`)."""
 NS_PER_S = 1_000_000_000
 
-_STORAGE = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 _TYPESTORE: Typestore | None = None
 
 
@@ -114,8 +99,8 @@ class BagBudgetError(BagError):
 class BagStorageError(BagError):
     """Writing the bag's storage failed (a full disk, an I/O error): recording cannot go on.
 
-    The writer is then *abandoned*: :meth:`RawBagWriter.close` writes neither summary nor ``metadata.yaml`` (that
-    would fail the same way); what is on disk is what ``smc bag repair`` restores."""
+    The writer is then *abandoned*: :meth:`smc_control.bag_writer.RawBagWriter.close` writes neither summary nor
+    ``metadata.yaml`` (that would fail the same way); what is on disk is what ``smc bag repair`` restores."""
 
 
 def jazzy_typestore() -> Typestore:
@@ -124,251 +109,6 @@ def jazzy_typestore() -> Typestore:
     if _TYPESTORE is None:
         _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
     return _TYPESTORE
-
-
-# --------------------------------------------------------------------------------------------------------------
-# Writing
-
-
-def _qos_time(duration_ns: int) -> QosTime:
-    duration_ns = max(int(duration_ns), 0)
-    return QosTime(duration_ns // NS_PER_S, duration_ns % NS_PER_S)
-
-
-def make_qos(
-    *,
-    reliability: int,
-    durability: int,
-    history: int = QosHistory.UNKNOWN.value,
-    depth: int = 0,
-    deadline_ns: int = 0,
-    lifespan_ns: int = 0,
-    liveliness: int = QosLiveliness.AUTOMATIC.value,
-    liveliness_lease_duration_ns: int = 0,
-    avoid_ros_namespace_conventions: bool = False,
-) -> Qos:
-    """A QoS profile as rosbag2 stores it in ``offered_qos_profiles``.
-
-    The integer codes are the rmw enum values (the same numbers rclpy's ``QoSProfile`` policies carry):
-    reliability 1 reliable / 2 best effort, durability 1 transient local / 2 volatile, history 1 keep last /
-    2 keep all / 3 unknown (what discovery reports for a remote publisher). Durations are in nanoseconds; rmw's
-    "infinite" (INT64_MAX ns) is stored as sec 9223372036, nsec 854775807, as rosbag2 does.
-    """
-    return Qos(
-        QosHistory(history),
-        int(depth),
-        QosReliability(reliability),
-        QosDurability(durability),
-        _qos_time(deadline_ns),
-        _qos_time(lifespan_ns),
-        QosLiveliness(liveliness),
-        _qos_time(liveliness_lease_duration_ns),
-        bool(avoid_ros_namespace_conventions),
-    )
-
-
-class RawBagWriter:
-    """Write already-serialized (CDR) messages into a new rosbag2 bag.
-
-    ``path`` is the bag folder; it must not exist yet (rosbag2 never overwrites). Usage::
-
-        with RawBagWriter(path) as bag:
-            conn = bag.add_topic("/joint_states", "sensor_msgs/msg/JointState")
-            bag.write(conn, t_recv_ns, cdr_bytes)
-
-    ``close()`` writes ``metadata.yaml`` with the message counts; a bag whose writer never closed (a recorder
-    killed with SIGKILL) has none and :func:`check_bag` says so.
-
-    ``max_bytes`` bounds the bag: :attr:`bytes_written` counts each message's payload plus
-    :data:`MESSAGE_RECORD_BYTES`, and the write that would take it past ``max_bytes`` is refused with
-    :class:`BagBudgetError` (that one and every later one; the bag stays open for :meth:`close` to finish whole).
-    ``on_near_budget`` is called once, by the write that takes :attr:`bytes_written` to ``near_fraction`` of
-    ``max_bytes`` or past it.
-    """
-
-    def __init__(self, path: str | Path, *, storage: str = "mcap", typestore: Typestore | None = None,
-                 max_bytes: int | None = None, near_fraction: float = 0.9,
-                 on_near_budget: Callable[[int, int], None] | None = None) -> None:
-        if storage not in _STORAGE:
-            raise BagError(f"storage {storage!r} unknown; accepted: {', '.join(_STORAGE)}")
-        self.path = Path(path)
-        self.typestore = typestore if typestore is not None else jazzy_typestore()
-        if self.path.exists():
-            raise BagError(f"bag folder {self.path} exists already; rosbag2 bags are never overwritten")
-        self._writer = Writer(self.path, version=9, storage_plugin=_STORAGE[storage])
-        self._topics: dict[str, Connection] = {}
-        self._open = False
-        self._closed = False
-        self.failure: BagStorageError | None = None
-        """Set once a write to the storage failed (see :class:`BagStorageError`)."""
-        self.n_written = 0
-        """Messages written so far, all topics (cheap progress counter)."""
-        self.bytes_written = 0
-        """Bytes the messages written so far take in the storage (payload + :data:`MESSAGE_RECORD_BYTES` each)."""
-        self.max_bytes = max_bytes
-        self.full: BagBudgetError | None = None
-        """Set once a write was refused at ``max_bytes``."""
-        self.full_at_ns: int | None = None
-        """When (Unix epoch, ns) that write came."""
-        big = 1 << 62
-        self._limit = big if max_bytes is None else int(max_bytes)
-        self._near = big if max_bytes is None or on_near_budget is None else int(near_fraction * max_bytes)
-        self._on_near = on_near_budget
-
-    def open(self) -> RawBagWriter:
-        """Create the bag folder and its storage file."""
-        try:
-            self._writer.open()
-        except Exception as err:  # rosbags raises WriterError, the OS raises OSError
-            raise BagError(f"cannot create bag {self.path}: {err}") from err
-        self._open = True
-        return self
-
-    def knows(self, msgtype: str) -> bool:
-        """Whether the typestore has a definition for ``msgtype`` (``pkg/msg/Name``)."""
-        return msgtype in self.typestore.fielddefs
-
-    def add_topic(self, topic: str, msgtype: str, offered_qos: Sequence[Qos] = ()) -> Connection:
-        """Register a topic; returns the connection to pass to :meth:`write`."""
-        if not self._open:
-            raise BagError(f"bag {self.path} is not open")
-        if topic in self._topics:
-            raise BagError(f"topic {topic} is already in bag {self.path}")
-        if not self.knows(msgtype):
-            raise BagError(f"topic {topic}: message type {msgtype!r} has no definition in the Jazzy typestore")
-        conn = self._writer.add_connection(
-            topic, msgtype, typestore=self.typestore, offered_qos_profiles=list(offered_qos)
-        )
-        self._topics[topic] = conn
-        return conn
-
-    def write(self, connection: Connection, timestamp_ns: int, data: bytes | memoryview) -> None:
-        """Append one serialized message; ``timestamp_ns`` is its log (receive) time, Unix epoch (ns).
-
-        :class:`BagStorageError` when the storage cannot take it (then and for every later call);
-        :class:`BagBudgetError` when it would take the bag past ``max_bytes`` (likewise)."""
-        if self.failure is not None:
-            raise self.failure
-        size = self.bytes_written + len(data) + MESSAGE_RECORD_BYTES
-        if size > self._limit:
-            raise self._budget_reached(len(data))
-        try:
-            self._writer.write(connection, timestamp_ns, data)
-        except OSError as err:
-            raise self._fail(err) from err
-        self.n_written += 1
-        self.bytes_written = size
-        if size >= self._near:
-            self._near = 1 << 62
-            if self._on_near is not None:
-                self._on_near(size, self._limit)
-
-    def write_over_budget(self, connection: Connection, timestamp_ns: int, data: bytes | memoryview) -> None:
-        """:meth:`write` that ignores ``max_bytes`` (the few bytes of a record of why the bag stopped)."""
-        limit, self._limit = self._limit, 1 << 62
-        try:
-            self.write(connection, timestamp_ns, data)
-        finally:
-            self._limit = limit
-
-    def write_records(self, topic: str, texts: Sequence[str]) -> None:
-        """Write ``std_msgs/msg/String`` messages on ``topic`` (added if new), past any budget: the recorder's own
-        records of what it refused."""
-        conn = self._topics.get(topic) or self.add_topic(topic, STRING)
-        msgclass = self.typestore.types[STRING]
-        for text in texts:
-            self.write_over_budget(conn, time.time_ns(), self.typestore.serialize_cdr(msgclass(data=text), STRING))
-
-    @property
-    def closed(self) -> bool:
-        """Whether :meth:`close` ran."""
-        return self._closed
-
-    def _budget_reached(self, size: int) -> BagBudgetError:
-        if self.full is None:
-            self.full_at_ns = time.time_ns()
-            self.full = BagBudgetError(
-                f"bag {self.path} reached its budget of {self.max_bytes} bytes (a message of {size} bytes more "
-                f"would pass it) after {self.n_written} messages, {self.bytes_written} bytes")
-            self._limit = -1  # every later write refused by the same comparison
-        return self.full
-
-    def _fail(self, err: OSError) -> BagStorageError:
-        self.failure = BagStorageError(
-            f"writing bag {self.path} failed ({err.strerror or err}) after {self.n_written} messages: recording "
-            f"stopped; the bag has no metadata.yaml, `smc bag repair {self.path}` restores what was written")
-        return self.failure
-
-    def flush(self) -> bool:
-        """Put what was written so far into the storage file, so that a killed writer loses nothing before it.
-
-        MCAP: the pending chunk is closed (if it holds a message) and the file buffer handed to the OS; each
-        closed chunk with its message index is then whole on disk and :mod:`smc_control.commands.bag` can recover
-        it. sqlite3: the open transaction is committed. Not an ``fsync``: this bounds the loss when the process
-        dies, not when the machine does. Returns whether anything was flushed. Reaches into the ``rosbags``
-        0.11 storage writers (``McapWriter.chunk``/``close_chunk``/``bio``, ``Sqlite3Writer.conn``).
-        """
-        storage = getattr(self._writer, "storage", None)
-        if not self._open or self._closed or storage is None or self.failure is not None:
-            return False
-        chunk = getattr(storage, "chunk", None)
-        if chunk is not None:  # MCAP
-            if not chunk.msgs:
-                return False
-            try:
-                storage.close_chunk()
-                storage.bio.flush()
-            except OSError as err:
-                raise self._fail(err) from err
-            return True
-        conn = getattr(storage, "conn", None)
-        if conn is not None:  # sqlite3
-            conn.commit()
-            return True
-        return False
-
-    @property
-    def topics(self) -> dict[str, str]:
-        """Registered topics and their message types."""
-        return {name: conn.msgtype for name, conn in self._topics.items()}
-
-    def counts(self) -> dict[str, int]:
-        """Messages written per topic."""
-        by_id = self._writer.counts
-        return {name: by_id[conn.id] for name, conn in self._topics.items()}
-
-    def close(self) -> dict[str, int]:
-        """Finish the storage file and write ``metadata.yaml``; returns the counts per topic. Idempotent."""
-        counts = self.counts()
-        if self._open and not self._closed and self.failure is not None:
-            self._abandon()
-        elif self._open and not self._closed:
-            try:
-                self._writer.close()
-            except OSError as err:
-                self._fail(err)
-                self._abandon()
-                raise self.failure from err  # type: ignore[misc]
-            self._closed = True
-        return counts
-
-    def _abandon(self) -> None:
-        """Close the storage file as it is, writing nothing more (a full disk would refuse it)."""
-        self._closed = True
-        storage = getattr(self._writer, "storage", None)
-        for name in ("bio", "conn"):
-            handle = getattr(storage, name, None)
-            if handle is not None:
-                with contextlib.suppress(Exception):  # the pending buffer cannot be written either
-                    handle.close()
-
-    def __enter__(self) -> RawBagWriter:
-        return self.open()
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -566,163 +306,6 @@ def read_recorder_faults(path: str | Path, namespace: str = "/") -> list[dict[st
     return out
 
 
-class _Rows:
-    """A float64 matrix filled a row at a time, preallocated for the count the bag's index gives (grown if the
-    storage holds more, widened for a longer row), NaN where nothing was put. Each message's values are copied in
-    as it is read, so no message (nor the deserialized arrays that are views of its bytes) outlives its row."""
-
-    def __init__(self, n: int, width: int = 0) -> None:
-        self.data = np.full((max(n, 1), width), np.nan)
-
-    def put(self, i: int, values: Any) -> None:
-        n = len(values)
-        if i >= self.data.shape[0] or n > self.data.shape[1]:
-            grown = np.full((max(self.data.shape[0], (i + 1) * 2 if i >= self.data.shape[0] else 0),
-                             max(self.data.shape[1], n)), np.nan)
-            grown[: self.data.shape[0], : self.data.shape[1]] = self.data
-            self.data = grown
-        self.data[i, :n] = values
-
-    def result(self, n: int, width: int) -> NDArray[np.float64]:
-        """The first ``n`` rows, ``width`` columns (a copy unless that is the whole matrix)."""
-        if self.data.shape == (n, width):
-            return self.data
-        return self.data[:n, :width].copy()
-
-
-class _Times:
-    """int64 times filled one at a time (preallocated as :class:`_Rows`)."""
-
-    def __init__(self, n: int) -> None:
-        self.data = np.zeros(max(n, 1), np.int64)
-
-    def put(self, i: int, t_ns: int) -> None:
-        if i >= self.data.shape[0]:
-            self.data = np.concatenate([self.data, np.zeros(i + 1, np.int64)])
-        self.data[i] = t_ns
-
-    def result(self, n: int) -> NDArray[np.int64]:
-        return self.data[:n].copy() if n < self.data.shape[0] else self.data
-
-
-class _JointStateAcc:
-    def __init__(self, topic: str, count: int, names: Sequence[str] | None = None) -> None:
-        self.topic = topic
-        self.names: tuple[str, ...] | None = None
-        self.n = 0
-        self.t_stamp = _Times(count)
-        self.t_recv = _Times(count)
-        self.count = count
-        self.rows: tuple[_Rows, _Rows, _Rows] | None = None
-        self.foreign = 0
-        self.foreign_names: list[tuple[str, ...]] = []
-        if names is not None:
-            self._start(tuple(names))
-
-    def _start(self, names: tuple[str, ...]) -> None:
-        self.names = names
-        self.rows = (_Rows(self.count, len(names)), _Rows(self.count, len(names)), _Rows(self.count, len(names)))
-
-    def add(self, t_ns: int, msg: Any) -> None:
-        names = tuple(msg.name)
-        if self.names is None:
-            self._start(names)
-        elif names != self.names:  # another publisher's: left out, counted
-            self.foreign += 1
-            short = names[:5]
-            if len(self.foreign_names) < 3 and short not in self.foreign_names:
-                self.foreign_names.append(short)
-            return
-        assert self.rows is not None
-        n = len(names)
-        i = self.n
-        for rows, field in zip(self.rows, ("position", "velocity", "effort"), strict=True):
-            values = getattr(msg, field)
-            if len(values) == n:
-                rows.put(i, values)
-            elif len(values) != 0:
-                raise BagError(
-                    f"{self.topic}: message {i} has {len(values)} {field} values for {n} joints"
-                )
-            elif i >= rows.data.shape[0]:
-                rows.put(i, ())
-        self.t_stamp.put(i, msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec)
-        self.t_recv.put(i, t_ns)
-        self.n = i + 1
-
-    def result(self) -> JointStateSeries:
-        names = self.names or ()
-        if self.rows is None:
-            mats = [np.full((0, 0), np.nan) for _ in range(3)]
-        else:
-            mats = [rows.result(self.n, len(names)) for rows in self.rows]
-        position, velocity, effort = mats
-        return JointStateSeries(self.topic, names, self.t_stamp.result(self.n), self.t_recv.result(self.n), position,
-                                velocity, effort, foreign=self.foreign, foreign_names=tuple(self.foreign_names))
-
-
-class _FloatArrayAcc:
-    def __init__(self, topic: str, count: int, fields: Collection[str] | None = None) -> None:
-        self.topic = topic
-        self.labels: tuple[str, ...] | None = None
-        self.sizes: tuple[int, ...] = ()
-        self.n = 0
-        self.width = 0
-        self.t_recv = _Times(count)
-        self.rows: _Rows | None = None
-        self.count = count
-        self.fields = fields
-        self.take: NDArray[np.intp] | None = None
-        """With ``fields``: the columns kept, in the layout's order."""
-
-    def _select(self, msg: Any) -> None:
-        labels = tuple(d.label for d in msg.layout.dim)
-        sizes = tuple(int(d.size) for d in msg.layout.dim)
-        if self.fields is None:
-            self.labels, self.sizes = labels, sizes
-            self.rows = _Rows(self.count, len(msg.data))
-            return
-        keep: list[tuple[str, int]] = []
-        cols: list[int] = []
-        offset = 0
-        for label, size in zip(labels, sizes, strict=False):
-            if label in self.fields:
-                keep.append((label, size))
-                cols.extend(range(offset, offset + size))
-            offset += size
-        self.labels, self.sizes = tuple(k[0] for k in keep), tuple(k[1] for k in keep)
-        self.take = np.asarray(cols, np.intp)
-        self.width = len(cols)
-        self.rows = _Rows(self.count, len(cols))
-
-    def add(self, t_ns: int, msg: Any) -> None:
-        if self.labels is None:
-            self._select(msg)
-        assert self.rows is not None
-        i = self.n
-        self.t_recv.put(i, t_ns)
-        data = msg.data
-        if self.take is None:
-            self.rows.put(i, data)
-            self.width = max(self.width, len(data))
-        elif len(self.take) and len(data) > self.take[-1]:
-            self.rows.put(i, np.asarray(data)[self.take])
-        else:  # a row shorter than the layout: what it lacks is NaN, as in a whole read
-            padded = np.full(int(self.take[-1]) + 1 if len(self.take) else 0, np.nan)
-            padded[: len(data)] = data[: len(padded)]
-            self.rows.put(i, padded[self.take])
-        self.n = i + 1
-
-    def result(self) -> FloatArraySeries:
-        data = np.full((0, 0), np.nan) if self.rows is None else self.rows.result(self.n, self.width)
-        return FloatArraySeries(self.topic, self.t_recv.result(self.n), data, self.labels or (), self.sizes)
-
-
-_ACCUMULATORS: Mapping[str, type[_JointStateAcc] | type[_FloatArrayAcc]] = {
-    JOINT_STATE: _JointStateAcc,
-    FLOAT64_MULTI_ARRAY: _FloatArrayAcc,
-}
-
 
 def read_topics(path: str | Path, topics: Iterable[str], fields: Mapping[str, Collection[str]] | None = None,
                 joints: Mapping[str, Sequence[str]] | None = None) -> dict[str, JointStateSeries | FloatArraySeries]:
@@ -741,6 +324,9 @@ def read_topics(path: str | Path, topics: Iterable[str], fields: Mapping[str, Co
     index gives, and dropped, so a read holds the arrays it returns and one storage chunk, whatever the bag's
     length.
     """
+    # the accumulators build this module's series: imported here, as that module imports this one
+    from smc_control.bag_arrays import ACCUMULATORS, FloatArrayAccumulator, JointStateAccumulator
+
     path = Path(path)
     wanted = list(dict.fromkeys(topics))
     picks: dict[str, frozenset[str] | tuple[str, ...] | None] = {
@@ -754,21 +340,22 @@ def read_topics(path: str | Path, topics: Iterable[str], fields: Mapping[str, Co
     with open_bag(path) as reader:
         conns = _connections(reader, path, [t for t in wanted if t not in done])
         counts = {name: info.count for name, info in _summaries(reader).items()}
-        accs: dict[str, _JointStateAcc | _FloatArrayAcc] = {}
+        accs: dict[str, JointStateAccumulator | FloatArrayAccumulator] = {}
         for conn in conns:
-            kind = _ACCUMULATORS.get(conn.msgtype)
+            kind = ACCUMULATORS.get(conn.msgtype)
             if kind is None:
                 raise BagError(
                     f"bag {path}: topic {conn.topic} is {conn.msgtype}; arrays are read from "
-                    f"{', '.join(_ACCUMULATORS)} (use read_messages for other types)"
+                    f"{', '.join(ACCUMULATORS)} (use read_messages for other types)"
                 )
             if conn.topic in accs and not isinstance(accs[conn.topic], kind):
                 raise BagError(f"bag {path}: topic {conn.topic} carries more than one message type")
             if conn.topic not in accs:
                 n = counts.get(conn.topic, 0)
                 pick = picks[conn.topic]
-                accs[conn.topic] = (_FloatArrayAcc(conn.topic, n, pick) if kind is _FloatArrayAcc
-                                    else _JointStateAcc(conn.topic, n, pick if isinstance(pick, tuple) else None))
+                names = pick if isinstance(pick, tuple) else None
+                accs[conn.topic] = (FloatArrayAccumulator(conn.topic, n, pick) if kind is FloatArrayAccumulator
+                                    else JointStateAccumulator(conn.topic, n, names))
         for conn, t_ns, raw in reader.messages(connections=conns):
             accs[conn.topic].add(t_ns, reader.deserialize(raw, conn.msgtype))
     done.update((name, acc.result()) for name, acc in accs.items())

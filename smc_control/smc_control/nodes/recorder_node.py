@@ -82,10 +82,11 @@ from rclpy.subscription import Subscription
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from rosbags.interfaces import Connection, Qos
 
+from smc_control.bag_writer import RawBagWriter, make_qos
 from smc_control.bags import BUDGET_REACHED_EXIT as EXIT_BUDGET_REACHED
 from smc_control.bags import RECORDER_FAULTS_TOPIC as FAULTS_TOPIC
 from smc_control.bags import STORAGE_FAILED_EXIT as EXIT_STORAGE_FAILED
-from smc_control.bags import BagBudgetError, BagError, BagStorageError, RawBagWriter, make_qos
+from smc_control.bags import BagBudgetError, BagError, BagStorageError
 from smc_control.recorder_schema import (
     DEFAULT_MAX_BAG_BYTES,
     DEFAULT_MAX_MESSAGE_BYTES,
