@@ -12,11 +12,10 @@ from pathlib import Path
 import matplotlib.image as mpimg
 import pytest
 
-from smc_control.analysis.experiments import (
-    EXPERIMENTS,
+from smc_control.analysis import report_writer
+from smc_control.analysis.claims import (
     Cause,
     Claim,
-    Progress,
     Sweep,
     cause_scenario,
     evaluate_claim,
@@ -24,8 +23,10 @@ from smc_control.analysis.experiments import (
     judge_claim,
     sweep_scenario,
 )
+from smc_control.analysis.experiments import EXPERIMENTS
 from smc_control.commands import report as report_cmd
 from smc_control.commands.report import ros_command
+from smc_control.executor import Progress
 from smc_control.simulator import Scenario
 
 
@@ -79,13 +80,13 @@ def test_every_claim_names_runs_of_its_experiment() -> None:
 
 def test_progress_bar_is_plain_text() -> None:
     out = io.StringIO()
-    p = Progress("report", 4, stream=out)
-    p.advance("a", steps=2)
-    p.advance("b", steps=2)
-    p.done("all done")
+    p = Progress(4, "report", stream=out)
+    p.advance(2, "a")
+    p.advance(2, "b")
+    p.stop("all done")
     lines = out.getvalue().splitlines()
-    assert lines[0].startswith("report [############............] 2/4")
-    assert lines[1].startswith("report [########################] 4/4")
+    assert lines[0].startswith("report [###############...............] 2/4") and lines[0].endswith("  a")
+    assert lines[1].startswith("report [##############################] 4/4") and lines[1].endswith("  b")
     assert lines[-1] == "report: all done"
 
 
@@ -115,7 +116,7 @@ def test_report_end_to_end_on_the_shortened_setup(tmp_path: Path, capsys: pytest
     assert "wrote" in out.out and "claims:" in out.out
     assert "report [" in out.err  # the progress bar
     md = (tmp_path / "report.md").read_text()
-    for title in report_cmd.SEED_TITLES.values():
+    for title in report_writer.SEED_TITLES.values():
         assert f"## {title}" in md
     for exp in EXPERIMENTS:
         assert f"### {exp.title}" in md
@@ -211,7 +212,8 @@ def test_a_runs_command_gives_smc_sim_the_same_scenario() -> None:
     brake, the differentiator constant of its surface, a model change; parsed by smc sim it is the same scenario."""
     import shlex
 
-    from smc_control.analysis.experiments import EGR_DIFF_LIPSCHITZ, _egr, scenario_command
+    from smc_control.analysis.claims import scenario_command
+    from smc_control.analysis.experiments import EGR_DIFF_LIPSCHITZ, _egr
     from smc_control.commands.sim import build_parser, scenario_from_args
 
     sc = replace(_egr("twisting", "s1", brake_torque_nm=0.025), model_params={"temperature_c": 60.0})
@@ -265,7 +267,7 @@ def test_the_ros_report_puts_the_offline_figures_beside_the_nodes(tmp_path: Path
     assert run.offline is not None and run.metrics["overshoot_pct"] == 4.0 != run.offline["overshoot_pct"]
     smc_overshoot = next(c for c in o.claims if c["text"] == "SMC overshoot")
     assert smc_overshoot["agrees"] is True and smc_overshoot["offline"]["agrees"] is False
-    report_cmd.write_report([o], tmp_path, scale=0.5, ros=True, wall_s=1.0)
+    report_writer.write_report([o], tmp_path, scale=0.5, ros=True, wall_s=1.0)
     md = (tmp_path / "report.md").read_text()
     assert "| SMC (offline) |" in md and "| SMC (ROS) |" in md
     assert "| the paper says | paper | offline | ROS | verdict (ROS) |" in md

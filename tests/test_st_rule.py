@@ -9,14 +9,8 @@ from __future__ import annotations
 
 import pytest
 
-from smc_control.analysis.experiments import (
-    EGR_BENCHMARK,
-    EGR_ROBUSTNESS,
-    ST_RULE_C,
-    ST_RULE_GAINS,
-    Sweep,
-    sweep_scenario,
-)
+from smc_control.analysis.claims import Sweep, sweep_scenario
+from smc_control.analysis.experiments import EGR_BENCHMARK, EGR_ROBUSTNESS, ST_RULE_C, ST_RULE_GAINS
 from smc_control.gains import DisturbanceBounds, super_twisting_gains
 
 

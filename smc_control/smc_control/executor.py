@@ -106,7 +106,12 @@ class Outcome:
 
 
 class Progress:
-    """A plain progress bar on a stream (stderr): redrawn in place on a terminal, a line every 10 % otherwise."""
+    """The progress bar of every command that has one, on a stream (stderr): redrawn in place on a terminal, a
+    line every 10 % otherwise (a log keeps a few lines, and a reader of the pipe sees each as it comes).
+
+    :meth:`update` sets the count, :meth:`advance` adds to it (``note``, what was just done, ends the line);
+    :meth:`stop` ends the bar, then writes ``<label>: <summary>`` if given. ``enabled=False``: nothing is written.
+    """
 
     def __init__(self, total: int, label: str, stream: TextIO | None = None, enabled: bool = True) -> None:
         self.total, self.label, self.enabled = total, label, enabled
@@ -114,19 +119,23 @@ class Progress:
         self.tty = self.stream.isatty()
         self.t0 = time.perf_counter()
         self.last_decile = -1
+        self.count = 0
+        self._drawn = 0  # the longest line drawn in place: a shorter one is padded over it
 
-    def update(self, done: int) -> None:
+    def update(self, done: int, note: str = "") -> None:
+        self.count = done
         if not self.enabled:
             return
-        elapsed = time.perf_counter() - self.t0
+        elapsed = self.elapsed_s
         rate = done / elapsed if elapsed > 0 else 0.0
         eta = (self.total - done) / rate if rate > 0 else math.inf
         width = 30
         fill = round(width * done / self.total) if self.total else width
         text = (f"{self.label} [{'#' * fill}{'.' * (width - fill)}] {done}/{self.total} "
-                f"{rate:.1f}/s, {elapsed:.0f} s, eta {eta:.0f} s")
+                f"{rate:.1f}/s, {elapsed:.0f} s, eta {eta:.0f} s" + (f"  {note}" if note else ""))
         if self.tty:
-            self.stream.write("\r" + text + ("\n" if done >= self.total else ""))
+            self._drawn = max(self._drawn, len(text))
+            self.stream.write("\r" + text.ljust(self._drawn) + ("\n" if done >= self.total else ""))
         else:
             decile = 10 * done // max(self.total, 1)
             if decile == self.last_decile:
@@ -135,10 +144,21 @@ class Progress:
             self.stream.write(text + "\n")
         self.stream.flush()
 
-    def stop(self) -> None:
-        if self.enabled and self.tty:
+    def advance(self, steps: int = 1, note: str = "") -> None:
+        self.update(min(self.count + steps, self.total), note)
+
+    def stop(self, summary: str = "") -> None:
+        if not self.enabled:
+            return
+        if self.tty:
             self.stream.write("\n")
-            self.stream.flush()
+        if summary:
+            self.stream.write(f"{self.label}: {summary}\n")
+        self.stream.flush()
+
+    @property
+    def elapsed_s(self) -> float:
+        return time.perf_counter() - self.t0
 
 
 class Executor:

@@ -179,9 +179,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     runs: list[BagRun] = []
     progress = None
     if len(ns.bags) > 1:  # imported where used: one bag's analysis loads neither the simulator's kernels nor pyplot
-        from smc_control.analysis.experiments import Progress
+        from smc_control.executor import Progress
 
-        progress = Progress("analyze", len(ns.bags))
+        progress = Progress(len(ns.bags), "analyze")
     for bag in ns.bags:
         for problem in _storage_problems(bag):
             print(f"smc analyze: warning: {problem} (`smc bag repair {bag}` rebuilds the metadata from the storage)",
@@ -197,9 +197,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"smc analyze: {err}", file=sys.stderr)
             return 1
         if progress is not None:
-            progress.advance(Path(bag).name)
+            progress.advance(note=Path(bag).name)
     if progress is not None:
-        progress.done()
+        progress.stop()
     summaries = [run_summary(r, segments=not ns.no_segments) for r in runs]
     for run in runs:
         for note in run.notes:
