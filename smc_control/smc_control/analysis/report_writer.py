@@ -83,6 +83,11 @@ def _sweep_line(c: Mapping[str, Any]) -> str:
     return f"{c['sweep_what']} on {c['sweep_run']}: {cells}"
 
 
+def _why(claim: Mapping[str, Any]) -> str:
+    """What may explain a claim's difference, as a sentence after its line ("" when the claim says nothing)."""
+    return f" {claim['why'][0].upper()}{claim['why'][1:]}." if claim["why"] else ""
+
+
 def _experiment_md(o: ExperimentOutcome) -> list[str]:
     exp = o.experiment
     lines = [f"### {exp.title}", "", exp.description, ""]
@@ -115,8 +120,7 @@ def _experiment_md(o: ExperimentOutcome) -> list[str]:
     if differs:
         lines += ["", "Differences:", ""]
         for c in differs:
-            why = f" {c['why'][0].upper()}{c['why'][1:]}." if c["why"] else ""
-            lines.append(f"- {c['text']}: the paper {c['paper']}, here {c['ours']}.{why}")
+            lines.append(f"- {c['text']}: the paper {c['paper']}, here {c['ours']}.{_why(c)}")
             if c.get("sweep"):
                 lines.append(f"  The same at every scale of the sweep: {_sweep_line(c)}.")
             if c.get("cause"):
@@ -128,8 +132,7 @@ def _experiment_md(o: ExperimentOutcome) -> list[str]:
     if undetermined:
         lines += ["", "Not determinable from the paper:", ""]
         for c in undetermined:
-            why = f" {c['why'][0].upper()}{c['why'][1:]}." if c["why"] else ""
-            lines.append(f"- {c['text']}: {c['verdict']}.{why}")
+            lines.append(f"- {c['text']}: {c['verdict']}.{_why(c)}")
             if c.get("sweep"):
                 lines.append(f"  {_sweep_line(c)}.")
     if o.figures:
