@@ -54,7 +54,13 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from smc_control.analysis.controller_records import ControllerRecords, controller_records, field_slices, windowed
+from smc_control.analysis.controller_records import (
+    ControllerRecords,
+    controlled_columns,
+    controller_records,
+    field_slices,
+    windowed,
+)
 from smc_control.analysis.experiment_choice import (
     bench_namespace,
     choose_origin,
@@ -142,29 +148,6 @@ class BagRun:
         return cols
 
 
-def _controlled_columns(js: JointStateSeries, rec_pos: NDArray[np.float64] | None, rec_index: NDArray[np.int64],
-                        scenario: Mapping[str, Any]) -> list[int]:
-    n_all = js.position.shape[1]
-    if rec_pos is not None and rec_pos.shape[1] and np.any(rec_index >= 0):
-        ok = rec_index >= 0
-        cols = []
-        for j in range(rec_pos.shape[1]):
-            diff = np.nanmax(np.abs(js.position[rec_index[ok]] - rec_pos[ok, j : j + 1]), axis=0)
-            best = int(np.argmin(diff))
-            cols.append(best)
-        return cols
-    plant = scenario.get("plant")
-    if plant:
-        try:
-            from smc_plant_sim.registry import plant_class
-
-            cls = plant_class(str(plant))
-            if tuple(cls.joint_names) == js.names:
-                return list(cls.controlled_joints)
-        except Exception:  # unknown plant name: fall through
-            pass
-    return list(range(n_all))
-
 class _Topics(NamedTuple):
     """The loop's topics of the bench read (in its namespace)."""
 
@@ -216,7 +199,7 @@ def load_run(path: str | Path, *, trajectory: str | None = None, trajectory_para
 
     recs = controller_records(path, series.get(topics.state), topics.state, law, all_stamps, notes)
     rec_pos = recs.raw("position_rad") if recs.has("position_rad") else None
-    cols = _controlled_columns(js, rec_pos, recs.index, scenario)
+    cols = controlled_columns(js, rec_pos, recs.index, scenario)
     n_j = len(cols)
     del rec_pos
     origin_ns = previews[-1].origin_ns if previews else None

@@ -9,7 +9,9 @@ controllers answered one plant, ``--law`` takes one controller's records (their 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,7 +21,7 @@ from smc_control.analysis.time_alignment import match_stamps
 from smc_control.bags import BagError, FloatArraySeries, JointStateSeries
 from smc_msgs_py import topics as tp
 
-__all__ = ["ControllerRecords", "controller_records", "field_slices", "windowed"]
+__all__ = ["ControllerRecords", "controlled_columns", "controller_records", "field_slices", "windowed"]
 
 
 def field_slices(series: FloatArraySeries) -> dict[str, slice]:
@@ -106,3 +108,29 @@ def controller_records(path: Path, rec_series: JointStateSeries | FloatArraySeri
             raise MixedBagError(f"bag {path}: {doubled} samples were answered by {int(per_sample.max())} controllers "
                                 f"({state_t}): two controllers drove one plant; choose one with --law")
     return recs
+
+
+def controlled_columns(js: JointStateSeries, rec_pos: NDArray[np.float64] | None, rec_index: NDArray[np.int64],
+                       scenario: Mapping[str, Any]) -> list[int]:
+    """The sample columns of the controlled joints: those equal to the controller's ``position_rad``; without
+    records, the plant class's ``controlled_joints`` when the plant is known, else every joint."""
+    n_all = js.position.shape[1]
+    if rec_pos is not None and rec_pos.shape[1] and np.any(rec_index >= 0):
+        ok = rec_index >= 0
+        cols = []
+        for j in range(rec_pos.shape[1]):
+            diff = np.nanmax(np.abs(js.position[rec_index[ok]] - rec_pos[ok, j : j + 1]), axis=0)
+            best = int(np.argmin(diff))
+            cols.append(best)
+        return cols
+    plant = scenario.get("plant")
+    if plant:
+        try:
+            from smc_plant_sim.registry import plant_class
+
+            cls = plant_class(str(plant))
+            if tuple(cls.joint_names) == js.names:
+                return list(cls.controlled_joints)
+        except Exception:  # unknown plant name: fall through
+            pass
+    return list(range(n_all))
