@@ -78,20 +78,18 @@ def conversion_costs(n: int) -> dict[str, float]:
     from rclpy.serialization import serialize_message
 
     from smc_msgs_py.conversions import (
-        FixedArrayWire,
-        JointStateWire,
         make_command_msg,
         make_joint_state_msg,
-        make_preview_msg,
         make_record_msg,
         pack_record,
         parse_command,
         parse_joint_state,
-        read_preview,
         set_float_data,
         set_joint_state,
     )
     from smc_msgs_py.layouts import controller_state_layout
+    from smc_msgs_py.preview import make_preview_msg, read_preview
+    from smc_msgs_py.wire import FixedArrayWire, JointStateWire
 
     names = ("valve",)
     js = make_joint_state_msg(names)

@@ -27,8 +27,9 @@ from smc_control.commands import analyze as analyze_cmd
 from smc_control.metrics import compute_metrics
 from smc_control.simulator import Scenario, SimResult, run
 from smc_msgs_py import topics
-from smc_msgs_py.conversions import pack_record, preview_data
+from smc_msgs_py.conversions import pack_record
 from smc_msgs_py.layouts import COMMAND_UNIT_LABELS, PREVIEW_HEADER_SIZE, controller_state_layout
+from smc_msgs_py.preview import preview_data
 from smc_plant_sim.trajectory_base import Segment
 
 TS = jazzy_typestore()

@@ -26,16 +26,13 @@ from smc_msgs_py import topics
 from smc_msgs_py.conversions import (
     NS_PER_S,
     CommandError,
-    PreviewError,
     join_ns,
     make_command_msg,
     make_joint_state_msg,
-    make_preview_msg,
     make_record_msg,
     pack_record,
     parse_command,
     read_joint_state,
-    read_preview,
     read_record,
     record_layout_of,
     set_float_data,
@@ -52,6 +49,7 @@ from smc_msgs_py.layouts import (
     plant_diagnostics_layout,
 )
 from smc_msgs_py.param_specs import check_value, format_value, node_spec, parse_text, schema_specs
+from smc_msgs_py.preview import PreviewError, make_preview_msg, read_preview
 from smc_msgs_py.ros_params import descriptor
 from smc_msgs_py.schema import ParameterError, ParamSet, param
 
@@ -141,7 +139,8 @@ def test_command_accepted_in_the_plants_unit(values: list[float]) -> None:
 def test_a_stamped_command_names_the_sample_it_answers_and_its_wire_bytes_are_rclpys() -> None:
     from rclpy.serialization import deserialize_message
 
-    from smc_msgs_py.conversions import CommandWire, parse_stamped_command
+    from smc_msgs_py.conversions import parse_stamped_command
+    from smc_msgs_py.wire import CommandWire
 
     msg = make_command_msg("voltage", 1, 1_734_567_890_123_456_789)
     set_float_data(msg, [3.5])

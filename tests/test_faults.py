@@ -33,9 +33,10 @@ from smc_control.runtime import results
 from smc_control.runtime.experiment import NODE_MODULES, Experiment, ExperimentSpec, unavailable_reason
 from smc_control.runtime.processes import NodeProcess, clean_dead_dds_segments, start_node
 from smc_msgs_py import topics
-from smc_msgs_py.conversions import Preview, PreviewError, read_preview, read_record
+from smc_msgs_py.conversions import read_record
 from smc_msgs_py.faults import INPUT_FAULT_TOPICS
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS
+from smc_msgs_py.preview import Preview, PreviewError, read_preview
 
 _UNAVAILABLE = unavailable_reason()
 pytestmark = pytest.mark.skipif(bool(_UNAVAILABLE), reason=f"EGR scenario not available: {_UNAVAILABLE}")

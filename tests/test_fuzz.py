@@ -25,15 +25,13 @@ from smc_msgs_py.conversions import (
     JOINT_STATE_FAULTS,
     CommandError,
     JointStateError,
-    PreviewError,
     clamp_command,
     parse_command,
     parse_joint_state,
-    preview_data,
-    read_preview,
 )
 from smc_msgs_py.faults import InputFaults
 from smc_msgs_py.layouts import COMMAND_UNIT_LABELS, PREVIEW_DIM_LABELS, PREVIEW_HEADER_SIZE
+from smc_msgs_py.preview import PreviewError, preview_data, read_preview
 
 
 @dataclass

@@ -382,7 +382,7 @@ def test_smc_analyze_origin_takes_one_of_two_runs_one_bag_recorded(tmp_path: Pat
     from rosbags.highlevel import AnyReader
 
     from smc_control.commands import analyze as analyze_cmd
-    from smc_msgs_py.conversions import read_preview
+    from smc_msgs_py.preview import read_preview
 
     duration = 1.5
     user_bag = tmp_path / "user_bag"

@@ -1,26 +1,19 @@
-"""Messages <-> plain values: the only place that knows how the project's messages are filled.
+"""Messages <-> plain values: how the project's commands, joint states and records are filled and read.
 
 Pure functions (no node, no clock). Readers are duck-typed: they take any object with the message's attributes,
 so the same code decodes rclpy messages in a node and ``rosbags`` messages read from a bag (there ``data`` is a
-numpy array). Writers build rclpy messages and import the message classes lazily.
+numpy array). Writers build rclpy messages and import the message classes lazily. The reference preview is
+:mod:`smc_msgs_py.preview`; the pre-serialized bytes the 1 kHz publishers send are :mod:`smc_msgs_py.wire`.
 
 Times: ROS stamps are handled as integer nanoseconds (``*_ns``, exact); experiment times as float seconds.
 Layouts are those of :mod:`smc_msgs_py.layouts`.
-
-Modelling choice for the reference between preview samples: the value at time t is the Taylor expansion from the
-last sample at or before t, using the derivatives the sample carries (exact for trajectories that are cubic
-between samples; a step of the reference is seen at the first sample at or after it, i.e. quantized to the
-preview's sample period). Outside the preview the first or last sample is held with zero derivatives and the
-result is flagged stale.
 """
 
 from __future__ import annotations
 
 import array
 import math
-import struct
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -30,8 +23,6 @@ from smc_msgs_py.layouts import (
     COMMAND_STAMP_DIGITS,
     COMMAND_STAMP_PREFIX,
     COMMAND_UNIT_LABELS,
-    PREVIEW_DIM_LABELS,
-    PREVIEW_HEADER_SIZE,
     UNIT_LABEL_MODES,
     Field,
     RecordLayout,
@@ -42,37 +33,29 @@ __all__ = [
     "JOINT_STATE_FAULTS",
     "NS_PER_S",
     "CommandError",
-    "CommandWire",
-    "FixedArrayWire",
     "JointStateError",
-    "JointStateWire",
-    "Preview",
-    "PreviewError",
     "clamp_command",
     "command_dims",
     "command_stamp_label",
     "join_ns",
     "make_command_msg",
     "make_joint_state_msg",
-    "make_preview_msg",
     "make_record_msg",
     "pack_record",
     "parse_command",
     "parse_joint_state",
     "parse_stamped_command",
-    "preview_data",
     "read_joint_state",
-    "read_preview",
     "read_record",
     "record_layout_of",
     "set_float_data",
     "set_joint_state",
+    "set_layout",
     "split_ns",
     "stamp_ns",
 ]
 
 NS_PER_S = 1_000_000_000
-_EPS = 1.0e-9
 
 
 COMMAND_FAULTS: tuple[str, ...] = ("layout", "wrong_unit", "wrong_length", "non_finite", "beyond_limit")
@@ -98,9 +81,6 @@ class JointStateError(SmcError, ValueError):
         self.reason = reason
 
 
-class PreviewError(SmcError, ValueError):
-    """A reference preview message whose layout does not match :mod:`smc_msgs_py.layouts`."""
-
 
 # -- time -------------------------------------------------------------------------------------------------
 
@@ -125,48 +105,6 @@ def set_float_data(msg: Any, values: Sequence[float]) -> None:
     """``msg.data = values`` as float64, the cheap way (an ``array('d')`` skips per-element checks)."""
     msg.data = array.array("d", values)
 
-
-class FixedArrayWire:
-    """The CDR bytes of a ``Float64MultiArray`` whose layout and length do not change, built without rclpy.
-
-    At 1 kHz converting a message object to its wire form costs more than the work it carries (measured 21 us for
-    the 17-dimension controller record: rclpy walks every ``MultiArrayDimension`` of the layout each time,
-    docs/timing.md). The layout's bytes are the same in every message, and ``data`` (a ``sequence<float64>``, the
-    message's last member) is its last ``8 n`` bytes: so the message is serialized ONCE here, and
-    :meth:`payload` appends the packed values to that constant prefix. ``Publisher.publish`` sends ``bytes`` as
-    the serialized message unchanged (``publish_raw``): subscribers, bags and readers see exactly what
-    publishing the message would give (same layout, same values, same bytes).
-
-    The construction checks that claim on this machine (the bytes of a probe message must equal prefix + packed
-    probe: CDR little-endian on a little-endian host); if it does not hold, :meth:`payload` fills and returns the
-    message itself instead (``raw`` is False), which publishes the same thing the slow way. ``msg`` is used as
-    the template (its ``data`` is overwritten) and must keep its layout while this object is in use.
-    """
-
-    def __init__(self, msg: Any, n_values: int) -> None:
-        from rclpy.serialization import serialize_message
-
-        self.msg = msg
-        self.n_values = int(n_values)
-        probe = array.array("d", [0.5 + i for i in range(self.n_values)])
-        msg.data = probe
-        wire = serialize_message(msg)
-        cut = len(wire) - 8 * self.n_values
-        self.prefix = wire[:cut]
-        self.raw = cut > 0 and wire[cut:] == probe.tobytes()
-        set_float_data(msg, [math.nan] * self.n_values)
-
-    def payload(self, values: Sequence[float]) -> Any:
-        """What to publish for ``values`` (exactly ``n_values`` floats): the wire bytes, or the filled message.
-
-        ValueError if the number of values is not ``n_values`` (a wrong count would change the layout)."""
-        data = array.array("d", values)
-        if len(data) != self.n_values:
-            raise ValueError(f"{len(data)} values for a message of {self.n_values}")
-        if self.raw:
-            return self.prefix + data.tobytes()
-        self.msg.data = data
-        return self.msg
 
 
 # -- commands ---------------------------------------------------------------------------------------------
@@ -197,60 +135,10 @@ def make_command_msg(input_mode: str, n_inputs: int, stamp_ns: int | None = None
     from std_msgs.msg import Float64MultiArray
 
     msg = Float64MultiArray()
-    _set_dims(msg, command_dims(input_mode, n_inputs, stamp_ns), 0)
+    set_layout(msg, command_dims(input_mode, n_inputs, stamp_ns), 0)
     set_float_data(msg, [0.0] * n_inputs)
     return msg
 
-
-def _same_array_msg(a: Any, b: Any) -> bool:
-    """Two Float64MultiArray messages with the same layout and data."""
-    dims = [(d.label, d.size, d.stride) for d in a.layout.dim] == [(d.label, d.size, d.stride) for d in b.layout.dim]
-    return dims and a.layout.data_offset == b.layout.data_offset and list(a.data) == list(b.data)
-
-
-class CommandWire:
-    """The CDR bytes of the controller's stamped command (:func:`make_command_msg` with a stamp), built without
-    rclpy's per-message conversion, as :class:`FixedArrayWire` does for a constant layout: the stamp's digits have a
-    fixed width, so they sit at a fixed place in the layout's bytes and are written there for each command.
-
-    The construction checks the bytes on a second stamp and values: read back with ``deserialize_message`` they
-    must give the message rclpy would send (compared field by field, not byte by byte: CDR's alignment padding
-    need not be zero, and the prefix's came from one serialization). If not (``raw`` False), or for a stamp
-    that does not fit the digits, :meth:`payload` fills and returns the message."""
-
-    _PROBE_NS = 1_234_567_890_123_456_789
-
-    def __init__(self, input_mode: str, n_inputs: int) -> None:
-        from rclpy.serialization import deserialize_message
-        from std_msgs.msg import Float64MultiArray
-
-        self.msg = make_command_msg(input_mode, n_inputs, self._PROBE_NS)
-        self._wire = FixedArrayWire(self.msg, n_inputs)
-        token = command_stamp_label(self._PROBE_NS).encode()
-        prefix = self._wire.prefix
-        cut = prefix.find(token)
-        self.raw = self._wire.raw and cut > 0 and prefix.count(token) == 1
-        if self.raw:
-            start = cut + len(COMMAND_STAMP_PREFIX)
-            self._head, self._tail = prefix[:start], prefix[start + COMMAND_STAMP_DIGITS:]
-            check_ns, check = 987_654_321_000_000_001, [0.25 + i for i in range(n_inputs)]
-            back = deserialize_message(self.payload(check_ns, check), Float64MultiArray)
-            self._fill(check_ns, check)
-            self.raw = _same_array_msg(back, self.msg)
-
-    def _fill(self, stamp_ns: int, values: Sequence[float]) -> Any:
-        self.msg.layout.dim[1].label = command_stamp_label(stamp_ns)
-        set_float_data(self.msg, values)
-        return self.msg
-
-    def payload(self, stamp_ns: int, values: Sequence[float]) -> Any:
-        """What to publish for the command ``values`` answering the sample stamped ``stamp_ns``."""
-        data = array.array("d", values)
-        if len(data) != self._wire.n_values:
-            raise ValueError(f"{len(data)} values for a command of {self._wire.n_values}")
-        if not self.raw or not 0 <= stamp_ns < 10**COMMAND_STAMP_DIGITS:
-            return self._fill(stamp_ns, data)
-        return b"".join((self._head, b"%019d" % stamp_ns, self._tail, data.tobytes()))
 
 
 def parse_command(msg: Any, input_mode: str, n_inputs: int) -> tuple[float, ...]:
@@ -350,48 +238,6 @@ def set_joint_state(msg: Any, t_ns: int, position: Sequence[float], velocity: Se
     msg.effort = array.array("d", effort)
 
 
-class JointStateWire:
-    """The CDR bytes of a ``JointState`` with fixed joint names, an empty ``frame_id`` and n values in each of
-    position, velocity and effort, built without rclpy's per-message conversion (see :class:`FixedArrayWire`).
-
-    The wire form is: encapsulation, stamp (int32 sec, uint32 nanosec), then constant bytes (frame_id, names,
-    the first count), the positions, constant bytes (padding, count), the velocities, likewise the efforts. The
-    constant pieces are cut from one serialized probe whose values are located in it, and the construction checks
-    the result against ``serialize_message`` on a second probe; if that fails (``raw`` False), or if a call has
-    other lengths, :meth:`payload` fills and returns the message (:func:`set_joint_state`) instead.
-    """
-
-    _STAMP = struct.Struct("<iI")
-
-    def __init__(self, names: Sequence[str]) -> None:
-        from rclpy.serialization import serialize_message
-
-        self.msg = make_joint_state_msg(names)
-        n = self.n = len(names)
-        probes = [array.array("d", [(k + 1) * 1.0e-300 * (1.0 + i / 7.0) for i in range(n)]) for k in range(3)]
-        set_joint_state(self.msg, 1_234_567_890_123_456_789, *probes)
-        wire = serialize_message(self.msg)
-        self.raw = False
-        cuts = [wire.find(p.tobytes()) for p in probes] if n else [-1]
-        if n and all(c > 12 for c in cuts) and cuts == sorted(cuts):
-            self._head = wire[:4]
-            self._mids = (wire[12:cuts[0]], wire[cuts[0] + 8 * n:cuts[1]], wire[cuts[1] + 8 * n:cuts[2]])
-            self.raw = True
-            check = [array.array("d", [0.25 + i + 10 * k for i in range(n)]) for k in range(3)]
-            set_joint_state(self.msg, 987_654_321_000_000_001, *check)
-            self.raw = self.payload(987_654_321_000_000_001, *check) == serialize_message(self.msg)
-
-    def payload(self, t_ns: int, position: Sequence[float], velocity: Sequence[float],
-                effort: Sequence[float]) -> Any:
-        """What to publish for a sample at ``t_ns`` (ROS time, ns): the wire bytes, or the filled message."""
-        n = self.n
-        if not self.raw or len(position) != n or len(velocity) != n or len(effort) != n:
-            set_joint_state(self.msg, t_ns, position, velocity, effort)
-            return self.msg
-        m0, m1, m2 = self._mids
-        return b"".join((self._head, self._STAMP.pack(*divmod(int(t_ns), NS_PER_S)), m0,
-                         array.array("d", position).tobytes(), m1, array.array("d", velocity).tobytes(), m2,
-                         array.array("d", effort).tobytes()))
 
 
 def parse_joint_state(msg: Any, joint_names: Sequence[str]) -> tuple[int, tuple[float, ...]]:
@@ -427,7 +273,8 @@ def read_joint_state(msg: Any) -> tuple[int, tuple[float, ...], tuple[float, ...
 # -- records ----------------------------------------------------------------------------------------------
 
 
-def _set_dims(msg: Any, dims: Sequence[tuple[str, int, int]], data_offset: int) -> None:
+def set_layout(msg: Any, dims: Sequence[tuple[str, int, int]], data_offset: int) -> None:
+    """``msg.layout``: one ``MultiArrayDimension`` per (label, size, stride), and ``data_offset``."""
     from std_msgs.msg import MultiArrayDimension
 
     msg.layout.dim = [MultiArrayDimension(label=label, size=size, stride=stride) for label, size, stride in dims]
@@ -439,7 +286,7 @@ def make_record_msg(layout: RecordLayout) -> Any:
     from std_msgs.msg import Float64MultiArray
 
     msg = Float64MultiArray()
-    _set_dims(msg, layout.dims(), 0)
+    set_layout(msg, layout.dims(), 0)
     set_float_data(msg, [math.nan] * layout.size)
     return msg
 
@@ -484,137 +331,3 @@ def read_record(msg: Any) -> dict[str, np.ndarray]:
     layout = record_layout_of(msg)
     data = np.asarray(msg.data, dtype=float)
     return {f.name: data[layout.slice(f.name)] for f in layout.fields}
-
-
-# -- reference preview ------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Preview:
-    """Reference samples ahead of time, decoded from a ``/reference`` message.
-
-    Sample i holds, per controlled joint, the reference and its derivatives (rad, rad/s, ...) at experiment time
-    ``t_first_s + i * dt_s``; ``values`` is flat, row-major (samples, joints, derivatives).
-    """
-
-    origin_ns: int
-    t_first_s: float
-    dt_s: float
-    n_samples: int
-    n_joints: int
-    n_derivatives: int
-    values: Sequence[float]
-
-    @property
-    def t_last_s(self) -> float:
-        return self.t_first_s + (self.n_samples - 1) * self.dt_s
-
-    def covers(self, t_s: float) -> bool:
-        return self.t_first_s - _EPS <= t_s <= self.t_last_s + self.dt_s + _EPS
-
-    def sample(self, i: int) -> tuple[tuple[float, ...], ...]:
-        """Sample ``i`` as a tuple per joint of (r, r', ...)."""
-        d = self.n_derivatives
-        base = i * self.n_joints * d
-        v = self.values
-        return tuple(tuple(v[base + j * d + k] for k in range(d)) for j in range(self.n_joints))
-
-    def at(self, t_s: float) -> tuple[tuple[tuple[float, ...], ...], bool]:
-        """(reference per joint at experiment time ``t_s``, whether the preview covered ``t_s``)."""
-        d = self.n_derivatives
-        v = self.values
-        pos = (t_s - self.t_first_s) / self.dt_s
-        if not (-_EPS <= pos <= self.n_samples + _EPS):
-            i = 0 if pos < 0.0 else self.n_samples - 1
-            base = i * self.n_joints * d
-            held = tuple((v[base + j * d],) + (0.0,) * (d - 1) for j in range(self.n_joints))
-            return held, False
-        i = min(max(math.floor(pos + _EPS), 0), self.n_samples - 1)
-        tau = t_s - (self.t_first_s + i * self.dt_s)
-        if abs(tau) < 1.0e-12:
-            return self.sample(i), True
-        base = i * self.n_joints * d
-        out = []
-        for j in range(self.n_joints):
-            c = v[base + j * d : base + (j + 1) * d]
-            derivs = []
-            for k in range(d):
-                acc = 0.0
-                term = 1.0
-                for m in range(d - k):
-                    acc += c[k + m] * term
-                    term *= tau / (m + 1)
-                derivs.append(acc)
-            out.append(tuple(derivs))
-        return tuple(out), True
-
-
-def _preview_values(origin_ns: int, t_first_s: float, dt_s: float,
-                    samples: Any) -> tuple[list[tuple[str, int, int]], np.ndarray]:
-    """(dims, data as a float array) of a preview message; ``samples[i][j][k]`` = k-th derivative of joint j at
-    sample i (nested sequences, or an array of shape (samples, joints, derivatives))."""
-    if not dt_s > 0.0:
-        raise PreviewError(f"preview sample period {dt_s!r} must be positive")
-    if len(samples) == 0:
-        raise PreviewError("a preview needs at least one sample")
-    try:
-        arr = np.asarray(samples, dtype=float)
-    except ValueError as err:   # ragged
-        raise PreviewError("every preview sample needs the same joints and derivatives") from err
-    if arr.ndim != 3:
-        raise PreviewError("every preview sample needs the same joints and derivatives")
-    n, n_joints, n_der = arr.shape
-    sec, nanosec = split_ns(origin_ns)
-    data = np.concatenate([(float(sec), float(nanosec), float(t_first_s), float(dt_s)), arr.ravel()])
-    labels = PREVIEW_DIM_LABELS
-    dims = [(labels[0], n, n * n_joints * n_der), (labels[1], n_joints, n_joints * n_der), (labels[2], n_der, n_der)]
-    return dims, data
-
-
-def preview_data(origin_ns: int, t_first_s: float, dt_s: float,
-                 samples: Any) -> tuple[list[tuple[str, int, int]], list[float]]:
-    """(dims, data) of a preview message; ``samples[i][j][k]`` = k-th derivative of joint j at sample i."""
-    dims, data = _preview_values(origin_ns, t_first_s, dt_s, samples)
-    return dims, data.tolist()
-
-
-def make_preview_msg(origin_ns: int, t_first_s: float, dt_s: float, samples: Any) -> Any:
-    from std_msgs.msg import Float64MultiArray
-
-    dims, data = _preview_values(origin_ns, t_first_s, dt_s, samples)
-    msg = Float64MultiArray()
-    _set_dims(msg, dims, PREVIEW_HEADER_SIZE)
-    msg.data = array.array("d", data.tobytes())
-    return msg
-
-
-def read_preview(msg: Any) -> Preview:
-    """Decode a ``/reference`` message; :class:`PreviewError` if its layout is not a preview."""
-    dims = msg.layout.dim
-    labels = tuple(d.label for d in dims)
-    if labels != PREVIEW_DIM_LABELS:
-        raise PreviewError(f"preview dimensions are {labels}; expected {PREVIEW_DIM_LABELS}")
-    if int(msg.layout.data_offset) != PREVIEW_HEADER_SIZE:
-        raise PreviewError(f"preview data_offset {msg.layout.data_offset}; expected {PREVIEW_HEADER_SIZE}")
-    n, n_joints, n_der = (int(d.size) for d in dims)
-    data = msg.data
-    if len(data) != PREVIEW_HEADER_SIZE + n * n_joints * n_der or n < 1:
-        raise PreviewError(f"preview of {n}x{n_joints}x{n_der} samples carries {len(data)} values")
-    if n_joints < 1 or n_der < 1:
-        raise PreviewError(f"preview of {n}x{n_joints}x{n_der} samples: needs at least one joint and one value")
-    dt_s = float(data[3])
-    if not (dt_s > 0.0 and math.isfinite(dt_s)):
-        raise PreviewError(f"preview sample period {dt_s!r} must be positive and finite")
-    sec, nanosec, t_first_s = float(data[0]), float(data[1]), float(data[2])
-    if not (math.isfinite(sec) and sec == int(sec) and 0.0 <= sec < 2.0**62 / NS_PER_S):
-        raise PreviewError(f"preview origin_sec {sec!r} is not a whole number of seconds in range")
-    if not (math.isfinite(nanosec) and nanosec == int(nanosec) and 0.0 <= nanosec < NS_PER_S):
-        raise PreviewError(f"preview origin_nanosec {nanosec!r} is not a whole number in [0, 1e9)")
-    if not math.isfinite(t_first_s):
-        raise PreviewError(f"preview t_first_s {t_first_s!r} is not finite")
-    values = data[PREVIEW_HEADER_SIZE:]
-    if isinstance(values, np.ndarray):
-        values = values.tolist()
-    if not all(map(math.isfinite, values)):
-        raise PreviewError("preview samples hold non-finite values")
-    return Preview(join_ns(sec, nanosec), t_first_s, dt_s, n, n_joints, n_der, values)

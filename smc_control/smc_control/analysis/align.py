@@ -64,8 +64,8 @@ from smc_control.bags import (
 )
 from smc_control.sim_result import SimResult
 from smc_msgs_py import topics as tp
-from smc_msgs_py.conversions import Preview, PreviewError, read_preview
 from smc_msgs_py.layouts import UNIT_LABEL_MODES
+from smc_msgs_py.preview import Preview, PreviewError, read_preview
 from smc_msgs_py.schema import ParameterError
 from smc_plant_sim.registry import PLANT_JOINTS
 from smc_plant_sim.trajectory_base import Segment, Trajectory

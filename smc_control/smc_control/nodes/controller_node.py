@@ -68,14 +68,9 @@ from smc_control.simulator import command_converter
 from smc_msgs_py import qos, topics
 from smc_msgs_py.conversions import (
     JOINT_STATE_FAULTS,
-    CommandWire,
-    FixedArrayWire,
     JointStateError,
-    Preview,
-    PreviewError,
     make_record_msg,
     parse_joint_state,
-    read_preview,
     set_float_data,
 )
 from smc_msgs_py.diagnostics import OK, WARN, DiagnosticsPublisher
@@ -84,8 +79,10 @@ from smc_msgs_py.layouts import RecordLayout, controller_state_layout
 from smc_msgs_py.node_util import run_node
 from smc_msgs_py.param_check import warn_unknown_overrides
 from smc_msgs_py.param_specs import changed_values, check_value, locked
+from smc_msgs_py.preview import Preview, PreviewError, read_preview
 from smc_msgs_py.ros_params import declare_specs, own_changes, validation_result
 from smc_msgs_py.schema import ParameterError, fields_of, from_mapping
+from smc_msgs_py.wire import CommandWire, FixedArrayWire
 
 __all__ = ["BACKWARD_RESET_SAMPLES", "CONTROLLER_FAULTS", "MAX_DT_FACTOR", "ControllerNode", "main"]
 

@@ -577,7 +577,7 @@ class _Monitor:
         self._fault_pub.publish(self._string(data=fault_mod.encode(dict(record))))
 
     def _on_reference(self, msg: Any) -> None:
-        from smc_msgs_py.conversions import PreviewError, read_preview
+        from smc_msgs_py.preview import PreviewError, read_preview
 
         self.previews_seen += 1
         with contextlib.suppress(PreviewError):

@@ -76,7 +76,6 @@ from smc_msgs_py import qos, topics
 from smc_msgs_py.conversions import (
     COMMAND_FAULTS,
     CommandError,
-    JointStateWire,
     clamp_command,
     make_command_msg,
     make_record_msg,
@@ -92,6 +91,7 @@ from smc_msgs_py.param_check import warn_unknown_overrides
 from smc_msgs_py.param_specs import changed_values, locked
 from smc_msgs_py.ros_params import declare_specs, own_changes, validation_result
 from smc_msgs_py.schema import replace
+from smc_msgs_py.wire import JointStateWire
 from smc_plant_sim.plant_schema import NODE_SPECS, SAFETY_PARAMETERS, build_plant, plant_parameter_specs
 
 __all__ = ["CLOCK_TOPIC", "LOCKSTEP_START_NS", "LOCKSTEP_TIMEOUT_S", "MAX_CATCH_UP_S", "PlantNode", "main"]

@@ -39,10 +39,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from smc_msgs_py import qos, topics
-from smc_msgs_py.conversions import NS_PER_S, make_preview_msg, stamp_ns
+from smc_msgs_py.conversions import NS_PER_S, stamp_ns
 from smc_msgs_py.node_util import run_node
 from smc_msgs_py.param_check import warn_unknown_overrides
 from smc_msgs_py.param_specs import changed_values
+from smc_msgs_py.preview import make_preview_msg
 from smc_msgs_py.ros_params import declare_specs, own_changes, validation_result
 from smc_msgs_py.schema import ParameterError
 from smc_plant_sim.reference_schema import NODE_SPECS, build_trajectory, reference_parameter_specs
