@@ -45,7 +45,7 @@ def case_big_joint_state_loop(domain: int, out: Path, seconds: float = 10.0) -> 
     from smc_control.runtime.experiment import Experiment, ExperimentSpec
     from smc_msgs_py.environment import apply_defaults
     from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS
-    from smc_msgs_py.node_util import RT_PRIORITY_ENV
+    from smc_msgs_py.realtime import RT_PRIORITY_ENV
 
     out.mkdir(parents=True, exist_ok=True)
     bag = out / "bag"

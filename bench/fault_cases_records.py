@@ -144,7 +144,7 @@ def readback(bag: Path, duration_s: float) -> None:
     from smc_control.analysis.align import load_run
     from smc_control.commands.run import _jsonable
     from smc_control.runtime import results
-    from smc_msgs_py.node_util import return_freed_memory
+    from smc_msgs_py.memory import return_freed_memory
 
     return_freed_memory()  # as the smc command's process does (smc_control.cli.main)
 

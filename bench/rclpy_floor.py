@@ -87,7 +87,7 @@ def role_main(roles: str, duration_s: float) -> int:
     import rclpy
     from rclpy.experimental import EventsExecutor
 
-    from smc_msgs_py.node_util import apply_realtime_priority
+    from smc_msgs_py.realtime import apply_realtime_priority
 
     apply_realtime_priority()   # the priority the project's nodes get ($SMC_RT_PRIORITY), so the two compare
     rclpy.init()

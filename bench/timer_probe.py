@@ -6,7 +6,7 @@ A benchmark, not a test: it prints figures. One process, one node, nothing publi
 priority (``$SMC_RT_PRIORITY``, as ``smc run`` sets it; 20 if unset and permitted). Two forms, one after the other:
 
 * ``timer``: ``node.create_timer(1 ms)`` spun by ``EventsExecutor.spin_once`` (what the plant used before);
-* ``deadline``: ``smc_msgs_py.node_util.PhaseClock`` driven by ``spin_nodes`` (what the plant uses now).
+* ``deadline``: ``smc_msgs_py.spinning.PhaseClock`` driven by ``spin_nodes`` (what the plant uses now).
 
 Figures: ticks per second, period p50/p99/max (ms) and the gaps of two periods or more.
 """
@@ -26,7 +26,7 @@ from smc_msgs_py.environment import apply_defaults
 def probe(form: str, duration_s: float) -> str:
     from rclpy.node import Node
 
-    from smc_msgs_py.node_util import PhaseClock, make_executor, spin_nodes
+    from smc_msgs_py.spinning import PhaseClock, make_executor, spin_nodes
 
     node = Node(f"timer_probe_{form}")
     ticks: list[int] = []
@@ -59,7 +59,7 @@ def main() -> int:
         os.environ["ROS_DOMAIN_ID"] = str(a.domain_id)
     from proc_stats import node_priority
 
-    from smc_msgs_py.node_util import apply_realtime_priority
+    from smc_msgs_py.realtime import apply_realtime_priority
 
     node_priority(None)
     prio = apply_realtime_priority()

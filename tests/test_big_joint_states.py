@@ -31,7 +31,7 @@ from smc_control import bags
 from smc_control.commands.run import DEFAULT_RT_PRIORITY
 from smc_control.runtime.experiment import Experiment, ExperimentSpec, unavailable_reason
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS
-from smc_msgs_py.node_util import RT_PRIORITY_ENV
+from smc_msgs_py.realtime import RT_PRIORITY_ENV
 
 _UNAVAILABLE = unavailable_reason()
 pytestmark = pytest.mark.skipif(bool(_UNAVAILABLE), reason=f"EGR scenario not available: {_UNAVAILABLE}")

@@ -17,7 +17,8 @@ CORE_DIRS = [
 ]
 # Modules allowed to talk to ROS: the node adapters, the runtime tools, the commands, the ROS-facing vocabulary.
 ADAPTER_PARTS = {"nodes", "runtime", "commands"}
-ADAPTER_FILES = {"conversions.py", "wire.py", "preview.py", "ros_params.py", "node_util.py", "qos.py", "diagnostics.py", "launch"}
+ADAPTER_FILES = {"conversions.py", "preview.py", "wire.py", "ros_params.py", "node_util.py", "spinning.py",
+                 "rclpy_private.py", "qos.py", "diagnostics.py", "launch"}
 ROS_MODULES = ("rclpy", "sensor_msgs", "std_msgs", "rcl_interfaces", "rosgraph_msgs", "builtin_interfaces",
                "diagnostic_msgs")
 # Package layering: smc_msgs_py <- smc_plant_sim <- smc_control.

@@ -1,4 +1,4 @@
-"""The plant's clock (``node_util.PhaseClock``): ticks on the grid t0 + k * period, a late tick caught up, a long
+"""The plant's clock (``spinning.PhaseClock``): ticks on the grid t0 + k * period, a late tick caught up, a long
 stall skipped and counted. A fake time source makes every case exact; the plant's 1 kHz figures are in bench/."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from smc_msgs_py.node_util import MAX_CATCH_UP_PERIODS, PhaseClock
+from smc_msgs_py.spinning import MAX_CATCH_UP_PERIODS, PhaseClock
 
 PERIOD_NS = 1_000_000
 
@@ -92,16 +92,16 @@ def test_the_cpu_latency_request_writes_zero_and_stays_open(tmp_path: object, mo
     import os
     from pathlib import Path
 
-    from smc_msgs_py import node_util
+    from smc_msgs_py import realtime
 
     device = Path(str(tmp_path)) / "cpu_dma_latency"
     device.write_bytes(b"")
-    monkeypatch.setattr(node_util, "_cpu_latency_fd", None)
-    assert node_util.hold_cpu_latency(str(device))
-    fd = node_util._cpu_latency_fd
+    monkeypatch.setattr(realtime, "_cpu_latency_fd", None)
+    assert realtime.hold_cpu_latency(str(device))
+    fd = realtime._cpu_latency_fd
     assert fd is not None and os.fstat(fd).st_size == 4   # held open: the kernel keeps the request while it is
     assert device.read_bytes() == b"\0\0\0\0"             # 0 us, as a binary s32
     os.close(fd)
-    monkeypatch.setattr(node_util, "_cpu_latency_fd", None)
-    assert not node_util.hold_cpu_latency(str(Path(str(tmp_path)) / "missing"))   # refused: no error, not held
-    assert node_util._cpu_latency_fd is None
+    monkeypatch.setattr(realtime, "_cpu_latency_fd", None)
+    assert not realtime.hold_cpu_latency(str(Path(str(tmp_path)) / "missing"))   # refused: no error, not held
+    assert realtime._cpu_latency_fd is None

@@ -33,8 +33,8 @@ from smc_control.runtime.experiment import Experiment, ExperimentSpec, unavailab
 from smc_msgs_py import topics
 from smc_msgs_py.conversions import read_record
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS, PREVIEW_DIM_LABELS
-from smc_msgs_py.node_util import MAX_CATCH_UP_PERIODS
 from smc_msgs_py.preview import read_preview
+from smc_msgs_py.spinning import MAX_CATCH_UP_PERIODS
 
 _UNAVAILABLE = unavailable_reason()
 pytestmark = pytest.mark.skipif(bool(_UNAVAILABLE), reason=f"EGR scenario not available: {_UNAVAILABLE}")

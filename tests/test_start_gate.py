@@ -1,5 +1,5 @@
 """``smc run``'s start gate (issue 13): the node processes start while the monitor watches the graph, import
-everything, and join the graph only when the watch is over (:func:`smc_msgs_py.node_util.wait_for_go`).
+everything, and join the graph only when the watch is over (:func:`smc_msgs_py.supervision.wait_for_go`).
 
 What must hold: a gated process is on no graph until it is released; released, it comes up as any node; a stop
 signal or a closed gate ends it with exit code 0 and nothing in its log; a node started as ``ros2 run`` starts it
@@ -20,7 +20,7 @@ import pytest
 
 from smc_control.runtime.processes import NodeProcess, child_pids, is_running, start_node, stop_processes
 from smc_msgs_py import topics
-from smc_msgs_py.node_util import START_GATE_ENV, wait_for_go
+from smc_msgs_py.supervision import START_GATE_ENV, wait_for_go
 
 PLANT_MODULE = "smc_plant_sim.nodes.plant_node"
 

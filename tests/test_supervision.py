@@ -218,7 +218,7 @@ def test_sigusr1_writes_a_nodes_stacks_to_its_log_and_the_node_runs_on(tmp_path:
     call runs no Python handler; faulthandler's runs in C): every thread's stack goes to the node's log, and a
     node that is not stuck carries on and still stops cleanly on SIGINT."""
     from smc_control.runtime.processes import start_node, stop_processes
-    from smc_msgs_py.node_util import STACK_DUMP_SIGNAL
+    from smc_msgs_py.supervision import STACK_DUMP_SIGNAL
 
     proc = start_node("reference", "smc_plant_sim.nodes.reference_node", run_dir=tmp_path, domain_id=fresh_domain_id)
     try:

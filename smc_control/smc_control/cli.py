@@ -21,7 +21,7 @@ import sys
 from collections.abc import Sequence
 
 from smc_msgs_py.environment import apply_defaults
-from smc_msgs_py.node_util import return_freed_memory
+from smc_msgs_py.memory import return_freed_memory
 
 __all__ = ["COMMANDS", "main"]
 

@@ -12,13 +12,14 @@ from __future__ import annotations
 
 from typing import Any
 
+from smc_msgs_py.rclpy_private import parameter_overrides
+
 __all__ = ["unknown_overrides", "warn_unknown_overrides"]
 
 
 def unknown_overrides(node: Any) -> list[str]:
     """Names given to the node at start-up that it has not declared (sorted)."""
-    overrides = getattr(node, "_parameter_overrides", {}) or {}
-    return sorted(name for name in overrides if not node.has_parameter(name))
+    return sorted(name for name in parameter_overrides(node) if not node.has_parameter(name))
 
 
 def warn_unknown_overrides(node: Any) -> list[str]:

@@ -361,7 +361,7 @@ work running: without it 987.6 Hz and 4.1 % of plant steps without a fresh comma
 
 def set_rt_priority(requested: int | None) -> None:
     """Hand the priority to the node processes (they apply it before rclpy starts: node_util)."""
-    from smc_msgs_py.node_util import RT_PRIORITY_ENV
+    from smc_msgs_py.realtime import RT_PRIORITY_ENV
 
     if requested is None:
         if os.environ.get(RT_PRIORITY_ENV, "").strip():

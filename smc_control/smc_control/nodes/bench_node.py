@@ -70,17 +70,12 @@ def main(args: Sequence[str] | None = None) -> int:
     from smc_control.bags import BagError
     from smc_control.nodes.recorder_node import EXIT_BUDGET_REACHED, EXIT_STORAGE_FAILED, budget_line
     from smc_msgs_py.environment import apply_defaults
-    from smc_msgs_py.node_util import (
-        StopFlag,
-        apply_realtime_priority,
-        die_with_supervisor,
-        guard_clock_messages,
-        keep_freed_memory,
-        make_executor,
-        spin_nodes,
-        wait_for_go,
-    )
+    from smc_msgs_py.memory import keep_freed_memory
+    from smc_msgs_py.rclpy_private import guard_clock_messages
+    from smc_msgs_py.realtime import apply_realtime_priority
     from smc_msgs_py.schema import ParameterError
+    from smc_msgs_py.spinning import make_executor, spin_nodes
+    from smc_msgs_py.supervision import StopFlag, die_with_supervisor, wait_for_go
 
     names, rest = _parse(sys.argv[1:] if args is None else args)
     makers = _makers()

@@ -93,8 +93,9 @@ from smc_control.recorder_schema import (
     MAX_MESSAGE_BYTES_RANGE,
 )
 from smc_msgs_py.environment import apply_defaults
-from smc_msgs_py.node_util import StopFlag, apply_realtime_priority, die_with_supervisor, wait_for_go
 from smc_msgs_py.param_check import warn_unknown_overrides
+from smc_msgs_py.realtime import apply_realtime_priority
+from smc_msgs_py.supervision import StopFlag, die_with_supervisor, wait_for_go
 from smc_msgs_py.topics import RECORDER_NODE
 
 __all__ = ["ALWAYS_RECORDED", "DEFAULT_MAX_BAG_BYTES", "DEFAULT_MAX_MESSAGE_BYTES", "EXIT_BUDGET_REACHED",

@@ -170,7 +170,7 @@ def start_node(name: str, module: str, *, run_dir: Path, params_file: Path | Seq
     ``death_signal``: what the node gets if this process dies (SIGTERM: a clean stop; SIGKILL: also ends a node
     that is stopped by SIGSTOP). ``transport``: see :func:`node_env`. ``gated``: the process
     waits for :meth:`NodeProcess.release` before it joins the graph (the module docstring)."""
-    from smc_msgs_py.node_util import START_GATE_ENV, SUPERVISOR_ENV
+    from smc_msgs_py.supervision import START_GATE_ENV, SUPERVISOR_ENV
 
     run_dir = run_dir.resolve()
     logs = run_dir / "logs"
@@ -199,7 +199,7 @@ def stop_processes(procs: Iterable[NodeProcess], *, sigint_wait_s: float = 5.0,
     it was stuck). Returns each process's exit code (negative: killed by that signal). Shared-memory files left by
     a killed process are cleaned.
     """
-    from smc_msgs_py.node_util import STACK_DUMP_SIGNAL
+    from smc_msgs_py.supervision import STACK_DUMP_SIGNAL
 
     procs = list(procs)
     killed = False

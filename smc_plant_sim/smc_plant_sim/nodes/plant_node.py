@@ -86,11 +86,12 @@ from smc_msgs_py.conversions import (
 from smc_msgs_py.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from smc_msgs_py.faults import InputFaults
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS, plant_diagnostics_layout
-from smc_msgs_py.node_util import LatestReader, PhaseClock, run_node
+from smc_msgs_py.node_util import run_node
 from smc_msgs_py.param_check import warn_unknown_overrides
 from smc_msgs_py.param_specs import changed_values, locked
 from smc_msgs_py.ros_params import declare_specs, own_changes, validation_result
 from smc_msgs_py.schema import replace
+from smc_msgs_py.spinning import LatestReader, PhaseClock
 from smc_msgs_py.wire import JointStateWire
 from smc_plant_sim.plant_schema import NODE_SPECS, SAFETY_PARAMETERS, build_plant, plant_parameter_specs
 
