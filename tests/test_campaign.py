@@ -20,11 +20,11 @@ import numpy as np
 import pytest
 
 from smc_control.batch import run_batch
-from smc_control.commands.campaign import parse_spec
-from smc_control.commands.tune import default_bound, parse_objective
 from smc_control.gains import DisturbanceBounds, check_super_twisting
 from smc_control.sampling import parse_vary, sample
 from smc_control.simulator import Scenario, run
+from smc_control.study.campaign import parse_spec
+from smc_control.study.tuning import default_bound, parse_objective
 from smc_msgs_py.params_file import read_params_file
 from smc_msgs_py.schema import ParameterError
 
@@ -284,8 +284,16 @@ def test_sim_params_file_refuses_another_plant_or_no_controller(tmp_path: Path) 
         assert p.returncode == 2 and expect in p.stderr and p.stderr.count("\n") == 1, p.stderr
 
 
+def test_a_campaign_keeps_every_metric_of_smc_sims_table_but_the_timings() -> None:
+    """The campaign's metric names (:data:`smc_control.metrics.METRIC_KEYS`) and ``smc sim``'s table keep one list."""
+    from smc_control.commands.sim import TABLE_KEYS
+    from smc_control.study.campaign import METRICS
+
+    assert tuple(k for k in TABLE_KEYS if k not in ("sim_s", "wall_s")) == METRICS
+
+
 def test_robust_value_and_corner_scenarios() -> None:
-    from smc_control.commands.tune import robust_scenarios, robust_value
+    from smc_control.study.tuning import robust_scenarios, robust_value
 
     values = np.array([3.0, 1.0, 2.0, 4.0])
     assert robust_value(values, None) == 4.0

@@ -78,7 +78,7 @@ def test_simulator_runs_without_loading_rclpy() -> None:
 # Siblings above the core (rank 0) do not import each other: runtime, analysis and the nodes are independent.
 FOLDER_RANKS = {
     "smc_plant_sim": {"": 0, "plants": 0, "kernels": 0, "nodes": 1},
-    "smc_control": {"": 0, "laws": 0, "analysis": 1, "runtime": 1, "nodes": 1, "commands": 2},
+    "smc_control": {"": 0, "laws": 0, "study": 0, "analysis": 1, "runtime": 1, "nodes": 1, "commands": 2},
 }
 MODULE_FOLDER = {"cli.py": "commands"}  # the entry point sits with the commands it dispatches to
 

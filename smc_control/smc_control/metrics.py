@@ -64,7 +64,7 @@ from numba import njit, prange
 from smc_plant_sim.kernels.common import JIT
 from smc_plant_sim.trajectory_base import Segment
 
-__all__ = ["BAND_FRACTION", "HOLD_KEYS", "LARGE_STEP_FRACTION", "METRICS_REL_TOL", "command_chattering",
+__all__ = ["BAND_FRACTION", "HOLD_KEYS", "LARGE_STEP_FRACTION", "METRICS_REL_TOL", "METRIC_KEYS", "command_chattering",
            "compute_metrics", "compute_metrics_batch", "settled_start_s"]
 
 METRICS_REL_TOL = 1.0e-9
@@ -77,6 +77,10 @@ FLAT_COMMAND = 1.0e-12
 """A residual below this fraction of the command's size is rounding: its frequency is reported as 0."""
 HOLD_KEYS = ("hold_error_mean_rad", "hold_error_peak_rad", "command_chattering", "command_chattering_hz")
 """The keys the hold metrics add (the steady hold error and the command chattering)."""
+METRIC_KEYS = ("time_response_s", "rise_time_s", "overshoot_pct", "chattering_rad", "hold_error_mean_rad",
+               "hold_error_peak_rad", "command_chattering", "command_chattering_hz", "rms_error_rad",
+               "max_abs_error_rad", "max_abs_error_after_1s_rad", "control_energy", "control_tv_per_s")
+"""The scalar metrics of a run (each a number, or None where undefined), in the order tables show them."""
 
 _KINDS = {"step": 0, "hold": 1, "ramp": 2, "smooth": 3}
 # the kernel's outputs: per segment (G_*), per joint (J_*, NaN where compute_metrics has None), per run (R_*)
