@@ -17,7 +17,8 @@ CORE_DIRS = [
 ]
 # Modules allowed to talk to ROS: the node adapters, the runtime tools, the commands, the ROS-facing vocabulary.
 ADAPTER_PARTS = {"nodes", "runtime", "commands"}
-ADAPTER_FILES = {"conversions.py", "ros_params.py", "node_util.py", "qos.py", "diagnostics.py", "launch"}
+ADAPTER_FILES = {"conversions.py", "preview.py", "wire.py", "ros_params.py", "node_util.py", "spinning.py",
+                 "rclpy_private.py", "qos.py", "diagnostics.py", "launch"}
 ROS_MODULES = ("rclpy", "sensor_msgs", "std_msgs", "rcl_interfaces", "rosgraph_msgs", "builtin_interfaces",
                "diagnostic_msgs")
 # Package layering: smc_msgs_py <- smc_plant_sim <- smc_control.
@@ -77,7 +78,7 @@ def test_simulator_runs_without_loading_rclpy() -> None:
 # Siblings above the core (rank 0) do not import each other: runtime, analysis and the nodes are independent.
 FOLDER_RANKS = {
     "smc_plant_sim": {"": 0, "plants": 0, "kernels": 0, "nodes": 1},
-    "smc_control": {"": 0, "laws": 0, "analysis": 1, "runtime": 1, "nodes": 1, "commands": 2},
+    "smc_control": {"": 0, "laws": 0, "study": 0, "analysis": 1, "runtime": 1, "nodes": 1, "commands": 2},
 }
 MODULE_FOLDER = {"cli.py": "commands"}  # the entry point sits with the commands it dispatches to
 

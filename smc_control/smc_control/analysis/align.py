@@ -91,7 +91,7 @@ from smc_control.bags import (
 )
 from smc_control.sim_result import SimResult
 from smc_msgs_py import topics as tp
-from smc_msgs_py.conversions import Preview
+from smc_msgs_py.preview import Preview
 from smc_plant_sim.registry import PLANT_JOINTS
 from smc_plant_sim.trajectory_base import Segment
 

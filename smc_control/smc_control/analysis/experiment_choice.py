@@ -22,7 +22,7 @@ from smc_control.analysis.recorded_scenario import ScenarioMismatchError
 from smc_control.analysis.time_alignment import NS_PER_S
 from smc_control.bags import BagError, read_messages
 from smc_msgs_py import topics as tp
-from smc_msgs_py.conversions import Preview, PreviewError, read_preview
+from smc_msgs_py.preview import Preview, PreviewError, read_preview
 
 __all__ = ["MixedBagError", "bench_namespace", "choose_origin", "preview_reference", "previews_used",
            "read_previews", "with_values"]
