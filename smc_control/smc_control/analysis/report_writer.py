@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from smc_control.analysis.claims import Experiment, format_metric, scenario_command
+from smc_control.json_safe import json_safe
 from smc_control.simulator import Scenario, SimResult
 
 __all__ = ["SEED_TITLES", "ExperimentOutcome", "RunOutcome", "claim_counts", "write_report"]
@@ -214,24 +215,11 @@ def write_report(outcomes: Sequence[ExperimentOutcome], out_dir: Path, *, scale:
         **({"claims_offline": claim_counts(outcomes, offline=True)} if ros else {}),
         "experiments": {o.experiment.key: {
             "seed": o.experiment.seed, "title": o.experiment.title,
-            "runs": {lab: {"metrics": _json_safe(r.metrics), "error": r.error, "duration_s": r.duration_s,
-                           **({"offline_metrics": _json_safe(r.offline)} if r.offline is not None else {})}
+            "runs": {lab: {"metrics": json_safe(r.metrics), "error": r.error, "duration_s": r.duration_s,
+                           **({"offline_metrics": json_safe(r.offline)} if r.offline is not None else {})}
                      for lab, r in o.runs.items()},
             "claims": o.claims, "figures": [f[0] for f in o.figures], "notes": o.notes,
         } for o in outcomes},
     }
-    (out_dir / "report.json").write_text(json.dumps(_json_safe(data), indent=2, sort_keys=True))
+    (out_dir / "report.json").write_text(json.dumps(json_safe(data), indent=2, sort_keys=True))
     return report
-
-
-def _json_safe(value: Any) -> Any:
-    if isinstance(value, Mapping):
-        return {str(k): _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, (float, np.floating)):
-        f = float(value)
-        return f if np.isfinite(f) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    return value

@@ -37,13 +37,13 @@ from smc_control.analysis.recorded_scenario import ScenarioMismatchError
 from smc_control.analysis.timing import TimingError
 from smc_control.bags import BagError, check_bag
 from smc_control.commands.util import ArgumentParser, UsageError
+from smc_control.json_safe import json_safe
+from smc_control.metrics import METRIC_KEYS
 from smc_msgs_py.schema import ParameterError
 
 __all__ = ["TABLE_KEYS", "TIMING_KEYS", "build_parser", "comparison_table", "main", "run_summary", "write_columns"]
 
-TABLE_KEYS = ("time_response_s", "rise_time_s", "overshoot_pct", "chattering_rad", "hold_error_mean_rad",
-              "hold_error_peak_rad", "command_chattering", "command_chattering_hz", "rms_error_rad",
-              "max_abs_error_rad", "max_abs_error_after_1s_rad", "control_energy", "control_tv_per_s", "sim_s")
+TABLE_KEYS = (*METRIC_KEYS, "sim_s")
 TIMING_KEYS = ("plant_rate_hz", "period_p50_ms", "period_p99_ms", "period_max_ms", "latency_p50_ms",
                "latency_p99_ms", "stale_command_fraction")
 
@@ -71,22 +71,6 @@ def build_parser(prog: str = "smc analyze") -> argparse.ArgumentParser:
     return p
 
 
-def _clean(value: Any) -> Any:
-    """JSON-safe: NaN and inf become null, numpy scalars plain numbers."""
-    if isinstance(value, Mapping):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if isinstance(value, (np.floating, float)):
-        f = float(value)
-        return f if math.isfinite(f) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
-
-
 def run_summary(run: BagRun, *, segments: bool = True) -> dict[str, Any]:
     """Everything ``--json`` prints for one bag: metrics, timing, scenario names, notes."""
     m = run.metrics()
@@ -97,7 +81,7 @@ def run_summary(run: BagRun, *, segments: bool = True) -> dict[str, Any]:
               "trajectory": sc.get("trajectory"), "surface": sc.get("surface"),
               "command_unit": run.result.command_unit, "notes": list(run.notes),
               "faults": fault_report(run.path, sc, run.namespace, run.span_ns)})
-    return _clean(m)  # type: ignore[no-any-return]
+    return json_safe(m)  # type: ignore[no-any-return]
 
 
 def _fmt(value: Any) -> str:

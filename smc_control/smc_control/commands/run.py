@@ -71,6 +71,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from smc_control.json_safe import json_safe
 from smc_msgs_py import topics
 from smc_msgs_py.environment import TRANSPORT_ENV, apply_defaults
 from smc_msgs_py.errors import RefusedError, SmcError
@@ -332,25 +333,13 @@ def _report(spec: Any, exp: Any, out: Any, duration: float, origin_ns: int | Non
     except (bags.BagError, ValueError, KeyError) as err:
         _say(out, f"smc run: metrics unavailable: {err}")
         if recorder_faults:  # what the recorder refused is in the summary all the same
-            (exp.run_dir / "metrics.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
+            (exp.run_dir / "metrics.json").write_text(json.dumps(json_safe(summary), indent=2) + "\n")
         return 1
     summary["metrics"] = metrics
     _say(out, f"metrics (0 <= t <= {duration:g} s):")
     _say(out, results.summary(metrics))
-    (exp.run_dir / "metrics.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
+    (exp.run_dir / "metrics.json").write_text(json.dumps(json_safe(summary), indent=2) + "\n")
     return 1 if failed else 0
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if hasattr(value, "item"):
-        return _jsonable(value.item())
-    return value
 
 
 DEFAULT_RT_PRIORITY = 20
