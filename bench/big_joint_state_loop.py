@@ -42,7 +42,8 @@ def _columns(bag: Path, topic: str) -> dict[str, np.ndarray]:
 
 def case_big_joint_state_loop(domain: int, out: Path, seconds: float = 10.0) -> list[Row]:
     from smc_control.commands.run import DEFAULT_RT_PRIORITY
-    from smc_control.runtime.experiment import Experiment, ExperimentSpec
+    from smc_control.runtime.experiment import Experiment
+    from smc_control.runtime.spec import ExperimentSpec
     from smc_msgs_py.environment import apply_defaults
     from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS
     from smc_msgs_py.node_util import RT_PRIORITY_ENV

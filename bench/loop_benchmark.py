@@ -48,7 +48,8 @@ from smc_control import bags
 from smc_control.analysis.align import load_run
 from smc_control.commands.analyze import run_summary
 from smc_control.runtime import results
-from smc_control.runtime.experiment import Experiment, ExperimentSpec
+from smc_control.runtime.experiment import Experiment
+from smc_control.runtime.spec import ExperimentSpec
 from smc_msgs_py import topics
 from smc_msgs_py.environment import apply_defaults
 

@@ -34,7 +34,8 @@ from proc_stats import node_priority, rss_kb
 from smc_control import bags
 from smc_control.analysis.timing import loop_timing
 from smc_control.runtime import results
-from smc_control.runtime.experiment import Experiment, ExperimentSpec
+from smc_control.runtime.experiment import Experiment
+from smc_control.runtime.spec import ExperimentSpec
 from smc_msgs_py import topics
 
 

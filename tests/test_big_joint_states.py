@@ -29,7 +29,8 @@ from conftest import skip_unless_real_time
 
 from smc_control import bags
 from smc_control.commands.run import DEFAULT_RT_PRIORITY
-from smc_control.runtime.experiment import Experiment, ExperimentSpec, unavailable_reason
+from smc_control.runtime.experiment import Experiment
+from smc_control.runtime.spec import ExperimentSpec, unavailable_reason
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS
 from smc_msgs_py.node_util import RT_PRIORITY_ENV
 

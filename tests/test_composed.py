@@ -19,14 +19,9 @@ from conftest import skip_unless_real_time
 from smc_control import bags, simulator
 from smc_control.nodes.bench_node import COMPOSED_ORDER
 from smc_control.runtime import results
-from smc_control.runtime.experiment import (
-    COMPOSED_MODULE,
-    COMPOSED_PROCESS,
-    Experiment,
-    ExperimentSpec,
-    unavailable_reason,
-)
+from smc_control.runtime.experiment import COMPOSED_MODULE, COMPOSED_PROCESS, Experiment
 from smc_control.runtime.processes import start_node, stop_processes, write_params_file
+from smc_control.runtime.spec import ExperimentSpec, unavailable_reason
 from smc_msgs_py import topics
 
 _UNAVAILABLE = unavailable_reason()

@@ -20,8 +20,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from smc_control.runtime.experiment import ExperimentSpec, parse_overrides, unavailable_reason, validate_overrides
 from smc_control.runtime.processes import clean_dead_dds_segments, write_params_file
+from smc_control.runtime.spec import ExperimentSpec, parse_overrides, unavailable_reason, validate_overrides
 from smc_msgs_py import topics
 from smc_msgs_py.conversions import (
     NS_PER_S,

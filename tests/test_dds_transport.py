@@ -22,8 +22,9 @@ from pathlib import Path
 import pytest
 
 from smc_control.fault_plan import parse_fault
-from smc_control.runtime.experiment import NODE_MODULES, Experiment, ExperimentSpec
+from smc_control.runtime.experiment import Experiment
 from smc_control.runtime.processes import NodeProcess, start_node, stop_processes
+from smc_control.runtime.spec import NODE_MODULES, ExperimentSpec
 from smc_msgs_py import environment as envmod
 from smc_msgs_py import topics
 

@@ -27,7 +27,7 @@ import pytest
 from smc_control import bags
 from smc_control.analysis.fault_report import read_fault_records
 from smc_control.fault_plan import parse_fault, parse_faults
-from smc_control.runtime.experiment import unavailable_reason
+from smc_control.runtime.spec import unavailable_reason
 from smc_msgs_py import topics
 from smc_msgs_py.schema import ParameterError
 

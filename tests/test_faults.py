@@ -30,8 +30,9 @@ import pytest
 
 from smc_control import bags
 from smc_control.runtime import results
-from smc_control.runtime.experiment import NODE_MODULES, Experiment, ExperimentSpec, unavailable_reason
+from smc_control.runtime.experiment import Experiment
 from smc_control.runtime.processes import NodeProcess, clean_dead_dds_segments, start_node
+from smc_control.runtime.spec import NODE_MODULES, ExperimentSpec, unavailable_reason
 from smc_msgs_py import topics
 from smc_msgs_py.conversions import Preview, PreviewError, read_preview, read_record
 from smc_msgs_py.faults import INPUT_FAULT_TOPICS

@@ -26,7 +26,7 @@ import pytest
 
 from smc_control import bags
 from smc_control.analysis.fault_report import read_fault_records
-from smc_control.runtime.experiment import ExperimentSpec, unavailable_reason
+from smc_control.runtime.spec import ExperimentSpec, unavailable_reason
 from smc_msgs_py import topics
 from smc_msgs_py.environment import apply_defaults
 

@@ -27,8 +27,9 @@ import pytest
 from smc_control import bags
 from smc_control.analysis.fault_report import read_fault_records
 from smc_control.runtime import results
-from smc_control.runtime.experiment import _Monitor, unavailable_reason
+from smc_control.runtime.monitor import _Monitor
 from smc_control.runtime.processes import start_node, stop_processes
+from smc_control.runtime.spec import unavailable_reason
 from smc_msgs_py import qos, topics
 from smc_msgs_py.layouts import COMMAND_STAMP_PREFIX
 

@@ -247,7 +247,8 @@ def test_fuzzing_the_running_nodes_never_crashes_them_and_faults_are_counted(
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from smc_control.runtime.experiment import Experiment, ExperimentSpec
+    from smc_control.runtime.experiment import Experiment
+    from smc_control.runtime.spec import ExperimentSpec
     from smc_msgs_py import qos, topics
     from smc_msgs_py.conversions import read_record
     from smc_msgs_py.faults import INPUT_FAULT_TOPICS

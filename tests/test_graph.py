@@ -101,7 +101,7 @@ def test_a_bench_moved_or_renamed_with_ros_args_closes_its_loop(tmp_path: Path, 
     of the controller's ``~/state`` and the plant's ``~/diagnostics``: the valve follows the reference."""
     from std_msgs.msg import Float64MultiArray
 
-    from smc_control.runtime.experiment import _Monitor
+    from smc_control.runtime.monitor import _Monitor
     from smc_msgs_py import qos
     from smc_msgs_py.conversions import read_record
 
@@ -176,7 +176,7 @@ def test_a_plain_array_at_1_8_v_moves_the_egr_plant_to_its_constant_voltage_bala
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from smc_control.runtime.experiment import _Monitor
+    from smc_control.runtime.monitor import _Monitor
     from smc_msgs_py import qos
     from smc_msgs_py.conversions import read_record
     from smc_plant_sim.plants.egr import EgrParams
@@ -220,7 +220,7 @@ def test_a_second_controller_on_one_plant_is_detected_and_made_safe(tmp_path: Pa
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from smc_control.runtime.experiment import _Monitor
+    from smc_control.runtime.monitor import _Monitor
     from smc_msgs_py import qos
     from smc_msgs_py.conversions import read_record
 
@@ -461,7 +461,7 @@ def test_plant_and_controller_publish_standard_diagnostics(tmp_path: Path, fresh
     the controller is stopped."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
-    from smc_control.runtime.experiment import _Monitor
+    from smc_control.runtime.monitor import _Monitor
     from smc_msgs_py import qos
 
     ns_args = ["-r", "__ns:=/d"]
@@ -527,7 +527,7 @@ def test_oversized_arrays_and_bad_offsets_or_strides_are_refused_and_counted(tmp
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-    from smc_control.runtime.experiment import _Monitor
+    from smc_control.runtime.monitor import _Monitor
     from smc_msgs_py import qos
     from smc_msgs_py.conversions import make_command_msg, read_record, set_float_data
 

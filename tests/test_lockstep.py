@@ -20,7 +20,8 @@ from conftest import skip_unless_real_time
 
 from smc_control import bags, simulator
 from smc_control.runtime import results
-from smc_control.runtime.experiment import LOCKSTEP_START_NS, Experiment, ExperimentSpec, unavailable_reason
+from smc_control.runtime.experiment import Experiment
+from smc_control.runtime.spec import LOCKSTEP_START_NS, ExperimentSpec, unavailable_reason
 from smc_msgs_py import topics
 
 DURATION_S = 1.2

@@ -25,8 +25,8 @@ import pytest
 
 from smc_control import bags
 from smc_control.runtime import results
-from smc_control.runtime.experiment import unavailable_reason
 from smc_control.runtime.processes import child_pids
+from smc_control.runtime.spec import unavailable_reason
 
 _UNAVAILABLE = unavailable_reason()
 pytestmark = pytest.mark.skipif(bool(_UNAVAILABLE), reason=f"EGR scenario not available: {_UNAVAILABLE}")

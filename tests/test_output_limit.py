@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from smc_control import bags
-from smc_control.runtime.experiment import Experiment, ExperimentSpec, unavailable_reason
+from smc_control.runtime.experiment import Experiment
+from smc_control.runtime.spec import ExperimentSpec, unavailable_reason
 from smc_msgs_py import topics
 
 _UNAVAILABLE = unavailable_reason()

@@ -109,7 +109,7 @@ def test_keys_a_node_does_not_declare_are_ignored_with_one_warning_naming_them(t
 
 @pytest.fixture
 def controller(tmp_path: Path, fresh_domain_id: int) -> Any:
-    from smc_control.runtime.experiment import _Monitor
+    from smc_control.runtime.monitor import _Monitor
 
     proc = start_node("controller", CONTROLLER, run_dir=tmp_path, domain_id=fresh_domain_id)
     mon = _Monitor(fresh_domain_id)
@@ -216,7 +216,7 @@ NODES = {"plant": PLANT, "controller": CONTROLLER, "reference": REFERENCE, "reco
 
 @pytest.fixture
 def four_nodes(tmp_path: Path, fresh_domain_id: int) -> Any:
-    from smc_control.runtime.experiment import _Monitor
+    from smc_control.runtime.monitor import _Monitor
 
     procs = [start_node(n, m, run_dir=tmp_path / n, domain_id=fresh_domain_id) for n, m in NODES.items()]
     mon = _Monitor(fresh_domain_id)

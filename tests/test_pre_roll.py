@@ -17,7 +17,8 @@ import pytest
 
 from smc_control import bags, simulator
 from smc_control.commands.report import ros_command
-from smc_control.runtime.experiment import LOCKSTEP_START_NS, Experiment, ExperimentSpec, unavailable_reason
+from smc_control.runtime.experiment import Experiment
+from smc_control.runtime.spec import LOCKSTEP_START_NS, ExperimentSpec, unavailable_reason
 from smc_msgs_py import topics
 
 DURATION_S = 0.4

@@ -29,7 +29,8 @@ import pytest
 
 from smc_control import bags
 from smc_control.runtime import results
-from smc_control.runtime.experiment import Experiment, ExperimentSpec, unavailable_reason
+from smc_control.runtime.experiment import Experiment
+from smc_control.runtime.spec import ExperimentSpec, unavailable_reason
 from smc_msgs_py import topics
 from smc_msgs_py.conversions import read_preview, read_record
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS, PREVIEW_DIM_LABELS

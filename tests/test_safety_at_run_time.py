@@ -23,7 +23,8 @@ import pytest
 from smc_control import bags
 from smc_control.fault_plan import parse_fault
 from smc_control.runtime import results
-from smc_control.runtime.experiment import Experiment, ExperimentSpec, unavailable_reason
+from smc_control.runtime.experiment import Experiment
+from smc_control.runtime.spec import ExperimentSpec, unavailable_reason
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS
 
 _UNAVAILABLE = unavailable_reason()

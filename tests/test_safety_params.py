@@ -17,8 +17,10 @@ import numpy as np
 import pytest
 
 from smc_control.runtime import results
-from smc_control.runtime.experiment import NODE_MODULES, Experiment, ExperimentSpec, _Monitor, unavailable_reason
+from smc_control.runtime.experiment import Experiment
+from smc_control.runtime.monitor import _Monitor
 from smc_control.runtime.processes import start_node, stop_processes
+from smc_control.runtime.spec import NODE_MODULES, ExperimentSpec, unavailable_reason
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS
 from smc_msgs_py.ros_params import MAX_REASON_CHARS
 

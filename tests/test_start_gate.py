@@ -58,7 +58,7 @@ def _nodes(mon: Any) -> list[str]:
 
 
 def test_a_gated_node_joins_the_graph_only_when_released(tmp_path: Path, fresh_domain_id: int) -> None:
-    from smc_control.runtime.experiment import _Monitor
+    from smc_control.runtime.monitor import _Monitor
 
     mon = _Monitor(fresh_domain_id)
     gated = start_node("plant", PLANT_MODULE, run_dir=tmp_path / "gated", domain_id=fresh_domain_id, gated=True)
@@ -101,7 +101,10 @@ def test_the_watch_refuses_a_namespace_a_hand_started_node_is_in(tmp_path: Path,
     experiment into /occ is refused naming that plant only (the experiment's own gated processes never joined the
     graph, or the watch would name /occ/controller, /occ/reference, /occ/recorder too), before any bag is made,
     and the gated processes are gone with empty logs."""
-    from smc_control.runtime.experiment import Experiment, ExperimentSpec, OccupiedError, _Monitor
+    from smc_control.runtime.errors import OccupiedError
+    from smc_control.runtime.experiment import Experiment
+    from smc_control.runtime.monitor import _Monitor
+    from smc_control.runtime.spec import ExperimentSpec
 
     hand = start_node("plant", PLANT_MODULE, run_dir=tmp_path / "by_hand", domain_id=fresh_domain_id,
                       extra_args=["-r", "__ns:=/occ"])

@@ -24,8 +24,8 @@ import pytest
 
 from smc_control import bags
 from smc_control.commands.bag import repair_bag
-from smc_control.runtime.experiment import unavailable_reason
 from smc_control.runtime.processes import child_pids, clean_dead_dds_segments, is_running
+from smc_control.runtime.spec import unavailable_reason
 from smc_msgs_py import topics
 
 _UNAVAILABLE = unavailable_reason()

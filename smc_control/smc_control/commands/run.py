@@ -187,7 +187,7 @@ def _domain(arg: int | None) -> int | None:
 
 
 def run_experiment(spec: Any, *, out: Any = sys.stdout) -> int:
-    """Run ``spec`` (an :class:`~smc_control.runtime.experiment.ExperimentSpec`); prints progress and results.
+    """Run ``spec`` (an :class:`~smc_control.runtime.spec.ExperimentSpec`); prints progress and results.
 
     Returns the exit code (0 whole bag, 1 failure, 128 + N stopped by signal N). ParameterError propagates (the
     caller turns it into 2); it is raised before any node starts.
@@ -207,7 +207,9 @@ def _say(out: Any, text: str) -> None:
 
 
 def _run_supervised(spec: Any, out: Any, supervisor: _Supervisor) -> int:
-    from smc_control.runtime.experiment import Experiment, ExperimentError, check_output_paths
+    from smc_control.runtime.errors import ExperimentError
+    from smc_control.runtime.experiment import Experiment
+    from smc_control.runtime.spec import check_output_paths
     from smc_control.scenario import make_trajectory
     from smc_msgs_py.schema import fields_of
     from smc_plant_sim.registry import plant_class, trajectory_class
@@ -388,7 +390,7 @@ def _has_rt_limit() -> bool:
 
 def _run(argv: Sequence[str] | None, demo: bool) -> int:
     from smc_control.fault_plan import parse_faults
-    from smc_control.runtime.experiment import ExperimentSpec, parse_overrides
+    from smc_control.runtime.spec import ExperimentSpec, parse_overrides
 
     apply_defaults()
     prog = "smc demo" if demo else "smc run"
@@ -427,7 +429,7 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
         if args.params_file is not None:
             from dataclasses import replace
 
-            from smc_control.runtime.experiment import read_user_params_file
+            from smc_control.runtime.spec import read_user_params_file
 
             spec = replace(spec, params_file=args.params_file)
             from_file, warnings = read_user_params_file(spec, args.params_file)

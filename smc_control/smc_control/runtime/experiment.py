@@ -10,18 +10,16 @@
         exp.set_parameters("controller", {"law": "quasi_continuous"})   # at any time
     # leaving the block stops the nodes (recorder last, so it closes the bag with everything in it)
 
-Parameters: each node gets a parameters file (``<run>/params.yaml``) with the experiment's choices and the
-user's ``NODE.NAME=VALUE`` overrides, every one checked beforehand against the node's own schema
-(:func:`validate_overrides`: an unknown node, name or a bad value raises ParameterError listing what is
-accepted, before any process starts).
+Parameters: :func:`~smc_control.runtime.spec.validate_overrides` checks every choice before any process starts;
+each node then reads ``<run>/params.yaml`` (:mod:`smc_control.runtime.spec`).
 
-Start: with the bench's :class:`BenchLock` held, the node processes start at once and import what they need
-(rclpy, the core, the compiled kernels), each then waiting at its start gate before ``rclpy.init``
-(:func:`smc_msgs_py.node_util.wait_for_go`); meanwhile the monitor watches the graph for ``discovery_wait_s`` for
-another experiment's nodes in the namespace. Only then are the gates opened, so the watch sees no node of this run,
-and the imports cost no time after it. If the watch finds an occupant, the gates are closed instead: the processes
-end (exit 0) having never joined the graph, and :class:`OccupiedError` is raised as if nothing had started. A
-node restarted by a fault starts without a gate.
+Start: with the bench's :class:`~smc_control.runtime.lock.BenchLock` held, the node processes start at once and
+import what they need (rclpy, the core, the compiled kernels), each then waiting at its start gate before
+``rclpy.init`` (:func:`smc_msgs_py.node_util.wait_for_go`); meanwhile the monitor watches the graph for
+``discovery_wait_s`` for another experiment's nodes in the namespace. Only then are the gates opened, so the watch
+sees no node of this run, and the imports cost no time after it. If the watch finds an occupant, the gates are
+closed instead: the processes end (exit 0) having never joined the graph, and :class:`OccupiedError` is raised as
+if nothing had started. A node restarted by a fault starts without a gate.
 
 Origin: the reference node is started with ``auto_start`` off. The monitor waits until the graph shows every
 node's publishers and subscriptions and the recorder subscribed to every experiment topic (so the bag misses
@@ -30,12 +28,10 @@ stamp shared by parameter) and learns the origin back from the first preview. Th
 pre-roll at t_s < 0, the reference held at r(0).
 
 Lockstep (``ExperimentSpec.lockstep``, ``smc run --lockstep``; docs/timing.md): every node gets ``lockstep``
-(the plant also ``lockstep_steps``: pre-roll + duration + ``LOCKSTEP_TAIL_S``), the monitor keeps the bench's sim
-time from its plant's /clock, the origin is ``LOCKSTEP_START_NS + start_delay_s`` (the same in every run), and
-:meth:`Experiment.finish` waits until the plant has made its steps and holds, so the bag does not depend on when the
-nodes are stopped. One experiment per record: a publisher other than the bench's plant on its /joint_states or
-/clock stops the run (:meth:`Experiment._check_lockstep`, docs/safety.md), and sim time standing still for
-``LOCKSTEP_STALL_S`` ends it.
+(the plant also ``lockstep_steps``), the monitor keeps the bench's sim time from its plant's /clock, the origin is
+``LOCKSTEP_START_NS + start_delay_s`` (the same in every run), and :meth:`Experiment.finish` waits until the plant
+has made its steps and holds, so the bag does not depend on when the nodes are stopped. A foreign publisher or sim
+time standing still stops the run (:mod:`smc_control.runtime.lockstep`).
 
 Faults (``ExperimentSpec.faults``, ``smc run --fault``; :mod:`smc_control.fault_plan`): :meth:`wait_until`
 injects each planned fault at its experiment time (kill, stop for D s, restart), and the monitor publishes what
@@ -47,28 +43,26 @@ Supervision: every node dies with the process that runs this class (``PR_SET_PDE
 :func:`~smc_control.runtime.processes.start_node`): the loop's nodes get SIGKILL (that also ends a node stopped by
 a fault), the recorder SIGTERM (it closes the bag).
 
-The monitor is a small rclpy node in its own context (no global ``rclpy.init``), spun by an EventsExecutor with
-``spin_once`` timeouts; it also carries the parameter-service clients.
+The monitor (:mod:`smc_control.runtime.monitor`) is the experiment's own rclpy node: it watches the graph, learns
+the origin, publishes what the run did and sets parameters.
 """
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
 import math
 import os
 import signal
-import tempfile
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from smc_control import fault_plan as fault_mod
 from smc_control.fault_plan import FaultSpec
-from smc_control.laws import LAWS
-from smc_control.recorder_schema import recorder_parameter_specs
+from smc_control.runtime import lockstep
+from smc_control.runtime.errors import ExperimentError, OccupiedError
+from smc_control.runtime.lock import BenchLock
+from smc_control.runtime.monitor import _Monitor, clock_topic
 from smc_control.runtime.processes import (
     NodeProcess,
     clean_dead_dds_segments,
@@ -76,36 +70,20 @@ from smc_control.runtime.processes import (
     stop_processes,
     write_params_file,
 )
+from smc_control.runtime.spec import (
+    LOCKSTEP_START_NS,
+    NODE_MODULES,
+    ExperimentSpec,
+    check_output_paths,
+    lockstep_period_ns,
+    lockstep_steps,
+    validate_overrides,
+)
 from smc_msgs_py import topics
-from smc_msgs_py.environment import DEFAULT_TRANSPORT, TRANSPORT_ENV, transport_applied
-from smc_msgs_py.errors import RefusedError, SmcError
-from smc_msgs_py.schema import FieldSpec, ParameterError
-from smc_plant_sim.registry import PLANTS, TRAJECTORIES
+from smc_msgs_py.environment import DEFAULT_TRANSPORT, TRANSPORT_ENV
+from smc_msgs_py.schema import ParameterError
 
-__all__ = [
-    "LOCKSTEP_START_NS",
-    "LOCKSTEP_TAIL_S",
-    "NODE_MODULES",
-    "Experiment",
-    "ExperimentError",
-    "ExperimentSpec",
-    "ForeignSourceError",
-    "OccupiedError",
-    "check_output_paths",
-    "lockstep_period_ns",
-    "lockstep_steps",
-    "node_parameter_specs",
-    "parse_overrides",
-    "validate_overrides",
-]
-
-NODE_MODULES: dict[str, str] = {
-    topics.RECORDER_NODE: "smc_control.nodes.recorder_node",
-    topics.PLANT_NODE: "smc_plant_sim.nodes.plant_node",
-    topics.CONTROLLER_NODE: "smc_control.nodes.controller_node",
-    topics.REFERENCE_NODE: "smc_plant_sim.nodes.reference_node",
-}
-"""Start order: the recorder first (it must be subscribed before the origin), the reference last."""
+__all__ = ["COMPOSED_MODULE", "COMPOSED_PROCESS", "Experiment"]
 
 COMPOSED_PROCESS = "bench"
 COMPOSED_MODULE = "smc_control.nodes.bench_node"
@@ -115,609 +93,6 @@ STOP_ORDER: tuple[tuple[str, ...], ...] = (
     (topics.REFERENCE_NODE, topics.CONTROLLER_NODE, topics.PLANT_NODE),
     (topics.RECORDER_NODE,),
 )
-
-
-LOCKSTEP_START_NS = 1_000_000_000
-"""Sim time of the plant's first sample in lockstep (:data:`smc_plant_sim.nodes.plant_node.LOCKSTEP_START_NS`,
-repeated here so that this module does not import rclpy at import time)."""
-
-LOCKSTEP_TAIL_S = 0.1
-"""Lockstep: sim time the plant runs past the experiment's duration before it holds (s)."""
-
-
-MONITOR_PREFIX = "smc_run_monitor_"
-
-LOCKSTEP_STALL_S = 35.0
-"""Lockstep: wall time (s) the bench's sim time may stand still after the origin before the run ends with exit 1
-(longer than any wait of the plant: 30 s for the first answer, 2 s for the later ones)."""
-
-FOREIGN_NAME_WAIT_S = 2.0
-"""Lockstep: how long the monitor waits for the graph to name the publisher of a /clock value the bench's plant
-cannot have sent (discovery shows a new endpoint about when its first sample arrives)."""
-
-FOREIGN_PUBLISHER = "foreign_publisher"
-"""``action`` of the ``/smc_run/faults`` record that marks a lockstep bag holding another source's samples."""
-
-
-class ExperimentError(SmcError, RuntimeError):
-    """The experiment could not run (a node died, the origin never came, ...)."""
-
-
-class ForeignSourceError(ExperimentError):
-    """Lockstep: a publisher other than the bench's plant on its ``/joint_states`` or ``/clock``."""
-
-
-class OccupiedError(RefusedError):
-    """Another experiment's nodes are in the namespace on the domain: nothing was started (``smc run`` exit 2)."""
-
-
-class BenchLock:
-    """An exclusive lock on (domain, namespace) held by one ``smc run`` of this machine for its whole life.
-
-    Two runs into one namespace on one domain on this machine are refused at once, whatever DDS discovery has
-    shown yet (on a loaded machine it can take seconds to show a running bench's nodes). The lock is a
-    ``flock`` on a file in the temporary folder, so the kernel releases it when the holder exits or is killed;
-    the file says who holds it. Nodes started by other means (``ros2 run``, another machine on the subnet) are
-    found by the graph check of :meth:`_Monitor.occupant`.
-    """
-
-    FOLDER = Path(tempfile.gettempdir()) / "smc_run_locks"
-
-    def __init__(self, domain_id: int, namespace: str) -> None:
-        self.FOLDER.mkdir(mode=0o1777, exist_ok=True)
-        tag = namespace.strip("/").replace("/", ".") or "root"
-        self.path = self.FOLDER / f"domain{domain_id}.{tag}.lock"
-        self._fd: int | None = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
-        try:
-            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            holder = ""
-            with contextlib.suppress(OSError):
-                holder = os.pread(self._fd, 200, 0).decode(errors="replace").strip()
-            self.release()
-            raise BlockingIOError(holder or "an smc run of this machine") from None
-        os.ftruncate(self._fd, 0)
-        os.pwrite(self._fd, f"smc run pid {os.getpid()}".encode(), 0)
-
-    def release(self) -> None:
-        if self._fd is not None:
-            os.close(self._fd)  # closing the descriptor releases the flock
-            self._fd = None
-
-
-@dataclass
-class ExperimentSpec:
-    """What to run. ``params`` holds user overrides ``{node: {name: text or value}}``."""
-
-    plant: str = "egr"
-    law: str = "super_twisting"
-    surface: str = "s2"
-    trajectory: str = "egr_benchmark"
-    duration_s: float | None = None
-    bag: Path = Path("bag")
-    run_dir: Path | None = None
-    params: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
-    domain_id: int | None = None
-    start_delay_s: float = 1.0
-    origin_timeout_s: float = 90.0  # start-up of four Python processes: seconds when quiet, 30 s seen under load
-    record: bool = True
-    lockstep: bool = False
-    """Deterministic sim-time mode (docs/timing.md): the plant publishes /clock and waits for each answer."""
-    namespace: str = "/"
-    """ROS namespace of every node of the bench (``-r __ns:=NS``); benches in other namespaces of the same domain
-    do not mix with this one (docs/runtime.md)."""
-    params_file: Path | None = None
-    """A user's ROS parameters file (``smc run --params-file``): checked by :func:`read_user_params_file` (its
-    values are in ``params``, under the ``--param`` entries) and passed to every node before the experiment's own
-    file (whose values win: a ``--param`` entry, the recorder's bag)."""
-    discovery_wait_s: float = 3.0
-    """How long the monitor watches the graph for another experiment's nodes in ``namespace`` before starting
-    (one period of Fast DDS's participant announcements)."""
-    faults: tuple[FaultSpec, ...] = ()
-    """Faults to inject (:mod:`smc_control.fault_plan`), at experiment times."""
-    dds_transport: str | None = None
-    """``SMC_DDS_TRANSPORT`` of the nodes and the monitor (:mod:`smc_msgs_py.environment`); None: ``udp`` when the
-    experiment injects faults (a killed process stalls Fast DDS shared-memory writers, docs/safety.md), even if
-    the environment says ``shm``; else the environment's (``udp`` unless set)."""
-    gated_start: bool = True
-    """The node processes start with the graph watch and wait at their start gate (the module docstring); False:
-    they start after the watch (the order before; ``bench/run_startup.py`` compares the two)."""
-    composed: bool = False
-    """Every node in one process on one executor (:mod:`smc_control.nodes.bench_node`), as a component container
-    holds them; else one process per node (needed to kill, stop or restart one node)."""
-
-    def resolved_run_dir(self) -> Path:
-        """Where logs and params.yaml go: ``run_dir``, or ``<bag>_run`` next to the bag."""
-        return self.run_dir if self.run_dir is not None else self.bag.with_name(self.bag.name + "_run")
-
-
-def node_parameter_specs(spec: ExperimentSpec) -> dict[str, dict[str, FieldSpec]]:
-    """Every parameter each node of the experiment declares, by node and name."""
-    from smc_control.controller_schema import controller_parameter_specs
-    from smc_plant_sim.plant_schema import plant_parameter_specs
-    from smc_plant_sim.reference_schema import reference_parameter_specs
-
-    plant_overrides = spec.params.get(topics.PLANT_NODE, {})
-    param_set = str(plant_overrides.get("param_set", ""))
-    return {
-        topics.PLANT_NODE: plant_parameter_specs(spec.plant, param_set)[0],
-        topics.CONTROLLER_NODE: controller_parameter_specs(spec.plant, spec.surface)[0],
-        topics.REFERENCE_NODE: reference_parameter_specs(spec.trajectory)[0],
-    }
-
-
-def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, str]]:
-    """``["controller.super_twisting.k1=150", ...]`` -> ``{"controller": {"super_twisting.k1": "150"}}``."""
-    out: dict[str, dict[str, str]] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        node, dot, name = key.strip().partition(".")
-        if not sep or not dot or not node or not name:
-            raise ParameterError(f"--param {item!r}: expected NODE.NAME=VALUE (e.g. controller.lambda_per_s=50)")
-        out.setdefault(node, {})[name] = value.strip()
-    return out
-
-
-RCLPY_PARAMETERS = ("use_sim_time", "start_type_description_service")
-"""Parameters rclpy declares on every node itself."""
-
-RECORDER_PARAMETERS = ("bag_path", "topics", "discovery_period_s", "queue_depth", "storage", "flush_period_s",
-                       "max_bag_bytes", "max_message_bytes")
-
-
-def read_user_params_file(spec: ExperimentSpec, path: Path) -> tuple[dict[str, dict[str, Any]], list[str]]:
-    """A user's parameters file checked against the experiment's nodes, as the nodes will read it.
-
-    Returns (the values for the plant, controller and reference, to be checked with the experiment's other
-    choices by :func:`validate_overrides`; warnings naming the keys a node does not declare, which the nodes
-    ignore, as ROS does). ParameterError (one line) for a missing or unreadable file, broken YAML, a file that is
-    no parameters file, and a node section that names no node of the experiment (a misspelt ``/plnt:``)."""
-    from smc_msgs_py.params_file import read_params_file
-
-    pf = read_params_file(path)
-    ns = topics.check_namespace(spec.namespace)
-    fqns = {name: topics.node_fqn(name, ns) for name in NODE_MODULES}
-    unmatched = pf.unmatched_sections(fqns.values())
-    if unmatched:
-        raise ParameterError(f"parameters file {path}: section(s) {', '.join(unmatched)} name no node of the "
-                             f"experiment ({', '.join(sorted(fqns.values()))})")
-    specs = node_parameter_specs(spec)
-    values: dict[str, dict[str, Any]] = {}
-    warnings = []
-    for name, fqn in fqns.items():
-        given = pf.for_node(fqn)
-        known = set(specs.get(name, RECORDER_PARAMETERS)) | set(RCLPY_PARAMETERS)
-        unknown = sorted(k for k in given if k not in known and not k.startswith("qos_overrides."))
-        if unknown:
-            warnings.append(f"parameters file {path}: {fqn} ignores {', '.join(unknown)} (not parameters of "
-                            "this node)")
-        if name in specs:
-            values[name] = {k: v for k, v in given.items() if k in specs[name]}
-            for k, v in values[name].items():  # ROS does not convert: an integer for a double refuses start-up
-                if specs[name][k].kind is float and isinstance(v, int) and not isinstance(v, bool):
-                    raise ParameterError(f"parameters file {path}: {fqn}.{k} = {v} is an integer; the node declares "
-                                         f"a double (write {v}.0)")
-    return values, warnings
-
-
-def _check_choice(kind: str, name: str, table: Mapping[str, str]) -> None:
-    """The name is registered and its class imports (ParameterError listing the accepted names otherwise)."""
-    from smc_plant_sim.registry import load
-
-    if name not in table:
-        raise ParameterError(f"unknown {kind} {name!r}; accepted: {', '.join(table)}")
-    try:
-        load(dict(table), kind, name)
-    except (ImportError, AttributeError) as err:
-        raise ParameterError(f"{kind} {name!r} is not available in this build ({err})") from None
-
-
-def validate_overrides(spec: ExperimentSpec) -> dict[str, dict[str, Any]]:
-    """The typed parameters of every node, the experiment's choices and the user's overrides together.
-
-    Raises :class:`ParameterError` for an unknown plant, law, trajectory, node or parameter name, a value of the
-    wrong type or out of range, and for combinations the nodes would refuse (a law that cannot run on the
-    surface, say): the core objects are built once here, as the nodes will build them. Start-up values may set
-    read-only parameters (that is what read-only after start means). The controller's nominal model follows the
-    plant's ``param_set`` unless ``controller.param_set`` is given.
-    """
-    from smc_control.controller_schema import available_laws, build_law
-    from smc_control.scenario import make_plant, make_trajectory
-    from smc_msgs_py.param_specs import check_value, parse_text
-
-    _check_choice("plant", spec.plant, PLANTS)
-    _check_choice("law", spec.law, LAWS)
-    _check_choice("trajectory", spec.trajectory, TRAJECTORIES)
-    specs = node_parameter_specs(spec)
-    if topics.RECORDER_NODE in spec.params:  # only when given: a run without them describes itself as before
-        specs[topics.RECORDER_NODE] = recorder_parameter_specs()
-    law_choices = specs[topics.CONTROLLER_NODE]["law"].choices or ()
-    if spec.law not in law_choices:
-        raise ParameterError(f"law {spec.law!r} is not available in this build; accepted: {', '.join(law_choices)}")
-    typed: dict[str, dict[str, Any]] = {
-        topics.PLANT_NODE: {"plant": spec.plant},
-        topics.CONTROLLER_NODE: {"plant": spec.plant, "law": spec.law, "surface": spec.surface},
-        topics.REFERENCE_NODE: {"plant": spec.plant, "trajectory": spec.trajectory, "auto_start": False,
-                                "start_delay_s": float(spec.start_delay_s)},
-    }
-    if topics.RECORDER_NODE in spec.params:
-        typed[topics.RECORDER_NODE] = {}
-    if spec.lockstep:
-        if spec.faults:
-            raise ParameterError("--fault needs a real-time run (not --lockstep): a lockstep plant waits for every "
-                                 "answer, so a dead controller stops time instead of tripping the watchdog")
-        for node_values in typed.values():
-            node_values["lockstep"] = True
-    for node, values in spec.params.items():
-        if node not in specs:
-            raise ParameterError(f"--param: unknown node {node!r}; accepted: {', '.join(specs)}")
-        for name, value in values.items():
-            fs = specs[node].get(name)
-            if fs is None:
-                raise ParameterError(
-                    f"--param {node}.{name}: {node} has no parameter {name!r}; "
-                    f"accepted: {', '.join(sorted(specs[node]))}"
-                )
-            where = f"{node}.{name}"
-            typed[node][name] = (parse_text(fs, value, where) if isinstance(value, str)
-                                 else check_value(fs, value, where))
-    plant_set = typed[topics.PLANT_NODE].get("param_set", "")
-    if plant_set:
-        typed[topics.CONTROLLER_NODE].setdefault("param_set", plant_set)
-    for node, values in typed.items():
-        for name, value in values.items():
-            check_value(specs[node][name], value, f"{node}.{name}")
-    # combinations: build the core objects the nodes will build
-    plant_vals = typed[topics.PLANT_NODE]
-    plant_fields = {k: v for k, v in plant_vals.items() if k in _plant_fields(spec.plant)}
-    if plant_vals.get("param_set"):
-        plant_fields["param_set"] = plant_vals["param_set"]
-    plant = make_plant(spec.plant, plant_fields)
-    ctrl = {name: s.default for name, s in specs[topics.CONTROLLER_NODE].items()}
-    ctrl.update(typed[topics.CONTROLLER_NODE])
-    model_set = str(ctrl.get("param_set", ""))
-    model_plant = make_plant(spec.plant, {"param_set": model_set} if model_set else {})
-    build_law(ctrl, model_plant, available_laws(), float(ctrl["period_s"]))
-    ref = typed[topics.REFERENCE_NODE]
-    traj_fields = {k: v for k, v in ref.items() if k in _trajectory_fields(spec.trajectory)}
-    make_trajectory(spec.trajectory, traj_fields, n_joints=len(plant.controlled_joints))
-    return typed
-
-
-def check_output_paths(spec: ExperimentSpec) -> None:
-    """ParameterError (one line) unless the bag folder is new and its parent and the run folder are writable.
-
-    Checked by writing and removing a probe file (as root, permission bits say little; a read-only or full file
-    system only shows on a write). Creates the parent and run folders.
-    """
-    import tempfile
-
-    folders = [spec.resolved_run_dir()]
-    if spec.record:
-        if spec.bag.exists() or spec.bag.is_symlink():
-            raise ParameterError(f"--bag {spec.bag}: exists already; rosbag2 bags are never overwritten")
-        folders.insert(0, spec.bag.parent)
-    for folder in folders:
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            fd, probe = tempfile.mkstemp(dir=folder, prefix=".smc_probe_")
-            try:
-                os.write(fd, b"probe")
-            finally:
-                os.close(fd)
-                os.unlink(probe)
-        except OSError as err:
-            blocker = next((p for p in (folder, *folder.parents) if p.exists() and not p.is_dir()), None)
-            why = f"{blocker} is a file, not a folder" if blocker is not None else (err.strerror or str(err))
-            raise ParameterError(f"cannot write in {folder}: {why}") from None
-
-
-def unavailable_reason(spec: ExperimentSpec | None = None) -> str:
-    """Why the experiment ``spec`` (default: the EGR benchmark) cannot run here, '' if it can: what
-    :func:`validate_overrides` refuses, or an import that fails (a build without a node's package)."""
-    try:
-        validate_overrides(spec if spec is not None else ExperimentSpec())
-    except (ParameterError, ImportError) as err:
-        return str(err)
-    return ""
-
-
-def lockstep_period_ns(params: Mapping[str, Mapping[str, Any]]) -> int:
-    """The plant's period (ns) from the typed node parameters (its ``rate_hz``, default 1 kHz)."""
-    return round(1.0e9 / float(params.get(topics.PLANT_NODE, {}).get("rate_hz", 1000.0)))
-
-
-def lockstep_steps(spec: ExperimentSpec, params: Mapping[str, Mapping[str, Any]]) -> int:
-    """Periods the plant makes in lockstep: the pre-roll (``start_delay_s``), the duration (default: the
-    trajectory's) and ``LOCKSTEP_TAIL_S``, so that ``smc run``'s last wait (duration + its tail) is inside."""
-    duration = spec.duration_s
-    if duration is None:
-        from smc_control.scenario import make_trajectory
-        from smc_plant_sim.registry import plant_class
-
-        ref = params.get(topics.REFERENCE_NODE, {})
-        fields = {k: v for k, v in ref.items() if k in _trajectory_fields(spec.trajectory)}
-        duration = make_trajectory(spec.trajectory, fields,
-                                   n_joints=len(plant_class(spec.plant).controlled_joints)).duration_s
-    total_s = float(spec.start_delay_s) + float(duration) + LOCKSTEP_TAIL_S
-    return math.ceil(total_s * 1.0e9 / lockstep_period_ns(params))
-
-
-def _plant_fields(plant: str) -> set[str]:
-    from smc_msgs_py.schema import fields_of
-    from smc_plant_sim.registry import plant_class
-
-    return {f.name for f in fields_of(plant_class(plant).params_type)}
-
-
-def _trajectory_fields(trajectory: str) -> set[str]:
-    from smc_msgs_py.schema import fields_of
-    from smc_plant_sim.registry import trajectory_class
-
-    return {f.name for f in fields_of(trajectory_class(trajectory).params_type)}
-
-
-UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
-"""What the graph names a publisher whose node it has not learnt yet (rmw)."""
-
-
-def _describe_endpoint(info: Any) -> str:
-    """``/ns/node (gid 01.0f....)`` of a graph endpoint."""
-    gid = ".".join(f"{b:02x}" for b in bytes(info.endpoint_gid))
-    return f"{topics.node_fqn(info.node_name, info.node_namespace)} (gid {gid})"
-
-
-def clock_topic(namespace: str) -> str:
-    """The lockstep clock of a bench: ``/clock`` in the root namespace, ``/NS/clock`` in a namespace (every node of
-    the bench gets ``-r /clock:=/NS/clock``, so lockstep benches side by side on one domain keep their own time)."""
-    return topics.in_namespace("/clock", namespace)
-
-
-class _Monitor:
-    """The experiment's own rclpy node: learns the origin, watches diagnostics, sets parameters."""
-
-    def __init__(self, domain_id: int | None, sim_time: bool = False, namespace: str = "/",
-                 description: str = "", transport: str | None = None) -> None:
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.experimental import EventsExecutor
-        from rclpy.node import Node
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-        from rclpy.signals import SignalHandlerOptions
-        from std_msgs.msg import Float64MultiArray, String
-
-        from smc_msgs_py import qos
-
-        self.namespace = topics.check_namespace(namespace)
-        self.context = Context()
-        with transport_applied(transport):
-            rclpy.init(context=self.context, domain_id=domain_id, signal_handler_options=SignalHandlerOptions.NO)
-        from rclpy.parameter import Parameter
-
-        # lockstep: the monitor's time is the bench's /clock as its plant publishes it (:meth:`_on_clock`), not a
-        # TimeSource: a foreign /clock would move that one (or, negative, raise in its callback)
-        self.sim_time = sim_time
-        overrides: list[Parameter] = []
-        # in the bench's namespace, named by its start time: two `smc run` started at once see each other
-        self.node = Node(f"{MONITOR_PREFIX}{int(time.time() * 1e3) % 10**10:010d}_{os.getpid()}", context=self.context,
-                         namespace=self.namespace,
-                         cli_args=["--ros-args", "-r", f"/clock:={clock_topic(self.namespace)}"],
-                         parameter_overrides=overrides,
-                         start_parameter_services=False, enable_rosout=False)
-        self.executor = EventsExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.origin_ns: int | None = None
-        self.previews_seen = 0
-        self.last_diag: dict[str, Any] | None = None
-        self.diag_events: list[dict[str, Any]] = []
-        self._clients: dict[str, Any] = {}
-        self.node.create_subscription(Float64MultiArray, self.topic(topics.REFERENCE), self._on_reference,
-                                      qos.REFERENCE_READ)
-        self.node.create_subscription(Float64MultiArray, self.topic(topics.PLANT_DIAGNOSTICS), self._on_diag,
-                                      qos.RECORD)
-        # what the run did, kept for late subscribers (the recorder subscribes once it sees the publisher)
-        latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self._string = String
-        self._experiment_pub = self.node.create_publisher(String, self.topic(fault_mod.EXPERIMENT_TOPIC), latched)
-        self._fault_pub = self.node.create_publisher(String, self.topic(fault_mod.FAULTS_TOPIC), latched)
-        if description:
-            self._experiment_pub.publish(String(data=description))
-        # lockstep: the bench's time as its plant publishes it (every value seen), and who publishes its samples
-        self.clock_topic = clock_topic(self.namespace)
-        self.clock_end_ns: int | None = None
-        """Lockstep: the last sim time the bench's plant publishes (set by the experiment)."""
-        self.clock_max_ns = 0
-        self.clock_advanced_at = time.monotonic()
-        self.clock_evidence = ""
-        """Lockstep: the first /clock value the bench's plant cannot have sent ('' none yet)."""
-        self.clock_evidence_at = 0.0
-        self._pub_counts: dict[str, int] = {}
-        self._foreign: dict[str, list[str]] = {}
-        if sim_time:
-            from rosgraph_msgs.msg import Clock
-
-            self.node.create_subscription(Clock, self.clock_topic, self._on_clock,
-                                          QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
-
-    def topic(self, name: str) -> str:
-        """A root-namespace topic name as it resolves in the bench's namespace."""
-        return topics.in_namespace(name, self.namespace)
-
-    def fqn(self, node: str) -> str:
-        return topics.node_fqn(node, self.namespace)
-
-    def nodes_in_namespace(self) -> list[str]:
-        """Fully qualified names of the nodes the graph shows in the bench's namespace (this monitor excepted)."""
-        own = self.node.get_name()
-        ns = self.namespace
-        return sorted(topics.node_fqn(name, node_ns) for name, node_ns in self.node.get_node_names_and_namespaces()
-                      if node_ns == ns and name != own)
-
-    def occupant(self, wait_s: float) -> list[str]:
-        """The experiment nodes (plant, controller, reference, recorder) already in the bench's namespace, after
-        watching the graph for ``wait_s`` (DDS discovery of the nodes already running)."""
-        names = {self.fqn(n) for n in NODE_MODULES}
-        deadline = time.monotonic() + wait_s
-
-        def found() -> list[str]:
-            # another experiment's nodes (an `smc run` of this machine that has not started its nodes yet holds the
-            # bench's BenchLock; its monitor is no sign: a killed one shows in the graph until its lease ends)
-            return [n for n in self.nodes_in_namespace() if n in names]
-
-        while not found() and time.monotonic() < deadline:
-            self.spin(0.05)
-        if found():  # the rest of that experiment's nodes, to name them all (discovery shows them one by one)
-            settle = time.monotonic() + 3.0
-            while not names <= set(found()) and time.monotonic() < settle:
-                self.spin(0.05)
-        return found()
-
-    def publish_fault(self, record: Mapping[str, Any]) -> None:
-        self._fault_pub.publish(self._string(data=fault_mod.encode(dict(record))))
-
-    def _on_reference(self, msg: Any) -> None:
-        from smc_msgs_py.conversions import PreviewError, read_preview
-
-        self.previews_seen += 1
-        with contextlib.suppress(PreviewError):
-            self.origin_ns = read_preview(msg).origin_ns
-
-    def _on_diag(self, msg: Any) -> None:
-        from smc_msgs_py.conversions import read_record
-
-        rec = {k: (v.tolist() if v.size != 1 else float(v[0])) for k, v in read_record(msg).items()}
-        self.last_diag = rec
-        if rec.get("event", 0.0) != 0.0:
-            self.diag_events.append(rec)
-
-    def _on_clock(self, msg: Any) -> None:
-        """Lockstep: the bench's plant publishes its sim time from ``LOCKSTEP_START_NS`` to ``clock_end_ns``, never
-        going back; any other value is another publisher's (kept as evidence until the graph names it)."""
-        t = int(msg.clock.sec) * 1_000_000_000 + int(msg.clock.nanosec)
-        end = self.clock_end_ns
-        if t < LOCKSTEP_START_NS or (end is not None and t > end) or t < self.clock_max_ns:
-            if not self.clock_evidence:
-                self.clock_evidence = (f"a /clock of {t * 1e-9:.9g} s while the bench's time was "
-                                       f"{self.clock_max_ns * 1e-9:.9g} s (its plant publishes "
-                                       f"{LOCKSTEP_START_NS * 1e-9:g} s to "
-                                       f"{'the end' if end is None else f'{end * 1e-9:.9g} s'}, never going back)")
-                self.clock_evidence_at = time.monotonic()
-            return
-        if t > self.clock_max_ns:
-            self.clock_max_ns = t
-            self.clock_advanced_at = time.monotonic()
-
-    def foreign_publishers(self) -> list[str]:
-        """Lockstep: every publisher on the bench's ``/joint_states`` and ``/clock`` but its plant's one, as
-        ``NODE (gid G) on TOPIC``. The graph is asked to name them only when a topic's count of publishers
-        changed (counting is cheap; naming is not)."""
-        owner = (self.namespace, topics.PLANT_NODE)
-        out = []
-        for name in (self.topic(topics.JOINT_STATES), self.clock_topic):
-            n = self.node.count_publishers(name)
-            if self._pub_counts.get(name) != n:
-                infos = self.node.get_publishers_info_by_topic(name)
-                # a new endpoint's node is named a little after it shows (tens of ms): until then it is neither
-                # the plant's nor foreign, and the graph is asked again next time
-                known = [i for i in infos if i.node_name != UNKNOWN_NODE_NAME]
-                own = [i for i in known if (i.node_namespace, i.node_name) == owner]
-                others = [i for i in known if (i.node_namespace, i.node_name) != owner] + own[1:]
-                self._foreign[name] = [_describe_endpoint(i) for i in others]
-                self._pub_counts[name] = n if len(known) == len(infos) else -1
-            out += [f"{who} on {name}" for who in self._foreign.get(name, [])]
-        return out
-
-    def missing(self, record: bool) -> list[str]:
-        """What the graph still lacks before the experiment can start (empty when every node is up)."""
-        publishers = {
-            topics.JOINT_STATES: topics.PLANT_NODE,
-            topics.PLANT_DIAGNOSTICS: topics.PLANT_NODE,
-            topics.CONTROLLER_COMMANDS: topics.CONTROLLER_NODE,
-            topics.CONTROLLER_STATE: topics.CONTROLLER_NODE,
-            topics.REFERENCE: topics.REFERENCE_NODE,
-        }
-        subscribers: dict[str, list[str]] = {
-            topics.JOINT_STATES: [topics.CONTROLLER_NODE],
-            topics.REFERENCE: [topics.CONTROLLER_NODE],
-            topics.CONTROLLER_COMMANDS: [topics.PLANT_NODE],
-        }
-        if record:
-            for topic in (*topics.EXPERIMENT_TOPICS, *fault_mod.RUN_TOPICS):
-                subscribers.setdefault(topic, []).append(topics.RECORDER_NODE)
-        out = []
-        ns = self.namespace
-        for topic, node in publishers.items():
-            name = self.topic(topic)
-            have = {i.node_name for i in self.node.get_publishers_info_by_topic(name) if i.node_namespace == ns}
-            if node not in have:
-                out.append(f"{node} publishing {name}")
-        for topic, nodes in subscribers.items():
-            name = self.topic(topic)
-            have = {i.node_name for i in self.node.get_subscriptions_info_by_topic(name) if i.node_namespace == ns}
-            out += [f"{node} subscribed to {name}" for node in nodes if node not in have]
-        return out
-
-    def spin(self, seconds: float) -> None:
-        deadline = time.monotonic() + seconds
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0.0:
-                break
-            self.executor.spin_once(timeout_sec=min(left, 0.02))
-
-    def now_ns(self) -> int:
-        """ROS time (ns); in lockstep the bench's sim time (the newest /clock of its plant)."""
-        if self.sim_time:
-            return self.clock_max_ns
-        return int(self.node.get_clock().now().nanoseconds)
-
-    RESEND_S = 1.0
-    """A parameter request unanswered after this long is sent again (until the call's timeout): a service
-    server can show in the graph before its request reader has matched this client's writer, and a request sent
-    then is lost (more likely on a loaded machine). Setting or getting parameters again is harmless."""
-
-    def _call(self, srv_type: Any, node: str, service: str, request: Any, timeout_s: float) -> Any:
-        """The response of the node's ``~/service`` (SetParameters, GetParameters), or ExperimentError."""
-        key = f"{node}/{service}"
-        client = self._clients.get(key)
-        if client is None:
-            client = self._clients[key] = self.node.create_client(srv_type, f"{self.fqn(node)}/{service}")
-        deadline = time.monotonic() + timeout_s
-        while not client.service_is_ready():
-            if time.monotonic() > deadline:
-                raise ExperimentError(f"/{node}/{service} did not appear within {timeout_s:g} s")
-            self.executor.spin_once(timeout_sec=0.02)
-        while True:
-            future = client.call_async(request)
-            resend = min(deadline, time.monotonic() + self.RESEND_S)
-            while not future.done() and time.monotonic() < resend:
-                self.executor.spin_once(timeout_sec=0.02)
-            if future.done():
-                return future.result()
-            client.remove_pending_request(future)
-            if time.monotonic() >= deadline:
-                raise ExperimentError(f"/{node}/{service} did not answer within {timeout_s:g} s")
-
-    def set_parameters(self, node: str, values: Mapping[str, Any], timeout_s: float = 5.0) -> list[tuple[bool, str]]:
-        from rcl_interfaces.srv import SetParameters
-        from rclpy.parameter import Parameter
-
-        msgs = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
-        answer = self._call(SetParameters, node, "set_parameters", SetParameters.Request(parameters=msgs), timeout_s)
-        return [(bool(r.successful), str(r.reason)) for r in answer.results]
-
-    def get_parameters(self, node: str, names: Sequence[str], timeout_s: float = 5.0) -> dict[str, Any]:
-        from rcl_interfaces.srv import GetParameters
-        from rclpy.parameter import parameter_value_to_python
-
-        answer = self._call(GetParameters, node, "get_parameters", GetParameters.Request(names=list(names)), timeout_s)
-        return {n: parameter_value_to_python(v) for n, v in zip(names, answer.values, strict=True)}
-
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        self.context.try_shutdown()
 
 
 class Experiment:
@@ -920,47 +295,17 @@ class Experiment:
         return mon.origin_ns
 
     def _check_lockstep(self, started: bool) -> None:
-        """Lockstep: one experiment per record. :class:`ForeignSourceError` when a publisher other than the
-        bench's plant is on its ``/joint_states`` or ``/clock`` (the graph's count, or a /clock value the plant
-        cannot have sent): the bag is marked (a ``foreign_publisher`` record on ``/smc_run/faults``) and the run
-        stops. ``started`` (after the origin): ExperimentError when the sim time stood still for
-        ``LOCKSTEP_STALL_S``. A /clock value found before the graph shows its publisher is given
-        ``FOREIGN_NAME_WAIT_S`` to be named (a node that died of it is not named as the cause)."""
+        """Lockstep: one experiment per record (a foreign publisher marks the bag and stops the run with
+        ForeignSourceError), and after the origin (``started``) sim time that moves (:mod:`.lockstep`)."""
         if not self.spec.lockstep:
             return
         mon = self._mon()
-        found = mon.foreign_publishers()
-        if not found and mon.clock_evidence:  # the run fails: first a moment for the graph to name the publisher
-            while not found and time.monotonic() - mon.clock_evidence_at < FOREIGN_NAME_WAIT_S:
-                mon.spin(0.05)
-                found = mon.foreign_publishers()
-            found = found or [f"a publisher the graph did not show ({mon.clock_evidence}) on {mon.clock_topic}"]
+        found = lockstep.foreign_sources(mon)
         if found:
-            self._stop_foreign(found, mon.clock_max_ns)
-        stood_s = time.monotonic() - mon.clock_advanced_at
-        if started and stood_s > LOCKSTEP_STALL_S:
-            raise ExperimentError(f"lockstep: sim time stood still at {mon.clock_max_ns * 1e-9:.3f} s for "
-                                  f"{stood_s:.0f} s of wall time (the plant advanced no further; its log says "
-                                  f"why: {self.run_dir / 'logs'})")
-
-    def _stop_foreign(self, found: list[str], t_found_ns: int) -> None:
-        mon = self._mon()
-        self.foreign = "; ".join(found)
-        t_exp_s = ((t_found_ns - mon.origin_ns) * 1.0e-9 if mon.origin_ns is not None and t_found_ns
-                   else math.nan)
-        mon.publish_fault({"action": FOREIGN_PUBLISHER, "phase": "detected", "publishers": found,
-                           "t_exp_s": t_exp_s, "sim_ns": t_found_ns, "wall_ns": time.time_ns()})
-        # the recorder takes the mark (transient local) before the nodes stop, also when it was not subscribed yet
-        faults_topic = mon.topic(fault_mod.FAULTS_TOPIC)
-        deadline = time.monotonic() + 5.0
-        while self.spec.record and time.monotonic() < deadline and topics.RECORDER_NODE not in {
-                i.node_name for i in mon.node.get_subscriptions_info_by_topic(faults_topic)
-                if i.node_namespace == mon.namespace}:
-            mon.spin(0.05)
-        mon.spin(0.3)
-        when = "before the start" if mon.origin_ns is None else f"at t = {t_exp_s:.3f} s"
-        raise ForeignSourceError(f"lockstep: foreign publisher {self.foreign}: one experiment per record, so the "
-                                 f"run stopped {when} (the bag is marked on {mon.topic(fault_mod.FAULTS_TOPIC)})")
+            self.foreign = "; ".join(found)
+            lockstep.stop_for_foreign(mon, found, record=self.spec.record)
+        if started:
+            lockstep.check_stall(mon, self.run_dir / "logs")
 
     def _check_not_doubled(self, mon: _Monitor) -> None:
         """OccupiedError if an experiment node's name appears twice in the namespace: another experiment that
