@@ -19,10 +19,10 @@ Choices made here:
 - ``get`` prints the bare value (``true``, ``3``, ``0.25``, ``[1.0, 2.0]``, a string as is), so scripts can use it.
 - Finding the node is DDS discovery: a newcomer is usually found when one of the running participants next
   announces itself, which Fast DDS does every 3 s by default, so a call may take up to about 3 s to start
-  (docs/recording.md). The service is polled every 20 ms up to ``--timeout``. A reply can still be lost
-  while the server's side of the discovery catches up, so a request that changes nothing is sent again
-  until it is answered (every 0.25 s, 0.5 s, ...); a ``set`` goes out once, after an empty set (a no-op)
-  has had its answer.
+  (docs/recording.md). The services are polled every 20 ms up to ``--timeout``; a request that changes nothing
+  is sent again until it is answered, a ``set`` goes out once after an empty set has had its answer
+  (:mod:`smc_control.runtime.param_client`: a reply can be lost while the server's side of the discovery
+  catches up).
 - Exit codes (those of ``smc``): 0 done; 1 the node refused the new value (its reason is printed) or did not
   answer; 2 the command line was wrong, the node was not found within ``--timeout``, the parameter is not
   declared, or VALUE does not parse as the parameter's type.
@@ -34,21 +34,21 @@ import argparse
 import math
 import os
 import sys
-import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, ParameterValue
-from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters
 from rclpy.context import Context
 from rclpy.exceptions import InvalidServiceNameException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter_client import AsyncParameterClient
 from rclpy.signals import SignalHandlerOptions
 from rclpy.validate_full_topic_name import validate_full_topic_name
 
+from smc_control.runtime.param_client import ParameterClient
 from smc_msgs_py.environment import apply_defaults
 from smc_msgs_py.errors import SmcError
 
@@ -64,8 +64,6 @@ __all__ = [
 ]
 
 DEFAULT_TIMEOUT_S = 5.0
-RESEND_AFTER_S = 0.25
-"""A request that changes nothing and has no answer after this long is sent again (then after twice as long)."""
 
 TYPE_NAMES: dict[int, str] = {
     ParameterType.PARAMETER_NOT_SET: "not set",
@@ -244,7 +242,9 @@ def node_path(name: str) -> str:
 
 
 class ParamClient:
-    """A short-lived node in its own context calling one node's parameter services."""
+    """A short-lived node in its own context calling one node's parameter services (rclpy's
+    ``AsyncParameterClient`` through :class:`~smc_control.runtime.param_client.ParameterClient`); a failure is a
+    :class:`ParamServiceError` with its exit code."""
 
     def __init__(self, target: str, timeout_s: float) -> None:
         self.target = node_path(target)
@@ -256,7 +256,8 @@ class ParamClient:
         )
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self._clients: dict[str, Any] = {}
+        self.client = ParameterClient(AsyncParameterClient(self.node, self.target), self.executor)
+        self._ready = False
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=1.0)
@@ -269,20 +270,9 @@ class ParamClient:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _wait_ready(self, client: Any) -> bool:
-        """Poll every 20 ms (rclpy's ``wait_for_service`` sleeps in steps of 0.25 s)."""
-        deadline = time.monotonic() + self.timeout_s
-        while not client.service_is_ready():
-            if time.monotonic() >= deadline:
-                return False
-            time.sleep(0.02)
-        return True
-
-    def _call(self, srv_type: Any, service: str, request: Any) -> Any:
-        client = self._clients.get(service)
-        if client is None:
-            client = self._clients[service] = self.node.create_client(srv_type, f"{self.target}/{service}")
-        if not self._wait_ready(client):
+    def _answer(self, service: str, call: Callable[[float], Any]) -> Any:
+        """``call(timeout_s)``'s answer; exit 2 if the node's services did not appear, 1 if it did not answer."""
+        if not self._ready and not self.client.ready(self.timeout_s):
             nodes = sorted(
                 (ns.rstrip("/") + "/" + n) for n, ns in self.node.get_node_names_and_namespaces()
                 if n != self.node.get_name()
@@ -292,40 +282,18 @@ class ParamClient:
                 f"nodes seen: {', '.join(nodes) or 'none'}",
                 2,
             )
-        # "Ready" means this client's request writer matched the server; the server's reply writer may
-        # not have matched this client's reply reader yet, and a reply sent then is lost. So the reply
-        # path is proven first with a request that changes nothing, sent again until one is answered:
-        # the request itself for the read-only services, an empty SetParameters (rclpy sets nothing
-        # and publishes no event for it) before a set, which is then sent exactly once.
-        deadline = time.monotonic() + self.timeout_s
-        probe = srv_type.Request() if srv_type is SetParameters else request
-        wait = RESEND_AFTER_S
-        while True:
-            future = client.call_async(probe)
-            left = deadline - time.monotonic()
-            self.executor.spin_until_future_complete(future, timeout_sec=max(0.0, min(wait, left)))
-            if future.done() and future.result() is not None:
-                break
-            client.remove_pending_request(future)
-            if time.monotonic() >= deadline:
-                raise ParamServiceError(f"{self.target}/{service} did not answer within {self.timeout_s:g} s", 1)
-            wait *= 2.0
-        if probe is request:
-            return future.result()
-        future = client.call_async(request)
-        self.executor.spin_until_future_complete(future, timeout_sec=self.timeout_s)
-        if not future.done() or future.result() is None:
+        self._ready = True
+        answer = call(self.timeout_s)
+        if answer is None:
             raise ParamServiceError(f"{self.target}/{service} did not answer within {self.timeout_s:g} s", 1)
-        return future.result()
+        return answer
 
     def list_names(self) -> list[str]:
-        return sorted(self._call(ListParameters, "list_parameters", ListParameters.Request()).result.names)
+        return sorted(self._answer("list_parameters", self.client.list).result.names)
 
     def describe(self, names: Sequence[str]) -> list[ParameterDescriptor]:
         """Descriptors in ``names`` order; an undeclared name raises ParamServiceError (exit 2) listing the declared."""
-        descriptors = self._call(
-            DescribeParameters, "describe_parameters", DescribeParameters.Request(names=list(names))
-        ).descriptors
+        descriptors = self._answer("describe_parameters", lambda t: self.client.describe(names, t)).descriptors
         if len(descriptors) != len(names):  # rclpy answers an empty list when one name is not declared
             declared = set(self.list_names())
             unknown = [n for n in names if n not in declared]
@@ -337,11 +305,11 @@ class ParamClient:
         return list(descriptors)
 
     def get(self, names: Sequence[str]) -> list[ParameterValue]:
-        return list(self._call(GetParameters, "get_parameters", GetParameters.Request(names=list(names))).values)
+        return list(self._answer("get_parameters", lambda t: self.client.get(names, t)).values)
 
     def set(self, name: str, value: ParameterValue) -> tuple[bool, str]:
-        request = SetParameters.Request(parameters=[ParameterMsg(name=name, value=value)])
-        (result,) = self._call(SetParameters, "set_parameters", request).results
+        parameter = ParameterMsg(name=name, value=value)
+        (result,) = self._answer("set_parameters", lambda t: self.client.set([parameter], t)).results
         return bool(result.successful), str(result.reason)
 
 

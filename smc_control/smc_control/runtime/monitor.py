@@ -249,11 +249,14 @@ class _Monitor:
     def _parameters(self, node: str, timeout_s: float) -> Any:
         """The parameter client of ``node`` of the bench, its services ready (ExperimentError if they did not
         appear within ``timeout_s``)."""
+        from rclpy.parameter_client import AsyncParameterClient
+
         from smc_control.runtime.param_client import ParameterClient
 
         client = self._param_clients.get(node)
         if client is None:
-            client = self._param_clients[node] = ParameterClient(self.node, self.fqn(node), self.executor)
+            client = ParameterClient(AsyncParameterClient(self.node, self.fqn(node)), self.executor)
+            self._param_clients[node] = client
         if not client.ready(timeout_s):
             raise ExperimentError(f"the parameter services of {self.fqn(node)} did not appear within {timeout_s:g} s")
         return client

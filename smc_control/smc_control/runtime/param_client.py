@@ -20,13 +20,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from rcl_interfaces.msg import Parameter as ParameterMsg
-from rclpy.executors import Executor
-from rclpy.node import Node
-from rclpy.parameter_client import AsyncParameterClient
-from rclpy.task import Future
+if TYPE_CHECKING:
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rclpy.executors import Executor
+    from rclpy.parameter_client import AsyncParameterClient
+    from rclpy.task import Future
 
 __all__ = ["POLL_S", "RESEND_AFTER_S", "ParameterClient"]
 
@@ -38,13 +38,12 @@ RESEND_AFTER_S = 0.25
 
 
 class ParameterClient:
-    """The parameter services of the node ``remote`` (a fully qualified name), called from ``node`` spun by
-    ``executor``."""
+    """One node's parameter services: ``client`` (``AsyncParameterClient(node, remote)``) made by a node that
+    ``executor`` spins."""
 
-    def __init__(self, node: Node, remote: str, executor: Executor) -> None:
-        self.remote = remote
+    def __init__(self, client: AsyncParameterClient, executor: Executor) -> None:
+        self.client = client
         self.executor = executor
-        self.client = AsyncParameterClient(node, remote)
 
     def _spin(self, seconds: float) -> None:
         self.executor.spin_once(timeout_sec=max(0.0, min(POLL_S, seconds)))
