@@ -6,11 +6,12 @@ needs, both on a loaded machine:
 
 - readiness is polled every 20 ms while the caller's executor spins (the caller's subscriptions keep being
   served meanwhile);
-- "ready" means this client's request writers matched the server's readers; the server's reply writer may not
-  have matched this client's reply reader yet, and a reply sent then is lost. So a request that changes nothing
-  (list, describe, get) is sent again while it has no answer, after 0.25 s, then 0.5 s, 1 s, ...; every request
-  sent stays pending and the first answer wins. A set is sent once, after an empty set (rclpy sets nothing for
-  it and publishes no parameter event) has had its answer, which proves the reply path.
+- "ready" is what the graph shows this side: the server's request reader may not have matched this client's
+  writer yet, nor its reply writer this client's reader, and a request or a reply sent then is lost (more often
+  on a loaded machine). So a request that changes nothing (list, describe, get) is sent again while it has no
+  answer, after 0.25 s, then 0.5 s, 1 s, ...; every request sent stays pending and the first answer wins. A set
+  is sent once, after an empty set (rclpy sets nothing for it and publishes no parameter event) has had its
+  answer, which proves both paths.
 
 Each method returns the service's response, or None when no answer came within ``timeout_s``; the caller says
 what that means (``smc param`` exits 1, the experiment raises).
