@@ -328,7 +328,7 @@ class Watch:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
 
-        from smc_control.runtime.experiment import _Monitor
+        from smc_control.runtime.monitor import _Monitor
         from smc_msgs_py import qos, topics
 
         self.mon = _Monitor(ctx.domain)
@@ -422,8 +422,9 @@ def case_8(ctx: Ctx) -> list[Row]:
     from std_msgs.msg import Float64MultiArray
 
     from smc_control.runtime import results
-    from smc_control.runtime.experiment import Experiment, ExperimentSpec
+    from smc_control.runtime.experiment import Experiment
     from smc_control.runtime.processes import stop_processes
+    from smc_control.runtime.spec import ExperimentSpec
     from smc_msgs_py import qos, topics
     from smc_msgs_py.conversions import make_command_msg, set_float_data
     from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS
@@ -623,8 +624,10 @@ def case_13(ctx: Ctx) -> list[Row]:
     from smc_control.analysis.fault_report import read_fault_records
     from smc_control.fault_plan import parse_faults
     from smc_control.runtime import results
-    from smc_control.runtime.experiment import NODE_MODULES, Experiment, ExperimentSpec, _Monitor
+    from smc_control.runtime.experiment import Experiment
+    from smc_control.runtime.monitor import _Monitor
     from smc_control.runtime.processes import start_node, stop_processes
+    from smc_control.runtime.spec import NODE_MODULES, ExperimentSpec
 
     d = ctx.dir("case13")
     spec = ExperimentSpec(bag=d / "bag", run_dir=d / "run", duration_s=6.0, domain_id=ctx.domain,

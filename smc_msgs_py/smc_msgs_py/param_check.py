@@ -5,7 +5,7 @@ included) that the node never declares; a node of this project does the same, as
 so: :func:`warn_unknown_overrides`, called after declaring everything, logs ONE warning naming every such entry,
 so a misspelt gain does not run silently with its default. Invalid values of declared parameters still refuse
 start-up (:func:`smc_msgs_py.ros_params.declare_specs`: exit code 2, one line). ``smc run --params-file`` checks a
-file against the experiment's nodes before starting any (``smc_control.runtime.experiment``).
+file against the experiment's nodes before starting any (``smc_control.runtime.spec``).
 """
 
 from __future__ import annotations
