@@ -1,6 +1,7 @@
 """Batches of scenarios as arrays: a grid over plant parameters, conditions, model
-mismatch or gains. Axis names are scoped like ``smc sim --param``: ``plant.temperature_c``,
-``plant.load_torque_nm``, ``law.k1``, ``config.lambda_per_s``, ``model.sigma1``...
+mismatch or gains. Axes are named as the nodes name the parameters (:mod:`smc_control.parameters`):
+``plant.temperature_c``, ``plant.load_torque_nm``, ``controller.super_twisting.k1``,
+``controller.model.resistance_20c_ohm``...
 
 A batch the compiled closed loop covers (the EGR valve with a reaching-law kernel, see
 :func:`smc_control.simulator.simulate`) runs as one call of the batch loop of
@@ -18,7 +19,6 @@ import math
 import os
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from dataclasses import replace
 from typing import Any
 
 import numba
@@ -32,7 +32,6 @@ from smc_msgs_py.schema import ParameterError
 __all__ = ["check_batch_memory", "default_workers", "grid", "grid_size", "run_batch", "trace_bytes"]
 
 _MAX_THREADS: int = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]
-SCOPED = {"plant": "plant_params", "law": "law_params", "model": "model_params", "trajectory": "trajectory_params"}
 
 
 def grid_size(axes: Mapping[str, Sequence[float]]) -> int:
@@ -73,15 +72,10 @@ def _batch_size(values: Mapping[str, np.ndarray]) -> int:
 
 
 def _scenario(base: Scenario, values: Mapping[str, np.ndarray]) -> Scenario:
-    """``base`` with every axis put in its scope as a (B,) array."""
-    scoped: dict[str, dict[str, Any]] = {k: dict(getattr(base, a)) for k, a in SCOPED.items()}
-    for name, arr in values.items():
-        scope, dot, bare = name.partition(".")
-        if not dot or scope not in SCOPED:
-            raise ParameterError(f"batch axis {name!r}: expected SCOPE.NAME with SCOPE in {', '.join(SCOPED)}")
-        scoped[scope][bare] = np.asarray(arr, dtype=float)
-    changes: dict[str, Any] = {SCOPED[k]: v for k, v in scoped.items()}
-    return replace(base, **changes)
+    """``base`` with every axis in its place as a (B,) array."""
+    from smc_control.parameters import with_values
+
+    return with_values(base, {name: np.asarray(arr, dtype=float) for name, arr in values.items()}, "batch axis")
 
 
 def _trace_bytes(plant: Any, n_samples: int, batch: int) -> int:

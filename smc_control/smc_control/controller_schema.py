@@ -4,8 +4,11 @@
 (every registered law that imports), the shared settings of :class:`~smc_control.laws.base.ControllerConfig`
 (``surface``, ``lambda_per_s``, ``output_mode``, ``diff_order``, ``diff_lipschitz``, ``transfer_tau_s``,
 ``output_limit``), ``lock_safety`` (start-up only: :data:`SAFETY_PARAMETERS` become read-only), the stamp rules,
-and the gains of EVERY law under its name (``super_twisting.k1``, ``twisting.r1``, ...), so a law can be prepared
-before switching to it. ``smc run`` checks ``--param controller.NAME=VALUE`` against the same specs.
+the gains of EVERY law under its name (``super_twisting.k1``, ``twisting.r1``, ...), so a law can be prepared
+before switching to it, and the law's nominal model as ``model.NAME`` (read-only: every field of the plant's
+parameter set, by default the ``param_set``'s values; the controller builds its model from them, so a model
+mismatch is ``controller.model.resistance_ohm=...``). ``smc run`` and the offline tools check
+``controller.NAME=VALUE`` against the same specs (:mod:`smc_control.parameters`).
 """
 
 from __future__ import annotations
@@ -18,15 +21,20 @@ from smc_control.laws.base import ControllerConfig, Law
 from smc_control.scenario import DEFAULT_DT_S, law_defaults, make_law, make_plant
 from smc_msgs_py.param_specs import LOCK_SAFETY, node_spec, schema_specs
 from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, from_mapping
+from smc_plant_sim.plant_schema import base_params
 from smc_plant_sim.plants.base import Plant
 from smc_plant_sim.registry import PLANTS, plant_class
 
-__all__ = ["CONFIG_FIELDS", "SAFETY_PARAMETERS", "STAMP_RULES", "available_laws", "build_law",
+__all__ = ["CONFIG_FIELDS", "MODEL_PREFIX", "SAFETY_PARAMETERS", "STAMP_RULES", "available_laws", "build_law",
            "controller_parameter_specs", "node_specs"]
 
 CONFIG_FIELDS = tuple(f.name for f in fields_of(ControllerConfig))
 
 STAMP_RULES = ("gap_reset_s", "stamp_tolerance_s")
+
+MODEL_PREFIX = "model"
+"""The controller's nominal model parameters are ``model.NAME``, NAME a field of the plant's parameter set."""
+
 
 def available_laws() -> dict[str, Any]:
     """Law classes of the registry that import (a law whose module is missing is left out)."""
@@ -64,14 +72,15 @@ def node_specs(laws: Sequence[str]) -> dict[str, FieldSpec]:
     }
 
 
-def controller_parameter_specs(plant_name: str | None = None,
-                               surface: str | None = None) -> tuple[dict[str, FieldSpec], dict[str, Any]]:
+def controller_parameter_specs(plant_name: str | None = None, surface: str | None = None,
+                               param_set: str = "") -> tuple[dict[str, FieldSpec], dict[str, Any]]:
     """(every parameter of the controller node by ROS name, the law classes offered).
 
     Also what ``smc run`` checks ``--param controller.NAME=VALUE`` against. With a plant
     (and a surface) the defaults are the ones the offline simulator uses for them: the
     plant's ``controller_defaults`` and input unit for the shared settings, each law's
-    ``surface_defaults`` for its gains (one source of defaults for both paths).
+    ``surface_defaults`` for its gains (one source of defaults for both paths). The nominal
+    model's ``model.NAME`` default to the plant's (default ``egr``) set ``param_set``.
     """
     laws = available_laws()
     specs = node_specs(tuple(laws))
@@ -89,14 +98,19 @@ def controller_parameter_specs(plant_name: str | None = None,
         preset = law_defaults(law_cls, surf)
         base = from_mapping(law_cls.params_type, preset) if preset else None
         specs.update(schema_specs(law_cls.params_type, prefix=name, base=base))
+    model_plant = plant_name or str(specs["plant"].default)
+    specs.update(schema_specs(plant_class(model_plant).params_type, prefix=MODEL_PREFIX,
+                              base=base_params(model_plant, param_set), read_only=True))
     return specs, laws
 
 
 def build_law(values: dict[str, Any], plant: Plant, laws: dict[str, Any], period_s: float) -> Law:
-    """The law the values describe (ParameterError naming what is wrong)."""
+    """The law the values describe, its nominal model built from the ``model.NAME`` values (ParameterError
+    naming what is wrong)."""
     name = str(values["law"])
     if name not in laws:
         raise ParameterError(f"unknown law {name!r}; accepted: {', '.join(laws)}")
     cfg = from_mapping(ControllerConfig, {k: values[k] for k in CONFIG_FIELDS})
     gains = {f.name: values[f"{name}.{f.name}"] for f in fields_of(laws[name].params_type)}
-    return make_law(name, plant=plant, config=cfg, overrides=gains, dt_s=period_s)
+    model = {f.name: values[f"{MODEL_PREFIX}.{f.name}"] for f in fields_of(plant_class(plant.name).params_type)}
+    return make_law(name, plant=plant, config=cfg, overrides=gains, dt_s=period_s, model_overrides=model)

@@ -9,8 +9,8 @@ from __future__ import annotations
 from typing import Any
 
 from smc_msgs_py.param_specs import node_spec, schema_specs
-from smc_msgs_py.schema import FieldSpec, ParameterError, from_mapping
-from smc_plant_sim.registry import PLANTS, TRAJECTORIES, trajectory_class
+from smc_msgs_py.schema import FieldSpec, ParameterError
+from smc_plant_sim.registry import PLANTS, TRAJECTORIES, make_trajectory, trajectory_class
 from smc_plant_sim.trajectory_base import Trajectory
 
 __all__ = ["NODE_SPECS", "build_trajectory", "reference_parameter_specs"]
@@ -52,6 +52,5 @@ def reference_parameter_specs(trajectory: str = "egr_benchmark") -> tuple[dict[s
 
 
 def build_trajectory(name: str, values: dict[str, Any], n_joints: int) -> Trajectory:
-    cls = trajectory_class(name)
-    traj: Trajectory = cls(from_mapping(cls.params_type, values), n_joints=n_joints)
-    return traj
+    """The trajectory of the node's field values (the registry's factory, which the offline loop uses too)."""
+    return make_trajectory(name, values, n_joints=n_joints)

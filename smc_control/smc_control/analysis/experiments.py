@@ -29,7 +29,7 @@ __all__ = ["EXPERIMENTS", "Cause", "Claim", "Experiment", "FigureSpec", "Group",
 
 @dataclass(frozen=True)
 class Group:
-    """Runs sharing one scenario; ``values`` (scoped names like ``plant.load_torque_nm``) give one
+    """Runs sharing one scenario; ``values`` (parameter names like ``plant.load_torque_nm``) give one
     value per label and make the group a batch. Without values, the group is one run."""
 
     base: Scenario
@@ -78,7 +78,8 @@ class Sweep:
 @dataclass(frozen=True)
 class Cause:
     """The run that shows what a difference comes from: the claim's run ``run`` again with ``changes``
-    (scoped names, ``plant.NAME``, ``law.NAME``, ``config.NAME``, ``model.NAME``, ``trajectory.NAME``),
+    (parameter names as the nodes declare them, :mod:`smc_control.parameters`: ``plant.NAME``,
+    ``controller.LAW.NAME``, ``controller.NAME``, ``controller.model.NAME``, ``reference.NAME``),
     the claim judged on it."""
 
     what: str
@@ -233,20 +234,11 @@ def sweep_scenario(sc: Scenario, sweep: Sweep, scale: float) -> Scenario:
     return replace(sc, law_params=law_params)
 
 
-_SCENARIO_SCOPES = {"plant": "plant_params", "law": "law_params", "config": "config", "model": "model_params",
-                    "trajectory": "trajectory_params"}
-
-
 def cause_scenario(sc: Scenario, cause: Cause) -> Scenario:
-    """``sc`` with the changes of ``cause`` (ValueError on an unknown scope)."""
-    scoped = {scope: dict(getattr(sc, attr)) for scope, attr in _SCENARIO_SCOPES.items()}
-    for name, value in cause.changes:
-        scope, dot, bare = name.partition(".")
-        if not dot or scope not in scoped:
-            raise ValueError(f"cause {cause.what!r}: {name!r} is not SCOPE.NAME with SCOPE in {', '.join(scoped)}")
-        scoped[scope][bare] = value
-    return replace(sc, plant_params=scoped["plant"], law_params=scoped["law"], config=scoped["config"],
-                   model_params=scoped["model"], trajectory_params=scoped["trajectory"])
+    """``sc`` with the changes of ``cause`` (ParameterError on a name the offline loop does not simulate)."""
+    from smc_control.parameters import with_values
+
+    return with_values(sc, dict(cause.changes), f"cause {cause.what!r}:")
 
 
 # -- the experiments ----------------------------------------------------------------------------------------
@@ -289,7 +281,7 @@ SLOW_DIFF_LIPSCHITZ = 5.0e3
 
 def _SLOW_DIFF(run: str) -> Cause:  # noqa: N802 - reads as the constant it stands for
     return Cause(f"a slow differentiator (L = {SLOW_DIFF_LIPSCHITZ:g} instead of {EGR_DIFF_LIPSCHITZ['s1']:g})", run,
-                 (("config.diff_lipschitz", SLOW_DIFF_LIPSCHITZ),))
+                 (("controller.diff_lipschitz", SLOW_DIFF_LIPSCHITZ),))
 
 
 ST_RULE_C = 6400.0
@@ -490,7 +482,7 @@ SEA_CASE1 = Experiment(
               "literal sign (the cause run) the command varies most but, a relay at the 50 N m limit, no longer "
               "tracks (docs/results.md); " + _PID_GAINS, sweep=Sweep("PID gain scale", "PID", _PID_SWEEP),
               cause=Cause("the outer law's literal sign (outer_switch sign)", "PBSMC",
-                          (("law.outer_switch", "sign"),))),
+                          (("controller.pbsmc.outer_switch", "sign"),))),
     ),
 )
 
@@ -611,9 +603,7 @@ def scenario_command(sc: Scenario, duration_s: float | None = None) -> str:
         parts.append(f"--surface {surface}")
     if duration_s is not None:
         parts.append(f"--duration {duration_s:g}")
-    config = {k: v for k, v in sc.config.items() if k != "surface"}
-    for scope, values in (("plant", sc.plant_params), ("law", sc.law_params), ("config", config),
-                          ("model", sc.model_params), ("trajectory", sc.trajectory_params)):
-        for name, value in values.items():
-            parts.append(f"--param {scope}.{name}={value}")
+    from smc_control.parameters import scenario_values
+
+    parts += [f"--param {k}={v}" for k, v in scenario_values(sc).items() if k != "controller.surface"]
     return " ".join(parts)

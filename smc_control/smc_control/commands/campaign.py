@@ -41,16 +41,15 @@ from typing import Any
 
 import numpy as np
 
+from smc_control import parameters
 from smc_control.batch import check_batch_memory
 from smc_control.commands.sim import TABLE_KEYS, add_scenario_arguments, batch_axis, scenario_from_args
 from smc_control.commands.util import ArgumentParser, UsageError
 from smc_control.executor import DEFAULT_BATCH, Executor, Outcome, Progress
-from smc_control.laws import law_class
 from smc_control.limits import check_limit
 from smc_control.sampling import Distribution, parse_vary, read_expression, sample
 from smc_control.simulator import Scenario
-from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of
-from smc_plant_sim.registry import plant_class
+from smc_msgs_py.schema import FieldSpec, ParameterError
 
 __all__ = ["METRICS", "Spec", "add_executor_arguments", "check_executor_arguments", "main", "parse_spec",
            "resolve_vary", "run_on_executor"]
@@ -147,9 +146,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _field(sc: Scenario, axis: str) -> FieldSpec | None:
-    scope, _, bare = axis.partition(".")
-    cls = law_class(sc.law).params_type if scope == "law" else plant_class(sc.plant).params_type
-    return next((f for f in fields_of(cls) if f.name == bare), None)
+    """The spec of a batch axis (``NODE.NAME``), as the node declares it."""
+    node, _, name = axis.partition(".")
+    return parameters.experiment_specs(sc.plant, sc.trajectory).get(node, {}).get(name)
 
 
 def resolve_vary(ns: argparse.Namespace, sc: Scenario, items: Sequence[str],
@@ -507,8 +506,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "plant": sc.plant, "law": sc.law, "trajectory": sc.trajectory, "scenarios": ns.scenarios,
         "done": int(done.sum()), "complete": bool(done.all()), "resumed": kept, "run": outcome.done,
         "seed": ns.seed, "batch_size": ns.batch_size,
-        "vary": {a: d.text() for a, d in dists}, "fixed": {"plant": dict(sc.plant_params), "law": dict(sc.law_params),
-                                                          "config": dict(sc.config), "model": dict(sc.model_params)},
+        "vary": {a: d.text() for a, d in dists}, "fixed": parameters.scenario_values(sc),
         "executor": outcome.executor, "wall_s": outcome.wall_s,
         "scenarios_per_s": outcome.done / outcome.wall_s if outcome.wall_s > 0 else 0.0,
     }

@@ -108,15 +108,10 @@ def _duration(sc: Scenario, scale: float) -> float:
 
 
 def _member(base: Scenario, values: Mapping[str, tuple[float, ...]], b: int) -> Scenario:
-    """Scenario ``b`` of a group as a scenario of its own (scoped names set one by one)."""
-    from smc_control.batch import SCOPED
+    """Scenario ``b`` of a group as a scenario of its own (its ``NODE.NAME`` values set one by one)."""
+    from smc_control.parameters import with_values
 
-    scoped: dict[str, dict[str, Any]] = {k: dict(getattr(base, a)) for k, a in SCOPED.items()}
-    for name, vals in values.items():
-        scope, _, bare = name.partition(".")
-        scoped[scope][bare] = vals[b]
-    changes: dict[str, Any] = {SCOPED[k]: v for k, v in scoped.items()}
-    return replace(base, **changes)
+    return with_values(base, {name: vals[b] for name, vals in values.items()})
 
 
 def _metrics(result: SimResult) -> dict[str, Any]:
@@ -145,10 +140,6 @@ def _run_offline(group: Group, duration_s: float, notes: list[str]) -> list[tupl
     return out
 
 
-ROS_NODE_OF_SCOPE = {"plant_params": "plant", "law_params": "controller", "config": "controller",
-                     "trajectory_params": "reference"}
-
-
 def ros_command(sc: Scenario, bag: Path) -> list[str]:
     """The ``smc run`` command line of a scenario, recording to ``bag``, in lockstep (the plant advances one period
     per answered sample, so the figures do not depend on the machine's load: docs/timing.md) and without the
@@ -161,12 +152,11 @@ def ros_command(sc: Scenario, bag: Path) -> list[str]:
     surface = sc.config.get("surface")
     if surface:
         cmd += ["--surface", str(surface)]
-    for attr, node in ROS_NODE_OF_SCOPE.items():
-        for name, value in getattr(sc, attr).items():
-            if attr == "config" and name == "surface":
-                continue
-            key = f"{sc.law}.{name}" if attr == "law_params" else name
-            cmd += ["--param", f"{node}.{key}={value}"]
+    from smc_control.parameters import scenario_values
+
+    for key, value in scenario_values(sc).items():
+        if key != "controller.surface":
+            cmd += ["--param", f"{key}={value}"]
     return cmd
 
 

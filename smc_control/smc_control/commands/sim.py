@@ -30,18 +30,17 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+from smc_control import parameters
 from smc_control.commands.util import ArgumentParser, UsageError
-from smc_control.laws import LAWS, law_class
-from smc_control.laws.base import ControllerConfig
+from smc_control.laws import LAWS
 from smc_control.simulator import Scenario, run
 from smc_control.surfaces import SURFACES
-from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, parse_value
-from smc_plant_sim.registry import PLANTS, TRAJECTORIES, plant_class, trajectory_class
+from smc_msgs_py.param_specs import parse_text
+from smc_msgs_py.schema import FieldSpec, ParameterError
+from smc_plant_sim.registry import PLANTS, TRAJECTORIES
 
-__all__ = ["add_scenario_arguments", "batch_axis", "build_parser", "controller_file_values", "main",
-           "scenario_from_args"]
+__all__ = ["add_scenario_arguments", "batch_axis", "build_parser", "main", "scenario_from_args"]
 
-SCOPES = ("law", "config", "plant", "trajectory", "model")
 TABLE_KEYS = ("time_response_s", "rise_time_s", "overshoot_pct", "chattering_rad", "hold_error_mean_rad",
               "hold_error_peak_rad", "command_chattering", "command_chattering_hz", "rms_error_rad",
               "max_abs_error_rad", "max_abs_error_after_1s_rad", "control_energy", "control_tv_per_s",
@@ -95,76 +94,14 @@ def _default_trajectory(plant: str) -> str:
     return {"egr": "egr_benchmark", "sea": "sea_case1", "spherical": "step"}.get(plant, "step")
 
 
-def _specs(cls: Any) -> dict[str, FieldSpec]:
-    return {f.name: f for f in fields_of(cls)}
-
-
-_PARAM_SET = FieldSpec("param_set", str, "", None, None, "", "a shipped parameter set", None, False)
-
-
-def _resolve(option: str, name: str, known: dict[str, dict[str, FieldSpec]], law: str) -> tuple[str, FieldSpec]:
-    """(scope, field) of a ``--param``/``--grid`` NAME: the ROS parameter name as the nodes declare it
-    (``super_twisting.k1``, ``lambda_per_s``, ``temperature_c``; with the node in front, ``controller.``,
-    ``plant.`` or ``reference.``, as ``smc run`` takes it), a scoped name (``law.k1``, ``model.NAME``), or a bare
-    name looked up in the law's gains, the controller settings, the plant's and the trajectory's parameters."""
-    scope, dot, bare = name.partition(".")
-    if dot and scope == "controller":  # the node's own name: its parameters are LAW.NAME and the settings
-        if "." in bare:
-            return _resolve(option, bare, known, law)
-        scope = "config" if bare in known["config"] else "law"
-    elif dot and scope == "reference":
-        scope = "trajectory"
-    elif dot and scope in LAWS:
-        if scope != law:
-            raise ParameterError(f"{option} {name}: {scope} is not the law simulated (--law {law})")
-        scope = "law"
-    if dot:
-        if scope not in SCOPES:
-            raise ParameterError(f"{option} {name}: unknown scope {scope!r}; accepted: {', '.join(SCOPES)}, "
-                                 f"a law's name, controller, reference")
-        if bare not in known[scope]:
-            raise ParameterError(f"{option} {name}: unknown {scope} parameter; accepted: "
-                                 f"{', '.join(sorted(known[scope]))}")
-        return scope, known[scope][bare]
-    for scope in ("law", "config", "plant", "trajectory"):
-        if name in known[scope]:
-            return scope, known[scope][name]
-    accepted = sorted(set(known["law"]) | set(known["config"]) | set(known["plant"]) | set(known["trajectory"]))
-    raise ParameterError(f"{option} {name}: unknown parameter; accepted: {', '.join(accepted)}")
-
-
-def _known(ns: argparse.Namespace, traj: str) -> dict[str, dict[str, FieldSpec]]:
-    known = {
-        "law": _specs(law_class(ns.law).params_type),
-        "config": _specs(ControllerConfig),
-        "plant": _specs(plant_class(ns.plant).params_type) | {"param_set": _PARAM_SET},
-        "trajectory": _specs(trajectory_class(traj).params_type),
-    }
-    known["model"] = known["plant"]
-    return known
-
-
 def batch_axis(ns: argparse.Namespace, sc: Scenario, option: str, name: str) -> tuple[str, FieldSpec]:
-    """The scoped batch axis (``plant.NAME``, ``law.NAME`` or ``model.NAME``) of a ``--grid``/``--vary`` NAME and
-    its field; ParameterError if it is unknown, not a number, not a batch axis, or already fixed by the scenario
-    (``--param``...)."""
-    scope, spec = _resolve(option, name, _known(ns, sc.trajectory), ns.law)
-    if scope in ("config", "trajectory"):
-        raise ParameterError(f"{option} {name}: {scope} settings are not batch axes (one surface, differentiator "
-                             "and reference for the whole batch); accepted scopes: law, plant, model")
-    key = f"{scope}.{spec.name}"
-    given = {f"{scope}.{bare}" for scope, attr in (("plant", sc.plant_params), ("law", sc.law_params),
-                                                  ("config", sc.config), ("model", sc.model_params),
-                                                  ("trajectory", sc.trajectory_params)) for bare in attr}
-    if key in given:
-        raise ParameterError(f"{option} {name}: {key} is given twice")
-    if spec.kind not in (float, int):
-        raise ParameterError(f"{option} {name}: a batch axis takes numbers; {key} is a {spec.kind.__name__}")
-    return key, spec
+    """The batch axis (``NODE.NAME``, :mod:`smc_control.parameters`) of a ``--grid``/``--vary`` NAME and its spec;
+    ParameterError if it is unknown, not a number, not a batch axis, or already fixed by the scenario."""
+    return parameters.batch_axis(_experiment_specs(sc), sc, name, option)
 
 
 def grid_from_args(ns: argparse.Namespace, sc: Scenario) -> dict[str, Any]:
-    """The ``--grid`` axes as scoped names -> value lists (empty without ``--grid``)."""
+    """The ``--grid`` axes as ``NODE.NAME`` -> value lists (empty without ``--grid``)."""
     axes: dict[str, list[float]] = {}
     for item in ns.grid:
         name, sep, text = item.partition("=")
@@ -174,85 +111,46 @@ def grid_from_args(ns: argparse.Namespace, sc: Scenario) -> dict[str, Any]:
         if key in axes:
             raise ParameterError(f"--grid {name}: {key} is given twice")
         try:
-            axes[key] = [float(parse_value(spec, v)) for v in text.split(",")]
-        except ParameterError:
+            axes[key] = [float(parse_text(spec, v, key)) for v in text.split(",")]
+        except ParameterError as err:
+            if "cannot be read" not in str(err):
+                raise ParameterError(f"--grid {name}: {err}") from None
             raise ParameterError(f"--grid {name}: values must be numbers separated by commas, got {text!r}") from None
     return axes
 
 
-CONTROLLER_NODE = "/controller"
-
-
-def controller_file_values(path: str, plant: str) -> tuple[str | None, dict[str, dict[str, Any]]]:
-    """The controller's section of a ROS parameters file as (law or None, {scope: {name: value}}).
-
-    Taken: ``law``, the shared controller settings (scope ``config``), the gains of that law
-    (``super_twisting.k1`` -> ``law.k1``) and ``param_set`` (the controller's nominal model: scope ``model``).
-    The node's own runtime settings (``period_s``, ``lockstep``, stamp rules, the other laws' gains) are not
-    the simulator's and are left out. A ``plant`` other than ``plant`` is refused."""
-    from smc_msgs_py.params_file import read_params_file
-
-    values = read_params_file(path).for_node(CONTROLLER_NODE)
-    if not values:
-        raise ParameterError(f"parameters file {path}: no section for the controller node ({CONTROLLER_NODE})")
-    if "plant" in values and str(values["plant"]) != plant:
-        raise ParameterError(f"parameters file {path}: the controller's plant is {values['plant']!r}, "
-                             f"not {plant!r} (--plant)")
-    law = str(values["law"]) if "law" in values else None
-    scopes: dict[str, dict[str, Any]] = {"config": {}, "law": {}, "model": {}}
-    config_names = set(_specs(ControllerConfig))
-    for name, value in values.items():
-        prefix, dot, bare = name.partition(".")
-        if name in config_names:
-            scopes["config"][name] = value
-        elif name == "param_set" and value:
-            scopes["model"]["param_set"] = value
-        elif dot and law is not None and prefix == law:
-            scopes["law"][bare] = value
-    return law, scopes
+def _experiment_specs(sc: Scenario) -> dict[str, dict[str, FieldSpec]]:
+    return parameters.experiment_specs(sc.plant, sc.trajectory)
 
 
 def scenario_from_args(ns: argparse.Namespace) -> Scenario:
+    """The scenario of the options: ``--params-file`` sections, then ``--param``, then the options that name a
+    parameter (``--surface``, ``--temperature``...), each name resolved and each value checked once
+    (:mod:`smc_control.parameters`)."""
     if ns.plant not in PLANTS:
         raise ParameterError(f"unknown plant {ns.plant!r}; accepted: {', '.join(PLANTS)}")
-    scopes: dict[str, dict[str, Any]] = {s: {} for s in SCOPES}
-    file_law = None
-    if getattr(ns, "params_file", None):
-        file_law, from_file = controller_file_values(ns.params_file, ns.plant)
-        if ns.law is not None and file_law is not None and ns.law != file_law:
-            from_file["law"] = {}  # the file's gains are for its own law
-        for scope, items in from_file.items():
-            scopes[scope].update(items)
-    ns.law = ns.law or file_law or _default_law(ns.plant)
+    from_file = parameters.file_values(ns.params_file) if getattr(ns, "params_file", None) else {}
+    for node, values in from_file.items():
+        if "plant" in values and str(values["plant"]) != ns.plant:
+            raise ParameterError(f"parameters file {ns.params_file}: the {node}'s plant is {values['plant']!r}, "
+                                 f"not {ns.plant!r} (--plant)")
+    file_law = from_file.get(parameters.CONTROLLER, {}).get("law")
+    file_traj = from_file.get(parameters.REFERENCE, {}).get("trajectory")
+    ns.law = ns.law or (str(file_law) if file_law else None) or _default_law(ns.plant)
     if ns.law not in LAWS:
         raise ParameterError(f"unknown law {ns.law!r}; accepted: {', '.join(LAWS)}")
-    traj = ns.trajectory or _default_trajectory(ns.plant)
+    traj = ns.trajectory or (str(file_traj) if file_traj else None) or _default_trajectory(ns.plant)
     if traj not in TRAJECTORIES:
         raise ParameterError(f"unknown trajectory {traj!r}; accepted: {', '.join(TRAJECTORIES)}")
     if ns.surface is not None and ns.surface not in SURFACES:
         raise ParameterError(f"unknown surface {ns.surface!r}; accepted: {', '.join(SURFACES)}")
-    known = _known(ns, traj)
-    for item in ns.param:
-        name, sep, value = item.partition("=")
-        if not sep or not name:
-            raise ParameterError(f"--param {item!r}: expected NAME=VALUE")
-        scope, spec = _resolve("--param", name, known, ns.law)
-        try:
-            scopes[scope][spec.name] = value if spec is _PARAM_SET else parse_value(spec, value)
-        except ParameterError as err:
-            raise ParameterError(f"--param {name}: {err}") from None
-    if ns.surface is not None:
-        scopes["config"]["surface"] = ns.surface
-    if ns.temperature is not None:
-        scopes["plant"]["temperature_c"] = ns.temperature
-    if ns.load is not None:
-        scopes["plant"]["load_torque_nm"] = ns.load
-    if ns.brake is not None:
-        scopes["plant"]["brake_torque_nm"] = ns.brake
-    return Scenario(plant=ns.plant, law=ns.law, trajectory=traj, duration_s=ns.duration, dt_s=ns.dt,
-                    plant_params=scopes["plant"], law_params=scopes["law"], config=scopes["config"],
-                    trajectory_params=scopes["trajectory"], model_params=scopes["model"], delay_periods=ns.delay,
-                    latency_s=ns.latency, pre_roll_s=_pre_roll(ns))
+    sc = Scenario(plant=ns.plant, law=ns.law, trajectory=traj, duration_s=ns.duration, dt_s=ns.dt,
+                  delay_periods=ns.delay, latency_s=ns.latency, pre_roll_s=_pre_roll(ns))
+    options = {"controller.surface": ns.surface, "plant.temperature_c": ns.temperature,
+               "plant.load_torque_nm": ns.load, "plant.brake_torque_nm": ns.brake}
+    return parameters.offline_scenario(_experiment_specs(sc), sc, from_file, [
+        *(parameters.split_item(item, "--param") for item in ns.param),
+        *((k, v) for k, v in options.items() if v is not None)])
 
 
 def _pre_roll(ns: argparse.Namespace) -> float:

@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from smc_control import parameters
 from smc_control.commands.campaign import (
     INTERRUPTED,
     METRICS,
@@ -71,7 +72,7 @@ from smc_control.sampling import Distribution, parse_distribution, read_expressi
 from smc_control.scenario import law_defaults
 from smc_control.simulator import Scenario
 from smc_msgs_py.errors import SmcError
-from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, from_mapping
+from smc_msgs_py.schema import FieldSpec, ParameterError, from_mapping
 from smc_plant_sim.registry import plant_class
 
 __all__ = ["OPERATING_RANGES", "Objective", "default_bound", "main", "parse_objective", "robust_value"]
@@ -228,26 +229,37 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _gain_fields(law: str) -> dict[str, FieldSpec]:
-    return {f.name: f for f in fields_of(law_class(law).params_type) if f.kind is float and f.choices is None}
+def _gain_fields(sc: Scenario) -> dict[str, FieldSpec]:
+    """The law's numeric gains by parameter name (``controller.super_twisting.k1``)."""
+    specs = parameters.experiment_specs(sc.plant, sc.trajectory)[parameters.CONTROLLER]
+    return {f"{parameters.CONTROLLER}.{name}": spec for name, spec in specs.items()
+            if name.startswith(f"{sc.law}.") and spec.kind is float and spec.choices is None}
 
 
 def _defaults(sc: Scenario) -> dict[str, Any]:
-    """The law's gains as the simulator starts from them: declared defaults, the surface preset, --param."""
+    """The law's gains by parameter name as the simulator starts from them: declared defaults, the surface
+    preset, --param."""
     cls = law_class(sc.law)
     surface = (sc.config.get("surface") or getattr(plant_class(sc.plant), "controller_defaults", {}).get("surface")
                or ControllerConfig().surface)
-    return from_mapping(cls.params_type, {**law_defaults(cls, str(surface)), **sc.law_params}).as_dict()
+    gains = from_mapping(cls.params_type, {**law_defaults(cls, str(surface)), **sc.law_params}).as_dict()
+    return {f"{parameters.CONTROLLER}.{sc.law}.{k}": v for k, v in gains.items()}
+
+
+def _bare(gains: Mapping[str, Any]) -> dict[str, Any]:
+    """``controller.LAW.NAME`` -> ``NAME``: the law's own parameter set's names."""
+    return {k.rpartition(".")[2]: v for k, v in gains.items()}
 
 
 def search_space(sc: Scenario, items: Sequence[str]) -> dict[str, Distribution]:
-    """gain -> its search distribution (see the module docstring)."""
-    fields = _gain_fields(sc.law)
+    """gain (``controller.LAW.NAME``) -> its search distribution (see the module docstring)."""
+    fields = _gain_fields(sc)
     defaults = _defaults(sc)
+    fixed = parameters.scenario_values(sc)
     space: dict[str, Distribution] = {}
     if not items:
         for name, spec in fields.items():
-            if name in sc.law_params:
+            if name in fixed:
                 continue
             d = float(defaults[name])
             lo, hi = max(d / 10.0, spec.lo or 0.0), min(d * 10.0, math.inf if spec.hi is None else spec.hi)
@@ -256,22 +268,29 @@ def search_space(sc: Scenario, items: Sequence[str]) -> dict[str, Distribution]:
         if not space:
             raise ParameterError(f"law {sc.law}: no gain to search by default; give --search GAIN=DIST")
         return space
+    specs = parameters.experiment_specs(sc.plant, sc.trajectory)
     for item in items:
         name, sep, text = item.partition("=")
         where = f"--search {item!r}"
-        bare = name.strip().removeprefix("law.").removeprefix(f"{sc.law}.")
-        if not sep or bare not in fields:
-            raise ParameterError(f"{where}: expected GAIN=DIST with GAIN a gain of {sc.law}: {', '.join(fields)}")
-        if bare in sc.law_params:
-            raise ParameterError(f"{where}: {bare} is fixed by --param")
+        try:
+            key = ".".join(parameters.resolve(specs, name.strip(), "--search", sc.law))
+        except ParameterError as err:
+            key, why = "", f" ({err})"
+        else:
+            why = ""
+        if not sep or key not in fields:
+            raise ParameterError(f"{where}: expected GAIN=DIST with GAIN a gain of {sc.law}: "
+                                 f"{', '.join(fields)}{why}")
+        if key in fixed:
+            raise ParameterError(f"{where}: {key} is fixed by --param")
         dist = parse_distribution(text, where)
         if dist.kind == "normal":
             raise ParameterError(f"{where}: a search range is uniform(a,b), loguniform(a,b) or [v1,...]")
-        spec = fields[bare]
+        spec = fields[key]
         lo, hi = dist.bounds
         if (spec.lo is not None and lo < spec.lo) or (spec.hi is not None and hi > spec.hi):
-            raise ParameterError(f"{where}: outside the declared range of {bare}, {spec.range_text()}")
-        space[bare] = dist
+            raise ParameterError(f"{where}: outside the declared range of {key}, {spec.range_text()}")
+        space[key] = dist
     return space
 
 
@@ -324,7 +343,7 @@ class Tuner:
 
     def violations(self, gains: Mapping[str, float]) -> list[str]:
         try:
-            params = from_mapping(self.law_type, {**self.fixed, **gains})
+            params = from_mapping(self.law_type, _bare({**self.fixed, **gains}))
         except ParameterError as err:
             return [f"params: {err}"]
         if self.bounds is None or self.sc.law not in CONDITIONED_LAWS:
@@ -334,7 +353,7 @@ class Tuner:
     def evaluate(self, ex: Executor, gains: Mapping[str, float]) -> tuple[float, float, float, bool]:
         """(robust value, mean, fraction of scenarios failing a spec, interrupted)."""
         m = len(next(iter(self.scenarios.values())))
-        values = {**self.scenarios, **{f"law.{k}": np.full(m, float(v)) for k, v in gains.items()}}
+        values = {**self.scenarios, **{k: np.full(m, float(v)) for k, v in gains.items()}}
         outcome = ex.run(self.sc, values, batch_size=self.ns.batch_size, seed=self.ns.seed)
         if outcome.error is not None:
             raise ClusterError(outcome.error)
@@ -394,7 +413,7 @@ class Tuner:
 def controller_params(sc: Scenario, gains: Mapping[str, float]) -> dict[str, Any]:
     """The controller node's parameters for ``gains`` (typed: what the node declares)."""
     cls = law_class(sc.law).params_type
-    law_values = from_mapping(cls, {**_defaults(sc), **gains}).as_dict()
+    law_values = from_mapping(cls, _bare({**_defaults(sc), **gains})).as_dict()
     cfg = from_mapping(ControllerConfig, dict(sc.config)).as_dict()
     out: dict[str, Any] = {"plant": sc.plant, "law": sc.law}
     out.update({k: cfg[k] for k in sc.config})
@@ -468,7 +487,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not vary:
             raise UsageError(f"plant {sc.plant}: no operating range is known; give --vary NAME=DIST")
         dists = resolve_vary(ns, sc, vary)
-        if any(a.startswith("law.") for a, _ in dists):
+        if any(a.startswith(f"{parameters.CONTROLLER}.{sc.law}.") for a, _ in dists):
             raise UsageError("--vary: the law's gains are what smc tune searches (--search), not scenario axes")
         objective = parse_objective(ns.objective)
         specs = [parse_spec(s) for s in ns.spec]
@@ -477,7 +496,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if ns.bounds is not None:
             bounds: DisturbanceBounds | None = _parse_bounds(ns.bounds)
         elif sc.law in CONDITIONED_LAWS:
-            shipped = _defaults(sc)
+            shipped = _bare(_defaults(sc))
             bounds = DisturbanceBounds(default_bound(sc.law, shipped, law_class(sc.law).params_type), 1.0, 1.0)
         else:
             bounds = None

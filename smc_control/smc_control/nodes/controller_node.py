@@ -129,9 +129,9 @@ class ControllerNode(Node):
     def __init__(self) -> None:
         super().__init__(topics.CONTROLLER_NODE)
         first, _ = controller_parameter_specs()
-        # the plant and the surface fix the other parameters' defaults: declare them first
-        early = declare_specs(self, {k: first[k] for k in ("plant", "surface", "lock_safety")})
-        specs, self.laws = controller_parameter_specs(str(early["plant"]), str(early["surface"]))
+        # the plant, the surface and the nominal set fix the other parameters' defaults: declare them first
+        early = declare_specs(self, {k: first[k] for k in ("plant", "surface", "param_set", "lock_safety")})
+        specs, self.laws = controller_parameter_specs(*(str(early[k]) for k in ("plant", "surface", "param_set")))
         if early["lock_safety"]:
             specs = locked(specs, SAFETY_PARAMETERS)
         if not self.laws:

@@ -232,29 +232,25 @@ class ExperimentSpec:
 
 
 def node_parameter_specs(spec: ExperimentSpec) -> dict[str, dict[str, FieldSpec]]:
-    """Every parameter each node of the experiment declares, by node and name."""
-    from smc_control.controller_schema import controller_parameter_specs
-    from smc_plant_sim.plant_schema import plant_parameter_specs
-    from smc_plant_sim.reference_schema import reference_parameter_specs
+    """Every parameter each node of the experiment declares, by node and name (:mod:`smc_control.parameters`)."""
+    from smc_control.parameters import experiment_specs
 
-    plant_overrides = spec.params.get(topics.PLANT_NODE, {})
-    param_set = str(plant_overrides.get("param_set", ""))
-    return {
-        topics.PLANT_NODE: plant_parameter_specs(spec.plant, param_set)[0],
-        topics.CONTROLLER_NODE: controller_parameter_specs(spec.plant, spec.surface)[0],
-        topics.REFERENCE_NODE: reference_parameter_specs(spec.trajectory)[0],
-    }
+    plant_set = str(spec.params.get(topics.PLANT_NODE, {}).get("param_set", ""))
+    model_set = spec.params.get(topics.CONTROLLER_NODE, {}).get("param_set")
+    return experiment_specs(spec.plant, spec.trajectory, surface=spec.surface, param_set=plant_set,
+                            model_set=None if model_set is None else str(model_set))
 
 
 def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, str]]:
-    """``["controller.super_twisting.k1=150", ...]`` -> ``{"controller": {"super_twisting.k1": "150"}}``."""
+    """``["controller.super_twisting.k1=150", ...]`` -> ``{"controller": {"super_twisting.k1": "150"}}``; a NAME
+    without a dot goes under ``""`` (:func:`validate_overrides` finds its node)."""
     out: dict[str, dict[str, str]] = {}
     for item in items:
         key, sep, value = item.partition("=")
         node, dot, name = key.strip().partition(".")
-        if not sep or not dot or not node or not name:
+        if not sep or not node or (dot and not name):
             raise ParameterError(f"--param {item!r}: expected NODE.NAME=VALUE (e.g. controller.lambda_per_s=50)")
-        out.setdefault(node, {})[name] = value.strip()
+        out.setdefault(node if dot else "", {})[name if dot else node] = value.strip()
     return out
 
 
@@ -322,15 +318,15 @@ def validate_overrides(spec: ExperimentSpec) -> dict[str, dict[str, Any]]:
     plant's ``param_set`` unless ``controller.param_set`` is given.
     """
     from smc_control.controller_schema import available_laws, build_law
+    from smc_control.parameters import checked, resolve
     from smc_control.scenario import make_plant, make_trajectory
-    from smc_msgs_py.param_specs import check_value, parse_text
+    from smc_msgs_py.param_specs import check_value
 
     _check_choice("plant", spec.plant, PLANTS)
     _check_choice("law", spec.law, LAWS)
     _check_choice("trajectory", spec.trajectory, TRAJECTORIES)
     specs = node_parameter_specs(spec)
-    if topics.RECORDER_NODE in spec.params:  # only when given: a run without them describes itself as before
-        specs[topics.RECORDER_NODE] = recorder_parameter_specs()
+    specs[topics.RECORDER_NODE] = recorder_parameter_specs()
     law_choices = specs[topics.CONTROLLER_NODE]["law"].choices or ()
     if spec.law not in law_choices:
         raise ParameterError(f"law {spec.law!r} is not available in this build; accepted: {', '.join(law_choices)}")
@@ -340,33 +336,22 @@ def validate_overrides(spec: ExperimentSpec) -> dict[str, dict[str, Any]]:
         topics.REFERENCE_NODE: {"plant": spec.plant, "trajectory": spec.trajectory, "auto_start": False,
                                 "start_delay_s": float(spec.start_delay_s)},
     }
-    if topics.RECORDER_NODE in spec.params:
-        typed[topics.RECORDER_NODE] = {}
     if spec.lockstep:
         if spec.faults:
             raise ParameterError("--fault needs a real-time run (not --lockstep): a lockstep plant waits for every "
                                  "answer, so a dead controller stops time instead of tripping the watchdog")
         for node_values in typed.values():
             node_values["lockstep"] = True
-    for node, values in spec.params.items():
-        if node not in specs:
-            raise ParameterError(f"--param: unknown node {node!r}; accepted: {', '.join(specs)}")
+    for node, values in typed.items():  # the experiment's own choices
         for name, value in values.items():
-            fs = specs[node].get(name)
-            if fs is None:
-                raise ParameterError(
-                    f"--param {node}.{name}: {node} has no parameter {name!r}; "
-                    f"accepted: {', '.join(sorted(specs[node]))}"
-                )
-            where = f"{node}.{name}"
-            typed[node][name] = (parse_text(fs, value, where) if isinstance(value, str)
-                                 else check_value(fs, value, where))
+            check_value(specs[node][name], value, f"{node}.{name}")
+    for node, values in spec.params.items():  # the user's, each name resolved and each value checked once
+        for name, value in values.items():
+            owner, ros = resolve(specs, f"{node}.{name}" if node else name, "--param", spec.law)
+            typed.setdefault(owner, {})[ros] = checked(specs[owner][ros], value, f"{owner}.{ros}")
     plant_set = typed[topics.PLANT_NODE].get("param_set", "")
     if plant_set:
         typed[topics.CONTROLLER_NODE].setdefault("param_set", plant_set)
-    for node, values in typed.items():
-        for name, value in values.items():
-            check_value(specs[node][name], value, f"{node}.{name}")
     # combinations: build the core objects the nodes will build
     plant_vals = typed[topics.PLANT_NODE]
     plant_fields = {k: v for k, v in plant_vals.items() if k in _plant_fields(spec.plant)}
