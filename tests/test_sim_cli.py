@@ -53,12 +53,15 @@ def test_sim_table_without_json() -> None:
         (["--temperature", "400"], "temperature_c"),
         (["--param", "nonsense=1"], "unknown parameter"),
         (["--law", "super_twisting", "--surface", "s1"], "s2"),
+        (["--param", "param_set=bench"], "declared by 2 nodes; give one of plant.param_set, controller.param_set"),
+        (["--param", "config.lambda_per_s=50"], "write controller.lambda_per_s"),
+        (["--param", "plant.rate_hz=500"], "not simulated offline"),
         (["--grid", "nonsense=1,2"], "--grid nonsense: unknown parameter"),
         (["--grid", "temperature_c=hot,cold"], "values must be numbers"),
         (["--grid", "temperature_c=20,400"], "temperature_c"),
         (["--temperature", "50", "--grid", "temperature_c=20,30"], "given twice"),
         (["--grid", "time_scale=1,2"], "not batch axes"),
-        (["--grid", "k1=200,300", "--segments"], "--segments is per run"),
+        (["--grid", "super_twisting.k1=200,300", "--segments"], "--segments is per run"),
         (["--plant", "sea", "--law", "twisting"], "cannot control a plant with the nominal model SeaNominalModel"),
     ],
 )
@@ -88,7 +91,8 @@ def test_sim_grid_runs_every_combination_as_one_batch(tmp_path: Path) -> None:
     assert p.returncode == 0, p.stderr
     data = json.loads(p.stdout)
     assert [d["scenario"] for d in data] == [
-        {"plant.temperature_c": t, "model.resistance_20c_ohm": r} for t in (20.0, 100.0) for r in (3.35, 4.0)]
+        {"plant.temperature_c": t, "controller.model.resistance_20c_ohm": r} for t in (20.0, 100.0)
+        for r in (3.35, 4.0)]
     assert all(set(d) >= REQUIRED for d in data)
     assert len({d["rms_error_rad"] for d in data}) == 4  # both axes reached the runs
     single = json.loads(smc("sim", "--duration", "1.5", "--temperature", "100", "--param",
@@ -96,26 +100,30 @@ def test_sim_grid_runs_every_combination_as_one_batch(tmp_path: Path) -> None:
     assert data[3]["rms_error_rad"] == pytest.approx(single["rms_error_rad"], rel=1e-9)
     with (tmp_path / "grid.csv").open() as fh:
         rows = list(csv.reader(fh))
-    assert rows[0][:3] == ["plant.temperature_c", "model.resistance_20c_ohm", "time_response_s"]
+    assert rows[0][:3] == ["plant.temperature_c", "controller.model.resistance_20c_ohm", "time_response_s"]
     assert len(rows) == 5 and float(rows[4][0]) == 100.0
-    table = smc("sim", "--duration", "0.5", "--grid", "k1=200,300,400")
+    table = smc("sim", "--duration", "0.5", "--grid", "super_twisting.k1=200,300,400")
     assert table.returncode == 0, table.stderr
-    assert "3 scenarios" in table.stdout and "law.k1" in table.stdout
+    assert "3 scenarios" in table.stdout and "controller.super_twisting.k1" in table.stdout
 
 
 def test_the_ros_parameter_name_works_in_smc_sim() -> None:
     """One vocabulary: the controller's ROS name (super_twisting.k1), with the node in front as smc run takes it,
-    the scoped and the bare name give the same run; another law's gain is refused naming the law simulated."""
+    give the same run; the old scoped and bare spellings are refused naming the new one; another law's gain is
+    refused naming the law simulated."""
     out = [json.loads(smc("sim", "--duration", "0.5", "--json", "--param", p).stdout)["rms_error_rad"]
-           for p in ("super_twisting.k1=250", "controller.super_twisting.k1=250", "law.k1=250", "k1=250")]
+           for p in ("super_twisting.k1=250", "controller.super_twisting.k1=250")]
     assert len(set(out)) == 1
+    for old in ("law.k1=250", "k1=250"):
+        refused = smc("sim", "--duration", "0.1", "--param", old)
+        assert refused.returncode == 2 and "write controller.super_twisting.k1" in refused.stderr
     default = json.loads(smc("sim", "--duration", "0.5", "--json").stdout)["rms_error_rad"]
     assert out[0] != default
     bad = smc("sim", "--duration", "0.1", "--param", "twisting.r1=3")
     assert bad.returncode == 2 and "twisting is not the law simulated" in bad.stderr
     grid = json.loads(smc("sim", "--duration", "0.5", "--json", "--grid", "super_twisting.k1=250,300").stdout)
     assert grid[0]["rms_error_rad"] == pytest.approx(out[0], rel=1e-9)
-    assert grid[0]["scenario"] == {"law.k1": 250.0}
+    assert grid[0]["scenario"] == {"controller.super_twisting.k1": 250.0}
 
 
 def test_sim_of_the_sea_defaults_to_its_papers_law() -> None:

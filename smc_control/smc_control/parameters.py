@@ -89,7 +89,8 @@ def resolve(specs: Specs, name: str, option: str = "--param", law: str | None = 
     if dot and node not in _law_names(specs) and node not in _OLD_SCOPES:
         raise ParameterError(f"{option} {name}: unknown node {node!r}; accepted: {', '.join(specs)} "
                              f"(or a NAME one node declares){_hint(specs, name)}")
-    raise ParameterError(f"{option} {name}: no node of the experiment declares it{_hint(specs, name)}")
+    raise ParameterError(f"{option} {name}: unknown parameter (no node of the experiment declares it)"
+                         f"{_hint(specs, name)}")
 
 
 def _law_names(specs: Specs) -> tuple[str, ...]:
@@ -201,7 +202,7 @@ def with_values(base: Scenario, values: Mapping[str, Any], option: str = "parame
 def _why(law: str, node: str, name: str) -> str:
     head = name.partition(".")[0]
     if node == CONTROLLER and head != name:
-        return f"a gain of {head}, not of the law simulated (--law {law})"
+        return f"{head} is not the law simulated, --law {law}"
     if name in ("law", "trajectory", "plant"):
         return f"give --{name}"
     return f"a setting of the {node} node; smc run takes it"
