@@ -161,9 +161,10 @@ def test_campaign_on_a_dask_cluster_equals_the_local_run(tmp_path: Path, dask_cl
     assert cluster_rows == local_rows  # every value, to the last digit
     # the rows are the scenarios they say: a noiseless one simulated alone, outside the campaign's code
     quiet = next(r for r in local_rows if float(r["plant.noise_std_rad"]) == 0.0)
+    mismatch = float(quiet["controller.model.resistance_20c_ohm"])
     alone = run(Scenario(duration_s=1.0, plant_params={"temperature_c": float(quiet["plant.temperature_c"]),
                                                        "load_torque_nm": float(quiet["plant.load_torque_nm"])},
-                         model_params={"resistance_20c_ohm": float(quiet["model.resistance_20c_ohm"])})).metrics()
+                         model_params={"resistance_20c_ohm": mismatch})).metrics()
     for key in ("rms_error_rad", "chattering_rad", "max_abs_error_rad"):
         assert float(quiet[key]) == pytest.approx(alone[key], rel=1e-9, abs=1e-15)
     summary = json.loads((tmp_path / "local" / "summary.json").read_text())
@@ -173,7 +174,7 @@ def test_campaign_on_a_dask_cluster_equals_the_local_run(tmp_path: Path, dask_cl
     assert summary["worst"]["chattering_rad<=0.005"][0]["index"] == int(np.argmax(chat))
     assert {p.name for p in (tmp_path / "local").glob("*.png")} == {
         "metric_vs_plant.temperature_c.png", "metric_vs_plant.load_torque_nm.png",
-        "metric_vs_model.resistance_20c_ohm.png", "metric_vs_plant.noise_std_rad.png", "pass_fail.png"}
+        "metric_vs_controller.model.resistance_20c_ohm.png", "metric_vs_plant.noise_std_rad.png", "pass_fail.png"}
 
 
 def _hold_port(port: int) -> socket.socket | None:
@@ -253,21 +254,23 @@ def test_tuned_super_twisting_beats_the_defaults_when_resimulated(tmp_path: Path
     # the same file drives smc sim unchanged
     sim = smc("sim", "--duration", "2", "--params-file", str(out / "best.yaml"), "--json")
     assert sim.returncode == 0, sim.stderr
-    direct = smc("sim", "--duration", "2", "--param", f"k1={k1!r}", "--param", f"k2={k2!r}", "--json")
+    direct = smc("sim", "--duration", "2", "--param", f"super_twisting.k1={k1!r}", "--param",
+                 f"controller.super_twisting.k2={k2!r}", "--json")
     assert json.loads(sim.stdout)["rms_error_rad"] == json.loads(direct.stdout)["rms_error_rad"]
     history = rows(out / "history.csv")
     assert sum(r["simulated"] == "1" for r in history) == 8
-    assert history[0]["k1"] == "300.0" and history[0]["k2"] == "20000.0"  # the defaults are the first trial
+    assert history[0]["controller.super_twisting.k1"] == "300.0"
+    assert history[0]["controller.super_twisting.k2"] == "20000.0"  # the defaults are the first trial
     assert (out / "objective.png").stat().st_size > 0
 
 
 def test_tune_refusals_exit_2_in_one_line(tmp_path: Path) -> None:
     for args, expect in ((["--search", "k9=uniform(1,2)"], "expected GAIN=DIST"),
-                         (["--search", "k1=uniform(-5,2)"], "outside the declared range"),
+                         (["--search", "super_twisting.k1=uniform(-5,2)"], "outside the declared range"),
                          (["--objective", "rms_error_rad +"], "not an expression"),
                          (["--bounds", "1,2"], "C,KM_MIN,KM_MAX"),
                          (["--quantile", "2"], "within [0, 1]"),
-                         (["--vary", "k1=uniform(1,2)"], "what smc tune searches")):
+                         (["--vary", "super_twisting.k1=uniform(1,2)"], "what smc tune searches")):
         p = smc("tune", "--out", str(tmp_path / "t"), *args)
         assert p.returncode == 2 and p.stderr.startswith("smc tune: ") and expect in p.stderr, (args, p.stderr)
         assert p.stderr.count("\n") == 1
@@ -277,11 +280,17 @@ def test_sim_params_file_refuses_another_plant_or_no_controller(tmp_path: Path) 
     other = tmp_path / "sea.yaml"
     other.write_text("/controller:\n  ros__parameters:\n    plant: sea\n    law: super_twisting\n")
     none = tmp_path / "none.yaml"
-    none.write_text("/plant:\n  ros__parameters:\n    temperature_c: 50.0\n")
-    cases = ((other, "the controller's plant is 'sea', not 'egr'"), (none, "no section for the controller"))
+    none.write_text("/robot:\n  ros__parameters:\n    temperature_c: 50.0\n")
+    cases = ((other, "the controller's plant is 'sea', not 'egr'"), (none, "section(s) /robot name no node"))
     for path, expect in cases:
         p = smc("sim", "--duration", "0.1", "--params-file", str(path))
         assert p.returncode == 2 and expect in p.stderr and p.stderr.count("\n") == 1, p.stderr
+    plant = tmp_path / "plant.yaml"  # every node's section is read, the plant's too
+    plant.write_text("/plant:\n  ros__parameters:\n    temperature_c: 50.0\n")
+    runs = [smc("sim", "--duration", "0.3", "--json", *args) for args in
+            (["--params-file", str(plant)], ["--temperature", "50"], [])]
+    rms = [json.loads(r.stdout)["rms_error_rad"] for r in runs]
+    assert rms[0] == rms[1] != rms[2]
 
 
 def test_robust_value_and_corner_scenarios() -> None:

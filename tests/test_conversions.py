@@ -372,7 +372,8 @@ def test_param_overrides_are_split_by_node() -> None:
         "controller": {"super_twisting.k1": "150"},
         "plant": {"temperature_c": "100"},
     }
-    for bad in ("controller", "k1=3", "controller.=3", ".x=1"):
+    assert parse_overrides(["lambda_per_s=50"]) == {"": {"lambda_per_s": "50"}}  # its node found later
+    for bad in ("controller", "controller.=3", ".x=1"):
         with pytest.raises(ParameterError, match=r"NODE\.NAME=VALUE"):
             parse_overrides([bad])
 
@@ -393,6 +394,7 @@ def test_overrides_are_typed_and_checked_before_anything_starts() -> None:
         (ExperimentSpec(params={"controller": {"lambda_per_s": "-1"}}), r"lambda_per_s = -1\.0 is outside"),
         (ExperimentSpec(params={"plant": {"temperature_c": "hot"}}), "temperature_c = 'hot': cannot be read"),
         (ExperimentSpec(params={"robot": {"x": "1"}}), "unknown node 'robot'; accepted: plant, controller"),
+        (ExperimentSpec(params={"": {"k1": "3"}}), "write controller.super_twisting.k1"),
         (ExperimentSpec(surface="s3"), "surface = 's3': accepted values are s1, s2"),
     ]
     for spec, pattern in cases:

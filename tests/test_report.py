@@ -186,12 +186,12 @@ def test_sweep_scales_the_laws_gains_from_their_defaults() -> None:
 def test_a_cause_reruns_the_claims_run_with_its_changes() -> None:
     sc = Scenario(plant="egr", law="super_twisting", trajectory="egr_benchmark", config={"surface": "s2"},
                   plant_params={"temperature_c": 100.0})
-    cause = Cause("an encoder", "st", (("plant.encoder_counts_per_rev", 4096), ("model.temperature_c", 100.0)))
+    cause = Cause("an encoder", "st", (("plant.encoder_counts_per_rev", 4096), ("controller.model.temperature_c", 100.0)))
     changed = cause_scenario(sc, cause)
     assert changed.plant_params == {"temperature_c": 100.0, "encoder_counts_per_rev": 4096}
     assert changed.model_params == {"temperature_c": 100.0}
     assert sc.plant_params == {"temperature_c": 100.0}
-    with pytest.raises(ValueError, match=r"SCOPE\.NAME"):
+    with pytest.raises(ValueError, match=r"not simulated offline \(unknown node):
         cause_scenario(sc, Cause("bad", "st", (("encoder_counts_per_rev", 4096),)))
 
 
@@ -216,7 +216,7 @@ def test_a_runs_command_gives_smc_sim_the_same_scenario() -> None:
 
     sc = replace(_egr("twisting", "s1", brake_torque_nm=0.025), model_params={"temperature_c": 60.0})
     line = scenario_command(sc, 12.0)
-    assert f"--param config.diff_lipschitz={EGR_DIFF_LIPSCHITZ['s1']}" in line
+    assert f"--param controller.diff_lipschitz={EGR_DIFF_LIPSCHITZ['s1']}" in line
     parsed = scenario_from_args(build_parser().parse_args(shlex.split(line)[2:]))
     assert (parsed.plant_params, parsed.config, parsed.model_params, parsed.law, parsed.duration_s) == (
         {"param_set": "bench", "brake_torque_nm": 0.025}, {"surface": "s1", "diff_lipschitz": 2.0e5},

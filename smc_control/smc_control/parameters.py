@@ -148,11 +148,17 @@ def resolve_items(specs: Specs, items: Iterable[tuple[str, Any]], option: str = 
 
 
 def file_values(path: str | Path, namespace: str = "/", nodes: Sequence[str] = NODES) -> dict[str, dict[str, Any]]:
-    """What a ROS parameters file gives each node (rcl's rules: every matching section, later ones winning)."""
+    """What a ROS parameters file gives each node (rcl's rules: every matching section, later ones winning);
+    ParameterError for a section that names no node of the experiment (a misspelt ``/plnt:``)."""
     from smc_msgs_py.params_file import read_params_file
 
     pf = read_params_file(path)
-    return {node: pf.for_node(topics.node_fqn(node, namespace)) for node in nodes}
+    fqns = [topics.node_fqn(node, namespace) for node in (*nodes, topics.RECORDER_NODE)]
+    unmatched = pf.unmatched_sections(fqns)
+    if unmatched:
+        raise ParameterError(f"parameters file {path}: section(s) {', '.join(unmatched)} name no node of the "
+                             f"experiment ({', '.join(fqns)})")
+    return {node: pf.for_node(fqn) for node, fqn in zip(nodes, fqns, strict=False)}
 
 
 # -- the offline loop's view ----------------------------------------------------------------------------------
@@ -201,6 +207,8 @@ def with_values(base: Scenario, values: Mapping[str, Any], option: str = "parame
 
 def _why(law: str, node: str, name: str) -> str:
     head = name.partition(".")[0]
+    if node not in NODES:
+        return f"unknown node {node!r}; accepted: {', '.join(NODES)}"
     if node == CONTROLLER and head != name:
         return f"{head} is not the law simulated, --law {law}"
     if name in ("law", "trajectory", "plant"):
