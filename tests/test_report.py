@@ -191,7 +191,7 @@ def test_a_cause_reruns_the_claims_run_with_its_changes() -> None:
     assert changed.plant_params == {"temperature_c": 100.0, "encoder_counts_per_rev": 4096}
     assert changed.model_params == {"temperature_c": 100.0}
     assert sc.plant_params == {"temperature_c": 100.0}
-    with pytest.raises(ValueError, match=r"not simulated offline \(unknown node):
+    with pytest.raises(ValueError, match=r"not simulated offline \(unknown node"):
         cause_scenario(sc, Cause("bad", "st", (("encoder_counts_per_rev", 4096),)))
 
 
