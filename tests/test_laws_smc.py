@@ -469,14 +469,11 @@ def test_warm_start_is_bumpless(cls: type[Law], gains: dict[str, Any], surface: 
         assert np.all(np.abs(law._st[..., LS.OFFSET]) < 1e-12)  # type: ignore[attr-defined]
 
 
-def test_set_params_keeps_the_integrator_and_reset_clears_it() -> None:
+def test_reset_clears_the_integrator() -> None:
     law = make(SuperTwisting, SuperTwistingParams(k1=5.0, k2=30.0), surface="s2", lam=5.0)
     for k in range(200):
         law.step(k * 1.0e-3, (0.1 * math.sin(k * 1.0e-3),), ZERO_REF, 1.0e-3)
-    w = law.integrator  # type: ignore[attr-defined]
-    assert w[0] != 0.0
-    law.set_params(SuperTwistingParams(k1=6.0, k2=40.0))
-    assert law.integrator == w  # type: ignore[attr-defined]
+    assert law.integrator[0] != 0.0  # type: ignore[attr-defined]
     law.reset()
     assert law.integrator == (0.0,)  # type: ignore[attr-defined]
 

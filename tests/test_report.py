@@ -186,7 +186,8 @@ def test_sweep_scales_the_laws_gains_from_their_defaults() -> None:
 def test_a_cause_reruns_the_claims_run_with_its_changes() -> None:
     sc = Scenario(plant="egr", law="super_twisting", trajectory="egr_benchmark", config={"surface": "s2"},
                   plant_params={"temperature_c": 100.0})
-    cause = Cause("an encoder", "st", (("plant.encoder_counts_per_rev", 4096), ("controller.model.temperature_c", 100.0)))
+    cause = Cause("an encoder", "st", (("plant.encoder_counts_per_rev", 4096),
+                                       ("controller.model.temperature_c", 100.0)))
     changed = cause_scenario(sc, cause)
     assert changed.plant_params == {"temperature_c": 100.0, "encoder_counts_per_rev": 4096}
     assert changed.model_params == {"temperature_c": 100.0}

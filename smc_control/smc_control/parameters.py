@@ -202,7 +202,9 @@ def with_values(base: Scenario, values: Mapping[str, Any], option: str = "parame
             seed = int(value)
         else:
             fields[where[0]][where[1]] = value
-    return replace(base, seed=seed, **fields)
+    return replace(base, seed=seed, plant_params=fields["plant_params"], law_params=fields["law_params"],
+                   config=fields["config"], model_params=fields["model_params"],
+                   trajectory_params=fields["trajectory_params"])
 
 
 def _why(law: str, node: str, name: str) -> str:

@@ -85,12 +85,6 @@ class AdaptiveSmc(SlidingModeLaw):
     surfaces = ("s2",)
     reported = ("K",)
 
-    def set_params(self, params: ParamSet) -> None:
-        old_n = self.params.n_sets
-        super().set_params(params)
-        if self.params.n_sets != old_n:
-            self._reset_states()
-
     def adaptive_constants(self) -> tuple[Any, ...]:
         p = self.params
         if not isinstance(p.s_range, float):

@@ -107,12 +107,6 @@ class AdaptiveSuperTwisting(SuperTwisting):
     def _reset_states(self) -> None:
         self._st[..., LS.ALPHA] = np.asarray(self.params.alpha0)[..., None] if self.batch else self.params.alpha0
 
-    def set_params(self, params: ParamSet) -> None:
-        super().set_params(params)
-        p = self.params  # a gain change keeps alpha, brought into the new bounds
-        lo, hi = (np.asarray(v)[..., None] if self.batch else v for v in (p.alpha_min, p.alpha_max))
-        self._st[..., LS.ALPHA] = np.minimum(np.maximum(self._st[..., LS.ALPHA], lo), hi)
-
     @property
     def alpha(self) -> Vector:
         """The adapted alpha per joint."""

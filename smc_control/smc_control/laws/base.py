@@ -137,12 +137,6 @@ class Law(abc.ABC):
     def reset(self) -> None:
         """Forget every state: differentiators re-initialize on the next measurement."""
 
-    def set_params(self, params: ParamSet) -> None:
-        """New gains, keeping every state (a gain change while running is bumpless)."""
-        if not isinstance(params, self.params_type):
-            raise ParameterError(f"law {self.name} takes {self.params_type.__name__}, not {type(params).__name__}")
-        self.params = params
-
     def _state(self, j: int, i: int) -> Any:
         """Column ``i`` of joint ``j``'s state row: a float, or a (B,) copy for a batch."""
         return float(self._st[j, i]) if self.batch is None else self._st[:, j, i].copy()

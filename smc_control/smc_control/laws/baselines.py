@@ -140,10 +140,6 @@ class Pid(Law):
         super().__init__(params, context=context, batch=batch)
         self._p = self._kernel_params()
 
-    def set_params(self, params: ParamSet) -> None:
-        super().set_params(params)
-        self._p = self._kernel_params()
-
     def _kernel_params(self) -> np.ndarray:
         p = self.params
         cfg = self.context.config

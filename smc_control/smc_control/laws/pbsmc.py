@@ -196,10 +196,6 @@ class SeaLaw(Law):
         super().__init__(params, context=context, batch=batch)
         self._p = self._kernel_params()
 
-    def set_params(self, params: ParamSet) -> None:
-        super().set_params(params)
-        self._p = self._kernel_params()
-
     def _gains(self) -> dict[int, Any]:
         """The law's own gains: index (from ``Q_K``) -> value."""
         raise NotImplementedError

@@ -220,10 +220,6 @@ class SlidingModeLaw(Law):
         self._q = np.zeros(n)
         self._ref = np.zeros((n, 3))
 
-    def set_params(self, params: ParamSet) -> None:
-        super().set_params(params)
-        self._apply_params()
-
     def reset(self) -> None:
         n = self.context.n_joints
         self._st = np.zeros((n, LS.N) if self.batch is None else (self.batch, n, LS.N))

@@ -342,11 +342,11 @@ def validate_overrides(spec: ExperimentSpec) -> dict[str, dict[str, Any]]:
                                  "answer, so a dead controller stops time instead of tripping the watchdog")
         for node_values in typed.values():
             node_values["lockstep"] = True
-    for node, values in typed.items():  # the experiment's own choices
-        for name, value in values.items():
+    for node, own in typed.items():  # the experiment's own choices
+        for name, value in own.items():
             check_value(specs[node][name], value, f"{node}.{name}")
-    for node, values in spec.params.items():  # the user's, each name resolved and each value checked once
-        for name, value in values.items():
+    for node, given in spec.params.items():  # the user's, each name resolved and each value checked once
+        for name, value in given.items():
             owner, ros = resolve(specs, f"{node}.{name}" if node else name, "--param", spec.law)
             typed.setdefault(owner, {})[ros] = checked(specs[owner][ros], value, f"{owner}.{ros}")
     plant_set = typed[topics.PLANT_NODE].get("param_set", "")
