@@ -9,7 +9,6 @@ range raise :class:`~smc_msgs_py.schema.ParameterError` naming them.
 
 from __future__ import annotations
 
-import importlib
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -17,8 +16,9 @@ from typing import Any
 from smc_control.laws import law_class
 from smc_control.laws.base import ControllerConfig, Law, LawContext
 from smc_msgs_py.schema import ParameterError, ParamSet, from_mapping
+from smc_plant_sim.plant_schema import base_params, build_plant
 from smc_plant_sim.plants.base import Plant
-from smc_plant_sim.registry import PLANTS, make_trajectory, plant_class
+from smc_plant_sim.registry import make_trajectory, plant_class
 
 __all__ = [
     "DEFAULT_DT_S",
@@ -29,7 +29,6 @@ __all__ = [
     "make_plant_params",
     "make_trajectory",
     "nominal_params",
-    "param_sets",
 ]
 
 DEFAULT_DT_S = 1.0e-3
@@ -37,41 +36,30 @@ PARAM_SET_KEY = "param_set"
 NOMINAL_ATTR = "nominal_params"
 
 
-def param_sets(plant_name: str) -> dict[str, ParamSet]:
-    """The named parameter sets a plant ships (``<NAME>_PARAM_SETS`` of its module)."""
-    module = importlib.import_module(PLANTS[plant_name].partition(":")[0])
-    return dict(getattr(module, f"{plant_name.upper()}_PARAM_SETS", {}))
-
-
 def make_plant_params(plant_name: str, overrides: Mapping[str, Any] | None = None, *,
                       base: ParamSet | None = None) -> ParamSet:
     """A plant's parameter set: ``param_set=<name>`` picks a shipped set, the rest override it
     (or override ``base`` when no set is named; the class defaults without either)."""
-    cls = plant_class(plant_name)
     values = dict(overrides or {})
     if PARAM_SET_KEY in values:
-        name = str(values.pop(PARAM_SET_KEY))
-        sets = param_sets(plant_name)
-        if name not in sets:
-            raise ParameterError(f"plant {plant_name}: unknown param_set {name!r}; accepted: {', '.join(sets)}")
-        base = sets[name]
-    return from_mapping(cls.params_type, values, base=base)
+        base = base_params(plant_name, str(values.pop(PARAM_SET_KEY)))
+    return from_mapping(plant_class(plant_name).params_type, values, base=base)
 
 
 def make_plant(name: str, overrides: Mapping[str, Any] | None = None, *, batch: int | None = None,
                seed: int = 0) -> Plant:
-    """A plant by registry name with parameter overrides.
+    """A plant by registry name with parameter overrides, built as the plant node builds it
+    (:func:`smc_plant_sim.plant_schema.build_plant`).
 
     The plant carries its nominal parameter set as ``nominal_params``: the shipped set it
     starts from (``param_set``, or the class defaults), without the overrides. A law's model
     is built from it (:func:`make_law`), so the controller knows the nominal plant, never the
     simulated plant's conditions (temperature, load) or a deliberate mismatch.
     """
-    cls = plant_class(name)
     values = dict(overrides or {})
-    nominal = make_plant_params(name, {PARAM_SET_KEY: values[PARAM_SET_KEY]} if PARAM_SET_KEY in values else None)
-    plant: Plant = cls(make_plant_params(name, values), batch=batch, seed=seed)
-    setattr(plant, NOMINAL_ATTR, nominal)  # Plant does not declare it (yet)
+    param_set = str(values.pop(PARAM_SET_KEY, ""))
+    plant = build_plant(name, param_set, values, seed=seed, batch=batch)
+    setattr(plant, NOMINAL_ATTR, base_params(name, param_set))  # Plant does not declare it (yet)
     return plant
 
 

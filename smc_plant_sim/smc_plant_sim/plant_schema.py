@@ -11,6 +11,7 @@ parameter set lacks (the SEA's ``load_torque_nm``) is a parameter of its own.
 from __future__ import annotations
 
 import importlib
+from collections.abc import Mapping
 from typing import Any
 
 from smc_msgs_py import topics
@@ -116,9 +117,11 @@ def plant_parameter_specs(plant_name: str = "egr", param_set: str = "") -> tuple
     return specs, set(field_specs), cond_fields | set(cond_extra)
 
 
-def build_plant(plant_name: str, param_set: str, values: dict[str, Any], seed: int = 0) -> Plant:
-    """The plant with ``values`` (schema fields; validated as a whole, cross-field rules included)."""
+def build_plant(plant_name: str, param_set: str, values: Mapping[str, Any], seed: int = 0,
+                batch: int | None = None) -> Plant:
+    """The plant with ``values`` (schema fields over the set ``param_set``; validated as a whole, cross-field rules
+    included): the node's plant, and the offline loop's (``batch``: (B,) arrays of values)."""
     cls = plant_class(plant_name)
     params = from_mapping(cls.params_type, values, base=base_params(plant_name, param_set))
-    plant: Plant = cls(params, seed=seed)
+    plant: Plant = cls(params, batch=batch, seed=seed)
     return plant
