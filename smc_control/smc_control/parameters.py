@@ -31,7 +31,7 @@ from smc_msgs_py.schema import FieldSpec, ParameterError
 from smc_plant_sim import plant_schema, reference_schema
 
 __all__ = ["BATCH_FIELDS", "NODES", "OFFLINE_FIELDS", "Specs", "batch_axis", "checked", "experiment_specs",
-           "file_values", "offline_scenario", "resolve", "resolve_items", "scenario_key", "scenario_values",
+           "file_values", "offline_scenario", "resolve", "scenario_key", "scenario_values",
            "split_item", "with_values"]
 
 CONTROLLER, PLANT, REFERENCE = topics.CONTROLLER_NODE, topics.PLANT_NODE, topics.REFERENCE_NODE
@@ -137,16 +137,6 @@ def split_item(item: str, option: str) -> tuple[str, str]:
     return name.strip(), value.strip()
 
 
-def resolve_items(specs: Specs, items: Iterable[tuple[str, Any]], option: str = "--param",
-                  law: str | None = None) -> dict[str, dict[str, Any]]:
-    """The (name, value) pairs as node -> {ROS name: checked value}; later pairs win."""
-    out: dict[str, dict[str, Any]] = {}
-    for name, value in items:
-        node, ros = resolve(specs, name, option, law)
-        out.setdefault(node, {})[ros] = checked(specs[node][ros], value, f"{option} {node}.{ros}")
-    return out
-
-
 def file_values(path: str | Path, namespace: str = "/", nodes: Sequence[str] = NODES) -> dict[str, dict[str, Any]]:
     """What a ROS parameters file gives each node (rcl's rules: every matching section, later ones winning);
     ParameterError for a section that names no node of the experiment (a misspelt ``/plnt:``)."""
@@ -241,11 +231,11 @@ def offline_scenario(specs: Specs, base: Scenario, from_file: Mapping[str, Mappi
             spec = specs.get(node, {}).get(name)
             if spec is not None and scenario_key(base.law, node, name) is not None:
                 values[f"{node}.{name}"] = checked(spec, value, f"parameters file: {node}.{name}")
-    for node, given in resolve_items(specs, items, option, base.law).items():
-        for name, value in given.items():
-            if scenario_key(base.law, node, name) is None:
-                raise ParameterError(f"{option} {node}.{name}: not simulated offline ({_why(base.law, node, name)})")
-            values[f"{node}.{name}"] = value
+    for item, value in items:
+        node, name = resolve(specs, item, option, base.law)
+        if scenario_key(base.law, node, name) is None:
+            raise ParameterError(f"{option} {node}.{name}: not simulated offline ({_why(base.law, node, name)})")
+        values[f"{node}.{name}"] = checked(specs[node][name], value, f"{option} {node}.{name}")
     return with_values(base, values, option)
 
 
