@@ -317,13 +317,14 @@ def test_every_axis_of_tunes_default_range_reaches_the_loop() -> None:
 
     base = Scenario(plant="egr", law="super_twisting", trajectory="egr_benchmark", duration_s=2.0)
     nominal = run(base).metrics()["rms_error_rad"]
+    from smc_control import parameters
+
+    specs = parameters.experiment_specs("egr", "egr_benchmark")
     for item in OPERATING_RANGES["egr"]:
         name, dist = parse_vary(item)
-        scope, dot, bare = name.partition(".")
-        scope, bare = (scope, bare) if dot else ("plant", name)
-        attr = {"plant": "plant_params", "model": "model_params"}[scope]
-        sc = Scenario(**{**base.__dict__, attr: {bare: float(dist.args[1])}})
-        assert run(sc).metrics()["rms_error_rad"] != nominal, item
+        key = ".".join(parameters.resolve(specs, name, "--vary"))
+        sc = parameters.with_values(base, {key: float(dist.args[1])})
+        assert sc != base and run(sc).metrics()["rms_error_rad"] != nominal, item
     assert "brake_torque_nm=uniform(0,0.025)" in OPERATING_RANGES["egr"]  # the paper's load, a friction
     told = Scenario(**{**base.__dict__, "model_params": {"load_torque_nm": 0.025}})
     assert run(told).metrics()["rms_error_rad"] == nominal

@@ -15,7 +15,7 @@ from smc_control.commands import sim as sim_cmd
 from smc_control.commands.campaign import resolve_vary
 from smc_control.commands.tune import controller_params, search_space
 from smc_control.controller_schema import build_law, controller_parameter_specs
-from smc_control.runtime.experiment import ExperimentSpec, parse_overrides, validate_overrides
+from smc_control.runtime.experiment import ExperimentSpec, parse_overrides, read_user_params_file, validate_overrides
 from smc_control.runtime.processes import write_params_file
 from smc_control.sampling import sample
 from smc_control.scenario import make_plant
@@ -65,6 +65,10 @@ def test_one_name_reaches_the_same_gain_from_every_entry_point(tmp_path: Path) -
     typed = validate_overrides(ExperimentSpec(params=parse_overrides(["super_twisting.k1=7"])))
     assert typed["controller"]["super_twisting.k1"] == K1
     assert _node_law(typed["controller"]).params.k1 == K1
+    # smc run --params-file best.yaml
+    from_file, warnings = read_user_params_file(ExperimentSpec(), best)
+    assert warnings == []
+    assert validate_overrides(ExperimentSpec(params=from_file))["controller"]["super_twisting.k1"] == K1
 
 
 def test_the_nominal_model_is_the_controllers_model_parameters() -> None:

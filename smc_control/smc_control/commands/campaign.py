@@ -2,7 +2,7 @@
 
     smc campaign --plant egr --law super_twisting --trajectory egr_benchmark --scenarios 1000 \\
         --vary temperature_c=uniform(20,100) --vary load_torque_nm=uniform(0,0.025) \\
-        --vary model.resistance_20c_ohm=normal(3.35,0.1) --seed 1 \\
+        --vary controller.model.resistance_20c_ohm=normal(3.35,0.1) --seed 1 \\
         --spec 'time_response_s<=0.15' --spec 'chattering_rad<=0.005' --out DIR [--json]
 
 The scenario options are ``smc sim``'s (``--param``, ``--params-file``, ``--duration``...). ``--vary NAME=DIST``

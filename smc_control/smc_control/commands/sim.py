@@ -1,22 +1,19 @@
 """``smc sim``: one offline closed-loop run, printed as a table or JSON; or a grid of runs.
 
-Parameters go through ``--param NAME=VALUE``, NAME as the nodes' ROS parameters name it:
-``super_twisting.k1`` (a gain of the law simulated), ``lambda_per_s`` (a controller setting),
-``temperature_c`` (a plant parameter), or with the node in front as ``smc run`` takes it
-(``controller.super_twisting.k1``, ``plant.temperature_c``, ``reference.NAME``). An unqualified
-NAME is looked up in the law's gains, then the shared controller settings, then the plant's
-parameters, then the trajectory's; ``law.NAME``, ``config.NAME``, ``trajectory.NAME`` and
-``model.NAME`` (the law's nominal model, for parameter mismatch) say it explicitly. Each value is
-parsed once here, by its field's type. Exit code 2 on anything refused.
+Parameters go through ``--param NAME=VALUE``, NAME as the nodes declare them (``NODE.NAME``:
+``controller.super_twisting.k1``, ``controller.lambda_per_s``, ``controller.model.resistance_20c_ohm``,
+``plant.temperature_c``, ``reference.time_scale``; the node may be left out when one node alone declares the
+name), resolved and checked once by :mod:`smc_control.parameters`. A setting of a node the offline loop does not
+model (``plant.rate_hz``, another law's gains) is refused. Exit code 2 on anything refused.
 
 ``--grid NAME=V1,V2,...`` (repeatable, the same names) runs the cartesian product of the
 values as one batch (:func:`smc_control.batch.run_batch`): ``--json`` prints a list of one
 object per scenario (its metrics and its ``scenario`` values), the table one row per
 scenario, and ``--csv FILE`` writes those rows.
 
-``--params-file FILE`` takes a ROS parameters file (``smc tune``'s best.yaml, or one written for
-the controller node): its ``/controller`` section gives the law, its gains and the controller
-settings (:func:`controller_file_values`); ``--law``, ``--surface`` and ``--param`` win over it.
+``--params-file FILE`` takes a ROS parameters file (``smc tune``'s best.yaml, or one written for the nodes):
+each node's section gives its values (the controller's ``law`` and the reference's ``trajectory`` too); what the
+loop does not simulate is left out; ``--law``, ``--trajectory``, ``--param`` and the options win over it.
 """
 
 from __future__ import annotations
@@ -68,9 +65,10 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
                    help="run S s before t = 0 on the reference's first value held, as the nodes do before their "
                         "origin (smc run --start-delay, 1 s by default); recorded from t = 0 (default 0)")
     p.add_argument("--params-file", metavar="FILE", default=None,
-                   help="a ROS parameters file (e.g. smc tune's best.yaml): the controller's section gives the law, "
-                        "its gains and the controller settings; --law and --param given here win over it")
-    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a parameter (repeatable)")
+                   help="a ROS parameters file (e.g. smc tune's best.yaml): each node's section gives its values "
+                        "(the law, its gains, the plant's parameters...); --law and --param given here win over it")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="a parameter as the nodes name it, NODE.NAME (repeatable)")
 
 
 def build_parser(prog: str = "smc sim") -> argparse.ArgumentParser:

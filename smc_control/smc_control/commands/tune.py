@@ -80,7 +80,7 @@ __all__ = ["OPERATING_RANGES", "Objective", "default_bound", "main", "parse_obje
 DEFAULT_OBJECTIVE = "rms_error_rad + 10*chattering_rad"
 OPERATING_RANGES: dict[str, tuple[str, ...]] = {
     "egr": ("temperature_c=uniform(20,100)", "brake_torque_nm=uniform(0,0.025)",
-            "model.resistance_20c_ohm=uniform(2.68,4.02)"),
+            "controller.model.resistance_20c_ohm=uniform(2.68,4.02)"),
 }
 """``--vary`` of ``smc tune`` when none is given: the EGR valve's operating range (20 to 100 degC, 0 to
 25 mN m of load, +-20 % resistance mismatch of the controller's model). Every axis reaches the loop: the law's
