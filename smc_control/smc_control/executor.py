@@ -267,6 +267,8 @@ class Executor:
             if active:
                 with contextlib.suppress(Exception):
                     self.client.cancel(list(active))
+            if error is not None:  # Dask's reasons may span lines: the command reports one
+                error = " ".join(error.split())
             return Outcome(metrics, interrupted, time.perf_counter() - t0, where, done, error)
 
         queue = iter(todo)

@@ -57,7 +57,7 @@ SLOW_DIFF_LIPSCHITZ = 5.0e3
 
 def _SLOW_DIFF(run: str) -> Cause:  # noqa: N802 - reads as the constant it stands for
     return Cause(f"a slow differentiator (L = {SLOW_DIFF_LIPSCHITZ:g} instead of {EGR_DIFF_LIPSCHITZ['s1']:g})", run,
-                 (("config.diff_lipschitz", SLOW_DIFF_LIPSCHITZ),))
+                 (("controller.diff_lipschitz", SLOW_DIFF_LIPSCHITZ),))
 
 
 ST_RULE_C = 6400.0
@@ -258,7 +258,7 @@ SEA_CASE1 = Experiment(
               "literal sign (the cause run) the command varies most but, a relay at the 50 N m limit, no longer "
               "tracks (docs/results.md); " + _PID_GAINS, sweep=Sweep("PID gain scale", "PID", _PID_SWEEP),
               cause=Cause("the outer law's literal sign (outer_switch sign)", "PBSMC",
-                          (("law.outer_switch", "sign"),))),
+                          (("controller.pbsmc.outer_switch", "sign"),))),
     ),
 )
 

@@ -42,6 +42,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from smc_control import parameters
 from smc_control.commands.campaign import (
     INTERRUPTED,
     add_executor_arguments,
@@ -65,13 +66,14 @@ from smc_control.study.tuning import (
     ClusterError,
     SearchSettings,
     Tuner,
+    bare_gains,
     default_bound,
     parse_objective,
     robust_scenarios,
     write_history,
     write_scenarios,
 )
-from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, from_mapping
+from smc_msgs_py.schema import FieldSpec, ParameterError, from_mapping
 from smc_plant_sim.registry import plant_class
 
 __all__ = ["OPERATING_RANGES", "controller_params", "main", "search_space"]
@@ -79,7 +81,7 @@ __all__ = ["OPERATING_RANGES", "controller_params", "main", "search_space"]
 DEFAULT_OBJECTIVE = "rms_error_rad + 10*chattering_rad"
 OPERATING_RANGES: dict[str, tuple[str, ...]] = {
     "egr": ("temperature_c=uniform(20,100)", "brake_torque_nm=uniform(0,0.025)",
-            "model.resistance_20c_ohm=uniform(2.68,4.02)"),
+            "controller.model.resistance_20c_ohm=uniform(2.68,4.02)"),
 }
 """``--vary`` of ``smc tune`` when none is given: the EGR valve's operating range (20 to 100 degC, 0 to
 25 mN m of load, +-20 % resistance mismatch of the controller's model). Every axis reaches the loop: the law's
@@ -116,26 +118,32 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _gain_fields(law: str) -> dict[str, FieldSpec]:
-    return {f.name: f for f in fields_of(law_class(law).params_type) if f.kind is float and f.choices is None}
+def _gain_fields(sc: Scenario) -> dict[str, FieldSpec]:
+    """The law's numeric gains by parameter name (``controller.super_twisting.k1``)."""
+    specs = parameters.experiment_specs(sc.plant, sc.trajectory)[parameters.CONTROLLER]
+    return {f"{parameters.CONTROLLER}.{name}": spec for name, spec in specs.items()
+            if name.startswith(f"{sc.law}.") and spec.kind is float and spec.choices is None}
 
 
 def _defaults(sc: Scenario) -> dict[str, Any]:
-    """The law's gains as the simulator starts from them: declared defaults, the surface preset, --param."""
+    """The law's gains by parameter name as the simulator starts from them: declared defaults, the surface
+    preset, --param."""
     cls = law_class(sc.law)
     surface = (sc.config.get("surface") or getattr(plant_class(sc.plant), "controller_defaults", {}).get("surface")
                or ControllerConfig().surface)
-    return from_mapping(cls.params_type, {**law_defaults(cls, str(surface)), **sc.law_params}).as_dict()
+    gains = from_mapping(cls.params_type, {**law_defaults(cls, str(surface)), **sc.law_params}).as_dict()
+    return {f"{parameters.CONTROLLER}.{sc.law}.{k}": v for k, v in gains.items()}
 
 
 def search_space(sc: Scenario, items: Sequence[str]) -> dict[str, Distribution]:
-    """gain -> its search distribution (see the module docstring)."""
-    fields = _gain_fields(sc.law)
+    """gain (``controller.LAW.NAME``) -> its search distribution (see the module docstring)."""
+    fields = _gain_fields(sc)
     defaults = _defaults(sc)
+    fixed = parameters.scenario_values(sc)
     space: dict[str, Distribution] = {}
     if not items:
         for name, spec in fields.items():
-            if name in sc.law_params:
+            if name in fixed:
                 continue
             d = float(defaults[name])
             lo, hi = max(d / 10.0, spec.lo or 0.0), min(d * 10.0, math.inf if spec.hi is None else spec.hi)
@@ -144,22 +152,29 @@ def search_space(sc: Scenario, items: Sequence[str]) -> dict[str, Distribution]:
         if not space:
             raise ParameterError(f"law {sc.law}: no gain to search by default; give --search GAIN=DIST")
         return space
+    specs = parameters.experiment_specs(sc.plant, sc.trajectory)
     for item in items:
         name, sep, text = item.partition("=")
         where = f"--search {item!r}"
-        bare = name.strip().removeprefix("law.").removeprefix(f"{sc.law}.")
-        if not sep or bare not in fields:
-            raise ParameterError(f"{where}: expected GAIN=DIST with GAIN a gain of {sc.law}: {', '.join(fields)}")
-        if bare in sc.law_params:
-            raise ParameterError(f"{where}: {bare} is fixed by --param")
+        try:
+            key = ".".join(parameters.resolve(specs, name.strip(), "--search", sc.law))
+        except ParameterError as err:
+            key, why = "", f" ({err})"
+        else:
+            why = ""
+        if not sep or key not in fields:
+            raise ParameterError(f"{where}: expected GAIN=DIST with GAIN a gain of {sc.law}: "
+                                 f"{', '.join(fields)}{why}")
+        if key in fixed:
+            raise ParameterError(f"{where}: {key} is fixed by --param")
         dist = parse_distribution(text, where)
         if dist.kind == "normal":
             raise ParameterError(f"{where}: a search range is uniform(a,b), loguniform(a,b) or [v1,...]")
-        spec = fields[bare]
+        spec = fields[key]
         lo, hi = dist.bounds
         if (spec.lo is not None and lo < spec.lo) or (spec.hi is not None and hi > spec.hi):
-            raise ParameterError(f"{where}: outside the declared range of {bare}, {spec.range_text()}")
-        space[bare] = dist
+            raise ParameterError(f"{where}: outside the declared range of {key}, {spec.range_text()}")
+        space[key] = dist
     return space
 
 
@@ -174,7 +189,7 @@ def _parse_bounds(text: str) -> DisturbanceBounds:
 def controller_params(sc: Scenario, gains: Mapping[str, float]) -> dict[str, Any]:
     """The controller node's parameters for ``gains`` (typed: what the node declares)."""
     cls = law_class(sc.law).params_type
-    law_values = from_mapping(cls, {**_defaults(sc), **gains}).as_dict()
+    law_values = from_mapping(cls, bare_gains({**_defaults(sc), **gains})).as_dict()
     cfg = from_mapping(ControllerConfig, dict(sc.config)).as_dict()
     out: dict[str, Any] = {"plant": sc.plant, "law": sc.law}
     out.update({k: cfg[k] for k in sc.config})
@@ -197,7 +212,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not vary:
             raise UsageError(f"plant {sc.plant}: no operating range is known; give --vary NAME=DIST")
         dists = resolve_vary(ns, sc, vary)
-        if any(a.startswith("law.") for a, _ in dists):
+        if any(a.startswith(f"{parameters.CONTROLLER}.{sc.law}.") for a, _ in dists):
             raise UsageError("--vary: the law's gains are what smc tune searches (--search), not scenario axes")
         objective = parse_objective(ns.objective)
         specs = [parse_spec(s) for s in ns.spec]
@@ -206,7 +221,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if ns.bounds is not None:
             bounds: DisturbanceBounds | None = _parse_bounds(ns.bounds)
         elif sc.law in CONDITIONED_LAWS:
-            shipped = _defaults(sc)
+            shipped = bare_gains(_defaults(sc))
             bounds = DisturbanceBounds(default_bound(sc.law, shipped, law_class(sc.law).params_type), 1.0, 1.0)
         else:
             bounds = None

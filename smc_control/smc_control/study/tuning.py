@@ -29,9 +29,22 @@ from smc_control.study.campaign import METRICS, Spec, metric_table
 from smc_msgs_py.errors import SmcError
 from smc_msgs_py.schema import ParameterError, from_mapping
 
-__all__ = ["CONDITIONED_LAWS", "MAX_ASKS_PER_TRIAL", "ClusterError", "Objective", "SearchSettings", "TrialRecord",
-           "Tuner", "default_bound", "parse_objective", "robust_scenarios", "robust_value", "write_history",
-           "write_scenarios"]
+__all__ = [
+    "CONDITIONED_LAWS",
+    "MAX_ASKS_PER_TRIAL",
+    "ClusterError",
+    "Objective",
+    "SearchSettings",
+    "TrialRecord",
+    "Tuner",
+    "bare_gains",
+    "default_bound",
+    "parse_objective",
+    "robust_scenarios",
+    "robust_value",
+    "write_history",
+    "write_scenarios",
+]
 
 CONDITIONED_LAWS = ("twisting", "super_twisting", "quasi_continuous")
 MAX_ASKS_PER_TRIAL = 50
@@ -159,6 +172,11 @@ class ClusterError(SmcError, RuntimeError):
     """The cluster failed a trial (the scheduler lost, no progress...): one line."""
 
 
+def bare_gains(gains: Mapping[str, Any]) -> dict[str, Any]:
+    """``controller.LAW.NAME`` -> ``NAME``: the gains by the law's own parameter set's names."""
+    return {k.rpartition(".")[2]: v for k, v in gains.items()}
+
+
 @dataclass
 class TrialRecord:
     number: int
@@ -204,7 +222,7 @@ class Tuner:
 
     def violations(self, gains: Mapping[str, float]) -> list[str]:
         try:
-            params = from_mapping(self.law_type, {**self.fixed, **gains})
+            params = from_mapping(self.law_type, bare_gains({**self.fixed, **gains}))
         except ParameterError as err:
             return [f"params: {err}"]
         if self.bounds is None or self.sc.law not in CONDITIONED_LAWS:
@@ -214,7 +232,7 @@ class Tuner:
     def evaluate(self, ex: Executor, gains: Mapping[str, float]) -> tuple[float, float, float, bool]:
         """(robust value, mean, fraction of scenarios failing a spec, interrupted)."""
         m = len(next(iter(self.scenarios.values())))
-        values = {**self.scenarios, **{f"law.{k}": np.full(m, float(v)) for k, v in gains.items()}}
+        values = {**self.scenarios, **{k: np.full(m, float(v)) for k, v in gains.items()}}
         outcome = ex.run(self.sc, values, batch_size=self.settings.batch_size, seed=self.settings.seed)
         if outcome.error is not None:
             raise ClusterError(outcome.error)
