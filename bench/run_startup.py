@@ -64,7 +64,7 @@ def read_back(bag: Path, duration_s: float, held: bool) -> float:
     from smc_control.analysis.align import load_run
     from smc_control.commands.run import REQUIRED_TOPICS
     from smc_control.runtime import results
-    from smc_control.scenario import make_trajectory
+    from smc_control.simulator import make_trajectory
 
     origin_ns = json.loads((bag.with_name(bag.name + "_run") / "metrics.json").read_text())["origin_ns"]
     segments = make_trajectory("egr_benchmark", {}, n_joints=1).segments()

@@ -22,7 +22,7 @@ import time
 from collections.abc import Callable
 
 from smc_control.laws import LAWS
-from smc_control.scenario import make_law, make_plant, make_trajectory
+from smc_control.simulator import make_law, make_plant, make_trajectory
 from smc_plant_sim.registry import PLANTS
 
 

@@ -169,7 +169,7 @@ def test_killed_processes_died_and_the_others_stopped_cleanly(fault_run: FaultRu
 
 
 def test_watchdog_trips_at_the_first_tick_after_the_timeout_with_the_safe_input(fault_run: FaultRun) -> None:
-    from smc_control.scenario import make_plant
+    from smc_control.simulator import make_plant
 
     diag = results.diagnostics(fault_run.bag)
     stamp_ns = np.round(diag["stamp_s"][:, 0] * 1e9).astype(np.int64)
@@ -217,7 +217,7 @@ def test_control_resumes_when_a_controller_comes_back(fault_run: FaultRun) -> No
 def _fresh_first_command(fault_run: FaultRun, t_s: float, position: float) -> tuple[float, float]:
     """(law command, sliding) of a freshly built controller law stepped once on this sample."""
     from smc_control.controller_schema import build_law, controller_parameter_specs
-    from smc_control.scenario import make_plant
+    from smc_control.simulator import make_plant
 
     specs, laws = controller_parameter_specs("egr", "s2")
     values = {name: spec.default for name, spec in specs.items()}
@@ -256,7 +256,7 @@ def test_restarted_controller_starts_from_fresh_measurements(fault_run: FaultRun
                                                                                                    fault_run)
     print(f"restarted controller: first record {(stamp[i] - fault_run.controller_restart_ns * 1e-9) * 1e3:.1f} ms "
           f"after the restart, the plant's commands resumed {(t_resumed[0] - stamp[i]) * 1e3:+.1f} ms after it")
-    from smc_control.scenario import make_plant
+    from smc_control.simulator import make_plant
 
     plant = make_plant("egr")
     u_lo, u_hi = plant.input_limits

@@ -1,7 +1,7 @@
 """The configuration's ``output_limit`` bounds every law's command from its first step (the core, no ROS).
 
 Each law copies its output limits into its kernel's parameters when it is built, so the bound must be in the
-law's context before construction (:func:`smc_control.scenario.make_law`); ``smc sim --param output_limit=V``
+law's context before construction (:func:`smc_control.simulator.make_law`); ``smc sim --param output_limit=V``
 and the controller node's parameter of the same name go through it.
 """
 
@@ -10,8 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from smc_control.scenario import make_law, make_plant
-from smc_control.simulator import Scenario, run
+from smc_control.simulator import Scenario, make_law, make_plant, run
 from smc_msgs_py.schema import ParameterError
 
 CASES = [("egr", law) for law in ("smc", "twisting", "super_twisting", "quasi_continuous", "adaptive_smc",

@@ -18,7 +18,7 @@ from smc_control.laws.adaptive_smc import AdaptiveSmc, AdaptiveSmcParams
 from smc_control.laws.base import ControllerConfig, Law, LawContext
 from smc_control.laws.baselines import Constant, ConstantParams, Pid, PidParams, backstepping_gains
 from smc_control.laws.pbsmc import PassivityBasedTwisting, PbsmcParams, boundary_layer_dynamics
-from smc_control.scenario import make_law, make_plant
+from smc_control.simulator import make_law, make_plant
 from smc_msgs_py.schema import ParameterError
 from smc_plant_sim.plants.base import Plant
 from smc_plant_sim.plants.sea import SeaPlant, sea_params

@@ -11,8 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from smc_control.scenario import make_law, make_plant, nominal_params
-from smc_control.simulator import Scenario, build, run
+from smc_control.simulator import Scenario, build, make_law, make_plant, nominal_params, run
 
 R20_OHM = 3.35  # seed 001, Table 1
 ALPHA_PER_K = 0.00393  # copper

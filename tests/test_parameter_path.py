@@ -18,8 +18,7 @@ from smc_control.controller_schema import build_law, controller_parameter_specs
 from smc_control.runtime.processes import write_params_file
 from smc_control.runtime.spec import ExperimentSpec, parse_overrides, read_user_params_file, validate_overrides
 from smc_control.sampling import sample
-from smc_control.scenario import make_plant
-from smc_control.simulator import Scenario, build
+from smc_control.simulator import Scenario, build, make_plant
 from smc_msgs_py.schema import ParameterError
 
 K1 = 7.0

@@ -201,7 +201,7 @@ def test_commands_in_the_wrong_unit_or_shape_are_refused_and_counted(run: Run) -
 
 
 def test_controller_uses_the_reference_at_the_sample_time(run: Run) -> None:
-    from smc_control.scenario import make_trajectory
+    from smc_control.simulator import make_trajectory
 
     state = _state(run)
     t = state["t_s"][:, 0]

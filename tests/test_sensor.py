@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 
 from smc_control import bags
-from smc_control.scenario import make_plant
-from smc_control.simulator import Scenario, build, run, simulate
+from smc_control.simulator import Scenario, build, make_plant, run, simulate
 from smc_msgs_py.schema import ParameterError
 from smc_plant_sim.plant_schema import plant_parameter_specs
 from smc_plant_sim.plants.egr import EGR_PARAM_SETS, EgrParams, EgrPlant

@@ -18,7 +18,7 @@ from typing import Any
 
 from smc_control.laws import LAWS, law_class
 from smc_control.laws.base import ControllerConfig, Law
-from smc_control.scenario import DEFAULT_DT_S, law_defaults, make_law, make_plant
+from smc_control.simulator import DEFAULT_DT_S, law_defaults, make_law, make_plant
 from smc_msgs_py.param_specs import LOCK_SAFETY, node_spec, schema_specs
 from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, from_mapping
 from smc_plant_sim.plant_schema import base_params

@@ -10,7 +10,7 @@ search space and best.yaml, ``smc report``'s command lines, and ``smc run``'s ch
 :func:`experiment_specs` gives the specs the nodes declare (the schema modules'), :func:`resolve` turns a name
 into (node, ROS name), :func:`checked` parses and checks a value against its spec (once), and :func:`with_values`
 and :func:`scenario_values` map the values the offline loop simulates to and from a
-:class:`~smc_control.simulator.Scenario` (the core objects are then built by :mod:`smc_control.scenario`, which
+:class:`~smc_control.simulator.Scenario` (the core objects are then built by :mod:`smc_control.simulator`, which
 the nodes' build functions use too). No rclpy here.
 """
 

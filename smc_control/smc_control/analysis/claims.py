@@ -217,7 +217,7 @@ def judge_claim(claim: Claim, metrics: Mapping[str, Mapping[str, Any]]) -> dict[
 def sweep_scenario(sc: Scenario, sweep: Sweep, scale: float) -> Scenario:
     """``sc`` with the law gains of ``sweep`` at ``scale`` times their value in ``sc`` (or the law's default)."""
     from smc_control.laws import law_class
-    from smc_control.scenario import law_defaults
+    from smc_control.simulator import law_defaults
     from smc_msgs_py.schema import from_mapping
 
     cls = law_class(sc.law)

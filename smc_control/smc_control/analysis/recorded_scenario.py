@@ -250,7 +250,7 @@ def command_unit(labels: Sequence[str], scenario: Mapping[str, Any]) -> str:
         return UNIT_LABEL_MODES[labels[0]]
     if scenario.get("plant"):
         try:
-            from smc_control.scenario import make_plant
+            from smc_control.simulator import make_plant
 
             return str(make_plant(str(scenario["plant"])).input_mode)
         except Exception:  # unknown plant

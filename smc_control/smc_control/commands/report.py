@@ -65,7 +65,7 @@ def build_parser(prog: str = "smc report") -> argparse.ArgumentParser:
 
 
 def _duration(sc: Scenario, scale: float) -> float:
-    from smc_control.scenario import make_trajectory
+    from smc_control.simulator import make_trajectory
     from smc_plant_sim.registry import plant_class
 
     n_joints = len(plant_class(sc.plant).controlled_joints)

@@ -211,7 +211,7 @@ def _run_supervised(spec: Any, out: Any, supervisor: _Supervisor) -> int:
     from smc_control.runtime.errors import ExperimentError
     from smc_control.runtime.experiment import Experiment
     from smc_control.runtime.spec import check_output_paths
-    from smc_control.scenario import make_trajectory
+    from smc_control.simulator import make_trajectory
     from smc_msgs_py.schema import fields_of
     from smc_plant_sim.registry import plant_class, trajectory_class
 

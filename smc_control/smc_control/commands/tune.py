@@ -57,8 +57,7 @@ from smc_control.laws import law_class
 from smc_control.laws.base import ControllerConfig
 from smc_control.limits import check_limit
 from smc_control.sampling import Distribution, parse_distribution
-from smc_control.scenario import law_defaults
-from smc_control.simulator import Scenario
+from smc_control.simulator import Scenario, law_defaults
 from smc_control.study.campaign import check_on_dummy_row, parse_spec
 from smc_control.study.plots import plot_history
 from smc_control.study.tuning import (

@@ -102,7 +102,7 @@ class Law(abc.ABC):
     surface_defaults: ClassVar[dict[str, dict[str, Any]]] = {}
     """Gains that replace the ParamSet defaults on a given surface (where the law's gains
     have other units there, e.g. twisting on s1 acts on u, on s2 on du/dt); applied by
-    :func:`smc_control.scenario.law_defaults` wherever a gain is not given explicitly."""
+    :func:`smc_control.simulator.law_defaults` wherever a gain is not given explicitly."""
     transfer_column: ClassVar[int]
     """Column of the bumpless-transfer offset in a joint's state row (then the last command, a transfer pending:
     :func:`smc_control.kernels.hand_over`)."""

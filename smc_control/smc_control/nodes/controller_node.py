@@ -63,8 +63,7 @@ from std_msgs.msg import Float64MultiArray
 from smc_control.controller_schema import SAFETY_PARAMETERS, STAMP_RULES, build_law, controller_parameter_specs
 from smc_control.laws import LAWS
 from smc_control.laws.base import Law
-from smc_control.scenario import make_plant
-from smc_control.simulator import command_converter
+from smc_control.simulator import command_converter, make_plant
 from smc_msgs_py import qos, topics
 from smc_msgs_py.conversions import (
     JOINT_STATE_FAULTS,

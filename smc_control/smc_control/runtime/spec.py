@@ -193,7 +193,7 @@ def validate_overrides(spec: ExperimentSpec) -> dict[str, dict[str, Any]]:
     """
     from smc_control.controller_schema import available_laws, build_law
     from smc_control.parameters import checked, resolve
-    from smc_control.scenario import make_plant, make_trajectory
+    from smc_control.simulator import make_plant, make_trajectory
     from smc_msgs_py.param_specs import check_value
 
     _check_choice("plant", spec.plant, PLANTS)
@@ -291,7 +291,7 @@ def lockstep_steps(spec: ExperimentSpec, params: Mapping[str, Mapping[str, Any]]
     trajectory's) and ``LOCKSTEP_TAIL_S``, so that ``smc run``'s last wait (duration + its tail) is inside."""
     duration = spec.duration_s
     if duration is None:
-        from smc_control.scenario import make_trajectory
+        from smc_control.simulator import make_trajectory
         from smc_plant_sim.registry import plant_class
 
         ref = params.get(topics.REFERENCE_NODE, {})
