@@ -12,17 +12,18 @@ def test_a_gain_change_builds_the_law_once_and_a_refused_one_keeps_the_old(monke
     import rclpy
     from rclpy.parameter import Parameter
 
+    import smc_control.controller_loop as cl
     import smc_control.nodes.controller_node as cn
 
     built: list[Any] = []
-    real = cn.build_law
+    real = cl.build_law
 
     def counting(*args: Any) -> Any:
         law = real(*args)
         built.append(law)
         return law
 
-    monkeypatch.setattr(cn, "build_law", counting)
+    monkeypatch.setattr(cl, "build_law", counting)
     rclpy.init(domain_id=fresh_domain_id)
     try:
         node = cn.ControllerNode()
