@@ -1,28 +1,84 @@
-"""The recorder's parameters that ``smc run --param recorder.NAME=VALUE`` sets (the others are the run's own).
+"""The recorder node's parameters (executable ``recorder``), all read-only once the node runs.
 
-- ``max_bag_bytes``: the bag's budget; the recorder stops at it with a clear line (exit 4).
-- ``max_message_bytes``: the largest message recorded; a larger one is refused and counted.
+- ``bag_path`` (str): the bag folder to create; it must not exist yet. Empty: ``rosbag2_<date>-<time>`` in the
+  working directory, as ``ros2 bag record`` names it.
+- ``topics`` (string array, :data:`TOPICS_DOC`): topics to record; ``['*']`` (the default) or empty records every
+  topic discovered (hidden topics excepted). Relative names resolve in the node's namespace.
+  ``/parameter_events`` is always recorded, so parameter changes are in the bag with their times; in a
+  namespace, only the events of that namespace's nodes (a bench beside it on the domain does not leak into this
+  bag). A string array has no :class:`~smc_msgs_py.schema.FieldSpec` kind: the node declares it itself.
+- ``discovery_period_s`` (double, s): how often the graph is re-scanned, so publishers that start late are caught.
+- ``queue_depth`` (int): history depth of each subscription (KEEP_LAST); 1000 is one second of a 1 kHz topic.
+- ``storage`` (str): ``mcap`` (default, what Jazzy's rosbag2 writes) or ``sqlite3``.
+- ``flush_period_s`` (double, s): at least this often the open MCAP chunk is closed and handed to the OS
+  (sqlite3: the transaction committed), so a recorder killed with SIGKILL loses at most about this much of the
+  recording; ``smc bag repair BAG`` makes such a bag readable (docs/recording.md). Default 1 s.
+- ``max_bag_bytes`` (int, bytes): the bag's budget (default :data:`DEFAULT_MAX_BAG_BYTES`, 2 GiB: 27 minutes of
+  the default ``smc run``, which writes about 1.3 MB/s). Counted as each message's payload plus the storage's
+  47 bytes a message (:data:`smc_control.bags.MESSAGE_RECORD_BYTES`); one warning when the bag reaches
+  :data:`NEAR_BUDGET` of it; at it the recording stops: the message that would pass it and every later one are
+  not written, the bag is closed whole (summary, ``metadata.yaml``), the stop is recorded on the recorder's
+  faults topic (``bag_budget_reached``) and the node exits with :data:`smc_control.bags.BUDGET_REACHED_EXIT`
+  (4) after one line on stderr naming the budget.
+- ``max_message_bytes`` (int, bytes): the largest message recorded, on every topic (default
+  :data:`DEFAULT_MAX_MESSAGE_BYTES`, 256 KiB: the project's largest message, a ``/parameter_events`` record of a
+  node's declarations, is about 10 kB; a JointState of the loop is under 200 bytes). A larger one is refused
+  before it is written, and counted by topic: one warning for a topic's first, and at the close one
+  ``message_oversized`` record per topic on the faults topic (count, largest size) and a line in the summary.
+  So a foreign publisher of huge messages on a recorded topic cannot fill the disk.
+
+``smc run --param recorder.NAME=VALUE`` sets :data:`RUN_PARAMETERS` (the others are the run's own).
 """
 
 from __future__ import annotations
 
+from smc_msgs_py.param_specs import node_spec
 from smc_msgs_py.schema import FieldSpec
 
-__all__ = ["DEFAULT_MAX_BAG_BYTES", "DEFAULT_MAX_MESSAGE_BYTES", "MAX_BAG_BYTES_RANGE", "MAX_MESSAGE_BYTES_RANGE",
-           "recorder_parameter_specs"]
+__all__ = ["ALL_TOPICS", "ALWAYS_RECORDED", "DEFAULT_MAX_BAG_BYTES", "DEFAULT_MAX_MESSAGE_BYTES",
+           "MAX_BAG_BYTES_RANGE", "MAX_MESSAGE_BYTES_RANGE", "NEAR_BUDGET", "PARAMETER_EVENTS", "RUN_PARAMETERS",
+           "TOPICS_DOC", "recorder_node_specs", "recorder_parameter_specs"]
 
 DEFAULT_MAX_BAG_BYTES = 2 * 1024**3
 MAX_BAG_BYTES_RANGE = (64 * 1024, 2**50)
 DEFAULT_MAX_MESSAGE_BYTES = 256 * 1024
 MAX_MESSAGE_BYTES_RANGE = (1024, 2**31 - 1)
+NEAR_BUDGET = 0.9
+"""Share of ``max_bag_bytes`` at which the recorder warns (once)."""
+
+PARAMETER_EVENTS = "/parameter_events"
+ALL_TOPICS = "*"
+"""The ``topics`` default: every topic discovered."""
+ALWAYS_RECORDED = (PARAMETER_EVENTS,)
+TOPICS_DOC = (f"topics to record (relative names resolve in the node's namespace); [{ALL_TOPICS!r}] or empty = "
+              "every topic discovered")
+
+RUN_PARAMETERS = ("max_bag_bytes", "max_message_bytes")
+
+
+def recorder_node_specs() -> dict[str, FieldSpec]:
+    """Every parameter of the recorder node but ``topics`` (a string array), by ROS name; all read-only."""
+    specs = [
+        node_spec("bag_path", "", read_only=True,
+                  doc="bag folder to create (must not exist; '' = rosbag2_<date>-<time>)"),
+        node_spec("discovery_period_s", 0.25, lo=0.01, hi=60.0, unit="s", read_only=True,
+                  doc="graph re-scan period"),
+        node_spec("queue_depth", 1000, lo=1, hi=100000, unit="messages", read_only=True,
+                  doc="KEEP_LAST depth of each subscription"),
+        node_spec("storage", "mcap", choices=("mcap", "sqlite3"), read_only=True, doc="bag storage plugin"),
+        node_spec("flush_period_s", 1.0, lo=0.05, hi=3600.0, unit="s", read_only=True,
+                  doc="close the open chunk at least this often: bounds the loss on SIGKILL"),
+        node_spec("max_bag_bytes", DEFAULT_MAX_BAG_BYTES, lo=MAX_BAG_BYTES_RANGE[0], hi=MAX_BAG_BYTES_RANGE[1],
+                  unit="bytes", read_only=True,
+                  doc="the bag's budget: warned at 90 %, recording stopped and the bag closed at it"),
+        node_spec("max_message_bytes", DEFAULT_MAX_MESSAGE_BYTES, lo=MAX_MESSAGE_BYTES_RANGE[0],
+                  hi=MAX_MESSAGE_BYTES_RANGE[1], unit="bytes", read_only=True,
+                  doc="largest message recorded (every topic): a larger one is refused and counted"),
+    ]
+    return {s.name: s for s in specs}
 
 
 def recorder_parameter_specs() -> dict[str, FieldSpec]:
     """The recorder's parameters ``smc run --param recorder.NAME=VALUE`` sets (the others are the run's own)."""
-    return {
-        "max_bag_bytes": FieldSpec("max_bag_bytes", int, DEFAULT_MAX_BAG_BYTES, *MAX_BAG_BYTES_RANGE,
-                                   "bytes", "the bag's budget", None, True),
-        "max_message_bytes": FieldSpec("max_message_bytes", int, DEFAULT_MAX_MESSAGE_BYTES,
-                                       *MAX_MESSAGE_BYTES_RANGE, "bytes", "largest message recorded", None,
-                                       True),
-    }
+    specs = recorder_node_specs()
+    return {name: specs[name] for name in RUN_PARAMETERS}
