@@ -262,12 +262,12 @@ class ControllerLoop:
         try:
             out = law.step(t_s, position, ref, dt)
             lo, hi = self._law_lo, self._law_hi
-            law_cmd = tuple(lo if c < lo else (hi if c > hi else c) for c in (float(c) for c in out.command))
-            cmd = law_cmd if self._convert is None else tuple(float(c) for c in self._convert(law_cmd))
+            law_cmd = tuple(lo if c < lo else (hi if c > hi else c) for c in map(float, out.command))
+            cmd = law_cmd if self._convert is None else tuple(map(float, self._convert(law_cmd)))
         except (ValueError, ArithmeticError, IndexError) as err:
             self.faults.count("steps:failed", f"law step failed at t = {t_s:.4f} s: {err}")
             return None
-        if not all(math.isfinite(c) for c in cmd):
+        if not all(map(math.isfinite, cmd)):
             self.faults.count("steps:non_finite_command", f"non-finite command {cmd} at t = {t_s:.4f} s: not sent")
             return None
         lo, hi = self.u_lo, self.u_hi
