@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
+from operator import itemgetter
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -89,6 +90,9 @@ def law_for_change(values: dict[str, Any], changed: Sequence[str], plant: Plant,
         from_mapping(laws[name].params_type, {f.name: values[f"{name}.{f.name}"]
                                               for f in fields_of(laws[name].params_type)})
     return build_law(values, plant, laws, period_s)
+
+
+_first = itemgetter(0)
 
 
 class ControllerLoop:
@@ -289,14 +293,15 @@ class ControllerLoop:
             self.state_layout = controller_state_layout(self.n_joints, self.n_inputs, self.gain_names)
         # one flat list, no per-step dict (the wire checks the total count; each field has its values by construction)
         vals = [t_ns * 1.0e-9, t_s, dt, self.law_index, self.switches, 1.0 if ok else 0.0]
-        vals += [position[j] for j in self.joints]
-        vals += [r[0] for r in ref]
+        # map over the values, not list comprehensions: each comprehension is a call of its own (Python 3.11)
+        vals += map(position.__getitem__, self.joints)
+        vals += map(_first, ref)
         vals += [r[1] if len(r) > 1 else 0.0 for r in ref]
         vals += self.law.velocity_estimate()
         vals += out.sliding
         vals += out.sliding_rate
         vals += law_cmd
-        vals += [1.0 if s else 0.0 for s in out.saturated]
+        vals += map(float, map(bool, out.saturated))
         vals += cmd
         for v in gains.values():
             if isinstance(v, (int, float, np.floating, np.integer)):
