@@ -2,7 +2,7 @@
 
 :class:`ControllerLoop` is what the controller node (:mod:`smc_control.nodes.controller_node`) runs on each
 ``/joint_states`` sample, in plain values: a stamp in ns, the joints' positions, the latest reference preview
-(:class:`smc_msgs_py.conversions.Preview`). It answers with the command tuple to send (or None: nothing is
+(:class:`smc_msgs_py.preview.Preview`). It answers with the command tuple to send (or None: nothing is
 sent) and, after it, the values of the state record. The node only wires it to topics, timers and parameters.
 
 On each sample: the reference is the preview evaluated at the sample's stamp (experiment time t_s = stamp -

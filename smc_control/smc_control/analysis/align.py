@@ -23,7 +23,7 @@ Choices made here (also in ``docs/analysis.md``):
   estimated from the controller records (stamp_s - t_s, median), else the first stamp.
 - **Reference**: the controller's recorded ``reference_rad`` (what the loop was told);
   samples without a record take the value of the ``/reference`` preview at their time
-  (:meth:`smc_msgs_py.conversions.Preview.at`), else linear interpolation between the
+  (:meth:`smc_msgs_py.preview.Preview.at`), else linear interpolation between the
   neighbouring records.
 - **Position, velocity**: ``/joint_states`` of the controlled joints. They are the
   columns equal to the controller's ``position_rad``; without controller records, the

@@ -251,7 +251,7 @@ def _run_supervised(spec: Any, out: Any, supervisor: _Supervisor) -> int:
         pass  # the supervisor knows the signal
     except RuntimeError:
         # the signal came while rclpy's executor was calling back into Python: its C++ layer replaced the handler's
-        # StopSignalError by "Unable to convert call argument" (1 of 9 SIGHUPs in issue 11's case table)
+        # StopSignalError by "Unable to convert call argument" (seen for about 1 SIGHUP in 9)
         if not supervisor.stopping:
             raise
     finally:

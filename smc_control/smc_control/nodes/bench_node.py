@@ -82,8 +82,8 @@ def main(args: Sequence[str] | None = None) -> int:
     apply_defaults()
     die_with_supervisor()
     apply_realtime_priority()
-    keep_freed_memory()   # a large message's memory kept for the next (node_util): no page faults per take
-    if not wait_for_go():  # smc run's start gate (node_util): every import done, not on the graph before the go
+    keep_freed_memory()   # a large message's memory kept for the next (memory): no page faults per take
+    if not wait_for_go():  # smc run's start gate (supervision): every import done, not on the graph before the go
         return 0
     guard_clock_messages()
     stop = StopFlag(escalate=False)

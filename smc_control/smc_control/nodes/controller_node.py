@@ -6,7 +6,7 @@ this node wires it to ROS. Each ``/joint_states`` sample's size is checked befor
 (``joint_states:oversized``), then it is parsed (other joint names, arrays of the wrong length or a non-finite
 position are refused: :func:`smc_msgs_py.conversions.parse_joint_state`) and stepped. The command goes out on
 ``~/commands`` (``/controller/commands``) with the unit label of the plant's input, stamped with the sample it
-answers (:class:`smc_msgs_py.conversions.CommandWire`: the plant refuses one answering too old a sample);
+answers (:class:`smc_msgs_py.wire.CommandWire`: the plant refuses one answering too old a sample);
 ``~/state`` (``/controller/state``) gets the step's record (:data:`smc_msgs_py.layouts.CONTROLLER_STATE_FIELDS`:
 sliding variable, its derivative estimate, velocity estimate, reference, commands, saturation flags, then the
 law's gains). A malformed reference preview is refused. Every refusal and reset is counted by reason on

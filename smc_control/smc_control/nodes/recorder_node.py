@@ -260,7 +260,7 @@ def main(args: list[str] | None = None) -> int:
     die_with_supervisor()
     # above the loop's nodes: log times are receive times, and latency is measured from them
     apply_realtime_priority(boost=1)
-    if not wait_for_go():  # smc run's start gate (node_util): not on the graph before the go
+    if not wait_for_go():  # smc run's start gate (supervision): not on the graph before the go
         return 0
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopFlag(escalate=False)

@@ -15,7 +15,7 @@ each node then reads ``<run>/params.yaml`` (:mod:`smc_control.runtime.spec`).
 
 Start: with the bench's :class:`~smc_control.runtime.lock.BenchLock` held, the node processes start at once and
 import what they need (rclpy, the core, the compiled kernels), each then waiting at its start gate before
-``rclpy.init`` (:func:`smc_msgs_py.node_util.wait_for_go`); meanwhile the monitor watches the graph for
+``rclpy.init`` (:func:`smc_msgs_py.supervision.wait_for_go`); meanwhile the monitor watches the graph for
 ``discovery_wait_s`` for another experiment's nodes in the namespace. Only then are the gates opened, so the watch
 sees no node of this run, and the imports cost no time after it. If the watch finds an occupant, the gates are
 closed instead: the processes end (exit 0) having never joined the graph, and :class:`OccupiedError` is raised as

@@ -8,10 +8,10 @@
   ``ROS_LOG_DIR`` = ``<run>/logs/<node>`` and, when given, ``ROS_DOMAIN_ID``. stdout and stderr go to
   ``<run>/logs/<node>.log``.
 * Supervision: the child's environment names this process as its supervisor (``SMC_SUPERVISOR=<pid>:<signal>``);
-  the node asks Linux for that signal when this process dies (:func:`smc_msgs_py.node_util.die_with_supervisor`,
+  the node asks Linux for that signal when this process dies (:func:`smc_msgs_py.supervision.die_with_supervisor`,
   ``PR_SET_PDEATHSIG``), so a node never outlives its supervisor, even one killed with SIGKILL.
 * Start gate (``gated``): the child gets ``SMC_START_GATE`` and a pipe on its stdin; it imports everything, then
-  waits before ``rclpy.init()`` (:func:`smc_msgs_py.node_util.wait_for_go`) until :meth:`NodeProcess.release`
+  waits before ``rclpy.init()`` (:func:`smc_msgs_py.supervision.wait_for_go`) until :meth:`NodeProcess.release`
   writes ``go``, or ends with exit code 0, never on the graph, when :meth:`NodeProcess.cancel` closes the pipe.
   ``smc run`` starts its nodes this way while it watches the graph (:mod:`smc_control.runtime.experiment`).
 * Stopping: SIGINT (what Ctrl-C sends; rclpy turns it into a clean shutdown), wait; then SIGTERM, wait; then
