@@ -438,7 +438,7 @@ class _Counting:
 
 
 def test_preview_cache_holds_r0_before_the_origin_and_computes_each_sample_once() -> None:
-    from smc_plant_sim.nodes.reference_node import PreviewCache
+    from smc_plant_sim.preview import PreviewCache
 
     traj = _Counting()
     cache = PreviewCache(traj, 1.0e-3)  # type: ignore[arg-type]

@@ -25,13 +25,10 @@ controlled joints.
 
 from __future__ import annotations
 
-import math
 import sys
 from collections.abc import Sequence
 from typing import Any
 
-import numpy as np
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -42,72 +39,16 @@ from smc_msgs_py import qos, topics
 from smc_msgs_py.conversions import NS_PER_S, make_preview_msg, stamp_ns
 from smc_msgs_py.node_util import run_node
 from smc_msgs_py.param_check import warn_unknown_overrides
-from smc_msgs_py.param_specs import changed_values
-from smc_msgs_py.ros_params import declare_specs, own_changes, validation_result
+from smc_msgs_py.ros_params import ParameterHost, declare_specs
 from smc_msgs_py.schema import ParameterError
+from smc_plant_sim.preview import PreviewCache, grid_times
 from smc_plant_sim.reference_schema import NODE_SPECS, build_trajectory, reference_parameter_specs
 from smc_plant_sim.registry import plant_class
-from smc_plant_sim.trajectory_base import Trajectory
 
-__all__ = ["PreviewCache", "ReferenceNode", "main"]
+__all__ = ["ReferenceNode", "main"]
 
 _REFERENCE = topics.relative(topics.REFERENCE)
 _JOINT_STATES = topics.relative(topics.JOINT_STATES)
-
-class PreviewCache:
-    """Trajectory samples on the grid t_k = k * dt_s (k may be negative: the pre-roll), computed once each.
-
-    ``array(k0, k1)`` returns samples k0..k1 (inclusive) as an array (samples, joints, 4) of the reference and its
-    first three derivatives; ``window`` the same as tuples. For t_k < 0 the sample at 0 is held with zero
-    derivatives. The samples are kept in one array from the oldest asked for on (older ones are dropped): a
-    preview of 251 samples cost 0.5 ms of Python per publication as tuples, on the 20 ms grid the plant ticks on
-    (late ticks in a composed bench).
-    """
-
-    def __init__(self, trajectory: Trajectory, dt_s: float, n_derivatives: int = 4) -> None:
-        self.trajectory = trajectory
-        self.dt_s = dt_s
-        self.n_derivatives = n_derivatives
-        self._hold = self._eval(np.zeros(1))[0]
-        self._hold[:, 1:] = 0.0
-        self._base = 0                                   # k of row 0
-        self._rows = np.empty((0, *self._hold.shape))
-        self._known = np.zeros(0, dtype=bool)
-
-    def _eval(self, t_s: np.ndarray) -> np.ndarray:
-        """(N, joints, n_derivatives) at the times ``t_s``: one :meth:`Trajectory.sample_array` call (columns past
-        the trajectory's four are zero)."""
-        r = self.trajectory.sample_array(t_s)
-        d = self.n_derivatives
-        out = np.zeros((r.shape[0], r.shape[1], d))
-        out[:, :, :min(d, r.shape[2])] = r[:, :, :d]
-        return out
-
-    def array(self, k0: int, k1: int) -> np.ndarray:
-        """Samples k0..k1 as an array (k1 - k0 + 1, joints, derivatives)."""
-        lo = max(k0, 0)
-        if lo > self._base:   # nothing before k0 is asked for again: drop it
-            drop = min(lo - self._base, self._rows.shape[0])
-            self._rows, self._known = self._rows[drop:], self._known[drop:]
-            self._base = lo if not self._rows.shape[0] else self._base + drop
-        need = k1 + 1 - self._base - self._rows.shape[0]
-        if need > 0:          # room for the new samples (twice what is missing: fewer copies)
-            self._rows = np.concatenate([self._rows, np.empty((2 * need, *self._hold.shape))])
-            self._known = np.concatenate([self._known, np.zeros(2 * need, dtype=bool)])
-        i0, i1 = lo - self._base, k1 + 1 - self._base
-        missing = np.flatnonzero(~self._known[i0:max(i0, i1)]) + i0
-        if missing.size:
-            self._rows[missing] = self._eval((self._base + missing) * self.dt_s)
-            self._known[missing] = True
-        rows = self._rows[i0:max(i0, i1)]
-        before = min(k1 + 1, 0) - k0                     # pre-roll samples: the hold
-        if before <= 0:
-            return rows
-        return np.concatenate([np.broadcast_to(self._hold, (before, *self._hold.shape)), rows])
-
-    def window(self, k0: int, k1: int) -> list[tuple[tuple[float, ...], ...]]:
-        """:meth:`array` as a list of samples, each a tuple per joint of (r, r', r'', r''')."""
-        return [tuple(tuple(float(x) for x in joint) for joint in row) for row in self.array(k0, k1)]
 
 
 class ReferenceNode(Node):
@@ -118,9 +59,8 @@ class ReferenceNode(Node):
         head = declare_specs(self, {"trajectory": NODE_SPECS["trajectory"]})
         self.trajectory_name = str(head["trajectory"])
         specs, self._field_names = reference_parameter_specs(self.trajectory_name)
-        values = {**head, **declare_specs(self, {k: v for k, v in specs.items() if k != "trajectory"})}
-        self._specs = specs
-        self._values = values
+        self._params = ParameterHost(self, specs, self._build, self._apply, values=head)
+        values = self._params.values
         self.n_joints = len(plant_class(str(values["plant"])).controlled_joints)
         self.dt_s = float(values["sample_period_s"])
         self.trajectory = build_trajectory(self.trajectory_name, self._fields(values), self.n_joints)
@@ -137,8 +77,6 @@ class ReferenceNode(Node):
             self._state_sub = self.create_subscription(JointState, _JOINT_STATES, self._on_state,
                                                        qos.LOOP_READ)
         self._timer = self.create_timer(float(values["publish_period_s"]), self._publish)
-        self.add_on_set_parameters_callback(self._validate)
-        self.add_post_set_parameters_callback(self._apply)
         warn_unknown_overrides(self)
         if self.origin_ns is not None:
             how = f"{self.origin_ns} ns"
@@ -156,12 +94,15 @@ class ReferenceNode(Node):
     def _fields(self, values: dict[str, Any]) -> dict[str, Any]:
         return {k: values[k] for k in self._field_names}
 
+    def _start_delay_ns(self) -> int:
+        return round(float(self._params.values["start_delay_s"]) * NS_PER_S)
+
     def _on_state(self, msg: JointState) -> None:
         if self.origin_ns is not None:
             return
-        if self.count_subscribers(_REFERENCE) < int(self._values["wait_subscribers"]):
+        if self.count_subscribers(_REFERENCE) < int(self._params.values["wait_subscribers"]):
             return
-        self._fix_origin(stamp_ns(msg.header.stamp) + round(float(self._values["start_delay_s"]) * NS_PER_S))
+        self._fix_origin(stamp_ns(msg.header.stamp) + self._start_delay_ns())
 
     def _fix_origin(self, origin_ns: int) -> None:
         self.origin_ns = origin_ns
@@ -174,10 +115,10 @@ class ReferenceNode(Node):
     # -- lockstep ------------------------------------------------------------------------------------------
     def _setup_lockstep(self, values: dict[str, Any]) -> None:
         """Lockstep mode: sim time; previews at the multiples of ``publish_period_s`` of sim time, each one
-        computed at its grid time (missed grid times are caught up), so the bag's previews do not depend on when
-        this node happens to see /clock. The plant waits for the first preview before its first sample, so the
-        automatic origin cannot wait for a state: with ``auto_start`` it is fixed, on a wall-clock check every
-        0.1 s, once the sim clock runs and ``wait_subscribers`` subscriptions exist (now + ``start_delay_s``)."""
+        computed at its grid time (:func:`smc_plant_sim.preview.grid_times`). The plant waits for the first preview
+        before its first sample, so the automatic origin cannot wait for a state: with ``auto_start`` it is fixed,
+        on a wall-clock check every 0.1 s, once the sim clock runs and ``wait_subscribers`` subscriptions exist
+        (now + ``start_delay_s``)."""
         self.set_parameters([Parameter("use_sim_time", value=True)])
         self._ls_period_ns = max(1, round(float(values["publish_period_s"]) * NS_PER_S))
         self._ls_last_ns: int | None = None
@@ -189,72 +130,49 @@ class ReferenceNode(Node):
         if now_ns <= 0:
             return
         if self.origin_ns is None:
-            if self._ls_auto and self.count_subscribers(_REFERENCE) >= int(self._values["wait_subscribers"]):
-                self._fix_origin(now_ns + round(float(self._values["start_delay_s"]) * NS_PER_S))
+            if self._ls_auto and self.count_subscribers(_REFERENCE) >= int(self._params.values["wait_subscribers"]):
+                self._fix_origin(now_ns + self._start_delay_ns())
         elif self._ls_last_ns is None:
             self._publish()  # the sim-time timer may not have fired yet: the plant waits for this first preview
 
-    def _publish_lockstep(self) -> None:
-        now_ns = int(self._now_clock.now().nanoseconds)
-        if now_ns <= 0 or self.origin_ns is None:
-            return
-        p = self._ls_period_ns
-        grid = now_ns - now_ns % p
-        first = grid if self._ls_last_ns is None else self._ls_last_ns + p
-        for g in range(first, grid + 1, p):
-            self._pub.publish(self._preview_msg(g))
-            self.previews += 1
-            self._ls_last_ns = g
-
-    def _preview_msg(self, now_ns: int) -> Any:
-        """The preview message a publication at ROS time ``now_ns`` carries."""
-        assert self.origin_ns is not None
-        t_now = (now_ns - self.origin_ns) * 1.0e-9
-        dt = self.dt_s
-        k0 = math.floor((t_now - float(self._values["history_s"])) / dt)
-        k1 = math.ceil((t_now + float(self._values["horizon_s"])) / dt)
-        return make_preview_msg(self.origin_ns, k0 * dt, dt, self.cache.array(k0, k1))
-
+    # -- publishing -----------------------------------------------------------------------------------------
     def _publish(self) -> None:
-        if self.lockstep:
-            self._publish_lockstep()
-            return
         if self.origin_ns is None:
             return
         now_ns = int(self._now_clock.now().nanoseconds)
-        t_now = (now_ns - self.origin_ns) * 1.0e-9
-        dt = self.dt_s
-        k0 = math.floor((t_now - float(self._values["history_s"])) / dt)
-        k1 = math.ceil((t_now + float(self._values["horizon_s"])) / dt)
-        samples = self.cache.array(k0, k1)
-        self._pub.publish(make_preview_msg(self.origin_ns, k0 * dt, dt, samples))
+        if not self.lockstep:
+            self._publish_at(now_ns)
+        elif now_ns > 0:
+            for g in grid_times(now_ns, self._ls_period_ns, self._ls_last_ns):
+                self._publish_at(g)
+                self._ls_last_ns = g
+
+    def _publish_at(self, now_ns: int) -> None:
+        """Publish the preview of a publication at ROS time ``now_ns``."""
+        assert self.origin_ns is not None
+        values = self._params.values
+        t_first_s, samples = self.cache.preview((now_ns - self.origin_ns) * 1.0e-9, float(values["history_s"]),
+                                                float(values["horizon_s"]))
+        self._pub.publish(make_preview_msg(self.origin_ns, t_first_s, self.dt_s, samples))
         self.previews += 1
 
     # -- parameters ---------------------------------------------------------------------------------------
-    def _candidate(self, params: Sequence[Parameter]) -> dict[str, Any]:
-        values = changed_values(self.get_name(), self._specs, self._values, {p.name: p.value for p in params})
-        if any(p.name in self._field_names for p in params):
-            build_trajectory(self.trajectory_name, self._fields(values), self.n_joints)
+    def _build(self, values: dict[str, Any], changed: tuple[str, ...]) -> PreviewCache | None:
+        """Check a change once: the start time cannot move a fixed origin; a changed trajectory is built here
+        (its cache, to be put in force by :meth:`_apply`), or the ParameterError of its parameter set refuses it."""
         start = values["start_time_ns"]
-        if any(p.name == "start_time_ns" for p in params) and self.origin_ns is not None and start != self.origin_ns:
+        if "start_time_ns" in changed and self.origin_ns is not None and start != self.origin_ns:
             raise ParameterError(f"{self.get_name()}.start_time_ns: the origin is fixed already ({self.origin_ns} ns)")
-        return values
+        if not any(name in self._field_names for name in changed):
+            return None
+        return PreviewCache(build_trajectory(self.trajectory_name, self._fields(values), self.n_joints), self.dt_s)
 
-    def _validate(self, params: list[Parameter]) -> SetParametersResult:
-        return validation_result(self._candidate, own_changes(self._specs, self._values, params))
-
-    def _apply(self, params: list[Parameter]) -> None:
-        params = own_changes(self._specs, self._values, params)
-        if not params:
-            return
-        values = self._candidate(params)
-        self._values = values
+    def _apply(self, cache: PreviewCache | None, values: dict[str, Any], changed: tuple[str, ...]) -> None:
         start = int(values["start_time_ns"])
         if self.origin_ns is None and start > 0:
             self._fix_origin(start)
-        if any(p.name in self._field_names for p in params):
-            self.trajectory = build_trajectory(self.trajectory_name, self._fields(values), self.n_joints)
-            self.cache = PreviewCache(self.trajectory, self.dt_s)
+        if cache is not None:
+            self.trajectory, self.cache = cache.trajectory, cache
             self.get_logger().info("trajectory parameters changed: previews carry the new samples from now on")
             self._publish()
 
