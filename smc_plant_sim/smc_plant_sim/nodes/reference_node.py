@@ -3,9 +3,10 @@
 Design (so that the controller uses the reference AT the time of the sample it steps on, whatever the message
 timing): every ``publish_period_s`` the node publishes on ``/reference`` the trajectory sampled on a fixed grid
 (``sample_period_s``) from ``history_s`` before now to ``horizon_s`` after now, each sample carrying the
-reference and its derivatives (r, r', r'', r''' per controlled joint). The controller evaluates that preview at
-the stamp of each ``/joint_states`` sample (:meth:`smc_msgs_py.conversions.Preview.at`): the reference it uses
-does not depend on when the preview arrived, only on the state's stamp. A late preview is harmless as long as
+reference and its derivatives (r, r', r'', r''' per controlled joint; :mod:`smc_plant_sim.preview` computes the
+samples and the window, this module wires them to topics, clock and parameters). The controller evaluates that
+preview at the stamp of each ``/joint_states`` sample (:meth:`smc_msgs_py.conversions.Preview.at`): the reference
+it uses does not depend on when the preview arrived, only on the state's stamp. A late preview is harmless as long as
 the previous one still covers the present (``horizon_s`` is 10 publish periods by default).
 
 Experiment time origin: a ROS time, carried by every preview (``origin_sec``, ``origin_nanosec``), so that
@@ -19,7 +20,8 @@ Before the origin (t_s < 0) the reference holds r(0) with zero derivatives, so t
 start position first and the bag holds that pre-roll.
 
 Parameters: ``trajectory`` (read-only) and every field of its parameter set (changeable while running: the
-trajectory is rebuilt and the next preview carries the new samples); ``plant`` (read-only) gives the number of
+trajectory is built once per change, by :class:`~smc_msgs_py.ros_params.ParameterHost`'s check, and the next
+preview carries the new samples); ``plant`` (read-only) gives the number of
 controlled joints.
 """
 
