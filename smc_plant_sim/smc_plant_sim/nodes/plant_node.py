@@ -1,17 +1,13 @@
 """The plant simulator node (executable ``plant``): :class:`smc_plant_sim.loop.PlantLoop` on topics and a clock.
 
-Publishes ``/joint_states`` at ``rate_hz`` and applies the commands of ``/controller/commands``. What the plant
-decides (stepping, command checks, watchdog, command sources, the lockstep step rule, counters, diagnostics
-values) is the loop's (:mod:`smc_plant_sim.loop` says how); this module wires it to topics, clock, graph and
-parameters. Real time: a :class:`~smc_msgs_py.node_util.PhaseClock` ticks the plant on the node's ROS clock (an
-rclpy timer under an external ``/clock``); at each tick the plant takes the newest command itself
-(:class:`~smc_msgs_py.node_util.LatestReader`: no executor runs that subscription, so a flood on the input costs
-no Python work and cannot starve the timer) as of its DDS reception time. Lockstep (``lockstep``, docs/timing.md):
-the plant publishes ``/clock`` and takes every answer as it comes. The nodes publishing on the command input are
-counted every :data:`SOURCE_CHECK_PERIOD_S` (graph API; a node counts once, so a controller restarted under its
-name is not a second source while its killed predecessor lingers). Parameters: :mod:`smc_plant_sim.plant_schema`
-served by :class:`~smc_msgs_py.ros_params.ParameterHost`; input faults go out on ``/plant/input_faults`` with each
-periodic diagnostics record (docs/safety.md).
+Publishes ``/joint_states`` at ``rate_hz`` and applies the commands of ``/controller/commands``; what the plant
+decides is the loop's (:mod:`smc_plant_sim.loop` says how). Real time: a ``PhaseClock`` ticks the plant on the
+node's ROS clock (an rclpy timer under an external ``/clock``); each tick takes the newest command itself
+(``LatestReader``: no executor runs that subscription, so a flood on the input costs no Python work and cannot
+starve the timer), as of its DDS reception time. Lockstep (``lockstep``, docs/timing.md): the plant publishes
+``/clock`` and takes every answer as it comes. The nodes publishing commands are counted on the graph every
+:data:`SOURCE_CHECK_PERIOD_S` (a node once: a controller restarted under its name is not a second source while its
+killed predecessor lingers). Parameters: :mod:`smc_plant_sim.plant_schema` through ``ParameterHost``.
 """
 
 from __future__ import annotations
