@@ -100,6 +100,7 @@ class PlantNode(Node):
         self.loop = PlantLoop(plant, rate_hz, float(values["command_timeout_s"]), float(values["max_command_age_s"]),
                               decode=decode, max_bytes=max_bytes, log=self.get_logger(), event=self._publish_diag,
                               now_ns=self._now_ns, command_topic=self.command_topic, status_t0_s=time.monotonic())
+        self._step, self._watch = self.loop.step, self.loop.watch  # the tick's hot path, bound once
 
         # /joint_states goes out as CDR bytes built on constant pieces (JointStateWire: same bytes, ~5x cheaper)
         self._js_wire = JointStateWire(plant.joint_names)
@@ -141,9 +142,9 @@ class PlantNode(Node):
     def _tick(self) -> None:
         self._take_pending()
         now = self._now_ns()
-        m = self.loop.step(now)
+        m = self._step(now)
         self._js_pub.publish(self._js_wire.payload(now, m.position, m.velocity, m.effort))
-        self.loop.watch(now)
+        self._watch(now)
 
     def _take_pending(self) -> None:
         """The newest command not read yet (if any) to the loop, as of its DDS reception time (now under /clock), with
