@@ -52,7 +52,7 @@ NODE_MODULES: dict[str, str] = {
 """Start order: the recorder first (it must be subscribed before the origin), the reference last."""
 
 LOCKSTEP_START_NS = 1_000_000_000
-"""Sim time of the plant's first sample in lockstep (:data:`smc_plant_sim.nodes.plant_node.LOCKSTEP_START_NS`,
+"""Sim time of the plant's first sample in lockstep (:data:`smc_plant_sim.loop.LOCKSTEP_START_NS`,
 repeated here so that this module does not import rclpy at import time)."""
 
 LOCKSTEP_TAIL_S = 0.1
