@@ -777,7 +777,8 @@ for _n, (_module, _name) in enumerate((
         ("fault_cases_offline", "case_objective_div0"), ("fault_cases_offline", "case_worker_killed"),
         ("fault_cases_offline", "case_scheduler_killed"), ("big_joint_state_loop", "case_big_joint_state_loop"),
         ("fault_cases_records", "case_budget_reached"), ("fault_cases_records", "case_foreign_flood"),
-        ("fault_cases_records", "case_readback_memory")), start=19):
+        ("fault_cases_records", "case_readback_memory"), ("private_apis", "case_private_apis"),
+        ("fault_cases_offline", "case_param_names")), start=19):
     CASES[_n] = _imported(_n, _module, _name)
 
 

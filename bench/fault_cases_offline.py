@@ -69,6 +69,19 @@ def _wait_rows(path: Path, n: int, proc: subprocess.Popen[str], timeout: float =
     return _rows(path)
 
 
+def case_param_names(domain: int, out: Path) -> list[Row]:
+    """Old, ambiguous and bare parameter names: one line, exit 2, naming the spelling to use; nothing starts."""
+    rows: list[Row] = []
+    for args in (["sim", "--param", "law.k1=250"], ["sim", "--param", "param_set=bench"],
+                 ["run", "--domain-id", str(domain), "--duration", "1", "--bag", str(out / "bag"),
+                  "--param", "k1=250"]):
+        done, wall, _ = _run(args, domain)
+        lines = done.stderr.strip().splitlines()
+        rows.append((f"smc {' '.join(args[:1] + args[-2:])}", f"exit {done.returncode}, {len(lines)} line(s) "
+                     f"in {wall:.1f} s; bag made: {(out / 'bag').exists()}", _last(done.stderr)))
+    return rows
+
+
 def case_campaign_1e9(domain: int, out: Path) -> list[Row]:
     p, wall, _ = _run(["campaign", "--scenarios", "1000000000", *VARY, "--out", str(out / "c1e9")], domain)
     rss = _peak_rss_mb()
