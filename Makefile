@@ -40,16 +40,18 @@ $(STAMP): Makefile requirements.txt smc_msgs_py/setup.py smc_plant_sim/setup.py 
 demo: $(STAMP)
 	$(VENV)/bin/smc demo
 
-# `make test TEST_WORKERS=2` runs the test files on 2 pytest-xdist workers (the tests of a module sharing a
-# module-scoped bench stay on one worker, conftest.py); serial by default: beside other work on 2 cores, the
-# real-time ROS tests flaked more on 2 workers than serially (docs/timing.md, "The suite's wall time")
+# every test, in two tiers: those that start no ROS process on CHECK_WORKERS pytest-xdist workers (none is
+# real-time), then those that start ROS processes on TEST_WORKERS (serial by default: beside other work on 2 cores,
+# the real-time tests flaked more on 2 workers; the tests of a module sharing a module-scoped bench stay on one
+# worker, conftest.py). docs/timing.md, "The test suite's wall time"
 TEST_WORKERS ?= 1
+CHECK_WORKERS ?= 2
 test: $(STAMP)
-	$(PY) -m pytest -q $(if $(filter-out 1,$(TEST_WORKERS)),-n $(TEST_WORKERS) --dist loadgroup) tests
+	SMC_FAST_TIER=1 $(PY) -m pytest -q $(if $(filter-out 1,$(CHECK_WORKERS)),-n $(CHECK_WORKERS)) tests
+	SMC_ROS_TIER=1 $(PY) -m pytest -q $(if $(filter-out 1,$(TEST_WORKERS)),-n $(TEST_WORKERS) --dist loadgroup) tests
 
 # the edit loop's tier: every test that starts no ROS process (tests/conftest.py marks the others `ros`), on two
 # workers (no real-time test among them), then ruff and mypy
-CHECK_WORKERS ?= 2
 check: $(STAMP)
 	SMC_FAST_TIER=1 $(PY) -m pytest -q $(if $(filter-out 1,$(CHECK_WORKERS)),-n $(CHECK_WORKERS)) tests
 	$(VENV)/bin/ruff check .

@@ -198,6 +198,9 @@ ROS_FIXTURES = frozenset({"fresh_domain_id", "module_domain_id", "shared_smc_run
 FAST_TIER = bool(os.environ.get("SMC_FAST_TIER", "").strip())
 """``make check``: only the tests that start no ROS process (marked ``ros`` otherwise), plus ruff and mypy."""
 
+ROS_TIER = bool(os.environ.get("SMC_ROS_TIER", "").strip())
+"""The other half of ``make test``: only the tests that start ROS processes (run serially, after the fast tier)."""
+
 NO_DOMAIN = 233
 """The fast tier's ROS_DOMAIN_ID: beyond Fast DDS's default port mapping (0 to 232), so a test of the fast tier that
 starts a ROS participant after all fails instead of running in a shared domain (it must take a ROS fixture)."""
@@ -219,7 +222,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.ros)
         if "module_domain_id" in names:
             item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
-        (dropped if FAST_TIER and names & ROS_FIXTURES else kept).append(item)
+        is_ros = bool(names & ROS_FIXTURES)
+        (dropped if (FAST_TIER and is_ros) or (ROS_TIER and not is_ros) else kept).append(item)
     if dropped:
         config.hook.pytest_deselected(items=dropped)
         items[:] = kept
