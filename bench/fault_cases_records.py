@@ -142,7 +142,7 @@ def readback(bag: Path, duration_s: float) -> None:
     timing, the metrics. Prints the metrics as JSON."""
     from smc_control import bags
     from smc_control.analysis.align import load_run
-    from smc_control.commands.run import _jsonable
+    from smc_control.json_safe import json_safe
     from smc_control.runtime import results
     from smc_msgs_py.memory import return_freed_memory
 
@@ -154,7 +154,7 @@ def readback(bag: Path, duration_s: float) -> None:
         timing = results.plant_timing(bag, (0.0, duration_s), origin)
         metrics = load_run(bag, t_max_s=duration_s).metrics()
         metrics.pop("segments", None)
-    print(json.dumps(_jsonable({"ok": report.ok, "timing": timing.__dict__, "metrics": metrics}), sort_keys=True))
+    print(json.dumps(json_safe({"ok": report.ok, "timing": timing.__dict__, "metrics": metrics}), sort_keys=True))
 
 
 def case_readback_memory(domain: int, out: Path, bag: Path | None = None, duration_s: float = 60.0) -> list[Row]:
