@@ -115,7 +115,7 @@ names = st.lists(st.sampled_from(["valve", "joint1", "joint2", "", "x"]), max_si
 @given(names, st.lists(floats, max_size=3), st.lists(floats, max_size=3), st.lists(floats, max_size=3),
        st.integers(0, 2**31 - 1), st.integers(0, 999_999_999), st.sampled_from([("valve",), ("joint1", "joint2")]))
 @settings(max_examples=300, deadline=None)
-def test_parse_joint_state_accepts_only_the_plants_joints_with_finite_positions(
+def test_parse_joint_state_accepts_only_samples_naming_the_joints_once_with_finite_positions(
         name: list[str], pos: list[float], vel: list[float], eff: list[float], sec: int, nsec: int,
         joints: tuple[str, ...]) -> None:
     msg = JsMsg(Header(Stamp(sec, nsec)), name, pos, vel, eff)
@@ -124,7 +124,8 @@ def test_parse_joint_state_accepts_only_the_plants_joints_with_finite_positions(
     except JointStateError as err:
         assert err.reason in JOINT_STATE_FAULTS
         return
-    assert tuple(name) == joints and len(position) == len(joints)
+    assert all(name.count(j) == 1 for j in joints) and len(pos) == len(name) and len(position) == len(joints)
+    assert position == tuple(pos[name.index(j)] for j in joints)  # each joint's own, by name
     assert all(math.isfinite(v) for v in position)
     assert t_ns == sec * 1_000_000_000 + nsec
 

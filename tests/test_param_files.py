@@ -258,11 +258,18 @@ def test_param_dump_of_every_node_loads_back_unchanged(four_nodes: Any) -> None:
 
 
 def test_use_sim_time_can_be_set_on_every_node(four_nodes: Any) -> None:
-    """Stands for ``ros2 param set /NODE use_sim_time true`` (and back to false): accepted by every node, as by
-    any ROS node, where it used to answer 'unknown parameter'."""
+    """Stands for ``ros2 param set /NODE use_sim_time true`` (and back to false): accepted by the reference and the
+    recorder, as by any ROS node, where it used to answer 'unknown parameter'; the plant and the controller, whose
+    loop and stamps run on their clock, keep it fixed while they run and say so (tests/test_use_sim_time.py), and
+    accept the value in force."""
     mon = four_nodes
     for node in NODES:
-        assert mon.set_parameters(node, {"use_sim_time": True}, timeout_s=60.0) == [(True, "")], node
+        answer = mon.set_parameters(node, {"use_sim_time": True}, timeout_s=60.0)
+        if node in ("plant", "controller"):
+            assert not answer[0][0] and "use_sim_time is fixed" in answer[0][1], (node, answer)
+            assert mon.set_parameters(node, {"use_sim_time": False}, timeout_s=60.0) == [(True, "")], node
+            continue
+        assert answer == [(True, "")], node
         assert mon.get_parameters(node, ["use_sim_time"], timeout_s=60.0) == {"use_sim_time": True}
         assert mon.set_parameters(node, {"use_sim_time": False}, timeout_s=60.0) == [(True, "")], node
 

@@ -7,8 +7,12 @@
 the gains of EVERY law under its name (``super_twisting.k1``, ``twisting.r1``, ...), so a law can be prepared
 before switching to it, and the law's nominal model as ``model.NAME`` (read-only: every field of the plant's
 parameter set, by default the ``param_set``'s values; the controller builds its model from them, so a model
-mismatch is ``controller.model.resistance_ohm=...``). ``smc run`` and the offline tools check
-``controller.NAME=VALUE`` against the same specs (:mod:`smc_control.parameters`).
+mismatch is ``controller.model.resistance_ohm=...``). ``joints`` (read-only): the names on ``/joint_states`` of
+the plant's joints, one per joint of the model in its order (by default the model's own names; the SEA's law reads
+its motor joint too), selected by name from any sample, as a ros2_control controller's ``joints``; and
+``joint_state_max_joints`` (read-only), the most joints a sample may name (the controller's own among them),
+which bounds the size of a sample read at all. ``smc run`` and the offline tools check ``controller.NAME=VALUE``
+against the same specs (:mod:`smc_control.parameters`).
 """
 
 from __future__ import annotations
@@ -21,12 +25,12 @@ from smc_control.laws.base import ControllerConfig, Law
 from smc_control.simulator import DEFAULT_DT_S, law_defaults, make_law, make_plant
 from smc_msgs_py.param_specs import LOCK_SAFETY, node_spec, schema_specs
 from smc_msgs_py.schema import FieldSpec, ParameterError, fields_of, from_mapping
-from smc_plant_sim.plant_schema import base_params
+from smc_plant_sim.plant_schema import base_params, joint_names_spec
 from smc_plant_sim.plants.base import Plant
 from smc_plant_sim.registry import PLANTS, plant_class
 
-__all__ = ["CONFIG_FIELDS", "MODEL_PREFIX", "SAFETY_PARAMETERS", "STAMP_RULES", "available_laws", "build_law",
-           "controller_parameter_specs", "node_specs"]
+__all__ = ["CONFIG_FIELDS", "DEFAULT_JOINT_STATE_MAX_JOINTS", "MODEL_PREFIX", "SAFETY_PARAMETERS", "STAMP_RULES",
+           "available_laws", "build_law", "controller_parameter_specs", "node_specs"]
 
 CONFIG_FIELDS = tuple(f.name for f in fields_of(ControllerConfig))
 
@@ -47,6 +51,10 @@ def available_laws() -> dict[str, Any]:
     return out
 
 
+DEFAULT_JOINT_STATE_MAX_JOINTS = 128
+"""The most joints a ``/joint_states`` sample may name by default: a robot's joint_state_broadcaster with every
+joint of a dual-arm robot with hands (about 60) fits with room; a user with more sets ``joint_state_max_joints``."""
+
 SAFETY_PARAMETERS = ("law", "output_limit")
 """What ``lock_safety`` (start-up only) makes read-only: which law drives the plant, and its output bound."""
 
@@ -66,6 +74,10 @@ def node_specs(laws: Sequence[str]) -> dict[str, FieldSpec]:
         "stamp_tolerance_s": node_spec("stamp_tolerance_s", 1.0, lo=0.0, hi=1.0e6, unit="s",
                                        doc="refuse /joint_states stamped further than this from the node's clock "
                                            "(0 = no check)"),
+        "joint_state_max_joints": node_spec(
+            "joint_state_max_joints", DEFAULT_JOINT_STATE_MAX_JOINTS, lo=1, hi=100_000, unit="joints", read_only=True,
+            doc="the most joints a /joint_states sample may name, the controller's among them (a larger sample is "
+                "refused unread: joint_states:oversized)"),
         "lockstep": node_spec("lockstep", False, read_only=True,
                               doc="deterministic sim-time mode: sim time, reliable loop reader, every sample answered "
                                   "once a preview covers it (docs/timing.md)"),
@@ -99,6 +111,8 @@ def controller_parameter_specs(plant_name: str | None = None, surface: str | Non
         base = from_mapping(law_cls.params_type, preset) if preset else None
         specs.update(schema_specs(law_cls.params_type, prefix=name, base=base))
     model_plant = plant_name or str(specs["plant"].default)
+    specs["joints"] = joint_names_spec("joints", model_plant, "the plant's joints by name on /joint_states, one per "
+                                       "joint of the model in its order (selected among any others)")
     specs.update(schema_specs(plant_class(model_plant).params_type, prefix=MODEL_PREFIX,
                               base=base_params(model_plant, param_set), read_only=True))
     return specs, laws

@@ -27,12 +27,14 @@ from smc_msgs_py.layouts import (
     Field,
     RecordLayout,
 )
+from smc_msgs_py.schema import shown
 
 __all__ = [
     "COMMAND_FAULTS",
     "JOINT_STATE_FAULTS",
     "NS_PER_S",
     "CommandError",
+    "JointSelector",
     "JointStateError",
     "clamp_command",
     "command_dims",
@@ -62,7 +64,7 @@ COMMAND_FAULTS: tuple[str, ...] = ("layout", "wrong_unit", "wrong_length", "non_
 """Reasons a command is refused (``CommandError.reason``), and ``beyond_limit``: accepted but clamped."""
 
 JOINT_STATE_FAULTS: tuple[str, ...] = ("wrong_names", "wrong_length", "non_finite")
-"""Reasons :func:`parse_joint_state` refuses a ``/joint_states`` sample (``JointStateError.reason``)."""
+"""Reasons :class:`JointSelector` refuses a ``/joint_states`` sample (``JointStateError.reason``)."""
 
 
 class CommandError(SmcError, ValueError):
@@ -240,29 +242,64 @@ def set_joint_state(msg: Any, t_ns: int, position: Sequence[float], velocity: Se
 
 
 
-def parse_joint_state(msg: Any, joint_names: Sequence[str]) -> tuple[int, tuple[float, ...]]:
-    """(stamp_ns, position) of a ``/joint_states`` sample if it is one of the plant with ``joint_names``.
+class JointSelector:
+    """The positions of ``joint_names``, picked by name from any ``/joint_states`` sample, as a ros2_control
+    controller reads its ``joints``: the sample may carry any number of other joints, in any order (a
+    joint_state_broadcaster's). Where each joint sits is found once per list of names and kept (a publisher sends
+    the same list every time); a sample with exactly ``joint_names``, the project's plant's, is read as it is.
 
-    Refused (:class:`JointStateError` with its reason): names that are not exactly ``joint_names`` in order
-    (``wrong_names``), a position array of another length or velocity/effort arrays that are neither empty nor
-    of that length (``wrong_length``), a non-finite position (``non_finite``; velocity and effort are not used
-    by the controller and not checked for finiteness). Stamps are checked by the caller, which knows its clock.
+    :meth:`parse` refuses (:class:`JointStateError` with its reason): a sample lacking one of ``joint_names`` or
+    naming it more than once (``wrong_names``), a position array of another length than the names or
+    velocity/effort arrays neither empty nor of that length (``wrong_length``), a non-finite position of a selected
+    joint (``non_finite``; the other joints' values, velocity and effort are not used and not checked for
+    finiteness). Stamps are checked by the caller, which knows its clock.
     """
-    names = tuple(msg.name)
-    if names != tuple(joint_names):
-        raise JointStateError(f"joint names {list(names)!r}; expected {list(joint_names)!r}", "wrong_names")
-    n = len(joint_names)
-    position = tuple(float(v) for v in msg.position)
-    if len(position) != n:
-        raise JointStateError(f"{len(position)} positions for {n} joint(s)", "wrong_length")
-    for field_name in ("velocity", "effort"):
-        m = len(getattr(msg, field_name))
-        if m not in (0, n):
-            raise JointStateError(f"{m} {field_name} values for {n} joint(s)", "wrong_length")
-    for v in position:
-        if not math.isfinite(v):
-            raise JointStateError(f"position {v!r} is not finite", "non_finite")
-    return stamp_ns(msg.header.stamp), position
+
+    def __init__(self, joint_names: Sequence[str]) -> None:
+        self.joint_names = tuple(joint_names)
+        self._names = self.joint_names
+        self._index: tuple[int, ...] | None = None
+        """Where each joint sits in a sample named ``_names``; None: in order, nothing else (``_names`` is ours)."""
+
+    def _locate(self, names: tuple[str, ...]) -> tuple[int, ...] | None:
+        if names == self.joint_names:
+            return None
+        index = []
+        for joint in self.joint_names:
+            count = names.count(joint)
+            if count != 1:
+                what = "lacks" if count == 0 else f"names {count} times"
+                raise JointStateError(f"joint names {shown(list(names))} {what} {joint!r}; expected "
+                                      f"{list(self.joint_names)!r} among them", "wrong_names")
+            index.append(names.index(joint))
+        return tuple(index)
+
+    def parse(self, msg: Any) -> tuple[int, tuple[float, ...]]:
+        """(stamp_ns, positions of ``joint_names`` in their order) of a sample; see the class docstring."""
+        names = tuple(msg.name)
+        if names != self._names:
+            self._index = self._locate(names)
+            self._names = names
+        n = len(names)
+        values = msg.position
+        if len(values) != n:
+            raise JointStateError(f"{len(values)} positions for {n} joint(s)", "wrong_length")
+        for field_name in ("velocity", "effort"):
+            m = len(getattr(msg, field_name))
+            if m not in (0, n):
+                raise JointStateError(f"{m} {field_name} values for {n} joint(s)", "wrong_length")
+        index = self._index
+        position = tuple(map(float, values)) if index is None else tuple(float(values[i]) for i in index)
+        for v in position:
+            if not math.isfinite(v):
+                raise JointStateError(f"position {v!r} is not finite", "non_finite")
+        return stamp_ns(msg.header.stamp), position
+
+
+def parse_joint_state(msg: Any, joint_names: Sequence[str]) -> tuple[int, tuple[float, ...]]:
+    """(stamp_ns, positions of ``joint_names``) of one ``/joint_states`` sample (:class:`JointSelector`, which a
+    node keeps for every sample)."""
+    return JointSelector(joint_names).parse(msg)
 
 
 def read_joint_state(msg: Any) -> tuple[int, tuple[float, ...], tuple[float, ...], tuple[float, ...]]:

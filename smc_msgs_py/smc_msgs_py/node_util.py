@@ -8,7 +8,8 @@ supervisor, waits at ``smc run``'s start gate (:mod:`smc_msgs_py.supervision`), 
 given (:mod:`smc_msgs_py.realtime`) and keeps freed memory for the next large message (:mod:`smc_msgs_py.memory`).
 
 A parameter refused at start-up (:class:`~smc_msgs_py.schema.ParameterError`) ends the process with exit code 2
-and one line on stderr, no traceback.
+and one line on stderr, no traceback; so do ROS arguments rcl refuses, a ``--params-file`` that cannot be read
+first among them (:func:`init_or_exit`, which the recorder and the composed bench call too).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from __future__ import annotations
 import gc
 import sys
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, NoReturn
 
 from smc_msgs_py.environment import apply_defaults
 from smc_msgs_py.memory import keep_freed_memory
@@ -26,7 +27,58 @@ from smc_msgs_py.schema import ParameterError
 from smc_msgs_py.spinning import make_executor, spin_nodes
 from smc_msgs_py.supervision import StopFlag, die_with_supervisor, wait_for_go
 
-__all__ = ["run_node"]
+__all__ = ["REFUSED_EXIT", "init_or_exit", "params_files", "run_node"]
+
+REFUSED_EXIT = 2
+"""Exit code of a node whose start-up input is refused (one line on stderr)."""
+
+MAX_LINE_CHARS = 300
+"""Longest refusal line printed (rcl's messages name the file and the parser's position)."""
+
+
+def params_files(argv: Sequence[str]) -> list[str]:
+    """The files given with ``--params-file`` among the ROS arguments of ``argv`` (after ``--ros-args``, up to a
+    ``--``), in order."""
+    out: list[str] = []
+    ros = False
+    items = iter(argv)
+    for arg in items:
+        if arg == "--ros-args":
+            ros = True
+        elif arg == "--":
+            ros = False
+        elif ros and arg == "--params-file":
+            path = next(items, None)
+            if path is not None:
+                out.append(path)
+    return out
+
+
+def init_or_exit(args: Sequence[str] | None = None, **kwargs: Any) -> None:
+    """``rclpy.init(args=args, **kwargs)``, or the process ends with :data:`REFUSED_EXIT` and one line on stderr.
+
+    Refused: a parameters file given with ``--params-file`` that cannot be read (missing, a folder, no permission;
+    rcl raises only a traceback for it, exit code 1), and any ROS argument rcl refuses (a file that is not a
+    parameters file, a malformed remapping): the user's input, not a failure of the node.
+    """
+    import rclpy
+
+    argv = list(sys.argv if args is None else args)
+    for path in params_files(argv):
+        try:
+            with open(path, "rb"):
+                pass
+        except OSError as err:
+            _refuse(f"parameters file {path}: cannot be read ({err.strerror or err})")
+    try:
+        rclpy.init(args=argv, **kwargs)
+    except RuntimeError as err:  # rclpy's RCLError, for arguments rcl refuses
+        _refuse(f"ROS arguments refused: {' '.join(str(err).split())}")
+
+
+def _refuse(text: str) -> NoReturn:
+    print(text[:MAX_LINE_CHARS], file=sys.stderr, flush=True)
+    raise SystemExit(REFUSED_EXIT)
 
 
 def run_node(make_node: Callable[[], Any], args: Sequence[str] | None = None, *, executor: str = "events",
@@ -51,7 +103,7 @@ def run_node(make_node: Callable[[], Any], args: Sequence[str] | None = None, *,
     guard_clock_messages()
     stop = StopFlag()
     stop.install()
-    rclpy.init(args=list(args) if args is not None else None, signal_handler_options=SignalHandlerOptions.NO)
+    init_or_exit(args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
     try:
@@ -68,7 +120,7 @@ def run_node(make_node: Callable[[], Any], args: Sequence[str] | None = None, *,
         pass
     except ParameterError as err:
         print(f"parameter refused: {err}", file=sys.stderr)
-        code = 2
+        code = REFUSED_EXIT
     finally:
         if node is not None:
             if on_exit is not None:

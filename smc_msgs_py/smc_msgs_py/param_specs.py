@@ -97,7 +97,7 @@ def parse_text(spec: FieldSpec, text: str, where: str | None = None) -> Any:
 
 def format_value(spec: FieldSpec, value: Any) -> str:
     """The text ROS's ``-p name:=value`` parser reads back as the spec's type (doubles always look like doubles,
-    strings are quoted when YAML would read them as something else)."""
+    strings are quoted when YAML would read them as something else, a list is ``[a, b]``)."""
     if spec.kind is bool:
         return "true" if value else "false"
     if spec.kind is int:
@@ -105,7 +105,13 @@ def format_value(spec: FieldSpec, value: Any) -> str:
     if spec.kind is float:
         text = repr(float(value))
         return text if any(c in text for c in ".eEn") else text + ".0"
-    text = str(value)
+    if spec.kind is tuple:
+        return "[" + ", ".join(_string_text(str(v)) for v in value) + "]"
+    return _string_text(str(value))
+
+
+def _string_text(text: str) -> str:
+    """A string as YAML reads it back as that string (quoted unless plain)."""
     plain = text and all(c.isalnum() or c in "_-/." for c in text) and not _yaml_special(text)
     return text if plain else "'" + text.replace("'", "''") + "'"
 

@@ -7,7 +7,8 @@ From a spec come the ROS type and the descriptor (description with the unit and 
 
 Choices made here: an open end of a range is given to ROS as +-DBL_MAX (or the int64 limits), so that
 ``ros2 param describe`` always shows a range; string choices cannot be expressed as a ROS range and are checked
-by the node (and listed in ``additional_constraints``).
+by the node (and listed in ``additional_constraints``); a list of strings (kind ``tuple``) is a string array,
+its number of items in the description and checked by the node.
 """
 
 from __future__ import annotations
@@ -22,8 +23,8 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from smc_msgs_py.param_specs import changed_values, check_value
 from smc_msgs_py.schema import FieldSpec, ParameterError
 
-__all__ = ["MAX_REASON_CHARS", "ParameterHost", "declare_specs", "descriptor", "own_changes", "ros_type", "ros_value",
-           "validation_result"]
+__all__ = ["CLOCK_FIXED_REASON", "MAX_REASON_CHARS", "USE_SIM_TIME", "ParameterHost", "declare_specs", "descriptor",
+           "own_changes", "ros_type", "ros_value", "validation_result"]
 
 _INT64 = (-(2**63), 2**63 - 1)
 _ROS_TYPES = {
@@ -31,6 +32,7 @@ _ROS_TYPES = {
     int: ParameterType.PARAMETER_INTEGER,
     float: ParameterType.PARAMETER_DOUBLE,
     str: ParameterType.PARAMETER_STRING,
+    tuple: ParameterType.PARAMETER_STRING_ARRAY,
 }
 
 
@@ -42,13 +44,16 @@ def ros_type(spec: FieldSpec) -> int:
 
 
 def ros_value(spec: FieldSpec, value: Any) -> Any:
-    """``value`` as the Python type ROS stores for the spec (float for doubles, even if given an int)."""
+    """``value`` as the Python type ROS stores for the spec (float for doubles, even if given an int; a list of
+    strings for a string array)."""
     if spec.kind is float:
         return float(value)
     if spec.kind is int:
         return int(value)
     if spec.kind is bool:
         return bool(value)
+    if spec.kind is tuple:
+        return [str(v) for v in value]
     return str(value)
 
 
@@ -78,12 +83,15 @@ def own_changes(specs: Mapping[str, FieldSpec], values: Mapping[str, Any], param
     What the nodes' callbacks act on. The others pass untouched: rclpy's own parameters (``use_sim_time``,
     ``start_type_description_service``; rclpy applies them itself) and values equal to the ones in force, so that
     ``ros2 param load`` of a node's own ``ros2 param dump`` changes nothing and is refused nothing."""
-    out = []
-    for p in params:
-        if p.name in specs and (p.name not in values or values[p.name] != p.value
-                                or type(values[p.name]) is not type(p.value)):
-            out.append(p)
-    return out
+    return [p for p in params if p.name in specs and (p.name not in values or _differs(values[p.name], p.value))]
+
+
+def _differs(old: Any, new: Any) -> bool:
+    """Whether ``new`` (as rclpy gives it) changes ``old`` (as the node keeps it): a list parameter is kept as a
+    tuple and comes as a list; other values differ in value or type (``1`` is not ``1.0``)."""
+    if isinstance(old, tuple):
+        return not isinstance(new, (list, tuple)) or old != tuple(new)
+    return bool(old != new) or type(old) is not type(new)
 
 
 def validation_result(check: Callable[[Any], Any], params: Any) -> SetParametersResult:
@@ -113,7 +121,7 @@ def declare_specs(node: Any, specs: Mapping[str, FieldSpec]) -> dict[str, Any]:
         try:
             p = node.declare_parameter(name, ros_value(spec, spec.default), descriptor(spec, name))
         except (InvalidParameterTypeException, InvalidParameterValueException) as err:
-            raise ParameterError(f"{node.get_name()}.{name}: {err}; expected {spec.kind.__name__} "
+            raise ParameterError(f"{node.get_name()}.{name}: {err}; expected {spec.kind_text()} "
                                  f"in {spec.range_text()}") from None
         values[name] = check_value(spec, p.value, f"{node.get_name()}.{name}")
     return values
@@ -129,6 +137,19 @@ Apply = Callable[[Any, dict[str, Any], tuple[str, ...]], None]
 """``apply(built, values, changed)``: puts an accepted change in force."""
 
 
+USE_SIM_TIME = "use_sim_time"
+
+CLOCK_FIXED_REASON = (f"{USE_SIM_TIME} is fixed while the node runs (its loop, stamps and periods keep the clock they "
+                      f"started on); start it with -p {USE_SIM_TIME}:=true or false instead")
+"""Why a node with a fixed clock refuses a change of ``use_sim_time`` (after its name)."""
+
+
+def _changes_clock(node: Any, params: Sequence[Any]) -> bool:
+    """Whether ``params`` set ``use_sim_time`` to a boolean other than the node's (rclpy refuses a non-boolean)."""
+    return any(p.name == USE_SIM_TIME and isinstance(p.value, bool)
+               and p.value != node.get_parameter(USE_SIM_TIME).value for p in params)
+
+
 class ParameterHost:
     """A node's parameters: declared from their specs, and every change run through one build and one apply.
 
@@ -141,11 +162,18 @@ class ParameterHost:
 
     ``values`` are parameters declared already (read first because they decide the others' specs); the rest of
     ``specs`` is declared here. :attr:`values` holds every value in force.
+
+    ``fixed_clock``: ``use_sim_time`` keeps its start-up value; a change is refused with
+    :data:`CLOCK_FIXED_REASON` (set it before the host is made, or with ``-p use_sim_time:=true``). For a node
+    whose loop, stamps and periods run on its clock: rclpy would switch the clock at once, to 0 until a /clock
+    message comes and then to another time base, while the node's timers and the times it holds stay on the old
+    one (the plant kept ticking on the wall clock and stamped 0).
     """
 
     def __init__(self, node: Any, specs: Mapping[str, FieldSpec], build: Build, apply: Apply,
-                 values: Mapping[str, Any] | None = None) -> None:
+                 values: Mapping[str, Any] | None = None, *, fixed_clock: bool = False) -> None:
         self.node = node
+        self.fixed_clock = fixed_clock
         self.specs = dict(specs)
         self.values: dict[str, Any] = dict(values or {})
         self.values.update(declare_specs(node, {k: v for k, v in self.specs.items() if k not in self.values}))
@@ -164,6 +192,8 @@ class ParameterHost:
 
     def _on_set(self, params: list[Any]) -> SetParametersResult:
         self._kept = None
+        if self.fixed_clock and _changes_clock(self.node, params):
+            return SetParametersResult(successful=False, reason=f"{self.node.get_name()}.{CLOCK_FIXED_REASON}")
         changes = own_changes(self.specs, self.values, params)
 
         def check(ps: list[Any]) -> None:

@@ -10,6 +10,10 @@ Bounded input: a string value is at most :data:`MAX_STRING_CHARS` characters, an
 
 Float fields accept ``numpy`` arrays too: a batch of scenarios is a parameter set
 whose fields are arrays of shape ``(B,)`` (every element is range-checked).
+
+Kinds: ``bool``, ``int``, ``float``, ``str`` and ``tuple`` (a list of strings, ``tuple[str, ...]``; a ROS string
+array: joint names, topics). A list's items are distinct and not empty, at most :data:`MAX_ARRAY_ITEMS` of them,
+each at most :data:`MAX_STRING_CHARS` long; ``lo``/``hi`` bound the number of items and ``choices`` the items.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import numpy as np
 from smc_msgs_py.errors import RefusedError
 
 __all__ = [
+    "MAX_ARRAY_ITEMS",
     "MAX_STRING_CHARS",
     "SHOWN_CHARS",
     "FieldSpec",
@@ -39,6 +44,8 @@ __all__ = [
 
 MAX_STRING_CHARS = 4096
 """Longest string parameter value accepted (a Linux path is at most 4096 bytes; names and choices are short)."""
+MAX_ARRAY_ITEMS = 1024
+"""Most items of a list parameter (joint names, topics: tens at most)."""
 SHOWN_CHARS = 60
 """Most characters of a value an error message repeats."""
 
@@ -72,15 +79,30 @@ class FieldSpec:
     read_only: bool
 
     def range_text(self) -> str:
+        if self.kind is tuple:
+            return _count_text(self.lo, self.hi) + (f", each one of {', '.join(self.choices)}" if self.choices else "")
         if self.choices is not None:
             return "one of " + ", ".join(self.choices)
         lo = "-inf" if self.lo is None else f"{self.lo:g}"
         hi = "inf" if self.hi is None else f"{self.hi:g}"
         return f"[{lo}, {hi}]" + (f" {self.unit}" if self.unit else "")
 
+    def kind_text(self) -> str:
+        """The kind as a refusal names it (``float``, ``a list [a, b]``)."""
+        return "a list [a, b]" if self.kind is tuple else self.kind.__name__
+
     def description(self) -> str:
         unit = f" ({self.unit})" if self.unit else ""
         return f"{self.doc}{unit}; range {self.range_text()}"
+
+
+def _count_text(lo: float | None, hi: float | None) -> str:
+    """How many strings a list takes: ``1 string``, ``1 to 64 strings``, ``strings``."""
+    if lo is not None and lo == hi:
+        return f"{lo:g} string" + ("" if lo == 1 else "s")
+    if lo is None and hi is None:
+        return "a list of strings"
+    return f"{0 if lo is None else lo:g} to {MAX_ARRAY_ITEMS if hi is None else hi:g} strings"
 
 
 def param(
@@ -166,12 +188,12 @@ def _build_fields(cls: type[ParamSet]) -> tuple[FieldSpec, ...]:
 
 
 def _type_hints(cls: type) -> dict[str, type]:
-    names = {"float": float, "int": int, "bool": bool, "str": str}
+    names = {"float": float, "int": int, "bool": bool, "str": str, "tuple": tuple}
     out: dict[str, type] = {}
     for klass in reversed(cls.__mro__):
         for name, ann in getattr(klass, "__annotations__", {}).items():
             text = ann if isinstance(ann, str) else getattr(ann, "__name__", str(ann))
-            out[name] = names.get(text.split("|")[0].strip(), float)
+            out[name] = names.get(text.split("|")[0].split("[")[0].strip(), float)
     return out
 
 
@@ -189,6 +211,8 @@ def _check_field(owner: str, spec: FieldSpec, value: Any) -> Any:
         if spec.choices is not None and value not in spec.choices:
             raise ParameterError(f"{where} = {shown(value)}: accepted values are {', '.join(spec.choices)}")
         return value
+    if spec.kind is tuple:
+        return _check_strings(where, spec, value)
     if spec.kind is int:
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
             raise ParameterError(f"{where} = {shown(value)}: expected an integer in {spec.range_text()}")
@@ -209,6 +233,29 @@ def _check_field(owner: str, spec: FieldSpec, value: Any) -> Any:
         raise ParameterError(f"{where} = {value!r}: not finite; range {spec.range_text()}")
     _check_range(where, spec, value, value)
     return value
+
+
+def _check_strings(where: str, spec: FieldSpec, value: Any) -> tuple[str, ...]:
+    """A list parameter's value as a tuple of strings, checked: the count, each item's length and choices."""
+    if not isinstance(value, (list, tuple)) or len(value) > MAX_ARRAY_ITEMS:
+        raise ParameterError(f"{where} = {shown(value)}: expected {spec.range_text()}")
+    items = tuple(value)
+    for item in items:
+        if not isinstance(item, str):
+            raise ParameterError(f"{where} = {shown(value)}: expected {spec.range_text()}; {shown(item)} is not a "
+                                 "string")
+        if len(item) > MAX_STRING_CHARS:
+            raise ParameterError(f"{where}: item {shown(item)} longer than {MAX_STRING_CHARS} characters")
+        if not item:
+            raise ParameterError(f"{where} = {shown(value)}: an empty string is not an item")
+        if spec.choices is not None and item not in spec.choices:
+            raise ParameterError(f"{where}: item {shown(item)} refused; accepted values are {', '.join(spec.choices)}")
+    if len(set(items)) != len(items):
+        twice = next(item for item in items if items.count(item) > 1)
+        raise ParameterError(f"{where} = {shown(value)}: {shown(twice)} is listed more than once")
+    if (spec.lo is not None and len(items) < spec.lo) or (spec.hi is not None and len(items) > spec.hi):
+        raise ParameterError(f"{where} = {shown(list(items))}: {len(items)} item(s); expected {spec.range_text()}")
+    return items
 
 
 def _check_range(where: str, spec: FieldSpec, arr: np.ndarray | float, shown: Any) -> None:
@@ -251,6 +298,19 @@ def from_mapping(cls: type[T], values: Mapping[str, Any], base: T | None = None)
     return replace(start, **parsed)
 
 
+def _parse_list(text: str) -> list[Any]:
+    """A list as ROS's ``-p name:=[a, b]`` reads it (YAML flow syntax)."""
+    import yaml
+
+    try:
+        value = yaml.safe_load(text) if text.strip() else []
+    except yaml.YAMLError:
+        raise ValueError(text) from None
+    if not isinstance(value, list):
+        raise ValueError(text)
+    return value
+
+
 def parse_value(spec: FieldSpec, text: str) -> Any:
     """Parse a command-line string into the field's type."""
     try:
@@ -265,8 +325,10 @@ def parse_value(spec: FieldSpec, text: str) -> Any:
             return int(text)
         if spec.kind is str:
             return text
+        if spec.kind is tuple:
+            return _parse_list(text)
         return float(text)
     except ValueError:
         raise ParameterError(
-            f"{spec.name} = {shown(text)}: cannot be read as {spec.kind.__name__}; range {spec.range_text()}"
+            f"{spec.name} = {shown(text)}: cannot be read as {spec.kind_text()}; range {spec.range_text()}"
         ) from None

@@ -5,7 +5,9 @@ What ``smc run`` checks ``--param plant.NAME=VALUE`` against and what the node d
 plant's parameter set is a parameter with its schema's description and range. Fields that are run-time conditions
 of the plant (``set_condition``: ``temperature_c``, ``load_torque_nm``, ...) can be changed while running; the
 others are read-only after start (the plant precomputes from them). A condition the plant accepts but its
-parameter set lacks (the SEA's ``load_torque_nm``) is a parameter of its own.
+parameter set lacks (the SEA's ``load_torque_nm``) is a parameter of its own. ``joint_names`` (read-only): the
+names the plant's joints have on ``/joint_states``, in the model's order (by default the model's own,
+:data:`~smc_plant_sim.registry.PLANT_JOINTS`); a controller selects its ``joints`` by these names.
 """
 
 from __future__ import annotations
@@ -18,10 +20,10 @@ from smc_msgs_py import topics
 from smc_msgs_py.param_specs import LOCK_SAFETY, node_spec, schema_specs
 from smc_msgs_py.schema import FieldSpec, ParameterError, ParamSet, fields_of, from_mapping
 from smc_plant_sim.plants.base import Plant
-from smc_plant_sim.registry import PLANTS, plant_class
+from smc_plant_sim.registry import PLANT_JOINTS, PLANTS, plant_class
 
 __all__ = ["CONDITION_CANDIDATES", "NODE_SPECS", "SAFETY_PARAMETERS", "base_params", "build_plant",
-           "plant_parameter_specs"]
+           "joint_names_spec", "plant_parameter_specs"]
 
 CONDITION_CANDIDATES: dict[str, FieldSpec] = {
     "temperature_c": node_spec("temperature_c", 20.0, lo=-40.0, hi=150.0, unit="degC",
@@ -33,6 +35,15 @@ CONDITION_CANDIDATES: dict[str, FieldSpec] = {
 
 SAFETY_PARAMETERS = ("command_timeout_s", "max_command_age_s")
 """What ``lock_safety`` makes read-only (the safe input itself is the plant's ``safe_input()``, not a parameter)."""
+
+
+def joint_names_spec(name: str, plant_name: str, doc: str) -> FieldSpec:
+    """A read-only list of names, one per joint of the plant (default the model's own names, in its order)."""
+    joints = PLANT_JOINTS[plant_name]
+    return node_spec(name, joints, lo=len(joints), hi=len(joints), read_only=True, doc=doc)
+
+
+JOINT_NAMES_DOC = "the joints' names on /joint_states, one per joint of the model in its order"
 
 NODE_SPECS: dict[str, FieldSpec] = {
     "plant": node_spec("plant", "egr", choices=tuple(PLANTS), read_only=True, doc="plant model"),
@@ -51,6 +62,7 @@ NODE_SPECS: dict[str, FieldSpec] = {
     "command_topic": node_spec("command_topic", topics.COMMAND_INPUT, read_only=True,
                                doc="the command input: a topic name resolved in the node's namespace (relative: "
                                    "controller/commands is the ~/commands of the controller beside it)"),
+    "joint_names": joint_names_spec("joint_names", "egr", JOINT_NAMES_DOC),
     "seed": node_spec("seed", 0, lo=0, hi=2**31 - 1, read_only=True, doc="seed of the sensor noise"),
     "lockstep": node_spec("lockstep", False, read_only=True,
                           doc="deterministic sim-time mode: publish /clock and advance one period per answered "
@@ -106,7 +118,7 @@ def plant_parameter_specs(plant_name: str = "egr", param_set: str = "") -> tuple
     cls = plant_class(plant_name)
     base = base_params(plant_name, param_set)
     cond_fields, cond_extra = _conditions(cls, base)
-    specs = dict(NODE_SPECS)
+    specs = dict(NODE_SPECS, joint_names=joint_names_spec("joint_names", plant_name, JOINT_NAMES_DOC))
     field_specs = schema_specs(cls.params_type, base=base, read_only=[
         f.name for f in fields_of(cls.params_type) if f.name not in cond_fields])
     clash = set(field_specs) & set(specs)

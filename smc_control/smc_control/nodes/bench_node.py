@@ -71,6 +71,7 @@ def main(args: Sequence[str] | None = None) -> int:
     from smc_control.nodes.recorder_node import EXIT_BUDGET_REACHED, EXIT_STORAGE_FAILED, budget_line
     from smc_msgs_py.environment import apply_defaults
     from smc_msgs_py.memory import keep_freed_memory
+    from smc_msgs_py.node_util import init_or_exit
     from smc_msgs_py.rclpy_private import guard_clock_messages
     from smc_msgs_py.realtime import apply_realtime_priority
     from smc_msgs_py.schema import ParameterError
@@ -88,7 +89,7 @@ def main(args: Sequence[str] | None = None) -> int:
     guard_clock_messages()
     stop = StopFlag(escalate=False)
     stop.install()
-    rclpy.init(args=[sys.argv[0], *rest], signal_handler_options=SignalHandlerOptions.NO)
+    init_or_exit([sys.argv[0], *rest], signal_handler_options=SignalHandlerOptions.NO)
     built: list[tuple[str, Any]] = []
     executor = make_executor()
     code = 0

@@ -3,9 +3,13 @@
 The logic is :class:`smc_control.controller_loop.ControllerLoop` (the reference at the sample's stamp, the
 period and its bound, the stamp rules and resets, the law step, clipping and conversion, the bumpless switch);
 this node wires it to ROS. Each ``/joint_states`` sample's size is checked before it is deserialized
-(``joint_states:oversized``), then it is parsed (other joint names, arrays of the wrong length or a non-finite
-position are refused: :func:`smc_msgs_py.conversions.parse_joint_state`) and stepped. The command goes out on
-``~/commands`` (``/controller/commands``) with the unit label of the plant's input, stamped with the sample it
+(``joint_states:oversized``, :func:`joint_state_max_bytes`), then its ``joints`` are selected by name, among any
+others and in any order, as a ros2_control controller reads a joint_state_broadcaster's (a sample lacking one,
+arrays of the wrong length or a non-finite position are refused: :class:`smc_msgs_py.conversions.JointSelector`)
+and stepped. The command goes out on
+``~/commands`` (``/controller/commands``; a plain ``Float64MultiArray`` a ros2_control forward command controller
+takes as it is when remapped to its ``~/commands``: one value per input of the plant) with the unit label of the
+plant's input, stamped with the sample it
 answers (:class:`smc_msgs_py.wire.CommandWire`: the plant refuses one answering too old a sample);
 ``~/state`` (``/controller/state``) gets the step's record (:data:`smc_msgs_py.layouts.CONTROLLER_STATE_FIELDS`:
 sliding variable, its derivative estimate, velocity estimate, reference, commands, saturation flags, then the
@@ -20,8 +24,10 @@ of :class:`~smc_control.laws.base.ControllerConfig` (``surface``, ``lambda_per_s
 ``diff_order``, ``diff_lipschitz``, ``transfer_tau_s``), ``output_limit`` (symmetric bound of the law's command in
 its unit; 0 = the plant's own limits; a bound above them, i.e. beyond the supply, is refused), ``lock_safety``
 (start-up only: :data:`SAFETY_PARAMETERS`, the law and its output bound, become read-only), the stamp rules
-(``gap_reset_s``, ``stamp_tolerance_s``), and the gains of EVERY law under its name (``super_twisting.k1``,
-``twisting.r1``, ...), so a law can be prepared before switching to it.
+(``gap_reset_s``, ``stamp_tolerance_s``), ``joints`` and ``joint_state_max_joints`` (read-only), and the gains
+of EVERY law under its name (``super_twisting.k1``, ``twisting.r1``, ...), so a law can be prepared before
+switching to it. ``use_sim_time`` is fixed once the node runs (:class:`~smc_msgs_py.ros_params.ParameterHost`'s
+``fixed_clock``: its stamp rules compare samples with its clock).
 
 Changes while running (:class:`smc_msgs_py.ros_params.ParameterHost`): the on-set callback checks the new values
 together with all the others and builds the resulting law once
@@ -55,12 +61,7 @@ from smc_control.controller_schema import SAFETY_PARAMETERS, build_law, controll
 from smc_control.laws.base import Law
 from smc_control.simulator import make_plant
 from smc_msgs_py import qos, topics
-from smc_msgs_py.conversions import (
-    JointStateError,
-    make_record_msg,
-    parse_joint_state,
-    set_float_data,
-)
+from smc_msgs_py.conversions import JointSelector, JointStateError, make_record_msg, set_float_data
 from smc_msgs_py.diagnostics import OK, WARN, DiagnosticsPublisher
 from smc_msgs_py.faults import InputFaults
 from smc_msgs_py.node_util import run_node
@@ -74,16 +75,25 @@ from smc_msgs_py.wire import CommandWire, FixedArrayWire
 __all__ = ["BACKWARD_RESET_SAMPLES", "CONTROLLER_FAULTS", "MAX_DT_FACTOR", "ControllerNode", "main"]
 
 JOINT_STATE_SLACK_BYTES = 1024
-"""A ``/joint_states`` message longer than one of the plant's joints (names, three arrays) by more than this
-(a frame_id, say) is refused unread (``joint_states:oversized``): its size is checked before it is deserialized."""
+"""Room in the size bound of ``/joint_states`` for what is not joints (a frame_id, say)."""
+
+JOINT_NAME_CHARS = 64
+"""The name length the size bound allows every joint (ros2_control's names are tens of characters)."""
 
 
-def joint_state_max_bytes(joint_names: Sequence[str]) -> int:
-    """The longest ``/joint_states`` message (CDR bytes) the controller reads for these joints."""
-    n = len(joint_names)
+def joint_state_max_bytes(joint_names: Sequence[str], max_joints: int) -> int:
+    """The longest ``/joint_states`` message (CDR bytes) the controller reads: longer ones are refused unread.
+
+    What it must accept is any joint_state_broadcaster's sample naming ``joint_names`` among up to ``max_joints``
+    joints (``joint_state_max_joints``): the bound is the size of such a sample with every joint named
+    :data:`JOINT_NAME_CHARS` characters long (or the longest of ``joint_names``), velocity and effort filled, plus
+    :data:`JOINT_STATE_SLACK_BYTES`. So a legitimate multi-joint sample is never refused, while a huge message (a
+    flood of 10^5-joint ones took milliseconds each to deserialize) costs no deserialization."""
+    n = max(int(max_joints), len(joint_names))
+    name = "x" * max(JOINT_NAME_CHARS, *map(len, joint_names))
     zeros = [0.0] * n
-    base = serialize_message(JointState(name=list(joint_names), position=zeros, velocity=zeros, effort=zeros))
-    return len(base) + JOINT_STATE_SLACK_BYTES
+    full = serialize_message(JointState(name=[name] * n, position=zeros, velocity=zeros, effort=zeros))
+    return len(full) + JOINT_STATE_SLACK_BYTES
 
 
 class ControllerNode(Node):
@@ -93,20 +103,21 @@ class ControllerNode(Node):
         super().__init__(topics.CONTROLLER_NODE)
         first, _ = controller_parameter_specs()
         # the plant, the surface and the nominal set fix the other parameters' defaults: declare them first
-        early = declare_specs(self, {k: first[k] for k in ("plant", "surface", "param_set", "lock_safety")})
+        early = declare_specs(self, {k: first[k] for k in ("plant", "surface", "param_set", "lock_safety",
+                                                            "lockstep")})
         specs, self.laws = controller_parameter_specs(*(str(early[k]) for k in ("plant", "surface", "param_set")))
         if early["lock_safety"]:
             specs = locked(specs, SAFETY_PARAMETERS)
         if not self.laws:
             raise ParameterError("no control law could be imported")
-        self.params = ParameterHost(self, specs, self._build, self._apply, values=early)
+        self.lockstep = bool(early["lockstep"])
+        if self.lockstep:  # before the host, which fixes the clock from then on
+            self.set_parameters([Parameter("use_sim_time", value=True)])
+        self.params = ParameterHost(self, specs, self._build, self._apply, values=early, fixed_clock=True)
         values = self.params.values
         overrides = {"param_set": values["param_set"]} if values["param_set"] else {}
         self.plant = make_plant(str(values["plant"]), overrides)
         self.period_s = float(values["period_s"])
-        self.lockstep = bool(values["lockstep"])
-        if self.lockstep:
-            self.set_parameters([Parameter("use_sim_time", value=True)])
         clock = self.get_clock()
         self.input_faults = InputFaults(CONTROLLER_FAULTS, self.get_logger().warning,
                                         lambda: clock.now().nanoseconds * 1.0e-9)
@@ -114,7 +125,7 @@ class ControllerNode(Node):
                                    self.input_faults, period_s=self.period_s, lockstep=self.lockstep,
                                    gap_reset_s=values["gap_reset_s"], stamp_tolerance_s=values["stamp_tolerance_s"],
                                    now_ns=lambda: clock.now().nanoseconds)
-        self._joint_names = self.plant.joint_names
+        self._joints = JointSelector(values["joints"])
         self._set_state_wire()
         # stamped with the sample each command answers (layouts: the plant refuses one answering too old a sample)
         self._cmd_wire = CommandWire(self.plant.input_mode, self.loop.n_inputs)
@@ -124,7 +135,7 @@ class ControllerNode(Node):
                                  qos.reference_read(self.lockstep))
         # raw: a sample's size is checked before it costs a deserialization (a 10^5-element JointState took
         # milliseconds, and a flood of them froze a composed bench's executor)
-        self._js_max_bytes = joint_state_max_bytes(self._joint_names)
+        self._js_max_bytes = joint_state_max_bytes(self._joints.joint_names, values["joint_state_max_joints"])
         self.create_subscription(JointState, topics.relative(topics.JOINT_STATES), self._on_state_bytes,
                                  qos.LOCKSTEP_READ if self.lockstep else qos.LOOP_READ, raw=True)
         self._faults_msg = make_record_msg(self.input_faults.layout)
@@ -174,7 +185,7 @@ class ControllerNode(Node):
     def _on_state_bytes(self, data: bytes) -> None:
         if len(data) > self._js_max_bytes:
             self.input_faults.count("joint_states:oversized", f"joint state refused unread: {len(data)} bytes, more "
-                                    f"than {self._js_max_bytes} for {len(self._joint_names)} joint(s)")
+                                    f"than {self._js_max_bytes} (joint_state_max_joints)")
             return
         try:
             msg = deserialize_message(data, JointState)
@@ -189,7 +200,7 @@ class ControllerNode(Node):
             loop.hold(msg)
             return
         try:
-            t_ns, position = parse_joint_state(msg, self._joint_names)
+            t_ns, position = self._joints.parse(msg)
         except JointStateError as err:
             self.input_faults.count(f"joint_states:{err.reason}", f"joint state refused: {err}")
             return

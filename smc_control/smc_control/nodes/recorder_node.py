@@ -46,6 +46,7 @@ from smc_control.bags import RECORDER_FAULTS_TOPIC as FAULTS_TOPIC
 from smc_control.bags import STORAGE_FAILED_EXIT as EXIT_STORAGE_FAILED
 from smc_control.bags import BagBudgetError, BagError, BagStorageError
 from smc_msgs_py.environment import apply_defaults
+from smc_msgs_py.node_util import init_or_exit
 from smc_msgs_py.param_check import warn_unknown_overrides
 from smc_msgs_py.realtime import apply_realtime_priority
 from smc_msgs_py.ros_params import declare_specs
@@ -262,7 +263,7 @@ def main(args: list[str] | None = None) -> int:
     apply_realtime_priority(boost=1)
     if not wait_for_go():  # smc run's start gate (supervision): not on the graph before the go
         return 0
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    init_or_exit(args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopFlag(escalate=False)
     stop.install()
     node: Recorder | None = None

@@ -7,7 +7,8 @@ node's ROS clock (an rclpy timer under an external ``/clock``); each tick takes 
 starve the timer), as of its DDS reception time. Lockstep (``lockstep``, docs/timing.md): the plant publishes
 ``/clock`` and takes every answer as it comes. The nodes publishing commands are counted on the graph every
 :data:`SOURCE_CHECK_PERIOD_S` (a node once: a controller restarted under its name is not a second source while its
-killed predecessor lingers). Parameters: :mod:`smc_plant_sim.plant_schema` through ``ParameterHost``.
+killed predecessor lingers). Parameters: :mod:`smc_plant_sim.plant_schema` through ``ParameterHost`` (the clock,
+``use_sim_time``, fixed once the node runs: ``fixed_clock``); the joints are named ``joint_names``.
 """
 
 from __future__ import annotations
@@ -67,18 +68,20 @@ class PlantNode(Node):
 
     def __init__(self) -> None:
         super().__init__(topics.PLANT_NODE)
-        head = declare_specs(self, {k: NODE_SPECS[k] for k in ("plant", "param_set", "lock_safety")})
+        head = declare_specs(self, {k: NODE_SPECS[k] for k in ("plant", "param_set", "lock_safety", "lockstep")})
         self.plant_name = str(head["plant"])
         specs, self._field_names, self._condition_names = plant_parameter_specs(self.plant_name, str(head["param_set"]))
         if head["lock_safety"]:
             specs = locked(specs, SAFETY_PARAMETERS)
-        self._params = ParameterHost(self, specs, self._build, self._apply, values=head)
+        self.lockstep = bool(head["lockstep"])
+        if self.lockstep:  # before the host, which fixes the clock from then on (a change would stamp 0)
+            self.set_parameters([Parameter("use_sim_time", value=True)])
+        self._params = ParameterHost(self, specs, self._build, self._apply, values=head, fixed_clock=True)
         values = self._params.values
         plant = build_plant(self.plant_name, str(head["param_set"]), {k: values[k] for k in self._field_names},
                             seed=int(values["seed"]))
         for name in self._condition_names - self._field_names:
             plant.set_condition(name, float(values[name]))
-        self.lockstep = bool(values["lockstep"])
         rate_hz = float(values["rate_hz"])
         self._ls = Lockstep(rate_hz, float(values["diagnostics_rate_hz"]), float(values["clock_period_s"]),
                             int(values["lockstep_steps"]), self.get_logger())
@@ -104,7 +107,7 @@ class PlantNode(Node):
         self._step, self._watch = self.loop.step, self.loop.watch  # the tick's hot path, bound once
 
         # /joint_states goes out as CDR bytes built on constant pieces (JointStateWire: same bytes, ~5x cheaper)
-        self._js_wire = JointStateWire(plant.joint_names)
+        self._js_wire = JointStateWire(values["joint_names"])
         self._diag_layout = plant_diagnostics_layout(n_inputs)
         self._diag_msg = make_record_msg(self._diag_layout)
         self._faults_msg = make_record_msg(self.loop.input_faults.layout)
@@ -199,7 +202,6 @@ class PlantNode(Node):
     def _setup_lockstep(self) -> None:
         """Lockstep: time is :class:`~smc_plant_sim.loop.Lockstep`'s step counter on /clock; the 1 kHz timer is off and
         the periodic diagnostics follow the counter (a timer on the sim clock fires when this node sees /clock)."""
-        self.set_parameters([Parameter("use_sim_time", value=True)])
         if self._phase is not None:
             self._phase.cancel()
         self._diag_timer.cancel()
