@@ -2,7 +2,7 @@
 
 ``python -m <node> --ros-args --params-file /nonexistent.yaml`` (rclpy alone raises a traceback, exit code 1) for
 the plant, the controller, the reference, the recorder and the composed bench; and, on the plant, a parameters
-file that is a folder and one that is not YAML (refused by rcl itself). Each process is given a domain of the test's
+file that is a folder, one that is not YAML, and a remapping rcl refuses. Each process is given a domain of the test's
 own; none gets as far as joining it.
 """
 
@@ -56,5 +56,10 @@ def test_a_params_file_that_is_a_folder_or_not_yaml_is_one_line_and_exit_2(tmp_p
     broken = tmp_path / "broken.yaml"
     broken.write_text("/plant:\n  ros__parameters: {rate_hz: [1, 2\n")
     line = _one_line(_run("smc_plant_sim.nodes.plant_node", "--params-file", str(broken), cwd=tmp_path),
-                     "ROS arguments refused")
+                     str(broken), "not valid YAML")
     print(line)
+    # what rcl refuses beyond that: its own log line, then one line and exit 2 (no traceback)
+    done = _run("smc_plant_sim.nodes.plant_node", "-r", "no_separator", cwd=tmp_path)
+    err = done.stderr.strip()
+    assert done.returncode == 2 and "Traceback" not in err and err.splitlines()[-1].startswith(
+        "ROS arguments refused:"), (done.returncode, err[-2000:])

@@ -57,19 +57,21 @@ def params_files(argv: Sequence[str]) -> list[str]:
 def init_or_exit(args: Sequence[str] | None = None, **kwargs: Any) -> None:
     """``rclpy.init(args=args, **kwargs)``, or the process ends with :data:`REFUSED_EXIT` and one line on stderr.
 
-    Refused: a parameters file given with ``--params-file`` that cannot be read (missing, a folder, no permission;
-    rcl raises only a traceback for it, exit code 1), and any ROS argument rcl refuses (a file that is not a
-    parameters file, a malformed remapping): the user's input, not a failure of the node.
+    Refused: a parameters file given with ``--params-file`` that cannot be read (missing, a folder, no permission)
+    or is not YAML, checked first (:func:`smc_msgs_py.params_file.load_yaml`: rcl logs a line of its own and rclpy
+    raises a traceback, exit code 1), and any other ROS argument rcl refuses (a file that is not a parameters file,
+    a malformed remapping; after rcl's own log line): the user's input, not a failure of the node.
     """
     import rclpy
+
+    from smc_msgs_py.params_file import load_yaml
 
     argv = list(sys.argv if args is None else args)
     for path in params_files(argv):
         try:
-            with open(path, "rb"):
-                pass
-        except OSError as err:
-            _refuse(f"parameters file {path}: cannot be read ({err.strerror or err})")
+            load_yaml(path)
+        except ParameterError as err:
+            _refuse(str(err))
     try:
         rclpy.init(args=argv, **kwargs)
     except RuntimeError as err:  # rclpy's RCLError, for arguments rcl refuses

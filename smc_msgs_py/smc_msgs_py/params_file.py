@@ -24,7 +24,7 @@ from typing import Any
 
 from smc_msgs_py.schema import ParameterError
 
-__all__ = ["ParamsFile", "read_params_file"]
+__all__ = ["ParamsFile", "load_yaml", "read_params_file"]
 
 _KEY = "ros__parameters"
 
@@ -79,21 +79,26 @@ class ParamsFile:
         return [s for s, _ in self.sections if not any(self.matches(s, n) for n in nodes)]
 
 
-def read_params_file(path: str | Path) -> ParamsFile:
-    """Parse ``path``; ParameterError (one line, naming the file) if it is missing, not YAML or not a params file."""
+def load_yaml(path: str | Path) -> Any:
+    """The YAML document of ``path``; ParameterError (one line, naming the file) if it is missing or not YAML."""
     import yaml
 
-    path = Path(path)
     try:
-        text = path.read_text()
+        text = Path(path).read_text()
     except OSError as err:
         raise ParameterError(f"parameters file {path}: cannot be read ({err.strerror or err})") from None
     try:
-        doc = yaml.safe_load(text)
+        return yaml.safe_load(text)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         at = f" at line {mark.line + 1}" if mark is not None else ""
         raise ParameterError(f"parameters file {path}: not valid YAML{at}") from None
+
+
+def read_params_file(path: str | Path) -> ParamsFile:
+    """Parse ``path``; ParameterError (one line, naming the file) if it is missing, not YAML or not a params file."""
+    path = Path(path)
+    doc = load_yaml(path)
     if not isinstance(doc, Mapping):
         raise ParameterError(f"parameters file {path}: want a mapping of node names to {_KEY}")
     sections: list[tuple[str, dict[str, Any]]] = []
