@@ -24,7 +24,6 @@ from typing import Any
 import numpy as np
 import pytest
 
-from smc_msgs_py.conversions import JointSelector, JointStateError
 from smc_msgs_py.param_specs import check_value, format_value, parse_text
 from smc_msgs_py.schema import ParameterError
 
@@ -62,6 +61,8 @@ class Js:
 
 
 def test_the_joints_are_selected_by_name_among_others_in_any_order() -> None:
+    from smc_msgs_py.conversions import JointSelector, JointStateError
+
     sel = JointSelector(("load", "motor"))
     assert sel.parse(Js(["load", "motor"], [0.1, 0.2])) == (1_000_000_005, (0.1, 0.2))
     assert sel.parse(Js(["a", "motor", "b", "load"], [1.0, 2.0, 3.0, 4.0], [0.0] * 4)) == (1_000_000_005, (4.0, 2.0))

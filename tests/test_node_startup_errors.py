@@ -15,8 +15,6 @@ from pathlib import Path
 
 import pytest
 
-from smc_msgs_py.node_util import params_files
-
 MODULES = ("smc_plant_sim.nodes.plant_node", "smc_control.nodes.controller_node", "smc_plant_sim.nodes.reference_node",
            "smc_control.nodes.recorder_node", "smc_control.nodes.bench_node")
 
@@ -36,6 +34,8 @@ def _one_line(done: subprocess.CompletedProcess[str], *words: str) -> str:
 
 
 def test_params_files_are_found_among_the_ros_arguments() -> None:
+    from smc_msgs_py.node_util import params_files
+
     assert params_files(["prog", "--params-file", "not_ros.yaml", "--ros-args", "-p", "a:=1", "--params-file",
                          "a.yaml", "-r", "x:=y", "--params-file", "b.yaml", "--", "--params-file", "c.yaml"]) == [
         "a.yaml", "b.yaml"]
