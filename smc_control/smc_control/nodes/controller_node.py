@@ -6,10 +6,9 @@ this node wires it to ROS. Each ``/joint_states`` sample's size is checked befor
 (``joint_states:oversized``, :func:`joint_state_max_bytes`), then its ``joints`` are selected by name, among any
 others and in any order, as a ros2_control controller reads a joint_state_broadcaster's (a sample lacking one,
 arrays of the wrong length or a non-finite position are refused: :class:`smc_msgs_py.conversions.JointSelector`)
-and stepped. The command goes out on
-``~/commands`` (``/controller/commands``; a plain ``Float64MultiArray`` a ros2_control forward command controller
-takes as it is when remapped to its ``~/commands``: one value per input of the plant) with the unit label of the
-plant's input, stamped with the sample it
+and stepped. The command goes out on ``~/commands`` (``/controller/commands``; a plain ``Float64MultiArray``, one
+value per input of the plant, that a ros2_control forward command controller takes as it is when remapped to its
+``~/commands``) with the unit label of the plant's input, stamped with the sample it
 answers (:class:`smc_msgs_py.wire.CommandWire`: the plant refuses one answering too old a sample);
 ``~/state`` (``/controller/state``) gets the step's record (:data:`smc_msgs_py.layouts.CONTROLLER_STATE_FIELDS`:
 sliding variable, its derivative estimate, velocity estimate, reference, commands, saturation flags, then the
