@@ -756,6 +756,24 @@ def case_18(ctx: Ctx) -> list[Row]:
                                               "500 Hz")
 
 
+NODE_MODULES = ("smc_plant_sim.nodes.plant_node", "smc_control.nodes.controller_node",
+                "smc_plant_sim.nodes.reference_node", "smc_control.nodes.recorder_node",
+                "smc_control.nodes.bench_node")
+
+
+def case_34(ctx: Ctx) -> list[Row]:
+    """A ``--params-file`` that does not exist, given to every node's module."""
+    d = ctx.dir("case34")
+    rows: list[Row] = []
+    for module in NODE_MODULES:
+        done = run([sys.executable, "-m", module, "--ros-args", "--params-file", "/nonexistent.yaml"], cwd=d)
+        err = done.stderr.strip()
+        rows.append(("34", f"{module.rpartition('.')[2]} --params-file /nonexistent.yaml",
+                     f"exit {done.returncode}, {len(err.splitlines())} line(s), traceback: {'Traceback' in err}: "
+                     f"{one_line(err)}"))
+    return rows
+
+
 def _imported(number: int, module: str, name: str) -> Callable[[Ctx], list[Row]]:
     """A case of one of the companion modules (``case_NAME(domain, out)``), numbered in this table."""
 
@@ -769,7 +787,7 @@ def _imported(number: int, module: str, name: str) -> Callable[[Ctx], list[Row]]
 CASES: dict[int, Callable[[Ctx], list[Row]]] = {
     1: case_1, 2: case_2, 3: case_3, 4: case_4, 5: case_5, 6: case_6, 7: case_7, 8: case_8, 9: case_9,
     10: case_10, 11: case_11, 12: case_12, 13: case_13, 14: case_14, 15: case_15, 16: case_16, 17: case_17,
-    18: case_18}
+    18: case_18, 34: case_34}
 for _n, (_module, _name) in enumerate((
         ("fault_cases_lockstep", "case_foreign_joint_states"), ("fault_cases_lockstep", "case_foreign_clock_0_1"),
         ("fault_cases_lockstep", "case_foreign_clock_4e9"), ("fault_cases_lockstep", "case_big_joint_state"),
