@@ -63,7 +63,7 @@ class Written:
 def _write_flushed_bag(path: Path, n: int = 2000, every: int = 500) -> Written:
     bag = RawBagWriter(path).open()
     conn = bag.add_topic("/controller/diagnostics", "std_msgs/msg/Float64MultiArray")
-    mcap = path / f"{path.name}.mcap"
+    mcap = path / f"{path.name}_0.mcap"
     flushed = [(mcap.stat().st_size, 0)]
     for i in range(n):
         bag.write(conn, 1_700_000_000_000_000_000 + i * 1_000_000, _float_array_cdr([float(i)]))
@@ -90,7 +90,7 @@ def test_repair_recovers_every_flushed_message_wherever_the_file_is_cut(tmp_path
     for k, cut in enumerate(cuts):
         bag = tmp_path / f"cut{k}"
         shutil.copytree(src.bag, bag)
-        with (bag / "src.mcap").open("r+b") as f:
+        with (bag / "src_0.mcap").open("r+b") as f:
             f.truncate(cut)
         report = repair_bag(bag)
         values = _values(bag)
@@ -118,7 +118,7 @@ def _whole_bag(path: Path, n: int = 1500) -> Path:
 
 def test_a_truncated_bag_with_its_metadata_is_not_whole_and_is_repaired(tmp_path: Path) -> None:
     bag = _whole_bag(tmp_path / "cut")
-    mcap = bag / "cut.mcap"
+    mcap = bag / "cut_0.mcap"
     with mcap.open("r+b") as f:
         f.truncate(mcap.stat().st_size * 2 // 3)
     assert not check_bag(bag, []).ok
@@ -136,11 +136,11 @@ def test_a_truncated_bag_with_its_metadata_is_not_whole_and_is_repaired(tmp_path
 @pytest.mark.parametrize("garbage", ["{{{ not: yaml", "just a string\n", "rosbag2_bagfile_information: 3\n", ""])
 def test_a_garbage_metadata_yaml_is_not_whole_and_is_rebuilt_from_the_storage(tmp_path: Path, garbage: str) -> None:
     bag = _whole_bag(tmp_path / "garbage")
-    storage = (bag / "garbage.mcap").read_bytes()
+    storage = (bag / "garbage_0.mcap").read_bytes()
     (bag / "metadata.yaml").write_text(garbage)
     report = repair_bag(bag)
     assert report.status == "repaired" and report.counts == {"/controller/diagnostics": 1500}, report.summary()
-    assert (bag / "garbage.mcap").read_bytes() == storage  # a whole storage is not rewritten
+    assert (bag / "garbage_0.mcap").read_bytes() == storage  # a whole storage is not rewritten
     assert check_bag(bag, []).ok and len(_values(bag)) == 1500
 
 
@@ -164,7 +164,7 @@ def test_repair_cuts_in_place_when_there_is_no_room_for_a_copy(tmp_path: Path,
 
     src = _write_flushed_bag(tmp_path / "nospace")
 
-    def no_room(mcap: Path) -> Any:
+    def no_room(*_: Any) -> Any:
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(bag_repair, "_rewrite", no_room)
@@ -194,7 +194,7 @@ def test_repair_whole_dry_run_and_errors(tmp_path: Path, capsys: pytest.CaptureF
 
     empty = tmp_path / "empty"
     empty.mkdir()
-    with pytest.raises(RepairError, match=r"expected one \.mcap file"):
+    with pytest.raises(RepairError, match=r"no \.mcap file"):
         repair_bag(empty)
     (empty / "x.mcap").write_bytes(b"not an mcap file")
     with pytest.raises(RepairError, match="not an MCAP file"):

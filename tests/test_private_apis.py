@@ -1,7 +1,8 @@
 """The private APIs of libraries the project uses, each checked where it is used: an upgrade that removes or
 renames one fails here by name, not as a writer that silently flushes nothing.
 
-``rosbags``: :mod:`smc_control.rosbags_internals` (behind ``RawBagWriter.flush``, ``close``, ``counts``).
+``rosbags``: :mod:`smc_control.rosbags_internals` (behind the sqlite3 ``RawBagWriter.flush``, ``close``, ``counts``,
+and the QoS profiles the MCAP writer stores).
 """
 
 from __future__ import annotations
@@ -11,12 +12,15 @@ import time
 from pathlib import Path
 from typing import Any
 
-import pytest
+from mcap.records import Message
 from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import metadata as rosbag2_metadata
+from rosbags.rosbag2.metadata import parse_qos
 
 from smc_control import rosbags_internals
-from smc_control.bag_writer import RawBagWriter
+from smc_control.bag_writer import RawBagWriter, make_qos
 from smc_control.bags import jazzy_typestore
+from smc_control.commands.bag import scan_mcap
 
 STRING = "std_msgs/msg/String"
 
@@ -33,10 +37,8 @@ def _has_all(owner: str, obj: Any) -> None:
             "RawBagWriter.flush/close/counts; adapt that module to this rosbags version")
 
 
-@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
-def test_rosbags_writer_still_has_the_private_attributes_the_raw_writer_uses(tmp_path: Path, storage: str) -> None:
-    plugin = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}[storage]
-    writer = Writer(tmp_path / "bag", version=9, storage_plugin=plugin)
+def test_rosbags_still_has_the_private_attributes_the_raw_writer_uses(tmp_path: Path) -> None:
+    writer = Writer(tmp_path / "bag", version=9, storage_plugin=StoragePlugin.SQLITE3)
     writer.open()
     try:
         conn = writer.add_connection("/t", STRING, typestore=jazzy_typestore())
@@ -44,15 +46,15 @@ def test_rosbags_writer_still_has_the_private_attributes_the_raw_writer_uses(tmp
         _has_all("Writer", writer)
         backend = rosbags_internals.storage_of(writer)
         assert backend is not None, "rosbags Writer.storage is None after open(): RawBagWriter.flush flushes nothing"
-        if storage == "mcap":
-            _has_all("McapWriter", backend)
-            _has_all("PendingChunk", backend.chunk)
-            assert backend.chunk.msgs, "rosbags PendingChunk.msgs is empty after a write: flush would skip the chunk"
-        else:
-            _has_all("Sqlite3Writer", backend)
+        _has_all("Sqlite3Writer", backend)
         assert rosbags_internals.message_counts(writer) == {conn.id: 1}, "rosbags Writer.counts: not per connection"
     finally:
         writer.close()
+    _has_all("rosbag2.metadata", rosbag2_metadata)
+    qos = make_qos(reliability=2, durability=2, depth=7)
+    (profile,) = rosbags_internals.qos_profiles([qos])
+    assert profile["reliability"] == "best_effort" and profile["depth"] == 7
+    assert parse_qos([profile]) == [qos], "rosbags' reader does not read back the QoS form the MCAP writer stores"
 
 
 def test_mcap_flush_puts_the_written_messages_on_disk_while_the_bag_is_open(tmp_path: Path) -> None:
@@ -60,10 +62,16 @@ def test_mcap_flush_puts_the_written_messages_on_disk_while_the_bag_is_open(tmp_
     bag = RawBagWriter(tmp_path / "bag").open()
     conn = bag.add_topic("/t", STRING)
     bag.write(conn, time.time_ns(), payload)
-    storage_file = tmp_path / "bag" / "bag.mcap"
-    assert payload not in storage_file.read_bytes()  # still in the pending chunk
+    (storage_file,) = (tmp_path / "bag").glob("*.mcap")
+
+    def on_disk() -> list[bytes]:
+        out: list[bytes] = []
+        scan_mcap(storage_file, lambda r: out.append(r.data) if isinstance(r, Message) else None)
+        return out
+
+    assert on_disk() == []  # still in the open chunk
     assert bag.flush() is True
-    assert payload in storage_file.read_bytes(), "RawBagWriter.flush left the message out of the MCAP file"
+    assert on_disk() == [payload], "RawBagWriter.flush left the message out of the MCAP file"
     assert bag.flush() is False  # nothing pending
     assert bag.close() == {"/t": 1}
 

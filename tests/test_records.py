@@ -212,7 +212,7 @@ def test_long_bag_is_read_back_without_holding_it(tmp_path: Path) -> None:
     arrays_mb = n * (5 + 18) * 8 / 1e6
     grown_mb = (long_kb - short_kb) / 1e3
     print(f"peak RSS: short bag {short_kb} kB, long bag {long_kb} kB: +{grown_mb:.1f} MB for {arrays_mb:.1f} MB "
-          f"of arrays; the bag holds {(tmp_path / 'long' / 'long.mcap').stat().st_size / 1e6:.1f} MB")
+          f"of arrays; the bag holds {(tmp_path / 'long' / 'long_0.mcap').stat().st_size / 1e6:.1f} MB")
     assert grown_mb < arrays_mb + 25.0
 
 

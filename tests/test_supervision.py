@@ -155,7 +155,8 @@ def test_a_full_disk_stops_recording_with_one_line_and_a_bag_repair_restores(tmp
                                                                               fresh_domain_id: int) -> None:
     with mounted_tmpfs(tmp_path / "small", "size=2m") as small:
         bag = small / "bag"
-        cmd = smc_run_cmd(bag, fresh_domain_id, "--run-dir", str(tmp_path / "run"), duration=20.0)
+        cmd = smc_run_cmd(bag, fresh_domain_id, "--run-dir", str(tmp_path / "run"), "--param",
+                          "recorder.chunk_compression=none", duration=20.0)  # compressed, 2 MB take 50 s
         done = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
         out = done.stdout + done.stderr
         assert done.returncode == 1, out

@@ -1,10 +1,12 @@
 """Write a rosbag2 bag of already-serialized (CDR) messages, within a byte budget: :class:`RawBagWriter`.
 
-Plain Python with ``rosbags`` (no rclpy): the recorder node hands it the bytes a ``raw=True`` subscription
-delivered. Bags are rosbag2 version 9 with the MCAP storage plugin (what Jazzy's ``ros2 bag record`` writes), or
-sqlite3; message definitions and RIHS01 type hashes come from the Jazzy typestore of ``rosbags``
-(:func:`smc_control.bags.jazzy_typestore`). :meth:`RawBagWriter.flush` reaches into the storage writers of
-``rosbags`` through :mod:`smc_control.rosbags_internals`, the one place that does.
+Plain Python (no rclpy): the recorder node hands it the bytes a ``raw=True`` subscription delivered. Bags are
+rosbag2 version 9 with the MCAP storage plugin, as Jazzy's ``ros2 bag record`` writes them (through the ``mcap``
+package, :mod:`smc_control.bag_mcap`: chunks zstd-compressed by default, files split by size or duration on
+request, ``ros_distro: jazzy``), or sqlite3 (through ``rosbags``, one file, uncompressed); message definitions and
+RIHS01 type hashes come from the Jazzy typestore of ``rosbags`` (:func:`smc_control.bags.jazzy_typestore`).
+The sqlite3 writer's flush reaches into ``rosbags`` through :mod:`smc_control.rosbags_internals`, the one place
+that does.
 """
 
 from __future__ import annotations
@@ -17,8 +19,10 @@ from types import TracebackType
 from rosbags.interfaces import Connection, Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys.store import Typestore
+from ruamel.yaml import YAML
 
 from smc_control import rosbags_internals
+from smc_control.bag_mcap import COMPRESSIONS, ROS_DISTRO, McapBag, write_metadata, yaml_text
 from smc_control.bags import (
     MESSAGE_RECORD_BYTES,
     NS_PER_S,
@@ -29,9 +33,9 @@ from smc_control.bags import (
     jazzy_typestore,
 )
 
-__all__ = ["RawBagWriter", "make_qos"]
+__all__ = ["STORAGES", "RawBagWriter", "make_qos"]
 
-_STORAGE = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+STORAGES = ("mcap", "sqlite3")
 
 
 def _qos_time(duration_ns: int) -> QosTime:
@@ -71,6 +75,46 @@ def make_qos(
     )
 
 
+class _Sqlite3Bag:
+    """``rosbags``' sqlite3 writer behind :class:`~smc_control.bag_mcap.McapBag`'s methods (one file, no compression;
+    its ``metadata.yaml`` names the distribution as the MCAP bags do)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._writer = Writer(path, version=9, storage_plugin=StoragePlugin.SQLITE3)
+        self._connections: dict[int, Connection] = {}
+
+    def open(self) -> _Sqlite3Bag:
+        self._writer.open()
+        return self
+
+    def add_channel(self, topic: str, msgtype: str, qos: Sequence[Qos], typestore: Typestore) -> Connection:
+        conn = self._writer.add_connection(topic, msgtype, typestore=typestore, offered_qos_profiles=list(qos))
+        self._connections[conn.id] = conn
+        return conn
+
+    def write(self, channel_id: int, log_time_ns: int, data: bytes | memoryview) -> None:
+        self._writer.write(self._connections[channel_id], log_time_ns, data)
+
+    @property
+    def counts(self) -> dict[int, int]:
+        return rosbags_internals.message_counts(self._writer)
+
+    def flush(self) -> bool:
+        storage = rosbags_internals.storage_of(self._writer)
+        return storage is not None and rosbags_internals.commit_sqlite3(storage)
+
+    def close(self) -> None:
+        self._writer.close()
+        meta = self.path / "metadata.yaml"
+        data = YAML(typ="safe").load(meta.read_text("utf8"))
+        data["rosbag2_bagfile_information"]["ros_distro"] = ROS_DISTRO
+        write_metadata(self.path, yaml_text(data))
+
+    def abandon(self) -> None:
+        rosbags_internals.close_storage_files(rosbags_internals.storage_of(self._writer))
+
+
 class RawBagWriter:
     """Write already-serialized (CDR) messages into a new rosbag2 bag.
 
@@ -83,23 +127,37 @@ class RawBagWriter:
     ``close()`` writes ``metadata.yaml`` with the message counts; a bag whose writer never closed (a recorder
     killed with SIGKILL) has none and :func:`check_bag` says so.
 
-    ``max_bytes`` bounds the bag: :attr:`bytes_written` counts each message's payload plus
-    :data:`MESSAGE_RECORD_BYTES`, and the write that would take it past ``max_bytes`` is refused with
-    :class:`BagBudgetError` (that one and every later one; the bag stays open for :meth:`close` to finish whole).
-    ``on_near_budget`` is called once, by the write that takes :attr:`bytes_written` to ``near_fraction`` of
-    ``max_bytes`` or past it.
+    MCAP storage: ``compression`` is the chunks' (``zstd``, the default, or ``none``); ``max_file_bytes`` and
+    ``max_file_duration_s`` split the bag into several storage files, a new one once the current one holds that
+    many bytes on disk or spans that long (0: no split; :mod:`smc_control.bag_mcap`). sqlite3 takes neither
+    split: a :class:`BagError` says so; its bags are not compressed.
+
+    ``max_bytes`` bounds the whole bag, every file together: :attr:`bytes_written` counts each message's payload
+    plus :data:`MESSAGE_RECORD_BYTES` (before compression), and the write that would take it past ``max_bytes``
+    is refused with :class:`BagBudgetError` (that one and every later one; the bag stays open for :meth:`close`
+    to finish whole). ``on_near_budget`` is called once, by the write that takes :attr:`bytes_written` to
+    ``near_fraction`` of ``max_bytes`` or past it.
     """
 
     def __init__(self, path: str | Path, *, storage: str = "mcap", typestore: Typestore | None = None,
                  max_bytes: int | None = None, near_fraction: float = 0.9,
-                 on_near_budget: Callable[[int, int], None] | None = None) -> None:
-        if storage not in _STORAGE:
-            raise BagError(f"storage {storage!r} unknown; accepted: {', '.join(_STORAGE)}")
+                 on_near_budget: Callable[[int, int], None] | None = None, compression: str = "zstd",
+                 max_file_bytes: int = 0, max_file_duration_s: float = 0.0) -> None:
+        if storage not in STORAGES:
+            raise BagError(f"storage {storage!r} unknown; accepted: {', '.join(STORAGES)}")
+        if compression not in COMPRESSIONS:
+            raise BagError(f"chunk compression {compression!r} unknown; accepted: {', '.join(COMPRESSIONS)}")
+        if storage != "mcap" and (max_file_bytes or max_file_duration_s):
+            raise BagError(f"a {storage} bag is one file: splitting it (by size or duration) needs the mcap storage")
         self.path = Path(path)
         self.typestore = typestore if typestore is not None else jazzy_typestore()
         if self.path.exists():
             raise BagError(f"bag folder {self.path} exists already; rosbag2 bags are never overwritten")
-        self._writer = Writer(self.path, version=9, storage_plugin=_STORAGE[storage])
+        self.storage = storage
+        self._bag: McapBag | _Sqlite3Bag = (
+            McapBag(self.path, compression=compression, max_file_bytes=int(max_file_bytes),
+                    max_file_duration_ns=round(float(max_file_duration_s) * NS_PER_S))
+            if storage == "mcap" else _Sqlite3Bag(self.path))
         self._topics: dict[str, Connection] = {}
         self._open = False
         self._closed = False
@@ -120,13 +178,20 @@ class RawBagWriter:
         self._on_near = on_near_budget
 
     def open(self) -> RawBagWriter:
-        """Create the bag folder and its storage file."""
+        """Create the bag folder and its (first) storage file."""
         try:
-            self._writer.open()
+            self._bag.open()
         except Exception as err:  # rosbags raises WriterError, the OS raises OSError
             raise BagError(f"cannot create bag {self.path}: {err}") from err
         self._open = True
         return self
+
+    @property
+    def files(self) -> list[str]:
+        """The bag's storage files so far (names in its folder)."""
+        if isinstance(self._bag, McapBag):
+            return [f.path for f in self._bag.files]
+        return [f"{self.path.name}.db3"] if self._open else []
 
     def knows(self, msgtype: str) -> bool:
         """Whether the typestore has a definition for ``msgtype`` (``pkg/msg/Name``)."""
@@ -140,9 +205,7 @@ class RawBagWriter:
             raise BagError(f"topic {topic} is already in bag {self.path}")
         if not self.knows(msgtype):
             raise BagError(f"topic {topic}: message type {msgtype!r} has no definition in the Jazzy typestore")
-        conn = self._writer.add_connection(
-            topic, msgtype, typestore=self.typestore, offered_qos_profiles=list(offered_qos)
-        )
+        conn = self._bag.add_channel(topic, msgtype, list(offered_qos), self.typestore)
         self._topics[topic] = conn
         return conn
 
@@ -157,7 +220,7 @@ class RawBagWriter:
         if size > self._limit:
             raise self._budget_reached(len(data))
         try:
-            self._writer.write(connection, timestamp_ns, data)
+            self._bag.write(connection.id, timestamp_ns, data)
         except OSError as err:
             raise self._fail(err) from err
         self.n_written += 1
@@ -206,22 +269,17 @@ class RawBagWriter:
     def flush(self) -> bool:
         """Put what was written so far into the storage file, so that a killed writer loses nothing before it.
 
-        MCAP: the pending chunk is closed (if it holds a message) and the file buffer handed to the OS; each
-        closed chunk with its message index is then whole on disk and :mod:`smc_control.commands.bag` can recover
-        it. sqlite3: the open transaction is committed. Not an ``fsync``: this bounds the loss when the process
-        dies, not when the machine does. Returns whether anything was flushed (through
-        :mod:`smc_control.rosbags_internals`: the public ``rosbags`` writer has no flush).
+        MCAP: the open chunk is closed and the file buffer handed to the OS; each closed chunk with its message
+        index is then whole on disk and :mod:`smc_control.commands.bag` can recover it. sqlite3: the open
+        transaction is committed. Not an ``fsync``: this bounds the loss when the process dies, not when the
+        machine does. Returns whether anything was flushed.
         """
-        storage = rosbags_internals.storage_of(self._writer)
-        if not self._open or self._closed or storage is None or self.failure is not None:
+        if not self._open or self._closed or self.failure is not None:
             return False
         try:
-            flushed = rosbags_internals.flush_mcap(storage)
+            return self._bag.flush()
         except OSError as err:
             raise self._fail(err) from err
-        if flushed is not None:
-            return flushed
-        return rosbags_internals.commit_sqlite3(storage)
 
     @property
     def topics(self) -> dict[str, str]:
@@ -230,7 +288,7 @@ class RawBagWriter:
 
     def counts(self) -> dict[str, int]:
         """Messages written per topic."""
-        by_id = rosbags_internals.message_counts(self._writer)
+        by_id = self._bag.counts
         return {name: by_id[conn.id] for name, conn in self._topics.items()}
 
     def close(self) -> dict[str, int]:
@@ -240,7 +298,7 @@ class RawBagWriter:
             self._abandon()
         elif self._open and not self._closed:
             try:
-                self._writer.close()
+                self._bag.close()
             except OSError as err:
                 self._fail(err)
                 self._abandon()
@@ -251,7 +309,7 @@ class RawBagWriter:
     def _abandon(self) -> None:
         """Close the storage file as it is, writing nothing more (a full disk would refuse it)."""
         self._closed = True
-        rosbags_internals.close_storage_files(rosbags_internals.storage_of(self._writer))
+        self._bag.abandon()
 
     def __enter__(self) -> RawBagWriter:
         return self.open()

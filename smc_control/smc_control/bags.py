@@ -7,7 +7,9 @@ recorder wrote (:class:`smc_control.bag_writer.RawBagWriter`); the arrays are fi
 Choices made here:
 
 - Reading accepts MCAP and sqlite3 rosbag2 folders (and ROS 1 bag files) through ``rosbags.highlevel.AnyReader``,
-  with the message definitions of the Jazzy typestore of ``rosbags`` (:func:`jazzy_typestore`).
+  with the message definitions of the Jazzy typestore of ``rosbags`` (:func:`jazzy_typestore`): MCAP chunks
+  compressed (zstd, lz4) or not, in one storage file or several (a split bag: ``metadata.yaml`` lists them, and
+  they are read one after the other as one bag).
 - Times are kept in integer nanoseconds (``*_ns``, exact) and also given as float seconds (``*_s``) on the same
   absolute (Unix epoch) scale. A float64 at about 1.8e9 s resolves about 0.24 us, far below the 1 ms period of the
   loops recorded here; subtract an origin in ``*_ns`` first where sub-microsecond work matters.

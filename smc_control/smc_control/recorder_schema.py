@@ -10,13 +10,19 @@
 - ``discovery_period_s`` (double, s): how often the graph is re-scanned, so publishers that start late are caught.
 - ``queue_depth`` (int): history depth of each subscription (KEEP_LAST); 1000 is one second of a 1 kHz topic.
 - ``storage`` (str): ``mcap`` (default, what Jazzy's rosbag2 writes) or ``sqlite3``.
+- ``chunk_compression`` (str): ``zstd`` (default) or ``none``: the MCAP chunks' compression (docs/recording.md,
+  "Bag size"). sqlite3 bags are not compressed.
+- ``max_bag_size_bytes`` (int, bytes) and ``max_bag_duration_s`` (double, s): split the bag, as
+  ``ros2 bag record --max-bag-size/--max-bag-duration`` do: a new storage file (``<bag>_1.mcap``, ...) once the
+  current one holds this many bytes on disk (it passes it by at most one chunk) or spans this long; 0 (default):
+  one file. ``metadata.yaml`` lists every file. MCAP only (with sqlite3 the node refuses to start).
 - ``flush_period_s`` (double, s): at least this often the open MCAP chunk is closed and handed to the OS
   (sqlite3: the transaction committed), so a recorder killed with SIGKILL loses at most about this much of the
   recording; ``smc bag repair BAG`` makes such a bag readable (docs/recording.md). Default 1 s.
-- ``max_bag_bytes`` (int, bytes): the bag's budget (default :data:`DEFAULT_MAX_BAG_BYTES`, 2 GiB: 27 minutes of
+- ``max_bag_bytes`` (int, bytes): the bag's budget, every file of it together (default :data:`DEFAULT_MAX_BAG_BYTES`, 2 GiB: 27 minutes of
   the default ``smc run``, which writes about 1.3 MB/s). Counted as each message's payload plus the storage's
   47 bytes a message (:data:`smc_control.bags.MESSAGE_RECORD_BYTES`); one warning when the bag reaches
-  :data:`NEAR_BUDGET` of it; at it the recording stops: the message that would pass it and every later one are
+  :data:`NEAR_BUDGET` of it (the bytes before compression, so a compressed bag stays well under it); at it the recording stops: the message that would pass it and every later one are
   not written, the bag is closed whole (summary, ``metadata.yaml``), the stop is recorded on the recorder's
   faults topic (``bag_budget_reached``) and the node exits with :data:`smc_control.bags.BUDGET_REACHED_EXIT`
   (4) after one line on stderr naming the budget.
@@ -32,12 +38,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 from smc_msgs_py.param_specs import node_spec
 from smc_msgs_py.schema import FieldSpec
 
 __all__ = ["ALL_TOPICS", "ALWAYS_RECORDED", "DEFAULT_MAX_BAG_BYTES", "DEFAULT_MAX_MESSAGE_BYTES",
            "MAX_BAG_BYTES_RANGE", "MAX_MESSAGE_BYTES_RANGE", "NEAR_BUDGET", "PARAMETER_EVENTS", "RUN_PARAMETERS",
-           "TOPICS_DOC", "recorder_node_specs", "recorder_parameter_specs"]
+           "TOPICS_DOC", "recorder_node_specs", "recorder_parameter_specs", "writer_options"]
 
 DEFAULT_MAX_BAG_BYTES = 2 * 1024**3
 MAX_BAG_BYTES_RANGE = (64 * 1024, 2**50)
@@ -53,7 +62,8 @@ ALWAYS_RECORDED = (PARAMETER_EVENTS,)
 TOPICS_DOC = (f"topics to record (relative names resolve in the node's namespace); [{ALL_TOPICS!r}] or empty = "
               "every topic discovered")
 
-RUN_PARAMETERS = ("max_bag_bytes", "max_message_bytes")
+RUN_PARAMETERS = ("max_bag_bytes", "max_message_bytes", "chunk_compression", "max_bag_size_bytes",
+                  "max_bag_duration_s")
 
 
 def recorder_node_specs() -> dict[str, FieldSpec]:
@@ -66,6 +76,12 @@ def recorder_node_specs() -> dict[str, FieldSpec]:
         node_spec("queue_depth", 1000, lo=1, hi=100000, unit="messages", read_only=True,
                   doc="KEEP_LAST depth of each subscription"),
         node_spec("storage", "mcap", choices=("mcap", "sqlite3"), read_only=True, doc="bag storage plugin"),
+        node_spec("chunk_compression", "zstd", choices=("zstd", "none"), read_only=True,
+                  doc="MCAP chunk compression (sqlite3 bags are not compressed)"),
+        node_spec("max_bag_size_bytes", 0, lo=0, hi=MAX_BAG_BYTES_RANGE[1], unit="bytes", read_only=True,
+                  doc="split: a new storage file once the current one holds this much on disk (0 = one file)"),
+        node_spec("max_bag_duration_s", 0.0, lo=0.0, hi=1.0e9, unit="s", read_only=True,
+                  doc="split: a new storage file once the current one spans this long (0 = one file)"),
         node_spec("flush_period_s", 1.0, lo=0.05, hi=3600.0, unit="s", read_only=True,
                   doc="close the open chunk at least this often: bounds the loss on SIGKILL"),
         node_spec("max_bag_bytes", DEFAULT_MAX_BAG_BYTES, lo=MAX_BAG_BYTES_RANGE[0], hi=MAX_BAG_BYTES_RANGE[1],
@@ -82,3 +98,12 @@ def recorder_parameter_specs() -> dict[str, FieldSpec]:
     """The recorder's parameters ``smc run --param recorder.NAME=VALUE`` sets (the others are the run's own)."""
     specs = recorder_node_specs()
     return {name: specs[name] for name in RUN_PARAMETERS}
+
+
+def writer_options(values: Mapping[str, Any]) -> dict[str, Any]:
+    """The :class:`~smc_control.bag_writer.RawBagWriter` keywords the node's parameter values give (not the path
+    nor the budget's warning)."""
+    return {"storage": str(values["storage"]), "max_bytes": int(values["max_bag_bytes"]),
+            "near_fraction": NEAR_BUDGET, "compression": str(values["chunk_compression"]),
+            "max_file_bytes": int(values["max_bag_size_bytes"]),
+            "max_file_duration_s": float(values["max_bag_duration_s"])}

@@ -1,31 +1,32 @@
-"""``smc bag repair BAG``: check an MCAP bag's storage against its ``metadata.yaml``, and repair or refuse.
+"""``smc bag repair BAG``: check an MCAP bag's storage files against its ``metadata.yaml``, and repair or refuse.
 
 Reading and writing go through the ``mcap`` package (its ``StreamReader``, ``breakup_chunk`` and ``Writer``); no
 MCAP bytes are parsed or built here.
 
-*Whole* means: ``metadata.yaml`` parses as rosbag2 metadata naming the one ``.mcap`` file of the folder, that file
-reads record by record up to its footer and closing magic (every chunk decompresses, has its declared size and,
-where given, its CRC), and the message counts per topic in the metadata are the counts in the storage. A whole bag
-is left alone.
+*Whole* means: ``metadata.yaml`` parses as rosbag2 metadata naming the ``.mcap`` files of the folder (one, or
+several for a split bag), each file reads record by record up to its footer and closing magic (every chunk
+decompresses, zstd, lz4 or none, has its declared size and, where given, its CRC), and the message counts per
+topic in the metadata are the counts in the storage. A whole bag is left alone.
 
 Otherwise the bag is repaired, in place:
 
-1. The storage is read with ``mcap``'s stream reader (chunks kept whole, CRCs checked) up to the first record
-   that is not whole. A recorder stopped by SIGKILL or a full disk leaves such a file: no summary, no footer, a
-   cut chunk at the end; the recorder closes a chunk at least every ``flush_period_s`` (1 s by default), so at
-   most about that much is lost.
-2. If the storage is not whole, every schema, channel and message read before that point is written to a new
-   MCAP file with ``mcap``'s writer (profile ``ros2``, uncompressed chunks, summary and indexes), which then
-   replaces the old one. Where there is no room for the copy (the disk that filled up), the file is instead cut
-   after its last whole record and closed with a Data End record, a footer without summary and the magic (MCAP
-   allows that; readers then scan the data section).
-3. ``metadata.yaml`` (rosbag2 version 9) is written from what was read: per topic the type, serialization
-   format, the offered QoS profiles the channel carries, the message count and the RIHS01 type hash from the Jazzy
-   typestore; ``custom_data`` keeps the old metadata's entries (when it parsed) and says the bag was repaired and
-   what was wrong.
+1. Each storage file is read with ``mcap``'s stream reader (chunks kept whole, CRCs checked) up to the first
+   record that is not whole. A recorder stopped by SIGKILL or a full disk leaves such a file (the last one of a
+   split bag): no summary, no footer, a cut chunk at the end; the recorder closes a chunk at least every
+   ``flush_period_s`` (1 s by default), so at most about that much is lost.
+2. A file that is not whole is rewritten: every schema, channel and message read before that point goes into a
+   new MCAP file with ``mcap``'s writer (profile ``ros2``, the chunks compressed as the file's were, summary and
+   indexes), which then replaces the old one. Where there is no room for the copy (the disk that filled up), the
+   file is instead cut after its last whole record and closed with a Data End record, a footer without summary
+   and the magic (MCAP allows that; readers then scan the data section).
+3. ``metadata.yaml`` (rosbag2 version 9, :func:`smc_control.bag_mcap.metadata_text`) is written from what was
+   read: every file with its times and count; per topic the type, serialization format, the offered QoS
+   profiles and type hash the channel carries (the hash from the Jazzy typestore where the channel has none),
+   the message count; ``custom_data`` keeps the old metadata's entries (when it parsed) and says the bag was
+   repaired and what was wrong.
 
-Refused (exit 1, one line): a folder without exactly one ``.mcap`` file (sqlite3 bags keep their committed
-transactions; their metadata is not rebuilt here), a file that is not MCAP. ``--dry-run`` reports without writing.
+Refused (exit 1, one line): a folder without an ``.mcap`` file (sqlite3 bags keep their committed transactions;
+their metadata is not rebuilt here), a file that is not MCAP. ``--dry-run`` reports without writing.
 """
 
 from __future__ import annotations
@@ -38,27 +39,27 @@ import struct
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from io import StringIO
 from pathlib import Path
 from typing import Any
 
 from mcap.data_stream import RecordBuilder
 from mcap.exceptions import InvalidMagic, McapError
-from mcap.records import Channel, Chunk, DataEnd, Footer, Header, McapRecord, Message, Schema
+from mcap.records import Channel, Chunk, DataEnd, Footer, Header, McapRecord, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
 from ruamel.yaml import YAML
 
+from smc_control.bag_mcap import FileInfo, metadata_text, topic_entry, write_metadata
 from smc_msgs_py.errors import SmcError
 
-__all__ = ["McapScan", "RepairError", "RepairReport", "main", "repair_bag", "scan_mcap"]
+__all__ = ["McapScan", "RepairError", "RepairReport", "main", "repair_bag", "scan_mcap", "storage_files"]
 
 _UNREADABLE = (McapError, struct.error, ValueError, UnicodeDecodeError, MemoryError, EOFError)
 """What a cut or garbled record raises in the mcap reader."""
 
 
 class RepairError(SmcError, ValueError):
-    """The bag cannot be repaired (no MCAP file, not an MCAP file, several storage files)."""
+    """The bag cannot be repaired (no MCAP file, not an MCAP file)."""
 
 
 @dataclass
@@ -92,6 +93,8 @@ class McapScan:
     """Offset just after the Header record (0: the file has no whole header)."""
     orphans: int = 0
     """Messages on a channel no record defined (not recoverable)."""
+    compression: str = ""
+    """The first chunk's compression (``zstd``, ``lz4`` or ``''``)."""
 
     @property
     def messages(self) -> int:
@@ -118,7 +121,7 @@ class McapScan:
             t = record.log_time
             self.start_ns = t if self.start_ns is None else min(self.start_ns, t)
             self.end_ns = t if self.end_ns is None else max(self.end_ns, t)
-        else:
+        elif not isinstance(record, Metadata):
             return
         if sink is not None:
             sink(record)
@@ -134,7 +137,7 @@ def _chunk_records(chunk: Chunk) -> list[McapRecord]:
 def scan_mcap(path: str | Path, sink: Callable[[McapRecord], None] | None = None) -> McapScan:
     """Read ``path`` with ``mcap``'s stream reader up to the first record that is not whole.
 
-    ``sink`` gets every whole schema, channel and message record in file order (chunks opened). RepairError when
+    ``sink`` gets every whole schema, channel, message and metadata record in file order (chunks opened). RepairError when
     the file is not MCAP at all.
     """
     path = Path(path)
@@ -173,6 +176,7 @@ def scan_mcap(path: str | Path, sink: Callable[[McapRecord], None] | None = None
             elif isinstance(record, Chunk):
                 for r in inner:
                     scan._take(r, sink)
+                scan.compression = scan.compression or record.compression
                 scan.chunks += 1
             elif isinstance(record, DataEnd):
                 data_end = True
@@ -185,28 +189,40 @@ def scan_mcap(path: str | Path, sink: Callable[[McapRecord], None] | None = None
     return scan
 
 
+def _topic_counts(scans: Sequence[McapScan]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for scan in scans:
+        for topic, n in scan.topic_counts().items():
+            out[topic] = out.get(topic, 0) + n
+    return out
+
+
 @dataclass(frozen=True)
 class RepairReport:
     """Outcome of :func:`repair_bag`: ``status`` is ``whole``, ``repaired`` or ``would repair`` (dry run);
-    ``problems`` what made the bag not whole; ``rewritten`` how the storage was made whole (empty: untouched)."""
+    ``scans`` what each storage file holds; ``problems`` what made the bag not whole; ``rewritten`` how the
+    storage was made whole (empty: untouched)."""
 
     bag: Path
     status: str
-    scan: McapScan | None
+    scans: tuple[McapScan, ...]
     cut_bytes: int = 0
     counts: dict[str, int] = field(default_factory=dict)
     problems: tuple[str, ...] = ()
     rewritten: str = ""
 
     def summary(self) -> str:
-        if self.status == "whole" or self.scan is None:
+        if self.status == "whole" or not self.scans:
             n = sum(self.counts.values())
             return f"{self.bag}: whole ({n} messages, storage and metadata.yaml agree), nothing to do"
-        scan = self.scan
-        span_s = 0.0 if scan.start_ns is None or scan.end_ns is None else (scan.end_ns - scan.start_ns) / 1e9
-        lines = [f"{self.bag}: {self.status}: {scan.messages} messages on {len(self.counts)} topics in "
-                 f"{scan.chunks} chunks, {span_s:.3f} s of log time; cut {self.cut_bytes} bytes "
-                 f"({scan.stop_reason})" + (f"; storage {self.rewritten}" if self.rewritten else "")]
+        starts = [s.start_ns for s in self.scans if s.start_ns is not None]
+        ends = [s.end_ns for s in self.scans if s.end_ns is not None]
+        span_s = (max(ends) - min(starts)) / 1e9 if starts and ends else 0.0
+        files = f" in {len(self.scans)} files" if len(self.scans) > 1 else ""
+        lines = [f"{self.bag}: {self.status}: {sum(s.messages for s in self.scans)} messages on {len(self.counts)} "
+                 f"topics in {sum(s.chunks for s in self.scans)} chunks{files}, {span_s:.3f} s of log time; cut "
+                 f"{self.cut_bytes} bytes ({self.scans[-1].stop_reason})"
+                 + (f"; storage {self.rewritten}" if self.rewritten else "")]
         lines += [f"  problem: {p}" for p in self.problems]
         lines += [f"  {t}: {n}" for t, n in sorted(self.counts.items())]
         return "\n".join(lines)
@@ -243,18 +259,20 @@ def _metadata_counts(info: dict[str, Any]) -> dict[str, int] | None:
     return out
 
 
-def _problems(info: dict[str, Any] | None, why: str, scan: McapScan, mcap: Path) -> list[str]:
+def _problems(info: dict[str, Any] | None, why: str, scans: Sequence[McapScan]) -> list[str]:
     problems = [] if info is not None else [why]
-    if not scan.has_footer:
-        problems.append(f"storage {mcap.name} not whole: {scan.stop_reason} "
-                        f"({scan.size - scan.good_end} bytes after the last whole record)")
+    for scan in scans:
+        if not scan.has_footer:
+            problems.append(f"storage {scan.path.name} not whole: {scan.stop_reason} "
+                            f"({scan.size - scan.good_end} bytes after the last whole record)")
     if info is None:
         return problems
     files = info.get("relative_file_paths")
-    if files != [mcap.name]:
-        problems.append(f"metadata.yaml names storage {files!r}, the folder holds {mcap.name}")
+    names = [scan.path.name for scan in scans]
+    if files != names:
+        problems.append(f"metadata.yaml names storage {files!r}, the folder holds {', '.join(names)}")
     meta = _metadata_counts(info)
-    have = scan.topic_counts()
+    have = _topic_counts(scans)
     if meta is None:
         problems.append("metadata.yaml topic entries are malformed")
     else:
@@ -262,49 +280,35 @@ def _problems(info: dict[str, Any] | None, why: str, scan: McapScan, mcap: Path)
             if meta.get(topic) != have.get(topic):
                 problems.append(f"topic {topic}: metadata.yaml says {meta.get(topic, 'nothing')}, storage holds "
                                 f"{have.get(topic, 'nothing')} messages")
-    if isinstance(info.get("message_count"), int) and info["message_count"] != scan.messages:
-        problems.append(f"metadata.yaml says {info['message_count']} messages in all, storage holds {scan.messages}")
+    total = sum(scan.messages for scan in scans)
+    if isinstance(info.get("message_count"), int) and info["message_count"] != total:
+        problems.append(f"metadata.yaml says {info['message_count']} messages in all, storage holds {total}")
     return problems
 
 
-def _metadata(scan: McapScan, mcap: Path, cut_bytes: int, custom: dict[str, str]) -> dict[str, object]:
+def _metadata(scans: Sequence[McapScan], cut_bytes: int, custom: dict[str, str]) -> str:
     from smc_control.bags import jazzy_typestore
 
     store = jazzy_typestore()
     yaml = YAML(typ="safe")
-    start = scan.start_ns if scan.start_ns is not None else 0
-    duration = 0 if scan.end_ns is None else scan.end_ns - start
-    topics = []
-    for cid, ch in sorted(scan.channels.items()):
-        msgtype = scan.schemas.get(ch.schema_id, "")
-        qos_text = ch.metadata.get("offered_qos_profiles", "")
-        qos = yaml.load(qos_text) if qos_text else []
-        try:
-            digest = store.hash_rihs01(msgtype)
-        except (KeyError, ValueError):
-            digest = ""
-        topics.append({
-            "topic_metadata": {"name": ch.topic, "type": msgtype, "serialization_format": ch.encoding,
-                               "offered_qos_profiles": qos if qos is not None else [],
-                               "type_description_hash": digest},
-            "message_count": scan.counts.get(cid, 0),
-        })
-    info = {
-        "version": 9,
-        "storage_identifier": "mcap",
-        "relative_file_paths": [mcap.name],
-        "duration": {"nanoseconds": duration},
-        "starting_time": {"nanoseconds_since_epoch": start},
-        "message_count": scan.messages,
-        "topics_with_message_count": topics,
-        "compression_format": "",
-        "compression_mode": "",
-        "files": [{"path": mcap.name, "starting_time": {"nanoseconds_since_epoch": start},
-                   "duration": {"nanoseconds": duration}, "message_count": scan.messages}],
-        "custom_data": {**custom, "repaired_by": "smc bag repair", "repair_cut_bytes": str(cut_bytes)},
-        "ros_distro": "rosbags",
-    }
-    return {"rosbag2_bagfile_information": info}
+    files = [FileInfo(scan.path.name, scan.start_ns or 0, scan.end_ns or 0, scan.messages) for scan in scans]
+    topics: dict[str, dict[str, Any]] = {}
+    for scan in scans:
+        for cid, ch in sorted(scan.channels.items()):
+            n = scan.counts.get(cid, 0)
+            if ch.topic in topics:
+                topics[ch.topic]["message_count"] += n
+                continue
+            msgtype = scan.schemas.get(ch.schema_id, "")
+            qos_text = ch.metadata.get("offered_qos_profiles", "")
+            digest = ch.metadata.get("topic_type_hash", "")
+            if not digest:
+                with contextlib.suppress(KeyError, ValueError):
+                    digest = store.hash_rihs01(msgtype)
+            topics[ch.topic] = topic_entry(ch.topic, msgtype, (yaml.load(qos_text) if qos_text else None) or [],
+                                           digest, n, ch.encoding)
+    custom = {**custom, "repaired_by": "smc bag repair", "repair_cut_bytes": str(cut_bytes)}
+    return metadata_text(files, list(topics.values()), custom)
 
 
 class _Copy:
@@ -324,15 +328,20 @@ class _Copy:
         elif isinstance(record, Message):
             self.writer.add_message(self.channels[record.channel_id], record.log_time, record.data,
                                     record.publish_time, record.sequence)
+        elif isinstance(record, Metadata):
+            self.writer.add_metadata(record.name, dict(record.metadata))
 
 
-def _rewrite(mcap: Path) -> McapScan:
-    """A new file with every whole record, written beside ``mcap`` and then replacing it; OSError if it fails
-    (the partial copy is removed)."""
+_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4}
+
+
+def _rewrite(mcap: Path, compression: str) -> McapScan:
+    """A new file with every whole record (chunks compressed with ``compression``), written beside ``mcap`` and
+    then replacing it; OSError if it fails (the partial copy is removed)."""
     tmp = mcap.with_name(mcap.name + ".repair")
     try:
         with tmp.open("wb") as out:
-            writer = Writer(out, compression=CompressionType.NONE)
+            writer = Writer(out, compression=_COMPRESSION.get(compression, CompressionType.NONE))
             writer.start(profile="ros2", library="smc bag repair")
             scan = scan_mcap(mcap, _Copy(writer))
             writer.finish()
@@ -368,51 +377,58 @@ def _close_in_place(mcap: Path, scan: McapScan) -> None:
         os.fsync(f.fileno())
 
 
+def _make_whole(scan: McapScan) -> tuple[McapScan, str]:
+    """Rewrite the file of ``scan`` whole, or (no room for a copy) cut and close it in place; how it was done."""
+    try:
+        return _rewrite(scan.path, scan.compression), "rewritten whole (summary and index)"
+    except OSError as err:
+        if err.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+            raise
+        _close_in_place(scan.path, scan)
+        return scan, f"cut and closed in place (no room for a copy: {err.strerror})"
+
+
+def storage_files(bag: Path) -> list[Path]:
+    """The ``.mcap`` files of a bag folder in recording order (``x_0.mcap``, ``x_1.mcap``, ..., ``x_10.mcap``)."""
+    def order(path: Path) -> tuple[int, str]:
+        stem, _, index = path.stem.rpartition("_")
+        return (int(index), stem) if stem and index.isdigit() else (-1, path.stem)
+
+    return sorted(bag.glob("*.mcap"), key=order)
+
+
 def repair_bag(bag: str | Path, *, dry_run: bool = False) -> RepairReport:
     """Check ``bag`` (a rosbag2 MCAP folder) and repair it when it is not whole; see the module docstring."""
     bag = Path(bag)
     if not bag.is_dir():
         raise RepairError(f"{bag} is not a bag folder")
-    files = sorted(bag.glob("*.mcap"))
-    if len(files) != 1:
+    files = storage_files(bag)
+    if not files:
         others = ", ".join(p.name for p in bag.iterdir()) or "nothing"
-        raise RepairError(f"{bag}: expected one .mcap file, found {len(files)} (folder holds {others})")
-    mcap = files[0]
-    scan = scan_mcap(mcap)
+        raise RepairError(f"{bag}: no .mcap file (folder holds {others})")
+    scans = [scan_mcap(mcap) for mcap in files]
     info, why = _read_metadata(bag)
-    problems = _problems(info, why, scan, mcap)
-    counts = scan.topic_counts()
+    problems = _problems(info, why, scans)
+    counts = _topic_counts(scans)
     if not problems:
-        return RepairReport(bag, "whole", scan, 0, counts)
-    cut = 0 if scan.has_footer else scan.size - scan.good_end
+        return RepairReport(bag, "whole", tuple(scans), 0, counts)
+    cut = sum(scan.size - scan.good_end for scan in scans if not scan.has_footer)
     if dry_run:
-        return RepairReport(bag, "would repair", scan, cut, counts, tuple(problems))
-    rewritten = ""
-    if not scan.has_footer:
-        try:
-            scan = _rewrite(mcap)
-            rewritten = "rewritten whole (summary and index)"
-        except OSError as err:
-            if err.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
-                raise
-            _close_in_place(mcap, scan)
-            rewritten = f"cut and closed in place (no room for a copy: {err.strerror})"
-        counts = scan.topic_counts()
+        return RepairReport(bag, "would repair", tuple(scans), cut, counts, tuple(problems))
+    done = [_make_whole(scan) if not scan.has_footer else (scan, "") for scan in scans]
+    scans = [scan for scan, _ in done]
+    rewritten = "; ".join(f"{scan.path.name} {how}" if len(scans) > 1 else how for scan, how in done if how)
+    counts = _topic_counts(scans)
     custom = {str(k): str(v) for k, v in ((info or {}).get("custom_data") or {}).items()}
     custom["repair_problems"] = "; ".join(problems)[:2000]
-    text = StringIO()
-    _yaml().dump(_metadata(scan, mcap, cut, custom), text)
-    tmp = bag / "metadata.yaml.tmp"
+    text = _metadata(scans, cut, custom)
     try:
-        tmp.write_text(text.getvalue(), "utf8")
+        write_metadata(bag, text)
     except OSError as err:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        done = f"the storage is {rewritten}, but " if rewritten else ""
-        raise RepairError(f"{bag}: {done}metadata.yaml ({len(text.getvalue())} bytes) cannot be written "
+        done_text = f"the storage is {rewritten}, but " if rewritten else ""
+        raise RepairError(f"{bag}: {done_text}metadata.yaml ({len(text)} bytes) cannot be written "
                           f"({err.strerror}): free some space and run smc bag repair again") from None
-    tmp.replace(bag / "metadata.yaml")
-    return RepairReport(bag, "repaired", scan, cut, counts, tuple(problems), rewritten)
+    return RepairReport(bag, "repaired", tuple(scans), cut, counts, tuple(problems), rewritten)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -96,8 +96,8 @@ class Recorder(Node):
         self.oversized = recording.Oversized(self.max_message_bytes, self.get_logger().warning)
         self._wanted = recording.wanted_topics(topics, self.resolve_topic_name)
         bag_path = values["bag_path"] or time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
-        self.bag = RawBagWriter(Path(bag_path), storage=str(values["storage"]), max_bytes=int(values["max_bag_bytes"]),
-                                near_fraction=recorder_schema.NEAR_BUDGET, on_near_budget=self._near_budget).open()
+        self.bag = RawBagWriter(Path(bag_path), on_near_budget=self._near_budget,
+                                **recorder_schema.writer_options(values)).open()
         self.faults_topic = self.resolve_topic_name(FAULTS_TOPIC)
         self._topics: dict[str, _Topic] = {}
         self._skipped: set[str] = set()

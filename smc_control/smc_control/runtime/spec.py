@@ -23,7 +23,7 @@ from typing import Any
 
 from smc_control.fault_plan import FaultSpec
 from smc_control.laws import LAWS
-from smc_control.recorder_schema import recorder_parameter_specs
+from smc_control.recorder_schema import recorder_node_specs, recorder_parameter_specs
 from smc_msgs_py import topics
 from smc_msgs_py.schema import FieldSpec, ParameterError
 from smc_plant_sim.registry import PLANTS, TRAJECTORIES
@@ -131,8 +131,7 @@ def parse_overrides(items: Sequence[str]) -> dict[str, dict[str, str]]:
 RCLPY_PARAMETERS = ("use_sim_time", "start_type_description_service")
 """Parameters rclpy declares on every node itself."""
 
-RECORDER_PARAMETERS = ("bag_path", "topics", "discovery_period_s", "queue_depth", "storage", "flush_period_s",
-                       "max_bag_bytes", "max_message_bytes")
+RECORDER_PARAMETERS = ("topics", *recorder_node_specs())
 
 
 def read_user_params_file(spec: ExperimentSpec, path: Path) -> tuple[dict[str, dict[str, Any]], list[str]]:
