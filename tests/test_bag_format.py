@@ -23,11 +23,16 @@ from test_bags import float_array, joint_state
 
 from smc_control.bag_writer import RawBagWriter, make_qos
 from smc_control.bags import FLOAT64_MULTI_ARRAY, JOINT_STATE, BagBudgetError, check_bag, jazzy_typestore, read_topics
-from smc_control.commands.bag import repair_bag, storage_files
+from smc_control.commands.bag import repair_bag
 
 TS = jazzy_typestore()
 T0_NS = 1_765_000_000_000_000_000
 QOS = make_qos(reliability=2, durability=2, depth=1)
+
+
+def storage_files(bag: Path) -> list[Path]:
+    """The bag's ``.mcap`` files in their order (``x_2.mcap`` before ``x_10.mcap``)."""
+    return sorted(bag.glob("*.mcap"), key=lambda p: (len(p.stem), p.stem))
 
 
 def _metadata(bag: Path) -> dict[str, Any]:
