@@ -84,7 +84,8 @@ def test_a_bag_has_zstd_chunks_and_names_jazzy_as_rosbag2_writes_it(tmp_path: Pa
     assert info["ros_distro"] == "jazzy" and info["relative_file_paths"] == ["b_0.mcap"]
     hashes = {t["topic_metadata"]["name"]: t["topic_metadata"]["type_description_hash"]
               for t in info["topics_with_message_count"]}
-    assert hashes == {"/joint_states": TS.hash_rihs01(JOINT_STATE), "/controller/state": TS.hash_rihs01(FLOAT64_MULTI_ARRAY)}
+    assert hashes == {"/joint_states": TS.hash_rihs01(JOINT_STATE),
+                      "/controller/state": TS.hash_rihs01(FLOAT64_MULTI_ARRAY)}
     # the project's reader reads it back, value for value
     series: Any = read_topics(tmp_path / "b", ["/joint_states", "/controller/state"])
     np.testing.assert_array_equal(series["/joint_states"].position[:, 0], np.arange(n) * 1e-3)

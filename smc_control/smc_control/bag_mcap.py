@@ -204,10 +204,8 @@ class McapBag:
         self._writer.add_message(channel_id, log_time_ns, data, log_time_ns)  # type: ignore[union-attr, arg-type]
         self.counts[channel_id] += 1
         info.count += 1
-        if log_time_ns < info.start_ns:
-            info.start_ns = log_time_ns
-        if log_time_ns > info.end_ns:
-            info.end_ns = log_time_ns
+        info.start_ns = min(info.start_ns, log_time_ns)
+        info.end_ns = max(info.end_ns, log_time_ns)
         self._unflushed += 1
 
     def flush(self) -> bool:

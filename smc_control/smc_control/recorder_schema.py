@@ -19,13 +19,14 @@
 - ``flush_period_s`` (double, s): at least this often the open MCAP chunk is closed and handed to the OS
   (sqlite3: the transaction committed), so a recorder killed with SIGKILL loses at most about this much of the
   recording; ``smc bag repair BAG`` makes such a bag readable (docs/recording.md). Default 1 s.
-- ``max_bag_bytes`` (int, bytes): the bag's budget, every file of it together (default :data:`DEFAULT_MAX_BAG_BYTES`, 2 GiB: 27 minutes of
-  the default ``smc run``, which writes about 1.3 MB/s). Counted as each message's payload plus the storage's
-  47 bytes a message (:data:`smc_control.bags.MESSAGE_RECORD_BYTES`); one warning when the bag reaches
-  :data:`NEAR_BUDGET` of it (the bytes before compression, so a compressed bag stays well under it); at it the recording stops: the message that would pass it and every later one are
-  not written, the bag is closed whole (summary, ``metadata.yaml``), the stop is recorded on the recorder's
-  faults topic (``bag_budget_reached``) and the node exits with :data:`smc_control.bags.BUDGET_REACHED_EXIT`
-  (4) after one line on stderr naming the budget.
+- ``max_bag_bytes`` (int, bytes): the bag's budget, every file of it together (default
+  :data:`DEFAULT_MAX_BAG_BYTES`, 2 GiB: 27 minutes of the default ``smc run``, which writes about 1.3 MB/s before
+  compression). Counted as each message's payload plus the storage's 47 bytes a message
+  (:data:`smc_control.bags.MESSAGE_RECORD_BYTES`), before compression (a compressed bag's files take much less);
+  one warning when the bag reaches :data:`NEAR_BUDGET` of it; at it the recording stops: the message that would
+  pass it and every later one are not written, the bag is closed whole (summary, ``metadata.yaml``), the stop
+  is recorded on the recorder's faults topic (``bag_budget_reached``) and the node exits with
+  :data:`smc_control.bags.BUDGET_REACHED_EXIT` (4) after one line on stderr naming the budget.
 - ``max_message_bytes`` (int, bytes): the largest message recorded, on every topic (default
   :data:`DEFAULT_MAX_MESSAGE_BYTES`, 256 KiB: the project's largest message, a ``/parameter_events`` record of a
   node's declarations, is about 10 kB; a JointState of the loop is under 200 bytes). A larger one is refused

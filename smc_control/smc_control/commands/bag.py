@@ -137,8 +137,8 @@ def _chunk_records(chunk: Chunk) -> list[McapRecord]:
 def scan_mcap(path: str | Path, sink: Callable[[McapRecord], None] | None = None) -> McapScan:
     """Read ``path`` with ``mcap``'s stream reader up to the first record that is not whole.
 
-    ``sink`` gets every whole schema, channel, message and metadata record in file order (chunks opened). RepairError when
-    the file is not MCAP at all.
+    ``sink`` gets every whole schema, channel, message and metadata record in file order (chunks opened).
+    RepairError when the file is not MCAP at all.
     """
     path = Path(path)
     with path.open("rb") as f:
