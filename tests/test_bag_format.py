@@ -16,13 +16,22 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from mcap.reader import make_reader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from ruamel.yaml import YAML
 from test_bags import float_array, joint_state
 
 from smc_control.bag_writer import RawBagWriter, make_qos
-from smc_control.bags import FLOAT64_MULTI_ARRAY, JOINT_STATE, BagBudgetError, check_bag, jazzy_typestore, read_topics
+from smc_control.bags import (
+    FLOAT64_MULTI_ARRAY,
+    JOINT_STATE,
+    BagBudgetError,
+    BagError,
+    check_bag,
+    jazzy_typestore,
+    read_topics,
+)
 from smc_control.commands.bag import repair_bag
 
 TS = jazzy_typestore()
@@ -137,6 +146,11 @@ def test_a_bag_splits_by_size_and_by_duration_and_reads_as_one(tmp_path: Path) -
             break
     bag.close()
     assert written == 50 and len(storage_files(tmp_path / "budget")) == 5
+    # a sqlite3 bag is one file; an unknown compression is refused
+    with pytest.raises(BagError, match="needs the mcap storage"):
+        RawBagWriter(tmp_path / "sq", storage="sqlite3", max_file_duration_s=1.0)
+    with pytest.raises(BagError, match="compression 'lz5' unknown"):
+        RawBagWriter(tmp_path / "lz", compression="lz5")
 
 
 def test_a_killed_split_bag_is_repaired_and_a_bag_of_one_plain_file_still_reads(tmp_path: Path) -> None:
