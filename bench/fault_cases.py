@@ -774,6 +774,38 @@ def case_34(ctx: Ctx) -> list[Row]:
     return rows
 
 
+def case_35(ctx: Ctx) -> list[Row]:
+    """Compressed, standard bags: chunks zstd, ROS_DISTRO jazzy, split by the recorder's max_bag_duration_s;
+    a split bag killed in its last file repaired whole."""
+    from mcap.reader import make_reader
+
+    from smc_control.commands.bag import storage_files
+
+    d = ctx.dir("case35")
+    bag = d / "bag"
+    done = run([*SMC, "run", "--duration", "3", "--bag", str(bag), "--start-delay", "0.3", "--domain-id",
+                str(ctx.domain), "--param", "recorder.max_bag_duration_s=1"], timeout=240)
+    comps: set[str] = set()
+    distros: set[str] = set()
+    for f in storage_files(bag):
+        with f.open("rb") as fh:
+            reader = make_reader(fh)
+            comps |= {c.compression for c in reader.get_summary().chunk_indexes}  # type: ignore[union-attr]
+            distros |= {m.metadata.get("ROS_DISTRO", "") for m in reader.iter_metadata()}
+    size_mb = sum(p.stat().st_size for p in bag.iterdir()) / 1e6
+    rows: list[Row] = [("35", "smc run 3 s, --param recorder.max_bag_duration_s=1",
+                        f"exit {done.returncode}; {len(storage_files(bag))} files, chunks {sorted(comps)}, "
+                        f"ROS_DISTRO {sorted(distros)}, {size_mb:.2f} MB; {_bag_state(bag)}")]
+    last = storage_files(bag)[-1]
+    (bag / "metadata.yaml").unlink()
+    with last.open("r+b") as f:
+        f.truncate(last.stat().st_size * 6 // 10)
+    rep = run([*SMC, "bag", "repair", str(bag)])
+    rows.append(("35", f"that bag without metadata.yaml, its last file {last.name} cut to 60 %",
+                 f"exit {rep.returncode}: {first_line(rep)}; then {_bag_state(bag)}"))
+    return rows
+
+
 def _imported(number: int, module: str, name: str) -> Callable[[Ctx], list[Row]]:
     """A case of one of the companion modules (``case_NAME(domain, out)``), numbered in this table."""
 
@@ -787,7 +819,7 @@ def _imported(number: int, module: str, name: str) -> Callable[[Ctx], list[Row]]
 CASES: dict[int, Callable[[Ctx], list[Row]]] = {
     1: case_1, 2: case_2, 3: case_3, 4: case_4, 5: case_5, 6: case_6, 7: case_7, 8: case_8, 9: case_9,
     10: case_10, 11: case_11, 12: case_12, 13: case_13, 14: case_14, 15: case_15, 16: case_16, 17: case_17,
-    18: case_18, 34: case_34}
+    18: case_18, 34: case_34, 35: case_35}
 for _n, (_module, _name) in enumerate((
         ("fault_cases_lockstep", "case_foreign_joint_states"), ("fault_cases_lockstep", "case_foreign_clock_0_1"),
         ("fault_cases_lockstep", "case_foreign_clock_4e9"), ("fault_cases_lockstep", "case_big_joint_state"),
