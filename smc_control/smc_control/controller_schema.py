@@ -78,6 +78,10 @@ def node_specs(laws: Sequence[str]) -> dict[str, FieldSpec]:
             "joint_state_max_joints", DEFAULT_JOINT_STATE_MAX_JOINTS, lo=1, hi=100_000, unit="joints", read_only=True,
             doc="the most joints a /joint_states sample may name, the controller's among them (a larger sample is "
                 "refused unread: joint_states:oversized)"),
+        "managed": node_spec("managed", False, read_only=True,
+                             doc="start as an inactive lifecycle node that ros2 lifecycle set configures and "
+                                 "activates, as ros2_control drives its controllers (inactive: no command, the "
+                                 "plant's watchdog holds its safe input); false: active from the start"),
         "lockstep": node_spec("lockstep", False, read_only=True,
                               doc="deterministic sim-time mode: sim time, reliable loop reader, every sample answered "
                                   "once a preview covers it (docs/timing.md)"),

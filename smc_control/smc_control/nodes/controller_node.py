@@ -35,6 +35,11 @@ mode the plant cannot take are refused with the reason; nothing changes if refus
 installs that law bumplessly (:meth:`~smc_control.controller_loop.ControllerLoop.switch`: the first command after
 the switch equals the last one before it, the difference decays with ``transfer_tau_s``). A change of the stamp
 rules alone builds no law.
+
+A lifecycle node: with ``managed`` (read-only, false by default) it starts inactive and ``ros2 lifecycle set
+/controller configure`` then ``activate`` start control, as ros2_control drives its controllers; ``deactivate``
+stops the commands (the plant's watchdog applies its safe input) and a later ``activate`` starts again from a
+reset law (counted as a reset). Without ``managed`` it configures and activates itself at start.
 """
 
 from __future__ import annotations
@@ -43,7 +48,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
@@ -95,7 +100,7 @@ def joint_state_max_bytes(joint_names: Sequence[str], max_joints: int) -> int:
     return len(full) + JOINT_STATE_SLACK_BYTES
 
 
-class ControllerNode(Node):
+class ControllerNode(LifecycleNode):
     """``controller``: see the module docstring."""
 
     def __init__(self) -> None:
@@ -146,6 +151,26 @@ class ControllerNode(Node):
             f"law {self.law.name} on {self.law.context.config.surface} for plant {self.plant.name} "
             f"({self.plant.input_mode}); laws offered: {', '.join(self.laws)}"
         )
+        self._active = False
+        self._activations = 0
+        if values["managed"]:
+            self.get_logger().info("managed: inactive until configured and activated (ros2 lifecycle set)")
+        else:
+            self.trigger_configure()
+            self.trigger_activate()
+
+    # -- lifecycle ------------------------------------------------------------------------------------------
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self._activations:  # what the law held is from before the pause
+            self.loop.reset("activated again")
+        self._activations += 1
+        self._active = True
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._active = False
+        self.get_logger().info("deactivated: no commands (the plant's watchdog applies its safe input)")
+        return TransitionCallbackReturn.SUCCESS
 
     @property
     def law(self) -> Law:
@@ -182,6 +207,8 @@ class ControllerNode(Node):
             self._on_state(pending)
 
     def _on_state_bytes(self, data: bytes) -> None:
+        if not self._active:
+            return
         if len(data) > self._js_max_bytes:
             self.input_faults.count("joint_states:oversized", f"joint state refused unread: {len(data)} bytes, more "
                                     f"than {self._js_max_bytes} (joint_state_max_joints)")
@@ -215,6 +242,8 @@ class ControllerNode(Node):
     def _diagnostic_values(self) -> tuple[int, str, dict[str, Any]]:
         """``/diagnostics`` (1 Hz): level, message and the values of the last second (steady clock)."""
         warn, text, values = self.loop.diagnostic_values()
+        if not self._active:
+            warn, text = True, "inactive (lifecycle): no commands sent"
         return (WARN if warn else OK), text, values
 
     # -- parameters -----------------------------------------------------------------------------------------
