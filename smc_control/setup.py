@@ -17,5 +17,5 @@ setup(
     zip_safe=True,
     description="Sliding-mode control laws, Levant differentiator, offline simulator, controller and recorder nodes, and the smc command.",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["bench = smc_control.nodes.bench_node:main", "controller = smc_control.nodes.controller_node:main", "recorder = smc_control.nodes.recorder_node:main", "smc = smc_control.cli:main"]},
+    entry_points={"console_scripts": ["bench = smc_control.nodes.bench_node:main", "controller = smc_control.nodes.controller_node:main", "live = smc_control.nodes.live_node:main", "recorder = smc_control.nodes.recorder_node:main", "smc = smc_control.cli:main"]},
 )

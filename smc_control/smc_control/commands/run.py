@@ -2,7 +2,7 @@
 
     smc run [--plant egr] [--law super_twisting] [--surface s2] [--trajectory egr_benchmark] [--duration S]
             [--bag DIR] [--run-dir DIR] [--param NODE.NAME=VALUE ...] [--domain-id N] [--namespace NS]
-            [--params-file FILE] [--start-delay S] [--fault NODE:ACTION@T ...]
+            [--params-file FILE] [--start-delay S] [--fault NODE:ACTION@T ...] [--live [HOST:]PORT]
     smc demo [--duration S] [--domain-id N] [--param NODE.NAME=VALUE ...]
 
 ``smc run`` starts the recorder, plant, controller and reference nodes in one process on one executor (the
@@ -30,6 +30,11 @@ Supervision: SIGINT (Ctrl-C), SIGTERM (a kill, a CI timeout) and SIGHUP (a close
 way: the loop's nodes first, the recorder last (it closes the bag), the bag checked; further signals during the
 stop are ignored (the stop escalates on its own). The nodes die with ``smc run`` even when it is killed with
 SIGKILL (Linux ``PR_SET_PDEATHSIG``: the loop's nodes get SIGKILL, the recorder SIGTERM and closes the bag).
+
+``--live [HOST:]PORT`` (no value: 127.0.0.1:8765; loopback unless a HOST is named) starts the live view beside
+the nodes (:mod:`smc_control.nodes.live_node`, docs/live.md): Foxglove or Lichtblick connect to
+``ws://HOST:PORT`` to watch the run and set the nodes' parameters; the run needs no client, and an address that
+cannot be listened on is refused before anything starts.
 
 ``NODE`` in ``--param`` is ``plant``, ``controller`` or ``reference``; names and values are checked against the
 node's schema before anything starts (``smc param list NODE`` on a running node shows them all).
@@ -72,6 +77,7 @@ from pathlib import Path
 from typing import Any
 
 from smc_control.json_safe import json_safe
+from smc_control.live import DEFAULT_ADDRESS, DEFAULT_PORT, parse_address
 from smc_msgs_py import topics
 from smc_msgs_py.environment import TRANSPORT_ENV, apply_defaults
 from smc_msgs_py.errors import RefusedError, SmcError
@@ -159,6 +165,10 @@ def _parser(prog: str, demo: bool) -> argparse.ArgumentParser:
     p.add_argument("--lockstep", action="store_true",
                    help="deterministic sim-time mode: the plant advances one period per answered sample "
                         "(docs/timing.md)")
+    p.add_argument("--live", nargs="?", const=f"{DEFAULT_ADDRESS}:{DEFAULT_PORT}", default=None,
+                   metavar="[HOST:]PORT",
+                   help="serve the run over the Foxglove WebSocket protocol (default "
+                        f"{DEFAULT_ADDRESS}:{DEFAULT_PORT}; docs/live.md)")
     form = p.add_mutually_exclusive_group()
     form.add_argument("--composed", dest="composed", action="store_true", default=None,
                       help="every node in one process on one executor, as a component container holds them"
@@ -399,12 +409,14 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
         if faults and args.composed:
             raise ParameterError("--fault needs a process per node: leave out --composed")
         composed = (DEFAULT_COMPOSED and not faults) if args.composed is None else args.composed
+        live_at = parse_address(args.live) if args.live is not None else None
         set_rt_priority(args.rt_priority)
         if demo:
             run_dir = Path("runs") / _timestamp()
             spec = ExperimentSpec(bag=run_dir / "bag", run_dir=run_dir, duration_s=args.duration,
                                   params=overrides, domain_id=domain, start_delay_s=args.start_delay,
-                                  lockstep=args.lockstep, namespace=namespace, faults=faults, composed=composed)
+                                  lockstep=args.lockstep, namespace=namespace, faults=faults, composed=composed,
+                                  live=live_at)
         else:
             bag = args.bag
             run_dir = args.run_dir
@@ -414,7 +426,7 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
             spec = ExperimentSpec(plant=args.plant, law=args.law, surface=args.surface, trajectory=args.trajectory,
                                   duration_s=args.duration, bag=bag, run_dir=run_dir, params=overrides,
                                   domain_id=domain, start_delay_s=args.start_delay, lockstep=args.lockstep,
-                                  namespace=namespace, faults=faults, composed=composed)
+                                  namespace=namespace, faults=faults, composed=composed, live=live_at)
         if args.params_file is not None:
             from dataclasses import replace
 

@@ -71,6 +71,7 @@ from smc_control.runtime.processes import (
     write_params_file,
 )
 from smc_control.runtime.spec import (
+    LIVE_MODULE,
     LOCKSTEP_START_NS,
     NODE_MODULES,
     ExperimentSpec,
@@ -83,11 +84,13 @@ from smc_msgs_py import topics
 from smc_msgs_py.environment import DEFAULT_TRANSPORT, TRANSPORT_ENV
 from smc_msgs_py.schema import ParameterError
 
-__all__ = ["COMPOSED_MODULE", "COMPOSED_PROCESS", "Experiment"]
+__all__ = ["COMPOSED_MODULE", "COMPOSED_PROCESS", "LIVE_PROCESS", "Experiment"]
 
 COMPOSED_PROCESS = "bench"
 COMPOSED_MODULE = "smc_control.nodes.bench_node"
 """``ExperimentSpec.composed``: the one process that holds every node (:mod:`smc_control.nodes.bench_node`)."""
+LIVE_PROCESS = "live"
+"""``ExperimentSpec.live``: the live view's process, stopped first; its exit is no failure of the run."""
 
 STOP_ORDER: tuple[tuple[str, ...], ...] = (
     (topics.REFERENCE_NODE, topics.CONTROLLER_NODE, topics.PLANT_NODE),
@@ -170,6 +173,8 @@ class Experiment:
                                                       (*topics.EXPERIMENT_TOPICS, *fault_mod.RUN_TOPICS)]}
         if spec.lockstep:
             params[topics.PLANT_NODE].setdefault("lockstep_steps", lockstep_steps(spec, self.params))
+        if spec.live is not None:
+            params[LIVE_PROCESS] = {"address": spec.live[0], "port": spec.live[1]}
         ns = topics.check_namespace(spec.namespace)
         # sections by fully qualified node name (the file applies to this bench's nodes only)
         write_params_file(self.run_dir / "params.yaml",
@@ -220,6 +225,11 @@ class Experiment:
         else:
             for name in names:
                 self.procs[name] = self._start_node(name, self.run_dir, gated=gated)
+        if self.spec.live is not None:
+            self.procs[LIVE_PROCESS] = start_node(
+                LIVE_PROCESS, LIVE_MODULE, run_dir=self.run_dir, params_file=self._params_files,
+                domain_id=self.spec.domain_id, death_signal=signal.SIGTERM, extra_args=self._extra_args,
+                transport=self.transport, gated=gated)
 
     def _cancel_gated(self, timeout_s: float = 30.0) -> None:
         """The processes waiting at their start gate end (exit 0, never on the graph) and are forgotten, as if they
@@ -241,8 +251,8 @@ class Experiment:
 
     def check_alive(self) -> None:
         """ExperimentError naming a node that died (one stopped with :meth:`stop_node` is not a death)."""
-        dead = [p for p in self.procs.values()
-                if not p.alive() and p.name not in self.exit_codes and p.name not in self.down]
+        dead = [p for p in self.procs.values() if not p.alive() and p.name not in self.exit_codes
+                and p.name not in self.down and p.name != LIVE_PROCESS]
         from smc_control.bags import BUDGET_REACHED_EXIT, STORAGE_FAILED_EXIT
 
         for p in dead:
@@ -436,7 +446,7 @@ class Experiment:
         for name in list(self.stopped):  # a stopped process cannot act on SIGINT
             self.procs[name].send(signal.SIGCONT)
         self.stopped.clear()
-        for group in (*STOP_ORDER, (COMPOSED_PROCESS,)):
+        for group in ((LIVE_PROCESS,), *STOP_ORDER, (COMPOSED_PROCESS,)):
             running = [self.procs[n] for n in group if n in self.procs and n not in self.exit_codes]
             if running:
                 holds_bag = group[0] in (topics.RECORDER_NODE, COMPOSED_PROCESS)

@@ -29,10 +29,12 @@ from smc_msgs_py.schema import FieldSpec, ParameterError
 from smc_plant_sim.registry import PLANTS, TRAJECTORIES
 
 __all__ = [
+    "LIVE_MODULE",
     "LOCKSTEP_START_NS",
     "LOCKSTEP_TAIL_S",
     "NODE_MODULES",
     "ExperimentSpec",
+    "check_live_address",
     "check_output_paths",
     "lockstep_period_ns",
     "lockstep_steps",
@@ -50,6 +52,10 @@ NODE_MODULES: dict[str, str] = {
     topics.REFERENCE_NODE: "smc_plant_sim.nodes.reference_node",
 }
 """Start order: the recorder first (it must be subscribed before the origin), the reference last."""
+
+LIVE_MODULE = "smc_control.nodes.live_node"
+"""``smc run --live``: the live view (:mod:`smc_control.nodes.live_node`), a process beside the loop's, started and
+stopped with it; no loop node waits for it, and the run goes on without a client or without it."""
 
 LOCKSTEP_START_NS = 1_000_000_000
 """Sim time of the plant's first sample in lockstep (:data:`smc_plant_sim.loop.LOCKSTEP_START_NS`,
@@ -99,6 +105,9 @@ class ExperimentSpec:
     composed: bool = False
     """Every node in one process on one executor (:mod:`smc_control.nodes.bench_node`), as a component container
     holds them; else one process per node (needed to kill, stop or restart one node)."""
+    live: tuple[str, int] | None = None
+    """``smc run --live [HOST:]PORT``: (address, port) of the live view's WebSocket server (:data:`LIVE_MODULE`);
+    None: no live view."""
 
     def resolved_run_dir(self) -> Path:
         """Where logs and params.yaml go: ``run_dir``, or ``<bag>_run`` next to the bag."""
@@ -240,7 +249,22 @@ def validate_overrides(spec: ExperimentSpec) -> dict[str, dict[str, Any]]:
     ref = typed[topics.REFERENCE_NODE]
     traj_fields = {k: v for k, v in ref.items() if k in _trajectory_fields(spec.trajectory)}
     make_trajectory(spec.trajectory, traj_fields, n_joints=len(plant.controlled_joints))
+    check_live_address(spec)
     return typed
+
+
+def check_live_address(spec: ExperimentSpec) -> None:
+    """ParameterError (one line) unless the live view's address can be listened on (probed by binding it)."""
+    import socket
+
+    if spec.live is None:
+        return
+    host, port = spec.live
+    try:
+        with socket.create_server((host, port)):
+            pass
+    except OSError as err:
+        raise ParameterError(f"--live {host}:{port}: cannot listen there ({err.strerror or err})") from None
 
 
 def check_output_paths(spec: ExperimentSpec) -> None:

@@ -1,0 +1,200 @@
+"""The live view on a running bench, through a real WebSocket client speaking the Foxglove protocol.
+
+One experiment (EGR, super-twisting on S2) with the live node beside it (``ExperimentSpec.live``, what
+``smc run --live`` starts). A client written here from the public protocol (subprotocol ``foxglove.websocket.v1``:
+JSON ops, binary message data frames with opcode 1) connects, reads the channels and their schemas, subscribes to
+the controller's state, sets ``super_twisting.k1`` from the parameters capability and tries an out-of-range value;
+a bad client sends garbage meanwhile. The tests then check what the client got, the value the node holds (read
+back through rclpy's get_parameters, as ``smc param get`` reads it) and the bag's parameter events.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import socket
+import struct
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+websockets = pytest.importorskip("websockets")
+
+from smc_control import bags  # noqa: E402
+from smc_control.runtime.experiment import LIVE_PROCESS, Experiment  # noqa: E402
+from smc_control.runtime.spec import ExperimentSpec, unavailable_reason  # noqa: E402
+
+_UNAVAILABLE = unavailable_reason()
+pytestmark = pytest.mark.skipif(bool(_UNAVAILABLE), reason=f"EGR scenario not available: {_UNAVAILABLE}")
+
+SUBPROTOCOL = "foxglove.websocket.v1"
+K1 = "controller.super_twisting.k1"
+NEW_K1 = 123.25
+RATE_HZ = 100.0
+WATCH_S = 2.0
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class Client:
+    """What a Foxglove client saw."""
+
+    server_info: dict[str, Any] = field(default_factory=dict)
+    channels: dict[str, dict[str, Any]] = field(default_factory=dict)
+    state: list[tuple[int, dict[str, Any]]] = field(default_factory=list)
+    replies: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    statuses: list[dict[str, Any]] = field(default_factory=list)
+    k1_before: Any = None
+    k1_held: Any = None
+    live_alive_after_bad_client: bool = False
+    exit_codes: dict[str, int] = field(default_factory=dict)
+    bag: Path = Path()
+
+
+async def _read(ws: Any, out: Client, until: Any, timeout_s: float) -> None:
+    """Read frames into ``out`` until ``until()`` or ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while not until() and time.monotonic() < deadline:
+        try:
+            frame = await asyncio.wait_for(ws.recv(), max(0.01, deadline - time.monotonic()))
+        except asyncio.TimeoutError:
+            break
+        if isinstance(frame, bytes):
+            assert frame[0] == 1, f"binary opcode {frame[0]}"
+            _, _, log_time = struct.unpack_from("<BIQ", frame)
+            out.state.append((log_time, json.loads(frame[13:])))
+            continue
+        msg = json.loads(frame)
+        op = msg.get("op")
+        if op == "serverInfo":
+            out.server_info = msg
+        elif op == "advertise":
+            out.channels.update({c["topic"]: c for c in msg["channels"]})
+        elif op == "status":
+            out.statuses.append(msg)
+        elif op == "parameterValues":
+            out.replies.setdefault(str(msg.get("id")), []).extend(msg["parameters"])
+
+
+async def _bad_client(port: int) -> None:
+    async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL]) as ws:
+        await ws.send(b"\x07garbage")
+        await ws.send("not json at all")
+        await ws.send(json.dumps({"op": "no_such_op"}))
+        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 9, "channelId": 999999}]}))
+        await ws.send(json.dumps({"op": "setParameters", "parameters": [{"name": "nobody.x", "value": 1}]}))
+        await asyncio.sleep(0.2)
+    # and one that leaves mid-message: half a frame header, then the socket closed
+    with socket.create_connection(("127.0.0.1", port)) as raw:
+        raw.sendall(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\n")
+
+
+async def _session(port: int, out: Client) -> None:
+    await _bad_client(port)
+    async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], max_size=None) as ws:
+        await _read(ws, out, lambda: "/controller/state" in out.channels and "/plant/diagnostics" in out.channels,
+                    20.0)
+        state = out.channels["/controller/state"]
+        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": state["id"]}]}))
+        await _read(ws, out, lambda: bool(out.state), 10.0)  # the first sample: the reader is up
+        out.state.clear()
+        await _read(ws, out, lambda: False, WATCH_S)
+        await ws.send(json.dumps({"op": "getParameters", "parameterNames": [K1], "id": "before"}))
+        await _read(ws, out, lambda: "before" in out.replies, 10.0)
+        await ws.send(json.dumps({"op": "setParameters", "parameters": [{"name": K1, "value": NEW_K1}], "id": "set"}))
+        await _read(ws, out, lambda: "set" in out.replies, 10.0)
+        await ws.send(json.dumps({"op": "setParameters", "parameters": [{"name": K1, "value": -5.0}], "id": "bad"}))
+        await _read(ws, out, lambda: "bad" in out.replies and any(s["level"] == 2 for s in out.statuses), 10.0)
+        await ws.send(json.dumps({"op": "getParameters", "parameterNames": [], "id": "all"}))
+        await _read(ws, out, lambda: "all" in out.replies, 15.0)
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory: pytest.TempPathFactory, module_domain_id: int) -> Iterator[Client]:
+    tmp = tmp_path_factory.mktemp("live")
+    port = _free_port()
+    spec = ExperimentSpec(bag=tmp / "bag", run_dir=tmp / "run", duration_s=60.0, domain_id=module_domain_id,
+                          start_delay_s=0.5, live=("127.0.0.1", port))
+    out = Client(bag=spec.bag)
+    exp = Experiment(spec)
+    try:
+        exp.start()
+        exp.wait_for_origin()
+        out.k1_before = exp.get_parameters("controller", ["super_twisting.k1"])["super_twisting.k1"]
+        asyncio.run(_session(port, out))
+        out.live_alive_after_bad_client = exp.procs[LIVE_PROCESS].alive()
+        out.k1_held = exp.get_parameters("controller", ["super_twisting.k1"])["super_twisting.k1"]
+        exp.wait_until(exp.experiment_time() + 0.3)
+    finally:
+        out.exit_codes = exp.stop()
+    yield out
+
+
+def test_channels_are_advertised_with_json_schemas_of_named_fields(client: Client) -> None:
+    assert client.server_info.get("capabilities") and "parameters" in client.server_info["capabilities"]
+    state = client.channels["/controller/state"]
+    assert state["encoding"] == "json" and state["schemaEncoding"] == "jsonschema"
+    props = json.loads(state["schema"])["properties"]
+    for name in ("position_rad", "velocity_estimate_rad_s", "reference_rad", "reference_rate_rad_s", "error_rad",
+                 "sliding", "sliding_rate", "command", "command_unit", "saturated", "law", "gains"):
+        assert name in props, name
+    diag = json.loads(client.channels["/plant/diagnostics"]["schema"])["properties"]
+    for name in ("window_rate_hz", "share_without_fresh_command", "watchdog", "command_age_s"):
+        assert name in diag, name
+    for topic in ("/joint_states", "/reference", "/faults", "/diagnostics"):
+        assert topic in client.channels, topic
+
+
+def test_the_state_arrives_at_live_rate_hz_with_named_values(client: Client) -> None:
+    stamps = [m["stamp_s"] for _, m in client.state]
+    assert len(stamps) > 10
+    span = stamps[-1] - stamps[0]
+    rate = (len(stamps) - 1) / span
+    assert rate == pytest.approx(RATE_HZ, rel=0.05), f"{len(stamps)} samples in {span:.3f} s"
+    last = client.state[-1][1]
+    assert last["law"] == "super_twisting" and last["command_unit"] == "volts"
+    assert "k1" in last["gains"] or last["gains"]  # the law's gains, by name
+    assert len(last["position_rad"]) == 1 and len(last["error_rad"]) == 1
+    assert client.state[-1][0] == round(last["stamp_s"] * 1e9)  # logged at the sample's own time
+
+
+def test_a_value_set_from_the_panel_is_the_nodes_and_an_out_of_range_one_is_refused_with_its_reason(
+        client: Client) -> None:
+    [before] = client.replies["before"]
+    assert before["name"] == K1 and before["value"] == pytest.approx(client.k1_before)
+    [after] = client.replies["set"]
+    assert after["value"] == pytest.approx(NEW_K1)
+    [kept] = client.replies["bad"]
+    assert kept["value"] == pytest.approx(NEW_K1)  # the old value stays
+    refusals = [s for s in client.statuses if s["level"] == 2 and K1 in s["message"]]
+    assert refusals and "-5" in refusals[0]["message"] and "range" in refusals[0]["message"]
+    assert client.k1_held == pytest.approx(NEW_K1)  # what the node holds (rclpy get_parameters)
+
+
+def test_the_panel_lists_every_nodes_parameters_as_node_dot_name(client: Client) -> None:
+    names = {p["name"] for p in client.replies["all"]}
+    assert {K1, "controller.law", "plant.temperature_c", "reference.horizon_s"} <= names
+    assert not {n for n in names if n.endswith("use_sim_time")}
+
+
+def test_the_change_is_in_the_bag_as_a_parameter_event(client: Client) -> None:
+    changes = []
+    for _, msg in bags.read_messages(client.bag, "/parameter_events"):
+        changes += [(msg.node, p.name, p.value.double_value) for p in msg.changed_parameters]
+    assert ("/controller", "super_twisting.k1", NEW_K1) in changes
+    assert ("/controller", "super_twisting.k1", -5.0) not in changes
+
+
+def test_bad_clients_harm_nothing(client: Client) -> None:
+    assert client.live_alive_after_bad_client
+    assert client.state  # the good client after them was served
+    assert all(code == 0 for code in client.exit_codes.values()), client.exit_codes
