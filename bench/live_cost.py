@@ -26,12 +26,12 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import websockets  # noqa: E402
-from proc_stats import cpu_seconds, rss_kb  # noqa: E402
+import websockets
+from proc_stats import cpu_seconds, rss_kb
 
-from smc_control.runtime import results  # noqa: E402
-from smc_control.runtime.experiment import COMPOSED_PROCESS, LIVE_PROCESS, Experiment  # noqa: E402
-from smc_control.runtime.spec import ExperimentSpec  # noqa: E402
+from smc_control.runtime import results
+from smc_control.runtime.experiment import COMPOSED_PROCESS, LIVE_PROCESS, Experiment
+from smc_control.runtime.spec import ExperimentSpec
 
 SUBPROTOCOL = "foxglove.websocket.v1"
 WATCHED = ("/controller/state", "/joint_states")
@@ -66,7 +66,7 @@ class Client(threading.Thread):
                     continue
                 try:
                     frame = await asyncio.wait_for(ws.recv(), 0.2)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     continue
                 self.frames += isinstance(frame, bytes)
 

@@ -50,7 +50,7 @@ def test_decimator_above_the_streams_rate_keeps_every_sample_and_can_be_changed(
     assert abs(sum(d.take(int(t)) for t in later) - 250) <= 1
 
 
-def _record(layout, values):  # noqa: ANN001, ANN202 - the fields as read_record gives them
+def _record(layout, values):
     data = np.full(layout.size, math.nan)
     for name, v in values.items():
         data[layout.slice(name)] = v
@@ -132,14 +132,24 @@ def test_status_messages_warn_on_a_watchdog_trip_and_err_on_two_command_sources(
 def test_parameter_names_are_node_dot_name_and_values_take_the_declared_type() -> None:
     assert live.split_parameter("controller.super_twisting.k1") == ("controller", "super_twisting.k1")
     for bad in ("super_twisting.k1", "recorder.bag_path", "controller."):
-        with pytest.raises(ParameterError, match="NODE.NAME"):
+        with pytest.raises(ParameterError, match=r"NODE\.NAME"):
             live.split_parameter(bad)
     assert live.coerce("c.k1", 7, "double") == 7.0 and isinstance(live.coerce("c.k1", 7, "double"), float)
     assert live.coerce("c.n", 3.0, "integer") == 3
     assert live.coerce("c.a", [1, 2.5], "double array") == [1.0, 2.5]
     for value, kind in ((2.5, "integer"), (1, "bool"), ("7", "double"), (True, "double"), ([1], "string")):
-        with pytest.raises(ParameterError, match="c.x"):
+        with pytest.raises(ParameterError, match=r"c\.x"):
             live.coerce("c.x", value, kind)
+
+
+def test_parameter_sets_are_limited_per_second() -> None:
+    now = [0.0]
+    limit = live.RateLimit(3, clock=lambda: now[0])
+    assert [limit.allow() for _ in range(5)] == [True, True, True, False, False]
+    now[0] = 0.99
+    assert not limit.allow()
+    now[0] = 1.0
+    assert limit.allow() and limit.refused == 3
 
 
 def test_live_address_is_host_port_on_loopback_unless_named() -> None:

@@ -36,6 +36,7 @@ K1 = "controller.super_twisting.k1"
 NEW_K1 = 123.25
 RATE_HZ = 100.0
 WATCH_S = 2.0
+FLOOD = 60
 
 
 def _free_port() -> int:
@@ -66,7 +67,7 @@ async def _read(ws: Any, out: Client, until: Any, timeout_s: float) -> None:
     while not until() and time.monotonic() < deadline:
         try:
             frame = await asyncio.wait_for(ws.recv(), max(0.01, deadline - time.monotonic()))
-        except asyncio.TimeoutError:
+        except TimeoutError:
             break
         if isinstance(frame, bytes):
             assert frame[0] == 1, f"binary opcode {frame[0]}"
@@ -85,21 +86,35 @@ async def _read(ws: Any, out: Client, until: Any, timeout_s: float) -> None:
             out.replies.setdefault(str(msg.get("id")), []).extend(msg["parameters"])
 
 
-async def _bad_client(port: int) -> None:
-    async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL]) as ws:
-        await ws.send(b"\x07garbage")
-        await ws.send("not json at all")
-        await ws.send(json.dumps({"op": "no_such_op"}))
-        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 9, "channelId": 999999}]}))
-        await ws.send(json.dumps({"op": "setParameters", "parameters": [{"name": "nobody.x", "value": 1}]}))
-        await asyncio.sleep(0.2)
-    # and one that leaves mid-message: half a frame header, then the socket closed
+BAD_FRAMES: list[bytes | str] = [
+    b"\x07garbage",
+    "not json at all",
+    json.dumps({"op": "no_such_op"}),
+    json.dumps({"op": "subscribe", "subscriptions": [{"id": 9, "channelId": 999999}]}),
+    json.dumps({"op": "setParameters", "parameters": [{"name": "nobody.x", "value": 1}], "id": "x"}),
+]
+
+
+async def _bad_clients(port: int) -> int:
+    """Each bad frame from a client of its own (the server may drop it); then one that leaves mid-handshake.
+    Returns how many of them the server closed."""
+    closed = 0
+    for frame in BAD_FRAMES:
+        async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL]) as ws:
+            try:
+                await ws.send(frame)
+                await asyncio.sleep(0.1)
+                await ws.send(json.dumps({"op": "getParameters", "parameterNames": [K1], "id": "alive"}))
+                await asyncio.wait_for(ws.recv(), 0.5)
+            except (TimeoutError, websockets.ConnectionClosed):
+                closed += 1
     with socket.create_connection(("127.0.0.1", port)) as raw:
         raw.sendall(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\n")
+    return closed
 
 
 async def _session(port: int, out: Client) -> None:
-    await _bad_client(port)
+    await _bad_clients(port)
     async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], max_size=None) as ws:
         await _read(ws, out, lambda: "/controller/state" in out.channels and "/plant/diagnostics" in out.channels,
                     20.0)
@@ -116,6 +131,10 @@ async def _session(port: int, out: Client) -> None:
         await _read(ws, out, lambda: "bad" in out.replies and any(s["level"] == 2 for s in out.statuses), 10.0)
         await ws.send(json.dumps({"op": "getParameters", "parameterNames": [], "id": "all"}))
         await _read(ws, out, lambda: "all" in out.replies, 15.0)
+        for i in range(FLOOD):  # a flood of sets: the same value, as fast as the socket takes them
+            await ws.send(json.dumps({"op": "setParameters", "parameters": [{"name": K1, "value": NEW_K1}],
+                                      "id": f"flood{i}"}))
+        await _read(ws, out, lambda: f"flood{FLOOD - 1}" in out.replies, 30.0)
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +142,7 @@ def client(tmp_path_factory: pytest.TempPathFactory, module_domain_id: int) -> I
     tmp = tmp_path_factory.mktemp("live")
     port = _free_port()
     spec = ExperimentSpec(bag=tmp / "bag", run_dir=tmp / "run", duration_s=60.0, domain_id=module_domain_id,
-                          start_delay_s=0.5, live=("127.0.0.1", port))
+                          start_delay_s=0.5, composed=True, live=("127.0.0.1", port))
     out = Client(bag=spec.bag)
     exp = Experiment(spec)
     try:
@@ -192,6 +211,14 @@ def test_the_change_is_in_the_bag_as_a_parameter_event(client: Client) -> None:
         changes += [(msg.node, p.name, p.value.double_value) for p in msg.changed_parameters]
     assert ("/controller", "super_twisting.k1", NEW_K1) in changes
     assert ("/controller", "super_twisting.k1", -5.0) not in changes
+
+
+def test_a_flood_of_parameter_sets_is_limited_and_answered(client: Client) -> None:
+    answered = [k for k in client.replies if k.startswith("flood")]
+    assert len(answered) == FLOOD
+    limited = [s for s in client.statuses if "parameter sets a second" in s["message"]]
+    assert limited and limited[0]["level"] == 2
+    assert client.k1_held == pytest.approx(NEW_K1)
 
 
 def test_bad_clients_harm_nothing(client: Client) -> None:

@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Mapping, Sequence
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 from smc_control.laws import LAWS
@@ -39,14 +41,16 @@ __all__ = [
     "BACKLOG_MESSAGES",
     "DEFAULT_ADDRESS",
     "DEFAULT_PORT",
+    "ERROR",
     "INFO",
     "LIVE_NODE",
     "MAX_MESSAGE_BYTES",
+    "MAX_SETS_PER_S",
     "PARAMETER_NODES",
     "QUEUED_BYTES_BOUND",
     "WARNING",
-    "ERROR",
     "Decimator",
+    "RateLimit",
     "StatusChange",
     "StatusTracker",
     "coerce",
@@ -76,6 +80,9 @@ QUEUED_BYTES_BOUND = BACKLOG_MESSAGES * MAX_MESSAGE_BYTES
 """What a client that never reads can hold in the server (4 MiB), whatever the rate."""
 PARAMETER_NODES = (topics.CONTROLLER_NODE, topics.PLANT_NODE, topics.REFERENCE_NODE)
 """The nodes whose parameters the panel reads and sets, as ``NODE.NAME``."""
+MAX_SETS_PER_S = 20
+"""Parameter sets taken from the panel in any second (all clients together); more are refused with a status: a
+flood of sets would otherwise rebuild the controller's law hundreds of times a second."""
 INFO, WARNING, ERROR = 0, 1, 2
 """Status levels (the protocol's: info, warning, error)."""
 
@@ -346,6 +353,26 @@ class StatusTracker:
 # -- parameters -------------------------------------------------------------------------------------------------
 
 
+class RateLimit:
+    """At most ``per_s`` events in any one second (a sliding window); :meth:`allow` says if one more may go."""
+
+    def __init__(self, per_s: int, clock: Callable[[], float] = time.monotonic) -> None:
+        self.per_s = per_s
+        self.clock = clock
+        self.times: deque[float] = deque()
+        self.refused = 0
+
+    def allow(self) -> bool:
+        now = self.clock()
+        while self.times and now - self.times[0] >= 1.0:
+            self.times.popleft()
+        if len(self.times) >= self.per_s:
+            self.refused += 1
+            return False
+        self.times.append(now)
+        return True
+
+
 def split_parameter(full: str, nodes: Sequence[str] = PARAMETER_NODES) -> tuple[str, str]:
     """``controller.super_twisting.k1`` -> (``controller``, ``super_twisting.k1``); ParameterError otherwise."""
     node, dot, name = full.partition(".")
@@ -363,7 +390,7 @@ def coerce(full: str, value: Any, kind: str) -> Any:
     node's own checks then judge the value)."""
     if kind.endswith(" array"):
         if not isinstance(value, list):
-            raise ParameterError(f"{full} is a {kind}: got {shown(value)}")
+            raise ParameterError(f"{full} is of type {kind}: got {shown(value)}")
         return [coerce(full, v, kind[: -len(" array")]) for v in value]
     want = _KINDS.get(kind)
     if want is float and isinstance(value, (int, float)) and not isinstance(value, bool):
@@ -371,5 +398,5 @@ def coerce(full: str, value: Any, kind: str) -> Any:
     if want is int and isinstance(value, float) and value.is_integer():
         return int(value)
     if want is None or not isinstance(value, want) or (want is int and isinstance(value, bool)):
-        raise ParameterError(f"{full} is {'a ' + kind if want else kind}: got {shown(value)}")
+        raise ParameterError(f"{full} is of type {kind}: got {shown(value)}")
     return value

@@ -27,6 +27,7 @@ Parameters (:func:`smc_control.live.live_parameter_specs`): ``live_rate_hz`` (se
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -35,7 +36,7 @@ from typing import Any
 
 import foxglove
 from diagnostic_msgs.msg import DiagnosticArray
-from foxglove.websocket import Capability, StatusLevel
+from foxglove.websocket import Capability, ServerListener, StatusLevel
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -51,17 +52,22 @@ from smc_msgs_py.layouts import UNIT_LABEL_MODES
 from smc_msgs_py.node_util import run_node
 from smc_msgs_py.preview import read_preview
 from smc_msgs_py.ros_params import ParameterHost
+from smc_msgs_py.schema import ParameterError
 from smc_msgs_py.spinning import LatestReader
 
-__all__ = ["LIVE_READ", "LiveNode", "main"]
+__all__ = ["LIVE_READ", "TOPICS", "LiveNode", "main"]
 
 TICK_S = 0.01
 LIVE_READ_DEPTH = 50
 """Samples a live reader holds between two drains (five ticks of a 1 kHz stream)."""
-LIVE_READ = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LIVE_READ_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
+LIVE_READ = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LIVE_READ_DEPTH,
+                       reliability=ReliabilityPolicy.BEST_EFFORT)
 SLOW_READ = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 LIVE_FAULTS = ("state:malformed", "joint_states:malformed", "reference:malformed", "plant_diagnostics:malformed",
                "input_faults:malformed", "message:oversized", "panel:refused")
+TOPICS = {"state": "controller/state", "joint_states": "joint_states", "reference": "reference",
+          "plant_diagnostics": "plant/diagnostics", "faults": "faults", "diagnostics": topics.DIAGNOSTICS}
+"""Channel key -> its topic (relative: in the node's namespace; the channel carries the resolved name)."""
 _LEVELS = {live.INFO: StatusLevel.Info, live.WARNING: StatusLevel.Warning, live.ERROR: StatusLevel.Error}
 
 
@@ -89,40 +95,40 @@ class LiveNode(Node):
         self.faults = InputFaults(LIVE_FAULTS, self.get_logger().warning, time.monotonic)
         self.command_unit = ""
         self.subscribers: dict[int, int] = {}
-        self.context = foxglove.Context()
-        self.channels = {key: foxglove.Channel(self._topic(key), schema=schema, context=self.context)
-                         for key, schema in live.schemas().items()}
+        self.set_limit = live.RateLimit(live.MAX_SETS_PER_S)
+        self.fox = foxglove.Context()
+        self.channels = {key: foxglove.Channel(self.resolve_topic_name(TOPICS[key]), schema=schema,
+                                               context=self.fox) for key, schema in live.schemas().items()}
         self.bridge = ParameterBridge(self.get_namespace())
-        self.server = foxglove.start_server(
-            name=f"smc bench {self.get_namespace()}", host=str(values["address"]), port=int(values["port"]),
-            capabilities=[Capability.Parameters], server_listener=_Listener(self),
-            message_backlog_size=live.BACKLOG_MESSAGES, context=self.context)
-        self.streams = [
-            _Stream("state", Float64MultiArray, "controller/state", self.channels["state"], self._send_state),
-            _Stream("joint_states", JointState, "joint_states", self.channels["joint_states"], self._send_joints),
-            _Stream("reference", Float64MultiArray, "reference", self.channels["reference"], self._send_reference),
-        ]
+        address, port = str(values["address"]), int(values["port"])
+        try:
+            self.server = foxglove.start_server(
+                name=f"smc bench {self.get_namespace()}", host=address, port=port,
+                capabilities=[Capability.Parameters], server_listener=_Listener(self),
+                message_backlog_size=live.BACKLOG_MESSAGES, context=self.fox)
+        except Exception as err:  # the SDK raises its own error types for an address it cannot listen on
+            self.bridge.close()
+            raise ParameterError(f"live: cannot listen on {address}:{port}: {err}") from None
+        self.streams = [_Stream(key, msg_type, TOPICS[key], self.channels[key], send) for key, msg_type, send in (
+            ("state", Float64MultiArray, self._send_state), ("joint_states", JointState, self._send_joints),
+            ("reference", Float64MultiArray, self._send_reference))]
         self._apply(None, values, ())
         self._commands: LatestReader | None = None
-        self.create_subscription(Float64MultiArray, "plant/diagnostics", self._on_plant_diagnostics, SLOW_READ)
+        self.create_subscription(Float64MultiArray, TOPICS["plant_diagnostics"], self._on_plant_diagnostics,
+                                 SLOW_READ)
         for node, topic in INPUT_FAULT_TOPICS.items():
             self.create_subscription(Float64MultiArray, topics.relative(topic),
-                                     lambda msg, n=node: self._on_faults(n, msg), SLOW_READ)
-        self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics, SLOW_READ)
+                                     functools.partial(self._on_faults, node), SLOW_READ)
+        self.create_subscription(DiagnosticArray, TOPICS["diagnostics"], self._on_diagnostics, SLOW_READ)
         self.create_timer(TICK_S, self._tick)
         self.get_logger().info(f"live view on ws://{values['address']}:{self.server.port} (foxglove.websocket.v1), "
                                f"{values['live_rate_hz']:g} Hz; parameters of "
                                f"{', '.join(live.PARAMETER_NODES)} as NODE.NAME")
 
-    def _topic(self, key: str) -> str:
-        relative = {"state": "controller/state", "joint_states": "joint_states", "reference": "reference",
-                    "plant_diagnostics": "plant/diagnostics", "faults": "faults"}.get(key)
-        return self.resolve_topic_name(relative) if relative else topics.DIAGNOSTICS
-
     def _apply(self, _: Any, values: dict[str, Any], changed: tuple[str, ...]) -> None:
         rate = float(values["live_rate_hz"])
-        for key in ("state", "joint_states", "reference"):
-            self.decimators.setdefault(key, live.Decimator(rate)).set_rate(rate)
+        for s in self.streams:
+            self.decimators.setdefault(s.key, live.Decimator(rate)).set_rate(rate)
 
     def watched(self, channel: Any) -> bool:
         return self.subscribers.get(channel.id(), 0) > 0
@@ -224,10 +230,13 @@ class LiveNode(Node):
     def destroy_node(self) -> None:
         self.server.stop()
         self.bridge.close()
+        for reader in [s.reader for s in self.streams] + [self._commands]:
+            if reader is not None:
+                reader.destroy()
         super().destroy_node()
 
 
-class _Listener:
+class _Listener(ServerListener):
     """The server's callbacks (called from its threads): subscriptions counted, parameters through the bridge."""
 
     def __init__(self, node: LiveNode) -> None:
@@ -249,7 +258,11 @@ class _Listener:
     def on_set_parameters(self, client: Any, parameters: list[Any], request_id: str | None = None) -> list[Any]:
         node = self.node
         try:
-            results = node.bridge.set([(p.name, p.get_value()) for p in parameters])
+            if not node.set_limit.allow():
+                text = f"more than {live.MAX_SETS_PER_S} parameter sets a second from the panel"
+                results = [(p.name, False, text) for p in parameters]
+            else:
+                results = node.bridge.set([(p.name, p.get_value()) for p in parameters])
             for full, ok, reason in results:
                 if not ok:
                     node.faults.count("panel:refused", f"{full} refused: {reason}")

@@ -15,6 +15,7 @@ real set, as ``smc param`` does) is sent again every :data:`RESEND_S` until answ
 
 from __future__ import annotations
 
+import functools
 import os
 import threading
 import time
@@ -96,7 +97,8 @@ class ParameterBridge:
             kind = KIND_NAMES.get(value.type)
             if kind is not None:
                 self.kinds[f"{node}.{name}"] = kind
-                out.append((f"{node}.{name}", parameter_value_to_python(value), kind))
+                python = parameter_value_to_python(value)
+                out.append((f"{node}.{name}", python.tolist() if hasattr(python, "tolist") else python, kind))
         return out
 
     def get(self, names: Sequence[str]) -> list[Value]:
@@ -132,10 +134,14 @@ class ParameterBridge:
                 typed = coerce(full, value, self.kinds[full])
                 with self.lock:
                     self._call(node, lambda c: c.set_parameters([]))
-                    answer = self._call(node, lambda c, n=name, v=typed: c.set_parameters([Parameter(n, value=v)]),
+                    answer = self._call(node, functools.partial(_send_set, [Parameter(name, value=typed)]),
                                         resend=False)
                 result = answer.results[0]
                 out.append((full, bool(result.successful), str(result.reason)))
             except ParameterError as err:
                 out.append((full, False, str(err)))
         return out
+
+
+def _send_set(parameters: list[Parameter], client: AsyncParameterClient) -> Any:
+    return client.set_parameters(parameters)
