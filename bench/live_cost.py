@@ -33,7 +33,9 @@ from smc_control.runtime import results
 from smc_control.runtime.experiment import COMPOSED_PROCESS, LIVE_PROCESS, Experiment
 from smc_control.runtime.spec import ExperimentSpec
 
-SUBPROTOCOL = "foxglove.websocket.v1"
+SUBPROTOCOL = "foxglove.sdk.v1"
+"""The protocol's current name (the server of foxglove-sdk 0.30 accepts no other); the same protocol as
+``foxglove.websocket.v1``."""
 WATCHED = ("/controller/state", "/joint_states")
 
 

@@ -1,11 +1,12 @@
 """The live view on a running bench, through a real WebSocket client speaking the Foxglove protocol.
 
 One experiment (EGR, super-twisting on S2) with the live node beside it (``ExperimentSpec.live``, what
-``smc run --live`` starts). A client written here from the public protocol (subprotocol ``foxglove.websocket.v1``:
-JSON ops, binary message data frames with opcode 1) connects, reads the channels and their schemas, subscribes to
-the controller's state, sets ``super_twisting.k1`` from the parameters capability and tries an out-of-range value;
-a bad client sends garbage meanwhile. The tests then check what the client got, the value the node holds (read
-back through rclpy's get_parameters, as ``smc param get`` reads it) and the bag's parameter events.
+``smc run --live`` starts). A client written here from the public protocol (subprotocol ``foxglove.sdk.v1``, the
+name foxglove-sdk gives ``foxglove.websocket.v1``: JSON ops, binary message data frames with opcode 1) connects,
+reads the channels and their schemas, subscribes to the controller's state, sets ``super_twisting.k1`` from the
+parameters capability, tries an out-of-range value and floods sets; bad clients send garbage first. The tests
+then check what the client got, the value the node holds (read back through rclpy's get_parameters, as
+``smc param get`` reads it) and the bag's parameter events.
 """
 
 from __future__ import annotations
@@ -31,7 +32,9 @@ from smc_control.runtime.spec import ExperimentSpec, unavailable_reason  # noqa:
 _UNAVAILABLE = unavailable_reason()
 pytestmark = pytest.mark.skipif(bool(_UNAVAILABLE), reason=f"EGR scenario not available: {_UNAVAILABLE}")
 
-SUBPROTOCOL = "foxglove.websocket.v1"
+SUBPROTOCOL = "foxglove.sdk.v1"
+"""The protocol's current name (the server of foxglove-sdk 0.30 accepts no other); the same protocol as
+``foxglove.websocket.v1``."""
 K1 = "controller.super_twisting.k1"
 NEW_K1 = 123.25
 RATE_HZ = 100.0

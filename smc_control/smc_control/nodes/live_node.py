@@ -121,8 +121,8 @@ class LiveNode(Node):
                                      functools.partial(self._on_faults, node), SLOW_READ)
         self.create_subscription(DiagnosticArray, TOPICS["diagnostics"], self._on_diagnostics, SLOW_READ)
         self.create_timer(TICK_S, self._tick)
-        self.get_logger().info(f"live view on ws://{values['address']}:{self.server.port} (foxglove.websocket.v1), "
-                               f"{values['live_rate_hz']:g} Hz; parameters of "
+        self.get_logger().info(f"live view on ws://{values['address']}:{self.server.port} (Foxglove WebSocket "
+                               f"protocol, foxglove.sdk.v1), {values['live_rate_hz']:g} Hz; parameters of "
                                f"{', '.join(live.PARAMETER_NODES)} as NODE.NAME")
 
     def _apply(self, _: Any, values: dict[str, Any], changed: tuple[str, ...]) -> None:
