@@ -35,19 +35,23 @@ def test_decimator_keeps_live_rate_hz_of_a_1khz_stream_by_taking_samples(rate_hz
     arrivals = _arrivals(1000.0, 10.0, 0.3e-3)
     d = live.Decimator(rate_hz)
     kept = [i for i, t in enumerate(arrivals) if d.take(int(t))]
-    assert abs(len(kept) - rate_hz * 10.0) <= 1  # one sample per period, never more, never fewer
+    assert abs(len(kept) - rate_hz * 10.0) <= d.capacity + 1  # the rate, give or take the first burst
     assert d.kept + d.dropped == len(arrivals)
-    gaps = np.diff(arrivals[kept]) * 1e-9
-    assert gaps.min() >= 0.5 / rate_hz - 1e-3  # spread out, not bunched
+    steady = np.diff(arrivals[kept]) * 1e-9
+    assert np.median(steady) == pytest.approx(1.0 / rate_hz, rel=0.05)  # spread out, one a period
 
 
-def test_decimator_above_the_streams_rate_keeps_every_sample_and_can_be_changed() -> None:
+def test_decimator_at_or_above_the_streams_rate_keeps_every_sample_even_bunched() -> None:
     arrivals = _arrivals(1000.0, 5.0, 0.3e-3)
-    d = live.Decimator(2000.0)
+    d = live.Decimator(1000.0)
     assert all(d.take(int(t)) for t in arrivals)
+    bunched = arrivals.copy()
+    bunched[100:120] = bunched[120]  # 20 samples delayed to arrive at once (a descheduled process)
+    d = live.Decimator(2000.0)
+    assert all(d.take(int(t)) for t in bunched)
     d.set_rate(50.0)
     later = arrivals + arrivals[-1] + 1_000_000
-    assert abs(sum(d.take(int(t)) for t in later) - 250) <= 1
+    assert abs(sum(d.take(int(t)) for t in later) - 250) <= d.capacity + 1
 
 
 def _record(layout, values):

@@ -1,9 +1,9 @@
 """The live view's rules, without ROS: what the live node (:mod:`smc_control.nodes.live_node`) serves over the
 Foxglove WebSocket protocol, and how much a client may cost.
 
-* **Decimation by taking samples** (:class:`Decimator`): a sample is kept or dropped whole, by its arrival time on
-  a grid of ``1 / live_rate_hz``; nothing is averaged. A rate above the loop's (``live_rate_hz: 2000`` for the
-  1 kHz bench) keeps every sample.
+* **Decimation by taking samples** (:class:`Decimator`): a sample is kept or dropped whole, at most
+  ``live_rate_hz`` a second by its arrival time; nothing is averaged. A rate above the loop's (``live_rate_hz:
+  2000`` for the 1 kHz bench) keeps every sample.
 * **Channels with named fields**: one JSON schema per channel, built from the project's record layouts
   (:data:`~smc_msgs_py.layouts.CONTROLLER_STATE_FIELDS`, :data:`~smc_msgs_py.layouts.PLANT_DIAGNOSTICS_FIELDS`), and
   the functions that turn a decoded record into its message (NaN, "none yet", is sent as null: JSON has no NaN).
@@ -114,34 +114,44 @@ def parse_address(text: str, where: str = "--live") -> tuple[str, int]:
     return host, port
 
 
-class Decimator:
-    """Keeps one sample per period of ``rate_hz`` by arrival time (ns), dropping the others whole.
+BURST_S = 0.05
+"""How much of a late burst of samples the decimator lets through (s of ``live_rate_hz``): samples that arrive
+bunched after a pause of the loop or of the live node still count towards the rate."""
 
-    Slots are ``period`` apart; a sample arriving at or after half a period before its slot takes it (so samples
-    arriving at the same rate as the slots, with jitter, are all kept). More than a period behind, the grid
-    restarts at the sample."""
+
+class Decimator:
+    """Keeps at most ``rate_hz`` samples a second by arrival time (ns), each kept or dropped whole, never averaged.
+
+    A token bucket: credit for one sample accrues every ``1 / rate_hz``, up to ``max(1, rate_hz * BURST_S)``
+    samples (it starts full); a sample that finds a whole credit is kept. So a stream faster than the rate gives
+    one sample per period, and one at or below it, with jitter or bunched arrivals, is kept whole."""
 
     def __init__(self, rate_hz: float) -> None:
-        self.period_ns = 1
-        self.due_ns: int | None = None
+        self.rate_hz = 1.0
+        self.capacity = 1.0
+        self.credit = 1.0
+        self.last_ns: int | None = None
         self.kept = 0
         self.dropped = 0
         self.set_rate(rate_hz)
 
     def set_rate(self, rate_hz: float) -> None:
-        self.period_ns = max(1, round(1.0e9 / float(rate_hz)))
-        self.due_ns = None
+        self.rate_hz = float(rate_hz)
+        self.capacity = max(1.0, self.rate_hz * BURST_S)
+        self.credit = self.capacity
+        self.last_ns = None
 
     def take(self, t_ns: int) -> bool:
-        due = self.due_ns
-        if due is None or t_ns - due > self.period_ns:
-            due = t_ns
-        elif t_ns < due - self.period_ns // 2:
-            self.dropped += 1
-            return False
-        self.due_ns = due + self.period_ns
-        self.kept += 1
-        return True
+        if self.last_ns is not None and t_ns > self.last_ns:
+            self.credit = min(self.capacity, self.credit + (t_ns - self.last_ns) * 1.0e-9 * self.rate_hz)
+        if self.last_ns is None or t_ns > self.last_ns:
+            self.last_ns = t_ns
+        if self.credit >= 1.0:
+            self.credit -= 1.0
+            self.kept += 1
+            return True
+        self.dropped += 1
+        return False
 
 
 # -- messages ---------------------------------------------------------------------------------------------------
