@@ -99,7 +99,7 @@ def main() -> int:
         for name, rate, reads in phases:
             client = None
             if rate is not None:
-                exp.set_parameters("live", {"live_rate_hz": rate})
+                exp._mon().set_parameters(LIVE_PROCESS, {"live_rate_hz": rate}, timeout_s=30.0)
                 client = Client(port, bool(reads))
                 client.start()
                 exp.wait_until(exp.experiment_time() + 1.0)  # subscribed, readers up

@@ -10,8 +10,9 @@ the plant's diagnostics (rates, stale share, watchdog, command age), the input f
 controller as they are counted, and ``/diagnostics``. Every name is relative: the node serves the bench of its
 namespace.
 
-Off the loop's path: the 1 kHz streams (state, joint states) and the preview are read only while a client is
-subscribed to their channel, by readers no executor runs (:class:`smc_msgs_py.spinning.LatestReader`, best
+Off the loop's path: the 1 kHz streams (state, joint states) and the preview are read from the first subscription
+to their channel on (none before: a bench never watched pays nothing), only while a client is subscribed, by
+readers no executor runs (:class:`smc_msgs_py.spinning.LatestReader`, best
 effort, :data:`LIVE_READ_DEPTH` deep: a reader that falls behind loses samples, it never slows a writer), drained
 every :data:`TICK_S` and decimated to ``live_rate_hz`` by taking samples (:class:`smc_control.live.Decimator`).
 What a client can cost the server is bounded (:data:`smc_control.live.QUEUED_BYTES_BOUND`).
@@ -73,7 +74,8 @@ _LEVELS = {live.INFO: StatusLevel.Info, live.WARNING: StatusLevel.Warning, live.
 
 @dataclass
 class _Stream:
-    """A fast stream: read only while its channel has a subscriber."""
+    """A fast stream: its reader is made when a client first subscribes to its channel (and kept: a reader
+    destroyed while the executor runs leaves its event handlers behind), and drained only while one is."""
 
     key: str
     msg_type: Any
@@ -81,6 +83,7 @@ class _Stream:
     channel: Any
     send: Callable[[Any], None]
     reader: LatestReader | None = None
+    watching: bool = False
 
 
 class LiveNode(Node):
@@ -153,15 +156,13 @@ class LiveNode(Node):
             wanted = self.watched(s.channel)
             if wanted and s.reader is None:
                 s.reader = LatestReader(self, s.msg_type, s.topic, LIVE_READ)
-            elif not wanted and s.reader is not None:
-                s.reader.destroy()
-                s.reader = None
             if s.reader is None:
                 continue
+            fresh, s.watching = wanted and s.watching, wanted  # samples held since the last watch are dropped
             decimator = self.decimators[s.key]
             while (got := s.reader.take()) is not None:
                 data, info = got
-                if not decimator.take(int(info["received_timestamp"])):
+                if not fresh or not decimator.take(int(info["received_timestamp"])):
                     continue
                 try:
                     s.send(deserialize_message(data, s.msg_type))
@@ -174,14 +175,12 @@ class LiveNode(Node):
         if self.command_unit or self.streams[0].reader is None:
             return
         if self._commands is None:
-            self._commands = LatestReader(self, Float64MultiArray, "controller/commands", LIVE_READ)
+            self._commands = LatestReader(self, Float64MultiArray, "controller/commands", SLOW_READ)
         got = self._commands.take()
         if got is not None:
             msg = deserialize_message(got[0], Float64MultiArray)
             label = str(msg.layout.dim[0].label) if msg.layout.dim else ""
             self.command_unit = label if label in UNIT_LABEL_MODES else "unlabelled"
-            self._commands.destroy()
-            self._commands = None
 
     def _send_state(self, msg: Float64MultiArray) -> None:
         fields = read_record(msg)
