@@ -15,7 +15,9 @@ to their channel on (none before: a bench never watched pays nothing), only whil
 readers no executor runs (:class:`smc_msgs_py.spinning.LatestReader`, best
 effort, :data:`LIVE_READ_DEPTH` deep: a reader that falls behind loses samples, it never slows a writer), drained
 every :data:`TICK_S` and decimated to ``live_rate_hz`` by taking samples (:class:`smc_control.live.Decimator`).
-What a client can cost the server is bounded (:data:`smc_control.live.QUEUED_BYTES_BOUND`).
+What a client can cost the server is bounded (:data:`smc_control.live.QUEUED_BYTES_BOUND`). The process never
+takes the loop's real-time priority and runs niced (:data:`LIVE_NICE`): under contention it falls behind and
+loses samples, the loop does not.
 
 Status messages: a watchdog trip (warning), two command sources on the plant's input (error), new input faults
 (warning), a ``/diagnostics`` status above OK (its level); a parameter refused from the panel (error, with the
@@ -29,6 +31,7 @@ Parameters (:func:`smc_control.live.live_parameter_specs`): ``live_rate_hz`` (se
 from __future__ import annotations
 
 import functools
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -52,6 +55,7 @@ from smc_msgs_py.faults import INPUT_FAULT_TOPICS, InputFaults
 from smc_msgs_py.layouts import UNIT_LABEL_MODES
 from smc_msgs_py.node_util import run_node
 from smc_msgs_py.preview import read_preview
+from smc_msgs_py.realtime import RT_PRIORITY_ENV
 from smc_msgs_py.ros_params import ParameterHost
 from smc_msgs_py.schema import ParameterError
 from smc_msgs_py.spinning import LatestReader
@@ -280,7 +284,13 @@ def _parameter(full: str, value: Any, kind: str) -> Any:
     return foxglove.Parameter(full, value=value, type=hint)
 
 
+LIVE_NICE = 10
+"""The live node yields the CPU to the loop: never the loop's real-time priority, and this much nicer than normal."""
+
+
 def main(args: Sequence[str] | None = None) -> int:
+    os.environ[RT_PRIORITY_ENV] = "0"  # run_node would give it the loop's SCHED_FIFO priority under smc run
+    os.nice(LIVE_NICE)
     return run_node(LiveNode, args)
 
 
