@@ -153,3 +153,32 @@ def test_rclpy_internals_are_named_in_one_module() -> None:
     users = sorted({str(f.relative_to(ROOT)) for pkg in ("smc_msgs_py", "smc_plant_sim", "smc_control")
                     for f in (ROOT / pkg / pkg).rglob("*.py") if PRIVATE_USES.search(f.read_text())})
     assert users == ["smc_msgs_py/smc_msgs_py/rclpy_private.py"]
+
+
+def test_a_reader_destroyed_while_its_node_spins_leaves_no_handle_behind(context: tuple[Context, list[str]]) -> None:
+    """A destroyed LatestReader takes its QoS event handlers out of the node's waitables (as
+    ``Node.destroy_subscription`` does): an executor spinning the node would otherwise use destroyed handles."""
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import Float64MultiArray
+
+    from smc_msgs_py.spinning import LatestReader
+
+    ctx, _ = context
+    node = _node(ctx, "destroyed_reader")
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        reader = LatestReader(node, Float64MultiArray, "private_api_destroyed",
+                              QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+        handlers = list(reader.sub.event_handlers)
+        assert handlers, "the subscription has no QoS event handler: nothing for destroy() to take out"
+        ex.spin_once(timeout_sec=0.01)
+        reader.destroy()
+        left = [w for w in node.waitables if w in handlers]
+        assert not left, f"{len(left)} event handler(s) of a destroyed reader still in the node's waitables"
+        for _ in range(5):
+            ex.spin_once(timeout_sec=0.01)  # raised InvalidHandle while the handlers stayed
+    finally:
+        ex.remove_node(node)
+        ex.shutdown()
+        node.destroy_node()

@@ -81,7 +81,11 @@ class LatestReader:
         return take_raw(self.sub, self.msg_type)
 
     def destroy(self) -> None:
-        """Destroy the subscription (call it before the node's ``destroy_node``)."""
+        """Destroy the subscription (call it before the node's ``destroy_node``). Its QoS event handlers are
+        taken out of the node's waitables first, as ``Node.destroy_subscription`` does: an executor spinning the
+        node would otherwise use their destroyed handles (``InvalidHandle``)."""
+        for handler in self.sub.event_handlers:
+            self.node.remove_waitable(handler)
         self.sub.destroy()
 
 
