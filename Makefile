@@ -16,7 +16,8 @@ export NUMBA_CACHE_DIR ?= $(CURDIR)/$(VENV)/numba_cache
 
 venv: $(STAMP)
 
-$(STAMP): Makefile requirements.txt smc_msgs_py/setup.py smc_plant_sim/setup.py smc_control/setup.py
+# smc_control/launch: the folder's time changes when a launch file is added (each is linked into the venv)
+$(STAMP): Makefile requirements.txt smc_msgs_py/setup.py smc_plant_sim/setup.py smc_control/setup.py smc_control/launch
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt $(PIPQUIET)
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation \
@@ -30,11 +31,12 @@ $(STAMP): Makefile requirements.txt smc_msgs_py/setup.py smc_plant_sim/setup.py 
 		ln -sf $(CURDIR)/$$pkg/resource/$$pkg $(VENV)/share/ament_index/resource_index/packages/$$pkg && \
 		ln -sf $(CURDIR)/$$pkg/package.xml $(VENV)/share/$$pkg/package.xml; \
 	done
-	@# the launch files linked one by one into a real folder: `ros2 launch PKG FILE` finds FILE with os.walk, which
-	@# does not enter a linked folder
+	@# the launch files and the names they read (names.json) linked one by one into a real folder: `ros2 launch PKG
+	@# FILE` finds FILE with os.walk, which does not enter a linked folder
 	if [ -L $(VENV)/share/smc_control/launch ]; then rm $(VENV)/share/smc_control/launch; fi
 	mkdir -p $(VENV)/share/smc_control/launch
-	ln -sf $(CURDIR)/smc_control/launch/*.launch.py $(VENV)/share/smc_control/launch/
+	ln -sf $(CURDIR)/smc_control/launch/*.launch.py $(CURDIR)/smc_control/launch/names.json \
+		$(VENV)/share/smc_control/launch/
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -1,5 +1,7 @@
 """ament_python packaging of smc_control (colcon and pip both build it)."""
 
+from glob import glob
+
 from setuptools import find_packages, setup
 
 PACKAGE = "smc_control"
@@ -11,7 +13,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
-        ("share/" + PACKAGE + "/launch", ["launch/egr_benchmark.launch.py"]),
+        # the launch files and the names they read (names.json: they import nothing of the project)
+        ("share/" + PACKAGE + "/launch", sorted(glob("launch/*.launch.py")) + ["launch/names.json"]),
     ],
     install_requires=["numpy", "scipy", "numba", "rosbags", "smc_msgs_py", "smc_plant_sim"],
     zip_safe=True,

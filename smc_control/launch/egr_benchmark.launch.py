@@ -3,23 +3,31 @@
 Arguments: ``namespace`` (default: none; every node and topic of the bench moves under it, so benches in
 different namespaces share a domain without mixing), ``plant`` (``egr``), ``law`` (``super_twisting``),
 ``surface`` (``s2``), ``trajectory`` (``egr_benchmark``), ``bag_path`` (default
-``runs/egr_benchmark_<date>-<time>`` under the working directory).
+``runs/egr_benchmark_<date>-<time>`` under the working directory). ``plant``, ``law``, ``surface`` and
+``trajectory`` take the registered names only (``--show-args`` lists them): launch refuses any other value before
+a node starts (``law:=nonsense``: exit 1).
 
 Starts the recorder (the bench's own topics, relative names resolved in its namespace, into ``bag_path``), the
 plant, the controller and the reference. The reference waits for two subscriptions to ``reference`` (controller
 and recorder) before it fixes the experiment time origin, so the bag holds the whole run.
 
-The experiment is one whole: when ANY node exits (a refused ``law:=nonsense`` makes the controller exit 2 at
-start-up, a crash, Ctrl-C), launch's on-exit handler shuts the whole launch down, so every other node gets
-SIGINT and the recorder closes the bag (``metadata.yaml`` with the counts). Nothing runs on with a loop that
-cannot close. DDS discovery stays on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) unless the
-variable is already set.
+The experiment is one whole: when ANY node exits (a crash, a refused parameter, Ctrl-C), the whole launch shuts
+down, so every other node gets SIGINT and the recorder closes the bag (``metadata.yaml`` with the counts). Nothing
+runs on with a loop that cannot close. A node that exits with a non-zero code (a parameter refused at start-up
+exits 2) fails the launch: ``ros2 launch`` logs "node 'NAME' exited with code N" and exits 1. DDS discovery stays
+on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) unless the variable is already set.
 
-Needs a full ROS 2 Jazzy install (``launch``, ``launch_ros``). Without one, ``smc run`` (``--namespace``,
-``--law``, ...) starts the same four processes with the same rules (docs/runtime.md).
+The file imports only ``launch``, ``launch_ros`` and the standard library, so it loads on any ROS install with the
+packages' prefix alone (``AMENT_PREFIX_PATH=.venv``, no colcon, the project's modules not on the path): the
+accepted names and the recorded topics come from ``names.json``, installed beside it (written from the project's
+registries by ``python tests/test_launch.py``; ``tests/test_launch.py`` fails when it is stale). Without a ROS
+install, ``smc run`` (``--namespace``, ``--law``, ...) starts the same four processes with the same rules
+(docs/runtime.md).
 """
 
+import json
 import time
+from pathlib import Path
 
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, RegisterEventHandler, SetEnvironmentVariable, Shutdown
@@ -27,7 +35,8 @@ from launch.event_handlers import OnProcessExit
 from launch.substitutions import EnvironmentVariable, LaunchConfiguration
 from launch_ros.actions import Node
 
-from smc_msgs_py import topics
+NAMES = json.loads(Path(__file__).with_name("names.json").read_text())
+CHOICES: dict = NAMES["choices"]
 
 ARGUMENTS = {
     "namespace": ("", "ROS namespace of the whole bench (empty: the root namespace)"),
@@ -39,23 +48,37 @@ ARGUMENTS = {
 }
 
 
+def stop_experiment(name: str):
+    """The handler of node ``name``'s exit: the whole launch stops. A clean exit shuts it down (exit 0); a non-zero
+    exit raises, which is launch's way to a failed run: ``LaunchService.run`` logs the message, shuts everything
+    down as ``Shutdown`` does and returns 1, the exit code of ``ros2 launch``."""
+
+    def on_exit(event, context):
+        if event.returncode != 0:
+            raise RuntimeError(f"node '{name}' exited with code {event.returncode}: the experiment stops")
+        return [Shutdown(reason=f"node '{name}' exited: the whole experiment stops")]
+
+    return on_exit
+
+
 def generate_launch_description() -> LaunchDescription:
     arg = {name: LaunchConfiguration(name) for name in ARGUMENTS}
-    ns = arg["namespace"]
-    nodes = [
-        Node(package="smc_control", executable="recorder", name="recorder", namespace=ns, output="screen",
-             parameters=[{"bag_path": arg["bag_path"],
-                          "topics": [topics.relative(t) for t in topics.EXPERIMENT_TOPICS]}]),
-        Node(package="smc_plant_sim", executable="plant", name="plant", namespace=ns, output="screen",
-             parameters=[{"plant": arg["plant"]}]),
-        Node(package="smc_control", executable="controller", name="controller", namespace=ns, output="screen",
-             parameters=[{"plant": arg["plant"], "law": arg["law"], "surface": arg["surface"]}]),
-        Node(package="smc_plant_sim", executable="reference", name="reference", namespace=ns, output="screen",
-             parameters=[{"plant": arg["plant"], "trajectory": arg["trajectory"], "wait_subscribers": 2}]),
-    ]
+
+    def node(package: str, name: str, parameters: dict) -> Node:
+        return Node(package=package, executable=name, name=name, namespace=arg["namespace"], output="screen",
+                    parameters=[parameters])
+
+    nodes = {
+        "recorder": node("smc_control", "recorder", {"bag_path": arg["bag_path"], "topics": NAMES["recorder_topics"]}),
+        "plant": node("smc_plant_sim", "plant", {"plant": arg["plant"]}),
+        "controller": node("smc_control", "controller",
+                           {"plant": arg["plant"], "law": arg["law"], "surface": arg["surface"]}),
+        "reference": node("smc_plant_sim", "reference",
+                          {"plant": arg["plant"], "trajectory": arg["trajectory"], "wait_subscribers": 2}),
+    }
     # any node's exit ends the experiment: the others get SIGINT, the recorder closes the bag
-    on_exit = [RegisterEventHandler(OnProcessExit(target_action=node, on_exit=[
-        Shutdown(reason="a node of the experiment exited: the whole experiment stops")])) for node in nodes]
+    on_exit = [RegisterEventHandler(OnProcessExit(target_action=n, on_exit=stop_experiment(name)))
+               for name, n in nodes.items()]
     return LaunchDescription(
         [
             # keep an explicit choice, else LOCALHOST
@@ -63,9 +86,9 @@ def generate_launch_description() -> LaunchDescription:
                 "ROS_AUTOMATIC_DISCOVERY_RANGE",
                 EnvironmentVariable("ROS_AUTOMATIC_DISCOVERY_RANGE", default_value="LOCALHOST"),
             ),
-            *(DeclareLaunchArgument(name, default_value=default, description=text)
+            *(DeclareLaunchArgument(name, default_value=default, description=text, choices=CHOICES.get(name))
               for name, (default, text) in ARGUMENTS.items()),
-            *nodes,
+            *nodes.values(),
             *on_exit,
         ]
     )
