@@ -4,14 +4,19 @@
   <name>smc_msgs_py</name>
   <version>0.1.0</version>
   <description>Shared vocabulary of the smc project: topics, QoS, message layouts, parameter schema and conversions.</description>
+  <!-- a placeholder: the project has no public mail address yet (.invalid, RFC 2606, never delivers) -->
   <maintainer email="maintainers@smc-actuators.invalid">smc-actuators maintainers</maintainer>
-  <license>Apache-2.0</license>
+  <license file="LICENSE">Apache-2.0</license>
+  <!-- every dependency by its rosdep key; tests/test_packages.py checks them against the code's imports -->
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <!-- the RMW implementation environment.py selects by default -->
+  <exec_depend>rmw_fastrtps_cpp</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

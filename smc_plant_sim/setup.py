@@ -12,7 +12,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
     ],
-    install_requires=["numpy", "scipy", "numba", "smc_msgs_py"],
+    install_requires=["numpy", "numba", "smc_msgs_py"],
     zip_safe=True,
     description="Simulated mechatronic actuators (EGR valve, series elastic actuator, spherical motor), reference trajectories, and their ROS 2 nodes.",
     license="Apache-2.0",
