@@ -14,7 +14,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
         # the launch files and the names they read (names.json: they import nothing of the project)
-        ("share/" + PACKAGE + "/launch", sorted(glob("launch/*.launch.py")) + ["launch/names.json"]),
+        ("share/" + PACKAGE + "/launch", [*sorted(glob("launch/*.launch.py")), "launch/names.json"]),
     ],
     install_requires=["numpy", "scipy", "numba", "rosbags", "smc_msgs_py", "smc_plant_sim"],
     zip_safe=True,

@@ -41,7 +41,7 @@ class _RecordingModule(types.ModuleType):
 
 class _Finder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
     def find_spec(self, fullname: str, path: Sequence[str] | None, target: Any = None) -> Any:
-        if fullname.split(".")[0] not in ROOTS:
+        if fullname.partition(".")[0] not in ROOTS:
             return None
         return importlib.machinery.ModuleSpec(fullname, self, is_package=True)
 
@@ -63,7 +63,7 @@ def install() -> None:
 def uninstall() -> None:
     if FINDER in sys.meta_path:
         sys.meta_path.remove(FINDER)
-    for name in [n for n in sys.modules if n.split(".")[0] in ROOTS]:
+    for name in [n for n in sys.modules if n.partition(".")[0] in ROOTS]:
         del sys.modules[name]
 
 

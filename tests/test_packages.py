@@ -55,7 +55,7 @@ def _imported(package: str) -> dict[str, list[str]]:
     files = [*(ROOT / package / package).rglob("*.py"), *(ROOT / package / "launch").glob("*.py")]
     found: dict[str, list[str]] = {}
     for f in files:
-        for module in _imports(f) - set(sys.stdlib_module_names) - {"__future__"}:
+        for module in _imports(f) - set(sys.stdlib_module_names) - {"__future__", package}:
             found.setdefault(module, []).append(str(f.relative_to(ROOT)))
     return found
 
