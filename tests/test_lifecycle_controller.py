@@ -4,7 +4,8 @@ Real processes in a domain of the test's own: a plant, a reference and a control
 ``managed:=true``. Unconfigured and then inactive, the controller sends no command (the plant's watchdog holds its
 safe input); ``configure`` and ``activate`` (the ``lifecycle_msgs/srv/ChangeState`` calls ``ros2 lifecycle set``
 makes) start control; ``deactivate`` stops the commands and the plant's watchdog trips; ``activate`` again resumes
-them from a reset law. A controller started without ``managed`` reports itself active (``get_state``).
+them from a reset law. (Without ``managed`` the controller activates itself: every other test of the nodes runs
+it so.)
 """
 
 from __future__ import annotations
@@ -105,19 +106,3 @@ def test_a_managed_controller_commands_only_while_active(tmp_path: Path, fresh_d
         mon.close()
         stop_processes(procs)
 
-
-def test_a_controller_started_without_managed_is_active(tmp_path: Path, fresh_domain_id: int) -> None:
-    from lifecycle_msgs.srv import GetState
-
-    from smc_control.runtime.monitor import _Monitor
-    from smc_control.runtime.processes import start_node, stop_processes
-
-    procs = [start_node("controller", "smc_control.nodes.controller_node", run_dir=tmp_path,
-                        domain_id=fresh_domain_id)]
-    mon = _Monitor(fresh_domain_id)
-    try:
-        get = mon.node.create_client(GetState, "/controller/get_state")
-        assert _call(mon, get, GetState.Request(), timeout_s=60.0).current_state.label == "active"
-    finally:
-        mon.close()
-        stop_processes(procs)

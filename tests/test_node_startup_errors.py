@@ -2,8 +2,8 @@
 
 ``python -m <node> --ros-args --params-file /nonexistent.yaml`` (rclpy alone raises a traceback, exit code 1) for
 the plant, the controller, the reference, the recorder and the composed bench; and, on the plant, a parameters
-file that is a folder, one that is not YAML, and a remapping rcl refuses. Each process is given a domain of the test's
-own; none gets as far as joining it.
+file that is a folder, one that is not YAML, and a remapping rcl refuses. None gets as far as joining a domain (in
+the fast tier a node that did would fail on its unusable ROS_DOMAIN_ID, conftest.NO_DOMAIN).
 """
 
 from __future__ import annotations
@@ -42,14 +42,13 @@ def test_params_files_are_found_among_the_ros_arguments() -> None:
 
 
 @pytest.mark.parametrize("module", MODULES)
-def test_a_missing_params_file_is_one_line_and_exit_2(module: str, tmp_path: Path, fresh_domain_id: int) -> None:
+def test_a_missing_params_file_is_one_line_and_exit_2(module: str, tmp_path: Path) -> None:
     done = _run(module, "--params-file", "/nonexistent.yaml", cwd=tmp_path)
     line = _one_line(done, "/nonexistent.yaml", "cannot be read", "No such file")
     print(f"{module}: {line}")
 
 
-def test_a_params_file_that_is_a_folder_or_not_yaml_is_one_line_and_exit_2(tmp_path: Path,
-                                                                           fresh_domain_id: int) -> None:
+def test_a_params_file_that_is_a_folder_or_not_yaml_is_one_line_and_exit_2(tmp_path: Path) -> None:
     folder = tmp_path / "folder.yaml"
     folder.mkdir()
     _one_line(_run("smc_plant_sim.nodes.plant_node", "--params-file", str(folder), cwd=tmp_path), str(folder))
