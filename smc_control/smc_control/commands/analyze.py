@@ -36,7 +36,7 @@ from smc_control.analysis.fault_report import fault_lines, fault_report
 from smc_control.analysis.recorded_scenario import ScenarioMismatchError
 from smc_control.analysis.timing import TimingError
 from smc_control.bags import BagError, check_bag
-from smc_control.commands.util import ArgumentParser, UsageError
+from smc_control.commands.util import ArgumentParser, UsageError, format_cell
 from smc_control.json_safe import json_safe
 from smc_control.metrics import METRIC_KEYS
 from smc_msgs_py.schema import ParameterError
@@ -84,25 +84,17 @@ def run_summary(run: BagRun, *, segments: bool = True) -> dict[str, Any]:
     return json_safe(m)  # type: ignore[no-any-return]
 
 
-def _fmt(value: Any) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    return str(value)
-
-
 def comparison_table(summaries: Sequence[Mapping[str, Any]], labels: Sequence[str]) -> str:
     """Metric names down, one column per run."""
     keys = [*TABLE_KEYS, *TIMING_KEYS]
     width = max(12, *(len(lab) for lab in labels))
     lines = [f"{'':<28}" + "".join(f" {lab:>{width}}" for lab in labels)]
     for key in keys:
-        lines.append(f"{key:<28}" + "".join(f" {_fmt(s.get(key)):>{width}}" for s in summaries))
+        lines.append(f"{key:<28}" + "".join(f" {format_cell(s.get(key), 4):>{width}}" for s in summaries))
     topics = sorted({t for s in summaries for t in (s.get("messages") or {})})
     for topic in topics:
-        lines.append(f"{'msgs ' + topic:<28}" + "".join(f" {_fmt((s.get('messages') or {}).get(topic)):>{width}}"
-                                                          for s in summaries))
+        counts = [(s.get("messages") or {}).get(topic) for s in summaries]
+        lines.append(f"{'msgs ' + topic:<28}" + "".join(f" {format_cell(n, 4):>{width}}" for n in counts))
     return "\n".join(lines)
 
 

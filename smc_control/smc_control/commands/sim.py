@@ -28,7 +28,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from smc_control import parameters
-from smc_control.commands.util import ArgumentParser, UsageError
+from smc_control.commands.util import ArgumentParser, UsageError, format_cell
 from smc_control.laws import LAWS
 from smc_control.simulator import Scenario, run
 from smc_control.surfaces import SURFACES
@@ -158,14 +158,6 @@ def _pre_roll(ns: argparse.Namespace) -> float:
     return value
 
 
-def _fmt(value: Any) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, float):
-        return f"{value:.6g}"
-    return str(value)
-
-
 def write_csv(path: str, columns: dict[str, Any]) -> None:
     names = list(columns)
     rows = zip(*(columns[n] for n in names), strict=True)
@@ -207,9 +199,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         print(f"plant {sc.plant}  law {sc.law}  trajectory {sc.trajectory}  surface {metrics['surface']}")
         for key in TABLE_KEYS:
-            print(f"  {key:<28} {_fmt(metrics.get(key))}")
+            print(f"  {key:<28} {format_cell(metrics.get(key), 6)}")
         for name, pj in metrics.get("joints", {}).items():
-            print(f"  joint {name}: " + ", ".join(f"{k}={_fmt(v)}" for k, v in pj.items()))
+            print(f"  joint {name}: " + ", ".join(f"{k}={format_cell(v, 6)}" for k, v in pj.items()))
     return 0
 
 
@@ -246,7 +238,8 @@ def _main_grid(ns: argparse.Namespace, sc: Scenario, axes: dict[str, list[float]
           f"{b} scenarios")
     print("  ".join(f"{k:>16}" for k in [*names, *GRID_KEYS]))
     for m in metrics:
-        print("  ".join(f"{_fmt(v):>16}" for v in [*(m["scenario"][n] for n in names), *(m.get(k) for k in GRID_KEYS)]))
+        row = [*(m["scenario"][n] for n in names), *(m.get(k) for k in GRID_KEYS)]
+        print("  ".join(f"{format_cell(v, 6):>16}" for v in row))
     sim_total = sum(m["sim_s"] for m in metrics)
     print(f"{b} scenarios, {sim_total:.0f} s simulated in {wall:.2f} s wall ({sim_total / wall:.0f} sim-s per wall-s)")
     return 0

@@ -4,10 +4,11 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from smc_msgs_py.errors import RefusedError
 
-__all__ = ["ArgumentParser", "UsageError"]
+__all__ = ["ArgumentParser", "UsageError", "format_cell"]
 
 
 class UsageError(RefusedError):
@@ -19,3 +20,12 @@ class ArgumentParser(argparse.ArgumentParser):
 
     def error(self, message: str) -> None:  # type: ignore[override]
         raise UsageError(message)
+
+
+def format_cell(value: Any, digits: int) -> str:
+    """A value as a table cell: ``-`` for none, a float to ``digits`` significant digits, anything else as text."""
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.{digits}g}"
+    return str(value)
