@@ -42,20 +42,23 @@ $(STAMP): Makefile requirements.txt smc_msgs_py/setup.py smc_plant_sim/setup.py 
 demo: $(STAMP)
 	$(VENV)/bin/smc demo
 
-# every test, in two tiers: those that start no ROS process on CHECK_WORKERS pytest-xdist workers (none is
-# real-time), then those that start ROS processes on TEST_WORKERS (serial by default: beside other work on 2 cores,
-# the real-time tests flaked more on 2 workers; the tests of a module sharing a module-scoped bench stay on one
-# worker, conftest.py). docs/timing.md, "The test suite's wall time"
+# every test, in three steps: those that start no ROS process on CHECK_WORKERS pytest-xdist workers (none is
+# real-time); those that start ROS processes but assert nothing the loop's timing can change (tests/conftest.py,
+# NOT_REAL_TIME) on CHECK_WORKERS; then the real-time ones on TEST_WORKERS (serial by default: beside other work on
+# 2 cores, the real-time tests flaked more on 2 workers). The tests of a module sharing a module-scoped bench stay on
+# one worker (conftest.py). docs/timing.md, "The test suite's wall time"
 TEST_WORKERS ?= 1
 CHECK_WORKERS ?= 2
+XDIST = $(if $(filter-out 1,$(1)),-n $(1) --dist loadgroup)
 test: $(STAMP)
-	SMC_FAST_TIER=1 $(PY) -m pytest -q $(if $(filter-out 1,$(CHECK_WORKERS)),-n $(CHECK_WORKERS)) tests
-	SMC_ROS_TIER=1 $(PY) -m pytest -q $(if $(filter-out 1,$(TEST_WORKERS)),-n $(TEST_WORKERS) --dist loadgroup) tests
+	SMC_FAST_TIER=1 $(PY) -m pytest -q $(call XDIST,$(CHECK_WORKERS)) tests
+	SMC_ROS_TIER=parallel $(PY) -m pytest -q $(call XDIST,$(CHECK_WORKERS)) tests
+	SMC_ROS_TIER=serial $(PY) -m pytest -q $(call XDIST,$(TEST_WORKERS)) tests
 
 # the edit loop's tier: every test that starts no ROS process (tests/conftest.py marks the others `ros`), on two
 # workers (no real-time test among them), then ruff and mypy
 check: $(STAMP)
-	SMC_FAST_TIER=1 $(PY) -m pytest -q $(if $(filter-out 1,$(CHECK_WORKERS)),-n $(CHECK_WORKERS)) tests
+	SMC_FAST_TIER=1 $(PY) -m pytest -q $(call XDIST,$(CHECK_WORKERS)) tests
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy
 

@@ -15,9 +15,11 @@
 from __future__ import annotations
 
 import contextlib
+import io
 import itertools
 import os
 import re
+import subprocess
 from collections.abc import Iterator
 from typing import Any
 
@@ -75,6 +77,22 @@ def session_domain_id() -> int:
 
 
 _next_domain = itertools.count(1)
+
+
+def smc_in_process(*args: str) -> subprocess.CompletedProcess[str]:
+    """``smc ARGS`` called in this process (:func:`smc_control.cli.main`), its exit code, stdout and stderr captured
+    as a child's would be. For refusals and short offline runs, which a process's start-up (about 1 s of imports)
+    would cost more than they do; a test that proves what a real process does (no traceback, a signal, the
+    environment) starts one. An exception that ``main`` lets through fails the calling test, as a traceback would."""
+    from smc_control.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(list(args))
+        except SystemExit as done:  # argparse's usage errors
+            code = done.code if isinstance(done.code, int) else 2
+    return subprocess.CompletedProcess(["smc", *args], code, out.getvalue(), err.getvalue())
 
 
 def _clean_shm() -> None:
@@ -150,7 +168,6 @@ def shared_smc_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     controller's k1 and k2) and ``--param controller.super_twisting.k2`` over the file's k2. Its own domain (given
     with ``--domain-id``; the environment is left as it is). Returns the bag, the run folder, the completed
     process."""
-    import subprocess
     import sys
 
     tmp = tmp_path_factory.mktemp("shared_smc_run")
@@ -198,8 +215,22 @@ ROS_FIXTURES = frozenset({"fresh_domain_id", "module_domain_id", "shared_smc_run
 FAST_TIER = bool(os.environ.get("SMC_FAST_TIER", "").strip())
 """``make check``: only the tests that start no ROS process (marked ``ros`` otherwise), plus ruff and mypy."""
 
-ROS_TIER = bool(os.environ.get("SMC_ROS_TIER", "").strip())
-"""The other half of ``make test``: only the tests that start ROS processes (run serially, after the fast tier)."""
+ROS_TIER = os.environ.get("SMC_ROS_TIER", "").strip()
+"""The other half of ``make test``: only the tests that start ROS processes. ``parallel`` keeps those of
+:data:`NOT_REAL_TIME` (``make test`` runs them on two workers), ``serial`` the others (run one at a time, after),
+any other value all of them."""
+
+NOT_REAL_TIME = frozenset({
+    "test_bag_format", "test_bag_repair", "test_colcon", "test_controller_change", "test_dds_transport",
+    "test_foreign_sources", "test_fuzz", "test_isolation", "test_launch", "test_node_parameter_changes",
+    "test_output_limit", "test_param_cmd", "test_param_files", "test_pre_roll", "test_private_apis_ros",
+    "test_records", "test_start_gate", "test_supervision", "test_use_sim_time",
+})
+"""The ROS test modules whose asserts the loop's timing cannot change: signals and clean exits, parameters,
+bags read back, lockstep runs (deterministic), the graph's isolation, refusals. They run on two workers. Every
+other ROS module (and every new one until it is named here) runs serially: beside other work on 2 cores a
+real-time check (a rate, a share of steps without a fresh command, no watchdog trip, a real-time RMS) fails more
+often on two workers."""
 
 NO_DOMAIN = 233
 """The fast tier's ROS_DOMAIN_ID: beyond Fast DDS's default port mapping (0 to 232), so a test of the fast tier that
@@ -223,6 +254,9 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         if "module_domain_id" in names:
             item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
         is_ros = bool(names & ROS_FIXTURES)
+        if ROS_TIER in ("parallel", "serial") and is_ros:
+            module = item.nodeid.split("::")[0].rsplit("/", 1)[-1].removesuffix(".py")
+            is_ros = (module in NOT_REAL_TIME) == (ROS_TIER == "parallel")
         (dropped if (FAST_TIER and is_ros) or (ROS_TIER and not is_ros) else kept).append(item)
     if dropped:
         config.hook.pytest_deselected(items=dropped)

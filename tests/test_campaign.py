@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import smc_in_process
 
 from smc_control.batch import run_batch
 from smc_control.gains import DisturbanceBounds, check_super_twisting
@@ -34,7 +35,13 @@ VARY = ["--vary", "temperature_c=uniform(20,100)", "--vary", "load_torque_nm=uni
         "--vary", "model.resistance_20c_ohm=normal(3.35,0.1)", "--vary", "noise_std_rad=[0,1e-4]"]
 
 
-def smc(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+def smc(*args: str) -> subprocess.CompletedProcess[str]:
+    """In this process (the refusals and local runs below prove what ``main`` does)."""
+    return smc_in_process(*args)
+
+
+def smc_process(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    """In a process of its own (a Dask client beside the test's)."""
     return subprocess.run([*SMC, *args], capture_output=True, text=True, timeout=timeout)
 
 
@@ -151,7 +158,7 @@ def dask_cluster(tmp_path: Path) -> Iterator[str]:
 def test_campaign_on_a_dask_cluster_equals_the_local_run(tmp_path: Path, dask_cluster: str) -> None:
     args = ["campaign", "--scenarios", "12", "--duration", "1.0", *VARY, "--seed", "4", "--batch-size", "3",
             "--spec", "chattering_rad<=0.005", "--no-progress"]
-    remote = smc(*args, "--scheduler", dask_cluster, "--out", str(tmp_path / "remote"), "--json")
+    remote = smc_process(*args, "--scheduler", dask_cluster, "--out", str(tmp_path / "remote"), "--json")
     assert remote.returncode == 0, remote.stderr
     local = smc(*args, "--workers", "1", "--out", str(tmp_path / "local"))
     assert local.returncode == 0, local.stderr

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import psutil
 import pytest
+from conftest import smc_in_process
 
 from smc_control.batch import run_batch
 from smc_control.simulator import Scenario
@@ -27,6 +28,10 @@ VARY = ["--vary", "temperature_c=uniform(20,100)"]
 
 
 def smc(*args: str, timeout: float = 300, memory_bytes: int | None = None) -> subprocess.CompletedProcess[str]:
+    """In this process, or in a process of its own with at most ``memory_bytes`` of address space."""
+    if memory_bytes is None:
+        return smc_in_process(*args)
+
     def limit() -> None:  # the child may not take more than this address space: a big allocation fails
         if memory_bytes is not None:
             resource.setrlimit(resource.RLIMIT_AS, (memory_bytes, memory_bytes))

@@ -8,14 +8,13 @@ through rclpy)."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from conftest import smc_in_process
 
 from smc_control.runtime.processes import NodeProcess, start_node, stop_processes, write_params_file
 
@@ -274,7 +273,6 @@ def test_use_sim_time_can_be_set_on_every_node(four_nodes: Any) -> None:
         assert mon.set_parameters(node, {"use_sim_time": False}, timeout_s=60.0) == [(True, "")], node
 
 
-SMC_RUN = [sys.executable, "-m", "smc_control.cli", "run"]
 
 
 @pytest.mark.parametrize(("text", "message"), [
@@ -292,8 +290,7 @@ def test_smc_run_refuses_a_bad_params_file_with_one_line(tmp_path: Path, text: s
     path = tmp_path / "p.yaml"
     if text is not None:
         path.write_text(text)
-    done = subprocess.run([*SMC_RUN, "--bag", str(tmp_path / "b"), "--params-file", str(path)],
-                          capture_output=True, text=True, timeout=120, check=False)
+    done = smc_in_process("run", "--bag", str(tmp_path / "b"), "--params-file", str(path))
     assert done.returncode == 2, done.stdout + done.stderr
     err = done.stderr.strip()
     assert message in err and len(err.splitlines()) == 1 and "Traceback" not in err, err

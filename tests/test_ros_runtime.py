@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import smc_in_process
 
 from smc_control import bags
 from smc_control.runtime import results
@@ -320,8 +321,7 @@ def test_smc_run_records_a_whole_bag_and_prints_metrics(shared_smc_run: dict[str
 def test_smc_run_refuses_unknown_names_without_starting_anything(tmp_path: Path) -> None:
     for args, pattern in [(["--law", "nope"], "accepted: "), (["--param", "controller.nope=1"], "no parameter"),
                           (["--param", "plant.temperature_c=900"], "outside its range")]:
-        done = subprocess.run([sys.executable, "-m", "smc_control.cli", "run", "--bag", str(tmp_path / "b"), *args],
-                              capture_output=True, text=True, timeout=60, check=False)
+        done = smc_in_process("run", "--bag", str(tmp_path / "b"), *args)
         assert done.returncode == 2, done.stderr
         assert pattern in done.stderr and "Traceback" not in done.stderr
         assert not (tmp_path / "b").exists()

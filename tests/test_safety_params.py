@@ -72,19 +72,27 @@ def test_a_10_mb_law_is_refused_with_a_short_reason_and_the_watchdog_holds(answe
     print(f"watchdog trips within 200 ms of the 10 MB request: {near.size}")
 
 
-def test_huge_values_are_refused_in_microseconds() -> None:
+def test_huge_values_are_refused_without_copying_them() -> None:
+    """A 10 MB string or a million-item list given to a parameter is refused by its size: the check takes no copy of
+    the value (what it allocates is measured, not its time: about 1.3 kB here against 8 to 10 MB for a copy), and
+    the reason stays short."""
+    import tracemalloc
+
     from smc_control.controller_schema import controller_parameter_specs
     from smc_msgs_py.param_specs import check_value
     from smc_msgs_py.schema import ParameterError
 
     specs, _ = controller_parameter_specs("egr", "s2")
     for name, value in [("law", HUGE), ("surface", HUGE), ("lambda_per_s", HUGE), ("output_limit", [1.0] * 10**6)]:
-        t0 = time.perf_counter()
-        with pytest.raises(ParameterError) as err:
-            check_value(specs[name], value, f"controller.{name}")
-        spent = time.perf_counter() - t0
+        tracemalloc.start()
+        try:
+            with pytest.raises(ParameterError) as err:
+                check_value(specs[name], value, f"controller.{name}")
+            _, peak = tracemalloc.get_traced_memory()
+        finally:
+            tracemalloc.stop()
         assert len(str(err.value)) < 200, str(err.value)[:300]
-        assert spent < 0.01, (name, spent)  # a bound far above the measured ~10 us, far below a watchdog period
+        assert peak < 64_000, (name, peak)
 
 
 def test_output_limits_stay_within_the_supply(answers: dict[str, Any]) -> None:

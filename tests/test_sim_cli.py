@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import smc_in_process
 
 SMC = [sys.executable, "-m", "smc_control.cli"]
 REQUIRED = {"time_response_s", "rise_time_s", "chattering_rad", "hold_error_mean_rad", "hold_error_peak_rad",
@@ -18,7 +19,9 @@ REQUIRED = {"time_response_s", "rise_time_s", "chattering_rad", "hold_error_mean
 
 
 def smc(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*SMC, *args], capture_output=True, text=True, timeout=300)
+    """In this process: the refusals and short runs below prove what ``main`` does; a real process's start-up is
+    proven once (:func:`test_a_refusal_from_a_real_process_is_one_line_and_exit_2`)."""
+    return smc_in_process(*args)
 
 
 def test_sim_json_has_every_metric(tmp_path: Path) -> None:
@@ -70,6 +73,13 @@ def test_sim_refuses_with_exit_code_2(args: list[str], expect: str) -> None:
     assert p.returncode == 2, (p.stdout, p.stderr)
     assert expect in p.stderr
     assert "Traceback" not in p.stderr
+
+
+def test_a_refusal_from_a_real_process_is_one_line_and_exit_2() -> None:
+    p = subprocess.run([*SMC, "sim", "--duration", "0.1", "--plant", "boiler"], capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 2, (p.stdout, p.stderr)
+    assert p.stderr.count("\n") == 1 and "accepted: egr, sea, spherical" in p.stderr and not p.stdout
 
 
 def test_sim_latency_models_the_nodes_transport() -> None:
