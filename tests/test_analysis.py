@@ -407,6 +407,19 @@ def test_no_command_topic_counts_every_step_stale() -> None:
     assert tm["latency_p50_ms"] is None
 
 
+def test_a_lockstep_run_reports_no_latency_between_simulated_stamps_and_wall_log_times() -> None:
+    """Lockstep stamps simulated time (from 0) and the bag logs wall time: their difference (about 1.8e12 ms) is no
+    latency; the run says so and gives none, while its stale share is still counted."""
+    sim = np.arange(1000, dtype=np.int64) * MS
+    wall = sim + ORIGIN_NS + 50_000
+    tm = loop_timing(sim, wall, wall + 200_000)
+    assert tm["latency_p50_ms"] is None and tm["latency_max_ms"] is None
+    assert any("different clocks" in n for n in tm["timing_notes"]), tm
+    assert tm["stale_command_fraction"] == pytest.approx(0.0)
+    same = loop_timing(wall, wall, wall + 200_000)
+    assert same["latency_p50_ms"] == pytest.approx(0.2) and "timing_notes" not in same
+
+
 def test_match_and_pair_helpers() -> None:
     stamps = _timed_stamps(5)
     rec = np.array([stamps[3] / 1e9, stamps[1] / 1e9 + 1.5e-5, float("nan")])

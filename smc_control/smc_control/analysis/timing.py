@@ -131,6 +131,10 @@ def stale_steps(state_recv_ns: Any, command_recv_ns: Any, answered_index: Any | 
     return ~fresh
 
 
+MAX_SAME_CLOCK_LATENCY_MS = 10_000.0
+"""A median command latency outside 0 to 10 s means the stamps and the log times are on different clocks."""
+
+
 def _latency_stats(latency_ns: NDArray[np.int64]) -> dict[str, float | None]:
     valid = latency_ns[latency_ns != np.iinfo(np.int64).min].astype(float)
     if valid.size == 0:
@@ -157,8 +161,12 @@ def loop_timing(state_stamp_ns: Any, state_recv_ns: Any, command_recv_ns: Any | 
         latency, index = command_latency_ns(state_stamp_ns, state_recv_ns, command_recv_ns, answered_stamp_ns)
         out.update(_latency_stats(latency))
         out["commands_answered"] = int(np.count_nonzero(index >= 0))
-        if out["latency_p50_ms"] is not None and out["latency_p50_ms"] < 0.0:
-            notes.append("negative latencies: the nodes' stamps and the bag's log times are on different clocks")
+        p50 = out["latency_p50_ms"]
+        if p50 is not None and not 0.0 <= p50 <= MAX_SAME_CLOCK_LATENCY_MS:
+            # a lockstep run stamps simulated time, the bag logs wall time: their difference is no latency
+            out.update({"latency_p50_ms": None, "latency_p99_ms": None, "latency_max_ms": None})
+            notes.append(f"no latency: the nodes' stamps and the bag's log times are on different clocks (median "
+                         f"difference {p50:.3g} ms; a lockstep run stamps simulated time)")
         if stale_flags is not None:
             flags = np.asarray(stale_flags, dtype=bool)
             out["stale_command_fraction"] = float(np.mean(flags)) if flags.size else 0.0
