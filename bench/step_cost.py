@@ -78,12 +78,12 @@ def conversion_costs(n: int) -> dict[str, float]:
     from rclpy.serialization import serialize_message
 
     from smc_msgs_py.conversions import (
+        JointSelector,
         make_command_msg,
         make_joint_state_msg,
         make_record_msg,
         pack_record,
         parse_command,
-        parse_joint_state,
         set_float_data,
         set_joint_state,
     )
@@ -108,10 +108,10 @@ def conversion_costs(n: int) -> dict[str, float]:
     js_wire = JointStateWire(names)
     samples = [((0.1 * i, 0.0, 0.0, 0.0),) for i in range(251)]
     preview = read_preview(make_preview_msg(0, -0.05, 1e-3, samples))
-    js_names = tuple(js.name)
+    selector = JointSelector(tuple(js.name))  # built once, as the controller does
     return {
         "set_joint_state": best_us(lambda: set_joint_state(js, 1_000_000_000, (0.1,), (0.2,), (0.3,)), n),
-        "parse_joint_state": best_us(lambda: parse_joint_state(js, js_names), n),
+        "parse joint state (JointSelector.parse)": best_us(lambda: selector.parse(js), n),
         "set command (set_float_data)": best_us(lambda: set_float_data(cmd, (1.0,)), n),
         "parse_command": best_us(lambda: parse_command(cmd, "voltage", 1), n),
         "pack_record + set (controller state)": best_us(lambda: set_float_data(rec, pack_record(layout, values)), n),
