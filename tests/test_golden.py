@@ -33,7 +33,8 @@ capture (hold error, command chattering) have no golden value and are not compar
 AS_CAPTURED = ("the seed-001 runs read the valve through the bench encoder with the differentiator retuned for it, "
                "and their 25 mN m load is the hysteresis brake (issue 12), super-twisting with the standard rule's "
                "gains (issue 12, round 4): compared as captured, with the ideal sensor, the EGR's default L = 1e5, the "
-               "constant load torque and the law's default gains, which the current plant and law still offer")
+               "constant load torque and the law's default gains (the report's runs now take Table 2's gains or their "
+               "substitutes by the report's rule), which the current plant and law still offer")
 """Runs changed on purpose whose captured scenario can still be run: they are compared in that form (so the EGR
 core stays pinned), by :func:`as_captured`."""
 
@@ -48,8 +49,7 @@ def as_captured(exp: Any) -> Any:
     def scenario(sc: Any) -> Any:
         plant = {k: v for k, v in sc.plant_params.items() if k != "param_set"}
         config = {k: v for k, v in sc.config.items() if k != "diff_lipschitz"}
-        law = {k: v for k, v in sc.law_params.items() if sc.law != "super_twisting" or k not in ("k1", "k2")}
-        return replace(sc, plant_params=plant, config=config, law_params=law)
+        return replace(sc, plant_params=plant, config=config, law_params={})
 
     def values(vals: Any) -> dict[str, Any]:
         return {("plant.load_torque_nm" if k == "plant.brake_torque_nm" else k): v for k, v in vals.items()}

@@ -31,7 +31,7 @@ from smc_control.simulator import Scenario
 
 
 def test_value_claims_agree_within_a_factor_either_way() -> None:
-    claim = Claim("time response", "100 ms", "value", "time_response_s", ("st",), 0.100, factor=1.5, why="reason")
+    claim = Claim("time response", "100 ms", "level", "time response", ("st",), 0.100, why="reason")
     assert evaluate_claim(claim, {"st": {"time_response_s": 0.140}})[1] is True
     assert evaluate_claim(claim, {"st": {"time_response_s": 0.070}})[1] is True
     assert evaluate_claim(claim, {"st": {"time_response_s": 0.060}})[1] is False  # 1/0.6 = 1.67 > 1.5
@@ -44,17 +44,18 @@ def test_value_claims_agree_within_a_factor_either_way() -> None:
 
 
 def test_bound_order_and_ratio_claims() -> None:
-    below = Claim("error", "0.05 rad", "below", "e", ("a",), 0.05)
-    assert evaluate_claim(below, {"a": {"e": 0.049}})[1] is True
-    assert evaluate_claim(below, {"a": {"e": 0.051}})[1] is False
-    above = Claim("error", "> 0.2 rad", "above", "e", ("a",), 0.2)
-    assert evaluate_claim(above, {"a": {"e": 0.3}})[1] is True
-    order = Claim("ranking", "a < b < c", "order", "e", ("a", "b", "c"))
-    assert evaluate_claim(order, {"a": {"e": 1.0}, "b": {"e": 2.0}, "c": {"e": 3.0}})[1] is True
-    assert evaluate_claim(order, {"a": {"e": 1.0}, "b": {"e": 3.0}, "c": {"e": 2.0}})[1] is False
-    ratio = Claim("load changes nothing", "about 1", "ratio_below", "e", ("load", "nominal"), 1.25)
-    assert evaluate_claim(ratio, {"load": {"e": 1.2}, "nominal": {"e": 1.0}})[1] is True
-    assert evaluate_claim(ratio, {"load": {"e": 1.3}, "nominal": {"e": 1.0}})[1] is False
+    e = "max_abs_error_rad"
+    below = Claim("error", "0.05 rad", "below", "tracking error", ("a",), 0.05)
+    assert evaluate_claim(below, {"a": {e: 0.049}})[1] is True
+    assert evaluate_claim(below, {"a": {e: 0.051}})[1] is False
+    above = Claim("error", "> 0.2 rad", "above", "tracking error", ("a",), 0.2)
+    assert evaluate_claim(above, {"a": {e: 0.3}})[1] is True
+    order = Claim("ranking", "a < b < c", "order", "tracking error", ("a", "b", "c"))
+    assert evaluate_claim(order, {"a": {e: 1.0}, "b": {e: 2.0}, "c": {e: 3.0}})[1] is True
+    assert evaluate_claim(order, {"a": {e: 1.0}, "b": {e: 3.0}, "c": {e: 2.0}})[1] is False
+    ratio = Claim("load changes nothing", "about 1", "ratio", "tracking error", ("load", "nominal"), band="as it was")
+    assert evaluate_claim(ratio, {"load": {e: 1.2}, "nominal": {e: 1.0}})[1] is True
+    assert evaluate_claim(ratio, {"load": {e: 1.3}, "nominal": {e: 1.0}})[1] is False
 
 
 def test_metric_formatting_uses_the_papers_units() -> None:
@@ -133,31 +134,16 @@ def test_report_end_to_end_on_the_shortened_setup(tmp_path: Path, capsys: pytest
             assert f"]({fig.file})" in md
     counts = data["claims"]
     assert sum(counts.values()) == sum(len(e.claims) for e in EXPERIMENTS)
-    assert md.count("**differs**") == counts["differ"]
-    # every difference has its own line under the table
+    # every claim has its own line under its experiment, with its clause
     for exp in EXPERIMENTS:
         for c in data["experiments"][exp.key]["claims"]:
-            if c["agrees"] is False:
-                assert f"- {c['text']}: the paper {c['paper']}, here {c['ours']}." in md
+            assert f"- **{c['text']}** ({c['clause']}): the paper {c['paper']}, here {c['ours']}" in md
     assert "Shortened set-up" in md
 
 
-def test_a_term_read_two_ways_is_determinable_only_when_both_readings_agree() -> None:
-    claim = Claim("time response", "100 ms", "value", "time_response_s", ("st",), 0.100, readings=("rise_time_s",))
-    both = judge_claim(claim, {"st": {"time_response_s": 0.11, "rise_time_s": 0.09}})
-    assert both["agrees"] is True and both["determinable"]
-    neither = judge_claim(claim, {"st": {"time_response_s": 0.5, "rise_time_s": 0.01}})
-    assert neither["agrees"] is False and neither["determinable"]
-    split = judge_claim(claim, {"st": {"time_response_s": 0.11, "rise_time_s": 0.01}})
-    assert split["agrees"] is None and not split["determinable"]
-    assert "settling: agrees" in split["verdict"] and "rise: differs" in split["verdict"]
-    missing = judge_claim(claim, {"st": {"time_response_s": 0.11}})
-    assert missing["agrees"] is None and missing["determinable"]  # not computed, not undetermined
-
-
 def test_a_robustness_claim_must_hold_on_the_hold_error_too() -> None:
-    claim = Claim("load changes nothing", "no deflection", "ratio_below", "rms_error_rad", ("load", "nominal"), 1.25,
-                  also=("hold_error_mean_rad",))
+    claim = Claim("load changes nothing", "no deflection", "ratio", "tracking as it was", ("load", "nominal"),
+                  band="as it was")
     same = {"load": {"rms_error_rad": 1.0, "hold_error_mean_rad": 1e-3},
             "nominal": {"rms_error_rad": 1.0, "hold_error_mean_rad": 1e-3}}
     assert judge_claim(claim, same)["agrees"] is True
@@ -165,20 +151,9 @@ def test_a_robustness_claim_must_hold_on_the_hold_error_too() -> None:
     assert judge_claim(claim, deflected)["agrees"] is False
 
 
-def test_a_claim_whose_verdict_changes_along_its_gain_sweep_is_not_determinable() -> None:
-    sweep = Sweep("PID gain scale", "PID", ("kp",), (0.5, 1.0, 2.0))
-    claim = Claim("PID error exceeds 0.2 rad", "> 0.2 rad", "above", "e", ("PID",), 0.2, sweep=sweep)
-    metrics = {"PID": {"e": 0.1}}
-    flips = report_cmd._judge_sweep(claim, metrics, [{"e": 0.3}, {"e": 0.1}, {"e": 0.05}])
-    assert flips["agrees"] is None and flips["determinable"] is False
-    assert [r["agrees"] for r in flips["sweep"]] == [True, False, False]
-    steady = report_cmd._judge_sweep(claim, metrics, [{"e": 0.15}, {"e": 0.1}, None])
-    assert "agrees" not in steady and [r["agrees"] for r in steady["sweep"]] == [False, False, None]
-
-
 def test_sweep_scales_the_laws_gains_from_their_defaults() -> None:
     sc = Scenario(plant="sea", law="pid", trajectory="sea_case1", law_params={"kp": 100.0})
-    swept = sweep_scenario(sc, Sweep("PID gain scale", "PID", ("kp", "kd")), 2.0)
+    swept = sweep_scenario(sc, Sweep("PID gains", "pid", ("kp", "kd")), 2)  # the third point: x2
     assert swept.law_params["kp"] == pytest.approx(200.0)
     assert swept.law_params["kd"] == pytest.approx(2.0 * 29.96)  # the law's default kd
     assert sc.law_params == {"kp": 100.0}
@@ -197,15 +172,18 @@ def test_a_cause_reruns_the_claims_run_with_its_changes() -> None:
         cause_scenario(sc, Cause("bad", "st", (("encoder_counts_per_rev", 4096),)))
 
 
-def test_the_bench_encoder_gives_the_papers_chattering_and_the_ideal_sensor_is_the_cause_run(tmp_path: Path) -> None:
-    """Seed 001's 5 mrad: through the bench's 12-bit encoder ours agrees; the same run with the ideal sensor (the
-    claim's cause run) is far below it."""
+def test_the_chattering_of_super_twisting_rests_on_the_encoder_the_paper_does_not_give(tmp_path: Path) -> None:
+    """Seed 001's 5 mrad: through the 12-bit encoder ours agrees, with the ideal sensor it is far below; the paper
+    gives no resolution, so by the rule (5.4) the claim is not determinable, the sweep printed under it."""
     assert report_cmd.main(["--out", str(tmp_path), "--duration-scale", "0.25", "--only", "egr_benchmark"]) == 0
     claims = json.loads((tmp_path / "report.json").read_text())["experiments"]["egr_benchmark"]["claims"]
     st = next(c for c in claims if c["text"] == "super-twisting on S2: chattering")
-    assert st["agrees"] is True and st["cause"]["agrees"] is False
-    assert "plant.param_set=recommended" in st["cause"]["command"]
-    assert "plant.param_set=bench" in (tmp_path / "report.md").read_text()
+    assert st["agrees"] is True and st["verdict"] == "not determinable" and st["clause"] == "1.1, 5.4"
+    sensor = next(sw for sw in st["sweeps"] if sw["value"] == "encoder resolution")
+    points = {p["point"]: p["agrees"] for p in sensor["points"]}
+    assert points["12 bits"] is True and points["ideal"] is False
+    md = (tmp_path / "report.md").read_text()
+    assert "plant.param_set=bench" in md and "Sweep of the encoder resolution" in md
 
 
 def test_a_runs_command_gives_smc_sim_the_same_scenario() -> None:
@@ -226,26 +204,22 @@ def test_a_runs_command_gives_smc_sim_the_same_scenario() -> None:
         {"temperature_c": 60.0}, "twisting", 12.0)
 
 
-def test_every_seed_001_difference_comes_with_the_run_that_shows_its_cause() -> None:
-    """The full benchmark (issue 12, "What it must show"): each claim that differs carries a gain sweep or a
-    cause run. The S1 levels: with a slow differentiator S1 limit-cycles at the paper's 0.1 rad (the cause run
-    agrees), and then S2 reduces the chattering as the paper says. Super-twisting's time response, with
-    the standard rule's gains, shortens as the rule's C grows on both readings, and at no C of the sweep are both
-    readings within 1.5 x of the paper's 100 ms (docs/results.md, issue 12 round 4)."""
+def test_the_seed_001_verdicts_follow_the_rule_on_the_full_benchmark() -> None:
+    """The full benchmark: super-twisting's time response differs at the substitute of Table 2's gains (5.2, not
+    "not determinable"), the sweep along its rule's C printed under it, settling faster as C grows; twisting's
+    time responses are judged at Table 2's gains where they run; every S1 chattering claim shows the run at the
+    paper's L = 260."""
     from smc_control.analysis.experiments import EGR_BENCHMARK
 
     claims = {c["text"]: c for c in report_cmd.run_experiment(EGR_BENCHMARK).claims}
-    differs = [t for t, c in claims.items() if c["agrees"] is False]
-    assert differs and all(claims[t].get("sweep") or claims[t].get("cause") for t in differs), differs
-    for text in ("twisting on S1: chattering", "quasi-continuous on S1: chattering",
-                 "S2 reduces the twisting's chattering", "S2 improves quasi-continuous chattering"):
-        assert claims[text]["agrees"] is False and claims[text]["cause"]["agrees"] is True, text
     st = claims["super-twisting on S2: time response"]
-    rows = sorted(st["sweep"], key=lambda r: r["scale"])
-    settling = [float(r["ours"].split(" ms (settling)")[0]) for r in rows]
-    rise = [float(r["ours"].split("), ")[1].split(" ms (rise)")[0]) for r in rows]
-    assert settling == sorted(settling, reverse=True) and rise == sorted(rise, reverse=True), (settling, rise)
-    assert not any(r["agrees"] for r in rows), rows
+    assert st["verdict"] == "differs" and st["clause"] == "1.1, 5.2", st
+    rows = next(sw for sw in st["sweeps"] if sw["value"] == "super-twisting gains")["points"]
+    settling = [float(r["ours"].split(" ms")[0]) for r in rows]
+    assert settling == sorted(settling, reverse=True), settling
+    assert claims["twisting on S1: time response"]["verdict"] != "not determinable"
+    for text in ("twisting on S1: chattering", "quasi-continuous on S1: chattering"):
+        assert any(r["what"] == "L = 260" for r in claims[text]["paper_runs"]), text
 
 
 def test_the_ros_report_puts_the_offline_figures_beside_the_nodes(tmp_path: Path,
@@ -268,10 +242,11 @@ def test_the_ros_report_puts_the_offline_figures_beside_the_nodes(tmp_path: Path
     assert run.offline is not None and run.metrics["overshoot_pct"] == 4.0 != run.offline["overshoot_pct"]
     smc_overshoot = next(c for c in o.claims if c["text"] == "SMC overshoot")
     assert smc_overshoot["agrees"] is True and smc_overshoot["offline"]["agrees"] is False
+    assert smc_overshoot["clause"].startswith("1.1, 5.")
     report_writer.write_report([o], tmp_path, scale=0.5, ros=True, wall_s=1.0)
     md = (tmp_path / "report.md").read_text()
     assert "| SMC (offline) |" in md and "| SMC (ROS) |" in md
-    assert "| the paper says | paper | offline | ROS | verdict (ROS) |" in md
+    assert "| # | the paper says | paper | offline | offline verdict | this project | verdict | clause |" in md
     data = json.loads((tmp_path / "report.json").read_text())
     assert data["claims_offline"] != data["claims"]
     assert data["experiments"]["spherical"]["runs"]["SMC"]["offline_metrics"]["overshoot_pct"] > 10.0

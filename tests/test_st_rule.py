@@ -1,8 +1,8 @@
 """Seed 001's super-twisting in the report: the gains of the standard rule, and its sweep along the rule's C.
 
-Issue 12, fourth round: the paper's Table 2 gives phi = 15 in no unit beside the rule's coefficients 1.1 and 1.5;
-the report's runs take k1 = 1.5 C^(1/2), k2 = 1.1 C at the project's C = 6400 rad/s^3 (docs/laws.md), and the
-time-response claim sweeps C (k1 as C^(1/2), k2 as C).
+The paper's Table 2 gives phi = 15, alpha = 5 in no unit; through the paper's model gain they do not run here, and
+the report's runs take the documented substitute k1 = 1.5 C^(1/2), k2 = 1.1 C at the project's C = 6400 rad/s^3
+(docs/laws.md), whose sweep along C (k1 as C^(1/2), k2 as C) is printed under its claims.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from __future__ import annotations
 import pytest
 
 from smc_control.analysis.claims import Sweep, sweep_scenario
-from smc_control.analysis.experiments import EGR_BENCHMARK, EGR_ROBUSTNESS, ST_RULE_C, ST_RULE_GAINS
+from smc_control.analysis.experiments import EGR_BENCHMARK, EGR_ROBUSTNESS, ST_GAINS, ST_RULE_C, ST_RULE_GAINS
 from smc_control.gains import DisturbanceBounds, super_twisting_gains
 
 
@@ -24,12 +24,13 @@ def test_the_reports_super_twisting_gains_are_the_standard_rule() -> None:
 
 
 def test_a_sweep_along_a_rules_constant_scales_each_gain_by_its_power() -> None:
-    st = next(c for c in EGR_BENCHMARK.claims if c.text == "super-twisting on S2: time response")
-    assert st.sweep is not None and st.sweep.exponents == (0.5, 1.0)
+    sweep = ST_GAINS.sweep
+    assert sweep is not None and sweep.exponents == (0.5, 1.0) and sweep.scales == (0.5, 1.0, 2.0)
     base = next(g.base for g in EGR_BENCHMARK.groups if g.base.law == "super_twisting")
-    swept = sweep_scenario(base, st.sweep, 4.0)  # C = 25600: k1 = 1.5 * 160, k2 = 1.1 * 25600
-    assert swept.law_params["k1"] == pytest.approx(240.0) and swept.law_params["k2"] == pytest.approx(28160.0)
-    plain = sweep_scenario(base, Sweep("both", st.sweep.run, ("k1", "k2")), 4.0)
-    assert plain.law_params["k1"] == pytest.approx(480.0) and plain.law_params["k2"] == pytest.approx(28160.0)
+    swept = sweep_scenario(base, sweep, 2)  # C = 12800: k1 = 1.5 * 12800^(1/2), k2 = 1.1 * 12800
+    assert swept.law_params["k1"] == pytest.approx(1.5 * 12800**0.5)
+    assert swept.law_params["k2"] == pytest.approx(14080.0)
+    plain = sweep_scenario(base, Sweep("both", "super_twisting", ("k1", "k2")), 2)
+    assert plain.law_params["k1"] == pytest.approx(240.0) and plain.law_params["k2"] == pytest.approx(14080.0)
     with pytest.raises(ValueError):
-        sweep_scenario(base, Sweep("bad", st.sweep.run, ("k1", "k2"), exponents=(0.5,)), 2.0)
+        sweep_scenario(base, Sweep("bad", "super_twisting", ("k1", "k2"), exponents=(0.5,)), 2)

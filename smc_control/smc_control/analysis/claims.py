@@ -16,9 +16,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
+from smc_control.analysis.rule import COMPARISON_BANDS, GAIN_SCALES, TERMS, level_factor
 from smc_control.simulator import Scenario
 
-__all__ = ["Cause", "Claim", "Experiment", "FigureSpec", "Group", "Sweep", "cause_scenario", "evaluate_claim",
+__all__ = ["Cause", "Claim", "Experiment", "FigureSpec", "Group", "Sweep", "Value", "cause_scenario", "evaluate_claim",
            "format_metric", "judge_claim", "scenario_command", "sweep_scenario"]
 
 
@@ -51,29 +52,39 @@ class FigureSpec:
     paper_figure: str
 
 
-ClaimKind = Literal["value", "below", "above", "order", "ratio_below"]
+ClaimKind = Literal["level", "below", "above", "order", "most", "least", "ratio"]
 
 
 @dataclass(frozen=True)
 class Sweep:
-    """Gains the paper does not give, scaled together on one run of a claim.
+    """A value the paper does not give, judged again at every point of a range fixed in advance (rule clause 4).
 
-    The report runs the swept run at every scale and judges the claim at each; when the
-    verdict changes along the sweep, the claim is not determinable from the paper.
+    A gain sweep scales ``params`` (law gains, from the run's value or the law's default) by each of ``scales``
+    (to the power ``exponents``, one per parameter, default 1: a gain rule's constant swept, e.g. super-twisting's
+    C with k1 ~ C^(1/2), k2 ~ C: (0.5, 1.0)); a settings sweep sets the ``NODE.NAME`` values of each point of
+    ``settings`` (label, changes; the point without changes is the run itself). ``law``: the runs of the claim it
+    changes (those of that law; None: every run of the claim).
     """
 
     what: str
-    run: str
-    params: tuple[str, ...]
-    scales: tuple[float, ...] = (0.25, 0.5, 1.0, 2.0, 4.0)
+    law: str | None = None
+    params: tuple[str, ...] = ()
+    scales: tuple[float, ...] = GAIN_SCALES
     exponents: tuple[float, ...] = ()
-    """Per parameter, the power of the scale it is multiplied by (default 1 for each): a gain rule's constant
-    swept, e.g. super-twisting's C with k1 ~ C^(1/2), k2 ~ C: (0.5, 1.0)."""
+    settings: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        return tuple(lab for lab, _ in self.settings) if self.settings else tuple(f"x{k:g}" for k in self.scales)
+
+    def is_base(self, point: int) -> bool:
+        """Whether point ``point`` is the run itself (scale 1, or a setting without changes)."""
+        return not self.settings[point][1] if self.settings else self.scales[point] == 1.0
 
 
 @dataclass(frozen=True)
 class Cause:
-    """The run that shows what a difference comes from: the claim's run ``run`` again with ``changes``
+    """A run that shows what a verdict comes from: the claim's run ``run`` again with ``changes``
     (parameter names as the nodes declare them, :mod:`smc_control.parameters`: ``plant.NAME``,
     ``controller.LAW.NAME``, ``controller.NAME``, ``controller.model.NAME``, ``reference.NAME``),
     the claim judged on it."""
@@ -84,33 +95,66 @@ class Cause:
 
 
 @dataclass(frozen=True)
+class Value:
+    """A value a claim's runs depend on (rule clause 3), with where it comes from.
+
+    ``paper``: the paper's value as the paper gives it (None: the paper gives none, clause 3.3); ``runs_here``:
+    whether that value runs on this model (False: clause 3.2, ``shown_by`` is its run and ``used`` the documented
+    substitute); ``used``: what the runs use; ``sweep``: the value's sweep (deciding for 3.3, shown for 3.2);
+    ``law``: the law whose runs it concerns (None: every run).
+    """
+
+    name: str
+    paper: str | None
+    used: str
+    runs_here: bool = True
+    shown_by: tuple[Cause, ...] = ()
+    sweep: Sweep | None = None
+    law: str | None = None
+    checked_on: tuple[str, ...] = ()
+    """The runs (labels) that take the paper's value (3.1), checked to run; default: every run of ``law``."""
+
+    @property
+    def origin(self) -> str:
+        return "3.3" if self.paper is None else "3.1" if self.runs_here else "3.2"
+
+
+@dataclass(frozen=True)
 class Claim:
-    """A statement of the paper, checked on this project's metrics.
+    """A statement of the paper, checked on this project's metrics by the rule (:mod:`smc_control.analysis.rule`).
 
-    kinds: ``value`` ours within a ``factor`` of ``value`` (either way): a level the paper observed;
-    ``below``/``above`` ours <= / >= ``value``: a bound the paper states; ``order`` the metric strictly
-    increases along ``runs``; ``ratio_below`` metric(runs[0]) / metric(runs[1]) <= ``value``. ``why`` says
-    what may explain a difference.
-
-    ``readings``: other metrics the paper's term may mean (its "time response" is undefined: the 5 %
-    settling time or the 10-90 % rise time); the claim agrees or differs when every reading says so, and
-    is not determinable otherwise. ``also``: metrics the claim must hold on as well (a robustness claim on
-    the steady hold error beside the RMS error). ``sweep``: gains the paper does not give (see
-    :class:`Sweep`).
+    kinds (clause 1): ``level`` ours within the rule's factor of ``value`` (either way); ``below``/``above`` ours
+    <= / >= ``value``; ``order`` the metric strictly increases along ``runs``; ``most``/``least`` runs[0] above /
+    below every other run; ``ratio`` metric(runs[0]) / metric(runs[1]) within the band of the words ``band``.
+    ``term``: the paper's word, a key of :data:`smc_control.analysis.rule.TERMS` (clause 2: the metrics it is
+    judged on, every one must hold). ``values``: the values its runs depend on (clause 3). ``why`` says what may
+    explain a difference; ``cause``: a run that shows it.
     """
 
     text: str
     paper: str
     kind: ClaimKind
-    metric: str
+    term: str
     runs: tuple[str, ...]
     value: float | None = None
-    factor: float = 1.5
+    band: str | None = None
+    values: tuple[Value, ...] = ()
     why: str = ""
-    readings: tuple[str, ...] = ()
-    also: tuple[str, ...] = ()
-    sweep: Sweep | None = None
     cause: Cause | None = None
+
+    def __post_init__(self) -> None:
+        if self.term not in TERMS:
+            raise ValueError(f"claim {self.text!r}: term {self.term!r} is not one of the rule's ({', '.join(TERMS)})")
+        if (self.kind == "ratio") != (self.band is not None) or (self.band and self.band not in COMPARISON_BANDS):
+            raise ValueError(f"claim {self.text!r}: a ratio names one of {', '.join(COMPARISON_BANDS)}, no other does")
+
+    @property
+    def metrics(self) -> tuple[str, ...]:
+        return TERMS[self.term]
+
+    @property
+    def metric(self) -> str:
+        return TERMS[self.term][0]
 
 
 @dataclass(frozen=True)
@@ -147,36 +191,50 @@ def format_metric(metric: str, value: float | None) -> str:
     return f"{value:.4g}"
 
 
-def evaluate_claim(claim: Claim, metrics: Mapping[str, Mapping[str, Any]]) -> tuple[str, bool | None, str]:
-    """(our figure as text, agrees? (None: not computable), what was found, in a few words).
+def evaluate_claim(claim: Claim, metrics: Mapping[str, Mapping[str, Any]],
+                   metric: str | None = None) -> tuple[str, bool | None, str]:
+    """(our figure as text, agrees? (None: not computable), what was found, in a few words) on one ``metric``
+    (default: the claim's first).
 
-    The claim's ``why`` is not in the text: the report puts it on the difference's own line.
+    The claim's ``why`` is not in the text: the report puts it on the claim's own line.
     """
-    raw = [metrics.get(r, {}).get(claim.metric) for r in claim.runs]
+    metric = metric or claim.metric
+    raw = [metrics.get(r, {}).get(metric) for r in claim.runs]
     v = [float(x) if x is not None else math.nan for x in raw]
     if not all(math.isfinite(x) for x in v):
-        return "-", None, f"{claim.metric} not computed for {', '.join(claim.runs)}"
+        return "-", None, f"{metric} not computed for {', '.join(claim.runs)}"
     if claim.kind == "order":
         ok = all(a < b for a, b in itertools.pairwise(v))
         if ok:
-            return " < ".join(format_metric(claim.metric, x) for x in v), True, "same ordering"
-        ours = ", ".join(format_metric(claim.metric, x) for x in v)
+            return " < ".join(format_metric(metric, x) for x in v), True, "same ordering"
+        ours = ", ".join(format_metric(metric, x) for x in v)
         return ours, False, f"not in that order ({', '.join(claim.runs)})"
-    ours = format_metric(claim.metric, v[0])
-    assert claim.value is not None
-    if claim.kind == "value":
+    if claim.kind in ("most", "least"):
+        ok = all((v[0] > x) if claim.kind == "most" else (v[0] < x) for x in v[1:])
+        ours = ", ".join(format_metric(metric, x) for x in v)
+        word = "above" if claim.kind == "most" else "below"
+        return ours, ok, f"{claim.runs[0]} {word} every other" if ok else f"{claim.runs[0]} not {word} every other"
+    ours = format_metric(metric, v[0])
+    assert claim.value is not None or claim.kind == "ratio"
+    if claim.kind == "level":
+        assert claim.value is not None
+        factor = level_factor(metric)
         ratio = v[0] / claim.value if claim.value else math.inf
-        ok = ratio > 0.0 and max(ratio, 1.0 / ratio) <= claim.factor
-        return ours, ok, f"{ratio:.2g} x the paper's (agreement: within a factor {claim.factor:g})"
+        ok = ratio > 0.0 and max(ratio, 1.0 / ratio) <= factor
+        return ours, ok, f"{ratio:.2g} x the paper's (a level: within a factor {factor:g})"
     if claim.kind == "below":
+        assert claim.value is not None
         ok = v[0] <= claim.value
         return ours, ok, "within the paper's bound" if ok else "above the paper's bound"
     if claim.kind == "above":
+        assert claim.value is not None
         ok = v[0] >= claim.value
         return ours, ok, "beyond it, as the paper reports" if ok else "not beyond it"
+    lo, hi = COMPARISON_BANDS[str(claim.band)]
     ratio = v[0] / v[1] if v[1] else math.inf
-    ok = ratio <= claim.value
-    return f"{ratio:.3g} x", ok, f"{claim.runs[0]} against {claim.runs[1]} (agreement: at most {claim.value:g} x)"
+    ok = (lo <= ratio <= hi) if lo > 0.0 else ratio <= hi
+    band = f"at most {hi:g} x" if lo <= 0.0 else f"{lo:g} x to {hi:g} x"
+    return f"{ratio:.3g} x", ok, f"{claim.runs[0]} against {claim.runs[1]} ({claim.band!r}: {band})"
 
 
 READING_NAMES = {"time_response_s": "settling", "rise_time_s": "rise", "rms_error_rad": "RMS",
@@ -188,38 +246,34 @@ def _reading(metric: str) -> str:
 
 
 def judge_claim(claim: Claim, metrics: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
-    """A claim's verdict on every metric it is read on (without its sweep).
+    """A claim judged on one set of runs' metrics (clauses 1 and 2): every metric of its term must hold.
 
-    Returns {"ours", "agrees" (True, False or None), "determinable" (False when its readings disagree),
-    "verdict" (in a few words)}. ``agrees`` None and ``determinable`` True: not computed.
+    Returns {"ours", "agrees" (True, False or None: not computed), "found" (in a few words)}.
     """
-    primary = evaluate_claim(claim, metrics)
-    if not claim.readings and not claim.also:
-        return {"ours": primary[0], "agrees": primary[1], "determinable": True, "verdict": primary[2]}
-    names = (claim.metric, *claim.readings, *claim.also)
-    found = [evaluate_claim(replace(claim, metric=m), metrics) for m in names]
-    ours = ", ".join(f"{o} ({_reading(m)})" for m, (o, _, _) in zip(names, found, strict=True))
-    missing = [m for m, (_, ok, _) in zip(names, found, strict=True) if ok is None]
+    found = [evaluate_claim(claim, metrics, m) for m in claim.metrics]
+    if len(found) == 1:
+        return {"ours": found[0][0], "agrees": found[0][1], "found": found[0][2]}
+    ours = ", ".join(f"{o} ({_reading(m)})" for m, (o, _, _) in zip(claim.metrics, found, strict=True))
+    missing = [m for m, (_, ok, _) in zip(claim.metrics, found, strict=True) if ok is None]
     if missing:
-        return {"ours": ours, "agrees": None, "determinable": True,
-                "verdict": f"{', '.join(missing)} not computed for {', '.join(claim.runs)}"}
+        return {"ours": ours, "agrees": None, "found": f"{', '.join(missing)} not computed"}
     each = "; ".join(f"{_reading(m)}: {'agrees' if ok else 'differs'} ({line})"
-                     for m, (_, ok, line) in zip(names, found, strict=True))
-    n_read = 1 + len(claim.readings)
-    reads = {bool(ok) for _, ok, _ in found[:n_read]}
-    if len(reads) > 1:
-        return {"ours": ours, "agrees": None, "determinable": False,
-                "verdict": f"depends on the reading of the paper's term; {each}"}
-    ok = reads.pop() and all(bool(f[1]) for f in found[n_read:])
-    return {"ours": ours, "agrees": ok, "determinable": True, "verdict": each}
+                     for m, (_, ok, line) in zip(claim.metrics, found, strict=True))
+    return {"ours": ours, "agrees": all(bool(f[1]) for f in found), "found": each}
 
 
-def sweep_scenario(sc: Scenario, sweep: Sweep, scale: float) -> Scenario:
-    """``sc`` with the law gains of ``sweep`` at ``scale`` times their value in ``sc`` (or the law's default)."""
+def sweep_scenario(sc: Scenario, sweep: Sweep, point: int) -> Scenario:
+    """``sc`` at point ``point`` of ``sweep``: its law gains scaled (from their value in ``sc`` or the law's
+    default) or its settings set."""
+    if sweep.settings:
+        from smc_control.parameters import with_values
+
+        return with_values(sc, dict(sweep.settings[point][1]), f"sweep {sweep.what!r}:")
     from smc_control.laws import law_class
     from smc_control.simulator import law_defaults
     from smc_msgs_py.schema import from_mapping
 
+    scale = sweep.scales[point]
     cls = law_class(sc.law)
     surface = str(sc.config.get("surface", "s2"))
     gains = from_mapping(cls.params_type, {**law_defaults(cls, surface), **sc.law_params})

@@ -28,17 +28,21 @@ from typing import Any
 import numpy as np
 
 from smc_control.analysis.claims import (
+    Cause,
+    Claim,
     Experiment,
     Group,
     Sweep,
+    Value,
     cause_scenario,
     judge_claim,
     scenario_command,
     sweep_scenario,
 )
-from smc_control.analysis.experiments import EXPERIMENTS
+from smc_control.analysis.experiments import EXPERIMENTS, LAYER_GRID, PBSMC_LAYER, SEA_X0_RAD
 from smc_control.analysis.plots import Trace, batch_member, plot_runs
 from smc_control.analysis.report_writer import ExperimentOutcome, RunOutcome, claim_counts, write_report
+from smc_control.analysis.rule import classify, runs
 from smc_control.commands.util import ArgumentParser, UsageError
 from smc_control.executor import Progress
 from smc_control.simulator import Scenario, SimResult, run
@@ -81,8 +85,11 @@ def _member(base: Scenario, values: Mapping[str, tuple[float, ...]], b: int) -> 
 
 
 def _metrics(result: SimResult) -> dict[str, Any]:
+    """A run's metrics without its per-segment list, with ``large_steps``: (large steps, of them settled in their
+    hold), what clause 3.2 of the rule reads (:func:`smc_control.analysis.rule.runs`)."""
     m = result.metrics()
-    m.pop("segments", None)
+    large = [seg for seg in m.pop("segments", None) or () if seg.get("large")]
+    m["large_steps"] = (len(large), sum(1 for seg in large if seg.get("settled")))
     return m
 
 
@@ -189,70 +196,159 @@ def run_experiment(exp: Experiment, *, scale: float = 1.0, ros: bool = False, ou
                 continue
             plot_runs(traces, out_dir / fig.file, title=f"{fig.title} (this project; paper: {fig.paper_figure})")
             outcome.figures.append((fig.file, fig.title, fig.paper_figure))
-    metrics = {lab: r.metrics for lab, r in outcome.runs.items()}
-    swept: dict[Sweep, list[dict[str, Any] | None]] = {}
+    cache: dict[tuple[str, ...], dict[str, Any] | None] = {}
+    outcome.values = _values(exp, outcome, cache)
     for claim in exp.claims:
-        judged = judge_claim(claim, metrics)
-        entry = {"text": claim.text, "paper": claim.paper, "why": claim.why, "metric": claim.metric,
-                 "runs": list(claim.runs), **judged}
+        entry = _judge(claim, outcome, {lab: r.metrics for lab, r in outcome.runs.items()}, cache)
         if ros:
-            entry["offline"] = judge_claim(claim, {lab: r.offline or {} for lab, r in outcome.runs.items()})
-        if claim.sweep is not None and not ros:  # also when the readings disagree: the sweep shows where they meet
-            if claim.sweep not in swept:
-                swept[claim.sweep] = _run_sweep(outcome.runs[claim.sweep.run], claim.sweep, outcome.notes)
-            entry.update(_judge_sweep(claim, metrics, swept[claim.sweep]))
-        if claim.cause is not None and not ros:
-            entry["cause"] = _run_cause(claim, outcome.runs[claim.cause.run], metrics, outcome.notes)
+            entry["offline"] = _judge(claim, outcome, {lab: r.offline or {} for lab, r in outcome.runs.items()}, cache)
         outcome.claims.append(entry)
+    if exp.key == "sea_case1":
+        outcome.layer = layer_rule(scale, cache)
+        if outcome.layer["pick"] != list(PBSMC_LAYER):
+            outcome.notes.append(f"the layer rule picks {outcome.layer['pick']} on this run, the report's runs use "
+                                 f"{list(PBSMC_LAYER)} (experiments.PBSMC_LAYER)")
     return outcome
 
 
-def _run_sweep(base: RunOutcome, sweep: Sweep, notes: list[str]) -> list[dict[str, Any] | None]:
-    """The metrics of ``base``'s run at every scale of ``sweep`` (None where a run failed)."""
-    out: list[dict[str, Any] | None] = []
-    for scale in sweep.scales:
+def _rerun(key: tuple[str, ...], sc: Scenario, cache: dict[tuple[str, ...], dict[str, Any] | None],
+           notes: list[str]) -> dict[str, Any] | None:
+    """The metrics of ``sc`` (run once per ``key``; None when the run fails, with a note)."""
+    if key not in cache:
         try:
-            sc = sweep_scenario(replace(base.scenario, duration_s=base.duration_s), sweep, scale)
-            out.append(_metrics(run(sc)))
+            cache[key] = _metrics(run(sc))
         except Exception as err:
-            notes.append(f"{sweep.what} x{scale:g} on {sweep.run}: {type(err).__name__}: {err}")
-            out.append(None)
+            notes.append(f"{' / '.join(key)}: {type(err).__name__}: {err}")
+            cache[key] = None
+    return cache[key]
+
+
+def _swept(outcome: ExperimentOutcome, claim: Claim, sweep: Sweep, point: int,
+           cache: dict[tuple[str, ...], dict[str, Any] | None]) -> dict[str, dict[str, Any]]:
+    """The metrics of the claim's runs that ``sweep`` changes, at ``point`` (a failed run: no metrics)."""
+    out: dict[str, dict[str, Any]] = {}
+    for label in claim.runs:
+        r = outcome.runs[label]
+        if sweep.law is not None and r.scenario.law != sweep.law:
+            continue
+        sc = sweep_scenario(replace(r.scenario, duration_s=r.duration_s), sweep, point)
+        out[label] = _rerun((outcome.experiment.key, label, sweep.what, sweep.labels[point]), sc, cache,
+                            outcome.notes) or {}
     return out
 
 
-def _run_cause(claim: Any, base: RunOutcome, metrics: Mapping[str, Mapping[str, Any]],
-               notes: list[str]) -> dict[str, Any]:
-    """The claim judged on its cause's run (``base`` with the cause's changes)."""
-    cause = claim.cause
-    sc = cause_scenario(replace(base.scenario, duration_s=base.duration_s), cause)
-    out: dict[str, Any] = {"what": cause.what, "run": cause.run, "command": scenario_command(sc, base.duration_s)}
-    try:
-        judged = judge_claim(claim, {**metrics, cause.run: _metrics(run(sc))})
-    except Exception as err:
-        notes.append(f"{cause.what} on {cause.run}: {type(err).__name__}: {err}")
-        return {**out, "ours": "-", "agrees": None}
-    return {**out, "ours": judged["ours"], "agrees": judged["agrees"]}
+def _shown(outcome: ExperimentOutcome, cause: Cause,
+           cache: dict[tuple[str, ...], dict[str, Any] | None]) -> tuple[dict[str, Any] | None, Scenario]:
+    r = outcome.runs[cause.run]
+    sc = cause_scenario(replace(r.scenario, duration_s=r.duration_s), cause)
+    return _rerun((outcome.experiment.key, cause.run, cause.what, repr(cause.changes)), sc, cache, outcome.notes), sc
 
 
-def _judge_sweep(claim: Any, metrics: Mapping[str, Mapping[str, Any]],
-                 swept: Sequence[Mapping[str, Any] | None]) -> dict[str, Any]:
-    """The claim judged at every scale of its sweep; not determinable when the verdict changes along it."""
-    sweep = claim.sweep
-    rows = []
-    for scale, m in zip(sweep.scales, swept, strict=True):
-        if m is None:
-            rows.append({"scale": scale, "ours": "-", "agrees": None})
+def _values(exp: Experiment, outcome: ExperimentOutcome,
+            cache: dict[tuple[str, ...], dict[str, Any] | None]) -> list[dict[str, Any]]:
+    """Every value the experiment's claims depend on (clause 3), with the runs that show whether the paper's value
+    runs: its own runs (3.1, the runs of its law) or the runs of the paper's value (3.2)."""
+    seen: dict[str, Value] = {}
+    for claim in exp.claims:
+        for v in claim.values:
+            seen.setdefault(v.name, v)
+    out = []
+    for v in seen.values():
+        checks = []
+        if v.origin == "3.1" and v.law is not None:
+            for label, r in outcome.runs.items():
+                if (label in v.checked_on if v.checked_on else r.scenario.law == v.law) and r.metrics:
+                    ok, why = runs(r.metrics, r.scenario.plant, r.scenario.plant_params.get("param_set"))
+                    checks.append({"run": label, "runs": ok, "why_not": why, "what": "the paper's value"})
+        for cause in v.shown_by:
+            if cause.run not in outcome.runs:  # shown in another experiment of the same paper
+                continue
+            m, sc = _shown(outcome, cause, cache)
+            ok, why = runs(m or {}, sc.plant, sc.plant_params.get("param_set")) if m else (False, "the run failed")
+            checks.append({"run": cause.run, "runs": ok, "why_not": why, "what": cause.what,
+                           "command": scenario_command(sc, sc.duration_s), "metrics": m or {}})
+        if v.origin == "3.2" and not checks:
             continue
-        judged = judge_claim(claim, {**metrics, sweep.run: m})
-        rows.append({"scale": scale, "ours": judged["ours"], "agrees": judged["agrees"],
-                     "determinable": judged["determinable"]})
-    verdicts = {r["agrees"] for r in rows if r["agrees"] is not None}
-    if len(verdicts) > 1:
-        return {"agrees": None, "determinable": False, "sweep": rows, "sweep_what": sweep.what, "sweep_run": sweep.run,
-                "verdict": f"the verdict changes with the {sweep.what} (gains the paper does not give), see the "
-                           "sweep below"}
-    return {"sweep": rows, "sweep_what": sweep.what, "sweep_run": sweep.run}
+        out.append({"name": v.name, "origin": v.origin, "paper": v.paper, "used": v.used, "checks": checks})
+    return out
 
+
+def check_values(outcomes: Sequence[ExperimentOutcome]) -> None:
+    """Clause 3 on the runs of every experiment: a paper's value taken (3.1) must run in every run that takes it, a
+    substituted one (3.2) must fail in at least one; a note on the first experiment that lists a value where not."""
+    checks: dict[str, tuple[str, list[bool], ExperimentOutcome]] = {}
+    for o in outcomes:
+        for v in o.values:
+            entry = checks.setdefault(v["name"], (v["origin"], [], o))
+            entry[1].extend(c["runs"] for c in v["checks"])
+    for name, (origin, ran, o) in checks.items():
+        if ran and (not all(ran) if origin == "3.1" else all(ran)):
+            o.notes.append(f"{name}: the runs do not bear out clause {origin} of the rule (its values table)")
+
+
+def _judge(claim: Claim, outcome: ExperimentOutcome, metrics: Mapping[str, Mapping[str, Any]],
+           cache: dict[tuple[str, ...], dict[str, Any] | None]) -> dict[str, Any]:
+    """A claim by the rule: judged at the runs the rule fixes, along the sweeps of its values, at the runs of the
+    paper's values that do not run, and its verdict with the clause (:func:`smc_control.analysis.rule.classify`)."""
+    judged = judge_claim(claim, metrics)
+    entry: dict[str, Any] = {"text": claim.text, "paper": claim.paper, "why": claim.why, "kind": claim.kind,
+                             "term": claim.term, "metrics": list(claim.metrics), "runs": list(claim.runs), **judged}
+    first = outcome.runs[claim.runs[0]]
+    entry["command"] = scenario_command(first.scenario, first.duration_s if np.isfinite(first.duration_s) else None)
+    sweeps: dict[str, list[bool | None]] = {}
+    entry["sweeps"] = []
+    for v in claim.values:
+        if v.sweep is None:
+            continue
+        rows = []
+        for k, label in enumerate(v.sweep.labels):
+            changed = {} if v.sweep.is_base(k) else _swept(outcome, claim, v.sweep, k, cache)
+            j = judge_claim(claim, {**metrics, **changed})
+            rows.append({"point": label, "ours": j["ours"], "agrees": j["agrees"]})
+        sweeps[v.name] = [r["agrees"] for r in rows]
+        entry["sweeps"].append({"value": v.name, "origin": v.origin, "what": v.sweep.what, "points": rows})
+    entry["paper_runs"] = []
+    for v in claim.values:
+        for cause in v.shown_by:
+            if cause.run not in claim.runs:
+                continue
+            m, sc = _shown(outcome, cause, cache)
+            j = judge_claim(claim, {**metrics, cause.run: m or {}})
+            entry["paper_runs"].append({"value": v.name, "what": cause.what, "run": cause.run, "ours": j["ours"],
+                                        "agrees": j["agrees"], "command": scenario_command(sc, sc.duration_s)})
+    if claim.cause is not None:
+        m, sc = _shown(outcome, claim.cause, cache)
+        j = judge_claim(claim, {**metrics, claim.cause.run: m or {}})
+        entry["cause"] = {"what": claim.cause.what, "run": claim.cause.run, "ours": j["ours"], "agrees": j["agrees"],
+                          "command": scenario_command(sc, sc.duration_s)}
+    verdict = classify(claim.kind, judged["agrees"], {v.name: v.origin for v in claim.values}, sweeps)
+    entry.update(verdict=verdict.word, clause=verdict.clause, undetermined_by=list(verdict.swept))
+    return entry
+
+
+def layer_rule(scale: float, cache: dict[tuple[str, ...], dict[str, Any] | None]) -> dict[str, Any]:
+    """PBSMC's layer by the rule (experiments.PBSMC_LAYER): every point of the grid on Case 1 and Case 2, without
+    and with one period of delay; the pick is the narrowest phi_l whose four runs keep the reference (clause 3.2),
+    the first such point in the grid's order."""
+    notes: list[str] = []
+    rows: list[dict[str, Any]] = []
+    for phi, dot in LAYER_GRID:
+        cells = []
+        for case in ("case1", "case2"):
+            base = Scenario(plant="sea", law="pbsmc", trajectory=f"sea_{case}",
+                            law_params={"phi_l_rad": phi, "phi_l_dot_rad_s": dot},
+                            plant_params={"param_set": case, "theta_l0_rad": SEA_X0_RAD})
+            base = replace(base, duration_s=_duration(base, scale))
+            for delay in (0, 1):
+                m = _rerun(("layer", case, f"{phi:g}", f"{dot:g}", str(delay)), replace(base, delay_periods=delay),
+                           cache, notes)
+                ok, _ = runs(m or {}, "sea", case) if m else (False, "")
+                cells.append({"case": case, "delay": delay, "ok": ok and m is not None,
+                              "error_after_1s_rad": (m or {}).get("max_abs_error_after_1s_rad")})
+        rows.append({"phi_l_rad": phi, "phi_l_dot_rad_s": dot, "cells": cells, "keeps": all(c["ok"] for c in cells)})
+    keep = [r for r in rows if r["keeps"]]
+    pick = min(keep, key=lambda r: float(r["phi_l_rad"])) if keep else None
+    return {"rows": rows, "pick": [pick["phi_l_rad"], pick["phi_l_dot_rad_s"]] if pick else None, "notes": notes}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -277,6 +373,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     progress = Progress(sum(len(e.labels) for e in chosen), "report")
     outcomes = [run_experiment(e, scale=scale, ros=ns.ros, out_dir=out_dir, progress=progress) for e in chosen]
+    check_values(outcomes)
     wall = progress.elapsed_s
     report = write_report(outcomes, out_dir, scale=scale, ros=ns.ros, wall_s=wall)
     counts = claim_counts(outcomes)
