@@ -39,14 +39,19 @@ TABLE2_SCALE = MODEL_GAIN / PAPER_MODEL_GAIN
 """Clause 3.1: a unit-less Table 2 gain in this model's units: the same command in volts (v / g_paper) made an
 acceleration of this model (x g_model); 1 / r^2 = 1 / 756."""
 
-TWISTING_PAPER = {"r1": 7.5e5 * TABLE2_SCALE, "r2": 2.5e5 * TABLE2_SCALE}
+def _table2(value: float) -> float:
+    """Clause 3.1: a unit-less Table 2 gain in this model's units, to four digits."""
+    return float(f"{value * TABLE2_SCALE:.4g}")
+
+
+TWISTING_PAPER = {"r1": _table2(7.5e5), "r2": _table2(2.5e5)}
 """Table 2's twisting gains alpha_m = 1e6, alpha_M = 5e5, read swapped (the paper's own condition alpha_m <
 alpha_M: r1 = 7.5e5, r2 = 2.5e5), through the paper's model gain: r1 = 992, r2 = 331 (rad/s^2 on S1, rad/s^3 on
 S2; 6.4 V and 2.1 V of command, V/s on S2)."""
-QC_PAPER = {"alpha": 250.0 * TABLE2_SCALE, "beta": 1.0}
+QC_PAPER = {"alpha": _table2(250.0), "beta": 1.0}
 """Table 2's quasi-continuous alpha = 250 through the paper's model gain (0.33), and the weight 1 of its equation
 (the law as the paper writes it has no beta)."""
-ST_PAPER = {"k1": 15.0 * TABLE2_SCALE, "k2": 5.0 * TABLE2_SCALE}
+ST_PAPER = {"k1": _table2(15.0), "k2": _table2(5.0)}
 """Table 2's super-twisting phi = 15, alpha = 5 through the paper's model gain (k1 = 0.020, k2 = 0.0066)."""
 PAPER_L = 260.0
 """Table 2's differentiator constant L = 260, in the unit of its signal's second derivative (rad/s^2 on S1)."""
