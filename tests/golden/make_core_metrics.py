@@ -52,7 +52,7 @@ def current_metrics(experiments: Any = None) -> dict[str, dict[str, Any]]:
 
     out: dict[str, dict[str, Any]] = {}
     for exp in EXPERIMENTS if experiments is None else experiments:
-        outcome = run_experiment(exp, scale=1.0)
+        outcome = run_experiment(exp, scale=1.0, judge=False)
         runs = {}
         for label, run in outcome.runs.items():
             if run.error:

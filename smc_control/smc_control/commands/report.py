@@ -162,8 +162,9 @@ def _run_ros(group: Group, duration_s: float, bag_dir: Path, notes: list[str]) -
 
 
 def run_experiment(exp: Experiment, *, scale: float = 1.0, ros: bool = False, out_dir: Path | None = None,
-                   progress: Progress | None = None) -> ExperimentOutcome:
-    """Run every group of ``exp``, draw its figures into ``out_dir`` and check its claims."""
+                   progress: Progress | None = None, judge: bool = True) -> ExperimentOutcome:
+    """Run every group of ``exp``, draw its figures into ``out_dir`` and (``judge``) check its claims by the rule,
+    with their sweeps and the runs of the papers' values."""
     outcome = ExperimentOutcome(exp)
     for group in exp.groups:
         try:
@@ -196,6 +197,8 @@ def run_experiment(exp: Experiment, *, scale: float = 1.0, ros: bool = False, ou
                 continue
             plot_runs(traces, out_dir / fig.file, title=f"{fig.title} (this project; paper: {fig.paper_figure})")
             outcome.figures.append((fig.file, fig.title, fig.paper_figure))
+    if not judge:
+        return outcome
     cache: dict[tuple[str, ...], dict[str, Any] | None] = {}
     outcome.values = _values(exp, outcome, cache)
     for claim in exp.claims:
