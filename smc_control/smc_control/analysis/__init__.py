@@ -9,7 +9,8 @@
 - :mod:`~smc_control.analysis.timing`: plant rate and period, command latency, stale commands.
 - :mod:`~smc_control.analysis.fault_report`: the faults a run recorded.
 - :mod:`~smc_control.analysis.plots`: figures like the papers' (PNG, Agg backend).
-- :mod:`~smc_control.analysis.claims`: what an experiment and a claim are, how a claim is judged;
+- :mod:`~smc_control.analysis.rule`: the report's judging rule (clauses, factors, terms, the classifier);
+  :mod:`~smc_control.analysis.claims`: what an experiment, a claim and a value are, how a claim is judged;
   :mod:`~smc_control.analysis.experiments`: the seed experiments and the papers' claims about them;
   :mod:`~smc_control.analysis.report_writer`: the report's ``report.md`` and ``report.json``.
 - :mod:`~smc_control.commands.analyze`, :mod:`~smc_control.commands.report`: the two commands.
