@@ -246,7 +246,7 @@ def test_the_ros_report_puts_the_offline_figures_beside_the_nodes(tmp_path: Path
     report_writer.write_report([o], tmp_path, scale=0.5, ros=True, wall_s=1.0)
     md = (tmp_path / "report.md").read_text()
     assert "| SMC (offline) |" in md and "| SMC (ROS) |" in md
-    assert "| # | the paper says | paper | offline | offline verdict | this project | verdict | clause |" in md
+    assert "| # | the paper says | paper | offline | offline verdict | ROS | ROS verdict | clause |" in md
     data = json.loads((tmp_path / "report.json").read_text())
     assert data["claims_offline"] != data["claims"]
     assert data["experiments"]["spherical"]["runs"]["SMC"]["offline_metrics"]["overshoot_pct"] > 10.0

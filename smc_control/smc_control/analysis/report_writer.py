@@ -94,8 +94,8 @@ def _why(claim: Mapping[str, Any]) -> str:
 def claims_table(outcomes: Sequence[ExperimentOutcome]) -> list[str]:
     """One table of every claim: the paper's words, its figure, ours, the verdict, the clause, the command."""
     ros = any("offline" in c for o in outcomes for c in o.claims)
-    header = ["#", "the paper says", "paper", *(["offline", "offline verdict"] if ros else []), "this project",
-              "verdict", "clause", "command"]
+    header = ["#", "the paper says", "paper", *(["offline", "offline verdict", "ROS", "ROS verdict"] if ros else
+                                                ["this project", "verdict"]), "clause", "command"]
     rows = []
     n = 0
     for o in outcomes:
