@@ -20,5 +20,20 @@ setup(
     zip_safe=True,
     description="Sliding-mode control laws, Levant differentiator, offline simulator, controller and recorder nodes, and the smc command.",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["bench = smc_control.nodes.bench_node:main", "controller = smc_control.nodes.controller_node:main", "live = smc_control.nodes.live_node:main", "recorder = smc_control.nodes.recorder_node:main", "smc = smc_control.cli:main"]},
+    entry_points={
+        "console_scripts": ["bench = smc_control.nodes.bench_node:main", "controller = smc_control.nodes.controller_node:main",
+                            "live = smc_control.nodes.live_node:main", "recorder = smc_control.nodes.recorder_node:main",
+                            "smc = smc_control.cli:main"],
+        # the built-in laws, registered as a plugin registers its own (docs/extending.md)
+        "smc.laws": ["smc = smc_control.laws.first_order:FirstOrderSmc",
+                     "twisting = smc_control.laws.second_order:Twisting",
+                     "super_twisting = smc_control.laws.second_order:SuperTwisting",
+                     "quasi_continuous = smc_control.laws.second_order:QuasiContinuous",
+                     "adaptive_smc = smc_control.laws.adaptive_smc:AdaptiveSmc",
+                     "adaptive_super_twisting = smc_control.laws.adaptive_st:AdaptiveSuperTwisting",
+                     "pbsmc = smc_control.laws.pbsmc:PassivityBasedTwisting",
+                     "pid = smc_control.laws.baselines:Pid",
+                     "backstepping = smc_control.laws.baselines:Backstepping",
+                     "constant = smc_control.laws.baselines:Constant"],
+    },
 )

@@ -6,6 +6,11 @@ the closed loop of EGR valves (:mod:`smc_plant_sim.kernels.egr`) and the law ker
 threads). :func:`smc_control.simulator.simulate` calls them when the scenario allows (an EGR valve whose sensor only
 quantizes, a law with a kernel of the family); otherwise it steps the plant and law objects, which run the same
 kernels one at a time.
+
+:func:`kernel_loops` is the same loop for any plant and law given as kernels: a plugin's (a
+:class:`~smc_plant_sim.kernel_plant.KernelPlant`, a :class:`~smc_control.laws.kernel_law.KernelLaw`), a built-in law
+of the family on a plugin plant, a plugin law on the EGR valve. Their kernels are compiled into it
+(:func:`~smc_plant_sim.kernels.common.compose`), once per pair, and cached on disk as the built-ins' loops are.
 """
 
 from __future__ import annotations
@@ -17,10 +22,10 @@ import numpy as np
 from numba import prange
 
 from smc_control.kernels import family_step
-from smc_plant_sim.kernels.common import borrowed
-from smc_plant_sim.kernels.egr import E_N, egr_input, egr_measure, egr_substep
+from smc_plant_sim.kernels.common import borrowed, compose, source_hash
+from smc_plant_sim.kernels.egr import E_N, egr_input, egr_measure, egr_step, egr_substep
 
-__all__ = ["INTERLEAVE", "egr_loops"]
+__all__ = ["INTERLEAVE", "egr_loops", "kernel_loops", "loops_for"]
 
 
 INTERLEAVE = 4
@@ -91,3 +96,77 @@ def egr_loops(law: int, order: int) -> tuple[Any, Any]:
                       min(rows, (g + 1) * INTERLEAVE))
 
     return run, batch
+
+
+# -- any plant and law given as kernels ----------------------------------------------------------------------------
+# templates: compose() compiles them with the names in capitals bound to the pair's kernels and constants
+
+
+def _family(st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: float,
+            dt: float) -> tuple[float, float, float, bool, float, float]:
+    """A built-in law of the family as one kernel (``LAW``, ``ORDER``: its reaching law and differentiator order)."""
+    return family_step(LAW, ORDER, st, p, q, r0, r1, r2, dt)  # type: ignore[name-defined]  # noqa: F821
+
+
+def _rows(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: np.ndarray, dt: float, delay: int,
+          out: np.ndarray, held: np.ndarray, b0: int, b1: int) -> None:
+    """The closed loop of a plant's kernels (``MEASURE``, ``STEP``; its velocity at ``x[VELOCITY]``) and a law's
+    (``LAW_STEP``) for the rows ``b0`` to ``b1 - 1``: :func:`_egr_rows`'s loop, one row after the other."""
+    n = ref.shape[0]
+    for b in range(b0, b1):
+        xb, cb, sb, pb = x[b], c[b], st[b], p[b]
+        for k in range(n):
+            q = MEASURE(xb, cb)  # type: ignore[name-defined]  # noqa: F821
+            cmd, s, _ds, _sat, _ga, _gb = LAW_STEP(sb, pb, q, ref[k, 0], ref[k, 1], ref[k, 2], dt)  # type: ignore  # noqa: F821
+            applied = held[b, 0] if delay else cmd
+            out[b, k, 0], out[b, k, 1], out[b, k, 2], out[b, k, 3] = q, xb[VELOCITY], applied, s  # type: ignore  # noqa: F821
+            held[b, 0] = cmd
+            if k < n - 1:
+                STEP(xb, applied, cb)  # type: ignore[name-defined]  # noqa: F821
+
+
+def _run(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: np.ndarray, dt: float, delay: int,
+         out: np.ndarray, held: np.ndarray) -> None:
+    ROWS(x, c, st, p, ref, dt, delay, out, held, 0, x.shape[0])  # type: ignore[name-defined]  # noqa: F821
+
+
+def _batch(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: np.ndarray, dt: float, delay: int,
+           out: np.ndarray, held: np.ndarray) -> None:
+    for b in prange(x.shape[0]):
+        ROWS(x, c, st, p, ref, dt, delay, out, held, b, b + 1)  # type: ignore[name-defined]  # noqa: F821
+
+
+@functools.cache
+def family_kernel(law: int, order: int) -> Any:
+    """The built-in law of reaching law ``law`` and differentiator order ``order`` as one kernel of the
+    plugin laws' signature."""
+    return compose(_family, {"LAW": law, "ORDER": order}, f"r{law}o{order}")
+
+
+@functools.cache
+def kernel_loops(plant_step: Any, plant_measure: Any, velocity: int, law_step: Any) -> tuple[Any, Any]:
+    """The compiled closed loops (one run, batch) of a plant's ``step(x, u, c)`` and ``measure(x, c)`` and a law's
+    ``step(st, p, q, r0, r1, r2, dt)``, called as :func:`egr_loops`' are; compiled once per pair, cached on disk
+    under a name naming the pair and the hash of their sources."""
+    stamp = f"{source_hash(plant_step, plant_measure, law_step)}"
+    names = {"STEP": plant_step, "MEASURE": plant_measure, "VELOCITY": velocity, "LAW_STEP": law_step}
+    rows = compose(_rows, names, stamp)
+    return compose(_run, {"ROWS": rows}, stamp), compose(_batch, {"ROWS": rows, "prange": prange}, stamp,
+                                                         parallel=True)
+
+
+def loops_for(plant: Any, law: Any, params: np.ndarray) -> tuple[Any, Any]:
+    """The compiled closed loops of a plant and law that have them (:func:`smc_control.simulator.simulate` asks):
+    :func:`egr_loops` for the EGR valve and a built-in law of the family, :func:`kernel_loops` otherwise."""
+    from smc_control.kernels import LP
+
+    plant_step = getattr(type(plant), "kernel_step", None)
+    law_step = getattr(type(law), "kernel", None)
+    if law_step is None:
+        law_id, order = int(params[..., LP.REACH].flat[0]), int(params[..., LP.ORDER].flat[0])
+        if plant_step is None:
+            return egr_loops(law_id, order)
+        law_step = family_kernel(law_id, order)
+    if plant_step is None:
+        return kernel_loops(egr_step, egr_measure, 1, law_step)
+    return kernel_loops(plant_step, type(plant).kernel_measure, int(plant.velocity_index), law_step)

@@ -17,6 +17,7 @@ against the same specs (:mod:`smc_control.parameters`).
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Sequence
 from typing import Any
 
@@ -41,14 +42,22 @@ MODEL_PREFIX = "model"
 
 
 def available_laws() -> dict[str, Any]:
-    """Law classes of the registry that import (a law whose module is missing is left out)."""
+    """Law classes of the registry that import (a law whose module is missing, or a plugin refused at load, is left
+    out: said once on stderr; using its name gives the reason)."""
     out: dict[str, Any] = {}
     for name in LAWS:
         try:
             out[name] = law_class(name)
         except (ImportError, AttributeError):
             continue
+        except ParameterError as err:
+            if name not in _REFUSED:
+                _REFUSED.add(name)
+                print(f"smc: {err}; left out", file=sys.stderr)
     return out
+
+
+_REFUSED: set[str] = set()
 
 
 DEFAULT_JOINT_STATE_MAX_JOINTS = 128

@@ -30,17 +30,18 @@ from typing import Any
 
 import numpy as np
 
-from smc_control.laws import law_class
+from smc_control.laws import LAWS, law_class
 from smc_control.laws.base import ControllerConfig, Law, LawContext
 from smc_control.sim_result import SimResult
 from smc_msgs_py.schema import ParameterError, ParamSet, from_mapping
 from smc_plant_sim.plant_schema import base_params, build_plant
 from smc_plant_sim.plants.base import Plant
-from smc_plant_sim.registry import make_trajectory, plant_class
+from smc_plant_sim.registry import PLANTS, TRAJECTORIES, make_trajectory, plant_class
 from smc_plant_sim.trajectory_base import Trajectory
 
 __all__ = ["DEFAULT_DT_S", "Scenario", "SimResult", "build", "law_defaults", "make_config", "make_law", "make_plant",
-           "make_plant_params", "make_trajectory", "nominal_params", "reference_table", "run", "simulate"]
+           "make_plant_params", "make_trajectory", "nominal_params", "plugins_of", "reference_table", "run",
+           "simulate"]
 
 
 # -- the objects a scenario names: plants, trajectories and laws by name ------------------------------------
@@ -120,6 +121,17 @@ def make_law(name: str, *, plant: Plant, config: ControllerConfig | Mapping[str,
     params = from_mapping(cls.params_type, values)
     law: Law = cls(params, context=context, batch=batch)
     return law
+
+
+def plugins_of(plant: str, law: str, trajectory: str) -> dict[str, dict[str, str]]:
+    """The plugins an experiment uses, by kind: ``{"plant": {"name", "package", "version"}, ...}`` (the
+    built-ins left out): what a bag records of them."""
+    out: dict[str, dict[str, str]] = {}
+    for kind, table, name in (("plant", PLANTS, plant), ("law", LAWS, law), ("trajectory", TRAJECTORIES, trajectory)):
+        entry = table.entries().get(name)
+        if entry is not None and not entry.builtin:
+            out[kind] = {"name": entry.name, "package": entry.package, "version": entry.version}
+    return out
 
 
 def law_defaults(cls: Any, surface: str) -> dict[str, Any]:
@@ -305,7 +317,7 @@ def reference_table(trajectory: Trajectory, n: int, dt_s: float) -> np.ndarray:
 def _simulate_compiled(plant: Plant, law: Law, trajectory: Trajectory, n: int, dt_s: float, delay_periods: int,
                        constants: Any, params: np.ndarray) -> SimResult:
     """:func:`simulate` as one call of the compiled closed loop (a batch: the loop over scenarios in parallel)."""
-    from smc_control import closed_loop, kernels
+    from smc_control import closed_loop
 
     wall0 = time.perf_counter()
     ref = reference_table(trajectory, n, dt_s)
@@ -313,8 +325,7 @@ def _simulate_compiled(plant: Plant, law: Law, trajectory: Trajectory, n: int, d
     x = plant.state_vector  # type: ignore[attr-defined]  # the plant's own state: the run moves it on
     st = law.kernel_state()  # type: ignore[attr-defined]
     batch = plant.batch
-    lp = kernels.LP
-    one, many = closed_loop.egr_loops(int(params[..., lp.REACH].flat[0]), int(params[..., lp.ORDER].flat[0]))
+    one, many = closed_loop.loops_for(plant, law, params)
     rows = 1 if batch is None else batch
     out = np.empty((1, n, 4)) if batch is None else _anonymous((batch, n, 4))
     # the loops take rows: one run is a batch of one (views of the plant's and the law's own vectors)

@@ -7,7 +7,7 @@ of the plant (``set_condition``: ``temperature_c``, ``load_torque_nm``, ...) can
 others are read-only after start (the plant precomputes from them). A condition the plant accepts but its
 parameter set lacks (the SEA's ``load_torque_nm``) is a parameter of its own. ``joint_names`` (read-only): the
 names the plant's joints have on ``/joint_states``, in the model's order (by default the model's own,
-:data:`~smc_plant_sim.registry.PLANT_JOINTS`); a controller selects its ``joints`` by these names.
+:func:`~smc_plant_sim.registry.plant_joints`); a controller selects its ``joints`` by these names.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from smc_msgs_py import topics
 from smc_msgs_py.param_specs import LOCK_SAFETY, node_spec, schema_specs
 from smc_msgs_py.schema import FieldSpec, ParameterError, ParamSet, fields_of, from_mapping
 from smc_plant_sim.plants.base import Plant
-from smc_plant_sim.registry import PLANT_JOINTS, PLANTS, plant_class
+from smc_plant_sim.registry import PLANTS, plant_class, plant_joints
 
 __all__ = ["CONDITION_CANDIDATES", "NODE_SPECS", "SAFETY_PARAMETERS", "base_params", "build_plant",
            "joint_names_spec", "plant_parameter_specs"]
@@ -39,7 +39,7 @@ SAFETY_PARAMETERS = ("command_timeout_s", "max_command_age_s")
 
 def joint_names_spec(name: str, plant_name: str, doc: str) -> FieldSpec:
     """A read-only list of names, one per joint of the plant (default the model's own names, in its order)."""
-    joints = PLANT_JOINTS[plant_name]
+    joints = plant_joints(plant_name)
     return node_spec(name, joints, lo=len(joints), hi=len(joints), read_only=True, doc=doc)
 
 
@@ -76,12 +76,13 @@ NODE_SPECS: dict[str, FieldSpec] = {
 
 
 def base_params(plant_name: str, param_set: str) -> ParamSet:
-    """The plant's default parameter set, or the shipped set ``param_set`` (``<NAME>_PARAM_SETS``)."""
+    """The plant's default parameter set, or the shipped set ``param_set`` (the class's ``param_sets``, or its
+    module's ``<NAME>_PARAM_SETS``)."""
     cls = plant_class(plant_name)
     if not param_set:
         return cls.params_type()  # type: ignore[no-any-return]
-    module = importlib.import_module(PLANTS[plant_name].partition(":")[0])
-    sets = dict(getattr(module, f"{plant_name.upper()}_PARAM_SETS", {}))
+    sets = dict(getattr(cls, "param_sets", None) or getattr(
+        importlib.import_module(PLANTS[plant_name].partition(":")[0]), f"{plant_name.upper()}_PARAM_SETS", {}))
     if param_set not in sets:
         raise ParameterError(f"plant {plant_name}: unknown param_set {param_set!r}; accepted: {', '.join(sets)}")
     return sets[param_set]  # type: ignore[no-any-return]

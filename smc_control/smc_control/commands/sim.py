@@ -125,8 +125,7 @@ def scenario_from_args(ns: argparse.Namespace) -> Scenario:
     """The scenario of the options: ``--params-file`` sections, then ``--param``, then the options that name a
     parameter (``--surface``, ``--temperature``...), each name resolved and each value checked once
     (:mod:`smc_control.parameters`)."""
-    if ns.plant not in PLANTS:
-        raise ParameterError(f"unknown plant {ns.plant!r}; accepted: {', '.join(PLANTS)}")
+    PLANTS.load(ns.plant)  # a plugin is checked once, here: its refusal is the one line
     from_file = parameters.file_values(ns.params_file) if getattr(ns, "params_file", None) else {}
     for node, values in from_file.items():
         if "plant" in values and str(values["plant"]) != ns.plant:
@@ -135,11 +134,9 @@ def scenario_from_args(ns: argparse.Namespace) -> Scenario:
     file_law = from_file.get(parameters.CONTROLLER, {}).get("law")
     file_traj = from_file.get(parameters.REFERENCE, {}).get("trajectory")
     ns.law = ns.law or (str(file_law) if file_law else None) or _default_law(ns.plant)
-    if ns.law not in LAWS:
-        raise ParameterError(f"unknown law {ns.law!r}; accepted: {', '.join(LAWS)}")
+    LAWS.load(ns.law)
     traj = ns.trajectory or (str(file_traj) if file_traj else None) or _default_trajectory(ns.plant)
-    if traj not in TRAJECTORIES:
-        raise ParameterError(f"unknown trajectory {traj!r}; accepted: {', '.join(TRAJECTORIES)}")
+    TRAJECTORIES.load(traj)
     if ns.surface is not None and ns.surface not in SURFACES:
         raise ParameterError(f"unknown surface {ns.surface!r}; accepted: {', '.join(SURFACES)}")
     sc = Scenario(plant=ns.plant, law=ns.law, trajectory=traj, duration_s=ns.duration, dt_s=ns.dt,

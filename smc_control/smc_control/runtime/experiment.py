@@ -60,6 +60,7 @@ from typing import Any
 from smc_control import fault_plan as fault_mod
 from smc_control.fault_plan import FaultSpec
 from smc_control.runtime import lockstep
+from smc_control.simulator import plugins_of
 from smc_control.runtime.errors import ExperimentError, OccupiedError
 from smc_control.runtime.lock import BenchLock
 from smc_control.runtime.monitor import _Monitor, clock_topic
@@ -141,7 +142,8 @@ class Experiment:
         return {"plant": s.plant, "law": s.law, "surface": s.surface, "trajectory": s.trajectory,
                 "duration_s": s.duration_s, "start_delay_s": s.start_delay_s, "lockstep": s.lockstep,
                 "parameters": self.params, "faults": [f.text for f in s.faults],
-                "dds_transport": self.transport or os.environ.get(TRANSPORT_ENV, "") or DEFAULT_TRANSPORT}
+                "dds_transport": self.transport or os.environ.get(TRANSPORT_ENV, "") or DEFAULT_TRANSPORT,
+                "plugins": plugins_of(s.plant, s.law, s.trajectory)}
 
     # -- life cycle -----------------------------------------------------------------------------------------
     def __enter__(self) -> Experiment:

@@ -26,7 +26,7 @@ from smc_control.laws import LAWS
 from smc_control.recorder_schema import recorder_node_specs, recorder_parameter_specs
 from smc_msgs_py import topics
 from smc_msgs_py.schema import FieldSpec, ParameterError
-from smc_plant_sim.registry import PLANTS, TRAJECTORIES
+from smc_plant_sim.registry import PLANTS, TRAJECTORIES, Registry
 
 __all__ = [
     "LIVE_MODULE",
@@ -178,14 +178,10 @@ def read_user_params_file(spec: ExperimentSpec, path: Path) -> tuple[dict[str, d
     return values, warnings
 
 
-def _check_choice(kind: str, name: str, table: Mapping[str, str]) -> None:
+def _check_choice(kind: str, name: str, table: Registry) -> None:
     """The name is registered and its class imports (ParameterError listing the accepted names otherwise)."""
-    from smc_plant_sim.registry import load
-
-    if name not in table:
-        raise ParameterError(f"unknown {kind} {name!r}; accepted: {', '.join(table)}")
     try:
-        load(dict(table), kind, name)
+        table.load(name)
     except (ImportError, AttributeError) as err:
         raise ParameterError(f"{kind} {name!r} is not available in this build ({err})") from None
 

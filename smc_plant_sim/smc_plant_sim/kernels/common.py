@@ -16,12 +16,15 @@ The switch is numba's private ``_nrt`` option; :func:`borrowed` is the one place
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import hashlib
+import inspect
+import types
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from numba import njit
 
-__all__ = ["JIT", "NO_RUNTIME", "borrowed", "clip", "sign"]
+__all__ = ["JIT", "NO_RUNTIME", "borrowed", "clip", "compose", "sign", "source_hash"]
 
 JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
 """numba options of every kernel of the project: cached on disk; no fastmath (the rounding of plain Python, so that
@@ -35,6 +38,38 @@ def borrowed(fn: Callable[..., Any] | None = None, /, **options: Any) -> Any:
     (``parallel=True``): ``@borrowed`` or ``@borrowed(parallel=True)``."""
     decorate = njit(**{**JIT, **NO_RUNTIME, **options})
     return decorate if fn is None else decorate(fn)
+
+
+def compose(template: Callable[..., Any], names: Mapping[str, Any], stamp: str, **options: Any) -> Any:
+    """``template`` compiled with ``names`` (kernels, integer constants) as its globals: a kernel that calls kernels
+    chosen at run time (a plugin's plant step and law step in the closed loop) with their code compiled in, as a
+    kernel calling module-level kernels is. ``options`` as :func:`borrowed`'s (``parallel=True``).
+
+    numba resolves a kernel's globals when it compiles it and freezes them into its machine code; its disk cache
+    keys a kernel by its qualified name and source file only, so each composition gets the name
+    ``<template>__<stamp>``: ``stamp`` names the kernels composed and a hash of their sources
+    (:func:`source_hash`), and an edit of any of them compiles anew instead of loading stale machine code. (A
+    closure over the kernels would not cache: numba keys a closure by its cells' pickles, and a kernel's pickle
+    carries a random id.)"""
+    fn = types.FunctionType(template.__code__, {**template.__globals__, **names}, template.__name__,
+                            template.__defaults__, template.__closure__)
+    fn.__qualname__ = f"{template.__qualname__}__{stamp}"
+    fn.__module__ = template.__module__
+    fn.__doc__ = template.__doc__
+    return borrowed(fn, **options)
+
+
+def source_hash(*kernels: Any) -> str:
+    """A short hash of the source files the ``kernels`` (numba dispatchers or functions) are defined in."""
+    digest = hashlib.sha1()
+    for kernel in kernels:
+        fn = getattr(kernel, "py_func", kernel)
+        try:
+            digest.update(open(inspect.getfile(fn), "rb").read())  # noqa: SIM115 (read at once)
+        except (OSError, TypeError):
+            digest.update(repr(fn).encode())
+        digest.update(getattr(fn, "__qualname__", "").encode())
+    return digest.hexdigest()[:12]
 
 
 @njit(**JIT)
