@@ -184,8 +184,9 @@ def test_a_throwaway_plugin_from_a_temporary_folder_runs_compiled_in_smc_sim(plu
     plant, law, traj = build(sc)
     assert _kernel_loop(plant, law, traj, 0.0) is not None  # the compiled closed loop, not the objects
     result = run(sc)
-    # a PD on the exact model: e'' + kd e' + kp e = 0 (poles -20, -20 1/s): settled well within 0.9 s
-    assert abs(result.position[-1, 0] - 0.3) < 1e-3
+    # a PD on the exact model: e'' + kd e' + kp e = 0 (poles -20, -20 1/s): settled within 0.9 s (to the few mrad of
+    # the limit cycle the sign-based differentiator leaves it)
+    assert abs(result.position[-1, 0] - 0.3) < 5e-3
     assert sim.main(["--plant", "mass", "--law", "pd_kernel", "--trajectory", "step", "--duration", "1",
                      "--param", "reference.final_rad=0.3", "--param", "reference.t_step_s=0.1", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

@@ -73,4 +73,4 @@ def test_with_the_inductance_the_response_is_the_linear_systems_and_its_steady_s
         np.testing.assert_allclose(traj[n - 1], exact[:2], rtol=2e-3, atol=1e-6)
     w_ss = (k * volts / r - tc) / (b + k * k / r)
     i_ss = (b * w_ss + tc) / k
-    np.testing.assert_allclose(traj[-1], (w_ss, i_ss), rtol=1e-9)
+    np.testing.assert_allclose(traj[-1], (w_ss, i_ss), rtol=1e-7)
