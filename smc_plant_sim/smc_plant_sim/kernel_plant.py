@@ -6,13 +6,15 @@ A plant plugin is a subclass of :class:`KernelPlant` registered in the entry-poi
 * ``name`` (its entry point's name), ``params_type`` (a :class:`~smc_msgs_py.schema.ParamSet`: every field with
   its unit, doc and closed range) and ``param_sets`` (named sets; ``param_set`` picks one, the class defaults
   without);
-* ``joint_names`` (the first joint is the controlled one), ``inputs`` (the input's name) and ``input_unit`` (``"voltage"``,
-  V, or ``"torque"``, N m);
+* ``joint_names`` (the first joint is the controlled one), ``inputs`` (the input's name) and ``input_unit``
+  (``"voltage"``, V, or ``"torque"``, N m);
 * ``state_names`` (the state vector), ``velocity_index`` and ``effort_index`` (what ``/joint_states`` carries as
   the joint's velocity and effort), ``CONDITIONS`` (fields the plant node changes while running);
 * the kernels, numba functions that create no arrays: ``kernel_step(x, u, c)`` one period with the input ``u``
   held, on the state ``x`` in place (clamping ``u`` itself), and ``kernel_measure(x, c) -> float`` the controlled
   joint's measured position;
+* optionally ``controller_defaults`` (controller settings that suit the plant) and ``operating_ranges`` (the
+  ``--vary`` of ``smc tune`` when none is given);
 * and the methods ``constant_columns(dt_s) -> {column: value}`` (the kernels' constants vector of ``n_constants``
   columns for a period), ``initial_state() -> tuple`` (at reset), ``input_limit() -> float`` (the bound of
   ``|u|``) and ``linear_model(params) -> (w_n^2, d, c, g)``, the nominal model ``q'' = -w_n^2 q - d dq - c + g u``
@@ -39,7 +41,7 @@ from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plan
 if TYPE_CHECKING:
     from smc_plant_sim.registry import Entry
 
-__all__ = ["KernelPlant", "LinearModel", "check_plant_class", "check_schema", "compile_problem"]
+__all__ = ["KernelPlant", "LinearModel", "check_plant_class", "check_schema", "compile_problem", "is_kernel"]
 
 UNIT_SYMBOLS = frozenset({"1", "rad", "deg", "s", "m", "kg", "g", "N", "V", "A", "ohm", "H", "Wb", "T", "W", "J",
                           "K", "degC", "Hz", "%", "cmd", "counts", "rev"})
@@ -55,9 +57,8 @@ def unit_problem(unit: str) -> str:
             break
         pos = match.end()
         word = match.group()
-        if word[0].isalpha() or word == "%":
-            if word not in UNIT_SYMBOLS:
-                return f"unit {unit!r}: {word!r} is not a unit symbol; accepted: {' '.join(sorted(UNIT_SYMBOLS))}"
+        if (word[0].isalpha() or word == "%") and word not in UNIT_SYMBOLS:
+            return f"unit {unit!r}: {word!r} is not a unit symbol; accepted: {' '.join(sorted(UNIT_SYMBOLS))}"
     if pos != len(unit):
         return f"unit {unit!r} cannot be read (write it as N m/rad, rad/s^2, ...)"
     return ""
@@ -260,10 +261,11 @@ def compile_problem(what: str, err: BaseException) -> str:
     return f"{what} is not numba-compilable: {detail.rstrip('.:')}"
 
 
-def _is_kernel(fn: Any) -> bool:
-    from numba.core.config import DISABLE_JIT
+def is_kernel(fn: Any) -> bool:
+    """Whether ``fn`` is a numba kernel (any function under ``NUMBA_DISABLE_JIT=1``, when numba compiles nothing)."""
+    import numba
 
-    return callable(fn) and (bool(DISABLE_JIT) or hasattr(fn, "py_func"))
+    return callable(fn) and (bool(getattr(numba.config, "DISABLE_JIT", False)) or hasattr(fn, "py_func"))
 
 
 def check_plant_class(entry: Entry, cls: Any) -> None:
@@ -281,7 +283,7 @@ def check_plant_class(entry: Entry, cls: Any) -> None:
     if not (0 <= cls.velocity_index < n and 0 <= cls.effort_index < n and cls.n_constants >= 1):
         raise ParameterError(f"{who}: state_names, velocity_index, effort_index or n_constants do not fit together")
     for attr in ("kernel_step", "kernel_measure"):
-        if not _is_kernel(getattr(cls, attr, None)):
+        if not is_kernel(getattr(cls, attr, None)):
             raise ParameterError(f"{who}: {attr} is not a numba kernel (decorate it with numba's @njit)")
     try:
         plant = cls()

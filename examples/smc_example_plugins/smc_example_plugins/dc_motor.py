@@ -179,6 +179,10 @@ class DcMotor(KernelPlant):
     n_constants = N_C
     CONDITIONS: ClassVar[tuple[str, ...]] = ("load_torque_nm",)
     controller_defaults: ClassVar[dict[str, Any]] = {"diff_lipschitz": 1.0e5}
+    # smc tune's default --vary: a load of +-50 mN m, Coulomb friction from 20 to 100 mN m, and the controller's
+    # model of R off by +-20 %
+    operating_ranges: ClassVar[tuple[str, ...]] = ("load_torque_nm=uniform(-0.05,0.05)", "coulomb_nm=uniform(0.02,0.1)",
+                                                   "controller.model.resistance_ohm=uniform(1.6,2.4)")
     kernel_step = staticmethod(dc_motor_step)
     kernel_measure = staticmethod(dc_motor_measure)
     params: DcMotorParams

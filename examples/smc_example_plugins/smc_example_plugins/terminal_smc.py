@@ -64,10 +64,8 @@ def terminal_smc_step(st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: fl
     sgn = 1.0 if de > 0.0 else (-1.0 if de < 0.0 else 0.0)
     s = e + mag**ratio * sgn / beta
     ds = de + ratio / beta * mag ** (ratio - 1.0) * dde if mag > 0.0 else de
-    if phi > 0.0:
-        sw = min(1.0, max(-1.0, s / phi))
-    else:
-        sw = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
+    sign_s = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
+    sw = min(1.0, max(-1.0, s / phi)) if phi > 0.0 else sign_s
     f, g = model(p, z0, z1)
     raw = (-f + r2 - beta / ratio * mag ** (2.0 - ratio) * sgn - k * sw) / g
     cmd, sat = finish(st, p, raw, dt)

@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 from scipy.linalg import expm
-
 from smc_example_plugins.dc_motor import DcMotor, DcMotorParams
 
 DT = 1.0e-3

@@ -87,7 +87,7 @@ OPERATING_RANGES: dict[str, tuple[str, ...]] = {
 model is the nominal plant, so the plant's temperature and brake are disturbances it is not told, and the model's
 resistance is a mismatch of its own. The load is seed 001's hysteresis brake (a friction opposing the motion,
 ``brake_torque_nm``), what the report's robustness runs apply; the constant torque towards closed
-(``load_torque_nm``) stays available through ``--vary``."""
+(``load_torque_nm``) stays available through ``--vary``. A plugin plant gives its own as ``operating_ranges``."""
 TUNE_BATCH = 16
 
 
@@ -207,7 +207,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise UsageError(f"--quantile {ns.quantile:g}: must be within [0, 1]")
         check_executor_arguments(ns)
         sc = scenario_from_args(ns)
-        vary = ns.vary or list(OPERATING_RANGES.get(sc.plant, ()))
+        vary = ns.vary or list(OPERATING_RANGES.get(sc.plant, ())
+                               or getattr(plant_class(sc.plant), "operating_ranges", ()))
         if not vary:
             raise UsageError(f"plant {sc.plant}: no operating range is known; give --vary NAME=DIST")
         dists = resolve_vary(ns, sc, vary)

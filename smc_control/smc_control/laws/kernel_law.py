@@ -33,7 +33,7 @@ import numpy as np
 from smc_control.kernels import SURFACE_IDS, batch_inputs, hand_over, kernel_rows, levant
 from smc_control.laws.base import ControllerConfig, Law, LawContext, LawOutput, check_period
 from smc_msgs_py.schema import ParameterError, ParamSet
-from smc_plant_sim.kernel_plant import LinearModel, check_schema, compile_problem
+from smc_plant_sim.kernel_plant import LinearModel, check_schema, compile_problem, is_kernel
 from smc_plant_sim.kernels.common import borrowed, compose, source_hash
 from smc_plant_sim.plants.base import Vector
 
@@ -182,12 +182,6 @@ class KernelLaw(Law):
         return {name: (value,) for name, value in zip(self.reported, (ga, gb), strict=False)}
 
 
-def _is_kernel(fn: Any) -> bool:
-    from numba.core.config import DISABLE_JIT
-
-    return callable(fn) and (bool(DISABLE_JIT) or hasattr(fn, "py_func"))
-
-
 def check_law_class(entry: Entry, cls: Any) -> None:
     """A law plugin against the contract (module docstring), its kernel compiled and called once on its defaults
     for a unit double integrator: ParameterError in one line naming the plugin and what is wrong."""
@@ -199,7 +193,7 @@ def check_law_class(entry: Entry, cls: Any) -> None:
     check_schema(entry, getattr(cls, "params_type", None))
     if len(cls.reported) > 2:
         raise ParameterError(f"{who}: reports {len(cls.reported)} gains; a kernel reports at most two")
-    if not _is_kernel(getattr(cls, "kernel", None)):
+    if not is_kernel(getattr(cls, "kernel", None)):
         raise ParameterError(f"{who}: kernel is not a numba kernel (decorate it with numba's @njit)")
     try:
         context = LawContext(n_joints=1, dt_s=1.0e-3, model=LinearModel((0.0, 1.0, 0.0, 1.0), "voltage"),

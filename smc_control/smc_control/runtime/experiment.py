@@ -60,7 +60,6 @@ from typing import Any
 from smc_control import fault_plan as fault_mod
 from smc_control.fault_plan import FaultSpec
 from smc_control.runtime import lockstep
-from smc_control.simulator import plugins_of
 from smc_control.runtime.errors import ExperimentError, OccupiedError
 from smc_control.runtime.lock import BenchLock
 from smc_control.runtime.monitor import _Monitor, clock_topic
@@ -81,6 +80,7 @@ from smc_control.runtime.spec import (
     lockstep_steps,
     validate_overrides,
 )
+from smc_control.simulator import plugins_of
 from smc_msgs_py import topics
 from smc_msgs_py.environment import DEFAULT_TRANSPORT, TRANSPORT_ENV
 from smc_msgs_py.schema import ParameterError
