@@ -90,6 +90,17 @@ class PdLaw(KernelLaw):
 
     def gains(self):
         return self.params.kp, self.params.kd
+
+
+@njit
+def nan_step(st, p, q, r0, r1, r2, dt):
+    cmd, s, ds, sat, ga, gb = pd_step(st, p, q, r0, r1, r2, dt)
+    return (math.nan if q > 0.5 else cmd), s, ds, sat, ga, gb
+
+
+class NanLaw(PdLaw):
+    name = "nan_law"
+    kernel = staticmethod(nan_step)
 '''
 
 BAD = {  # module text appended to PLUGIN, entry point, the words the refusal must hold
@@ -176,6 +187,13 @@ def test_a_throwaway_plugin_from_a_temporary_folder_runs_compiled_in_smc_sim(plu
     _reload()
     help_text = sim.build_parser().format_help()
     assert "mass" in help_text and "pd_kernel" in help_text
+    # the nodes' parameters, their ROS descriptors (what ros2 param describe shows) from the plugin's schema
+    from smc_msgs_py.ros_params import descriptor
+
+    specs = parameters.experiment_specs("mass", "step")
+    kp = descriptor(specs["controller"]["pd_kernel.kp"], "pd_kernel.kp").floating_point_range[0]
+    assert (kp.from_value, kp.to_value) == (0.0, 1.0e6)
+    assert specs["plant"]["inertia_kg_m2"].unit == "kg m^2" and specs["plant"]["inertia_kg_m2"].read_only
     from smc_control.simulator import Scenario, _kernel_loop, build, run
 
     sc = Scenario(plant="mass", law="pd_kernel", trajectory="step", duration_s=1.0,
@@ -237,3 +255,33 @@ def test_a_clashing_or_malformed_entry_point_is_left_out_in_one_line(entry: str,
     if entry.startswith("mass"):
         assert sim.main(["--plant", "mass", "--duration", "0.05"]) == 2
         assert "malformed" in capsys.readouterr().err
+
+
+def test_a_plugin_law_s_non_finite_command_is_counted_and_not_sent(plugin_root: Path) -> None:
+    _install(plugin_root, "throwaway-nan", "throwaway_nan", PLUGIN,
+             {"smc.plants": ["mass = throwaway_nan:Mass"], "smc.laws": ["nan_law = throwaway_nan:NanLaw"]})
+    _reload()
+    from smc_control.controller_loop import CONTROLLER_FAULTS, ControllerLoop
+    from smc_control.controller_schema import build_law, controller_parameter_specs
+    from smc_control.simulator import make_plant
+    from smc_msgs_py.faults import InputFaults
+    from smc_msgs_py.param_specs import changed_values
+    from smc_msgs_py.preview import Preview
+
+    specs, laws = controller_parameter_specs("mass")
+    values = changed_values("controller", specs, {k: v.default for k, v in specs.items()},
+                            {"plant": "mass", "law": "nan_law"})
+    plant = make_plant("mass")
+    now = [10**12]
+    loop = ControllerLoop(plant, build_law(values, plant, laws, 1.0e-3),
+                          InputFaults(CONTROLLER_FAULTS, lambda _text: None, lambda: now[0] * 1.0e-9),
+                          period_s=1.0e-3, lockstep=False, gap_reset_s=0.5, stamp_tolerance_s=1.0,
+                          now_ns=lambda: now[0], mono_ns=lambda: now[0])
+    assert loop.take_preview(Preview(origin_ns=now[0], t_first_s=-1.0, dt_s=1.0e-3, n_samples=4000, n_joints=1,
+                                     n_derivatives=3, values=[0.3, 0.0, 0.0] * 4000))
+    for _ in range(3):
+        now[0] += 1_000_000
+        assert loop.step(now[0], (0.29,)) is not None
+    now[0] += 1_000_000
+    assert loop.step(now[0], (0.6,)) is None  # the kernel's NaN: nothing sent (the plant's watchdog covers)
+    assert loop.faults.counts["steps:non_finite_command"] == 1
