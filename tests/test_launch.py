@@ -37,14 +37,18 @@ CHOSEN = ("plant", "law", "surface", "trajectory")
 
 
 def expected_names() -> dict[str, Any]:
-    """What ``names.json`` holds: each argument's accepted names (the registries) and the recorder's topics."""
+    """What ``names.json`` holds: each argument's accepted names (the registries' built-ins: the launch files import
+    nothing of the project, so a plugin's names run through ``smc run``) and the recorder's topics."""
     from smc_control.laws import LAWS
     from smc_control.surfaces import SURFACES
     from smc_msgs_py import topics
     from smc_plant_sim.registry import PLANTS, TRAJECTORIES
 
-    return {"choices": {"plant": list(PLANTS), "law": list(LAWS), "surface": list(SURFACES),
-                        "trajectory": list(TRAJECTORIES)},
+    def builtins(table: Any) -> list[str]:
+        return [name for name, entry in table.entries().items() if entry.builtin]
+
+    return {"choices": {"plant": builtins(PLANTS), "law": builtins(LAWS), "surface": list(SURFACES),
+                        "trajectory": builtins(TRAJECTORIES)},
             "recorder_topics": [topics.relative(t) for t in topics.EXPERIMENT_TOPICS]}
 
 

@@ -138,10 +138,15 @@ class _Parser(argparse.ArgumentParser):
 def _parser(prog: str, demo: bool) -> argparse.ArgumentParser:
     p = _Parser(prog=prog, description=__doc__.split("\n\n")[0] if __doc__ else None)
     if not demo:
-        p.add_argument("--plant", default="egr", help="plant model (default egr)")
-        p.add_argument("--law", default="super_twisting", help="control law (default super_twisting)")
+        from smc_control.laws import LAWS
+        from smc_plant_sim.registry import PLANTS, TRAJECTORIES
+
+        p.add_argument("--plant", default="egr", help=f"plant model: one of {', '.join(PLANTS)} (default egr)")
+        p.add_argument("--law", default="super_twisting",
+                       help=f"control law: one of {', '.join(LAWS)} (default super_twisting)")
         p.add_argument("--surface", default="s2", help="sliding variable s1 or s2 (default s2)")
-        p.add_argument("--trajectory", default="egr_benchmark", help="reference trajectory (default egr_benchmark)")
+        p.add_argument("--trajectory", default="egr_benchmark",
+                       help=f"reference trajectory: one of {', '.join(TRAJECTORIES)} (default egr_benchmark)")
         p.add_argument("--bag", type=Path, default=None, help="bag folder to create (default runs/<time>/bag)")
         p.add_argument("--run-dir", type=Path, default=None, help="folder of logs and params (default <bag>_run)")
     p.add_argument("--duration", type=float, default=None, help="experiment time to run (s; default: trajectory)")
