@@ -111,18 +111,20 @@ def _family(st: np.ndarray, p: np.ndarray, q: float, r0: float, r1: float, r2: f
 def _rows(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: np.ndarray, dt: float, delay: int,
           out: np.ndarray, held: np.ndarray, b0: int, b1: int) -> None:
     """The closed loop of a plant's kernels (``MEASURE``, ``STEP``; its velocity at ``x[VELOCITY]``) and a law's
-    (``LAW_STEP``) for the rows ``b0`` to ``b1 - 1``: :func:`_egr_rows`'s loop, one row after the other."""
+    (``LAW_STEP``) for the rows ``b0`` to ``b1 - 1``, advancing together period by period as in :func:`_egr_rows`
+    (each row's operations the same as alone)."""
     n = ref.shape[0]
-    for b in range(b0, b1):
-        xb, cb, sb, pb = x[b], c[b], st[b], p[b]
-        for k in range(n):
-            q = MEASURE(xb, cb)  # type: ignore[name-defined]  # noqa: F821
-            cmd, s, _ds, _sat, _ga, _gb = LAW_STEP(sb, pb, q, ref[k, 0], ref[k, 1], ref[k, 2], dt)  # type: ignore  # noqa: F821
+    for k in range(n):
+        r0, r1, r2 = ref[k, 0], ref[k, 1], ref[k, 2]
+        for b in range(b0, b1):
+            xb = x[b]
+            q = MEASURE(xb, c[b])  # type: ignore[name-defined]  # noqa: F821
+            cmd, s, _ds, _sat, _ga, _gb = LAW_STEP(st[b], p[b], q, r0, r1, r2, dt)  # type: ignore  # noqa: F821
             applied = held[b, 0] if delay else cmd
             out[b, k, 0], out[b, k, 1], out[b, k, 2], out[b, k, 3] = q, xb[VELOCITY], applied, s  # type: ignore  # noqa: F821
             held[b, 0] = cmd
             if k < n - 1:
-                STEP(xb, applied, cb)  # type: ignore[name-defined]  # noqa: F821
+                STEP(xb, applied, c[b])  # type: ignore[name-defined]  # noqa: F821
 
 
 def _run(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: np.ndarray, dt: float, delay: int,
@@ -132,8 +134,10 @@ def _run(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: np.nd
 
 def _batch(x: np.ndarray, c: np.ndarray, st: np.ndarray, p: np.ndarray, ref: np.ndarray, dt: float, delay: int,
            out: np.ndarray, held: np.ndarray) -> None:
-    for b in prange(x.shape[0]):
-        ROWS(x, c, st, p, ref, dt, delay, out, held, b, b + 1)  # type: ignore[name-defined]  # noqa: F821
+    rows = x.shape[0]
+    for g in prange((rows + INTERLEAVE - 1) // INTERLEAVE):
+        ROWS(x, c, st, p, ref, dt, delay, out, held, g * INTERLEAVE,  # type: ignore[name-defined]  # noqa: F821
+             min(rows, (g + 1) * INTERLEAVE))
 
 
 @functools.cache
