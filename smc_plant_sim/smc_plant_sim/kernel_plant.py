@@ -36,12 +36,12 @@ import numpy as np
 
 from smc_msgs_py.schema import ParameterError, ParamSet, fields_of, replace
 from smc_plant_sim.kernels.common import compose, source_hash
-from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, Vector
+from smc_plant_sim.plants.base import InputMode, LinearModel, Measurement, Plant, Vector
 
 if TYPE_CHECKING:
     from smc_plant_sim.registry import Entry
 
-__all__ = ["KernelPlant", "LinearModel", "check_plant_class", "check_schema", "compile_problem", "is_kernel"]
+__all__ = ["KernelPlant", "check_class", "check_plant_class", "check_schema", "compile_problem", "is_kernel"]
 
 UNIT_SYMBOLS = frozenset({"1", "rad", "deg", "s", "m", "kg", "g", "N", "V", "A", "ohm", "H", "Wb", "T", "W", "J",
                           "K", "degC", "Hz", "%", "cmd", "counts", "rev"})
@@ -62,30 +62,6 @@ def unit_problem(unit: str) -> str:
     if pos != len(unit):
         return f"unit {unit!r} cannot be read (write it as N m/rad, rad/s^2, ...)"
     return ""
-
-
-class LinearModel(NominalModel):
-    """The nominal model ``q'' = -w_n^2 q - d dq - c + g u`` of one joint (a plugin plant's ``linear_model``)."""
-
-    n_joints = 1
-
-    def __init__(self, coefficients: tuple[Any, Any, Any, Any], input_mode: InputMode) -> None:
-        self.w_n2, self.damping_per_s, self.offset, self.gain = coefficients
-        self.input_mode = input_mode
-
-    def linear_coefficients(self) -> tuple[Any, Any, Any, Any]:
-        """(w_n^2, d, c, g): what the compiled laws compensate."""
-        return self.w_n2, self.damping_per_s, self.offset, self.gain
-
-    def drift(self, q: Vector, dq: Vector) -> Vector:
-        return (-self.w_n2 * q[0] - self.damping_per_s * dq[0] - self.offset,)
-
-    def input_for_accel(self, q: Vector, dq: Vector, accel: Vector) -> Vector:
-        return (accel[0] / self.gain,)
-
-    def gain_bounds(self) -> tuple[float, float]:
-        g = np.asarray(self.gain, dtype=float)
-        return float(g.min()), float(g.max())
 
 
 _ROWS: dict[Any, Any] = {}
@@ -268,15 +244,21 @@ def is_kernel(fn: Any) -> bool:
     return callable(fn) and (bool(getattr(numba.config, "DISABLE_JIT", False)) or hasattr(fn, "py_func"))
 
 
+def check_class(entry: Entry, cls: Any, base: type) -> None:
+    """What every plugin class passes: a subclass of ``base``, named as its entry point, a readable schema."""
+    who = entry.describe()
+    if not (isinstance(cls, type) and issubclass(cls, base)):
+        raise ParameterError(f"{who}: {entry.value} is not a subclass of {base.__module__}.{base.__qualname__}")
+    if getattr(cls, "name", None) != entry.name:
+        raise ParameterError(f"{who}: the class's name {getattr(cls, 'name', None)!r} is not its entry point's")
+    check_schema(entry, getattr(cls, "params_type", None))
+
+
 def check_plant_class(entry: Entry, cls: Any) -> None:
     """A plant plugin against the contract (module docstring), its kernels compiled and called once on its
     defaults: ParameterError in one line naming the plugin and what is wrong."""
     who = entry.describe()
-    if not (isinstance(cls, type) and issubclass(cls, KernelPlant)):
-        raise ParameterError(f"{who}: {entry.value} is not a subclass of smc_plant_sim.kernel_plant.KernelPlant")
-    if getattr(cls, "name", None) != entry.name:
-        raise ParameterError(f"{who}: the class's name {getattr(cls, 'name', None)!r} is not its entry point's")
-    check_schema(entry, getattr(cls, "params_type", None))
+    check_class(entry, cls, KernelPlant)
     if cls.input_unit not in ("voltage", "torque"):
         raise ParameterError(f"{who}: input_unit {cls.input_unit!r}; accepted: voltage, torque")
     n = len(cls.state_names)

@@ -33,9 +33,9 @@ import numpy as np
 from smc_control.kernels import SURFACE_IDS, batch_inputs, hand_over, kernel_rows, levant
 from smc_control.laws.base import ControllerConfig, Law, LawContext, LawOutput, check_period
 from smc_msgs_py.schema import ParameterError, ParamSet
-from smc_plant_sim.kernel_plant import LinearModel, check_schema, compile_problem, is_kernel
+from smc_plant_sim.kernel_plant import check_class, compile_problem, is_kernel
 from smc_plant_sim.kernels.common import borrowed, compose, source_hash
-from smc_plant_sim.plants.base import Vector
+from smc_plant_sim.plants.base import LinearModel, Vector
 
 if TYPE_CHECKING:
     from smc_plant_sim.registry import Entry
@@ -186,11 +186,7 @@ def check_law_class(entry: Entry, cls: Any) -> None:
     """A law plugin against the contract (module docstring), its kernel compiled and called once on its defaults
     for a unit double integrator: ParameterError in one line naming the plugin and what is wrong."""
     who = entry.describe()
-    if not (isinstance(cls, type) and issubclass(cls, KernelLaw)):
-        raise ParameterError(f"{who}: {entry.value} is not a subclass of smc_control.laws.kernel_law.KernelLaw")
-    if getattr(cls, "name", None) != entry.name:
-        raise ParameterError(f"{who}: the class's name {getattr(cls, 'name', None)!r} is not its entry point's")
-    check_schema(entry, getattr(cls, "params_type", None))
+    check_class(entry, cls, KernelLaw)
     if len(cls.reported) > 2:
         raise ParameterError(f"{who}: reports {len(cls.reported)} gains; a kernel reports at most two")
     if not is_kernel(getattr(cls, "kernel", None)):

@@ -23,7 +23,7 @@ import numpy as np
 
 from smc_msgs_py.schema import ParamSet
 
-__all__ = ["InputMode", "Measurement", "NominalModel", "Plant", "Vector"]
+__all__ = ["InputMode", "LinearModel", "Measurement", "NominalModel", "Plant", "Vector"]
 
 InputMode = Literal["voltage", "torque"]
 Vector = tuple[Any, ...]
@@ -70,6 +70,31 @@ class NominalModel(abc.ABC):
     def torque_to_input(self, torque: Vector, dq: Vector) -> Vector:
         """Convert a joint torque (N m) into this model's input (identity for torque)."""
         return torque
+
+
+class LinearModel(NominalModel):
+    """The nominal model ``q'' = -w_n^2 q - d dq - c + g u`` of one joint: what the compiled laws compensate (the EGR
+    valve's, a plugin plant's ``linear_model``)."""
+
+    n_joints = 1
+
+    def __init__(self, coefficients: tuple[Any, Any, Any, Any], input_mode: InputMode) -> None:
+        self.w_n2, self.damping_per_s, self.offset, self.gain = coefficients
+        self.input_mode = input_mode
+
+    def linear_coefficients(self) -> tuple[Any, Any, Any, Any]:
+        """(w_n^2, d, c, g): what the compiled laws compensate."""
+        return self.w_n2, self.damping_per_s, self.offset, self.gain
+
+    def drift(self, q: Vector, dq: Vector) -> Vector:
+        return (-self.w_n2 * q[0] - self.damping_per_s * dq[0] - self.offset,)
+
+    def input_for_accel(self, q: Vector, dq: Vector, accel: Vector) -> Vector:
+        return (accel[0] / self.gain,)
+
+    def gain_bounds(self) -> tuple[float, float]:
+        g = np.asarray(self.gain, dtype=float)
+        return float(g.min()), float(g.max())
 
 
 class Plant(abc.ABC):

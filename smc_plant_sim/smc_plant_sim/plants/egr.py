@@ -94,7 +94,7 @@ import numpy as np
 
 from smc_msgs_py.schema import ParameterError, ParamSet, fields_of, param, replace
 from smc_plant_sim.kernels import egr as k
-from smc_plant_sim.plants.base import InputMode, Measurement, NominalModel, Plant, Vector
+from smc_plant_sim.plants.base import InputMode, LinearModel, Measurement, Plant, Vector
 from smc_plant_sim.sensor import BENCH_COUNTS_PER_REV, Sensor, SensorParams
 
 __all__ = [
@@ -204,7 +204,7 @@ def _reduce(x: Any, how: str) -> float:
     return float(arr.min() if how == "min" else arr.max())
 
 
-class EgrNominalModel(NominalModel):
+class EgrNominalModel(LinearModel):
     """The EGR model a law may use: q'' = f(q, dq) + g u, friction and load left out.
 
     voltage mode (seed 001 eq. 4/5): ``f = -w_n^2 q - 2 zeta w_n dq - T_pc/J``,
@@ -251,16 +251,6 @@ class EgrNominalModel(NominalModel):
     def dc_gain_rad_per_unit(self) -> Any:
         """Static gain g / w_n^2 (rad/V in voltage mode: K = K_a/(K_spr R); rad/(N m) in torque mode)."""
         return self.gain / self.w_n2
-
-    def linear_coefficients(self) -> tuple[Any, Any, Any, Any]:
-        """(w_n^2, d, c, g) of q'' = -w_n^2 q - d dq - c + g u: what the compiled laws compensate."""
-        return self.w_n2, self.damping_per_s, self.offset, self.gain
-
-    def drift(self, q: Vector, dq: Vector) -> Vector:
-        return (-self.w_n2 * q[0] - self.damping_per_s * dq[0] - self.offset,)
-
-    def input_for_accel(self, q: Vector, dq: Vector, accel: Vector) -> Vector:
-        return (accel[0] / self.gain,)
 
     def gain_bounds(self) -> tuple[float, float]:
         """(Km, KM) of g over ``temperature_range_c`` (20 to 100 degC) and over a batch."""
