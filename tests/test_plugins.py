@@ -101,6 +101,13 @@ def nan_step(st, p, q, r0, r1, r2, dt):
 class NanLaw(PdLaw):
     name = "nan_law"
     kernel = staticmethod(nan_step)
+
+
+from smc_plant_sim.trajectories import SineTrajectory
+
+
+class SlowSine(SineTrajectory):
+    name = "slow_sine"
 '''
 
 BAD = {  # module text appended to PLUGIN, entry point, the words the refusal must hold
@@ -183,10 +190,11 @@ def plugin_root(tmp_path: Path) -> Iterator[Path]:
 def test_a_throwaway_plugin_from_a_temporary_folder_runs_compiled_in_smc_sim(plugin_root: Path,
                                                                             capsys: pytest.CaptureFixture[str]) -> None:
     _install(plugin_root, "throwaway-plugin", "throwaway_good", PLUGIN,
-             {"smc.plants": ["mass = throwaway_good:Mass"], "smc.laws": ["pd_kernel = throwaway_good:PdLaw"]})
+             {"smc.plants": ["mass = throwaway_good:Mass"], "smc.laws": ["pd_kernel = throwaway_good:PdLaw"],
+              "smc.trajectories": ["slow_sine = throwaway_good:SlowSine"]})
     _reload()
     help_text = sim.build_parser().format_help()
-    assert "mass" in help_text and "pd_kernel" in help_text
+    assert "mass" in help_text and "pd_kernel" in help_text and "slow_sine" in help_text
     # the nodes' parameters, their ROS descriptors (what ros2 param describe shows) from the plugin's schema
     from smc_msgs_py.ros_params import descriptor
 
@@ -217,6 +225,9 @@ def test_a_throwaway_plugin_from_a_temporary_folder_runs_compiled_in_smc_sim(plu
     rows = json.loads(capsys.readouterr().out)
     assert rows[0]["rms_error_rad"] == pytest.approx(out["rms_error_rad"], rel=1e-12)
     assert rows[1]["rms_error_rad"] < rows[0]["rms_error_rad"]
+    assert sim.main(["--plant", "mass", "--law", "pd_kernel", "--trajectory", "slow_sine", "--duration", "0.5",
+                     "--param", "reference.frequency_hz=0.2", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["trajectory"] == "slow_sine"
 
 
 @pytest.mark.parametrize("case", sorted(BAD))
