@@ -17,9 +17,11 @@ The switch is numba's private ``_nrt`` option; :func:`borrowed` is the one place
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import inspect
 import types
 from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import Any
 
 from numba import njit
@@ -60,16 +62,30 @@ def compose(template: Callable[..., Any], names: Mapping[str, Any], stamp: str, 
 
 
 def source_hash(*kernels: Any) -> str:
-    """A short hash of the source files the ``kernels`` (numba dispatchers or functions) are defined in."""
+    """A short hash of the sources the ``kernels`` (numba dispatchers or functions) come from: every ``.py`` file
+    of the top-level package each is defined in (its own file for a module outside a package), so that an edit of
+    a helper in another file of a plugin counts too."""
     digest = hashlib.sha1()
     for kernel in kernels:
         fn = getattr(kernel, "py_func", kernel)
-        try:
-            digest.update(open(inspect.getfile(fn), "rb").read())  # noqa: SIM115 (read at once)
-        except (OSError, TypeError):
-            digest.update(repr(fn).encode())
         digest.update(getattr(fn, "__qualname__", "").encode())
+        for path in _sources(fn):
+            digest.update(path.encode())
+            try:
+                digest.update(open(path, "rb").read())  # noqa: SIM115 (read at once)
+            except OSError:
+                continue
     return digest.hexdigest()[:12]
+
+
+def _sources(fn: Any) -> list[str]:
+    try:
+        own = inspect.getfile(fn)
+    except TypeError:
+        return []
+    spec = importlib.util.find_spec(str(getattr(fn, "__module__", "")).partition(".")[0] or "_")
+    roots = list(spec.submodule_search_locations or ()) if spec is not None else []
+    return sorted(str(p) for root in roots for p in Path(root).rglob("*.py")) if roots else [own]
 
 
 @njit(**JIT)
