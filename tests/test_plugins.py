@@ -8,6 +8,7 @@ import json
 import sys
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -296,3 +297,19 @@ def test_a_plugin_law_s_non_finite_command_is_counted_and_not_sent(plugin_root: 
     now[0] += 1_000_000
     assert loop.step(now[0], (0.6,)) is None  # the kernel's NaN: nothing sent (the plant's watchdog covers)
     assert loop.faults.counts["steps:non_finite_command"] == 1
+
+
+def test_smc_run_takes_the_law_of_its_params_file_unless_law_is_given(tmp_path: Path,
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """A best.yaml of ``smc tune`` names its law (a plugin's, say): ``smc run --params-file`` runs that law."""
+    from smc_control.commands import run as run_cmd
+
+    best = tmp_path / "best.yaml"
+    best.write_text("/controller:\n  ros__parameters:\n    plant: 'egr'\n    law: 'twisting'\n"
+                    "    twisting.r1: 30000.0\n")
+    ran: list[Any] = []
+    monkeypatch.setattr(run_cmd, "run_experiment", lambda spec: ran.append(spec) or 0)
+    assert run_cmd.main(["--params-file", str(best), "--bag", str(tmp_path / "a"), "--rt-priority", "0"]) == 0
+    assert run_cmd.main(["--params-file", str(best), "--law", "super_twisting", "--bag", str(tmp_path / "b"),
+                         "--rt-priority", "0"]) == 0
+    assert [spec.law for spec in ran] == ["twisting", "super_twisting"]

@@ -142,8 +142,9 @@ def _parser(prog: str, demo: bool) -> argparse.ArgumentParser:
         from smc_plant_sim.registry import PLANTS, TRAJECTORIES
 
         p.add_argument("--plant", default="egr", help=f"plant model: one of {', '.join(PLANTS)} (default egr)")
-        p.add_argument("--law", default="super_twisting",
-                       help=f"control law: one of {', '.join(LAWS)} (default super_twisting)")
+        p.add_argument("--law", default=None,
+                       help=f"control law: one of {', '.join(LAWS)} (default: the --params-file's, else "
+                            "super_twisting)")
         p.add_argument("--surface", default="s2", help="sliding variable s1 or s2 (default s2)")
         p.add_argument("--trajectory", default="egr_benchmark",
                        help=f"reference trajectory: one of {', '.join(TRAJECTORIES)} (default egr_benchmark)")
@@ -428,7 +429,8 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
             if bag is None:
                 run_dir = run_dir or Path("runs") / _timestamp()
                 bag = run_dir / "bag"
-            spec = ExperimentSpec(plant=args.plant, law=args.law, surface=args.surface, trajectory=args.trajectory,
+            spec = ExperimentSpec(plant=args.plant, law=args.law or "super_twisting", surface=args.surface,
+                                  trajectory=args.trajectory,
                                   duration_s=args.duration, bag=bag, run_dir=run_dir, params=overrides,
                                   domain_id=domain, start_delay_s=args.start_delay, lockstep=args.lockstep,
                                   namespace=namespace, faults=faults, composed=composed, live=live_at)
@@ -444,6 +446,9 @@ def _run(argv: Sequence[str] | None, demo: bool) -> int:
             merged = {node: {**from_file.get(node, {}), **spec.params.get(node, {})}
                       for node in {*from_file, *spec.params}}
             spec = replace(spec, params={k: v for k, v in merged.items() if v})
+            file_law = from_file.get(topics.CONTROLLER_NODE, {}).get("law")
+            if not demo and args.law is None and file_law:  # the file's law, as smc sim takes it
+                spec = replace(spec, law=str(file_law))
         code = run_experiment(spec)
     except RefusedError as err:
         print(f"{prog}: {err}", file=sys.stderr)
