@@ -80,7 +80,6 @@ from smc_control.runtime.spec import (
     lockstep_steps,
     validate_overrides,
 )
-from smc_control.simulator import plugins_of
 from smc_msgs_py import topics
 from smc_msgs_py.environment import DEFAULT_TRANSPORT, TRANSPORT_ENV
 from smc_msgs_py.schema import ParameterError
@@ -138,6 +137,8 @@ class Experiment:
 
     def description(self) -> dict[str, Any]:
         """What ``/smc_run/experiment`` says about this run."""
+        from smc_control.simulator import plugins_of
+
         s = self.spec
         return {"plant": s.plant, "law": s.law, "surface": s.surface, "trajectory": s.trajectory,
                 "duration_s": s.duration_s, "start_delay_s": s.start_delay_s, "lockstep": s.lockstep,
