@@ -203,7 +203,13 @@ def test_a_throwaway_plugin_from_a_temporary_folder_runs_compiled_in_smc_sim(plu
     kp = descriptor(specs["controller"]["pd_kernel.kp"], "pd_kernel.kp").floating_point_range[0]
     assert (kp.from_value, kp.to_value) == (0.0, 1.0e6)
     assert specs["plant"]["inertia_kg_m2"].unit == "kg m^2" and specs["plant"]["inertia_kg_m2"].read_only
-    from smc_control.simulator import Scenario, _kernel_loop, build, run
+    from smc_control.simulator import Scenario, _kernel_loop, build, plugins_of, run
+
+    # what a bag's experiment record says of them (smc_control.runtime.experiment)
+    assert plugins_of("mass", "pd_kernel", "step") == {
+        "plant": {"name": "mass", "package": "throwaway-plugin", "version": "0.1"},
+        "law": {"name": "pd_kernel", "package": "throwaway-plugin", "version": "0.1"}}
+    assert plugins_of("egr", "super_twisting", "step") == {}
 
     sc = Scenario(plant="mass", law="pd_kernel", trajectory="step", duration_s=1.0,
                   trajectory_params={"t_step_s": 0.1, "final_rad": 0.3})
