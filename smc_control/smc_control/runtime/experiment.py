@@ -137,11 +137,14 @@ class Experiment:
 
     def description(self) -> dict[str, Any]:
         """What ``/smc_run/experiment`` says about this run."""
+        from smc_control.simulator import plugins_of
+
         s = self.spec
         return {"plant": s.plant, "law": s.law, "surface": s.surface, "trajectory": s.trajectory,
                 "duration_s": s.duration_s, "start_delay_s": s.start_delay_s, "lockstep": s.lockstep,
                 "parameters": self.params, "faults": [f.text for f in s.faults],
-                "dds_transport": self.transport or os.environ.get(TRANSPORT_ENV, "") or DEFAULT_TRANSPORT}
+                "dds_transport": self.transport or os.environ.get(TRANSPORT_ENV, "") or DEFAULT_TRANSPORT,
+                "plugins": plugins_of(s.plant, s.law, s.trajectory)}
 
     # -- life cycle -----------------------------------------------------------------------------------------
     def __enter__(self) -> Experiment:
