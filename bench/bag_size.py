@@ -2,6 +2,10 @@
 uncompressed chunks in the same invocation, with the recorder's CPU and the loop's rate and stale share in each.
 
     .venv/bin/python bench/bag_size.py [--duration 20] [--rounds 1] [--composed] [--domain-id N] [--out DIR]
+                                       [--vary compression|records]
+
+``--vary records`` compares instead, both zstd, the records and the command written as published
+(``recorder.record_types=wire``) against the named ``smc_msgs`` types (``named``, the default).
 
 A benchmark, not a test: it prints figures and the machine's load average; nothing is asserted. Each round runs
 the EGR benchmark (super-twisting on S2) through ``smc run``'s experiment for ``--duration`` s of experiment time
@@ -41,10 +45,18 @@ from smc_msgs_py import topics
 from smc_msgs_py.environment import apply_defaults
 
 
-def one_run(compression: str, duration_s: float, out: Path, domain_id: int | None, composed: bool) -> dict[str, Any]:
-    bag = out / f"bag_{compression}_{time.monotonic_ns()}"
+VARIANTS = {
+    "compression": {"none": {"chunk_compression": "none"}, "zstd": {"chunk_compression": "zstd"}},
+    "records": {"wire": {"record_types": "wire"}, "named": {"record_types": "named"}},
+}
+"""--vary -> the runs of a round: label -> recorder parameters."""
+
+
+def one_run(label: str, recorder: dict[str, str], duration_s: float, out: Path, domain_id: int | None,
+            composed: bool) -> dict[str, Any]:
+    bag = out / f"bag_{label}_{time.monotonic_ns()}"
     spec = ExperimentSpec(duration_s=duration_s, bag=bag, domain_id=domain_id, composed=composed,
-                          params={"recorder": {"chunk_compression": compression}})
+                          params={"recorder": recorder})
     with Experiment(spec) as exp:
         origin = exp.wait_for_origin()
         pid = exp.procs[COMPOSED_PROCESS if composed else topics.RECORDER_NODE].pid
@@ -64,7 +76,7 @@ def one_run(compression: str, duration_s: float, out: Path, domain_id: int | Non
     published = int(diag["steps"][b, 0] - diag["steps"][a, 0])
     recorded = int(np.count_nonzero((js.t_stamp_ns > d_ns[a]) & (js.t_stamp_ns <= d_ns[b])))
     summary = run_summary(load_run(bag), segments=False)
-    return {"compression": compression, "mb_per_min": size / 1e6 / duration_s * 60.0, "bytes": size,
+    return {"label": label, "mb_per_min": size / 1e6 / duration_s * 60.0, "bytes": size,
             "files": len(list(bag.glob("*.mcap"))), "cpu_cores": cpu,
             "rate_hz": (stamps.size - 1) / ((stamps[-1] - stamps[0]) * 1e-9),
             "stale": summary.get("stale_command_fraction"), "published": published, "recorded": recorded,
@@ -78,6 +90,8 @@ def main() -> int:
     p.add_argument("--composed", action="store_true", help="every node in one process (smc run's default form)")
     p.add_argument("--domain-id", type=int, default=None)
     p.add_argument("--out", type=Path, default=None, help="folder for the bags (default: a temporary one)")
+    p.add_argument("--vary", choices=tuple(VARIANTS), default="compression",
+                   help="compare chunk compressions (none, zstd) or record types (wire, named; zstd)")
     args = p.parse_args()
     apply_defaults()
     load_before = os.getloadavg()
@@ -86,20 +100,21 @@ def main() -> int:
         out = args.out or Path(tmp)
         out.mkdir(parents=True, exist_ok=True)
         for _ in range(args.rounds):
-            for compression in ("none", "zstd"):
-                rows.append(one_run(compression, args.duration, out, args.domain_id, args.composed))
+            for label, recorder in VARIANTS[args.vary].items():
+                rows.append(one_run(label, recorder, args.duration, out, args.domain_id, args.composed))
     form = "composed (whole process CPU)" if args.composed else "separate (recorder process CPU)"
     print(f"EGR benchmark, {args.duration:g} s of experiment time a run, {form}; "
           f"loadavg before {load_before[0]:.2f}, after {os.getloadavg()[0]:.2f}")
-    print(f"{'chunks':<7}{'MB/min':>9}{'files':>6}{'CPU cores':>11}{'rate Hz':>10}{'stale %':>9}"
+    print(f"{args.vary[:7]:<7}{'MB/min':>9}{'files':>6}{'CPU cores':>11}{'rate Hz':>10}{'stale %':>9}"
           f"{'js published':>14}{'recorded':>10}{'messages':>10}")
     for r in rows:
         stale = "-" if r["stale"] is None else f"{100.0 * r['stale']:.2f}"
-        print(f"{r['compression']:<7}{r['mb_per_min']:>9.2f}{r['files']:>6}{r['cpu_cores']:>11.3f}"
+        print(f"{r['label']:<7}{r['mb_per_min']:>9.2f}{r['files']:>6}{r['cpu_cores']:>11.3f}"
               f"{r['rate_hz']:>10.1f}{stale:>9}{r['published']:>14}{r['recorded']:>10}{r['messages']:>10}")
-    by = {c: [r for r in rows if r["compression"] == c] for c in ("none", "zstd")}
-    ratio = np.mean([r["mb_per_min"] for r in by["none"]]) / np.mean([r["mb_per_min"] for r in by["zstd"]])
-    print(f"zstd bag {ratio:.1f} x smaller")
+    first, second = VARIANTS[args.vary]
+    by = {c: [r for r in rows if r["label"] == c] for c in (first, second)}
+    ratio = np.mean([r["mb_per_min"] for r in by[first]]) / np.mean([r["mb_per_min"] for r in by[second]])
+    print(f"{second} bag {ratio:.2f} x smaller than {first}")
     return 0
 
 

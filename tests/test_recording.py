@@ -70,7 +70,8 @@ def test_oversized_messages_are_counted_by_topic_warned_once_and_reported_at_the
 def test_the_run_settable_specs_are_the_nodes_own() -> None:
     node = recorder_node_specs()
     assert all(spec.read_only for spec in node.values())
-    run = ("max_bag_bytes", "max_message_bytes", "chunk_compression", "max_bag_size_bytes", "max_bag_duration_s")
+    run = ("max_bag_bytes", "max_message_bytes", "chunk_compression", "max_bag_size_bytes", "max_bag_duration_s",
+           "record_types")
     assert recorder_parameter_specs() == {k: node[k] for k in run}
 
 

@@ -13,9 +13,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from smc_control.bag_records import RECORD_MSGTYPES, flat_record
+from smc_msgs_py.record_types import COMMAND_TYPE
 from smc_control.bags import FLOAT64_MULTI_ARRAY, JOINT_STATE, NS_PER_S, BagError, FloatArraySeries, JointStateSeries
 
-__all__ = ["ACCUMULATORS", "FloatArrayAccumulator", "JointStateAccumulator"]
+__all__ = ["ACCUMULATORS", "FloatArrayAccumulator", "JointStateAccumulator", "RecordAccumulator"]
 
 
 class _Rows:
@@ -118,8 +120,10 @@ class JointStateAccumulator:
 class FloatArrayAccumulator:
     """A Float64MultiArray topic's rows; with ``fields``, only the layout's dimensions of those labels."""
 
-    def __init__(self, topic: str, count: int, fields: Collection[str] | None = None) -> None:
+    def __init__(self, topic: str, count: int, fields: Collection[str] | None = None,
+                 msgtype: str = FLOAT64_MULTI_ARRAY) -> None:
         self.topic = topic
+        self.msgtype = msgtype
         self.labels: tuple[str, ...] | None = None
         self.sizes: tuple[int, ...] = ()
         self.n = 0
@@ -131,12 +135,10 @@ class FloatArrayAccumulator:
         self.take: NDArray[np.intp] | None = None
         """With ``fields``: the columns kept, in the layout's order."""
 
-    def _select(self, msg: Any) -> None:
-        labels = tuple(d.label for d in msg.layout.dim)
-        sizes = tuple(int(d.size) for d in msg.layout.dim)
+    def _select(self, labels: tuple[str, ...], sizes: tuple[int, ...], n_values: int) -> None:
         if self.fields is None:
             self.labels, self.sizes = labels, sizes
-            self.rows = _Rows(self.count, len(msg.data))
+            self.rows = _Rows(self.count, n_values)
             return
         keep: list[tuple[str, int]] = []
         cols: list[int] = []
@@ -153,11 +155,14 @@ class FloatArrayAccumulator:
 
     def add(self, t_ns: int, msg: Any) -> None:
         if self.labels is None:
-            self._select(msg)
+            dims = msg.layout.dim
+            self._select(tuple(d.label for d in dims), tuple(int(d.size) for d in dims), len(msg.data))
+        self._put(t_ns, msg.data)
+
+    def _put(self, t_ns: int, data: Any) -> None:
         assert self.rows is not None
         i = self.n
         self.t_recv.put(i, t_ns)
-        data = msg.data
         if self.take is None:
             self.rows.put(i, data)
             self.width = max(self.width, len(data))
@@ -174,7 +179,20 @@ class FloatArrayAccumulator:
         return FloatArraySeries(self.topic, self.t_recv.result(self.n), data, self.labels or (), self.sizes)
 
 
+class RecordAccumulator(FloatArrayAccumulator):
+    """A record or command recorded as its ``smc_msgs`` type (:mod:`smc_control.bag_records`), read into the same
+    series as its wire ``Float64MultiArray`` gives: labels, sizes and values as the wire record has them."""
+
+    def add(self, t_ns: int, msg: Any) -> None:
+        labels, sizes, values = flat_record(msg, self.msgtype)
+        if self.labels is None:
+            self._select(tuple(labels), tuple(sizes), len(values))
+        self._put(t_ns, np.asarray(values, np.float64))
+
+
 ACCUMULATORS: Mapping[str, type[JointStateAccumulator] | type[FloatArrayAccumulator]] = {
     JOINT_STATE: JointStateAccumulator,
     FLOAT64_MULTI_ARRAY: FloatArrayAccumulator,
+    COMMAND_TYPE: FloatArrayAccumulator,  # its layout and data are the wire command's
+    **dict.fromkeys(RECORD_MSGTYPES, RecordAccumulator),
 }

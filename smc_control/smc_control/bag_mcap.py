@@ -36,6 +36,7 @@ from rosbags.typesys.store import Typestore
 from ruamel.yaml import YAML
 
 from smc_control import rosbags_internals
+from smc_control.bag_records import schema_text
 
 __all__ = ["CHUNK_BYTES", "COMPRESSIONS", "ROS_DISTRO", "FileInfo", "McapBag", "metadata_text", "topic_entry",
            "write_metadata", "yaml_text"]
@@ -182,7 +183,7 @@ class McapBag:
         """Register a topic of a type ``typestore`` defines, its publishers' ``qos``; returns the connection to
         pass to :meth:`write`."""
         if msgtype not in self._schemas:
-            self._schemas[msgtype] = ("ros2msg", typestore.generate_msgdef(msgtype, ros_version=2)[0])
+            self._schemas[msgtype] = ("ros2msg", schema_text(typestore, msgtype))
         type_hash = typestore.hash_rihs01(msgtype)
         profiles = rosbags_internals.qos_profiles(qos)
         channel = _Channel(topic, msgtype, profiles, type_hash,

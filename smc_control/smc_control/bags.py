@@ -106,10 +106,15 @@ class BagStorageError(BagError):
 
 
 def jazzy_typestore() -> Typestore:
-    """The ROS 2 Jazzy message definitions of ``rosbags`` (built once, then shared)."""
+    """The ROS 2 Jazzy message definitions of ``rosbags`` and the project's ``smc_msgs`` record types (built once,
+    then shared)."""
     global _TYPESTORE
     if _TYPESTORE is None:
-        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+        from smc_control.bag_records import register
+
+        store = get_typestore(Stores.ROS2_JAZZY)
+        register(store)  # and the project's records as the recorder writes them (smc_msgs)
+        _TYPESTORE = store
     return _TYPESTORE
 
 
@@ -313,8 +318,10 @@ def read_topics(path: str | Path, topics: Iterable[str], fields: Mapping[str, Co
                 joints: Mapping[str, Sequence[str]] | None = None) -> dict[str, JointStateSeries | FloatArraySeries]:
     """Several topics in one pass over the bag, each as a series by its type.
 
-    Supported types: ``sensor_msgs/msg/JointState`` (-> :class:`JointStateSeries`) and
-    ``std_msgs/msg/Float64MultiArray`` (-> :class:`FloatArraySeries`); use :func:`read_messages` for others.
+    Supported types: ``sensor_msgs/msg/JointState`` (-> :class:`JointStateSeries`),
+    ``std_msgs/msg/Float64MultiArray`` and the ``smc_msgs`` records and command the recorder writes
+    (:mod:`smc_control.bag_records`; -> :class:`FloatArraySeries`, the same labels, sizes and values as the wire
+    record's, so a bag recorded before reads the same); use :func:`read_messages` for others.
     A topic not in the bag, or of another type, raises :class:`BagError` naming it. ``fields`` (by topic, for
     Float64MultiArray topics) keeps only the layout's dimensions of those labels (``labels``/``sizes`` then
     name only them): a reader that needs a few columns of a wide record does not hold the others. ``joints`` (by
@@ -350,14 +357,16 @@ def read_topics(path: str | Path, topics: Iterable[str], fields: Mapping[str, Co
                     f"bag {path}: topic {conn.topic} is {conn.msgtype}; arrays are read from "
                     f"{', '.join(ACCUMULATORS)} (use read_messages for other types)"
                 )
-            if conn.topic in accs and not isinstance(accs[conn.topic], kind):
+            known = accs.get(conn.topic)
+            if known is not None and (known.msgtype if isinstance(known, FloatArrayAccumulator) else JOINT_STATE) \
+                    != conn.msgtype:
                 raise BagError(f"bag {path}: topic {conn.topic} carries more than one message type")
-            if conn.topic not in accs:
+            if known is None:
                 n = counts.get(conn.topic, 0)
                 pick = picks[conn.topic]
                 names = pick if isinstance(pick, tuple) else None
-                accs[conn.topic] = (FloatArrayAccumulator(conn.topic, n, pick) if kind is FloatArrayAccumulator
-                                    else JointStateAccumulator(conn.topic, n, names))
+                accs[conn.topic] = (JointStateAccumulator(conn.topic, n, names) if kind is JointStateAccumulator
+                                    else kind(conn.topic, n, pick, msgtype=conn.msgtype))
         for conn, t_ns, raw in reader.messages(connections=conns):
             accs[conn.topic].add(t_ns, reader.deserialize(raw, conn.msgtype))
     done.update((name, acc.result()) for name, acc in accs.items())

@@ -12,6 +12,11 @@
 - ``storage`` (str): ``mcap`` (default, what Jazzy's rosbag2 writes) or ``sqlite3``.
 - ``chunk_compression`` (str): ``zstd`` (default) or ``none``: the MCAP chunks' compression (docs/recording.md,
   "Bag size"). sqlite3 bags are not compressed.
+- ``record_types`` (str): ``named`` (default) writes the records (``/controller/state``, ``/plant/diagnostics``,
+  every ``~/input_faults``) and the command as the ``smc_msgs`` types of :mod:`smc_msgs_py.record_types`, every
+  field by name in any tool that reads the bag (its schemas are in it); ``wire`` writes them as they were
+  published (``std_msgs/Float64MultiArray``, the fields' names in the layout's labels), which ``ros2 bag play``
+  republishes on a ROS install without an ``smc_msgs`` package (docs/recording.md, "Records in the bag").
 - ``max_bag_size_bytes`` (int, bytes) and ``max_bag_duration_s`` (double, s): split the bag, as
   ``ros2 bag record --max-bag-size/--max-bag-duration`` do: a new storage file (``<bag>_1.mcap``, ...) once the
   current one holds this many bytes on disk (it passes it by at most one chunk) or spans this long; 0 (default):
@@ -46,7 +51,8 @@ from smc_msgs_py.param_specs import node_spec
 from smc_msgs_py.schema import FieldSpec
 
 __all__ = ["ALL_TOPICS", "ALWAYS_RECORDED", "DEFAULT_MAX_BAG_BYTES", "DEFAULT_MAX_MESSAGE_BYTES",
-           "MAX_BAG_BYTES_RANGE", "MAX_MESSAGE_BYTES_RANGE", "NEAR_BUDGET", "PARAMETER_EVENTS", "RUN_PARAMETERS",
+           "MAX_BAG_BYTES_RANGE", "MAX_MESSAGE_BYTES_RANGE", "NEAR_BUDGET", "PARAMETER_EVENTS", "RECORD_TYPES",
+           "RUN_PARAMETERS",
            "TOPICS_DOC", "recorder_node_specs", "recorder_parameter_specs", "writer_options"]
 
 DEFAULT_MAX_BAG_BYTES = 2 * 1024**3
@@ -64,7 +70,9 @@ TOPICS_DOC = (f"topics to record (relative names resolve in the node's namespace
               "every topic discovered")
 
 RUN_PARAMETERS = ("max_bag_bytes", "max_message_bytes", "chunk_compression", "max_bag_size_bytes",
-                  "max_bag_duration_s")
+                  "max_bag_duration_s", "record_types")
+RECORD_TYPES = ("named", "wire")
+"""``record_types``: the records and the command as named ``smc_msgs`` types, or as published."""
 
 
 def recorder_node_specs() -> dict[str, FieldSpec]:
@@ -79,6 +87,8 @@ def recorder_node_specs() -> dict[str, FieldSpec]:
         node_spec("storage", "mcap", choices=("mcap", "sqlite3"), read_only=True, doc="bag storage plugin"),
         node_spec("chunk_compression", "zstd", choices=("zstd", "none"), read_only=True,
                   doc="MCAP chunk compression (sqlite3 bags are not compressed)"),
+        node_spec("record_types", RECORD_TYPES[0], choices=RECORD_TYPES, read_only=True,
+                  doc="records and command in the bag: named smc_msgs types, or as published (Float64MultiArray)"),
         node_spec("max_bag_size_bytes", 0, lo=0, hi=MAX_BAG_BYTES_RANGE[1], unit="bytes", read_only=True,
                   doc="split: a new storage file once the current one holds this much on disk (0 = one file)"),
         node_spec("max_bag_duration_s", 0.0, lo=0.0, hi=1.0e9, unit="s", read_only=True,

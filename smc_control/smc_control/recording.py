@@ -5,7 +5,9 @@ The node (:mod:`smc_control.nodes.recorder_node`) subscribes and writes; this mo
 values: which topics a ``topics`` parameter asks for (:func:`wanted_topics`), the policies a topic is subscribed
 with (:func:`adaptive_policies`, :func:`weaker`), a discovered publisher's profile in rosbag2's
 ``offered_qos_profiles`` form (:func:`offered_qos`), the messages refused for their size (:class:`Oversized`),
-the fault records written into the bag at the close (:func:`fault_records`) and the summary logged then
+the messages on a record topic refused for not being its record (:class:`Malformed`: the recorder writes the
+records as named types, :mod:`smc_control.bag_records`), the fault records written into the bag at the close
+(:func:`fault_records`) and the summary logged then
 (:func:`summary`).
 
 QoS follows rosbag2's adaptive rule: reliable if every publisher offers reliable, else best effort; transient
@@ -19,12 +21,14 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
-from rosbags.interfaces import Qos, QosDurability, QosReliability
+from rosbags.interfaces import Connection, Qos, QosDurability, QosReliability
 
+from smc_control.bag_records import RecordConverter, RecordError
 from smc_control.bag_writer import RawBagWriter, make_qos
+from smc_control.bags import BagBudgetError, BagStorageError
 from smc_control.recorder_schema import ALL_TOPICS, ALWAYS_RECORDED
 
-__all__ = ["Oversized", "adaptive_policies", "fault_records", "offered_qos", "summary", "wanted_topics", "weaker"]
+__all__ = ["Malformed", "Oversized", "adaptive_policies", "fault_records", "message_writer", "offered_qos", "summary", "wanted_topics", "weaker"]
 
 RELIABLE, BEST_EFFORT = QosReliability.RELIABLE.value, QosReliability.BEST_EFFORT.value
 TRANSIENT_LOCAL, VOLATILE = QosDurability.TRANSIENT_LOCAL.value, QosDurability.VOLATILE.value
@@ -71,6 +75,26 @@ def offered_qos(profile: Any) -> Qos:
     )
 
 
+class Malformed:
+    """Messages on a record topic refused for not being the record (:class:`smc_control.bag_records.RecordError`),
+    by topic; ``warn(text)`` is told of each topic's first."""
+
+    def __init__(self, warn: Callable[[str], object]) -> None:
+        self.by_topic: dict[str, list[Any]] = {}
+        """topic -> [count, why the first was refused]."""
+        self._warn = warn
+
+    def refuse(self, topic: str, why: str) -> None:
+        """Count a message of ``topic`` refused for ``why`` (never written)."""
+        seen = self.by_topic.get(topic)
+        if seen is None:
+            self.by_topic[topic] = [1, why]
+            self._warn(f"{topic}: refused a message that is not its record ({why}); such messages are counted, "
+                       "not recorded")
+        else:
+            seen[0] += 1
+
+
 class Oversized:
     """Messages refused for being larger than ``max_message_bytes``, by topic; ``warn(text)`` is told of each
     topic's first."""
@@ -93,9 +117,47 @@ class Oversized:
             seen[1] = max(seen[1], size)
 
 
-def fault_records(bag: RawBagWriter, oversized: Oversized) -> list[dict[str, Any]]:
+def message_writer(write: Callable[[Connection, int, bytes], None], now: Callable[[], int], conn: Connection,
+                   oversized: Oversized, convert: RecordConverter | None = None,
+                   malformed: Malformed | None = None) -> Callable[[bytes], None]:
+    """The callback of a topic's raw subscription: each delivered message, unless larger than
+    ``max_message_bytes`` (counted in ``oversized``), written with ``write(conn, now(), bytes)``; with ``convert``
+    (a record or the command: :func:`smc_control.bag_records.converter_for`) converted first, and one that is not
+    its record counted in ``malformed``. A write the bag refuses (storage failed, budget reached) is dropped: the
+    writer keeps why, and the node's loop stops on it."""
+    limit, refuse, topic = oversized.max_message_bytes, oversized.refuse, conn.topic
+    if convert is None:
+        def on_message(data: bytes) -> None:
+            if len(data) > limit:
+                refuse(topic, len(data))
+                return
+            try:  # noqa: SIM105 (per message: a try costs nothing, a suppress() context an object)
+                write(conn, now(), data)
+            except (BagStorageError, BagBudgetError):
+                pass
+        return on_message
+    refuse_record = (malformed or Malformed(lambda _: None)).refuse
+
+    def on_record(data: bytes) -> None:
+        t = now()
+        if len(data) > limit:
+            refuse(topic, len(data))
+            return
+        try:
+            named = convert(data)
+        except RecordError as err:
+            refuse_record(topic, str(err))
+            return
+        try:  # noqa: SIM105 (as above)
+            write(conn, t, named)
+        except (BagStorageError, BagBudgetError):
+            pass
+    return on_record
+
+
+def fault_records(bag: RawBagWriter, oversized: Oversized, malformed: Malformed | None = None) -> list[dict[str, Any]]:
     """What the recorder refused, as the records its faults topic gets at the close: the budget reached
-    (``bag_budget_reached``), then one ``message_oversized`` per topic."""
+    (``bag_budget_reached``), then one ``message_oversized`` per topic, then one ``record_malformed`` per topic."""
     out: list[dict[str, Any]] = []
     if bag.full is not None:
         out.append({"fault": "bag_budget_reached", "max_bag_bytes": bag.max_bytes, "bag_bytes": bag.bytes_written,
@@ -103,11 +165,13 @@ def fault_records(bag: RawBagWriter, oversized: Oversized) -> list[dict[str, Any
     for topic, (count, largest) in sorted(oversized.by_topic.items()):
         out.append({"fault": "message_oversized", "topic": topic, "refused": count, "largest_bytes": largest,
                     "max_message_bytes": oversized.max_message_bytes})
+    for topic, (count, why) in sorted((malformed.by_topic if malformed else {}).items()):
+        out.append({"fault": "record_malformed", "topic": topic, "refused": count, "first": why})
     return out
 
 
 def summary(bag: RawBagWriter, counts: Mapping[str, int], span_s: float, wanted: set[str] | None,
-            skipped: Sequence[str] | set[str], oversized: Oversized) -> str:
+            skipped: Sequence[str] | set[str], oversized: Oversized, malformed: Malformed | None = None) -> str:
     """The lines logged when the bag is closed: the counts per topic, the wanted topics never published, the
     oversized messages refused, and why the recording stopped if it did."""
     total = sum(counts.values())
@@ -117,6 +181,8 @@ def summary(bag: RawBagWriter, counts: Mapping[str, int], span_s: float, wanted:
         lines += [f"  {t}: never published" for t in sorted(wanted - set(counts) - set(skipped))]
     lines += [f"  {t}: {n} oversized messages refused (largest {big} bytes > max_message_bytes = "
               f"{oversized.max_message_bytes})" for t, (n, big) in sorted(oversized.by_topic.items())]
+    lines += [f"  {t}: {n} messages refused, not its record (the first: {why})"
+              for t, (n, why) in sorted((malformed.by_topic if malformed else {}).items())]
     if bag.full is not None:
         lines.append(f"  recording stopped: {bag.full}")
     return "\n".join(lines)

@@ -92,6 +92,7 @@ from smc_control.bags import (
 from smc_control.sim_result import SimResult
 from smc_msgs_py import topics as tp
 from smc_msgs_py.preview import Preview
+from smc_msgs_py.record_types import record_type_of_topic
 from smc_plant_sim.registry import PLANT_JOINTS
 from smc_plant_sim.trajectory_base import Segment
 
@@ -249,7 +250,7 @@ def _read_series(path: Path, present: Mapping[str, TopicSummary], topics: _Topic
         raise BagError(f"bag {path}: no {js_t} (the plant's samples); topics present: {have}")
     roots = (tp.JOINT_STATES, tp.CONTROLLER_STATE, tp.CONTROLLER_COMMANDS, tp.PLANT_DIAGNOSTICS)
     wanted = [t for t, root in zip(topics[:4], roots, strict=True)
-              if t in present and present[t].msgtype == tp.TOPIC_TYPES[root]]
+              if t in present and present[t].msgtype in (tp.TOPIC_TYPES[root], record_type_of_topic(root))]
     fields = STATE_FIELDS if law is not None else STATE_FIELDS - {"law_index"}
     plant = read_experiment(path, namespace).get("plant")
     joints = {js_t: PLANT_JOINTS[plant]} if isinstance(plant, str) and plant in PLANT_JOINTS else None

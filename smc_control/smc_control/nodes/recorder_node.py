@@ -7,7 +7,8 @@ adaptive QoS, the profiles stored, the messages refused for their size, the faul
 the close) are :mod:`smc_control.recording`; this node subscribes, writes and stops.
 
 How it works and why (docs/recording.md, "The recorder node"): raw subscriptions, the delivered CDR bytes
-written as they are; a topic subscribed once it has a publisher, re-subscribed with a weaker policy when a later
+written as they are, except the records and the command, written as their named types
+(:mod:`smc_control.bag_records`); a topic subscribed once it has a publisher, re-subscribed with a weaker policy when a later
 publisher offers less; the log time is the wall clock when the callback runs; ``rclpy.experimental.EventsExecutor``
 driven by ``spin_once`` (its ``spin()`` hangs). SIGINT, SIGTERM and SIGHUP only raise a flag: the loop drains
 what still arrives (until 50 ms without a message, at most 0.5 s; a second stop request cuts it short), writes
@@ -39,7 +40,7 @@ from rclpy.subscription import Subscription
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from rosbags.interfaces import Connection, Qos
 
-from smc_control import recorder_schema, recording
+from smc_control import bag_records, recorder_schema, recording
 from smc_control.bag_writer import RawBagWriter
 from smc_control.bags import BUDGET_REACHED_EXIT as EXIT_BUDGET_REACHED
 from smc_control.bags import RECORDER_FAULTS_TOPIC as FAULTS_TOPIC
@@ -81,6 +82,7 @@ class _Topic:
     connection: Connection
     subscription: Subscription
     qos: QoSProfile
+    convert: bag_records.RecordConverter | None = None
 
 
 class Recorder(Node):
@@ -94,7 +96,9 @@ class Recorder(Node):
             description=recorder_schema.TOPICS_DOC, type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True)).value
         self._depth = int(values["queue_depth"])
         self.max_message_bytes = int(values["max_message_bytes"])
+        self._named = values["record_types"] == "named"
         self.oversized = recording.Oversized(self.max_message_bytes, self.get_logger().warning)
+        self.malformed = recording.Malformed(self.get_logger().warning)
         self._wanted = recording.wanted_topics(topics, self.resolve_topic_name)
         bag_path = values["bag_path"] or time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
         self.bag = RawBagWriter(Path(bag_path), on_near_budget=self._near_budget,
@@ -153,7 +157,7 @@ class Recorder(Node):
             elif recording.weaker(want, known.qos):
                 self.get_logger().warning(f"{topic}: a publisher offers less than subscribed for; re-subscribing")
                 self.destroy_subscription(known.subscription)
-                known.subscription = self._subscribe(topic, known.msgtype, known.connection, want)
+                known.subscription = self._subscribe(topic, known.msgtype, known.connection, want, known.convert)
                 known.qos = want
 
     def _add(self, topic: str, types: list[str], qos: QoSProfile, offered: list[Qos]) -> None:
@@ -168,14 +172,17 @@ class Recorder(Node):
         except (ImportError, AttributeError, ValueError) as err:
             self._skip(topic, f"type {msgtype} is not importable here ({err})")
             return
-        conn = self.bag.add_topic(topic, msgtype, offered)
-        self._topics[topic] = _Topic(msgtype, conn, self._subscribe(topic, msgtype, conn, qos), qos)
+        # the records and the command go into the bag as named types (smc_msgs), the rest as they came
+        convert = bag_records.converter_for(topic, msgtype, self.bag.typestore) if self._named else None
+        conn = self.bag.add_topic(topic, convert.msgtype if convert else msgtype, offered)
+        self._topics[topic] = _Topic(msgtype, conn, self._subscribe(topic, msgtype, conn, qos, convert), qos, convert)
 
     def _skip(self, topic: str, why: str) -> None:
         self._skipped.add(topic)
         self.get_logger().warning(f"not recording {topic}: {why}")
 
-    def _subscribe(self, topic: str, msgtype: str, conn: Connection, qos: QoSProfile) -> Subscription:
+    def _subscribe(self, topic: str, msgtype: str, conn: Connection, qos: QoSProfile,
+                   convert: bag_records.RecordConverter | None = None) -> Subscription:
         write = self.bag.write
         now = time.time_ns
         ns = self.get_namespace()
@@ -196,18 +203,7 @@ class Recorder(Node):
 
             return self.create_subscription(_message_class(msgtype), topic, on_event, qos, raw=True)
 
-        limit = self.max_message_bytes
-        refuse = self.oversized.refuse
-
-        def on_message(data: bytes) -> None:
-            if len(data) > limit:
-                refuse(topic, len(data))
-                return
-            try:  # noqa: SIM105 (per message: a try costs nothing, a suppress() context an object)
-                write(conn, now(), data)
-            except (BagStorageError, BagBudgetError):
-                pass  # kept in self.bag.failure / self.bag.full; the loop stops on it
-
+        on_message = recording.message_writer(write, now, conn, self.oversized, convert, self.malformed)
         return self.create_subscription(_message_class(msgtype), topic, on_message, qos, raw=True)
 
     def drain(self, executor: Any, stop: StopFlag) -> None:
@@ -225,7 +221,7 @@ class Recorder(Node):
         for entry in self._topics.values():
             self.destroy_subscription(entry.subscription)
         if self.bag.failure is None and not self.bag.closed:
-            records = recording.fault_records(self.bag, self.oversized)
+            records = recording.fault_records(self.bag, self.oversized, self.malformed)
             if records:
                 with contextlib.suppress(BagError):  # a failed storage: the loop's one line says it
                     self.bag.write_records(self.faults_topic, [json.dumps(r, sort_keys=True) for r in records])
@@ -237,7 +233,8 @@ class Recorder(Node):
         if failed:
             return counts
         span_s = max((time.time_ns() - self._t_open_ns) / 1e9, 1e-9)
-        self.get_logger().info(recording.summary(self.bag, counts, span_s, self._wanted, self._skipped, self.oversized))
+        self.get_logger().info(recording.summary(self.bag, counts, span_s, self._wanted, self._skipped, self.oversized,
+                                                 self.malformed))
         return counts
 
 
