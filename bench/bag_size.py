@@ -44,7 +44,6 @@ from smc_control.runtime.spec import ExperimentSpec
 from smc_msgs_py import topics
 from smc_msgs_py.environment import apply_defaults
 
-
 VARIANTS = {
     "compression": {"none": {"chunk_compression": "none"}, "zstd": {"chunk_compression": "zstd"}},
     "records": {"wire": {"record_types": "wire"}, "named": {"record_types": "named"}},

@@ -199,6 +199,10 @@ def test_smc_run_records_a_compressed_split_bag_that_smc_analyze_reads(tmp_path:
         _check_mcap_file(f, "zstd")
     info = _metadata(bag)
     assert info["ros_distro"] == "jazzy" and info["relative_file_paths"] == [f.name for f in files]
+    types = {t["topic_metadata"]["name"]: t["topic_metadata"]["type"] for t in info["topics_with_message_count"]}
+    assert {t: types.get(t) for t in ("/controller/state", "/plant/diagnostics", "/controller/commands")} == {
+        "/controller/state": "smc_msgs/msg/ControllerState", "/plant/diagnostics": "smc_msgs/msg/PlantDiagnostics",
+        "/controller/commands": "smc_msgs/msg/Command"}, types  # the records by name (test_record_types.py)
     t0 = time.monotonic()
     analyzed = subprocess.run([sys.executable, "-m", "smc_control.cli", "analyze", str(bag), "--json"],
                               capture_output=True, text=True, timeout=180, check=False)
@@ -206,3 +210,4 @@ def test_smc_run_records_a_compressed_split_bag_that_smc_analyze_reads(tmp_path:
     metrics = json.loads(analyzed.stdout)
     print(f"smc analyze of {len(files)} files: {time.monotonic() - t0:.1f} s, keys {sorted(metrics)[:6]}")
     assert metrics["trajectory"] == "egr_benchmark", metrics
+    assert metrics["latency_p50_ms"] > 0, metrics  # the commands paired with the records that answer them

@@ -14,8 +14,6 @@ from typing import Any
 import numpy as np
 import pytest
 from mcap.reader import make_reader
-from mcap.records import Chunk
-from mcap.stream_reader import StreamReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from smc_control import bags, recording
@@ -34,6 +32,8 @@ STATE = controller_state_layout(1, 1, GAINS)
 DIAG = plant_diagnostics_layout(1)
 FAULTS = input_faults_layout(CONTROLLER_FAULTS)
 TOPICS = {"/controller/state": STATE, "/plant/diagnostics": DIAG, "/controller/input_faults": FAULTS}
+SWITCHED = controller_state_layout(1, 1, ("k1", "k2", "alpha"))
+"""The controller's records after a law change: other gains, so another layout (and its own plan of bytes)."""
 
 
 def wire(dims: list[tuple[str, int, int]], values: list[float]) -> bytes:
@@ -55,7 +55,8 @@ def record(layout: RecordLayout, i: int) -> bytes:
 def messages() -> dict[str, list[tuple[int, bytes]]]:
     """The wire messages of each topic, by receive time; the command stamped with the sample it answers, and a
     plain command as `ros2 topic pub` sends it."""
-    out = {topic: [(T0_NS + i * 1_000_000 + 200_000, record(layout, i)) for i in range(N)]
+    out = {topic: [(T0_NS + i * 1_000_000 + 200_000,
+                    record(SWITCHED if layout is STATE and i >= N // 2 else layout, i)) for i in range(N)]
            for topic, layout in TOPICS.items()}
     out["/controller/commands"] = [
         (T0_NS + i * 1_000_000 + 300_000, wire(command_dims("voltage", 1, T0_NS + i * 1_000_000), [0.25 * i]))
@@ -70,9 +71,8 @@ def write(path: Path, converted: bool) -> dict[str, list[int]]:
         for topic, items in messages().items():
             convert = converter_for(topic, FLOAT64_MULTI_ARRAY, bag.typestore) if converted else None
             conn = bag.add_topic(topic, convert.msgtype if convert else FLOAT64_MULTI_ARRAY)
-            times = iter([t for t, _ in items])
             malformed = recording.Malformed(lambda _: None)
-            on_message = recording.message_writer(bag.write, lambda: next(times), conn,
+            on_message = recording.message_writer(bag.write, iter([t for t, _ in items]).__next__, conn,
                                                   recording.Oversized(1 << 20, lambda _: None), convert, malformed)
             for _, data in items:
                 on_message(data)
@@ -119,9 +119,10 @@ def _leaves(msg: Any, prefix: str = "") -> dict[str, Any]:
 def test_a_reader_without_the_project_finds_every_record_field_by_name(bags_dir: Path) -> None:
     path = next((bags_dir / "new").glob("*.mcap"))
     with path.open("rb") as f:
-        chunks = [r for r in StreamReader(f, skip_magic=False).records if isinstance(r, Chunk)]
-        f.seek(0)
         reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        chunks = summary.chunk_indexes
         distro = {m.name: m.metadata for m in reader.iter_metadata()}["rosbag2"]["ROS_DISTRO"]
         store = get_typestore(Stores.EMPTY)
         seen: dict[str, list[dict[str, Any]]] = {}
@@ -196,4 +197,4 @@ def test_a_message_that_is_not_its_record_is_refused_and_counted(tmp_path: Path)
         records = recording.fault_records(bag, recording.Oversized(1 << 20, lambda _: None), malformed)
     assert [(r["fault"], r["topic"], r["refused"]) for r in records] == [
         ("record_malformed", "/ns/plant/diagnostics", 2)]
-    assert "no stamp_s field" in records[0]["first"]
+    assert records[0]["first"] == "the layout covers 0 values, the message has 2"

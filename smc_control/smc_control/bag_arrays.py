@@ -14,8 +14,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from smc_control.bag_records import RECORD_MSGTYPES, flat_record
-from smc_msgs_py.record_types import COMMAND_TYPE
 from smc_control.bags import FLOAT64_MULTI_ARRAY, JOINT_STATE, NS_PER_S, BagError, FloatArraySeries, JointStateSeries
+from smc_msgs_py.record_types import COMMAND_TYPE
 
 __all__ = ["ACCUMULATORS", "FloatArrayAccumulator", "JointStateAccumulator", "RecordAccumulator"]
 

@@ -22,8 +22,13 @@ from rosbags.typesys import get_types_from_msg
 from rosbags.typesys.store import Typestore
 
 from smc_msgs_py.errors import SmcError
-from smc_msgs_py.layouts import COMMAND_STAMP_DIGITS, COMMAND_STAMP_PREFIX, CONTROLLER_STATE_FIELDS, GAIN_PREFIX
-from smc_msgs_py.layouts import PLANT_DIAGNOSTICS_FIELDS
+from smc_msgs_py.layouts import (
+    COMMAND_STAMP_DIGITS,
+    COMMAND_STAMP_PREFIX,
+    CONTROLLER_STATE_FIELDS,
+    GAIN_PREFIX,
+    PLANT_DIAGNOSTICS_FIELDS,
+)
 from smc_msgs_py.record_types import (
     COMMAND_TYPE,
     CONTROLLER_STATE_TYPE,
@@ -197,6 +202,8 @@ class RecordConverter:
         self._types = typestore.types
         self._plans: list[_Plan] = []
         """The layouts seen last (at most :data:`PLANS`), each with the plan of its bytes."""
+        self._slow: list[tuple[bytes, int]] = []
+        """Layouts (prefix, size) that have no plan (converted through ``rosbags`` each time)."""
         self._convert: Callable[[bytes | memoryview], bytes] = (
             self._command if msgtype == COMMAND_TYPE else self._record)
 
@@ -217,16 +224,21 @@ class RecordConverter:
         for plan in self._plans:
             if plan.fits(raw):
                 return plan.build(raw)
+        for prefix, size in self._slow:
+            if len(raw) == size and raw.startswith(prefix):
+                return self._serialized(raw)[0]
         out, n, stamp_index = self._serialized(raw)
-        plan = _Plan.made(raw, n, stamp_index, lambda b: self._serialized(b)[0])
-        if plan is not None:
-            self._plans = [plan, *self._plans[: PLANS - 1]]
+        made = _Plan.made(raw, n, stamp_index, lambda b: self._serialized(b)[0])
+        if made is not None:
+            self._plans = [made, *self._plans[: PLANS - 1]]
+        else:  # converted the slow way from now on, without trying again
+            self._slow = [(raw[: len(raw) - 8 * n], len(raw)), *self._slow[: PLANS - 1]]
         return out
 
     def _serialized(self, raw: bytes) -> tuple[bytes, int, int]:
         """(the named bytes through ``rosbags``, the number of values, the index of ``stamp_s``)."""
         try:
-            wire = self.typestore.deserialize_cdr(raw, FLOAT64_MULTI_ARRAY)
+            wire: Any = self.typestore.deserialize_cdr(raw, FLOAT64_MULTI_ARRAY)
         except Exception as err:  # rosbags raises assorted errors for bytes that are not the type
             raise RecordError(f"not a Float64MultiArray ({err})") from None
         data = np.asarray(wire.data, dtype=np.float64)

@@ -364,9 +364,11 @@ def read_topics(path: str | Path, topics: Iterable[str], fields: Mapping[str, Co
             if known is None:
                 n = counts.get(conn.topic, 0)
                 pick = picks[conn.topic]
-                names = pick if isinstance(pick, tuple) else None
-                accs[conn.topic] = (JointStateAccumulator(conn.topic, n, names) if kind is JointStateAccumulator
-                                    else kind(conn.topic, n, pick, msgtype=conn.msgtype))
+                if issubclass(kind, FloatArrayAccumulator):
+                    accs[conn.topic] = kind(conn.topic, n, pick if isinstance(pick, frozenset) else None,
+                                            msgtype=conn.msgtype)
+                else:
+                    accs[conn.topic] = JointStateAccumulator(conn.topic, n, pick if isinstance(pick, tuple) else None)
         for conn, t_ns, raw in reader.messages(connections=conns):
             accs[conn.topic].add(t_ns, reader.deserialize(raw, conn.msgtype))
     done.update((name, acc.result()) for name, acc in accs.items())

@@ -28,7 +28,8 @@ from smc_control.bag_writer import RawBagWriter, make_qos
 from smc_control.bags import BagBudgetError, BagStorageError
 from smc_control.recorder_schema import ALL_TOPICS, ALWAYS_RECORDED
 
-__all__ = ["Malformed", "Oversized", "adaptive_policies", "fault_records", "message_writer", "offered_qos", "summary", "wanted_topics", "weaker"]
+__all__ = ["Malformed", "Oversized", "adaptive_policies", "fault_records", "message_writer", "offered_qos", "summary",
+           "wanted_topics", "weaker"]
 
 RELIABLE, BEST_EFFORT = QosReliability.RELIABLE.value, QosReliability.BEST_EFFORT.value
 TRANSIENT_LOCAL, VOLATILE = QosDurability.TRANSIENT_LOCAL.value, QosDurability.VOLATILE.value
