@@ -1,4 +1,4 @@
-"""The ``recorder`` node: every message of the chosen topics, byte for byte, into a rosbag2 MCAP bag.
+"""The ``recorder`` node: every message of the chosen topics into a rosbag2 MCAP bag, byte for byte (the records by name).
 
 Parameters (all read-only once the node runs): :mod:`smc_control.recorder_schema`; a bad value exits 2 with one
 line, and a start-up override the node does not declare (``-p bag_pth:=...``, a params-file key) is ignored
@@ -6,15 +6,15 @@ with one warning naming it, as on every node of the project. The rules that need
 adaptive QoS, the profiles stored, the messages refused for their size, the fault records and the summary at
 the close) are :mod:`smc_control.recording`; this node subscribes, writes and stops.
 
-How it works and why (docs/recording.md, "The recorder node"): raw subscriptions, the delivered CDR bytes
-written as they are, except the records and the command, written as their named types
-(:mod:`smc_control.bag_records`); a topic subscribed once it has a publisher, re-subscribed with a weaker policy
-when a later publisher offers less; the log time is the wall clock when the callback runs;
-``rclpy.experimental.EventsExecutor`` driven by ``spin_once`` (its ``spin()`` hangs). SIGINT, SIGTERM and SIGHUP
-only raise a flag: the loop drains what still arrives (until 50 ms without a message, at most 0.5 s; a second stop request cuts it short), writes
-what was refused on :data:`FAULTS_TOPIC`, closes the bag and logs a per-topic summary. At the bag's budget it
-stops with :data:`EXIT_BUDGET_REACHED`; a failed write to the storage (a full disk) stops it with
-:data:`EXIT_STORAGE_FAILED`, the bag left for ``smc bag repair BAG``; each after one line on stderr.
+How it works and why (docs/recording.md, "The recorder node"): raw subscriptions, the delivered CDR bytes written as
+they are, except the records and the command, written as their named types (:mod:`smc_control.bag_records`); a topic
+subscribed once it has a publisher, re-subscribed with a weaker policy when a later publisher offers less; the log
+time is the wall clock when the callback runs; ``rclpy.experimental.EventsExecutor`` driven by ``spin_once`` (its
+``spin()`` hangs). SIGINT, SIGTERM and SIGHUP only raise a flag: the loop drains what still arrives (until 50 ms
+without a message, at most 0.5 s; a second stop request cuts it short), writes what was refused on
+:data:`FAULTS_TOPIC`, closes the bag and logs a per-topic summary. At the bag's budget it stops with
+:data:`EXIT_BUDGET_REACHED`; a failed write to the storage (a full disk) stops it with :data:`EXIT_STORAGE_FAILED`,
+the bag left for ``smc bag repair BAG``; each after one line on stderr.
 """
 
 from __future__ import annotations
