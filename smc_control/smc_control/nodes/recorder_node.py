@@ -1,4 +1,4 @@
-"""The ``recorder`` node: every message of the chosen topics into a rosbag2 MCAP bag, byte for byte (the records by name).
+"""The ``recorder`` node: every message of the chosen topics into a rosbag2 MCAP bag (the records by name).
 
 Parameters (all read-only once the node runs): :mod:`smc_control.recorder_schema`; a bad value exits 2 with one
 line, and a start-up override the node does not declare (``-p bag_pth:=...``, a params-file key) is ignored
