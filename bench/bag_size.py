@@ -104,11 +104,11 @@ def main() -> int:
     form = "composed (whole process CPU)" if args.composed else "separate (recorder process CPU)"
     print(f"EGR benchmark, {args.duration:g} s of experiment time a run, {form}; "
           f"loadavg before {load_before[0]:.2f}, after {os.getloadavg()[0]:.2f}")
-    print(f"{args.vary[:7]:<7}{'MB/min':>9}{'files':>6}{'CPU cores':>11}{'rate Hz':>10}{'stale %':>9}"
+    print(f"{args.vary:<12}{'MB/min':>9}{'files':>6}{'CPU cores':>11}{'rate Hz':>10}{'stale %':>9}"
           f"{'js published':>14}{'recorded':>10}{'messages':>10}")
     for r in rows:
         stale = "-" if r["stale"] is None else f"{100.0 * r['stale']:.2f}"
-        print(f"{r['label']:<7}{r['mb_per_min']:>9.2f}{r['files']:>6}{r['cpu_cores']:>11.3f}"
+        print(f"{r['label']:<12}{r['mb_per_min']:>9.2f}{r['files']:>6}{r['cpu_cores']:>11.3f}"
               f"{r['rate_hz']:>10.1f}{stale:>9}{r['published']:>14}{r['recorded']:>10}{r['messages']:>10}")
     first, second = VARIANTS[args.vary]
     by = {c: [r for r in rows if r["label"] == c] for c in (first, second)}
