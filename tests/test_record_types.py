@@ -174,6 +174,14 @@ def test_bags_before_and_after_read_the_same(bags_dir: Path) -> None:
         assert (a.labels, a.sizes) == (b.labels, b.sizes), topic
         np.testing.assert_array_equal(a.t_recv_ns, b.t_recv_ns)
         np.testing.assert_array_equal(a.data, b.data, err_msg=topic)  # NaN where NaN, stamps bit-exact
+    for topic in TOPICS:  # message by message, each by its own fields (the gains of the law then in force)
+        a_recs, b_recs = ([r for _, r in bags.read_records(bags_dir / d, topic)] for d in ("old", "new"))
+        assert [list(r) for r in a_recs] == [list(r) for r in b_recs], topic
+        for x, y in zip(a_recs, b_recs, strict=True):
+            for name in x:
+                np.testing.assert_array_equal(x[name], y[name], err_msg=f"{topic} {name}")
+    states = [r for _, r in bags.read_records(bags_dir / "new", "/controller/state")]
+    assert "gain:alpha" not in states[0] and "gain:alpha" in states[-1]
     pick = {"stamp_s", "command", "gain:k2"}
     a, b = (bags.read_topics(bags_dir / d, ["/controller/state"], fields={"/controller/state": pick})
             ["/controller/state"] for d in ("old", "new"))

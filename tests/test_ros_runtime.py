@@ -32,7 +32,6 @@ from smc_control.runtime import results
 from smc_control.runtime.experiment import Experiment
 from smc_control.runtime.spec import ExperimentSpec, unavailable_reason
 from smc_msgs_py import topics
-from smc_msgs_py.conversions import read_record
 from smc_msgs_py.layouts import DIAGNOSTIC_EVENTS, PREVIEW_DIM_LABELS
 from smc_msgs_py.preview import read_preview
 from smc_msgs_py.spinning import MAX_CATCH_UP_PERIODS
@@ -277,7 +276,7 @@ def test_law_switch_shows_when_it_was_made_without_a_command_jump(run: Run) -> N
 def test_stopping_the_controller_trips_the_watchdog_within_the_timeout(run: Run) -> None:
     # (a loaded machine may starve the loop for longer than the timeout earlier on: only the trip that follows
     # the stop is this test's)
-    records = [read_record(m) for _, m in bags.read_messages(run.bag, topics.PLANT_DIAGNOSTICS)]
+    records = [r for _, r in bags.read_records(run.bag, topics.PLANT_DIAGNOSTICS)]
     trips = [r for r in records if r["event"][0] == DIAGNOSTIC_EVENTS["watchdog_tripped"]
              and r["stamp_s"][0] * 1e9 > run.stop_ns]
     assert len(trips) == 1

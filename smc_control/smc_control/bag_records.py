@@ -21,6 +21,7 @@ import numpy as np
 from rosbags.typesys import get_types_from_msg
 from rosbags.typesys.store import Typestore
 
+from smc_msgs_py.conversions import read_record
 from smc_msgs_py.errors import SmcError
 from smc_msgs_py.layouts import (
     COMMAND_STAMP_DIGITS,
@@ -43,7 +44,7 @@ from smc_msgs_py.record_types import (
 )
 
 __all__ = ["FLOAT64_MULTI_ARRAY", "RECORD_MSGTYPES", "RecordConverter", "RecordError", "converter_for",
-           "flat_record", "register", "schema_text"]
+           "flat_record", "record_fields", "register", "schema_text"]
 
 FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
 RECORD_MSGTYPES = (CONTROLLER_STATE_TYPE, PLANT_DIAGNOSTICS_TYPE, INPUT_FAULTS_TYPE)
@@ -330,3 +331,16 @@ def flat_record(msg: Any, msgtype: str) -> tuple[list[str], list[int], list[floa
             values.append(fault.count)
     return labels, sizes, values
 
+
+def record_fields(msg: Any, msgtype: str) -> dict[str, np.ndarray]:
+    """Every field of one record read from a bag, as :func:`smc_msgs_py.conversions.read_record` gives a wire
+    record's (field -> float64 array): a named record (:data:`RECORD_MSGTYPES`) or a ``Float64MultiArray`` one."""
+    if msgtype not in RECORD_MSGTYPES:
+        return read_record(msg)
+    labels, sizes, values = flat_record(msg, msgtype)
+    data = np.asarray(values, np.float64)
+    out, offset = {}, 0
+    for label, size in zip(labels, sizes, strict=True):
+        out[label] = data[offset : offset + size]
+        offset += size
+    return out

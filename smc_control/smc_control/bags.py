@@ -64,6 +64,7 @@ __all__ = [
     "read_joint_states",
     "read_messages",
     "read_recorder_faults",
+    "read_records",
     "read_topic",
     "read_topics",
     "release",
@@ -296,6 +297,18 @@ def read_messages(path: str | Path, topic: str) -> Iterator[tuple[int, Any]]:
         conns = _connections(reader, path, [topic])
         for conn, t_ns, raw in reader.messages(connections=conns):
             yield t_ns, reader.deserialize(raw, conn.msgtype)
+
+
+def read_records(path: str | Path, topic: str) -> Iterator[tuple[int, dict[str, NDArray[np.float64]]]]:
+    """Each record of a record topic (``/controller/state``, ``/plant/diagnostics``, ``~/input_faults``) as
+    ``(t_recv_ns, {field: values})``, each message by its own fields (the gains of the law then in force),
+    whether the bag holds it as its named ``smc_msgs`` type or as the wire's ``Float64MultiArray``."""
+    from smc_control.bag_records import record_fields
+
+    path = Path(path)
+    with open_bag(path) as reader:
+        for conn, t_ns, raw in reader.messages(connections=_connections(reader, path, [topic])):
+            yield t_ns, record_fields(reader.deserialize(raw, conn.msgtype), conn.msgtype)
 
 
 def read_recorder_faults(path: str | Path, namespace: str = "/") -> list[dict[str, Any]]:

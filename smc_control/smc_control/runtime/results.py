@@ -49,7 +49,7 @@ def _columns(series: bags.FloatArraySeries) -> dict[str, np.ndarray]:
 
 def read_state(bag: str | Path) -> StateSeries:
     """The controller's records. Fields are those of the first record; gains after a law switch may differ
-    (decode single messages with :func:`smc_msgs_py.conversions.read_record` for those)."""
+    (:func:`smc_control.bags.read_records` gives each message by its own fields)."""
     series = bags.read_float_arrays(bag, topics.CONTROLLER_STATE)
     return StateSeries(_columns(series), series.t_recv_ns)
 
