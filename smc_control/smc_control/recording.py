@@ -76,46 +76,46 @@ def offered_qos(profile: Any) -> Qos:
     )
 
 
-class Malformed:
-    """Messages on a record topic refused for not being the record (:class:`smc_control.bag_records.RecordError`),
-    by topic; ``warn(text)`` is told of each topic's first."""
+class _Refusals:
+    """Messages refused, by topic: ``by_topic[topic]`` = [count, a detail]; ``warn(text)`` is told of each topic's
+    first."""
 
     def __init__(self, warn: Callable[[str], object]) -> None:
         self.by_topic: dict[str, list[Any]] = {}
-        """topic -> [count, why the first was refused]."""
         self._warn = warn
+
+    def _count(self, topic: str, detail: Any, text: Callable[[], str]) -> list[Any]:
+        seen = self.by_topic.get(topic)
+        if seen is None:
+            seen = self.by_topic[topic] = [0, detail]
+            self._warn(text())
+        seen[0] += 1
+        return seen
+
+
+class Malformed(_Refusals):
+    """Messages on a record topic refused for not being the record (:class:`smc_control.bag_records.RecordError`):
+    ``by_topic`` topic -> [count, why the first was refused]."""
 
     def refuse(self, topic: str, why: str) -> None:
         """Count a message of ``topic`` refused for ``why`` (never written)."""
-        seen = self.by_topic.get(topic)
-        if seen is None:
-            self.by_topic[topic] = [1, why]
-            self._warn(f"{topic}: refused a message that is not its record ({why}); such messages are counted, "
-                       "not recorded")
-        else:
-            seen[0] += 1
+        self._count(topic, why, lambda: f"{topic}: refused a message that is not its record ({why}); such messages "
+                                        "are counted, not recorded")
 
 
-class Oversized:
-    """Messages refused for being larger than ``max_message_bytes``, by topic; ``warn(text)`` is told of each
-    topic's first."""
+class Oversized(_Refusals):
+    """Messages refused for being larger than ``max_message_bytes``: ``by_topic`` topic -> [count, largest size
+    (bytes)]."""
 
     def __init__(self, max_message_bytes: int, warn: Callable[[str], object]) -> None:
+        super().__init__(warn)
         self.max_message_bytes = int(max_message_bytes)
-        self.by_topic: dict[str, list[int]] = {}
-        """topic -> [count, largest size (bytes)]."""
-        self._warn = warn
 
     def refuse(self, topic: str, size: int) -> None:
         """Count a message of ``size`` bytes on ``topic`` (never written)."""
-        seen = self.by_topic.get(topic)
-        if seen is None:
-            self.by_topic[topic] = [1, size]
-            self._warn(f"{topic}: refused a message of {size} bytes (max_message_bytes = {self.max_message_bytes}); "
-                       "such messages are counted, not recorded")
-        else:
-            seen[0] += 1
-            seen[1] = max(seen[1], size)
+        seen = self._count(topic, size, lambda: f"{topic}: refused a message of {size} bytes (max_message_bytes = "
+                                                f"{self.max_message_bytes}); such messages are counted, not recorded")
+        seen[1] = max(seen[1], size)
 
 
 def message_writer(write: Callable[[Connection, int, bytes], None], now: Callable[[], int], conn: Connection,
