@@ -2,7 +2,7 @@
 uncompressed chunks in the same invocation, with the recorder's CPU and the loop's rate and stale share in each.
 
     .venv/bin/python bench/bag_size.py [--duration 20] [--rounds 1] [--composed] [--domain-id N] [--out DIR]
-                                       [--vary compression|records]
+                                       [--vary compression|records] [--reverse]
 
 ``--vary records`` compares instead, both zstd, the records and the command written as published
 (``recorder.record_types=wire``) against the named ``smc_msgs`` types (``named``, the default).
@@ -91,6 +91,7 @@ def main() -> int:
     p.add_argument("--out", type=Path, default=None, help="folder for the bags (default: a temporary one)")
     p.add_argument("--vary", choices=tuple(VARIANTS), default="compression",
                    help="compare chunk compressions (none, zstd) or record types (wire, named; zstd)")
+    p.add_argument("--reverse", action="store_true", help="each round's runs in the other order")
     args = p.parse_args()
     apply_defaults()
     load_before = os.getloadavg()
@@ -99,7 +100,8 @@ def main() -> int:
         out = args.out or Path(tmp)
         out.mkdir(parents=True, exist_ok=True)
         for _ in range(args.rounds):
-            for label, recorder in VARIANTS[args.vary].items():
+            runs = list(VARIANTS[args.vary].items())
+            for label, recorder in reversed(runs) if args.reverse else runs:
                 rows.append(one_run(label, recorder, args.duration, out, args.domain_id, args.composed))
     form = "composed (whole process CPU)" if args.composed else "separate (recorder process CPU)"
     print(f"EGR benchmark, {args.duration:g} s of experiment time a run, {form}; "
