@@ -64,6 +64,7 @@ __all__ = [
     "read_joint_states",
     "read_messages",
     "read_recorder_faults",
+    "read_records",
     "read_topic",
     "read_topics",
     "release",
@@ -106,10 +107,15 @@ class BagStorageError(BagError):
 
 
 def jazzy_typestore() -> Typestore:
-    """The ROS 2 Jazzy message definitions of ``rosbags`` (built once, then shared)."""
+    """The ROS 2 Jazzy message definitions of ``rosbags`` and the project's ``smc_msgs`` record types (built once,
+    then shared)."""
     global _TYPESTORE
     if _TYPESTORE is None:
-        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+        from smc_control.bag_records import register
+
+        store = get_typestore(Stores.ROS2_JAZZY)
+        register(store)  # and the project's records as the recorder writes them (smc_msgs)
+        _TYPESTORE = store
     return _TYPESTORE
 
 
@@ -293,6 +299,18 @@ def read_messages(path: str | Path, topic: str) -> Iterator[tuple[int, Any]]:
             yield t_ns, reader.deserialize(raw, conn.msgtype)
 
 
+def read_records(path: str | Path, topic: str) -> Iterator[tuple[int, dict[str, NDArray[np.float64]]]]:
+    """Each record of a record topic (``/controller/state``, ``/plant/diagnostics``, ``~/input_faults``) as
+    ``(t_recv_ns, {field: values})``, each message by its own fields (the gains of the law then in force),
+    whether the bag holds it as its named ``smc_msgs`` type or as the wire's ``Float64MultiArray``."""
+    from smc_control.bag_records import record_fields
+
+    path = Path(path)
+    with open_bag(path) as reader:
+        for conn, t_ns, raw in reader.messages(connections=_connections(reader, path, [topic])):
+            yield t_ns, record_fields(reader.deserialize(raw, conn.msgtype), conn.msgtype)
+
+
 def read_recorder_faults(path: str | Path, namespace: str = "/") -> list[dict[str, Any]]:
     """The recorder's records of what it refused (budget reached, oversized messages), ``[]`` when none: the
     JSON objects of ``/recorder/faults`` (``/NS/recorder/faults`` for a bench in namespace NS)."""
@@ -313,8 +331,10 @@ def read_topics(path: str | Path, topics: Iterable[str], fields: Mapping[str, Co
                 joints: Mapping[str, Sequence[str]] | None = None) -> dict[str, JointStateSeries | FloatArraySeries]:
     """Several topics in one pass over the bag, each as a series by its type.
 
-    Supported types: ``sensor_msgs/msg/JointState`` (-> :class:`JointStateSeries`) and
-    ``std_msgs/msg/Float64MultiArray`` (-> :class:`FloatArraySeries`); use :func:`read_messages` for others.
+    Supported types: ``sensor_msgs/msg/JointState`` (-> :class:`JointStateSeries`),
+    ``std_msgs/msg/Float64MultiArray`` and the ``smc_msgs`` records and command the recorder writes
+    (:mod:`smc_control.bag_records`; -> :class:`FloatArraySeries`, the same labels, sizes and values as the wire
+    record's, so a bag recorded before reads the same); use :func:`read_messages` for others.
     A topic not in the bag, or of another type, raises :class:`BagError` naming it. ``fields`` (by topic, for
     Float64MultiArray topics) keeps only the layout's dimensions of those labels (``labels``/``sizes`` then
     name only them): a reader that needs a few columns of a wide record does not hold the others. ``joints`` (by
@@ -350,14 +370,18 @@ def read_topics(path: str | Path, topics: Iterable[str], fields: Mapping[str, Co
                     f"bag {path}: topic {conn.topic} is {conn.msgtype}; arrays are read from "
                     f"{', '.join(ACCUMULATORS)} (use read_messages for other types)"
                 )
-            if conn.topic in accs and not isinstance(accs[conn.topic], kind):
+            known = accs.get(conn.topic)
+            if known is not None and (known.msgtype if isinstance(known, FloatArrayAccumulator) else JOINT_STATE) \
+                    != conn.msgtype:
                 raise BagError(f"bag {path}: topic {conn.topic} carries more than one message type")
-            if conn.topic not in accs:
+            if known is None:
                 n = counts.get(conn.topic, 0)
                 pick = picks[conn.topic]
-                names = pick if isinstance(pick, tuple) else None
-                accs[conn.topic] = (FloatArrayAccumulator(conn.topic, n, pick) if kind is FloatArrayAccumulator
-                                    else JointStateAccumulator(conn.topic, n, names))
+                if issubclass(kind, FloatArrayAccumulator):
+                    accs[conn.topic] = kind(conn.topic, n, pick if isinstance(pick, frozenset) else None,
+                                            msgtype=conn.msgtype)
+                else:
+                    accs[conn.topic] = JointStateAccumulator(conn.topic, n, pick if isinstance(pick, tuple) else None)
         for conn, t_ns, raw in reader.messages(connections=conns):
             accs[conn.topic].add(t_ns, reader.deserialize(raw, conn.msgtype))
     done.update((name, acc.result()) for name, acc in accs.items())
