@@ -104,13 +104,13 @@ class ControllerLoop:
 
     def __init__(self, plant: Plant, law: Law, faults: InputFaults, *, period_s: float, lockstep: bool,
                  gap_reset_s: float, stamp_tolerance_s: float, now_ns: Callable[[], int],
-                 mono_ns: Callable[[], int] = time.monotonic_ns, law_names: Sequence[str] = tuple(LAWS)) -> None:
+                 mono_ns: Callable[[], int] = time.monotonic_ns, law_names: Sequence[str] | None = None) -> None:
         self.plant = plant
         self.faults = faults
         self.period_s = float(period_s)
         self.max_dt_s = MAX_DT_FACTOR * self.period_s
         self.lockstep = bool(lockstep)
-        self.law_names = tuple(law_names)
+        self.law_names = tuple(LAWS if law_names is None else law_names)  # the registry as it is now
         self.n_inputs = len(plant.input_names)
         self.u_lo, self.u_hi = (float(x) for x in plant.input_limits)
         self._now_ns = now_ns
