@@ -22,7 +22,11 @@ and busy neighbours (``bench/neighbours.py``), each beside the same run without;
 and scheduler killed mid-campaign and ``--resume`` (``bench/fault_cases_offline.py``); 28. the loop's process
 beside a 10^5-element ``JointState`` flood (``bench/big_joint_state_loop.py``); 29 to 31. the recorder's bag budget,
 a foreign flood of huge messages on a recorded topic, the read-back's peak memory on a 60 s bag
-(``bench/fault_cases_records.py``; ``--long-bag`` there for a longer one).
+(``bench/fault_cases_records.py``; ``--long-bag`` there for a longer one); 32. the private APIs as used; 33. old
+and ambiguous parameter names; 34. a missing params file to every node; 35. a compressed split bag and its
+repair; 36. a foreign anonymous ``/controller/state`` beside a run recorded by name
+(``bench/record_names_case.py``); 37. bad plugins through ``smc sim`` and ``smc run``, a plugin named like a
+built-in, a plugin law's NaN through the nodes (``bench/plugin_faults.py``).
 
 Every process runs in ``--domain-id`` (default: ``ROS_DOMAIN_ID``, else 141), discovery on localhost. The
 machine's load average is printed before and after.
@@ -829,6 +833,9 @@ for _n, (_module, _name) in enumerate((
         ("fault_cases_records", "case_budget_reached"), ("fault_cases_records", "case_foreign_flood"),
         ("fault_cases_records", "case_readback_memory"), ("private_apis", "case_private_apis"),
         ("fault_cases_offline", "case_param_names")), start=19):
+    CASES[_n] = _imported(_n, _module, _name)
+for _n, (_module, _name) in enumerate((
+        ("record_names_case", "case_foreign_record"), ("plugin_faults", "case_bad_plugins")), start=36):
     CASES[_n] = _imported(_n, _module, _name)
 
 

@@ -128,47 +128,54 @@ def _env(root: Path) -> dict[str, str]:
                 ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "141")))
-    ap.add_argument("--out", type=Path, default=None)
-    args = ap.parse_args()
-    print(f"load average before: {os.getloadavg()}")
+def case_bad_plugins(domain: int, out: Path) -> list[tuple[str, str, str]]:
+    """Bad plugins through ``smc sim`` and ``smc run``, a plugin clashing with a built-in, and a plugin law's NaN
+    through the nodes; rows ``(case, what happened, figure)``, the runs under ``out``."""
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp) / "bad"
         install(root, ENTRIES)
         install(Path(tmp) / "clash", CLASH)
-        out = args.out or Path(tmp) / "runs"
         out.mkdir(parents=True, exist_ok=True)
         env = _env(root)
         rows: list[tuple[str, str, str]] = []
         for law in ("import_error", "bad_unit", "open_range", "uncompilable", "five_values"):
             for verb, extra in (("sim", ["--duration", "0.1"]),
                                 ("run", ["--duration", "0.5", "--bag", str(out / f"bad_{law}"),
-                                         "--domain-id", str(args.domain_id)])):
+                                         "--domain-id", str(domain)])):
                 done = subprocess.run([*SMC, verb, "--plant", "egr", "--law", law, *extra], env=env,
                                       capture_output=True, text=True, timeout=300, check=False)
                 err = done.stderr.strip().splitlines()
-                rows.append((f"1. `smc {verb} --law {law}`", err[-1] if err else "",
+                rows.append((f"`smc {verb} --law {law}`", err[-1] if err else "",
                              f"exit {done.returncode}, {len(err)} stderr line(s)"))
         done = subprocess.run([*SMC, "sim", "--plant", "egr", "--duration", "0.1", "--json"],
                               env=_env(Path(tmp) / "clash"), capture_output=True, text=True, timeout=300, check=False)
         err = done.stderr.strip().splitlines()
-        rows.append(("1. a plugin named `egr`, `smc sim --plant egr`", err[0] if err else "",
+        rows.append(("a plugin named `egr`, `smc sim --plant egr`", err[0] if err else "",
                      f"exit {done.returncode}, plant {json.loads(done.stdout)['plant'] if done.stdout else '?'}"))
         bag = out / "nan_after"
         done = subprocess.run([*SMC, "run", "--plant", "egr", "--law", "nan_after", "--trajectory", "step",
-                               "--duration", "2", "--bag", str(bag), "--domain-id", str(args.domain_id)],
+                               "--duration", "2", "--bag", str(bag), "--domain-id", str(domain)],
                               env=env, capture_output=True, text=True, timeout=300, check=False)
         plant_line = next((ln for ln in done.stdout.splitlines() if ln.startswith("plant:")), "")
         trips = re.search(r"watchdog trips (\d+)", plant_line)
         log = (bag.parent / f"{bag.name}_run" / "logs" / "bench.log").read_text(errors="replace")
         pattern = r"steps:non_finite_command \(\d+ since the last report, (\d+) in all"
         counted = [int(n) for n in re.findall(pattern, log)]
-        rows.append(("2. a plugin law's NaN after the step at 0.5 s, through the nodes (2 s)",
+        rows.append(("a plugin law's NaN after the step at 0.5 s, through the nodes (2 s)",
                      f"exit {done.returncode}; {plant_line[:150]}",
                      f"watchdog trips {trips.group(1) if trips else '?'}; controller's steps:non_finite_command "
                      f"logged {max(counted) if counted else 0} in all"))
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "141")))
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args()
+    print(f"load average before: {os.getloadavg()}")
+    out = args.out or Path(tempfile.mkdtemp(prefix="plugin_faults_"))
+    rows = case_bad_plugins(args.domain_id, out)
     print("| case | what happened | figure |\n|---|---|---|")
     for row in rows:
         print("| " + " | ".join(x.replace("|", "/") for x in row) + " |")
