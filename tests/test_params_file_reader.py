@@ -55,3 +55,20 @@ def test_malformed_files_are_one_line_errors(tmp_path: Path, text: str, needle: 
 def test_a_missing_file_is_a_one_line_error(tmp_path: Path) -> None:
     with pytest.raises(ParameterError, match="cannot be read"):
         read_params_file(tmp_path / "absent.yaml")
+
+
+def test_a_list_parameter_as_launch_ros_writes_it_is_read_as_a_list(tmp_path: Path) -> None:
+    """``ros2 launch`` hands a node ``Node(parameters=[{"topics": [...]}])`` as a file that launch_ros writes with
+    ``yaml.dump`` of the tuples it normalizes lists into (``!!python/tuple``); rcl reads the sequence and ignores
+    the tag, and so must the nodes' own check of the file (it refused the recorder's ``topics`` as not YAML)."""
+    import yaml
+
+    path = tmp_path / "launch_params.yaml"
+    path.write_text(yaml.dump({"/recorder": {"ros__parameters": {"bag_path": "/tmp/b",
+                                                                 "topics": ("joint_states", "reference")}}}))
+    assert "!!python/tuple" in path.read_text()
+    values = read_params_file(path).for_node("/recorder")
+    assert list(values["topics"]) == ["joint_states", "reference"] and values["bag_path"] == "/tmp/b"
+    path.write_text("/recorder:\n  ros__parameters:\n    x: !!python/object/apply:os.system ['true']\n")
+    with pytest.raises(ParameterError, match="not valid YAML"):  # still no other Python tag
+        read_params_file(path)

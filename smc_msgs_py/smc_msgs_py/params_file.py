@@ -87,8 +87,13 @@ def load_yaml(path: str | Path) -> Any:
         text = Path(path).read_text()
     except OSError as err:
         raise ParameterError(f"parameters file {path}: cannot be read ({err.strerror or err})") from None
+    class Loader(yaml.SafeLoader):
+        """Safe YAML, and a ``!!python/tuple`` read as a list: launch_ros writes a list parameter so (it dumps the
+        tuples it normalizes lists into), and rcl's own parser reads the sequence and ignores the tag."""
+
+    Loader.add_constructor("tag:yaml.org,2002:python/tuple", lambda loader, node: loader.construct_sequence(node))
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=Loader)  # a SafeLoader with one more sequence tag
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         at = f" at line {mark.line + 1}" if mark is not None else ""
