@@ -21,8 +21,8 @@ setup(
     description="Sliding-mode control laws, Levant differentiator, offline simulator, controller and recorder nodes, and the smc command.",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": ["bench = smc_control.nodes.bench_node:main", "controller = smc_control.nodes.controller_node:main",
-                            "live = smc_control.nodes.live_node:main", "recorder = smc_control.nodes.recorder_node:main",
+        "console_scripts": ["bench = smc_control.nodes.entry:bench", "controller = smc_control.nodes.entry:controller",
+                            "live = smc_control.nodes.entry:live", "recorder = smc_control.nodes.entry:recorder",
                             "smc = smc_control.cli:main"],
         # the built-in laws, registered as a plugin registers its own (docs/extending.md)
         "smc.laws": ["smc = smc_control.laws.first_order:FirstOrderSmc",

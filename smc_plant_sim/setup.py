@@ -17,8 +17,8 @@ setup(
     description="Simulated mechatronic actuators (EGR valve, series elastic actuator, spherical motor), reference trajectories, and their ROS 2 nodes.",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": ["plant = smc_plant_sim.nodes.plant_node:main",
-                            "reference = smc_plant_sim.nodes.reference_node:main"],
+        "console_scripts": ["plant = smc_plant_sim.nodes.entry:plant",
+                            "reference = smc_plant_sim.nodes.entry:reference"],
         # the built-in plants and trajectories, registered as a plugin registers its own (docs/extending.md)
         "smc.plants": ["egr = smc_plant_sim.plants.egr:EgrPlant", "sea = smc_plant_sim.plants.sea:SeaPlant",
                        "spherical = smc_plant_sim.plants.spherical:SphericalPlant"],

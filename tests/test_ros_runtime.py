@@ -344,6 +344,39 @@ def test_a_node_stops_cleanly_on_sigterm_sigint_and_sighup(sig: int, fresh_domai
     assert "Traceback" not in out and "Exception" not in out
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_stop_signal_while_a_node_still_imports_ends_it_quietly(sig: int, fresh_domain_id: int) -> None:
+    """``ros2 launch`` shutting down during start-up, or Ctrl-C right after ``ros2 run``: the executable (the one
+    ``ros2 run`` starts, from setup.py's console_scripts) gets the signal while it imports its modules (about 1 to 2
+    s for the controller, most of it the compiled kernels): exit 0, no traceback (SIGINT gave a KeyboardInterrupt
+    traceback from inside an import, SIGTERM exit -15)."""
+    exe = Path(sys.executable).parents[1] / "lib" / "smc_control" / "controller"
+    proc = subprocess.Popen([str(exe)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 60.0
+        while not _catches(proc.pid, signal.SIGTERM):  # the executable's stop handler is set (Python's is not)
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()[0]
+            time.sleep(0.002)
+        maps = Path(f"/proc/{proc.pid}/maps").read_text()
+        proc.send_signal(sig)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert "numba" not in maps  # the signal came during the imports: the kernels' numba not loaded yet
+    assert proc.returncode == 0, out
+    assert "Traceback" not in out and "KeyboardInterrupt" not in out, out
+
+
+def _catches(pid: int, sig: int) -> bool:
+    """Whether process ``pid`` has a handler for ``sig`` (the SigCgt mask of /proc/PID/status)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("SigCgt:"):
+            return bool(int(line.split()[1], 16) >> (sig - 1) & 1)
+    return False
+
+
 def test_a_node_refuses_a_bad_start_up_parameter_with_exit_code_2(fresh_domain_id: int) -> None:
     done = subprocess.run([sys.executable, "-m", "smc_control.nodes.controller_node", "--ros-args",
                            "-p", "surface:=s7"], capture_output=True, text=True, timeout=60, check=False)
