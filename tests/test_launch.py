@@ -37,7 +37,9 @@ CHOSEN = ("plant", "law", "surface", "trajectory")
 
 
 def expected_names() -> dict[str, Any]:
-    """What ``names.json`` holds: each argument's accepted names (the registries) and the recorder's topics."""
+    """What ``names.json`` holds: each argument's accepted names (the registries), the recorder's topics and the
+    live view's default address and port."""
+    from smc_control import live
     from smc_control.laws import LAWS
     from smc_control.surfaces import SURFACES
     from smc_msgs_py import topics
@@ -45,7 +47,8 @@ def expected_names() -> dict[str, Any]:
 
     return {"choices": {"plant": list(PLANTS), "law": list(LAWS), "surface": list(SURFACES),
                         "trajectory": list(TRAJECTORIES)},
-            "recorder_topics": [topics.relative(t) for t in topics.EXPERIMENT_TOPICS]}
+            "recorder_topics": [topics.relative(t) for t in topics.EXPERIMENT_TOPICS],
+            "live": {"address": live.DEFAULT_ADDRESS, "port": live.DEFAULT_PORT}}
 
 
 def installed_launch_file() -> Path:
@@ -93,8 +96,9 @@ def test_launch_file_loads_from_the_venv_prefix_without_the_project(tmp_path: Pa
                           text=True, timeout=60)
     assert done.returncode == 0, done.stderr[-3000:]
     arguments = json.loads(done.stdout)
-    assert list(arguments) == ["namespace", "plant", "law", "surface", "trajectory", "bag_path"]
-    choices = expected_names()["choices"]
+    assert list(arguments) == ["namespace", "plant", "law", "surface", "trajectory", "bag_path", "live",
+                               "live_address", "live_port"]
+    choices = {**expected_names()["choices"], "live": ["false", "true"]}
     for name, argument in arguments.items():
         assert argument["choices"] == choices.get(name), name
         if name in CHOSEN:
@@ -107,7 +111,7 @@ def test_a_node_exiting_non_zero_fails_the_launch(launch_actions: list[Recorded]
     parameter and exits 2): that node's exit handler raises, which launch logs as one line, shutting the launch down
     (every other node gets SIGINT, the recorder closes the bag) and exiting 1. A node that exits 0 shuts the launch
     down with exit 0. Every node has such a handler, registered in the description itself."""
-    nodes = {n.kwargs["name"]: n for n in named(launch_actions, "Node")}
+    nodes = {n.kwargs["name"]: n for n in named(launch_actions, "Node") if n.kwargs["name"] != "live"}
     handlers = [h.args[0] for h in named(launch_actions, "RegisterEventHandler")]
     assert all(type(h).__name__ == "OnProcessExit" for h in handlers)
     assert sorted(id(h.kwargs["target_action"]) for h in handlers) == sorted(map(id, nodes.values()))
@@ -131,7 +135,7 @@ def test_launch_file_names_existing_executables(launch_actions: list[Recorded]) 
     nodes = named(launch_actions, "Node")
     started = {(n.kwargs["package"], n.kwargs["executable"]) for n in nodes}
     assert started == {("smc_plant_sim", "plant"), ("smc_plant_sim", "reference"),
-                       ("smc_control", "controller"), ("smc_control", "recorder")}
+                       ("smc_control", "controller"), ("smc_control", "recorder"), ("smc_control", "live")}
     for package, executable in started:
         scripts = {ep.name: ep for ep in importlib.metadata.distribution(package).entry_points
                    if ep.group == "console_scripts"}
@@ -171,18 +175,44 @@ def test_launch_file_runs_every_node_in_the_namespace_argument(launch_actions: l
     """Stands for ``ros2 launch smc_control egr_benchmark.launch.py namespace:=bench1``: every node gets the
     namespace argument (an empty default: the root), and every parameter it is given is one the node declares."""
     from smc_control.controller_schema import controller_parameter_specs
+    from smc_control.live import live_parameter_specs
     from smc_plant_sim.plant_schema import plant_parameter_specs
     from smc_plant_sim.reference_schema import reference_parameter_specs
 
     declared = {"plant": set(plant_parameter_specs("egr")[0]), "controller": set(controller_parameter_specs()[0]),
                 "reference": set(reference_parameter_specs("egr_benchmark")[0]),
-                "recorder": {"bag_path", "topics", "discovery_period_s", "queue_depth", "storage", "flush_period_s"}}
+                "recorder": {"bag_path", "topics", "discovery_period_s", "queue_depth", "storage", "flush_period_s"},
+                "live": set(live_parameter_specs())}
     defaults = {a.args[0]: a.kwargs["default_value"] for a in named(launch_actions, "DeclareLaunchArgument")}
     assert defaults["namespace"] == ""
     for node in named(launch_actions, "Node"):
         ns = node.kwargs["namespace"]
         assert type(ns).__name__ == "LaunchConfiguration" and ns.args == ("namespace",)
         assert set(node.kwargs["parameters"][0]) <= declared[node.kwargs["name"]], node.kwargs["name"]
+
+
+def test_live_argument_starts_the_live_node_on_its_address(launch_actions: list[Recorded]) -> None:
+    """Stands for ``ros2 launch smc_control egr_benchmark.launch.py live:=true live_port:=9000``: the live node
+    starts only when ``live`` is true (``false`` by default, the only other choice), in the bench's namespace,
+    listening on ``live_address``:``live_port`` (the live node's own defaults, the port typed as an integer), and
+    its exit ends nothing (no exit handler: it is no part of the loop)."""
+    from smc_control import live
+
+    args = {a.args[0]: a.kwargs for a in named(launch_actions, "DeclareLaunchArgument")}
+    assert args["live"]["default_value"] == "false" and args["live"]["choices"] == ["false", "true"]
+    assert args["live_address"]["default_value"] == live.DEFAULT_ADDRESS
+    assert args["live_port"]["default_value"] == str(live.DEFAULT_PORT)
+    [node] = [n for n in named(launch_actions, "Node") if n.kwargs["name"] == "live"]
+    assert (node.kwargs["package"], node.kwargs["executable"]) == ("smc_control", "live")
+    condition = node.kwargs["condition"]
+    assert type(condition).__name__ == "IfCondition" and condition.args[0].args == ("live",)
+    params = node.kwargs["parameters"][0]
+    assert params["address"].args == ("live_address",)
+    port = params["port"]
+    assert type(port).__name__ == "ParameterValue" and port.args[0].args == ("live_port",)
+    assert port.kwargs == {"value_type": int}
+    targets = {id(h.args[0].kwargs["target_action"]) for h in named(launch_actions, "RegisterEventHandler")}
+    assert id(node) not in targets
 
 
 def _ros2_launch(ros2: str, *args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
