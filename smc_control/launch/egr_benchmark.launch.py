@@ -10,20 +10,23 @@ a node starts (``law:=nonsense``: exit 1). ``live`` (``false`` or ``true``) star
 127.0.0.1:8765, loopback unless another address is named).
 
 Starts the recorder (the bench's own topics, relative names resolved in its namespace, into ``bag_path``), the
-plant, the controller and the reference (and, with ``live:=true``, the live node). The reference waits for two subscriptions to ``reference`` (controller
-and recorder) before it fixes the experiment time origin, so the bag holds the whole run.
+plant, the controller and the reference (and, with ``live:=true``, the live node). The reference waits for two
+subscriptions to ``reference`` (controller and recorder) before it fixes the experiment time origin, so the bag
+holds the whole run.
 
-The experiment is one whole: when ANY of its nodes exits (a crash, a refused parameter, Ctrl-C), the whole launch shuts
-down, so every other node gets SIGINT and the recorder closes the bag (``metadata.yaml`` with the counts). Nothing
-runs on with a loop that cannot close. The live node is no part of the loop: its exit ends nothing. A node that exits with a non-zero code (a parameter refused at start-up
-exits 2) fails the launch: ``ros2 launch`` logs "node 'NAME' exited with code N" and exits 1. DDS discovery stays
-on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) unless the variable is already set.
+The experiment is one whole: when ANY of its nodes exits (a crash, a refused parameter, Ctrl-C), the whole launch
+shuts down, so every other node gets SIGINT and the recorder closes the bag (``metadata.yaml`` with the counts).
+Nothing runs on with a loop that cannot close. The live node is no part of the loop: its exit ends nothing. A node
+that exits with a non-zero code (a parameter refused at start-up exits 2) fails the launch: ``ros2 launch`` logs
+"node 'NAME' exited with code N" and exits 1. DDS discovery stays on this machine
+(``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) unless the variable is already set.
 
 The file imports only ``launch``, ``launch_ros`` and the standard library, so it loads on any ROS install with the
 packages' prefix alone (``AMENT_PREFIX_PATH=.venv``, no colcon, the project's modules not on the path): the
-accepted names, the recorded topics and the live view's defaults come from ``names.json``, installed beside it (written from the project's
-registries by ``python tests/test_launch.py``; ``tests/test_launch.py`` fails when it is stale). Without a ROS
-install, ``smc run`` (``--namespace``, ``--law``, ...) starts the same four processes with the same rules
+accepted names, the recorded topics and the live view's defaults come from ``names.json``, installed beside it
+(written from the project's registries by ``python tests/test_launch.py``; ``tests/test_launch.py`` fails when it
+is stale). Without a ROS install, ``smc run`` (``--namespace``, ``--law``, ``--live``, ...) starts the same
+processes with the same rules
 (docs/runtime.md).
 """
 
