@@ -10,8 +10,8 @@ the plant's diagnostics (rates, stale share, watchdog, command age), the input f
 controller as they are counted, and ``/diagnostics``. Every name is relative: the node serves the bench of its
 namespace.
 
-Off the loop's path: the 1 kHz streams (state, joint states) and the preview are read from the first subscription
-to their channel on (none before: a bench never watched pays nothing), only while a client is subscribed, by
+Off the loop's path: the 1 kHz streams (state, joint states) and the preview are read only while a client is
+subscribed to their channel (without one the live node has no reader on them: the writers send it nothing), by
 readers no executor runs (:class:`smc_msgs_py.spinning.LatestReader`, best
 effort, :data:`LIVE_READ_DEPTH` deep: a reader that falls behind loses samples, it never slows a writer), drained
 every :data:`TICK_S` and decimated to ``live_rate_hz`` by taking samples (:class:`smc_control.live.Decimator`).
@@ -78,8 +78,7 @@ _LEVELS = {live.INFO: StatusLevel.Info, live.WARNING: StatusLevel.Warning, live.
 
 @dataclass
 class _Stream:
-    """A fast stream: its reader is made when a client first subscribes to its channel (and kept: a reader
-    destroyed while the executor runs leaves its event handlers behind), and drained only while one is."""
+    """A fast stream: its reader exists only while a client is subscribed to its channel."""
 
     key: str
     msg_type: Any
@@ -87,7 +86,6 @@ class _Stream:
     channel: Any
     send: Callable[[Any], None]
     reader: LatestReader | None = None
-    watching: bool = False
 
 
 class LiveNode(Node):
@@ -148,6 +146,8 @@ class LiveNode(Node):
         self.channels[key].log(data, log_time=log_time_ns if log_time_ns is not None else time.time_ns())
 
     def publish_status(self, changes: Sequence[live.StatusChange]) -> None:
+        if self.bridge.closing.is_set():  # the server is stopping
+            return
         for key, level, text in changes:
             if level is None:
                 self.server.remove_status([key])
@@ -160,13 +160,15 @@ class LiveNode(Node):
             wanted = self.watched(s.channel)
             if wanted and s.reader is None:
                 s.reader = LatestReader(self, s.msg_type, s.topic, LIVE_READ)
+            elif not wanted and s.reader is not None:
+                s.reader.destroy()  # unmatched: the writers send this process nothing more
+                s.reader = None
             if s.reader is None:
                 continue
-            fresh, s.watching = wanted and s.watching, wanted  # samples held since the last watch are dropped
             decimator = self.decimators[s.key]
             while (got := s.reader.take()) is not None:
                 data, info = got
-                if not fresh or not decimator.take(int(info["received_timestamp"])):
+                if not decimator.take(int(info["received_timestamp"])):
                     continue
                 try:
                     s.send(deserialize_message(data, s.msg_type))
@@ -185,6 +187,8 @@ class LiveNode(Node):
             msg = deserialize_message(got[0], Float64MultiArray)
             label = str(msg.layout.dim[0].label) if msg.layout.dim else ""
             self.command_unit = label if label in UNIT_LABEL_MODES else "unlabelled"
+            self._commands.destroy()  # the unit is known: no 1 kHz reader of the loop's commands stays
+            self._commands = None
 
     def _send_state(self, msg: Float64MultiArray) -> None:
         fields = read_record(msg)
@@ -231,6 +235,8 @@ class LiveNode(Node):
         self._log("diagnostics", live.diagnostics_message(self.get_clock().now().nanoseconds, rows))
 
     def destroy_node(self) -> None:
+        # the panel's calls in flight give up first: the server's stop waits for its callbacks to return
+        self.bridge.closing.set()
         self.server.stop()
         self.bridge.close()
         for reader in [s.reader for s in self.streams] + [self._commands]:

@@ -10,7 +10,8 @@ The Foxglove server calls the panel from its own threads while the live node's e
 the calls go through a private rclpy context with its own node and executor, one call at a time (a lock). A call
 that changes nothing (list, get, and an empty set that proves the set service's request and reply paths before a
 real set, as ``smc param`` does) is sent again every :data:`RESEND_S` until answered; each waits at most
-``timeout_s``.
+``timeout_s``. :meth:`close` first makes a call in flight give up (it is refused, ParameterError), then waits for
+it: the server's threads never spin an executor that is being shut down.
 """
 
 from __future__ import annotations
@@ -64,11 +65,14 @@ class ParameterBridge:
         self.clients = {n: AsyncParameterClient(self.node, n) for n in nodes}
         self.kinds: dict[str, str] = {}
         self.lock = threading.Lock()
+        self.closing = threading.Event()
 
     def close(self) -> None:
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        self.context.try_shutdown()
+        self.closing.set()
+        with self.lock:  # a call in flight ends at its next spin
+            self.executor.shutdown(timeout_sec=1.0)
+            self.node.destroy_node()
+            self.context.try_shutdown()
 
     def _call(self, node: str, send: Callable[[AsyncParameterClient], Any], resend: bool = True) -> Any:
         """The answer of ``send(client)``, or ParameterError when the node does not answer in time."""
@@ -78,6 +82,8 @@ class ParameterBridge:
         next_send = 0.0
         try:
             while time.monotonic() < deadline:
+                if self.closing.is_set():
+                    raise ParameterError("live: the live node is stopping")
                 done = next((f for f in futures if f.done() and f.result() is not None), None)
                 if done is not None:
                     return done.result()
