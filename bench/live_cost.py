@@ -2,14 +2,15 @@
 priority ``smc run`` gives them) with the live node, in phases:
 
     no client | a client at 100 Hz | a client at 1 kHz (live_rate_hz 2000: every sample) |
-    a client that never reads (``--never-reads-s``) | no client again (the readers made for the clients stay)
+    a client that never reads (``--never-reads-s``) | no client again
 
 and per phase the plant's rate and share of steps without a fresh command (from the bag), the CPU of the bench
 process and of the live node (``/proc/<pid>/stat``), each against the no-client phase, the live node's RSS (for
-the client that never reads: at its start, its largest and at its end, sampled every 0.5 s) and what the client
-got. The client that never reads has a 4 KiB receive buffer; at its end it reads until it has caught up:
-the largest gap between two of those ``/controller/state`` samples is what the server dropped instead of
-buffering. Prints a table and the load average; asserts nothing.
+the client that never reads: at its start, its largest and at its end, sampled every 0.5 s), what the client got,
+and the CPU of this script's process (the client, and the experiment's monitor). The client that never reads has
+a 4 KiB receive buffer; at its end it reads until it has caught up: the largest gap between two of those
+``/controller/state`` samples is what the server dropped instead of buffering. Prints a table and the load
+average; asserts nothing.
 
     .venv/bin/python bench/live_cost.py [--phase-s 10] [--never-reads-s 10] [--domain-id N] [--rt-priority N]
 
@@ -22,6 +23,7 @@ import argparse
 import asyncio
 import itertools
 import json
+import os
 import socket
 import struct
 import sys
@@ -73,7 +75,8 @@ class Client(threading.Thread):
         sock.connect(("127.0.0.1", self.port))
         sock.setblocking(False)
         async with websockets.connect(f"ws://127.0.0.1:{self.port}", subprotocols=[SUBPROTOCOL], max_size=None,
-                                      max_queue=1 if not self.reads else 1024, sock=sock) as ws:
+                                      max_queue=1 if not self.reads else 1024, sock=sock,
+                                      ping_interval=None) as ws:
             channels: dict[str, int] = {}
             while not all(t in channels for t in WATCHED):
                 msg = await ws.recv()
@@ -103,6 +106,12 @@ class Client(threading.Thread):
     def largest_gap_s(self) -> float:
         t = sorted(self.state_ns)
         return max((b - a for a, b in itertools.pairwise(t)), default=0) * 1.0e-9
+
+
+def _own_cpu_s() -> float:
+    """This process's CPU (s): the client's thread and the experiment's monitor, without the node processes."""
+    t = os.times()
+    return t.user + t.system
 
 
 def _load() -> str:
@@ -148,6 +157,7 @@ def main() -> int:
                 exp.wait_until(exp.experiment_time() + 1.0)  # subscribed, readers up
             pids = {k: exp.procs[k].pid for k in (COMPOSED_PROCESS, LIVE_PROCESS)}
             cpu0 = {k: cpu_seconds(p) for k, p in pids.items()}
+            own0 = _own_cpu_s()
             t0, w0 = exp.experiment_time(), time.monotonic()
             rss = [rss_kb(pids[LIVE_PROCESS])]
             while exp.experiment_time() < t0 + length_s:
@@ -155,6 +165,7 @@ def main() -> int:
                 rss.append(rss_kb(pids[LIVE_PROCESS]))
             t1, wall = exp.experiment_time(), time.monotonic() - w0
             cpu = {k: (cpu_seconds(p) - cpu0[k]) / wall for k, p in pids.items()}
+            cpu["script"] = (_own_cpu_s() - own0) / wall
             row = {"phase": name, "t": (t0, t1), "cpu": cpu, "rss": rss, "load": _load().split()[:3]}
             if client is not None:
                 client.stop.set()
@@ -166,7 +177,7 @@ def main() -> int:
         exp.stop()
     base = rows[0]["cpu"]
     print(f"{'phase':<20} {'plant Hz':>9} {'stale %':>8} {'bench CPU':>10} {'vs none':>8} {'live CPU':>9} "
-          f"{'live RSS MB start/max/end':>26} {'frames/s':>9}  load")
+          f"{'live RSS MB start/max/end':>26} {'frames/s':>9} {'script CPU':>10}  load")
     for r in rows:
         timing = results.plant_timing(spec.bag, r["t"], origin)
         span = r["t"][1] - r["t"][0]
@@ -174,7 +185,8 @@ def main() -> int:
         rss = f"{r['rss'][0] / 1024:.1f}/{max(r['rss']) / 1024:.1f}/{r['rss'][-1] / 1024:.1f}"
         print(f"{r['phase']:<20} {timing.mean_rate_hz:9.2f} {100 * timing.share_without_fresh_command:8.3f} "
               f"{100 * r['cpu'][COMPOSED_PROCESS]:9.1f}% {r['cpu'][COMPOSED_PROCESS] / base[COMPOSED_PROCESS]:8.2f} "
-              f"{100 * r['cpu'][LIVE_PROCESS]:8.1f}% {rss:>26} {frames_s:9.1f}  {' '.join(r['load'])}")
+              f"{100 * r['cpu'][LIVE_PROCESS]:8.1f}% {rss:>26} {frames_s:9.1f} {100 * r['cpu']['script']:9.1f}%  "
+              f"{' '.join(r['load'])}")
     for r in rows:
         if r["phase"] == "client never reads":
             print(f"client that never reads: {r['phase']} {r['t'][1] - r['t'][0]:.0f} s, then read "

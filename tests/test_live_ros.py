@@ -157,7 +157,7 @@ async def _slow_client(port: int, pid: int) -> dict[str, Any]:
     sock.setblocking(False)
     out: dict[str, Any] = {"stamps_ns": [], "closed": False}
     async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], max_size=None, max_queue=1,
-                                  sock=sock) as ws:
+                                  ping_interval=None, sock=sock) as ws:  # no pings: its own would time out
         channels: dict[str, int] = {}
         while not {"/controller/state", "/joint_states"} <= set(channels):
             msg = json.loads(await asyncio.wait_for(ws.recv(), 10.0))

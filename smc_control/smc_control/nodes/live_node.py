@@ -290,8 +290,10 @@ def _parameter(full: str, value: Any, kind: str) -> Any:
     return foxglove.Parameter(full, value=value, type=hint)
 
 
-LIVE_NICE = 10
-"""The live node yields the CPU to the loop: never the loop's real-time priority, and this much nicer than normal."""
+LIVE_NICE = 19
+"""The live node yields the CPU to the loop: never the loop's real-time priority, and the lowest normal priority
+(nice 19: its threads, started after, inherit it). Under the default policy a nice-0 loop then outweighs it about
+68 to 1 on a busy CPU (nice 10: 9 to 1)."""
 
 
 def main(args: Sequence[str] | None = None) -> int:
