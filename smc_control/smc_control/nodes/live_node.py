@@ -30,6 +30,7 @@ Parameters (:func:`smc_control.live.live_parameter_specs`): ``live_rate_hz`` (se
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import sys
@@ -292,13 +293,20 @@ def _parameter(full: str, value: Any, kind: str) -> Any:
 
 LIVE_NICE = 19
 """The live node yields the CPU to the loop: never the loop's real-time priority, and the lowest normal priority
-(nice 19: its threads, started after, inherit it). Under the default policy a nice-0 loop then outweighs it about
-68 to 1 on a busy CPU (nice 10: 9 to 1)."""
+(nice 19). Under the default policy a nice-0 loop then outweighs it about 68 to 1 on a busy CPU (nice 10: 9 to 1)."""
+
+
+def lower_priority(nice: int = LIVE_NICE) -> None:
+    """Every thread of this process at ``nice`` (Linux's nice is a thread's: the imports' threads, OpenBLAS's say,
+    do not follow the main thread's ``os.nice``; threads started later inherit their starter's)."""
+    for tid in os.listdir("/proc/self/task"):
+        with contextlib.suppress(OSError):  # a thread that ended meanwhile
+            os.setpriority(os.PRIO_PROCESS, int(tid), nice)
 
 
 def main(args: Sequence[str] | None = None) -> int:
     os.environ[RT_PRIORITY_ENV] = "0"  # run_node would give it the loop's SCHED_FIFO priority under smc run
-    os.nice(LIVE_NICE)
+    lower_priority()
     return run_node(LiveNode, args)
 
 
