@@ -41,7 +41,7 @@ from typing import Any
 
 import foxglove
 from diagnostic_msgs.msg import DiagnosticArray
-from foxglove.websocket import Capability, ServerListener, StatusLevel
+from foxglove.websocket import Capability, StatusLevel
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -49,7 +49,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from smc_control import live
-from smc_control.nodes.live_params import ParameterBridge
+from smc_control.nodes.live_params import PanelListener, ParameterBridge
 from smc_msgs_py import topics
 from smc_msgs_py.conversions import read_joint_state, read_record
 from smc_msgs_py.faults import INPUT_FAULT_TOPICS, InputFaults
@@ -110,7 +110,7 @@ class LiveNode(Node):
         try:
             self.server = foxglove.start_server(
                 name=f"smc bench {self.get_namespace()}", host=address, port=port,
-                capabilities=[Capability.Parameters], server_listener=_Listener(self),
+                capabilities=[Capability.Parameters], server_listener=PanelListener(self),
                 message_backlog_size=live.BACKLOG_MESSAGES, context=self.fox)
         except Exception as err:  # the SDK raises its own error types for an address it cannot listen on
             self.bridge.close()
@@ -244,51 +244,6 @@ class LiveNode(Node):
             if reader is not None:
                 reader.destroy()
         super().destroy_node()
-
-
-class _Listener(ServerListener):
-    """The server's callbacks (called from its threads): subscriptions counted, parameters through the bridge."""
-
-    def __init__(self, node: LiveNode) -> None:
-        self.node = node
-
-    def on_subscribe(self, client: Any, channel: Any) -> None:
-        self.node.subscribers[channel.id] = self.node.subscribers.get(channel.id, 0) + 1
-
-    def on_unsubscribe(self, client: Any, channel: Any) -> None:
-        self.node.subscribers[channel.id] = max(0, self.node.subscribers.get(channel.id, 0) - 1)
-
-    def on_get_parameters(self, client: Any, param_names: list[str], request_id: str | None = None) -> list[Any]:
-        try:
-            return [_parameter(*v) for v in self.node.bridge.get(param_names)]
-        except Exception as err:  # a refusal or a failure: said to the clients, never raised into the server
-            self.node.publish_status([("parameters:get", live.ERROR, str(err))])
-            return []
-
-    def on_set_parameters(self, client: Any, parameters: list[Any], request_id: str | None = None) -> list[Any]:
-        node = self.node
-        try:
-            if not node.set_limit.allow():
-                text = f"more than {live.MAX_SETS_PER_S} parameter sets a second from the panel"
-                results = [(p.name, False, text) for p in parameters]
-            else:
-                results = node.bridge.set([(p.name, p.get_value()) for p in parameters])
-            for full, ok, reason in results:
-                if not ok:
-                    node.faults.count("panel:refused", f"{full} refused: {reason}")
-                node.publish_status([(f"parameter:{full}", None if ok else live.ERROR,
-                                      f"{full} refused: {reason or 'no reason given'}")])
-            known = [full for full, _, _ in results if full in node.bridge.kinds]
-            return [_parameter(*v) for v in node.bridge.get(known)] if known else []
-        except Exception as err:  # as above
-            node.publish_status([("parameters:set", live.ERROR, str(err))])
-            return []
-
-
-def _parameter(full: str, value: Any, kind: str) -> Any:
-    """A panel parameter: a double keeps its type when its value is whole."""
-    hint = {"double": foxglove.ParameterType.Float64, "double array": foxglove.ParameterType.Float64Array}.get(kind)
-    return foxglove.Parameter(full, value=value, type=hint)
 
 
 LIVE_NICE = 19

@@ -1,4 +1,5 @@
-"""The live view's parameters panel: the bench nodes' parameters read and set through their parameter services.
+"""The live view's parameters panel: the bench nodes' parameters read and set through their parameter services
+(:class:`ParameterBridge`), and the Foxglove server's callbacks that serve them (:class:`PanelListener`).
 
 Names are ``NODE.NAME`` (:func:`smc_control.live.split_parameter`). A set is a real ``SetParameters`` call to the
 node (rclpy's ``AsyncParameterClient``), so the node's own checks decide (ranges, choices, read-only,
@@ -23,7 +24,9 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import foxglove
 import rclpy
+from foxglove.websocket import ServerListener
 from rcl_interfaces.msg import ParameterType
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -32,10 +35,11 @@ from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.signals import SignalHandlerOptions
 
+from smc_control import live
 from smc_control.live import PARAMETER_NODES, coerce, split_parameter
 from smc_msgs_py.schema import ParameterError
 
-__all__ = ["KIND_NAMES", "ParameterBridge"]
+__all__ = ["KIND_NAMES", "PanelListener", "ParameterBridge", "panel_parameter"]
 
 RESEND_S = 0.5
 ROS_OWN = ("use_sim_time", "start_type_description_service")
@@ -151,3 +155,50 @@ class ParameterBridge:
 
 def _send_set(parameters: list[Parameter], client: AsyncParameterClient) -> Any:
     return client.set_parameters(parameters)
+
+
+class PanelListener(ServerListener):
+    """The server's callbacks (called from its threads) for a live node (:class:`smc_control.nodes.live_node.LiveNode`:
+    its ``subscribers``, ``bridge``, ``set_limit``, ``faults`` and ``publish_status``): subscriptions counted,
+    parameters through the bridge, at most :data:`smc_control.live.MAX_SETS_PER_S` sets a second."""
+
+    def __init__(self, node: Any) -> None:
+        self.node = node
+
+    def on_subscribe(self, client: Any, channel: Any) -> None:
+        self.node.subscribers[channel.id] = self.node.subscribers.get(channel.id, 0) + 1
+
+    def on_unsubscribe(self, client: Any, channel: Any) -> None:
+        self.node.subscribers[channel.id] = max(0, self.node.subscribers.get(channel.id, 0) - 1)
+
+    def on_get_parameters(self, client: Any, param_names: list[str], request_id: str | None = None) -> list[Any]:
+        try:
+            return [panel_parameter(*v) for v in self.node.bridge.get(param_names)]
+        except Exception as err:  # a refusal or a failure: said to the clients, never raised into the server
+            self.node.publish_status([("parameters:get", live.ERROR, str(err))])
+            return []
+
+    def on_set_parameters(self, client: Any, parameters: list[Any], request_id: str | None = None) -> list[Any]:
+        node = self.node
+        try:
+            if not node.set_limit.allow():
+                text = f"more than {live.MAX_SETS_PER_S} parameter sets a second from the panel"
+                results = [(p.name, False, text) for p in parameters]
+            else:
+                results = node.bridge.set([(p.name, p.get_value()) for p in parameters])
+            for full, ok, reason in results:
+                if not ok:
+                    node.faults.count("panel:refused", f"{full} refused: {reason}")
+                node.publish_status([(f"parameter:{full}", None if ok else live.ERROR,
+                                      f"{full} refused: {reason or 'no reason given'}")])
+            known = [full for full, _, _ in results if full in node.bridge.kinds]
+            return [panel_parameter(*v) for v in node.bridge.get(known)] if known else []
+        except Exception as err:  # as above
+            node.publish_status([("parameters:set", live.ERROR, str(err))])
+            return []
+
+
+def panel_parameter(full: str, value: Any, kind: str) -> Any:
+    """A panel parameter: a double keeps its type when its value is whole."""
+    hint = {"double": foxglove.ParameterType.Float64, "double array": foxglove.ParameterType.Float64Array}.get(kind)
+    return foxglove.Parameter(full, value=value, type=hint)
