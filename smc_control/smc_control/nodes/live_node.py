@@ -10,8 +10,8 @@ the plant's diagnostics (rates, stale share, watchdog, command age), the input f
 controller as they are counted, and ``/diagnostics``. Every name is relative: the node serves the bench of its
 namespace.
 
-Off the loop's path: the 1 kHz streams (state, joint states) and the preview are read from the first subscription
-to their channel on (none before: a bench never watched pays nothing), only while a client is subscribed, by
+Off the loop's path: the 1 kHz streams (state, joint states) and the preview are read only while a client is
+subscribed to their channel (without one the live node has no reader on them: the writers send it nothing), by
 readers no executor runs (:class:`smc_msgs_py.spinning.LatestReader`, best
 effort, :data:`LIVE_READ_DEPTH` deep: a reader that falls behind loses samples, it never slows a writer), drained
 every :data:`TICK_S` and decimated to ``live_rate_hz`` by taking samples (:class:`smc_control.live.Decimator`).
@@ -30,6 +30,7 @@ Parameters (:func:`smc_control.live.live_parameter_specs`): ``live_rate_hz`` (se
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import sys
@@ -40,7 +41,7 @@ from typing import Any
 
 import foxglove
 from diagnostic_msgs.msg import DiagnosticArray
-from foxglove.websocket import Capability, ServerListener, StatusLevel
+from foxglove.websocket import Capability, StatusLevel
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -48,7 +49,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from smc_control import live
-from smc_control.nodes.live_params import ParameterBridge
+from smc_control.nodes.live_params import PanelListener, ParameterBridge
 from smc_msgs_py import topics
 from smc_msgs_py.conversions import read_joint_state, read_record
 from smc_msgs_py.faults import INPUT_FAULT_TOPICS, InputFaults
@@ -78,8 +79,7 @@ _LEVELS = {live.INFO: StatusLevel.Info, live.WARNING: StatusLevel.Warning, live.
 
 @dataclass
 class _Stream:
-    """A fast stream: its reader is made when a client first subscribes to its channel (and kept: a reader
-    destroyed while the executor runs leaves its event handlers behind), and drained only while one is."""
+    """A fast stream: its reader exists only while a client is subscribed to its channel."""
 
     key: str
     msg_type: Any
@@ -87,7 +87,6 @@ class _Stream:
     channel: Any
     send: Callable[[Any], None]
     reader: LatestReader | None = None
-    watching: bool = False
 
 
 class LiveNode(Node):
@@ -111,7 +110,7 @@ class LiveNode(Node):
         try:
             self.server = foxglove.start_server(
                 name=f"smc bench {self.get_namespace()}", host=address, port=port,
-                capabilities=[Capability.Parameters], server_listener=_Listener(self),
+                capabilities=[Capability.Parameters], server_listener=PanelListener(self),
                 message_backlog_size=live.BACKLOG_MESSAGES, context=self.fox)
         except Exception as err:  # the SDK raises its own error types for an address it cannot listen on
             self.bridge.close()
@@ -148,6 +147,8 @@ class LiveNode(Node):
         self.channels[key].log(data, log_time=log_time_ns if log_time_ns is not None else time.time_ns())
 
     def publish_status(self, changes: Sequence[live.StatusChange]) -> None:
+        if self.bridge.closing.is_set():  # the server is stopping
+            return
         for key, level, text in changes:
             if level is None:
                 self.server.remove_status([key])
@@ -160,13 +161,15 @@ class LiveNode(Node):
             wanted = self.watched(s.channel)
             if wanted and s.reader is None:
                 s.reader = LatestReader(self, s.msg_type, s.topic, LIVE_READ)
+            elif not wanted and s.reader is not None:
+                s.reader.destroy()  # unmatched: the writers send this process nothing more
+                s.reader = None
             if s.reader is None:
                 continue
-            fresh, s.watching = wanted and s.watching, wanted  # samples held since the last watch are dropped
             decimator = self.decimators[s.key]
             while (got := s.reader.take()) is not None:
                 data, info = got
-                if not fresh or not decimator.take(int(info["received_timestamp"])):
+                if not decimator.take(int(info["received_timestamp"])):
                     continue
                 try:
                     s.send(deserialize_message(data, s.msg_type))
@@ -185,6 +188,8 @@ class LiveNode(Node):
             msg = deserialize_message(got[0], Float64MultiArray)
             label = str(msg.layout.dim[0].label) if msg.layout.dim else ""
             self.command_unit = label if label in UNIT_LABEL_MODES else "unlabelled"
+            self._commands.destroy()  # the unit is known: no 1 kHz reader of the loop's commands stays
+            self._commands = None
 
     def _send_state(self, msg: Float64MultiArray) -> None:
         fields = read_record(msg)
@@ -231,6 +236,8 @@ class LiveNode(Node):
         self._log("diagnostics", live.diagnostics_message(self.get_clock().now().nanoseconds, rows))
 
     def destroy_node(self) -> None:
+        # the panel's calls in flight give up first: the server's stop waits for its callbacks to return
+        self.bridge.closing.set()
         self.server.stop()
         self.bridge.close()
         for reader in [s.reader for s in self.streams] + [self._commands]:
@@ -239,58 +246,22 @@ class LiveNode(Node):
         super().destroy_node()
 
 
-class _Listener(ServerListener):
-    """The server's callbacks (called from its threads): subscriptions counted, parameters through the bridge."""
-
-    def __init__(self, node: LiveNode) -> None:
-        self.node = node
-
-    def on_subscribe(self, client: Any, channel: Any) -> None:
-        self.node.subscribers[channel.id] = self.node.subscribers.get(channel.id, 0) + 1
-
-    def on_unsubscribe(self, client: Any, channel: Any) -> None:
-        self.node.subscribers[channel.id] = max(0, self.node.subscribers.get(channel.id, 0) - 1)
-
-    def on_get_parameters(self, client: Any, param_names: list[str], request_id: str | None = None) -> list[Any]:
-        try:
-            return [_parameter(*v) for v in self.node.bridge.get(param_names)]
-        except Exception as err:  # a refusal or a failure: said to the clients, never raised into the server
-            self.node.publish_status([("parameters:get", live.ERROR, str(err))])
-            return []
-
-    def on_set_parameters(self, client: Any, parameters: list[Any], request_id: str | None = None) -> list[Any]:
-        node = self.node
-        try:
-            if not node.set_limit.allow():
-                text = f"more than {live.MAX_SETS_PER_S} parameter sets a second from the panel"
-                results = [(p.name, False, text) for p in parameters]
-            else:
-                results = node.bridge.set([(p.name, p.get_value()) for p in parameters])
-            for full, ok, reason in results:
-                if not ok:
-                    node.faults.count("panel:refused", f"{full} refused: {reason}")
-                node.publish_status([(f"parameter:{full}", None if ok else live.ERROR,
-                                      f"{full} refused: {reason or 'no reason given'}")])
-            known = [full for full, _, _ in results if full in node.bridge.kinds]
-            return [_parameter(*v) for v in node.bridge.get(known)] if known else []
-        except Exception as err:  # as above
-            node.publish_status([("parameters:set", live.ERROR, str(err))])
-            return []
+LIVE_NICE = 19
+"""The live node yields the CPU to the loop: never the loop's real-time priority, and the lowest normal priority
+(nice 19). Under the default policy a nice-0 loop then outweighs it about 68 to 1 on a busy CPU (nice 10: 9 to 1)."""
 
 
-def _parameter(full: str, value: Any, kind: str) -> Any:
-    """A panel parameter: a double keeps its type when its value is whole."""
-    hint = {"double": foxglove.ParameterType.Float64, "double array": foxglove.ParameterType.Float64Array}.get(kind)
-    return foxglove.Parameter(full, value=value, type=hint)
-
-
-LIVE_NICE = 10
-"""The live node yields the CPU to the loop: never the loop's real-time priority, and this much nicer than normal."""
+def lower_priority(nice: int = LIVE_NICE) -> None:
+    """Every thread of this process at ``nice`` (Linux's nice is a thread's: the imports' threads, OpenBLAS's say,
+    do not follow the main thread's ``os.nice``; threads started later inherit their starter's)."""
+    for tid in os.listdir("/proc/self/task"):
+        with contextlib.suppress(OSError):  # a thread that ended meanwhile
+            os.setpriority(os.PRIO_PROCESS, int(tid), nice)
 
 
 def main(args: Sequence[str] | None = None) -> int:
     os.environ[RT_PRIORITY_ENV] = "0"  # run_node would give it the loop's SCHED_FIFO priority under smc run
-    os.nice(LIVE_NICE)
+    lower_priority()
     return run_node(LiveNode, args)
 
 
