@@ -18,8 +18,10 @@ import importlib.metadata
 import json
 import os
 import py_compile
+import signal
 import subprocess
 import sys
+import time
 import types
 from collections.abc import Iterator
 from pathlib import Path
@@ -222,10 +224,14 @@ def test_live_argument_starts_the_live_node_on_its_address(launch_actions: list[
 def _ros2_launch(ros2: str, *args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     """``ros2 launch smc_control egr_benchmark.launch.py ARGS`` with the venv as the only prefix and no project
     module on the path (``PYTHONPATH`` unset)."""
+    return subprocess.run([ros2, "launch", "smc_control", LAUNCH_FILE.name, *args], cwd=cwd, env=_launch_env(),
+                          capture_output=True, text=True, timeout=180)
+
+
+def _launch_env() -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "AMENT_PREFIX_PATH", "VIRTUAL_ENV")}
     env["AMENT_PREFIX_PATH"] = str(VENV)
-    return subprocess.run([ros2, "launch", "smc_control", LAUNCH_FILE.name, *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=180)
+    return env
 
 
 @pytest.mark.skipif(not os.environ.get("SMC_ROS2_CLI"), reason="SMC_ROS2_CLI (a ROS 2 install's ros2) not set")
@@ -245,6 +251,26 @@ def test_the_real_ros2_launch_from_the_venv_prefix(tmp_path: Path, fresh_domain_
     out = failed.stdout + failed.stderr
     assert failed.returncode != 0, out[-3000:]
     assert "node 'recorder' exited with code 2: the experiment stops" in out, out[-3000:]
+    assert "exists already" in out, out[-3000:]  # refused for that reason, not another
+    # the bench itself: running for a few seconds, then Ctrl-C (SIGINT to the launch): every node ends cleanly and
+    # the bag holds the loop (the recorder's topics list reached it as launch_ros writes a list)
+    from smc_control import bags
+
+    bag = tmp_path / "bag"
+    proc = subprocess.Popen([ros2, "launch", "smc_control", LAUNCH_FILE.name, f"bag_path:={bag}"], cwd=tmp_path,
+                            env=_launch_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        time.sleep(12.0)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, out[-3000:]
+    assert "Traceback" not in out and "process has died" not in out, out[-3000:]
+    counts = {t: info.count for t, info in bags.list_topics(bag).items()}
+    assert counts["/joint_states"] > 1000 and counts["/controller/commands"] > 1000, counts
 
 
 if __name__ == "__main__":
