@@ -78,6 +78,17 @@ def register(typestore: Typestore) -> None:
     typestore.register(types)
 
 
+def prepare(typestore: Typestore) -> None:
+    """:func:`register`, and rosbags' (de)serializers of every type a conversion uses built now: rosbags builds one at
+    its first use (about 10 ms for ``ControllerState`` and 5 ms for ``Float64MultiArray`` here), which on the first
+    record would hold up the process it runs in once (the loop's, when the bench is composed). The recorder calls
+    this when it starts, before any message arrives."""
+    register(typestore)
+    for msgtype in (FLOAT64_MULTI_ARRAY, COMMAND_TYPE, CONTROLLER_STATE_TYPE, PLANT_DIAGNOSTICS_TYPE,
+                    INPUT_FAULTS_TYPE):
+        typestore.get_msgdef(msgtype)
+
+
 def schema_text(typestore: Typestore, msgtype: str) -> str:
     """The ``ros2msg`` schema of a type as rosbag2 embeds it: its ``.msg`` text (comments kept, for a ``smc_msgs``
     type) and every type it uses, each after a ``MSG: pkg/Name`` line."""

@@ -103,6 +103,8 @@ class Recorder(Node):
         bag_path = values["bag_path"] or time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
         self.bag = RawBagWriter(Path(bag_path), on_near_budget=self._near_budget,
                                 **recorder_schema.writer_options(values)).open()
+        if self._named:  # the conversions' serializers built before the first record, not on it
+            bag_records.prepare(self.bag.typestore)
         self.faults_topic = self.resolve_topic_name(FAULTS_TOPIC)
         self._topics: dict[str, _Topic] = {}
         self._skipped: set[str] = set()
