@@ -95,6 +95,17 @@ def smc_in_process(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.CompletedProcess(["smc", *args], code, out.getvalue(), err.getvalue())
 
 
+@contextlib.contextmanager
+def reaped(proc: subprocess.Popen[str]) -> Iterator[subprocess.Popen[str]]:
+    """``proc``, killed and reaped on the way out if it still runs (an assert failed before it ended)."""
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+
+
 def _clean_shm() -> None:
     try:
         from smc_control.runtime.processes import clean_dead_dds_segments

@@ -29,6 +29,7 @@ from typing import Any
 
 import launch_stand_in
 import pytest
+from conftest import reaped
 from launch_stand_in import Recorded, actions, named
 
 REPO = Path(__file__).resolve().parents[1]
@@ -257,16 +258,12 @@ def test_the_real_ros2_launch_from_the_venv_prefix(tmp_path: Path, fresh_domain_
     from smc_control import bags
 
     bag = tmp_path / "bag"
-    proc = subprocess.Popen([ros2, "launch", "smc_control", LAUNCH_FILE.name, f"bag_path:={bag}"], cwd=tmp_path,
-                            env=_launch_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
+    with reaped(subprocess.Popen([ros2, "launch", "smc_control", LAUNCH_FILE.name, f"bag_path:={bag}"],
+                                 cwd=tmp_path, env=_launch_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                 text=True)) as proc:
         time.sleep(12.0)
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
     assert proc.returncode == 0, out[-3000:]
     assert "Traceback" not in out and "process has died" not in out, out[-3000:]
     counts = {t: info.count for t, info in bags.list_topics(bag).items()}

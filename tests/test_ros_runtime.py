@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import smc_in_process
+from conftest import reaped, smc_in_process
 
 from smc_control import bags
 from smc_control.runtime import results
@@ -328,18 +328,13 @@ def test_smc_run_refuses_unknown_names_without_starting_anything(tmp_path: Path)
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP])
 def test_a_node_stops_cleanly_on_sigterm_sigint_and_sighup(sig: int, fresh_domain_id: int) -> None:
-    proc = subprocess.Popen([sys.executable, "-m", "smc_plant_sim.nodes.plant_node"], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-    try:
+    with reaped(subprocess.Popen([sys.executable, "-m", "smc_plant_sim.nodes.plant_node"], stdout=subprocess.PIPE,
+                                 stderr=subprocess.STDOUT, text=True)) as proc:
         assert proc.stdout is not None
         line = proc.stdout.readline()  # the start-up log line: the node is spinning
         assert "plant egr at 1000 Hz" in line, line
         proc.send_signal(sig)
         out, _ = proc.communicate(timeout=20)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
     assert proc.returncode == 0, out
     assert "Traceback" not in out and "Exception" not in out
 
@@ -351,8 +346,7 @@ def test_a_stop_signal_while_a_node_still_imports_ends_it_quietly(sig: int, fres
     s for the controller, most of it the compiled kernels): exit 0, no traceback (SIGINT gave a KeyboardInterrupt
     traceback from inside an import, SIGTERM exit -15)."""
     exe = Path(sys.executable).parents[1] / "lib" / "smc_control" / "controller"
-    proc = subprocess.Popen([str(exe)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
+    with reaped(subprocess.Popen([str(exe)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)) as proc:
         deadline = time.monotonic() + 60.0
         while not _catches(proc.pid, signal.SIGTERM):  # the executable's stop handler is set (Python's is not)
             assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()[0]
@@ -360,10 +354,6 @@ def test_a_stop_signal_while_a_node_still_imports_ends_it_quietly(sig: int, fres
         maps = Path(f"/proc/{proc.pid}/maps").read_text()
         proc.send_signal(sig)
         out, _ = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
     assert "numba" not in maps  # the signal came during the imports: the kernels' numba not loaded yet
     assert proc.returncode == 0, out
     assert "Traceback" not in out and "KeyboardInterrupt" not in out, out
